@@ -1,0 +1,71 @@
+"""The ``stoftsmc`` command line: a table of verbs, each in its own module.
+
+Each verb module provides ``add_arguments(parser)`` and ``run(args) -> int``.
+This file only dispatches and turns project errors into one line on stderr:
+exit 0 success, 2 bad input (:class:`~.errors.InputError`), 1 runtime failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import StoftsmcError
+
+# verb -> (module, one-line help). Modules are imported only when their verb runs,
+# so `stoftsmc --help` stays fast and a missing optional piece breaks one verb only.
+VERBS: dict[str, tuple[str, str]] = {
+    "sim": ("stoftsmc_daemon.commands.sim", "simulate one controller on the offline plant"),
+    "compare": ("stoftsmc_daemon.commands.compare", "run the paper's controllers and baselines on one case"),
+    "order": ("stoftsmc_daemon.commands.order", "order-of-accuracy sweep of the ultimate error bound over h"),
+    "check-config": ("stoftsmc_daemon.commands.check_config", "validate a config; print gain theory and bus budget"),
+    "replay": ("stoftsmc_daemon.commands.replay", "metrics and figures from a log; --check re-runs the controller"),
+    "log-recover": ("stoftsmc_daemon.commands.log_recover", "rewrite a truncated MCAP log as a complete, indexed file"),
+    "simdrive": ("drivers.simdrive", "act as the configured CiA 402 drives with the simulated arm behind them"),
+    "run": ("stoftsmc_daemon.commands.run", "the daemon: control the arm over CAN at 1/h"),
+    "demo": ("stoftsmc_daemon.commands.demo", "simulated drives + daemon on the built-in bus, then metrics"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with exit code 2 and one line for usage errors (argparse's default is 2 too)."""
+
+    def error(self, message: str) -> None:  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
+    parser = _Parser(prog="stoftsmc", description=__doc__.splitlines()[0].replace("The ``stoftsmc`` command line", "stoftsmc"))
+    parser.add_argument("--version", action="version", version=f"stoftsmc {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
+    for name, (module, help_text) in VERBS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == verb:
+            importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    verb = next((a for a in argv if not a.startswith("-")), None)
+    if verb not in VERBS:
+        verb = None
+    parser = build_parser(verb)
+    args = parser.parse_args(argv)
+    if args.verb is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(importlib.import_module(VERBS[args.verb][0]).run(args) or 0)
+    except StoftsmcError as exc:
+        print(f"stoftsmc {args.verb}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"stoftsmc {args.verb}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Rigid-body model of the arm through pinocchio.
+
+:class:`RobotModel` pairs one immutable ``pinocchio.Model`` with its own
+``Data`` workspace (pinocchio's Model/Data split): the controller and the
+simulated plant each build their own, so they never share scratch memory.
+The controller's model is the configured URDF as is; the plant's is the same
+URDF with the configured per-link mass and inertia errors applied.
+
+Paper notation (eq. 1, 4): ``M(q)`` mass matrix, ``nle(q, v) = C(q, v) + g(q)``,
+``f = -M⁻¹ nle``; pinocchio's ``aba(q, v, τ) = f + M⁻¹ τ`` is eq. 12's drift
+term in one call.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ConfigError
+
+UR5_URDF = "robots/ur_description/urdf/ur5_robot.urdf"
+
+
+@lru_cache(maxsize=None)
+def example_robot_data_urdf(relative: str = UR5_URDF) -> Path:
+    """Locate a URDF shipped by the installed ``example-robot-data`` distribution."""
+    from importlib.metadata import PackageNotFoundError, distribution
+
+    try:
+        files = distribution("example-robot-data").files or []
+    except PackageNotFoundError:
+        raise ConfigError("robot.urdf: 'ur5' needs the example-robot-data package (pip install example-robot-data)") from None
+    for f in files:
+        if str(f).endswith(relative):
+            return Path(str(f.locate())).resolve()
+    raise ConfigError(f"robot.urdf: example-robot-data is installed but has no {relative}")
+
+
+def resolve_urdf(name: str) -> Path:
+    """``"ur5"`` → the example-robot-data UR5; anything else is a URDF file path."""
+    if name == "ur5":
+        return example_robot_data_urdf()
+    path = Path(name).expanduser()
+    if not path.is_file():
+        raise ConfigError(f"robot.urdf: no such URDF file {name!r}")
+    return path.resolve()
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+class RobotModel:
+    """One arm description and a private pinocchio workspace.
+
+    Shapes: ``q``, ``v``, ``tau`` are ``(n,)`` float64 (rad, rad/s, N·m);
+    mass matrices are ``(n, n)``. Methods return pinocchio's own buffers or
+    fresh arrays as noted; callers copy what they keep.
+    """
+
+    def __init__(self, urdf: str | Path, mass_scale=None, inertia_scale=None):
+        path = resolve_urdf(str(urdf))
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError) as exc:
+            raise ConfigError(f"robot.urdf: cannot load {path}: {str(exc).splitlines()[0]}") from None
+        if model.nq != model.nv:
+            raise ConfigError(f"robot.urdf: {path} has nq={model.nq} != nv={model.nv}; only revolute/prismatic joints are supported")
+        self.urdf_path = path
+        self.n = model.nv
+        if mass_scale is not None or inertia_scale is not None:
+            _scale_inertias(model, mass_scale, inertia_scale)
+        self.model = model
+        self.data = model.createData()
+        self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        self.effort_limit = np.array(model.effortLimit, dtype=np.float64)
+        self.velocity_limit = np.array(model.velocityLimit, dtype=np.float64)
+        self.lower = np.array(model.lowerPositionLimit, dtype=np.float64)
+        self.upper = np.array(model.upperPositionLimit, dtype=np.float64)
+        self.tool_frame = model.nframes - 1  # last frame of the chain: the tool / end-effector
+
+    # The three calls of the control tick. pinocchio writes into self.data and
+    # returns a view of (or a fresh array over) it.
+
+    def mass_matrix(self, q: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``M(q)`` into ``out`` (full symmetric; crba fills the upper triangle only)."""
+        pin.crba(self.model, self.data, q)
+        m = self.data.M
+        np.copyto(out, m)
+        iu = np.triu_indices(self.n, 1)
+        out[iu[1], iu[0]] = out[iu]
+        return out
+
+    def nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``C(q, v) + g(q)`` (N·m)."""
+        return pin.nonLinearEffects(self.model, self.data, q, v)
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """``g(q)`` (N·m)."""
+        return pin.computeGeneralizedGravity(self.model, self.data, q)
+
+    def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Forward dynamics ``f + M⁻¹ τ`` (rad/s²), eq. 2 without ``d``."""
+        return pin.aba(self.model, self.data, q, v, tau)
+
+    def minverse(self, q: np.ndarray) -> np.ndarray:
+        """``M(q)⁻¹``, full symmetric (pinocchio fills the upper triangle)."""
+        pin.computeMinverse(self.model, self.data, q)
+        mi = np.array(self.data.Minv)
+        iu = np.triu_indices(self.n, 1)
+        mi[iu[1], iu[0]] = mi[iu]
+        return mi
+
+    # Geometry, for the plant's tool loads and Cartesian references (not per control tick).
+
+    def tool_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """``(6, n)`` Jacobian of the tool frame, world-aligned, at the tool origin."""
+        return pin.computeFrameJacobian(self.model, self.data, q, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+
+    def tool_pose(self, q: np.ndarray) -> pin.SE3:
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.tool_frame]
+
+
+def _scale_inertias(model: pin.Model, mass_scale, inertia_scale) -> None:
+    """Apply per-link model errors: mass × s_m, rotational inertia about the CoM × s_I."""
+    n = model.njoints - 1
+    ms = np.ones(n) if mass_scale is None else np.asarray(mass_scale, dtype=float)
+    js = np.ones(n) if inertia_scale is None else np.asarray(inertia_scale, dtype=float)
+    if ms.shape != (n,) or js.shape != (n,):
+        raise ConfigError(f"plant.mass_scale / inertia_scale: expected {n} values (one per link)")
+    for j in range(1, model.njoints):
+        inertia = model.inertias[j]
+        model.inertias[j] = pin.Inertia(inertia.mass * ms[j - 1], inertia.lever.copy(), inertia.inertia * js[j - 1])
