@@ -86,14 +86,12 @@ class RobotModel:
     # The three calls of the control tick. pinocchio writes into self.data and
     # returns a view of (or a fresh array over) it.
 
-    def mass_matrix(self, q: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """``M(q)`` into ``out`` (full symmetric; crba fills the upper triangle only)."""
-        pin.crba(self.model, self.data, q)
-        m = self.data.M
-        np.copyto(out, m)
-        iu = np.triu_indices(self.n, 1)
-        out[iu[1], iu[0]] = out[iu]
-        return out
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """``M(q)`` (kg·m²), full and symmetric: pinocchio ≥ 4 fills both triangles.
+
+        Returns pinocchio's own buffer, valid until the next call on this model.
+        """
+        return pin.crba(self.model, self.data, q)
 
     def nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``C(q, v) + g(q)`` (N·m)."""
@@ -110,10 +108,8 @@ class RobotModel:
     def minverse(self, q: np.ndarray) -> np.ndarray:
         """``M(q)⁻¹``, full symmetric (pinocchio fills the upper triangle)."""
         pin.computeMinverse(self.model, self.data, q)
-        mi = np.array(self.data.Minv)
-        iu = np.triu_indices(self.n, 1)
-        mi[iu[1], iu[0]] = mi[iu]
-        return mi
+        mi = np.triu(self.data.Minv)
+        return mi + np.triu(mi, 1).T
 
     # Geometry, for the plant's tool loads and Cartesian references (not per control tick).
 

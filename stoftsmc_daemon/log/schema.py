@@ -1,0 +1,141 @@
+"""The log's content, declared once: topics, the cycle field table, flag bits, schema texts.
+
+Everything else derives from :data:`CYCLE_FIELDS`: the numpy record dtype the
+1 kHz loop fills (:data:`RECORD_DTYPE`), the ``ros2msg`` definition embedded in
+every file (:func:`ros2msg_definition`), the JSON schema describing a decoded
+cycle (:func:`cycle_json_schema`) and the README table (:func:`markdown_table`).
+
+Encoding (measured, see ``bench/log_bench.py`` and the package docstring):
+``/stoftsmc/cycle`` is ROS 2 CDR (little endian) with a ``ros2msg`` schema, so
+Foxglove and any MCAP+ROS 2 reader decode it without project code; every field
+is 8 bytes wide, so the CDR body is byte-for-byte the packed numpy record:
+float64 round-trips bitwise, NaN payloads, -0.0 and subnormals included.
+``/stoftsmc/config`` and ``/stoftsmc/events`` are JSON with a jsonschema; JSON has
+no NaN/inf, so non-finite floats there are written as the strings ``"NaN"``,
+``"Infinity"``, ``"-Infinity"`` (see :mod:`.codec`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+#: Bump when a field is added, removed, renamed or changes meaning; the reader refuses other versions.
+SCHEMA_VERSION = 1
+N_JOINTS = 6
+
+TOPIC_CYCLE = "/stoftsmc/cycle"
+TOPIC_CONFIG = "/stoftsmc/config"
+TOPIC_EVENTS = "/stoftsmc/events"
+CYCLE_SCHEMA_NAME = "stoftsmc_msgs/msg/Cycle"
+CONFIG_SCHEMA_NAME = "stoftsmc.Config"
+EVENT_SCHEMA_NAME = "stoftsmc.Event"
+
+# flags bitfield: bit i (i < 6) = joint i's command was saturated; faults above bit 8.
+FLAG_SATURATED_SHIFT = 0
+FLAG_FAULT = 1 << 8
+FLAG_STALE_FEEDBACK = 1 << 9
+FLAG_OVERRUN = 1 << 10
+
+EVENT_LEVELS = ("debug", "info", "warning", "error", "fault")
+
+
+class Field(NamedTuple):
+    """One column of ``/stoftsmc/cycle``. kind: ``int`` (int64), ``float`` (float64) or ``joint`` (6 float64)."""
+
+    name: str
+    kind: str
+    unit: str
+    description: str
+
+
+CYCLE_FIELDS: tuple[Field, ...] = (
+    Field("tick", "int", "1", "tick index k since start (t = k*h); may jump when the loop skips overrun ticks"),
+    Field("t", "float", "s", "controller time k*h"),
+    Field("q", "joint", "rad", "measured joint position"),
+    Field("v", "joint", "rad/s", "joint velocity the law used"),
+    Field("q_ref", "joint", "rad", "reference position"),
+    Field("v_ref", "joint", "rad/s", "reference velocity"),
+    Field("a_ref", "joint", "rad/s^2", "reference acceleration"),
+    Field("e1", "joint", "rad", "position error"),
+    Field("e2", "joint", "rad/s", "velocity error"),
+    Field("s", "joint", "rad/s", "sliding variable"),
+    Field("z2", "joint", "rad/s", "observer velocity state at the start of the tick"),
+    Field("z3", "joint", "rad/s^2", "observer disturbance state at the start of the tick"),
+    Field("tau_cmd", "joint", "N*m", "law output before saturation"),
+    Field("tau", "joint", "N*m", "torque applied after saturation"),
+    Field("current", "joint", "A", "motor current command or measurement"),
+    Field("flags", "int", "bits", "bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10"),
+    Field("d_true", "joint", "rad/s^2", "simulator's true lumped disturbance; NaN on a real arm"),
+    Field("wake_late_ns", "int", "ns", "how late the loop woke after its absolute deadline"),
+    Field("compute_ns", "int", "ns", "time from wake to command sent"),
+    Field("latency_ns", "int", "ns", "feedback age at use (0 in simulation)"),
+)
+
+FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in CYCLE_FIELDS)
+_NUMPY = {"int": ("<i8", ()), "float": ("<f8", ()), "joint": ("<f8", (N_JOINTS,))}
+_ROS = {"int": "int64", "float": "float64", "joint": f"float64[{N_JOINTS}]"}
+_JSON = {"int": {"type": "integer"}, "float": {"type": "number"},
+         "joint": {"type": "array", "items": {"type": "number"}, "minItems": N_JOINTS, "maxItems": N_JOINTS}}
+
+#: Packed little-endian record, one row per tick; every field is 8-byte aligned so it is also the CDR body.
+RECORD_DTYPE = np.dtype([(f.name, *_NUMPY[f.kind]) for f in CYCLE_FIELDS])
+#: CDR encapsulation header: representation CDR_LE (0x0001), options 0.
+CDR_HEADER = b"\x00\x01\x00\x00"
+
+
+def ros2msg_definition() -> str:
+    """The ``ros2msg`` text embedded as the cycle schema (units as trailing comments)."""
+    lines = [f"# stoftsmc cycle record, schema_version {SCHEMA_VERSION}; SI units"]
+    lines += [f"{_ROS[f.kind]} {f.name}  # [{f.unit}] {f.description}" for f in CYCLE_FIELDS]
+    return "\n".join(lines) + "\n"
+
+
+def cycle_json_schema() -> dict:
+    """JSON schema of one decoded cycle (as a dict of lists); documentation and export use."""
+    return {
+        "title": CYCLE_SCHEMA_NAME,
+        "type": "object",
+        "properties": {f.name: dict(_JSON[f.kind], description=f"[{f.unit}] {f.description}") for f in CYCLE_FIELDS},
+        "required": list(FIELD_NAMES),
+    }
+
+
+_NONFINITE = {"oneOf": [{"type": "number"}, {"enum": ["NaN", "Infinity", "-Infinity"]}]}
+
+CONFIG_JSON_SCHEMA = {
+    "title": CONFIG_SCHEMA_NAME,
+    "type": "object",
+    "properties": {
+        "schema_version": {"type": "integer"},
+        "run_id": {"type": "string", "description": "random id shared by all files of one run"},
+        "file_index": {"type": "integer", "description": "1-based position in a rotated series"},
+        "prev_last_tick": {"type": ["integer", "null"], "description": "last tick of the previous file, null in the first"},
+        "log_time_origin_ns": {"type": "integer", "description": "MCAP log_time = origin + round(t*1e9)"},
+        "created_utc": {"type": "string"},
+        "config": {"type": "object", "description": "the caller's resolved config; non-finite floats as strings"},
+    },
+    "required": ["schema_version", "run_id", "file_index", "config"],
+}
+
+EVENT_JSON_SCHEMA = {
+    "title": EVENT_SCHEMA_NAME,
+    "type": "object",
+    "properties": {
+        "tick": {"type": "integer"},
+        "t": dict(_NONFINITE, description="[s] controller time"),
+        "level": {"enum": list(EVENT_LEVELS)},
+        "kind": {"type": "string", "description": "machine-readable kind, e.g. state, fault, log_gap"},
+        "reason": {"type": "string", "description": "one human-readable line"},
+        "data": {"type": "object", "description": "optional details, e.g. log_gap: lost, from_tick, to_tick"},
+    },
+    "required": ["tick", "t", "level", "kind", "reason"],
+}
+
+
+def markdown_table() -> str:
+    """The README table of ``/stoftsmc/cycle`` fields."""
+    rows = ["| field | type | unit | description |", "| --- | --- | --- | --- |"]
+    rows += [f"| `{f.name}` | {_ROS[f.kind]} | {f.unit} | {f.description} |" for f in CYCLE_FIELDS]
+    return "\n".join(rows) + "\n"

@@ -1,0 +1,167 @@
+"""The simulated arm: the "true" robot the controller does not know exactly.
+
+The true arm is the URDF with the configured per-link mass and inertia errors,
+per-joint viscous and smooth Coulomb friction, an unknown payload at the tool
+from ``t0`` (Case II) and an abrupt external wrench at the tool over an
+interval (Case III), both entering through the tool Jacobian transpose; the
+measurement is encoder-quantized (counts per revolution) with optional noise.
+
+Two integrators, both with zero-order-hold torque over a tick of length h:
+
+``discrete``
+    the paper's Euler model, eq. 5: ``q⁺ = q + h v``, ``v⁺ = v + h q̈(q, v, τ)``.
+``continuous``
+    ``substeps`` semi-implicit Euler steps of ``h / substeps`` each (velocity
+    first, then position with the new velocity): stable for the friction here
+    at 10 substeps per 1 ms tick (see tests/test_plant.py).
+
+Deterministic: noise comes from ``numpy.random.default_rng(seed)`` drawn in
+fixed blocks, so the same config and seed give bit-identical runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .config import CaseConfig, Config, PlantConfig
+from .model import RobotModel
+
+GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (pinocchio's default)
+_NOISE_BLOCK = 4096                     # ticks of noise drawn at once
+
+
+class Plant:
+    """True arm state ``q`` (rad), ``v`` (rad/s) advanced by :meth:`step`."""
+
+    def __init__(self, model: RobotModel, cfg: PlantConfig, h: float, case: CaseConfig | None = None,
+                 seed: int = 0, integrator: str | None = None):
+        n = model.n
+        self.model, self.cfg, self.h, self.case = model, cfg, h, case
+        self.n = n
+        self.integrator = integrator or cfg.integrator
+        self.substeps = 1 if self.integrator == "discrete" else cfg.substeps
+        self.dt = h / self.substeps
+        self.viscous = np.array(cfg.viscous)
+        self.coulomb = np.array(cfg.coulomb)
+        self.inv_vs = 1.0 / cfg.coulomb_velocity
+        self.q = np.zeros(n)
+        self.v = np.zeros(n)
+        self.t = 0.0
+        self.k = 0
+        self.tau_ext = np.zeros(n)   # N·m, joint torque of payload and external force this tick
+        self._tau_net = np.zeros(n)
+        self._fric = np.zeros(n)
+        self._w = np.zeros(n)
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._noise = np.zeros((_NOISE_BLOCK, 2, n))
+        self._noise_i = _NOISE_BLOCK
+        cpr = cfg.encoder_counts_per_rev
+        self.resolution = 0.0 if cpr == 0 else 2.0 * np.pi / cpr   # rad per count; 0 = ideal
+        self._qm = np.zeros(n)
+        self._vm = np.zeros(n)
+
+    @classmethod
+    def from_config(cls, cfg: Config, case: str | None = None, integrator: str | None = None,
+                    seed: int | None = None) -> "Plant":
+        model = RobotModel(cfg.robot.urdf, cfg.plant.mass_scale, cfg.plant.inertia_scale)
+        case_cfg = cfg.cases[case] if case is not None else None
+        return cls(model, cfg.plant, cfg.h, case_cfg, cfg.seed if seed is None else seed, integrator)
+
+    def reset(self, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
+        self.q[:] = q0
+        self.v[:] = 0.0 if v0 is None else v0
+        self.t = 0.0
+        self.k = 0
+        self._rng = np.random.default_rng(self._seed)
+        self._noise_i = _NOISE_BLOCK
+
+    # ----------------------------------------------------------------- loads
+
+    def external_torque(self, q: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
+        """Joint torque (N·m) of the case's payload and external wrench at ``(q, t)``, ``Jᵀ w``."""
+        out[:] = 0.0
+        case = self.case
+        if case is None:
+            return out
+        payload = case.payload if case.payload is not None and t >= case.payload.t0 else None
+        force = case.external_force
+        force = force if force is not None and force.start <= t < force.end else None
+        if payload is None and force is None:
+            return out
+        wrench = np.zeros(6)  # [force; torque] at the tool origin, world-aligned axes
+        if payload is not None:
+            f = payload.mass * GRAVITY
+            r = self.model.tool_pose(q).rotation @ payload.com
+            wrench[:3] += f
+            wrench[3:] += np.cross(r, f)
+        if force is not None:
+            wrench[:3] += force.force
+            wrench[3:] += force.torque
+        np.dot(self.model.tool_jacobian(q).T, wrench, out=out)
+        return out
+
+    def friction(self, v: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``b v + Fc tanh(v / v_s)`` (N·m): viscous plus smooth Coulomb."""
+        np.multiply(v, self.inv_vs, out=out)
+        np.tanh(out, out=out)
+        out *= self.coulomb
+        np.multiply(self.viscous, v, out=self._w)
+        out += self._w
+        return out
+
+    # ----------------------------------------------------------------- dynamics
+
+    def step(self, tau: np.ndarray) -> None:
+        """Advance one tick h with joint torque ``tau`` (N·m) held constant (ZOH)."""
+        q, v, dt = self.q, self.v, self.dt
+        # Loads change slowly against 1 ms (the arm moves < 5 mrad per tick): held per tick.
+        self.external_torque(q, self.t, self.tau_ext)
+        aba, model, data = pin.aba, self.model.model, self.model.data
+        tau_net, w = self._tau_net, self._w
+        if self.integrator == "discrete":
+            self.friction(v, self._fric)
+            np.add(tau, self.tau_ext, out=tau_net)
+            tau_net -= self._fric
+            a = aba(model, data, q, v, tau_net)
+            np.multiply(v, dt, out=w)   # eq. 5: position from the old velocity
+            v += dt * a
+            q += w
+        else:
+            for _ in range(self.substeps):
+                self.friction(v, self._fric)
+                np.add(tau, self.tau_ext, out=tau_net)
+                tau_net -= self._fric
+                a = aba(model, data, q, v, tau_net)
+                a *= dt
+                v += a
+                np.multiply(v, dt, out=w)
+                q += w
+        self.k += 1
+        self.t = self.k * self.h
+
+    # ----------------------------------------------------------------- sensing
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder position (rad, quantized to whole counts, plus noise) and drive velocity (rad/s).
+
+        Returns preallocated arrays, overwritten on the next call.
+        """
+        if self._noise_i == _NOISE_BLOCK:
+            self._rng.standard_normal(out=self._noise)
+            self._noise_i = 0
+        noise = self._noise[self._noise_i]
+        self._noise_i += 1
+        qm, vm = self._qm, self._vm
+        if self.resolution:
+            np.divide(self.q, self.resolution, out=qm)
+            np.floor(qm, out=qm)  # an absolute encoder reports whole counts
+            qm *= self.resolution
+        else:
+            qm[:] = self.q
+        if self.cfg.position_noise:
+            qm += self.cfg.position_noise * noise[0]
+        np.multiply(noise[1], self.cfg.velocity_noise, out=vm)
+        vm += self.v
+        return qm, vm

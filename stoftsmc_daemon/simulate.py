@@ -1,0 +1,101 @@
+"""Closed-loop offline simulation: the controller against the simulated plant.
+
+Per tick k (the same order as the daemon: measure → control → actuate)::
+
+    q(k), v(k) = plant.measure()
+    τ(k)       = controller.step(q(k), v(k), x_r(k), ẋ_r(k), ẍ_r(k))
+    plant.step(τ(k))                      # ZOH over [kh, (k+1)h)
+
+The true lumped disturbance of eq. 5, ``d(k) = (x2(k+1) − x2(k))/h − (f + M⁻¹τ)(k)``
+in the controller's model and the true states, is recorded when asked for
+(for figures and logs), at the cost of one extra ``aba`` per tick.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import Config
+from .control.controller import Controller
+from .errors import RuntimeFault
+from .model import RobotModel
+from .plant import Plant
+from .reference import make_reference
+
+
+@dataclass
+class SimResult:
+    """Per-tick arrays of one run, ``(N, n)`` unless noted."""
+
+    law: str
+    case: str
+    h: float
+    t: np.ndarray            # (N,) s
+    q: np.ndarray            # measured position, rad
+    q_ref: np.ndarray
+    e1: np.ndarray           # rad, the controller's x_r − q
+    tau_cmd: np.ndarray      # N·m
+    tau: np.ndarray          # N·m applied
+    z3: np.ndarray           # rad/s², disturbance estimate used by the law
+    saturated: np.ndarray    # (N,) int bits
+    d_true: np.ndarray | None = None   # rad/s², true lumped disturbance
+    mass_diag: np.ndarray | None = None  # (N, n) diagonal of the model's M(q), for τ̂_d = M z3
+    extra: dict = field(default_factory=dict)
+
+
+def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None = None,
+             duration: float | None = None, seed: int | None = None, integrator: str | None = None,
+             with_disturbance: bool = False, sink=None) -> SimResult:
+    """Run ``law`` (default: the config's) on ``case`` for ``duration`` s (default: the case's).
+
+    ``sink(k, t, q, v_meas, refs, controller, plant)``, if given, is called every tick
+    after the control step and before the plant step (the logger hooks in here).
+    """
+    case_cfg = cfg.cases[case]
+    duration = case_cfg.duration if duration is None else duration
+    h = cfg.h
+    n_ticks = int(round(duration / h))
+    model = RobotModel(cfg.robot.urdf)
+    ctrl = Controller.from_config(cfg, model, law=law, gains=gains)
+    plant = Plant.from_config(cfg, case, integrator=integrator, seed=seed)
+    q0 = cfg.robot.initial_position
+    plant.reset(q0)
+    times = np.arange(n_ticks) * h
+    ref = make_reference(case_cfg.reference, q0, model=model, h=h, duration=duration)
+    q_ref, v_ref, a_ref = ref.table(times)
+
+    n = model.n
+    res = SimResult(ctrl.law_name, case, h, times, np.zeros((n_ticks, n)), q_ref, np.zeros((n_ticks, n)),
+                    np.zeros((n_ticks, n)), np.zeros((n_ticks, n)), np.zeros((n_ticks, n)),
+                    np.zeros(n_ticks, dtype=np.int64))
+    if with_disturbance:
+        res.d_true = np.zeros((n_ticks, n))
+        res.mass_diag = np.zeros((n_ticks, n))
+        q_true, v_true = np.zeros(n), np.zeros(n)
+    ctrl.reset(q0)
+    out = ctrl.out
+    for k in range(n_ticks):
+        qm, vm = plant.measure()
+        tau = ctrl.step(qm, vm, q_ref[k], v_ref[k], a_ref[k])
+        if not math.isfinite(tau.sum()):  # NaN survives clipping; inf sums to inf
+            raise RuntimeFault(f"tick {k}: non-finite torque {tau.tolist()} from {ctrl.law_name}; simulation stopped")
+        res.q[k] = qm
+        res.e1[k] = out.e1
+        res.tau_cmd[k] = out.tau_cmd
+        res.tau[k] = tau
+        res.z3[k] = out.z3
+        res.saturated[k] = out.saturated
+        if sink is not None:
+            sink(k, times[k], qm, vm, (q_ref[k], v_ref[k], a_ref[k]), ctrl, plant)
+        if with_disturbance:
+            q_true[:] = plant.q
+            v_true[:] = plant.v
+        plant.step(tau)
+        if with_disturbance:
+            drift = model.aba(q_true, v_true, tau)
+            res.d_true[k] = (plant.v - v_true) / h - drift
+            res.mass_diag[k] = np.diag(model.mass_matrix(q_true))
+    return res
