@@ -48,7 +48,7 @@ def markdown_table(results: dict[str, dict[str, list[float]]], joint_names: list
     lines.append("|---|" + "---:|" * (3 * n))
     for name in names:
         r = results[name]
-        cells = [f"{r["maxe_deg"][i]:.4g} | {r["mae_deg"][i]:.4g} | {r["stde_deg"][i]:.4g}" for i in range(n)]
+        cells = [f"{r['maxe_deg'][i]:.4g} | {r['mae_deg'][i]:.4g} | {r['stde_deg'][i]:.4g}" for i in range(n)]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("| controller | " + " | ".join(f"J{i + 1} chatter N·m" for i in range(n)) + " | max sat. fraction |")
