@@ -261,9 +261,11 @@ class BusConfig:
     channels: tuple[ChannelConfig, ...]
     load_warn: float
     drives: tuple[DriveConfig, ...]
-    heartbeat_producer_ms: int
-    heartbeat_consumer_ms: int
-    sdo_timeout: float
+    heartbeat_producer_ms: int   # ms, drives' 0x1017 and the master's own heartbeat period
+    heartbeat_consumer_ms: int   # ms, drives' 0x1016 timeout on the master's heartbeat
+    sdo_timeout: float           # s, per SDO request during configure()
+    protocol: str = "cia402"     # drive protocol module in drivers/ (PROTOCOLS in drivers/master.py)
+    master_node_id: int = 127    # node id of the master's heartbeat (0x700 + id), watched by 0x1016
 
 
 @dataclass(frozen=True)
@@ -424,6 +426,9 @@ def _case(sec: _Section, name: str) -> CaseConfig:
 
 
 def _bus(sec: _Section) -> BusConfig:
+    import ipaddress
+
+    interface = sec.choice("interface", ("udp_multicast", "socketcan", "virtual"), "udp_multicast")
     chans = sec.section("channels")
     channels = []
     for cname in list(chans.data):
@@ -438,6 +443,14 @@ def _bus(sec: _Section) -> BusConfig:
         )
         if fd and ch.data_bitrate < ch.bitrate:
             raise ConfigError(f"{c.key('data_bitrate')}: a CAN FD channel needs data_bitrate >= bitrate")
+        if interface == "udp_multicast":
+            try:
+                ok = ipaddress.ip_address(ch.channel).is_multicast
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ConfigError(f"{c.key('channel')}: udp_multicast needs a multicast group address "
+                                  f"(e.g. 239.74.163.2), got {ch.channel!r}")
         c.done()
         channels.append(ch)
     chans.done()
@@ -474,15 +487,24 @@ def _bus(sec: _Section) -> BusConfig:
         seen.add((drive.channel, drive.node_id))
         drives.append(drive)
     out = BusConfig(
-        interface=sec.choice("interface", ("udp_multicast", "socketcan", "virtual"), "udp_multicast"),
+        interface=interface,
         channels=tuple(channels),
         load_warn=sec.number("load_warn", 0.7, lo=0, hi=1, lo_open=True),
         drives=tuple(drives),
         heartbeat_producer_ms=sec.number("heartbeat_producer_ms", 100, lo=1, hi=65535, integer=True),
         heartbeat_consumer_ms=sec.number("heartbeat_consumer_ms", 300, lo=1, hi=65535, integer=True),
         sdo_timeout=sec.number("sdo_timeout", 0.5, lo=0, lo_open=True),
+        protocol=sec.choice("protocol", ("cia402",), "cia402"),
+        master_node_id=sec.number("master_node_id", 127, lo=1, hi=127, integer=True),
     )
     sec.done()
+    for i, d in enumerate(out.drives):
+        if d.node_id == out.master_node_id:
+            raise ConfigError(f"{sec.key('drives')}[{i}].node_id: {d.node_id} is the master's node id "
+                              f"(bus.master_node_id)")
+    if out.heartbeat_consumer_ms <= out.heartbeat_producer_ms:
+        raise ConfigError(f"{sec.key('heartbeat_consumer_ms')}: expected above heartbeat_producer_ms "
+                          f"({out.heartbeat_producer_ms} ms), got {out.heartbeat_consumer_ms}")
     return out
 
 

@@ -41,8 +41,9 @@ class SimResult:
     tau: np.ndarray          # N·m applied
     z3: np.ndarray           # rad/s², disturbance estimate used by the law
     saturated: np.ndarray    # (N,) int bits
-    d_true: np.ndarray | None = None   # rad/s², true lumped disturbance
-    mass_diag: np.ndarray | None = None  # (N, n) diagonal of the model's M(q), for τ̂_d = M z3
+    d_true: np.ndarray | None = None       # rad/s², true lumped disturbance d of eq. 5
+    tau_d_true: np.ndarray | None = None   # N·m, M(q) d: the disturbance as a torque
+    tau_d_hat: np.ndarray | None = None    # N·m, M(q) z3: the estimate as a torque (Figure 3)
     extra: dict = field(default_factory=dict)
 
 
@@ -51,8 +52,9 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
              with_disturbance: bool = False, sink=None) -> SimResult:
     """Run ``law`` (default: the config's) on ``case`` for ``duration`` s (default: the case's).
 
-    ``sink(k, t, q, v_meas, refs, controller, plant)``, if given, is called every tick
-    after the control step and before the plant step (the logger hooks in here).
+    ``sink(k, q, refs, controller, d_true)``, if given, is called every tick after
+    the plant step (the logger hooks in here); ``d_true`` is this tick's true
+    disturbance when ``with_disturbance`` is set, else None.
     """
     case_cfg = cfg.cases[case]
     duration = case_cfg.duration if duration is None else duration
@@ -73,7 +75,8 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
                     np.zeros(n_ticks, dtype=np.int64))
     if with_disturbance:
         res.d_true = np.zeros((n_ticks, n))
-        res.mass_diag = np.zeros((n_ticks, n))
+        res.tau_d_true = np.zeros((n_ticks, n))
+        res.tau_d_hat = np.zeros((n_ticks, n))
         q_true, v_true = np.zeros(n), np.zeros(n)
     ctrl.reset(q0)
     out = ctrl.out
@@ -88,8 +91,6 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
         res.tau[k] = tau
         res.z3[k] = out.z3
         res.saturated[k] = out.saturated
-        if sink is not None:
-            sink(k, times[k], qm, vm, (q_ref[k], v_ref[k], a_ref[k]), ctrl, plant)
         if with_disturbance:
             q_true[:] = plant.q
             v_true[:] = plant.v
@@ -97,5 +98,9 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
         if with_disturbance:
             drift = model.aba(q_true, v_true, tau)
             res.d_true[k] = (plant.v - v_true) / h - drift
-            res.mass_diag[k] = np.diag(model.mass_matrix(q_true))
+            m = model.mass_matrix(qm)
+            res.tau_d_true[k] = m @ res.d_true[k]
+            res.tau_d_hat[k] = m @ out.z3
+        if sink is not None:
+            sink(k, qm, (q_ref[k], v_ref[k], a_ref[k]), ctrl, res.d_true[k] if with_disturbance else None)
     return res

@@ -1,0 +1,33 @@
+"""``stoftsmc sim``: one controller on the offline plant; Table 2 metrics, JSON, MCAP log."""
+
+from __future__ import annotations
+
+import sys
+
+from ..config import LAWS
+from ..control.metrics import markdown_table, tracking_metrics
+from .common import add_case, add_config, add_sim_options, read_config, results_json, write_json
+from .runlog import add_log_option, simulate_logged
+
+
+def add_arguments(parser) -> None:
+    add_config(parser)
+    add_case(parser)
+    parser.add_argument("--controller", choices=LAWS, default=None,
+                        help="control law (default: the config's controller.law)")
+    add_sim_options(parser)
+    parser.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
+    add_log_option(parser, "--out", "FILE.mcap", "write every tick to this MCAP log")
+
+
+def run(args) -> int:
+    cfg = read_config(args)
+    res = simulate_logged(cfg, args, args.controller, args.out)
+    metrics = tracking_metrics(res.e1, res.tau, res.saturated)
+    print(f"Case {args.case}, {res.law}, gains {args.gains or cfg.controller.gains}, "
+          f"{len(res.t) * cfg.h:g} s at h = {cfg.h:g} s")
+    print(markdown_table({res.law: metrics}))
+    write_json(args.json, results_json(args.case, cfg.h, len(res.t) * cfg.h, {res.law: metrics}))
+    if args.out:
+        print(f"log: {args.out}", file=sys.stdout)
+    return 0

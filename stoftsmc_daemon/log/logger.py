@@ -1,0 +1,233 @@
+"""CycleLogger: the tick's side of logging. The 1 kHz loop fills ``record`` and calls ``commit()``.
+
+``commit()`` copies the 720-byte record into a shared-memory ring and returns;
+a separate writer process (:mod:`.writer_proc`) encodes, compresses and writes.
+A process rather than a thread because a busy writer thread would hold the GIL
+for up to ``sys.getswitchinterval()`` (5 ms) at a time, i.e. several ticks.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import secrets
+import time
+from datetime import datetime, timezone
+from multiprocessing import shared_memory
+
+import numpy as np
+
+from ..errors import InputError, RuntimeFault
+from . import codec, ring
+from .schema import EVENT_LEVELS, RECORD_DTYPE, SCHEMA_VERSION
+from .writer_proc import FileNamer, WriterParams, main as writer_main
+
+_START_TIMEOUT_S = 60.0   # spawn imports numpy + mcap; a loaded 2-core box can take seconds
+_CLOSE_TIMEOUT_S = 60.0
+
+
+class CycleLogger:
+    """Log one run to MCAP: ``/stoftsmc/config`` once per file, ``/stoftsmc/cycle`` per tick, ``/stoftsmc/events``.
+
+    path_or_dir: a ``.mcap`` path (used as given when not rotating, else its stem gets
+        ``-NNNN``), or a directory (files ``{prefix}-{UTC start}-NNNN.mcap``, which sort by time).
+    config: the fully resolved run description (config, versions, URDF path + sha256, seed...),
+        JSON-storable (numpy arrays and paths are converted; non-finite floats become strings).
+    rotate_mb: start a new file once the current one reaches this many MB (checked per chunk).
+    rotate_s: start a new file when controller time ``t`` has advanced this many s in it.
+    ring_slots: records the ring holds (default 8192, ~8 s at 1 kHz, 6 MB).
+    drop_when_full: True (real time): a full ring drops the record, counts it and the writer logs a
+        ``log_gap`` event. False (offline sims running faster than real time): commit() waits for room.
+    flush_s: chunk closing period in s; a SIGKILLed writer loses at most about this much.
+    fsync: also fsync at each chunk (survives power loss, costs disk latency in the writer).
+
+    Real-time use: ``start()`` before the loop; per tick write fields of ``record`` (shape (1,),
+    dtype :data:`~.schema.RECORD_DTYPE`; e.g. ``rec['q'][0] = q``) then ``commit()``.
+    Only :meth:`commit` is real-time; everything else may block.
+    """
+
+    def __init__(self, path_or_dir: str | os.PathLike, config: dict, *, rotate_mb: float | None = None,
+                 rotate_s: float | None = None, prefix: str = "run", ring_slots: int = 8192,
+                 event_slots: int = 256, drop_when_full: bool = True, flush_s: float = 0.25,
+                 fsync: bool = False, compression: str = "zstd"):
+        for name, val in (("rotate_mb", rotate_mb), ("rotate_s", rotate_s)):
+            if val is not None and not val > 0:
+                raise InputError(f"{name}: expected a positive number or None, got {val!r}")
+        if ring_slots < 2 or event_slots < 1:
+            raise InputError(f"ring_slots: expected >= 2, got {ring_slots}")
+        codec.json_dumps(config)  # fail here, in the caller, if the config cannot be stored
+        self.record = np.zeros(1, RECORD_DTYPE)
+        self.record["d_true"] = np.nan  # absent unless a simulator fills it
+        self._rec_bytes = memoryview(self.record.view(np.uint8))
+        self._config = config
+        self._opts = dict(rotate_mb=rotate_mb, rotate_s=rotate_s, flush_s=flush_s, fsync=fsync,
+                          compression=compression)
+        self._slots, self._ev_slots = ring_slots, event_slots
+        self._drop = drop_when_full
+        self._namer = self._namer_for(os.fspath(path_or_dir), prefix, rotate_mb is not None or rotate_s is not None)
+        self._proc = None
+        self._conn = None
+        self._shm = None
+        self._prod: ring.Producer | None = None
+        self._files: list[str] | None = None
+        self._last = (None, None)  # (tick, t) of the last two commits, for events without a tick
+        self._prev = (None, None)
+        self.committed = 0
+
+    @staticmethod
+    def _namer_for(path: str, prefix: str, rotating: bool) -> FileNamer:
+        if path.endswith(".mcap"):
+            directory = os.path.dirname(path) or "."
+            return FileNamer(directory, os.path.basename(path)[:-5], None if rotating else path)
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        return FileNamer(path, f"{prefix}-{stamp}")
+
+    # --- lifecycle (not real-time) -------------------------------------------------------------
+    def start(self) -> "CycleLogger":
+        """Create the ring, spawn the writer, wait until the first file holds the config."""
+        if self._proc is not None:
+            return self
+        d = self._namer.directory
+        if not os.path.isdir(d):
+            raise InputError(f"{d}: log directory does not exist")
+        self._shm = shared_memory.SharedMemory(create=True, size=ring.block_size(self._slots, self._ev_slots))
+        self._shm.buf[:ring.HEADER_SIZE] = bytes(ring.HEADER_SIZE)
+        self._prod = ring.Producer(self._shm.buf, self._slots, self._ev_slots)
+        origin = time.time_ns()
+        msg = {"schema_version": SCHEMA_VERSION, "run_id": secrets.token_hex(8), "log_time_origin_ns": origin,
+               "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "config": self._config}
+        params = WriterParams(self._shm.name, self._slots, self._ev_slots, self._namer, msg, origin, **self._opts)
+        ctx = multiprocessing.get_context("spawn")  # fork would copy the caller's threads' locks
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=writer_main, args=(child, params), name="stoftsmc-log-writer", daemon=False)
+        self._proc.start()
+        child.close()  # only the child holds its end: the child sees EOF when this process dies
+        if not self._conn.poll(_START_TIMEOUT_S):
+            self._abort()
+            raise RuntimeFault("log writer did not start within 60 s")
+        try:
+            kind, value = self._conn.recv()
+        except EOFError:
+            kind, value = "error", f"log writer exited at start (exit code {self._proc.exitcode})"
+        if kind == "error":
+            self._abort()
+            raise InputError(value)
+        return self
+
+    def __enter__(self) -> "CycleLogger":
+        return self.start()
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            self.close()
+        except RuntimeFault:
+            if exc_type is None:
+                raise
+
+    @property
+    def writer_pid(self) -> int | None:
+        """PID of the writer process (None before start)."""
+        return self._proc.pid if self._proc is not None else None
+
+    @property
+    def dropped(self) -> int:
+        """Records dropped because the ring was full (each is in a ``log_gap`` event)."""
+        return self._prod.dropped_total if self._prod is not None else 0
+
+    # --- the tick's path -------------------------------------------------------------------------
+    def commit(self) -> bool:
+        """Hand ``record`` to the writer (one 720-byte copy). Real-time: never blocks when dropping.
+
+        Returns False if the ring was full and the record was dropped (``drop_when_full``).
+        """
+        prod = self._prod
+        if prod is None:
+            raise RuntimeFault("CycleLogger.commit() before start() or after close()")
+        ok = prod.put_cycle(self._rec_bytes, self._tick)
+        if not ok and not self._drop:
+            while not prod.has_room():
+                time.sleep(0.0005)
+            # the failed attempt counted a drop that did not happen; undo it before retrying
+            prod.lost -= 1
+            prod.dropped_total -= 1
+            if prod.lost == 0:
+                prod.lost_from = prod.lost_to = -1
+            ok = prod.put_cycle(self._rec_bytes, self._tick)
+        self.committed += 1
+        return ok
+
+    def _tick(self) -> int:
+        return int(self.record["tick"][0])
+
+    # --- events and close (not real-time, but cheap: one JSON encode and a copy) -----------------
+    def event(self, level: str, kind: str, reason: str, tick: int | None = None, *, t: float | None = None,
+              data: dict | None = None) -> bool:
+        """Log ``{tick, t, level, kind, reason[, data]}``. tick defaults to the record's current tick and
+        t (s) to the record's t (or the record's t advanced by (tick - record tick) * h, h inferred
+        from the last two commits). level: one of :data:`~.schema.EVENT_LEVELS`. False if the event ring was full.
+        """
+        if level not in EVENT_LEVELS:
+            raise ValueError(f"event level {level!r}: expected one of {', '.join(EVENT_LEVELS)}")
+        if self._prod is None:
+            raise RuntimeFault("CycleLogger.event() before start() or after close()")
+        rec_tick, rec_t = int(self.record["tick"][0]), float(self.record["t"][0])
+        if tick is None:
+            tick = rec_tick
+        if t is None:
+            t = rec_t if tick == rec_tick else rec_t + (tick - rec_tick) * self._h_estimate()
+        ev = {"tick": int(tick), "t": float(t), "level": level, "kind": str(kind), "reason": str(reason)}
+        if data:
+            ev["data"] = data
+        return self._prod.put_event(codec.json_dumps(ev))
+
+    def _h_estimate(self) -> float:
+        """Tick period from the record's t/tick; NaN when tick is 0."""
+        tick, t = int(self.record["tick"][0]), float(self.record["t"][0])
+        return t / tick if tick else float("nan")
+
+    def close(self) -> list[str]:
+        """Finish the file set (waits for the writer). Idempotent. Returns the files written, in order.
+
+        Raises RuntimeFault if the writer died: its last file is then truncated (see ``stoftsmc log-recover``).
+        """
+        if self._files is not None:
+            return self._files
+        if self._proc is None:
+            self._files = []
+            return self._files
+        self._prod.publish_pending_lost()
+        files, err = None, None
+        try:
+            self._conn.send("close")
+            if self._conn.poll(_CLOSE_TIMEOUT_S):
+                kind, files = self._conn.recv()
+        except (EOFError, BrokenPipeError, OSError):
+            pass
+        self._proc.join(_CLOSE_TIMEOUT_S)
+        if files is None:
+            err = f"log writer died (exit code {self._proc.exitcode})"
+            files = self._namer.existing()
+        self._release()
+        self._files = list(files)
+        if err:
+            last = self._files[-1] if self._files else "the log"
+            raise RuntimeFault(f"{err}; {last} is truncated: run `stoftsmc log-recover {last} OUT`")
+        return self._files
+
+    def _abort(self) -> None:
+        if self._proc is not None and self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+        self._release()
+        self._proc = None
+
+    def _release(self) -> None:
+        if self._prod is not None:
+            self._prod.release()
+            self._prod = None
+        if self._conn is not None:
+            self._conn.close()
+        if self._shm is not None:
+            self._shm.close()
+            self._shm.unlink()
+            self._shm = None

@@ -1,0 +1,92 @@
+"""One MCAP log file: schemas and channels registered at open, config first, then cycles and events.
+
+Not real-time: :class:`LogFile` runs in the writer process. ``flush()`` closes the
+open chunk (compressing it) and hands the bytes to the OS, which is what bounds
+the data a SIGKILL can lose.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from . import codec
+from .schema import (CONFIG_JSON_SCHEMA, CONFIG_SCHEMA_NAME, CYCLE_SCHEMA_NAME, EVENT_JSON_SCHEMA,
+                     EVENT_SCHEMA_NAME, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS, ros2msg_definition)
+
+# Chunks are closed by time (flush), not size; the size bound only caps memory if flushes stall.
+_CHUNK_BYTES = 8 * 1024 * 1024
+
+
+class LogFile:
+    """An open log file. ``config_msg``: the complete ``/stoftsmc/config`` message (a dict)."""
+
+    def __init__(self, path: str, config_msg: dict, *, log_time_origin_ns: int, compression: str = "zstd"):
+        self.path = path
+        self._stream = open(path, "wb")
+        self._origin = log_time_origin_ns
+        self._w = Writer(self._stream, chunk_size=_CHUNK_BYTES,
+                         compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                                      "none": CompressionType.NONE}[compression])
+        self._w.start(profile="", library="stoftsmc")
+        cyc = self._w.register_schema(CYCLE_SCHEMA_NAME, "ros2msg", ros2msg_definition().encode())
+        cfg = self._w.register_schema(CONFIG_SCHEMA_NAME, "jsonschema", json.dumps(CONFIG_JSON_SCHEMA).encode())
+        ev = self._w.register_schema(EVENT_SCHEMA_NAME, "jsonschema", json.dumps(EVENT_JSON_SCHEMA).encode())
+        self._cycle = self._w.register_channel(TOPIC_CYCLE, "cdr", cyc)
+        self._config = self._w.register_channel(TOPIC_CONFIG, "json", cfg)
+        self._events = self._w.register_channel(TOPIC_EVENTS, "json", ev)
+        self._last_log_time = log_time_origin_ns
+        self._ev_seq = 0
+        self.cycles = 0
+        self.first_tick: int | None = None
+        self.last_tick: int | None = None
+        self.first_t: float | None = None
+        self._w.add_message(self._config, log_time=self._origin, publish_time=self._origin,
+                            data=codec.json_dumps(config_msg))
+        self._w.flush()  # the config is on disk before the first tick
+
+    def _log_time(self, t: float) -> int:
+        """MCAP log_time in ns for controller time ``t`` s; non-finite t keeps the previous time."""
+        if t == t and abs(t) < 1e9:
+            self._last_log_time = self._origin + int(round(t * 1e9))
+        return self._last_log_time
+
+    def add_cycles(self, rows: np.ndarray, publish_ns: int) -> None:
+        """Append records ``rows`` (shape (n,), RECORD_DTYPE) in order."""
+        if not len(rows):
+            return
+        ticks = rows["tick"].tolist()
+        ts = rows["t"].tolist()
+        add = self._w.add_message
+        for payload, tick, t in zip(codec.encode_cycles(rows), ticks, ts):
+            add(self._cycle, log_time=self._log_time(t), publish_time=publish_ns, data=payload,
+                sequence=tick & 0xFFFFFFFF)
+        if self.first_tick is None:
+            self.first_tick, self.first_t = ticks[0], ts[0]
+        self.last_tick = ticks[-1]
+        self.cycles += len(rows)
+
+    def add_event(self, event: dict, publish_ns: int) -> None:
+        """Append one ``/stoftsmc/events`` message (dict with tick, t, level, kind, reason[, data])."""
+        self._ev_seq += 1
+        self._w.add_message(self._events, log_time=self._log_time(float(event["t"])), publish_time=publish_ns,
+                            data=codec.json_dumps(event), sequence=self._ev_seq)
+
+    def flush(self, fsync: bool = False) -> None:
+        """Close the open chunk and write it out (to the OS; to the disk too if ``fsync``)."""
+        self._w.flush()
+        if fsync:
+            os.fsync(self._stream.fileno())
+
+    @property
+    def size(self) -> int:
+        """Bytes written to the file so far (the open chunk not included)."""
+        return self._stream.tell()
+
+    def close(self) -> None:
+        """Write the summary and footer: the file is complete and indexed."""
+        self._w.finish()
+        self._stream.close()
