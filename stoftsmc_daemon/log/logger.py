@@ -8,9 +8,14 @@ for up to ``sys.getswitchinterval()`` (5 ms) at a time, i.e. several ticks.
 
 from __future__ import annotations
 
-import multiprocessing
+import json
 import os
+import pickle
 import secrets
+import select
+import struct
+import subprocess
+import sys
 import time
 from datetime import datetime, timezone
 from multiprocessing import shared_memory
@@ -20,7 +25,7 @@ import numpy as np
 from ..errors import InputError, RuntimeFault
 from . import codec, ring
 from .schema import EVENT_LEVELS, RECORD_DTYPE, SCHEMA_VERSION
-from .writer_proc import FileNamer, WriterParams, main as writer_main
+from .writer_proc import FileNamer, WriterParams
 
 _START_TIMEOUT_S = 60.0   # spawn imports numpy + mcap; a loaded 2-core box can take seconds
 _CLOSE_TIMEOUT_S = 60.0
@@ -66,7 +71,6 @@ class CycleLogger:
         self._drop = drop_when_full
         self._namer = self._namer_for(os.fspath(path_or_dir), prefix, rotate_mb is not None or rotate_s is not None)
         self._proc = None
-        self._conn = None
         self._shm = None
         self._prod: ring.Producer | None = None
         self._files: list[str] | None = None
@@ -97,21 +101,16 @@ class CycleLogger:
         msg = {"schema_version": SCHEMA_VERSION, "run_id": secrets.token_hex(8), "log_time_origin_ns": origin,
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "config": self._config}
         params = WriterParams(self._shm.name, self._slots, self._ev_slots, self._namer, msg, origin, **self._opts)
-        ctx = multiprocessing.get_context("spawn")  # fork would copy the caller's threads' locks
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=writer_main, args=(child, params), name="stoftsmc-log-writer", daemon=False)
-        self._proc.start()
-        child.close()  # only the child holds its end: the child sees EOF when this process dies
-        if not self._conn.poll(_START_TIMEOUT_S):
+        blob = pickle.dumps(params)
+        # A new session: a Ctrl-C at the terminal reaches the daemon, which then closes the log in order.
+        self._proc = subprocess.Popen([sys.executable, "-m", "stoftsmc_daemon.log.writer_main"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True)
+        self._proc.stdin.write(struct.pack("<I", len(blob)) + blob)
+        self._proc.stdin.flush()
+        kind, value = self._answer(_START_TIMEOUT_S)
+        if kind != "ready":
             self._abort()
-            raise RuntimeFault("log writer did not start within 60 s")
-        try:
-            kind, value = self._conn.recv()
-        except EOFError:
-            kind, value = "error", f"log writer exited at start (exit code {self._proc.exitcode})"
-        if kind == "error":
-            self._abort()
-            raise InputError(value)
+            raise (InputError if kind == "error" else RuntimeFault)(value)
         return self
 
     def __enter__(self) -> "CycleLogger":
@@ -185,6 +184,16 @@ class CycleLogger:
         tick, t = int(self.record["tick"][0]), float(self.record["t"][0])
         return t / tick if tick else float("nan")
 
+    def _answer(self, timeout: float) -> tuple[str, object]:
+        """The writer's next JSON line, or ("dead", reason)."""
+        if select.select([self._proc.stdout], [], [], timeout)[0]:
+            line = self._proc.stdout.readline()
+            if line:
+                kind, value = json.loads(line)
+                return kind, value
+        self._proc.poll()
+        return "dead", f"log writer exited (exit code {self._proc.returncode})"
+
     def close(self) -> list[str]:
         """Finish the file set (waits for the writer). Idempotent. Returns the files written, in order.
 
@@ -196,28 +205,29 @@ class CycleLogger:
             self._files = []
             return self._files
         self._prod.publish_pending_lost()
-        files, err = None, None
         try:
-            self._conn.send("close")
-            if self._conn.poll(_CLOSE_TIMEOUT_S):
-                kind, files = self._conn.recv()
-        except (EOFError, BrokenPipeError, OSError):
+            self._proc.stdin.write(b"close\n")
+            self._proc.stdin.close()
+        except (BrokenPipeError, OSError):
             pass
-        self._proc.join(_CLOSE_TIMEOUT_S)
-        if files is None:
-            err = f"log writer died (exit code {self._proc.exitcode})"
-            files = self._namer.existing()
+        kind, value = self._answer(_CLOSE_TIMEOUT_S)
+        try:
+            self._proc.wait(_CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        files = value if kind == "done" else self._namer.existing()
         self._release()
         self._files = list(files)
-        if err:
+        if kind != "done":
             last = self._files[-1] if self._files else "the log"
-            raise RuntimeFault(f"{err}; {last} is truncated: run `stoftsmc log-recover {last} OUT`")
+            raise RuntimeFault(f"{value}; {last} is truncated: run `stoftsmc log-recover {last} OUT`")
         return self._files
 
     def _abort(self) -> None:
-        if self._proc is not None and self._proc.is_alive():
+        if self._proc is not None and self._proc.poll() is None:
             self._proc.kill()
-            self._proc.join()
+            self._proc.wait()
         self._release()
         self._proc = None
 
@@ -225,8 +235,12 @@ class CycleLogger:
         if self._prod is not None:
             self._prod.release()
             self._prod = None
-        if self._conn is not None:
-            self._conn.close()
+        if self._proc is not None:
+            for pipe in (self._proc.stdin, self._proc.stdout):
+                try:
+                    pipe.close()
+                except OSError:
+                    pass
         if self._shm is not None:
             self._shm.close()
             self._shm.unlink()

@@ -84,7 +84,8 @@ def _records(buf, pos: int, end: int, out: Scan, top: bool) -> int | None:
             except Exception as exc:  # any damage inside one chunk ends the readable part of the file
                 out.stop = f"unreadable chunk at byte {pos} ({exc})"
                 return pos
-            if _records(memoryview(raw), 0, len(raw), out, False) is not None and out.stop:
+            _records(memoryview(raw), 0, len(raw), out, False)
+            if out.stop:
                 return pos
         elif op == OP_SCHEMA:
             (sid,) = struct.unpack_from("<H", buf, body)

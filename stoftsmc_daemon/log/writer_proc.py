@@ -1,9 +1,10 @@
 """The writer process: drains the shared-memory ring into MCAP files, rotates them, closes chunks by time.
 
-Started by :class:`~.logger.CycleLogger` (``multiprocessing`` spawn context) with
-:func:`main`. It talks to its parent over one pipe: it sends ``("ready", path)``
-or ``("error", line)`` at start and ``("done", files)`` at the end; the parent sends
-``"close"``. End of file on the pipe means the parent died: the writer drains
+Started by :class:`~.logger.CycleLogger` as ``python -m stoftsmc_daemon.log.writer_main``
+(a plain subprocess, not multiprocessing, so the caller's ``__main__`` is never
+re-imported). stdin carries the pickled :class:`WriterParams`, then ``close``;
+stdout answers JSON lines ``["ready", path]`` or ``["error", line]``, then
+``["done", files]``. End of file on stdin means the parent died: the writer drains
 what is in the ring and finishes the file cleanly. SIGINT is ignored (a Ctrl-C
 reaches the whole process group; the parent decides when logging ends) and
 SIGTERM starts a short grace period for the parent to close, then finishes.
@@ -12,11 +13,16 @@ SIGTERM starts a short grace period for the parent to close, then finishes.
 from __future__ import annotations
 
 import glob
+import json
 import os
+import pickle
+import select
 import signal
+import struct
+import sys
 import time
 from dataclasses import dataclass
-from multiprocessing import shared_memory
+from multiprocessing import resource_tracker, shared_memory
 
 from . import codec
 from .mcapfile import LogFile
@@ -145,30 +151,48 @@ def _drain(cons: Consumer, files: _Files, last_t: list) -> bool:
     return wrote
 
 
-def main(conn, params: WriterParams) -> None:
-    """Process entry point; returns when the file set is finished."""
+def _attach(name: str) -> shared_memory.SharedMemory:
+    """Open the parent's block without letting this process's resource tracker unlink it at exit."""
+    try:
+        return shared_memory.SharedMemory(name=name, track=False)  # Python >= 3.13
+    except TypeError:
+        shm = shared_memory.SharedMemory(name=name)
+        resource_tracker.unregister(shm._name, "shared_memory")  # the parent owns (and unlinks) it
+        return shm
+
+
+def _say(kind: str, value) -> None:
+    """One JSON line to the parent on stdout."""
+    try:
+        sys.stdout.write(json.dumps([kind, value]) + "\n")
+        sys.stdout.flush()
+    except (BrokenPipeError, OSError):
+        pass  # the parent is gone; the file is finished regardless
+
+
+def run(params: WriterParams, control) -> None:
+    """Write until ``control`` (the parent's pipe, a binary file) gives "close" or end of file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     term_at: list[float] = []
     signal.signal(signal.SIGTERM, lambda *_: term_at.append(time.monotonic()))
     try:
-        shm = shared_memory.SharedMemory(name=params.shm_name)
+        shm = _attach(params.shm_name)
         cons = Consumer(shm.buf, params.slots, params.ev_slots)
         files = _Files(params)
     except OSError as exc:
-        conn.send(("error", f"{exc.filename or params.paths.name(1)}: cannot create log file: {exc.strerror}"))
+        _say("error", f"{exc.filename or params.paths.name(1)}: cannot create log file: {exc.strerror}")
         return
-    conn.send(("ready", files.written[0]))
+    _say("ready", files.written[0])
+    fd = control.fileno()
     last_t = [float("nan")]
     last_flush = time.monotonic()
     dirty = False
     closing = False
     while not closing:
-        try:
-            if conn.poll(POLL_S):
-                conn.recv()  # the only message the parent sends is "close"
-                closing = True
-        except (EOFError, OSError):
-            closing = True  # parent died: finish the file with what it committed
+        # the poll timeout is the ring's polling period; the pipe wakes us at once for close/EOF
+        if select.select([fd], [], [], POLL_S)[0]:
+            os.read(fd, 64)  # b"close\n", or b"" when the parent died: finish either way
+            closing = True
         if term_at and time.monotonic() - term_at[0] > SIGTERM_GRACE_S:
             closing = True
         dirty |= _drain(cons, files, last_t)
@@ -184,7 +208,12 @@ def main(conn, params: WriterParams) -> None:
     written = files.close()
     cons.release()
     shm.close()
-    try:
-        conn.send(("done", written))
-    except (BrokenPipeError, OSError):
-        pass
+    _say("done", written)
+
+
+def main() -> None:
+    """Entry point of ``python -m stoftsmc_daemon.log.writer_main``: params arrive pickled on stdin, then control."""
+    stdin = sys.stdin.buffer
+    (n,) = struct.unpack("<I", stdin.read(4))
+    params = pickle.loads(stdin.read(n))
+    run(params, stdin)
