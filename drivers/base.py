@@ -1,0 +1,201 @@
+"""The drive-master contract the daemon programs against, independent of the drive protocol.
+
+A protocol module (``cia402_master.py`` today; ODrive CANSimple, MIT mode or
+RMD-X tomorrow) subclasses :class:`DriveMasterBase` and supplies the protocol
+hooks; this base owns what every protocol shares: the buses, the per-joint
+scaling, the preallocated :class:`Feedback`, the receive loop with its
+deadline, bad-frame counting and idempotent close. Methods are marked
+**[RT]** (called every tick, allocation-free on the normal path) or
+**[non-RT]** (start-up / shut-down, may block for seconds).
+
+Physical meaning of the life cycle (as ros2_control's lifecycle states):
+after ``open()`` the master can talk; after ``configure()`` drives are set up
+and exchanging PDOs, power off; after ``enable()`` torque is live; after
+``disable()`` power is off again (brakes on); ``close()`` releases the buses.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from stoftsmc_daemon.config import BusConfig
+from stoftsmc_daemon.errors import DriveError
+
+from .buses import close_buses, fileno_or_none, open_buses
+from .busload import FrameSpec
+from .emcy import Emcy
+from .units import JointScaling
+
+
+@dataclass
+class Counters:
+    """Frames that were received but not used, cumulative since open(). Never raises, only counts."""
+
+    bad_dlc: int = 0          # known identifier, wrong payload length
+    unknown_id: int = 0       # identifier nobody configured (or extended/remote/error frame)
+    late: int = 0             # feedback that arrived after its tick's collect() had ended
+    duplicate: int = 0        # a second copy of a drive's feedback frame within one tick
+    error_frames: int = 0     # CAN error frames reported by the interface
+    emcy: int = 0             # EMCY messages received
+
+    def total_bad(self) -> int:
+        return self.bad_dlc + self.unknown_id + self.late + self.duplicate + self.error_frames
+
+
+@dataclass
+class Feedback:
+    """One tick of feedback; the arrays are allocated once and overwritten in place every tick.
+
+    Shapes are (n,) with n = number of joints (6). Values of a drive listed in
+    ``missing`` are those of the last tick it did report.
+    """
+
+    q: np.ndarray             # rad, joint position (from 0x6064)
+    v: np.ndarray             # rad/s, joint velocity (from 0x606C)
+    statusword: np.ndarray    # uint16, 0x6041 per drive
+    missing: np.ndarray       # bool, drive sent no (complete) feedback this tick
+    faulted: np.ndarray       # bool, statusword says Fault or Fault Reaction Active
+    emcy: list[Emcy] = field(default_factory=list)   # EMCYs received during this tick's sync/collect
+    counters: Counters = field(default_factory=Counters)
+    tick: int = 0             # number of sync() calls so far
+
+    @classmethod
+    def empty(cls, n: int) -> "Feedback":
+        return cls(np.zeros(n), np.zeros(n), np.zeros(n, np.uint16), np.ones(n, bool), np.zeros(n, bool))
+
+
+class DriveMasterBase(ABC):
+    """Common machinery of a CAN drive master for ``len(bus_cfg.drives)`` joints (see module doc)."""
+
+    def __init__(self, bus_cfg: BusConfig, h: float):
+        if bus_cfg is None:
+            raise DriveError("bus: the config has no bus section; the daemon needs one to reach the drives")
+        self.cfg = bus_cfg
+        self.h = float(h)
+        self.n = len(bus_cfg.drives)
+        self.scaling = tuple(JointScaling.from_drive(d) for d in bus_cfg.drives)
+        self.feedback = Feedback.empty(self.n)
+        self.current = np.zeros(self.n)           # A, returned by write()
+        self.buses: dict[str, can.BusABC] = {}
+        self._bus_list: list[can.BusABC] = []
+        self._fds: list[int] | None = None
+        self._closed = False
+
+    # ------------------------------------------------------------------ life cycle [non-RT]
+    def open(self) -> None:
+        """[non-RT] Open one python-can bus per channel. Raises DriveError naming a channel that fails."""
+        if self.buses:
+            return
+        self._closed = False
+        self.buses = open_buses(self.cfg)
+        self._bus_list = [self.buses[c.name] for c in self.cfg.channels]
+        fds = [fileno_or_none(b) for b in self._bus_list]
+        self._fds = None if None in fds else fds
+
+    def close(self) -> None:
+        """[non-RT] Say goodbye on the bus if possible and release every bus. Idempotent, never raises."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.buses:
+                self._goodbye()
+        except Exception:  # noqa: BLE001 - close() must always release the buses
+            pass
+        close_buses(self.buses)
+        self._bus_list = []
+
+    def __enter__(self) -> "DriveMasterBase":
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ receive loop [RT]
+    def _poll(self, deadline_ns: int, until_done: bool = True) -> None:
+        """Hand every received frame to ``_on_frame`` until ``_tick_complete()`` or the deadline.
+
+        With ``until_done=False`` only drains what is already queued. Uses
+        select() over the buses' sockets where they have one, else polls
+        (python-can ``virtual``).
+        """
+        buses, on_frame = self._bus_list, self._on_frame
+        while True:
+            got = False
+            for b in buses:
+                while True:
+                    msg = b.recv(0.0)
+                    if msg is None:
+                        break
+                    got = True
+                    on_frame(b, msg)
+            if until_done and self._tick_complete():
+                return
+            remaining = deadline_ns - time.monotonic_ns()
+            if remaining <= 0 or (not until_done and not got):
+                return
+            if got:
+                continue
+            if self._fds is not None:
+                select.select(self._fds, (), (), remaining * 1e-9)
+            else:
+                time.sleep(min(remaining * 1e-9, 50e-6))
+
+    def _send(self, bus: can.BusABC, msg: can.Message) -> None:
+        try:
+            bus.send(msg)
+        except (can.CanError, OSError) as exc:
+            raise DriveError(f"bus {bus.channel_info}: send of 0x{msg.arbitration_id:03X} failed: {exc}") from exc
+
+    # ------------------------------------------------------------------ protocol hooks
+    @classmethod
+    @abstractmethod
+    def tick_frames(cls, bus_cfg: BusConfig, channel: str) -> list[FrameSpec]:
+        """Every frame one tick puts on ``channel`` (sent and received), for the bus-load model."""
+
+    @abstractmethod
+    def _on_frame(self, bus: can.BusABC, msg: can.Message) -> None:
+        """[RT] Decode one received frame into the feedback / counters; never raises on bad input."""
+
+    @abstractmethod
+    def _tick_complete(self) -> bool:
+        """[RT] True when every drive has delivered this tick's feedback."""
+
+    def _goodbye(self) -> None:
+        """[non-RT] Protocol-specific last words on close() (e.g. NMT reset); default none."""
+
+    # ------------------------------------------------------------------ the daemon's API
+    @abstractmethod
+    def configure(self) -> None:
+        """[non-RT] Set every drive up (may take seconds). Raises DriveError naming node and object."""
+
+    @abstractmethod
+    def enable(self, timeout: float = 2.0) -> None:
+        """[non-RT] Bring every drive to torque-on; DriveError names the node and state on failure."""
+
+    @abstractmethod
+    def sync(self) -> None:
+        """[RT] Start a tick: sample point on every channel."""
+
+    @abstractmethod
+    def collect(self, deadline_ns: int) -> Feedback:
+        """[RT] Feedback of this tick, waiting at most until ``deadline_ns`` (time.monotonic_ns())."""
+
+    @abstractmethod
+    def write(self, tau: np.ndarray) -> np.ndarray:
+        """[RT] Command joint torques (N·m, (n,)); returns the commanded motor current (A, (n,))."""
+
+    @abstractmethod
+    def zero_and_quick_stop(self) -> None:
+        """[RT-safe] Zero torque and quick stop on every drive, effective immediately."""
+
+    @abstractmethod
+    def disable(self, timeout: float = 2.0) -> None:
+        """[non-RT] Torque off on every drive (brakes on)."""

@@ -1,0 +1,58 @@
+"""Open one python-can bus per configured channel (non-real-time, at start-up)."""
+
+from __future__ import annotations
+
+import socket
+
+import can
+
+from stoftsmc_daemon.config import BusConfig
+from stoftsmc_daemon.errors import DriveError
+
+# Linux: without IP_MULTICAST_ALL = 0 a socket bound to INADDR_ANY:port receives every
+# group *any* socket on the host joined on that port, so can0 would hear can1.
+_IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)
+
+
+def open_buses(bus: BusConfig) -> dict[str, can.BusABC]:
+    """``{channel name: bus}``; a failure closes what was opened and raises DriveError naming the channel.
+
+    udp_multicast buses receive their own frames (multicast loopback); callers
+    drop the identifiers they send themselves.
+    """
+    out: dict[str, can.BusABC] = {}
+    try:
+        for ch in bus.channels:
+            kwargs = {"fd": ch.fd} if bus.interface in ("udp_multicast", "socketcan") else {}
+            try:
+                b = can.Bus(interface=bus.interface, channel=ch.channel, **kwargs)
+            except (OSError, can.CanError, ValueError) as exc:
+                raise DriveError(f"bus.channels.{ch.name}: cannot open {bus.interface} channel "
+                                 f"{ch.channel!r}: {exc}") from exc
+            out[ch.name] = b
+            if bus.interface == "udp_multicast":
+                sock = getattr(getattr(b, "_multicast", None), "_socket", None)
+                if sock is not None and sock.family == socket.AF_INET:
+                    sock.setsockopt(socket.IPPROTO_IP, _IP_MULTICAST_ALL, 0)
+    except BaseException:
+        close_buses(out)
+        raise
+    return out
+
+
+def close_buses(buses: dict[str, can.BusABC]) -> None:
+    for b in buses.values():
+        try:
+            b.shutdown()
+        except Exception:  # noqa: BLE001 - shutting down; nothing useful left to do with it
+            pass
+    buses.clear()
+
+
+def fileno_or_none(b: can.BusABC) -> int | None:
+    """The bus's selectable file descriptor, or None (python-can ``virtual`` has none)."""
+    try:
+        fd = b.fileno()
+    except (NotImplementedError, AttributeError, OSError):
+        return None
+    return fd if isinstance(fd, int) and fd >= 0 else None

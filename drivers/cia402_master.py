@@ -1,0 +1,393 @@
+"""CiA 402 cyclic-synchronous-torque master over raw python-can frames.
+
+Set-up (non-RT) uses expedited SDOs written by this module on the bus it
+already owns, so there is never a notifier thread; the per-tick path is
+SYNC out, TPDO1/TPDO2 in, RPDO1 out, packed with the precompiled structs of
+:mod:`drivers.cia402`. See :mod:`drivers.base` for the life cycle.
+
+A tick as the daemon runs it::
+
+    master.sync()                       # drain stale frames, SYNC on every channel
+    fb = master.collect(deadline_ns)    # TPDOs of this SYNC -> fb.q, fb.v, fb.statusword, fb.missing
+    tau = law(...)
+    current = master.write(tau)         # RPDOs; the drives apply them at the next SYNC
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+
+import can
+import numpy as np
+
+from stoftsmc_daemon.config import BusConfig
+from stoftsmc_daemon.errors import DriveError
+
+from . import cia402 as c
+from . import emcy as emcy_mod
+from . import sdo
+from .base import DriveMasterBase, Feedback
+from .busload import FrameSpec
+from .emcy import Emcy
+from .sdo_setup import setup_writes
+
+# Receive-table kinds.
+_OWN, _TPDO1, _TPDO2, _EMCY, _HEARTBEAT, _SDO = range(6)
+_SDO_ATTEMPTS = 3          # a drive still booting may miss the first request (VCAN-VM.md)
+_CONTROL_POLL_S = 0.05     # s, upper bound of one enable()/disable() round
+
+
+class Cia402Master(DriveMasterBase):
+    """Master for CiA 402 drives in mode 10 (cyclic synchronous torque), one SYNC per channel."""
+
+    def __init__(self, bus_cfg: BusConfig, h: float):
+        super().__init__(bus_cfg, h)
+        n = self.n
+        d = bus_cfg.drives
+        self._where = [f"joint {x.joint} (node {x.node_id} on {x.channel})" for x in d]
+        # Vectorised scaling (float64, (n,)).
+        s = self.scaling
+        self._offset = np.array([x.offset_counts for x in s], dtype=np.int64)
+        self._k_pos = np.array([x.direction * x.rad_per_count for x in s])
+        self._amp_per_nm = np.array([x.direction / (x.joint_per_motor * x.torque_constant) for x in s])
+        self._limit = np.array([x.current_limit for x in s])
+        self._permille_per_amp = np.array([x.torque_constant / x.rated_torque * 1000.0 for x in s])
+        # Raw per-tick feedback written by _on_frame.
+        self._pos = np.zeros(n, dtype=np.int64)
+        self._vel = np.zeros(n, dtype=np.int64)
+        self._got1 = [False] * n
+        self._got2 = [False] * n
+        self._pending = 0
+        self._in_tick = False
+        self._tmp = np.zeros(n)
+        self._permille = np.zeros(n, dtype=np.int64)
+        self._cw = [int(c.Cw.DISABLE_VOLTAGE)] * n
+        # Preallocated outgoing frames, mutated in place each tick.
+        self._rpdo = [can.Message(arbitration_id=c.RPDO1_BASE + x.node_id, data=bytearray(4),
+                                  is_extended_id=False) for x in d]
+        self._sync_msg = can.Message(arbitration_id=c.SYNC_ID, data=b"", is_extended_id=False)
+        self._hb_msg = can.Message(arbitration_id=c.HEARTBEAT_BASE + bus_cfg.master_node_id,
+                                   data=bytes([c.NmtState.OPERATIONAL]), is_extended_id=False)
+        self._hb_period_ns = bus_cfg.heartbeat_producer_ms * 1_000_000
+        self._hb_next_ns = 0
+        self._drive_bus: list[can.BusABC] = []
+        self._tables: dict[can.BusABC, dict[int, tuple[int, int]]] = {}
+        self._done = self._pdo_done
+        self._sdo_inbox: list[bytes | None] = [None] * n
+        self.nmt_state: list[int | None] = [None] * n   # last heartbeat byte per drive
+        self.last_emcy: list[Emcy | None] = [None] * n
+
+    # ------------------------------------------------------------------ bus load
+    @classmethod
+    def tick_frames(cls, bus_cfg: BusConfig, channel: str) -> list[FrameSpec]:
+        """SYNC, then per drive on ``channel``: TPDO1 (6 B), TPDO2 (4 B), RPDO1 (4 B)."""
+        out = [FrameSpec(c.SYNC_ID, 0)]
+        for d in bus_cfg.drives:
+            if d.channel == channel:
+                out += [FrameSpec(c.TPDO1_BASE + d.node_id, c.TPDO1.size),
+                        FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size),
+                        FrameSpec(c.RPDO1_BASE + d.node_id, c.RPDO1.size)]
+        return out
+
+    # ------------------------------------------------------------------ life cycle
+    def open(self) -> None:
+        """[non-RT] Open the buses and build the receive tables (identifier -> what and which joint)."""
+        super().open()
+        self._tables = {b: {} for b in self._bus_list}
+        for b in self._bus_list:
+            t = self._tables[b]
+            for own in (c.NMT_ID, c.SYNC_ID, c.HEARTBEAT_BASE + self.cfg.master_node_id):
+                t[own] = (_OWN, -1)
+        self._drive_bus = []
+        for j, d in enumerate(self.cfg.drives):
+            b = self.buses[d.channel]
+            self._drive_bus.append(b)
+            n = d.node_id
+            self._tables[b].update({
+                c.TPDO1_BASE + n: (_TPDO1, j), c.TPDO2_BASE + n: (_TPDO2, j), c.EMCY_BASE + n: (_EMCY, j),
+                c.HEARTBEAT_BASE + n: (_HEARTBEAT, j), c.SDO_TX_BASE + n: (_SDO, j),
+                c.RPDO1_BASE + n: (_OWN, j), c.SDO_RX_BASE + n: (_OWN, j),
+            })
+
+    def _goodbye(self) -> None:
+        # Reset communication: drives drop back to their default (no heartbeat consumer), so a
+        # clean exit does not end in a heartbeat-loss fault.
+        for j, d in enumerate(self.cfg.drives):
+            self._nmt(j, c.NmtCommand.RESET_COMMUNICATION)
+
+    def _need_open(self) -> None:
+        if not self.buses:
+            raise DriveError("drive master: not open (call open() first)")
+
+    # ------------------------------------------------------------------ frame decoding [RT]
+    def _on_frame(self, bus: can.BusABC, msg: can.Message) -> None:
+        fb = self.feedback
+        if msg.is_error_frame:
+            fb.counters.error_frames += 1
+            return
+        entry = None if (msg.is_extended_id or msg.is_remote_frame) else self._tables[bus].get(msg.arbitration_id)
+        if entry is None:
+            fb.counters.unknown_id += 1
+            return
+        kind, j = entry
+        data = msg.data
+        if kind == _TPDO1:
+            if len(data) != 6:
+                fb.counters.bad_dlc += 1
+            elif not self._in_tick:
+                fb.counters.late += 1
+            elif self._got1[j]:
+                fb.counters.duplicate += 1
+            else:
+                sw, pos = c.TPDO1.unpack(data)
+                fb.statusword[j] = sw
+                self._pos[j] = pos
+                self._got1[j] = True
+                self._pending -= 1
+        elif kind == _TPDO2:
+            if len(data) != 4:
+                fb.counters.bad_dlc += 1
+            elif not self._in_tick:
+                fb.counters.late += 1
+            elif self._got2[j]:
+                fb.counters.duplicate += 1
+            else:
+                self._vel[j] = c.TPDO2.unpack(data)[0]
+                self._got2[j] = True
+                self._pending -= 1
+        elif kind == _EMCY:
+            e = emcy_mod.decode(bytes(data))
+            if e is None:
+                fb.counters.bad_dlc += 1
+            else:
+                d = self.cfg.drives[j]
+                rec = Emcy(j, d.node_id, d.channel, e[0], e[1], e[2])
+                fb.emcy.append(rec)
+                fb.counters.emcy += 1
+                self.last_emcy[j] = rec
+        elif kind == _HEARTBEAT:
+            if len(data) != 1:
+                fb.counters.bad_dlc += 1
+            else:
+                self.nmt_state[j] = data[0] & 0x7F
+        elif kind == _SDO:
+            if len(data) != 8:
+                fb.counters.bad_dlc += 1
+            else:
+                self._sdo_inbox[j] = bytes(data)
+
+    def _pdo_done(self) -> bool:
+        return self._pending <= 0
+
+    def _tick_complete(self) -> bool:
+        return self._done()
+
+    # ------------------------------------------------------------------ per tick [RT]
+    def sync(self) -> None:
+        """[RT] Drain frames left from the last tick (counted late), then SYNC on every channel.
+
+        Also sends the master's heartbeat (0x700 + master_node_id) when due:
+        call sync() at least every ``heartbeat_consumer_ms`` once configured.
+        """
+        self._in_tick = False
+        self._poll(0, until_done=False)
+        fb = self.feedback
+        fb.emcy.clear()
+        for j in range(self.n):
+            self._got1[j] = False
+            self._got2[j] = False
+        self._pending = 2 * self.n
+        self._in_tick = True
+        now = time.monotonic_ns()
+        send = self._send
+        for b in self._bus_list:
+            send(b, self._sync_msg)
+        if now >= self._hb_next_ns:
+            for b in self._bus_list:
+                send(b, self._hb_msg)
+            self._hb_next_ns = max(self._hb_next_ns + self._hb_period_ns, now)
+        fb.tick += 1
+
+    def collect(self, deadline_ns: int) -> Feedback:
+        """[RT] Wait for this tick's TPDOs until ``deadline_ns`` (time.monotonic_ns()), return the Feedback.
+
+        ``fb.missing[j]`` is True when TPDO1 or TPDO2 of drive j did not arrive;
+        its q/v/statusword then keep the last values received.
+        """
+        self._poll(deadline_ns, until_done=True)
+        self._in_tick = False
+        fb = self.feedback
+        for j in range(self.n):
+            fb.missing[j] = not (self._got1[j] and self._got2[j])
+        np.subtract(self._pos, self._offset, out=self._tmp, casting="unsafe")
+        np.multiply(self._tmp, self._k_pos, out=fb.q)
+        np.multiply(self._vel, self._k_pos, out=fb.v)
+        sw = fb.statusword
+        # Fault (x0xx 1000) or Fault Reaction Active (x0xx 1111): bit 3 set, bit 6 clear.
+        np.equal(sw & 0x48, 0x08, out=fb.faulted)
+        return fb
+
+    def write(self, tau: np.ndarray) -> np.ndarray:
+        """[RT] Joint torques (N·m, (n,)) -> RPDO1 per drive; returns the commanded current (A, (n,)).
+
+        Current = direction·τ / (gear·efficiency·kt), clamped to ±current_limit, sent
+        as 0x6071 ‰ of 0x6076; the returned current is the one that ‰ value means.
+        Non-finite torques are sent as zero.
+        """
+        cur = self.current
+        np.multiply(tau, self._amp_per_nm, out=cur)
+        np.nan_to_num(cur, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        np.clip(cur, -self._limit, self._limit, out=cur)
+        np.multiply(cur, self._permille_per_amp, out=self._tmp)
+        np.rint(self._tmp, out=self._tmp)
+        np.clip(self._tmp, -32768, 32767, out=self._tmp)
+        np.divide(self._tmp, self._permille_per_amp, out=cur)
+        self._send_rpdos(self._tmp)
+        return cur
+
+    def _send_rpdos(self, permille) -> None:
+        pack, send, buses, cw = c.RPDO1.pack_into, self._send, self._drive_bus, self._cw
+        for j, msg in enumerate(self._rpdo):
+            pack(msg.data, 0, cw[j], int(permille[j]))
+            send(buses[j], msg)
+
+    def zero_and_quick_stop(self) -> None:
+        """[RT-safe] RPDOs with zero torque and controlword Quick Stop, then a SYNC so they act now.
+
+        The SYNC starts a tick (the drives answer with TPDOs): call collect() to
+        read them, then disable().
+        """
+        self._need_open()
+        self.current[:] = 0.0
+        self._tmp[:] = 0.0
+        for j in range(self.n):
+            self._cw[j] = c.Cw.QUICK_STOP
+        self._send_rpdos(self._tmp)
+        self.sync()
+
+    # ------------------------------------------------------------------ set-up [non-RT]
+    def _nmt(self, j: int, cmd: c.NmtCommand) -> None:
+        d = self.cfg.drives[j]
+        self._send(self._drive_bus[j], can.Message(arbitration_id=c.NMT_ID, data=c.NMT.pack(cmd, d.node_id),
+                                                   is_extended_id=False))
+
+    def _sdo_done(self) -> bool:
+        return any(x is not None for x in self._sdo_inbox)
+
+    def _sdo_round(self, requests: dict[int, bytes], what: dict[int, str]) -> dict[int, bytes]:
+        """Send one request per joint at once, return each joint's response (retrying timeouts)."""
+        answers: dict[int, bytes] = {}
+        todo = dict(requests)
+        for _attempt in range(_SDO_ATTEMPTS):
+            for j, req in todo.items():
+                self._sdo_inbox[j] = None
+                self._send(self._drive_bus[j], can.Message(arbitration_id=c.SDO_RX_BASE + self.cfg.drives[j].node_id,
+                                                           data=req, is_extended_id=False))
+            deadline = time.monotonic_ns() + int(self.cfg.sdo_timeout * 1e9)
+            while todo and time.monotonic_ns() < deadline:
+                self._poll(deadline, until_done=True)
+                for j in list(todo):
+                    resp = self._sdo_inbox[j]
+                    if resp is None:
+                        continue
+                    self._sdo_inbox[j] = None
+                    if resp[1:4] != todo[j][1:4]:
+                        continue        # an answer to some earlier request: keep waiting
+                    answers[j] = resp
+                    del todo[j]
+            if not todo:
+                return answers
+        j = next(iter(todo))
+        raise DriveError(f"{self._where[j]}: no SDO response to {what[j]} within "
+                         f"{_SDO_ATTEMPTS} x {self.cfg.sdo_timeout:g} s")
+
+    def configure(self) -> None:
+        """[non-RT] NMT pre-operational, check 0x1000, write :func:`setup_writes`, NMT start.
+
+        All drives are configured concurrently (one outstanding SDO per drive).
+        Raises DriveError naming the joint, node, object and abort code.
+        """
+        self._need_open()
+        self._done = self._sdo_done
+        try:
+            for j in range(self.n):
+                self._nmt(j, c.NmtCommand.PRE_OPERATIONAL)
+            everyone = range(self.n)
+            resp = self._sdo_round({j: sdo.upload_request(c.OD_DEVICE_TYPE, 0) for j in everyone},
+                                   {j: "read of 0x1000 device type" for j in everyone})
+            for j, r in resp.items():
+                cmd, _, _, data4 = sdo.SDO.unpack(r)
+                self._check_abort(j, r, "read of 0x1000 device type")
+                payload = sdo.expedited_payload(cmd, data4) or b""
+                dtype = int.from_bytes(payload.ljust(4, b"\0")[:4], "little")
+                if dtype & 0xFFFF != c.PROFILE_402:
+                    raise DriveError(f"{self._where[j]}: device type 0x{dtype:08X} is not a CiA 402 drive "
+                                     f"(expected profile 0x0192 in 0x1000)")
+            plans = [setup_writes(d, self.cfg) for d in self.cfg.drives]
+            for k in range(max(len(p) for p in plans)):
+                step = {j: p[k] for j, p in enumerate(plans) if k < len(p)}
+                what = {j: f"write {w}" for j, w in step.items()}
+                resp = self._sdo_round({j: sdo.download_request(w.index, w.sub, w.data) for j, w in step.items()},
+                                       what)
+                for j, r in resp.items():
+                    self._check_abort(j, r, what[j])
+            for j in range(self.n):
+                self._nmt(j, c.NmtCommand.START)
+        finally:
+            self._done = self._pdo_done
+
+    def _check_abort(self, j: int, resp: bytes, what: str) -> None:
+        if resp[0] == sdo.CS_ABORT:
+            code = struct.unpack_from("<I", resp, 4)[0]
+            raise DriveError(f"{self._where[j]}: {what} refused: {sdo.abort_text(code)}")
+
+    # ------------------------------------------------------------------ power state machine [non-RT]
+    def _drive_states(self, target: c.State, accept: tuple[c.State, ...], timeout: float, verb: str) -> None:
+        fb = self.feedback
+        t_end = time.monotonic() + timeout
+        poll_ns = int(max(10 * self.h, _CONTROL_POLL_S) * 1e9)
+        while True:
+            self.sync()
+            self.collect(time.monotonic_ns() + poll_ns)
+            states = [None if fb.missing[j] else c.state_of(int(fb.statusword[j])) for j in range(self.n)]
+            if all(s in accept for s in states):
+                return
+            if time.monotonic() > t_end:
+                j = next(j for j, s in enumerate(states) if s not in accept)
+                raise DriveError(f"{verb}: {self._describe(j, states[j])}")
+            for j, s in enumerate(states):
+                if not fb.missing[j]:
+                    self._cw[j] = c.next_controlword(s, self._cw[j], target)
+            self._tmp[:] = 0.0
+            self._send_rpdos(self._tmp)
+
+    def _describe(self, j: int, state: c.State | None) -> str:
+        if state is None and self.feedback.missing[j]:
+            return f"{self._where[j]}: no feedback (TPDO1/TPDO2) after SYNC"
+        sw = int(self.feedback.statusword[j])
+        name = state.name if state is not None else "undefined state"
+        out = f"{self._where[j]} stuck in {name} (statusword 0x{sw:04X})"
+        if self.last_emcy[j] is not None and not self.last_emcy[j].is_reset:
+            out += f", last {self.last_emcy[j]}"
+        return out
+
+    def enable(self, timeout: float = 2.0) -> None:
+        """[non-RT] Step every drive to Operation Enabled (fault reset if needed) with zero torque.
+
+        Runs SYNC/RPDO rounds; raises DriveError naming the first drive not
+        there after ``timeout`` s, with its state, statusword and last EMCY.
+        """
+        self._need_open()
+        self._drive_states(c.State.OPERATION_ENABLED, (c.State.OPERATION_ENABLED,), timeout, "enable")
+        for j in range(self.n):
+            self._cw[j] = c.Cw.ENABLE_OPERATION
+
+    def disable(self, timeout: float = 2.0) -> None:
+        """[non-RT] Disable voltage on every drive until each reports Switch On Disabled (or Fault)."""
+        self._need_open()
+        for j in range(self.n):
+            self._cw[j] = c.Cw.DISABLE_VOLTAGE
+        self._drive_states(c.State.SWITCH_ON_DISABLED,
+                           (c.State.SWITCH_ON_DISABLED, c.State.NOT_READY_TO_SWITCH_ON, c.State.FAULT),
+                           timeout, "disable")

@@ -1,0 +1,30 @@
+"""Entry point for the daemon: ``DriveMaster(bus_cfg, h)`` picks the protocol named in the config.
+
+Adding a protocol = one module with a :class:`~drivers.base.DriveMasterBase`
+subclass and one line in :data:`PROTOCOLS`.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from stoftsmc_daemon.config import BusConfig
+from stoftsmc_daemon.errors import ConfigError
+
+from .base import DriveMasterBase, Feedback  # noqa: F401 - re-exported for the daemon
+
+PROTOCOLS: dict[str, tuple[str, str]] = {
+    "cia402": ("drivers.cia402_master", "Cia402Master"),
+}
+
+
+def protocol_class(bus_cfg: BusConfig) -> type[DriveMasterBase]:
+    if bus_cfg.protocol not in PROTOCOLS:
+        raise ConfigError(f"bus.protocol: expected one of {', '.join(PROTOCOLS)}, got {bus_cfg.protocol!r}")
+    module, name = PROTOCOLS[bus_cfg.protocol]
+    return getattr(importlib.import_module(module), name)
+
+
+def DriveMaster(bus_cfg: BusConfig, h: float) -> DriveMasterBase:  # noqa: N802 - reads as a class at call sites
+    """The drive master for ``bus_cfg.protocol`` (CiA 402 by default), not yet open."""
+    return protocol_class(bus_cfg)(bus_cfg, h)

@@ -1,0 +1,85 @@
+"""The SDO writes that put one drive into cyclic synchronous torque with our PDO layout.
+
+:func:`setup_writes` is the single source of truth for configuration: the
+master sends exactly this list, the simulated drive's object dictionary
+accepts exactly these objects, and the vcan test compares the bus against it.
+Order follows CiA 301 §7.4.8.2 for PDO re-mapping: disable the PDO (COB-ID bit
+31), clear the mapping count, write the entries, set the count, re-enable.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+from stoftsmc_daemon.config import BusConfig, DriveConfig
+
+from . import cia402 as c
+from .units import JointScaling
+
+# Reactions when things go wrong, chosen for an arm that hangs under gravity:
+# losing the master (heartbeat consumer 0x1016 timeout) is treated as a fault
+# (0x6007 = 1 "fault signal") so the drive runs its fault reaction; the fault
+# reaction and quick stop both ramp torque down on the quick-stop ramp
+# (0x605E = 2, 0x605A = 2) and then drop to Switch On Disabled, where the
+# holding brakes engage.
+ABORT_CONNECTION_FAULT = 1
+QUICK_STOP_RAMP_THEN_DISABLE = 2
+FAULT_REACTION_QUICK_STOP_RAMP = 2
+
+
+@dataclass(frozen=True)
+class SdoWrite:
+    """One expedited SDO download: object ``index:sub`` := ``value`` packed as ``fmt`` (struct code)."""
+
+    index: int
+    sub: int
+    fmt: str
+    value: int
+    why: str
+
+    @property
+    def data(self) -> bytes:
+        return struct.pack("<" + self.fmt, self.value)
+
+    def __str__(self) -> str:
+        return f"0x{self.index:04X}:{self.sub:02X} = {self.value:#x} ({self.why})"
+
+
+def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: str) -> list[SdoWrite]:
+    out = [SdoWrite(comm, 1, "I", c.COB_ID_INVALID | cob_id, f"{name} off while re-mapping"),
+           SdoWrite(mapidx, 0, "B", 0, f"{name} mapping count 0")]
+    out += [SdoWrite(mapidx, i + 1, "I", e, f"{name} entry {i + 1}") for i, e in enumerate(entries)]
+    out += [SdoWrite(mapidx, 0, "B", len(entries), f"{name} mapping count"),
+            SdoWrite(comm, 2, "B", c.TRANSMISSION_EVERY_SYNC, f"{name} every SYNC"),
+            SdoWrite(comm, 1, "I", cob_id, f"{name} on")]
+    return out
+
+
+def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
+    """All writes for one drive, in the order they go on the bus."""
+    n = drive.node_id
+    s = JointScaling.from_drive(drive)
+    w = [
+        SdoWrite(c.OD_MODES_OF_OPERATION, 0, "b", c.MODE_CST, "cyclic synchronous torque"),
+        SdoWrite(c.OD_RATED_TORQUE, 0, "I", round(drive.rated_torque * 1000), "rated torque, mN·m"),
+        SdoWrite(c.OD_MAX_TORQUE, 0, "H", s.max_torque_permille, "max torque ‰ = current limit"),
+        SdoWrite(c.OD_ABORT_CONNECTION, 0, "h", ABORT_CONNECTION_FAULT, "master lost -> fault"),
+        SdoWrite(c.OD_QUICK_STOP_OPTION, 0, "h", QUICK_STOP_RAMP_THEN_DISABLE, "quick stop ramp"),
+        SdoWrite(c.OD_FAULT_REACTION, 0, "h", FAULT_REACTION_QUICK_STOP_RAMP, "fault -> quick stop ramp"),
+    ]
+    # Drives ship with default PDOs enabled; any left on would add frames the bus budget does not count.
+    for k, base in ((1, c.RPDO2_BASE), (2, c.RPDO3_BASE), (3, c.RPDO4_BASE)):
+        w.append(SdoWrite(c.OD_RPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"RPDO{k + 1} off"))
+    for k, base in ((2, c.TPDO3_BASE), (3, c.TPDO4_BASE)):
+        w.append(SdoWrite(c.OD_TPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"TPDO{k + 1} off"))
+    w += _pdo(c.OD_RPDO_COMM, c.OD_RPDO_MAP, c.RPDO1_BASE + n, c.RPDO1_MAP, "RPDO1")
+    w += _pdo(c.OD_TPDO_COMM, c.OD_TPDO_MAP, c.TPDO1_BASE + n, c.TPDO1_MAP, "TPDO1")
+    w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2")
+    # Heartbeat last: once the consumer is armed the drive expects the master to keep talking.
+    w += [
+        SdoWrite(c.OD_HEARTBEAT_PRODUCER, 0, "H", bus.heartbeat_producer_ms, "heartbeat producer, ms"),
+        SdoWrite(c.OD_HEARTBEAT_CONSUMER, 1, "I", (bus.master_node_id << 16) | bus.heartbeat_consumer_ms,
+                 "watch the master's heartbeat"),
+    ]
+    return w
