@@ -192,7 +192,14 @@ def _sigmoid(x: float) -> float:
 _Q_MARGIN = 1e-3
 
 
-def _evaluate(theta, blocks, L1max, L2max, h, d1, n, rho_max):
+def _sym2_eig(a: float, b: float, c: float) -> tuple[float, float]:
+    """Eigenvalues (min, max) of the symmetric 2×2 ``[[a, b], [b, c]]`` — closed form, for speed."""
+    m = 0.5 * (a + c)
+    r = math.hypot(0.5 * (a - c), b)
+    return m - r, m + r
+
+
+def _evaluate(theta, blocks, L1max, L2max, h, d1, n, rho_max, want_matrices=False):
     """η1 for one point of the search box; ``None`` if the point is infeasible.
 
     ``theta = (ρ logit, log w, t logit, s logit, log μ)``:
@@ -201,46 +208,59 @@ def _evaluate(theta, blocks, L1max, L2max, h, d1, n, rho_max):
     ``Λ1 + Λ2 = λΣ I`` with λΣ = t·(largest value keeping (14) feasible), split
     ``Λ1 = s λΣ I``, ``Λ2 = (1 − s) λΣ I``; ``Q = q I`` with q just below the largest
     value (14) then admits; ``Λ3 = μ I``.
+
+    With the multipliers scalar, (14) per block reads ``λΣ·AᵀP²A + qI ≤ Qp`` and the
+    eigenvalues of H1, H2 follow from those of P, so everything is 2×2 closed form
+    here (the search calls this thousands of times); the winner is re-verified on the
+    full matrices by :func:`search_theorem1`.
     """
     rho = rho_max * _sigmoid(theta[0])
     if not (0.0 < rho < rho_max):
         return None
     w = math.exp(theta[1])
+    if not (0.0 < w < math.inf):
+        return None
     Qp = np.diag([1.0, w])
-    Ps, Ns, Gs = [], [], []
-    for A in blocks:
-        try:
-            P = lyapunov_P(A, rho, Qp)
-        except (np.linalg.LinAlgError, ValueError):
-            return None
-        if not np.all(np.isfinite(P)) or np.linalg.eigvalsh(P)[0] <= 0:
-            return None
-        Ps.append(P)
-        Ns.append(-(A.T @ P @ A - (1.0 - rho) * P))   # = Qp > 0
-        G = A.T @ P @ P @ A                               # Λ = λI ⇒ PΛP = λP²
-        Gs.append(0.5 * (G + G.T))
-    # largest λΣ with λΣ·G ≤ N for all blocks: 1 / λmax(N^{-1/2} G N^{-1/2})
+    Ps, Gs = [], []
     lam_cap = math.inf
-    for N, G in zip(Ns, Gs):
-        Li = np.linalg.cholesky(N)
-        Linv = np.linalg.inv(Li)
-        lam_cap = min(lam_cap, 1.0 / float(np.max(np.linalg.eigvalsh(Linv @ G @ Linv.T))))
+    pmin, pmax = math.inf, 0.0
+    for A in blocks:
+        P = lyapunov_P(A, rho, Qp)
+        if not np.all(np.isfinite(P)):
+            return None
+        lo, hi = _sym2_eig(P[0, 0], P[0, 1], P[1, 1])
+        if lo <= 0.0:
+            return None
+        pmin, pmax = min(pmin, lo), max(pmax, hi)
+        G = A.T @ P @ P @ A                       # Λ = λI ⇒ AᵀPΛPA = λ·AᵀP²A
+        g11, g12, g22 = G[0, 0], 0.5 * (G[0, 1] + G[1, 0]), G[1, 1]
+        # largest generalized eigenvalue of (G, Qp): det(G − λ Qp) = 0
+        qa, qb, qc = w, -(g11 * w + g22), g11 * g22 - g12 * g12
+        disc = max(qb * qb - 4.0 * qa * qc, 0.0)
+        lam_cap = min(lam_cap, 1.0 / ((-qb + math.sqrt(disc)) / (2.0 * qa)))
+        Ps.append(P)
+        Gs.append((g11, g12, g22))
     lam_sum = lam_cap * _sigmoid(theta[2])
-    q = min(float(np.min(np.linalg.eigvalsh(N - lam_sum * G))) for N, G in zip(Ns, Gs))
+    q = min(_sym2_eig(1.0 - lam_sum * g11, -lam_sum * g12, w - lam_sum * g22)[0]
+            for g11, g12, g22 in Gs)
     q *= 1.0 - _Q_MARGIN
-    if not (q > 0 and lam_sum > 0):
+    if not (q > 0.0 and lam_sum > 0.0):
         return None
     s = _sigmoid(theta[3])
     lam1, lam2 = s * lam_sum, (1.0 - s) * lam_sum
     mu = math.exp(theta[4])
-    if lam1 <= 0 or lam2 <= 0 or not math.isfinite(mu) or mu <= 0:
+    if lam1 <= 0.0 or lam2 <= 0.0 or not (0.0 < mu < math.inf):
         return None
-    P = _blkdiag(Ps)
-    I = np.eye(P.shape[0])
-    betas = theorem1_betas(P, lam1 * I, lam2 * I, mu * I, q * I, L1max, L2max, h, d1, n)
-    pmin = float(np.linalg.eigvalsh(P)[0])
-    eta1 = theorem1_eta1(betas["beta5"], pmin, rho)
-    return eta1, dict(rho=rho, P=P, lam1=lam1, lam2=lam2, lam3=mu, q=q, betas=betas)
+    h1 = pmax + 1.0 / lam1 + mu                  # λmax(H1), H1 = P + Λ1⁻¹ + Λ3
+    beta1 = 2.0 * n ** 1.5 * h * h * h1 * L1max ** 2
+    beta2 = 2.0 * n ** 2 * h * h * h1 * L2max ** 2
+    beta3 = pmax + pmax * pmax / mu + 1.0 / lam2  # λmax(H2), H2 = P + Λ2⁻¹ + PΛ3⁻¹P
+    beta = h * d1
+    beta5 = beta1 ** 2 / (4.0 * q) + beta2 + beta3 * beta ** 2
+    eta1 = theorem1_eta1(beta5, pmin, rho)
+    if not want_matrices:
+        return eta1, None
+    return eta1, dict(rho=rho, P=_blkdiag(Ps), lam1=lam1, lam2=lam2, lam3=mu, q=q)
 
 
 def search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: float, d1: float,
@@ -262,37 +282,52 @@ def search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: float
         return res
     L1max = float(np.max(L1))
     L2max = float(np.max(L2))
+    # identical joints give identical blocks: search over the distinct ones only
+    uniq: list[np.ndarray] = []
+    blocks_index = []
+    for A in blocks:
+        for j, U in enumerate(uniq):
+            if np.array_equal(A, U):
+                blocks_index.append(j)
+                break
+        else:
+            blocks_index.append(len(uniq))
+            uniq.append(A)
 
     def cost(theta):
         try:
-            out = _evaluate(theta, blocks, L1max, L2max, h, d1, n, rmax)
+            out = _evaluate(theta, uniq, L1max, L2max, h, d1, n, rmax)
         except (np.linalg.LinAlgError, ValueError, OverflowError, ZeroDivisionError):
             return 1e300
         return 1e300 if out is None or not math.isfinite(out[0]) else out[0]
 
     best = None
-    # starts: ρ at 10/50/90 % of its range, balanced multipliers; w spans the unit mismatch
-    for r0 in (-2.0, 0.0, 2.0):
-        for lw in (-8.0, -4.0, 0.0):
-            for lmu in (-6.0, 0.0):
-                x0 = np.array([r0, lw, 0.0, 0.0, lmu])
-                opt = minimize(cost, x0, method="Nelder-Mead",
-                               options={"maxiter": 1500, "xatol": 1e-6, "fatol": 1e-9})
-                if best is None or opt.fun < best.fun:
-                    best = opt
+    # starts: ρ at 12 / 50 / 88 % of its range; w and μ span the x̃2 / x̃3 unit mismatch
+    for x0 in ([-2.0, -8.0, 0.0, 0.0, -6.0], [0.0, -4.0, 0.0, 0.0, -3.0],
+               [2.0, 0.0, 0.0, 0.0, 0.0], [-2.0, -10.0, 2.0, 2.0, -8.0]):
+        opt = minimize(cost, np.array(x0), method="Nelder-Mead",
+                       options={"maxiter": 1200, "xatol": 1e-5, "fatol": 1e-10})
+        if best is None or opt.fun < best.fun:
+            best = opt
     if best is None or best.fun >= 1e300:
         res.note = "no feasible point in the search box"
         return res
-    eta1, info = _evaluate(best.x, blocks, L1max, L2max, h, d1, n, rmax)
-    m = len(blocks)
-    I = np.eye(2 * m)
-    # verify (14) on the full block-diagonal matrices, independently of the search's algebra
+    _, info = _evaluate(best.x, uniq, L1max, L2max, h, d1, n, rmax, want_matrices=True)
+    # Verify on the full block-diagonal matrices, independently of the search's 2×2
+    # shortcuts: (14)'s largest eigenvalue directly, and η1 from the general β formulas.
+    P_full = _blkdiag([info["P"][2 * blocks_index[i]:2 * blocks_index[i] + 2,
+                                 2 * blocks_index[i]:2 * blocks_index[i] + 2]
+                       for i in range(len(blocks))])
+    I = np.eye(P_full.shape[0])
     A_full = _blkdiag(list(blocks))
-    max_eig = ineq14_max_eig(A_full, info["P"], info["lam1"] * I, info["lam2"] * I,
+    max_eig = ineq14_max_eig(A_full, P_full, info["lam1"] * I, info["lam2"] * I,
                              info["q"] * I, info["rho"])
-    res.rho, res.P = info["rho"], info["P"]
+    betas = theorem1_betas(P_full, info["lam1"] * I, info["lam2"] * I, info["lam3"] * I,
+                           info["q"] * I, L1max, L2max, h, d1, n)
+    res.rho, res.P = info["rho"], P_full
     res.lam1, res.lam2, res.lam3, res.q = info["lam1"], info["lam2"], info["lam3"], info["q"]
-    res.betas, res.eta1, res.max_eig = info["betas"], eta1, max_eig
+    res.betas, res.max_eig = betas, max_eig
+    res.eta1 = theorem1_eta1(betas["beta5"], float(np.linalg.eigvalsh(P_full)[0]), info["rho"])
     res.found = max_eig <= 0.0
     if not res.found:
         res.note = f"best point violates (14): max eigenvalue {max_eig:.3g} > 0"
@@ -376,11 +411,11 @@ def analyze_gain_set(gs, h: float, d1: float = DEFAULT_D1, joint_range=None) -> 
     ``joint_range`` (rad, per joint) marks a position bound as vacuous when it is not
     smaller than the joint's travel. Identical joints are searched once (cached).
     """
-    n = len(gs.alpha_vec) if hasattr(gs, "alpha_vec") else len(np.asarray(gs.ftsmc_C1))
     L1, L2, L3, L4 = (np.asarray(x, dtype=np.float64) for x in (gs.sto.L1, gs.sto.L2, gs.sto.L3, gs.sto.L4))
     c1f, c2f = np.asarray(gs.ftsmc_C1, float), np.asarray(gs.ftsmc_C2, float)
     c1l = np.asarray(gs.lsmc_C1, float)
     alpha = float(gs.alpha)
+    n = len(c1f)
     blocks = observer_error_blocks(L3, L4, h)
 
     out: dict = {"name": gs.name, "h": h, "d1": d1, "beta": h * d1}
