@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from .config import CaseConfig, Config, PlantConfig
+from .control import kernels as K
 from .model import RobotModel
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (pinocchio's default)
@@ -42,17 +43,19 @@ class Plant:
         self.integrator = integrator or cfg.integrator
         self.substeps = 1 if self.integrator == "discrete" else cfg.substeps
         self.dt = h / self.substeps
-        self.viscous = np.array(cfg.viscous)
-        self.coulomb = np.array(cfg.coulomb)
+        # viscous, Coulomb and this tick's load torque, rows of kernels.P_*
+        self._params = np.zeros((3, n))
+        self._params[K.P_VISCOUS] = cfg.viscous
+        self._params[K.P_COULOMB] = cfg.coulomb
+        self.viscous = self._params[K.P_VISCOUS]
+        self.coulomb = self._params[K.P_COULOMB]
         self.inv_vs = 1.0 / cfg.coulomb_velocity
         self.q = np.zeros(n)
         self.v = np.zeros(n)
         self.t = 0.0
         self.k = 0
-        self.tau_ext = np.zeros(n)   # N·m, joint torque of payload and external force this tick
+        self.tau_ext = self._params[K.P_TAU_EXT]   # N·m, joint torque of payload and external force this tick
         self._tau_net = np.zeros(n)
-        self._fric = np.zeros(n)
-        self._w = np.zeros(n)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
         self._noise = np.zeros((_NOISE_BLOCK, 2, n))
@@ -102,15 +105,6 @@ class Plant:
         np.dot(self.model.tool_jacobian(q).T, wrench, out=out)
         return out
 
-    def friction(self, v: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """``b v + Fc tanh(v / v_s)`` (N·m): viscous plus smooth Coulomb."""
-        np.multiply(v, self.inv_vs, out=out)
-        np.tanh(out, out=out)
-        out *= self.coulomb
-        np.multiply(self.viscous, v, out=self._w)
-        out += self._w
-        return out
-
     # ----------------------------------------------------------------- dynamics
 
     def step(self, tau: np.ndarray) -> None:
@@ -119,25 +113,11 @@ class Plant:
         # Loads change slowly against 1 ms (the arm moves < 5 mrad per tick): held per tick.
         self.external_torque(q, self.t, self.tau_ext)
         aba, model, data = pin.aba, self.model.model, self.model.data
-        tau_net, w = self._tau_net, self._w
-        if self.integrator == "discrete":
-            self.friction(v, self._fric)
-            np.add(tau, self.tau_ext, out=tau_net)
-            tau_net -= self._fric
-            a = aba(model, data, q, v, tau_net)
-            np.multiply(v, dt, out=w)   # eq. 5: position from the old velocity
-            v += dt * a
-            q += w
-        else:
-            for _ in range(self.substeps):
-                self.friction(v, self._fric)
-                np.add(tau, self.tau_ext, out=tau_net)
-                tau_net -= self._fric
-                a = aba(model, data, q, v, tau_net)
-                a *= dt
-                v += a
-                np.multiply(v, dt, out=w)
-                q += w
+        tau_net, p, inv_vs = self._tau_net, self._params, self.inv_vs
+        semi_implicit = self.integrator != "discrete"
+        K.net_torque(tau, v, p, inv_vs, tau_net)
+        for _ in range(self.substeps):
+            K.integrate_then_net_torque(q, v, aba(model, data, q, v, tau_net), dt, semi_implicit, tau, p, inv_vs, tau_net)
         self.k += 1
         self.t = self.k * self.h
 
@@ -153,15 +133,6 @@ class Plant:
             self._noise_i = 0
         noise = self._noise[self._noise_i]
         self._noise_i += 1
-        qm, vm = self._qm, self._vm
-        if self.resolution:
-            np.divide(self.q, self.resolution, out=qm)
-            np.floor(qm, out=qm)  # an absolute encoder reports whole counts
-            qm *= self.resolution
-        else:
-            qm[:] = self.q
-        if self.cfg.position_noise:
-            qm += self.cfg.position_noise * noise[0]
-        np.multiply(noise[1], self.cfg.velocity_noise, out=vm)
-        vm += self.v
-        return qm, vm
+        K.encoder(self.q, self.v, self.resolution, self.cfg.position_noise, self.cfg.velocity_noise,
+                  noise, self._qm, self._vm)
+        return self._qm, self._vm

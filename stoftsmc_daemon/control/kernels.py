@@ -1,0 +1,232 @@
+"""The arithmetic of one control tick, compiled with numba.
+
+Six joints make numpy's per-call overhead (≈0.4 µs per ufunc) dominate the
+tick, so each equation is written once as a per-joint loop and compiled
+(``cache=True``: compiled once per machine, then loaded). The loops read like
+the paper's diagonal-gain equations. Set ``NUMBA_DISABLE_JIT=1`` to run the
+very same code as plain Python.
+
+State is one ``(ROWS, n)`` float64 buffer per controller (rows below) and the
+gains one ``(GROWS, n)`` buffer, so each call passes few arguments.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# rows of the state buffer
+V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, LIMIT = range(17)
+ROWS = 17
+# rows of the gain buffer
+C1, C2, K_E2, K_E1, C2_H, HL1, HL2, L3, L4, KP, KD = range(11)
+GROWS = 11
+
+# velocity sources and estimators
+SRC_DRIVE, SRC_DIFFERENCE, SRC_OBSERVER = 0, 1, 2
+EST_NONE, EST_STO, EST_DEM = 0, 1, 2
+
+
+@njit(cache=True)
+def sig(x: float, a: float) -> float:
+    """``|x|^a · sign(x)`` with ``sign(0) = 0`` (Notations)."""
+    if x > 0.0:
+        return x**a
+    if x < 0.0:
+        return -((-x) ** a)
+    return 0.0
+
+
+@njit(cache=True)
+def sign(x: float) -> float:
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True)
+def measure_velocity(b, q, v_meas, h, k, source):
+    """Fill ``X2`` (the observer's measured x2) and ``V`` (the law's velocity); save ``Z2`` pre-update."""
+    n = q.shape[0]
+    for i in range(n):
+        if source == SRC_DRIVE:
+            x2 = v_meas[i]
+        elif k == 0:
+            x2 = 0.0  # no previous position: the arm starts at rest
+        else:
+            x2 = (q[i] - b[QPREV, i]) / h
+        b[X2, i] = x2
+        b[QPREV, i] = q[i]
+        b[Z2, i] = b[ZS2, i]
+        b[V, i] = b[ZS2, i] if source == SRC_OBSERVER else x2
+
+
+@njit(cache=True)
+def sliding_mode_acceleration(b, g, q, q_ref, v_ref, a_ref, h, alpha, lam, terminal, estimator, have_prev):
+    """Errors (eq. 6), surface s (eq. 21, or 33 if not ``terminal``) and the commanded
+    acceleration ``u`` of eq. 24 (or 34) from ``s(k+1) = λ s(k)``::
+
+        u = [(1 + h c1) e2 + c1 e1 + c2 sig^α(e1 + h e2) − λ s] / h + ẍr − z3
+
+    With the DEM (eq. 32) ``z3(k) = −(e2(k) − e2(k−1))/h + ẍr(k−1) − (f + M⁻¹τ)(k−1)``.
+    """
+    n = q.shape[0]
+    for i in range(n):
+        e1 = q_ref[i] - q[i]
+        e2 = v_ref[i] - b[V, i]
+        b[E1, i] = e1
+        b[E2, i] = e2
+        if estimator == EST_DEM:
+            z3 = (b[E2PREV, i] - e2) / h + b[ARPREV, i] - b[DRIFTPREV, i] if have_prev else 0.0
+        else:
+            z3 = b[ZS3, i]
+        b[Z3, i] = z3
+        s = e2 + g[C1, i] * e1
+        u = g[K_E2, i] * e2 + g[K_E1, i] * e1
+        if terminal:
+            s += g[C2, i] * sig(e1, alpha)
+            u += g[C2_H, i] * sig(e1 + h * e2, alpha)
+        b[S, i] = s
+        b[U, i] = u - (lam / h) * s + a_ref[i] - z3
+
+
+@njit(cache=True)
+def computed_torque_acceleration(b, g, q, q_ref, v_ref, a_ref):
+    """``u = ẍr + Kd e2 + Kp e1`` (computed torque; Kp 1/s², Kd 1/s)."""
+    for i in range(q.shape[0]):
+        e1 = q_ref[i] - q[i]
+        e2 = v_ref[i] - b[V, i]
+        b[E1, i] = e1
+        b[E2, i] = e2
+        b[U, i] = a_ref[i] + g[KD, i] * e2 + g[KP, i] * e1
+
+
+@njit(cache=True)
+def torque_from_acceleration(b, M, nle):
+    """``τ_cmd = M u + nle`` (eq. 24: M·(−f) = nle, eq. 4), then saturate; returns saturation bits."""
+    n = M.shape[0]
+    for i in range(n):
+        acc = nle[i]
+        for j in range(n):
+            acc += M[i, j] * b[U, j]
+        b[TAU_CMD, i] = acc
+    return saturate(b)
+
+
+@njit(cache=True)
+def pd_gravity_torque(b, g, q, q_ref, v_ref, grav):
+    """``τ_cmd = Kp e1 + Kd e2 + g(q)`` (PD + gravity; Kp N·m/rad, Kd N·m·s/rad), then saturate."""
+    for i in range(q.shape[0]):
+        e1 = q_ref[i] - q[i]
+        e2 = v_ref[i] - b[V, i]
+        b[E1, i] = e1
+        b[E2, i] = e2
+        b[TAU_CMD, i] = g[KP, i] * e1 + g[KD, i] * e2 + grav[i]
+    return saturate(b)
+
+
+@njit(cache=True)
+def saturate(b):
+    """``τ = clip(τ_cmd, −limit, limit)``; bit i of the result set where joint i was clipped.
+
+    NaN passes through unclipped, so the caller's finiteness check still sees it.
+    """
+    bits = 0
+    for i in range(b.shape[1]):
+        t, lim = b[TAU_CMD, i], b[LIMIT, i]
+        if t > lim:
+            t = lim
+            bits |= 1 << i
+        elif t < -lim:
+            t = -lim
+            bits |= 1 << i
+        b[TAU, i] = t
+    return bits
+
+
+@njit(cache=True)
+def sto_update(b, g, drift, h):
+    """Super-twisting observer, eq. 12, with ``x̃2 = x2 − z2`` and ``drift = f + M⁻¹τ``::
+
+        z2(k+1) = z2 + h (drift + z3) + h L1 sig^½(x̃2) + L3 x̃2
+        z3(k+1) = z3 + h L2 sign(x̃2) + L4 x̃2
+    """
+    for i in range(b.shape[1]):
+        xt = b[X2, i] - b[ZS2, i]
+        z3 = b[ZS3, i]
+        sig_half = math.sqrt(xt) if xt >= 0.0 else -math.sqrt(-xt)  # sig^½, sqrt is exact and fast
+        b[ZS2, i] += h * (drift[i] + z3) + g[HL1, i] * sig_half + g[L3, i] * xt
+        b[ZS3, i] = z3 + g[HL2, i] * sign(xt) + g[L4, i] * xt
+
+
+@njit(cache=True)
+def dem_store(b, a_ref, drift):
+    """Keep tick k's ``e2``, ``ẍr`` and ``f + M⁻¹τ`` for the DEM estimate of tick k+1 (eq. 32)."""
+    for i in range(b.shape[1]):
+        b[E2PREV, i] = b[E2, i]
+        b[ARPREV, i] = a_ref[i]
+        b[DRIFTPREV, i] = drift[i]
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) every kernel before a real-time loop starts."""
+    n = 6
+    b, g = np.zeros((ROWS, n)), np.ones((GROWS, n))
+    z, m = np.zeros(n), np.eye(n)
+    b[LIMIT] = 1.0
+    measure_velocity(b, z, z, 1e-3, 1, SRC_DIFFERENCE)
+    sliding_mode_acceleration(b, g, z, z, z, z, 1e-3, 0.5, 0.0, True, EST_DEM, True)
+    computed_torque_acceleration(b, g, z, z, z, z)
+    torque_from_acceleration(b, m, z)
+    pd_gravity_torque(b, g, z, z, z, z)
+    sto_update(b, g, z, 1e-3)
+    dem_store(b, z, z)
+
+
+# ----------------------------------------------------------------------------- plant
+# The simulated arm's per-substep arithmetic lives here too, for the same reason
+# (six-element vectors); the plant module owns what it means.
+
+
+# rows of the plant parameter buffer
+P_VISCOUS, P_COULOMB, P_TAU_EXT = range(3)
+
+
+@njit(cache=True)
+def net_torque(tau, v, p, inv_vs, out):
+    """``τ + τ_ext − (b v + Fc tanh(v / v_s))``: applied torque minus smooth friction (N·m)."""
+    for i in range(tau.shape[0]):
+        out[i] = tau[i] + p[P_TAU_EXT, i] - (p[P_VISCOUS, i] * v[i] + p[P_COULOMB, i] * math.tanh(v[i] * inv_vs))
+
+
+@njit(cache=True)
+def integrate_then_net_torque(q, v, a, dt, semi_implicit, tau, p, inv_vs, out):
+    """One substep of ``dt`` with acceleration ``a``, then the next substep's net torque.
+
+    ``semi_implicit``: ``v ← v + dt a`` then ``q ← q + dt v`` (new velocity);
+    otherwise eq. 5's explicit Euler, ``q ← q + dt v`` with the old velocity.
+    Fused into one call because the call, not the arithmetic, is the cost.
+    """
+    for i in range(q.shape[0]):
+        if semi_implicit:
+            v[i] += dt * a[i]
+            q[i] += dt * v[i]
+        else:
+            q[i] += dt * v[i]
+            v[i] += dt * a[i]
+    net_torque(tau, v, p, inv_vs, out)
+
+
+@njit(cache=True)
+def encoder(q, v, resolution, position_noise, velocity_noise, noise, qm, vm):
+    """Measured position (whole counts of ``resolution`` rad, plus noise) and drive velocity."""
+    for i in range(q.shape[0]):
+        x = q[i]
+        if resolution > 0.0:
+            x = math.floor(x / resolution) * resolution  # an absolute encoder reports whole counts
+        qm[i] = x + position_noise * noise[0, i]
+        vm[i] = v[i] + velocity_noise * noise[1, i]
