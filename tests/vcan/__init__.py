@@ -1,0 +1,1 @@
+"""Tests on a real SocketCAN vcan bus; see conftest.py for fixtures and modes."""
