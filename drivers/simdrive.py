@@ -1,0 +1,322 @@
+"""``stoftsmc simdrive``: act as every configured CiA 402 drive, with the simulated arm behind them.
+
+Runs in its own process (or a thread, for python-can ``virtual``). Each
+:class:`~drivers.simnode.SimNode` answers NMT and SDO, latches RPDOs and
+sends TPDOs; the plant is stepped by h once per tick in lockstep with the
+master's SYNCs, so a run is deterministic whatever the wall clock does:
+
+  at SYNC k of the first channel to reach tick k (k ≥ 1): every drive applies
+  the RPDO it received before this SYNC (controlword -> one 402 transition,
+  target torque latched); if all drives are Operation Enabled the plant steps
+  h with those joint torques (zero-order hold), otherwise the brakes hold the
+  arm (plant frozen, velocity zeroed). Then every drive samples (position
+  counts from the true q, velocity from ``plant.measure()``) and each
+  channel's TPDOs go out on that channel's SYNC. SYNC 0 only samples.
+
+Frames are handled in arrival order per channel; before a SYNC is handled,
+everything already queued on the other channels is handled first (so an RPDO
+sent just before the SYNC on another channel is not a tick late). Heartbeat
+production and the heartbeat-consumer check run on the wall clock.
+
+Not modelled: bus arbitration, timing and bandwidth; segmented SDO, event-driven
+PDOs, SYNC counter; quick-stop and fault-reaction ramps (they complete in one
+SYNC, torque off at once); brakes per joint (one brake for the whole arm);
+drive-side current dynamics (torque is the clamped set-point).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import re
+import select
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from stoftsmc_daemon.config import CASES, Config, load_config
+from stoftsmc_daemon.errors import ConfigError, InputError
+
+from . import cia402 as c
+from .buses import close_buses, fileno_or_none, open_buses
+from .simnode import SimNode
+
+DEFAULT_EMCY = 0x2310      # continuous over-current
+EXIT_CRASH = 3             # --exit-at: leave without a word, like a crashed drive rack
+
+
+@dataclass
+class Injections:
+    """Fault injection, keyed by plant tick; node keys are (channel name, node id)."""
+
+    emcy: dict[int, list[tuple[tuple[str, int], int]]] = field(default_factory=dict)
+    silence: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    drop: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    duplicate: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    garbage: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    exit_at: int | None = None
+
+
+_SPEC = re.compile(r"^(?P<ch>[^:@]+):(?P<node>\d+)@(?P<tick>\d+)(?:=(?P<code>0x[0-9a-fA-F]+|\d+))?$")
+
+
+def parse_node_at(text: str, option: str, cfg: Config, with_code: bool = False):
+    m = _SPEC.match(text)
+    if not m or (m.group("code") and not with_code):
+        form = "CHANNEL:NODE@TICK" + ("[=CODE]" if with_code else "")
+        raise InputError(f"{option}: expected {form} (e.g. can0:2@500), got {text!r}")
+    key = (m.group("ch"), int(m.group("node")))
+    if not any((d.channel, d.node_id) == key for d in cfg.bus.drives):
+        raise InputError(f"{option}: no drive {key[1]} on channel {key[0]!r} in the config")
+    code = int(m.group("code"), 0) if m.group("code") else DEFAULT_EMCY
+    if not 0 <= code <= 0xFFFF:
+        raise InputError(f"{option}: EMCY code must fit 16 bits, got {m.group('code')}")
+    return key, int(m.group("tick")), code
+
+
+class SimDrive:
+    """All configured drives on their channels plus the plant; see the module docstring."""
+
+    def __init__(self, cfg: Config, plant, injections: Injections | None = None, log=print):
+        if cfg.bus is None:
+            raise ConfigError("bus: simdrive needs a bus section (channels and drives)")
+        self.cfg = cfg
+        self.plant = plant
+        self.inj = injections or Injections()
+        self.log = log
+        self.nodes = [SimNode(d) for d in cfg.bus.drives]             # joint order
+        self.by_channel: dict[str, dict[int, SimNode]] = {ch.name: {} for ch in cfg.bus.channels}
+        for n in self.nodes:
+            self.by_channel[n.cfg.channel][n.node_id] = n
+        self.buses: dict[str, can.BusABC] = {}
+        self.tick = -1                         # last sampled plant tick
+        self.sync_count = {ch.name: 0 for ch in cfg.bus.channels}
+        self.braked = True
+        self.unknown = 0
+        self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
+        self._tau = np.zeros(len(self.nodes))
+        self._started = False
+        self._exit: tuple[int, str] | None = None
+        self._own = {ch.name: set() for ch in cfg.bus.channels}
+        for n in self.nodes:
+            for base in (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE, c.EMCY_BASE,
+                         c.SDO_TX_BASE, c.HEARTBEAT_BASE):
+                self._own[n.cfg.channel].add(base + n.node_id)
+
+    # ------------------------------------------------------------------ buses
+    def open(self, buses: dict[str, can.BusABC] | None = None) -> None:
+        self.buses = buses if buses is not None else open_buses(self.cfg.bus)
+        for name, nodes in self.by_channel.items():
+            for n in nodes.values():
+                self._send(name, n.bootup())
+
+    def close(self) -> None:
+        close_buses(self.buses)
+
+    def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
+        bus = self.buses[ch]
+        for cob, data in frames:
+            try:
+                bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+            except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
+                self.log(f"simdrive: send 0x{cob:03X} on {ch} failed: {exc}")
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, stop: threading.Event | None = None, duration: float | None = None,
+            once: bool = False) -> int:
+        """Serve until ``stop`` is set, ``duration`` s pass, NMT reset (``once``) or --exit-at. Returns an exit code."""
+        self._once = once
+        t_end = None if duration is None else time.monotonic() + duration
+        names = list(self.buses)
+        buses = [self.buses[n] for n in names]
+        fds = [fileno_or_none(b) for b in buses]
+        queues = {n: deque() for n in names}
+        while self._exit is None:
+            now = time.monotonic()
+            if (stop is not None and stop.is_set()) or (t_end is not None and now >= t_end):
+                return 0
+            for node in self.nodes:
+                self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now))
+            got = False
+            for name, b in zip(names, buses):
+                while True:
+                    msg = b.recv(0.0)
+                    if msg is None:
+                        break
+                    queues[name].append(msg)
+                    got = True
+            if got:
+                self._process(queues)
+                continue
+            wait = 0.01 if t_end is None else max(0.0, min(0.01, t_end - now))
+            if None not in fds:
+                select.select(fds, (), (), wait)
+            else:
+                time.sleep(min(wait, 100e-6))
+        code, reason = self._exit
+        self.log(f"simdrive: {reason}")
+        return code
+
+    def _process(self, queues: dict[str, deque]) -> None:
+        """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
+        while any(queues.values()) and self._exit is None:
+            for name, q in queues.items():
+                while q and q[0].arbitration_id != c.SYNC_ID:
+                    self._handle(name, q.popleft())
+            for name, q in queues.items():
+                if q and q[0].arbitration_id == c.SYNC_ID:
+                    q.popleft()
+                    self._on_sync(name)
+
+    def _handle(self, ch: str, msg: can.Message) -> None:
+        cob, data = msg.arbitration_id, bytes(msg.data)
+        nodes = self.by_channel[ch]
+        if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+            self.unknown += 1
+        elif cob in self._own[ch]:
+            pass                                            # our own frame, looped back (udp_multicast)
+        elif cob == c.NMT_ID:
+            self._on_nmt(ch, data)
+        elif c.SDO_RX_BASE < cob <= c.SDO_RX_BASE + 127 and (cob - c.SDO_RX_BASE) in nodes:
+            self._send(ch, nodes[cob - c.SDO_RX_BASE].on_sdo(data))
+        elif c.HEARTBEAT_BASE < cob <= c.HEARTBEAT_BASE + 127:
+            now = time.monotonic()
+            for n in nodes.values():
+                n.on_master_heartbeat(cob - c.HEARTBEAT_BASE, now)
+        elif c.RPDO1_BASE <= cob < c.SDO_TX_BASE and (cob & 0x7F) in nodes:
+            node = next((n for n in nodes.values() if cob in n.rpdos), nodes[cob & 0x7F])
+            self._send(ch, node.on_rpdo(cob, data))
+        else:
+            self.unknown += 1
+
+    def _on_nmt(self, ch: str, data: bytes) -> None:
+        if len(data) != 2:
+            self.unknown += 1
+            return
+        cmd, target = data
+        for n in self.by_channel[ch].values():
+            if target in (0, n.node_id):
+                self._send(ch, n.on_nmt(cmd))
+        if cmd == c.NmtCommand.START:
+            self._started = True
+        elif cmd in (c.NmtCommand.RESET_NODE, c.NmtCommand.RESET_COMMUNICATION) and self._once and self._started:
+            self._exit = (0, f"NMT reset after {self.tick + 1} ticks; exiting (--once)")
+
+    # ------------------------------------------------------------------ lockstep
+    def _on_sync(self, ch: str) -> None:
+        k = self.sync_count[ch]
+        self.sync_count[ch] = k + 1
+        if k > self.tick:
+            self._advance(k)
+            if self._exit is not None:
+                return
+        self._send(ch, self._tpdo_cache[ch])
+
+    def _advance(self, k: int) -> None:
+        now = time.monotonic()
+        inj = self.inj
+        if inj.exit_at is not None and k >= inj.exit_at:
+            self._exit = (EXIT_CRASH, f"exit at tick {k} (--exit-at)")
+            return
+        for n in self.nodes:
+            self._send(n.cfg.channel, n.apply_sync(now) + n.pending_emcy_reset())
+        for key, code in inj.emcy.get(k, ()):
+            n = self.by_channel[key[0]][key[1]]
+            self._send(key[0], n.fault(code))
+        for key in inj.silence.get(k, ()):
+            self.by_channel[key[0]][key[1]].silent = True
+        all_enabled = all(n.state == c.State.OPERATION_ENABLED for n in self.nodes)
+        plant = self.plant
+        if all_enabled:
+            if k >= 1 and not self.braked:
+                for j, n in enumerate(self.nodes):
+                    self._tau[j] = n.joint_torque()
+                plant.step(self._tau)
+            self.braked = False
+        elif not self.braked:
+            plant.reset(np.array(plant.q, dtype=float))   # brakes engage: the arm stops where it is
+            self.braked = True
+        _, v_meas = plant.measure()
+        q = plant.q
+        for name in self._tpdo_cache:
+            self._tpdo_cache[name] = []
+        for j, n in enumerate(self.nodes):
+            frames = n.tpdo_frames(float(q[j]), 0.0 if self.braked else float(v_meas[j]))
+            key = (n.cfg.channel, n.node_id)
+            if key in inj.drop.get(k, ()):
+                frames = []
+            if key in inj.duplicate.get(k, ()):
+                frames = frames + frames
+            if key in inj.garbage.get(k, ()):
+                # wrong length TPDO1, an unknown identifier, then the real frames
+                frames = [(c.TPDO1_BASE + n.node_id, b"\x01\x02\x03"), (0x7F0, b"\xde\xad")] + frames
+            self._tpdo_cache[n.cfg.channel] += frames
+        self.tick = k
+
+
+# ---------------------------------------------------------------------- CLI
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = ("NODE is CHANNEL:NODE_ID as in the config (e.g. can0:2); TICK counts the master's "
+                "SYNCs from 0. Injection options may be repeated.")
+    p.add_argument("--config", required=True, help="YAML config with a bus section")
+    p.add_argument("--case", choices=CASES, default="I", help="simulated case behind the drives (default I)")
+    p.add_argument("--plant", default="stoftsmc_daemon.plant:Plant", metavar="MODULE:CLASS",
+                   help="plant class with from_config(cfg, case=...); for tests (default %(default)s)")
+    p.add_argument("--inject-emcy", action="append", default=[], metavar="NODE@TICK[=CODE]",
+                   help="drive faults at TICK: EMCY CODE (default 0x2310 over-current), state Fault")
+    p.add_argument("--silence", action="append", default=[], metavar="NODE@TICK",
+                   help="drive goes silent from TICK on (no TPDO, SDO, EMCY or heartbeat), as if unplugged")
+    p.add_argument("--drop", action="append", default=[], metavar="NODE@TICK", help="drive skips its TPDOs at TICK")
+    p.add_argument("--duplicate", action="append", default=[], metavar="NODE@TICK",
+                   help="drive sends its TPDOs twice at TICK")
+    p.add_argument("--garbage", action="append", default=[], metavar="NODE@TICK",
+                   help="at TICK the drive also sends a wrong-length TPDO1 and a frame with unknown id 0x7F0")
+    p.add_argument("--exit-at", type=int, metavar="TICK", help="exit at TICK without a word (exit code 3)")
+    p.add_argument("--duration", type=float, metavar="S", help="exit 0 after S seconds of wall clock")
+    p.add_argument("--once", action="store_true",
+                   help="exit 0 when the master sends NMT reset (node or communication) after NMT start")
+
+
+def _load_plant(spec: str, cfg: Config, case: str):
+    module, _, name = spec.partition(":")
+    try:
+        cls = getattr(importlib.import_module(module), name or "Plant")
+    except (ImportError, AttributeError) as exc:
+        raise InputError(f"--plant: cannot load {spec!r}: {exc}") from None
+    plant = cls.from_config(cfg, case=case)
+    plant.reset(np.array(cfg.robot.initial_position, dtype=float))
+    return plant
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    if cfg.bus is None:
+        raise ConfigError(f"{args.config}: bus: simdrive needs a bus section")
+    inj = Injections(exit_at=args.exit_at)
+    for text in args.inject_emcy:
+        key, tick, code = parse_node_at(text, "--inject-emcy", cfg, with_code=True)
+        inj.emcy.setdefault(tick, []).append((key, code))
+    for opt, table in (("--silence", inj.silence), ("--drop", inj.drop), ("--duplicate", inj.duplicate),
+                       ("--garbage", inj.garbage)):
+        for text in getattr(args, opt[2:].replace("-", "_")):
+            key, tick, _ = parse_node_at(text, opt, cfg)
+            table.setdefault(tick, []).append(key)
+    plant = _load_plant(args.plant, cfg, args.case)
+    sim = SimDrive(cfg, plant, inj, log=lambda s: print(s, flush=True))
+    sim.open()
+    try:
+        print(f"simdrive: ready on {','.join(sim.buses)} ({cfg.bus.interface})", flush=True)
+        code = sim.run(duration=args.duration, once=args.once)
+    finally:
+        rejected = sum((sum(n.rejected.values()) for n in sim.nodes), 0)
+        print(f"simdrive: {sim.tick + 1} ticks, {rejected} frames rejected by drives, "
+              f"{sim.unknown} unknown frames", file=sys.stderr, flush=True)
+        sim.close()
+    return code

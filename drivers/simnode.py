@@ -1,0 +1,362 @@
+"""One simulated CiA 402 drive: object dictionary, SDO server, NMT, PDO mapping, power state machine.
+
+Pure logic, no bus: every handler takes a frame's payload and returns the
+frames to send as ``(cob_id, bytes)``. :mod:`drivers.simdrive` owns the buses,
+the clock and the plant. What a real drive would refuse is refused the way a
+drive does (SDO abort, EMCY, silently ignored) and counted in ``rejected``.
+
+Modelled: expedited SDO only (anything else: abort 0x05040001); synchronous
+PDOs (transmission type 0-240, applied/sent on every SYNC; event-driven
+types 254/255 are never sent); PDO re-mapping only in NMT pre-operational with
+the PDO disabled; 402 transitions one per SYNC, quick stop and fault reaction
+completing in one SYNC; heartbeat producer (0x1017) and one consumer (0x1016:1).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from dataclasses import dataclass
+
+from stoftsmc_daemon.config import DriveConfig
+
+from . import cia402 as c
+from . import emcy, sdo
+from .cia402 import NmtCommand, NmtState, State
+from .units import JointScaling
+
+EMCY_HEARTBEAT = 0x8130
+EMCY_PDO_LENGTH = 0x8210
+ERR_REG_GENERIC, ERR_REG_CURRENT, ERR_REG_COMM = 0x01, 0x02, 0x10
+
+
+@dataclass
+class Obj:
+    fmt: str                 # struct code
+    value: int
+    writable: bool = True
+    mappable: bool = False
+    lo: int | None = None
+    hi: int | None = None
+    allowed: tuple[int, ...] | None = None
+
+
+def _default_od(node: int, d: DriveConfig) -> dict[tuple[int, int], Obj]:
+    od: dict[tuple[int, int], Obj] = {
+        (c.OD_DEVICE_TYPE, 0): Obj("I", 0x0002_0000 | c.PROFILE_402, writable=False),
+        (c.OD_ERROR_REGISTER, 0): Obj("B", 0, writable=False),
+        (c.OD_HEARTBEAT_CONSUMER, 0): Obj("B", 1, writable=False),
+        (c.OD_HEARTBEAT_CONSUMER, 1): Obj("I", 0),
+        (c.OD_HEARTBEAT_PRODUCER, 0): Obj("H", 0),
+        (c.OD_ABORT_CONNECTION, 0): Obj("h", 1, lo=0, hi=3),
+        (c.OD_ERROR_CODE, 0): Obj("H", 0, writable=False),
+        (c.OD_CONTROLWORD, 0): Obj("H", 0, mappable=True),
+        (c.OD_STATUSWORD, 0): Obj("H", 0, writable=False, mappable=True),
+        (c.OD_QUICK_STOP_OPTION, 0): Obj("h", 2, lo=0, hi=8),
+        (c.OD_FAULT_REACTION, 0): Obj("h", 2, lo=0, hi=2),
+        (c.OD_MODES_OF_OPERATION, 0): Obj("b", 0, mappable=True, allowed=(0, c.MODE_CST)),
+        (c.OD_MODES_DISPLAY, 0): Obj("b", 0, writable=False, mappable=True),
+        (c.OD_POSITION_ACTUAL, 0): Obj("i", 0, writable=False, mappable=True),
+        (c.OD_VELOCITY_ACTUAL, 0): Obj("i", 0, writable=False, mappable=True),
+        (c.OD_TARGET_TORQUE, 0): Obj("h", 0, mappable=True),
+        (c.OD_MAX_TORQUE, 0): Obj("H", 1000, lo=1),
+        (c.OD_RATED_TORQUE, 0): Obj("I", round(d.rated_torque * 1000), lo=1),
+        (c.OD_TORQUE_ACTUAL, 0): Obj("h", 0, writable=False, mappable=True),
+    }
+    for k, (rx, tx) in enumerate(zip((c.RPDO1_BASE, c.RPDO2_BASE, c.RPDO3_BASE, c.RPDO4_BASE),
+                                     (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE))):
+        for comm, mp, base in ((c.OD_RPDO_COMM + k, c.OD_RPDO_MAP + k, rx), (c.OD_TPDO_COMM + k, c.OD_TPDO_MAP + k, tx)):
+            # Factory default: PDO valid, event-driven (255), status/controlword in PDO 1 only.
+            od[(comm, 0)] = Obj("B", 2, writable=False)
+            od[(comm, 1)] = Obj("I", base + node)
+            od[(comm, 2)] = Obj("B", 255)
+            first = c.mapping(c.OD_CONTROLWORD if mp < c.OD_TPDO_MAP else c.OD_STATUSWORD, 0, 16)
+            od[(mp, 0)] = Obj("B", 1 if k == 0 else 0, hi=8)
+            for s in range(1, 9):
+                od[(mp, s)] = Obj("I", first if (k == 0 and s == 1) else 0)
+    return od
+
+
+class SimNode:
+    """One drive; ``joint`` is its index in the config, ``scaling`` its units."""
+
+    def __init__(self, d: DriveConfig):
+        self.cfg = d
+        self.node_id = d.node_id
+        self.joint = d.joint
+        self.scaling = JointScaling.from_drive(d)
+        self.rejected: Counter[str] = Counter()
+        self.silent = False            # fault injection: sends nothing at all
+        self._reset_all()
+
+    # ------------------------------------------------------------------ resets
+    def _reset_all(self) -> None:
+        self.od = _default_od(self.node_id, self.cfg)
+        self._reset_runtime()
+
+    def _reset_communication(self) -> None:
+        fresh = _default_od(self.node_id, self.cfg)
+        for key, obj in fresh.items():
+            if 0x1000 <= key[0] <= 0x1FFF:
+                self.od[key] = obj
+        self._reset_runtime(keep_402=True)
+
+    def _reset_runtime(self, keep_402: bool = False) -> None:
+        self.nmt = NmtState.PRE_OPERATIONAL
+        if not keep_402:
+            self.state = State.SWITCH_ON_DISABLED
+            self._prev_cw = 0
+        self._rpdo_latch: dict[int, bytes] = {}
+        self._pending_emcy_reset = False
+        self._master_seen_s: float | None = None
+        self._hb_next_s = 0.0
+        self._compile()
+
+    # ------------------------------------------------------------------ PDO mapping
+    def _pdo_map(self, map_index: int) -> list[tuple[int, int]] | None:
+        """The mapped (index, sub) list of a PDO, or None when an entry is not mappable."""
+        out = []
+        for s in range(1, self.od[(map_index, 0)].value + 1):
+            e = self.od[(map_index, s)].value
+            key, bits = (e >> 16, (e >> 8) & 0xFF), e & 0xFF
+            obj = self.od.get(key)
+            if obj is None or not obj.mappable or struct.calcsize(obj.fmt) * 8 != bits:
+                return None
+            out.append(key)
+        return out
+
+    def _compile(self) -> None:
+        """Precompile the enabled synchronous PDOs: cob_id -> (Struct, [(index, sub)])."""
+        self.rpdos: dict[int, tuple[struct.Struct, list]] = {}
+        self.tpdos: list[tuple[int, struct.Struct, list]] = []
+        for k in range(4):
+            for comm, mp, rx in ((c.OD_RPDO_COMM + k, c.OD_RPDO_MAP + k, True), (c.OD_TPDO_COMM + k, c.OD_TPDO_MAP + k, False)):
+                cob = self.od[(comm, 1)].value
+                if cob & c.COB_ID_INVALID or self.od[(comm, 2)].value > 240:
+                    continue
+                keys = self._pdo_map(mp) or []
+                st = struct.Struct("<" + "".join(self.od[x].fmt for x in keys))
+                if rx:
+                    self.rpdos[cob & 0x7FF] = (st, keys)
+                else:
+                    self.tpdos.append((cob & 0x7FF, st, keys))
+
+    # ------------------------------------------------------------------ NMT (CiA 301 §7.2.8.3.1)
+    def on_nmt(self, cmd: int) -> list[tuple[int, bytes]]:
+        if cmd == NmtCommand.START:
+            self.nmt = NmtState.OPERATIONAL
+        elif cmd == NmtCommand.STOP:
+            self.nmt = NmtState.STOPPED
+        elif cmd == NmtCommand.PRE_OPERATIONAL:
+            self.nmt = NmtState.PRE_OPERATIONAL
+        elif cmd in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
+            self._reset_all() if cmd == NmtCommand.RESET_NODE else self._reset_communication()
+            return self._out(c.HEARTBEAT_BASE, bytes([NmtState.BOOTUP]))
+        else:
+            self.rejected["nmt command"] += 1
+        return []
+
+    def bootup(self) -> list[tuple[int, bytes]]:
+        return self._out(c.HEARTBEAT_BASE, bytes([NmtState.BOOTUP]))
+
+    def _out(self, base: int, data: bytes) -> list[tuple[int, bytes]]:
+        return [] if self.silent else [(base + self.node_id, data)]
+
+    # ------------------------------------------------------------------ SDO server (CiA 301 §7.2.4.3)
+    def on_sdo(self, data: bytes) -> list[tuple[int, bytes]]:
+        if self.nmt == NmtState.STOPPED:
+            return []                      # no SDO in Stopped
+        p = sdo.parse(data)
+        if p is None:
+            self.rejected["sdo length"] += 1
+            return []                      # not even an index to abort on
+        cmd, index, sub, data4 = p
+        code = self._sdo(cmd, index, sub, data4)
+        if isinstance(code, bytes):
+            return self._out(c.SDO_TX_BASE, code)
+        self.rejected[f"sdo abort 0x{code:08X}"] += 1
+        return self._out(c.SDO_TX_BASE, sdo.abort(index, sub, code))
+
+    def _sdo(self, cmd: int, index: int, sub: int, data4: bytes) -> bytes | int:
+        ccs = cmd & 0xE0
+        obj = self.od.get((index, sub))
+        if ccs not in (sdo.CCS_DOWNLOAD, sdo.CCS_UPLOAD):
+            return 0x05040001
+        if obj is None:
+            return 0x06090011 if any(k[0] == index for k in self.od) else 0x06020000
+        size = struct.calcsize(obj.fmt)
+        if ccs == sdo.CCS_UPLOAD:
+            return sdo.upload_response(index, sub, struct.pack("<" + obj.fmt, obj.value))
+        payload = sdo.expedited_payload(cmd, data4)
+        if payload is None:
+            return 0x05040001              # segmented or size-less transfer: not supported here
+        if not obj.writable:
+            return 0x06010002
+        if len(payload) != size:
+            return 0x06070010
+        value = struct.unpack("<" + obj.fmt, payload)[0]
+        err = self._check_write(index, sub, obj, value)
+        if err:
+            return err
+        obj.value = value
+        if 0x1400 <= index <= 0x1BFF:
+            self._compile()
+        return sdo.download_response(index, sub)
+
+    def _check_write(self, index: int, sub: int, obj: Obj, value: int) -> int:
+        if obj.allowed is not None and value not in obj.allowed:
+            return 0x06090030
+        if obj.lo is not None and value < obj.lo:
+            return 0x06090032
+        if obj.hi is not None and value > obj.hi:
+            return 0x06090031
+        if 0x1400 <= index <= 0x1BFF:
+            if self.nmt != NmtState.PRE_OPERATIONAL:
+                return 0x08000022          # re-mapping only in pre-operational
+            comm = index if index < 0x1600 or 0x1800 <= index < 0x1A00 else index - 0x200
+            cob_valid = not self.od[(comm, 1)].value & c.COB_ID_INVALID
+            if index in range(0x1600, 0x1800) or index in range(0x1A00, 0x1C00):
+                if cob_valid:
+                    return 0x08000022      # CiA 301: map only while the PDO is disabled
+                if sub == 0:
+                    saved = obj.value
+                    obj.value = value
+                    entries = self._pdo_map(index)
+                    total = sum(struct.calcsize(self.od[k].fmt) for k in entries or [])
+                    obj.value = saved
+                    if entries is None:
+                        return 0x06040041
+                    if total > 8:
+                        return 0x06040042
+                elif value:
+                    key, bits = (value >> 16, (value >> 8) & 0xFF), value & 0xFF
+                    o = self.od.get(key)
+                    if o is None or not o.mappable or struct.calcsize(o.fmt) * 8 != bits:
+                        return 0x06040041
+            elif sub == 1 and cob_valid and not value & c.COB_ID_INVALID and value != self.od[(comm, 1)].value:
+                return 0x06090030          # COB-ID change while valid
+        return 0
+
+    # ------------------------------------------------------------------ PDOs
+    def on_rpdo(self, cob_id: int, data: bytes) -> list[tuple[int, bytes]]:
+        """Latch a synchronous RPDO for the next SYNC; wrong length -> EMCY 0x8210 (CiA 301)."""
+        if self.nmt != NmtState.OPERATIONAL:
+            self.rejected["rpdo not operational"] += 1
+            return []
+        pdo = self.rpdos.get(cob_id)
+        if pdo is None:
+            self.rejected["rpdo disabled"] += 1
+            return []
+        if len(data) != pdo[0].size:
+            self.rejected["rpdo length"] += 1
+            return self._out(c.EMCY_BASE, emcy.encode(EMCY_PDO_LENGTH, ERR_REG_COMM))
+        self._rpdo_latch[cob_id] = bytes(data)
+        return []
+
+    def apply_sync(self, now_s: float) -> list[tuple[int, bytes]]:
+        """SYNC: apply latched RPDOs, run one 402 transition, check the heartbeat consumer."""
+        out: list[tuple[int, bytes]] = []
+        if self.nmt == NmtState.OPERATIONAL:
+            for cob, raw in self._rpdo_latch.items():
+                st, keys = self.rpdos[cob]
+                for key, val in zip(keys, st.unpack(raw)):
+                    self.od[key].value = val
+        self._rpdo_latch.clear()
+        self._step_402(self.od[(c.OD_CONTROLWORD, 0)].value)
+        out += self.check_consumer(now_s)
+        return out
+
+    def _step_402(self, cw: int) -> None:
+        s, S = self.state, State
+        rising_reset = cw & 0x80 and not self._prev_cw & 0x80
+        self._prev_cw = cw
+        if s == S.FAULT_REACTION_ACTIVE:
+            self.state = S.FAULT
+        elif s == S.FAULT:
+            if rising_reset:
+                self.state = S.SWITCH_ON_DISABLED
+                self.od[(c.OD_ERROR_REGISTER, 0)].value = 0
+                self.od[(c.OD_ERROR_CODE, 0)].value = 0
+                self._pending_emcy_reset = True
+        elif s == S.QUICK_STOP_ACTIVE:
+            self.state = S.SWITCH_ON_DISABLED          # 0x605A = 2: ramp (one SYNC) then disable
+        elif cw & 0x82 == 0x00:                        # disable voltage
+            self.state = S.SWITCH_ON_DISABLED
+        elif cw & 0x86 == 0x02:                        # quick stop
+            self.state = S.QUICK_STOP_ACTIVE if s == S.OPERATION_ENABLED else S.SWITCH_ON_DISABLED
+        elif cw & 0x87 == 0x06:                        # shutdown
+            self.state = S.READY_TO_SWITCH_ON if s != S.NOT_READY_TO_SWITCH_ON else s
+        elif cw & 0x8F == 0x07:                        # switch on / disable operation
+            if s in (S.READY_TO_SWITCH_ON, S.OPERATION_ENABLED):
+                self.state = S.SWITCHED_ON
+        elif cw & 0x8F == 0x0F:                        # enable operation
+            if s == S.READY_TO_SWITCH_ON:
+                self.state = S.SWITCHED_ON
+            elif s == S.SWITCHED_ON:
+                mode = self.od[(c.OD_MODES_OF_OPERATION, 0)].value
+                self.state = S.OPERATION_ENABLED if mode == c.MODE_CST else s
+        self.od[(c.OD_MODES_DISPLAY, 0)].value = self.od[(c.OD_MODES_OF_OPERATION, 0)].value
+
+    def fault(self, code: int, register: int = ERR_REG_GENERIC, vendor: bytes = b"") -> list[tuple[int, bytes]]:
+        """Enter Fault Reaction Active (torque ramps to zero) and send the EMCY."""
+        self.state = State.FAULT_REACTION_ACTIVE
+        self.od[(c.OD_ERROR_REGISTER, 0)].value = register
+        self.od[(c.OD_ERROR_CODE, 0)].value = code
+        return self._out(c.EMCY_BASE, emcy.encode(code, register, vendor))
+
+    def pending_emcy_reset(self) -> list[tuple[int, bytes]]:
+        """CiA 301: an EMCY with code 0x0000 when the error is cleared."""
+        if self._pending_emcy_reset:
+            self._pending_emcy_reset = False
+            return self._out(c.EMCY_BASE, emcy.encode(0x0000, 0))
+        return []
+
+    def joint_torque(self) -> float:
+        """N·m at the joint this drive applies until the next SYNC (0 unless Operation Enabled)."""
+        if self.state != State.OPERATION_ENABLED:
+            self.od[(c.OD_TORQUE_ACTUAL, 0)].value = 0
+            return 0.0
+        lim = min(self.od[(c.OD_MAX_TORQUE, 0)].value, 32767)
+        permille = max(-lim, min(lim, self.od[(c.OD_TARGET_TORQUE, 0)].value))
+        rated = self.od[(c.OD_RATED_TORQUE, 0)].value / 1000.0           # N·m at the motor
+        s = self.scaling
+        current = permille / 1000.0 * rated / s.torque_constant
+        current = max(-s.current_limit, min(s.current_limit, current))     # the power stage's own limit
+        self.od[(c.OD_TORQUE_ACTUAL, 0)].value = round(current * s.torque_constant / rated * 1000.0)
+        return s.current_to_joint_torque(current)
+
+    def tpdo_frames(self, q_true: float, v_meas: float) -> list[tuple[int, bytes]]:
+        """Sample (0x6041, 0x6064 from the true angle, 0x606C from the drive's velocity) and pack TPDOs."""
+        od = self.od
+        sw = c.STATUS_BITS[self.state] | c.SW_REMOTE
+        if self.state == State.OPERATION_ENABLED:
+            sw |= c.SW_FOLLOWING
+        od[(c.OD_STATUSWORD, 0)].value = sw
+        od[(c.OD_POSITION_ACTUAL, 0)].value = self.scaling.rad_to_counts(q_true)
+        od[(c.OD_VELOCITY_ACTUAL, 0)].value = self.scaling.rad_per_s_to_counts_per_s(v_meas)
+        if self.nmt != NmtState.OPERATIONAL or self.silent:
+            return []
+        return [(cob, st.pack(*[od[k].value for k in keys])) for cob, st, keys in self.tpdos]
+
+    # ------------------------------------------------------------------ heartbeat (CiA 301 §7.2.8.3.2)
+    def on_master_heartbeat(self, node: int, now_s: float) -> None:
+        if node == (self.od[(c.OD_HEARTBEAT_CONSUMER, 1)].value >> 16) & 0x7F:
+            self._master_seen_s = now_s
+
+    def check_consumer(self, now_s: float) -> list[tuple[int, bytes]]:
+        """Heartbeat loss: monitoring starts at the first heartbeat; on timeout 0x6007 decides."""
+        ms = self.od[(c.OD_HEARTBEAT_CONSUMER, 1)].value & 0xFFFF
+        if not ms or self._master_seen_s is None or now_s - self._master_seen_s <= ms / 1000.0:
+            return []
+        self._master_seen_s = None     # one event per loss
+        if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE) and \
+                self.od[(c.OD_ABORT_CONNECTION, 0)].value != 0:
+            return self.fault(EMCY_HEARTBEAT, ERR_REG_COMM)
+        return self._out(c.EMCY_BASE, emcy.encode(EMCY_HEARTBEAT, ERR_REG_COMM))
+
+    def heartbeat(self, now_s: float) -> list[tuple[int, bytes]]:
+        ms = self.od[(c.OD_HEARTBEAT_PRODUCER, 0)].value
+        if not ms or now_s < self._hb_next_s:
+            return []
+        self._hb_next_s = now_s + ms / 1000.0
+        return self._out(c.HEARTBEAT_BASE, bytes([self.nmt]))
