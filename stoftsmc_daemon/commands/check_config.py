@@ -205,8 +205,15 @@ def _print_gain_set(res: dict, out) -> None:
         if bp is not None:
             p(f"    with the paper-literal eta1 (n = {lit['n']}): eq. 29 max {max(bp['eq29_deg']):.4g} deg, "
               f"eq. 35 max {max(bp['eq35_deg']):.4g} deg")
-        p("    note: Theorem 1's eta1 is a conservative sufficient bound (the h^2 L2^2 term of beta2")
-        p("    dominates); compare with measured errors, do not read it as a prediction.")
+        b0 = tj[0]["betas"]
+        if b0:
+            terms = {"beta1^2/(4 beta4) (h^2 L1^2 switching)": b0["beta1"] ** 2 / (4 * b0["beta4"]),
+                     "beta2 (h^2 L2^2 switching)": b0["beta2"],
+                     "beta3 beta^2 (disturbance rate d1*)": b0["beta3"] * res["beta"] ** 2}
+            top = max(terms, key=terms.get)
+            p(f"    largest term of beta5 (joint 1): {top}, {terms[top] / b0['beta5']:.0%} of beta5")
+        p("    note: Theorem 1's eta1 is a conservative sufficient bound; compare it with measured")
+        p("    errors, do not read it as a prediction.")
     p()
 
 
