@@ -1,0 +1,65 @@
+"""CLI exit codes, one-line errors and the stable JSON shape."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from stoftsmc_daemon.cli import VERBS, main
+
+from .test_config import UR5
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "stoftsmc_daemon.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_sim_json_shape(tmp_path):
+    out = tmp_path / "m.json"
+    assert main(["sim", "--config", str(UR5), "--case", "II", "--controller", "sto-lsmc",
+                 "--duration", "0.3", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert set(data) == {"case", "h", "duration", "controllers"}
+    assert data["case"] == "II" and data["h"] == 0.001 and data["duration"] == pytest.approx(0.3)
+    m = data["controllers"]["sto-lsmc"]
+    assert set(m) == {"maxe_deg", "mae_deg", "stde_deg", "chatter_nm", "saturated_fraction"}
+    assert all(len(v) == 6 for v in m.values())
+
+
+def test_compare_runs_all_five_on_one_plant(tmp_path):
+    out = tmp_path / "c.json"
+    assert main(["compare", "--config", str(UR5), "--case", "I", "--duration", "0.2", "--json", str(out)]) == 0
+    assert list(json.loads(out.read_text())["controllers"]) == [
+        "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque"]
+
+
+def test_bad_config_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(UR5.read_text().replace("alpha: 0.6666666666666666}\n    lsmc: {C1: 100", "alpha: 1.5}\n    lsmc: {C1: 100", 1))
+    p = run("sim", "--config", str(bad), "--duration", "0.1")
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "gains.tuned.ftsmc.alpha: expected < 1, got 1.5" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("args, text", [
+    (["sim", "--config", "missing.yaml"], "config file not found"),
+    (["sim", "--config", str(UR5), "--controller", "pid"], "invalid choice"),
+    (["sim", "--config", str(UR5), "--duration", "-1"], "expected a positive number"),
+    (["sim", "--config", str(UR5), "--gains", "nope", "--duration", "0.1"], "no gain set named 'nope'"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_user_mistakes_exit_2(args, text, capsys):
+    with pytest.raises(SystemExit) as exc:
+        sys.exit(main(args))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert text in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("verb", sorted(VERBS))
+def test_every_verb_has_help(verb):
+    p = run(verb, "--help")
+    assert p.returncode == 0, p.stderr
+    assert "usage: stoftsmc" in p.stdout

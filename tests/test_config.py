@@ -1,0 +1,70 @@
+"""Every config error path names its key and what was expected."""
+
+import copy
+from pathlib import Path
+
+import pytest
+import yaml
+
+from stoftsmc_daemon.config import load_config, parse_config
+from stoftsmc_daemon.errors import ConfigError
+
+UR5 = Path(__file__).resolve().parents[1] / "config" / "ur5.yaml"
+BASE = yaml.safe_load(UR5.read_text())
+
+
+def broken(edit):
+    data = copy.deepcopy(BASE)
+    edit(data)
+    return data
+
+
+def test_shipped_configs_load():
+    cfg = load_config(UR5)
+    assert cfg.h == 0.001 and cfg.controller.law == "sto-ftsmc"
+    paper = cfg.gains("paper")
+    assert paper.sto.L1.tolist() == [300.0] * 6 and paper.sto.L2.tolist() == [44000.0] * 6
+    assert paper.lsmc_C1.tolist() == [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]
+    assert paper.alpha == pytest.approx(2 / 3)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["gains"]["tuned"]["ftsmc"].update(alpha=1.5), r"gains\.tuned\.ftsmc\.alpha: expected < 1, got 1\.5"),
+    (lambda d: d["gains"]["tuned"]["ftsmc"].update(alpha=0), r"gains\.tuned\.ftsmc\.alpha: expected > 0"),
+    (lambda d: d["gains"]["paper"]["ftsmc"].update(C1=1000.0), r"gains\.paper\.ftsmc\.C1\[0\]: expected 0 < h\*C1 < 1"),
+    (lambda d: d["gains"]["paper"]["lsmc"].update(C1=[430, 430, 320, 220, 1200, 220]), r"gains\.paper\.lsmc\.C1\[4\]: expected 0 < h\*C1 < 1"),
+    (lambda d: d["gains"]["tuned"]["sto"].update(L2=-1.0), r"gains\.tuned\.sto\.L2\[0\]: expected > 0, got -1"),
+    (lambda d: d["gains"]["tuned"]["sto"].update(L1=[1, 2, 3]), r"gains\.tuned\.sto\.L1: expected 6 numbers \(one per joint\), got 3"),
+    (lambda d: d["gains"]["tuned"]["sto"].update(L5=1), r"gains\.tuned\.sto\.L5: unknown key"),
+    (lambda d: d.update(hh=0.001), r"^hh: unknown key"),
+    (lambda d: d["controller"].update(law="pid"), r"controller\.law: expected one of sto-ftsmc"),
+    (lambda d: d["controller"].update(gains="nope"), r"controller\.gains: no gain set named 'nope'"),
+    (lambda d: d["controller"].update(relaxation=1.0), r"controller\.relaxation: expected < 1"),
+    (lambda d: d["plant"].update(mass_scale="heavy"), r"plant\.mass_scale\[0\]: expected a number, got 'heavy'"),
+    (lambda d: d["plant"].update(substeps=2.5), r"plant\.substeps: expected an integer"),
+    (lambda d: d.update(h=0), r"^h: expected > 0"),
+    (lambda d: d.pop("h"), r"^h: required key is missing"),
+    (lambda d: d["cases"].update(IV={}), r"cases\.IV: unknown case"),
+    (lambda d: d["cases"]["III"]["external_force"].update(end=1.0), r"cases\.III\.external_force\.end: expected after start"),
+    (lambda d: d["cases"]["I"]["reference"].update(kind="spline"), r"cases\.I\.reference\.kind: expected one of"),
+    (lambda d: d["robot"].update(initial_position=[0, 0]), r"robot\.initial_position: expected 6 numbers"),
+    (lambda d: d["robot"].update(soft_lower=1.0, soft_upper=0.5), r"robot\.soft_lower\[0\]: expected below soft_upper\[0\]"),
+    (lambda d: d.update(gains=[1, 2]), r"^gains: expected a mapping, got list"),
+])
+def test_bad_values_name_the_key(edit, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_config(broken(edit))
+
+
+def test_yaml_syntax_error_and_missing_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("h: 0.001\ngains: {paper: [\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: line \d+ column \d+"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "none.yaml")
+
+
+def test_yaml_1_1_exponent_without_sign_is_read_as_a_number():
+    data = broken(lambda d: d["gains"]["tuned"]["sto"].update(L2="4.4e4"))
+    assert parse_config(data).gains("tuned").sto.L2[0] == 44000.0

@@ -1,0 +1,98 @@
+"""Plant physics, references and closed-loop behaviour of the offline simulator."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.config import load_config
+from stoftsmc_daemon.model import RobotModel
+from stoftsmc_daemon.plant import Plant
+from stoftsmc_daemon.reference import Sinusoid, TimedWaypoints
+from stoftsmc_daemon.simulate import simulate
+
+from .test_config import UR5
+
+CFG = load_config(UR5)
+
+
+def ideal_plant(integrator="continuous", **changes):
+    pc = dataclasses.replace(CFG.plant, mass_scale=np.ones(6), inertia_scale=np.ones(6), **changes)
+    return Plant(RobotModel("ur5"), pc, CFG.h, None, 0, integrator)
+
+
+def test_gravity_compensation_holds_the_ideal_arm_still():
+    plant = ideal_plant(viscous=np.zeros(6), coulomb=np.zeros(6))
+    q0 = CFG.robot.initial_position
+    plant.reset(q0)
+    model = RobotModel("ur5")
+    for _ in range(500):
+        plant.step(model.gravity(plant.q).copy())
+    assert np.max(np.abs(plant.v)) < 1e-9 and np.max(np.abs(plant.q - q0)) < 1e-9
+
+
+@pytest.mark.parametrize("integrator", ["continuous", "discrete"])
+def test_friction_is_stable_and_dissipative(integrator):
+    plant = ideal_plant(integrator)
+    model = RobotModel("ur5")
+    plant.reset(CFG.robot.initial_position, v0=np.full(6, 0.5))
+    for _ in range(3000):
+        plant.step(model.gravity(plant.q).copy())
+    # Coulomb + viscous friction stop every joint within 3 s, without blowing up.
+    assert np.all(np.isfinite(plant.v)) and np.max(np.abs(plant.v)) < 0.02
+
+
+def test_encoder_reports_whole_counts():
+    plant = ideal_plant(velocity_noise=0.0)
+    plant.reset(np.array([0.1, -0.2, 0.3, 1e-7, -1e-7, 2.0]))
+    qm, vm = plant.measure()
+    counts = qm / plant.resolution
+    assert np.allclose(counts, np.round(counts), atol=1e-6)
+    assert np.all(np.abs(qm - plant.q) <= plant.resolution) and np.all(qm <= plant.q)
+    assert np.array_equal(vm, plant.v)
+
+
+def test_payload_torque_is_jacobian_transpose_of_its_weight():
+    cfg = CFG
+    plant = Plant.from_config(cfg, "II")
+    q = cfg.robot.initial_position
+    tau = plant.external_torque(q, 10.0, np.zeros(6))
+    p = cfg.cases["II"].payload
+    J = plant.model.tool_jacobian(q)
+    f = np.array([0, 0, -9.81 * p.mass])
+    r = plant.model.tool_pose(q).rotation @ p.com
+    assert tau == pytest.approx(J.T @ np.concatenate([f, np.cross(r, f)]))
+    assert np.all(plant.external_torque(q, 0.5, np.zeros(6)) == 0.0)  # before t0
+
+
+def test_references_start_at_rest_at_q0():
+    q0 = np.arange(6) * 0.1
+    for ref in (Sinusoid(q0, np.full(6, 0.3), np.full(6, 0.5)),
+                TimedWaypoints(q0, [1.0, 2.0], [q0 + 0.2, q0 - 0.1])):
+        x, xd, _ = ref.table(np.array([0.0]))
+        assert x[0] == pytest.approx(q0) and xd[0] == pytest.approx(np.zeros(6))
+    wp = TimedWaypoints(q0, [1.0, 2.0], [q0 + 0.2, q0 - 0.1])
+    x, xd, xdd = wp.table(np.array([1.0, 0.5, 5.0]))
+    assert x[0] == pytest.approx(q0 + 0.2) and xd[0] == pytest.approx(np.zeros(6))
+    assert x[1] == pytest.approx(q0 + 0.1)        # quintic midpoint
+    assert xd[1] == pytest.approx(np.full(6, 0.2 * 30 / 16))  # 30τ²(1−τ)²/T at τ = ½
+    assert x[2] == pytest.approx(q0 - 0.1) and xdd[2] == pytest.approx(np.zeros(6))
+
+
+@pytest.mark.parametrize("law, bound_deg", [
+    ("sto-ftsmc", 0.05), ("sto-lsmc", 0.05), ("dem-ftsmc", 0.05),
+    ("pd-gravity", 1.0), ("computed-torque", 3.0),
+])
+def test_closed_loop_error_bound(law, bound_deg):
+    res = simulate(CFG, "I", law=law, duration=2.0)
+    assert np.degrees(np.max(np.abs(res.e1))) < bound_deg
+    assert np.mean(res.saturated != 0) < 0.01
+
+
+def test_same_seed_same_bits_other_seed_differs():
+    a = simulate(CFG, "III", duration=0.5, seed=7)
+    b = simulate(CFG, "III", duration=0.5, seed=7)
+    c = simulate(CFG, "III", duration=0.5, seed=8)
+    for name in ("q", "e1", "tau", "z3"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert not np.array_equal(a.tau, c.tau)
