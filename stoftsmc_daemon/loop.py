@@ -1,0 +1,165 @@
+"""Tick scheduling for the 1 kHz loop: absolute deadlines, overrun accounting, real-time set-up.
+
+The loop owns timing and order only (ros2_control's ``ros2_control_node``):
+it wakes at absolute deadlines ``t0 + k·period`` on ``CLOCK_MONOTONIC`` with
+``clock_nanosleep(TIMER_ABSTIME)`` (no drift, unlike ``sleep(dt - elapsed)``),
+and when a tick's work ends after the next deadline it *skips* the missed
+ticks, ``ceil(lag / period)`` of them, instead of bursting to catch up: a
+burst would hand the drives several setpoints computed for times already
+past. The tick index ``k`` therefore jumps over skipped ticks, and ``t = k·h``
+stays wall-clock time since start.
+
+Methods marked **[RT]** allocate nothing beyond small Python ints.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import gc
+import os
+import time
+
+CLOCK_MONOTONIC = 1      # <linux/time.h>
+TIMER_ABSTIME = 1        # <time.h>
+MCL_CURRENT, MCL_FUTURE = 1, 2   # <sys/mman.h>
+RT_PRIORITY = 50         # ros2_control's default SCHED_FIFO priority
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+_libc = ctypes.CDLL(None, use_errno=True)
+_clock_nanosleep = _libc.clock_nanosleep
+_clock_nanosleep.argtypes = (ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p)
+_clock_nanosleep.restype = ctypes.c_int
+
+
+class Ticker:
+    """Absolute-deadline tick source with period ``period_ns`` (ns) on CLOCK_MONOTONIC.
+
+    Use::
+
+        tk = Ticker(period_ns); tk.start()
+        while True:
+            tk.wait()            # sleeps until deadline of tick tk.k; sets tk.wake_ns, tk.late_ns
+            ... read -> update -> write ...
+            tk.finish()          # overrun accounting; advances tk.k (by > 1 after an overrun)
+
+    Counters: ``ticks`` (executed), ``overruns`` (ticks whose work ended after the next
+    deadline), ``missed`` (ticks skipped), ``consecutive_overruns``.
+    ``time.monotonic_ns()`` reads the same clock as ``clock_nanosleep(CLOCK_MONOTONIC)``.
+    """
+
+    def __init__(self, period_ns: int):
+        if period_ns <= 0:
+            raise ValueError(f"period_ns: expected > 0, got {period_ns}")
+        self.period_ns = int(period_ns)
+        self.t0_ns = 0
+        self.k = 0                 # index of the tick being (or about to be) run
+        self.deadline_ns = 0       # absolute wake-up time of tick k
+        self.wake_ns = 0           # when wait() returned
+        self.late_ns = 0           # wake_ns - deadline_ns
+        self.ticks = 0
+        self.overruns = 0
+        self.missed = 0
+        self.consecutive_overruns = 0
+        self.last_overrun = False  # the tick just finished overran
+        self._ts = _Timespec()
+        self._ts_ref = ctypes.byref(self._ts)
+
+    def start(self, t0_ns: int | None = None) -> None:
+        """[non-RT] Tick 0 is due at ``t0_ns`` (default: one period from now)."""
+        self.t0_ns = time.monotonic_ns() + self.period_ns if t0_ns is None else int(t0_ns)
+        self.k = 0
+        self.deadline_ns = self.t0_ns
+
+    def wait(self) -> int:
+        """[RT] Sleep until tick ``k``'s deadline (returns at once if it is past); returns ``late_ns``."""
+        d = self.deadline_ns
+        ts = self._ts
+        ts.tv_sec, ts.tv_nsec = divmod(d, 1_000_000_000)
+        while True:
+            rc = _clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, self._ts_ref, None)
+            if rc != errno.EINTR:  # a signal (SIGTERM) interrupts the sleep: sleep again, the handler ran
+                break
+        now = time.monotonic_ns()
+        self.wake_ns = now
+        self.late_ns = now - d
+        return self.late_ns
+
+    def finish(self) -> int:
+        """[RT] End tick ``k``: advance to the next deadline not yet past; returns ticks skipped (0 normally).
+
+        An overrun is work ending after the next deadline; then ``ceil(lag / period)``
+        ticks are skipped (ros2_control), never run late in a burst.
+        """
+        self.ticks += 1
+        nxt = self.deadline_ns + self.period_ns
+        now = time.monotonic_ns()
+        skip = 0
+        if now > nxt:
+            p = self.period_ns
+            skip = -((nxt - now) // p)       # ceil((now - nxt) / p) without floats
+            self.overruns += 1
+            self.missed += skip
+            self.consecutive_overruns += 1
+            self.last_overrun = True
+        else:
+            self.consecutive_overruns = 0
+            self.last_overrun = False
+        self.k += 1 + skip
+        self.deadline_ns = nxt + skip * self.period_ns
+        return skip
+
+
+def sleep_until(deadline_ns: int) -> None:
+    """[RT] Absolute sleep on CLOCK_MONOTONIC until ``deadline_ns`` (``time.monotonic_ns()`` scale)."""
+    ts = _Timespec(*divmod(int(deadline_ns), 1_000_000_000))
+    while _clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ctypes.byref(ts), None) == errno.EINTR:
+        pass
+
+
+def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
+                   lock_memory: bool = True) -> list[str]:
+    """[non-RT] Try SCHED_FIFO ``priority`` (0 = leave the policy alone), CPU affinity, mlockall.
+
+    Never raises for lack of permission: returns one warning line per step that
+    was refused (the caller logs them), so the daemon still runs on a laptop.
+    """
+    warnings = []
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (PermissionError, OSError) as exc:
+            warnings.append(f"SCHED_FIFO priority {priority} refused ({exc.strerror or exc}); "
+                            "running at normal priority: expect ms-level wake-up jitter")
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except (PermissionError, OSError, ValueError) as exc:
+            warnings.append(f"CPU affinity {sorted(cpus)} refused ({getattr(exc, 'strerror', None) or exc})")
+    if lock_memory:
+        if _libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            e = ctypes.get_errno()
+            warnings.append(f"mlockall refused ({os.strerror(e)}); page faults may stall ticks "
+                            "(raise LimitMEMLOCK / ulimit -l)")
+    return warnings
+
+
+def freeze_gc() -> None:
+    """[non-RT] After start-up: move every object to the permanent generation and stop the collector.
+
+    The loop allocates almost nothing, so without the collector memory stays flat; a
+    collection pass over the tens of thousands of start-up objects would cost ms.
+    """
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+
+
+def thaw_gc() -> None:
+    """[non-RT] Undo :func:`freeze_gc` after the loop (shut-down allocates freely)."""
+    gc.unfreeze()
+    gc.enable()

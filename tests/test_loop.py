@@ -1,0 +1,130 @@
+"""Tick scheduling: absolute deadlines, overrun skipping (never bursting), real-time set-up, sd_notify."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import pytest
+
+from stoftsmc_daemon import loop
+from stoftsmc_daemon.sdnotify import Notifier
+
+MS = 1_000_000
+
+
+def test_deadlines_are_absolute_and_do_not_drift():
+    tk = loop.Ticker(2 * MS)
+    tk.start()
+    t0 = tk.t0_ns
+    for _ in range(50):
+        late = tk.wait()
+        assert late >= 0                       # never woken before the deadline
+        assert tk.deadline_ns == t0 + tk.k * 2 * MS
+        tk.finish()
+    # 50 ticks of 2 ms end at t0 + 100 ms plus one wake-up latency, not 50 latencies.
+    assert tk.deadline_ns == t0 + (tk.ticks + tk.missed) * 2 * MS
+    assert time.monotonic_ns() - t0 < 100 * MS + 40 * MS
+
+
+def test_overrun_skips_ceil_of_lag_and_never_bursts():
+    tk = loop.Ticker(2 * MS)
+    tk.start()
+    tk.wait()
+    tk.finish()
+    tk.wait()                                   # tick 1
+    k_before, over_before, missed_before = tk.k, tk.overruns, tk.missed   # a noisy host may overrun tick 0
+    time.sleep(0.0071)                          # 7.1 ms of work in a 2 ms period
+    skipped = tk.finish()
+    # work ended ~5.1 ms after tick 2's deadline (lag ~5.1 ms + wake latency) -> skip >= 3
+    assert skipped >= 3
+    assert tk.k == k_before + 1 + skipped
+    assert tk.overruns == over_before + 1 and tk.missed == missed_before + skipped and tk.consecutive_overruns >= 1
+    assert tk.deadline_ns >= time.monotonic_ns() - 1 * MS   # next deadline is not in the past
+    tk.wait()
+    assert tk.late_ns < 2 * MS                  # next wake is on time: no burst of late ticks
+    tk.finish()
+    assert tk.consecutive_overruns == 0
+
+
+def test_ceil_arithmetic_exact_multiple():
+    tk = loop.Ticker(MS)
+    tk.start(time.monotonic_ns() - 10 * MS)     # tick 0 was due 10 ms ago
+    tk.wait()                                   # returns at once
+    assert tk.late_ns >= 10 * MS
+    skipped = tk.finish()
+    assert tk.deadline_ns > time.monotonic_ns() - MS and skipped >= 9
+
+
+def test_sleep_until_survives_signals():
+    import signal
+
+    hits = []
+    old = signal.signal(signal.SIGALRM, lambda *a: hits.append(1))
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.01)
+        t_end = time.monotonic_ns() + 40 * MS
+        loop.sleep_until(t_end)
+        assert time.monotonic_ns() >= t_end
+        assert hits == [1]
+    finally:
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_setup_realtime_warns_instead_of_raising(monkeypatch):
+    def refuse(*a):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    monkeypatch.setattr(os, "sched_setaffinity", refuse)
+    warnings = loop.setup_realtime(priority=50, cpus={0}, lock_memory=False)
+    assert len(warnings) == 2
+    assert "SCHED_FIFO" in warnings[0] and "affinity" in warnings[1]
+
+
+def test_freeze_gc_round_trip():
+    import gc
+
+    loop.freeze_gc()
+    try:
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+    finally:
+        loop.thaw_gc()
+    assert gc.isenabled()
+
+
+@pytest.mark.parametrize("abstract", [True, False])
+def test_sdnotify_datagrams(tmp_path, abstract):
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    if abstract:
+        name = f"stoftsmc-test-{os.getpid()}"
+        sock.bind("\0" + name)
+        env = {"NOTIFY_SOCKET": "@" + name, "WATCHDOG_USEC": "400000"}
+    else:
+        path = str(tmp_path / "notify")
+        sock.bind(path)
+        env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000", "WATCHDOG_PID": str(os.getpid())}
+    sock.settimeout(1.0)
+    n = Notifier(env)
+    try:
+        assert n.enabled and n.watchdog_ns == 400 * MS
+        n.ready("tracking")
+        assert sock.recv(100) == b"READY=1\nSTATUS=tracking"
+        now = time.monotonic_ns()
+        n.watchdog(now)
+        n.watchdog(now + 50 * MS)            # not due yet (every WATCHDOG_USEC/4)
+        n.watchdog(now + 100 * MS)
+        n.stopping()
+        got = [sock.recv(100) for _ in range(3)]
+        assert got == [b"WATCHDOG=1", b"WATCHDOG=1", b"STOPPING=1"]
+    finally:
+        n.close()
+        sock.close()
+
+
+def test_sdnotify_absent_is_noop():
+    n = Notifier({})
+    assert not n.enabled and not n.ready() and n.watchdog_ns == 0
+    n.watchdog(0)
+    assert Notifier({"NOTIFY_SOCKET": "@x", "WATCHDOG_USEC": "1000", "WATCHDOG_PID": "1"}).watchdog_ns == 0
