@@ -1,0 +1,159 @@
+"""``stoftsmc replay FILE...``: Table 2 metrics and figures from a log; ``--check``
+re-runs the logged controller on the logged inputs and verifies it bit for bit.
+
+The re-run builds the controller from the logged ``/stoftsmc/config`` (law, gain
+set, velocity source, relaxation, h, torque limits, initial observer state),
+feeds it the logged ``q``, ``v`` and references tick by tick, and compares
+``tau_cmd``, ``tau``, ``z2`` and ``z3`` with the log by their bit patterns.
+Bitwise agreement is expected because the run and the replay execute the same
+compiled kernels and pinocchio calls on the same float64 inputs; JSON/CDR
+round-trip float64 exactly.
+"""
+
+from __future__ import annotations
+
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..config import parse_config
+from ..control.controller import Controller
+from ..control.metrics import markdown_table, tracking_metrics
+from ..errors import ConfigError, LogFormatError
+from ..model import RobotModel, file_sha256
+from .common import results_json, write_json
+
+CHECKED = ("tau_cmd", "tau", "z2", "z3")
+SATURATION_BITS = 0x3F
+STOP_BITS = ~SATURATION_BITS  # fault, stale feedback, overrun, stop ramp...: the law's output was overridden
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("files", nargs="+", metavar="FILE", help="an MCAP log, or every file of a rotated series")
+    parser.add_argument("--check", action="store_true",
+                        help="re-run the logged controller on the logged inputs; exit 1 at the first tick and field that differ")
+    parser.add_argument("--json", metavar="OUT", help="write the metrics as JSON (same shape as compare)")
+    parser.add_argument("--plots", metavar="DIR", help="write the figures of compare --plots for this run")
+
+
+def run(args) -> int:
+    from ..log import read_log
+
+    log = read_log(args.files)
+    meta = log.config
+    for key in ("law", "gains", "h", "config"):
+        if key not in meta:
+            raise LogFormatError(f"{log.files[0]}: /stoftsmc/config has no {key!r}; not a stoftsmc run log")
+    c = log.cycles
+    n_ticks = len(c["tick"])
+    if n_ticks == 0:
+        raise LogFormatError(f"{log.files[0]}: the log holds no /stoftsmc/cycle messages")
+    law, h = meta["law"], meta["h"]
+    metrics = tracking_metrics(c["e1"], c["tau"], c["flags"] & SATURATION_BITS)
+    print(f"{len(log.files)} file(s), {n_ticks} ticks ({n_ticks * h:g} s at h = {h:g} s), {law}, "
+          f"gains {meta['gains']}, case {meta.get('case')}, source {meta.get('source', '?')}")
+    print(markdown_table({law: metrics}))
+    write_json(args.json, results_json(meta.get("case"), h, n_ticks * h, {law: metrics}))
+    if args.plots:
+        from ..plots import write_figures
+
+        for path in write_figures({law: _trace(log, meta)}, args.plots, meta.get("case") or "run"):
+            print(f"figure: {path}")
+    if args.check:
+        return check(log, meta)
+    return 0
+
+
+def _controller(meta: dict) -> Controller:
+    try:
+        cfg = parse_config(meta["config"], "/stoftsmc/config")
+    except ConfigError as exc:
+        raise LogFormatError(f"logged config does not load: {exc}") from None
+    model = RobotModel(meta.get("urdf_path") or cfg.robot.urdf)
+    if meta.get("urdf_sha256") and file_sha256(model.urdf_path) != meta["urdf_sha256"]:
+        raise LogFormatError(f"{model.urdf_path}: URDF differs from the logged one (sha256 mismatch); cannot re-run")
+    cfg = cfg.with_controller(velocity_source=meta.get("velocity_source", cfg.controller.velocity_source),
+                              relaxation=meta.get("relaxation", cfg.controller.relaxation))
+    return Controller.from_config(cfg, model, law=meta["law"], gains=meta["gains"])
+
+
+def check(log, meta: dict) -> int:
+    """Re-run and compare; print the verdict; 0 if every checked tick matches bit for bit, else 1."""
+    c = log.cycles
+    ctrl = _controller(meta)
+    obs = meta.get("initial_observer") or {}
+    z2_0 = np.asarray(obs.get("z2", c["z2"][0]), dtype=np.float64)
+    z3_0 = np.asarray(obs.get("z3", c["z3"][0]), dtype=np.float64)
+    ctrl.reset(c["q"][0], z2_0, z3_0)
+    overridden = np.nonzero(c["flags"] & STOP_BITS)[0]
+    n = int(overridden[0]) if overridden.size else len(c["tick"])
+    gaps = np.nonzero(np.diff(c["tick"][:n]) != 1)[0]
+    if gaps.size and meta.get("velocity_source") == "difference":
+        n = int(gaps[0]) + 1  # a skipped tick changes the difference quotient's time base
+    q, v, qr, vr, ar = c["q"], c["v"], c["q_ref"], c["v_ref"], c["a_ref"]
+    got = {name: np.empty((n, q.shape[1])) for name in CHECKED}
+    out = ctrl.out
+    progress = _Progress(n)
+    for k in range(n):
+        ctrl.step(q[k], v[k], qr[k], vr[k], ar[k])
+        got["tau_cmd"][k] = out.tau_cmd
+        got["tau"][k] = out.tau
+        got["z2"][k] = out.z2
+        got["z3"][k] = out.z3
+        progress.update(k)
+    progress.done()
+    first = None
+    for name in CHECKED:
+        logged = np.ascontiguousarray(c[name][:n])
+        differ = np.nonzero(np.any(got[name].view(np.int64) != logged.view(np.int64), axis=1))[0]
+        if differ.size and (first is None or differ[0] < first[0]):
+            first = (int(differ[0]), name)
+    tail = f" (stopped at tick {int(c['tick'][n])}: the law's output was overridden there)" if n < len(c["tick"]) else ""
+    if first is not None:
+        k, name = first
+        j = int(np.nonzero(got[name][k].view(np.int64) != np.ascontiguousarray(c[name][k]).view(np.int64))[0][0])
+        print(f"replay --check: MISMATCH at tick {int(c['tick'][k])} field {name}[{j}]: "
+              f"logged {c[name][k][j]!r}, re-run {got[name][k][j]!r}", file=sys.stderr)
+        return 1
+    print(f"replay --check: {n} ticks re-run, tau_cmd, tau, z2, z3 identical bit for bit{tail}")
+    return 0
+
+
+class _Progress:
+    """A one-line progress bar on a terminal for long logs; silent otherwise."""
+
+    def __init__(self, total: int):
+        self.total = total
+        self.on = total > 20000 and sys.stderr.isatty()
+        self.step = max(1, total // 50)
+
+    def update(self, k: int) -> None:
+        if self.on and k % self.step == 0:
+            done = k * 50 // self.total
+            sys.stderr.write(f"\rreplay [{'#' * done}{'.' * (50 - done)}] {k}/{self.total}")
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.on:
+            sys.stderr.write("\r" + " " * 80 + "\r")
+
+
+def _trace(log, meta: dict):
+    """The per-tick arrays the figures want, from a log (τ̂_d = M(q) z3, τ_d = M(q) d_true)."""
+    c = log.cycles
+    try:
+        model = RobotModel(meta.get("urdf_path") or parse_config(meta["config"]).robot.urdf)
+    except ConfigError as exc:
+        raise LogFormatError(f"logged config does not load: {exc}") from None
+    n = len(c["tick"])
+    tau_hat = np.empty_like(c["z3"])
+    tau_true = np.full_like(c["z3"], np.nan)
+    has_truth = bool(np.isfinite(c["d_true"]).any())
+    for k in range(n):
+        m = model.mass_matrix(c["q"][k])
+        tau_hat[k] = m @ c["z3"][k]
+        if has_truth:
+            tau_true[k] = m @ c["d_true"][k]
+    return SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_hat,
+                           tau_d_true=tau_true if has_truth else None)
