@@ -33,6 +33,7 @@ Interpretation choices (the paper is terse; each is stated where used):
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -263,8 +264,23 @@ def _evaluate(theta, blocks, L1max, L2max, h, d1, n, rho_max, want_matrices=Fals
     return eta1, dict(rho=rho, P=_blkdiag(Ps), lam1=lam1, lam2=lam2, lam3=mu, q=q)
 
 
+# search_theorem1 is pure and costs ~1 s; memoised on its inputs so repeated reports of the
+# same gains (several gain sets sharing observer gains, test suites) do not redo it.
+_SEARCH_CACHE: dict = {}
+
+
 def search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: float, d1: float,
                     n: int) -> Theorem1Result:
+    """Memoised :func:`_search_theorem1` (returns a copy; see there)."""
+    blocks = np.asarray(blocks, dtype=np.float64)
+    key = (blocks.tobytes(), blocks.shape, float(np.max(L1)), float(np.max(L2)), float(h), float(d1), int(n))
+    if key not in _SEARCH_CACHE:
+        _SEARCH_CACHE[key] = _search_theorem1(blocks, L1, L2, h, d1, n)
+    return copy.deepcopy(_SEARCH_CACHE[key])
+
+
+def _search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: float, d1: float,
+                     n: int) -> Theorem1Result:
     """Find ρ, P, Λ1, Λ2, Λ3, Q satisfying (14) that make η1 (Theorem 1) smallest.
 
     Search family (a restriction, so "not found" does not prove infeasibility): per
