@@ -190,10 +190,10 @@ class Cia402Master(DriveMasterBase):
         Also sends the master's heartbeat (0x700 + master_node_id) when due:
         call sync() at least every ``heartbeat_consumer_ms`` once configured.
         """
+        fb = self.feedback
+        fb.emcy.clear()              # before draining: EMCYs that came between ticks belong to this one
         self._in_tick = False
         self._poll(0, until_done=False)
-        fb = self.feedback
-        fb.emcy.clear()
         for j in range(self.n):
             self._got1[j] = False
             self._got2[j] = False

@@ -295,10 +295,8 @@ def _load_plant(spec: str, cfg: Config, case: str):
     return plant
 
 
-def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
-    if cfg.bus is None:
-        raise ConfigError(f"{args.config}: bus: simdrive needs a bus section")
+def injections_from_args(args: argparse.Namespace, cfg: Config) -> Injections:
+    """The fault-injection options as an :class:`Injections` (InputError names a bad option)."""
     inj = Injections(exit_at=args.exit_at)
     for text in args.inject_emcy:
         key, tick, code = parse_node_at(text, "--inject-emcy", cfg, with_code=True)
@@ -308,6 +306,14 @@ def run(args: argparse.Namespace) -> int:
         for text in getattr(args, opt[2:].replace("-", "_")):
             key, tick, _ = parse_node_at(text, opt, cfg)
             table.setdefault(tick, []).append(key)
+    return inj
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    if cfg.bus is None:
+        raise ConfigError(f"{args.config}: bus: simdrive needs a bus section")
+    inj = injections_from_args(args, cfg)
     plant = _load_plant(args.plant, cfg, args.case)
     sim = SimDrive(cfg, plant, inj, log=lambda s: print(s, flush=True))
     sim.open()

@@ -99,3 +99,14 @@ class ProcessSim:
             self.proc.kill()
             out, err = self.proc.communicate()
         return self.proc.returncode, out, err
+
+
+def injections(cfg: Config, *options: str):
+    """Parse simdrive fault-injection options exactly as the CLI does."""
+    import argparse
+
+    from drivers.simdrive import add_arguments, injections_from_args
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    return injections_from_args(p.parse_args(["--config", "x", *options]), cfg)

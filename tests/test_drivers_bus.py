@@ -1,0 +1,161 @@
+"""Master against the simulated drives, one suite over two buses (python-can back2back_test habit).
+
+``virtual``: simdrive in a thread of this process. ``udp_multicast``: ``stoftsmc
+simdrive`` as its own process. The vcan variant lives in tests/vcan/test_drive_vcan.py.
+Deadlines are generous: the checks are protocol and behaviour, not 1 ms timing.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from drivers import cia402 as c
+from drivers.master import DriveMaster
+from stoftsmc_daemon.errors import DriveError
+
+from tests.test_drivers_support import ProcessSim, ThreadSim, injections, make_config, unique_groups, write_config
+
+DEADLINE_S = 0.5
+
+
+class Rig:
+    def __init__(self, bus: str, tmp_path, *options: str, **bus_kw):
+        self.bus = bus
+        groups = ("v0-" + tmp_path.name, "v1-" + tmp_path.name) if bus == "virtual" else unique_groups()
+        bus_kw.setdefault("heartbeat_consumer_ms", 3000)   # shared, noisy host: no spurious heartbeat loss
+        self.cfg = make_config(bus, groups, **bus_kw)
+        if bus == "virtual":
+            self.sim = ThreadSim(self.cfg, injections(self.cfg, *options))
+        else:
+            self.sim = ProcessSim(write_config(tmp_path / "bus.yaml", bus, groups, **bus_kw), *options)
+        self.master = DriveMaster(self.cfg.bus, self.cfg.h)
+        self.master.open()
+
+    def tick(self, tau=None):
+        m = self.master
+        m.sync()
+        fb = m.collect(time.monotonic_ns() + int(DEADLINE_S * 1e9))
+        m.write(np.zeros(6) if tau is None else tau)
+        return fb
+
+    def close(self):
+        self.master.close()
+        if self.bus == "virtual":
+            self.sim.stop()
+            return None
+        return self.sim.stop()
+
+
+@pytest.fixture(params=["virtual", "udp_multicast"])
+def bus(request):
+    return request.param
+
+
+@pytest.fixture
+def rig_factory(bus, tmp_path):
+    made = []
+
+    def make(*options, **bus_kw):
+        r = Rig(bus, tmp_path, *options, **bus_kw)
+        made.append(r)
+        return r
+
+    yield make
+    for r in made:
+        r.close()
+
+
+def test_configure_enable_exchange_disable(rig_factory):
+    rig = rig_factory()
+    m = rig.master
+    m.configure()
+    m.enable()
+    assert all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.feedback.statusword)
+    q0 = m.feedback.q.copy()
+    tau = np.array([5.0, -5.0, 5.0, 1.0, -1.0, 1.0])
+    for _ in range(100):
+        fb = rig.tick(tau)
+        assert not fb.missing.any()
+    assert np.all(np.sign(fb.q - q0) == np.sign(tau))          # the stand-in plant moved with the torque
+    assert np.allclose(m.current, [t / (101 * 0.9 * kt) for t, kt in zip(tau, [0.11] * 3 + [0.05] * 3)], rtol=0.03)
+    assert fb.counters.total_bad() == 0 and fb.counters.emcy == 0
+    m.disable()
+    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.feedback.statusword)
+    out = rig.close()
+    if out is not None:                                          # --once: NMT reset from close() ends it
+        code, stdout, stderr = out
+        assert code == 0 and "NMT reset" in stdout
+
+
+def test_injected_emcy_faults_one_drive_and_enable_resets_it(rig_factory):
+    rig = rig_factory("--inject-emcy", "can0:2@20=0x4310")
+    m = rig.master
+    m.configure()
+    m.enable()
+    seen = []
+    for _ in range(60):
+        fb = rig.tick()
+        seen += fb.emcy
+    assert [(e.joint, e.code) for e in seen] == [(1, 0x4310)]
+    assert "excess temperature drive" in str(seen[0])
+    assert fb.faulted.tolist() == [False, True, False, False, False, False]
+    assert c.state_of(int(fb.statusword[1])) == c.State.FAULT
+    m.enable()                                                   # fault reset edge, then up again
+    assert not m.feedback.faulted.any()
+
+
+def test_bad_frames_are_counted_not_fatal(rig_factory):
+    rig = rig_factory("--garbage", "can1:1@12", "--duplicate", "can0:3@14", "--drop", "can0:1@16")
+    m = rig.master
+    m.configure()
+    m.enable()
+    start = m.feedback.tick
+    missing_at = []
+    for _ in range(30):
+        fb = rig.tick()
+        if fb.missing.any():
+            missing_at.append((fb.tick - 1, np.flatnonzero(fb.missing).tolist()))
+    cnt = fb.counters
+    assert cnt.bad_dlc >= 1 and cnt.unknown_id >= 1 and cnt.duplicate >= 2
+    assert missing_at == [(16, [0])], (start, missing_at)
+
+
+def test_silent_drive_makes_enable_name_it(rig_factory):
+    rig = rig_factory("--silence", "can1:3@0")
+    rig.master.configure()
+    with pytest.raises(DriveError, match=r"enable: joint 5 \(node 3 on can1\): no feedback"):
+        rig.master.enable(timeout=1.0)
+
+
+def test_master_silence_trips_heartbeat_consumer(rig_factory):
+    rig = rig_factory(heartbeat_producer_ms=50, heartbeat_consumer_ms=400)
+    m = rig.master
+    m.configure()
+    m.enable()
+    time.sleep(1.5)                        # the master "dies": no SYNC, no heartbeat
+    codes = []
+    for _ in range(3):
+        fb = rig.tick()
+        codes += [e.code for e in fb.emcy]
+    assert fb.faulted.all()
+    assert codes.count(0x8130) == 6
+
+
+def test_drive_exit_shows_as_missing(rig_factory, bus):
+    if bus == "virtual":
+        pytest.skip("--exit-at ends the simdrive process; the thread variant has nothing to exit")
+    rig = rig_factory("--exit-at", "40")
+    m = rig.master
+    m.configure()
+    m.enable()
+    m.sync()
+    fb = None
+    for _ in range(45):
+        m.sync()
+        fb = m.collect(time.monotonic_ns() + 100_000_000)
+    assert fb.missing.all()
+    code, stdout, _ = rig.sim.stop()
+    assert code == 3 and "exit at tick 40" in stdout
