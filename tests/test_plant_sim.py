@@ -96,3 +96,32 @@ def test_same_seed_same_bits_other_seed_differs():
     for name in ("q", "e1", "tau", "z3"):
         assert np.array_equal(getattr(a, name), getattr(b, name))
     assert not np.array_equal(a.tau, c.tau)
+
+
+def test_cartesian_circle_reference_traces_the_tool_circle():
+    from stoftsmc_daemon.config import ReferenceConfig
+    from stoftsmc_daemon.reference import make_reference
+
+    model = RobotModel("ur5")
+    q0 = CFG.robot.initial_position
+    ref = make_reference(ReferenceConfig("cartesian-circle", {"radius": 0.05, "frequency": 0.5, "axis": "x"}),
+                         q0, model=model, h=CFG.h, duration=2.0)
+    start = model.tool_pose(q0).translation.copy()
+    x, xd, _ = ref.table(np.arange(0, 2000, 50) * CFG.h)
+    centre = start - np.array([0.0, 0.05, 0.0])
+    for q in x:
+        p = model.tool_pose(q).translation
+        assert abs(np.linalg.norm(p - centre) - 0.05) < 1e-4 and abs(p[0] - start[0]) < 1e-4
+    assert xd[0] == pytest.approx(np.zeros(6))
+
+
+def test_any_urdf_path_works(tmp_path):
+    from stoftsmc_daemon.model import example_robot_data_urdf
+
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(example_robot_data_urdf().read_text())
+    cfg = load_config(UR5)
+    cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, urdf=str(urdf)))
+    res = simulate(cfg, "I", duration=0.2)
+    assert RobotModel(str(urdf)).urdf_path == urdf.resolve()
+    assert np.degrees(np.max(np.abs(res.e1))) < 0.05
