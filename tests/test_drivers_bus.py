@@ -159,3 +159,20 @@ def test_drive_exit_shows_as_missing(rig_factory, bus):
     assert fb.missing.all()
     code, stdout, _ = rig.sim.stop()
     assert code == 3 and "exit at tick 40" in stdout
+
+
+def test_zero_and_quick_stop_then_disable(rig_factory):
+    rig = rig_factory()
+    m = rig.master
+    m.configure()
+    m.enable()
+    for _ in range(5):
+        rig.tick(np.full(6, 3.0))
+    m.zero_and_quick_stop()
+    fb = m.collect(time.monotonic_ns() + int(DEADLINE_S * 1e9))
+    assert not m.current.any()
+    assert all(c.state_of(int(s)) == c.State.QUICK_STOP_ACTIVE for s in fb.statusword)
+    m.disable()
+    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.feedback.statusword)
+    m.close()
+    m.close()                                        # idempotent

@@ -1,0 +1,103 @@
+"""The drive master and simulated drives on a real SocketCAN vcan pair, checked from a sniffer socket.
+
+Lockstep with long deadlines (``vcan_timeout``): in the QEMU guest Python is
+10-20x slower, so these check protocol and behaviour, never 1 ms timing.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+
+import can
+import numpy as np
+import pytest
+
+from drivers import cia402 as c
+from drivers import sdo
+from drivers.busload import bus_budget
+from drivers.master import DriveMaster
+from drivers.sdo_setup import setup_writes
+
+from tests.test_drivers_support import ProcessSim, make_config, write_config
+
+pytestmark = pytest.mark.vcan
+FAULT_TICK = 40
+
+
+def _drain(bus: can.BusABC, into: list, quiet: float = 0.2) -> list:
+    while (msg := bus.recv(quiet)) is not None:
+        into.append(msg)
+    return into
+
+
+def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
+    kw = dict(heartbeat_producer_ms=1000, heartbeat_consumer_ms=60000, sdo_timeout=min(vcan_timeout, 5.0))
+    cfg = make_config("socketcan", vcan_channels, **kw)
+    sniff = {name: can.Bus(interface="socketcan", channel=ch) for name, ch in zip(("can0", "can1"), vcan_channels)}
+    sim = ProcessSim(write_config(tmp_path / "vcan.yaml", "socketcan", vcan_channels, **kw),
+                     "--inject-emcy", f"can1:2@{FAULT_TICK}", timeout=vcan_timeout * 4)
+    m = DriveMaster(cfg.bus, cfg.h)
+    seen = {"can0": [], "can1": []}
+    try:
+        m.open()
+        m.configure()
+        time.sleep(0.2)
+        for name, b in sniff.items():
+            _drain(b, seen[name])
+        # -- set-up as seen on the bus: NMT pre-op, 0x1000 read, exactly setup_writes(), NMT start
+        for d in cfg.bus.drives:
+            frames = [x for x in seen[d.channel] if x.arbitration_id in (c.NMT_ID, c.SDO_RX_BASE + d.node_id)
+                      and (x.arbitration_id != c.NMT_ID or x.data[1] in (0, d.node_id))]
+            assert bytes(frames[0].data) == bytes([0x80, d.node_id])
+            assert bytes(frames[1].data) == sdo.upload_request(0x1000, 0)
+            writes = [sdo.parse(bytes(x.data)) for x in frames[2:-1]]
+            expect = setup_writes(d, cfg.bus)
+            assert [(w[1], w[2]) for w in writes] == [(e.index, e.sub) for e in expect]
+            assert [sdo.expedited_payload(w[0], w[3]) for w in writes] == [e.data for e in expect]
+            assert bytes(frames[-1].data) == bytes([0x01, d.node_id])
+            answers = [x for x in seen[d.channel] if x.arbitration_id == c.SDO_TX_BASE + d.node_id]
+            assert all(a.data[0] != sdo.CS_ABORT for a in answers) and len(answers) == len(expect) + 1
+        # -- enable: controlword sequence on RPDO1 of node 1
+        for b in sniff.values():
+            _drain(b, [])
+        m.enable(timeout=vcan_timeout * 2)
+        enable_frames = _drain(sniff["can0"], [])
+        cws = [c.RPDO1.unpack(bytes(x.data))[0] for x in enable_frames if x.arbitration_id == 0x201]
+        steps = [cw for i, cw in enumerate(cws) if i == 0 or cw != cws[i - 1]]
+        assert steps[:3] == [c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION]
+        # -- ticks of PDO exchange up to and past the injected fault
+        ticks = []
+        emcys = []
+        for b in sniff.values():
+            _drain(b, [], quiet=0.05)
+        while m.feedback.tick < FAULT_TICK + 5:
+            m.sync()
+            fb = m.collect(time.monotonic_ns() + int(vcan_timeout * 1e9))
+            assert not fb.missing.any(), fb.tick
+            emcys += fb.emcy
+            m.write(np.zeros(6))
+            ticks.append(fb.tick)
+        assert [(e.joint, e.node_id, e.channel, e.code) for e in emcys] == [(4, 2, "can1", 0x2310)]
+        assert c.state_of(int(m.feedback.statusword[4])) == c.State.FAULT
+        # -- bus-load model against the frames counted between SYNCs (heartbeats and EMCY excluded)
+        time.sleep(0.2)
+        budget = bus_budget(cfg)["channels"]
+        for name, b in sniff.items():
+            frames = _drain(b, [])
+            per_tick, cur = [], None
+            for x in frames:
+                if x.arbitration_id == c.SYNC_ID:
+                    cur = Counter({(0x80, 0): 1})
+                    per_tick.append(cur)
+                elif cur is not None and x.arbitration_id < c.HEARTBEAT_BASE and not 0x81 <= x.arbitration_id <= 0xFF:
+                    cur[(x.arbitration_id, x.dlc)] += 1
+            model = Counter((f["id"], f["dlc"]) for f in budget[name]["frames_per_tick"])
+            assert len(per_tick) >= len(ticks) - 1
+            assert all(t == model for t in per_tick[:-1]), (name, per_tick[:3], model)
+    finally:
+        m.close()
+        for b in sniff.values():
+            b.shutdown()
+        code, out, err = sim.stop(timeout=vcan_timeout * 2)
+    assert code == 0, (out, err)
