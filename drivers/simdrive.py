@@ -291,7 +291,13 @@ def _load_plant(spec: str, cfg: Config, case: str):
     except (ImportError, AttributeError) as exc:
         raise InputError(f"--plant: cannot load {spec!r}: {exc}") from None
     plant = cls.from_config(cfg, case=case)
-    plant.reset(np.array(cfg.robot.initial_position, dtype=float))
+    q0 = np.array(cfg.robot.initial_position, dtype=float)
+    # Warm up (JIT compilation, first-call caches) before "ready", so the first SYNCs are
+    # not answered seconds late; then start from q0 as configured.
+    plant.reset(q0)
+    plant.step(np.zeros(len(q0)))
+    plant.measure()
+    plant.reset(q0)
     return plant
 
 
