@@ -71,6 +71,8 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
         emcys = []
         for b in sniff.values():
             _drain(b, [], quiet=0.05)
+        # read the sniffers every tick: a CAN_RAW socket left unread drops frames when its buffer fills
+        counted = {name: [] for name in sniff}
         while m.feedback.tick < FAULT_TICK + 5:
             m.sync()
             fb = m.collect(time.monotonic_ns() + int(vcan_timeout * 1e9))
@@ -78,13 +80,16 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
             emcys += fb.emcy
             m.write(np.zeros(6))
             ticks.append(fb.tick)
+            for name, b in sniff.items():
+                while (x := b.recv(0)) is not None:
+                    counted[name].append(x)
         assert [(e.joint, e.node_id, e.channel, e.code) for e in emcys] == [(4, 2, "can1", 0x2310)]
         assert c.state_of(int(m.feedback.statusword[4])) == c.State.FAULT
         # -- bus-load model against the frames counted between SYNCs (heartbeats and EMCY excluded)
         time.sleep(0.2)
         budget = bus_budget(cfg)["channels"]
         for name, b in sniff.items():
-            frames = _drain(b, [])
+            frames = _drain(b, counted[name])
             per_tick, cur = [], None
             for x in frames:
                 if x.arbitration_id == c.SYNC_ID:
