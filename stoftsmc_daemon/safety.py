@@ -20,9 +20,9 @@ on any of (checked in this order, the first one found is the reason):
 * a non-finite torque out of the law (:meth:`check_output`).
 
 FAULT and STOPPED are final. The class does no I/O and reads no clock; the
-loop calls :meth:`check_input` after collecting feedback and
-:meth:`check_output` before writing, and logs an event whenever
-:attr:`changed` is set. Per-tick calls allocate nothing on the normal path;
+loop calls :meth:`check_input` after collecting feedback (it clears
+:attr:`changed`), :meth:`check_output` before writing and :meth:`ramp` for the
+torque scale, and logs one event per new entry of :attr:`history`. Per-tick calls allocate nothing on the normal path;
 the reason text is built only on a transition.
 """
 
@@ -86,8 +86,9 @@ class Safety:
         self.state = State.RUN
         self.cause = Cause.NONE
         self.reason = ""
-        self.changed = False        # a transition happened in the last call
+        self.changed = False        # a transition happened since the tick's check_input()
         self.since_tick = -1        # tick of the last transition
+        self.history: list[tuple[int, State, Cause, str]] = []   # every transition, in order
         self.missing_count = np.zeros(n, dtype=np.int64)
         self._ramp_left = 0
         self._b1 = np.zeros(n, dtype=bool)
@@ -100,6 +101,7 @@ class Safety:
         self.state, self.cause, self.reason = state, cause, reason
         self.changed = True
         self.since_tick = tick
+        self.history.append((tick, state, cause, reason))
         return state
 
     def fault(self, cause: Cause, reason: str, tick: int) -> State:
@@ -175,7 +177,6 @@ class Safety:
 
     def check_output(self, tick: int, tau) -> State:
         """Check the law's torque (N·m, (n,)) before it is written; non-finite -> FAULT."""
-        self.changed = False
         if self.active and not math.isfinite(tau.sum()):
             return self.fault(Cause.NON_FINITE, f"non-finite torque from the law: tau = {_fmt(tau)} N·m", tick)
         return self.state

@@ -1,0 +1,94 @@
+# stoftsmc demo configuration: the UR5 of config/ur5.yaml behind six simulated CiA 402
+# drives on the built-in bus (python-can udp_multicast on loopback: no CAN hardware or
+# kernel module needed). `stoftsmc demo` runs exactly this; by hand, in two shells:
+#     stoftsmc simdrive --config config/demo.yaml
+#     stoftsmc run --config config/demo.yaml --duration 10
+# Units are SI throughout: rad, rad/s, N·m, A, s.
+#
+# KEEP IN SYNC: robot, controller, gains, plant and cases below are a copy of
+# config/ur5.yaml (the `gains:` block must stay identical to ur5.yaml's, whose `tuned`
+# set is being tuned there); tests/test_daemon_e2e.py checks that they match.
+
+h: 0.001          # s, control period
+seed: 1           # seeds the simulated plant's measurement noise
+
+robot:
+  urdf: ur5                 # "ur5" = example-robot-data's UR5, or a path to any URDF
+  torque_limit: null        # N·m; null = the URDF effort limits (150,150,150,28,28,28)
+  velocity_limit: null      # rad/s; null = the URDF velocity limits
+  soft_lower: null          # rad; null = the URDF position limits
+  soft_upper: null
+  initial_position: [0.0, -1.2, 1.4, -1.6, -1.57, 0.0]   # rad, where every case starts
+
+controller:
+  law: sto-ftsmc            # sto-ftsmc | sto-lsmc | dem-ftsmc | pd-gravity | computed-torque
+  gains: tuned              # a gain set below
+  velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
+  relaxation: 0.0           # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22)
+
+gains:
+  paper:                    # Table 1 of the paper, exactly
+    sto: {L1: 300.0, L2: 4.4e4, L3: 0.3, L4: 30.0}
+    ftsmc: {C1: 400.0, C2: 30.0, alpha: 0.6666666666666666}
+    lsmc: {C1: [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]}
+    pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
+    ctc: {Kp: 400.0, Kd: 40.0}
+  tuned:                    # tuned for the simulated UR5 below (see README "Gains")
+    sto: {L1: 30.0, L2: 440.0, L3: 0.3, L4: 30.0}
+    ftsmc: {C1: 100.0, C2: 10.0, alpha: 0.6666666666666666}
+    lsmc: {C1: 100.0}
+    pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
+    ctc: {Kp: 400.0, Kd: 40.0}
+
+plant:                      # the simulated "true" arm; the controller never sees these
+  integrator: continuous    # continuous (substeps, zero-order-hold torque) | discrete (eq. 5)
+  substeps: 10              # continuous integrator steps per control tick
+  mass_scale: 1.2           # per link, true mass / URDF mass (20 % model error)
+  inertia_scale: 1.2        # per link, true rotational inertia / URDF inertia
+  viscous: [0.8, 0.8, 0.5, 0.1, 0.1, 0.05]     # N·m·s/rad
+  coulomb: [2.0, 2.0, 1.5, 0.4, 0.4, 0.2]      # N·m
+  coulomb_velocity: 0.01    # rad/s, width of the smooth (tanh) Coulomb friction
+  encoder_counts_per_rev: 524288               # 19-bit absolute encoder
+  position_noise: 0.0       # rad, std of added position noise (beyond quantization)
+  velocity_noise: 0.001     # rad/s, std of the drives' velocity-actual noise
+
+cases:
+  I:                        # tracking a commanded trajectory
+    duration: 6.0
+    reference: {kind: sinusoid, amplitude: [0.5, 0.4, 0.4, 0.5, 0.5, 0.6], frequency: [0.3, 0.25, 0.3, 0.35, 0.3, 0.4]}
+  II:                       # unknown payload picked up at rest
+    duration: 6.0
+    reference: {kind: hold}
+    payload: {mass: 3.0, com: [0.0, 0.0, 0.05], t0: 2.0}
+  III:                      # abrupt external force on the tool
+    duration: 6.0
+    reference: {kind: sinusoid, amplitude: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2], frequency: 0.2}
+    external_force: {force: [30.0, 0.0, -40.0], torque: [0.0, 0.0, 0.0], start: 2.0, end: 3.0}
+
+bus:
+  # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus
+  # (DESIGN.md §5). With this project's PDO layout (SYNC + RPDO1 + TPDO1 + TPDO2 per drive)
+  # three drives per bus are 81 % nominal / 97 % worst case at 1 Mbit/s: `check-config` warns;
+  # on real hardware use CAN FD (data_bitrate) or a longer h. The built-in bus does not model
+  # bandwidth, so the demo is unaffected. udp_multicast channels are multicast
+  # groups on loopback; for SocketCAN set interface: socketcan and channel: can0 / can1
+  # (or vcan0 / vcan1), see systemd/stoftsmc-can.service.
+  interface: udp_multicast
+  channels:
+    can0: {channel: 239.74.163.2, bitrate: 1000000}
+    can1: {channel: 239.74.163.3, bitrate: 1000000}
+  heartbeat_producer_ms: 100   # drives' heartbeat and the master's own, ms
+  heartbeat_consumer_ms: 300   # drives fault (0x6007 = 1) when the master is silent this long, ms
+  sdo_timeout: 0.5             # s per SDO request during configure
+  drives:                      # joint order; shoulder/elbow: 0.11 N·m/A motors, wrists 0.05 N·m/A
+    - {channel: can0, node_id: 1, gear_ratio: 101, torque_constant: 0.11, efficiency: 0.9, rated_torque: 0.5, current_limit: 20.0}
+    - {channel: can0, node_id: 2, gear_ratio: 101, torque_constant: 0.11, efficiency: 0.9, rated_torque: 0.5, current_limit: 20.0}
+    - {channel: can0, node_id: 3, gear_ratio: 101, torque_constant: 0.11, efficiency: 0.9, rated_torque: 0.5, current_limit: 20.0}
+    - {channel: can1, node_id: 1, gear_ratio: 101, torque_constant: 0.05, efficiency: 0.9, rated_torque: 0.1, current_limit: 8.0}
+    - {channel: can1, node_id: 2, gear_ratio: 101, torque_constant: 0.05, efficiency: 0.9, rated_torque: 0.1, current_limit: 8.0}
+    - {channel: can1, node_id: 3, gear_ratio: 101, torque_constant: 0.05, efficiency: 0.9, rated_torque: 0.1, current_limit: 8.0}
+
+safety:
+  feedback_missing_ticks: 3  # fault after this many consecutive ticks without feedback from a drive
+  overrun_ticks: 50          # fault after this many consecutive overruns
+  stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop (SIGTERM / Ctrl-C)

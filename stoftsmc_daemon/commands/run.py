@@ -1,0 +1,99 @@
+"""``stoftsmc run``: the daemon. Controls the arm over CAN at 1/h until the duration, a signal or a fault.
+
+Exit 0 after a controlled stop (duration reached, SIGTERM, SIGINT/Ctrl-C): current
+ramped to zero over ``safety.stop_ramp_s``, drives disabled, log complete.
+Exit 1 after a fault, with one line naming the cause (current was zeroed in the
+tick the fault was seen). Exit 2 for bad input (config, options).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from ..config import CASES, load_config
+from ..errors import InputError, RuntimeFault
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="YAML config with a bus section")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="controlled stop after S seconds (default: run until SIGTERM/SIGINT)")
+    p.add_argument("--log-dir", default="logs", metavar="D",
+                   help="folder for the MCAP cycle log, created if missing (default %(default)s)")
+    p.add_argument("--case", choices=CASES, default="I", help="reference of this case (default I)")
+    p.add_argument("--rt-priority", type=int, default=50, metavar="P",
+                   help="SCHED_FIFO priority, 0 = normal scheduling (default %(default)s)")
+    p.add_argument("--cpu", type=int, action="append", metavar="N",
+                   help="pin the loop to CPU N (repeatable; default: no pinning)")
+    p.add_argument("--feedback-deadline", type=float, default=0.6, metavar="F",
+                   help="wait for feedback until F*h after wake-up, then use the last values (default %(default)s)")
+    p.add_argument("--no-mlock", action="store_true", help="do not mlockall() (page faults may stall ticks)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..daemon import Daemon
+
+    cfg = load_config(args.config)
+    if not 0 <= args.rt_priority <= 99:
+        raise InputError(f"--rt-priority: expected 0..99, got {args.rt_priority}")
+    d = Daemon(cfg, case=args.case, duration=args.duration, log_dir=args.log_dir, rt_priority=args.rt_priority,
+               cpus=set(args.cpu) if args.cpu else None, lock_memory=not args.no_mlock,
+               collect_fraction=args.feedback_deadline)
+    try:
+        rep = d.run()
+    except RuntimeFault:
+        print_report(d.report, law=cfg.controller.law)
+        raise
+    print_report(rep, law=cfg.controller.law)
+    return 0
+
+
+def print_report(rep, law: str, out=None) -> None:
+    """Ticks, overruns, log files, timing and the Table 2 metrics of the tracking part of the run."""
+    out = out or sys.stdout
+    w = lambda s="": print(s, file=out, flush=True)  # noqa: E731
+    w(f"state: {rep.state}" + (f" ({rep.reason})" if rep.reason else ""))
+    w(f"ticks: {rep.ticks} executed, last tick {rep.last_tick}, {rep.overruns} overruns, "
+      f"{rep.missed} missed ticks skipped, {rep.dropped_records} log records dropped")
+    for f in rep.files:
+        w(f"log: {f}")
+    if not rep.files:
+        return
+    try:
+        summary = summarize_log(rep.files, rep.stop_tick)
+    except Exception as exc:  # noqa: BLE001 - the run is over; a report problem must not hide its outcome
+        w(f"metrics: unavailable ({exc})")
+        return
+    if summary is None:
+        w("metrics: no tracking ticks logged")
+        return
+    timing, table = summary
+    w(timing)
+    w()
+    w(table)
+
+
+def summarize_log(files, stop_tick: int | None):
+    """(timing line, Table 2 markdown) over the ticks before ``stop_tick``; None if there are none."""
+    from ..control.metrics import markdown_table, tracking_metrics
+    from ..log import read_log
+
+    run = read_log(files)
+    c = run.cycles
+    sel = np.ones(run.n, bool) if stop_tick is None else c["tick"] < stop_tick
+    if not sel.any():
+        return None
+    m = tracking_metrics(c["e1"][sel], c["tau"][sel], c["flags"][sel] & 0x3F)
+    law = run.config.get("law", "controller")
+    timing = ("timing (us, median / p99 / max): " + "; ".join(
+        f"{name} {_pct(c[key][sel])}" for name, key in
+        (("wake-up lateness", "wake_late_ns"), ("compute", "compute_ns"), ("feedback-to-setpoint", "latency_ns"))))
+    return timing, f"Table 2 metrics over {int(sel.sum())} tracking ticks:\n" + markdown_table({law: m})
+
+
+def _pct(x) -> str:
+    x = np.asarray(x, dtype=np.float64) / 1000.0
+    return f"{np.median(x):.0f} / {np.percentile(x, 99):.0f} / {np.max(x):.0f}"

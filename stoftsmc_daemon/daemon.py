@@ -1,0 +1,327 @@
+"""The daemon's life: bring the drives up, run read → update → write at 1/h, stop safely.
+
+Order of start-up (each step non-RT, before the drives' heartbeat consumer is armed
+unless said otherwise): model, controller, compiled kernels, log writer, real-time
+set-up (SCHED_FIFO, affinity, mlockall; refused steps are warnings), gc freeze,
+buses open, drives configured (this arms their heartbeat-consumer timeout: from now
+on the loop must SYNC at least every ``heartbeat_consumer_ms``), drives enabled, one
+feedback sample for the measured pose, reference built from that pose, loop.
+
+One tick k (deadline t0 + k·h; see :mod:`.loop` for skipping)::
+
+    wake -> sync (SYNC out) -> collect (feedback, deadline wake + 0.6 h) -> safety checks
+         -> Controller.step -> write (setpoints out) -> cycle record -> finish
+
+Fault (any :mod:`.safety` check): zero current and quick stop in the same tick, the
+record carries ``tau = 0`` and FLAG_FAULT, then disable, finish the log, raise
+RuntimeFault (exit 1). Stop request (SIGTERM/SIGINT, or ``duration`` reached): hold
+the reference where it is with zero velocity, ramp the torque to zero over
+``stop_ramp_s``, disable, finish the log, exit 0.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .commands.runlog import fill_record, run_config_message
+from .config import Config
+from .errors import DriveError, InputError, RuntimeFault
+from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK
+from .loop import Ticker, freeze_gc, setup_realtime, thaw_gc
+from .safety import Cause, Safety, State
+from .sdnotify import Notifier
+
+COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h after wake-up
+FIRST_FEEDBACK_S = 0.5       # s, wait for the first feedback sample (measured pose)
+SATURATION_MASK = 0x3F       # flags bits 0-5
+
+
+@dataclass
+class RunReport:
+    """What a run did; printed by ``stoftsmc run`` and used by the demo and tests."""
+
+    state: str = "not started"
+    cause: str = ""
+    reason: str = ""
+    ticks: int = 0               # ticks executed (records committed)
+    last_tick: int = -1
+    overruns: int = 0
+    missed: int = 0
+    stop_tick: int | None = None  # tick of the first transition out of RUN
+    files: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    dropped_records: int = 0
+    exit_code: int = 0
+
+
+class Daemon:
+    """One run of the daemon on ``cfg``'s bus. ``master_factory(bus_cfg, h)`` builds the drive master."""
+
+    def __init__(self, cfg: Config, *, case: str = "I", duration: float | None = None,
+                 log_dir: str | os.PathLike = "logs", rt_priority: int = 50, cpus: set[int] | None = None,
+                 lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None,
+                 out=None):
+        if cfg.bus is None:
+            raise InputError(f"{cfg.source}: bus: the daemon needs a bus section (channels and drives)")
+        if case not in cfg.cases:
+            raise InputError(f"--case {case}: not in the config (have {', '.join(cfg.cases)})")
+        if duration is not None and not duration > 0:
+            raise InputError(f"--duration: expected a positive number of seconds, got {duration!r}")
+        self.cfg, self.case, self.duration = cfg, case, duration
+        self.log_dir = Path(log_dir)
+        self.rt_priority, self.cpus, self.lock_memory = rt_priority, cpus, lock_memory
+        if not 0.0 < collect_fraction < 1.0:
+            raise InputError(f"--feedback-deadline: expected a fraction of h in (0, 1), got {collect_fraction!r}")
+        self.collect_fraction = collect_fraction
+        if master_factory is None:
+            from drivers.master import DriveMaster as master_factory  # noqa: N813
+        self.master_factory = master_factory
+        self.out = out or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.report = RunReport()
+        self._signal: int | None = None
+
+    # ------------------------------------------------------------------ signals
+    def _on_signal(self, signum, _frame) -> None:
+        # Only a flag: the tick acts on it at its next start (no work in a handler).
+        if self._signal is None:
+            self._signal = signum
+
+    # ------------------------------------------------------------------ the run
+    def run(self) -> RunReport:
+        """Run until the duration, a signal or a fault. Raises RuntimeFault after a fault (log closed)."""
+        from .control import kernels
+        from .control.controller import Controller
+        from .log import CycleLogger
+        from .model import RobotModel
+        from .reference import make_reference
+
+        cfg, rep = self.cfg, self.report
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        logger = master = None
+        notifier = Notifier()
+        fault: str | None = None
+        try:
+            model = RobotModel(cfg.robot.urdf)
+            ctrl = Controller.from_config(cfg, model)
+            kernels.warm_up()
+            self.safety = safety = self._safety(model)
+            try:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise InputError(f"--log-dir {self.log_dir}: cannot create ({exc.strerror})") from None
+            meta = run_config_message(cfg, ctrl.law_name, cfg.controller.gains, self.case, cfg.seed, None, "daemon")
+            logger = CycleLogger(self.log_dir, meta, prefix="run")
+            logger.start()
+            rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
+            for w in rep.warnings:
+                self.out(f"stoftsmc run: warning: {w}")
+                logger.event("warning", "realtime", w, tick=0, t=0.0)
+            freeze_gc()
+            master = self.master_factory(cfg.bus, cfg.h)
+            master.open()
+            master.configure()
+            if self._signal is None:
+                master.enable()
+            if self._signal is None:
+                q0 = self._measured_pose(master)
+                ref = make_reference(cfg.cases[self.case].reference, q0, model=model, h=cfg.h,
+                                     duration=self.duration or cfg.cases[self.case].duration)
+                _warm(ctrl, ref, q0, cfg.h)
+                ctrl.reset(q0)
+                logger.event("info", "state", f"RUN: drives enabled, measured pose {_fmt(q0)} rad", tick=0, t=0.0)
+                notifier.ready(f"tracking case {self.case}")
+                self._loop(master, ctrl, ref, safety, logger, notifier)
+            else:
+                safety.request_stop(f"{signal.Signals(self._signal).name} during start-up", 0)
+            if safety.state == State.FAULT:
+                fault = safety.reason
+        except DriveError as exc:
+            fault = str(exc)
+            if logger is not None:
+                logger.event("fault", "drive", fault)
+        finally:
+            notifier.stopping()
+            self._shut_down(master, fault is not None)
+            thaw_gc()
+            for s, h in old.items():
+                signal.signal(s, h)
+            if logger is not None:
+                rep.dropped_records = logger.dropped
+                try:
+                    rep.files = logger.close()
+                except RuntimeFault as exc:
+                    fault = fault or str(exc)
+            notifier.close()
+        st = self.safety.state if hasattr(self, "safety") else State.FAULT
+        rep.state = "FAULT" if fault else st.name
+        rep.reason = fault or (self.safety.reason if hasattr(self, "safety") else "")
+        rep.exit_code = 1 if fault else 0
+        if fault:
+            raise RuntimeFault(fault)
+        return rep
+
+    def _safety(self, model) -> Safety:
+        r, s, h = self.cfg.robot, self.cfg.safety, self.cfg.h
+        return Safety(r.soft_lower if r.soft_lower is not None else model.lower,
+                      r.soft_upper if r.soft_upper is not None else model.upper,
+                      r.velocity_limit if r.velocity_limit is not None else model.velocity_limit,
+                      missing_ticks=s.feedback_missing_ticks, overrun_ticks=s.overrun_ticks,
+                      ramp_ticks=int(round(s.stop_ramp_s / h)))
+
+    def _measured_pose(self, master) -> np.ndarray:
+        """[non-RT] One SYNC/feedback round after enable: the pose the reference starts from (rad)."""
+        master.sync()
+        fb = master.collect(time.monotonic_ns() + int(max(FIRST_FEEDBACK_S, 10 * self.cfg.h) * 1e9))
+        if fb.missing.any():
+            j = int(np.argmax(fb.missing))
+            raise DriveError(f"joint {j + 1}: no feedback after enable, cannot measure the start pose")
+        q0 = fb.q.copy()
+        if not np.all(np.isfinite(q0)):
+            raise DriveError(f"non-finite start pose {_fmt(q0)} rad")
+        return q0
+
+    # ------------------------------------------------------------------ the tick loop [RT]
+    def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:
+        cfg, rep = self.cfg, self.report
+        h = cfg.h
+        period_ns = int(round(h * 1e9))
+        budget_ns = int(self.collect_fraction * period_ns)
+        end_tick = None if self.duration is None else int(round(self.duration / h))
+        rec = logger.record[0]
+        commit, now_ns = logger.commit, time.monotonic_ns
+        n = ctrl.n
+        q_ref, v_ref, a_ref = np.zeros(n), np.zeros(n), np.zeros(n)
+        refs = (q_ref, v_ref, a_ref)
+        tau_out = np.zeros(n)
+        zeros = np.zeros(n)
+        out = ctrl.out
+        fb = master.feedback
+        emcy_seen = fb.counters.emcy
+        logged = len(safety.history)
+        tk = Ticker(period_ns)
+        self.ticker = tk
+        tk.start()
+        while True:
+            tk.wait()
+            k = tk.k
+            wake = tk.wake_ns
+            if self._signal is not None and safety.state == State.RUN:
+                safety.request_stop(f"{signal.Signals(self._signal).name} received: controlled stop", k)
+            elif end_tick is not None and k >= end_tick and safety.state == State.RUN:
+                safety.request_stop(f"duration {self.duration:g} s reached: controlled stop", k)
+            was_running = safety.state == State.RUN
+            try:
+                master.sync()
+                fb = master.collect(wake + budget_ns)
+            except DriveError as exc:
+                safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)
+            t_fb = now_ns()
+            emcy = fb.emcy
+            if fb.counters.emcy != emcy_seen:
+                # EMCYs that arrived after the last collect() were drained by sync() and are only in last_emcy.
+                emcy_seen = fb.counters.emcy
+                if not emcy:
+                    emcy = [e for e in getattr(master, "last_emcy", ()) if e is not None]
+            st = safety.check_input(k, fb.q, fb.v, fb.statusword, fb.missing, emcy, tk.consecutive_overruns)
+            stepped = overridden = False
+            if st != State.FAULT:
+                if st == State.RUN:
+                    ref.sample(k * h, q_ref, v_ref, a_ref)
+                elif was_running:
+                    v_ref[:] = 0.0   # STOPPING: hold the reference where it is, at rest
+                    a_ref[:] = 0.0
+                tau = ctrl.step(fb.q, fb.v, q_ref, v_ref, a_ref)
+                stepped = True
+                st = safety.check_output(k, tau)
+            if st != State.FAULT:
+                scale = safety.ramp(k)
+                if scale != 1.0:
+                    np.multiply(tau, scale, out=tau_out)
+                    tau = tau_out
+                    overridden = True
+                try:
+                    current = master.write(tau)
+                except DriveError as exc:
+                    st = safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)
+            if st == State.FAULT:
+                # Zero current to every drive in this same tick, before anything else.
+                try:
+                    master.zero_and_quick_stop()
+                except DriveError:
+                    pass
+                current = zeros
+                tau = zeros
+                overridden = True
+            t_out = now_ns()
+            fill_record(rec, k, h, fb.q, refs, out, current=current,
+                        flags_extra=(FLAG_STALE_FEEDBACK if fb.missing.any() else 0)
+                        | (FLAG_OVERRUN if tk.last_overrun else 0))
+            if overridden:
+                rec["tau"] = tau            # ramped or zeroed: log what was applied
+            if st == State.FAULT:
+                rec["flags"] = int(rec["flags"]) | FLAG_FAULT
+                if not stepped:             # the law did not run: fresh e1, no law output
+                    rec["e1"] = q_ref - fb.q
+                    rec["tau_cmd"] = 0.0
+            rec["wake_late_ns"] = tk.late_ns
+            rec["compute_ns"] = t_out - wake
+            rec["latency_ns"] = t_out - t_fb
+            commit()
+            if len(safety.history) != logged:
+                logged = self._log_transitions(safety, logger, logged, k)
+            notifier.watchdog(t_out)
+            if st == State.FAULT or st == State.STOPPED:
+                break
+            tk.finish()
+        rep.ticks, rep.last_tick = tk.ticks + 1, tk.k
+        rep.overruns, rep.missed = tk.overruns, tk.missed
+
+    def _log_transitions(self, safety: Safety, logger, logged: int, k: int) -> int:
+        """[non-RT, once per transition] One event per new state-machine transition."""
+        for tick, state, cause, reason in safety.history[logged:]:
+            level = "fault" if state == State.FAULT else "info"
+            logger.event(level, "state", f"{state.name}: {reason}", tick=tick,
+                         data={"state": state.name, "cause": cause.name})
+            if self.report.stop_tick is None:
+                self.report.stop_tick = tick
+        return len(safety.history)
+
+    # ------------------------------------------------------------------ shut-down [non-RT]
+    def _shut_down(self, master, faulted: bool) -> None:
+        if master is None:
+            return
+        try:
+            if faulted or (hasattr(self, "safety") and self.safety.state == State.FAULT):
+                try:
+                    master.zero_and_quick_stop()
+                    master.collect(time.monotonic_ns() + int(max(0.05, 10 * self.cfg.h) * 1e9))
+                except DriveError:
+                    pass
+            if master.buses:
+                master.disable(timeout=1.0)
+        except DriveError as exc:
+            self.out(f"stoftsmc run: warning: disable: {exc}")
+            self.report.warnings.append(f"disable: {exc}")
+        finally:
+            master.close()
+
+
+def _warm(ctrl, ref, q0, h: float) -> None:
+    """[non-RT] Run the law and the reference a few times at rest so the first ticks pay no first-call costs."""
+    n = len(q0)
+    qr, vr, ar = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(5):
+        ref.sample(i * h, qr, vr, ar)
+        ctrl.step(q0, np.zeros(n), qr, vr, ar)
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{float(a):.4f}" for a in x) + "]"
+
