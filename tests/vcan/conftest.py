@@ -369,6 +369,8 @@ def _run_in_guest(session, items, mode: _Mode) -> None:
     env["PATH"] = f"{_vng_bin_dir()}{os.pathsep}{env.get('PATH', '')}"
     env["STOFTSMC_VCAN_REPORT"] = str(report_file)
     env.pop("PYTEST_ADDOPTS", None)  # may name host output files
+    # The repo is read-only in the guest; /tmp there is a writable overlay.
+    env.setdefault("HYPOTHESIS_STORAGE_DIRECTORY", "/tmp/stoftsmc-vcan-hypothesis")
     tr = config.pluginmanager.get_plugin("terminalreporter")
     if tr is not None:
         env["COLUMNS"] = str(tr._tw.fullwidth)
@@ -397,11 +399,11 @@ def _run_in_guest(session, items, mode: _Mode) -> None:
     try:
         for raw in proc.stdout:
             line = raw.decode("utf-8", "replace").rstrip("\n")
+            show(line)
             if boot is None and line.startswith(GUEST_READY):
                 boot = time.monotonic() - start
                 mode.detail += f", boot {boot:.0f} s"
                 _say(config, f"vcan suite: {mode.detail}")
-            show(line)
         status = proc.wait()
     except BaseException:  # Ctrl-C included: never leave a QEMU behind
         _kill_group(proc)
