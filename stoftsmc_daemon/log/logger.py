@@ -74,8 +74,6 @@ class CycleLogger:
         self._shm = None
         self._prod: ring.Producer | None = None
         self._files: list[str] | None = None
-        self._last = (None, None)  # (tick, t) of the last two commits, for events without a tick
-        self._prev = (None, None)
         self.committed = 0
 
     @staticmethod
@@ -128,6 +126,11 @@ class CycleLogger:
         """PID of the writer process (None before start)."""
         return self._proc.pid if self._proc is not None else None
 
+    def writer_alive(self) -> bool:
+        """True while the writer process runs (not real-time: a system call). A dead writer means commits
+        fill the ring and then drop; the supervisor should check this at its own rate."""
+        return self._proc is not None and self._proc.poll() is None
+
     @property
     def dropped(self) -> int:
         """Records dropped because the ring was full (each is in a ``log_gap`` event)."""
@@ -142,16 +145,10 @@ class CycleLogger:
         prod = self._prod
         if prod is None:
             raise RuntimeFault("CycleLogger.commit() before start() or after close()")
-        ok = prod.put_cycle(self._rec_bytes, self._tick)
-        if not ok and not self._drop:
-            while not prod.has_room():
+        if not self._drop:
+            while not prod.has_room():  # offline only: wait for the writer instead of dropping
                 time.sleep(0.0005)
-            # the failed attempt counted a drop that did not happen; undo it before retrying
-            prod.lost -= 1
-            prod.dropped_total -= 1
-            if prod.lost == 0:
-                prod.lost_from = prod.lost_to = -1
-            ok = prod.put_cycle(self._rec_bytes, self._tick)
+        ok = prod.put_cycle(self._rec_bytes, self._tick)
         self.committed += 1
         return ok
 
@@ -162,8 +159,7 @@ class CycleLogger:
     def event(self, level: str, kind: str, reason: str, tick: int | None = None, *, t: float | None = None,
               data: dict | None = None) -> bool:
         """Log ``{tick, t, level, kind, reason[, data]}``. tick defaults to the record's current tick and
-        t (s) to the record's t (or the record's t advanced by (tick - record tick) * h, h inferred
-        from the last two commits). level: one of :data:`~.schema.EVENT_LEVELS`. False if the event ring was full.
+        t (s) to the record's t, advanced by (tick - record tick) * h with h = t / tick of the record. level: one of :data:`~.schema.EVENT_LEVELS`. False if the event ring was full.
         """
         if level not in EVENT_LEVELS:
             raise ValueError(f"event level {level!r}: expected one of {', '.join(EVENT_LEVELS)}")
@@ -180,7 +176,7 @@ class CycleLogger:
         return self._prod.put_event(codec.json_dumps(ev))
 
     def _h_estimate(self) -> float:
-        """Tick period from the record's t/tick; NaN when tick is 0."""
+        """Tick period in s from the record (t = tick * h); NaN when tick is 0."""
         tick, t = int(self.record["tick"][0]), float(self.record["t"][0])
         return t / tick if tick else float("nan")
 

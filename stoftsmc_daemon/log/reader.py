@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import LogFormatError
 from . import codec
 from .scan import NotMcapError, scan
-from .schema import CYCLE_SCHEMA_NAME, FIELD_NAMES, RECORD_DTYPE, SCHEMA_VERSION, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS
+from .schema import CYCLE_SCHEMA_NAME, FIELD_NAMES, SCHEMA_VERSION, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS
 
 
 @dataclass
@@ -129,7 +129,3 @@ def read_log(paths, *, allow_truncated: bool = False) -> LoggedRun:
     meta = {k: v for k, v in first.meta.items() if k != "config"}
     return LoggedRun(config=first.meta.get("config", {}), cycles=cycles, events=[e for f in files for e in f.events],
                      files=[f.path for f in files], meta=meta, truncated=[f.path for f in files if f.truncated])
-
-
-# re-exported for callers that preallocate or concatenate runs
-__all__ = ["LoggedRun", "read_log", "RECORD_DTYPE"]

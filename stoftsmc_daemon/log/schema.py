@@ -5,8 +5,11 @@ Everything else derives from :data:`CYCLE_FIELDS`: the numpy record dtype the
 every file (:func:`ros2msg_definition`), the JSON schema describing a decoded
 cycle (:func:`cycle_json_schema`) and the README table (:func:`markdown_table`).
 
-Encoding (measured, see ``bench/log_bench.py`` and the package docstring):
-``/stoftsmc/cycle`` is ROS 2 CDR (little endian) with a ``ros2msg`` schema, so
+Encoding (measured with ``bench/log_bench.py``, 2-core shared machine, medians):
+CDR 724 B/tick raw, ~667 B/tick after zstd, encode ~1-2 us/tick, decode ~1-3 us/tick;
+the JSON alternative 1805 B/tick raw, ~802 B/tick zstd, encode ~80 us/tick, decode ~45 us/tick
+(a 60 s log would take ~2.7 s to read, against a target well under 1 s), and it needs a
+NaN convention. So ``/stoftsmc/cycle`` is ROS 2 CDR (little endian) with a ``ros2msg`` schema, so
 Foxglove and any MCAP+ROS 2 reader decode it without project code; every field
 is 8 bytes wide, so the CDR body is byte-for-byte the packed numpy record:
 float64 round-trips bitwise, NaN payloads, -0.0 and subnormals included.
