@@ -79,7 +79,8 @@ def simulate_logged(cfg: Config, args, law: str | None, out_path: str | None):
     gains = args.gains or cfg.controller.gains
     seed = cfg.seed if args.seed is None else args.seed
     meta = run_config_message(cfg, law_name, gains, args.case, seed, args.integrator, "sim")
-    logger = CycleLogger(out_path, meta)
+    # Offline nothing is real-time: wait for the writer rather than drop ticks.
+    logger = CycleLogger(out_path, meta, drop_when_full=False)
     logger.start()
     rec = logger.record[0]
     h = cfg.h
