@@ -39,7 +39,8 @@ from .safety import Cause, Safety, State
 from .sdnotify import Notifier
 
 COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h after wake-up
-FIRST_FEEDBACK_S = 0.5       # s, wait for the first feedback sample (measured pose)
+FIRST_FEEDBACK_S = 0.5       # s, wait for each start-up feedback sample (measured pose)
+SETTLE_ROUNDS = 3            # start-up SYNC rounds before the loop (see Daemon._measured_pose)
 SATURATION_MASK = 0x3F       # flags bits 0-5
 
 
@@ -130,12 +131,13 @@ class Daemon:
             if self._signal is None:
                 master.enable()
             if self._signal is None:
-                q0 = self._measured_pose(master)
+                q0 = self._measured_pose(master, model)
                 ref = make_reference(cfg.cases[self.case].reference, q0, model=model, h=cfg.h,
                                      duration=self.duration or cfg.cases[self.case].duration)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
-                logger.event("info", "state", f"RUN: drives enabled, measured pose {_fmt(q0)} rad", tick=0, t=0.0)
+                logger.event("info", "state", f"RUN: drives enabled, measured pose {_fmt(q0)} rad", tick=0, t=0.0,
+                             data={"state": "RUN", "sync": master.feedback.tick})
                 notifier.ready(f"tracking case {self.case}")
                 self._loop(master, ctrl, ref, safety, logger, notifier)
             else:
@@ -175,17 +177,26 @@ class Daemon:
                       missing_ticks=s.feedback_missing_ticks, overrun_ticks=s.overrun_ticks,
                       ramp_ticks=int(round(s.stop_ramp_s / h)))
 
-    def _measured_pose(self, master) -> np.ndarray:
-        """[non-RT] One SYNC/feedback round after enable: the pose the reference starts from (rad)."""
-        master.sync()
-        fb = master.collect(time.monotonic_ns() + int(max(FIRST_FEEDBACK_S, 10 * self.cfg.h) * 1e9))
-        if fb.missing.any():
-            j = int(np.argmax(fb.missing))
-            raise DriveError(f"joint {j + 1}: no feedback after enable, cannot measure the start pose")
-        q0 = fb.q.copy()
-        if not np.all(np.isfinite(q0)):
-            raise DriveError(f"non-finite start pose {_fmt(q0)} rad")
-        return q0
+    def _measured_pose(self, master, model) -> np.ndarray:
+        """[non-RT] SYNC/feedback rounds after enable, holding gravity: the pose the reference starts from (rad).
+
+        ``SETTLE_ROUNDS`` rounds rather than one: the first exchanges after enable pay
+        first-call costs on the far side (a simulated drive's plant); the loop should not.
+        Each round commands the gravity torque g(q) of the pose just measured, so the
+        arm neither sags nor moves while the brakes are off.
+        """
+        fb = master.feedback
+        wait_ns = int(max(FIRST_FEEDBACK_S, 10 * self.cfg.h) * 1e9)
+        for _ in range(SETTLE_ROUNDS):
+            master.sync()
+            master.collect(time.monotonic_ns() + wait_ns)
+            if fb.missing.any():
+                j = int(np.argmax(fb.missing))
+                raise DriveError(f"joint {j + 1}: no feedback after enable, cannot measure the start pose")
+            if not np.all(np.isfinite(fb.q)):
+                raise DriveError(f"non-finite start pose {_fmt(fb.q)} rad")
+            master.write(model.gravity(fb.q))
+        return fb.q.copy()
 
     # ------------------------------------------------------------------ the tick loop [RT]
     def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:
@@ -223,6 +234,7 @@ class Daemon:
             except DriveError as exc:
                 safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)
             t_fb = now_ns()
+            sync_no = fb.tick
             emcy = fb.emcy
             if fb.counters.emcy != emcy_seen:
                 # EMCYs that arrived after the last collect() were drained by sync() and are only in last_emcy.
@@ -275,7 +287,7 @@ class Daemon:
             rec["latency_ns"] = t_out - t_fb
             commit()
             if len(safety.history) != logged:
-                logged = self._log_transitions(safety, logger, logged, k)
+                logged = self._log_transitions(safety, logger, logged, sync_no)
             notifier.watchdog(t_out)
             if st == State.FAULT or st == State.STOPPED:
                 break
@@ -283,12 +295,15 @@ class Daemon:
         rep.ticks, rep.last_tick = tk.ticks + 1, tk.k
         rep.overruns, rep.missed = tk.overruns, tk.missed
 
-    def _log_transitions(self, safety: Safety, logger, logged: int, k: int) -> int:
-        """[non-RT, once per transition] One event per new state-machine transition."""
+    def _log_transitions(self, safety: Safety, logger, logged: int, sync: int) -> int:
+        """[non-RT, once per transition] One event per new state-machine transition.
+
+        ``data.sync`` is the number of SYNCs sent so far (the simulated drive's tick + 1).
+        """
         for tick, state, cause, reason in safety.history[logged:]:
             level = "fault" if state == State.FAULT else "info"
             logger.event(level, "state", f"{state.name}: {reason}", tick=tick,
-                         data={"state": state.name, "cause": cause.name})
+                         data={"state": state.name, "cause": cause.name, "sync": sync})
             if self.report.stop_tick is None:
                 self.report.stop_tick = tick
         return len(safety.history)

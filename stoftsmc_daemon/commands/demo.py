@@ -1,0 +1,136 @@
+"""``stoftsmc demo``: simulated drives + the daemon on the built-in bus, then Table 2 and the figures.
+
+Exactly what two shells would do by hand::
+
+    stoftsmc simdrive --config config/demo.yaml
+    stoftsmc run --config config/demo.yaml --duration 10
+
+The bus is python-can ``udp_multicast`` on loopback (no CAN hardware, no kernel
+module); a config whose bus says ``socketcan`` (e.g. vcan0/vcan1) runs the same
+way on SocketCAN. The simulated drive runs in its own session so a Ctrl-C at the
+terminal reaches only the daemon, which stops in order; the demo then ends the
+simulated drive. No process is left behind, whatever happens.
+"""
+
+from __future__ import annotations
+
+import argparse
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..config import load_config, packaged_config
+from ..errors import DriveError, RuntimeFault
+
+READY_TIMEOUT_S = 60.0       # simdrive imports pinocchio and numba: seconds on a loaded 2-core box
+STOP_GRACE_S = 10.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds of Case I (default %(default)s)")
+    p.add_argument("--log-dir", default="demo-output", metavar="D",
+                   help="folder for the log and the figures, created if missing (default %(default)s)")
+    p.add_argument("--config", default=None, help="config with a bus section (default: the packaged demo.yaml)")
+    p.add_argument("--case", default="I", choices=("I", "II", "III"), help="case to track (default I)")
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "stoftsmc_daemon.cli", *args]
+
+
+def _stop(proc: subprocess.Popen | None, sig=signal.SIGTERM, grace: float = STOP_GRACE_S) -> None:
+    """Signal ``proc`` and wait; SIGKILL after ``grace`` s. Never raises."""
+    if proc is None or proc.poll() is not None:
+        return
+    try:
+        proc.send_signal(sig)
+        proc.wait(grace)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    except OSError:
+        pass
+
+
+def _wait_ready(sim: subprocess.Popen) -> None:
+    """Block until simdrive prints its ready line; DriveError with its stderr if it dies first."""
+    t_end = time.monotonic() + READY_TIMEOUT_S
+    while time.monotonic() < t_end:
+        if select.select([sim.stdout], [], [], 0.5)[0]:
+            line = sim.stdout.readline()
+            if line.startswith("simdrive: ready"):
+                print(line.rstrip(), flush=True)
+                return
+            if not line and sim.poll() is not None:
+                break
+        elif sim.poll() is not None:
+            break
+    _stop(sim)
+    err = (sim.stderr.read() or "").strip().splitlines()
+    why = err[-1] if err else f"no ready line within {READY_TIMEOUT_S:g} s"
+    raise DriveError(f"simulated drive did not start: {why}")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = Path(args.config) if args.config else packaged_config("demo.yaml")
+    cfg = load_config(config)                     # bad config: one line, exit 2, before any process starts
+    out_dir = Path(args.log_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sim = daemon = None
+    forward = {}
+
+    def relay(signum, _frame):
+        # A signal for the demo is a stop request for the daemon (which then stops in order).
+        if daemon is not None and daemon.poll() is None:
+            daemon.send_signal(signum)
+
+    try:
+        print(f"demo: {cfg.bus.interface} bus {', '.join(c.channel for c in cfg.bus.channels)}; "
+              f"config {config}", flush=True)
+        sim = subprocess.Popen(_cli("simdrive", "--config", str(config), "--case", args.case, "--once"),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        _wait_ready(sim)
+        daemon = subprocess.Popen(_cli("run", "--config", str(config), "--duration", f"{args.duration:g}",
+                                       "--log-dir", str(out_dir), "--case", args.case),
+                                  stdout=subprocess.PIPE, text=True)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            forward[s] = signal.signal(s, relay)
+        files = []
+        for line in daemon.stdout:
+            print(line.rstrip(), flush=True)
+            if line.startswith("log: "):
+                files.append(line[5:].strip())
+        code = daemon.wait()
+    finally:
+        for s, h in forward.items():
+            signal.signal(s, h)
+        _stop(daemon, signal.SIGINT)
+        _stop(sim)
+    if files:
+        for p in _figures(files, out_dir, args.case):
+            print(f"figure: {p}", flush=True)
+    if code != 0:
+        raise RuntimeFault(f"the daemon exited with code {code} (its reason is above)")
+    return 0
+
+
+def _figures(files: list[str], out_dir: Path, case: str) -> list[Path]:
+    """The paper's figure set from the daemon's log (tracking error, disturbance estimate, torque)."""
+    from ..log import read_log
+    from ..model import RobotModel
+    from ..plots import write_figures
+
+    run = read_log(files)
+    c = run.cycles
+    law = run.config.get("law", "controller")
+    model = RobotModel(run.config.get("config", {}).get("robot", {}).get("urdf", "ur5"))
+    # Disturbance estimate in torque units: M(q)·z3 (z3 estimates d of eq. 3 in rad/s²).
+    tau_d_hat = np.array([model.mass_matrix(q) @ z for q, z in zip(c["q"], c["z3"])]) if run.n else None
+    runs = {law: SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_d_hat)}
+    return write_figures(runs, out_dir, case)

@@ -1,0 +1,415 @@
+"""End to end: ``stoftsmc simdrive`` and ``stoftsmc run`` as two processes on the host's built-in bus.
+
+Bus: python-can udp_multicast on loopback, two channels of three drives (demo.yaml's
+layout), on multicast groups unique to this test process. Tick: ``E2E_H`` (default
+10 ms, env ``STOFTSMC_E2E_H``), not 1 ms: the simulated drive answers each SYNC in
+lockstep, and on this shared 2-core machine the SYNC -> 12 TPDOs round trip over
+loopback multicast alone measured 3-4 ms median under the usual load (see
+bench/loop_bench.py for 1 kHz numbers). The gain set is ur5.yaml's ``tuned`` with
+C1 capped at 0.5/h (the paper's condition 0 < h·C1 < 1) and L4 scaled by 1 ms/h (see
+:func:`daemon_config`).
+
+Each test prints its detection figures; run with ``-s`` to see them.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from stoftsmc_daemon.log import read_log
+from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK
+
+REPO = Path(__file__).resolve().parent.parent
+E2E_H = float(os.environ.get("STOFTSMC_E2E_H", "0.01"))
+TRACKING_BOUND_DEG = 1.0   # max |e1| over Case I, every joint (offline sim at h = 10 ms: 0.12 deg)
+START_TIMEOUT = 120.0      # s, imports + drive set-up on a loaded host
+_groups = itertools.count(60 + os.getpid() % 120)
+
+
+# ---------------------------------------------------------------------- helpers (also used by tests/vcan)
+
+def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "udp_multicast",
+                  channels: tuple[str, str] | None = None, name: str = "e2e.yaml", **overrides) -> Path:
+    """demo.yaml at tick ``h`` on fresh channels; ``overrides`` are dotted keys, e.g. {"safety.overrun_ticks": 5}."""
+    d = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
+    d["h"] = h
+    # 10, not demo.yaml's 3: on a loaded shared host the lockstep simulated drive can miss a few
+    # feedback deadlines in a row; the silence test sets its own value and checks it exactly.
+    d["safety"]["feedback_missing_ticks"] = 10
+    for gs in list(d["gains"]):
+        g = d["gains"][gs]
+        # L4's correction L4·x̃2 (eq. 12) is per tick, not per second: keep L4/h as at 1 kHz, or the
+        # observer's A (eq. 13) leaves the unit circle at h = 10 ms (measured offline: 1171 deg error).
+        l4 = g["sto"]["L4"]
+        g["sto"]["L4"] = [float(x) * min(1.0, 0.001 / h) for x in (l4 if isinstance(l4, list) else [l4] * 6)]
+        for law in ("ftsmc", "lsmc"):
+            c1 = g[law]["C1"]
+            c1 = c1 if isinstance(c1, list) else [c1] * 6
+            g[law]["C1"] = [min(float(x), 0.5 / h) for x in c1]
+    if channels is None:
+        k = next(_groups)
+        channels = (f"239.75.{k}.2", f"239.75.{k}.3")
+    d["bus"]["interface"] = interface
+    d["bus"]["channels"]["can0"]["channel"] = channels[0]
+    d["bus"]["channels"]["can1"]["channel"] = channels[1]
+    for key, value in overrides.items():
+        node = d
+        *path, last = key.split(".")
+        for p in path:
+            node = node[p]
+        node[last] = value
+    out = tmp_path / name
+    out.write_text(yaml.safe_dump(d))
+    return out
+
+
+def _cli(*args) -> list[str]:
+    return [sys.executable, "-m", "stoftsmc_daemon.cli", *map(str, args)]
+
+
+class Sim:
+    """``stoftsmc simdrive`` in its own process; waits for the ready line."""
+
+    def __init__(self, config: Path, *options: str):
+        self.proc = subprocess.Popen(_cli("simdrive", "--config", config, *options), cwd=REPO,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = _readline(self.proc.stdout, START_TIMEOUT)
+        if not line.startswith("simdrive: ready"):
+            self.stop()
+            raise RuntimeError(f"simdrive did not start: {line!r} {self.proc.stderr.read()}")
+
+    def stop(self) -> tuple[int, str]:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, _ = self.proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        return self.proc.returncode, out
+
+
+def _readline(pipe, timeout: float) -> str:
+    import select
+
+    if select.select([pipe], [], [], timeout)[0]:
+        return pipe.readline()
+    return ""
+
+
+class Notify:
+    """An abstract-namespace datagram socket standing in for systemd's $NOTIFY_SOCKET."""
+
+    def __init__(self):
+        self.name = f"stoftsmc-e2e-{os.getpid()}-{next(_groups)}"
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind("\0" + self.name)
+
+    def wait_for(self, text: bytes, timeout: float) -> bool:
+        self.sock.settimeout(timeout)
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            try:
+                if text in self.sock.recv(4096):
+                    return True
+            except socket.timeout:
+                return False
+        return False
+
+
+def start_daemon(config: Path, log_dir: Path, *options, notify: Notify | None = None) -> subprocess.Popen:
+    env = dict(os.environ)
+    if notify is not None:
+        env["NOTIFY_SOCKET"] = "@" + notify.name
+    return subprocess.Popen(_cli("run", "--config", config, "--log-dir", log_dir, *options), cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 300) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"daemon did not finish in {timeout} s:\n{out}\n{err}")
+    return proc.returncode, out, err
+
+
+def run_pair(tmp_path: Path, config: Path, sim_options=(), run_options=()):
+    """simdrive + daemon to completion: (exit code, stdout, stderr, LoggedRun)."""
+    sim = Sim(config, *sim_options)
+    try:
+        code, out, err = finish(start_daemon(config, tmp_path / "logs", *run_options))
+    finally:
+        sim.stop()
+    return code, out, err, read_log(log_files(out))
+
+
+def log_files(stdout: str) -> list[str]:
+    files = [line[5:].strip() for line in stdout.splitlines() if line.startswith("log: ")]
+    assert files, f"no log path in the daemon's output:\n{stdout}"
+    return files
+
+
+def state_events(run) -> list[dict]:
+    return [e for e in run.events if e["kind"] == "state"]
+
+
+def check_records(run) -> dict:
+    """One record per executed tick: ticks strictly increase, and a tick is skipped only right after
+    an overrun (the loop skips ceil(lag/period) ticks, never bursts). Returns the counts."""
+    c = run.cycles
+    ticks = c["tick"]
+    assert ticks[0] == 0
+    d = np.diff(ticks)
+    assert (d >= 1).all(), "ticks must strictly increase"
+    jumps = np.nonzero(d > 1)[0]
+    assert ((c["flags"][jumps] & FLAG_OVERRUN) != 0).all(), "a gap in ticks without an overrun before it"
+    assert np.allclose(c["t"], ticks * run.config["h"])
+    return {"records": int(run.n), "skipped": int((d - 1).sum()), "overruns": int(((c["flags"] & FLAG_OVERRUN) != 0).sum())}
+
+
+def fault_record(run) -> tuple[int, dict]:
+    c = run.cycles
+    idx = np.nonzero(c["flags"] & FLAG_FAULT)[0]
+    assert len(idx) == 1 and idx[0] == run.n - 1, "exactly one fault record, the last one"
+    i = int(idx[0])
+    # Zero current to every drive in the tick the fault was seen.
+    assert np.all(c["tau"][i] == 0.0) and np.all(c["current"][i] == 0.0)
+    return i, {k: c[k][i] for k in ("tick", "t")}
+
+
+# ---------------------------------------------------------------------- tests
+
+def test_demo_config_is_ur5_plus_a_bus():
+    """demo.yaml must stay a copy of ur5.yaml (robot, controller, gains, plant, cases) plus its bus."""
+    ur5 = yaml.safe_load((REPO / "config" / "ur5.yaml").read_text())
+    demo = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
+    for key in ("h", "robot", "controller", "gains", "plant", "cases"):
+        assert demo[key] == ur5[key], f"config/demo.yaml {key}: out of sync with config/ur5.yaml"
+    assert demo["bus"]["interface"] == "udp_multicast" and len(demo["bus"]["drives"]) == 6
+
+
+@pytest.mark.slow
+def test_tracking_case_i_one_record_per_tick(tmp_path):
+    duration = 4.0
+    config = daemon_config(tmp_path)
+    code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", duration))
+    print(out, err)
+    assert code == 0, err
+    counts = check_records(run)
+    states = [e["data"]["state"] for e in state_events(run)]
+    assert states == ["RUN", "STOPPING", "STOPPED"]
+    stop_tick = state_events(run)[1]["tick"]
+    c = run.cycles
+    sel = c["tick"] < stop_tick
+    maxe = np.degrees(np.abs(c["e1"][sel])).max(axis=0)
+    print(f"h = {E2E_H * 1e3:g} ms: {counts}; max |e1| per joint (deg) {np.round(maxe, 4)}; "
+          f"stale-feedback ticks {int(((c['flags'] & FLAG_STALE_FEEDBACK) != 0).sum())}")
+    assert (maxe < TRACKING_BOUND_DEG).all(), f"tracking error {maxe} deg above {TRACKING_BOUND_DEG} deg"
+    assert stop_tick >= round(duration / E2E_H) - 1
+    assert "Table 2 metrics" in out and "MAXE" in out
+    # the stop ramp ended at zero torque
+    assert np.all(c["tau"][-1] == 0.0)
+
+
+@pytest.mark.slow
+def test_replay_check_passes_on_the_daemons_log(tmp_path):
+    from stoftsmc_daemon.cli import VERBS
+
+    try:
+        __import__(VERBS["replay"][0])
+    except ImportError:
+        pytest.skip("stoftsmc replay is not there yet")
+    config = daemon_config(tmp_path)
+    code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", 1.0))
+    assert code == 0, err
+    res = subprocess.run(_cli("replay", run.files[0], "--check"), cwd=REPO, capture_output=True, text=True)
+    print(res.stdout, res.stderr)
+    assert res.returncode == 0, res.stderr
+
+
+@pytest.mark.slow
+def test_silenced_drive_faults_after_n_ticks_with_zero_current(tmp_path):
+    n_missing = 5
+    config = daemon_config(tmp_path, **{"safety.feedback_missing_ticks": n_missing})
+    code, out, err, run = run_pair(tmp_path, config, sim_options=("--silence", "can1:2@150"),
+                                   run_options=("--duration", 10))
+    assert code == 1
+    assert "no feedback from joint 5" in err.strip().splitlines()[-1]
+    i, rec = fault_record(run)
+    flags = run.cycles["flags"]
+    stale_before = 0
+    while i - 1 - stale_before >= 0 and flags[i - 1 - stale_before] & FLAG_STALE_FEEDBACK:
+        stale_before += 1
+    fault = state_events(run)[-1]
+    detect_syncs = fault["data"]["sync"] - 151          # silence starts at SYNC 150 (the 151st)
+    print(f"silence: fault at tick {rec['tick']}, {stale_before + 1} stale records before it incl. the fault "
+          f"(limit {n_missing}); fault in the {detect_syncs + 1}th SYNC without feedback from the drive")
+    assert fault["data"]["cause"] == "FEEDBACK_MISSING"
+    # SYNC 151 is the first without its feedback; the n-th such SYNC raises the fault.
+    assert detect_syncs == n_missing - 1
+
+
+@pytest.mark.slow
+def test_killed_simulated_drive_faults(tmp_path):
+    config = daemon_config(tmp_path)
+    code, out, err, run = run_pair(tmp_path, config, sim_options=("--exit-at", "200"), run_options=("--duration", 10))
+    assert code == 1
+    assert "no feedback" in err.strip().splitlines()[-1]
+    i, rec = fault_record(run)
+    fault = state_events(run)[-1]
+    print(f"simdrive killed at its tick 200: fault at daemon tick {rec['tick']}, "
+          f"{fault['data']['sync'] - 200} SYNCs later")
+    assert fault["data"]["cause"] == "FEEDBACK_MISSING"
+
+
+@pytest.mark.slow
+def test_emcy_faults_in_the_tick_it_arrives(tmp_path):
+    config = daemon_config(tmp_path)
+    code, out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can0:2@120=0x4310"),
+                                   run_options=("--duration", 10))
+    assert code == 1
+    last = err.strip().splitlines()[-1]
+    assert "EMCY" in last and "0x4310" in last and "node 2 on can0" in last
+    i, rec = fault_record(run)
+    fault = state_events(run)[-1]
+    delay = fault["data"]["sync"] - 121
+    print(f"EMCY at SYNC 120: fault at daemon tick {rec['tick']}, {delay} SYNCs later ({fault['reason']})")
+    assert fault["data"]["cause"] == "EMCY"
+    assert delay == 0, "the EMCY is sent before the TPDOs of the same SYNC: it must be seen in that tick"
+
+
+@pytest.mark.slow
+def test_soft_limit_faults(tmp_path):
+    # Case I moves joint 1 by up to 2 x 0.5 rad from 0; a soft upper limit of 0.05 rad is left early.
+    config = daemon_config(tmp_path, **{"robot.soft_lower": [-0.05, -6.3, -3.2, -6.3, -6.3, -6.3],
+                                        "robot.soft_upper": [0.05, 6.3, 3.2, 6.3, 6.3, 6.3]})
+    code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", 10))
+    assert code == 1
+    assert "soft limits" in err.strip().splitlines()[-1]
+    i, rec = fault_record(run)
+    q = run.cycles["q"][:, 0]
+    first_out = int(np.argmax(np.abs(q) > 0.05))
+    print(f"soft limit: joint 1 first outside at record {first_out} (q = {q[first_out]:.4f} rad), "
+          f"fault record {i} (tick {rec['tick']})")
+    assert first_out == i, "the fault must be raised in the first tick outside the limits"
+    assert state_events(run)[-1]["data"]["cause"] == "SOFT_LIMIT"
+
+
+@pytest.mark.slow
+def test_sigterm_ramps_to_zero_and_exits_0(tmp_path):
+    config = daemon_config(tmp_path)
+    sim = Sim(config)
+    notify = Notify()
+    try:
+        proc = start_daemon(config, tmp_path / "logs", notify=notify)
+        assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        assert notify.wait_for(b"STOPPING=1", 30)
+        code, out, err = finish(proc)
+    finally:
+        sim.stop()
+    assert code == 0, err
+    run = read_log(log_files(out))
+    check_records(run)
+    ev = state_events(run)
+    assert [e["data"]["state"] for e in ev] == ["RUN", "STOPPING", "STOPPED"]
+    assert "SIGTERM" in ev[1]["reason"]
+    c = run.cycles
+    ramp = c["tick"] >= ev[1]["tick"]
+    ramp_ticks = ev[2]["tick"] - ev[1]["tick"] + 1
+    expect = round(0.2 / E2E_H)
+    print(f"SIGTERM at tick {ev[1]['tick']}: ramp over {ramp_ticks} ticks (stop_ramp_s 0.2 s = {expect} ticks), "
+          f"{int(ramp.sum())} ramp records, last tau {c['tau'][-1]}")
+    assert ramp_ticks == expect
+    assert np.all(c["tau"][-1] == 0.0)
+    # |tau| shrinks over the ramp (the hold law's own torque times a falling scale)
+    assert np.abs(c["tau"][ramp][-2]).max() < np.abs(c["tau"][ramp][0]).max() + 1e-9
+
+
+@pytest.mark.slow
+def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
+    """SIGKILL leaves no chance to clean up: the drives' heartbeat consumer (0x1016, set in configure) must
+    fault them (EMCY 0x8130, torque off) within heartbeat_consumer_ms."""
+    import can
+
+    config = daemon_config(tmp_path)
+    cfg = yaml.safe_load(config.read_text())
+    timeout_ms = cfg["bus"]["heartbeat_consumer_ms"]
+    sim = Sim(config)
+    notify = Notify()
+    sniffers = [can.Bus(interface="udp_multicast", channel=ch["channel"]) for ch in cfg["bus"]["channels"].values()]
+    try:
+        proc = start_daemon(config, tmp_path / "logs", notify=notify)
+        assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
+        time.sleep(0.5)
+        for b in sniffers:          # forget the traffic so far
+            while b.recv(0.0) is not None:
+                pass
+        proc.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        proc.communicate()
+        faulted: dict[tuple[int, int], float] = {}
+        t_end = t_kill + 10.0
+        while len(faulted) < 6 and time.monotonic() < t_end:
+            for i, b in enumerate(sniffers):
+                msg = b.recv(0.05)
+                if msg is not None and 0x081 <= msg.arbitration_id <= 0x0FF and msg.data[:2] == b"\x30\x81":
+                    faulted.setdefault((i, msg.arbitration_id - 0x80), time.monotonic() - t_kill)
+        code, sim_out = sim.stop()
+    finally:
+        for b in sniffers:
+            b.shutdown()
+        sim.stop()
+    print(f"SIGKILL: heartbeat-loss EMCY 0x8130 from {len(faulted)} drives after "
+          f"{sorted(round(v * 1e3) for v in faulted.values())} ms (consumer timeout {timeout_ms} ms)")
+    assert len(faulted) == 6
+    assert max(faulted.values()) < timeout_ms / 1000 + 2.0   # + generous slack for a loaded host
+
+
+def test_bad_bus_is_one_clear_line(tmp_path):
+    config = daemon_config(tmp_path, **{"bus.interface": "socketcan"}, channels=("nosuchcan0", "nosuchcan1"))
+    res = subprocess.run(_cli("run", "--config", config, "--log-dir", tmp_path / "logs", "--duration", 1),
+                         cwd=REPO, capture_output=True, text=True, timeout=START_TIMEOUT)
+    assert res.returncode == 1
+    last = res.stderr.strip().splitlines()[-1]
+    print(last)
+    assert last.startswith("stoftsmc run: ") and "nosuchcan0" in last
+
+
+def test_demo_reports_a_missing_bus_clearly(tmp_path):
+    config = daemon_config(tmp_path, **{"bus.interface": "socketcan"}, channels=("nosuchcan0", "nosuchcan1"))
+    res = subprocess.run(_cli("demo", "--config", config, "--log-dir", tmp_path / "out", "--duration", 1),
+                         cwd=REPO, capture_output=True, text=True, timeout=START_TIMEOUT)
+    assert res.returncode == 1
+    last = res.stderr.strip().splitlines()[-1]
+    print(last)
+    assert "simulated drive did not start" in last and "nosuchcan0" in last
+
+
+@pytest.mark.slow
+def test_demo_command_end_to_end(tmp_path):
+    config = daemon_config(tmp_path)
+    res = subprocess.run(_cli("demo", "--config", config, "--log-dir", tmp_path / "out", "--duration", 2),
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    print(res.stdout, res.stderr)
+    assert res.returncode == 0, res.stderr
+    assert "Table 2 metrics" in res.stdout
+    figs = [line.split(": ", 1)[1] for line in res.stdout.splitlines() if line.startswith("figure: ")]
+    assert len(figs) == 3 and all(Path(f).stat().st_size > 0 for f in figs)
+    logs = [line[5:] for line in res.stdout.splitlines() if line.startswith("log: ")]
+    assert logs and Path(logs[0]).exists()
