@@ -25,7 +25,8 @@ Stages (each prints every candidate it evaluates):
 
 1. STO gains fixed at a start point; grid over (C1, C2) for STO-FTSMC, and
    the same C1 grid for STO-LSMC — screening runs of ``--screen`` s.
-2. grid over the shared STO gains (L1, L2, L4; L3 kept) with the best
+2. grid over the shared STO gains (L2, L3, L4; L1 = 30 — earlier runs found
+   L1 ∈ {10, 100} no better, L2 = 150 worse, for both laws) with the best
    (C1, C2) and LSMC C1 of stage 1; the STO set is chosen by FTSMC's score
    and STO-LSMC is re-scored with it (it shares it).
 3. stage 1 again with the chosen STO gains.
@@ -55,9 +56,10 @@ CHATTER_BUDGET = 0.10          # RMS Δτ per tick ≤ 10 % of the joint's torqu
 C1_GRID = (100.0, 150.0, 200.0, 300.0, 400.0)
 C2_GRID = (0.5, 1.0, 2.0, 3.0, 5.0)
 LSMC_C1_GRID = (100.0, 150.0, 200.0, 250.0, 300.0, 400.0, 500.0)
-L1_GRID = (10.0, 30.0, 100.0)
-L2_GRID = (150.0, 440.0, 1500.0)
-L4_GRID = (30.0,)
+L1_GRID = (30.0,)
+L2_GRID = (440.0, 1500.0)
+L3_GRID = (0.3, 0.6, 0.9, 1.0)
+L4_GRID = (30.0, 100.0, 300.0, 500.0, 700.0)
 LIMIT = np.array([150.0, 150.0, 150.0, 28.0, 28.0, 28.0])   # UR5 URDF effort limits (config: torque_limit null)
 
 
@@ -158,13 +160,18 @@ def main(argv=None) -> int:
     print(f"stage 1 best: FTSMC C1={c1:g} C2={c2:g} J={jf:.5f}; LSMC C1={lc1:g} J={jl:.5f}  [{time.time() - t0:.0f} s]")
     print("stage 2: shared STO gains (chosen by FTSMC's score; LSMC scored with the same set)", flush=True)
     best = (float("inf"), sto)
-    for L1, L2, L4 in itertools.product(L1_GRID, L2_GRID, L4_GRID):
-        s = dict(L1=L1, L2=L2, L3=0.3, L4=L4)
+    for L1, L2, L3, L4 in itertools.product(L1_GRID, L2_GRID, L3_GRID, L4_GRID):
+        s = dict(L1=L1, L2=L2, L3=L3, L4=L4)
+        # Theorem 1 needs the spectral radius of A (eq. 13) below 1; skip sets that violate it
+        A = np.array([[1.0 - L3, cfg.h], [-L4, 1.0]])
+        if max(abs(np.linalg.eigvals(A))) >= 1.0:
+            print(f"  sto   skip L1={L1:g} L3={L3:g} L4={L4:g}: spectral radius of A >= 1")
+            continue
         gs = gain_set(base, **s, C1=c1, C2=c2, lsmc_C1=lc1)
         j, pc = score(cfg, gs, "sto-ftsmc", args.screen)
-        show("sto  ", f"L1={L1:g} L2={L2:g} L4={L4:g}", "sto-ftsmc", j, pc)
+        show("sto  ", f"L1={L1:g} L2={L2:g} L3={L3:g} L4={L4:g}", "sto-ftsmc", j, pc)
         jl2, pcl = score(cfg, gs, "sto-lsmc", args.screen)
-        show("sto  ", f"L1={L1:g} L2={L2:g} L4={L4:g}", "sto-lsmc", jl2, pcl)
+        show("sto  ", f"L1={L1:g} L2={L2:g} L3={L3:g} L4={L4:g}", "sto-lsmc", jl2, pcl)
         best = min(best, (j, s), key=lambda t: t[0])
     sto = best[1]
     print(f"stage 2 best STO {sto}  [{time.time() - t0:.0f} s]")
