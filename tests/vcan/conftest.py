@@ -321,8 +321,10 @@ def _guest_pytest_args(config) -> list[str]:
     """Options for the guest's pytest: the host's output options, none of its
     file outputs (the guest's filesystem is read-only)."""
     opt = config.option
-    args = ["-p", "no:cacheprovider", "-o", "addopts=", "-m", "vcan",
-            f"--rootdir={config.rootpath}"]
+    # Hypothesis' pytest plugin costs ~27 s of imports in the guest and vcan
+    # tests need none of it (@given still works without the plugin).
+    args = ["-p", "no:cacheprovider", "-p", "no:hypothesispytest", "-o", "addopts=",
+            "-m", "vcan", f"--rootdir={config.rootpath}"]
     if config.inipath:
         args += ["-c", str(config.inipath)]
     if opt.verbose > 0:
