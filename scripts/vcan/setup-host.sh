@@ -153,10 +153,8 @@ main() {
         build_kernel_cache "$ver"
     fi
 
-    # vng is a Python tool (virtme-ng); the tests find it next to sys.executable.
-    if ! command -v vng >/dev/null && [[ ! -x ${VIRTUAL_ENV:-/nonexistent}/bin/vng ]]; then
-        log "note: 'vng' not on PATH; the test venv needs virtme-ng (pip install -e '.[vm]')"
-    fi
+    # virtme-ng (vng) is not checked here: it belongs to the test venv, which
+    # the tests find by sys.executable and name in their error if it is missing.
     log "QEMU guest ready: run 'pytest -m vcan'"
 }
 
