@@ -12,6 +12,11 @@ One tick k (deadline t0 + k·h; see :mod:`.loop` for skipping)::
     wake -> sync (SYNC out) -> collect (feedback, deadline wake + 0.6 h) -> safety checks
          -> Controller.step -> write (setpoints out) -> cycle record -> finish
 
+Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (its
+last values were used); FLAG_OVERRUN on the first record after an overrun, i.e. right after
+the skipped ticks; FLAG_STOP_RAMP on controlled-stop ramp ticks (tau = scaled law torque);
+FLAG_FAULT on the fault tick's record.
+
 Fault (any :mod:`.safety` check): zero current and quick stop in the same tick, the
 record carries ``tau = 0`` and FLAG_FAULT, then disable, finish the log, raise
 RuntimeFault (exit 1). Stop request (SIGTERM/SIGINT, or ``duration`` reached): hold
@@ -42,6 +47,9 @@ COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h 
 FIRST_FEEDBACK_S = 0.5       # s, wait for each start-up feedback sample (measured pose)
 SETTLE_ROUNDS = 3            # start-up SYNC rounds before the loop (see Daemon._measured_pose)
 SATURATION_MASK = 0x3F       # flags bits 0-5
+# Controlled-stop ramp: tau logged is the law's torque times the ramp scale. Not yet in
+# log/schema.py (its owner is asked to add it there); replay --check stops at any bit above 5.
+FLAG_STOP_RAMP = 1 << 11
 
 
 @dataclass
@@ -277,6 +285,8 @@ class Daemon:
                         | (FLAG_OVERRUN if tk.last_overrun else 0))
             if overridden:
                 rec["tau"] = tau            # ramped or zeroed: log what was applied
+                if st != State.FAULT:
+                    rec["flags"] = int(rec["flags"]) | FLAG_STOP_RAMP
             if st == State.FAULT:
                 rec["flags"] = int(rec["flags"]) | FLAG_FAULT
                 if not stepped:             # the law did not run: fresh e1, no law output
