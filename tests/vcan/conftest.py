@@ -374,8 +374,9 @@ def _run_in_guest(session, items, mode: _Mode) -> None:
     # The repo is read-only in the guest; /tmp there is a writable overlay.
     env.setdefault("HYPOTHESIS_STORAGE_DIRECTORY", "/tmp/stoftsmc-vcan-hypothesis")
     tr = config.pluginmanager.get_plugin("terminalreporter")
-    if tr is not None:
-        env["COLUMNS"] = str(tr._tw.fullwidth)
+    width = getattr(getattr(tr, "_tw", None), "fullwidth", None)
+    if width:
+        env["COLUMNS"] = str(width)  # guest output is a file: match the host's width
     # sys.executable by absolute path: the guest's python3 is the system one.
     cmd = ["bash", str(RUNNER), "--outdir", str(outdir), "--",
            sys.executable, "-m", "pytest", *_guest_pytest_args(config),
