@@ -1,0 +1,157 @@
+"""Loop timing at 1 kHz on this host over the built-in bus, beside cyclictest in the same run.
+
+Runs ``stoftsmc simdrive`` + ``stoftsmc run`` (demo.yaml at h = 1 ms on private
+multicast groups, Case II: hold then payload, so the arm stays put whatever the
+timing does; law PD + gravity and fault thresholds relaxed so the run lasts) for ``--seconds`` s and,
+at the same time, ``cyclictest`` at the same interval and priority (SCHED_FIFO 50,
+mlockall). Prints wake-up lateness (median / p99 / p99.9 / max), compute time
+(wake-up to setpoints sent), feedback-to-setpoint latency, overruns and missed
+ticks, cyclictest's latency at the same percentiles, and the ratio ours / cyclictest.
+Asserts nothing.
+
+    python bench/loop_bench.py [--seconds 60]
+
+Needs ``cyclictest`` (Debian ``rt-tests``: ``apt-get install -y --no-install-recommends rt-tests``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+PCTS = (50, 99, 99.9, 100)
+
+
+def _config(tmp: Path) -> Path:
+    d = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
+    k = 100 + os.getpid() % 100
+    d["bus"]["channels"]["can0"]["channel"] = f"239.76.{k}.2"
+    d["bus"]["channels"]["can1"]["channel"] = f"239.76.{k}.3"
+    # A benchmark measures timing; it must not end at the first late feedback.
+    d["safety"]["feedback_missing_ticks"] = 1_000_000
+    d["safety"]["overrun_ticks"] = 1_000_000
+    # PD + gravity, not STO-FTSMC: measured here, the equivalent-control law (velocity gain ~1/h) goes
+    # unstable within ~0.1 s when the host makes every feedback stale, and the bench would end at the
+    # overspeed fault. PD + g costs ~10 us less per tick than STO-FTSMC (bench/control_tick.py).
+    d["controller"]["law"] = "pd-gravity"
+    out = tmp / "bench.yaml"
+    out.write_text(yaml.safe_dump(d))
+    return out
+
+
+def _cli(*args) -> list[str]:
+    return [sys.executable, "-m", "stoftsmc_daemon.cli", *map(str, args)]
+
+
+def _cyclictest(seconds: float, interval_us: int):
+    exe = shutil.which("cyclictest")
+    if exe is None:
+        return None, "cyclictest not installed (apt-get install -y --no-install-recommends rt-tests)"
+    cmd = [exe, "-m", "-p", "50", "-t", "1", "-i", str(interval_us), "-D", f"{int(seconds)}s", "-q", "-h", "20000"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), " ".join(cmd)
+
+
+def _hist_percentiles(text: str) -> tuple[np.ndarray, int] | None:
+    """cyclictest -h output: lines 'US COUNT'; returns (percentiles in us, overflows)."""
+    counts = {}
+    overflow = 0
+    for line in text.splitlines():
+        if line.startswith("# Histogram Overflows"):
+            overflow = int(line.split(":")[1].split()[0])
+        if line.startswith("#") or not line.strip():
+            continue
+        parts = line.split()
+        if len(parts) >= 2 and parts[0].isdigit():
+            counts[int(parts[0])] = int(parts[1])
+    if not counts:
+        return None
+    us = np.array(sorted(counts))
+    n = np.array([counts[u] for u in us])
+    cdf = np.cumsum(n) / n.sum()
+    pct = np.array([us[np.searchsorted(cdf, p / 100.0)] if p < 100 else us[n > 0].max() for p in PCTS])
+    mx = [int(line.split(":")[1].split()[0]) for line in text.splitlines() if line.startswith("# Max Latencies")]
+    if mx:
+        pct[-1] = max(pct[-1], mx[0])
+    return pct.astype(float), overflow
+
+
+def _row(name: str, x_us) -> str:
+    p = np.percentile(np.asarray(x_us, dtype=float), PCTS)
+    return f"| {name} | " + " | ".join(f"{v:.0f}" for v in p) + " |"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="length of the run (default 60)")
+    args = ap.parse_args()
+    from stoftsmc_daemon.log import read_log
+
+    tmp = Path(tempfile.mkdtemp(prefix="loop-bench-"))
+    config = _config(tmp)
+    sim = subprocess.Popen(_cli("simdrive", "--config", config, "--case", "II", "--once"), cwd=REPO,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ct = None
+    try:
+        line = sim.stdout.readline()
+        if not line.startswith("simdrive: ready"):
+            print(f"simdrive did not start: {line!r} {sim.stderr.read()}", file=sys.stderr)
+            return 1
+        daemon = subprocess.Popen(_cli("run", "--config", config, "--case", "II", "--duration", args.seconds,
+                                       "--log-dir", tmp / "logs"), cwd=REPO, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)  # cyclictest during the loop, not during the daemon's start-up
+        ct, ct_cmd = _cyclictest(args.seconds - 4.0, 1000)
+        out, err = daemon.communicate()
+        ct_out = ""
+        if ct is not None and not isinstance(ct, str):
+            ct_out, _ = ct.communicate()
+    finally:
+        for p in (sim, ct):
+            if p is not None and not isinstance(p, str) and p.poll() is None:
+                p.terminate()
+                p.wait(10)
+    files = [ln[5:].strip() for ln in out.splitlines() if ln.startswith("log: ")]
+    if not files:
+        print(f"daemon produced no log:\n{out}\n{err}", file=sys.stderr)
+        return 1
+    c = read_log(files).cycles
+    stop = [ln for ln in out.splitlines() if ln.startswith(("state:", "ticks:"))]
+    late, comp, lat = c["wake_late_ns"] / 1e3, c["compute_ns"] / 1e3, c["latency_ns"] / 1e3
+    stale = int(((c["flags"] >> 9) & 1).sum())
+    print(f"loop_bench: {args.seconds:g} s at h = 1 ms over udp_multicast (simdrive in lockstep), "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    print("\n".join(stop))
+    print(f"records {len(c['tick'])}, ticks skipped {int((np.diff(c['tick']) - 1).sum())}, "
+          f"ticks with stale feedback {stale}")
+    print()
+    print("| us | median | p99 | p99.9 | max |")
+    print("|---|---:|---:|---:|---:|")
+    print(_row("daemon wake-up lateness", late))
+    print(_row("daemon compute (wake-up to setpoints sent)", comp))
+    print(_row("daemon feedback-to-setpoint", lat))
+    res = _hist_percentiles(ct_out) if ct_out else None
+    if res is None:
+        print(f"| cyclictest | n/a ({ct_cmd if isinstance(ct_cmd, str) else 'no output'}) | | | |")
+    else:
+        pct, overflow = res
+        print("| cyclictest wake-up latency | " + " | ".join(f"{v:.0f}" for v in pct) + " |")
+        ours = np.percentile(late, PCTS)
+        print("| ratio daemon / cyclictest | " + " | ".join(
+            f"{o / max(v, 1.0):.1f}" for o, v in zip(ours, pct)) + " |")
+        print(f"\ncyclictest: {ct_cmd} ({overflow} samples over 20 ms)")
+    print(f"log: {files[0]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
