@@ -27,6 +27,8 @@ Stages (each prints every candidate it evaluates):
    the same C1 grid for STO-LSMC — screening runs of ``--screen`` s.
 2. grid over the shared STO gains (L2, L3, L4; L1 = 30 — earlier runs found
    L1 ∈ {10, 100} no better, L2 = 150 worse, for both laws) with the best
+   (sets whose A of eq. 13 has spectral radius ≥ 1 at h = 1 ms or at 2 ms,
+   the largest h of `stoftsmc order`, are skipped: L3, L4 are per-tick gains)
    (C1, C2) and LSMC C1 of stage 1; the STO set is chosen by FTSMC's score
    and STO-LSMC is re-scored with it (it shares it).
 3. stage 1 again with the chosen STO gains.
@@ -59,7 +61,8 @@ LSMC_C1_GRID = (100.0, 150.0, 200.0, 250.0, 300.0, 400.0, 500.0)
 L1_GRID = (30.0,)
 L2_GRID = (440.0, 1500.0)
 L3_GRID = (0.3, 0.6, 0.9, 1.0)
-L4_GRID = (30.0, 100.0, 300.0, 500.0, 700.0)
+L4_GRID = (30.0, 100.0, 200.0, 300.0, 400.0, 500.0, 700.0)
+H_MAX = 0.002   # largest h of `stoftsmc order`: Theorem 1's spectral condition must hold there too
 LIMIT = np.array([150.0, 150.0, 150.0, 28.0, 28.0, 28.0])   # UR5 URDF effort limits (config: torque_limit null)
 
 
@@ -163,9 +166,11 @@ def main(argv=None) -> int:
     for L1, L2, L3, L4 in itertools.product(L1_GRID, L2_GRID, L3_GRID, L4_GRID):
         s = dict(L1=L1, L2=L2, L3=L3, L4=L4)
         # Theorem 1 needs the spectral radius of A (eq. 13) below 1; skip sets that violate it
-        A = np.array([[1.0 - L3, cfg.h], [-L4, 1.0]])
-        if max(abs(np.linalg.eigvals(A))) >= 1.0:
-            print(f"  sto   skip L1={L1:g} L3={L3:g} L4={L4:g}: spectral radius of A >= 1")
+        # at every h of the order-of-accuracy sweep (0.25 .. 2 ms, `stoftsmc order`), since L3, L4 are per tick
+        radii = [max(abs(np.linalg.eigvals(np.array([[1.0 - L3, h], [-L4, 1.0]])))) for h in (cfg.h, H_MAX)]
+        if max(radii) >= 1.0:
+            print(f"  sto   skip L1={L1:g} L3={L3:g} L4={L4:g}: spectral radius of A >= 1 "
+                  f"(h = {cfg.h * 1e3:g} ms: {radii[0]:.3f}, h = {H_MAX * 1e3:g} ms: {radii[1]:.3f})")
             continue
         gs = gain_set(base, **s, C1=c1, C2=c2, lsmc_C1=lc1)
         j, pc = score(cfg, gs, "sto-ftsmc", args.screen)

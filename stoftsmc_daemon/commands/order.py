@@ -5,7 +5,9 @@ Theorem 2 (eq. 29–31) predicts ``|e1(∞)| = O(h³)`` for the STO-FTSMC with
 
 * the same gains (``--gains``, default the config's) are run at
   h = 0.25, 0.5, 1, 2 ms (``--steps``) via ``cfg.with_h(h)``; the paper's
-  condition 0 < h·c1 < 1 is checked at the largest h (an InputError if not);
+  condition 0 < h·c1 < 1 is checked at the largest h, and Theorem 1's spectral
+  condition (radius of A, eq. 13, below 1) at every h (an InputError if not:
+  L3 and L4 are per-tick gains, so a set valid at 1 ms can diverge at 2 ms);
 * with **ideal measurement**: the order is a property of the discretization,
   not of the sensor, so the plant is built with ``encoder_counts_per_rev = 0``
   (no quantization), ``position_noise = 0`` and ``velocity_noise = 0``
@@ -97,6 +99,13 @@ def run(args) -> int:
             raise InputError(f"gains.{gs.name}.{name}: needs 0 < h*C1 < 1 at the largest h = {h_max * 1e3:g} ms, "
                              f"i.e. C1 < {1 / h_max:g}; got max C1 = {float(np.max(c1)):g}")
     for h in steps:
+        # Theorem 1's spectral condition: L3, L4 are per-tick gains, so A of eq. 13 changes with h
+        radius = max(float(max(abs(np.linalg.eigvals(np.array([[1.0 - l3, h], [-l4, 1.0]])))))
+                     for l3, l4 in zip(np.broadcast_to(gs.sto.L3, gs.ftsmc_C1.shape), np.broadcast_to(gs.sto.L4, gs.ftsmc_C1.shape)))
+        if radius >= 1.0:
+            raise InputError(f"gains.{gs.name}.sto: the observer error matrix A (eq. 13) has spectral radius "
+                             f"{radius:.3f} >= 1 at h = {h * 1e3:g} ms (Theorem 1 needs < 1); "
+                             f"lower L4 or the largest --steps")
         if int(round(args.duration / h)) < 4:
             raise InputError(f"--duration {args.duration:g} s is too short for h = {h * 1e3:g} ms")
     ideal = ideal_measurement(cfg)
