@@ -37,9 +37,10 @@ gains:
     # Fairness as in Table 1: STO gains shared by STO-FTSMC and STO-LSMC; C1, C2, alpha shared by
     # STO-FTSMC and DEM-FTSMC; LSMC's own C1 chosen by the same criterion as FTSMC's (C1, C2):
     # min sum over Cases I-III and joints of (MAE + MAXE), subject to < 1 % saturated ticks and
-    # chatter (RMS dtau) <= 10 % of each joint's torque limit. Spectral radius of A (eq. 13) 0.84.
-    sto: {L1: 30.0, L2: 440.0, L3: 0.6, L4: 300.0}
-    ftsmc: {C1: 150.0, C2: 3.0, alpha: 0.6666666666666666}
+    # chatter (RMS dtau) <= 10 % of each joint's torque limit; Theorem 1's spectral condition must
+    # hold at h = 1 ms and 2 ms (radius of A, eq. 13: 0.63 and 0.89) so `stoftsmc order` can sweep h.
+    sto: {L1: 30.0, L2: 440.0, L3: 1.0, L4: 400.0}
+    ftsmc: {C1: 200.0, C2: 2.0, alpha: 0.6666666666666666}
     lsmc: {C1: 300.0}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
     ctc: {Kp: 400.0, Kd: 40.0}
