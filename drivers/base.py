@@ -53,13 +53,16 @@ class Feedback:
     """One tick of feedback; the arrays are allocated once and overwritten in place every tick.
 
     Shapes are (n,) with n = number of joints (6). Values of a drive listed in
-    ``missing`` are those of the last tick it did report.
+    ``missing`` are those of the last tick it did report. A protocol may send the
+    statusword only when it changes (CiA 402 ``bus.statusword: on_change``): then
+    ``statusword`` is the latest one received, up to a tick behind a state change
+    (EMCYs still arrive in the tick they are sent).
     """
 
     q: np.ndarray             # rad, joint position (from 0x6064)
     v: np.ndarray             # rad/s, joint velocity (from 0x606C)
-    statusword: np.ndarray    # uint16, 0x6041 per drive
-    missing: np.ndarray       # bool, drive sent no (complete) feedback this tick
+    statusword: np.ndarray    # uint16, 0x6041 per drive: the last one received (event-driven, see protocol)
+    missing: np.ndarray       # bool, drive sent no (complete) per-tick feedback this tick
     faulted: np.ndarray       # bool, statusword says Fault or Fault Reaction Active
     emcy: list[Emcy] = field(default_factory=list)   # EMCYs received during this tick's sync/collect
     counters: Counters = field(default_factory=Counters)
@@ -158,7 +161,15 @@ class DriveMasterBase(ABC):
     @classmethod
     @abstractmethod
     def tick_frames(cls, bus_cfg: BusConfig, channel: str) -> list[FrameSpec]:
-        """Every frame one tick puts on ``channel`` (sent and received), for the bus-load model."""
+        """Every frame each tick puts on ``channel`` (sent and received), for the bus-load model."""
+
+    @classmethod
+    def event_frames(cls, bus_cfg: BusConfig, channel: str) -> list[tuple[FrameSpec, str]]:
+        """Frames sent only on an event (e.g. a statusword change), with a description; not per tick.
+
+        The bus-load model lists them apart from :meth:`tick_frames`. Default: none.
+        """
+        return []
 
     @abstractmethod
     def _on_frame(self, bus: can.BusABC, msg: can.Message) -> None:

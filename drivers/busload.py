@@ -18,6 +18,11 @@ tick come from the drive protocol itself (``tick_frames``), so the model counts
 what the master actually sends and receives every tick. Heartbeats (one
 1-byte frame per node per ``heartbeat_producer_ms``) and EMCYs are not per-tick
 traffic and are left out; at 100 ms they add about 0.2 % on a 1 Mbit/s bus.
+Event-driven frames (``event_frames``: with CiA 402 ``bus.statusword:
+on_change`` the statusword TPDO2, sent when a drive changes state, at most
+once per inhibit time) are not per-tick traffic either: they are listed apart
+(``event_frames``) with ``load_worst_with_events``, the worst-case load of a
+tick in which every one of them is sent too (all drives change state at once).
 """
 
 from __future__ import annotations
@@ -92,18 +97,32 @@ def _tick_frames(bus: BusConfig, channel: str) -> list[FrameSpec]:
     return protocol_class(bus).tick_frames(bus, channel)
 
 
+def _event_frames(bus: BusConfig, channel: str) -> list[tuple[FrameSpec, str]]:
+    from .master import protocol_class
+
+    return protocol_class(bus).event_frames(bus, channel)
+
+
 def bus_budget(cfg: Config) -> dict:
     """Per-channel frames, bits and load of one control tick (h = ``cfg.h``).
 
     Returns ``{"h": h, "channels": {name: {"bitrate", "frames_per_tick": [{"id", "dlc",
-    "extended"}, ...], "bits_per_tick", "bits_per_tick_worst", "load", "load_worst"}}}``;
-    load is the fraction of the tick the frames occupy the channel (1.0 = saturated).
+    "extended"}, ...], "bits_per_tick", "bits_per_tick_worst", "load", "load_worst",
+    "event_frames": [{"id", "dlc", "extended", "trigger"}, ...], "load_worst_with_events"}},
+    "note": str}``; load is the fraction of the tick the frames occupy the channel
+    (1.0 = saturated). ``frames_per_tick`` and the bits and loads count the per-tick
+    frames only; ``event_frames`` (not every tick, e.g. the statusword on a state
+    change) are excluded from them, and ``load_worst_with_events`` is the worst
+    case of a tick that also carries every one of them. ``note`` says so in words.
     """
     out: dict = {"h": cfg.h, "channels": {}}
     if cfg.bus is None:
         return out
+    notes = []
     for ch in cfg.bus.channels:
         frames = _tick_frames(cfg.bus, ch.name)
+        events = _event_frames(cfg.bus, ch.name)
+        worst = sum(frame_time(f, ch, stuffing=True) for f in frames) / cfg.h
         out["channels"][ch.name] = {
             "bitrate": ch.bitrate,
             "frames_per_tick": [f.as_dict() for f in frames],
@@ -111,9 +130,22 @@ def bus_budget(cfg: Config) -> dict:
             "bits_per_tick_worst": sum(frame_bits(f.dlc, extended=f.extended, fd=f.fd, stuffing=True)
                                        for f in frames),
             "load": sum(frame_time(f, ch) for f in frames) / cfg.h,
-            "load_worst": sum(frame_time(f, ch, stuffing=True) for f in frames) / cfg.h,
+            "load_worst": worst,
+            "event_frames": [dict(f.as_dict(), trigger=why) for f, why in events],
+            "load_worst_with_events": worst + sum(frame_time(f, ch, stuffing=True) for f, _ in events) / cfg.h,
         }
+        if events:
+            notes.append(f"{ch.name}: {_event_text(events, out['channels'][ch.name])}")
+    out["note"] = ("frames, bits and load count the per-tick frames only" +
+                   (f"; event-driven frames excluded: {'; '.join(notes)}" if notes else
+                    "; no event-driven frames configured"))
     return out
+
+
+def _event_text(events: list[tuple[FrameSpec, str]], ch: dict) -> str:
+    whys = sorted({why for _, why in events})
+    return (f"{len(events)} ({', '.join(whys)}), a tick with all of them "
+            f"{ch['load_worst_with_events']:.0%} worst case")
 
 
 def check_bus_budget(cfg: Config) -> list[str]:
@@ -131,7 +163,18 @@ def check_bus_budget(cfg: Config) -> list[str]:
             raise ConfigError(f"bus.channels.{name}: worst-case load {ch['load_worst']:.0%} is "
                               f"{ch['load_worst'] - 1.0:.0%} over capacity ({what}); move drives to "
                               f"another channel or raise h")
+        events = ch.get("event_frames", [])
         if ch["load_worst"] > cfg.bus.load_warn:
+            extra = ""
+            if events:
+                extra = (f"; per-tick frames only, {len(events)} event-driven statusword frame(s) excluded "
+                         f"(all in one tick: {ch['load_worst_with_events']:.0%} worst case)")
             warnings.append(f"bus.channels.{name}: worst-case load {ch['load_worst']:.0%} "
-                            f"(nominal {ch['load']:.0%}) is above load_warn {cfg.bus.load_warn:.0%} ({what})")
+                            f"(nominal {ch['load']:.0%}) is above load_warn {cfg.bus.load_warn:.0%} ({what}{extra})")
+        if events and ch["load_worst_with_events"] > 1.0:
+            # the event frames have the highest COB-IDs: they lose arbitration and slip to the next
+            # tick; the per-tick frames are delayed by at most one event frame already on the wire
+            warnings.append(f"bus.channels.{name}: a tick in which all {len(events)} drives change state needs "
+                            f"{ch['load_worst_with_events']:.0%} worst case with the event-driven statusword "
+                            f"frames; those then arrive a tick late (the per-tick frames win arbitration)")
     return warnings

@@ -4,16 +4,22 @@ Everything here is a plain constant or a pure function; the byte layouts are
 precompiled :class:`struct.Struct` objects so the 1 kHz path never parses a
 format string. All multi-byte CANopen values are little-endian (CiA 301 §7.1).
 
-PDO layout used by this project (one RPDO and two TPDOs per drive, every SYNC):
+PDO layout used by this project (one RPDO and two TPDOs per drive), the usual CSx set-up:
 
-========  ============  =====================================================
-RPDO1     0x200 + node  0x6040 controlword (u16), 0x6071 target torque (i16 ‰)
-TPDO1     0x180 + node  0x6041 statusword (u16), 0x6064 position actual (i32)
-TPDO2     0x280 + node  0x606C velocity actual (i32, counts/s)
-========  ============  =====================================================
+========  ============  =====================================================  =================
+RPDO1     0x200 + node  0x6040 controlword (u16), 0x6071 target torque (i16 ‰)  every SYNC
+TPDO1     0x180 + node  0x6064 position actual (i32), 0x606C velocity (i32)     every SYNC
+TPDO2     0x280 + node  0x6041 statusword (u16)                                 on change (0xFF),
+                                                                                 inhibit 0x1801:03
+========  ============  =====================================================  =================
 
-Status + position + velocity is 10 bytes, more than one classic CAN frame
-holds, hence two TPDOs.
+Position + velocity fill one 8-byte frame, the per-tick feedback; the
+statusword changes only with the drive's state, so it travels event-driven
+(``bus.statusword: on_change``, the default: SYNC + RPDO1 + TPDO1 per drive,
+7 frames per tick for three drives). ``bus.statusword: every_sync`` sends
+TPDO2 every SYNC as well (10 frames for three drives). A drive also sends
+the event-driven TPDO2 once on entering NMT Operational, so the master has
+a current statusword from the start.
 """
 
 from __future__ import annotations
@@ -65,6 +71,9 @@ PROFILE_402 = 0x0192
 MODE_CST = 10                       # cyclic synchronous torque (CiA 402 0x6060)
 COB_ID_INVALID = 0x8000_0000        # bit 31 of a PDO COB-ID: PDO does not exist / disabled
 TRANSMISSION_EVERY_SYNC = 1         # 0x1400/0x1800 sub2: synchronous, every SYNC
+TRANSMISSION_EVENT_VENDOR = 254     # 0x1800 sub2: event-driven, manufacturer-specific event
+TRANSMISSION_EVENT_PROFILE = 255    # 0x1800 sub2: event-driven, device-profile event (402: mapped value changed)
+TPDO_INHIBIT_UNIT_S = 100e-6        # 0x1800 sub3 inhibit time counts 100 µs
 
 
 def mapping(index: int, sub: int, bits: int) -> int:
@@ -73,12 +82,12 @@ def mapping(index: int, sub: int, bits: int) -> int:
 
 
 RPDO1_MAP = (mapping(OD_CONTROLWORD, 0, 16), mapping(OD_TARGET_TORQUE, 0, 16))
-TPDO1_MAP = (mapping(OD_STATUSWORD, 0, 16), mapping(OD_POSITION_ACTUAL, 0, 32))
-TPDO2_MAP = (mapping(OD_VELOCITY_ACTUAL, 0, 32),)
+TPDO1_MAP = (mapping(OD_POSITION_ACTUAL, 0, 32), mapping(OD_VELOCITY_ACTUAL, 0, 32))
+TPDO2_MAP = (mapping(OD_STATUSWORD, 0, 16),)
 
 RPDO1 = struct.Struct("<Hh")        # controlword, target torque ‰
-TPDO1 = struct.Struct("<Hi")        # statusword, position actual
-TPDO2 = struct.Struct("<i")         # velocity actual
+TPDO1 = struct.Struct("<ii")        # position actual (counts), velocity actual (counts/s)
+TPDO2 = struct.Struct("<H")         # statusword
 EMCY = struct.Struct("<HB5s")       # error code, error register (0x1001), manufacturer-specific
 NMT = struct.Struct("<BB")          # command specifier, node id (0 = all)
 

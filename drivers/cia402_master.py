@@ -2,13 +2,22 @@
 
 Set-up (non-RT) uses expedited SDOs written by this module on the bus it
 already owns, so there is never a notifier thread; the per-tick path is
-SYNC out, TPDO1/TPDO2 in, RPDO1 out, packed with the precompiled structs of
-:mod:`drivers.cia402`. See :mod:`drivers.base` for the life cycle.
+SYNC out, TPDO1 (position, velocity) in, RPDO1 out, packed with the
+precompiled structs of :mod:`drivers.cia402`. The statusword comes in TPDO2,
+event-driven (sent by the drive when it changes, and once on NMT start) with
+``bus.statusword: on_change`` (default), or every SYNC with ``every_sync``.
+See :mod:`drivers.base` for the life cycle.
+
+With ``on_change`` a tick is complete when every drive's TPDO1 is in; TPDO2
+is decoded whenever it arrives (between ticks too: never "late"), and the
+feedback keeps the last statusword. On a real bus TPDO2 (0x280 + n) loses
+arbitration to every TPDO1 (0x180 + n), so a changed statusword may reach the
+feedback one tick after the SYNC that changed it; EMCYs are decoded at once.
 
 A tick as the daemon runs it::
 
     master.sync()                       # drain stale frames, SYNC on every channel
-    fb = master.collect(deadline_ns)    # TPDOs of this SYNC -> fb.q, fb.v, fb.statusword, fb.missing
+    fb = master.collect(deadline_ns)    # TPDO1s of this SYNC -> fb.q, fb.v, fb.missing; fb.statusword (latest)
     tau = law(...)
     current = master.write(tau)         # RPDOs; the drives apply them at the next SYNC
 """
@@ -58,6 +67,9 @@ class Cia402Master(DriveMasterBase):
         self._vel = np.zeros(n, dtype=np.int64)
         self._got1 = [False] * n
         self._got2 = [False] * n
+        self._sw_every_sync = bus_cfg.statusword == "every_sync"
+        self._per_tick = 2 if self._sw_every_sync else 1     # feedback frames per drive per tick
+        self._sw_seen = [False] * n                         # a TPDO2 arrived since configure()
         self._pending = 0
         self._in_tick = False
         self._tmp = np.zeros(n)
@@ -81,14 +93,24 @@ class Cia402Master(DriveMasterBase):
     # ------------------------------------------------------------------ bus load
     @classmethod
     def tick_frames(cls, bus_cfg: BusConfig, channel: str) -> list[FrameSpec]:
-        """SYNC, then per drive on ``channel``: TPDO1 (6 B), TPDO2 (4 B), RPDO1 (4 B)."""
+        """SYNC, then per drive on ``channel``: TPDO1 (8 B), RPDO1 (4 B) [, TPDO2 (2 B) if every_sync]."""
         out = [FrameSpec(c.SYNC_ID, 0)]
         for d in bus_cfg.drives:
             if d.channel == channel:
-                out += [FrameSpec(c.TPDO1_BASE + d.node_id, c.TPDO1.size),
-                        FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size),
-                        FrameSpec(c.RPDO1_BASE + d.node_id, c.RPDO1.size)]
+                out.append(FrameSpec(c.TPDO1_BASE + d.node_id, c.TPDO1.size))
+                if bus_cfg.statusword == "every_sync":
+                    out.append(FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size))
+                out.append(FrameSpec(c.RPDO1_BASE + d.node_id, c.RPDO1.size))
         return out
+
+    @classmethod
+    def event_frames(cls, bus_cfg: BusConfig, channel: str) -> list[tuple[FrameSpec, str]]:
+        """With ``statusword: on_change``: TPDO2 (2 B) per drive, on a statusword change, inhibit time apart."""
+        if bus_cfg.statusword == "every_sync":
+            return []
+        why = f"statusword on change, inhibit {bus_cfg.statusword_inhibit_ms:g} ms"
+        return [(FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size), why)
+                for d in bus_cfg.drives if d.channel == channel]
 
     # ------------------------------------------------------------------ life cycle
     def open(self) -> None:
@@ -133,27 +155,32 @@ class Cia402Master(DriveMasterBase):
         kind, j = entry
         data = msg.data
         if kind == _TPDO1:
-            if len(data) != 6:
+            if len(data) != 8:
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
             elif self._got1[j]:
                 fb.counters.duplicate += 1
             else:
-                sw, pos = c.TPDO1.unpack(data)
-                fb.statusword[j] = sw
+                pos, vel = c.TPDO1.unpack(data)
                 self._pos[j] = pos
+                self._vel[j] = vel
                 self._got1[j] = True
                 self._pending -= 1
         elif kind == _TPDO2:
-            if len(data) != 4:
+            if len(data) != 2:
                 fb.counters.bad_dlc += 1
+            elif not self._sw_every_sync:
+                # event-driven: any time, any number per tick; the latest wins
+                fb.statusword[j] = c.TPDO2.unpack(data)[0]
+                self._sw_seen[j] = True
             elif not self._in_tick:
                 fb.counters.late += 1
             elif self._got2[j]:
                 fb.counters.duplicate += 1
             else:
-                self._vel[j] = c.TPDO2.unpack(data)[0]
+                fb.statusword[j] = c.TPDO2.unpack(data)[0]
+                self._sw_seen[j] = True
                 self._got2[j] = True
                 self._pending -= 1
         elif kind == _EMCY:
@@ -197,7 +224,7 @@ class Cia402Master(DriveMasterBase):
         for j in range(self.n):
             self._got1[j] = False
             self._got2[j] = False
-        self._pending = 2 * self.n
+        self._pending = self._per_tick * self.n
         self._in_tick = True
         now = time.monotonic_ns()
         send = self._send
@@ -212,14 +239,22 @@ class Cia402Master(DriveMasterBase):
     def collect(self, deadline_ns: int) -> Feedback:
         """[RT] Wait for this tick's TPDOs until ``deadline_ns`` (time.monotonic_ns()), return the Feedback.
 
-        ``fb.missing[j]`` is True when TPDO1 or TPDO2 of drive j did not arrive;
-        its q/v/statusword then keep the last values received.
+        ``fb.missing[j]`` is True when TPDO1 of drive j did not arrive (with
+        ``statusword: every_sync``: TPDO1 or TPDO2); its q/v then keep the last
+        values received. ``fb.statusword`` is the last TPDO2 received.
         """
         self._poll(deadline_ns, until_done=True)
+        if not self._sw_every_sync:
+            self._poll(0, until_done=False)      # statusword events already queued behind the TPDO1s
         self._in_tick = False
         fb = self.feedback
-        for j in range(self.n):
-            fb.missing[j] = not (self._got1[j] and self._got2[j])
+        got1, got2 = self._got1, self._got2
+        if self._sw_every_sync:
+            for j in range(self.n):
+                fb.missing[j] = not (got1[j] and got2[j])
+        else:
+            for j in range(self.n):
+                fb.missing[j] = not got1[j]
         np.subtract(self._pos, self._offset, out=self._tmp, casting="unsafe")
         np.multiply(self._tmp, self._k_pos, out=fb.q)
         np.multiply(self._vel, self._k_pos, out=fb.v)
@@ -310,6 +345,8 @@ class Cia402Master(DriveMasterBase):
         """
         self._need_open()
         self._done = self._sdo_done
+        for j in range(self.n):
+            self._sw_seen[j] = False    # re-mapped below; each drive sends TPDO2 on NMT start
         try:
             for j in range(self.n):
                 self._nmt(j, c.NmtCommand.PRE_OPERATIONAL)
@@ -350,13 +387,15 @@ class Cia402Master(DriveMasterBase):
         while True:
             self.sync()
             self.collect(time.monotonic_ns() + poll_ns)
-            states = [None if fb.missing[j] else c.state_of(int(fb.statusword[j])) for j in range(self.n)]
+            states = [None if fb.missing[j] or not self._sw_seen[j] else c.state_of(int(fb.statusword[j]))
+                      for j in range(self.n)]
             if all(s in accept for s in states):
                 return
             if time.monotonic() > t_end:
                 j = next(j for j, s in enumerate(states) if s not in accept)
                 raise DriveError(f"{verb}: {self._describe(j, states[j])}")
             for j, s in enumerate(states):
+                # no statusword yet (state None): the first step (shutdown) changes the state, so the drive sends one
                 if not fb.missing[j]:
                     self._cw[j] = c.next_controlword(s, self._cw[j], target)
             self._tmp[:] = 0.0
@@ -364,7 +403,11 @@ class Cia402Master(DriveMasterBase):
 
     def _describe(self, j: int, state: c.State | None) -> str:
         if state is None and self.feedback.missing[j]:
-            return f"{self._where[j]}: no feedback (TPDO1/TPDO2) after SYNC"
+            what = "TPDO1/TPDO2" if self._sw_every_sync else "TPDO1"
+            return f"{self._where[j]}: no feedback ({what}) after SYNC"
+        if state is None and not self._sw_seen[j]:
+            return (f"{self._where[j]}: no feedback of the statusword (TPDO2, sent on change and on "
+                    f"NMT start) since configure()")
         sw = int(self.feedback.statusword[j])
         name = state.name if state is not None else "undefined state"
         out = f"{self._where[j]} stuck in {name} (statusword 0x{sw:04X})"

@@ -1,5 +1,9 @@
 """The SDO writes that put one drive into cyclic synchronous torque with our PDO layout.
 
+TPDO1 (position + velocity) every SYNC; TPDO2 (statusword) event-driven with
+an inhibit time (``bus.statusword: on_change``) or every SYNC (``every_sync``),
+see :mod:`drivers.cia402`.
+
 :func:`setup_writes` is the single source of truth for configuration: the
 master sends exactly this list, the simulated drive's object dictionary
 accepts exactly these objects, and the vcan test compares the bus against it.
@@ -46,14 +50,26 @@ class SdoWrite:
         return f"0x{self.index:04X}:{self.sub:02X} = {self.value:#x} ({self.why})"
 
 
-def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: str) -> list[SdoWrite]:
+def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: str,
+         transmission: int = c.TRANSMISSION_EVERY_SYNC, inhibit: int | None = None) -> list[SdoWrite]:
     out = [SdoWrite(comm, 1, "I", c.COB_ID_INVALID | cob_id, f"{name} off while re-mapping"),
            SdoWrite(mapidx, 0, "B", 0, f"{name} mapping count 0")]
     out += [SdoWrite(mapidx, i + 1, "I", e, f"{name} entry {i + 1}") for i, e in enumerate(entries)]
-    out += [SdoWrite(mapidx, 0, "B", len(entries), f"{name} mapping count"),
-            SdoWrite(comm, 2, "B", c.TRANSMISSION_EVERY_SYNC, f"{name} every SYNC"),
-            SdoWrite(comm, 1, "I", cob_id, f"{name} on")]
+    out += [SdoWrite(mapidx, 0, "B", len(entries), f"{name} mapping count")]
+    if transmission == c.TRANSMISSION_EVERY_SYNC:
+        out.append(SdoWrite(comm, 2, "B", transmission, f"{name} every SYNC"))
+    else:
+        out.append(SdoWrite(comm, 2, "B", transmission, f"{name} event-driven (on change)"))
+    if inhibit is not None:
+        # CiA 301: the inhibit time may only be written while the PDO is off
+        out.append(SdoWrite(comm, 3, "H", inhibit, f"{name} inhibit time, 100 us"))
+    out.append(SdoWrite(comm, 1, "I", cob_id, f"{name} on"))
     return out
+
+
+def statusword_inhibit(bus: BusConfig) -> int:
+    """0x1801:03 of the event-driven TPDO2 in units of 100 µs."""
+    return round(bus.statusword_inhibit_ms * 10)
 
 
 def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
@@ -75,7 +91,11 @@ def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
         w.append(SdoWrite(c.OD_TPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"TPDO{k + 1} off"))
     w += _pdo(c.OD_RPDO_COMM, c.OD_RPDO_MAP, c.RPDO1_BASE + n, c.RPDO1_MAP, "RPDO1")
     w += _pdo(c.OD_TPDO_COMM, c.OD_TPDO_MAP, c.TPDO1_BASE + n, c.TPDO1_MAP, "TPDO1")
-    w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2")
+    if bus.statusword == "every_sync":
+        w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2")
+    else:
+        w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2",
+                  transmission=c.TRANSMISSION_EVENT_PROFILE, inhibit=statusword_inhibit(bus))
     # Heartbeat last: once the consumer is armed the drive expects the master to keep talking.
     w += [
         SdoWrite(c.OD_HEARTBEAT_PRODUCER, 0, "H", bus.heartbeat_producer_ms, "heartbeat producer, ms"),

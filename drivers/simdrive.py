@@ -11,15 +11,19 @@ master's SYNCs, so a run is deterministic whatever the wall clock does:
   h with those joint torques (zero-order hold), otherwise the brakes hold the
   arm (plant frozen, velocity zeroed). Then every drive samples (position
   counts from the true q, velocity from ``plant.measure()``) and each
-  channel's TPDOs go out on that channel's SYNC. SYNC 0 only samples.
+  channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
+  COB-ID first: the TPDO1s before the event-driven statusword TPDO2s of a
+  state change). SYNC 0 only samples.
 
 Frames are handled in arrival order per channel; before a SYNC is handled,
 everything already queued on the other channels is handled first (so an RPDO
 sent just before the SYNC on another channel is not a tick late). Heartbeat
-production and the heartbeat-consumer check run on the wall clock.
+production, the heartbeat-consumer check, the inhibit time of event-driven
+TPDOs and the changes held back by it run on the wall clock (a fault between
+SYNCs, e.g. heartbeat loss, sends its statusword TPDO2 at once).
 
-Not modelled: bus arbitration, timing and bandwidth; segmented SDO, event-driven
-PDOs, SYNC counter; quick-stop and fault-reaction ramps (they complete in one
+Not modelled: bus arbitration (beyond the send order above), timing and
+bandwidth; segmented SDO, SYNC counter; quick-stop and fault-reaction ramps (they complete in one
 SYNC, torque off at once); brakes per joint (one brake for the whole arm);
 drive-side current dynamics (torque is the clamped set-point).
 """
@@ -140,8 +144,11 @@ class SimDrive:
             now = time.monotonic()
             if (stop is not None and stop.is_set()) or (t_end is not None and now >= t_end):
                 return 0
+            next_event = None
             for node in self.nodes:
-                self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now))
+                self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now) + node.event_frames(now))
+                if node.next_event_s is not None:
+                    next_event = node.next_event_s if next_event is None else min(next_event, node.next_event_s)
             got = False
             for name, b in zip(names, buses):
                 while True:
@@ -154,6 +161,8 @@ class SimDrive:
                 self._process(queues)
                 continue
             wait = 0.01 if t_end is None else max(0.0, min(0.01, t_end - now))
+            if next_event is not None:                      # an event held back by its inhibit time
+                wait = max(0.0, min(wait, next_event - now))
             if None not in fds:
                 select.select(fds, (), (), wait)
             else:
@@ -199,9 +208,10 @@ class SimDrive:
             self.unknown += 1
             return
         cmd, target = data
+        now = time.monotonic()
         for n in self.by_channel[ch].values():
             if target in (0, n.node_id):
-                self._send(ch, n.on_nmt(cmd))
+                self._send(ch, n.on_nmt(cmd, now))
         if cmd == c.NmtCommand.START:
             self._started = True
         elif cmd in (c.NmtCommand.RESET_NODE, c.NmtCommand.RESET_COMMUNICATION) and self._once and self._started:
@@ -245,7 +255,9 @@ class SimDrive:
         q = plant.q
         for name in self._tpdo_cache:
             self._tpdo_cache[name] = []
+        now = time.monotonic()
         for j, n in enumerate(self.nodes):
+            # injections act on the synchronous TPDOs; a statusword event is sent regardless
             frames = n.tpdo_frames(float(q[j]), 0.0 if self.braked else float(v_meas[j]))
             key = (n.cfg.channel, n.node_id)
             if key in inj.drop.get(k, ()):
@@ -255,7 +267,9 @@ class SimDrive:
             if key in inj.garbage.get(k, ()):
                 # wrong length TPDO1, an unknown identifier, then the real frames
                 frames = [(c.TPDO1_BASE + n.node_id, b"\x01\x02\x03"), (0x7F0, b"\xde\xad")] + frames
-            self._tpdo_cache[n.cfg.channel] += frames
+            self._tpdo_cache[n.cfg.channel] += frames + n.event_frames(now)
+        for name, frames in self._tpdo_cache.items():
+            frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
         self.tick = k
 
 
@@ -273,9 +287,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drive faults at TICK: EMCY CODE (default 0x2310 over-current), state Fault")
     p.add_argument("--silence", action="append", default=[], metavar="NODE@TICK",
                    help="drive goes silent from TICK on (no TPDO, SDO, EMCY or heartbeat), as if unplugged")
-    p.add_argument("--drop", action="append", default=[], metavar="NODE@TICK", help="drive skips its TPDOs at TICK")
+    p.add_argument("--drop", action="append", default=[], metavar="NODE@TICK", help="drive skips its synchronous TPDOs at TICK")
     p.add_argument("--duplicate", action="append", default=[], metavar="NODE@TICK",
-                   help="drive sends its TPDOs twice at TICK")
+                   help="drive sends its synchronous TPDOs twice at TICK")
     p.add_argument("--garbage", action="append", default=[], metavar="NODE@TICK",
                    help="at TICK the drive also sends a wrong-length TPDO1 and a frame with unknown id 0x7F0")
     p.add_argument("--exit-at", type=int, metavar="TICK", help="exit at TICK without a word (exit code 3)")

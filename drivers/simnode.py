@@ -6,10 +6,16 @@ the clock and the plant. What a real drive would refuse is refused the way a
 drive does (SDO abort, EMCY, silently ignored) and counted in ``rejected``.
 
 Modelled: expedited SDO only (anything else: abort 0x05040001); synchronous
-PDOs (transmission type 0-240, applied/sent on every SYNC; event-driven
-types 254/255 are never sent); PDO re-mapping only in NMT pre-operational with
-the PDO disabled; 402 transitions one per SYNC, quick stop and fault reaction
-completing in one SYNC; heartbeat producer (0x1017) and one consumer (0x1016:1).
+PDOs (transmission type 0-240, applied/sent on every SYNC); event-driven TPDOs
+(types 254/255): sent when the packed value of their mapped objects changes
+(the statusword is recomputed from the 402 state whenever asked, so a fault
+between SYNCs is an event too), never twice within the inhibit time
+(0x1800+k:03, 100 µs units; a change inside it goes out when it expires), and
+once on entering NMT Operational; transmission types 241-253 (reserved, RTR-only)
+are refused (abort 0x06090030), as is an inhibit-time write while the PDO is
+valid; PDO re-mapping only in NMT pre-operational with the PDO disabled; 402
+transitions one per SYNC, quick stop and fault reaction completing in one SYNC;
+heartbeat producer (0x1017) and one consumer (0x1016:1).
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ from .units import JointScaling
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
 ERR_REG_GENERIC, ERR_REG_CURRENT, ERR_REG_COMM = 0x01, 0x02, 0x10
+# 0x1400/0x1800 sub2 values this drive supports: synchronous 0-240, event-driven 254/255.
+_TRANSMISSION_TYPES = tuple(range(241)) + (c.TRANSMISSION_EVENT_VENDOR, c.TRANSMISSION_EVENT_PROFILE)
 
 
 @dataclass
@@ -67,9 +75,12 @@ def _default_od(node: int, d: DriveConfig) -> dict[tuple[int, int], Obj]:
                                      (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE))):
         for comm, mp, base in ((c.OD_RPDO_COMM + k, c.OD_RPDO_MAP + k, rx), (c.OD_TPDO_COMM + k, c.OD_TPDO_MAP + k, tx)):
             # Factory default: PDO valid, event-driven (255), status/controlword in PDO 1 only.
-            od[(comm, 0)] = Obj("B", 2, writable=False)
+            tx = mp >= c.OD_TPDO_MAP
+            od[(comm, 0)] = Obj("B", 3 if tx else 2, writable=False)
             od[(comm, 1)] = Obj("I", base + node)
-            od[(comm, 2)] = Obj("B", 255)
+            od[(comm, 2)] = Obj("B", 255, allowed=_TRANSMISSION_TYPES)
+            if tx:
+                od[(comm, 3)] = Obj("H", 0)          # inhibit time, 100 µs
             first = c.mapping(c.OD_CONTROLWORD if mp < c.OD_TPDO_MAP else c.OD_STATUSWORD, 0, 16)
             od[(mp, 0)] = Obj("B", 1 if k == 0 else 0, hi=8)
             for s in range(1, 9):
@@ -126,25 +137,37 @@ class SimNode:
         return out
 
     def _compile(self) -> None:
-        """Precompile the enabled synchronous PDOs: cob_id -> (Struct, [(index, sub)])."""
+        """Precompile the enabled PDOs: synchronous RPDOs cob_id -> (Struct, [(index, sub)]),
+        synchronous TPDOs [(cob_id, Struct, keys)], event-driven TPDOs [(cob_id, Struct, keys, inhibit s)]."""
         self.rpdos: dict[int, tuple[struct.Struct, list]] = {}
         self.tpdos: list[tuple[int, struct.Struct, list]] = []
+        self.event_tpdos: list[tuple[int, struct.Struct, list, float]] = []
+        self._ev_last: dict[int, tuple[bytes | None, float]] = {}   # cob -> (payload sent, when)
+        self.next_event_s: float | None = None      # a change held back by the inhibit time is due then
         for k in range(4):
             for comm, mp, rx in ((c.OD_RPDO_COMM + k, c.OD_RPDO_MAP + k, True), (c.OD_TPDO_COMM + k, c.OD_TPDO_MAP + k, False)):
                 cob = self.od[(comm, 1)].value
-                if cob & c.COB_ID_INVALID or self.od[(comm, 2)].value > 240:
+                ttype = self.od[(comm, 2)].value
+                if cob & c.COB_ID_INVALID or (ttype > 240 and rx):
                     continue
                 keys = self._pdo_map(mp) or []
                 st = struct.Struct("<" + "".join(self.od[x].fmt for x in keys))
                 if rx:
                     self.rpdos[cob & 0x7FF] = (st, keys)
-                else:
+                elif ttype <= 240:
                     self.tpdos.append((cob & 0x7FF, st, keys))
+                elif keys:
+                    inhibit = self.od[(comm, 3)].value * c.TPDO_INHIBIT_UNIT_S
+                    self.event_tpdos.append((cob & 0x7FF, st, keys, inhibit))
+                    self._ev_last[cob & 0x7FF] = (None, float("-inf"))
 
     # ------------------------------------------------------------------ NMT (CiA 301 §7.2.8.3.1)
-    def on_nmt(self, cmd: int) -> list[tuple[int, bytes]]:
+    def on_nmt(self, cmd: int, now_s: float = 0.0) -> list[tuple[int, bytes]]:
         if cmd == NmtCommand.START:
+            was = self.nmt
             self.nmt = NmtState.OPERATIONAL
+            if was != NmtState.OPERATIONAL:
+                return self.event_frames(now_s, force=True)   # the master gets a current statusword
         elif cmd == NmtCommand.STOP:
             self.nmt = NmtState.STOPPED
         elif cmd == NmtCommand.PRE_OPERATIONAL:
@@ -235,6 +258,8 @@ class SimNode:
                         return 0x06040041
             elif sub == 1 and cob_valid and not value & c.COB_ID_INVALID and value != self.od[(comm, 1)].value:
                 return 0x06090030          # COB-ID change while valid
+            elif sub == 3 and cob_valid:
+                return 0x06090030          # CiA 301: inhibit time only while the PDO does not exist
         return 0
 
     # ------------------------------------------------------------------ PDOs
@@ -325,18 +350,49 @@ class SimNode:
         self.od[(c.OD_TORQUE_ACTUAL, 0)].value = round(current * s.torque_constant / rated * 1000.0)
         return s.current_to_joint_torque(current)
 
-    def tpdo_frames(self, q_true: float, v_meas: float) -> list[tuple[int, bytes]]:
-        """Sample (0x6041, 0x6064 from the true angle, 0x606C from the drive's velocity) and pack TPDOs."""
-        od = self.od
+    def _statusword(self) -> int:
+        """0x6041 as the 402 state says now (also written to the object dictionary)."""
         sw = c.STATUS_BITS[self.state] | c.SW_REMOTE
         if self.state == State.OPERATION_ENABLED:
             sw |= c.SW_FOLLOWING
-        od[(c.OD_STATUSWORD, 0)].value = sw
+        self.od[(c.OD_STATUSWORD, 0)].value = sw
+        return sw
+
+    def tpdo_frames(self, q_true: float, v_meas: float) -> list[tuple[int, bytes]]:
+        """SYNC: sample (0x6041, 0x6064 from the true angle, 0x606C from the drive's velocity), pack the synchronous TPDOs."""
+        od = self.od
+        self._statusword()
         od[(c.OD_POSITION_ACTUAL, 0)].value = self.scaling.rad_to_counts(q_true)
         od[(c.OD_VELOCITY_ACTUAL, 0)].value = self.scaling.rad_per_s_to_counts_per_s(v_meas)
         if self.nmt != NmtState.OPERATIONAL or self.silent:
             return []
         return [(cob, st.pack(*[od[k].value for k in keys])) for cob, st, keys in self.tpdos]
+
+    def event_frames(self, now_s: float, force: bool = False) -> list[tuple[int, bytes]]:
+        """Event-driven TPDOs due at ``now_s``: mapped value changed since last sent (or ``force``), inhibit time over.
+
+        A change inside the inhibit time is held back; ``next_event_s`` says when
+        it is due (call again then). Nothing in any NMT state but Operational.
+        """
+        self.next_event_s = None
+        if not self.event_tpdos or self.nmt != NmtState.OPERATIONAL or self.silent:
+            return []
+        self._statusword()
+        od, out = self.od, []
+        for cob, st, keys, inhibit in self.event_tpdos:
+            payload = st.pack(*[od[k].value for k in keys])
+            last, t_last = self._ev_last[cob]
+            if payload == last and not force:
+                continue
+            due = t_last + inhibit
+            if now_s < due:
+                self.next_event_s = due if self.next_event_s is None else min(self.next_event_s, due)
+                if force:
+                    self._ev_last[cob] = (None, t_last)      # send even if unchanged once due
+                continue
+            self._ev_last[cob] = (payload, now_s)
+            out.append((cob, payload))
+        return out
 
     # ------------------------------------------------------------------ heartbeat (CiA 301 §7.2.8.3.2)
     def on_master_heartbeat(self, node: int, now_s: float) -> None:

@@ -266,6 +266,10 @@ class BusConfig:
     sdo_timeout: float           # s, per SDO request during configure()
     protocol: str = "cia402"     # drive protocol module in drivers/ (PROTOCOLS in drivers/master.py)
     master_node_id: int = 127    # node id of the master's heartbeat (0x700 + id), watched by 0x1016
+    # Statusword 0x6041 transport (cia402): "on_change" = event-driven TPDO2 (sent on change, with
+    # inhibit time), not part of the per-tick frames; "every_sync" = TPDO2 every SYNC (3 more frames/tick).
+    statusword: str = "on_change"
+    statusword_inhibit_ms: float = 1.0   # ms, 0x1801:03 of the event-driven TPDO2 (units of 0.1 ms on the wire)
 
 
 @dataclass(frozen=True)
@@ -496,12 +500,17 @@ def _bus(sec: _Section) -> BusConfig:
         sdo_timeout=sec.number("sdo_timeout", 0.5, lo=0, lo_open=True),
         protocol=sec.choice("protocol", ("cia402",), "cia402"),
         master_node_id=sec.number("master_node_id", 127, lo=1, hi=127, integer=True),
+        statusword=sec.choice("statusword", ("on_change", "every_sync"), "on_change"),
+        statusword_inhibit_ms=float(sec.number("statusword_inhibit_ms", 1.0, lo=0, hi=6553.5)),
     )
     sec.done()
     for i, d in enumerate(out.drives):
         if d.node_id == out.master_node_id:
             raise ConfigError(f"{sec.key('drives')}[{i}].node_id: {d.node_id} is the master's node id "
                               f"(bus.master_node_id)")
+    if abs(out.statusword_inhibit_ms * 10 - round(out.statusword_inhibit_ms * 10)) > 1e-9:
+        raise ConfigError(f"{sec.key('statusword_inhibit_ms')}: expected a multiple of 0.1 ms (0x1801:03 "
+                          f"counts 100 us), got {out.statusword_inhibit_ms:g}")
     if out.heartbeat_consumer_ms <= out.heartbeat_producer_ms:
         raise ConfigError(f"{sec.key('heartbeat_consumer_ms')}: expected above heartbeat_producer_ms "
                           f"({out.heartbeat_producer_ms} ms), got {out.heartbeat_consumer_ms}")

@@ -34,6 +34,22 @@ class Rig:
         self.master = DriveMaster(self.cfg.bus, self.cfg.h)
         self.master.open()
 
+    def record_statuswords(self) -> list[tuple[int, int]]:
+        """From now on, every statusword TPDO2 the master decodes, as (joint, statusword)."""
+        m, seen = self.master, []
+        joint = {(d.channel, c.TPDO2_BASE + d.node_id): j for j, d in enumerate(m.cfg.drives)}
+        names = {id(b): name for name, b in m.buses.items()}
+        inner = m._on_frame
+
+        def spy(bus, msg):
+            j = joint.get((names[id(bus)], msg.arbitration_id))
+            if j is not None and len(msg.data) == 2 and not (msg.is_error_frame or msg.is_extended_id):
+                seen.append((j, c.TPDO2.unpack(bytes(msg.data))[0]))
+            inner(bus, msg)
+
+        m._on_frame = spy
+        return seen
+
     def tick(self, tau=None):
         m = self.master
         m.sync()
@@ -119,7 +135,9 @@ def test_bad_frames_are_counted_not_fatal(rig_factory):
         if fb.missing.any():
             missing_at.append((fb.tick - 1, np.flatnonzero(fb.missing).tolist()))
     cnt = fb.counters
-    assert cnt.bad_dlc >= 1 and cnt.unknown_id >= 1 and cnt.duplicate >= 2
+    # one garbage TPDO1 (3 B) and one unknown id; the duplicated TPDO1 (the statusword is event-driven,
+    # so a drive in steady state sends no TPDO2 to duplicate)
+    assert cnt.bad_dlc >= 1 and cnt.unknown_id >= 1 and cnt.duplicate >= 1 and cnt.late == 0
     assert missing_at == [(16, [0])], (start, missing_at)
 
 
@@ -168,11 +186,71 @@ def test_zero_and_quick_stop_then_disable(rig_factory):
     m.enable()
     for _ in range(5):
         rig.tick(np.full(6, 3.0))
+    seen = rig.record_statuswords()
     m.zero_and_quick_stop()
     fb = m.collect(time.monotonic_ns() + int(DEADLINE_S * 1e9))
-    assert not m.current.any()
-    assert all(c.state_of(int(s)) == c.State.QUICK_STOP_ACTIVE for s in fb.statusword)
+    assert not m.current.any() and not fb.missing.any()
     m.disable()
     assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.feedback.statusword)
+    # every drive reported (event-driven TPDO2) Quick Stop Active, then Switch On Disabled
+    for j in range(6):
+        states = [c.state_of(sw) for k, sw in seen if k == j]
+        assert states == [c.State.QUICK_STOP_ACTIVE, c.State.SWITCH_ON_DISABLED], (j, states)
     m.close()
     m.close()                                        # idempotent
+
+
+def test_statusword_is_sent_on_nmt_start_and_on_change_only(rig_factory):
+    rig = rig_factory()
+    m = rig.master
+    seen = rig.record_statuswords()
+    m.configure()
+    t_end = time.monotonic() + DEADLINE_S * 4
+    while len(seen) < 6 and time.monotonic() < t_end:      # no SYNC yet: the NMT start sends them
+        m._poll(time.monotonic_ns() + 10_000_000, until_done=False)
+    assert sorted(j for j, _ in seen) == list(range(6))
+    assert all(c.state_of(sw) == c.State.SWITCH_ON_DISABLED for _, sw in seen)
+    m.enable()
+    by_joint = {j: [c.state_of(sw) for k, sw in seen if k == j] for j in range(6)}
+    for states in by_joint.values():   # one TPDO2 per transition, in order (inhibit 1 ms may merge none here)
+        assert states[-1] == c.State.OPERATION_ENABLED and states[0] == c.State.SWITCH_ON_DISABLED
+        assert all(a != b for a, b in zip(states, states[1:]))
+    del seen[:]
+    for _ in range(50):
+        fb = rig.tick()
+        assert not fb.missing.any()
+    time.sleep(0.05)
+    rig.tick()
+    assert seen == []                                      # steady state: no statusword traffic
+    assert fb.counters.total_bad() == 0
+    assert all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in fb.statusword)
+
+
+def test_statusword_every_sync_layout(rig_factory):
+    rig = rig_factory(statusword="every_sync")
+    m = rig.master
+    m.configure()
+    m.enable()
+    seen = rig.record_statuswords()
+    for _ in range(20):
+        fb = rig.tick(np.full(6, 1.0))
+        assert not fb.missing.any()
+    assert len(seen) == 20 * 6                               # one TPDO2 per drive per SYNC
+    assert all(c.state_of(sw) == c.State.OPERATION_ENABLED for _, sw in seen)
+    assert fb.counters.total_bad() == 0
+    m.disable()
+    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.feedback.statusword)
+
+
+def test_enable_recovers_a_lost_statusword_event(rig_factory):
+    rig = rig_factory()
+    m = rig.master
+    seen = rig.record_statuswords()
+    m.configure()
+    t_end = time.monotonic() + DEADLINE_S * 4
+    while len(seen) < 6 and time.monotonic() < t_end:
+        m._poll(time.monotonic_ns() + 10_000_000, until_done=False)
+    m._sw_seen[2] = False            # as if drive 3's TPDO2 from NMT start had been lost
+    m.feedback.statusword[2] = 0
+    m.enable(timeout=2.0)            # its first step changes the state, so the drive sends a TPDO2
+    assert m._sw_seen[2] and all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.feedback.statusword)

@@ -30,20 +30,46 @@ def test_can_frame_len_max_bytes():
     assert -(-frame_bits(64, extended=True, fd=True) // 8) == 75
 
 
+KEYS = {"bitrate", "frames_per_tick", "bits_per_tick", "bits_per_tick_worst", "load", "load_worst"}
+
+
 def test_default_bus_budget_exact_shape_and_figures():
     cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"))
     b = bus_budget(cfg)
     assert b["h"] == 0.001 and set(b["channels"]) == {"can0", "can1"}
+    assert set(b) == {"h", "channels", "note"}
     ch = b["channels"]["can0"]
-    assert set(ch) == {"bitrate", "frames_per_tick", "bits_per_tick", "bits_per_tick_worst", "load", "load_worst"}
+    # the keys check-config's JSON promises, plus the event-driven frames kept apart
+    assert set(ch) == KEYS | {"event_frames", "load_worst_with_events"}
     assert ch["frames_per_tick"][0] == {"id": 128, "dlc": 0, "extended": False}
+    # per tick: SYNC + 3 x (TPDO1 position+velocity 8 B, RPDO1 4 B) = 7 frames
+    assert sorted((f["id"], f["dlc"]) for f in ch["frames_per_tick"]) == [
+        (0x080, 0), (0x181, 8), (0x182, 8), (0x183, 8), (0x201, 4), (0x202, 4), (0x203, 4)]
+    # SYNC 47 + 3 x (TPDO1 8 B 111 + RPDO1 4 B 79) = 617; worst 55 + 3 x (135 + 95) = 745
+    assert ch["bits_per_tick"] == 617 and ch["bits_per_tick_worst"] == 745
+    assert ch["load"] == pytest.approx(0.617) and ch["load_worst"] == pytest.approx(0.745)
+    # statusword TPDO2 (2 B, 63 bits / 75 worst) only on a state change: listed apart, not counted
+    assert [(f["id"], f["dlc"]) for f in ch["event_frames"]] == [(0x281, 2), (0x282, 2), (0x283, 2)]
+    assert all("statusword on change" in f["trigger"] and "inhibit 1 ms" in f["trigger"] for f in ch["event_frames"])
+    assert ch["load_worst_with_events"] == pytest.approx(0.745 + 3 * 0.075)
+    assert "per-tick frames only" in b["note"] and "event-driven frames excluded" in b["note"]
+    warnings = check_bus_budget(cfg)            # feasible, but worst case above the 70 % advice
+    assert len(warnings) == 2 and "can0" in warnings[0] and "75% (nominal 62%)" in warnings[0]
+    assert "3 event-driven statusword frame(s) excluded (all in one tick: 97% worst case)" in warnings[0]
+
+
+def test_statusword_every_sync_is_the_old_ten_frame_budget():
+    cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"), statusword="every_sync")
+    b = bus_budget(cfg)
+    ch = b["channels"]["can1"]
     ids = sorted(f["id"] for f in ch["frames_per_tick"])
     assert ids == [0x080, 0x181, 0x182, 0x183, 0x201, 0x202, 0x203, 0x281, 0x282, 0x283]
-    # SYNC 47 + 3 x (TPDO1 6 B 95 + TPDO2 4 B 79 + RPDO1 4 B 79) = 806; worst 55 + 3 x (115 + 95 + 95) = 970
+    # SYNC 47 + 3 x (TPDO1 8 B 111 + TPDO2 2 B 63 + RPDO1 4 B 79) = 806; worst 55 + 3 x (135 + 75 + 95) = 970
     assert ch["bits_per_tick"] == 806 and ch["bits_per_tick_worst"] == 970
-    assert ch["load"] == pytest.approx(0.806) and ch["load_worst"] == pytest.approx(0.970)
-    warnings = check_bus_budget(cfg)            # feasible, but above the 70 % advice
-    assert len(warnings) == 2 and "can0" in warnings[0] and "97%" in warnings[0]
+    assert ch["event_frames"] == [] and ch["load_worst_with_events"] == pytest.approx(ch["load_worst"])
+    assert "no event-driven frames" in b["note"]
+    warnings = check_bus_budget(cfg)
+    assert len(warnings) == 2 and "97% (nominal 81%)" in warnings[1] and "event-driven" not in warnings[1]
 
 
 def test_six_drives_on_one_classic_channel_is_refused_naming_the_channel():
@@ -51,8 +77,21 @@ def test_six_drives_on_one_classic_channel_is_refused_naming_the_channel():
     for i, drive in enumerate(d["bus"]["drives"]):
         drive["channel"], drive["node_id"] = "can0", i + 1
     cfg = parse_config(d)
-    with pytest.raises(ConfigError, match=r"bus\.channels\.can0: worst-case load 189% is 89% over capacity \(19 frames"):
+    with pytest.raises(ConfigError, match=r"bus\.channels\.can0: worst-case load 144% is 44% over capacity \(13 frames"):
         check_bus_budget(cfg)
+
+
+def test_four_drives_fit_but_a_tick_with_every_statusword_event_does_not():
+    d = config_dict("virtual", ("a", "b"))
+    for i, drive in enumerate(d["bus"]["drives"]):
+        drive["channel"], drive["node_id"] = ("can0", i + 1) if i < 4 else ("can1", i - 3)
+    cfg = parse_config(d)
+    ch = bus_budget(cfg)["channels"]["can0"]
+    # 55 + 4 x (135 + 95) = 975 worst per tick; + 4 x 75 for all four statuswords = 1275
+    assert ch["load_worst"] == pytest.approx(0.975) and ch["load_worst_with_events"] == pytest.approx(1.275)
+    warnings = [w for w in check_bus_budget(cfg) if w.startswith("bus.channels.can0")]
+    assert len(warnings) == 2
+    assert "all 4 drives change state needs 128%" in warnings[1] and "arrive a tick late" in warnings[1]
 
 
 def test_lower_rate_fits_without_warning():

@@ -30,21 +30,24 @@ def test_rpdo1_controlword_and_target_torque_bytes():
     assert c.RPDO1.unpack(bytes.fromhex("0f0006ff")) == (0x000F, -250)
 
 
-def test_tpdo1_statusword_and_position_bytes():
-    # 0x6041 = 0x1237 (operation enabled, remote, following), 0x6064 = -2 counts
-    assert c.TPDO1.pack(0x1237, -2) == bytes.fromhex("3712feffffff")
-    assert c.TPDO1.size == 6
+def test_tpdo1_position_and_velocity_bytes():
+    # 0x6064 = -2 counts, 0x606C = 83443 counts/s (0x000145F3): one full 8-byte frame
+    assert c.TPDO1.pack(-2, 83443) == bytes.fromhex("feffffff" "f3450100")
+    assert c.TPDO1.unpack(bytes.fromhex("feffffff" "f3450100")) == (-2, 83443)
+    assert c.TPDO1.size == 8
 
 
-def test_tpdo2_velocity_bytes():
-    assert c.TPDO2.pack(83443) == (83443).to_bytes(4, "little", signed=True)
+def test_tpdo2_statusword_bytes():
+    # 0x6041 = 0x1237 (operation enabled, remote, following)
+    assert c.TPDO2.pack(0x1237) == bytes.fromhex("3712")
+    assert c.TPDO2.size == 2
 
 
 def test_pdo_mapping_entries():
     # CiA 301 §7.4.8.2: index << 16 | sub << 8 | bits
     assert c.RPDO1_MAP == (0x60400010, 0x60710010)
-    assert c.TPDO1_MAP == (0x60410010, 0x60640020)
-    assert c.TPDO2_MAP == (0x606C0020,)
+    assert c.TPDO1_MAP == (0x60640020, 0x606C0020)
+    assert c.TPDO2_MAP == (0x60410010,)
 
 
 def test_emcy_round_trip_and_text():
@@ -127,5 +130,45 @@ def test_setup_writes_cover_the_issue_objects():
     assert (0x6007, 0) in objs and (0x605A, 0) in objs and (0x605E, 0) in objs
     assert objs[(0x1017, 0)] == cfg.bus.heartbeat_producer_ms
     assert objs[(0x1016, 1)] == (127 << 16) | cfg.bus.heartbeat_consumer_ms
-    assert objs[(0x1A00, 1)] == 0x60410010 and objs[(0x1A01, 1)] == 0x606C0020 and objs[(0x1600, 2)] == 0x60710010
-    assert objs[(0x1800, 2)] == 1 and objs[(0x1400, 1)] == 0x201
+    assert objs[(0x1A00, 1)] == 0x60640020 and objs[(0x1A00, 2)] == 0x606C0020 and objs[(0x1A00, 0)] == 2
+    assert objs[(0x1A01, 1)] == 0x60410010 and objs[(0x1A01, 0)] == 1 and objs[(0x1600, 2)] == 0x60710010
+    assert objs[(0x1800, 2)] == 1 and objs[(0x1400, 1)] == 0x201 and objs[(0x1400, 2)] == 1
+    # statusword: event-driven (0xFF, on change) with 1 ms inhibit time (0x1801:03 in 100 us)
+    assert objs[(0x1801, 2)] == 0xFF and objs[(0x1801, 3)] == 10 and objs[(0x1801, 1)] == 0x281
+    assert (0x1800, 3) not in objs
+
+
+def _pdo_writes(writes, comm):
+    return [(w.sub, w.value) for w in writes if w.index == comm]
+
+
+def test_setup_writes_pdo_order_per_cia301():
+    cfg = make_config("virtual", ("a", "b"))
+    writes = setup_writes(cfg.bus.drives[4], cfg.bus)        # node 2 on can1
+    # TPDO2: off (bit 31), mapping, transmission type, inhibit time while still off, then on
+    assert _pdo_writes(writes, 0x1801) == [(1, 0x8000_0282), (2, 0xFF), (3, 10), (1, 0x282)]
+    assert [(w.sub, w.value) for w in writes if w.index == 0x1A01] == [(0, 0), (1, 0x60410010), (0, 1)]
+    assert _pdo_writes(writes, 0x1800) == [(1, 0x8000_0182), (2, 1), (1, 0x182)]
+    assert [(w.sub, w.value) for w in writes if w.index == 0x1A00] == [(0, 0), (1, 0x60640020), (2, 0x606C0020), (0, 2)]
+    i_off, i_map, i_on = (writes.index(next(w for w in writes if (w.index, w.sub, w.value) == k))
+                          for k in ((0x1801, 1, 0x8000_0282), (0x1A01, 0, 1), (0x1801, 1, 0x282)))
+    assert i_off < i_map < i_on
+
+
+def test_setup_writes_statusword_every_sync_and_inhibit_option():
+    every = make_config("virtual", ("a", "b"), statusword="every_sync")
+    objs = {(w.index, w.sub): w.value for w in setup_writes(every.bus.drives[0], every.bus)}
+    assert objs[(0x1801, 2)] == 1 and (0x1801, 3) not in objs and objs[(0x1A01, 1)] == 0x60410010
+    slow = make_config("virtual", ("a", "b"), statusword_inhibit_ms=2.5)
+    objs = {(w.index, w.sub): w.value for w in setup_writes(slow.bus.drives[0], slow.bus)}
+    assert objs[(0x1801, 3)] == 25
+
+
+def test_statusword_config_values_are_checked():
+    from stoftsmc_daemon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"bus\.statusword: expected one of on_change, every_sync"):
+        make_config("virtual", ("a", "b"), statusword="sometimes")
+    with pytest.raises(ConfigError, match=r"bus\.statusword_inhibit_ms: expected a multiple of 0\.1 ms"):
+        make_config("virtual", ("a", "b"), statusword_inhibit_ms=0.25)
+    assert make_config("virtual", ("a", "b")).bus.statusword == "on_change"

@@ -245,6 +245,8 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
         p(f"    {name:<10}{ch['bitrate'] / 1e6:>9.3g} Mb{len(ch['frames_per_tick']):>8d}"
           f"{ch['bits_per_tick']:>8d}{ch['bits_per_tick_worst']:>13d}"
           f"{ch['load']:>8.0%}{ch['load_worst']:>8.0%}")
+    if budget.get("note"):
+        p(f"    note: {budget['note']}")
     try:
         warnings = list(check(cfg))
     except ConfigError as exc:
