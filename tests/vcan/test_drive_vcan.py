@@ -58,6 +58,10 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
             assert bytes(frames[-1].data) == bytes([0x01, d.node_id])
             answers = [x for x in seen[d.channel] if x.arbitration_id == c.SDO_TX_BASE + d.node_id]
             assert all(a.data[0] != sdo.CS_ABORT for a in answers) and len(answers) == len(expect) + 1
+            # NMT start: the event-driven statusword TPDO2 once (Switch On Disabled), before any SYNC
+            sws = [x for x in seen[d.channel] if x.arbitration_id == c.TPDO2_BASE + d.node_id]
+            assert len(sws) == 1 and c.state_of(c.TPDO2.unpack(bytes(sws[0].data))[0]) == c.State.SWITCH_ON_DISABLED
+            assert seen[d.channel].index(sws[0]) > seen[d.channel].index(frames[-1])
         # -- enable: controlword sequence on RPDO1 of node 1
         for b in sniff.values():
             _drain(b, [])
@@ -85,21 +89,32 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
                     counted[name].append(x)
         assert [(e.joint, e.node_id, e.channel, e.code) for e in emcys] == [(4, 2, "can1", 0x2310)]
         assert c.state_of(int(m.feedback.statusword[4])) == c.State.FAULT
-        # -- bus-load model against the frames counted between SYNCs (heartbeats and EMCY excluded)
+        # -- bus-load model against the frames counted between SYNCs (heartbeats and EMCY excluded);
+        # the event-driven statusword frames are counted apart and must be the model's event frames
         time.sleep(0.2)
         budget = bus_budget(cfg)["channels"]
+        events = {}
         for name, b in sniff.items():
             frames = _drain(b, counted[name])
-            per_tick, cur = [], None
+            event_ids = {(f["id"], f["dlc"]) for f in budget[name]["event_frames"]}
+            per_tick, cur, ev = [], None, []
             for x in frames:
                 if x.arbitration_id == c.SYNC_ID:
                     cur = Counter({(0x80, 0): 1})
                     per_tick.append(cur)
+                elif (x.arbitration_id, x.dlc) in event_ids:
+                    ev.append((x.arbitration_id, c.TPDO2.unpack(bytes(x.data))[0]))
                 elif cur is not None and x.arbitration_id < c.HEARTBEAT_BASE and not 0x81 <= x.arbitration_id <= 0xFF:
                     cur[(x.arbitration_id, x.dlc)] += 1
             model = Counter((f["id"], f["dlc"]) for f in budget[name]["frames_per_tick"])
+            assert sum(model.values()) == 7
             assert len(per_tick) >= len(ticks) - 1
             assert all(t == model for t in per_tick[:-1]), (name, per_tick[:3], model)
+            events[name] = ev
+        # steady Operation Enabled sends no statusword; the fault sends Fault Reaction Active, then Fault
+        assert events["can0"] == [], events
+        assert [(i, c.state_of(sw)) for i, sw in events["can1"]] == [
+            (0x282, c.State.FAULT_REACTION_ACTIVE), (0x282, c.State.FAULT)], events
     finally:
         m.close()
         for b in sniff.values():
