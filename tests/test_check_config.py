@@ -65,20 +65,22 @@ def test_ur5_exit0_and_json_keys(ur5_run):
     assert list(doc["gains"]) == ["tuned"]  # controller.gains is the default
 
 
-def test_ur5_json_theory_values(ur5_run):
-    _, _, _, doc = ur5_run
-    g = doc["gains"]["tuned"]
-    # L3 = 0.3, L4 = 30, h = 1e-3 → |λ| = sqrt(0.73), ρ < 0.27 (see test_theory)
+def test_table1_json_theory_values(tmp_path):
+    # Table 1 is fixed by the paper (the tuned set may be re-tuned): L3 = 0.3, L4 = 30, h = 1e-3
+    # → |λ| = sqrt(0.73), ρ < 0.27 (see test_theory); h·C1 = 0.4; eq. 35 uses LSMC's c1 = 430.
+    out = tmp_path / "paper.json"
+    assert main(["check-config", str(UR5), "--gains", "paper", "--json", str(out)]) == 0
+    g = json.loads(out.read_text())["gains"]["paper"]
     assert g["spectral"]["radius"] == pytest.approx([math.sqrt(0.73)] * 6)
     assert g["spectral"]["rho_max"] == pytest.approx([0.27] * 6)
     assert g["alpha_is_two_thirds"] is True
-    assert g["hC1_ftsmc"] == pytest.approx([0.1] * 6)
+    assert g["hC1_ftsmc"] == pytest.approx([0.4] * 6)
     assert g["phi"] == pytest.approx(31 / 27)
     t = g["theorem1_joint"][0]
     assert t["found"] and t["ineq14_max_eig"] <= 0 and 0 < t["rho"] < 0.27
     assert t["P_eig_min"] > 0
     # eq. 35 = h·η1/c1 must be consistent with the reported η1
-    assert g["bounds_joint"]["eq35_rad"][0] == pytest.approx(1e-3 * g["eta1_joint"][0] / 100.0)
+    assert g["bounds_joint"]["eq35_rad"][0] == pytest.approx(1e-3 * g["eta1_joint"][0] / 430.0)
 
 
 def test_ur5_text_sections(ur5_run):
