@@ -35,8 +35,12 @@ def test_compare_runs_all_five_on_one_plant(tmp_path):
 
 
 def test_bad_config_is_one_line_and_exit_2(tmp_path):
+    import yaml
+
+    data = yaml.safe_load(UR5.read_text())
+    data["gains"]["tuned"]["ftsmc"]["alpha"] = 1.5
     bad = tmp_path / "bad.yaml"
-    bad.write_text(UR5.read_text().replace("alpha: 0.6666666666666666}\n    lsmc: {C1: 100", "alpha: 1.5}\n    lsmc: {C1: 100", 1))
+    bad.write_text(yaml.safe_dump(data))
     p = run("sim", "--config", str(bad), "--duration", "0.1")
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "gains.tuned.ftsmc.alpha: expected < 1, got 1.5" in p.stderr
