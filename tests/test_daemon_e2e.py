@@ -34,7 +34,10 @@ from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEED
 REPO = Path(__file__).resolve().parent.parent
 E2E_H = float(os.environ.get("STOFTSMC_E2E_H", "0.01"))
 TRACKING_BOUND_DEG = 1.0   # max |e1| over Case I, every joint (offline sim at h = 10 ms: 0.12 deg)
-START_TIMEOUT = 120.0      # s, imports + drive set-up on a loaded host
+IN_GUEST = os.environ.get("STOFTSMC_VCAN_IN_GUEST") == "1"
+# s, imports (pinocchio, numba caches) + drive set-up: a loaded host, or the QEMU guest (10-20x slower)
+START_TIMEOUT = 900.0 if IN_GUEST else 120.0
+RUN_TIMEOUT = 1800.0 if IN_GUEST else 300.0
 _groups = itertools.count(60 + os.getpid() % 120)
 
 
@@ -85,20 +88,24 @@ class Sim:
     def __init__(self, config: Path, *options: str):
         self.proc = subprocess.Popen(_cli("simdrive", "--config", config, *options), cwd=REPO,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t0 = time.monotonic()
         line = _readline(self.proc.stdout, START_TIMEOUT)
+        self.start_s = time.monotonic() - t0
         if not line.startswith("simdrive: ready"):
-            self.stop()
-            raise RuntimeError(f"simdrive did not start: {line!r} {self.proc.stderr.read()}")
+            _, _, err = self.stop()
+            raise RuntimeError(f"simdrive did not start within {self.start_s:.0f} s: {line!r} {err}")
 
-    def stop(self) -> tuple[int, str]:
+    def stop(self) -> tuple[int, str, str]:
+        if self.proc.returncode is not None:
+            return self.proc.returncode, "", ""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
-            out, _ = self.proc.communicate(timeout=20)
+            out, err = self.proc.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            out, _ = self.proc.communicate()
-        return self.proc.returncode, out
+            out, err = self.proc.communicate()
+        return self.proc.returncode, out, err
 
 
 def _readline(pipe, timeout: float) -> str:
@@ -137,7 +144,7 @@ def start_daemon(config: Path, log_dir: Path, *options, notify: Notify | None = 
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def finish(proc: subprocess.Popen, timeout: float = 300) -> tuple[int, str, str]:
+def finish(proc: subprocess.Popen, timeout: float = RUN_TIMEOUT) -> tuple[int, str, str]:
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -376,7 +383,7 @@ def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
                 msg = b.recv(0.05)
                 if msg is not None and 0x081 <= msg.arbitration_id <= 0x0FF and msg.data[:2] == b"\x30\x81":
                     faulted.setdefault((i, msg.arbitration_id - 0x80), time.monotonic() - t_kill)
-        code, sim_out = sim.stop()
+        sim.stop()
     finally:
         for b in sniffers:
             b.shutdown()
