@@ -82,11 +82,20 @@ def _cli(*args) -> list[str]:
     return [sys.executable, "-m", "stoftsmc_daemon.cli", *map(str, args)]
 
 
+def _env(**extra) -> dict:
+    env = dict(os.environ, **extra)
+    if IN_GUEST:
+        # The guest's root fs is read-only, so numba cannot cache next to the sources; its /tmp is a
+        # writable overlay (the run-in-guest script does not pass NUMBA_* through).
+        env.setdefault("NUMBA_CACHE_DIR", "/tmp/stoftsmc-numba-cache")
+    return env
+
+
 class Sim:
     """``stoftsmc simdrive`` in its own process; waits for the ready line."""
 
     def __init__(self, config: Path, *options: str):
-        self.proc = subprocess.Popen(_cli("simdrive", "--config", config, *options), cwd=REPO,
+        self.proc = subprocess.Popen(_cli("simdrive", "--config", config, *options), cwd=REPO, env=_env(),
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         t0 = time.monotonic()
         line = _readline(self.proc.stdout, START_TIMEOUT)
@@ -137,7 +146,7 @@ class Notify:
 
 
 def start_daemon(config: Path, log_dir: Path, *options, notify: Notify | None = None) -> subprocess.Popen:
-    env = dict(os.environ)
+    env = _env()
     if notify is not None:
         env["NOTIFY_SOCKET"] = "@" + notify.name
     return subprocess.Popen(_cli("run", "--config", config, "--log-dir", log_dir, *options), cwd=REPO, env=env,
