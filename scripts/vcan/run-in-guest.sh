@@ -59,8 +59,11 @@ command -v vng >/dev/null \
     || die "'vng' (virtme-ng) not on PATH (pip install -e '.[vm]' in the venv, and put its bin/ on PATH)"
 
 if [[ -z $outdir ]]; then
-    mkdir -p "$repo/.cache/vcan-runs"
-    outdir=$(mktemp -d "$repo/.cache/vcan-runs/run.XXXXXX")
+    # The guest's /tmp is private: a checkout under /tmp reports through /var/tmp.
+    runs=${STOFTSMC_VCAN_RUNS:-$repo/.cache/vcan-runs}
+    [[ $runs != /tmp && $runs != /tmp/* ]] || runs=/var/tmp/stoftsmc-vcan-runs
+    mkdir -p "$runs"
+    outdir=$(mktemp -d "$runs/run.XXXXXX")
     own_outdir=1
 else
     mkdir -p "$outdir"

@@ -359,9 +359,20 @@ def _kill_group(proc: subprocess.Popen) -> None:
             continue
 
 
+def _guest_runs_dir() -> Path:
+    """A host folder the guest can write back into (--rwdir): never under /tmp, which the guest
+    overlays privately — a checkout under /tmp (as CI may make) reports through /var/tmp instead."""
+    if "STOFTSMC_VCAN_RUNS" in os.environ:
+        return Path(os.environ["STOFTSMC_VCAN_RUNS"])
+    repo_runs = REPO / ".cache" / "vcan-runs"
+    if str(REPO) == "/tmp" or str(REPO).startswith("/tmp/"):
+        return Path("/var/tmp/stoftsmc-vcan-runs")
+    return repo_runs
+
+
 def _run_in_guest(session, items, mode: _Mode) -> None:
     config = session.config
-    runs = REPO / ".cache" / "vcan-runs"
+    runs = _guest_runs_dir()
     runs.mkdir(parents=True, exist_ok=True)
     outdir = Path(tempfile.mkdtemp(prefix="pytest.", dir=runs))
     report_file = outdir / "reports.jsonl"
