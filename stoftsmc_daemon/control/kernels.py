@@ -49,6 +49,16 @@ def sign(x: float) -> float:
 
 
 @njit(cache=True)
+def tracking_errors(b, i, q, q_ref, v_ref):
+    """Joint i's ``e1 = x_r − q``, ``e2 = ẋ_r − v`` (eq. 6), stored in the buffer and returned."""
+    e1 = q_ref[i] - q[i]
+    e2 = v_ref[i] - b[V, i]
+    b[E1, i] = e1
+    b[E2, i] = e2
+    return e1, e2
+
+
+@njit(cache=True)
 def measure_velocity(b, q, v_meas, h, k, source):
     """Fill ``X2`` (the observer's measured x2) and ``V`` (the law's velocity); save ``Z2`` pre-update."""
     n = q.shape[0]
@@ -76,10 +86,7 @@ def sliding_mode_acceleration(b, g, q, q_ref, v_ref, a_ref, h, alpha, lam, termi
     """
     n = q.shape[0]
     for i in range(n):
-        e1 = q_ref[i] - q[i]
-        e2 = v_ref[i] - b[V, i]
-        b[E1, i] = e1
-        b[E2, i] = e2
+        e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
         if estimator == EST_DEM:
             z3 = (b[E2PREV, i] - e2) / h + b[ARPREV, i] - b[DRIFTPREV, i] if have_prev else 0.0
         else:
@@ -98,10 +105,7 @@ def sliding_mode_acceleration(b, g, q, q_ref, v_ref, a_ref, h, alpha, lam, termi
 def computed_torque_acceleration(b, g, q, q_ref, v_ref, a_ref):
     """``u = ẍr + Kd e2 + Kp e1`` (computed torque; Kp 1/s², Kd 1/s)."""
     for i in range(q.shape[0]):
-        e1 = q_ref[i] - q[i]
-        e2 = v_ref[i] - b[V, i]
-        b[E1, i] = e1
-        b[E2, i] = e2
+        e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
         b[U, i] = a_ref[i] + g[KD, i] * e2 + g[KP, i] * e1
 
 
@@ -121,10 +125,7 @@ def torque_from_acceleration(b, M, nle):
 def pd_gravity_torque(b, g, q, q_ref, v_ref, grav):
     """``τ_cmd = Kp e1 + Kd e2 + g(q)`` (PD + gravity; Kp N·m/rad, Kd N·m·s/rad), then saturate."""
     for i in range(q.shape[0]):
-        e1 = q_ref[i] - q[i]
-        e2 = v_ref[i] - b[V, i]
-        b[E1, i] = e1
-        b[E2, i] = e2
+        e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
         b[TAU_CMD, i] = g[KP, i] * e1 + g[KD, i] * e2 + grav[i]
     return saturate(b)
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import LogFormatError
 from . import codec
-from .scan import NotMcapError, scan
+from .scan import scan_file
 from .schema import CYCLE_SCHEMA_NAME, FIELD_NAMES, SCHEMA_VERSION, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS
 
 
@@ -51,17 +51,7 @@ class _File:
 
 def _read_one(path: str, allow_truncated: bool) -> _File:
     name = os.path.basename(path)
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        raise LogFormatError(f"{path}: cannot read: {exc.strerror}") from exc
-    if not data:
-        raise LogFormatError(f"{path}: empty file (0 bytes)")
-    try:
-        sc = scan(data)
-    except NotMcapError:
-        raise LogFormatError(f"{path}: not an MCAP file") from None
+    sc = scan_file(path)
     topic_of = {cid: ch[0] for cid, ch in sc.channels.items()}
     cfg_ids = {c for c, t in topic_of.items() if t == TOPIC_CONFIG}
     cyc_ids = {c for c, t in topic_of.items() if t == TOPIC_CYCLE}

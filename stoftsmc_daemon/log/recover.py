@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from mcap.writer import CompressionType, Writer
 
 from ..errors import LogFormatError
-from .scan import NotMcapError, scan
+from .scan import scan_file
 
 
 @dataclass
@@ -36,14 +36,7 @@ def recover(src: str, dst: str, *, force: bool = False) -> RecoverReport:
         raise LogFormatError(f"{dst}: already exists (use --force to overwrite)")
     if os.path.exists(dst) and os.path.samefile(src, dst):
         raise LogFormatError(f"{dst}: is the input file; write the recovered log elsewhere")
-    with open(src, "rb") as fh:
-        data = fh.read()
-    if not data:
-        raise LogFormatError(f"{src}: empty file (0 bytes)")
-    try:
-        sc = scan(data)
-    except NotMcapError:
-        raise LogFormatError(f"{src}: not an MCAP file") from None
+    sc = scan_file(src)
     if not sc.messages:
         raise LogFormatError(f"{src}: no readable messages ({sc.stop or 'empty data section'})")
     tmp = dst + ".part"
@@ -64,7 +57,7 @@ def recover(src: str, dst: str, *, force: bool = False) -> RecoverReport:
     os.replace(tmp, dst)  # dst appears only when complete
     stop_at = _stop_offset(sc.stop)
     return RecoverReport(sum(per_topic.values()), per_topic, sc.complete, None if sc.complete else sc.stop,
-                         0 if sc.complete or stop_at is None else len(data) - stop_at)
+                         0 if sc.complete or stop_at is None else os.path.getsize(src) - stop_at)
 
 
 def _stop_offset(stop: str | None) -> int | None:

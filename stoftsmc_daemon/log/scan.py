@@ -119,3 +119,20 @@ def scan(data: bytes) -> Scan:
     out.complete = (stopped is None and n >= 8 + _FOOTER_LEN + 8 and data[-8:] == MAGIC
                     and data[n - 8 - _FOOTER_LEN] == OP_FOOTER)
     return out
+
+
+def scan_file(path: str) -> Scan:
+    """Read and scan one file; every failure is one :class:`LogFormatError` line naming it."""
+    from ..errors import LogFormatError
+
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise LogFormatError(f"{path}: cannot read: {exc.strerror}") from exc
+    if not data:
+        raise LogFormatError(f"{path}: empty file (0 bytes)")
+    try:
+        return scan(data)
+    except NotMcapError:
+        raise LogFormatError(f"{path}: not an MCAP file") from None
