@@ -1,11 +1,13 @@
 """The daemon and the simulated drive on a real SocketCAN bus (vcan0/vcan1), as two processes.
 
 Same tests as tests/test_daemon_e2e.py, on ``interface: socketcan`` with the
-``vcan_channels`` fixture. Tick: h = 20 ms (``VCAN_H``): in the QEMU guest Python
-runs 10-20x slower than on the host and a SocketCAN echo round trip measured
-2.4-3.4 ms median (VCAN-VM.md); 20 ms is a tick the guest holds with the lockstep
-simulated drive. Gains: ur5.yaml's ``tuned`` with C1 capped at 0.5/h and L4 scaled
-by 1 ms/h (offline sim of this variant: max |e1| 0.41 deg over Case I).
+``vcan_channels`` fixture. Tick: h = 50 ms (``VCAN_H``). Measured in the QEMU guest
+(TCG, 2 vCPUs) at h = 20 ms: wake-up to setpoints sent 24.5 ms median, of which
+feedback-to-setpoint (law + six RPDO sends) 8.5 ms, so every 20 ms tick overran;
+50 ms holds with margin (feedback deadline 0.6 h = 30 ms). Gains: ur5.yaml's
+``tuned`` with C1 capped at 0.5/h and L4 scaled by 1 ms/h; the offline sim of this
+variant tracks Case I within 4.7 deg (26 % of ticks saturated on some joint):
+at 50 ms this is a protocol and behaviour test, not a performance one.
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from tests.test_daemon_e2e import (check_records, daemon_config, fault_record, r
 
 pytestmark = pytest.mark.vcan
 
-VCAN_H = 0.02
-BOUND_DEG = 2.0
+VCAN_H = 0.05
+BOUND_DEG = 10.0    # offline sim of the same variant: 4.7 deg
 
 
 def test_daemon_tracks_case_i_on_vcan(tmp_path, vcan_channels):
