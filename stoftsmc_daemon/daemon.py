@@ -235,7 +235,6 @@ class Daemon:
                 safety.request_stop(f"{signal.Signals(self._signal).name} received: controlled stop", k)
             elif end_tick is not None and k >= end_tick and safety.state == State.RUN:
                 safety.request_stop(f"duration {self.duration:g} s reached: controlled stop", k)
-            was_running = safety.state == State.RUN
             try:
                 master.sync()
                 fb = master.collect(wake + budget_ns)
@@ -254,8 +253,8 @@ class Daemon:
             if st != State.FAULT:
                 if st == State.RUN:
                     ref.sample(k * h, q_ref, v_ref, a_ref)
-                elif was_running:
-                    v_ref[:] = 0.0   # STOPPING: hold the reference where it is, at rest
+                else:
+                    v_ref[:] = 0.0   # STOPPING: hold the last reference position, at rest
                     a_ref[:] = 0.0
                 tau = ctrl.step(fb.q, fb.v, q_ref, v_ref, a_ref)
                 stepped = True
