@@ -72,9 +72,9 @@ cases:
 
 bus:
   # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus
-  # (DESIGN.md §5). With this project's PDO layout (SYNC + RPDO1 + TPDO1 + TPDO2 per drive)
-  # three drives per bus are 81 % nominal / 97 % worst case at 1 Mbit/s: `check-config` warns;
-  # on real hardware use CAN FD (data_bitrate) or a longer h. The built-in bus does not model
+  # (DESIGN.md §5). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,
+  # statusword TPDO2 on change) three drives per bus are 62 % nominal / 75 % worst case at
+  # 1 Mbit/s, just above load_warn: `check-config` warns. The built-in bus does not model
   # bandwidth, so the demo is unaffected. udp_multicast channels are multicast
   # groups on loopback; for SocketCAN set interface: socketcan and channel: can0 / can1
   # (or vcan0 / vcan1), see systemd/stoftsmc-can.service.
