@@ -147,7 +147,7 @@ def main() -> int:
         print("| cyclictest wake-up latency | " + " | ".join(f"{v:.0f}" for v in pct) + " |")
         ours = np.percentile(late, PCTS)
         print("| ratio daemon / cyclictest | " + " | ".join(
-            f"{o / max(v, 1.0):.1f}" for o, v in zip(ours, pct)) + " |")
+            f"{o / max(v, 1.0):.2f}" for o, v in zip(ours, pct)) + " |")
         print(f"\ncyclictest: {ct_cmd} ({overflow} samples over 20 ms)")
     print(f"log: {files[0]}")
     return 0
