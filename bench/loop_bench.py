@@ -28,12 +28,15 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from stoftsmc_daemon.config import load_config_data
+
 REPO = Path(__file__).resolve().parent.parent
 PCTS = (50, 99, 99.9, 100)
 
 
 def _config(tmp: Path) -> Path:
-    d = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
+    d = load_config_data(REPO / "config" / "demo.yaml")
+    d["h"] = 0.001  # the benchmark is the 1 kHz loop, whatever rate the demo runs at
     k = 100 + os.getpid() % 100
     d["bus"]["channels"]["can0"]["channel"] = f"239.76.{k}.2"
     d["bus"]["channels"]["can1"]["channel"] = f"239.76.{k}.3"

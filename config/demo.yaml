@@ -5,77 +5,36 @@
 #     stoftsmc run --config config/demo.yaml --duration 10
 # Units are SI throughout: rad, rad/s, N·m, A, s.
 #
-# KEEP IN SYNC: robot, controller, gains, plant and cases below are a copy of
-# config/ur5.yaml (the `gains:` block must stay identical to ur5.yaml's, whose `tuned`
-# set is being tuned there); tests/test_daemon_e2e.py checks that they match.
+# `base: ur5.yaml` takes robot, plant, cases and seed from config/ur5.yaml; each top-level
+# section written here replaces that section as a whole.
 
-h: 0.001          # s, control period
-seed: 1           # seeds the simulated plant's measurement noise
+base: ur5.yaml
 
-robot:
-  urdf: ur5                 # "ur5" = example-robot-data's UR5, or a path to any URDF
-  torque_limit: null        # N·m; null = the URDF effort limits (150,150,150,28,28,28)
-  velocity_limit: null      # rad/s; null = the URDF velocity limits
-  soft_lower: null          # rad; null = the URDF position limits
-  soft_upper: null
-  initial_position: [0.0, -1.2, 1.4, -1.6, -1.57, 0.0]   # rad, where every case starts
+# 5 ms, not 1 ms: on this kind of host one loopback-multicast frame costs 15-75 µs, so the
+# lockstep exchange with the simulated drive (SYNC, 6 setpoints out, 6 feedback frames back)
+# takes 1.2 ms median and 3.4 ms p99 (measured with `stoftsmc demo`): 1 kHz overruns and faults.
+h: 0.005          # s, control period
 
 controller:
   law: sto-ftsmc            # sto-ftsmc | sto-lsmc | dem-ftsmc | pd-gravity | computed-torque
-  gains: tuned              # a gain set below
+  gains: tuned-5ms          # a gain set below
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
   relaxation: 0.0           # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22)
 
-gains:
-  paper:                    # Table 1 of the paper, exactly
-    sto: {L1: 300.0, L2: 4.4e4, L3: 0.3, L4: 30.0}
-    ftsmc: {C1: 400.0, C2: 30.0, alpha: 0.6666666666666666}
-    lsmc: {C1: [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]}
+gains:                      # only sets valid at h = 5 ms (0 < h·C1 < 1); a copy of ur5.yaml's
+  tuned-5ms:                # `tuned` with the same per-tick gains (see config/ur5.yaml)
+    sto: {L1: 6.0, L2: 88.0, L3: 1.0, L4: 80.0}
+    ftsmc: {C1: 40.0, C2: 0.4, alpha: 0.6666666666666666}
+    lsmc: {C1: 60.0}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
     ctc: {Kp: 400.0, Kd: 40.0}
-  tuned:                    # tuned for the simulated UR5 below by scripts/tune_gains.py (docs/results.md)
-    # Fairness as in Table 1: STO gains shared by STO-FTSMC and STO-LSMC; C1, C2, alpha shared by
-    # STO-FTSMC and DEM-FTSMC; LSMC's own C1 chosen by the same criterion as FTSMC's (C1, C2):
-    # min sum over Cases I-III and joints of (MAE + MAXE), subject to < 1 % saturated ticks and
-    # chatter (RMS dtau) <= 10 % of each joint's torque limit; Theorem 1's spectral condition must
-    # hold at h = 1 ms and 2 ms (radius of A, eq. 13: 0.63 and 0.89) so `stoftsmc order` can sweep h.
-    sto: {L1: 30.0, L2: 440.0, L3: 1.0, L4: 400.0}
-    ftsmc: {C1: 200.0, C2: 2.0, alpha: 0.6666666666666666}
-    lsmc: {C1: 300.0}
-    pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
-    ctc: {Kp: 400.0, Kd: 40.0}
-
-plant:                      # the simulated "true" arm; the controller never sees these
-  integrator: continuous    # continuous (substeps, zero-order-hold torque) | discrete (eq. 5)
-  substeps: 10              # continuous integrator steps per control tick
-  mass_scale: 1.2           # per link, true mass / URDF mass (20 % model error)
-  inertia_scale: 1.2        # per link, true rotational inertia / URDF inertia
-  viscous: [0.8, 0.8, 0.5, 0.1, 0.1, 0.05]     # N·m·s/rad
-  coulomb: [2.0, 2.0, 1.5, 0.4, 0.4, 0.2]      # N·m
-  coulomb_velocity: 0.01    # rad/s, width of the smooth (tanh) Coulomb friction
-  encoder_counts_per_rev: 524288               # 19-bit absolute encoder
-  position_noise: 0.0       # rad, std of added position noise (beyond quantization)
-  velocity_noise: 0.001     # rad/s, std of the drives' velocity-actual noise
-
-cases:
-  I:                        # tracking a commanded trajectory
-    duration: 6.0
-    reference: {kind: sinusoid, amplitude: [0.5, 0.4, 0.4, 0.5, 0.5, 0.6], frequency: [0.3, 0.25, 0.3, 0.35, 0.3, 0.4]}
-  II:                       # unknown payload picked up at rest
-    duration: 6.0
-    reference: {kind: hold}
-    payload: {mass: 3.0, com: [0.0, 0.0, 0.05], t0: 2.0}
-  III:                      # abrupt external force on the tool
-    duration: 6.0
-    reference: {kind: sinusoid, amplitude: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2], frequency: 0.2}
-    external_force: {force: [30.0, 0.0, -40.0], torque: [0.0, 0.0, 0.0], start: 2.0, end: 3.0}
 
 bus:
   # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus
   # (DESIGN.md §5). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,
-  # statusword TPDO2 on change) three drives per bus are 62 % nominal / 75 % worst case at
-  # 1 Mbit/s, just above load_warn: `check-config` warns. The built-in bus does not model
-  # bandwidth, so the demo is unaffected. udp_multicast channels are multicast
+  # statusword TPDO2 on change) three drives per bus are 12 % nominal / 15 % worst case at
+  # h = 5 ms, and 62 % / 75 % at 1 kHz (just above load_warn: `check-config` warns there).
+  # The built-in bus does not model bandwidth. udp_multicast channels are multicast
   # groups on loopback; for SocketCAN set interface: socketcan and channel: can0 / can1
   # (or vcan0 / vcan1), see systemd/stoftsmc-can.service.
   interface: udp_multicast

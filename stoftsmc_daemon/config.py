@@ -566,9 +566,7 @@ def parse_config(data: Any, source: str = "<memory>") -> Config:
     return Config(source, h, seed, robot, controller, gain_sets, plant, cases, bus, safety, data)
 
 
-def load_config(path: str | Path) -> Config:
-    """Read and validate a YAML file; every failure is a one-line :class:`ConfigError`."""
-    path = Path(path)
+def _read_yaml(path: Path) -> Any:
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -576,12 +574,41 @@ def load_config(path: str | Path) -> Config:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1} column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or "invalid YAML"
         raise ConfigError(f"{path}:{where}: {problem}") from None
+
+
+def _resolve_base(data: Any, path: Path, seen: tuple[Path, ...] = ()) -> Any:
+    """``base: other.yaml`` (relative to this file): start from that config and replace
+    whole top-level sections with this file's. One level of meaning, no deep merge, so
+    what a derived file changes is exactly the sections it writes."""
+    if not isinstance(data, dict) or "base" not in data:
+        return data
+    base = data["base"]
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{path}: base: expected the file name of another config, got {base!r}")
+    base_path = (path.parent / base).resolve()
+    if base_path in seen:
+        raise ConfigError(f"{path}: base: {base} includes itself")
+    merged = dict(_resolve_base(_read_yaml(base_path), base_path, seen + (base_path,)) or {})
+    merged.update({k: v for k, v in data.items() if k != "base"})
+    return merged
+
+
+def load_config_data(path: str | Path) -> Any:
+    """The YAML document of ``path`` with its ``base`` resolved, not yet validated."""
+    path = Path(path)
+    return _resolve_base(_read_yaml(path), path.resolve())
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a YAML file; every failure is a one-line :class:`ConfigError`."""
+    path = Path(path)
+    data = load_config_data(path)
     try:
         return parse_config(data, str(path))
     except ConfigError as exc:

@@ -38,7 +38,7 @@ import numpy as np
 from .commands.runlog import fill_record, run_config_message
 from .config import Config
 from .errors import DriveError, InputError, RuntimeFault
-from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK
+from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from .loop import Ticker, freeze_gc, setup_realtime, thaw_gc
 from .safety import Cause, Safety, State
 from .sdnotify import Notifier
@@ -47,9 +47,6 @@ COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h 
 FIRST_FEEDBACK_S = 0.5       # s, wait for each start-up feedback sample (measured pose)
 SETTLE_ROUNDS = 3            # start-up SYNC rounds before the loop (see Daemon._measured_pose)
 SATURATION_MASK = 0x3F       # flags bits 0-5
-# Controlled-stop ramp: tau logged is the law's torque times the ramp scale. Not yet in
-# log/schema.py (its owner is asked to add it there); replay --check stops at any bit above 5.
-FLAG_STOP_RAMP = 1 << 11
 
 
 @dataclass

@@ -95,7 +95,7 @@ def test_gains_all_reports_both_sets(tmp_path):
     out = tmp_path / "o.json"
     assert main(["check-config", str(UR5), "--gains", "all", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert set(doc["gains"]) == {"paper", "tuned"}
+    assert set(doc["gains"]) == {"paper", "tuned", "tuned-5ms"}
     paper = doc["gains"]["paper"]
     assert paper["hC1_lsmc"] == pytest.approx([0.43, 0.43, 0.32, 0.22, 0.22, 0.22])
     # Documented finding: with Table 1 gains the eq. 29 "O(h³)" bound is vacuous (beyond the joint

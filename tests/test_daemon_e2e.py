@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 import yaml
 
+from stoftsmc_daemon.config import load_config, load_config_data
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK
 
@@ -46,17 +47,19 @@ _groups = itertools.count(60 + os.getpid() % 120)
 def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "udp_multicast",
                   channels: tuple[str, str] | None = None, name: str = "e2e.yaml", **overrides) -> Path:
     """demo.yaml at tick ``h`` on fresh channels; ``overrides`` are dotted keys, e.g. {"safety.overrun_ticks": 5}."""
-    d = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
+    d = load_config_data(REPO / "config" / "demo.yaml")
+    base_h = d["h"]
     d["h"] = h
     # 10, not demo.yaml's 3: on a loaded shared host the lockstep simulated drive can miss a few
     # feedback deadlines in a row; the silence test sets its own value and checks it exactly.
     d["safety"]["feedback_missing_ticks"] = 10
     for gs in list(d["gains"]):
         g = d["gains"][gs]
-        # L4's correction L4·x̃2 (eq. 12) is per tick, not per second: keep L4/h as at 1 kHz, or the
-        # observer's A (eq. 13) leaves the unit circle at h = 10 ms (measured offline: 1171 deg error).
+        # L4's correction L4·x̃2 (eq. 12) is per tick, not per second: keep h·L4 as at demo.yaml's h,
+        # or the observer's A (eq. 13) leaves the unit circle (measured offline at 10 ms with the
+        # 1 kHz gains: 1171 deg error).
         l4 = g["sto"]["L4"]
-        g["sto"]["L4"] = [float(x) * min(1.0, 0.001 / h) for x in (l4 if isinstance(l4, list) else [l4] * 6)]
+        g["sto"]["L4"] = [float(x) * min(1.0, base_h / h) for x in (l4 if isinstance(l4, list) else [l4] * 6)]
         for law in ("ftsmc", "lsmc"):
             c1 = g[law]["C1"]
             c1 = c1 if isinstance(c1, list) else [c1] * 6
@@ -211,12 +214,17 @@ def fault_record(run) -> tuple[int, dict]:
 # ---------------------------------------------------------------------- tests
 
 def test_demo_config_is_ur5_plus_a_bus():
-    """demo.yaml must stay a copy of ur5.yaml (robot, controller, gains, plant, cases) plus its bus."""
-    ur5 = yaml.safe_load((REPO / "config" / "ur5.yaml").read_text())
-    demo = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
-    for key in ("h", "robot", "controller", "gains", "plant", "cases"):
-        assert demo[key] == ur5[key], f"config/demo.yaml {key}: out of sync with config/ur5.yaml"
+    """demo.yaml takes robot, plant and cases from ur5.yaml (`base`); its gain sets are ur5.yaml's."""
+    ur5 = load_config_data(REPO / "config" / "ur5.yaml")
+    raw = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
+    demo = load_config_data(REPO / "config" / "demo.yaml")
+    assert raw["base"] == "ur5.yaml" and not {"robot", "plant", "cases"} & set(raw)
+    for key in ("robot", "plant", "cases", "seed"):
+        assert demo[key] == ur5[key]
+    for name, gains in demo["gains"].items():
+        assert gains == ur5["gains"][name], f"config/demo.yaml gains.{name}: out of sync with config/ur5.yaml"
     assert demo["bus"]["interface"] == "udp_multicast" and len(demo["bus"]["drives"]) == 6
+    load_config(REPO / "config" / "demo.yaml")  # and it validates
 
 
 @pytest.mark.slow

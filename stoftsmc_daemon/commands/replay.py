@@ -21,12 +21,12 @@ from ..config import parse_config
 from ..control.controller import Controller
 from ..control.metrics import markdown_table, tracking_metrics
 from ..errors import ConfigError, LogFormatError
+from ..log.schema import FLAG_FAULT, FLAG_STOP_RAMP
 from ..model import RobotModel, file_sha256
 from .common import results_json, write_json
 
 CHECKED = ("tau_cmd", "tau", "z2", "z3")
 SATURATION_BITS = 0x3F
-STOP_BITS = ~SATURATION_BITS  # fault, stale feedback, overrun, stop ramp...: the law's output was overridden
 
 
 def add_arguments(parser) -> None:
@@ -86,8 +86,12 @@ def check(log, meta: dict) -> int:
     z2_0 = np.asarray(obs.get("z2", c["z2"][0]), dtype=np.float64)
     z3_0 = np.asarray(obs.get("z3", c["z3"][0]), dtype=np.float64)
     ctrl.reset(c["q"][0], z2_0, z3_0)
-    overridden = np.nonzero(c["flags"] & STOP_BITS)[0]
-    n = int(overridden[0]) if overridden.size else len(c["tick"])
+    # A fault tick's record holds the zero actually commanded, not the law's output: stop there.
+    # Stale feedback and overruns change nothing for the law (it ran on the logged inputs);
+    # stop-ramp ticks log the law's tau_cmd and a scaled tau, so tau is not compared there.
+    faults = np.nonzero(c["flags"] & FLAG_FAULT)[0]
+    n = int(faults[0]) if faults.size else len(c["tick"])
+    ramp = (c["flags"][:n] & FLAG_STOP_RAMP) != 0
     gaps = np.nonzero(np.diff(c["tick"][:n]) != 1)[0]
     if gaps.size and meta.get("velocity_source") == "difference":
         n = int(gaps[0]) + 1  # a skipped tick changes the difference quotient's time base
@@ -106,10 +110,15 @@ def check(log, meta: dict) -> int:
     first = None
     for name in CHECKED:
         logged = np.ascontiguousarray(c[name][:n])
-        differ = np.nonzero(np.any(got[name].view(np.int64) != logged.view(np.int64), axis=1))[0]
+        mismatch = np.any(got[name].view(np.int64) != logged.view(np.int64), axis=1)
+        if name == "tau":
+            mismatch &= ~ramp[:n]
+        differ = np.nonzero(mismatch)[0]
         if differ.size and (first is None or differ[0] < first[0]):
             first = (int(differ[0]), name)
-    tail = f" (stopped at tick {int(c['tick'][n])}: the law's output was overridden there)" if n < len(c["tick"]) else ""
+    tail = f" (stopped at tick {int(c['tick'][n])}: fault, zero commanded)" if n < len(c["tick"]) else ""
+    if ramp.any():
+        tail += f"; tau not compared on {int(ramp.sum())} stop-ramp ticks (scaled by the ramp)"
     if first is not None:
         k, name = first
         j = int(np.nonzero(got[name][k].view(np.int64) != np.ascontiguousarray(c[name][k]).view(np.int64))[0][0])

@@ -39,7 +39,8 @@ EVENT_SCHEMA_NAME = "stoftsmc.Event"
 FLAG_SATURATED_SHIFT = 0
 FLAG_FAULT = 1 << 8
 FLAG_STALE_FEEDBACK = 1 << 9
-FLAG_OVERRUN = 1 << 10
+FLAG_OVERRUN = 1 << 10          # first record after an overrun, i.e. right after the skipped ticks
+FLAG_STOP_RAMP = 1 << 11        # controlled-stop ramp tick: tau is the law's torque scaled down
 
 EVENT_LEVELS = ("debug", "info", "warning", "error", "fault")
 
@@ -69,7 +70,7 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("tau_cmd", "joint", "N*m", "law output before saturation"),
     Field("tau", "joint", "N*m", "torque applied after saturation"),
     Field("current", "joint", "A", "motor current command or measurement"),
-    Field("flags", "int", "bits", "bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10"),
+    Field("flags", "int", "bits", "bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10, FLAG_STOP_RAMP=1<<11"),
     Field("d_true", "joint", "rad/s^2", "simulator's true lumped disturbance; NaN on a real arm"),
     Field("wake_late_ns", "int", "ns", "how late the loop woke after its absolute deadline"),
     Field("compute_ns", "int", "ns", "time from wake to command sent"),
