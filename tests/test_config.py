@@ -68,3 +68,19 @@ def test_yaml_syntax_error_and_missing_file(tmp_path):
 def test_yaml_1_1_exponent_without_sign_is_read_as_a_number():
     data = broken(lambda d: d["gains"]["tuned"]["sto"].update(L2="4.4e4"))
     assert parse_config(data).gains("tuned").sto.L2[0] == 44000.0
+
+
+def test_base_replaces_whole_sections_and_reports_bad_bases(tmp_path):
+    derived = tmp_path / "derived.yaml"
+    (tmp_path / "ur5.yaml").write_text(UR5.read_text())
+    derived.write_text(yaml.safe_dump({"base": "ur5.yaml", "h": 0.002, "gains": {"only": BASE["gains"]["tuned"]},
+                                       "controller": {"law": "sto-lsmc", "gains": "only"}}))
+    cfg = load_config(derived)
+    assert cfg.h == 0.002 and list(cfg.gain_sets) == ["only"] and cfg.controller.law == "sto-lsmc"
+    assert cfg.cases.keys() == load_config(UR5).cases.keys()  # from the base
+    (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
+    with pytest.raises(ConfigError, match="includes itself"):
+        load_config(tmp_path / "loop.yaml")
+    (tmp_path / "orphan.yaml").write_text("base: nowhere.yaml\n")
+    with pytest.raises(ConfigError, match=r"nowhere\.yaml: config file not found"):
+        load_config(tmp_path / "orphan.yaml")
