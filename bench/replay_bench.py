@@ -51,8 +51,8 @@ def main() -> None:
     s = args.seconds
     w, r, c = statistics.median(whole), statistics.median(reads), statistics.median(reruns)
     print(f"\nreplay of a {s:g} s Case I log ({size / 1e6:.1f} MB), medians of {args.repeat}:")
-    print(f"| what | wall s | x real time |")
-    print(f"|---|---:|---:|")
+    print("| what | wall s | x real time |")
+    print("|---|---:|---:|")
     print(f"| whole `stoftsmc replay --check` process | {w:.2f} | {s / w:.1f} |")
     print(f"| read_log | {r:.2f} | {s / r:.1f} |")
     print(f"| re-run + bitwise compare | {c:.2f} | {s / c:.1f} |")

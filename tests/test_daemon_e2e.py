@@ -14,7 +14,6 @@ Each test prints its detection figures; run with ``-s`` to see them.
 
 from __future__ import annotations
 
-import copy
 import itertools
 import os
 import signal

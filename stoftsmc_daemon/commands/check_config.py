@@ -116,7 +116,6 @@ def _fmt_result_line(r: dict) -> list[str]:
 
 def _print_gain_set(res: dict, out) -> None:
     n = len(res["hC1_ftsmc"])
-    h = res["h"]
     p = lambda s="": print(s, file=out)  # noqa: E731
     p(f"== gain set '{res['name']}' ==")
     p(_row("joint", range(1, n + 1), "{:>11d}"))
@@ -177,7 +176,7 @@ def _print_gain_set(res: dict, out) -> None:
     if res["eta1_paper"] is not None:
         p(f"    eta1 paper-literal (n = {lit['n']}, whole vector): {res['eta1_paper']:.4g}")
     phi = res["phi"]
-    p(f"    Phi(alpha) (Lemma 1, eq. 10) = 1 + a^(a/(1-a)) - a^(1/(1-a)) = "
+    p("    Phi(alpha) (Lemma 1, eq. 10) = 1 + a^(a/(1-a)) - a^(1/(1-a)) = "
       + (f"{phi:.6f}" if phi is not None else "n/a (alpha not in (0,1))"))
     b = res["bounds_joint"]
     jr = np.asarray(res["joint_range"])
@@ -255,7 +254,7 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
         raise ConfigError(f"{cfg.source}: {exc}") from None
     for w in warnings:
         p(f"    warning: {w}")
-    p(f"    worst-case load within capacity: ok"
+    p("    worst-case load within capacity: ok"
       + (f"; {len(warnings)} channel(s) above load_warn {cfg.bus.load_warn:.0%}" if warnings
          else f" and below load_warn {cfg.bus.load_warn:.0%}"))
     return budget, warnings, "warn" if warnings else "ok"

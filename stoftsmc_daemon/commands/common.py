@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..config import LAWS, CASES, Config, load_config, packaged_config
+from ..config import CASES, Config, load_config
 from ..errors import InputError
 
 PAPER_LAWS = ("sto-ftsmc", "sto-lsmc", "dem-ftsmc")
@@ -61,6 +61,3 @@ def write_json(path: str | None, data: dict) -> None:
 def results_json(case: str, h: float, duration: float, controllers: dict) -> dict:
     """The stable JSON shape of sim, compare and replay."""
     return {"case": case, "h": h, "duration": duration, "controllers": controllers}
-
-
-__all__ = ["LAWS", "PAPER_LAWS", "BASELINE_LAWS", "packaged_config"]
