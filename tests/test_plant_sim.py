@@ -125,3 +125,23 @@ def test_any_urdf_path_works(tmp_path):
     res = simulate(cfg, "I", duration=0.2)
     assert RobotModel(str(urdf)).urdf_path == urdf.resolve()
     assert np.degrees(np.max(np.abs(res.e1))) < 0.05
+
+
+def test_csv_waypoints_reference_and_its_errors(tmp_path):
+    from stoftsmc_daemon.config import ReferenceConfig
+    from stoftsmc_daemon.errors import ConfigError
+    from stoftsmc_daemon.reference import make_reference
+
+    q0 = np.zeros(6)
+    path = tmp_path / "wp.csv"
+    path.write_text("t,q1,q2,q3,q4,q5,q6\n# a comment\n1.0,0.1,0,0,0,0,0\n2.0,0.1,0.2,0,0,0,0\n")
+    ref = make_reference(ReferenceConfig("csv", {"path": str(path)}), q0)
+    x, xd, _ = ref.table(np.array([1.0, 2.0, 3.0]))
+    assert x[0] == pytest.approx([0.1, 0, 0, 0, 0, 0]) and x[2] == pytest.approx([0.1, 0.2, 0, 0, 0, 0])
+    assert xd == pytest.approx(np.zeros((3, 6)))
+    path.write_text("1.0,0.1,0,0\n")
+    with pytest.raises(ConfigError, match=r"wp\.csv:1: expected 7 columns"):
+        make_reference(ReferenceConfig("csv", {"path": str(path)}), q0)
+    path.write_text("1.0,0,0,0,0,0,0\n0.5,0,0,0,0,0,0\n")
+    with pytest.raises(ConfigError, match="must increase strictly"):
+        make_reference(ReferenceConfig("csv", {"path": str(path)}), q0)
