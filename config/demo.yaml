@@ -53,6 +53,8 @@ bus:
     - {channel: can1, node_id: 3, gear_ratio: 101, torque_constant: 0.05, efficiency: 0.9, rated_torque: 0.1, current_limit: 8.0}
 
 safety:
-  feedback_missing_ticks: 3  # fault after this many consecutive ticks without feedback from a drive
+  # 10, not the default 3: this shared VM stalls processes for up to ~14 ms (cyclictest max,
+  # bench/loop_bench.py), i.e. 3 ticks at 5 ms; a real controller PC keeps the default.
+  feedback_missing_ticks: 10 # fault after this many consecutive ticks without feedback from a drive
   overrun_ticks: 50          # fault after this many consecutive overruns
   stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop (SIGTERM / Ctrl-C)
