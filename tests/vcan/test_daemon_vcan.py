@@ -24,11 +24,15 @@ from tests.test_daemon_e2e import (check_records, daemon_config, fault_record, r
 pytestmark = pytest.mark.vcan
 
 VCAN_H = 0.05
+# The slow guest often delivers feedback a tick late; with s(k+1) = 0 (λ = 0) the e2 loop under a
+# one-tick delay is z² − z + 1 = 0, on the unit circle, and a CI run once ended in an overspeed
+# fault before the injected EMCY. λ = 0.5 (controller.relaxation) gives |z| = sqrt(1 − λ) = 0.71.
+GUEST_LAW = {"controller.relaxation": 0.5}
 BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg
 
 
 def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
-    config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]))
+    config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]), **GUEST_LAW)
     code, out, err, run = run_pair(tmp_path, config, sim_options=("--case", "II"),
                                    run_options=("--duration", 1.5, "--case", "II"))
     print(out, err)
@@ -45,7 +49,7 @@ def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
 
 
 def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
-    config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]))
+    config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]), **GUEST_LAW)
     code, out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can1:1@30", "--case", "II"),
                                    run_options=("--duration", 1.9, "--case", "II"))
     assert code == 1, err
