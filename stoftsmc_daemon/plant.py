@@ -47,8 +47,6 @@ class Plant:
         self._params = np.zeros((3, n))
         self._params[K.P_VISCOUS] = cfg.viscous
         self._params[K.P_COULOMB] = cfg.coulomb
-        self.viscous = self._params[K.P_VISCOUS]
-        self.coulomb = self._params[K.P_COULOMB]
         self.inv_vs = 1.0 / cfg.coulomb_velocity
         self.q = np.zeros(n)
         self.v = np.zeros(n)

@@ -65,12 +65,17 @@ def run(args) -> int:
     return 0
 
 
-def _controller(meta: dict) -> Controller:
+def _logged_model(meta: dict):
+    """The logged config and the robot model it names (the logged URDF path first)."""
     try:
         cfg = parse_config(meta["config"], "/stoftsmc/config")
     except ConfigError as exc:
         raise LogFormatError(f"logged config does not load: {exc}") from None
-    model = RobotModel(meta.get("urdf_path") or cfg.robot.urdf)
+    return cfg, RobotModel(meta.get("urdf_path") or cfg.robot.urdf)
+
+
+def _controller(meta: dict) -> Controller:
+    cfg, model = _logged_model(meta)
     if meta.get("urdf_sha256") and file_sha256(model.urdf_path) != meta["urdf_sha256"]:
         raise LogFormatError(f"{model.urdf_path}: URDF differs from the logged one (sha256 mismatch); cannot re-run")
     cfg = cfg.with_controller(velocity_source=meta.get("velocity_source", cfg.controller.velocity_source),
@@ -151,10 +156,7 @@ class _Progress:
 def _trace(log, meta: dict):
     """The per-tick arrays the figures want, from a log (τ̂_d = M(q) z3, τ_d = M(q) d_true)."""
     c = log.cycles
-    try:
-        model = RobotModel(meta.get("urdf_path") or parse_config(meta["config"]).robot.urdf)
-    except ConfigError as exc:
-        raise LogFormatError(f"logged config does not load: {exc}") from None
+    _, model = _logged_model(meta)
     n = len(c["tick"])
     tau_hat = np.empty_like(c["z3"])
     tau_true = np.full_like(c["z3"], np.nan)
