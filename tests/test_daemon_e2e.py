@@ -256,18 +256,17 @@ def test_tracking_case_i_one_record_per_tick(tmp_path):
 
 @pytest.mark.slow
 def test_replay_check_passes_on_the_daemons_log(tmp_path):
-    from stoftsmc_daemon.cli import VERBS
-
-    try:
-        __import__(VERBS["replay"][0])
-    except ImportError:
-        pytest.skip("stoftsmc replay is not there yet")
     config = daemon_config(tmp_path)
     code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", 1.0))
-    assert code == 0, err
+    counts = check_records(run)
+    # The log must re-run bit for bit whatever ended the run (replay stops at a fault tick).
     res = subprocess.run(_cli("replay", run.files[0], "--check"), cwd=REPO, capture_output=True, text=True)
     print(res.stdout, res.stderr)
     assert res.returncode == 0, res.stderr
+    if code != 0 and counts["skipped"] > 1:
+        # The lockstep simulated drive's known limit, as in test_tracking_case_i_one_record_per_tick.
+        pytest.xfail(f"host stall: {counts['skipped']} ticks skipped, then {err.strip().splitlines()[-1]}")
+    assert code == 0, err
 
 
 @pytest.mark.slow
