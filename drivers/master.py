@@ -1,6 +1,6 @@
 """Entry point for the daemon: ``DriveMaster(bus_cfg, h)`` picks the protocol named in the config.
 
-Adding a protocol = one module with a :class:`~drivers.base.DriveMasterBase`
+Adding a protocol = one module with a :class:`~stoftsmc_drivers.base.DriveMasterBase`
 subclass and one line in :data:`PROTOCOLS`.
 """
 
@@ -14,7 +14,7 @@ from stoftsmc_daemon.errors import ConfigError
 from .base import DriveMasterBase, Feedback  # noqa: F401 - re-exported for the daemon
 
 PROTOCOLS: dict[str, tuple[str, str]] = {
-    "cia402": ("drivers.cia402_master", "Cia402Master"),
+    "cia402": ("stoftsmc_drivers.cia402_master", "Cia402Master"),
 }
 
 

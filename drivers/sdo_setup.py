@@ -2,7 +2,7 @@
 
 TPDO1 (position + velocity) every SYNC; TPDO2 (statusword) event-driven with
 an inhibit time (``bus.statusword: on_change``) or every SYNC (``every_sync``),
-see :mod:`drivers.cia402`.
+see :mod:`stoftsmc_drivers.cia402`.
 
 :func:`setup_writes` is the single source of truth for configuration: the
 master sends exactly this list, the simulated drive's object dictionary

@@ -1,7 +1,7 @@
 """``stoftsmc simdrive``: act as every configured CiA 402 drive, with the simulated arm behind them.
 
 Runs in its own process (or a thread, for python-can ``virtual``). Each
-:class:`~drivers.simnode.SimNode` answers NMT and SDO, latches RPDOs and
+:class:`~stoftsmc_drivers.simnode.SimNode` answers NMT and SDO, latches RPDOs and
 sends TPDOs; the plant is stepped by h once per tick in lockstep with the
 master's SYNCs, so a run is deterministic whatever the wall clock does:
 

@@ -1,7 +1,7 @@
 """One simulated CiA 402 drive: object dictionary, SDO server, NMT, PDO mapping, power state machine.
 
 Pure logic, no bus: every handler takes a frame's payload and returns the
-frames to send as ``(cob_id, bytes)``. :mod:`drivers.simdrive` owns the buses,
+frames to send as ``(cob_id, bytes)``. :mod:`stoftsmc_drivers.simdrive` owns the buses,
 the clock and the plant. What a real drive would refuse is refused the way a
 drive does (SDO abort, EMCY, silently ignored) and counted in ``rejected``.
 

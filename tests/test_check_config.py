@@ -167,7 +167,7 @@ def test_missing_file(tmp_path, capsys):
 
 
 def test_bus_two_channels_fit_with_warning(tmp_path, capsys, base):
-    pytest.importorskip("drivers.busload")
+    pytest.importorskip("stoftsmc_drivers.busload")
     base["bus"] = _bus({"can0": "vcan0", "can1": "vcan1"}, ["can0"] * 3 + ["can1"] * 3, load_warn=0.5)
     out = tmp_path / "o.json"
     assert main(["check-config", str(_write(tmp_path, base)), "--json", str(out)]) == 0
@@ -185,7 +185,7 @@ def test_bus_two_channels_fit_with_warning(tmp_path, capsys, base):
 
 
 def test_bus_six_drives_on_one_channel_exit2(tmp_path, capsys, base):
-    pytest.importorskip("drivers.busload")
+    pytest.importorskip("stoftsmc_drivers.busload")
     # DESIGN §5: SYNC + 6 RPDO + 6 TPDO per ms do not fit one classic 1 Mbit/s bus
     base["bus"] = _bus({"can0": "vcan0"}, ["can0"] * 6)
     path = _write(tmp_path, base)
@@ -195,7 +195,7 @@ def test_bus_six_drives_on_one_channel_exit2(tmp_path, capsys, base):
 
 
 def test_bus_module_missing_is_not_fatal(tmp_path, capsys, base, monkeypatch):
-    busload = pytest.importorskip("drivers.busload")
+    busload = pytest.importorskip("stoftsmc_drivers.busload")
     monkeypatch.delattr(busload, "bus_budget")
     base["bus"] = _bus({"can0": "vcan0", "can1": "vcan1"}, ["can0"] * 3 + ["can1"] * 3)
     out = tmp_path / "o.json"

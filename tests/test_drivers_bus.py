@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from drivers import cia402 as c
-from drivers.master import DriveMaster
+from stoftsmc_drivers import cia402 as c
+from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_daemon.errors import DriveError
 
 from tests.test_drivers_support import ProcessSim, ThreadSim, injections, make_config, unique_groups, write_config

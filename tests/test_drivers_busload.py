@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from drivers.busload import bus_budget, check_bus_budget, frame_bits
+from stoftsmc_drivers.busload import bus_budget, check_bus_budget, frame_bits
 from stoftsmc_daemon.config import parse_config
 from stoftsmc_daemon.errors import ConfigError
 

@@ -6,11 +6,11 @@ import math
 
 import pytest
 
-from drivers import cia402 as c
-from drivers import emcy, sdo
-from drivers.cia402 import Cw, State, next_controlword, state_of
-from drivers.sdo_setup import setup_writes
-from drivers.units import JointScaling
+from stoftsmc_drivers import cia402 as c
+from stoftsmc_drivers import emcy, sdo
+from stoftsmc_drivers.cia402 import Cw, State, next_controlword, state_of
+from stoftsmc_drivers.sdo_setup import setup_writes
+from stoftsmc_drivers.units import JointScaling
 from stoftsmc_daemon.config import DriveConfig
 
 from tests.test_drivers_support import make_config

@@ -61,7 +61,7 @@ class ThreadSim:
     """SimDrive with the stand-in plant in a thread (python-can ``virtual`` needs one process)."""
 
     def __init__(self, cfg: Config, injections=None):
-        from drivers.simdrive import SimDrive
+        from stoftsmc_drivers.simdrive import SimDrive
         from tests.test_drivers_stubplant import StubPlant
 
         self.plant = StubPlant.from_config(cfg)
@@ -105,7 +105,7 @@ def injections(cfg: Config, *options: str):
     """Parse simdrive fault-injection options exactly as the CLI does."""
     import argparse
 
-    from drivers.simdrive import add_arguments, injections_from_args
+    from stoftsmc_drivers.simdrive import add_arguments, injections_from_args
 
     p = argparse.ArgumentParser()
     add_arguments(p)

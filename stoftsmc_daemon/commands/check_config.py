@@ -224,7 +224,7 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
         p("    no bus section in the config (offline simulation only)")
         return None, [], "no bus"
     try:
-        from drivers import busload  # noqa: PLC0415 - lazy: another engineer's module, may be absent
+        from stoftsmc_drivers import busload  # noqa: PLC0415 - lazy: another engineer's module, may be absent
         bus_budget = busload.bus_budget
         check = busload.check_bus_budget
     except (ImportError, AttributeError):

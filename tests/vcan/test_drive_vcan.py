@@ -13,11 +13,11 @@ import can
 import numpy as np
 import pytest
 
-from drivers import cia402 as c
-from drivers import sdo
-from drivers.busload import bus_budget
-from drivers.master import DriveMaster
-from drivers.sdo_setup import setup_writes
+from stoftsmc_drivers import cia402 as c
+from stoftsmc_drivers import sdo
+from stoftsmc_drivers.busload import bus_budget
+from stoftsmc_drivers.master import DriveMaster
+from stoftsmc_drivers.sdo_setup import setup_writes
 
 from tests.test_drivers_support import ProcessSim, make_config, write_config
 
