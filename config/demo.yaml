@@ -5,8 +5,8 @@
 #     stoftsmc run --config config/demo.yaml --duration 10
 # Units are SI throughout: rad, rad/s, N·m, A, s.
 #
-# `base: ur5.yaml` takes robot, plant, cases and seed from config/ur5.yaml; each top-level
-# section written here replaces that section as a whole.
+# `base: ur5.yaml` starts from config/ur5.yaml and merges this file on top, key by key
+# (mappings merge recursively; lists and values replace; `key: null` removes an inherited key).
 
 base: ur5.yaml
 
@@ -15,29 +15,27 @@ base: ur5.yaml
 # takes 1.2 ms median and 3.4 ms p99 (measured with `stoftsmc demo`): 1 kHz overruns and faults.
 h: 0.005          # s, control period
 
-controller:
-  law: sto-ftsmc            # sto-ftsmc | sto-lsmc | dem-ftsmc | pd-gravity | computed-torque
-  gains: tuned-5ms          # a gain set below
-  velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
-  relaxation: 0.0           # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22)
+controller:                 # law, velocity_source, relaxation: ur5.yaml's
+  gains: tuned-5ms          # `tuned` with the same per-tick gains (see config/ur5.yaml)
 
-gains:                      # only sets valid at h = 5 ms (0 < h·C1 < 1); a copy of ur5.yaml's
-  tuned-5ms:                # `tuned` with the same per-tick gains (see config/ur5.yaml)
-    sto: {L1: 6.0, L2: 88.0, L3: 1.0, L4: 80.0}
-    ftsmc: {C1: 40.0, C2: 0.4, alpha: 0.6666666666666666}
-    lsmc: {C1: 60.0}
-    pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
-    ctc: {Kp: 400.0, Kd: 40.0}
+gains:                      # only ur5.yaml's sets valid at h = 5 ms (0 < h·C1 < 1) are kept:
+  paper: null               # C1 = 400 and 430: h·C1 > 1 at 5 ms
+  tuned: null               # C1 = 200 and 300: h·C1 >= 1 at 5 ms
+                            # (tuned-5ms comes from ur5.yaml)
 
 bus:
   # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus
-  # (DESIGN.md §5). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,
+  # (at 1 kHz each drive's frames take ~21 % of the bus). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,
   # statusword TPDO2 on change) three drives per bus are 12 % nominal / 15 % worst case at
   # h = 5 ms, and 62 % / 75 % at 1 kHz (just above load_warn: `check-config` warns there).
   # The built-in bus does not model bandwidth. udp_multicast channels are multicast
   # groups on loopback; for SocketCAN set interface: socketcan and channel: can0 / can1
   # (or vcan0 / vcan1), see systemd/stoftsmc-can.service.
   interface: udp_multicast
+  protocol: cia402             # drive protocol (drivers/protocols.py); its settings under `cia402:`
+  cia402:
+    statusword: on_change      # 0x6041 in TPDO2 on change (inhibit below) | every_sync (one more frame/drive/tick)
+    statusword_inhibit_ms: 1.0 # ms between two statusword TPDO2 of a drive, 0.1 ms steps (0x1801:03)
   channels:
     can0: {channel: 239.74.163.2, bitrate: 1000000}
     can1: {channel: 239.74.163.3, bitrate: 1000000}
@@ -56,5 +54,4 @@ safety:
   # 10, not the default 3: this shared VM stalls processes for up to ~14 ms (cyclictest max,
   # bench/loop_bench.py), i.e. 3 ticks at 5 ms; a real controller PC keeps the default.
   feedback_missing_ticks: 10 # fault after this many consecutive ticks without feedback from a drive
-  overrun_ticks: 50          # fault after this many consecutive overruns
-  stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop (SIGTERM / Ctrl-C)
+                             # (overrun_ticks, stop_ramp_s: ur5.yaml's)

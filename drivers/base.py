@@ -54,7 +54,7 @@ class Feedback:
 
     Shapes are (n,) with n = number of joints (6). Values of a drive listed in
     ``missing`` are those of the last tick it did report. A protocol may send the
-    statusword only when it changes (CiA 402 ``bus.statusword: on_change``): then
+    statusword only when it changes (CiA 402 ``bus.cia402.statusword: on_change``): then
     ``statusword`` is the latest one received, up to a tick behind a state change
     (EMCYs still arrive in the tick they are sent).
     """

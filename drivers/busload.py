@@ -18,7 +18,7 @@ tick come from the drive protocol itself (``tick_frames``), so the model counts
 what the master actually sends and receives every tick. Heartbeats (one
 1-byte frame per node per ``heartbeat_producer_ms``) and EMCYs are not per-tick
 traffic and are left out; at 100 ms they add about 0.2 % on a 1 Mbit/s bus.
-Event-driven frames (``event_frames``: with CiA 402 ``bus.statusword:
+Event-driven frames (``event_frames``: with CiA 402 ``bus.cia402.statusword:
 on_change`` the statusword TPDO2, sent when a drive changes state, at most
 once per inhibit time) are not per-tick traffic either: they are listed apart
 (``event_frames``) with ``load_worst_with_events``, the worst-case load of a

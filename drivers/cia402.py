@@ -15,8 +15,8 @@ TPDO2     0x280 + node  0x6041 statusword (u16)                                 
 
 Position + velocity fill one 8-byte frame, the per-tick feedback; the
 statusword changes only with the drive's state, so it travels event-driven
-(``bus.statusword: on_change``, the default: SYNC + RPDO1 + TPDO1 per drive,
-7 frames per tick for three drives). ``bus.statusword: every_sync`` sends
+(``bus.cia402.statusword: on_change``, the default: SYNC + RPDO1 + TPDO1 per drive,
+7 frames per tick for three drives). ``bus.cia402.statusword: every_sync`` sends
 TPDO2 every SYNC as well (10 frames for three drives). A drive also sends
 the event-driven TPDO2 once on entering NMT Operational, so the master has
 a current statusword from the start.

@@ -5,7 +5,7 @@ already owns, so there is never a notifier thread; the per-tick path is
 SYNC out, TPDO1 (position, velocity) in, RPDO1 out, packed with the
 precompiled structs of :mod:`stoftsmc_drivers.cia402`. The statusword comes in TPDO2,
 event-driven (sent by the drive when it changes, and once on NMT start) with
-``bus.statusword: on_change`` (default), or every SYNC with ``every_sync``.
+``bus.cia402.statusword: on_change`` (default), or every SYNC with ``every_sync``.
 See :mod:`stoftsmc_drivers.base` for the life cycle.
 
 With ``on_change`` a tick is complete when every drive's TPDO1 is in; TPDO2
@@ -67,7 +67,7 @@ class Cia402Master(DriveMasterBase):
         self._vel = np.zeros(n, dtype=np.int64)
         self._got1 = [False] * n
         self._got2 = [False] * n
-        self._sw_every_sync = bus_cfg.statusword == "every_sync"
+        self._sw_every_sync = bus_cfg.options.statusword == "every_sync"
         self._per_tick = 2 if self._sw_every_sync else 1     # feedback frames per drive per tick
         self._sw_seen = [False] * n                         # a TPDO2 arrived since configure()
         self._pending = 0
@@ -98,7 +98,7 @@ class Cia402Master(DriveMasterBase):
         for d in bus_cfg.drives:
             if d.channel == channel:
                 out.append(FrameSpec(c.TPDO1_BASE + d.node_id, c.TPDO1.size))
-                if bus_cfg.statusword == "every_sync":
+                if bus_cfg.options.statusword == "every_sync":
                     out.append(FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size))
                 out.append(FrameSpec(c.RPDO1_BASE + d.node_id, c.RPDO1.size))
         return out
@@ -106,9 +106,9 @@ class Cia402Master(DriveMasterBase):
     @classmethod
     def event_frames(cls, bus_cfg: BusConfig, channel: str) -> list[tuple[FrameSpec, str]]:
         """With ``statusword: on_change``: TPDO2 (2 B) per drive, on a statusword change, inhibit time apart."""
-        if bus_cfg.statusword == "every_sync":
+        if bus_cfg.options.statusword == "every_sync":
             return []
-        why = f"statusword on change, inhibit {bus_cfg.statusword_inhibit_ms:g} ms"
+        why = f"statusword on change, inhibit {bus_cfg.options.statusword_inhibit_ms:g} ms"
         return [(FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size), why)
                 for d in bus_cfg.drives if d.channel == channel]
 

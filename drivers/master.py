@@ -1,7 +1,8 @@
 """Entry point for the daemon: ``DriveMaster(bus_cfg, h)`` picks the protocol named in the config.
 
 Adding a protocol = one module with a :class:`~stoftsmc_drivers.base.DriveMasterBase`
-subclass and one line in :data:`PROTOCOLS`.
+subclass, one with its config section, and one line in :data:`PROTOCOLS` (kept in
+:mod:`.protocols`, which imports nothing, so the config loader can read it).
 """
 
 from __future__ import annotations
@@ -12,16 +13,13 @@ from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import ConfigError
 
 from .base import DriveMasterBase, Feedback  # noqa: F401 - re-exported for the daemon
-
-PROTOCOLS: dict[str, tuple[str, str]] = {
-    "cia402": ("stoftsmc_drivers.cia402_master", "Cia402Master"),
-}
+from .protocols import PROTOCOLS  # noqa: F401 - the table, re-exported
 
 
 def protocol_class(bus_cfg: BusConfig) -> type[DriveMasterBase]:
     if bus_cfg.protocol not in PROTOCOLS:
         raise ConfigError(f"bus.protocol: expected one of {', '.join(PROTOCOLS)}, got {bus_cfg.protocol!r}")
-    module, name = PROTOCOLS[bus_cfg.protocol]
+    module, name = PROTOCOLS[bus_cfg.protocol][:2]
     return getattr(importlib.import_module(module), name)
 
 

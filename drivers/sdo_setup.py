@@ -1,7 +1,7 @@
 """The SDO writes that put one drive into cyclic synchronous torque with our PDO layout.
 
 TPDO1 (position + velocity) every SYNC; TPDO2 (statusword) event-driven with
-an inhibit time (``bus.statusword: on_change``) or every SYNC (``every_sync``),
+an inhibit time (``bus.cia402.statusword: on_change``) or every SYNC (``every_sync``),
 see :mod:`stoftsmc_drivers.cia402`.
 
 :func:`setup_writes` is the single source of truth for configuration: the
@@ -69,7 +69,7 @@ def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: st
 
 def statusword_inhibit(bus: BusConfig) -> int:
     """0x1801:03 of the event-driven TPDO2 in units of 100 µs."""
-    return round(bus.statusword_inhibit_ms * 10)
+    return round(bus.options.statusword_inhibit_ms * 10)
 
 
 def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
@@ -91,7 +91,7 @@ def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
         w.append(SdoWrite(c.OD_TPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"TPDO{k + 1} off"))
     w += _pdo(c.OD_RPDO_COMM, c.OD_RPDO_MAP, c.RPDO1_BASE + n, c.RPDO1_MAP, "RPDO1")
     w += _pdo(c.OD_TPDO_COMM, c.OD_TPDO_MAP, c.TPDO1_BASE + n, c.TPDO1_MAP, "TPDO1")
-    if bus.statusword == "every_sync":
+    if bus.options.statusword == "every_sync":
         w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2")
     else:
         w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2",

@@ -24,9 +24,30 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .config import CaseConfig, Config, PlantConfig
+from typing import TYPE_CHECKING
+
 from .control import kernels as K
 from .model import RobotModel
+from .schema import Choice, Number, Section, Vector
+
+if TYPE_CHECKING:
+    from .config import Config
+    from .reference import CaseConfig
+
+
+class PlantConfig(Section):
+    """The ``plant`` section: the simulated "true" arm (the controller never sees these)."""
+
+    integrator: Choice("continuous", "discrete") = "continuous"
+    substeps: Number(1, integer=True) = 10
+    mass_scale: Vector(0, lo_open=True) = 1.0      # per link, true / model
+    inertia_scale: Vector(0, lo_open=True) = 1.0   # per link, rotational inertia true / model
+    viscous: Vector(0) = 0.0                        # N·m·s/rad
+    coulomb: Vector(0) = 0.0                        # N·m
+    coulomb_velocity: Number(0, lo_open=True) = 0.01   # rad/s, tanh smoothing width
+    encoder_counts_per_rev: Number(0, integer=True) = 2**19
+    position_noise: Number(0) = 0.0                 # rad, std
+    velocity_noise: Number(0) = 0.0                 # rad/s, std of the drive's velocity-actual
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (pinocchio's default)
 _NOISE_BLOCK = 4096                     # ticks of noise drawn at once

@@ -18,21 +18,130 @@ Kinds (``reference.kind`` in a case):
 ``hold``
     hold ``q0``.
 ``cartesian-circle``
-    the tool traces a circle of ``radius`` (m) at ``frequency`` (Hz) about its
-    start point, in the plane normal to world ``axis``; joint references by
-    damped least-squares inverse kinematics (the paper's Case I used
-    Jacobian-based IK), velocities and accelerations by differentiating them.
+    the tool traces a circle of ``radius`` (m) at ``frequency`` (Hz) through its
+    start point, in the plane normal to world ``axis``, keeping its start
+    orientation; joint references by damped least-squares inverse kinematics
+    of the full pose (the paper's Case I used Jacobian-based IK), velocities
+    and accelerations by differentiating them. Periodic: one period is
+    tabulated and repeats for as long as the run lasts (a daemon without
+    ``--duration`` runs past the case's duration).
+
+The ``cases`` section's schema is here too (:class:`CaseConfig`): each case
+names its reference by ``kind``. A relative CSV ``path`` is resolved against the
+folder of the config file that is loaded (not the working directory, which is
+``/`` under systemd).
 """
 
 from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Annotated, Literal, Union
 
 import numpy as np
+from pydantic import BeforeValidator, Discriminator, Tag, ValidationInfo, field_validator, model_validator
 
-from .config import ReferenceConfig
 from .errors import ConfigError
+from .schema import TAG_PREFIX, Choice, NonEmptyStr, Number, Section, Vector, fail
+
+CASES = ("I", "II", "III")
+
+
+# --------------------------------------------------------------------------- schema
+
+
+class HoldRef(Section):
+    kind: Literal["hold"]
+
+
+class SinusoidRef(Section):
+    kind: Literal["sinusoid"]
+    amplitude: Vector()            # rad
+    frequency: Vector(0)           # Hz
+
+
+class QuinticRef(Section):
+    kind: Literal["quintic"]
+    waypoints: list[Vector()]      # rad, one joint position per segment end
+    segment_time: Number(0, lo_open=True)   # s
+
+    @field_validator("waypoints")
+    @classmethod
+    def _some(cls, v):
+        if not v:
+            raise fail("expected a list of joint positions")
+        return v
+
+
+class CsvRef(Section):
+    kind: Literal["csv"]
+    path: NonEmptyStr              # t,q1..q6 rows; relative to the config file's folder
+
+    @field_validator("path")
+    @classmethod
+    def _resolve(cls, v: str, info: ValidationInfo) -> str:
+        base = (info.context or {}).get("base_dir")
+        return str(Path(base) / v) if base is not None and not Path(v).is_absolute() else v
+
+
+class CircleRef(Section):
+    kind: Literal["cartesian-circle"]
+    radius: Number(0, lo_open=True)      # m
+    frequency: Number(0, lo_open=True)   # Hz
+    axis: Choice("x", "y", "z") = "x"    # world axis normal to the circle's plane
+
+
+_KINDS = {"hold": HoldRef, "sinusoid": SinusoidRef, "quintic": QuinticRef, "csv": CsvRef, "cartesian-circle": CircleRef}
+REFERENCE_KINDS = tuple(_KINDS)
+
+
+def _kind(v) -> str | None:
+    k = v.get("kind") if isinstance(v, dict) else getattr(v, "kind", None)
+    return None if k is None else TAG_PREFIX + str(k)
+
+
+ReferenceConfig = Annotated[Union[tuple(Annotated[c, Tag(TAG_PREFIX + k)] for k, c in _KINDS.items())],
+                            Discriminator(_kind)]
+
+
+class PayloadConfig(Section):
+    mass: Number(0, lo_open=True)        # kg
+    com: Vector(n=3) = [0.0, 0.0, 0.0]   # m, in the tool frame
+    t0: Number(0)                        # s
+
+
+class ExternalForceConfig(Section):
+    force: Vector(n=3)                   # N, world frame, at the tool
+    torque: Vector(n=3) = [0.0, 0.0, 0.0]   # N·m, world frame
+    start: Number(0)                     # s
+    end: Number(0)                       # s
+
+    @model_validator(mode="after")
+    def _after_start(self):
+        if self.end <= self.start:
+            raise fail(f"expected after start ({self.start:g} s), got {self.end:g}", key="end")
+        return self
+
+
+class CaseConfig(Section):
+    duration: Number(0, lo_open=True)    # s
+    reference: ReferenceConfig
+    payload: PayloadConfig | None = None
+    external_force: ExternalForceConfig | None = None
+
+
+def _case_names(v):
+    if isinstance(v, dict):
+        for name in v:
+            if name not in CASES:
+                raise fail(f"unknown case (expected {', '.join(CASES)})", key=str(name))
+    return v
+
+
+Cases = Annotated[dict[str, CaseConfig], BeforeValidator(_case_names)]
+
+
+# --------------------------------------------------------------------------- references
 
 
 class Reference:
@@ -100,35 +209,47 @@ class TimedWaypoints(Reference):
 
 
 class CartesianCircle(Reference):
-    """Tool circle through damped least-squares IK, tabulated at ``h`` then interpolated."""
+    """Tool circle by damped least-squares IK of the pose, one period tabulated at ``h``, repeated.
 
-    def __init__(self, q0, model, radius, frequency, axis, h, duration):
+    The IK holds the start orientation too, so the 6×6 problem has one solution
+    near the previous one and the joint path closes after a period: the table
+    wraps without a jump, and ``v``, ``a`` are periodic central differences.
+    """
+
+    def __init__(self, q0, model, radius, frequency, axis, h):
         super().__init__(q0)
         self.h = h
-        n_ticks = int(round(duration / h)) + 3
-        ts = np.arange(n_ticks) * h
-        start = model.tool_pose(self.q0).translation.copy()
+        n_ticks = max(3, int(round(1.0 / (frequency * h))))   # one period
+        period = n_ticks * h
+        pose = model.tool_pose(self.q0)
+        start, r0 = pose.translation.copy(), pose.rotation.copy()
         e_axis = {"x": 0, "y": 1, "z": 2}[axis]
         u, w = [np.eye(3)[i] for i in range(3) if i != e_axis]
         qs = np.empty((n_ticks, self.n))
         q = self.q0.copy()
-        for k, t in enumerate(ts):
-            # circle through the start point: centre at start − r·u, smooth start via (1 − cos)
-            phase = 2 * np.pi * frequency * t
+        err = np.empty(6)
+        for k in range(n_ticks + 1):   # one extra period step so the wrap starts from a converged q
+            phase = 2 * np.pi * (k % n_ticks) * h / period
+            # circle through the start point: centre at start − r·u
             target = start + radius * ((np.cos(phase) - 1.0) * u + np.sin(phase) * w)
             for _ in range(3):
-                err = target - model.tool_pose(q).translation
-                J = model.tool_jacobian(q)[:3]
-                q = q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), err)
-            qs[k] = q
-        self._ts, self._q = ts, qs
-        self._v = np.gradient(qs, h, axis=0)
-        self._a = np.gradient(self._v, h, axis=0)
-        self._v[0] = 0.0
+                p = model.tool_pose(q)
+                err[:3] = target - p.translation
+                re = r0 @ p.rotation.T          # rotation still to go, world frame
+                err[3:] = 0.5 * np.array([re[2, 1] - re[1, 2], re[0, 2] - re[2, 0], re[1, 0] - re[0, 1]])
+                J = model.tool_jacobian(q)
+                q = q + J.T @ np.linalg.solve(J @ J.T + 1e-9 * np.eye(6), err)
+            qs[k % n_ticks] = q
+        self._q = qs
+        self._v = (np.roll(qs, -1, axis=0) - np.roll(qs, 1, axis=0)) / (2 * h)
+        self._a = (np.roll(qs, -1, axis=0) - 2 * qs + np.roll(qs, 1, axis=0)) / h**2
 
     def _eval(self, t):
-        k = np.clip(np.rint(t[:, 0] / self.h).astype(int), 0, len(self._ts) - 1)
-        return self._q[k], self._v[k], self._a[k]
+        k = np.rint(t[:, 0] / self.h).astype(np.int64)
+        i = k % len(self._q)
+        v = self._v[i]
+        v[k == 0] = 0.0   # the run starts at rest
+        return self._q[i], v, self._a[i]
 
 
 def read_waypoint_csv(path: str, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -155,26 +276,25 @@ def read_waypoint_csv(path: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     return data[:, 0], data[:, 1:]
 
 
-def make_reference(cfg: ReferenceConfig, q0: np.ndarray, *, model=None, h: float = 0.001,
-                   duration: float | None = None, base_dir: Path | None = None) -> Reference:
-    """Build the configured reference starting at ``q0`` (rad)."""
-    p = cfg.params
+def make_reference(cfg, q0: np.ndarray, *, model=None, h: float = 0.001,
+                   duration: float | None = None) -> Reference:
+    """Build the configured reference (a :data:`ReferenceConfig`) starting at ``q0`` (rad).
+
+    ``duration`` is accepted for callers' symmetry; no reference depends on it.
+    """
     if cfg.kind == "hold":
         return Hold(q0)
     if cfg.kind == "sinusoid":
-        return Sinusoid(q0, p["amplitude"], p["frequency"])
+        return Sinusoid(q0, cfg.amplitude, cfg.frequency)
     if cfg.kind == "quintic":
-        pts = np.array(p["waypoints"])
-        times = p["segment_time"] * np.arange(1, len(pts) + 1)
+        pts = np.array(cfg.waypoints)
+        times = cfg.segment_time * np.arange(1, len(pts) + 1)
         return TimedWaypoints(q0, times, pts)
     if cfg.kind == "csv":
-        path = Path(p["path"])
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
-        times, pts = read_waypoint_csv(str(path), len(q0))
+        times, pts = read_waypoint_csv(cfg.path, len(q0))
         return TimedWaypoints(q0, times, pts)
     if cfg.kind == "cartesian-circle":
-        if model is None or duration is None:
-            raise ConfigError("reference.kind: cartesian-circle needs a model and a duration")
-        return CartesianCircle(q0, model, p["radius"], p["frequency"], p["axis"], h, duration)
+        if model is None:
+            raise ConfigError("reference.kind: cartesian-circle needs a robot model")
+        return CartesianCircle(q0, model, cfg.radius, cfg.frequency, cfg.axis, h)
     raise ConfigError(f"reference.kind: unknown kind {cfg.kind!r}")

@@ -33,6 +33,16 @@ from enum import IntEnum
 
 import numpy as np
 
+from .schema import Number, Section
+
+
+class SafetyConfig(Section):
+    """The ``safety`` section."""
+
+    feedback_missing_ticks: Number(1, integer=True) = 3   # fault after this many ticks without feedback
+    overrun_ticks: Number(1, integer=True) = 50           # fault after this many consecutive overruns
+    stop_ramp_s: Number(0) = 0.2                          # s, current ramp to zero on a controlled stop
+
 
 class State(IntEnum):
     RUN = 0

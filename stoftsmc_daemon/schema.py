@@ -14,10 +14,11 @@ otherwise (``_ms``, ``_mb``).
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, PlainSerializer, ValidationError, WithJsonSchema
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, PlainSerializer, StringConstraints, ValidationError,
+                      WithJsonSchema)
 from pydantic_core import PydanticCustomError
 
 N_JOINTS = 6
@@ -30,8 +31,21 @@ class Section(BaseModel):
                               validate_default=True, populate_by_name=True)
 
 
-def _fail(message: str, **ctx: Any) -> PydanticCustomError:
+def fail(message: str, **ctx: Any) -> PydanticCustomError:
+    """An error for :func:`error_lines`; ``key=`` names a key below the one being validated
+    (``key="end"``, ``key="[2].node_id"``), ``index=`` a joint of a vector."""
     return PydanticCustomError("stoftsmc", message, ctx or None)
+
+
+_fail = fail
+
+
+def Choice(*options: str) -> Any:  # noqa: N802
+    """One of ``options`` (a YAML string); the message lists them all."""
+    return Literal[options]  # type: ignore[valid-type]
+
+
+NonEmptyStr = Annotated[str, StringConstraints(min_length=1, strict=True)]
 
 
 def _bound_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool, value: float) -> str | None:
@@ -150,6 +164,8 @@ def _allowed_keys(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> list[s
     return sorted(f.alias or name for name, f in model.model_fields.items())
 
 
+TAG_PREFIX = "kind="   # Tag() names of a kind-discriminated union (see reference.py)
+
 _TEMPLATES = {
     "missing": "required key is missing",
     "greater_than": "expected > {gt}, got {input!r}",
@@ -174,13 +190,24 @@ def error_lines(exc: ValidationError, model: type[BaseModel] | None = None) -> l
     """One ``key.path: what was expected, got what`` line per error of ``exc``, in document order."""
     lines = []
     for err in exc.errors(include_url=False):
-        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        # drop pydantic's validator and union-tag steps ("function-after[...]", "kind=sinusoid")
+        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and (p.startswith("function-")
+                                                                             or p.startswith(TAG_PREFIX)
+                                                                             or p.endswith("()"))))
         kind, ctx, value = err["type"], err.get("ctx") or {}, err.get("input")
         path = _path(loc)
         if kind == "stoftsmc" and "index" in ctx:
             msg = err["msg"]
             idx = f"[{ctx['index']}] "
             path, msg = path + msg[: len(idx) - 1], msg[len(idx):]
+        elif kind == "stoftsmc" and "key" in ctx:
+            key = str(ctx["key"])
+            path = (path + key if key.startswith("[") else f"{path}.{key}" if path else key)
+            msg = err["msg"]
+        elif kind == "union_tag_invalid":
+            path = f"{path}.{TAG_PREFIX[:-1]}"   # the key that picks the variant
+            tags = ", ".join(t.strip(" '").removeprefix(TAG_PREFIX) for t in str(ctx.get("expected_tags", "")).split(","))
+            msg = f"expected one of {tags}, got {str(ctx.get('tag', '')).removeprefix(TAG_PREFIX)!r}"
         elif kind in ("model_type", "dict_type", "model_attributes_type"):
             msg = f"expected a mapping, got {type(value).__name__}"
         elif kind == "extra_forbidden":

@@ -24,8 +24,8 @@ def test_shipped_configs_load():
     assert cfg.h == 0.001 and cfg.controller.law == "sto-ftsmc"
     paper = cfg.gains("paper")
     assert paper.sto.L1.tolist() == [300.0] * 6 and paper.sto.L2.tolist() == [44000.0] * 6
-    assert paper.lsmc_C1.tolist() == [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]
-    assert paper.alpha == pytest.approx(2 / 3)
+    assert paper.lsmc.C1.tolist() == [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]
+    assert paper.ftsmc.alpha == pytest.approx(2 / 3)
 
 
 @pytest.mark.parametrize("edit, message", [
@@ -70,13 +70,16 @@ def test_yaml_1_1_exponent_without_sign_is_read_as_a_number():
     assert parse_config(data).gains("tuned").sto.L2[0] == 44000.0
 
 
-def test_base_replaces_whole_sections_and_reports_bad_bases(tmp_path):
+def test_base_merges_deeply_and_reports_bad_bases(tmp_path):
     derived = tmp_path / "derived.yaml"
     (tmp_path / "ur5.yaml").write_text(UR5.read_text())
-    derived.write_text(yaml.safe_dump({"base": "ur5.yaml", "h": 0.002, "gains": {"only": BASE["gains"]["tuned"]},
+    derived.write_text(yaml.safe_dump({"base": "ur5.yaml", "h": 0.002, "gains": {"only": BASE["gains"]["tuned"],
+                                                                                 "paper": None},
                                        "controller": {"law": "sto-lsmc", "gains": "only"}}))
     cfg = load_config(derived)
-    assert cfg.h == 0.002 and list(cfg.gain_sets) == ["only"] and cfg.controller.law == "sto-lsmc"
+    # mappings merge key by key; null removes an inherited key
+    assert cfg.h == 0.002 and list(cfg.gain_sets) == ["tuned", "tuned-5ms", "only"]
+    assert cfg.controller.law == "sto-lsmc" and cfg.controller.velocity_source == "drive"
     assert cfg.cases.keys() == load_config(UR5).cases.keys()  # from the base
     (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
     with pytest.raises(ConfigError, match="includes itself"):
@@ -84,3 +87,70 @@ def test_base_replaces_whole_sections_and_reports_bad_bases(tmp_path):
     (tmp_path / "orphan.yaml").write_text("base: nowhere.yaml\n")
     with pytest.raises(ConfigError, match=r"nowhere\.yaml: config file not found"):
         load_config(tmp_path / "orphan.yaml")
+
+
+def test_base_changing_one_nested_key_keeps_the_rest(tmp_path):
+    derived = tmp_path / "relaxed.yaml"
+    derived.write_text("base: ur5\ncontroller: {relaxation: 0.5}\nplant: {viscous: 0.0}\n")  # a shipped name
+    cfg, ur5 = load_config(derived), load_config(UR5)
+    assert cfg.controller.relaxation == 0.5
+    assert (cfg.controller.law, cfg.controller.gains) == (ur5.controller.law, ur5.controller.gains)
+    assert cfg.plant.viscous.tolist() == [0.0] * 6 and cfg.plant.coulomb.tolist() == ur5.plant.coulomb.tolist()
+    # lists are replaced as a whole
+    derived.write_text("base: ur5\nrobot: {initial_position: [0, 0, 0, 0, 0, 0]}\n")
+    assert load_config(derived).robot.initial_position.tolist() == [0.0] * 6
+
+
+def test_shipped_configs_by_name():
+    assert load_config("ur5").h == 0.001 and load_config("demo").h == 0.005
+    with pytest.raises(ConfigError, match=r"ur6: config file not found"):
+        load_config("ur6")
+
+
+def test_every_error_of_a_file_is_reported_once_per_line():
+    def edit(d):
+        d["gains"]["tuned"]["ftsmc"].update(alpha=1.5)
+        d["plant"].update(substeps=2.5, mass_scale="heavy")
+        d["robot"].update(colour="red")
+        d["cases"]["III"]["external_force"].update(end=1.0)
+        d.pop("h")
+    with pytest.raises(ConfigError) as err:
+        parse_config(broken(edit))
+    lines = str(err.value).splitlines()
+    assert sorted(lines) == sorted([
+        "h: required key is missing",
+        "robot.colour: unknown key (allowed here: initial_position, soft_lower, soft_upper, torque_limit, "
+        "urdf, velocity_limit)",
+        "gains.tuned.ftsmc.alpha: expected < 1, got 1.5",
+        "plant.substeps: expected an integer, got 2.5",
+        "plant.mass_scale[0]: expected a number, got 'heavy'",
+        "cases.III.external_force.end: expected after start (2 s), got 1",
+    ])
+
+
+def test_load_config_prefixes_every_line_with_the_file(tmp_path):
+    bad = tmp_path / "two.yaml"
+    bad.write_text("base: ur5\nseed: -1\nsafety: {overrun_ticks: 0}\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(bad)
+    assert str(err.value).splitlines() == [f"{bad}: seed: expected >= 0, got -1",
+                                          f"{bad}: safety.overrun_ticks: expected >= 1, got 0"]
+
+
+def test_gain_set_lacking_the_laws_key_names_it():
+    data = broken(lambda d: d["gains"]["tuned"].pop("ftsmc"))
+    with pytest.raises(ConfigError, match=r"^gains\.tuned\.ftsmc: required key is missing \(controller\.law sto-ftsmc"):
+        parse_config(data)
+    cfg = parse_config(broken(lambda d: (d["gains"]["tuned"].pop("ftsmc"), d["controller"].update(law="sto-lsmc"))))
+    assert "ftsmc" not in cfg.gains("tuned").sections
+
+
+def test_json_schema_lists_the_laws_and_refuses_unknown_keys():
+    from stoftsmc_daemon.config import json_schema
+
+    s = json_schema()
+    assert s["required"] == ["h", "robot", "controller", "gains", "cases"]
+    ctl = s["$defs"]["ControllerConfig"]
+    assert ctl["properties"]["law"]["enum"] == ["sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque"]
+    assert ctl["additionalProperties"] is False
+    assert {"type": "number", "exclusiveMinimum": 0, "maximum": 0.1}.items() <= s["properties"]["h"].items()

@@ -6,6 +6,10 @@ import numpy as np
 import pytest
 
 from stoftsmc_daemon.config import GainSet, StoGains
+from stoftsmc_daemon.control.laws.computed_torque import CtcGains
+from stoftsmc_daemon.control.laws.pd_gravity import PdGains
+from stoftsmc_daemon.control.laws.sto_ftsmc import FtsmcGains
+from stoftsmc_daemon.control.laws.sto_lsmc import LsmcGains
 from stoftsmc_daemon.control import kernels as K
 from stoftsmc_daemon.control.controller import Controller
 
@@ -33,8 +37,9 @@ class LinearModel:
 
 def gains(C1=10.0, C2=2.0, alpha=0.5, L=(3.0, 5.0, 0.3, 2.0), lsmc_C1=10.0):
     v = lambda x: np.full(N, float(x))  # noqa: E731
-    return GainSet("t", StoGains(*(v(x) for x in L)), v(C1), v(C2), alpha, v(lsmc_C1),
-                   v(100.0), v(10.0), v(400.0), v(40.0))
+    return GainSet("t", {"sto": StoGains(**{f"L{i + 1}": v(x) for i, x in enumerate(L)}),
+                         "ftsmc": FtsmcGains(C1=v(C1), C2=v(C2), alpha=alpha), "lsmc": LsmcGains(C1=v(lsmc_C1)),
+                         "pd": PdGains(Kp=v(100.0), Kd=v(10.0)), "ctc": CtcGains(Kp=v(400.0), Kd=v(40.0))})
 
 
 def controller(law, lam=0.0, limit=1000.0, source="drive", **kw):

@@ -94,14 +94,14 @@ def run(args) -> int:
         raise InputError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
     gs = cfg.gains(args.gains)
     h_max = steps[-1]
-    for name, c1 in (("ftsmc.C1", gs.ftsmc_C1), ("lsmc.C1", gs.lsmc_C1)):
+    for name, c1 in (("ftsmc.C1", gs.ftsmc.C1), ("lsmc.C1", gs.lsmc.C1)):
         if np.any(h_max * c1 >= 1.0):
             raise InputError(f"gains.{gs.name}.{name}: needs 0 < h*C1 < 1 at the largest h = {h_max * 1e3:g} ms, "
                              f"i.e. C1 < {1 / h_max:g}; got max C1 = {float(np.max(c1)):g}")
     for h in steps:
         # Theorem 1's spectral condition: L3, L4 are per-tick gains, so A of eq. 13 changes with h
         radius = max(float(max(abs(np.linalg.eigvals(np.array([[1.0 - l3, h], [-l4, 1.0]])))))
-                     for l3, l4 in zip(np.broadcast_to(gs.sto.L3, gs.ftsmc_C1.shape), np.broadcast_to(gs.sto.L4, gs.ftsmc_C1.shape)))
+                     for l3, l4 in zip(np.broadcast_to(gs.sto.L3, gs.ftsmc.C1.shape), np.broadcast_to(gs.sto.L4, gs.ftsmc.C1.shape)))
         if radius >= 1.0:
             raise InputError(f"gains.{gs.name}.sto: the observer error matrix A (eq. 13) has spectral radius "
                              f"{radius:.3f} >= 1 at h = {h * 1e3:g} ms (Theorem 1 needs < 1); "

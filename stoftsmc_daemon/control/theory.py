@@ -428,9 +428,9 @@ def analyze_gain_set(gs, h: float, d1: float = DEFAULT_D1, joint_range=None) -> 
     smaller than the joint's travel. Identical joints are searched once (cached).
     """
     L1, L2, L3, L4 = (np.asarray(x, dtype=np.float64) for x in (gs.sto.L1, gs.sto.L2, gs.sto.L3, gs.sto.L4))
-    c1f, c2f = np.asarray(gs.ftsmc_C1, float), np.asarray(gs.ftsmc_C2, float)
-    c1l = np.asarray(gs.lsmc_C1, float)
-    alpha = float(gs.alpha)
+    c1f, c2f = np.asarray(gs.ftsmc.C1, float), np.asarray(gs.ftsmc.C2, float)
+    c1l = np.asarray(gs.lsmc.C1, float)
+    alpha = float(gs.ftsmc.alpha)
     n = len(c1f)
     blocks = observer_error_blocks(L3, L4, h)
 

@@ -1,0 +1,54 @@
+"""The control-law table: every law the product knows, by its config name.
+
+Config validation (``controller.law``, the gain-set keys), the CLI's
+``--controller`` choices, ``compare`` (groups "paper" and "baseline"), the
+run-config message and ``replay --check`` all read :data:`LAWS`.
+
+Adding a law: write ``laws/<name>.py`` with a :class:`~.base.Law` subclass
+(``name``, ``group``, ``Gains``, ``set_gains``, ``step``; kernels in
+``..kernels``) and add the class to the tuple below. Code outside the package
+(a test, a plug-in) can call :func:`register` instead.
+"""
+
+from __future__ import annotations
+
+from ...errors import ConfigError
+from .base import Law
+from .computed_torque import ComputedTorque
+from .dem_ftsmc import DemFtsmc
+from .pd_gravity import PdGravity
+from .sto_ftsmc import StoFtsmc
+from .sto_lsmc import StoLsmc
+
+LAWS: dict[str, type[Law]] = {law.name: law for law in (StoFtsmc, StoLsmc, DemFtsmc, PdGravity, ComputedTorque)}
+
+
+def register(law: type[Law]) -> type[Law]:
+    """Add ``law`` to the table (usable as a class decorator); a name already taken is an error."""
+    if law.name in LAWS and LAWS[law.name] is not law:
+        raise ValueError(f"control law {law.name!r} is already registered ({LAWS[law.name].__module__})")
+    LAWS[law.name] = law
+    return law
+
+
+def unregister(name: str) -> None:
+    LAWS.pop(name, None)
+
+
+def law_class(name: str) -> type[Law]:
+    try:
+        return LAWS[name]
+    except KeyError:
+        raise ConfigError(f"controller.law: expected one of {', '.join(LAWS)}, got {name!r}") from None
+
+
+def law_names(*groups: str) -> tuple[str, ...]:
+    """Names in table order, only those of ``groups`` if given."""
+    return tuple(n for n, law in LAWS.items() if not groups or law.group in groups)
+
+
+def observer_laws() -> tuple[str, ...]:
+    return tuple(n for n, law in LAWS.items() if law.has_observer)
+
+
+__all__ = ["LAWS", "Law", "law_class", "law_names", "observer_laws", "register", "unregister"]

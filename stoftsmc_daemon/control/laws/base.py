@@ -1,0 +1,54 @@
+"""What every control law provides: a gains schema, its state and one ``step()``.
+
+A law is a :class:`Law` subclass in its own module of this package, listed in
+:data:`stoftsmc_daemon.control.laws.LAWS`. :class:`~..controller.Controller`
+owns the shared state buffer (rows of :mod:`..kernels`), measures the velocity
+and calls :meth:`Law.step`; the law writes ``TAU_CMD``/``TAU`` (and whatever
+rows it uses) and returns the saturation bits. Config validation, the CLI
+choices, ``compare``, the run-config message and ``replay --check`` all read the
+table, so a new law is one new module plus one line there.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ...schema import Section
+from .. import kernels as K
+
+
+class Law:
+    """One control law bound to a controller's state buffer ``buf`` (``(K.ROWS, n)``)."""
+
+    name: ClassVar[str]                  # the config's controller.law
+    #: "paper" (the paper's three controllers) or "baseline" (conventional): ``compare`` runs
+    #: both groups; any other group is selectable but not compared by default.
+    group: ClassVar[str] = "other"
+    #: The gain-set keys this law reads (``gains.<set>.<key>``), as fields of a Section whose
+    #: types are the key's schema. Two laws reading the same key share its schema (and values).
+    Gains: ClassVar[type[Section]]
+    #: True if the law runs the STO, so ``velocity_source: observer`` can use its z2.
+    has_observer: ClassVar[bool] = False
+
+    def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0):
+        self.model, self.h, self.buf, self.n = model, h, buf, buf.shape[1]
+        self.relaxation = relaxation
+        self.g = np.zeros((K.GROWS, self.n))   # this law's rows of the kernels' gain buffer
+        # views made once, so the tick builds no new array objects of its own
+        self._v, self._x2, self._tau = buf[K.V], buf[K.X2], buf[K.TAU]
+        self.set_gains(gains)
+
+    def set_gains(self, gains: Any) -> None:
+        """Fill :attr:`g` from a gain set (reads only the keys of :attr:`Gains`)."""
+
+    def reset(self) -> None:
+        """Start again; the controller has zeroed the shared buffer already."""
+
+    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
+        """Tick ``k``: fill ``E1``, ``E2``, ``TAU_CMD``, ``TAU`` (and S, Z3) of the buffer; return saturation bits.
+
+        ``V`` (the law's velocity) and ``X2`` (the measured x2) are already filled.
+        """
+        raise NotImplementedError

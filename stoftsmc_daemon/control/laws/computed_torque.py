@@ -1,0 +1,31 @@
+"""Computed torque, ``τ = M (ẍr + Kd e2 + Kp e1) + nle``: the model-based conventional baseline."""
+
+from __future__ import annotations
+
+from ...schema import Section, Vector
+from .. import kernels as K
+from .base import Law
+
+
+class CtcGains(Section):
+    Kp: Vector(0, lo_open=True)   # 1/s²
+    Kd: Vector(0)                 # 1/s
+
+
+class Gains(Section):
+    ctc: CtcGains
+
+
+class ComputedTorque(Law):
+    name = "computed-torque"
+    group = "baseline"
+    Gains = Gains
+
+    def set_gains(self, gains):
+        self.g[K.KP] = gains.ctc.Kp
+        self.g[K.KD] = gains.ctc.Kd
+
+    def step(self, q, q_ref, v_ref, a_ref, k):
+        b, m = self.buf, self.model
+        K.computed_torque_acceleration(b, self.g, q, q_ref, v_ref, a_ref)
+        return K.torque_from_acceleration(b, m.mass_matrix(q), m.nle(q, self._v))

@@ -1,0 +1,27 @@
+"""DEM-FTSMC: the FTSMC of eq. 21–24 with the one-step difference estimate of eq. 32
+``z3(k) = −(e2(k) − e2(k−1))/h + ẍr(k−1) − (f + M⁻¹τ)(k−1)`` instead of the STO."""
+
+from __future__ import annotations
+
+from ...schema import Section
+from .. import kernels as K
+from .sliding import SlidingModeLaw, fill_surface
+from .sto_ftsmc import FtsmcGains
+
+
+class Gains(Section):
+    ftsmc: FtsmcGains
+
+
+class DemFtsmc(SlidingModeLaw):
+    name = "dem-ftsmc"
+    group = "paper"
+    Gains = Gains
+    estimator = K.EST_DEM
+
+    def set_gains(self, gains):
+        fill_surface(self.g, gains.ftsmc.C1, gains.ftsmc.C2, self.h)
+        self.alpha = gains.ftsmc.alpha
+
+    def update_estimate(self, drift, a_ref):
+        K.dem_store(self.buf, a_ref, drift)

@@ -1,0 +1,97 @@
+"""Config schemas owned by the control core: the ``controller`` section and the gain sets.
+
+A gain set (``gains.<set>``) holds one section per key that some law reads
+(``sto``, ``ftsmc``, ``lsmc``, ``pd``, ``ctc`` for the shipped laws); its schema is
+the union of the laws' :attr:`~.base.Law.Gains`, so laws reading the same key
+share it (the paper's Table 1: the STO gains for STO-FTSMC and STO-LSMC; C1, C2,
+α for STO-FTSMC and DEM-FTSMC). Every key is optional in a set; a law run with a
+set that lacks one of its keys is an error naming the key.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, Field, create_model, model_validator
+
+from ...errors import ConfigError
+from ...schema import Choice, NonEmptyStr, Number, Section, fail
+from . import LAWS, Law, observer_laws
+
+VELOCITY_SOURCES = ("drive", "difference", "observer")
+
+
+def gain_keys() -> dict[str, Any]:
+    """Every gain-set key of the law table and its schema."""
+    out: dict[str, Any] = {}
+    for law in LAWS.values():
+        for key, f in law.Gains.model_fields.items():
+            if key in out and out[key] is not f.annotation:
+                raise ValueError(f"law {law.name}: gains key {key!r} has another schema than an earlier law's")
+            out[key] = f.annotation
+    return out
+
+
+_models: dict[tuple, type[Section]] = {}
+
+
+def gain_set_model() -> type[Section]:
+    """The schema of one gain set for the current law table."""
+    keys = gain_keys()
+    sig = tuple((k, id(t)) for k, t in keys.items())
+    if sig not in _models:
+        fields: dict[str, Any] = {k: (t | None, None) for k, t in keys.items()}
+        _models[sig] = create_model("GainSet", __base__=Section, **fields)
+    return _models[sig]
+
+
+class GainSet:
+    """One named gain set: its sections by key (``gs.sto.L1``, ``gs.ftsmc.C1``)."""
+
+    def __init__(self, name: str, sections: dict[str, Section]):
+        self.name = name
+        self.sections = {k: v for k, v in sections.items() if v is not None}
+
+    @classmethod
+    def from_model(cls, name: str, model: Section) -> "GainSet":
+        return cls(name, {k: getattr(model, k) for k in type(model).model_fields})
+
+    def __getattr__(self, key: str) -> Any:
+        if key.startswith("__") or key in ("name", "sections"):
+            raise AttributeError(key)
+        if key in self.sections:
+            return self.sections[key]
+        if key in gain_keys():
+            raise ConfigError(f"gains.{self.name}.{key}: required key is missing")
+        raise AttributeError(f"gain set has no key {key!r}")
+
+    def missing_for(self, law: type[Law]) -> list[str]:
+        return [k for k in law.Gains.model_fields if k not in self.sections]
+
+    def replace(self, name: str | None = None, **sections: Section) -> "GainSet":
+        return GainSet(name or self.name, {**self.sections, **sections})
+
+    def values(self) -> dict[str, dict]:
+        """Plain JSON values per key (for the run-config message)."""
+        return {k: v.model_dump(mode="json") for k, v in self.sections.items()}
+
+
+def _known_law(name: str) -> str:
+    if name not in LAWS:
+        raise fail(f"expected one of {', '.join(LAWS)}, got {name!r}")
+    return name
+
+
+class ControllerConfig(Section):
+    law: Annotated[str, AfterValidator(_known_law),
+                   Field(json_schema_extra=lambda s: s.update(enum=list(LAWS)))] = "sto-ftsmc"
+    gains: NonEmptyStr                                   # a gain set under gains:
+    velocity_source: Choice(*VELOCITY_SOURCES) = "drive"
+    relaxation: Number(0, 1, hi_open=True) = 0.0         # λ in s(k+1) = λ s(k); 0 = eq. 22
+
+    @model_validator(mode="after")
+    def _observer_needs_sto(self) -> "ControllerConfig":
+        if self.velocity_source == "observer" and not LAWS[self.law].has_observer:
+            raise fail(f"'observer' needs an STO law ({', '.join(observer_laws())}), not {self.law}",
+                       key="velocity_source")
+        return self

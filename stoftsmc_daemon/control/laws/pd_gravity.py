@@ -1,0 +1,29 @@
+"""PD + gravity compensation, ``τ = Kp e1 + Kd e2 + g(q)``: the introduction's conventional baseline."""
+
+from __future__ import annotations
+
+from ...schema import Section, Vector
+from .. import kernels as K
+from .base import Law
+
+
+class PdGains(Section):
+    Kp: Vector(0, lo_open=True)   # N·m/rad
+    Kd: Vector(0)                 # N·m·s/rad
+
+
+class Gains(Section):
+    pd: PdGains
+
+
+class PdGravity(Law):
+    name = "pd-gravity"
+    group = "baseline"
+    Gains = Gains
+
+    def set_gains(self, gains):
+        self.g[K.KP] = gains.pd.Kp
+        self.g[K.KD] = gains.pd.Kd
+
+    def step(self, q, q_ref, v_ref, a_ref, k):
+        return K.pd_gravity_torque(self.buf, self.g, q, q_ref, v_ref, self.model.gravity(q))

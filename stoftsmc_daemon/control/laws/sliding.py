@@ -1,0 +1,76 @@
+"""What the three sliding-mode laws share: the surface, eq. 24's acceleration and the STO gains.
+
+``u = [(1 + h c1) e2 + c1 e1 + c2 sig^α(e1 + h e2) − λ s] / h + ẍr − z3`` (eq. 24,
+or eq. 34 without the terminal term), then ``τ = M u + nle`` and saturation; the
+estimate ``z3`` comes from the law's estimator (STO eq. 12 or DEM eq. 32), which
+sees the torque actually applied. The arithmetic is in :mod:`..kernels`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import ValidationInfo
+
+from ...schema import Section, Vector, fail
+from .. import kernels as K
+from .base import Law
+
+
+def check_c1(c1: np.ndarray, info: ValidationInfo) -> np.ndarray:
+    """The paper's condition 0 < h·c1i < 1 (below eq. 21 and 33), with h from the config's top level."""
+    h = (info.context or {}).get("h")
+    if h:
+        for i, x in enumerate(c1):
+            if h * x >= 1.0:
+                raise fail(f"expected 0 < h*C1 < 1, got h*C1 = {h * x:g} (h = {h:g} s, so C1 < {1 / h:g})",
+                           key=f"[{i}]")
+    return c1
+
+
+class StoGains(Section):
+    """Discrete-time super-twisting observer gains (eq. 12), per-joint diagonals."""
+
+    L1: Vector(0, lo_open=True)
+    L2: Vector(0, lo_open=True)
+    L3: Vector(0, lo_open=True)
+    L4: Vector(0, lo_open=True)
+
+
+def fill_surface(g: np.ndarray, c1: np.ndarray, c2: Any, h: float) -> None:
+    """Gain rows of eq. 21/24 (eq. 33/34 with ``c2 = 0``)."""
+    g[K.C1] = c1
+    g[K.C2] = c2
+    g[K.K_E2] = (1.0 + h * c1) / h     # eq. 24's gain on e2
+    g[K.K_E1] = c1 / h                 # and on e1
+    g[K.C2_H] = g[K.C2] / h
+
+
+def fill_observer(g: np.ndarray, sto: StoGains, h: float) -> None:
+    """Gain rows of eq. 12 (h·L1 and h·L2 premultiplied)."""
+    g[K.HL1] = h * sto.L1
+    g[K.HL2] = h * sto.L2
+    g[K.L3] = sto.L3
+    g[K.L4] = sto.L4
+
+
+class SlidingModeLaw(Law):
+    """Errors, surface and eq. 24's torque, then the subclass's estimator update."""
+
+    terminal: ClassVar[bool] = True        # FTSMC surface (eq. 21); False: LSMC (eq. 33)
+    estimator: ClassVar[int] = K.EST_STO   # which z3 the acceleration subtracts
+    alpha: float = 0.5
+
+    def step(self, q, q_ref, v_ref, a_ref, k):
+        b, m = self.buf, self.model
+        K.sliding_mode_acceleration(b, self.g, q, q_ref, v_ref, a_ref, self.h, self.alpha, self.relaxation,
+                                    self.terminal, self.estimator, k > 0)
+        bits = K.torque_from_acceleration(b, m.mass_matrix(q), m.nle(q, self._v))
+        # The estimator sees the torque actually applied (after saturation).
+        self.update_estimate(m.aba(q, self._x2, self._tau), a_ref)
+        return bits
+
+    def update_estimate(self, drift: np.ndarray, a_ref: np.ndarray) -> None:
+        """``drift = f + M⁻¹τ`` at the measured state; the STO update (eq. 12) by default."""
+        K.sto_update(self.buf, self.g, drift, self.h)

@@ -1,0 +1,33 @@
+"""STO-LSMC: the same observer (eq. 12) with the linear surface s = e2 + c1 e1 (eq. 33–34)."""
+
+from __future__ import annotations
+
+from pydantic import field_validator
+
+from ...schema import Section, Vector
+from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
+
+
+class LsmcGains(Section):
+    """Linear surface gain (eq. 33); its own C1, the STO gains shared with STO-FTSMC (Table 1)."""
+
+    C1: Vector(0, lo_open=True)
+
+    c1_below_1_over_h = field_validator("C1")(check_c1)
+
+
+class Gains(Section):
+    sto: StoGains
+    lsmc: LsmcGains
+
+
+class StoLsmc(SlidingModeLaw):
+    name = "sto-lsmc"
+    group = "paper"
+    Gains = Gains
+    has_observer = True
+    terminal = False
+
+    def set_gains(self, gains):
+        fill_surface(self.g, gains.lsmc.C1, 0.0, self.h)
+        fill_observer(self.g, gains.sto, self.h)

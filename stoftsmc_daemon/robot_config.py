@@ -1,0 +1,24 @@
+"""The ``robot`` section's schema (read by :mod:`.model`, the controller and the safety layer)."""
+
+from __future__ import annotations
+
+from pydantic import model_validator
+
+from .schema import NonEmptyStr, Section, Vector, fail
+
+
+class RobotConfig(Section):
+    urdf: NonEmptyStr = "ur5"                               # "ur5" or a URDF file path
+    torque_limit: Vector(0, lo_open=True) | None = None     # N·m; None = URDF effort limits
+    velocity_limit: Vector(0, lo_open=True) | None = None   # rad/s; None = URDF velocity limits
+    soft_lower: Vector() | None = None                      # rad; None = URDF position limits
+    soft_upper: Vector() | None = None
+    initial_position: Vector() = [0.0, -1.2, 1.4, -1.6, -1.57, 0.0]   # rad
+
+    @model_validator(mode="after")
+    def _soft_limits_ordered(self) -> "RobotConfig":
+        if self.soft_lower is not None and self.soft_upper is not None:
+            for i, (lo, hi) in enumerate(zip(self.soft_lower, self.soft_upper)):
+                if lo >= hi:
+                    raise fail(f"expected below soft_upper[{i}]", key=f"soft_lower[{i}]")
+        return self
