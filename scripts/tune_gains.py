@@ -35,13 +35,12 @@ Stages (each prints every candidate it evaluates):
 4. full-length confirmation of the winner for all three paper laws, with the
    claims checked (MAE, MAXE per joint; chatter vs DEM; saturation < 1 %).
 
-Usage: /work/venv/bin/python scripts/tune_gains.py [--config config/ur5.yaml] [--screen 4] [--quick]
+Usage: python scripts/tune_gains.py [--config config/ur5.yaml] [--screen 4] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import itertools
 import sys
 import time
@@ -49,6 +48,8 @@ import time
 import numpy as np
 
 from stoftsmc_daemon.config import StoGains, load_config
+from stoftsmc_daemon.control.laws.sto_ftsmc import FtsmcGains
+from stoftsmc_daemon.control.laws.sto_lsmc import LsmcGains
 from stoftsmc_daemon.control.metrics import tracking_metrics
 from stoftsmc_daemon.simulate import simulate
 
@@ -67,16 +68,14 @@ LIMIT = np.array([150.0, 150.0, 150.0, 28.0, 28.0, 28.0])   # UR5 URDF effort li
 
 
 def gain_set(base, *, L1, L2, L3, L4, C1, C2, lsmc_C1):
-    n = len(base.ftsmc_C1)
-    full = lambda x: np.full(n, float(x)) if np.ndim(x) == 0 else np.asarray(x, dtype=float)
-    return dataclasses.replace(
-        base, name="trial",
-        sto=StoGains(full(L1), full(L2), full(L3), full(L4)),
-        ftsmc_C1=full(C1), ftsmc_C2=full(C2), alpha=ALPHA, lsmc_C1=full(lsmc_C1))
+    return base.replace(
+        name="trial",
+        sto=StoGains(L1=L1, L2=L2, L3=L3, L4=L4),
+        ftsmc=FtsmcGains(C1=C1, C2=C2, alpha=ALPHA), lsmc=LsmcGains(C1=lsmc_C1))
 
 
 def run(cfg, gs, law, case, duration):
-    c = dataclasses.replace(cfg, gain_sets={**cfg.gain_sets, "trial": gs})
+    c = cfg.with_gain_set(gs)
     res = simulate(c, case, law=law, gains="trial", duration=duration)
     return tracking_metrics(res.e1, res.tau, res.saturated)
 

@@ -60,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(importlib.import_module(VERBS[args.verb][0]).run(args) or 0)
     except StoftsmcError as exc:
-        print(f"stoftsmc {args.verb}: {exc}", file=sys.stderr)
+        for line in str(exc).splitlines() or [""]:   # a config error: one line per problem
+            print(f"stoftsmc {args.verb}: {line}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print(f"stoftsmc {args.verb}: interrupted", file=sys.stderr)

@@ -167,7 +167,6 @@ def test_missing_file(tmp_path, capsys):
 
 
 def test_bus_two_channels_fit_with_warning(tmp_path, capsys, base):
-    pytest.importorskip("stoftsmc_drivers.busload")
     base["bus"] = _bus({"can0": "vcan0", "can1": "vcan1"}, ["can0"] * 3 + ["can1"] * 3, load_warn=0.5)
     out = tmp_path / "o.json"
     assert main(["check-config", str(_write(tmp_path, base)), "--json", str(out)]) == 0
@@ -185,7 +184,6 @@ def test_bus_two_channels_fit_with_warning(tmp_path, capsys, base):
 
 
 def test_bus_six_drives_on_one_channel_exit2(tmp_path, capsys, base):
-    pytest.importorskip("stoftsmc_drivers.busload")
     # DESIGN §5: SYNC + 6 RPDO + 6 TPDO per ms do not fit one classic 1 Mbit/s bus
     base["bus"] = _bus({"can0": "vcan0"}, ["can0"] * 6)
     path = _write(tmp_path, base)
@@ -194,15 +192,48 @@ def test_bus_six_drives_on_one_channel_exit2(tmp_path, capsys, base):
     assert len(err) == 1 and "bus.channels.can0" in err[0] and str(path) in err[0]
 
 
-def test_bus_module_missing_is_not_fatal(tmp_path, capsys, base, monkeypatch):
-    busload = pytest.importorskip("stoftsmc_drivers.busload")
-    monkeypatch.delattr(busload, "bus_budget")
+def test_a_broken_bus_load_module_fails_the_check(tmp_path, base, monkeypatch):
+    # an install defect is not reported as "not available" with exit 0
+    from stoftsmc_drivers import busload
+
+    def broken(cfg):
+        raise AttributeError("'BusConfig' object has no attribute 'statusword'")
+
+    monkeypatch.setattr(busload, "bus_budget", broken)
     base["bus"] = _bus({"can0": "vcan0", "can1": "vcan1"}, ["can0"] * 3 + ["can1"] * 3)
-    out = tmp_path / "o.json"
-    assert main(["check-config", str(_write(tmp_path, base)), "--json", str(out)]) == 0
-    assert "bus budget: not available (drivers.busload missing)" in capsys.readouterr().out
-    doc = json.loads(out.read_text())
-    assert doc["channels"] == {} and doc["bus"] is None and doc["bus_status"] == "not available"
+    with pytest.raises(AttributeError, match="statusword"):
+        main(["check-config", str(_write(tmp_path, base))])
+
+
+def test_config_option_and_positional_and_shipped_name(capsys):
+    assert main(["check-config", "--config", "ur5"]) == 0
+    assert "valid (h = 0.001 s" in capsys.readouterr().out
+    assert main(["check-config", "demo"]) == 0
+    assert "valid (h = 0.005 s" in capsys.readouterr().out
+    assert main(["check-config", "ur5", "--config", "demo"]) == 2
+    assert "two configs given" in capsys.readouterr().err
+    assert main(["check-config"]) == 2
+    assert "expected a config file" in capsys.readouterr().err
+
+
+def test_schema_is_json_schema_of_the_sections(capsys):
+    assert main(["check-config", "--schema"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["$schema"].startswith("https://json-schema.org/") and doc["additionalProperties"] is False
+    assert set(doc["properties"]) == {"base", "h", "seed", "robot", "controller", "gains", "plant", "cases",
+                                      "bus", "safety"}
+    bus = doc["$defs"]["BusConfig"]["properties"]
+    assert bus["protocol"].get("enum", [bus["protocol"].get("const")]) == ["cia402"] and "cia402" in bus
+
+
+def test_every_error_line_is_printed_with_the_verb(tmp_path, capsys, base):
+    base["seed"] = -1
+    base["safety"] = {"overrun_ticks": 0}
+    path = _write(tmp_path, base)
+    assert main(["check-config", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"stoftsmc check-config: {path}: seed: expected >= 0, got -1",
+                   f"stoftsmc check-config: {path}: safety.overrun_ticks: expected >= 1, got 0"]
 
 
 def test_help_mentions_options(capsys):

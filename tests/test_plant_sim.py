@@ -13,11 +13,19 @@ from stoftsmc_daemon.simulate import simulate
 
 from .test_config import UR5
 
+
+def reference_config(data: dict, base_dir=None):
+    from pydantic import TypeAdapter
+
+    from stoftsmc_daemon.reference import ReferenceConfig
+
+    return TypeAdapter(ReferenceConfig).validate_python(data, context={"base_dir": base_dir})
+
 CFG = load_config(UR5)
 
 
 def ideal_plant(integrator="continuous", **changes):
-    pc = dataclasses.replace(CFG.plant, mass_scale=np.ones(6), inertia_scale=np.ones(6), **changes)
+    pc = CFG.plant.model_copy(update=dict(mass_scale=np.ones(6), inertia_scale=np.ones(6), **changes))
     return Plant(RobotModel("ur5"), pc, CFG.h, None, 0, integrator)
 
 
@@ -99,12 +107,11 @@ def test_same_seed_same_bits_other_seed_differs():
 
 
 def test_cartesian_circle_reference_traces_the_tool_circle():
-    from stoftsmc_daemon.config import ReferenceConfig
     from stoftsmc_daemon.reference import make_reference
 
     model = RobotModel("ur5")
     q0 = CFG.robot.initial_position
-    ref = make_reference(ReferenceConfig("cartesian-circle", {"radius": 0.05, "frequency": 0.5, "axis": "x"}),
+    ref = make_reference(reference_config({"kind": "cartesian-circle", "radius": 0.05, "frequency": 0.5, "axis": "x"}),
                          q0, model=model, h=CFG.h, duration=2.0)
     start = model.tool_pose(q0).translation.copy()
     x, xd, _ = ref.table(np.arange(0, 2000, 50) * CFG.h)
@@ -121,27 +128,26 @@ def test_any_urdf_path_works(tmp_path):
     urdf = tmp_path / "arm.urdf"
     urdf.write_text(example_robot_data_urdf().read_text())
     cfg = load_config(UR5)
-    cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, urdf=str(urdf)))
+    cfg = dataclasses.replace(cfg, robot=cfg.robot.model_copy(update={"urdf": str(urdf)}))
     res = simulate(cfg, "I", duration=0.2)
     assert RobotModel(str(urdf)).urdf_path == urdf.resolve()
     assert np.degrees(np.max(np.abs(res.e1))) < 0.05
 
 
 def test_csv_waypoints_reference_and_its_errors(tmp_path):
-    from stoftsmc_daemon.config import ReferenceConfig
     from stoftsmc_daemon.errors import ConfigError
     from stoftsmc_daemon.reference import make_reference
 
     q0 = np.zeros(6)
     path = tmp_path / "wp.csv"
     path.write_text("t,q1,q2,q3,q4,q5,q6\n# a comment\n1.0,0.1,0,0,0,0,0\n2.0,0.1,0.2,0,0,0,0\n")
-    ref = make_reference(ReferenceConfig("csv", {"path": str(path)}), q0)
+    ref = make_reference(reference_config({"kind": "csv", "path": str(path)}), q0)
     x, xd, _ = ref.table(np.array([1.0, 2.0, 3.0]))
     assert x[0] == pytest.approx([0.1, 0, 0, 0, 0, 0]) and x[2] == pytest.approx([0.1, 0.2, 0, 0, 0, 0])
     assert xd == pytest.approx(np.zeros((3, 6)))
     path.write_text("1.0,0.1,0,0\n")
     with pytest.raises(ConfigError, match=r"wp\.csv:1: expected 7 columns"):
-        make_reference(ReferenceConfig("csv", {"path": str(path)}), q0)
+        make_reference(reference_config({"kind": "csv", "path": str(path)}), q0)
     path.write_text("1.0,0,0,0,0,0,0\n0.5,0,0,0,0,0,0\n")
     with pytest.raises(ConfigError, match="must increase strictly"):
-        make_reference(ReferenceConfig("csv", {"path": str(path)}), q0)
+        make_reference(reference_config({"kind": "csv", "path": str(path)}), q0)

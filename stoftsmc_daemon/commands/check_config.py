@@ -1,4 +1,5 @@
-"""``stoftsmc check-config F``: validate a config; print the gain theory and the bus budget.
+"""``stoftsmc check-config F`` (or ``--config F``): validate a config; print the gain theory
+and the bus budget. ``--schema`` prints the config's JSON Schema instead (for editors).
 
 Validation is :func:`~stoftsmc_daemon.config.load_config` (every problem is a
 one-line :class:`~stoftsmc_daemon.errors.ConfigError`, exit 2) plus the CAN bus
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..config import Config, load_config
 from ..control import theory
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 
 _DESCRIPTION = """\
 Validate a stoftsmc YAML config (exit 2 with a one-line message naming the key on
@@ -40,7 +41,12 @@ change the exit code (0 = the config is valid)."""
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = _DESCRIPTION
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.add_argument("config", metavar="F", help="YAML config file, e.g. config/ur5.yaml")
+    parser.add_argument("config", metavar="F", nargs="?", default=None,
+                        help="YAML config file, e.g. config/ur5.yaml, or a shipped config's name (ur5, demo)")
+    parser.add_argument("--config", dest="config_opt", metavar="F", default=None,
+                        help="the same as the positional F, like every other verb")
+    parser.add_argument("--schema", action="store_true",
+                        help="print the JSON Schema of a config file (for editors) and exit")
     parser.add_argument("--json", metavar="OUT", default=None,
                         help="also write the results as JSON to OUT (keys: h, channels, gains, bus, ...)")
     parser.add_argument("--gains", metavar="NAME", default=None,
@@ -217,25 +223,16 @@ def _print_gain_set(res: dict, out) -> None:
 
 
 def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
-    """Bus budget via drivers.busload, imported lazily so a missing module only skips this."""
+    """Bus budget of the drive layer (imported only when the config has a bus section)."""
     p = lambda s="": print(s, file=out)  # noqa: E731
     p("== [5] CAN bus budget (one control tick) ==")
     if cfg.bus is None:
         p("    no bus section in the config (offline simulation only)")
         return None, [], "no bus"
-    try:
-        from stoftsmc_drivers import busload  # noqa: PLC0415 - lazy: another engineer's module, may be absent
-        bus_budget = busload.bus_budget
-        check = busload.check_bus_budget
-    except (ImportError, AttributeError):
-        p("    bus budget: not available (drivers.busload missing)")
-        return None, [], "not available"
+    from stoftsmc_drivers.busload import bus_budget, check_bus_budget as check  # noqa: PLC0415
+
     try:
         budget = bus_budget(cfg)
-    except (ImportError, AttributeError) as exc:
-        # a half-finished drivers/ tree (protocol module or field missing) must not fail the check
-        p(f"    bus budget: not available (drivers.busload failed: {type(exc).__name__}: {exc})")
-        return None, [], "not available"
     except ConfigError as exc:
         raise ConfigError(f"{cfg.source}: {exc}") from None
     p(f"    h = {budget.get('h', cfg.h) * 1e3:g} ms; load = frame time / h; worst = maximal bit stuffing")
@@ -264,7 +261,17 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)  # ConfigError propagates: the CLI prints it, exit 2
+    if args.schema:
+        from ..config import schema_text
+
+        print(schema_text())
+        return 0
+    if args.config and args.config_opt and args.config != args.config_opt:
+        raise InputError(f"check-config: two configs given ({args.config} and --config {args.config_opt}); give one")
+    path = args.config or args.config_opt
+    if not path:
+        raise InputError("check-config: expected a config file (check-config F or --config F), or --schema")
+    cfg = load_config(path)  # ConfigError propagates: the CLI prints it, exit 2
     if not (args.d1 > 0 and math.isfinite(args.d1)):
         raise ConfigError(f"--d1: expected a positive number of rad/s^3, got {args.d1!r}")
     if args.gains in (None, ""):

@@ -6,15 +6,24 @@ import json
 from pathlib import Path
 
 from ..config import CASES, Config, load_config
+from ..control.laws import LAWS, law_names
 from ..errors import InputError
 
-PAPER_LAWS = ("sto-ftsmc", "sto-lsmc", "dem-ftsmc")
-BASELINE_LAWS = ("pd-gravity", "computed-torque")
+
+def compared_laws() -> tuple[str, ...]:
+    """What ``compare`` runs: the paper's controllers, then the conventional baselines (law table order)."""
+    return law_names("paper") + law_names("baseline")
+
+
+def add_law_choice(parser, flag: str = "--controller") -> None:
+    """``--controller`` with the law table's names as choices (read when the parser is built)."""
+    parser.add_argument(flag, choices=tuple(LAWS), default=None, metavar="LAW",
+                        help=f"control law: {', '.join(LAWS)} (default: the config's controller.law)")
 
 
 def add_config(parser, required: bool = True) -> None:
     parser.add_argument("--config", metavar="F", required=required,
-                        help="YAML configuration (e.g. config/ur5.yaml)")
+                        help="YAML configuration: a file, or a shipped config's name (ur5, demo)")
 
 
 def add_case(parser, default: str | None = "I") -> None:

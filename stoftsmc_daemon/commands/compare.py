@@ -1,5 +1,6 @@
 """``stoftsmc compare``: the paper's three controllers and the two conventional
-baselines on the identical plant, reference and seed (Table 2 and Figures 2–4)."""
+baselines on the identical plant, reference and seed (Table 2 and Figures 2–4).
+The list is the law table's groups "paper" and "baseline"."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 from ..control.metrics import markdown_table, tracking_metrics
 from ..errors import InputError
 from ..plots import write_figures
-from .common import BASELINE_LAWS, PAPER_LAWS, add_case, add_config, add_sim_options, read_config, results_json, write_json
+from .common import add_case, add_config, add_sim_options, compared_laws, read_config, results_json, write_json
 from .runlog import add_log_option, simulate_logged
 
 
@@ -29,7 +30,7 @@ def run(args) -> int:
         except OSError as exc:
             raise InputError(f"--out {args.out}: cannot create folder ({exc.strerror})") from None
     runs, metrics = {}, {}
-    for law in PAPER_LAWS + BASELINE_LAWS:
+    for law in compared_laws():
         out = str(Path(args.out) / f"case{args.case}-{law}.mcap") if args.out else None
         if args.plots and out is None:
             from ..simulate import simulate

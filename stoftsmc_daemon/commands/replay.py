@@ -19,14 +19,14 @@ import numpy as np
 
 from ..config import parse_config
 from ..control.controller import Controller
+from ..control.laws import LAWS
 from ..control.metrics import markdown_table, tracking_metrics
 from ..errors import ConfigError, LogFormatError
-from ..log.schema import FLAG_FAULT, FLAG_STOP_RAMP
+from ..log.schema import FLAG_FAULT, FLAG_STOP_RAMP, SATURATION_MASK
 from ..model import RobotModel, file_sha256
 from .common import results_json, write_json
 
 CHECKED = ("tau_cmd", "tau", "z2", "z3")
-SATURATION_BITS = 0x3F
 
 
 def add_arguments(parser) -> None:
@@ -50,7 +50,7 @@ def run(args) -> int:
     if n_ticks == 0:
         raise LogFormatError(f"{log.files[0]}: the log holds no /stoftsmc/cycle messages")
     law, h = meta["law"], meta["h"]
-    metrics = tracking_metrics(c["e1"], c["tau"], c["flags"] & SATURATION_BITS)
+    metrics = tracking_metrics(c["e1"], c["tau"], c["flags"] & SATURATION_MASK)
     print(f"{len(log.files)} file(s), {n_ticks} ticks ({n_ticks * h:g} s at h = {h:g} s), {law}, "
           f"gains {meta['gains']}, case {meta.get('case')}, source {meta.get('source', '?')}")
     print(markdown_table({law: metrics}))
@@ -78,6 +78,9 @@ def _controller(meta: dict) -> Controller:
     cfg, model = _logged_model(meta)
     if meta.get("urdf_sha256") and file_sha256(model.urdf_path) != meta["urdf_sha256"]:
         raise LogFormatError(f"{model.urdf_path}: URDF differs from the logged one (sha256 mismatch); cannot re-run")
+    if meta["law"] not in LAWS:
+        raise LogFormatError(f"logged law {meta['law']!r} is not in this build's law table "
+                             f"(have {', '.join(LAWS)}); cannot re-run")
     cfg = cfg.with_controller(velocity_source=meta.get("velocity_source", cfg.controller.velocity_source),
                               relaxation=meta.get("relaxation", cfg.controller.relaxation))
     return Controller.from_config(cfg, model, law=meta["law"], gains=meta["gains"])

@@ -19,6 +19,9 @@ def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed
                        integrator: str | None, source: str) -> dict:
     """The fully resolved run description stored once per log (and per rotated file)."""
     urdf = resolve_urdf(cfg.robot.urdf)
+    from ..control.laws import law_class
+
+    law_class(law)  # a law outside the table cannot be replayed: refuse to log it
     g = cfg.gains(gains)
     return {
         "software_version": __version__,
@@ -27,12 +30,7 @@ def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed
         "config": cfg.raw,
         "law": law,
         "gains": gains,
-        "gain_values": {
-            "L1": g.sto.L1.tolist(), "L2": g.sto.L2.tolist(), "L3": g.sto.L3.tolist(), "L4": g.sto.L4.tolist(),
-            "ftsmc_C1": g.ftsmc_C1.tolist(), "ftsmc_C2": g.ftsmc_C2.tolist(), "alpha": g.alpha,
-            "lsmc_C1": g.lsmc_C1.tolist(), "pd_Kp": g.pd_Kp.tolist(), "pd_Kd": g.pd_Kd.tolist(),
-            "ctc_Kp": g.ctc_Kp.tolist(), "ctc_Kd": g.ctc_Kd.tolist(),
-        },
+        "gain_values": g.values(),   # {key: {gain: value}} of the set, e.g. {"sto": {"L1": [...]}, ...}
         "h": cfg.h,
         "case": case,
         "seed": seed,

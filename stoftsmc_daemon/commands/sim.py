@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import sys
 
-from ..config import LAWS
 from ..control.metrics import markdown_table, tracking_metrics
-from .common import add_case, add_config, add_sim_options, read_config, results_json, write_json
+from .common import add_case, add_config, add_law_choice, add_sim_options, read_config, results_json, write_json
 from .runlog import add_log_option, simulate_logged
 
 
 def add_arguments(parser) -> None:
     add_config(parser)
     add_case(parser)
-    parser.add_argument("--controller", choices=LAWS, default=None,
-                        help="control law (default: the config's controller.law)")
+    add_law_choice(parser)
     add_sim_options(parser)
     parser.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
     add_log_option(parser, "--out", "FILE.mcap", "write every tick to this MCAP log")
