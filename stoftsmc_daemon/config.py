@@ -107,8 +107,18 @@ class _TopBase(Section):
         return self
 
 
+_models: dict[tuple, type[BaseModel]] = {}
+
+
 def config_model() -> type[BaseModel]:
     """The whole file's schema for the current law and protocol tables."""
+    key = (gain_set_model(), bus_model())
+    if key not in _models:
+        _models[key] = _build_model()
+    return _models[key]
+
+
+def _build_model() -> type[BaseModel]:
     return create_model(
         "StoftsmcConfig", __base__=_TopBase,
         h=(Number(0, 0.1, lo_open=True), ...),                 # s, control period

@@ -14,7 +14,7 @@ otherwise (``_ms``, ``_mb``).
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args, get_origin
 
 import numpy as np
 from pydantic import (BaseModel, BeforeValidator, ConfigDict, PlainSerializer, StringConstraints, ValidationError,
@@ -144,21 +144,32 @@ def _path(loc: tuple[Any, ...]) -> str:
     return out
 
 
+def _inner_model(ann: Any) -> tuple[type[BaseModel] | None, bool]:
+    """The one model inside a field type, and whether a mapping key comes before it in a location."""
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann, False
+    origin, args = get_origin(ann), get_args(ann)
+    if origin is Annotated:
+        return _inner_model(args[0])
+    if origin is dict and len(args) == 2:
+        return _inner_model(args[1])[0], True
+    found = {m for m in (_inner_model(a)[0] for a in args) if m is not None}
+    return (found.pop(), False) if len(found) == 1 else (None, False)
+
+
 def _allowed_keys(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> list[str] | None:
     """The keys the section at ``loc`` accepts, for an 'unknown key' message (None if not found)."""
+    skip = False
     for part in loc:
+        if skip or isinstance(part, int):   # a mapping's key or a list index
+            skip = False
+            continue
         if model is None:
             return None
-        field = model.model_fields.get(part) if isinstance(part, str) else None
+        field = next((f for name, f in model.model_fields.items() if part in (name, f.alias)), None)
         if field is None:
             return None
-        ann = field.annotation
-        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-        if model is None:
-            # dict[str, Model] / Model | None: look one level inside
-            for arg in getattr(ann, "__args__", ()):
-                if isinstance(arg, type) and issubclass(arg, BaseModel):
-                    model = arg
+        model, skip = _inner_model(field.annotation)
     if model is None:
         return None
     return sorted(f.alias or name for name, f in model.model_fields.items())
