@@ -227,7 +227,7 @@ def test_statusword_is_sent_on_nmt_start_and_on_change_only(rig_factory):
 
 
 def test_statusword_every_sync_layout(rig_factory):
-    rig = rig_factory(statusword="every_sync")
+    rig = rig_factory(cia402={"statusword": "every_sync"})
     m = rig.master
     m.configure()
     m.enable()

@@ -59,7 +59,7 @@ def test_default_bus_budget_exact_shape_and_figures():
 
 
 def test_statusword_every_sync_is_the_old_ten_frame_budget():
-    cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"), statusword="every_sync")
+    cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"), cia402={"statusword": "every_sync"})
     b = bus_budget(cfg)
     ch = b["channels"]["can1"]
     ids = sorted(f["id"] for f in ch["frames_per_tick"])

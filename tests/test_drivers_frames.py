@@ -20,7 +20,10 @@ def drive(**kw) -> DriveConfig:
     base = dict(joint=0, channel="can0", node_id=1, counts_per_rev=2**19, direction=1, offset_counts=0,
                 gear_ratio=101.0, torque_constant=0.11, efficiency=0.9, rated_torque=0.5, current_limit=20.0)
     base.update(kw)
-    return DriveConfig(**base)
+    joint = base.pop("joint")      # a drive's joint is its place in bus.drives, not a key
+    d = DriveConfig(**base)
+    d._joint = joint
+    return d
 
 
 # ---------------------------------------------------------------- PDO bytes (little-endian, CiA 301 §7.1)
@@ -156,10 +159,10 @@ def test_setup_writes_pdo_order_per_cia301():
 
 
 def test_setup_writes_statusword_every_sync_and_inhibit_option():
-    every = make_config("virtual", ("a", "b"), statusword="every_sync")
+    every = make_config("virtual", ("a", "b"), cia402={"statusword": "every_sync"})
     objs = {(w.index, w.sub): w.value for w in setup_writes(every.bus.drives[0], every.bus)}
     assert objs[(0x1801, 2)] == 1 and (0x1801, 3) not in objs and objs[(0x1A01, 1)] == 0x60410010
-    slow = make_config("virtual", ("a", "b"), statusword_inhibit_ms=2.5)
+    slow = make_config("virtual", ("a", "b"), cia402={"statusword_inhibit_ms": 2.5})
     objs = {(w.index, w.sub): w.value for w in setup_writes(slow.bus.drives[0], slow.bus)}
     assert objs[(0x1801, 3)] == 25
 
@@ -167,8 +170,8 @@ def test_setup_writes_statusword_every_sync_and_inhibit_option():
 def test_statusword_config_values_are_checked():
     from stoftsmc_daemon.errors import ConfigError
 
-    with pytest.raises(ConfigError, match=r"bus\.statusword: expected one of on_change, every_sync"):
-        make_config("virtual", ("a", "b"), statusword="sometimes")
-    with pytest.raises(ConfigError, match=r"bus\.statusword_inhibit_ms: expected a multiple of 0\.1 ms"):
-        make_config("virtual", ("a", "b"), statusword_inhibit_ms=0.25)
-    assert make_config("virtual", ("a", "b")).bus.statusword == "on_change"
+    with pytest.raises(ConfigError, match=r"bus\.cia402\.statusword: expected one of on_change, every_sync"):
+        make_config("virtual", ("a", "b"), cia402={"statusword": "sometimes"})
+    with pytest.raises(ConfigError, match=r"bus\.cia402\.statusword_inhibit_ms: expected a multiple of 0\.1 ms"):
+        make_config("virtual", ("a", "b"), cia402={"statusword_inhibit_ms": 0.25})
+    assert make_config("virtual", ("a", "b")).bus.options.statusword == "on_change"

@@ -20,7 +20,7 @@ from stoftsmc_drivers.simnode import SimNode
 from tests.test_drivers_support import make_config
 
 CFG = make_config("virtual", ("fz0", "fz1"))
-CFG_EVERY_SYNC = make_config("virtual", ("fz2", "fz3"), statusword="every_sync")
+CFG_EVERY_SYNC = make_config("virtual", ("fz2", "fz3"), cia402={"statusword": "every_sync"})
 
 frames = st.builds(
     lambda i, d, ext, rtr, err: can.Message(arbitration_id=i, data=d, is_extended_id=ext,
@@ -57,7 +57,7 @@ def test_master_on_frame_never_raises(master, msgs, in_tick):
 def test_master_tick_completeness_follows_the_layout(master, pdos):
     """on_change: a tick is complete on TPDO1 alone and TPDO2 is never late/duplicate; every_sync: both needed."""
     bus = master.buses["can0"]
-    every = master.cfg.statusword == "every_sync"
+    every = master.cfg.options.statusword == "every_sync"
     master.sync()
     c0 = dict(vars(master.feedback.counters))
     good1, good2 = set(), set()
