@@ -1,8 +1,10 @@
 # stoftsmc configuration: Universal Robots UR5 at 1 kHz.
 # Units are SI throughout: rad, rad/s, N·m, A, s. Per-joint values may be given
 # as one number (used for all six joints) or as a list of six.
-# `stoftsmc check-config config/ur5.yaml` validates this file and prints the
-# gain theory (Theorem 1, Lemma 1, eq. 29 and 35) and the CAN bus budget.
+# `stoftsmc check-config config/ur5.yaml` (or `--config ur5`) validates this file (every
+# error at once) and prints the gain theory (Theorem 1, Lemma 1, eq. 29 and 35) and the CAN
+# bus budget; `stoftsmc check-config --schema` prints its JSON Schema for editors. Unknown
+# keys are errors.
 
 h: 0.001          # s, control period (the paper's sampling period)
 seed: 1           # seeds the plant's measurement noise; same seed -> identical runs
@@ -21,6 +23,9 @@ controller:
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
   relaxation: 0.0           # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22)
 
+# A gain set holds one section per key a law reads: sto (STO-FTSMC, STO-LSMC), ftsmc (STO-FTSMC,
+# DEM-FTSMC), lsmc (STO-LSMC), pd (pd-gravity), ctc (computed-torque). A set may omit the keys of
+# laws it is never run with; running a law on a set without its keys is an error naming the key.
 gains:
   paper:                    # Table 1 of the paper, exactly
     sto: {L1: 300.0, L2: 4.4e4, L3: 0.3, L4: 30.0}

@@ -8,7 +8,7 @@ import pytest
 from stoftsmc_daemon.config import load_config
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_daemon.reference import Sinusoid, TimedWaypoints
+from stoftsmc_daemon.reference import Sinusoid, TimedWaypoints, make_reference
 from stoftsmc_daemon.simulate import simulate
 
 from .test_config import UR5
@@ -120,6 +120,44 @@ def test_cartesian_circle_reference_traces_the_tool_circle():
         p = model.tool_pose(q).translation
         assert abs(np.linalg.norm(p - centre) - 0.05) < 1e-4 and abs(p[0] - start[0]) < 1e-4
     assert xd[0] == pytest.approx(np.zeros(6))
+
+
+def test_cartesian_circle_is_periodic_and_consistent_past_any_duration():
+    model = RobotModel("ur5")
+    q0 = CFG.robot.initial_position
+    h = 0.005
+    ref = make_reference(reference_config({"kind": "cartesian-circle", "radius": 0.05, "frequency": 1.0}),
+                         q0, model=model, h=h, duration=1.0)
+    times = np.arange(0, 1000) * h            # 5 s: five periods, well past the case duration
+    x, xd, xdd = ref.table(times)
+    period = 200                                # ticks of 1 / (1 Hz) at 5 ms
+    assert np.array_equal(x[period:2 * period], x[3 * period:4 * period])
+    assert np.array_equal(xd[period + 1:], xd[1:-period])
+    # velocity and acceleration are the derivatives of the position, also across the wrap
+    k = np.arange(period - 5, 4 * period)
+    assert np.max(np.abs((x[k + 1] - x[k - 1]) / (2 * h) - xd[k])) < 1e-9
+    assert np.max(np.abs((x[k + 1] - 2 * x[k] + x[k - 1]) / h**2 - xdd[k])) < 1e-6
+    assert np.max(np.abs(xd[4 * period:])) > 0.01            # still moving after 4 s
+    for q in x[::37]:                                        # and still on the circle, same orientation
+        pose = model.tool_pose(q)
+        assert abs(pose.translation[0] - model.tool_pose(q0).translation[0]) < 1e-4
+        assert np.allclose(pose.rotation, model.tool_pose(q0).rotation, atol=1e-4)
+
+
+def test_relative_csv_path_is_read_from_the_config_files_folder(tmp_path, monkeypatch):
+    import yaml
+
+    folder = tmp_path / "site"
+    folder.mkdir()
+    (folder / "wp.csv").write_text("1.0,0.1,0,0,0,0,0\n")
+    data = yaml.safe_load(UR5.read_text())
+    data["cases"]["I"]["reference"] = {"kind": "csv", "path": "wp.csv"}
+    (folder / "arm.yaml").write_text(yaml.safe_dump(data))
+    monkeypatch.chdir(tmp_path)                              # not the config's folder
+    cfg = load_config(folder / "arm.yaml")
+    assert cfg.cases["I"].reference.path == str(folder.resolve() / "wp.csv")
+    ref = make_reference(cfg.cases["I"].reference, np.zeros(6))
+    assert ref.table(np.array([2.0]))[0][0] == pytest.approx([0.1, 0, 0, 0, 0, 0])
 
 
 def test_any_urdf_path_works(tmp_path):
