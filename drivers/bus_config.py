@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field, PrivateAttr, create_model, model_validator
 
-from stoftsmc_daemon.schema import N_JOINTS, Choice, NonEmptyStr, Number, Section, fail
+from stoftsmc_daemon.schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, fail
 
 from .protocols import PROTOCOLS
 
@@ -98,8 +98,9 @@ class BusConfig(Section):
             ch._name = name
         for i, d in enumerate(self.drives):
             d._joint = i
+        bad = Problems()
         if not self.channel_map:
-            raise fail("expected at least one channel", key="channels")
+            bad.add("channels", "expected at least one channel")
         if self.interface == "udp_multicast":
             for name, ch in self.channel_map.items():
                 try:
@@ -107,24 +108,25 @@ class BusConfig(Section):
                 except ValueError:
                     ok = False
                 if not ok:
-                    raise fail(f"udp_multicast needs a multicast group address (e.g. 239.74.163.2), "
-                               f"got {ch.channel!r}", key=f"channels.{name}.channel")
+                    bad.add(f"channels.{name}.channel", "udp_multicast needs a multicast group address "
+                                                        f"(e.g. 239.74.163.2), got {ch.channel!r}")
         seen: set[tuple[str, int]] = set()
         for i, d in enumerate(self.drives):
             if d.channel not in self.channel_map:
-                raise fail(f"no channel named {d.channel!r} (have {', '.join(sorted(self.channel_map))})",
-                           key=f"drives[{i}].channel")
+                bad.add(f"drives[{i}].channel",
+                        f"no channel named {d.channel!r} (have {', '.join(sorted(self.channel_map))})")
             if (d.channel, d.node_id) in seen:
-                raise fail(f"node {d.node_id} used twice on {d.channel}", key=f"drives[{i}].node_id")
+                bad.add(f"drives[{i}].node_id", f"node {d.node_id} used twice on {d.channel}")
             seen.add((d.channel, d.node_id))
             if d.node_id == self.master_node_id:
-                raise fail(f"{d.node_id} is the master's node id (bus.master_node_id)", key=f"drives[{i}].node_id")
+                bad.add(f"drives[{i}].node_id", f"{d.node_id} is the master's node id (bus.master_node_id)")
         if self.heartbeat_consumer_ms <= self.heartbeat_producer_ms:
-            raise fail(f"expected above heartbeat_producer_ms ({self.heartbeat_producer_ms} ms), "
-                       f"got {self.heartbeat_consumer_ms}", key="heartbeat_consumer_ms")
+            bad.add("heartbeat_consumer_ms", f"expected above heartbeat_producer_ms ({self.heartbeat_producer_ms} ms), "
+                                             f"got {self.heartbeat_consumer_ms}")
         for other in PROTOCOLS:
             if other != self.protocol and getattr(self, other, None) is not None:
-                raise fail(f"settings of protocol {other}, but bus.protocol is {self.protocol}", key=other)
+                bad.add(other, f"settings of protocol {other}, but bus.protocol is {self.protocol}")
+        bad.raise_if_any()
         return self
 
 

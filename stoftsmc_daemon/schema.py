@@ -14,12 +14,13 @@ otherwise (``_ms``, ``_mb``).
 from __future__ import annotations
 
 import math
+import re
 from typing import Annotated, Any, Literal, get_args, get_origin
 
 import numpy as np
 from pydantic import (BaseModel, BeforeValidator, ConfigDict, PlainSerializer, StringConstraints, ValidationError,
                       WithJsonSchema)
-from pydantic_core import PydanticCustomError
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 N_JOINTS = 6
 
@@ -38,6 +39,26 @@ def fail(message: str, **ctx: Any) -> PydanticCustomError:
 
 
 _fail = fail
+
+
+class Problems:
+    """Several cross-key problems of one section, raised together from a model validator::
+
+        problems = Problems()
+        problems.add("drives[2].node_id", "node 2 used twice on can0")
+        problems.raise_if_any()     # every one becomes its own error line, under this section's path
+    """
+
+    def __init__(self) -> None:
+        self.items: list[InitErrorDetails] = []
+
+    def add(self, key: str, message: str) -> None:
+        loc = tuple(int(p) if p.isdigit() else p for p in re.findall(r"[^.\[\]]+", key))
+        self.items.append(InitErrorDetails(type=PydanticCustomError("stoftsmc", message), loc=loc, input=None))
+
+    def raise_if_any(self) -> None:
+        if self.items:
+            raise ValidationError.from_exception_data("config", self.items)
 
 
 def Choice(*options: str) -> Any:  # noqa: N802

@@ -154,3 +154,41 @@ def test_json_schema_lists_the_laws_and_refuses_unknown_keys():
     assert ctl["properties"]["law"]["enum"] == ["sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque"]
     assert ctl["additionalProperties"] is False
     assert {"type": "number", "exclusiveMinimum": 0, "maximum": 0.1}.items() <= s["properties"]["h"].items()
+
+
+def test_observer_velocity_needs_an_sto_law():
+    data = broken(lambda d: d["controller"].update(law="dem-ftsmc", velocity_source="observer"))
+    with pytest.raises(ConfigError, match=r"^controller\.velocity_source: 'observer' needs an STO law "
+                                          r"\(sto-ftsmc, sto-lsmc\), not dem-ftsmc$"):
+        parse_config(data)
+
+
+def test_bus_protocol_section_and_its_errors():
+    from tests.test_drivers_support import config_dict
+
+    cfg = parse_config(config_dict("virtual", ("a", "b")))
+    assert cfg.bus.protocol == "cia402" and cfg.bus.options.statusword == "on_change"
+    assert [c.name for c in cfg.bus.channels] == ["can0", "can1"] and [d.joint for d in cfg.bus.drives] == list(range(6))
+    cases = [
+        ({"protocol": "ethercat"}, r"bus\.protocol: expected one of cia402, got 'ethercat'"),
+        ({"statusword": "every_sync"}, r"bus\.statusword: unknown key \(allowed here: channels, cia402, drives, "),
+        ({"cia402": {"statusword_inhibit_ms": 0.25, "sdo": 1}},
+         r"bus\.cia402\.sdo: unknown key \(allowed here: statusword, statusword_inhibit_ms\)"),
+    ]
+    for bus, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            parse_config(config_dict("virtual", ("a", "b"), **bus))
+    with pytest.raises(ConfigError) as err:
+        parse_config(config_dict("udp_multicast", ("10.0.0.1", "239.1.1.1"), heartbeat_consumer_ms=50))
+    assert str(err.value).splitlines() == [
+        "bus.channels.can0.channel: udp_multicast needs a multicast group address (e.g. 239.74.163.2), got '10.0.0.1'",
+        "bus.heartbeat_consumer_ms: expected above heartbeat_producer_ms (100 ms), got 50"]
+    data = config_dict("virtual", ("a", "b"))
+    data["bus"]["drives"][4]["channel"] = "can7"
+    data["bus"]["drives"][2]["direction"] = 0
+    with pytest.raises(ConfigError) as err:
+        parse_config(data)
+    assert str(err.value).splitlines() == ["bus.drives[2].direction: expected 1 or -1, got 0"]
+    data["bus"]["drives"][2]["direction"] = -1
+    with pytest.raises(ConfigError, match=r"^bus\.drives\[4\]\.channel: no channel named 'can7' \(have can0, can1\)$"):
+        parse_config(data)

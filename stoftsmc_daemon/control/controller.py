@@ -26,7 +26,7 @@ Velocity sources (our option; ``drive`` is the paper's measured x2):
 from __future__ import annotations
 
 from types import SimpleNamespace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -34,9 +34,6 @@ from ..errors import ConfigError
 from . import kernels as K
 from .laws import Law, law_class, observer_laws
 from .laws.gains import GainSet
-
-if TYPE_CHECKING:
-    from ..config import Config
 
 SOURCES = {"drive": K.SRC_DRIVE, "difference": K.SRC_DIFFERENCE, "observer": K.SRC_OBSERVER}
 
@@ -79,7 +76,9 @@ class Controller:
         self.k = 0
 
     @classmethod
-    def from_config(cls, cfg: "Config", model: Any, law: str | None = None, gains: str | None = None) -> "Controller":
+    def from_config(cls, cfg: Any, model: Any, law: str | None = None, gains: str | None = None) -> "Controller":
+        """From a loaded :class:`stoftsmc_daemon.config.Config` (not imported: the core does not
+        depend on the loader); ``law``/``gains`` override the config's."""
         limit = cfg.robot.torque_limit if cfg.robot.torque_limit is not None else model.effort_limit
         return cls(model, law or cfg.controller.law, cfg.gains(gains), cfg.h, limit,
                    cfg.controller.velocity_source, cfg.controller.relaxation)
