@@ -165,35 +165,44 @@ def _path(loc: tuple[Any, ...]) -> str:
     return out
 
 
-def _inner_model(ann: Any) -> tuple[type[BaseModel] | None, bool]:
-    """The one model inside a field type, and whether a mapping key comes before it in a location."""
+def _inner_models(ann: Any) -> tuple[list[type[BaseModel]], bool]:
+    """The models inside a field type, and whether a mapping key comes before them in a location."""
     if isinstance(ann, type) and issubclass(ann, BaseModel):
-        return ann, False
+        return [ann], False
     origin, args = get_origin(ann), get_args(ann)
     if origin is Annotated:
-        return _inner_model(args[0])
+        return _inner_models(args[0])
     if origin is dict and len(args) == 2:
-        return _inner_model(args[1])[0], True
-    found = {m for m in (_inner_model(a)[0] for a in args) if m is not None}
-    return (found.pop(), False) if len(found) == 1 else (None, False)
+        return _inner_models(args[1])[0], True
+    found: list[type[BaseModel]] = []
+    for a in args:
+        found += [m for m in _inner_models(a)[0] if m not in found]
+    return found, False
 
 
 def _allowed_keys(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> list[str] | None:
-    """The keys the section at ``loc`` accepts, for an 'unknown key' message (None if not found)."""
-    skip = False
+    """The keys the section at ``loc`` (pydantic's, tags included) accepts, for an 'unknown key' message."""
+    models, skip = ([model] if model else []), False
     for part in loc:
-        if skip or isinstance(part, int):   # a mapping's key or a list index
+        if isinstance(part, str) and part.startswith(TAG_PREFIX):   # pick the variant of a tagged union
+            tag = part[len(TAG_PREFIX):]
+            models = [m for m in models if tag in get_args(m.model_fields.get("kind").annotation or ())
+                      ] if all("kind" in m.model_fields for m in models) else []
+            continue
+        if isinstance(part, str) and part.startswith("function-"):   # a validator step, not a key
+            continue
+        if skip or isinstance(part, int):                            # a mapping's key or a list index
             skip = False
             continue
-        if model is None:
+        if len(models) != 1:
             return None
-        field = next((f for name, f in model.model_fields.items() if part in (name, f.alias)), None)
+        field = next((f for name, f in models[0].model_fields.items() if part in (name, f.alias)), None)
         if field is None:
             return None
-        model, skip = _inner_model(field.annotation)
-    if model is None:
+        models, skip = _inner_models(field.annotation)
+    if len(models) != 1:
         return None
-    return sorted(f.alias or name for name, f in model.model_fields.items())
+    return sorted(f.alias or name for name, f in models[0].model_fields.items())
 
 
 TAG_PREFIX = "kind="   # Tag() names of a kind-discriminated union (see reference.py)
@@ -240,10 +249,15 @@ def error_lines(exc: ValidationError, model: type[BaseModel] | None = None) -> l
             path = f"{path}.{TAG_PREFIX[:-1]}"   # the key that picks the variant
             tags = ", ".join(t.strip(" '").removeprefix(TAG_PREFIX) for t in str(ctx.get("expected_tags", "")).split(","))
             msg = f"expected one of {tags}, got {str(ctx.get('tag', '')).removeprefix(TAG_PREFIX)!r}"
+        elif kind == "union_tag_not_found":
+            if isinstance(value, dict):
+                path, msg = f"{path}.{TAG_PREFIX[:-1]}", "required key is missing"
+            else:
+                msg = f"expected a mapping, got {type(value).__name__}"
         elif kind in ("model_type", "dict_type", "model_attributes_type"):
             msg = f"expected a mapping, got {type(value).__name__}"
         elif kind == "extra_forbidden":
-            allowed = _allowed_keys(model, loc[:-1])
+            allowed = _allowed_keys(model, tuple(err["loc"])[:-1])
             msg = "unknown key" + (f" (allowed here: {', '.join(allowed)})" if allowed else "")
         elif kind in ("literal_error", "enum"):
             expected = str(ctx.get("expected", "")).replace("'", "").replace(" or ", ", ")

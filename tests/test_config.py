@@ -192,3 +192,16 @@ def test_bus_protocol_section_and_its_errors():
     data["bus"]["drives"][2]["direction"] = -1
     with pytest.raises(ConfigError, match=r"^bus\.drives\[4\]\.channel: no channel named 'can7' \(have can0, can1\)$"):
         parse_config(data)
+
+
+@pytest.mark.parametrize("reference, message", [
+    (5, r"^cases\.I\.reference: expected a mapping, got int$"),
+    ({"amplitude": 1}, r"^cases\.I\.reference\.kind: required key is missing$"),
+    ({"kind": "cartesian-circle", "radius": 1, "frequency": 1, "y": 2},
+     r"^cases\.I\.reference\.y: unknown key \(allowed here: axis, frequency, kind, radius\)$"),
+    ({"kind": "quintic", "waypoints": [[0] * 6, [0, 0, "x", 0, 0, 0]], "segment_time": 1},
+     r"^cases\.I\.reference\.waypoints\[1\]\[2\]: expected a number, got 'x'$"),
+])
+def test_reference_errors_name_the_kinds_keys(reference, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_config(broken(lambda d: d["cases"]["I"].update(reference=reference)))
