@@ -13,9 +13,21 @@ gains one ``(GROWS, n)`` buffer, so each call passes few arguments.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 
 import numpy as np
+from numba import config as _numba_config
 from numba import njit
+
+# numba caches next to this file; where that is read-only (an install under /usr, a service user,
+# a read-only root in a test guest) and no NUMBA_CACHE_DIR is set, cache under the temp folder
+# instead of failing at import ("no locator available").
+_here = os.path.dirname(os.path.abspath(__file__))
+if not _numba_config.CACHE_DIR and not os.access(os.path.join(_here, "__pycache__")
+                                                 if os.path.isdir(os.path.join(_here, "__pycache__")) else _here,
+                                                 os.W_OK):
+    _numba_config.CACHE_DIR = os.path.join(tempfile.gettempdir(), f"stoftsmc-numba-cache-{os.getuid()}")
 
 # rows of the state buffer
 V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, LIMIT = range(17)
