@@ -35,10 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands.runlog import fill_record, run_config_message
 from .config import Config
 from .errors import DriveError, InputError, RuntimeFault
 from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
+from .log.record import fill_record
+from .log.runconfig import run_config_message
 from .loop import Ticker, freeze_gc, setup_realtime, thaw_gc
 from .safety import Cause, Safety, State
 from .sdnotify import Notifier
