@@ -27,10 +27,10 @@ tick in which every one of them is sent too (all drives change state at once).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 from stoftsmc_daemon.config import BusConfig, ChannelConfig, Config
 from stoftsmc_daemon.errors import ConfigError
+
+from .framespec import FrameSpec  # noqa: F401 - the model's unit, re-exported
 
 CAN_HEADER_SFF_BITS = 19
 CAN_HEADER_EFF_BITS = 39
@@ -45,18 +45,6 @@ CAN_INTERMISSION_BITS = 3
 # except its delimiter. An approximation of ISO 11898-1 (the switch sits inside the BRS and
 # CRC-delimiter bits), good to a bit or two.
 _FD_FAST_HEADER_BITS = 5
-
-
-class FrameSpec(NamedTuple):
-    """One frame of the per-tick exchange: its identifier and payload length in bytes."""
-
-    id: int
-    dlc: int
-    extended: bool = False
-    fd: bool = False
-
-    def as_dict(self) -> dict:
-        return {"id": self.id, "dlc": self.dlc, "extended": self.extended}
 
 
 def bitstuffing_len(destuffed: int) -> int:

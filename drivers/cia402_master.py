@@ -10,14 +10,16 @@ See :mod:`stoftsmc_drivers.base` for the life cycle.
 
 With ``on_change`` a tick is complete when every drive's TPDO1 is in; TPDO2
 is decoded whenever it arrives (between ticks too: never "late"), and the
-feedback keeps the last statusword. On a real bus TPDO2 (0x280 + n) loses
+master keeps the last statusword (``master.statusword``), from which
+``fb.enabled`` and ``fb.fault`` follow. On a real bus TPDO2 (0x280 + n) loses
 arbitration to every TPDO1 (0x180 + n), so a changed statusword may reach the
 feedback one tick after the SYNC that changed it; EMCYs are decoded at once.
 
 A tick as the daemon runs it::
 
     master.sync()                       # drain stale frames, SYNC on every channel
-    fb = master.collect(deadline_ns)    # TPDO1s of this SYNC -> fb.q, fb.v, fb.missing; fb.statusword (latest)
+    fb = master.collect(deadline_ns)    # TPDO1s of this SYNC -> fb.q, fb.v, fb.missing; enabled/fault
+                                        # from the latest statusword; EMCYs -> fb.events
     tau = law(...)
     current = master.write(tau)         # RPDOs; the drives apply them at the next SYNC
 """
@@ -36,9 +38,8 @@ from stoftsmc_daemon.errors import DriveError
 from . import cia402 as c
 from . import emcy as emcy_mod
 from . import sdo
-from .base import DriveMasterBase, Feedback
-from .busload import FrameSpec
-from .emcy import Emcy
+from .base import DriveEvent, DriveMasterBase, EventKind, Feedback
+from .framespec import FrameSpec
 from .sdo_setup import setup_writes
 
 # Receive-table kinds.
@@ -73,6 +74,10 @@ class Cia402Master(DriveMasterBase):
         self._pending = 0
         self._in_tick = False
         self._tmp = np.zeros(n)
+        self._neg_limit = -self._limit
+        self._sw_tmp = np.zeros(n, dtype=np.uint16)
+        self._b = np.zeros(n, dtype=bool)
+        self.statusword = np.zeros(n, dtype=np.uint16)    # 0x6041 per drive: the last one received
         self._permille = np.zeros(n, dtype=np.int64)
         self._cw = [int(c.Cw.DISABLE_VOLTAGE)] * n
         # Preallocated outgoing frames, mutated in place each tick.
@@ -87,8 +92,8 @@ class Cia402Master(DriveMasterBase):
         self._tables: dict[can.BusABC, dict[int, tuple[int, int]]] = {}
         self._done = self._pdo_done
         self._sdo_inbox: list[bytes | None] = [None] * n
-        self.nmt_state: list[int | None] = [None] * n   # last heartbeat byte per drive
-        self.last_emcy: list[Emcy | None] = [None] * n
+        self._nmt_state = [-1] * n              # last heartbeat state per drive (-1: none yet)
+        self._last_emcy = [(-1, 0)] * n         # (code, error register) of each drive's last EMCY
 
     # ------------------------------------------------------------------ bus load
     @classmethod
@@ -172,14 +177,14 @@ class Cia402Master(DriveMasterBase):
                 fb.counters.bad_dlc += 1
             elif not self._sw_every_sync:
                 # event-driven: any time, any number per tick; the latest wins
-                fb.statusword[j] = c.TPDO2.unpack(data)[0]
+                self.statusword[j] = c.TPDO2.unpack(data)[0]
                 self._sw_seen[j] = True
             elif not self._in_tick:
                 fb.counters.late += 1
             elif self._got2[j]:
                 fb.counters.duplicate += 1
             else:
-                fb.statusword[j] = c.TPDO2.unpack(data)[0]
+                self.statusword[j] = c.TPDO2.unpack(data)[0]
                 self._sw_seen[j] = True
                 self._got2[j] = True
                 self._pending -= 1
@@ -188,16 +193,17 @@ class Cia402Master(DriveMasterBase):
             if e is None:
                 fb.counters.bad_dlc += 1
             else:
-                d = self.cfg.drives[j]
-                rec = Emcy(j, d.node_id, d.channel, e[0], e[1], e[2])
-                fb.emcy.append(rec)
-                fb.counters.emcy += 1
-                self.last_emcy[j] = rec
+                code, register = e[0], e[1]
+                fb.events.add(j, EventKind.RESET if code == 0 else EventKind.FAULT, code, register)
+                self._last_emcy[j] = (code, register)
         elif kind == _HEARTBEAT:
             if len(data) != 1:
                 fb.counters.bad_dlc += 1
             else:
-                self.nmt_state[j] = data[0] & 0x7F
+                state = data[0] & 0x7F
+                if state != self._nmt_state[j]:
+                    self._nmt_state[j] = state
+                    fb.events.add(j, EventKind.HEARTBEAT, state)
         elif kind == _SDO:
             if len(data) != 8:
                 fb.counters.bad_dlc += 1
@@ -218,7 +224,7 @@ class Cia402Master(DriveMasterBase):
         call sync() at least every ``heartbeat_consumer_ms`` once configured.
         """
         fb = self.feedback
-        fb.emcy.clear()              # before draining: EMCYs that came between ticks belong to this one
+        fb.events.clear()            # before draining: events that came between ticks belong to this one
         self._in_tick = False
         self._poll(0, until_done=False)
         for j in range(self.n):
@@ -241,7 +247,7 @@ class Cia402Master(DriveMasterBase):
 
         ``fb.missing[j]`` is True when TPDO1 of drive j did not arrive (with
         ``statusword: every_sync``: TPDO1 or TPDO2); its q/v then keep the last
-        values received. ``fb.statusword`` is the last TPDO2 received.
+        values received. ``fb.enabled``/``fb.fault`` follow the last TPDO2 received.
         """
         self._poll(deadline_ns, until_done=True)
         if not self._sw_every_sync:
@@ -258,9 +264,15 @@ class Cia402Master(DriveMasterBase):
         np.subtract(self._pos, self._offset, out=self._tmp, casting="unsafe")
         np.multiply(self._tmp, self._k_pos, out=fb.q)
         np.multiply(self._vel, self._k_pos, out=fb.v)
-        sw = fb.statusword
-        # Fault (x0xx 1000) or Fault Reaction Active (x0xx 1111): bit 3 set, bit 6 clear.
-        np.equal(sw & 0x48, 0x08, out=fb.faulted)
+        sw, tmp = self.statusword, self._sw_tmp
+        # Operation Enabled (Table 30): xxxx xxxx x01x 0111.
+        np.bitwise_and(sw, 0x6F, out=tmp)
+        np.equal(tmp, 0x27, out=fb.enabled)
+        # Fault (x0xx 1000) or Fault Reaction Active (x0xx 1111).
+        np.bitwise_and(sw, 0x4F, out=tmp)
+        np.equal(tmp, 0x08, out=fb.fault)
+        np.equal(tmp, 0x0F, out=self._b)
+        np.logical_or(fb.fault, self._b, out=fb.fault)
         return fb
 
     def write(self, tau: np.ndarray) -> np.ndarray:
@@ -273,7 +285,7 @@ class Cia402Master(DriveMasterBase):
         cur = self.current
         np.multiply(tau, self._amp_per_nm, out=cur)
         np.nan_to_num(cur, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        np.clip(cur, -self._limit, self._limit, out=cur)
+        np.clip(cur, self._neg_limit, self._limit, out=cur)
         np.multiply(cur, self._permille_per_amp, out=self._tmp)
         np.rint(self._tmp, out=self._tmp)
         np.clip(self._tmp, -32768, 32767, out=self._tmp)
@@ -387,7 +399,7 @@ class Cia402Master(DriveMasterBase):
         while True:
             self.sync()
             self.collect(time.monotonic_ns() + poll_ns)
-            states = [None if fb.missing[j] or not self._sw_seen[j] else c.state_of(int(fb.statusword[j]))
+            states = [None if fb.missing[j] or not self._sw_seen[j] else c.state_of(int(self.statusword[j]))
                       for j in range(self.n)]
             if all(s in accept for s in states):
                 return
@@ -408,12 +420,29 @@ class Cia402Master(DriveMasterBase):
         if state is None and not self._sw_seen[j]:
             return (f"{self._where[j]}: no feedback of the statusword (TPDO2, sent on change and on "
                     f"NMT start) since configure()")
-        sw = int(self.feedback.statusword[j])
-        name = state.name if state is not None else "undefined state"
-        out = f"{self._where[j]} stuck in {name} (statusword 0x{sw:04X})"
-        if self.last_emcy[j] is not None and not self.last_emcy[j].is_reset:
-            out += f", last {self.last_emcy[j]}"
+        out = f"{self._where[j]} stuck in {self._describe_state(j)}"
+        code, register = self._last_emcy[j]
+        if code > 0:
+            out += f", last {self._emcy_text(j, code, register)}"
         return out
+
+    def _describe_state(self, j: int) -> str:
+        sw = int(self.statusword[j])
+        state = c.state_of(sw)
+        return f"{state.name if state is not None else 'undefined state'} (statusword 0x{sw:04X})"
+
+    def _emcy_text(self, j: int, code: int, register: int) -> str:
+        return (f"EMCY from {self._where[j]}: 0x{code:04X} {emcy_mod.describe_code(code)}, "
+                f"error register 0x{register:02X}")
+
+    def _describe_event(self, e: DriveEvent) -> str:
+        if e.kind == EventKind.HEARTBEAT:
+            try:
+                name = c.NmtState(e.code).name
+            except ValueError:
+                name = "unknown NMT state"
+            return f"heartbeat from {self._where[e.joint]}: {name} (0x{e.code:02X})"
+        return self._emcy_text(e.joint, e.code, e.info)
 
     def enable(self, timeout: float = 2.0) -> None:
         """[non-RT] Step every drive to Operation Enabled (fault reset if needed) with zero torque.

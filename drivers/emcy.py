@@ -1,12 +1,12 @@
 """EMCY messages (CiA 301 §7.2.7, COB-ID 0x080 + node): decoding and the error-code names we print.
 
+The master turns each into a protocol-neutral drive event (:class:`~stoftsmc_drivers.base.DriveEvent`).
+
 Byte layout: error code (u16, CiA 301 Table 21 / CiA 402 Table 10), error
 register (u8, object 0x1001), five manufacturer-specific bytes.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 from . import cia402
 
@@ -45,26 +45,6 @@ def describe_code(code: int) -> str:
     if code in CODES:
         return CODES[code]
     return f"{CLASSES.get(code >> 8, CLASSES.get((code >> 8) & 0xF0, 'unknown class'))} error"
-
-
-@dataclass(frozen=True)
-class Emcy:
-    """One received EMCY, tagged with the joint it came from."""
-
-    joint: int
-    node_id: int
-    channel: str
-    code: int
-    register: int
-    vendor: bytes
-
-    @property
-    def is_reset(self) -> bool:
-        return self.code == 0x0000
-
-    def __str__(self) -> str:
-        return (f"EMCY from joint {self.joint} (node {self.node_id} on {self.channel}): "
-                f"0x{self.code:04X} {describe_code(self.code)}, error register 0x{self.register:02X}")
 
 
 def decode(data: bytes) -> tuple[int, int, bytes] | None:

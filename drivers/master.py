@@ -11,7 +11,7 @@ import importlib
 from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import ConfigError
 
-from .base import DriveMasterBase, Feedback  # noqa: F401 - re-exported for the daemon
+from .base import DriveEvent, DriveMasterBase, EventKind, Feedback  # noqa: F401 - re-exported for the daemon
 
 PROTOCOLS: dict[str, tuple[str, str]] = {
     "cia402": ("stoftsmc_drivers.cia402_master", "Cia402Master"),

@@ -7,15 +7,9 @@ buses open, drives configured (this arms their heartbeat-consumer timeout: from 
 on the loop must SYNC at least every ``heartbeat_consumer_ms``), drives enabled, one
 feedback sample for the measured pose, reference built from that pose, loop.
 
-One tick k (deadline t0 + k·h; see :mod:`.loop` for skipping)::
-
-    wake -> sync (SYNC out) -> collect (feedback, deadline wake + 0.6 h) -> safety checks
-         -> Controller.step -> write (setpoints out) -> cycle record -> finish
-
-Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (its
-last values were used); FLAG_OVERRUN on the first record after an overrun, i.e. right after
-the skipped ticks; FLAG_STOP_RAMP on controlled-stop ramp ticks (tau = scaled law torque);
-FLAG_FAULT on the fault tick's record.
+One tick k (deadline t0 + k·h; see :mod:`.loop` for skipping): wake, turn a signal
+or the end of ``duration`` into a stop request, then :class:`~.tick.ControlTick`
+(sync/collect → safety → law → ramp → write → record; its module lists the record flags).
 
 Fault (any :mod:`.safety` check): zero current and quick stop in the same tick, the
 record carries ``tau = 0`` and FLAG_FAULT, then disable, finish the log, raise
@@ -37,17 +31,15 @@ import numpy as np
 
 from .config import Config
 from .errors import DriveError, InputError, RuntimeFault
-from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
-from .log.record import fill_record
 from .log.runconfig import run_config_message
 from .loop import Ticker, freeze_gc, setup_realtime, thaw_gc
-from .safety import Cause, Safety, State
+from .safety import Safety, State
 from .sdnotify import Notifier
+from .tick import ControlTick
 
 COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h after wake-up
 FIRST_FEEDBACK_S = 0.5       # s, wait for each start-up feedback sample (measured pose)
 SETTLE_ROUNDS = 3            # start-up SYNC rounds before the loop (see Daemon._measured_pose)
-SATURATION_MASK = 0x3F       # flags bits 0-5
 
 
 @dataclass
@@ -206,21 +198,13 @@ class Daemon:
 
     # ------------------------------------------------------------------ the tick loop [RT]
     def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:
+        """[RT] Wake at each deadline, turn signals and the duration into stop requests, run the tick."""
         cfg, rep = self.cfg, self.report
         h = cfg.h
         period_ns = int(round(h * 1e9))
-        budget_ns = int(self.collect_fraction * period_ns)
         end_tick = None if self.duration is None else int(round(self.duration / h))
-        rec = logger.record[0]
-        commit, now_ns = logger.commit, time.monotonic_ns
-        n = ctrl.n
-        q_ref, v_ref, a_ref = np.zeros(n), np.zeros(n), np.zeros(n)
-        refs = (q_ref, v_ref, a_ref)
-        tau_out = np.zeros(n)
-        zeros = np.zeros(n)
-        out = ctrl.out
-        fb = master.feedback
-        emcy_seen = fb.counters.emcy
+        tick = ControlTick(master, ctrl, ref, safety, logger.record, logger.commit, h=h,
+                           budget_ns=int(self.collect_fraction * period_ns))
         logged = len(safety.history)
         tk = Ticker(period_ns)
         self.ticker = tk
@@ -228,74 +212,14 @@ class Daemon:
         while True:
             tk.wait()
             k = tk.k
-            wake = tk.wake_ns
             if self._signal is not None and safety.state == State.RUN:
                 safety.request_stop(f"{signal.Signals(self._signal).name} received: controlled stop", k)
             elif end_tick is not None and k >= end_tick and safety.state == State.RUN:
                 safety.request_stop(f"duration {self.duration:g} s reached: controlled stop", k)
-            try:
-                master.sync()
-                fb = master.collect(wake + budget_ns)
-            except DriveError as exc:
-                safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)
-            t_fb = now_ns()
-            sync_no = fb.tick
-            emcy = fb.emcy
-            if fb.counters.emcy != emcy_seen:
-                # EMCYs that arrived after the last collect() were drained by sync() and are only in last_emcy.
-                emcy_seen = fb.counters.emcy
-                if not emcy:
-                    emcy = [e for e in getattr(master, "last_emcy", ()) if e is not None]
-            st = safety.check_input(k, fb.q, fb.v, fb.statusword, fb.missing, emcy, tk.consecutive_overruns)
-            stepped = overridden = False
-            if st != State.FAULT:
-                if st == State.RUN:
-                    ref.sample(k * h, q_ref, v_ref, a_ref)
-                else:
-                    v_ref[:] = 0.0   # STOPPING: hold the last reference position, at rest
-                    a_ref[:] = 0.0
-                tau = ctrl.step(fb.q, fb.v, q_ref, v_ref, a_ref)
-                stepped = True
-                st = safety.check_output(k, tau)
-            if st != State.FAULT:
-                scale = safety.ramp(k)
-                if scale != 1.0:
-                    np.multiply(tau, scale, out=tau_out)
-                    tau = tau_out
-                    overridden = True
-                try:
-                    current = master.write(tau)
-                except DriveError as exc:
-                    st = safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)
-            if st == State.FAULT:
-                # Zero current to every drive in this same tick, before anything else.
-                try:
-                    master.zero_and_quick_stop()
-                except DriveError:
-                    pass
-                current = zeros
-                tau = zeros
-                overridden = True
-            t_out = now_ns()
-            fill_record(rec, k, h, fb.q, refs, out, current=current,
-                        flags_extra=(FLAG_STALE_FEEDBACK if fb.missing.any() else 0)
-                        | (FLAG_OVERRUN if tk.last_overrun else 0))
-            if overridden:
-                rec["tau"] = tau            # ramped or zeroed: log what was applied
-                if st != State.FAULT:
-                    rec["flags"] = int(rec["flags"]) | FLAG_STOP_RAMP
-            if st == State.FAULT:
-                rec["flags"] = int(rec["flags"]) | FLAG_FAULT
-                if not stepped:             # the law did not run: fresh e1, no law output
-                    rec["e1"] = q_ref - fb.q
-                    rec["tau_cmd"] = 0.0
-            rec["wake_late_ns"] = tk.late_ns
-            rec["compute_ns"] = t_out - wake
-            rec["latency_ns"] = t_out - t_fb
-            commit()
+            st = tick.run(k, tk)
             if len(safety.history) != logged:
-                logged = self._log_transitions(safety, logger, logged, sync_no)
-            notifier.watchdog(t_out)
+                logged = self._log_transitions(safety, logger, logged, tick.sync_no)
+            notifier.watchdog(tick.t_out_ns)
             if st == State.FAULT or st == State.STOPPED:
                 break
             tk.finish()

@@ -12,12 +12,16 @@ Transitions: RUN -> STOPPING -> STOPPED on a stop request; RUN or STOPPING -> FA
 on any of (checked in this order, the first one found is the reason):
 
 * a drive sent no feedback for ``feedback_missing_ticks`` consecutive ticks,
-* an EMCY other than "error reset" (code 0x0000),
-* a drive (that reported this tick) is not in Operation Enabled (statusword 0x6041),
+* a drive event of kind FAULT (CiA 402: an EMCY other than "error reset" 0x0000),
+* a drive (that reported this tick) reports a fault state, or is not enabled,
 * a non-finite number in the feedback (q, v),
 * a joint outside its soft limits, a speed over its limit,
 * ``overrun_ticks`` consecutive overruns,
 * a non-finite torque out of the law (:meth:`check_output`).
+
+It reads only the protocol-neutral :class:`~stoftsmc_drivers.base.Feedback` fields
+(``missing``, ``enabled``, ``fault``, ``events``, ``q``, ``v``); the protocol's own
+words for a state come from ``feedback.describe_state(j)``, asked only on a fault.
 
 FAULT and STOPPED are final. The class does no I/O and reads no clock; the
 loop calls :meth:`check_input` after collecting feedback (it clears
@@ -47,16 +51,12 @@ class Cause(IntEnum):
     NONE = 0
     STOP_REQUEST = 1
     FEEDBACK_MISSING = 2
-    EMCY = 3
+    DRIVE_FAULT = 3       # a drive reported a fault (event or state)
     NOT_ENABLED = 4
     NON_FINITE = 5
     SOFT_LIMIT = 6
     OVERSPEED = 7
     OVERRUN = 8
-
-
-# CiA 402 Table 30: Operation Enabled is statusword xxxx xxxx x01x 0111.
-_SW_MASK, _SW_ENABLED = 0x6F, 0x27
 
 
 class Safety:
@@ -93,7 +93,6 @@ class Safety:
         self._ramp_left = 0
         self._b1 = np.zeros(n, dtype=bool)
         self._b2 = np.zeros(n, dtype=bool)
-        self._u16 = np.zeros(n, dtype=np.uint16)
         self._f = np.zeros(n)
 
     # ------------------------------------------------------------------ transitions
@@ -125,36 +124,41 @@ class Safety:
         return self.state <= State.STOPPING
 
     # ------------------------------------------------------------------ per tick [RT]
-    def check_input(self, tick: int, q, v, statusword, missing, emcy, consecutive_overruns: int) -> State:
-        """Checks on one tick's feedback; returns the state. ``changed`` says whether it moved.
+    def check_input(self, tick: int, fb, consecutive_overruns: int) -> State:
+        """Checks on one tick's feedback ``fb`` (a :class:`~stoftsmc_drivers.base.Feedback`); returns the state.
 
-        q rad, v rad/s, statusword uint16, missing bool, all (n,); emcy: the EMCY
-        records received this tick (objects with ``code`` and ``is_reset``, ``str()`` for the text).
-        Values of a missing drive are its last ones and are still checked.
+        ``changed`` says whether it moved. Uses fb.q rad, fb.v rad/s, fb.missing,
+        fb.enabled, fb.fault (bool), all (n,), and fb.events (``len()``, ``[i]`` with
+        ``is_fault``; ``str()`` for the text). Values of a missing drive are its last
+        ones: position and speed are still checked, its reported state is not.
         """
         self.changed = False
         if not self.active:
             return self.state
         cnt, b1, b2 = self.missing_count, self._b1, self._b2
         # count = (count + 1) if missing else 0, in place
+        q, v, missing, events = fb.q, fb.v, fb.missing, fb.events
         np.add(cnt, 1, out=cnt)
         np.multiply(cnt, missing, out=cnt)
         if cnt.max() >= self.missing_ticks:
             j = int(cnt.argmax())
             return self.fault(Cause.FEEDBACK_MISSING,
                               f"no feedback from {self.names[j]} for {int(cnt[j])} consecutive ticks", tick)
-        if emcy:
-            for e in emcy:
-                if not e.is_reset:
-                    return self.fault(Cause.EMCY, str(e), tick)
-        np.bitwise_and(statusword, _SW_MASK, out=self._u16)
-        np.not_equal(self._u16, _SW_ENABLED, out=b1)
+        for i in range(len(events)):
+            e = events[i]
+            if e.is_fault:
+                return self.fault(Cause.DRIVE_FAULT, str(e), tick)
         np.logical_not(missing, out=b2)
+        np.logical_and(fb.fault, b2, out=b1)
+        if b1.any():
+            j = int(b1.argmax())
+            return self.fault(Cause.DRIVE_FAULT, f"{self.names[j]} reports a fault: {fb.describe_state(j)}", tick)
+        np.logical_not(fb.enabled, out=b1)
         np.logical_and(b1, b2, out=b1)
         if b1.any():
             j = int(b1.argmax())
-            return self.fault(Cause.NOT_ENABLED, f"{self.names[j]} left Operation Enabled "
-                                                 f"(statusword 0x{int(statusword[j]):04X})", tick)
+            return self.fault(Cause.NOT_ENABLED, f"{self.names[j]} left its enabled state: {fb.describe_state(j)}",
+                              tick)
         if not math.isfinite(q.sum() + v.sum()):
             return self.fault(Cause.NON_FINITE, f"non-finite feedback: q = {_fmt(q)} rad, v = {_fmt(v)} rad/s", tick)
         np.less(q, self.lower, out=b1)

@@ -200,6 +200,34 @@ def check_records(run) -> dict:
     return {"records": int(run.n), "skipped": int((d - 1).sum()), "overruns": int(((c["flags"] & FLAG_OVERRUN) != 0).sum())}
 
 
+# What a host stall can end in with the lockstep simulated drive (its plant advances one h per SYNC,
+# so ticks the daemon skips after a stall, wall-clock time as on a real arm, make the reference jump
+# ahead of the plant): the arm is driven too fast, or the stall itself lasts past a safety limit.
+STALL_CAUSES = ("OVERSPEED", "FEEDBACK_MISSING", "OVERRUN")
+
+
+def stall_fault(run, code: int, err: str) -> str | None:
+    """Why the run is the simulated drive's known host-stall limit, or None if it is not exactly that.
+
+    That is: exit 1, the fault's cause one of STALL_CAUSES, the fault's reason as the last stderr
+    line, and ticks skipped after an overrun-flagged record before the fault tick. Anything else
+    (another cause, no skip before the fault) is a real failure.
+    """
+    ev = state_events(run)
+    if code != 1 or not ev or ev[-1]["data"]["state"] != "FAULT" or ev[-1]["data"]["cause"] not in STALL_CAUSES:
+        return None
+    lines = err.strip().splitlines()
+    if not lines or ev[-1]["reason"].split(": ", 1)[-1] not in lines[-1]:
+        return None
+    c = run.cycles
+    before = c["tick"] <= ev[-1]["tick"]
+    gaps = np.nonzero(np.diff(c["tick"][before]) > 1)[0]
+    if not len(gaps) or not (c["flags"][gaps + 1] & FLAG_OVERRUN).all():
+        return None
+    skipped = int((np.diff(c["tick"][before]) - 1).sum())
+    return f"host stall: {skipped} ticks skipped after an overrun, then {ev[-1]['data']['cause']}: {lines[-1]}"
+
+
 def fault_record(run) -> tuple[int, dict]:
     c = run.cycles
     idx = np.nonzero(c["flags"] & FLAG_FAULT)[0]
@@ -233,11 +261,8 @@ def test_tracking_case_i_one_record_per_tick(tmp_path):
     code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", duration))
     print(out, err)
     counts = check_records(run)
-    if code != 0 and counts["skipped"] > 1:
-        # Known limit of the lockstep simulated drive: its plant advances one h per SYNC, so ticks the
-        # daemon skips after a host stall (wall-clock time, as on a real arm) make the reference jump
-        # ahead of the plant; a long stall then ends in a (correct) overspeed fault. Not a daemon bug.
-        pytest.xfail(f"host stall: {counts['skipped']} ticks skipped, then {err.strip().splitlines()[-1]}")
+    if (why := stall_fault(run, code, err)) is not None:
+        pytest.xfail(why)      # the lockstep simulated drive's known limit (STALL_CAUSES), not a daemon bug
     assert code == 0, err
     states = [e["data"]["state"] for e in state_events(run)]
     assert states == ["RUN", "STOPPING", "STOPPED"]
@@ -263,9 +288,9 @@ def test_replay_check_passes_on_the_daemons_log(tmp_path):
     res = subprocess.run(_cli("replay", run.files[0], "--check"), cwd=REPO, capture_output=True, text=True)
     print(res.stdout, res.stderr)
     assert res.returncode == 0, res.stderr
-    if code != 0 and counts["skipped"] > 1:
-        # The lockstep simulated drive's known limit, as in test_tracking_case_i_one_record_per_tick.
-        pytest.xfail(f"host stall: {counts['skipped']} ticks skipped, then {err.strip().splitlines()[-1]}")
+    print(counts)
+    if (why := stall_fault(run, code, err)) is not None:
+        pytest.xfail(why)      # as in test_tracking_case_i_one_record_per_tick
     assert code == 0, err
 
 
@@ -316,7 +341,7 @@ def test_emcy_faults_in_the_tick_it_arrives(tmp_path):
     fault = state_events(run)[-1]
     delay = fault["data"]["sync"] - 121
     print(f"EMCY at SYNC 120: fault at daemon tick {rec['tick']}, {delay} SYNCs later ({fault['reason']})")
-    assert fault["data"]["cause"] == "EMCY"
+    assert fault["data"]["cause"] == "DRIVE_FAULT"
     assert delay == 0, "the EMCY is sent before the TPDOs of the same SYNC: it must be seen in that tick"
 
 

@@ -1,7 +1,9 @@
-"""Master against the simulated drives, one suite over two buses (python-can back2back_test habit).
+"""CiA 402 specifics of the master against the simulated drives, once per transport (back-to-back).
 
-``virtual``: simdrive in a thread of this process. ``udp_multicast``: ``stoftsmc
-simdrive`` as its own process. The vcan variant lives in tests/vcan/test_drive_vcan.py.
+What every protocol must do is in tests/test_drivers_contract.py; here the 402 parts:
+the statusword's event-driven TPDO2, the quick-stop state sequence, fault reset on
+enable, bad-frame counting. ``virtual``: simdrive in a thread; other transports:
+``stoftsmc simdrive`` as its own process (tests/test_drivers_support.py: TRANSPORTS).
 Deadlines are generous: the checks are protocol and behaviour, not 1 ms timing.
 """
 
@@ -12,27 +14,19 @@ import time
 import numpy as np
 import pytest
 
+from stoftsmc_drivers.base import EventKind
+
 from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers.master import DriveMaster
-from stoftsmc_daemon.errors import DriveError
 
-from tests.test_drivers_support import ProcessSim, ThreadSim, injections, make_config, unique_groups, write_config
+from tests.test_drivers_support import FAR_SIDES, TRANSPORTS, Rig
 
-DEADLINE_S = 0.5
+CIA402 = next(f for f in FAR_SIDES if f.protocol == "cia402")
+DEADLINE_S = Rig.DEADLINE_S
 
 
-class Rig:
-    def __init__(self, bus: str, tmp_path, *options: str, **bus_kw):
-        self.bus = bus
-        groups = ("v0-" + tmp_path.name, "v1-" + tmp_path.name) if bus == "virtual" else unique_groups()
-        bus_kw.setdefault("heartbeat_consumer_ms", 3000)   # shared, noisy host: no spurious heartbeat loss
-        self.cfg = make_config(bus, groups, **bus_kw)
-        if bus == "virtual":
-            self.sim = ThreadSim(self.cfg, injections(self.cfg, *options))
-        else:
-            self.sim = ProcessSim(write_config(tmp_path / "bus.yaml", bus, groups, **bus_kw), *options)
-        self.master = DriveMaster(self.cfg.bus, self.cfg.h)
-        self.master.open()
+class Cia402Rig(Rig):
+    def __init__(self, transport, tmp_path, *options, **bus_kw):
+        super().__init__(transport, CIA402, tmp_path, *options, **bus_kw)
 
     def record_statuswords(self) -> list[tuple[int, int]]:
         """From now on, every statusword TPDO2 the master decodes, as (joint, statusword)."""
@@ -50,60 +44,24 @@ class Rig:
         m._on_frame = spy
         return seen
 
-    def tick(self, tau=None):
-        m = self.master
-        m.sync()
-        fb = m.collect(time.monotonic_ns() + int(DEADLINE_S * 1e9))
-        m.write(np.zeros(6) if tau is None else tau)
-        return fb
 
-    def close(self):
-        self.master.close()
-        if self.bus == "virtual":
-            self.sim.stop()
-            return None
-        return self.sim.stop()
-
-
-@pytest.fixture(params=["virtual", "udp_multicast"])
-def bus(request):
+@pytest.fixture(params=TRANSPORTS, ids=str)
+def transport(request):
     return request.param
 
 
 @pytest.fixture
-def rig_factory(bus, tmp_path):
+def rig_factory(transport, tmp_path):
     made = []
 
     def make(*options, **bus_kw):
-        r = Rig(bus, tmp_path, *options, **bus_kw)
+        r = Cia402Rig(transport, tmp_path, *options, **bus_kw)
         made.append(r)
         return r
 
     yield make
     for r in made:
         r.close()
-
-
-def test_configure_enable_exchange_disable(rig_factory):
-    rig = rig_factory()
-    m = rig.master
-    m.configure()
-    m.enable()
-    assert all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.feedback.statusword)
-    q0 = m.feedback.q.copy()
-    tau = np.array([5.0, -5.0, 5.0, 1.0, -1.0, 1.0])
-    for _ in range(100):
-        fb = rig.tick(tau)
-        assert not fb.missing.any()
-    assert np.all(np.sign(fb.q - q0) == np.sign(tau))          # the stand-in plant moved with the torque
-    assert np.allclose(m.current, [t / (101 * 0.9 * kt) for t, kt in zip(tau, [0.11] * 3 + [0.05] * 3)], rtol=0.03)
-    assert fb.counters.total_bad() == 0 and fb.counters.emcy == 0
-    m.disable()
-    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.feedback.statusword)
-    out = rig.close()
-    if out is not None:                                          # --once: NMT reset from close() ends it
-        code, stdout, stderr = out
-        assert code == 0 and "NMT reset" in stdout
 
 
 def test_injected_emcy_faults_one_drive_and_enable_resets_it(rig_factory):
@@ -114,13 +72,14 @@ def test_injected_emcy_faults_one_drive_and_enable_resets_it(rig_factory):
     seen = []
     for _ in range(60):
         fb = rig.tick()
-        seen += fb.emcy
-    assert [(e.joint, e.code) for e in seen] == [(1, 0x4310)]
-    assert "excess temperature drive" in str(seen[0])
-    assert fb.faulted.tolist() == [False, True, False, False, False, False]
-    assert c.state_of(int(fb.statusword[1])) == c.State.FAULT
+        seen += [(e.joint, e.kind, e.code, str(e)) for e in (fb.events[i] for i in range(len(fb.events)))
+                 if e.kind != EventKind.HEARTBEAT]
+    assert [x[:3] for x in seen] == [(1, EventKind.FAULT, 0x4310)]
+    assert seen[0][3] == "EMCY from joint 1 (node 2 on can0): 0x4310 excess temperature drive, error register 0x01"
+    assert fb.fault.tolist() == [False, True, False, False, False, False]
+    assert c.state_of(int(m.statusword[1])) == c.State.FAULT
     m.enable()                                                   # fault reset edge, then up again
-    assert not m.feedback.faulted.any()
+    assert not m.feedback.fault.any() and m.feedback.enabled.all()
 
 
 def test_bad_frames_are_counted_not_fatal(rig_factory):
@@ -141,44 +100,6 @@ def test_bad_frames_are_counted_not_fatal(rig_factory):
     assert missing_at == [(16, [0])], (start, missing_at)
 
 
-def test_silent_drive_makes_enable_name_it(rig_factory):
-    rig = rig_factory("--silence", "can1:3@0")
-    rig.master.configure()
-    with pytest.raises(DriveError, match=r"enable: joint 5 \(node 3 on can1\): no feedback"):
-        rig.master.enable(timeout=1.0)
-
-
-def test_master_silence_trips_heartbeat_consumer(rig_factory):
-    rig = rig_factory(heartbeat_producer_ms=50, heartbeat_consumer_ms=400)
-    m = rig.master
-    m.configure()
-    m.enable()
-    time.sleep(1.5)                        # the master "dies": no SYNC, no heartbeat
-    codes = []
-    for _ in range(3):
-        fb = rig.tick()
-        codes += [e.code for e in fb.emcy]
-    assert fb.faulted.all()
-    assert codes.count(0x8130) == 6
-
-
-def test_drive_exit_shows_as_missing(rig_factory, bus):
-    if bus == "virtual":
-        pytest.skip("--exit-at ends the simdrive process; the thread variant has nothing to exit")
-    rig = rig_factory("--exit-at", "40")
-    m = rig.master
-    m.configure()
-    m.enable()
-    m.sync()
-    fb = None
-    for _ in range(45):
-        m.sync()
-        fb = m.collect(time.monotonic_ns() + 100_000_000)
-    assert fb.missing.all()
-    code, stdout, _ = rig.sim.stop()
-    assert code == 3 and "exit at tick 40" in stdout
-
-
 def test_zero_and_quick_stop_then_disable(rig_factory):
     rig = rig_factory()
     m = rig.master
@@ -191,7 +112,7 @@ def test_zero_and_quick_stop_then_disable(rig_factory):
     fb = m.collect(time.monotonic_ns() + int(DEADLINE_S * 1e9))
     assert not m.current.any() and not fb.missing.any()
     m.disable()
-    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.feedback.statusword)
+    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.statusword)
     # every drive reported (event-driven TPDO2) Quick Stop Active, then Switch On Disabled
     for j in range(6):
         states = [c.state_of(sw) for k, sw in seen if k == j]
@@ -223,7 +144,7 @@ def test_statusword_is_sent_on_nmt_start_and_on_change_only(rig_factory):
     rig.tick()
     assert seen == []                                      # steady state: no statusword traffic
     assert fb.counters.total_bad() == 0
-    assert all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in fb.statusword)
+    assert all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.statusword)
 
 
 def test_statusword_every_sync_layout(rig_factory):
@@ -239,7 +160,7 @@ def test_statusword_every_sync_layout(rig_factory):
     assert all(c.state_of(sw) == c.State.OPERATION_ENABLED for _, sw in seen)
     assert fb.counters.total_bad() == 0
     m.disable()
-    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.feedback.statusword)
+    assert all(c.state_of(int(s)) == c.State.SWITCH_ON_DISABLED for s in m.statusword)
 
 
 def test_enable_recovers_a_lost_statusword_event(rig_factory):
@@ -251,6 +172,6 @@ def test_enable_recovers_a_lost_statusword_event(rig_factory):
     while len(seen) < 6 and time.monotonic() < t_end:
         m._poll(time.monotonic_ns() + 10_000_000, until_done=False)
     m._sw_seen[2] = False            # as if drive 3's TPDO2 from NMT start had been lost
-    m.feedback.statusword[2] = 0
+    m.statusword[2] = 0
     m.enable(timeout=2.0)            # its first step changes the state, so the drive sends a TPDO2
-    assert m._sw_seen[2] and all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.feedback.statusword)
+    assert m._sw_seen[2] and all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.statusword)

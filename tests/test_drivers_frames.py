@@ -54,8 +54,8 @@ def test_emcy_round_trip_and_text():
     raw = emcy.encode(0x2310, 0x03, b"\x01")
     assert raw == bytes.fromhex("102303" "0100000000")
     code, reg, vendor = emcy.decode(raw)
-    e = emcy.Emcy(2, 3, "can0", code, reg, vendor)
-    assert "0x2310 continuous over-current" in str(e) and "node 3 on can0" in str(e)
+    assert (code, reg, vendor) == (0x2310, 0x03, b"\x01\0\0\0\0")
+    assert emcy.describe_code(code) == "continuous over-current"
     assert emcy.decode(raw[:7]) is None
     assert emcy.describe_code(0x2399) == "current, device output side error"
 

@@ -43,12 +43,13 @@ def master(request):
 def test_master_on_frame_never_raises(master, msgs, in_tick):
     bus = master.buses["can0"]
     master._in_tick = in_tick
-    before = master.feedback.counters.total_bad() + master.feedback.counters.emcy
+    before = master.feedback.counters.total_bad() + master.feedback.counters.events
     for msg in msgs:
         master._on_frame(bus, msg)
     fb = master.collect(0)                    # deadline already past: decode what is there
-    assert fb.q.shape == (6,) and fb.missing.dtype == bool and fb.statusword.dtype == np.uint16
-    assert master.feedback.counters.total_bad() + master.feedback.counters.emcy >= before
+    assert fb.q.shape == (6,) and fb.missing.dtype == bool and master.statusword.dtype == np.uint16
+    assert fb.enabled.dtype == bool and fb.fault.dtype == bool and len(fb.events) <= len(fb.events.slots)
+    assert master.feedback.counters.total_bad() + master.feedback.counters.events >= before
 
 
 @settings(max_examples=200, deadline=None)
@@ -83,7 +84,11 @@ def test_master_tick_completeness_follows_the_layout(master, pdos):
             if not every:
                 last[cob - 0x280] = int.from_bytes(data, "little")   # event-driven: the latest wins
     for node, sw in last.items():
-        assert fb.statusword[node - 1] == sw
+        assert master.statusword[node - 1] == sw
+        # the neutral fields follow the statusword (CiA 402 Table 30)
+        state = c.state_of(sw)
+        assert fb.enabled[node - 1] == (state == c.State.OPERATION_ENABLED)
+        assert fb.fault[node - 1] == (state in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE))
 
 
 @settings(max_examples=300, deadline=None)

@@ -1,6 +1,8 @@
-"""Shared helpers for the driver tests: configs on a chosen bus, simdrive in a thread or a process.
+"""Shared helpers for the driver tests: configs on a chosen bus, the far side in a thread or a process.
 
-Holds no tests itself.
+The back-to-back suites (tests/test_drivers_contract.py, tests/test_drivers_bus.py and
+their vcan twins) run once per :data:`TRANSPORTS` entry × :data:`FAR_SIDES` entry; adding a
+python-can interface to them is one line in :data:`TRANSPORTS`. Holds no tests itself.
 """
 
 from __future__ import annotations
@@ -11,8 +13,12 @@ import os
 import subprocess
 import sys
 import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from stoftsmc_daemon.config import Config, parse_config
@@ -62,20 +68,26 @@ class ThreadSim:
 
     def __init__(self, cfg: Config, injections=None):
         from stoftsmc_drivers.simdrive import SimDrive
-        from tests.test_drivers_stubplant import StubPlant
+        from tests.stub_plant import StubPlant
 
         self.plant = StubPlant.from_config(cfg)
         self.plant.reset(cfg.robot.initial_position)
         self.sim = SimDrive(cfg, self.plant, injections, log=lambda s: None)
         self.sim.open()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self.sim.run, kwargs={"stop": self._stop}, daemon=True)
+        self.code: int | None = None
+        self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
 
-    def stop(self) -> None:
+    def _serve(self) -> None:
+        self.code = self.sim.run(stop=self._stop)
+
+    def stop(self, timeout: float = 5.0) -> tuple[int | None, str, str]:
+        """Stop serving; (exit code of SimDrive.run, "", "") like :meth:`ProcessSim.stop`."""
         self._stop.set()
-        self._thread.join(5)
+        self._thread.join(timeout)
         self.sim.close()
+        return self.code, "", ""
 
 
 class ProcessSim:
@@ -85,7 +97,7 @@ class ProcessSim:
         env = dict(os.environ, PYTHONPATH=str(REPO))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "stoftsmc_daemon.cli", "simdrive", "--config", str(config_path),
-             "--plant", "tests.test_drivers_stubplant:StubPlant", "--once", *options],
+             "--plant", "tests.stub_plant:StubPlant", "--once", *options],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         self.ready = self.proc.stdout.readline().strip()
         if not self.ready.startswith("simdrive: ready"):
@@ -110,3 +122,99 @@ def injections(cfg: Config, *options: str):
     p = argparse.ArgumentParser()
     add_arguments(p)
     return injections_from_args(p.parse_args(["--config", "x", *options]), cfg)
+
+
+# ---------------------------------------------------------------------- the suite's two axes
+
+@dataclass(frozen=True)
+class Transport:
+    """A python-can interface the back-to-back suites run on."""
+
+    interface: str
+    channels: Callable[[str], tuple[str, str]]   # a fresh pair of channels; the argument is unique per test
+    in_process: bool = False     # far side in a thread: python-can ``virtual`` reaches only its own process
+    slow: float = 1.0            # scale of deadlines and timeouts (the QEMU guest: 10-20x slower)
+
+    def __str__(self) -> str:
+        return self.interface
+
+
+# One line per transport. The vcan (socketcan) entry is made in tests/vcan, from its fixture.
+TRANSPORTS = (
+    Transport("virtual", lambda tag: (f"v0-{tag}", f"v1-{tag}"), in_process=True),
+    Transport("udp_multicast", lambda tag: unique_groups()),
+)
+
+
+@dataclass(frozen=True)
+class FarSide:
+    """A protocol's simulated drives and how to make them fail mid-run, for the contract suite.
+
+    The option builders take the config, a joint index (0-based) and the far side's tick
+    (its count of the master's ticks, from 0).
+    """
+
+    protocol: str
+    thread: Callable[..., object]        # (cfg, *options) -> a running far side in this process
+    process: Callable[..., object]       # (config path, *options) -> a running far side process
+    silence: Callable[[Config, int, int], list[str]]
+    fault: Callable[[Config, int, int, int], list[str]]   # (cfg, joint, tick, protocol code)
+    crash: Callable[[int], list[str]]
+    crash_code: int                      # exit code of a far side that crashed
+    fault_code: int                      # a fault code this protocol's drives send
+    master_lost_code: int                # what a drive reports when the master's heartbeat stops
+
+
+def _node(cfg: Config, j: int) -> str:
+    d = cfg.bus.drives[j]
+    return f"{d.channel}:{d.node_id}"
+
+
+FAR_SIDES = (
+    FarSide("cia402",
+            thread=lambda cfg, *opts: ThreadSim(cfg, injections(cfg, *opts)),
+            process=lambda path, *opts, **kw: ProcessSim(path, *opts, **kw),
+            silence=lambda cfg, j, k: ["--silence", f"{_node(cfg, j)}@{k}"],
+            fault=lambda cfg, j, k, code: ["--inject-emcy", f"{_node(cfg, j)}@{k}=0x{code:04X}"],
+            crash=lambda k: ["--exit-at", str(k)], crash_code=3,
+            fault_code=0x4310, master_lost_code=0x8130),
+)
+
+
+class Rig:
+    """A drive master (``DriveMaster`` of the far side's protocol) and the far side, on one transport."""
+
+    DEADLINE_S = 0.5
+
+    def __init__(self, transport: Transport, far: FarSide, tmp_path: Path, *options: str, **bus_kw):
+        from stoftsmc_drivers.master import DriveMaster
+
+        self.transport, self.far = transport, far
+        self.deadline_s = self.DEADLINE_S * transport.slow
+        groups = transport.channels(tmp_path.name)
+        bus_kw.setdefault("heartbeat_consumer_ms", 3000)   # shared, noisy host: no spurious heartbeat loss
+        bus_kw.setdefault("protocol", far.protocol)
+        self.cfg = make_config(transport.interface, groups, **bus_kw)
+        if transport.in_process:
+            self.sim = far.thread(self.cfg, *options)
+        else:
+            path = write_config(tmp_path / f"bus-{next(_groups)}.yaml", transport.interface, groups, **bus_kw)
+            self.sim = far.process(path, *options, timeout=30.0 * transport.slow)
+        self.master = DriveMaster(self.cfg.bus, self.cfg.h)
+        self.master.open()
+        self._closed = None
+
+    def tick(self, tau=None, deadline_s: float | None = None):
+        """One exchange: sync, collect (deadline ``deadline_s``, default the rig's), write ``tau`` (zero)."""
+        m = self.master
+        m.sync()
+        fb = m.collect(time.monotonic_ns() + int((self.deadline_s if deadline_s is None else deadline_s) * 1e9))
+        m.write(np.zeros(m.n) if tau is None else tau)
+        return fb
+
+    def close(self):
+        """Close the master, stop the far side; (exit code, stdout, stderr) of the far side. Idempotent."""
+        if self._closed is None:
+            self.master.close()
+            self._closed = self.sim.stop()
+        return self._closed

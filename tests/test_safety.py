@@ -1,17 +1,17 @@
-"""The safety state machine, one transition per test, driven with hand-made per-tick inputs."""
+"""The safety state machine, one transition per test, driven with hand-made per-tick inputs.
+
+The inputs are the drive layer's protocol-neutral :class:`Feedback` (no protocol bits here)."""
 
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
 from stoftsmc_daemon.safety import Cause, Safety, State
+from stoftsmc_drivers.base import EventKind, Feedback
 
 N = 6
-ENABLED = 0x0237  # Operation Enabled + remote
 
 
 def machine(**kw):
@@ -21,12 +21,16 @@ def machine(**kw):
 
 
 def inputs():
-    return SimpleNamespace(q=np.zeros(N), v=np.zeros(N), sw=np.full(N, ENABLED, np.uint16),
-                           missing=np.zeros(N, bool), emcy=[], overruns=0)
+    fb = Feedback.empty(N, describe_event=lambda e: f"EMCY 0x{e.code:04X} from drive {e.joint}",
+                        describe_state=lambda j: f"Quick Stop Active (statusword 0x0217) on drive {j}")
+    fb.missing[:] = False
+    fb.enabled[:] = True
+    fb.overruns = 0
+    return fb
 
 
 def check(s, k, x):
-    return s.check_input(k, x.q, x.v, x.sw, x.missing, x.emcy, x.overruns)
+    return s.check_input(k, x, x.overruns)
 
 
 def test_nominal_stays_running():
@@ -55,23 +59,44 @@ def test_missing_feedback_counts_consecutive_ticks_only():
 
 def test_emcy_faults_but_error_reset_does_not():
     s, x = machine(), inputs()
-    reset = SimpleNamespace(is_reset=True, code=0)
-    x.emcy = [reset]
+    x.events.add(2, EventKind.RESET, 0x0000)
+    x.events.add(2, EventKind.HEARTBEAT, 0x05)
+    x.events.add(2, EventKind.WARNING, 0x4210)
     assert check(s, 0, x) == State.RUN
-    err = type("E", (), {"is_reset": False, "code": 0x2310, "__str__": lambda self: "EMCY 0x2310 over-current"})()
-    x.emcy = [reset, err]
+    x.events.add(3, EventKind.FAULT, 0x2310)
     assert check(s, 1, x) == State.FAULT
-    assert s.cause == Cause.EMCY and "0x2310" in s.reason
+    assert s.cause == Cause.DRIVE_FAULT and s.reason == "EMCY 0x2310 from drive 3"
 
 
-def test_leaving_operation_enabled_faults_unless_drive_missing():
+def test_fault_state_faults_unless_drive_missing():
     s, x = machine(), inputs()
-    x.sw[4] = 0x0217                          # Quick Stop Active
-    x.missing[4] = True                       # stale statusword: not judged
+    x.fault[1] = True
+    x.enabled[1] = False
+    x.missing[1] = True                       # a stale state report is not judged
+    assert check(s, 0, x) == State.RUN
+    x.missing[1] = False
+    assert check(s, 1, x) == State.FAULT
+    assert s.cause == Cause.DRIVE_FAULT and s.reason.startswith("joint 2 reports a fault: ")
+
+
+def test_events_beyond_capacity_are_counted_not_lost_silently():
+    x = inputs()
+    for _ in range(len(x.events.slots) + 2):
+        x.events.add(0, EventKind.WARNING, 1)
+    assert len(x.events) == len(x.events.slots) and x.counters.events_lost == 2
+    with pytest.raises(IndexError):
+        x.events[len(x.events)]
+
+
+def test_leaving_the_enabled_state_faults_unless_drive_missing():
+    s, x = machine(), inputs()
+    x.enabled[4] = False                      # e.g. CiA 402 Quick Stop Active
+    x.missing[4] = True                       # stale state report: not judged
     assert check(s, 0, x) == State.RUN
     x.missing[4] = False
     assert check(s, 1, x) == State.FAULT
-    assert s.cause == Cause.NOT_ENABLED and "joint 5" in s.reason and "0x0217" in s.reason
+    assert s.cause == Cause.NOT_ENABLED
+    assert s.reason == "joint 5 left its enabled state: Quick Stop Active (statusword 0x0217) on drive 4"
 
 
 @pytest.mark.parametrize("field,value,cause", [
@@ -114,7 +139,7 @@ def test_controlled_stop_ramps_to_zero_then_stopped():
     assert scales == [0.75, 0.5, 0.25, 0.0]
     assert s.state == State.STOPPED and s.since_tick == 14
     assert s.request_stop("again", 20) == State.STOPPED        # final
-    assert s.fault(Cause.EMCY, "late", 21) == State.STOPPED
+    assert s.fault(Cause.DRIVE_FAULT, "late", 21) == State.STOPPED
 
 
 def test_fault_during_stop_wins_and_is_final():

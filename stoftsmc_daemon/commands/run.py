@@ -80,13 +80,14 @@ def summarize_log(files, stop_tick: int | None):
     """(timing line, Table 2 markdown) over the ticks before ``stop_tick``; None if there are none."""
     from ..control.metrics import markdown_table, tracking_metrics
     from ..log import read_log
+    from ..log.schema import FLAG_SATURATED_MASK, FLAG_SATURATED_SHIFT
 
     run = read_log(files)
     c = run.cycles
     sel = np.ones(run.n, bool) if stop_tick is None else c["tick"] < stop_tick
     if not sel.any():
         return None
-    m = tracking_metrics(c["e1"][sel], c["tau"][sel], c["flags"][sel] & 0x3F)
+    m = tracking_metrics(c["e1"][sel], c["tau"][sel], (c["flags"][sel] & FLAG_SATURATED_MASK) >> FLAG_SATURATED_SHIFT)
     law = run.config.get("law", "controller")
     timing = ("timing (us, median / p99 / max): " + "; ".join(
         f"{name} {_pct(c[key][sel])}" for name, key in

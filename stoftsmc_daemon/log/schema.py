@@ -37,6 +37,7 @@ EVENT_SCHEMA_NAME = "stoftsmc.Event"
 
 # flags bitfield: bit i (i < 6) = joint i's command was saturated; faults above bit 8.
 FLAG_SATURATED_SHIFT = 0
+FLAG_SATURATED_MASK = ((1 << N_JOINTS) - 1) << FLAG_SATURATED_SHIFT
 FLAG_FAULT = 1 << 8
 FLAG_STALE_FEEDBACK = 1 << 9
 FLAG_OVERRUN = 1 << 10          # first record after an overrun, i.e. right after the skipped ticks

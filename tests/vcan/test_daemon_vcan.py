@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_daemon_e2e import (check_records, daemon_config, fault_record, run_pair, state_events)
+from tests.test_daemon_e2e import check_records, daemon_config, fault_record, run_pair, stall_fault, state_events
 
 pytestmark = pytest.mark.vcan
 
@@ -37,8 +37,8 @@ def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
                                    run_options=("--duration", 1.5, "--case", "II"))
     print(out, err)
     counts = check_records(run)
-    if code != 0 and counts["skipped"] > 1:
-        pytest.xfail(f"guest stall: {counts['skipped']} ticks skipped (lockstep plant), then {err.strip()}")
+    if (why := stall_fault(run, code, err)) is not None:
+        pytest.xfail(f"guest {why}")   # the lockstep simulated drive's known limit (STALL_CAUSES)
     assert code == 0, err
     assert [e["data"]["state"] for e in state_events(run)] == ["RUN", "STOPPING", "STOPPED"]
     stop = state_events(run)[1]["tick"]
@@ -57,4 +57,4 @@ def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
     i, rec = fault_record(run)
     fault = state_events(run)[-1]
     print(f"vcan EMCY at SYNC 30: fault at tick {rec['tick']}, {fault['data']['sync'] - 31} SYNCs later")
-    assert fault["data"]["cause"] == "EMCY" and fault["data"]["sync"] == 31
+    assert fault["data"]["cause"] == "DRIVE_FAULT" and fault["data"]["sync"] == 31

@@ -15,6 +15,7 @@ import pytest
 
 from stoftsmc_drivers import cia402 as c
 from stoftsmc_drivers import sdo
+from stoftsmc_drivers.base import EventKind
 from stoftsmc_drivers.busload import bus_budget
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_drivers.sdo_setup import setup_writes
@@ -72,7 +73,7 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
         assert steps[:3] == [c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION]
         # -- ticks of PDO exchange up to and past the injected fault
         ticks = []
-        emcys = []
+        faults = []
         for b in sniff.values():
             _drain(b, [], quiet=0.05)
         # read the sniffers every tick: a CAN_RAW socket left unread drops frames when its buffer fills
@@ -81,14 +82,15 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
             m.sync()
             fb = m.collect(time.monotonic_ns() + int(vcan_timeout * 1e9))
             assert not fb.missing.any(), fb.tick
-            emcys += fb.emcy
+            faults += [(fb.events[i].joint, fb.events[i].code, str(fb.events[i])) for i in range(len(fb.events))
+                       if fb.events[i].kind == EventKind.FAULT]
             m.write(np.zeros(6))
             ticks.append(fb.tick)
             for name, b in sniff.items():
                 while (x := b.recv(0)) is not None:
                     counted[name].append(x)
-        assert [(e.joint, e.node_id, e.channel, e.code) for e in emcys] == [(4, 2, "can1", 0x2310)]
-        assert c.state_of(int(m.feedback.statusword[4])) == c.State.FAULT
+        assert [(j, code) for j, code, _ in faults] == [(4, 0x2310)] and "node 2 on can1" in faults[0][2]
+        assert c.state_of(int(m.statusword[4])) == c.State.FAULT and m.feedback.fault[4]
         # -- bus-load model against the frames counted between SYNCs (heartbeats and EMCY excluded);
         # the event-driven statusword frames are counted apart and must be the model's event frames
         time.sleep(0.2)

@@ -2,8 +2,8 @@
 
 Six decoupled joints, unit inertia (kg·m²), viscous damping 0.1 N·m·s/rad,
 explicit Euler at h; ``measure()`` adds deterministic velocity noise. Also
-usable from the simdrive process: ``--plant tests.test_drivers_stubplant:StubPlant``
-with the repository root on PYTHONPATH. It holds no tests itself.
+usable from the simdrive process: ``--plant tests.stub_plant:StubPlant``
+with the repository root on PYTHONPATH. Not a test module (pytest does not collect it).
 """
 
 from __future__ import annotations

@@ -1,0 +1,125 @@
+"""One control tick as a unit: sync/collect → safety → law → ramp → write → record.
+
+:class:`ControlTick` is everything the daemon does between waking up and going back
+to sleep, for tick k::
+
+    master.sync(); fb = master.collect(wake + budget)   # feedback of this tick (or the last values)
+    safety.check_input(k, fb, overruns)                  # protocol-neutral fields only
+    tau = ctrl.step(q, v, q_ref, v_ref, a_ref)           # RUN: reference at k·h; STOPPING: hold, at rest
+    safety.check_output(k, tau); scale = safety.ramp(k)  # controlled stop: tau · scale
+    current = master.write(tau)                          # or zero_and_quick_stop() on a fault
+    fill_record(...); commit()                           # one cycle record per executed tick
+
+Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (its
+last values were used); FLAG_OVERRUN on the first record after an overrun, i.e. right after
+the skipped ticks; FLAG_STOP_RAMP on controlled-stop ramp ticks (tau = scaled law torque);
+FLAG_FAULT on the fault tick's record, whose tau and current are zero: the fault zeroes the
+current in the same tick it is seen.
+
+The tick owns no clock of its own beyond ``clock`` (``time.monotonic_ns``) for the
+feedback and output time stamps, and no signals, start-up or shut-down (:mod:`.daemon`).
+Every array it uses is allocated in ``__init__``; a call keeps no new object alive
+(tests/test_tick.py runs 10,000 ticks under tracemalloc).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from stoftsmc_drivers.base import DriveMasterBase
+from .errors import DriveError
+
+from .log.record import fill_record
+from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
+from .safety import Cause, Safety, State
+
+
+class ControlTick:
+    """One tick of ``ctrl`` on ``master`` against ``ref``, judged by ``safety``, logged into ``record``.
+
+    master: a :class:`~stoftsmc_drivers.base.DriveMasterBase` (or the same five RT methods:
+    sync, collect, write, zero_and_quick_stop, and ``feedback``). ctrl: a
+    :class:`~.control.controller.Controller`. ref: a reference with ``sample(t, q, v, a)``.
+    record: the logger's preallocated record (shape (1,)); commit: hands it to the log.
+    h: s, tick period; budget_ns: feedback deadline after wake-up.
+    """
+
+    def __init__(self, master: DriveMasterBase, ctrl, ref, safety: Safety, record, commit, *, h: float,
+                 budget_ns: int, clock=time.monotonic_ns):
+        self.master, self.ctrl, self.ref, self.safety = master, ctrl, ref, safety
+        self.rec, self.commit = record, commit
+        self.h, self.budget_ns, self.clock = h, int(budget_ns), clock
+        n = ctrl.n
+        self.q_ref, self.v_ref, self.a_ref = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.refs = (self.q_ref, self.v_ref, self.a_ref)
+        self._tau_out = np.zeros(n)
+        self._zeros = np.zeros(n)
+        self.t_out_ns = 0          # when this tick's setpoints were out (for the watchdog)
+        self.sync_no = 0           # SYNCs sent so far, after this tick's sync()
+
+    def run(self, k: int, timing) -> State:
+        """[RT] Tick ``k``; ``timing`` is the :class:`~.loop.Ticker` (wake_ns, late_ns, last_overrun,
+        consecutive_overruns). Returns the safety state after the tick."""
+        master, safety, ctrl, rec = self.master, self.safety, self.ctrl, self.rec
+        clock = self.clock
+        wake = timing.wake_ns
+        fb = master.feedback
+        try:
+            master.sync()
+            fb = master.collect(wake + self.budget_ns)
+        except DriveError as exc:
+            safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)
+        t_fb = clock()
+        self.sync_no = fb.tick
+        st = safety.check_input(k, fb, timing.consecutive_overruns)
+        q_ref, v_ref, a_ref = self.refs
+        stepped = overridden = False
+        tau = current = self._zeros
+        if st != State.FAULT:
+            if st == State.RUN:
+                self.ref.sample(k * self.h, q_ref, v_ref, a_ref)
+            else:
+                v_ref[:] = 0.0   # STOPPING: hold the last reference position, at rest
+                a_ref[:] = 0.0
+            tau = ctrl.step(fb.q, fb.v, q_ref, v_ref, a_ref)
+            stepped = True
+            st = safety.check_output(k, tau)
+        if st != State.FAULT:
+            scale = safety.ramp(k)
+            if scale != 1.0:
+                np.multiply(tau, scale, out=self._tau_out)
+                tau = self._tau_out
+                overridden = True
+            try:
+                current = master.write(tau)
+            except DriveError as exc:
+                st = safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)
+        if st == State.FAULT:
+            # Zero current to every drive in this same tick, before anything else.
+            try:
+                master.zero_and_quick_stop()
+            except DriveError:
+                pass
+            current = tau = self._zeros
+            overridden = True
+        t_out = clock()
+        fill_record(rec, k, self.h, fb.q, self.refs, ctrl.out, current=current,
+                    flags_extra=(FLAG_STALE_FEEDBACK if fb.missing.any() else 0)
+                    | (FLAG_OVERRUN if timing.last_overrun else 0))
+        if overridden:
+            rec["tau"] = tau            # ramped or zeroed: log what was applied
+            if st != State.FAULT:
+                rec["flags"] = int(rec["flags"][0]) | FLAG_STOP_RAMP
+        if st == State.FAULT:
+            rec["flags"] = int(rec["flags"][0]) | FLAG_FAULT
+            if not stepped:             # the law did not run: fresh e1, no law output
+                rec["e1"] = q_ref - fb.q
+                rec["tau_cmd"] = 0.0
+        rec["wake_late_ns"] = timing.late_ns
+        rec["compute_ns"] = t_out - wake
+        rec["latency_ns"] = t_out - t_fb
+        self.commit()
+        self.t_out_ns = t_out
+        return safety.state          # STOPPED right after the ramp's last (zero-torque) tick

@@ -1,0 +1,94 @@
+"""An in-process drive master for the tick and daemon tests: the base contract, no bus.
+
+``FakeMaster(bus_cfg, h)`` has the signature of ``DriveMaster`` (pass it as the daemon's
+``master_factory``). The arm it reports stands still at ``q0`` unless a test script says
+otherwise; ``script[sync_index]`` (the far side's tick: 0 for the first sync) is a list of
+actions run in that tick's ``collect()``:
+
+``("missing", joint)``            the joint's feedback misses this tick
+``("event", joint, kind, code)``  a drive event (kind: :class:`EventKind`)
+``("disable", joint)``            the drive reports it is no longer enabled
+``("q", joint, value)``           the joint's position from now on (rad)
+``("raise", text)``               collect() raises DriveError(text)
+
+Per-tick methods allocate nothing of their own on a tick without actions (tests/test_tick.py).
+Not a test module (pytest does not collect it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stoftsmc_daemon.errors import DriveError
+from stoftsmc_drivers.base import Feedback
+
+
+class FakeMaster:
+    def __init__(self, bus_cfg, h: float, *, q0=None, script: dict | None = None, n: int = 6):
+        self.cfg, self.h, self.n = bus_cfg, h, n
+        self.feedback = Feedback.empty(n, describe_event=lambda e: f"fake event 0x{e.code:04X} from joint {e.joint}",
+                                       describe_state=lambda j: f"fake drive {j} state")
+        self.q = np.zeros(n) if q0 is None else np.array(q0, dtype=float)
+        self.current = np.zeros(n)
+        self.script = script or {}
+        self.buses = {}
+        self.written: list[np.ndarray] = []      # every torque written, when ``keep_writes``
+        self.keep_writes = True
+        self.quick_stops: list[int] = []         # sync index of each zero_and_quick_stop()
+        self.calls: list[str] = []
+
+    # life cycle [non-RT]
+    def open(self):
+        self.buses = {"fake": None}
+        self.calls.append("open")
+
+    def configure(self):
+        self.calls.append("configure")
+
+    def enable(self, timeout: float = 2.0):
+        self.feedback.enabled[:] = True
+        self.calls.append("enable")
+
+    def disable(self, timeout: float = 2.0):
+        self.feedback.enabled[:] = False
+        self.calls.append("disable")
+
+    def close(self):
+        self.buses = {}
+        self.calls.append("close")
+
+    # per tick [RT]
+    def sync(self):
+        fb = self.feedback
+        fb.events.clear()
+        fb.tick += 1
+
+    def collect(self, deadline_ns: int) -> Feedback:
+        fb = self.feedback
+        fb.missing[:] = False
+        for action in self.script.get(fb.tick - 1, ()):
+            what = action[0]
+            if what == "missing":
+                fb.missing[action[1]] = True
+            elif what == "event":
+                fb.events.add(action[1], action[2], action[3])
+            elif what == "disable":
+                fb.enabled[action[1]] = False
+            elif what == "q":
+                self.q[action[1]] = action[2]
+            elif what == "raise":
+                raise DriveError(action[1])
+        np.copyto(fb.q, self.q)
+        fb.v[:] = 0.0
+        return fb
+
+    def write(self, tau: np.ndarray) -> np.ndarray:
+        np.copyto(self.current, tau)
+        if self.keep_writes:
+            self.written.append(np.array(tau))
+        return self.current
+
+    def zero_and_quick_stop(self):
+        self.current[:] = 0.0
+        self.quick_stops.append(self.feedback.tick - 1)
+        self.sync()

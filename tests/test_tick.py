@@ -1,0 +1,236 @@
+"""The control tick as a unit, in-process against a fake master: fault in the same tick, stop ramp, flags.
+
+:class:`ControlTick` runs with the real law (ur5.yaml's controller) and reference
+(Case I) and a fake master (tests/fake_master.py); a fake ticker supplies the timing,
+so nothing here sleeps or depends on the machine's speed. The last tests run the
+whole :class:`Daemon` in-process through its ``master_factory``.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.config import load_config, packaged_config
+from stoftsmc_daemon.control.controller import Controller
+from stoftsmc_daemon.daemon import Daemon
+from stoftsmc_daemon.errors import RuntimeFault
+from stoftsmc_daemon.log import read_log
+from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP, RECORD_DTYPE
+from stoftsmc_daemon.model import RobotModel
+from stoftsmc_daemon.reference import make_reference
+from stoftsmc_daemon.safety import Cause, Safety, State
+from stoftsmc_daemon.tick import ControlTick
+from stoftsmc_drivers.base import EventKind
+
+from tests.fake_master import FakeMaster
+
+CFG = load_config(packaged_config("demo.yaml"))
+H = CFG.h
+Q0 = np.array(CFG.robot.initial_position, dtype=float)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return RobotModel(CFG.robot.urdf)
+
+
+class Rig:
+    """ControlTick on a FakeMaster; ``records`` holds a copy of every committed record."""
+
+    def __init__(self, model, script=None, *, missing_ticks=3, ramp_ticks=4, keep=True):
+        self.master = FakeMaster(CFG.bus, H, q0=Q0, script=script)
+        self.master.enable()
+        self.ctrl = Controller.from_config(CFG, model)
+        self.ctrl.reset(Q0)
+        self.ref = make_reference(CFG.cases["I"].reference, Q0, model=model, h=H, duration=6.0)
+        self.safety = Safety(model.lower, model.upper, model.velocity_limit, missing_ticks=missing_ticks,
+                             overrun_ticks=5, ramp_ticks=ramp_ticks)
+        self.record = np.zeros(1, RECORD_DTYPE)
+        self.records = []
+        self.keep = keep
+        self.tick = ControlTick(self.master, self.ctrl, self.ref, self.safety, self.record, self._commit, h=H,
+                                budget_ns=1_000_000)
+        self.timing = SimpleNamespace(wake_ns=0, late_ns=0, last_overrun=False, consecutive_overruns=0)
+
+    def _commit(self):
+        if self.keep:
+            self.records.append(self.record.copy())
+
+    def run(self, k: int) -> State:
+        return self.tick.run(k, self.timing)
+
+    def until_final(self, first: int = 0, limit: int = 100) -> list[int]:
+        ks = []
+        for k in range(first, first + limit):
+            ks.append(k)
+            if self.run(k) in (State.FAULT, State.STOPPED):
+                break
+        return ks
+
+    @property
+    def log(self) -> np.ndarray:
+        return np.concatenate(self.records)
+
+
+def test_nominal_ticks_write_the_laws_torque_and_record_it(model):
+    rig = Rig(model)
+    for k in range(10):
+        assert rig.run(k) == State.RUN
+    log = rig.log
+    assert log["tick"].tolist() == list(range(10)) and np.allclose(log["t"], np.arange(10) * H)
+    assert (log["flags"] & (FLAG_FAULT | FLAG_STALE_FEEDBACK | FLAG_OVERRUN | FLAG_STOP_RAMP) == 0).all()
+    assert np.array_equal(rig.master.written[-1], log["tau"][-1]) and np.array_equal(log["current"][-1], log["tau"][-1])
+    q_ref = np.empty(6)
+    rig.ref.sample(9 * H, q_ref, np.empty(6), np.empty(6))
+    assert np.array_equal(log["q_ref"][-1], q_ref) and np.allclose(log["e1"][-1], q_ref - Q0)
+
+
+def test_drive_fault_event_zeroes_the_current_in_the_same_tick(model):
+    rig = Rig(model, {5: [("event", 2, EventKind.FAULT, 0x2310)]})
+    ks = rig.until_final()
+    log = rig.log
+    assert ks[-1] == 5 and rig.safety.state == State.FAULT and rig.safety.cause == Cause.DRIVE_FAULT
+    assert rig.safety.reason == "fake event 0x2310 from joint 2"
+    assert rig.master.quick_stops == [5] and len(rig.master.written) == 5      # no torque written in tick 5
+    last = log[-1]
+    assert last["tick"] == 5 and last["flags"] & FLAG_FAULT
+    assert np.all(last["tau"] == 0.0) and np.all(last["current"] == 0.0)
+    assert not (log["flags"][:-1] & FLAG_FAULT).any()
+    # the law did not run in the fault tick: e1 is fresh, no law output
+    assert np.allclose(last["e1"], last["q_ref"] - Q0) and np.all(last["tau_cmd"] == 0.0)
+
+
+def test_warning_reset_and_heartbeat_events_do_not_fault(model):
+    rig = Rig(model, {2: [("event", 0, EventKind.WARNING, 0x4210), ("event", 0, EventKind.RESET, 0),
+                          ("event", 1, EventKind.HEARTBEAT, 0x05)]})
+    assert [rig.run(k) for k in range(5)] == [State.RUN] * 5
+
+
+def test_drive_leaving_its_enabled_state_faults_in_that_tick(model):
+    rig = Rig(model, {7: [("disable", 4)]})
+    assert rig.until_final()[-1] == 7
+    assert rig.safety.cause == Cause.NOT_ENABLED and rig.safety.reason == "joint 5 left its enabled state: fake drive 4 state"
+    assert np.all(rig.log[-1]["current"] == 0.0)
+
+
+def test_missing_feedback_flags_stale_then_faults_after_n_ticks(model):
+    rig = Rig(model, {k: [("missing", 3)] for k in range(4, 20)}, missing_ticks=3)
+    rig.until_final()
+    log = rig.log
+    stale = (log["flags"] & FLAG_STALE_FEEDBACK) != 0
+    assert log["tick"][stale].tolist() == [4, 5, 6]                  # the third missing tick is the fault
+    assert log["tick"][-1] == 6 and log["flags"][-1] & FLAG_FAULT
+    assert rig.safety.cause == Cause.FEEDBACK_MISSING and "joint 4" in rig.safety.reason
+
+
+def test_collect_error_is_a_feedback_fault_with_zero_current(model):
+    rig = Rig(model, {3: [("raise", "bus can0: recv failed")]})
+    assert rig.until_final()[-1] == 3
+    assert rig.safety.cause == Cause.FEEDBACK_MISSING and rig.safety.reason == "bus: bus can0: recv failed"
+    assert rig.master.quick_stops == [3] and np.all(rig.log[-1]["tau"] == 0.0)
+
+
+def test_overrun_flag_follows_the_ticker(model):
+    rig = Rig(model)
+    rig.run(0)
+    rig.timing.last_overrun = True
+    rig.timing.late_ns = 123
+    rig.run(3)                       # ticks 1 and 2 skipped
+    log = rig.log
+    assert log["tick"].tolist() == [0, 3]
+    assert not log["flags"][0] & FLAG_OVERRUN and log["flags"][1] & FLAG_OVERRUN
+    assert log["wake_late_ns"][1] == 123
+
+
+def test_stop_ramp_scales_the_hold_torque_to_zero_then_stops(model):
+    rig = Rig(model, ramp_ticks=4)
+    for k in range(3):
+        rig.run(k)
+    rig.safety.request_stop("test stop", 3)
+    q_ref_held = rig.log["q_ref"][-1].copy()
+    states, law = [], []
+    for k in range(3, 10):
+        states.append(rig.run(k))
+        law.append(rig.ctrl.out.tau.copy())      # the law's own (saturated) torque of this tick
+        if states[-1] == State.STOPPED:
+            break
+    assert states == [State.STOPPING] * 3 + [State.STOPPED]
+    log = rig.log[3:]
+    assert (log["flags"] & FLAG_STOP_RAMP != 0).all()
+    # hold the last reference position, at rest
+    assert np.all(log["q_ref"] == q_ref_held) and np.all(log["v_ref"] == 0.0) and np.all(log["a_ref"] == 0.0)
+    written = rig.master.written[3:]
+    for i, scale in enumerate([0.75, 0.5, 0.25, 0.0]):
+        assert np.array_equal(written[i], scale * law[i]), i       # scaled law torque is written ...
+        assert np.array_equal(log["tau"][i], written[i])           # ... and logged
+    assert np.abs(law[0]).max() > 0.0 and np.all(written[-1] == 0.0)
+
+
+def test_no_allocation_left_over_from_10000_ticks(model):
+    """Blocks allocated during 10,000 ticks and still alive after them: a fixed handful, not per tick."""
+    rig = Rig(model, keep=False)
+    rig.master.keep_writes = False
+    rig.ref = make_reference(CFG.cases["II"].reference, Q0, model=model, h=H, duration=6.0)   # hold
+    rig.tick.ref = rig.ref
+    for k in range(200):                           # warm-up: first-call caches, numba dispatch
+        rig.run(k)
+    tracemalloc.start(10)
+    try:
+        before = tracemalloc.take_snapshot()
+        for k in range(200, 10_200):
+            assert rig.run(k) == State.RUN
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    grown = [s for s in after.compare_to(before, "traceback") if s.count_diff > 0]
+    blocks = sum(s.count_diff for s in grown)
+    where = "\n".join(f"{s.count_diff} blocks {s.size_diff} B at {s.traceback.format()[-1].strip()}" for s in grown[:5])
+    print(f"blocks left over after 10,000 ticks: {blocks}\n{where}")
+    assert blocks < 20, where
+
+
+# ---------------------------------------------------------------------- the daemon in-process
+
+def _daemon(tmp_path, script=None, duration=0.3, **kw):
+    made = []
+
+    def factory(bus_cfg, h):
+        m = FakeMaster(bus_cfg, h, q0=Q0, script=script)
+        made.append(m)
+        return m
+
+    d = Daemon(CFG, duration=duration, log_dir=tmp_path, rt_priority=0, lock_memory=False,
+               master_factory=factory, **kw)
+    return d, made
+
+
+def test_daemon_runs_the_tick_until_the_duration_then_stops_in_order(tmp_path):
+    d, made = _daemon(tmp_path)
+    rep = d.run()
+    assert rep.state == "STOPPED" and rep.exit_code == 0
+    m = made[0]
+    assert m.calls == ["open", "configure", "enable", "disable", "close"]
+    run = read_log(rep.files)
+    states = [e["data"]["state"] for e in run.events if e["kind"] == "state"]
+    assert states == ["RUN", "STOPPING", "STOPPED"]
+    c = run.cycles
+    assert run.n == rep.ticks and c["tick"][-1] == rep.last_tick and np.all(c["tau"][-1] == 0.0)
+    assert (c["flags"][c["tick"] >= rep.stop_tick] & FLAG_STOP_RAMP != 0).all()
+
+
+def test_daemon_fault_ends_with_the_fault_record_and_a_closed_log(tmp_path):
+    # the script counts syncs: 3 settle rounds before the loop, so loop tick k answers sync k + 3
+    d, made = _daemon(tmp_path, {13: [("event", 1, EventKind.FAULT, 0x4310)]}, duration=2.0)
+    with pytest.raises(RuntimeFault, match="fake event 0x4310 from joint 1"):
+        d.run()
+    m = made[0]
+    assert m.quick_stops[0] == 13 and m.calls[-2:] == ["disable", "close"]
+    run = read_log(d.report.files)
+    c = run.cycles
+    assert c["flags"][-1] & FLAG_FAULT and np.all(c["current"][-1] == 0.0)
+    last = [e for e in run.events if e["kind"] == "state"][-1]
+    assert last["data"]["state"] == "FAULT" and last["data"]["cause"] == "DRIVE_FAULT" and last["tick"] == 10
