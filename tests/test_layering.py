@@ -1,0 +1,141 @@
+"""Layering, from the source: every import of every module (ast, function-level imports too).
+
+Rules:
+* no import cycle among the project's modules;
+* ``stoftsmc_daemon.control`` (the pure control core) imports neither the YAML loader
+  (``stoftsmc_daemon.config``), nor the log (``stoftsmc_daemon.log``), nor the drive layer
+  (``stoftsmc_drivers``);
+* the core (daemon, tick, safety, loop, log) does not import the CLI layer
+  (``stoftsmc_daemon.commands``, ``stoftsmc_daemon.cli``).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+PACKAGES = {"stoftsmc_daemon": REPO / "stoftsmc_daemon", "stoftsmc_drivers": REPO / "drivers"}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg, root in PACKAGES.items():
+        for path in sorted(root.rglob("*.py")):
+            parts = list(path.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join([pkg, *parts])] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _is_package(name: str) -> bool:
+    return MODULES[name].name == "__init__.py"
+
+
+def _resolve(module: str, node: ast.ImportFrom | ast.Import) -> list[str]:
+    """The project modules an import statement in ``module`` loads (submodules named in a from-import too)."""
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names]
+    else:
+        if node.level:
+            base = module.split(".") if _is_package(module) else module.split(".")[:-1]
+            base = base[:len(base) - (node.level - 1)]
+            target = ".".join(base + ([node.module] if node.module else []))
+        else:
+            target = node.module or ""
+        # ``from P import x``: the submodule P.x if there is one, else the attribute x of P
+        names = [f"{target}.{a.name}" if f"{target}.{a.name}" in MODULES else target for a in node.names]
+    out = []
+    for name in names:
+        # the longest project module that the dotted name starts with
+        parts = name.split(".")
+        while parts and ".".join(parts) not in MODULES:
+            parts.pop()
+        if parts:
+            out.append(".".join(parts))
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    g: dict[str, set[str]] = {}
+    for name, path in MODULES.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                deps.update(_resolve(name, node))
+        deps.discard(name)
+        g[name] = deps
+    return g
+
+
+GRAPH = _graph()
+
+
+def _cycles(g: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(g[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _violations(sources: str, forbidden: tuple[str, ...]) -> list[str]:
+    return sorted(f"{m} -> {d}" for m, deps in GRAPH.items() if m == sources or m.startswith(sources + ".")
+                  for d in deps if any(d == f or d.startswith(f + ".") for f in forbidden))
+
+
+def test_the_graph_sees_known_imports():
+    """The parser itself: relative, absolute and function-level imports are all edges."""
+    assert "stoftsmc_drivers.base" in GRAPH["stoftsmc_drivers.cia402_master"]           # from .base import
+    assert "stoftsmc_drivers.cia402" in GRAPH["stoftsmc_drivers.cia402_master"]         # from . import cia402
+    assert "stoftsmc_daemon.errors" in GRAPH["stoftsmc_drivers.base"]                   # absolute
+    assert "stoftsmc_drivers.master" in GRAPH["stoftsmc_drivers.busload"]               # inside a function
+    assert "stoftsmc_daemon.tick" in GRAPH["stoftsmc_daemon.daemon"]
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_import_cycle():
+    assert _cycles(GRAPH) == []
+
+
+def test_control_core_imports_no_config_loader_log_or_drives():
+    bad = _violations("stoftsmc_daemon.control", ("stoftsmc_daemon.config", "stoftsmc_daemon.log", "stoftsmc_drivers"))
+    assert bad == [], "\n".join(bad)
+
+
+@pytest.mark.parametrize("core", ["stoftsmc_daemon.daemon", "stoftsmc_daemon.tick", "stoftsmc_daemon.safety",
+                                  "stoftsmc_daemon.loop", "stoftsmc_daemon.log"])
+def test_core_does_not_import_the_cli(core):
+    bad = _violations(core, ("stoftsmc_daemon.commands", "stoftsmc_daemon.cli"))
+    assert bad == [], "\n".join(bad)
