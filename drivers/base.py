@@ -6,9 +6,10 @@ hooks; this base owns what every protocol shares: the buses, the per-joint
 scaling, the preallocated :class:`Feedback` (protocol-neutral: position,
 velocity, enabled/fault per joint, drive events with the protocol's code
 inside), the receive loop with its deadline, bad-frame counting and
-idempotent close. Methods are marked **[RT]** (called every tick; they keep
-no new objects past the call, see tests/test_tick.py) or **[non-RT]**
-(start-up / shut-down, may block for seconds).
+idempotent close. Methods are marked **[RT]** (called every tick: they work in
+preallocated buffers and frames, but python-can's ``recv()`` still makes one
+``Message`` per received frame, freed at once) or **[non-RT]** (start-up /
+shut-down, may block for seconds).
 
 Physical meaning of the life cycle (as ros2_control's lifecycle states):
 after ``open()`` the master can talk; after ``configure()`` drives are set up

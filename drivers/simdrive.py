@@ -30,6 +30,7 @@ drive-side current dynamics (torque is the clamped set-point).
 
 from __future__ import annotations
 
+import logging
 import select
 import threading
 import time
@@ -49,6 +50,8 @@ from .simnode import SimNode
 DEFAULT_EMCY = 0x2310      # continuous over-current (--inject-emcy without a code)
 EXIT_CRASH = 3             # --exit-at: leave without a word, like a crashed drive rack
 
+log = logging.getLogger(__name__)
+
 
 @dataclass
 class Injections:
@@ -65,13 +68,12 @@ class Injections:
 class SimDrive:
     """All configured drives on their channels plus the plant; see the module docstring."""
 
-    def __init__(self, cfg: Config, plant, injections: Injections | None = None, log=print):
+    def __init__(self, cfg: Config, plant, injections: Injections | None = None):
         if cfg.bus is None:
             raise ConfigError("bus: simdrive needs a bus section (channels and drives)")
         self.cfg = cfg
         self.plant = plant
         self.inj = injections or Injections()
-        self.log = log
         self.nodes = [SimNode(d) for d in cfg.bus.drives]             # joint order
         self.by_channel: dict[str, dict[int, SimNode]] = {ch.name: {} for ch in cfg.bus.channels}
         for n in self.nodes:
@@ -107,7 +109,7 @@ class SimDrive:
             try:
                 bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
             except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
-                self.log(f"simdrive: send 0x{cob:03X} on {ch} failed: {exc}")
+                log.warning("simdrive: send 0x%03X on %s failed: %s", cob, ch, exc)
 
     # ------------------------------------------------------------------ main loop
     def run(self, stop: threading.Event | None = None, duration: float | None = None,
@@ -147,7 +149,7 @@ class SimDrive:
             else:
                 time.sleep(min(wait, 100e-6))
         code, reason = self._exit
-        self.log(f"simdrive: {reason}")
+        log.info("simdrive: %s", reason)
         return code
 
     def _process(self, queues: dict[str, deque]) -> None:

@@ -1,14 +1,18 @@
 """The ``stoftsmc`` command line: a table of verbs, each in its own module.
 
 Each verb module provides ``add_arguments(parser)`` and ``run(args) -> int``.
-This file only dispatches and turns project errors into one line on stderr:
-exit 0 success, 2 bad input (:class:`~.errors.InputError`), 1 runtime failure.
+This file only dispatches, sends the project's module loggers (``logging.getLogger(__name__)``
+in ``stoftsmc_daemon.*`` and ``stoftsmc_drivers.*``, INFO and up) to stderr as bare
+messages, and turns project errors into one line on stderr: exit 0 success, 2 bad
+input (:class:`~.errors.InputError`), 1 runtime failure. A verb's results (reports,
+file paths, the simulated drive's ready line) stay on stdout.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 from . import __version__
@@ -27,6 +31,32 @@ VERBS: dict[str, tuple[str, str]] = {
     "run": ("stoftsmc_daemon.commands.run", "the daemon: control the arm over CAN at 1/h"),
     "demo": ("stoftsmc_daemon.commands.demo", "simulated drives + daemon on the built-in bus, then metrics"),
 }
+
+
+LOGGERS = ("stoftsmc_daemon", "stoftsmc_drivers")
+
+
+class _StderrHandler(logging.StreamHandler):
+    """The message alone, to whatever ``sys.stderr`` is at the time (tests swap it)."""
+
+    def __init__(self):
+        super().__init__(sys.stderr)
+        self.setFormatter(logging.Formatter("%(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stderr
+        super().emit(record)
+
+
+def setup_logging(level: int = logging.INFO) -> None:
+    """One stderr handler on the project's loggers (idempotent: main() may run many times in a process)."""
+    for name in LOGGERS:
+        lg = logging.getLogger(name)
+        for h in [h for h in lg.handlers if isinstance(h, _StderrHandler)]:
+            lg.removeHandler(h)
+        lg.addHandler(_StderrHandler())
+        lg.setLevel(level)
+        lg.propagate = False
 
 
 class _Parser(argparse.ArgumentParser):
@@ -57,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.verb is None:
         parser.print_help()
         return 2
+    setup_logging()
     try:
         return int(importlib.import_module(VERBS[args.verb][0]).run(args) or 0)
     except StoftsmcError as exc:

@@ -20,9 +20,9 @@ the reference where it is with zero velocity, ramp the torque to zero over
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +39,8 @@ from .tick import ControlTick
 
 COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h after wake-up
 FIRST_FEEDBACK_S = 0.5       # s, wait for each start-up feedback sample (measured pose)
+log = logging.getLogger(__name__)
+
 SETTLE_ROUNDS = 3            # start-up SYNC rounds before the loop (see Daemon._measured_pose)
 
 
@@ -65,8 +67,7 @@ class Daemon:
 
     def __init__(self, cfg: Config, *, case: str = "I", duration: float | None = None,
                  log_dir: str | os.PathLike = "logs", rt_priority: int = 50, cpus: set[int] | None = None,
-                 lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None,
-                 out=None):
+                 lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None):
         if cfg.bus is None:
             raise InputError(f"{cfg.source}: bus: the daemon needs a bus section (channels and drives)")
         if case not in cfg.cases:
@@ -82,7 +83,6 @@ class Daemon:
         if master_factory is None:
             from stoftsmc_drivers.master import DriveMaster as master_factory  # noqa: N813
         self.master_factory = master_factory
-        self.out = out or (lambda s: print(s, file=sys.stderr, flush=True))
         self.report = RunReport()
         self._signal: int | None = None
 
@@ -120,7 +120,7 @@ class Daemon:
             logger.start()
             rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
             for w in rep.warnings:
-                self.out(f"stoftsmc run: warning: {w}")
+                log.warning("stoftsmc run: warning: %s", w)
                 logger.event("warning", "realtime", w, tick=0, t=0.0)
             freeze_gc()
             master = self.master_factory(cfg.bus, cfg.h)
@@ -253,7 +253,7 @@ class Daemon:
             if master.buses:
                 master.disable(timeout=1.0)
         except DriveError as exc:
-            self.out(f"stoftsmc run: warning: disable: {exc}")
+            log.warning("stoftsmc run: warning: disable: %s", exc)
             self.report.warnings.append(f"disable: {exc}")
         finally:
             master.close()

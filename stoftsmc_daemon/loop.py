@@ -114,13 +114,6 @@ class Ticker:
         return skip
 
 
-def sleep_until(deadline_ns: int) -> None:
-    """[RT] Absolute sleep on CLOCK_MONOTONIC until ``deadline_ns`` (``time.monotonic_ns()`` scale)."""
-    ts = _Timespec(*divmod(int(deadline_ns), 1_000_000_000))
-    while _clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ctypes.byref(ts), None) == errno.EINTR:
-        pass
-
-
 def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
                    lock_memory: bool = True) -> list[str]:
     """[non-RT] Try SCHED_FIFO ``priority`` (0 = leave the policy alone), CPU affinity, mlockall.

@@ -58,7 +58,7 @@ def up(rig):
     return rig.master
 
 
-def test_configure_enable_exchange_disable(rig_factory):
+def test_configure_enable_exchange_disable(rig_factory, far):
     rig = rig_factory()
     m = up(rig)
     fb = m.feedback
@@ -74,9 +74,9 @@ def test_configure_enable_exchange_disable(rig_factory):
     assert fb.counters.total_bad() == 0 and fb.counters.events_lost == 0
     m.disable(timeout=2.0 * rig.transport.slow)
     assert not m.feedback.enabled.any() and not m.feedback.fault.any()
-    code, out, _ = rig.close()
+    code, out, err = rig.close()
     if not rig.transport.in_process:                             # close() ends the far side (simdrive --once)
-        assert code == 0, out
+        assert code == 0 and far.goodbye in err, (out, err)
 
 
 def test_drive_fault_mid_run_is_an_event_in_its_tick_and_a_fault_flag(rig_factory, far):

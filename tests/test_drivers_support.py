@@ -72,7 +72,7 @@ class ThreadSim:
 
         self.plant = StubPlant.from_config(cfg)
         self.plant.reset(cfg.robot.initial_position)
-        self.sim = SimDrive(cfg, self.plant, injections, log=lambda s: None)
+        self.sim = SimDrive(cfg, self.plant, injections)
         self.sim.open()
         self._stop = threading.Event()
         self.code: int | None = None
@@ -163,6 +163,7 @@ class FarSide:
     crash_code: int                      # exit code of a far side that crashed
     fault_code: int                      # a fault code this protocol's drives send
     master_lost_code: int                # what a drive reports when the master's heartbeat stops
+    goodbye: str                         # the far side process's stderr after the master's close()
 
 
 def _node(cfg: Config, j: int) -> str:
@@ -177,7 +178,7 @@ FAR_SIDES = (
             silence=lambda cfg, j, k: ["--silence", f"{_node(cfg, j)}@{k}"],
             fault=lambda cfg, j, k, code: ["--inject-emcy", f"{_node(cfg, j)}@{k}=0x{code:04X}"],
             crash=lambda k: ["--exit-at", str(k)], crash_code=3,
-            fault_code=0x4310, master_lost_code=0x8130),
+            fault_code=0x4310, master_lost_code=0x8130, goodbye="NMT reset after"),
 )
 
 

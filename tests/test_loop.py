@@ -57,16 +57,18 @@ def test_ceil_arithmetic_exact_multiple():
     assert tk.deadline_ns > time.monotonic_ns() - MS and skipped >= 9
 
 
-def test_sleep_until_survives_signals():
+def test_wait_survives_signals():
+    """A signal (SIGTERM in the daemon) interrupts clock_nanosleep: wait() sleeps on to the deadline."""
     import signal
 
     hits = []
     old = signal.signal(signal.SIGALRM, lambda *a: hits.append(1))
     try:
+        tk = loop.Ticker(40 * MS)
+        tk.start()
         signal.setitimer(signal.ITIMER_REAL, 0.01)
-        t_end = time.monotonic_ns() + 40 * MS
-        loop.sleep_until(t_end)
-        assert time.monotonic_ns() >= t_end
+        assert tk.wait() >= 0
+        assert time.monotonic_ns() >= tk.deadline_ns
         assert hits == [1]
     finally:
         signal.signal(signal.SIGALRM, old)

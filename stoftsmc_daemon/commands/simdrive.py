@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import re
-import sys
 
 import numpy as np
 
@@ -17,6 +17,8 @@ from stoftsmc_drivers.simdrive import DEFAULT_EMCY, Injections, SimDrive
 
 from ..config import CASES, Config, load_config
 from ..errors import ConfigError, InputError
+
+log = logging.getLogger(__name__)
 
 _SPEC = re.compile(r"^(?P<ch>[^:@]+):(?P<node>\d+)@(?P<tick>\d+)(?:=(?P<code>0x[0-9a-fA-F]+|\d+))?$")
 
@@ -94,14 +96,15 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.config}: bus: simdrive needs a bus section")
     inj = injections_from_args(args, cfg)
     plant = _load_plant(args.plant, cfg, args.case)
-    sim = SimDrive(cfg, plant, inj, log=lambda s: print(s, flush=True))
+    sim = SimDrive(cfg, plant, inj)
     sim.open()
     try:
+        # stdout carries only this line: the demo and the tests wait for it
         print(f"simdrive: ready on {','.join(sim.buses)} ({cfg.bus.interface})", flush=True)
         code = sim.run(duration=args.duration, once=args.once)
     finally:
         rejected = sum((sum(n.rejected.values()) for n in sim.nodes), 0)
-        print(f"simdrive: {sim.tick + 1} ticks, {rejected} frames rejected by drives, "
-              f"{sim.unknown} unknown frames", file=sys.stderr, flush=True)
+        log.info("simdrive: %d ticks, %d frames rejected by drives, %d unknown frames", sim.tick + 1, rejected,
+                 sim.unknown)
         sim.close()
     return code
