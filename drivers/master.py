@@ -1,7 +1,10 @@
 """Entry point for the daemon: ``DriveMaster(bus_cfg, h)`` picks the protocol named in the config.
 
 Adding a protocol = one module with a :class:`~stoftsmc_drivers.base.DriveMasterBase`
-subclass and one line in :data:`PROTOCOLS`.
+subclass (it maps the protocol's state reports into ``Feedback.enabled``/``fault`` and its
+error, warning and heartbeat messages into drive events) and one line in :data:`PROTOCOLS`;
+for the contract suite, a simulated far side and one ``FAR_SIDES`` line in
+tests/test_drivers_support.py.
 """
 
 from __future__ import annotations

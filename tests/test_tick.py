@@ -171,11 +171,14 @@ def test_stop_ramp_scales_the_hold_torque_to_zero_then_stops(model):
 
 
 def test_no_allocation_left_over_from_10000_ticks(model):
-    """Blocks allocated during 10,000 ticks and still alive after them: a fixed handful, not per tick."""
+    """Blocks allocated during 10,000 ticks and still alive after them: a fixed handful, not per tick.
+
+    Transient allocations (freed within the tick) are not counted: Case I's reference sampling
+    (~2 kB of temporaries a tick), pinocchio's returned arrays in the law (~0.8 kB) and numpy
+    scalars in the safety checks (~1 kB) still make them.
+    """
     rig = Rig(model, keep=False)
     rig.master.keep_writes = False
-    rig.ref = make_reference(CFG.cases["II"].reference, Q0, model=model, h=H, duration=6.0)   # hold
-    rig.tick.ref = rig.ref
     for k in range(200):                           # warm-up: first-call caches, numba dispatch
         rig.run(k)
     tracemalloc.start(10)
