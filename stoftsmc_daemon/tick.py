@@ -25,15 +25,18 @@ Every array it uses is allocated in ``__init__``; a call keeps no new object ali
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stoftsmc_drivers.base import DriveMasterBase
 from .errors import DriveError
 
 from .log.record import fill_record
 from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from .safety import Cause, Safety, State
+
+if TYPE_CHECKING:
+    from stoftsmc_drivers.base import DriveMasterBase
 
 
 class ControlTick:

@@ -38,7 +38,7 @@ IN_GUEST = os.environ.get("STOFTSMC_VCAN_IN_GUEST") == "1"
 # s, imports (pinocchio, numba caches) + drive set-up: a loaded host, or the QEMU guest (10-20x slower)
 START_TIMEOUT = 900.0 if IN_GUEST else 120.0
 RUN_TIMEOUT = 1800.0 if IN_GUEST else 300.0
-_groups = itertools.count(60 + os.getpid() % 120)
+_groups = itertools.count(1)
 
 
 # ---------------------------------------------------------------------- helpers (also used by tests/vcan)
@@ -64,8 +64,9 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "udp_mul
             c1 = c1 if isinstance(c1, list) else [c1] * 6
             g[law]["C1"] = [min(float(x), 0.5 / h) for x in c1]
     if channels is None:
-        k = next(_groups)
-        channels = (f"239.75.{k}.2", f"239.75.{k}.3")
+        # third octet from the pid, fourth from a counter: see tests/test_drivers_support.unique_groups
+        k = 2 * (next(_groups) % 127 + 1)
+        channels = (f"239.75.{os.getpid() % 256}.{k}", f"239.75.{os.getpid() % 256}.{k + 1}")
     d["bus"]["interface"] = interface
     d["bus"]["channels"]["can0"]["channel"] = channels[0]
     d["bus"]["channels"]["can1"]["channel"] = channels[1]

@@ -25,7 +25,7 @@ from stoftsmc_daemon.config import Config, parse_config
 
 REPO = Path(__file__).resolve().parent.parent
 _BASE = yaml.safe_load((REPO / "config" / "ur5.yaml").read_text())
-_groups = itertools.count(40 + os.getpid() % 150)
+_groups = itertools.count(1)
 
 
 def drives_section() -> list[dict]:
@@ -41,8 +41,10 @@ def drives_section() -> list[dict]:
 
 def unique_groups() -> tuple[str, str]:
     """Two multicast groups no other test run of this process uses."""
-    k = next(_groups)
-    return f"239.74.{k}.2", f"239.74.{k}.3"
+    # Third octet from the pid, fourth from a counter: two test processes running at once (other
+    # sessions on this host) share groups only if their pids agree modulo 256.
+    k = 2 * (next(_groups) % 127 + 1)
+    return f"239.74.{os.getpid() % 256}.{k}", f"239.74.{os.getpid() % 256}.{k + 1}"
 
 
 def config_dict(interface: str, channels: tuple[str, str], **bus) -> dict:
