@@ -255,6 +255,24 @@ def test_demo_config_is_ur5_plus_a_bus():
     load_config(REPO / "config" / "demo.yaml")  # and it validates
 
 
+def test_stall_fault_names_only_a_stall_cause_after_skipped_ticks():
+    from types import SimpleNamespace
+
+    def run(ticks, flags, cause):
+        ev = [{"kind": "state", "tick": 0, "reason": "RUN: drives enabled", "data": {"state": "RUN"}},
+              {"kind": "state", "tick": ticks[-1], "reason": "FAULT: joint 1 at 4 rad/s over its speed limit",
+               "data": {"state": "FAULT", "cause": cause}}]
+        return SimpleNamespace(cycles={"tick": np.array(ticks), "flags": np.array(flags)}, events=ev)
+
+    err = "stoftsmc run: joint 1 at 4 rad/s over its speed limit\n"
+    stalled = run([0, 1, 2, 5, 6], [0, 0, 0, FLAG_OVERRUN, FLAG_FAULT], "OVERSPEED")
+    assert stall_fault(stalled, 1, err).startswith("host stall: 2 ticks skipped after an overrun, then OVERSPEED")
+    assert stall_fault(stalled, 0, err) is None                                  # not a fault exit
+    assert stall_fault(stalled, 1, "stoftsmc run: something else\n") is None      # another reason printed
+    assert stall_fault(run([0, 1, 2, 5, 6], [0, 0, 0, FLAG_OVERRUN, FLAG_FAULT], "DRIVE_FAULT"), 1, err) is None
+    assert stall_fault(run([0, 1, 2, 3, 4], [0, 0, 0, 0, FLAG_FAULT], "OVERSPEED"), 1, err) is None  # no skip
+
+
 @pytest.mark.slow
 def test_tracking_case_i_one_record_per_tick(tmp_path):
     duration = 4.0
