@@ -1,8 +1,11 @@
 """Entry point for the daemon: ``DriveMaster(bus_cfg, h)`` picks the protocol named in the config.
 
 Adding a protocol = one module with a :class:`~stoftsmc_drivers.base.DriveMasterBase`
-subclass, one with its config section, and one line in :data:`PROTOCOLS` (kept in
-:mod:`.protocols`, which imports nothing, so the config loader can read it).
+subclass (it maps the protocol's state reports into ``Feedback.enabled``/``fault`` and its
+error, warning and heartbeat messages into drive events), one module with its config
+section, and one line in :data:`PROTOCOLS` (kept in :mod:`.protocols`, which imports
+nothing, so the config loader can read it); for the contract suite, a simulated far
+side and one ``FAR_SIDES`` line in tests/test_drivers_support.py.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import importlib
 from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import ConfigError
 
-from .base import DriveMasterBase, Feedback  # noqa: F401 - re-exported for the daemon
+from .base import DriveEvent, DriveMasterBase, EventKind, Feedback  # noqa: F401 - re-exported for the daemon
 from .protocols import PROTOCOLS  # noqa: F401 - the table, re-exported
 
 

@@ -38,7 +38,7 @@ IN_GUEST = os.environ.get("STOFTSMC_VCAN_IN_GUEST") == "1"
 # s, imports (pinocchio, numba caches) + drive set-up: a loaded host, or the QEMU guest (10-20x slower)
 START_TIMEOUT = 900.0 if IN_GUEST else 120.0
 RUN_TIMEOUT = 1800.0 if IN_GUEST else 300.0
-_groups = itertools.count(60 + os.getpid() % 120)
+_groups = itertools.count(1)
 
 
 # ---------------------------------------------------------------------- helpers (also used by tests/vcan)
@@ -64,8 +64,9 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "udp_mul
             c1 = c1 if isinstance(c1, list) else [c1] * 6
             g[law]["C1"] = [min(float(x), 0.5 / h) for x in c1]
     if channels is None:
-        k = next(_groups)
-        channels = (f"239.75.{k}.2", f"239.75.{k}.3")
+        # third octet from the pid, fourth from a counter: see tests/test_drivers_support.unique_groups
+        k = 2 * (next(_groups) % 127 + 1)
+        channels = (f"239.75.{os.getpid() % 256}.{k}", f"239.75.{os.getpid() % 256}.{k + 1}")
     d["bus"]["interface"] = interface
     d["bus"]["channels"]["can0"]["channel"] = channels[0]
     d["bus"]["channels"]["can1"]["channel"] = channels[1]
@@ -200,6 +201,34 @@ def check_records(run) -> dict:
     return {"records": int(run.n), "skipped": int((d - 1).sum()), "overruns": int(((c["flags"] & FLAG_OVERRUN) != 0).sum())}
 
 
+# What a host stall can end in with the lockstep simulated drive (its plant advances one h per SYNC,
+# so ticks the daemon skips after a stall, wall-clock time as on a real arm, make the reference jump
+# ahead of the plant): the arm is driven too fast, or the stall itself lasts past a safety limit.
+STALL_CAUSES = ("OVERSPEED", "FEEDBACK_MISSING", "OVERRUN")
+
+
+def stall_fault(run, code: int, err: str) -> str | None:
+    """Why the run is the simulated drive's known host-stall limit, or None if it is not exactly that.
+
+    That is: exit 1, the fault's cause one of STALL_CAUSES, the fault's reason as the last stderr
+    line, and ticks skipped after an overrun-flagged record before the fault tick. Anything else
+    (another cause, no skip before the fault) is a real failure.
+    """
+    ev = state_events(run)
+    if code != 1 or not ev or ev[-1]["data"]["state"] != "FAULT" or ev[-1]["data"]["cause"] not in STALL_CAUSES:
+        return None
+    lines = err.strip().splitlines()
+    if not lines or ev[-1]["reason"].split(": ", 1)[-1] not in lines[-1]:
+        return None
+    c = run.cycles
+    before = c["tick"] <= ev[-1]["tick"]
+    gaps = np.nonzero(np.diff(c["tick"][before]) > 1)[0]
+    if not len(gaps) or not (c["flags"][gaps + 1] & FLAG_OVERRUN).all():
+        return None
+    skipped = int((np.diff(c["tick"][before]) - 1).sum())
+    return f"host stall: {skipped} ticks skipped after an overrun, then {ev[-1]['data']['cause']}: {lines[-1]}"
+
+
 def fault_record(run) -> tuple[int, dict]:
     c = run.cycles
     idx = np.nonzero(c["flags"] & FLAG_FAULT)[0]
@@ -226,6 +255,24 @@ def test_demo_config_is_ur5_plus_a_bus():
     load_config(REPO / "config" / "demo.yaml")  # and it validates
 
 
+def test_stall_fault_names_only_a_stall_cause_after_skipped_ticks():
+    from types import SimpleNamespace
+
+    def run(ticks, flags, cause):
+        ev = [{"kind": "state", "tick": 0, "reason": "RUN: drives enabled", "data": {"state": "RUN"}},
+              {"kind": "state", "tick": ticks[-1], "reason": "FAULT: joint 1 at 4 rad/s over its speed limit",
+               "data": {"state": "FAULT", "cause": cause}}]
+        return SimpleNamespace(cycles={"tick": np.array(ticks), "flags": np.array(flags)}, events=ev)
+
+    err = "stoftsmc run: joint 1 at 4 rad/s over its speed limit\n"
+    stalled = run([0, 1, 2, 5, 6], [0, 0, 0, FLAG_OVERRUN, FLAG_FAULT], "OVERSPEED")
+    assert stall_fault(stalled, 1, err).startswith("host stall: 2 ticks skipped after an overrun, then OVERSPEED")
+    assert stall_fault(stalled, 0, err) is None                                  # not a fault exit
+    assert stall_fault(stalled, 1, "stoftsmc run: something else\n") is None      # another reason printed
+    assert stall_fault(run([0, 1, 2, 5, 6], [0, 0, 0, FLAG_OVERRUN, FLAG_FAULT], "DRIVE_FAULT"), 1, err) is None
+    assert stall_fault(run([0, 1, 2, 3, 4], [0, 0, 0, 0, FLAG_FAULT], "OVERSPEED"), 1, err) is None  # no skip
+
+
 @pytest.mark.slow
 def test_tracking_case_i_one_record_per_tick(tmp_path):
     duration = 4.0
@@ -233,11 +280,8 @@ def test_tracking_case_i_one_record_per_tick(tmp_path):
     code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", duration))
     print(out, err)
     counts = check_records(run)
-    if code != 0 and counts["skipped"] > 1:
-        # Known limit of the lockstep simulated drive: its plant advances one h per SYNC, so ticks the
-        # daemon skips after a host stall (wall-clock time, as on a real arm) make the reference jump
-        # ahead of the plant; a long stall then ends in a (correct) overspeed fault. Not a daemon bug.
-        pytest.xfail(f"host stall: {counts['skipped']} ticks skipped, then {err.strip().splitlines()[-1]}")
+    if (why := stall_fault(run, code, err)) is not None:
+        pytest.xfail(why)      # the lockstep simulated drive's known limit (STALL_CAUSES), not a daemon bug
     assert code == 0, err
     states = [e["data"]["state"] for e in state_events(run)]
     assert states == ["RUN", "STOPPING", "STOPPED"]
@@ -263,9 +307,9 @@ def test_replay_check_passes_on_the_daemons_log(tmp_path):
     res = subprocess.run(_cli("replay", run.files[0], "--check"), cwd=REPO, capture_output=True, text=True)
     print(res.stdout, res.stderr)
     assert res.returncode == 0, res.stderr
-    if code != 0 and counts["skipped"] > 1:
-        # The lockstep simulated drive's known limit, as in test_tracking_case_i_one_record_per_tick.
-        pytest.xfail(f"host stall: {counts['skipped']} ticks skipped, then {err.strip().splitlines()[-1]}")
+    print(counts)
+    if (why := stall_fault(run, code, err)) is not None:
+        pytest.xfail(why)      # as in test_tracking_case_i_one_record_per_tick
     assert code == 0, err
 
 
@@ -316,7 +360,7 @@ def test_emcy_faults_in_the_tick_it_arrives(tmp_path):
     fault = state_events(run)[-1]
     delay = fault["data"]["sync"] - 121
     print(f"EMCY at SYNC 120: fault at daemon tick {rec['tick']}, {delay} SYNCs later ({fault['reason']})")
-    assert fault["data"]["cause"] == "EMCY"
+    assert fault["data"]["cause"] == "DRIVE_FAULT"
     assert delay == 0, "the EMCY is sent before the TPDOs of the same SYNC: it must be seen in that tick"
 
 
