@@ -25,6 +25,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "log-recover": ("stoftsmc_daemon.commands.log_recover", "rewrite a truncated MCAP log as a complete, indexed file"),
     "simdrive": ("stoftsmc_drivers.simdrive", "act as the configured CiA 402 drives with the simulated arm behind them"),
     "run": ("stoftsmc_daemon.commands.run", "the daemon: control the arm over CAN at 1/h"),
+    "install-systemd": ("stoftsmc_daemon.commands.install_systemd", "install the systemd unit, config and CAN links' networkd files"),
     "demo": ("stoftsmc_daemon.commands.demo", "simulated drives + daemon on the built-in bus, then metrics"),
 }
 

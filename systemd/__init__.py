@@ -1,0 +1,1 @@
+"""The systemd unit template ``stoftsmc install-systemd`` writes from (package data)."""
