@@ -61,36 +61,37 @@ if [[ ! -e $root/.complete ]]; then
     echo 5a0f75c1ed4a4b8b9d3f2e6c7a8b9c0d >"$root/etc/machine-id"
     # Nothing the test does not need: no getty waiting on a console, no timers.
     for u in getty@tty1.service serial-getty@ttyS0.service apt-daily.timer apt-daily-upgrade.timer \
-             e2scrub_all.timer fstrim.timer systemd-timesyncd.service; do
+             e2scrub_all.timer fstrim.timer systemd-timesyncd.service getty-static.service e2scrub_reap.service; do
         ln -sfn /dev/null "$root/etc/systemd/system/$u"
     done
     mkdir -p "$root/etc/systemd/journald.conf.d"
     printf '[Journal]\nStorage=persistent\nForwardToConsole=yes\nTTYPath=/dev/ttyS0\n' \
         >"$root/etc/systemd/journald.conf.d/stoftsmc-guest.conf"
-    # The test's script comes in on the results share; its exit code goes back there.
-    cat >"$root/etc/systemd/system/stoftsmc-guest-run.service" <<'EOF'
+    mkdir -p "$root/guest-out"
+    rm -rf "$root"/var/cache/apt/archives/*.deb
+    touch "$root/.complete"
+fi
+
+# The test's script comes in on the results share; its exit code goes back there.
+cat >"$root/etc/systemd/system/stoftsmc-guest-run.service" <<'EOF'
 [Unit]
 Description=stoftsmc systemd test: run /guest-out/guest.sh, then power off
 After=multi-user.target
 ConditionPathExists=/guest-out/guest.sh
+SuccessAction=poweroff-force
+FailureAction=poweroff-force
 
 [Service]
 Type=oneshot
 StandardOutput=file:/guest-out/guest.log
 StandardError=inherit
 ExecStart=/bin/bash -c '/bin/bash /guest-out/guest.sh; echo $? >/guest-out/guest.rc'
-SuccessAction=poweroff-force
-FailureAction=poweroff-force
 
 [Install]
 WantedBy=multi-user.target
 EOF
-    ln -sfn /etc/systemd/system/stoftsmc-guest-run.service \
-        "$root/etc/systemd/system/multi-user.target.wants/stoftsmc-guest-run.service"
-    mkdir -p "$root/guest-out"
-    rm -rf "$root"/var/cache/apt/archives/*.deb
-    touch "$root/.complete"
-fi
+ln -sfn /etc/systemd/system/stoftsmc-guest-run.service \
+    "$root/etc/systemd/system/multi-user.target.wants/stoftsmc-guest-run.service"
 
 if [[ $(cat "$dest/kernel" 2>/dev/null) != "$kver" || ! -s $dest/initrd.img ]]; then
     log "modules and initramfs for kernel $kver"

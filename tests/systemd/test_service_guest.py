@@ -1,0 +1,115 @@
+"""The daemon as a real systemd service: a QEMU guest with systemd as PID 1 and vcan0/vcan1.
+
+One guest boot per session (``scripts/systemd-guest/run.sh``, root built once by
+``scripts/systemd-guest/setup.sh``) runs ``tests/systemd/scenario.sh``: ``stoftsmc install-systemd``
+writes the unit and the networkd files (which create vcan0/vcan1), ``simdrive`` runs as a transient
+unit, and stoftsmc.service goes through a controlled stop, a watchdog kill of a SIGSTOPped loop and an
+EMCY fault. The tests below assert on the facts it recorded. Tick h = 50 ms and relaxation 0.5 as in
+tests/vcan (Python in the TCG guest is ~10x slower); Case I's reference is replaced by a hold, which is
+what the shipped unit does (no reference named). The guest's only unit change is a drop-in with
+TimeoutStartSec=900s and WatchdogSec=5s; every hardening setting is as installed.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.test_daemon_e2e import daemon_config
+
+pytestmark = pytest.mark.systemd
+
+REPO = Path(__file__).resolve().parents[2]
+RUNNER = REPO / "scripts" / "systemd-guest" / "run.sh"
+ROOT = Path(os.environ.get("STOFTSMC_SYSTEMD_ROOT", REPO / ".cache" / "systemd-root"))
+HEARTBEAT_EMCY = 0x8130
+NODES = {(ch, n) for ch in ("vcan0", "vcan1") for n in (1, 2, 3)}
+
+
+@pytest.fixture(scope="module")
+def guest(tmp_path_factory):
+    if not (ROOT / "root" / ".complete").exists():
+        pytest.fail(f"no systemd guest root in {ROOT}: run as root `bash scripts/systemd-guest/setup.sh`",
+                    pytrace=False)
+    out = tmp_path_factory.mktemp("systemd-guest")
+    out.chmod(0o777)
+    cfg = daemon_config(out, h=0.05, interface="socketcan", channels=("vcan0", "vcan1"), name="config.yaml",
+                        **{"controller.relaxation": 0.5, "cases.I.reference": {"kind": "hold"}})
+    assert cfg == out / "config.yaml"
+    venv = Path(os.environ.get("VIRTUAL_ENV") or REPO / ".venv")
+    (out / "guest.sh").write_text(
+        f"export VENV={venv} REPO={REPO} OUT=/guest-out PYTHONDONTWRITEBYTECODE=1\n"
+        f"exec bash {REPO}/tests/systemd/scenario.sh\n")
+    proc = subprocess.run(["bash", str(RUNNER), str(out)], stdin=subprocess.DEVNULL, capture_output=True,
+                          text=True, timeout=float(os.environ.get("STOFTSMC_SYSTEMD_TIMEOUT", "1500")) + 60)
+    log = (out / "guest.log").read_text(errors="replace") if (out / "guest.log").exists() else ""
+    print(log)
+    facts = {}
+    if (out / "facts").exists():
+        for line in (out / "facts").read_text().splitlines():
+            key, _, value = line.partition("=")
+            facts[key] = value
+    if proc.returncode != 0 or "total_s" not in facts:
+        pytest.fail(f"the guest run did not finish (run.sh exit {proc.returncode}): {proc.stderr.strip()}\n"
+                    f"{log[-3000:]}", pytrace=False)
+    print(f"systemd guest: boot {facts['boot_s']} s, set-up {facts.get('setup_s')} s, "
+          f"whole guest run {facts['total_s']} s")
+    return facts, out
+
+
+def _emcy(out: Path, since: float) -> set[tuple[str, int]]:
+    """Nodes that sent a heartbeat-consumer-timeout EMCY after ``since`` (wall clock)."""
+    nodes = set()
+    for line in (out / "emcy.txt").read_text().splitlines():
+        t, link, cob, code = line.split()
+        if link != "-" and float(t) >= since and int(code, 16) == HEARTBEAT_EMCY:
+            nodes.add((link, int(cob, 16) - 0x80))
+    return nodes
+
+
+def test_install_and_links(guest):
+    facts, out = guest
+    assert facts["install_rc"] == "0", (out / "install.txt").read_text()
+    assert facts["verify_rc"] == "0", (out / "verify.txt").read_text()
+    assert (out / "verify.txt").read_text().strip() == ""
+    assert facts["links"] == "2"     # systemd-networkd created vcan0 and vcan1 from the .netdev files
+
+
+def test_ready_then_controlled_stop_exit_0(guest):
+    facts, out = guest
+    assert facts["a_start_rc"] == "0"
+    assert facts["a_active"] == "active"           # READY=1 reached (Type=notify)
+    assert facts["a_active_after_5s"] == "active"
+    assert (facts["a_result"], facts["a_exit_code"], facts["a_exit_status"]) == ("success", "1", "0")
+    journal = (out / "journal-a.txt").read_text()
+    assert "state: STOPPED" in journal, journal[-2000:]
+
+
+def test_hung_loop_is_killed_by_watchdog_and_drives_stop_by_heartbeat(guest):
+    facts, out = guest
+    assert facts["b_active"] == "active"
+    assert facts["b_result"] == "watchdog"
+    # SIGABRT (6), the default WatchdogSignal; "dumped" (3) or "killed" (2).
+    assert facts["b_exit_code"] in ("2", "3") and facts["b_exit_status"] == "6"
+    assert float(facts["b_killed_after_s"]) < 5 + 10   # WatchdogSec=5s plus the 1 s polling, loaded host
+    assert facts["b_state_after_10s"] == "failed" and facts["b_restarts"] == "0"
+    # Every drive's heartbeat consumer timed out on the silent master (EMCY 0x8130).
+    assert _emcy(out, float(facts["b_stop_time"])) == NODES
+    assert "Watchdog timeout" in (out / "journal-b-unit.txt").read_text()
+
+
+def test_fault_exit_1_is_not_restarted(guest):
+    facts, out = guest
+    assert (facts["c_result"], facts["c_exit_code"], facts["c_exit_status"]) == ("exit-code", "1", "1")
+    assert facts["c_state_after_10s"] == "failed"
+    assert facts["c_restarts"] == "0" and facts["c_mainpid"] == "0"
+
+
+def test_journal_holds_the_daemon_lines(guest):
+    facts, out = guest
+    journal = (out / "journal.txt").read_text()
+    assert "state: STOPPED" in journal                 # run A's report
+    assert "EMCY" in journal and "state: FAULT" in journal, journal[-2000:]   # run C's one-line cause
