@@ -43,6 +43,6 @@ for s in "${shares[@]}"; do
     cmdline+=" stoftsmc.share=$tag:$path${mode:+:$mode}"
 done
 rm -f "$out/guest.rc"
-timeout "${STOFTSMC_SYSTEMD_TIMEOUT:-1500}" qemu-system-x86_64 "${args[@]}" -append "$cmdline" </dev/null || true
+timeout --foreground "${STOFTSMC_SYSTEMD_TIMEOUT:-1500}" qemu-system-x86_64 "${args[@]}" -append "$cmdline" </dev/null || true
 [[ -s $out/guest.rc ]] || die "the guest did not finish $out/guest.sh (see $out/console.log)"
 exit "$(<"$out/guest.rc")"

@@ -72,6 +72,28 @@ if [[ ! -e $root/.complete ]]; then
     touch "$root/.complete"
 fi
 
+# The guest runs the checkout's .venv, whose interpreter may be the host's own build (pyenv):
+# give the root the shared libraries that interpreter and its extension modules link against.
+host_lib_packages() {
+    local py base
+    py=$repo/.venv/bin/python
+    [[ -x $py ]] || return 0
+    base=$("$py" -c 'import sys; print(sys.base_prefix)')
+    for f in "$base"/bin/python3* "$base"/lib/python3*/lib-dynload/*.so; do
+        [[ $f == *_tkinter* ]] || ldd "$f" 2>/dev/null
+    done | awk '/=> \//{print $3}' | sort -u | xargs -r readlink -f | xargs -r dpkg -S 2>/dev/null \
+        | cut -d: -f1 | sort -u | tr '\n' ' ' || true
+}
+libs=$(host_lib_packages)
+if [[ -n $libs && $(cat "$root/.stoftsmc-libs" 2>/dev/null) != "$libs" ]]; then
+    log "installing into the root: $libs"
+    cp /etc/resolv.conf "$root/etc/resolv.conf"
+    # shellcheck disable=SC2086
+    chroot "$root" sh -c "apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $libs && apt-get clean" \
+        >>"$dest/debootstrap.log" 2>&1 || die "apt-get install in the root failed; see $dest/debootstrap.log"
+    echo "$libs" >"$root/.stoftsmc-libs"
+fi
+
 # The test's script comes in on the results share; its exit code goes back there.
 cat >"$root/etc/systemd/system/stoftsmc-guest-run.service" <<'EOF'
 [Unit]
