@@ -79,9 +79,8 @@ host_lib_packages() {
     py=$repo/.venv/bin/python
     [[ -x $py ]] || return 0
     base=$("$py" -c 'import sys; print(sys.base_prefix)')
-    for f in "$base"/bin/python3* "$base"/lib/python3*/lib-dynload/*.so; do
-        [[ $f == *_tkinter* ]] || ldd "$f" 2>/dev/null
-    done | awk '/=> \//{print $3}' | sort -u | xargs -r readlink -f | xargs -r dpkg -S 2>/dev/null \
+    { ls "$base"/bin/python3* "$base"/lib/python3*/lib-dynload/*.so
+      find "$repo/.venv/lib" -name '*.so*' -type f; } | grep -v _tkinter | xargs -r ldd 2>/dev/null | awk '/=> \//{print $3}' | sort -u | xargs -r readlink -f | xargs -r dpkg -S 2>/dev/null \
         | cut -d: -f1 | sort -u | tr '\n' ' ' || true
 }
 libs=$(host_lib_packages)

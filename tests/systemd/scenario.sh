@@ -22,7 +22,8 @@ simdrive_ready() { journalctl -q -u simdrive --since "@$1" -o cat | grep -q '^si
 start_simdrive() {   # start_simdrive [simdrive options]
     systemctl stop simdrive 2>/dev/null; systemctl reset-failed simdrive 2>/dev/null
     local t0; t0=$(date +%s)
-    systemd-run -q --unit=simdrive -p Type=exec "$VENV/bin/stoftsmc" simdrive --config /etc/stoftsmc/config.yaml "$@"
+    # Its own numba cache (the checkout is read-only here): the restarts between runs skip the compile.
+    systemd-run -q --unit=simdrive -p Type=exec -E NUMBA_CACHE_DIR=/var/cache/simdrive-numba "$VENV/bin/stoftsmc" simdrive --config /etc/stoftsmc/config.yaml "$@"
     wait_until 600 simdrive_ready "$t0" || { echo "simdrive not ready"; journalctl -u simdrive -o cat | tail; }
 }
 : >"$OUT/facts"
@@ -54,7 +55,7 @@ systemctl start stoftsmc
 fact a_start_rc $?
 fact a_start_s "$(elapsed "$t")"
 fact a_active "$(systemctl is-active stoftsmc)"
-fact a_networkd_links "$(networkctl list --no-legend 2>/dev/null | grep -c 'vcan[01].*routable\|vcan[01].*carrier')"
+networkctl list --no-legend >"$OUT/networkctl.txt" 2>&1
 sleep 5
 fact a_active_after_5s "$(systemctl is-active stoftsmc)"
 systemctl stop stoftsmc

@@ -4,10 +4,11 @@ One guest boot per session (``scripts/systemd-guest/run.sh``, root built once by
 ``scripts/systemd-guest/setup.sh``) runs ``tests/systemd/scenario.sh``: ``stoftsmc install-systemd``
 writes the unit and the networkd files (which create vcan0/vcan1), ``simdrive`` runs as a transient
 unit, and stoftsmc.service goes through a controlled stop, a watchdog kill of a SIGSTOPped loop and an
-EMCY fault. The tests below assert on the facts it recorded. Tick h = 50 ms and relaxation 0.5 as in
-tests/vcan (Python in the TCG guest is ~10x slower); Case I's reference is replaced by a hold, which is
-what the shipped unit does (no reference named). The guest's only unit change is a drop-in with
-TimeoutStartSec=900s and WatchdogSec=5s; every hardening setting is as installed.
+EMCY fault. The tests below assert on the facts it recorded. Python in the TCG guest is ~10x slower
+than on the host, so the tick is long (GUEST_H); Case I's reference is replaced by a hold, which is
+what the shipped unit does (no reference named); the tick and thresholds are in GUEST_CONFIG. The
+guest's only unit change is a drop-in with TimeoutStartSec=900s and WatchdogSec=5s; every hardening
+setting is as installed.
 """
 
 from __future__ import annotations
@@ -26,6 +27,17 @@ REPO = Path(__file__).resolve().parents[2]
 RUNNER = REPO / "scripts" / "systemd-guest" / "run.sh"
 ROOT = Path(os.environ.get("STOFTSMC_SYSTEMD_ROOT", REPO / ".cache" / "systemd-root"))
 HEARTBEAT_EMCY = 0x8130
+# Measured under load (another TCG guest on the same 2 cores): wake-up to setpoints sent 94 ms median,
+# and the master's heartbeat once paused > 300 ms between enable and the first tick. So: h = 100 ms,
+# and fault thresholds that a slow guest does not trip, none of which the assertions depend on.
+GUEST_H = 0.1
+GUEST_CONFIG = {
+    "controller.relaxation": 0.5,             # λ = 0.5 as tests/vcan: late feedback, |z| = 0.71
+    "cases.I.reference": {"kind": "hold"},    # what the shipped unit does: no reference named
+    "safety.overrun_ticks": 100000,
+    "safety.feedback_missing_ticks": 30,
+    "bus.heartbeat_consumer_ms": 2000,        # drives fault 2 s after the master falls silent
+}
 NODES = {(ch, n) for ch in ("vcan0", "vcan1") for n in (1, 2, 3)}
 
 
@@ -36,8 +48,8 @@ def guest(tmp_path_factory):
                     pytrace=False)
     out = tmp_path_factory.mktemp("systemd-guest")
     out.chmod(0o777)
-    cfg = daemon_config(out, h=0.05, interface="socketcan", channels=("vcan0", "vcan1"), name="config.yaml",
-                        **{"controller.relaxation": 0.5, "cases.I.reference": {"kind": "hold"}})
+    cfg = daemon_config(out, h=GUEST_H, interface="socketcan", channels=("vcan0", "vcan1"), name="config.yaml",
+                        **GUEST_CONFIG)
     assert cfg == out / "config.yaml"
     venv = Path(os.environ.get("VIRTUAL_ENV") or REPO / ".venv")
     (out / "guest.sh").write_text(
@@ -76,6 +88,8 @@ def test_install_and_links(guest):
     assert facts["verify_rc"] == "0", (out / "verify.txt").read_text()
     assert (out / "verify.txt").read_text().strip() == ""
     assert facts["links"] == "2"     # systemd-networkd created vcan0 and vcan1 from the .netdev files
+    links = {line.split()[1]: line.split()[3:] for line in (out / "networkctl.txt").read_text().splitlines()}
+    assert links["vcan0"][-1] == links["vcan1"][-1] == "configured", links
 
 
 def test_ready_then_controlled_stop_exit_0(guest):
