@@ -36,7 +36,7 @@ bus:
   # h = 5 ms, and 62 % / 75 % at 1 kHz (just above load_warn: `check-config` warns there).
   # The built-in bus does not model bandwidth. udp_multicast channels are multicast
   # groups on loopback; for SocketCAN set interface: socketcan and channel: can0 / can1
-  # (or vcan0 / vcan1), see systemd/stoftsmc-can.service.
+  # (or vcan0 / vcan1); `stoftsmc install-systemd` writes their systemd-networkd files.
   interface: udp_multicast
   channels:
     can0: {channel: 239.74.163.2, bitrate: 1000000}
