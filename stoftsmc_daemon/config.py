@@ -19,8 +19,11 @@ from typing import Any
 
 import numpy as np
 import yaml
+from pydantic import ValidationError
 
 from .errors import ConfigError
+from .plant.config import PlantConfig
+from .schema import error_lines
 
 N_JOINTS = 6
 LAWS = ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque")
@@ -188,20 +191,6 @@ class RobotConfig:
 
 
 @dataclass(frozen=True)
-class PlantConfig:
-    integrator: str
-    substeps: int
-    mass_scale: np.ndarray       # per link, true / model
-    inertia_scale: np.ndarray    # per link, rotational inertia true / model
-    viscous: np.ndarray          # N·m·s/rad
-    coulomb: np.ndarray          # N·m
-    coulomb_velocity: float      # rad/s, tanh smoothing width
-    encoder_counts_per_rev: int
-    position_noise: float        # rad, std
-    velocity_noise: float        # rad/s, std of the drive's velocity-actual
-
-
-@dataclass(frozen=True)
 class ReferenceConfig:
     kind: str
     params: dict = field(default_factory=dict)
@@ -365,20 +354,12 @@ def _robot(sec: _Section) -> RobotConfig:
 
 
 def _plant(sec: _Section) -> PlantConfig:
-    out = PlantConfig(
-        integrator=sec.choice("integrator", INTEGRATORS, "continuous"),
-        substeps=sec.number("substeps", 10, lo=1, integer=True),
-        mass_scale=sec.vector("mass_scale", 1.0, lo=0, lo_open=True),
-        inertia_scale=sec.vector("inertia_scale", 1.0, lo=0, lo_open=True),
-        viscous=sec.vector("viscous", 0.0, lo=0),
-        coulomb=sec.vector("coulomb", 0.0, lo=0),
-        coulomb_velocity=sec.number("coulomb_velocity", 0.01, lo=0, lo_open=True),
-        encoder_counts_per_rev=sec.number("encoder_counts_per_rev", 2**19, lo=0, integer=True),
-        position_noise=sec.number("position_noise", 0.0, lo=0),
-        velocity_noise=sec.number("velocity_noise", 0.0, lo=0),
-    )
-    sec.done()
-    return out
+    """The plant section's pydantic schema (:class:`stoftsmc_daemon.plant.PlantConfig`)."""
+    try:
+        return PlantConfig.model_validate(sec.data)
+    except ValidationError as exc:
+        lines = error_lines(exc, PlantConfig)
+        raise ConfigError(f"{sec.path}.{lines[0]}") from None
 
 
 def _reference(sec: _Section) -> ReferenceConfig:

@@ -17,7 +17,7 @@ CFG = load_config(UR5)
 
 
 def ideal_plant(integrator="continuous", **changes):
-    pc = dataclasses.replace(CFG.plant, mass_scale=np.ones(6), inertia_scale=np.ones(6), **changes)
+    pc = CFG.plant.model_copy(update=dict(mass_scale=np.ones(6), inertia_scale=np.ones(6), **changes))
     return Plant(RobotModel("ur5"), pc, CFG.h, None, 0, integrator)
 
 

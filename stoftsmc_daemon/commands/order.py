@@ -11,7 +11,8 @@ Theorem 2 (eq. 29–31) predicts ``|e1(∞)| = O(h³)`` for the STO-FTSMC with
 * with **ideal measurement**: the order is a property of the discretization,
   not of the sensor, so the plant is built with ``encoder_counts_per_rev = 0``
   (no quantization), ``position_noise = 0`` and ``velocity_noise = 0``
-  (``dataclasses.replace`` on ``cfg.plant``); everything else of the plant
+  (a copy of ``cfg.plant``), on the rigid ``ideal`` plant profile without actuation delay
+  (eq. 5's plant); everything else of the plant
   (20 % mass/inertia error, friction) stays, so the disturbance d of eq. 5 is
   the model error and its rate of change is O(h) per tick as Remark 1 assumes;
 * under both plant integrators (``continuous``: substeps with ZOH torque;
@@ -69,7 +70,8 @@ def parse_steps(text: str) -> list[float]:
 
 def ideal_measurement(cfg):
     """The config with a perfect sensor: no encoder quantization, no position or velocity noise."""
-    plant = dataclasses.replace(cfg.plant, encoder_counts_per_rev=0, position_noise=0.0, velocity_noise=0.0)
+    plant = cfg.plant.model_copy(update=dict(profile="ideal", actuation_delay_ticks=0, encoder_counts_per_rev=0,
+                                             position_noise=0.0, velocity_noise=0.0))
     return dataclasses.replace(cfg, plant=plant)
 
 

@@ -1,0 +1,243 @@
+"""The simulated arm: the "true" robot the controller does not know exactly.
+
+The true arm is the URDF with the configured per-link mass and inertia errors,
+friction, an unknown payload at the tool from ``t0`` (Case II) and an abrupt
+external wrench at the tool over an interval (Case III), both entering through
+the tool Jacobian transpose; the measurement is encoder-quantized (counts per
+revolution) with optional noise. :meth:`Plant.step` takes the torque setpoint
+of one tick; with an actuation delay of d ticks it acts d ticks later (a
+d-deep pipeline, filled at :meth:`reset` with the torque holding the arm).
+
+``profile: ideal`` — rigid joints, the setpoint is the joint torque, viscous
+and smooth (tanh) Coulomb friction at the joint. Two integrators, both with
+zero-order-hold torque over a tick of length h:
+
+``discrete``
+    the paper's Euler model, eq. 5: ``q⁺ = q + h v``, ``v⁺ = v + h q̈(q, v, τ)``.
+``continuous``
+    ``substeps`` semi-implicit Euler steps of ``h / substeps`` each (velocity
+    first, then position with the new velocity), one ``aba`` each.
+
+``profile: realistic`` — two-mass joints (motor side ``θm`` with inertia, friction
+with stiction and a Stribeck curve, the drive's current loop and torque ripple;
+a spring and damper to the link ``q``), the drive's velocity estimate; see
+:func:`.kernels.flexible_tick`. ``substeps`` semi-implicit Euler steps per tick
+(``continuous`` only). The rigid-body terms ``M⁻¹(q)`` and ``nle(q, v)`` are
+evaluated once per tick, at its start, and held over the substeps: the arm moves
+< 5 mrad per 1 ms tick, so they change by O(h) over it, the same order the
+paper's eq. 5 neglects; what must be resolved inside the tick (the joint
+resonance, 40–100 Hz with the defaults, the current loop and the friction
+switch) is integrated per substep in one compiled call. Two pinocchio calls per
+tick instead of ``substeps`` ``aba`` calls are what keeps the realistic plant
+cheaper than the ideal one.
+
+Deterministic: noise comes from ``numpy.random.default_rng(seed)`` drawn in
+fixed blocks, so the same config and seed give bit-identical runs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from ..control import kernels as K
+from ..errors import ConfigError
+from ..model import RobotModel
+from . import kernels as PK
+
+if TYPE_CHECKING:
+    from ..config import CaseConfig, Config
+    from .config import PlantConfig
+
+GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (pinocchio's default)
+_NOISE_BLOCK = 4096                     # ticks of noise drawn at once
+
+
+class Plant:
+    """True arm state ``q`` (rad), ``v`` (rad/s) advanced by :meth:`step`."""
+
+    def __init__(self, model: RobotModel, cfg: "PlantConfig", h: float, case: "CaseConfig | None" = None,
+                 seed: int = 0, integrator: str | None = None):
+        n = model.n
+        self.model, self.cfg, self.h, self.case = model, cfg, h, case
+        self.n = n
+        self.integrator = integrator or cfg.integrator
+        self.realistic = cfg.profile == "realistic"
+        if self.realistic and self.integrator == "discrete":
+            raise ConfigError("plant.integrator: 'discrete' (eq. 5) is the rigid arm of profile: ideal; "
+                              "the realistic profile integrates its joints with substeps (continuous)")
+        self.substeps = 1 if self.integrator == "discrete" else cfg.substeps
+        self.dt = h / self.substeps
+        # viscous, Coulomb and this tick's load torque, rows of kernels.P_*
+        self._params = np.zeros((3, n))
+        self._params[K.P_VISCOUS] = cfg.viscous
+        self._params[K.P_COULOMB] = cfg.coulomb
+        self.inv_vs = 1.0 / cfg.coulomb_velocity
+        self.q = np.zeros(n)
+        self.v = np.zeros(n)
+        self.t = 0.0
+        self.k = 0
+        self.tau_ext = self._params[K.P_TAU_EXT]   # N·m, joint torque of payload and external force this tick
+        self._tau_net = np.zeros(n)
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._noise = np.zeros((_NOISE_BLOCK, 2, n))
+        self._noise_i = _NOISE_BLOCK
+        cpr = cfg.encoder_counts_per_rev
+        self.resolution = 0.0 if cpr == 0 else 2.0 * np.pi / cpr   # rad per count; 0 = ideal
+        self._qm = np.zeros(n)
+        self._vm = np.zeros(n)
+        self.delay = cfg.delay_ticks
+        self._fifo = np.zeros((max(self.delay, 1), n))  # torques sent, not yet acting (N·m)
+        self._head = 0
+        self.tau_acting = np.zeros(n)     # N·m, the setpoint acting over the last step
+        if self.realistic:
+            self._init_realistic(cfg)
+
+    def _init_realistic(self, cfg: "PlantConfig") -> None:
+        n, dt = self.n, self.dt
+        r = np.zeros((PK.R_ROWS, n))
+        r[PK.R_JM_INV] = 1.0 / cfg.motor_inertia
+        r[PK.R_K] = cfg.joint_stiffness
+        r[PK.R_C] = cfg.joint_damping
+        r[PK.R_VISC] = cfg.viscous
+        r[PK.R_FC] = cfg.coulomb
+        r[PK.R_FS] = cfg.breakaway
+        r[PK.R_VS_INV] = 1.0 / cfg.stribeck_velocity
+        r[PK.R_A_CUR] = 1.0 - math.exp(-2.0 * math.pi * cfg.current_bandwidth_hz * dt)
+        r[PK.R_A_VEL] = 1.0 - math.exp(-2.0 * math.pi * cfg.velocity_filter_hz * dt)
+        r[PK.R_RES_M_INV] = cfg.motor_encoder_counts_per_rev / (2.0 * math.pi)
+        r[PK.R_RIPPLE] = cfg.torque_ripple
+        r[PK.R_RIPPLE_P] = cfg.torque_ripple_periods
+        self._r = r
+        self._s = np.zeros((PK.S_ROWS, n))
+        self._acc = np.zeros(n)
+        self._filtered = cfg.velocity_estimate == "filtered"
+        self._tick = PK.flexible_tick if cfg.elastic_joints else PK.rigid_tick
+        if not cfg.elastic_joints:
+            # rigid joints: the motor side moves with the link, its inertia adds to M's diagonal
+            self.model.model.armature = np.asarray(cfg.motor_inertia, dtype=np.float64).copy()
+            self.model.data = self.model.model.createData()
+        self._motor_side = cfg.position_sensor == "motor"
+
+    @classmethod
+    def from_config(cls, cfg: "Config", case: str | None = None, integrator: str | None = None,
+                    seed: int | None = None) -> "Plant":
+        model = RobotModel(cfg.robot.urdf, cfg.plant.mass_scale, cfg.plant.inertia_scale)
+        case_cfg = cfg.cases[case] if case is not None else None
+        return cls(model, cfg.plant, cfg.h, case_cfg, cfg.seed if seed is None else seed, integrator)
+
+    def reset(self, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
+        """Start at ``q0`` (rad), velocity ``v0`` (rad/s, default rest), held by its gravity torque.
+
+        The pipeline of unapplied setpoints is filled with the true gravity torque at
+        ``q0`` (the drive was holding the arm); the realistic joints start in static
+        equilibrium (spring deflected by it, the motor at the link's velocity).
+        """
+        self.q[:] = q0
+        self.v[:] = 0.0 if v0 is None else v0
+        self.t = 0.0
+        self.k = 0
+        self._rng = np.random.default_rng(self._seed)
+        self._noise_i = _NOISE_BLOCK
+        self._head = 0
+        if self.delay == 0 and not self.realistic:
+            return
+        hold = self.model.gravity(self.q)
+        self._fifo[:] = hold
+        self.tau_acting[:] = hold
+        if self.realistic:
+            s = self._s
+            s[:] = 0.0
+            s[PK.S_QM] = self.q + (hold / self._r[PK.R_K] if self.cfg.elastic_joints else 0.0)
+            s[PK.S_VM] = self.v
+            s[PK.S_TAU_M] = hold
+            s[PK.S_QM_COUNTS] = np.floor(s[PK.S_QM] * self._r[PK.R_RES_M_INV])
+            s[PK.S_V_FILT] = self.v
+
+    # ----------------------------------------------------------------- loads
+
+    def external_torque(self, q: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
+        """Joint torque (N·m) of the case's payload and external wrench at ``(q, t)``, ``Jᵀ w``."""
+        out[:] = 0.0
+        case = self.case
+        if case is None:
+            return out
+        payload = case.payload if case.payload is not None and t >= case.payload.t0 else None
+        force = case.external_force
+        force = force if force is not None and force.start <= t < force.end else None
+        if payload is None and force is None:
+            return out
+        wrench = np.zeros(6)  # [force; torque] at the tool origin, world-aligned axes
+        if payload is not None:
+            f = payload.mass * GRAVITY
+            r = self.model.tool_pose(q).rotation @ payload.com
+            wrench[:3] += f
+            wrench[3:] += np.cross(r, f)
+        if force is not None:
+            wrench[:3] += force.force
+            wrench[3:] += force.torque
+        np.dot(self.model.tool_jacobian(q).T, wrench, out=out)
+        return out
+
+    # ----------------------------------------------------------------- dynamics
+
+    def step(self, tau: np.ndarray) -> None:
+        """Advance one tick h; ``tau`` (N·m) is this tick's setpoint, acting after the delay (ZOH)."""
+        if self.delay:
+            self._head = PK.delay_line(self._fifo, self._head, tau, self.tau_acting)
+            tau = self.tau_acting
+        elif self.realistic:
+            self.tau_acting[:] = tau
+        q, v, dt = self.q, self.v, self.dt
+        # Loads change slowly against 1 ms (the arm moves < 5 mrad per tick): held per tick.
+        self.external_torque(q, self.t, self.tau_ext)
+        model, data = self.model.model, self.model.data
+        if self.realistic:
+            pin.computeMinverse(model, data, q)
+            nle = pin.nonLinearEffects(model, data, q, v)
+            self._tick(q, v, self._s, self._r, tau, self.tau_ext, data.Minv, nle, dt, self.substeps,
+                             self._acc)
+        else:
+            aba = pin.aba
+            tau_net, p, inv_vs = self._tau_net, self._params, self.inv_vs
+            semi_implicit = self.integrator != "discrete"
+            K.net_torque(tau, v, p, inv_vs, tau_net)
+            for _ in range(self.substeps):
+                K.integrate_then_net_torque(q, v, aba(model, data, q, v, tau_net), dt, semi_implicit, tau, p,
+                                            inv_vs, tau_net)
+        self.k += 1
+        self.t = self.k * self.h
+
+    @property
+    def motor_position(self) -> np.ndarray | None:
+        """Realistic profile: the motor-side angle θm (rad, joint side); None for the rigid arm."""
+        return self._s[PK.S_QM] if self.realistic else None
+
+    # ----------------------------------------------------------------- sensing
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder position (rad, quantized to whole counts, plus noise) and drive velocity (rad/s).
+
+        The drive velocity is the true link velocity (ideal estimate) or, with
+        ``velocity_estimate: filtered`` (realistic), the drive's low-passed motor
+        encoder difference; ``velocity_noise`` is added to either.
+        Returns preallocated arrays, overwritten on the next call.
+        """
+        if self._noise_i == _NOISE_BLOCK:
+            self._rng.standard_normal(out=self._noise)
+            self._noise_i = 0
+        noise = self._noise[self._noise_i]
+        self._noise_i += 1
+        q, v = self.q, self.v
+        if self.realistic:
+            if self._motor_side:
+                q, v = self._s[PK.S_QM], self._s[PK.S_VM]
+            if self._filtered:
+                v = self._s[PK.S_V_FILT]
+        K.encoder(q, v, self.resolution, self.cfg.position_noise, self.cfg.velocity_noise,
+                  noise, self._qm, self._vm)
+        return self._qm, self._vm
