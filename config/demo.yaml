@@ -19,7 +19,7 @@ controller:
   law: sto-ftsmc            # sto-ftsmc | sto-lsmc | dem-ftsmc | pd-gravity | computed-torque
   gains: tuned-5ms          # a gain set below
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
-  relaxation: 0.0           # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22)
+  relaxation: 0.9           # λ in s(k+1) = λ·s(k); 0.9: stable with the drive's 1-tick delay (config/ur5.yaml)
 
 gains:                      # only sets valid at h = 5 ms (0 < h·C1 < 1); a copy of ur5.yaml's
   tuned-5ms:                # `tuned` with the same per-tick gains (see config/ur5.yaml)

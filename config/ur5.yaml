@@ -19,7 +19,9 @@ controller:
   law: sto-ftsmc            # sto-ftsmc | sto-lsmc | dem-ftsmc | pd-gravity | computed-torque
   gains: tuned              # a gain set below
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
-  relaxation: 0.0           # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22)
+  # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22). With the drive's 1-tick delay
+  # (plant.profile realistic) λ = 0 is unstable with the STO (`check-config` [6]); 0.9 is stable.
+  relaxation: 0.9
 
 gains:
   paper:                    # Table 1 of the paper, exactly
@@ -51,16 +53,51 @@ gains:
     ctc: {Kp: 400.0, Kd: 40.0}
 
 plant:                      # the simulated "true" arm; the controller never sees these
-  integrator: continuous    # continuous (substeps, zero-order-hold torque) | discrete (eq. 5)
-  substeps: 10              # continuous integrator steps per control tick
+  # realistic: the drive chain and arm effects below (default of sim, compare, simdrive, demo);
+  # ideal: the rigid arm driven by exactly the commanded torque, no delay (the paper's eq. 5 plant)
+  profile: realistic
+  integrator: continuous    # continuous (substeps, zero-order-hold torque) | discrete (eq. 5; ideal only)
+  substeps: 10              # integrator steps per control tick (0.1 ms at h = 1 ms)
   mass_scale: 1.2           # per link, true mass / URDF mass (20 % model error)
   inertia_scale: 1.2        # per link, true rotational inertia / URDF inertia
+  # Friction. ideal: at the joint, viscous + smooth (tanh) Coulomb. realistic: at the motor side,
+  # viscous + Coulomb with a Stribeck peak, taken implicitly (exact stick below breakaway).
   viscous: [0.8, 0.8, 0.5, 0.1, 0.1, 0.05]     # N·m·s/rad
-  coulomb: [2.0, 2.0, 1.5, 0.4, 0.4, 0.2]      # N·m
-  coulomb_velocity: 0.01    # rad/s, width of the smooth (tanh) Coulomb friction
-  encoder_counts_per_rev: 524288               # 19-bit absolute encoder
+  coulomb: [2.0, 2.0, 1.5, 0.4, 0.4, 0.2]      # N·m, kinetic; ~1.5 % of the joints' torque limits
+  coulomb_velocity: 0.01    # rad/s, width of the ideal profile's tanh Coulomb friction
+  stiction: [3.0, 3.0, 2.2, 0.6, 0.6, 0.3]     # N·m, breakaway, 1.5x kinetic: the usual ratio of
+                            # harmonic-drive starting to running torque (gear catalogues)
+  stribeck_velocity: 0.01   # rad/s, width of the Stribeck peak (breakaway -> kinetic)
+  encoder_counts_per_rev: 524288               # 19-bit absolute encoder (position actual)
   position_noise: 0.0       # rad, std of added position noise (beyond quantization)
-  velocity_noise: 0.001     # rad/s, std of the drives' velocity-actual noise
+  velocity_noise: 0.001     # rad/s, std of noise added to the drives' velocity-actual
+  # CSx timing: a CiA 402 drive applies the setpoint received after SYNC k at SYNC k+1.
+  # Default 1 tick (realistic), 0 (ideal); set to override either profile.
+  actuation_delay_ticks: null
+  # Drive torque loop as a first-order lag; servo drives' current loops close at 0.5-2 kHz.
+  current_bandwidth_hz: 1000.0
+  # Motor-side inertia reflected through the gear (kg·m², x ratio²): wave generator + rotor of a
+  # harmonic drive of ratio 101, ~0.55e-4 kg·m² for the 150 N·m joints (gear size 25 class) and
+  # ~0.045e-4 for the 28 N·m wrists (size 14 class), from catalogue moments of inertia. Unknown to
+  # the controller (its model is the URDF).
+  motor_inertia: [0.6, 0.6, 0.6, 0.045, 0.045, 0.045]
+  # Two-mass joints (spring + damper between motor and link). Off by default: with it on, the
+  # high-frequency inertia the law drives is the motor's alone (above the joint resonance), so an
+  # equivalent-control law built on the link inertia has a loop gain of ~M/Jm > 2 there and
+  # chatters at the limits (measured: all STO laws, lambda 0-0.95). On, q is the link and the
+  # sensor is at position_sensor.
+  elastic_joints: false
+  joint_stiffness: [2.5e+4, 2.5e+4, 2.5e+4, 5.0e+3, 5.0e+3, 5.0e+3]  # N·m/rad: harmonic-drive
+                            # catalogue K1-K2 (low/middle torque) values, size 25 and size 14 class
+  joint_damping: [20.0, 20.0, 20.0, 1.5, 1.5, 1.5]  # N·m·s/rad: ~10 % of critical (structural)
+  position_sensor: motor    # motor | link: where the position encoder is (elastic joints only)
+  # The drive's velocity-actual: filtered = the motor encoder differenced every substep and
+  # low-passed (as a drive computes it); ideal = the true velocity (plus velocity_noise).
+  velocity_estimate: filtered
+  velocity_filter_hz: 500.0 # Hz, the drive's velocity filter (first order)
+  motor_encoder_counts_per_rev: 827392         # 13-bit motor encoder x gear 101, per joint turn
+  torque_ripple: 0.0        # fraction of the torque (optional; 0.01-0.03 for PM servo motors)
+  torque_ripple_periods: 0.0  # ripple periods per joint turn (e.g. 6 x pole pairs x gear ratio)
 
 cases:
   I:                        # tracking a commanded trajectory

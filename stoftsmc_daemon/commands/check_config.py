@@ -216,6 +216,40 @@ def _print_gain_set(res: dict, out) -> None:
     p()
 
 
+_FLAG = {"stable": "ok", "marginal": "MARG", "unstable": "UNST"}
+
+
+def _delay_section(cfg: Config, out) -> dict:
+    """Spectral radius of each law's linear closed loop for d = 0, 1, 2 ticks of actuation delay."""
+    from ..control import delay
+
+    p = lambda s="": print(s, file=out)  # noqa: E731
+    lam, d_cfg, law = cfg.controller.relaxation, cfg.plant.delay_ticks, cfg.controller.law
+    try:
+        from ..model import RobotModel
+
+        inertia = np.diag(RobotModel(cfg.robot.urdf).mass_matrix(np.asarray(cfg.robot.initial_position))).copy()
+    except ConfigError:
+        inertia = np.ones(len(cfg.robot.initial_position))  # only PD + g's radius uses it
+    rep = delay.delay_report(cfg.gains(), cfg.h, lam, inertia)
+    p(f"== [6] actuation delay: closed-loop spectral radius per law (gains '{cfg.controller.gains}', "
+      f"relaxation lambda = {lam:g}) ==")
+    p("    linear part per joint (C2 sig^alpha, L1, L2 switching terms left out), nominal model;")
+    p(f"    the plant's delay: {d_cfg} tick(s) (plant.profile {cfg.plant.profile}); < 1 stable, "
+      f"|r - 1| <= {delay.MARGINAL_TOL:g} marginal")
+    p(f"    {'law':<18}" + "".join(f"{'d = ' + str(d):>12}" for d in delay.DELAYS))
+    for name, row in rep.items():
+        p(f"    {name:<18}" + "".join(f"{row[d]['max']:>7.4f} {_FLAG[row[d]['verdict']]:<4}" for d in delay.DELAYS))
+    at = rep[law].get(d_cfg)
+    if at is None:
+        p(f"    configured law {law} at delay {d_cfg}: not computed (delays 0-2 only)")
+    else:
+        p(f"    configured law {law} at the plant's delay {d_cfg}: radius {at['max']:.4f}, "
+          f"{at['verdict'].upper() if at['verdict'] != 'stable' else 'stable: ok'}")
+    p()
+    return {law_: {str(d): v for d, v in row.items()} for law_, row in rep.items()}
+
+
 def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
     """Bus budget via drivers.busload, imported lazily so a missing module only skips this."""
     p = lambda s="": print(s, file=out)  # noqa: E731
@@ -288,6 +322,8 @@ def run(args: argparse.Namespace) -> int:
         results[name] = res
         _print_gain_set(res, out)
 
+    delays = _delay_section(cfg, out)
+
     budget, warnings, status = _bus_section(cfg, out)
 
     if args.json:
@@ -300,6 +336,7 @@ def run(args: argparse.Namespace) -> int:
             "bus_warnings": warnings,
             "bus_status": status,
             "d1": args.d1,
+            "delay": delays,
         }
         Path(args.json).write_text(json.dumps(_jsonable(doc), indent=2, allow_nan=False) + "\n")
         print(f"\nwrote {args.json}", file=out)
