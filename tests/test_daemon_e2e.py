@@ -52,6 +52,10 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "udp_mul
     # 10, not demo.yaml's 3: on a loaded shared host the lockstep simulated drive can miss a few
     # feedback deadlines in a row; the silence test sets its own value and checks it exactly.
     d["safety"]["feedback_missing_ticks"] = 10
+    # The rigid, undelayed plant: the tracking bounds here are the daemon pipeline's at 10-50 ms
+    # ticks, where the realistic profile's one-tick drive delay is 10-50 ms of dead time (its
+    # stability is check-config's [6] and tests/test_delay.py's subject, not this file's).
+    d["plant"]["profile"] = "ideal"
     for gs in list(d["gains"]):
         g = d["gains"][gs]
         # L4's correction L4·x̃2 (eq. 12) is per tick, not per second: keep h·L4 as at demo.yaml's h,

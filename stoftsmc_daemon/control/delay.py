@@ -29,6 +29,9 @@ Laws (``λ`` = ``controller.relaxation``, ``s(k+1) = λ s(k)`` in place of eq. 2
 
   ``u_fed = u(k)`` is what the paper's laws do (the commanded torque); the
   delay-compensated laws feed ``u(k − d)``, the torque acting (docs/delay-compensation.md).
+* STO-FTSMC-DC / STO-LSMC-DC (docs/delay-compensation.md): the same law on the errors
+  predicted d ticks ahead, ``ê(j+1) = [ê1 + h ê2, ê2 − h (u(k+j−d) + z3)]``, and the
+  STO fed the acting ``u(k − d)``.
 * DEM-FTSMC (eq. 32): ``z3(k) = −(e2(k) − e2(k−1))/h − u(k−1)``, i.e.
   ``d − z3 = u(k−1) − u(k−1−d)`` (exact for d = 0).
 * PD + g: ``u = (Kp e1 + Kd e2)/m`` with ``m`` the joint's diagonal inertia at the
@@ -49,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 LAWS = ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque")
+COMPENSATED = ("sto-ftsmc-dc", "sto-lsmc-dc")
 DELAYS = (0, 1, 2)
 MARGINAL_TOL = 1e-3   # |z| within this of 1 counts as marginal (the ±noise of round-off and O(h) terms)
 
@@ -92,7 +96,13 @@ def _step(law: str, p: JointLaw, d: int, x: dict) -> dict:
             x3t = 0.0
         else:
             x3t = x["x3t"]
-        u = ((1.0 + h * p.c1) * e2 + p.c1 * e1 - p.lam * s) / h - (0.0 - x3t)  # z3 = d − x̃3, d ≡ 0 here
+        p1, p2 = e1, e2
+        if law.endswith("-dc"):
+            # predict e1, e2 at k + d with the model, z3 and the inputs in flight (delay-compensation.md)
+            for j in range(d):
+                p1, p2 = p1 + h * p2, p2 - h * (hist(d - j) - x3t)
+            s = p2 + p.c1 * p1
+        u = ((1.0 + h * p.c1) * p2 + p.c1 * p1 - p.lam * s) / h - (0.0 - x3t)  # z3 = d − x̃3, d ≡ 0 here
     acting = u if d == 0 else hist(d)
     out = {"e1": e1 + h * e2, "e2": e2 - h * acting}
     if "x2t" in x:
