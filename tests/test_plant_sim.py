@@ -13,7 +13,11 @@ from stoftsmc_daemon.simulate import simulate
 
 from .test_config import UR5
 
-CFG = load_config(UR5)
+# The paper's plant and law as these tests were written for: the ideal profile, lambda = 0
+# (config/ur5.yaml ships the realistic profile with lambda = 0.9; tests/test_plant_realistic.py).
+_SHIPPED = load_config(UR5)
+CFG = dataclasses.replace(_SHIPPED, plant=_SHIPPED.plant.model_copy(update=dict(profile="ideal"))).with_controller(
+    relaxation=0.0)
 
 
 def ideal_plant(integrator="continuous", **changes):
@@ -120,8 +124,7 @@ def test_any_urdf_path_works(tmp_path):
 
     urdf = tmp_path / "arm.urdf"
     urdf.write_text(example_robot_data_urdf().read_text())
-    cfg = load_config(UR5)
-    cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, urdf=str(urdf)))
+    cfg = dataclasses.replace(CFG, robot=dataclasses.replace(CFG.robot, urdf=str(urdf)))
     res = simulate(cfg, "I", duration=0.2)
     assert RobotModel(str(urdf)).urdf_path == urdf.resolve()
     assert np.degrees(np.max(np.abs(res.e1))) < 0.05

@@ -69,6 +69,7 @@ class JointLaw:
     kp: float = 0.0          # PD: N·m/rad; CTC: 1/s²
     kd: float = 0.0          # PD: N·m·s/rad; CTC: 1/s
     inertia: float = 1.0     # kg·m², PD + g's m
+    gain: float = 1.0        # true / modelled acceleration per unit torque (model inertia / true inertia)
 
 
 def _names(law: str, d: int) -> list[str]:
@@ -91,7 +92,7 @@ def _step(law: str, p: JointLaw, d: int, x: dict) -> dict:
             u /= p.inertia
     else:
         if law == "dem-ftsmc":
-            x3t = hist(1) - hist(1 + d) if d else 0.0
+            x3t = hist(1) - p.gain * hist(1 + d)
         elif law == "exact-lsmc":      # analysis only: z3 = d exactly (the e2 loop on its own)
             x3t = 0.0
         else:
@@ -104,10 +105,10 @@ def _step(law: str, p: JointLaw, d: int, x: dict) -> dict:
             s = p2 + p.c1 * p1
         u = ((1.0 + h * p.c1) * p2 + p.c1 * p1 - p.lam * s) / h - (0.0 - x3t)  # z3 = d − x̃3, d ≡ 0 here
     acting = u if d == 0 else hist(d)
-    out = {"e1": e1 + h * e2, "e2": e2 - h * acting}
+    out = {"e1": e1 + h * e2, "e2": e2 - h * p.gain * acting}
     if "x2t" in x:
         fed = acting if law.endswith("-dc") else u
-        out["x2t"] = (1.0 - p.L3) * x["x2t"] + h * x["x3t"] + h * (acting - fed)
+        out["x2t"] = (1.0 - p.L3) * x["x2t"] + h * x["x3t"] + h * (p.gain * acting - fed)
         out["x3t"] = x["x3t"] - p.L4 * x["x2t"]
     depth = sum(1 for k in x if k.startswith("u"))
     if depth:

@@ -15,6 +15,8 @@ import math
 
 from numba import njit
 
+from ..control.predict import delay_line  # noqa: F401 - the one pipeline, shared with the laws
+
 # rows of the realistic plant's state buffer
 S_QM, S_VM, S_TAU_M, S_QM_COUNTS, S_V_FILT, S_TAU_S = range(6)
 S_ROWS = 6
@@ -22,16 +24,6 @@ S_ROWS = 6
 (R_JM_INV, R_K, R_C, R_VISC, R_FC, R_FS, R_VS_INV, R_A_CUR, R_A_VEL, R_RES_M_INV, R_RIPPLE,
  R_RIPPLE_P) = range(12)
 R_ROWS = 12
-
-
-@njit(cache=True)
-def delay_line(fifo, head, tau_cmd, out):
-    """``out = fifo[head]; fifo[head] = tau_cmd``; returns the next head (a d-tick pipeline)."""
-    for i in range(tau_cmd.shape[0]):
-        out[i] = fifo[head, i]
-        fifo[head, i] = tau_cmd[i]
-    head += 1
-    return 0 if head == fifo.shape[0] else head
 
 
 @njit(cache=True)

@@ -1,0 +1,96 @@
+"""Closed-loop error dynamics with actuation delay (control/delay.py) against hand-derived values."""
+
+from __future__ import annotations
+
+import cmath
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from stoftsmc_daemon.cli import main
+from stoftsmc_daemon.config import load_config
+from stoftsmc_daemon.control import delay as D
+
+from .test_check_config import REPO, UR5
+
+H = 1e-3
+
+
+def test_e2_loop_with_one_tick_delay_and_lambda_zero_is_z2_minus_z_plus_1():
+    # c1 = 0, exact z3, states [e1, e2, u(k-1)]: e1' = e1 + h e2, e2' = e2 - h u(k-1), u = e2/h.
+    # det(zI - A) = (z - 1)(z(z - 1) + 1) = (z - 1)(z² - z + 1) = z³ - 2z² + 2z - 1
+    A, names = D.closed_loop_matrix("exact-lsmc", D.JointLaw(h=H), 1)
+    assert names == ["e1", "e2", "u1"]
+    np.testing.assert_allclose(np.poly(A), [1.0, -2.0, 2.0, -1.0], atol=1e-12)
+    ev = np.linalg.eigvals(A)
+    for z in (cmath.exp(1j * math.pi / 3), cmath.exp(-1j * math.pi / 3)):   # |z| = 1: marginal
+        assert np.min(np.abs(ev - z)) < 1e-9
+    assert D.verdict(D.spectral_radius(A)) == "marginal"
+
+
+def test_relaxation_moves_the_delayed_e2_loop_to_z2_minus_z_plus_1_minus_lambda():
+    # (z - 1)(z² - z + (1 - λ)); λ = 0.75: z² - z + 0.25 = (z - 0.5)²
+    A, _ = D.closed_loop_matrix("exact-lsmc", D.JointLaw(h=H, lam=0.75), 1)
+    np.testing.assert_allclose(np.poly(A), np.poly([1.0, 0.5, 0.5]), atol=1e-12)
+
+
+def test_sto_lsmc_without_delay_is_lambda_surface_and_eq13_observer():
+    # d = 0: s' = λ s − h x̃3, e1' = (1 − h c1) e1 + h s, x̃' = A13 x̃ (triangular), so
+    # eig = {λ, 1 − h c1} ∪ eig([[1 − L3, h], [−L4, 1]]); L3 = 1, L4 = 400: z² − z + 0.4 = 0,
+    # z = 0.5 ± j sqrt(0.15)
+    p = D.JointLaw(h=H, c1=200.0, lam=0.3, L3=1.0, L4=400.0)
+    A, _ = D.closed_loop_matrix("sto-lsmc", p, 0)
+    want = [0.3, 0.8, 0.5 + 1j * math.sqrt(0.15), 0.5 - 1j * math.sqrt(0.15)]
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(want), atol=1e-9)
+
+
+@pytest.mark.parametrize("d", [1, 2])
+def test_compensated_law_keeps_the_undelayed_poles_and_adds_zeros(d):
+    # Prediction over the pipeline with the STO fed the acting torque: the observer runs on its
+    # own (eq. 13) and the predicted surface obeys s(k+d+1) = λ s(k+d) -> same poles as d = 0, plus d zeros.
+    p = D.JointLaw(h=H, c1=200.0, lam=0.3, L3=1.0, L4=400.0)
+    ev = np.linalg.eigvals(D.closed_loop_matrix("sto-lsmc-dc", p, d)[0])
+    nonzero = np.sort_complex(ev[np.abs(ev) > 1e-6])
+    want = [0.3, 0.8, 0.5 + 1j * math.sqrt(0.15), 0.5 - 1j * math.sqrt(0.15)]
+    np.testing.assert_allclose(nonzero, np.sort_complex(want), atol=1e-6)
+    assert np.sum(np.abs(ev) <= 1e-6) == d
+    # the uncompensated law with the same gains leaves the unit circle
+    assert D.spectral_radius(D.closed_loop_matrix("sto-lsmc", p, d)[0]) > 1.0
+
+
+def test_computed_torque_characteristic_polynomial_by_hand():
+    # d = 0: e2' = e2 − h (Kp e1 + Kd e2): z² − (2 − h Kd) z + (1 − h Kd + h² Kp)
+    kp, kd = 400.0, 40.0
+    A, _ = D.closed_loop_matrix("computed-torque", D.JointLaw(h=H, kp=kp, kd=kd), 0)
+    np.testing.assert_allclose(np.poly(A), [1.0, -(2 - H * kd), 1 - H * kd + H * H * kp], atol=1e-12)
+
+
+def test_dem_is_exact_without_delay():
+    # d = 0: z3 = d exactly (eq. 32), so the loop is {λ, 1 − h c1} and the stored input's 0
+    A, _ = D.closed_loop_matrix("dem-ftsmc", D.JointLaw(h=H, c1=200.0, lam=0.5), 0)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(A).real), [0.0, 0.5, 0.8], atol=1e-12)
+
+
+def test_shipped_default_law_is_stable_at_the_shipped_delay_and_lambda_zero_is_not():
+    for path in (UR5, REPO / "config" / "demo.yaml"):
+        cfg = load_config(path)
+        rep = D.delay_report(cfg.gains(), cfg.h, cfg.controller.relaxation, np.ones(6))
+        assert rep[cfg.controller.law][cfg.plant.delay_ticks]["verdict"] == "stable", path
+        rep0 = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6))
+        assert rep0[cfg.controller.law][1]["verdict"] == "unstable"
+
+
+def test_check_config_prints_the_delay_table_and_flags_an_unstable_default(tmp_path, capsys):
+    assert main(["check-config", str(UR5)]) == 0
+    out = capsys.readouterr().out
+    assert "[6] actuation delay" in out
+    assert "configured law sto-ftsmc at the plant's delay 1: radius" in out and "stable: ok" in out
+    data = yaml.safe_load(UR5.read_text())
+    data["controller"]["relaxation"] = 0.0
+    bad = tmp_path / "lam0.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    assert main(["check-config", str(bad)]) == 0     # a report, not a validation error
+    out = capsys.readouterr().out
+    assert "configured law sto-ftsmc at the plant's delay 1: radius 1.2350, UNSTABLE" in out

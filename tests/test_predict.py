@@ -1,0 +1,121 @@
+"""Delay-compensation kernels (control/predict.py) against hand-derived values, and the
+compensated STO-FTSMC closed around the realistic plant with its one-tick drive delay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.config import load_config
+from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control import predict as P
+from stoftsmc_daemon.control.controller import Controller
+from stoftsmc_daemon.control.metrics import tracking_metrics
+from stoftsmc_daemon.model import RobotModel
+from stoftsmc_daemon.plant import Plant
+from stoftsmc_daemon.reference import make_reference
+
+from .test_check_config import UR5
+
+H = 1e-3
+
+
+def test_delay_line_returns_each_input_d_ticks_later():
+    fifo = np.array([[10.0, 20.0], [11.0, 21.0]])   # d = 2, already in flight: 10/20 then 11/21
+    out, head = np.zeros(2), 0
+    seen = []
+    for k in range(4):
+        head = P.delay_line(fifo, head, np.array([float(k), -float(k)]), out)
+        seen.append(out.tolist())
+    assert seen == [[10.0, 20.0], [11.0, 21.0], [0.0, -0.0], [1.0, -1.0]]
+
+
+def test_predict_ahead_one_and_two_ticks_by_hand():
+    b = np.zeros((K.ROWS, 2))
+    q = np.array([1.0, -2.0])
+    b[K.V] = [0.5, 3.0]
+    b[K.ZS3] = [0.25, -1.0]
+    # d = 1: x1 = q + h v;  x2 = v + h (acc0 + z3)
+    acc = np.array([[2.0, 4.0]])
+    qh = np.zeros(2)
+    P.predict_ahead(b, q, acc, 0.01, qh)
+    np.testing.assert_allclose(qh, [1.0 + 0.005, -2.0 + 0.03], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(b[K.V], [0.5 + 0.01 * 2.25, 3.0 + 0.01 * 3.0], rtol=0, atol=1e-15)
+    # d = 2 from v = (0.5, 3): x1 = q + 2h v + h² (acc0 + z3); x2 = v + h (acc0 + acc1 + 2 z3)
+    b[K.V] = [0.5, 3.0]
+    acc = np.array([[2.0, 4.0], [-6.0, 8.0]])
+    P.predict_ahead(b, q, acc, 0.01, qh)
+    np.testing.assert_allclose(qh, [1.0 + 0.01 + 1e-4 * 2.25, -2.0 + 0.06 + 1e-4 * 3.0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(b[K.V], [0.5 + 0.01 * (2.0 - 6.0 + 0.5), 3.0 + 0.01 * (4.0 + 8.0 - 2.0)],
+                               rtol=0, atol=1e-15)
+
+
+def test_extrapolate_reference_by_hand():
+    qo, vo = np.zeros(1), np.zeros(1)
+    P.extrapolate_reference(np.array([1.0]), np.array([2.0]), np.array([4.0]), 0.5, qo, vo)
+    assert qo[0] == 1.0 + 1.0 + 0.5 and vo[0] == 2.0 + 2.0   # x + t v + t²/2 a; v + t a
+
+
+class CompensatedSto:
+    """The arithmetic a ``sto-ftsmc-dc`` law module performs per tick (predict.py's docstring)."""
+
+    def __init__(self, cfg, model, d, terminal=True):
+        self.ctrl = Controller.from_config(cfg, model)
+        self.model, self.d, self.h, self.terminal = model, d, cfg.h, terminal
+        n = model.n
+        self.fifo, self.head = np.zeros((d, n)), 0
+        self.acc, self.acting = np.zeros((d, n)), np.zeros(n)
+        self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.k = 0
+
+    def reset(self, q0):
+        self.ctrl.reset(q0)
+        self.fifo[:] = self.model.gravity(q0)     # what the drive holds the arm with at start
+        self.head, self.k = 0, 0
+
+    def step(self, q, v_meas, q_ref, v_ref, a_ref):
+        c, b, g, m, d, h = self.ctrl, self.ctrl.buf, self.ctrl.g, self.model, self.d, self.h
+        K.measure_velocity(b, q, v_meas, h, self.k, c._source)
+        for j in range(d):   # accelerations of the torques in flight, oldest (acting now) first
+            self.acc[j] = m.aba(q, b[K.X2], self.fifo[(self.head + j) % d])
+        P.predict_ahead(b, q, self.acc, h, self.q_hat)
+        P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
+        K.sliding_mode_acceleration(b, g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, c.alpha, c.relaxation,
+                                    self.terminal, K.EST_STO, self.k > 0)
+        self.saturated = K.torque_from_acceleration(b, m.mass_matrix(self.q_hat), m.nle(self.q_hat, b[K.V]))
+        self.head = P.delay_line(self.fifo, self.head, b[K.TAU], self.acting)
+        K.sto_update(b, g, self.acc[0], h)        # eq. 12 fed the torque acting over [k, k+1]
+        self.k += 1
+        return b[K.TAU]
+
+
+def run_case_i(cfg, law, duration):
+    model = RobotModel(cfg.robot.urdf)
+    plant = Plant.from_config(cfg, "I")
+    q0 = cfg.robot.initial_position
+    plant.reset(q0)
+    law.reset(q0)
+    n_ticks = int(round(duration / cfg.h))
+    times = np.arange(n_ticks) * cfg.h
+    q_ref, v_ref, a_ref = make_reference(cfg.cases["I"].reference, q0, model=model, h=cfg.h,
+                                         duration=duration).table(times)
+    e1, tau, sat = np.zeros((n_ticks, 6)), np.zeros((n_ticks, 6)), np.zeros(n_ticks, dtype=np.int64)
+    for k in range(n_ticks):
+        qm, vm = plant.measure()
+        e1[k] = q_ref[k] - qm
+        tau[k] = law.step(qm, vm, q_ref[k], v_ref[k], a_ref[k])
+        sat[k] = law.saturated
+        plant.step(tau[k])
+    return {k: np.asarray(v) for k, v in tracking_metrics(e1, tau, sat).items()}
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.5])
+def test_compensated_ftsmc_tracks_case_i_on_the_realistic_plant_with_one_tick_delay(lam):
+    cfg = load_config(UR5).with_controller(relaxation=lam)
+    assert cfg.plant.profile == "realistic" and cfg.plant.delay_ticks == 1 and cfg.h == H
+    m = run_case_i(cfg, CompensatedSto(cfg, RobotModel(cfg.robot.urdf), d=1), duration=6.0)
+    print(f"lambda {lam}: MAE deg {np.round(m['mae_deg'], 5)}, chatter {np.round(m['chatter_nm'], 2)}, "
+          f"saturated {np.round(m['saturated_fraction'], 4)}")
+    assert np.all(m["mae_deg"] < 0.05)
+    assert np.all(m["chatter_nm"][:3] < 15.0)
+    assert np.all(m["saturated_fraction"] < 0.01)
