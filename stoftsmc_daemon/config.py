@@ -358,8 +358,9 @@ def _plant(sec: _Section) -> PlantConfig:
     try:
         return PlantConfig.model_validate(sec.data)
     except ValidationError as exc:
-        lines = error_lines(exc, PlantConfig)
-        raise ConfigError(f"{sec.path}.{lines[0]}") from None
+        line = error_lines(exc, PlantConfig)[0]
+        where, _, what = line.partition(": ")
+        raise ConfigError(f"{sec.path}: {what}" if where == "<top>" else f"{sec.path}.{line}") from None
 
 
 def _reference(sec: _Section) -> ReferenceConfig:

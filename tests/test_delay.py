@@ -94,3 +94,10 @@ def test_check_config_prints_the_delay_table_and_flags_an_unstable_default(tmp_p
     assert main(["check-config", str(bad)]) == 0     # a report, not a validation error
     out = capsys.readouterr().out
     assert "configured law sto-ftsmc at the plant's delay 1: radius 1.2350, UNSTABLE" in out
+
+
+def test_unmodelled_inertia_destabilises_the_compensated_loop_at_low_lambda():
+    # joint 6 of the realistic plant: model 0.017 kg·m², true 1.2·0.017 + 0.045 (motor) -> gain ≈ 0.26
+    p = dict(h=H, c1=200.0, L3=1.0, L4=400.0, gain=0.26)
+    assert D.spectral_radius(D.closed_loop_matrix("sto-ftsmc-dc", D.JointLaw(lam=0.5, **p), 1)[0]) > 1.0
+    assert D.spectral_radius(D.closed_loop_matrix("sto-ftsmc-dc", D.JointLaw(lam=0.9, **p), 1)[0]) < 0.99
