@@ -24,8 +24,9 @@ SYNCs, e.g. heartbeat loss, sends its statusword TPDO2 at once).
 
 Not modelled: bus arbitration (beyond the send order above), timing and
 bandwidth; segmented SDO, SYNC counter; quick-stop and fault-reaction ramps (they complete in one
-SYNC, torque off at once); brakes per joint (one brake for the whole arm);
-drive-side current dynamics (torque is the clamped set-point).
+SYNC, torque off at once); brakes per joint (one brake for the whole arm). Drive-side effects (the CSx
+actuation delay, current loop, drive velocity estimate) are the plant's
+(``plant.profile: realistic``), the same code as the offline simulator's.
 """
 
 from __future__ import annotations

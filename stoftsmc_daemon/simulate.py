@@ -4,11 +4,12 @@ Per tick k (the same order as the daemon: measure → control → actuate)::
 
     q(k), v(k) = plant.measure()
     τ(k)       = controller.step(q(k), v(k), x_r(k), ẋ_r(k), ẍ_r(k))
-    plant.step(τ(k))                      # ZOH over [kh, (k+1)h)
+    plant.step(τ(k))                      # ZOH; acts over [k+d, k+d+1) with the drive's delay d
 
-The true lumped disturbance of eq. 5, ``d(k) = (x2(k+1) − x2(k))/h − (f + M⁻¹τ)(k)``
-in the controller's model and the true states, is recorded when asked for
-(for figures and logs), at the cost of one extra ``aba`` per tick.
+The true lumped disturbance of eq. 5, ``d(k) = (x2(k+1) − x2(k))/h − (f + M⁻¹τa)(k)``
+in the controller's model and the true states, with ``τa`` the setpoint acting over the
+tick (``τ(k − d)``), is recorded when asked for (for figures and logs), at the cost of one
+extra ``aba`` per tick.
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
             v_true[:] = plant.v
         plant.step(tau)
         if with_disturbance:
-            drift = model.aba(q_true, v_true, tau)
+            drift = model.aba(q_true, v_true, plant.tau_acting)
             res.d_true[k] = (plant.v - v_true) / h - drift
             m = model.mass_matrix(qm)
             res.tau_d_true[k] = m @ res.d_true[k]

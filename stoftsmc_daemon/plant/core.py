@@ -190,7 +190,7 @@ class Plant:
         if self.delay:
             self._head = PK.delay_line(self._fifo, self._head, tau, self.tau_acting)
             tau = self.tau_acting
-        elif self.realistic:
+        else:
             self.tau_acting[:] = tau
         q, v, dt = self.q, self.v, self.dt
         # Loads change slowly against 1 ms (the arm moves < 5 mrad per tick): held per tick.
