@@ -63,11 +63,11 @@ plant:                      # the simulated "true" arm; the controller never see
   # Friction. ideal: at the joint, viscous + smooth (tanh) Coulomb. realistic: at the motor side,
   # viscous + Coulomb with a Stribeck peak, taken implicitly (exact stick below breakaway).
   viscous: [0.8, 0.8, 0.5, 0.1, 0.1, 0.05]     # N·m·s/rad
-  coulomb: [2.0, 2.0, 1.5, 0.4, 0.4, 0.2]      # N·m, kinetic; ~1.5 % of the joints' torque limits
+  coulomb: [2.0, 2.0, 1.5, 0.4, 0.4, 0.2]      # N·m, kinetic; 0.7-1.4 % of the joints' torque limits
   coulomb_velocity: 0.01    # rad/s, width of the ideal profile's tanh Coulomb friction
-  stiction: [3.0, 3.0, 2.2, 0.6, 0.6, 0.3]     # N·m, breakaway, 1.5x kinetic: the usual ratio of
-                            # harmonic-drive starting to running torque (gear catalogues)
-  stribeck_velocity: 0.01   # rad/s, width of the Stribeck peak (breakaway -> kinetic)
+  stiction: [3.0, 3.0, 2.2, 0.6, 0.6, 0.3]     # N·m, breakaway: an assumed 1.5x the kinetic level
+                            # (null = no Stribeck peak, breakaway = coulomb)
+  stribeck_velocity: 0.01   # rad/s, width of the Stribeck peak (breakaway -> kinetic), assumed
   encoder_counts_per_rev: 524288               # 19-bit absolute encoder (position actual)
   position_noise: 0.0       # rad, std of added position noise (beyond quantization)
   velocity_noise: 0.001     # rad/s, std of noise added to the drives' velocity-actual
@@ -89,13 +89,14 @@ plant:                      # the simulated "true" arm; the controller never see
   elastic_joints: false
   joint_stiffness: [2.5e+4, 2.5e+4, 2.5e+4, 5.0e+3, 5.0e+3, 5.0e+3]  # N·m/rad: harmonic-drive
                             # catalogue K1-K2 (low/middle torque) values, size 25 and size 14 class
-  joint_damping: [20.0, 20.0, 20.0, 1.5, 1.5, 1.5]  # N·m·s/rad: ~10 % of critical (structural)
+  joint_damping: [20.0, 20.0, 20.0, 1.5, 1.5, 1.5]  # N·m·s/rad: 5-10 % of critical at q0, assumed
   position_sensor: motor    # motor | link: where the position encoder is (elastic joints only)
   # The drive's velocity-actual: filtered = the motor encoder differenced every substep and
   # low-passed (as a drive computes it); ideal = the true velocity (plus velocity_noise).
   velocity_estimate: filtered
-  velocity_filter_hz: 500.0 # Hz, the drive's velocity filter (first order)
-  motor_encoder_counts_per_rev: 827392         # 13-bit motor encoder x gear 101, per joint turn
+  velocity_filter_hz: 500.0 # Hz, the drive's velocity filter (first order), assumed: half the
+                            # current-loop bandwidth
+  motor_encoder_counts_per_rev: 827392         # per joint turn: an assumed 13-bit motor encoder x gear 101
   torque_ripple: 0.0        # fraction of the torque (optional; 0.01-0.03 for PM servo motors)
   torque_ripple_periods: 0.0  # ripple periods per joint turn (e.g. 6 x pole pairs x gear ratio)
 
