@@ -46,10 +46,11 @@ class PlantConfig(Section):
     actuation_delay_ticks: Number(lo=0, hi=10, integer=True) | None = None
     # --- realistic profile only
     current_bandwidth_hz: Number(lo=0, lo_open=True) = 1000.0     # Hz, first-order torque-loop lag
-    elastic_joints: bool = False                                 # two-mass joints (else rigid)
-    motor_inertia: Vector(lo=0, lo_open=True) = 0.1              # kg·m², rotor + wave generator × N²
-    joint_stiffness: Vector(lo=0, lo_open=True) = 1.0e4          # N·m/rad
-    joint_damping: Vector(lo=0) = 0.0                            # N·m·s/rad, across the spring
+    elastic_joints: bool = False          # two-mass joints (else rigid, motor inertia added to M)
+    # defaults: the UR5 values of config/ur5.yaml, where their sources are given
+    motor_inertia: Vector(lo=0, lo_open=True) = [0.6, 0.6, 0.6, 0.045, 0.045, 0.045]  # kg·m², × ratio²
+    joint_stiffness: Vector(lo=0, lo_open=True) = [2.5e4, 2.5e4, 2.5e4, 5.0e3, 5.0e3, 5.0e3]  # N·m/rad
+    joint_damping: Vector(lo=0) = [20.0, 20.0, 20.0, 1.5, 1.5, 1.5]                 # N·m·s/rad
     stiction: Vector(lo=0) | None = None                         # N·m breakaway; None = coulomb
     stribeck_velocity: Number(lo=0, lo_open=True) = 0.01         # rad/s
     position_sensor: Literal["motor", "link"] = "motor"
