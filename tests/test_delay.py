@@ -101,3 +101,16 @@ def test_unmodelled_inertia_destabilises_the_compensated_loop_at_low_lambda():
     p = dict(h=H, c1=200.0, L3=1.0, L4=400.0, gain=0.26)
     assert D.spectral_radius(D.closed_loop_matrix("sto-ftsmc-dc", D.JointLaw(lam=0.5, **p), 1)[0]) > 1.0
     assert D.spectral_radius(D.closed_loop_matrix("sto-ftsmc-dc", D.JointLaw(lam=0.9, **p), 1)[0]) < 0.99
+
+
+def test_check_config_json_has_the_delay_radii(tmp_path, capsys):
+    out = tmp_path / "cc.json"
+    assert main(["check-config", str(UR5), "--json", str(out)]) == 0
+    capsys.readouterr()
+    import json
+
+    doc = json.loads(out.read_text())
+    row = doc["delay"]["sto-ftsmc"]
+    assert set(row) == {"0", "1", "2"}
+    assert row["1"]["verdict"] == "stable" and row["1"]["max"] == pytest.approx(0.997, abs=1e-3)
+    assert len(row["1"]["radius"]) == 6 and doc["delay"]["dem-ftsmc"]["1"]["verdict"] == "unstable"
