@@ -84,8 +84,8 @@ plant:                      # the simulated "true" arm; the controller never see
   # Two-mass joints (spring + damper between motor and link). Off by default: with it on, the
   # high-frequency inertia the law drives is the motor's alone (above the joint resonance), so an
   # equivalent-control law built on the link inertia has a loop gain of ~M/Jm > 2 there and
-  # chatters at the limits (measured: STO-FTSMC, lambda 0-0.95, sensor at motor or link). On, q is the link and the
-  # sensor is at position_sensor.
+  # chatters at the limits (measured: STO-FTSMC, lambda 0-0.95, sensor at motor or link).
+  # On, q is the link and the position encoder is at position_sensor.
   elastic_joints: false
   joint_stiffness: [2.5e+4, 2.5e+4, 2.5e+4, 5.0e+3, 5.0e+3, 5.0e+3]  # N·m/rad: harmonic-drive
                             # catalogue K1-K2 (low/middle torque) values, size 25 and size 14 class
