@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from .errors import ConfigError
+from .log.config import LogSection, parse_log_section
 
 N_JOINTS = 6
 LAWS = ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque")
@@ -292,6 +293,7 @@ class Config:
     bus: BusConfig | None
     safety: SafetyConfig
     raw: dict
+    log: "LogSection" = None  # type: ignore[assignment]  # the ``log:`` section (stoftsmc_daemon.log.config)
 
     def gains(self, name: str | None = None) -> GainSet:
         name = name or self.controller.gains
@@ -562,8 +564,9 @@ def parse_config(data: Any, source: str = "<memory>") -> Config:
     csec.done()
     bus = _bus(top.section("bus")) if top.has("bus") else top.raw("bus", None)
     safety = _safety(top.section("safety", required=False))
+    log = parse_log_section(top.raw("log", None))
     top.done()
-    return Config(source, h, seed, robot, controller, gain_sets, plant, cases, bus, safety, data)
+    return Config(source, h, seed, robot, controller, gain_sets, plant, cases, bus, safety, data, log)
 
 
 def _read_yaml(path: Path) -> Any:

@@ -27,9 +27,17 @@ _PAYLOAD_DTYPE = np.dtype({"names": ["_cdr", "rec"], "formats": ["V4", RECORD_DT
                            "itemsize": _CYCLE_SIZE})
 
 
+def record_rows(rows: np.ndarray) -> np.ndarray:
+    """``rows`` (RECORD_DTYPE, or RING_DTYPE whose first fields are the record) as packed RECORD_DTYPE rows."""
+    if rows.dtype == RECORD_DTYPE:
+        return np.ascontiguousarray(rows)
+    raw = np.ascontiguousarray(rows).view(np.uint8).reshape(len(rows), -1)[:, :RECORD_DTYPE.itemsize]
+    return np.ascontiguousarray(raw).view(RECORD_DTYPE).reshape(len(rows))
+
+
 def encode_cycles(rows: np.ndarray) -> list[bytes]:
-    """CDR payloads for ``rows`` (shape (n,), dtype RECORD_DTYPE), one bytes object per row."""
-    raw = np.ascontiguousarray(rows, dtype=RECORD_DTYPE).tobytes()
+    """CDR payloads for ``rows`` (shape (n,), dtype RECORD_DTYPE or RING_DTYPE), one bytes object per row."""
+    raw = record_rows(rows).tobytes()
     size = RECORD_DTYPE.itemsize
     return [CDR_HEADER + raw[i:i + size] for i in range(0, len(raw), size)]
 

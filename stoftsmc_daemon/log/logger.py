@@ -24,8 +24,15 @@ import numpy as np
 
 from ..errors import InputError, RuntimeFault
 from . import codec, ring
-from .schema import EVENT_LEVELS, RECORD_DTYPE, SCHEMA_VERSION
+from .ring import STATUS_FULL_DROP, STATUS_FULL_STOP, STATUS_OK
+from .schema import EVENT_LEVELS, RECORD_VIEW_DTYPE, RING_DTYPE, SCHEMA_VERSION
+from .space import check_start
 from .writer_proc import FileNamer, WriterParams
+
+LEVELS = ("full", "compact")
+STATUS_WRITER_DEAD = 3
+#: a writer whose heartbeat is older than this is checked for life (one waitpid); dead = detected
+DEAD_AFTER_NS = 500_000_000
 
 _START_TIMEOUT_S = 60.0   # spawn imports numpy + mcap; a loaded 2-core box can take seconds
 _CLOSE_TIMEOUT_S = 60.0
@@ -54,19 +61,35 @@ class CycleLogger:
     def __init__(self, path_or_dir: str | os.PathLike, config: dict, *, rotate_mb: float | None = None,
                  rotate_s: float | None = None, prefix: str = "run", ring_slots: int = 8192,
                  event_slots: int = 256, drop_when_full: bool = True, flush_s: float = 0.25,
-                 fsync: bool = False, compression: str = "zstd"):
-        for name, val in (("rotate_mb", rotate_mb), ("rotate_s", rotate_s)):
+                 fsync: bool = False, compression: str = "zstd", level: str = "full", view_hz: float = 10.0,
+                 max_total_mb: float | None = None, max_age_s: float | None = None, min_free_mb: float = 0.0,
+                 on_full: str = "stop"):
+        for name, val in (("rotate_mb", rotate_mb), ("rotate_s", rotate_s), ("max_total_mb", max_total_mb),
+                          ("max_age_s", max_age_s)):
             if val is not None and not val > 0:
                 raise InputError(f"{name}: expected a positive number or None, got {val!r}")
-        if ring_slots < 2 or event_slots < 1:
+        if ring_slots < 2:
             raise InputError(f"ring_slots: expected >= 2, got {ring_slots}")
+        if event_slots < 1:
+            raise InputError(f"event_slots: expected >= 1, got {event_slots}")
+        if level not in LEVELS:
+            raise InputError(f"level: expected one of {', '.join(LEVELS)}, got {level!r}")
+        if on_full not in ("stop", "drop"):
+            raise InputError(f"on_full: expected stop or drop, got {on_full!r}")
         codec.json_dumps(config)  # fail here, in the caller, if the config cannot be stored
-        self.record = np.zeros(1, RECORD_DTYPE)
+        self._row = np.zeros(1, RING_DTYPE)
+        #: the cycle fields the tick fills (RECORD_DTYPE names, inside the ring row)
+        self.record = self._row.view(RECORD_VIEW_DTYPE)
         self.record["d_true"] = np.nan  # absent unless a simulator fills it
-        self._rec_bytes = memoryview(self.record.view(np.uint8))
+        #: controller state after the tick (see :func:`.resume.fill_state`): lets replay start at any file
+        self.ctrl_state = self._row["ctrl_state"][0]
+        self._rec_bytes = memoryview(self._row.view(np.uint8))
         self._config = config
         self._opts = dict(rotate_mb=rotate_mb, rotate_s=rotate_s, flush_s=flush_s, fsync=fsync,
-                          compression=compression)
+                          compression=compression, level=level, view_hz=float(view_hz), max_total_mb=max_total_mb,
+                          max_age_s=max_age_s, min_free_mb=float(min_free_mb), on_full=on_full)
+        self._min_free_mb = float(min_free_mb)
+        self._dead: str | None = None
         self._slots, self._ev_slots = ring_slots, event_slots
         self._drop = drop_when_full
         self._namer = self._namer_for(os.fspath(path_or_dir), prefix, rotate_mb is not None or rotate_s is not None)
@@ -80,9 +103,10 @@ class CycleLogger:
     def _namer_for(path: str, prefix: str, rotating: bool) -> FileNamer:
         if path.endswith(".mcap"):
             directory = os.path.dirname(path) or "."
-            return FileNamer(directory, os.path.basename(path)[:-5], None if rotating else path)
+            stem = os.path.basename(path)[:-5]
+            return FileNamer(directory, stem, None if rotating else path, prefix=stem)
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-        return FileNamer(path, f"{prefix}-{stamp}")
+        return FileNamer(path, f"{prefix}-{stamp}", prefix=prefix)
 
     # --- lifecycle (not real-time) -------------------------------------------------------------
     def start(self) -> "CycleLogger":
@@ -92,6 +116,7 @@ class CycleLogger:
         d = self._namer.directory
         if not os.path.isdir(d):
             raise InputError(f"{d}: log directory does not exist")
+        check_start(d, self._min_free_mb)
         self._shm = shared_memory.SharedMemory(create=True, size=ring.block_size(self._slots, self._ev_slots))
         self._shm.buf[:ring.HEADER_SIZE] = bytes(ring.HEADER_SIZE)
         self._prod = ring.Producer(self._shm.buf, self._slots, self._ev_slots)
@@ -130,6 +155,32 @@ class CycleLogger:
         """True while the writer process runs (not real-time: a system call). A dead writer means commits
         fill the ring and then drop; the supervisor should check this at its own rate."""
         return self._proc is not None and self._proc.poll() is None
+
+    def health(self, now_ns: int) -> int:
+        """[RT, two shared-memory loads; one waitpid only when the heartbeat is stale] The writer's state.
+
+        Returns :data:`~.ring.STATUS_OK`, ``STATUS_FULL_STOP`` (the log folder reached ``min_free_mb`` and
+        ``on_full=stop``: the caller should start its controlled stop), ``STATUS_FULL_DROP`` (``on_full=drop``:
+        logging has stopped, control may go on) or ``STATUS_WRITER_DEAD`` (the writer process has exited:
+        detected within DEAD_AFTER_NS plus one call; the caller should start its controlled stop; records
+        committed from now on are kept in the ring and :meth:`close` writes them to a last file).
+        ``now_ns``: CLOCK_MONOTONIC, e.g. ``time.monotonic_ns()``.
+        """
+        prod = self._prod
+        if prod is None:
+            return STATUS_OK
+        if now_ns - prod.writer_beat_ns() > DEAD_AFTER_NS and self._dead is None and self._proc.poll() is not None:
+            self._dead = f"log writer exited (exit code {self._proc.returncode})"
+        return STATUS_WRITER_DEAD if self._dead is not None else prod.writer_status()
+
+    def health_reason(self, status: int) -> str:
+        """[non-RT] One line for a :meth:`health` result."""
+        return {STATUS_OK: "log writer running",
+                STATUS_FULL_STOP: f"log folder {self._namer.directory} reached log.min_free_mb "
+                                  f"({self._min_free_mb:g} MB): controlled stop (log.on_full=stop)",
+                STATUS_FULL_DROP: f"log folder {self._namer.directory} reached log.min_free_mb "
+                                  f"({self._min_free_mb:g} MB): logging stopped, control goes on (log.on_full=drop)",
+                STATUS_WRITER_DEAD: f"{self._dead}: controlled stop"}.get(status, f"log status {status}")
 
     @property
     def dropped(self) -> int:

@@ -14,8 +14,10 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from . import codec
-from .schema import (CONFIG_JSON_SCHEMA, CONFIG_SCHEMA_NAME, CYCLE_SCHEMA_NAME, EVENT_JSON_SCHEMA,
-                     EVENT_SCHEMA_NAME, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS, ros2msg_definition)
+from .block import encode_block
+from .schema import (BLOCK_SCHEMA_NAME, CONFIG_JSON_SCHEMA, CONFIG_SCHEMA_NAME, CYCLE_SCHEMA_NAME, EVENT_JSON_SCHEMA,
+                     EVENT_SCHEMA_NAME, TOPIC_BLOCK, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS,
+                     block_ros2msg_definition, ros2msg_definition)
 
 # Chunks are closed by time (flush), not size; the size bound only caps memory if flushes stall.
 _CHUNK_BYTES = 8 * 1024 * 1024
@@ -24,7 +26,8 @@ _CHUNK_BYTES = 8 * 1024 * 1024
 class LogFile:
     """An open log file. ``config_msg``: the complete ``/stoftsmc/config`` message (a dict)."""
 
-    def __init__(self, path: str, config_msg: dict, *, log_time_origin_ns: int, compression: str = "zstd"):
+    def __init__(self, path: str, config_msg: dict, *, log_time_origin_ns: int, compression: str = "zstd",
+                 compact: bool = False):
         self.path = path
         self._stream = open(path, "wb")
         self._origin = log_time_origin_ns
@@ -38,6 +41,11 @@ class LogFile:
         self._cycle = self._w.register_channel(TOPIC_CYCLE, "cdr", cyc)
         self._config = self._w.register_channel(TOPIC_CONFIG, "json", cfg)
         self._events = self._w.register_channel(TOPIC_EVENTS, "json", ev)
+        self._block = None
+        if compact:
+            blk = self._w.register_schema(BLOCK_SCHEMA_NAME, "ros2msg", block_ros2msg_definition().encode())
+            self._block = self._w.register_channel(TOPIC_BLOCK, "cdr", blk)
+        self._block_seq = 0
         self._last_log_time = log_time_origin_ns
         self._ev_seq = 0
         self.cycles = 0
@@ -54,8 +62,30 @@ class LogFile:
             self._last_log_time = self._origin + int(round(t * 1e9))
         return self._last_log_time
 
+    def add_block(self, rows: np.ndarray, publish_ns: int) -> None:
+        """Append ``rows`` (compact level) as one ``/stoftsmc/block`` message stamped with its first tick's time."""
+        if not len(rows):
+            return
+        self._block_seq += 1
+        self._w.add_message(self._block, log_time=self._log_time(float(rows["t"][0])), publish_time=publish_ns,
+                            data=encode_block(rows), sequence=self._block_seq)
+        self._count(rows)
+
+    def _count(self, rows) -> None:
+        if self.first_tick is None:
+            self.first_tick, self.first_t = int(rows["tick"][0]), float(rows["t"][0])
+        self.last_tick = int(rows["tick"][-1])
+        self.cycles += len(rows)
+
+    def add_views(self, rows: np.ndarray, publish_ns: int) -> None:
+        """Full records of some ticks on ``/stoftsmc/cycle`` beside the blocks (compact level, for viewers)."""
+        add = self._w.add_message
+        for payload, tick, t in zip(codec.encode_cycles(rows), rows["tick"].tolist(), rows["t"].tolist()):
+            add(self._cycle, log_time=self._log_time(t), publish_time=publish_ns, data=payload,
+                sequence=tick & 0xFFFFFFFF)
+
     def add_cycles(self, rows: np.ndarray, publish_ns: int) -> None:
-        """Append records ``rows`` (shape (n,), RECORD_DTYPE) in order."""
+        """Append records ``rows`` (shape (n,), RECORD_DTYPE or RING_DTYPE) in order (full level)."""
         if not len(rows):
             return
         ticks = rows["tick"].tolist()
@@ -64,10 +94,7 @@ class LogFile:
         for payload, tick, t in zip(codec.encode_cycles(rows), ticks, ts):
             add(self._cycle, log_time=self._log_time(t), publish_time=publish_ns, data=payload,
                 sequence=tick & 0xFFFFFFFF)
-        if self.first_tick is None:
-            self.first_tick, self.first_t = ticks[0], ts[0]
-        self.last_tick = ticks[-1]
-        self.cycles += len(rows)
+        self._count(rows)
 
     def add_event(self, event: dict, publish_ns: int) -> None:
         """Append one ``/stoftsmc/events`` message (dict with tick, t, level, kind, reason[, data])."""

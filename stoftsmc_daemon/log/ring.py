@@ -7,7 +7,9 @@ Layout (all little-endian, offsets in bytes)::
     128  u64 event write count   (producer)      |
     192  u64 event read count    (consumer)      |
     256  i64 lost, from_tick, to_tick: drops still pending at close (producer, written last)
-    512  cycle slots: slots x (i64 lost, i64 from_tick, i64 to_tick, RECORD_DTYPE row)
+    320  u64 writer status: 0 writing, 1 out of space with policy stop, 2 out of space, dropping (consumer)
+    384  u64 writer heartbeat: CLOCK_MONOTONIC ns of the writer's last loop pass (consumer)
+    512  cycle slots: slots x (i64 lost, i64 from_tick, i64 to_tick, RING_DTYPE row)
     ...  event slots: ev_slots x (u32 length, JSON bytes) of EVENT_SLOT bytes
 
 A slot's lost/from/to say how many ticks the producer dropped (ring full) just
@@ -24,12 +26,13 @@ import struct
 
 import numpy as np
 
-from .schema import RECORD_DTYPE
+from .schema import RING_DTYPE
 
 HEADER_SIZE = 512
 EVENT_SLOT = 1024
-SLOT_DTYPE = np.dtype([("lost", "<i8"), ("from_tick", "<i8"), ("to_tick", "<i8"), ("rec", RECORD_DTYPE)])
-_CW, _CR, _EW, _ER, _PENDING = 0, 8, 16, 24, 32  # indices into the u64 view of the header
+SLOT_DTYPE = np.dtype([("lost", "<i8"), ("from_tick", "<i8"), ("to_tick", "<i8"), ("rec", RING_DTYPE)])
+_CW, _CR, _EW, _ER, _PENDING, _STATUS, _BEAT = 0, 8, 16, 24, 32, 40, 48  # indices into the u64 view
+STATUS_OK, STATUS_FULL_STOP, STATUS_FULL_DROP = 0, 1, 2
 _META = struct.Struct("<qqq")
 _ZERO_META = bytes(_META.size)
 
@@ -87,6 +90,14 @@ class Producer:
         """Drop the views into shared memory so the block can be closed."""
         self._hdr.release()
 
+    def writer_status(self) -> int:
+        """STATUS_OK, STATUS_FULL_STOP or STATUS_FULL_DROP, as the writer last set it (one load)."""
+        return self._hdr[_STATUS]
+
+    def writer_beat_ns(self) -> int:
+        """CLOCK_MONOTONIC ns of the writer's last loop pass (0 before its first)."""
+        return self._hdr[_BEAT]
+
     def has_room(self) -> bool:
         """True if a cycle slot is free now (reads the consumer's counter)."""
         self._r_seen = self._hdr[_CR]
@@ -137,6 +148,15 @@ class Consumer:
         self._r += n
         self._hdr[_CR] = self._r
         return out
+
+    def status(self) -> int:
+        return self._hdr[_STATUS]
+
+    def set_status(self, status: int) -> None:
+        self._hdr[_STATUS] = status
+
+    def beat(self, now_ns: int) -> None:
+        self._hdr[_BEAT] = now_ns
 
     def take_events(self) -> list[bytes]:
         """The published event payloads not yet taken, oldest first."""

@@ -31,6 +31,8 @@ N_JOINTS = 6
 TOPIC_CYCLE = "/stoftsmc/cycle"
 TOPIC_CONFIG = "/stoftsmc/config"
 TOPIC_EVENTS = "/stoftsmc/events"
+TOPIC_BLOCK = "/stoftsmc/block"
+BLOCK_SCHEMA_NAME = "stoftsmc_msgs/msg/CycleBlock"
 CYCLE_SCHEMA_NAME = "stoftsmc_msgs/msg/Cycle"
 CONFIG_SCHEMA_NAME = "stoftsmc.Config"
 EVENT_SCHEMA_NAME = "stoftsmc.Event"
@@ -85,6 +87,21 @@ _JSON = {"int": {"type": "integer"}, "float": {"type": "number"},
 
 #: Packed little-endian record, one row per tick; every field is 8-byte aligned so it is also the CDR body.
 RECORD_DTYPE = np.dtype([(f.name, *_NUMPY[f.kind]) for f in CYCLE_FIELDS])
+#: Fields the ``compact`` level does not store: replay's re-run of the law rebuilds them (e1 and e2
+#: are differences of stored fields, s, z2, z3 and tau_cmd come from the controller).
+DERIVED_FIELDS = ("e1", "e2", "s", "z2", "z3", "tau_cmd")
+COMPACT_FIELDS = tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS)
+
+#: The controller's persistent state after a tick (rows ZS2..DRIFTPREV of its buffer, see
+#: :mod:`stoftsmc_daemon.control.kernels`) plus its step count: what a replay needs to start at the next tick.
+STATE_ROWS = 6
+RING_DTYPE = np.dtype(RECORD_DTYPE.descr + [("ctrl_state", "<f8", (STATE_ROWS, N_JOINTS)), ("ctrl_steps", "<i8")])
+#: The record as the tick sees it: the cycle fields at their offsets inside a ring row.
+RECORD_VIEW_DTYPE = np.dtype({"names": list(RECORD_DTYPE.names),
+                              "formats": [RECORD_DTYPE.fields[n][0] for n in RECORD_DTYPE.names],
+                              "offsets": [RECORD_DTYPE.fields[n][1] for n in RECORD_DTYPE.names],
+                              "itemsize": RING_DTYPE.itemsize})
+
 #: CDR encapsulation header: representation CDR_LE (0x0001), options 0.
 CDR_HEADER = b"\x00\x01\x00\x00"
 
@@ -116,6 +133,9 @@ CONFIG_JSON_SCHEMA = {
         "run_id": {"type": "string", "description": "random id shared by all files of one run"},
         "file_index": {"type": "integer", "description": "1-based position in a rotated series"},
         "prev_last_tick": {"type": ["integer", "null"], "description": "last tick of the previous file, null in the first"},
+        "level": {"enum": ["full", "compact"], "description": "what /stoftsmc/cycle and /stoftsmc/block hold"},
+        "resume": {"type": ["object", "null"], "description": "controller state after prev_last_tick "
+                   "(steps, state rows ZS2..DRIFTPREV), so replay can start at this file; null in the first"},
         "log_time_origin_ns": {"type": "integer", "description": "MCAP log_time = origin + round(t*1e9)"},
         "created_utc": {"type": "string"},
         "config": {"type": "object", "description": "the caller's resolved config; non-finite floats as strings"},
@@ -136,6 +156,13 @@ EVENT_JSON_SCHEMA = {
     },
     "required": ["tick", "t", "level", "kind", "reason"],
 }
+
+
+def block_ros2msg_definition() -> str:
+    """The ``ros2msg`` text of ``/stoftsmc/block`` (compact level: many ticks per message)."""
+    return ("# stoftsmc compact block, schema_version %d: the fields %s of count ticks,\n"
+            "# per column bit-pattern differences of order 0-2, zigzag, byte-shuffled (see stoftsmc log/block.py)\n"
+            "int64 first_tick\nuint32 count\nuint8[] data\n" % (SCHEMA_VERSION, ", ".join(COMPACT_FIELDS)))
 
 
 def markdown_table() -> str:
