@@ -38,6 +38,8 @@ import numpy as np
 from .commands.runlog import fill_record, run_config_message
 from .config import Config
 from .errors import DriveError, InputError, RuntimeFault
+from .log.logger import STOP_STATUSES
+from .log.resume import StateCopier
 from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from .loop import Ticker, freeze_gc, setup_realtime, thaw_gc
 from .safety import Cause, Safety, State
@@ -123,7 +125,7 @@ class Daemon:
             except OSError as exc:
                 raise InputError(f"--log-dir {self.log_dir}: cannot create ({exc.strerror})") from None
             meta = run_config_message(cfg, ctrl.law_name, cfg.controller.gains, self.case, cfg.seed, None, "daemon")
-            logger = CycleLogger(self.log_dir, meta, prefix="run")
+            logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
             logger.start()
             rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
             for w in rep.warnings:
@@ -212,6 +214,7 @@ class Daemon:
         end_tick = None if self.duration is None else int(round(self.duration / h))
         rec = logger.record[0]
         commit, now_ns = logger.commit, time.monotonic_ns
+        copy_state, log_health = StateCopier(logger, ctrl), logger.health  # log: see stoftsmc_daemon.log
         n = ctrl.n
         q_ref, v_ref, a_ref = np.zeros(n), np.zeros(n), np.zeros(n)
         refs = (q_ref, v_ref, a_ref)
@@ -232,6 +235,8 @@ class Daemon:
                 safety.request_stop(f"{signal.Signals(self._signal).name} received: controlled stop", k)
             elif end_tick is not None and k >= end_tick and safety.state == State.RUN:
                 safety.request_stop(f"duration {self.duration:g} s reached: controlled stop", k)
+            elif safety.state == State.RUN and log_health(wake) in STOP_STATUSES:  # disk full / writer dead
+                safety.request_stop(logger.health_reason(log_health(wake)), k)
             try:
                 master.sync()
                 fb = master.collect(wake + budget_ns)
@@ -288,6 +293,7 @@ class Daemon:
                 if not stepped:             # the law did not run: fresh e1, no law output
                     rec["e1"] = q_ref - fb.q
                     rec["tau_cmd"] = 0.0
+            copy_state()
             rec["wake_late_ns"] = tk.late_ns
             rec["compute_ns"] = t_out - wake
             rec["latency_ns"] = t_out - t_fb

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from stoftsmc_daemon.cli import main
+from stoftsmc_daemon.commands.replay import _controller
 from stoftsmc_daemon.log import CycleLogger, read_log
+from stoftsmc_daemon.log.derive import complete
 
 from .test_config import UR5
 
@@ -24,6 +26,7 @@ def sim_log(tmp_path_factory):
 def rewrite(src, dst, edit):
     """Copy a log record by record through the logger, letting ``edit(k, rec)`` change one."""
     log = read_log([str(src)])
+    complete(log, _controller(log.config))  # a compact log's derived fields, so the copy is a full log
     with CycleLogger(str(dst), log.config) as logger:
         rec = logger.record
         for k in range(log.n):
@@ -45,6 +48,14 @@ def test_replay_metrics_equal_the_simulation(sim_log, tmp_path):
 
 def test_check_passes_on_an_honest_log(sim_log, capsys):
     assert main(["replay", str(sim_log[0]), "--check"]) == 0
+    # the sim writes the config's default level, compact: tau every tick, full records at view_hz = 10 Hz
+    assert ("600 ticks re-run, tau identical bit for bit, tau_cmd, z2, z3 too on 6 full records"
+            in capsys.readouterr().out)
+
+
+def test_check_of_a_full_log(sim_log, tmp_path, capsys):
+    full = rewrite(sim_log[0], tmp_path / "full.mcap", lambda k, rec: None)
+    assert main(["replay", str(full), "--check"]) == 0
     assert "600 ticks re-run, tau_cmd, tau, z2, z3 identical bit for bit" in capsys.readouterr().out
 
 

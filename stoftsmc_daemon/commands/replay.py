@@ -50,6 +50,10 @@ def run(args) -> int:
     if n_ticks == 0:
         raise LogFormatError(f"{log.files[0]}: the log holds no /stoftsmc/cycle messages")
     law, h = meta["law"], meta["h"]
+    if args.plots and not log.derived:  # a compact log: the figures want z3, rebuilt by re-running the law
+        from ..log.derive import complete
+
+        complete(log, _controller(meta))
     metrics = tracking_metrics(c["e1"], c["tau"], c["flags"] & SATURATION_BITS)
     print(f"{len(log.files)} file(s), {n_ticks} ticks ({n_ticks * h:g} s at h = {h:g} s), {law}, "
           f"gains {meta['gains']}, case {meta.get('case')}, source {meta.get('source', '?')}")
@@ -84,13 +88,15 @@ def _controller(meta: dict) -> Controller:
 
 
 def check(log, meta: dict) -> int:
-    """Re-run and compare; print the verdict; 0 if every checked tick matches bit for bit, else 1."""
+    """Re-run and compare; print the verdict; 0 if every checked tick matches bit for bit, else 1.
+
+    A compact log holds tau on every tick, the full record on its view ticks and the
+    controller state at each file start: all three are compared.
+    """
+    from ..log.derive import rerun
+
     c = log.cycles
     ctrl = _controller(meta)
-    obs = meta.get("initial_observer") or {}
-    z2_0 = np.asarray(obs.get("z2", c["z2"][0]), dtype=np.float64)
-    z3_0 = np.asarray(obs.get("z3", c["z3"][0]), dtype=np.float64)
-    ctrl.reset(c["q"][0], z2_0, z3_0)
     # A fault tick's record holds the zero actually commanded, not the law's output: stop there.
     # Stale feedback and overruns change nothing for the law (it ran on the logged inputs);
     # stop-ramp ticks log the law's tau_cmd and a scaled tau, so tau is not compared there.
@@ -100,37 +106,50 @@ def check(log, meta: dict) -> int:
     gaps = np.nonzero(np.diff(c["tick"][:n]) != 1)[0]
     if gaps.size and meta.get("velocity_source") == "difference":
         n = int(gaps[0]) + 1  # a skipped tick changes the difference quotient's time base
-    q, v, qr, vr, ar = c["q"], c["v"], c["q_ref"], c["v_ref"], c["a_ref"]
-    got = {name: np.empty((n, q.shape[1])) for name in CHECKED}
-    out = ctrl.out
     progress = _Progress(n)
-    for k in range(n):
-        ctrl.step(q[k], v[k], qr[k], vr[k], ar[k])
-        got["tau_cmd"][k] = out.tau_cmd
-        got["tau"][k] = out.tau
-        got["z2"][k] = out.z2
-        got["z3"][k] = out.z3
-        progress.update(k)
+    r = rerun(log, ctrl, n, progress.update)
     progress.done()
+    got = r.out
+    rows = np.arange(n)
+    compared = [(name, rows, c) for name in CHECKED] if log.level == "full" else [("tau", rows, c)]
+    if log.views is not None:
+        at = np.searchsorted(c["tick"][:n], log.views["tick"])
+        keep = (at < n) & (c["tick"][np.minimum(at, n - 1)] == log.views["tick"])
+        sel = np.nonzero(keep)[0]
+        view = {name: log.views[name][sel] for name in CHECKED}
+        compared += [(name, at[sel], view, True) for name in CHECKED]
     first = None
-    for name in CHECKED:
-        logged = np.ascontiguousarray(c[name][:n])
-        mismatch = np.any(got[name].view(np.int64) != logged.view(np.int64), axis=1)
+    for entry in compared:
+        name, idx, src = entry[:3]
+        logged = np.ascontiguousarray(src[name][:len(idx)] if len(entry) > 3 else src[name][:n])
+        mine = np.ascontiguousarray(got[name][idx])
+        mismatch = np.any(mine.view(np.int64) != logged.view(np.int64), axis=1)
         if name == "tau":
-            mismatch &= ~ramp[:n]
+            mismatch &= ~ramp[idx]
         differ = np.nonzero(mismatch)[0]
-        if differ.size and (first is None or differ[0] < first[0]):
-            first = (int(differ[0]), name)
+        if differ.size and (first is None or idx[differ[0]] < first[0]):
+            first = (int(idx[differ[0]]), name, logged[differ[0]])
     tail = f" (stopped at tick {int(c['tick'][n])}: fault, zero commanded)" if n < len(c["tick"]) else ""
     if ramp.any():
         tail += f"; tau not compared on {int(ramp.sum())} stop-ramp ticks (scaled by the ramp)"
-    if first is not None:
-        k, name = first
-        j = int(np.nonzero(got[name][k].view(np.int64) != np.ascontiguousarray(c[name][k]).view(np.int64))[0][0])
-        print(f"replay --check: MISMATCH at tick {int(c['tick'][k])} field {name}[{j}]: "
-              f"logged {c[name][k][j]!r}, re-run {got[name][k][j]!r}", file=sys.stderr)
+    if r.state_mismatch is not None and (first is None or r.state_mismatch[0] <= first[0]):
+        k, why = r.state_mismatch
+        print(f"replay --check: MISMATCH at the start of tick {int(c['tick'][k])} (file boundary): {why}",
+              file=sys.stderr)
         return 1
-    print(f"replay --check: {n} ticks re-run, tau_cmd, tau, z2, z3 identical bit for bit{tail}")
+    if first is not None:
+        k, name, logged = first
+        j = int(np.nonzero(got[name][k].view(np.int64) != np.ascontiguousarray(logged).view(np.int64))[0][0])
+        print(f"replay --check: MISMATCH at tick {int(c['tick'][k])} field {name}[{j}]: "
+              f"logged {logged[j]!r}, re-run {got[name][k][j]!r}", file=sys.stderr)
+        return 1
+    if log.level == "full":
+        what = "tau_cmd, tau, z2, z3 identical bit for bit"
+    else:
+        nv = 0 if log.views is None else len(log.views["tick"])
+        what = (f"tau identical bit for bit, tau_cmd, z2, z3 too on {nv} full records, controller state on "
+                f"{len(log.resumes)} file boundaries")
+    print(f"replay --check: {n} ticks re-run, {what}{tail}")
     return 0
 
 

@@ -80,13 +80,16 @@ def simulate_logged(cfg: Config, args, law: str | None, out_path: str | None):
     seed = cfg.seed if args.seed is None else args.seed
     meta = run_config_message(cfg, law_name, gains, args.case, seed, args.integrator, "sim")
     # Offline nothing is real-time: wait for the writer rather than drop ticks.
-    logger = CycleLogger(out_path, meta, drop_when_full=False)
+    logger = CycleLogger(out_path, meta, drop_when_full=False, level=cfg.log.level, view_hz=cfg.log.view_hz)
     logger.start()
     rec = logger.record[0]
     h = cfg.h
+    from ..log.resume import StateCopier
+    copiers = {}  # the controller's state goes with each record (log: replay may start at any file)
 
     def sink(k, q, refs, ctrl, d_true):
         fill_record(rec, k, h, q, refs, ctrl.out, d_true=d_true)
+        (copiers.get(id(ctrl)) or copiers.setdefault(id(ctrl), StateCopier(logger, ctrl)))()
         logger.commit()
 
     try:

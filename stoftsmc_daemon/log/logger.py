@@ -31,6 +31,8 @@ from .writer_proc import FileNamer, WriterParams
 
 LEVELS = ("full", "compact")
 STATUS_WRITER_DEAD = 3
+#: health() results after which the daemon makes a controlled stop
+STOP_STATUSES = (STATUS_FULL_STOP, STATUS_WRITER_DEAD)
 #: a writer whose heartbeat is older than this is checked for life (one waitpid); dead = detected
 DEAD_AFTER_NS = 500_000_000
 

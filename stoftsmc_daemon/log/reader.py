@@ -12,8 +12,10 @@ import numpy as np
 
 from ..errors import LogFormatError
 from . import codec
+from .block import decode_block
 from .scan import scan_file
-from .schema import CYCLE_SCHEMA_NAME, FIELD_NAMES, SCHEMA_VERSION, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS
+from .schema import (BLOCK_SCHEMA_NAME, CYCLE_SCHEMA_NAME, DERIVED_FIELDS, FIELD_NAMES, RECORD_DTYPE,
+                     SCHEMA_VERSION, TOPIC_BLOCK, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS)
 
 
 @dataclass
@@ -23,8 +25,13 @@ class LoggedRun:
     config: the caller's config dict (as given to CycleLogger, JSON-normalised).
     cycles: field name -> array; joint fields (N, 6) float64, ``t`` (N,) float64, int fields (N,) int64.
     events: list of {tick, t, level, kind, reason[, data]} in file order (``log_gap`` ones included).
-    files: the files read, in order. meta: the first file's config message without ``config``.
+    files: the files read, in order. meta: the first file's config message without ``config``
+    (``meta['resume']``: the controller state replay starts from, None for a run's first file).
     truncated: files that ended early (only with ``allow_truncated=True``).
+    level: ``full`` or ``compact``. In a compact log ``s``, ``z2``, ``z3`` and ``tau_cmd`` are NaN
+    until :func:`~.derive.complete` re-runs the law (``e1``, ``e2`` are rebuilt here: differences
+    of stored fields); ``views`` then holds the full records logged beside the blocks (or None).
+    resumes: (index of the file's first row, its ``resume``) for every file after the first.
     """
 
     config: dict
@@ -33,6 +40,10 @@ class LoggedRun:
     files: list[str]
     meta: dict = field(default_factory=dict)
     truncated: list[str] = field(default_factory=list)
+    level: str = "full"
+    views: dict | None = None
+    resumes: list = field(default_factory=list)
+    derived: bool = True
 
     @property
     def n(self) -> int:
@@ -47,6 +58,7 @@ class _File:
     rows: np.ndarray
     events: list
     truncated: bool
+    views: np.ndarray | None = None
 
 
 def _read_one(path: str, allow_truncated: bool) -> _File:
@@ -55,6 +67,7 @@ def _read_one(path: str, allow_truncated: bool) -> _File:
     topic_of = {cid: ch[0] for cid, ch in sc.channels.items()}
     cfg_ids = {c for c, t in topic_of.items() if t == TOPIC_CONFIG}
     cyc_ids = {c for c, t in topic_of.items() if t == TOPIC_CYCLE}
+    blk_ids = {c for c, t in topic_of.items() if t == TOPIC_BLOCK}
     ev_ids = {c for c, t in topic_of.items() if t == TOPIC_EVENTS}
     cfg = next((m[4] for m in sc.messages if m[0] in cfg_ids), None)
     if cfg is None:
@@ -69,33 +82,80 @@ def _read_one(path: str, allow_truncated: bool) -> _File:
         schema = sc.schemas.get(sc.channels[cid][1], ("?",))[0]
         if schema != CYCLE_SCHEMA_NAME or sc.channels[cid][2] != "cdr":
             raise LogFormatError(f"{path}: {TOPIC_CYCLE} has schema {schema!r}, expected {CYCLE_SCHEMA_NAME!r} in cdr")
+    compact = meta.get("level", "full") == "compact"
+    for cid in blk_ids:
+        schema = sc.schemas.get(sc.channels[cid][1], ("?",))[0]
+        if schema != BLOCK_SCHEMA_NAME or sc.channels[cid][2] != "cdr":
+            raise LogFormatError(f"{path}: {TOPIC_BLOCK} has schema {schema!r}, expected {BLOCK_SCHEMA_NAME!r} in cdr")
     try:
-        rows = codec.decode_cycles([m[4] for m in sc.messages if m[0] in cyc_ids])
+        cyc = codec.decode_cycles([m[4] for m in sc.messages if m[0] in cyc_ids])
     except ValueError as exc:
         raise LogFormatError(f"{path}: {TOPIC_CYCLE}: {exc}") from None
+    views = None
+    if compact:
+        views = cyc
+        try:
+            blocks = [decode_block(m[4]) for m in sc.messages if m[0] in blk_ids]
+        except ValueError as exc:
+            raise LogFormatError(f"{path}: {TOPIC_BLOCK}: {exc}") from None
+        rows = np.concatenate(blocks) if blocks else np.zeros(0, RECORD_DTYPE)
+        rows["e1"] = rows["q_ref"] - rows["q"]   # the law's own differences (eq. 6), bit for bit
+        rows["e2"] = rows["v_ref"] - rows["v"]
+    else:
+        rows = cyc
     if not sc.complete and not allow_truncated:
         last = f", readable up to tick {int(rows['tick'][-1])}" if len(rows) else ""
         raise LogFormatError(f"{path}: truncated MCAP ({sc.stop or 'no footer'}{last}); "
                              f"run `stoftsmc log-recover {name} FIXED.mcap` or read with allow_truncated=True")
     events = [codec.json_loads(m[4]) for m in sc.messages if m[0] in ev_ids]
-    return _File(path, meta, rows, events, not sc.complete)
+    return _File(path, meta, rows, events, not sc.complete, views)
 
 
-def read_log(paths, *, allow_truncated: bool = False) -> LoggedRun:
-    """Read one log file or a rotated series (any order; sorted by name) as one run.
-
-    paths: a path or a list of paths. Checks that the files belong to one run, are consecutive
-    (``file_index``, and each file's first config names the previous file's last tick) and that
-    ticks strictly increase (no duplicates). Ticks may jump inside a file: the loop skips overrun
-    ticks and a full ring drops records (then a ``log_gap`` event says which).
-    allow_truncated: read what is readable of files whose writer died instead of raising.
-    """
+def expand_paths(paths) -> list[str]:
+    """Files named, folders expanded to their ``*.mcap`` files; sorted by name (= time for rotated series)."""
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
-    paths = sorted((os.fspath(p) for p in paths), key=lambda p: os.path.basename(p))
+    out = []
+    for p in paths:
+        p = os.fspath(p)
+        if os.path.isdir(p):
+            found = sorted(os.path.join(p, n) for n in os.listdir(p) if n.endswith(".mcap"))
+            if not found:
+                raise LogFormatError(f"{p}: folder holds no .mcap files")
+            out += found
+        else:
+            out.append(p)
+    return sorted(out, key=lambda p: os.path.basename(p))
+
+
+def read_log(paths, *, allow_truncated: bool = False, t_range: tuple | None = None) -> LoggedRun:
+    """Read one log file, a rotated series or a folder (any order; sorted by name) as one run.
+
+    paths: a path or a list of paths; a folder means its ``*.mcap`` files, which must be one run.
+    Checks that the files belong to one run, are consecutive
+    (``file_index``, and each file's first config names the previous file's last tick) and that
+    ticks strictly increase (no duplicates). Ticks may jump inside a file: the loop skips overrun
+    ticks and a full ring drops records (then a ``log_gap`` event says which). The series may start
+    at any file (retention deletes the oldest): each later file carries the state replay starts from.
+    t_range: (t_from, t_to) in s of controller time, either None: only the files holding ticks in that
+    range are kept (whole files, so replay can start at the first one).
+    allow_truncated: read what is readable of files whose writer died instead of raising.
+    """
+    paths = expand_paths(paths)
     if not paths:
         raise LogFormatError("no log files given")
     files = [_read_one(p, allow_truncated) for p in paths]
+    runs = {}
+    for f in files:
+        runs.setdefault(f.meta.get("run_id"), f.path)
+    if len(runs) > 1:
+        raise LogFormatError(f"{len(runs)} runs given (first files: {', '.join(os.path.basename(p) for p in runs.values())}); "
+                             "name the files of one run")
+    if t_range is not None:
+        lo, hi = (-np.inf if t_range[0] is None else t_range[0]), (np.inf if t_range[1] is None else t_range[1])
+        files = [f for f in files if len(f.rows) and f.rows["t"][-1] >= lo and f.rows["t"][0] <= hi]
+        if not files:
+            raise LogFormatError(f"{paths[0]}: no ticks between t = {lo:g} s and {hi:g} s")
     first = files[0]
     for prev, cur in zip(files, files[1:]):
         if cur.meta.get("run_id") != first.meta.get("run_id"):
@@ -117,5 +177,24 @@ def read_log(paths, *, allow_truncated: bool = False) -> LoggedRun:
                              "(duplicate or out of order)")
     cycles = {name: np.ascontiguousarray(rows[name]) for name in FIELD_NAMES}
     meta = {k: v for k, v in first.meta.items() if k != "config"}
+    level = first.meta.get("level", "full")
+    if any(f.meta.get("level", "full") != level for f in files):
+        raise LogFormatError(f"{paths[0]}: the files mix log levels")
+    views = None
+    if level == "compact":
+        vrows = [f.views for f in files if f.views is not None and len(f.views)]
+        if vrows:
+            v = np.concatenate(vrows)
+            views = {name: np.ascontiguousarray(v[name]) for name in FIELD_NAMES}
+    starts = np.cumsum([0] + [len(f.rows) for f in files])[:-1]
+    resumes = [(int(i), f.meta["resume"]) for i, f in zip(starts[1:], files[1:]) if f.meta.get("resume")]
     return LoggedRun(config=first.meta.get("config", {}), cycles=cycles, events=[e for f in files for e in f.events],
-                     files=[f.path for f in files], meta=meta, truncated=[f.path for f in files if f.truncated])
+                     files=[f.path for f in files], meta=meta, truncated=[f.path for f in files if f.truncated],
+                     level=level, views=views, resumes=resumes, derived=level == "full")
+
+
+def stored_fields(run: LoggedRun) -> tuple[str, ...]:
+    """The cycle fields the log itself holds on every tick (not re-derived)."""
+    if run.level == "full":
+        return FIELD_NAMES
+    return tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS)
