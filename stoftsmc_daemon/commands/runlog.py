@@ -80,7 +80,7 @@ def simulate_logged(cfg: Config, args, law: str | None, out_path: str | None):
     seed = cfg.seed if args.seed is None else args.seed
     meta = run_config_message(cfg, law_name, gains, args.case, seed, args.integrator, "sim")
     # Offline nothing is real-time: wait for the writer rather than drop ticks.
-    logger = CycleLogger(out_path, meta, drop_when_full=False, level=cfg.log.level, view_hz=cfg.log.view_hz)
+    logger = CycleLogger(out_path, meta, drop_when_full=False, **cfg.log.logger_options())
     logger.start()
     rec = logger.record[0]
     h = cfg.h

@@ -43,8 +43,8 @@ _CLOSE_TIMEOUT_S = 60.0
 class CycleLogger:
     """Log one run to MCAP: ``/stoftsmc/config`` once per file, ``/stoftsmc/cycle`` per tick, ``/stoftsmc/events``.
 
-    path_or_dir: a ``.mcap`` path (used as given when not rotating, else its stem gets
-        ``-NNNN``), or a directory (files ``{prefix}-{UTC start}-NNNN.mcap``, which sort by time).
+    path_or_dir: a ``.mcap`` path (the first file; later files of a rotated series are its stem
+        plus ``-NNNN``, N >= 2), or a directory (files ``{prefix}-{UTC start}-NNNN.mcap``, which sort by time).
     config: the fully resolved run description (config, versions, URDF path + sha256, seed...),
         JSON-storable (numpy arrays and paths are converted; non-finite floats become strings).
     rotate_mb: start a new file once the current one reaches this many MB (checked per chunk).
@@ -94,7 +94,7 @@ class CycleLogger:
         self._dead: str | None = None
         self._slots, self._ev_slots = ring_slots, event_slots
         self._drop = drop_when_full
-        self._namer = self._namer_for(os.fspath(path_or_dir), prefix, rotate_mb is not None or rotate_s is not None)
+        self._namer = self._namer_for(os.fspath(path_or_dir), prefix)
         self._proc = None
         self._shm = None
         self._prod: ring.Producer | None = None
@@ -102,11 +102,11 @@ class CycleLogger:
         self.committed = 0
 
     @staticmethod
-    def _namer_for(path: str, prefix: str, rotating: bool) -> FileNamer:
+    def _namer_for(path: str, prefix: str) -> FileNamer:
         if path.endswith(".mcap"):
             directory = os.path.dirname(path) or "."
             stem = os.path.basename(path)[:-5]
-            return FileNamer(directory, stem, None if rotating else path, prefix=stem)
+            return FileNamer(directory, stem, path, prefix=stem)
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         return FileNamer(path, f"{prefix}-{stamp}", prefix=prefix)
 

@@ -151,6 +151,7 @@ def read_log(paths, *, allow_truncated: bool = False, t_range: tuple | None = No
     if len(runs) > 1:
         raise LogFormatError(f"{len(runs)} runs given (first files: {', '.join(os.path.basename(p) for p in runs.values())}); "
                              "name the files of one run")
+    files.sort(key=lambda f: (f.meta.get("file_index") if isinstance(f.meta.get("file_index"), int) else 0))
     if t_range is not None:
         lo, hi = (-np.inf if t_range[0] is None else t_range[0]), (np.inf if t_range[1] is None else t_range[1])
         files = [f for f in files if len(f.rows) and f.rows["t"][-1] >= lo and f.rows["t"][0] <= hi]

@@ -31,9 +31,9 @@ def check_start(directory: str, min_free_mb: float) -> None:
                          "free space or lower log.min_free_mb")
 
 
-def prune(pattern: str, keep: str | None, max_total_mb: float | None, max_age_s: float | None,
+def prune(patterns: list[str], keep: str | None, max_total_mb: float | None, max_age_s: float | None,
           now: float | None = None) -> list[str]:
-    """Delete the oldest files matching ``pattern`` (a glob) until the limits hold; never ``keep``.
+    """Delete the oldest files matching ``patterns`` (globs) until the limits hold; never ``keep``.
 
     Returns the deleted paths, oldest first. Files that vanish meanwhile are skipped.
     """
@@ -41,7 +41,7 @@ def prune(pattern: str, keep: str | None, max_total_mb: float | None, max_age_s:
         return []
     now = time.time() if now is None else now
     files = []
-    for path in glob.glob(pattern):
+    for path in sorted({p for pat in patterns for p in glob.glob(pat)}):
         try:
             st = os.stat(path)
         except OSError:

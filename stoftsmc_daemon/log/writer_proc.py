@@ -61,7 +61,8 @@ class WriterParams:
 
 @dataclass
 class FileNamer:
-    """File names of one run: ``fixed`` (the caller's exact path, no rotation) or ``directory/base-NNNN.mcap``.
+    """File names of one run: ``directory/base-NNNN.mcap``, or with ``fixed`` (the caller's exact path) that
+    path for the first file and ``directory/base-NNNN.mcap`` (N >= 2) for later ones.
 
     ``base`` is ``prefix-YYYYmmddTHHMMSSZ`` (UTC start) or the stem of a caller's path, so names sort in order.
     ``prefix``: what every run's files in the folder start with (retention looks at ``prefix-*.mcap``).
@@ -73,18 +74,19 @@ class FileNamer:
     prefix: str | None = None
 
     def name(self, index: int) -> str:
-        if self.fixed is not None:
+        if self.fixed is not None and index == 1:
             return self.fixed
         return os.path.join(self.directory, f"{self.base}-{index:04d}.mcap")
 
     def existing(self) -> list[str]:
         """The run's files present on disk, in order (used when the writer died before reporting them)."""
-        if self.fixed is not None:
-            return [self.fixed] if os.path.exists(self.fixed) else []
-        return sorted(glob.glob(os.path.join(glob.escape(self.directory), glob.escape(self.base) + "-[0-9][0-9][0-9][0-9].mcap")))
+        first = [self.fixed] if self.fixed is not None and os.path.exists(self.fixed) else []
+        return first + sorted(glob.glob(os.path.join(glob.escape(self.directory), glob.escape(self.base) + "-[0-9][0-9][0-9][0-9].mcap")))
 
-    def retention_glob(self) -> str:
-        return os.path.join(glob.escape(self.directory), glob.escape(self.prefix or self.base) + "-*.mcap")
+    def retention_globs(self) -> list[str]:
+        """What retention counts and may delete: ``prefix-*.mcap`` in the folder (every run's), and ``fixed``."""
+        pats = [os.path.join(glob.escape(self.directory), glob.escape(self.prefix or self.base) + "-*.mcap")]
+        return pats + ([glob.escape(self.fixed)] if self.fixed is not None else [])
 
 
 class OutOfSpace(Exception):
@@ -133,7 +135,7 @@ class _Files:
         self.written.append(path)
         self.view_slot = None
         if self.index > 1:
-            self.deleted += prune(self.p.paths.retention_glob(), path, self.p.max_total_mb, self.p.max_age_s)
+            self.deleted += prune(self.p.paths.retention_globs(), path, self.p.max_total_mb, self.p.max_age_s)
 
     def add_cycles(self, rows, now_ns: int) -> None:
         """Write rows, rotating before the first row that crosses ``rotate_s`` (controller time)."""
