@@ -1,0 +1,88 @@
+"""Free space: refused at start, watched while running; on a small file system the policy is applied,
+no tick before it is lost and the log stays readable."""
+
+import json
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.errors import InputError
+from stoftsmc_daemon.log import CycleLogger, read_log
+
+# Runs inside a private mount namespace on a 2 MB tmpfs (unshare -rm: no root needed).
+SCRIPT = textwrap.dedent('''
+    import json, os, shutil, sys, time
+    import numpy as np
+    from stoftsmc_daemon.log import CycleLogger, read_log
+    from stoftsmc_daemon.log.ring import STATUS_OK
+    fs, out, policy = sys.argv[1], sys.argv[2], sys.argv[3]
+    rng = np.random.default_rng(1)
+    lg = CycleLogger(fs, {"case": "space"}, level="full", min_free_mb=0.8, on_full=policy, flush_s=0.01,
+                     drop_when_full=False)
+    lg.start()
+    seen = after = None
+    for k in range(20000):
+        lg.record["tick"][0], lg.record["t"][0] = k, k * 1e-3
+        lg.record["q"][0] = rng.normal(size=6)   # noise: ~700 B/tick on disk, fills 2 MB in ~2 s
+        lg.commit()
+        if k % 50 == 0:
+            time.sleep(0.02)
+        st = lg.health(time.monotonic_ns())
+        if st != STATUS_OK and seen is None:
+            seen = (k, st)
+        if seen is not None and k - seen[0] >= 200:  # a 0.2 s controlled stop goes on committing
+            after = k
+            break
+    files = lg.close()
+    for f in files:
+        shutil.copy(f, out)
+    print(json.dumps({"seen": seen, "last_committed": after, "files": [os.path.basename(f) for f in files],
+                      "free": os.statvfs(fs).f_bavail * os.statvfs(fs).f_frsize}))
+''')
+
+
+def _unshare_works() -> bool:
+    if shutil.which("unshare") is None:
+        return False
+    return subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode == 0
+
+
+needs_userns = pytest.mark.skipif(not _unshare_works(), reason="unprivileged mount namespaces (unshare -rm) unavailable")
+
+
+def _fill(tmp_path, policy):
+    fs, out = tmp_path / "fs", tmp_path / "out"
+    fs.mkdir()
+    out.mkdir()
+    (tmp_path / "s.py").write_text(SCRIPT)
+    cmd = (f"mount -t tmpfs -o size=2m tmpfs {fs} && exec {sys.executable} {tmp_path / 's.py'} {fs} {out} {policy}")
+    r = subprocess.run(["unshare", "-rm", "sh", "-c", cmd], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout), out
+
+
+@needs_userns
+@pytest.mark.parametrize("policy, status", [("stop", 1), ("drop", 2)])
+def test_full_disk_applies_the_policy_and_the_log_stays_readable(tmp_path, policy, status):
+    res, out = _fill(tmp_path, policy)
+    assert res["seen"] is not None and res["seen"][1] == status, res
+    assert res["free"] > 0.5e6  # the writer stopped before the reserve was used up: no write failed
+    run = read_log(sorted(out.iterdir()))  # complete files: read_log refuses truncated ones
+    ticks = run.cycles["tick"]
+    assert ticks[0] == 0 and (np.diff(ticks) == 1).all()  # no tick lost before the policy applied
+    full = [e for e in run.events if e["kind"] == "log_full"]
+    assert len(full) == 1 and f"log.on_full={policy}" in full[0]["reason"]
+    assert full[0]["tick"] <= res["seen"][0]
+    if policy == "stop":  # the stop's ticks are logged too (the min_free_mb reserve holds them)
+        assert ticks[-1] == res["last_committed"]
+    else:  # drop: logging ended at the event; control went on
+        assert full[0]["tick"] <= ticks[-1] < res["last_committed"]
+
+
+def test_start_refused_when_the_folder_lacks_the_minimum(tmp_path):
+    with pytest.raises(InputError, match=r"MB free, log.min_free_mb needs 1e\+12 MB"):
+        CycleLogger(tmp_path, {}, min_free_mb=1e12).start()
