@@ -23,6 +23,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "check-config": ("stoftsmc_daemon.commands.check_config", "validate a config; print gain theory and bus budget"),
     "replay": ("stoftsmc_daemon.commands.replay", "metrics and figures from a log; --check re-runs the controller"),
     "log-recover": ("stoftsmc_daemon.commands.log_recover", "rewrite a truncated MCAP log as a complete, indexed file"),
+    "log-export": ("stoftsmc_daemon.commands.log_export", "rebuild full records from a compact log (--full OUT)"),
     "simdrive": ("stoftsmc_drivers.simdrive", "act as the configured CiA 402 drives with the simulated arm behind them"),
     "run": ("stoftsmc_daemon.commands.run", "the daemon: control the arm over CAN at 1/h"),
     "demo": ("stoftsmc_daemon.commands.demo", "simulated drives + daemon on the built-in bus, then metrics"),

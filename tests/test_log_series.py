@@ -75,3 +75,19 @@ def test_prune_deletes_oldest_first_by_size_and_age(tmp_path):
     assert prune(pat, None, 0.0035, None, now=1e9) == [str(tmp_path / "run-0.mcap"), str(tmp_path / "run-1.mcap")]
     assert prune(pat, str(tmp_path / "run-2.mcap"), None, 150, now=1e9) == [str(tmp_path / "run-3.mcap")]
     assert sorted(os.listdir(tmp_path)) == ["run-2.mcap", "run-4.mcap"]  # the kept (current) file survives
+
+
+def test_log_export_rebuilds_full_records_equal_to_the_logged_views(series, tmp_path, capsys):
+    out = tmp_path / "full.mcap"
+    assert main(["log-export", str(series), "--full", str(out)]) == 0
+    full, compact = read_log(out), read_log(series)
+    assert full.level == "full" and full.n == compact.n
+    for name in ("tick", "q", "v", "tau", "flags", "e1"):  # stored fields copied bit for bit
+        assert full.cycles[name].tobytes() == compact.cycles[name].tobytes()
+    at = np.searchsorted(full.cycles["tick"], compact.views["tick"])
+    for name in ("z2", "z3", "tau_cmd", "s"):  # derived ones equal the full records logged at view_hz
+        assert full.cycles[name][at].tobytes() == compact.views[name].tobytes()
+    assert main(["replay", str(out), "--check"]) == 0
+    assert "tau_cmd, tau, z2, z3 identical bit for bit" in capsys.readouterr().out
+    assert main(["log-export", str(series), "--full", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err

@@ -53,6 +53,11 @@ class CycleLogger:
     drop_when_full: True (real time): a full ring drops the record, counts it and the writer logs a
         ``log_gap`` event. False (offline sims running faster than real time): commit() waits for room.
     flush_s: chunk closing period in s; a SIGKILLed writer loses at most about this much.
+    level: ``full`` (every field on ``/stoftsmc/cycle`` each tick) or ``compact`` (``/stoftsmc/block``:
+        the stored fields losslessly, plus full records at ``view_hz`` on ``/stoftsmc/cycle``).
+    max_total_mb, max_age_s: retention after each rotation (see :mod:`.space`).
+    min_free_mb, on_full: free-space reserve and policy (see :meth:`health`).
+    resume: controller state before the first record (see :mod:`.resume`), for copies of a series.
     fsync: also fsync at each chunk (survives power loss, costs disk latency in the writer).
 
     Real-time use: ``start()`` before the loop; per tick write fields of ``record`` (shape (1,),
@@ -65,7 +70,7 @@ class CycleLogger:
                  event_slots: int = 256, drop_when_full: bool = True, flush_s: float = 0.25,
                  fsync: bool = False, compression: str = "zstd", level: str = "full", view_hz: float = 10.0,
                  max_total_mb: float | None = None, max_age_s: float | None = None, min_free_mb: float = 0.0,
-                 on_full: str = "stop"):
+                 on_full: str = "stop", resume: dict | None = None):
         for name, val in (("rotate_mb", rotate_mb), ("rotate_s", rotate_s), ("max_total_mb", max_total_mb),
                           ("max_age_s", max_age_s)):
             if val is not None and not val > 0:
@@ -89,7 +94,8 @@ class CycleLogger:
         self._config = config
         self._opts = dict(rotate_mb=rotate_mb, rotate_s=rotate_s, flush_s=flush_s, fsync=fsync,
                           compression=compression, level=level, view_hz=float(view_hz), max_total_mb=max_total_mb,
-                          max_age_s=max_age_s, min_free_mb=float(min_free_mb), on_full=on_full)
+                          max_age_s=max_age_s, min_free_mb=float(min_free_mb), on_full=on_full,
+                          resume=resume)
         self._min_free_mb = float(min_free_mb)
         self._dead: str | None = None
         self._slots, self._ev_slots = ring_slots, event_slots

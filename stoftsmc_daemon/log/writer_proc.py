@@ -57,6 +57,7 @@ class WriterParams:
     max_age_s: float | None = None
     min_free_mb: float = 0.0
     on_full: str = "stop"
+    resume: dict | None = None  # the first file's resume state (an export of a series that starts late)
 
 
 @dataclass
@@ -118,7 +119,7 @@ class _Files:
     def _resume(self) -> dict | None:
         r = self.last_row
         if r is None:
-            return None
+            return self.p.resume
         return {"after_tick": int(r["tick"]), "steps": int(r["ctrl_steps"]), "state": r["ctrl_state"].tolist()}
 
     def open_next(self) -> None:
