@@ -91,3 +91,21 @@ def test_log_export_rebuilds_full_records_equal_to_the_logged_views(series, tmp_
     assert "tau_cmd, tau, z2, z3 identical bit for bit" in capsys.readouterr().out
     assert main(["log-export", str(series), "--full", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_log_recover_of_a_folder_gives_a_series_that_replays(series, tmp_path, capsys):
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    names = sorted(os.listdir(series))
+    for n in names:
+        data = (series / n).read_bytes()
+        (damaged / n).write_bytes(data if n != names[-1] else data[: len(data) * 2 // 3])  # writer killed
+    with pytest.raises(LogFormatError, match="truncated"):
+        read_log(damaged)
+    fixed = tmp_path / "fixed"
+    assert main(["log-recover", str(damaged), str(fixed)]) == 0
+    assert sorted(os.listdir(fixed)) == names
+    run = read_log(fixed)
+    assert 0 < run.n < read_log(series).n
+    assert main(["replay", str(fixed), "--check"]) == 0
+    assert f"{run.n} ticks re-run, tau identical bit for bit" in capsys.readouterr().out
