@@ -79,3 +79,22 @@ safety:
   feedback_missing_ticks: 3  # fault after this many ticks without feedback from a drive
   overrun_ticks: 50          # fault after this many consecutive overruns
   stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop
+
+log:                         # the cycle log (MCAP); every key optional, these are the defaults
+  level: compact             # compact: inputs + state every tick, the rest rebuilt by replay (~250 B/tick,
+                             #   ~21 GB/day at 1 kHz); full: every field every tick (~700 B/tick, ~60 GB/day)
+  view_hz: 10                # compact: full records at this rate too (Foxglove plots e1, tau, z3), 0 = none
+  rotate_mb: 256             # MB, a new file past this size (null: no size rotation)
+  rotate_s: 3600             # s of controller time per file (null: no time rotation)
+  max_total_mb: null         # MB the log folder may hold, oldest files deleted first (journald SystemMaxUse=)
+  max_age_s: null            # s, files older than this are deleted (journald MaxRetentionSec=)
+  min_free_mb: 100           # MB that must stay free: below it the daemon refuses to start,
+                             #   and while running on_full applies before a write can fail
+  on_full: stop              # stop: controlled stop; drop: keep controlling, stop logging (a log_full event)
+  flush_s: 0.25              # s between chunk closes: a killed writer loses at most about this much
+  fsync: false               # fsync each chunk (survives a power cut, costs disk latency)
+  # On a controller PC under systemd (/var/log/stoftsmc) state sizes that fit the partition, at most
+  # 10 % of it; e.g. on a 200 GB partition:
+  #   max_total_mb: 20000      # 20 GB: about 22 h of compact 1 kHz logs
+  #   max_age_s: 2592000       # 30 days
+  #   min_free_mb: 2000        # keep 2 GB for the rest of the system
