@@ -44,7 +44,11 @@ def start(run: LoggedRun, ctrl) -> None:
 
 
 def rerun(run: LoggedRun, ctrl, n: int | None = None, progress=None) -> Rerun:
-    """Step ``ctrl`` over the first ``n`` logged ticks (all by default) on the logged q, v and references."""
+    """Step ``ctrl`` over the first ``n`` logged ticks (all by default) on the logged q, v and references.
+
+    At each later file's start the re-run's state is compared with the logged ``resume``; where ticks
+    are missing before the file, the re-run restarts from it instead.
+    """
     c = run.cycles
     n = len(c["tick"]) if n is None else n
     start(run, ctrl)
@@ -53,11 +57,15 @@ def rerun(run: LoggedRun, ctrl, n: int | None = None, progress=None) -> Rerun:
     got = {name: np.empty((n, q.shape[1])) for name in OUTPUTS}
     out = ctrl.out
     mismatch = None
+    ticks = c["tick"]
     for k in range(n):
-        if k in boundaries and mismatch is None:
-            why = state_differs(ctrl, boundaries[k])
-            if why:
-                mismatch = (k, why)
+        if k in boundaries:
+            if ticks[k] != ticks[k - 1] + 1:
+                restore(ctrl, boundaries[k])  # ticks lost before this file (a dead writer's unflushed chunk)
+            elif mismatch is None:
+                why = state_differs(ctrl, boundaries[k])
+                if why:
+                    mismatch = (k, why)
         ctrl.step(q[k], v[k], qr[k], vr[k], ar[k])
         for name in OUTPUTS:
             got[name][k] = getattr(out, name)

@@ -132,6 +132,7 @@ class CycleLogger:
         msg = {"schema_version": SCHEMA_VERSION, "run_id": secrets.token_hex(8), "log_time_origin_ns": origin,
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "config": self._config}
         params = WriterParams(self._shm.name, self._slots, self._ev_slots, self._namer, msg, origin, **self._opts)
+        self._params = params
         blob = pickle.dumps(params)
         # A new session: a Ctrl-C at the terminal reaches the daemon, which then closes the log in order.
         self._proc = subprocess.Popen([sys.executable, "-m", "stoftsmc_daemon.log.writer_main"],
@@ -272,12 +273,49 @@ class CycleLogger:
             self._proc.kill()
             self._proc.wait()
         files = value if kind == "done" else self._namer.existing()
-        self._release()
-        self._files = list(files)
+        salvaged = None
         if kind != "done":
-            last = self._files[-1] if self._files else "the log"
-            raise RuntimeFault(f"{value}; {last} is truncated: run `stoftsmc log-recover {last} OUT`")
+            salvaged = self._salvage(files, value)
+        self._release()
+        self._files = list(files) + ([salvaged] if salvaged else [])
+        if kind != "done":
+            last = files[-1] if files else "the log"
+            also = f"; the {salvaged} holds the ticks still in the ring and the event" if salvaged else ""
+            raise RuntimeFault(f"{value}; {last} is truncated: run `stoftsmc log-recover {last} OUT`{also}")
         return self._files
+
+    def _salvage(self, files: list[str], reason: str) -> str | None:
+        """[non-RT, after the writer died] Write what the writer had not taken from the ring, and a
+        ``log_writer_dead`` event, to one more file of the series, complete. Lost: what the writer took
+        but had not flushed (at most about ``flush_s`` of ticks). None if it cannot be written."""
+        from dataclasses import replace
+
+        from . import writer_proc
+        from .ring import Consumer
+
+        cons = Consumer(self._shm.buf, self._slots, self._ev_slots)
+        try:
+            taken = cons.adopt()  # the dead writer's read count: slot taken - 1 still holds its last row
+            prev = cons.slot_row(taken - 1) if taken else None
+            if prev is not None and self._prod._w - taken >= self._slots:
+                prev = None  # the producer has overwritten it
+            p = replace(self._params, first_index=len(files) + 1, max_total_mb=None, max_age_s=None,
+                        resume=writer_proc.resume_of(prev) if prev is not None else None)
+            out = writer_proc._Files(p)
+            last_t = [float("nan"), -1]
+            writer_proc._drain(cons, out, last_t)
+            lost, a, b = self._prod.lost, self._prod.lost_from, self._prod.lost_to
+            if lost:
+                out.cur.add_event(writer_proc._gap_event(lost, a, b, last_t[0]), time.time_ns())
+            out.cur.add_event({"tick": last_t[1], "t": last_t[0], "level": "fault", "kind": "log_writer_dead",
+                               "reason": f"{reason}; this file holds the ticks it had not taken from the ring",
+                               "data": {"first_tick": int(out.cur.first_tick) if out.cur.first_tick is not None
+                                        else None}}, time.time_ns())
+            return out.close()[-1]
+        except OSError:
+            return None
+        finally:
+            cons.release()
 
     def _abort(self) -> None:
         if self._proc is not None and self._proc.poll() is None:

@@ -149,6 +149,15 @@ class Consumer:
         self._hdr[_CR] = self._r
         return out
 
+    def adopt(self) -> int:
+        """Continue where a dead consumer stopped (its read counts); returns the cycle read count."""
+        self._r, self._er = int(self._hdr[_CR]), int(self._hdr[_ER])
+        return self._r
+
+    def slot_row(self, count: int):
+        """A copy of the row in slot ``count % slots`` (RING_DTYPE)."""
+        return self._ring[count % self._slots]["rec"].copy()
+
     def status(self) -> int:
         return self._hdr[_STATUS]
 

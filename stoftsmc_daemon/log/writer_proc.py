@@ -58,6 +58,7 @@ class WriterParams:
     min_free_mb: float = 0.0
     on_full: str = "stop"
     resume: dict | None = None  # the first file's resume state (an export of a series that starts late)
+    first_index: int = 1        # file_index of the first file (a salvage file continues a dead writer's series)
 
 
 @dataclass
@@ -90,8 +91,9 @@ class FileNamer:
         return pats + ([glob.escape(self.fixed)] if self.fixed is not None else [])
 
 
-class OutOfSpace(Exception):
-    """The log folder reached ``min_free_mb`` (or a write failed with ENOSPC)."""
+def resume_of(row) -> dict:
+    """The ``resume`` entry for the file after ``row`` (a RING_DTYPE row): the controller state after it."""
+    return {"after_tick": int(row["tick"]), "steps": int(row["ctrl_steps"]), "state": row["ctrl_state"].tolist()}
 
 
 class _Files:
@@ -107,7 +109,7 @@ class _Files:
         self.compact = p.level == "compact"
         self.written: list[str] = []
         self.deleted: list[str] = []
-        self.index = 0
+        self.index = p.first_index - 1
         self.prev_last_tick: int | None = None
         self.last_row = None          # the newest row written: its controller state resumes the next file
         self.pending: list = []       # compact: rows of the open block
@@ -117,10 +119,7 @@ class _Files:
         self.open_next()
 
     def _resume(self) -> dict | None:
-        r = self.last_row
-        if r is None:
-            return self.p.resume
-        return {"after_tick": int(r["tick"]), "steps": int(r["ctrl_steps"]), "state": r["ctrl_state"].tolist()}
+        return self.p.resume if self.last_row is None else resume_of(self.last_row)
 
     def open_next(self) -> None:
         if self.cur is not None:
@@ -135,7 +134,7 @@ class _Files:
                            compact=self.compact)
         self.written.append(path)
         self.view_slot = None
-        if self.index > 1:
+        if self.index > self.p.first_index:
             self.deleted += prune(self.p.paths.retention_globs(), path, self.p.max_total_mb, self.p.max_age_s)
 
     def add_cycles(self, rows, now_ns: int) -> None:
