@@ -97,7 +97,7 @@ def _generic_cdr_decode(definition: str, payload: bytes) -> dict:
 
 def test_third_party_reader_sees_schema_and_decodes_without_project_code(tmp_path):
     rows = _rows(50)
-    with CycleLogger(tmp_path / "tp.mcap", {"seed": 2}, drop_when_full=False) as lg:
+    with CycleLogger(tmp_path / "tp.mcap", {"seed": 2}, drop_when_full=False, view_hz=0) as lg:
         for r in rows:
             lg.record[0] = r
             lg.commit()
@@ -108,7 +108,9 @@ def test_third_party_reader_sees_schema_and_decodes_without_project_code(tmp_pat
         assert summary.statistics.message_count == 50 + 1
         topics = {c.topic: (c.message_encoding, summary.schemas[c.schema_id]) for c in summary.channels.values()}
         assert topics["/stoftsmc/cycle"][0] == "cdr" and topics["/stoftsmc/cycle"][1].encoding == "ros2msg"
-        assert topics["/stoftsmc/config"][1].encoding == "jsonschema"
+        assert reader.get_header().profile == "ros2"
+        assert all(enc == "cdr" and sch.encoding == "ros2msg" for enc, sch in topics.values())
+        assert topics["/stoftsmc/config"][1].name == "std_msgs/msg/String"
         definition = topics["/stoftsmc/cycle"][1].data.decode()
         msgs = [m for _, c, m in reader.iter_messages(topics=["/stoftsmc/cycle"], log_time_order=False)]
     dec = _generic_cdr_decode(definition, msgs[7].data)

@@ -15,9 +15,9 @@ from mcap.writer import CompressionType, Writer
 
 from . import codec
 from .block import encode_block
-from .schema import (BLOCK_SCHEMA_NAME, CONFIG_JSON_SCHEMA, CONFIG_SCHEMA_NAME, CYCLE_SCHEMA_NAME, EVENT_JSON_SCHEMA,
-                     EVENT_SCHEMA_NAME, TOPIC_BLOCK, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS,
-                     block_ros2msg_definition, ros2msg_definition)
+from .ros2 import QOS_LATCHED, QOS_VOLATILE, SCHEMAS, joint_state_msg, log_msg, string_msg, urdf_joint_names
+from .schema import (BLOCK_SCHEMA_NAME, CYCLE_SCHEMA_NAME, TOPIC_BLOCK, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS,
+                     TOPIC_JOINTS, TOPIC_ROSOUT, block_ros2msg_definition, ros2msg_definition)
 
 # Chunks are closed by time (flush), not size; the size bound only caps memory if flushes stall.
 _CHUNK_BYTES = 8 * 1024 * 1024
@@ -34,17 +34,20 @@ class LogFile:
         self._w = Writer(self._stream, chunk_size=_CHUNK_BYTES,
                          compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                                       "none": CompressionType.NONE}[compression])
-        self._w.start(profile="", library="stoftsmc")
+        self._w.start(profile="ros2", library="stoftsmc")
+        vol, latched = {"offered_qos_profiles": QOS_VOLATILE}, {"offered_qos_profiles": QOS_LATCHED}
         cyc = self._w.register_schema(CYCLE_SCHEMA_NAME, "ros2msg", ros2msg_definition().encode())
-        cfg = self._w.register_schema(CONFIG_SCHEMA_NAME, "jsonschema", json.dumps(CONFIG_JSON_SCHEMA).encode())
-        ev = self._w.register_schema(EVENT_SCHEMA_NAME, "jsonschema", json.dumps(EVENT_JSON_SCHEMA).encode())
-        self._cycle = self._w.register_channel(TOPIC_CYCLE, "cdr", cyc)
-        self._config = self._w.register_channel(TOPIC_CONFIG, "json", cfg)
-        self._events = self._w.register_channel(TOPIC_EVENTS, "json", ev)
+        sid = {name: self._w.register_schema(name, "ros2msg", text.encode()) for name, text in SCHEMAS.items()}
+        self._cycle = self._w.register_channel(TOPIC_CYCLE, "cdr", cyc, vol)
+        self._config = self._w.register_channel(TOPIC_CONFIG, "cdr", sid["std_msgs/msg/String"], latched)
+        self._events = self._w.register_channel(TOPIC_EVENTS, "cdr", sid["std_msgs/msg/String"], vol)
+        self._rosout = self._w.register_channel(TOPIC_ROSOUT, "cdr", sid["rcl_interfaces/msg/Log"], vol)
+        self._joints = self._w.register_channel(TOPIC_JOINTS, "cdr", sid["sensor_msgs/msg/JointState"], vol)
+        self._joint_names = urdf_joint_names((config_msg.get("config") or {}).get("urdf_path"))
         self._block = None
         if compact:
             blk = self._w.register_schema(BLOCK_SCHEMA_NAME, "ros2msg", block_ros2msg_definition().encode())
-            self._block = self._w.register_channel(TOPIC_BLOCK, "cdr", blk)
+            self._block = self._w.register_channel(TOPIC_BLOCK, "cdr", blk, vol)
         self._block_seq = 0
         self._last_log_time = log_time_origin_ns
         self._ev_seq = 0
@@ -52,8 +55,9 @@ class LogFile:
         self.first_tick: int | None = None
         self.last_tick: int | None = None
         self.first_t: float | None = None
-        self._w.add_message(self._config, log_time=self._origin, publish_time=self._origin,
-                            data=codec.json_dumps(config_msg))
+        text = codec.json_dumps(config_msg).decode()
+        self._w.add_metadata("stoftsmc", {"run_config": text})
+        self._w.add_message(self._config, log_time=self._origin, publish_time=self._origin, data=string_msg(text))
         self._w.flush()  # the config is on disk before the first tick
 
     def _log_time(self, t: float) -> int:
@@ -84,6 +88,14 @@ class LogFile:
             add(self._cycle, log_time=self._log_time(t), publish_time=publish_ns, data=payload,
                 sequence=tick & 0xFFFFFFFF)
 
+    def add_joint_states(self, rows: np.ndarray, publish_ns: int) -> None:
+        """``/joint_states`` (q, v, tau) for ``rows``, stamped with their log time."""
+        names = self._joint_names
+        for r in rows:
+            lt = self._log_time(float(r["t"]))
+            self._w.add_message(self._joints, log_time=lt, publish_time=publish_ns,
+                                data=joint_state_msg(names, lt, r["q"], r["v"], r["tau"]), sequence=int(r["tick"]) & 0xFFFFFFFF)
+
     def add_cycles(self, rows: np.ndarray, publish_ns: int) -> None:
         """Append records ``rows`` (shape (n,), RECORD_DTYPE or RING_DTYPE) in order (full level)."""
         if not len(rows):
@@ -99,8 +111,11 @@ class LogFile:
     def add_event(self, event: dict, publish_ns: int) -> None:
         """Append one ``/stoftsmc/events`` message (dict with tick, t, level, kind, reason[, data])."""
         self._ev_seq += 1
-        self._w.add_message(self._events, log_time=self._log_time(float(event["t"])), publish_time=publish_ns,
-                            data=codec.json_dumps(event), sequence=self._ev_seq)
+        lt = self._log_time(float(event["t"]))
+        self._w.add_message(self._events, log_time=lt, publish_time=publish_ns,
+                            data=string_msg(codec.json_dumps(event).decode()), sequence=self._ev_seq)
+        self._w.add_message(self._rosout, log_time=lt, publish_time=publish_ns, data=log_msg(event, lt),
+                            sequence=self._ev_seq)
 
     def flush(self, fsync: bool = False) -> None:
         """Close the open chunk and write it out (to the OS; to the disk too if ``fsync``)."""

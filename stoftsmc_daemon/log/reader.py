@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import LogFormatError
 from . import codec
 from .block import decode_block
+from .ros2 import decode_string_msg
 from .scan import scan_file
 from .schema import (BLOCK_SCHEMA_NAME, CYCLE_SCHEMA_NAME, DERIVED_FIELDS, FIELD_NAMES, RECORD_DTYPE,
                      SCHEMA_VERSION, TOPIC_BLOCK, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS)
@@ -61,6 +62,14 @@ class _File:
     views: np.ndarray | None = None
 
 
+def _json_payload(payload: bytes, cdr: bool, path: str) -> dict:
+    """A config or event message: JSON text in a CDR std_msgs/msg/String (ros2 profile) or plain JSON (older logs)."""
+    try:
+        return codec.json_loads(decode_string_msg(payload).encode() if cdr else payload)
+    except ValueError as exc:
+        raise LogFormatError(f"{path}: unreadable config or event message ({exc})") from None
+
+
 def _read_one(path: str, allow_truncated: bool) -> _File:
     name = os.path.basename(path)
     sc = scan_file(path)
@@ -74,7 +83,8 @@ def _read_one(path: str, allow_truncated: bool) -> _File:
         if not sc.complete:
             raise LogFormatError(f"{path}: truncated MCAP before its {TOPIC_CONFIG} message; nothing to recover")
         raise LogFormatError(f"{path}: no {TOPIC_CONFIG} message (not a stoftsmc log?)")
-    meta = codec.json_loads(cfg)
+    cfg_enc = {sc.channels[c][2] for c in cfg_ids}
+    meta = _json_payload(cfg, "cdr" in cfg_enc, path)
     version = meta.get("schema_version")
     if version != SCHEMA_VERSION:
         raise LogFormatError(f"{path}: log schema version {version}, this stoftsmc reads version {SCHEMA_VERSION}")
@@ -107,7 +117,8 @@ def _read_one(path: str, allow_truncated: bool) -> _File:
         last = f", readable up to tick {int(rows['tick'][-1])}" if len(rows) else ""
         raise LogFormatError(f"{path}: truncated MCAP ({sc.stop or 'no footer'}{last}); "
                              f"run `stoftsmc log-recover {name} FIXED.mcap` or read with allow_truncated=True")
-    events = [codec.json_loads(m[4]) for m in sc.messages if m[0] in ev_ids]
+    ev_cdr = "cdr" in {sc.channels[c][2] for c in ev_ids}
+    events = [_json_payload(m[4], ev_cdr, path) for m in sc.messages if m[0] in ev_ids]
     return _File(path, meta, rows, events, not sc.complete, views)
 
 

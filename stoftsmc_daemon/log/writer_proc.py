@@ -161,17 +161,21 @@ class _Files:
     def _add(self, rows, now_ns: int) -> None:
         if not len(rows):
             return
+        pick = None
+        if self.p.view_hz > 0:  # the view ticks: full records (compact) and /joint_states (both levels)
+            with np.errstate(over="ignore", invalid="ignore"):  # non-finite t: never a view slot change
+                slot = np.floor(rows["t"] * self.p.view_hz)
+            prev = np.concatenate(([np.nan if self.view_slot is None else self.view_slot], slot[:-1]))
+            pick = (slot != prev) | ((rows["flags"] & FLAG_FAULT) != 0)
+            self.view_slot = float(slot[-1])
         if self.compact:
             self.pending.append(rows)
-            if self.p.view_hz > 0:
-                slot = np.floor(rows["t"] * self.p.view_hz)
-                prev = np.concatenate(([np.nan if self.view_slot is None else self.view_slot], slot[:-1]))
-                pick = (slot != prev) | ((rows["flags"] & FLAG_FAULT) != 0)
-                self.view_slot = float(slot[-1])
-                if pick.any():
-                    self.cur.add_views(rows[pick], now_ns)
+            if pick is not None and pick.any():
+                self.cur.add_views(rows[pick], now_ns)
         else:
             self.cur.add_cycles(rows, now_ns)
+        if pick is not None and pick.any():
+            self.cur.add_joint_states(rows[pick], now_ns)
         self.last_row = rows[-1].copy()
 
     def _write_block(self) -> None:
