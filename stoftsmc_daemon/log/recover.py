@@ -43,9 +43,9 @@ def recover(src: str, dst: str, *, force: bool = False) -> RecoverReport:
     per_topic: dict[str, int] = {}
     with open(tmp, "wb") as out:
         w = Writer(out, compression=CompressionType.ZSTD)
-        w.start(profile="", library="stoftsmc log-recover")
+        w.start(profile=sc.profile, library="stoftsmc log-recover")
         schema_ids = {sid: w.register_schema(name, enc, body) for sid, (name, enc, body) in sc.schemas.items()}
-        chan_ids = {cid: w.register_channel(topic, enc, schema_ids.get(sid, 0))
+        chan_ids = {cid: w.register_channel(topic, enc, schema_ids.get(sid, 0), sc.channel_meta.get(cid, {}))
                     for cid, (topic, sid, enc) in sc.channels.items()}
         topic_of = {cid: ch[0] for cid, ch in sc.channels.items()}
         for ch, seq, log_time, pub_time, payload in sc.messages:

@@ -41,6 +41,8 @@ class Scan:
     complete: bool = False
     stop: str | None = None
     size: int = 0
+    profile: str = ""
+    channel_meta: dict = field(default_factory=dict)  # id -> {key: value}
 
 
 def _str(buf, p: int) -> tuple[str, int]:
@@ -98,6 +100,15 @@ def _records(buf, pos: int, end: int, out: Scan, top: bool) -> int | None:
             topic, p = _str(buf, body + 4)
             enc, p = _str(buf, p)
             out.channels[cid] = (topic, sid, enc)
+            (mlen,) = struct.unpack_from("<I", buf, p)
+            p, mend, meta = p + 4, p + 4 + mlen, {}
+            while p < mend:
+                k, p = _str(buf, p)
+                v, p = _str(buf, p)
+                meta[k] = v
+            out.channel_meta[cid] = meta
+        elif op == OP_HEADER and top:
+            out.profile, _ = _str(buf, body)
         elif op in (OP_DATA_END, OP_FOOTER) and top:
             return None
         pos = nxt
