@@ -20,7 +20,7 @@ def _commit(lg, k):
     lg.record["tick"][0], lg.record["t"][0] = k, k * H
     lg.record["q"][0] = np.sin(k * H + np.arange(6))
     lg.ctrl_state[:] = k  # stands for the controller state after tick k
-    lg._row["ctrl_steps"][0] = k + 1
+    lg.ctrl_steps[0] = k + 1
     lg.commit()
 
 

@@ -26,6 +26,7 @@ from ..errors import InputError, RuntimeFault
 from . import codec, ring
 from .ring import STATUS_FULL_DROP, STATUS_FULL_STOP, STATUS_OK
 from .schema import EVENT_LEVELS, RECORD_VIEW_DTYPE, RING_DTYPE, SCHEMA_VERSION
+from .salvage import salvage
 from .space import check_start
 from .writer_proc import FileNamer, WriterParams
 
@@ -90,6 +91,7 @@ class CycleLogger:
         self.record["d_true"] = np.nan  # absent unless a simulator fills it
         #: controller state after the tick (see :func:`.resume.fill_state`): lets replay start at any file
         self.ctrl_state = self._row["ctrl_state"][0]
+        self.ctrl_steps = self._row["ctrl_steps"]  # (1,) int64: the controller's step count after the tick
         self._rec_bytes = memoryview(self._row.view(np.uint8))
         self._config = config
         self._opts = dict(rotate_mb=rotate_mb, rotate_s=rotate_s, flush_s=flush_s, fsync=fsync,
@@ -275,47 +277,14 @@ class CycleLogger:
         files = value if kind == "done" else self._namer.existing()
         salvaged = None
         if kind != "done":
-            salvaged = self._salvage(files, value)
+            salvaged = salvage(self._shm.buf, self._prod, self._params, files, value)
         self._release()
         self._files = list(files) + ([salvaged] if salvaged else [])
         if kind != "done":
             last = files[-1] if files else "the log"
-            also = f"; the {salvaged} holds the ticks still in the ring and the event" if salvaged else ""
+            also = f"; {salvaged} holds the ticks still in the ring and the event" if salvaged else ""
             raise RuntimeFault(f"{value}; {last} is truncated: run `stoftsmc log-recover {last} OUT`{also}")
         return self._files
-
-    def _salvage(self, files: list[str], reason: str) -> str | None:
-        """[non-RT, after the writer died] Write what the writer had not taken from the ring, and a
-        ``log_writer_dead`` event, to one more file of the series, complete. Lost: what the writer took
-        but had not flushed (at most about ``flush_s`` of ticks). None if it cannot be written."""
-        from dataclasses import replace
-
-        from . import writer_proc
-        from .ring import Consumer
-
-        cons = Consumer(self._shm.buf, self._slots, self._ev_slots)
-        try:
-            taken = cons.adopt()  # the dead writer's read count: slot taken - 1 still holds its last row
-            prev = cons.slot_row(taken - 1) if taken else None
-            if prev is not None and self._prod._w - taken >= self._slots:
-                prev = None  # the producer has overwritten it
-            p = replace(self._params, first_index=len(files) + 1, max_total_mb=None, max_age_s=None,
-                        resume=writer_proc.resume_of(prev) if prev is not None else None)
-            out = writer_proc._Files(p)
-            last_t = [float("nan"), -1]
-            writer_proc._drain(cons, out, last_t)
-            lost, a, b = self._prod.lost, self._prod.lost_from, self._prod.lost_to
-            if lost:
-                out.cur.add_event(writer_proc._gap_event(lost, a, b, last_t[0]), time.time_ns())
-            out.cur.add_event({"tick": last_t[1], "t": last_t[0], "level": "fault", "kind": "log_writer_dead",
-                               "reason": f"{reason}; this file holds the ticks it had not taken from the ring",
-                               "data": {"first_tick": int(out.cur.first_tick) if out.cur.first_tick is not None
-                                        else None}}, time.time_ns())
-            return out.close()[-1]
-        except OSError:
-            return None
-        finally:
-            cons.release()
 
     def _abort(self) -> None:
         if self._proc is not None and self._proc.poll() is None:

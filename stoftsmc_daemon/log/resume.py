@@ -25,7 +25,7 @@ class StateCopier:
     def __init__(self, logger, ctrl):
         self._dst = logger.ctrl_state
         self._src = ctrl.buf[STATE]
-        self._steps = logger._row["ctrl_steps"]
+        self._steps = logger.ctrl_steps
         self._ctrl = ctrl
 
     def __call__(self) -> None:
