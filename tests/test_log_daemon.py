@@ -1,0 +1,60 @@
+"""The daemon and its log writer: a SIGKILLed writer ends the run in a controlled stop whose ticks, and the
+cause, reach a last complete file."""
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.log import read_log
+
+from .test_daemon_e2e import START_TIMEOUT, Notify, Sim, daemon_config, finish, start_daemon
+
+
+def _writer_of(pid: int) -> int:
+    """The daemon's log writer: its child running ``stoftsmc_daemon.log.writer_main``."""
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as fh:
+                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                cmd = fh.read()
+        except OSError:
+            continue
+        if ppid == pid and b"stoftsmc_daemon.log.writer_main" in cmd:
+            return int(entry)
+    raise AssertionError(f"no log writer among the children of {pid}")
+
+
+@pytest.mark.slow
+def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path):
+    # holding (Case II) with relaxation 0.5: late feedback on a loaded host must not end the run first
+    config = daemon_config(tmp_path, **{"controller.relaxation": 0.5})
+    sim = Sim(config, "--case", "II")
+    notify = Notify()
+    try:
+        proc = start_daemon(config, tmp_path / "logs", "--case", "II", notify=notify)
+        assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
+        time.sleep(1.0)
+        assert proc.poll() is None, f"the daemon ended before the writer was killed: {finish(proc)[2]}"
+        os.kill(_writer_of(proc.pid), signal.SIGKILL)
+        assert notify.wait_for(b"STOPPING=1", 60)
+        code, out, err = finish(proc)
+    finally:
+        sim.stop()
+    assert code == 1, err
+    assert "log writer exited (exit code -9)" in err.strip().splitlines()[-1]
+    files = sorted(str(p) for p in (tmp_path / "logs").iterdir())
+    assert len(files) == 2
+    last = read_log([files[1]])  # complete: the tick process wrote it after the writer died
+    kinds = [(e["kind"], e.get("data", {}).get("state")) for e in last.events]
+    assert ("state", "STOPPING") in kinds and ("state", "STOPPED") in kinds and kinds[-1][0] == "log_writer_dead"
+    stopping = next(e for e in last.events if e.get("data", {}).get("state") == "STOPPING")
+    assert "log writer exited" in stopping["reason"]
+    run = read_log(files, allow_truncated=True)
+    assert run.cycles["tick"][-1] == next(e for e in last.events if e.get("data", {}).get("state") == "STOPPED")["tick"]
+    assert (np.diff(run.cycles["tick"]) > 0).all()
