@@ -86,3 +86,34 @@ def test_mcap_ros2_support_decodes_every_message(sim_log):
                 at = int(np.searchsorted(run.cycles["tick"], msg.tick))
                 assert list(msg.tau) == list(run.cycles["tau"][at])
     assert n > 5 and meta and meta[0].name == "stoftsmc" and '"run_id"' in meta[0].metadata["run_config"]
+
+
+def test_logs_from_before_the_ros2_profile_still_read(tmp_path):
+    """Profile "", config and events as plain JSON channels, cycles CDR: what earlier versions wrote."""
+    import json
+
+    from mcap.writer import Writer
+
+    from stoftsmc_daemon.log import codec
+    from stoftsmc_daemon.log.schema import RECORD_DTYPE
+
+    rows = np.zeros(3, RECORD_DTYPE)
+    rows["tick"], rows["q"] = np.arange(3), 0.25
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="stoftsmc 0.1")
+        cyc = w.register_channel("/stoftsmc/cycle", "cdr", w.register_schema("stoftsmc_msgs/msg/Cycle", "ros2msg",
+                                                                             ros2msg_definition().encode()))
+        cfg = w.register_channel("/stoftsmc/config", "json", w.register_schema("stoftsmc.Config", "jsonschema", b"{}"))
+        ev = w.register_channel("/stoftsmc/events", "json", w.register_schema("stoftsmc.Event", "jsonschema", b"{}"))
+        w.add_message(cfg, log_time=0, publish_time=0, data=json.dumps(
+            {"schema_version": 1, "run_id": "ab", "file_index": 1, "config": {"law": "pd-gravity"}}).encode())
+        for p in codec.encode_cycles(rows):
+            w.add_message(cyc, log_time=0, publish_time=0, data=p)
+        w.add_message(ev, log_time=0, publish_time=0, data=codec.json_dumps(
+            {"tick": 2, "t": "NaN", "level": "info", "kind": "state", "reason": "old"}))
+        w.finish()
+    run = read_log(path)
+    assert run.level == "full" and run.config == {"law": "pd-gravity"} and list(run.cycles["tick"]) == [0, 1, 2]
+    assert run.events[0]["reason"] == "old" and np.isnan(run.events[0]["t"])
