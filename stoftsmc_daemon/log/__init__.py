@@ -2,14 +2,18 @@
 
 Public API::
 
-    CycleLogger(path_or_dir, config, *, rotate_mb=None, rotate_s=None, prefix="run", ...)
-        .start() / .record / .commit() / .event(level, kind, reason, tick=None) / .close() -> list[str]
-    read_log(paths, *, allow_truncated=False) -> LoggedRun(.config, .cycles, .events, .files, ...)
+    CycleLogger(path_or_dir, config, *, level="full", rotate_mb=None, rotate_s=None, prefix="run",
+                max_total_mb=None, max_age_s=None, min_free_mb=0, on_full="stop", ...)
+        .start() / .record / .ctrl_state / .commit() / .event(level, kind, reason, tick=None)
+        / .health(now_ns) / .close() -> list[str]
+    read_log(paths_or_folder, *, allow_truncated=False, t_range=None) -> LoggedRun(.config, .cycles, ...)
+    derive.complete(run, controller) / derive.rerun(...)   (compact logs: the derived fields)
     recover(src, dst) -> RecoverReport
 
-Channels: ``/stoftsmc/cycle`` (ROS 2 CDR, ``ros2msg`` schema, one per tick),
-``/stoftsmc/config`` and ``/stoftsmc/events`` (JSON with a jsonschema). Field table,
-units and flag bits: :mod:`.schema`.
+Profile ``ros2``, every channel CDR (:mod:`.ros2`): ``/stoftsmc/cycle`` (full records),
+``/stoftsmc/block`` (compact level), ``/stoftsmc/config``, ``/stoftsmc/events``, ``/rosout``,
+``/joint_states``. Field table, units and flag bits: :mod:`.schema`; the ``log:`` config
+section: :mod:`.config`.
 
 Limitations: the shared-memory ring relies on x86-64 store ordering (no fences in
 CPython); on aarch64 a reader could in principle see a slot before its bytes.

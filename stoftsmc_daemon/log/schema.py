@@ -13,9 +13,11 @@ NaN convention. So ``/stoftsmc/cycle`` is ROS 2 CDR (little endian) with a ``ros
 Foxglove and any MCAP+ROS 2 reader decode it without project code; every field
 is 8 bytes wide, so the CDR body is byte-for-byte the packed numpy record:
 float64 round-trips bitwise, NaN payloads, -0.0 and subnormals included.
-``/stoftsmc/config`` and ``/stoftsmc/events`` are JSON with a jsonschema; JSON has
-no NaN/inf, so non-finite floats there are written as the strings ``"NaN"``,
-``"Infinity"``, ``"-Infinity"`` (see :mod:`.codec`).
+``/stoftsmc/config`` and ``/stoftsmc/events`` carry JSON text in a CDR ``std_msgs/msg/String``
+(:mod:`.ros2`; the JSON's shape is :data:`CONFIG_JSON_SCHEMA` / :data:`EVENT_JSON_SCHEMA`, which
+logs before the ros2 profile embedded as jsonschema channels); JSON has no NaN/inf, so non-finite
+floats there are written as the strings ``"NaN"``, ``"Infinity"``, ``"-Infinity"`` (see :mod:`.codec`).
+The compact level's ``/stoftsmc/block`` is described in :mod:`.block`.
 """
 
 from __future__ import annotations
