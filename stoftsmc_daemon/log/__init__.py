@@ -22,8 +22,15 @@ plus its backlog) is lost; ``fsync`` is off by default, so a power cut can lose
 what the OS had not written yet.
 """
 
-from .logger import CycleLogger
-from .reader import LoggedRun, read_log
-from .recover import RecoverReport, recover
-
 __all__ = ["CycleLogger", "LoggedRun", "read_log", "RecoverReport", "recover"]
+_WHERE = {"CycleLogger": "logger", "LoggedRun": "reader", "read_log": "reader", "RecoverReport": "recover",
+          "recover": "recover"}
+
+
+def __getattr__(name: str):
+    # Lazy: the config loader imports log.config, which must not pull in mcap and the writer.
+    if name in _WHERE:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
