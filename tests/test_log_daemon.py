@@ -39,8 +39,9 @@ def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path
     try:
         proc = start_daemon(config, tmp_path / "logs", "--case", "II", notify=notify)
         assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
-        time.sleep(1.0)
-        assert proc.poll() is None, f"the daemon ended before the writer was killed: {finish(proc)[2]}"
+        # still running after 1 s (no STOPPING=1: watchdog pings only), so the stop below is the writer's
+        assert not notify.wait_for(b"STOPPING=1", 1.0) and proc.poll() is None, \
+            f"the daemon stopped before the writer was killed: {finish(proc)[2]}"
         os.kill(_writer_of(proc.pid), signal.SIGKILL)
         assert notify.wait_for(b"STOPPING=1", 60)
         code, out, err = finish(proc)
@@ -55,6 +56,8 @@ def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path
     assert ("state", "STOPPING") in kinds and ("state", "STOPPED") in kinds and kinds[-1][0] == "log_writer_dead"
     stopping = next(e for e in last.events if e.get("data", {}).get("state") == "STOPPING")
     assert "log writer exited" in stopping["reason"]
+    stopped = next(e for e in last.events if e.get("data", {}).get("state") == "STOPPED")
     run = read_log(files, allow_truncated=True)
-    assert run.cycles["tick"][-1] == next(e for e in last.events if e.get("data", {}).get("state") == "STOPPED")["tick"]
-    assert (np.diff(run.cycles["tick"]) > 0).all()
+    ticks = run.cycles["tick"]
+    assert (np.diff(ticks) > 0).all()
+    assert set(range(stopping["tick"], stopped["tick"] + 1)) <= set(ticks.tolist())  # every stop tick is logged
