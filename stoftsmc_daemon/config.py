@@ -53,6 +53,7 @@ from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfi
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
 from .schema import N_JOINTS, Number, Section, error_lines, fail, to_number  # noqa: F401
+from .log.config import LogSection
 
 INTEGRATORS = ("continuous", "discrete")
 
@@ -76,6 +77,7 @@ class Config:
     bus: BusConfig | None
     safety: SafetyConfig
     raw: dict
+    log: LogSection = dataclasses.field(default_factory=LogSection)   # the ``log:`` section
 
     def gains(self, name: str | None = None) -> GainSet:
         name = name or self.controller.gains
@@ -130,6 +132,7 @@ def _build_model() -> type[BaseModel]:
         cases=(Cases, ...),
         bus=(bus_model() | None, None),
         safety=(SafetyConfig, SafetyConfig()),
+        log=(LogSection, LogSection()),
     )
 
 
@@ -165,7 +168,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
         raise ConfigError("\n".join(error_lines(exc, model))) from None
     gain_sets = {name: GainSet.from_model(name, m) for name, m in top.gains.items()}
     return Config(source, top.h, top.seed, top.robot, top.controller, gain_sets, top.plant, dict(top.cases),
-                  top.bus, top.safety, data)
+                  top.bus, top.safety, data, top.log)
 
 
 def _read_yaml(path: Path) -> Any:

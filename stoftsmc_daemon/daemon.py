@@ -31,6 +31,8 @@ import numpy as np
 
 from .config import Config
 from .errors import DriveError, InputError, RuntimeFault
+from .log.logger import STOP_STATUSES
+from .log.resume import StateCopier
 from .log.runconfig import run_config_message
 from .loop import Ticker, freeze_gc, setup_realtime, thaw_gc
 from .safety import Safety, State
@@ -116,7 +118,7 @@ class Daemon:
             except OSError as exc:
                 raise InputError(f"--log-dir {self.log_dir}: cannot create ({exc.strerror})") from None
             meta = run_config_message(cfg, ctrl.law_name, cfg.controller.gains, self.case, cfg.seed, None, "daemon")
-            logger = CycleLogger(self.log_dir, meta, prefix="run")
+            logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
             logger.start()
             rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
             for w in rep.warnings:
@@ -203,8 +205,10 @@ class Daemon:
         h = cfg.h
         period_ns = int(round(h * 1e9))
         end_tick = None if self.duration is None else int(round(self.duration / h))
+        log_health = logger.health   # disk full / writer dead: see stoftsmc_daemon.log
         tick = ControlTick(master, ctrl, ref, safety, logger.record, logger.commit, h=h,
-                           budget_ns=int(self.collect_fraction * period_ns))
+                           budget_ns=int(self.collect_fraction * period_ns),
+                           copy_state=StateCopier(logger, ctrl))
         logged = len(safety.history)
         tk = Ticker(period_ns)
         self.ticker = tk
@@ -216,6 +220,10 @@ class Daemon:
                 safety.request_stop(f"{signal.Signals(self._signal).name} received: controlled stop", k)
             elif end_tick is not None and k >= end_tick and safety.state == State.RUN:
                 safety.request_stop(f"duration {self.duration:g} s reached: controlled stop", k)
+            elif safety.state == State.RUN:
+                status = log_health(tk.wake_ns)
+                if status in STOP_STATUSES:
+                    safety.request_stop(logger.health_reason(status), k)
             st = tick.run(k, tk)
             if len(safety.history) != logged:
                 logged = self._log_transitions(safety, logger, logged, tick.sync_no)

@@ -46,14 +46,16 @@ class ControlTick:
     sync, collect, write, zero_and_quick_stop, and ``feedback``). ctrl: a
     :class:`~.control.controller.Controller`. ref: a reference with ``sample(t, q, v, a)``.
     record: the logger's preallocated record (shape (1,)); commit: hands it to the log.
-    h: s, tick period; budget_ns: feedback deadline after wake-up.
+    h: s, tick period; budget_ns: feedback deadline after wake-up. copy_state: called after
+    the record is filled, before commit (the compact log's controller-state copy), or None.
     """
 
     def __init__(self, master: DriveMasterBase, ctrl, ref, safety: Safety, record, commit, *, h: float,
-                 budget_ns: int, clock=time.monotonic_ns):
+                 budget_ns: int, clock=time.monotonic_ns, copy_state=None):
         self.master, self.ctrl, self.ref, self.safety = master, ctrl, ref, safety
         self.rec, self.commit = record, commit
         self.h, self.budget_ns, self.clock = h, int(budget_ns), clock
+        self.copy_state = copy_state
         n = ctrl.n
         self.q_ref, self.v_ref, self.a_ref = np.zeros(n), np.zeros(n), np.zeros(n)
         self.refs = (self.q_ref, self.v_ref, self.a_ref)
@@ -123,6 +125,8 @@ class ControlTick:
         rec["wake_late_ns"] = timing.late_ns
         rec["compute_ns"] = t_out - wake
         rec["latency_ns"] = t_out - t_fb
+        if self.copy_state is not None:
+            self.copy_state()
         self.commit()
         self.t_out_ns = t_out
         return safety.state          # STOPPED right after the ramp's last (zero-torque) tick

@@ -2,14 +2,18 @@
 
 Public API::
 
-    CycleLogger(path_or_dir, config, *, rotate_mb=None, rotate_s=None, prefix="run", ...)
-        .start() / .record / .commit() / .event(level, kind, reason, tick=None) / .close() -> list[str]
-    read_log(paths, *, allow_truncated=False) -> LoggedRun(.config, .cycles, .events, .files, ...)
+    CycleLogger(path_or_dir, config, *, level="full", rotate_mb=None, rotate_s=None, prefix="run",
+                max_total_mb=None, max_age_s=None, min_free_mb=0, on_full="stop", ...)
+        .start() / .record / .ctrl_state / .commit() / .event(level, kind, reason, tick=None)
+        / .health(now_ns) / .close() -> list[str]
+    read_log(paths_or_folder, *, allow_truncated=False, t_range=None) -> LoggedRun(.config, .cycles, ...)
+    derive.complete(run, controller) / derive.rerun(...)   (compact logs: the derived fields)
     recover(src, dst) -> RecoverReport
 
-Channels: ``/stoftsmc/cycle`` (ROS 2 CDR, ``ros2msg`` schema, one per tick),
-``/stoftsmc/config`` and ``/stoftsmc/events`` (JSON with a jsonschema). Field table,
-units and flag bits: :mod:`.schema`.
+Profile ``ros2``, every channel CDR (:mod:`.ros2`): ``/stoftsmc/cycle`` (full records),
+``/stoftsmc/block`` (compact level), ``/stoftsmc/config``, ``/stoftsmc/events``, ``/rosout``,
+``/joint_states``. Field table, units and flag bits: :mod:`.schema`; the ``log:`` config
+section: :mod:`.config`.
 
 Limitations: the shared-memory ring relies on x86-64 store ordering (no fences in
 CPython); on aarch64 a reader could in principle see a slot before its bytes.
@@ -18,8 +22,15 @@ plus its backlog) is lost; ``fsync`` is off by default, so a power cut can lose
 what the OS had not written yet.
 """
 
-from .logger import CycleLogger
-from .reader import LoggedRun, read_log
-from .recover import RecoverReport, recover
-
 __all__ = ["CycleLogger", "LoggedRun", "read_log", "RecoverReport", "recover"]
+_WHERE = {"CycleLogger": "logger", "LoggedRun": "reader", "read_log": "reader", "RecoverReport": "recover",
+          "recover": "recover"}
+
+
+def __getattr__(name: str):
+    # Lazy: the config loader imports log.config, which must not pull in mcap and the writer.
+    if name in _WHERE:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

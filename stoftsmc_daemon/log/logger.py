@@ -24,8 +24,18 @@ import numpy as np
 
 from ..errors import InputError, RuntimeFault
 from . import codec, ring
-from .schema import EVENT_LEVELS, RECORD_DTYPE, SCHEMA_VERSION
+from .ring import STATUS_FULL_DROP, STATUS_FULL_STOP, STATUS_OK
+from .schema import EVENT_LEVELS, RECORD_VIEW_DTYPE, RING_DTYPE, SCHEMA_VERSION
+from .salvage import salvage
+from .space import check_start
 from .writer_proc import FileNamer, WriterParams
+
+LEVELS = ("full", "compact")
+STATUS_WRITER_DEAD = 3
+#: health() results after which the daemon makes a controlled stop
+STOP_STATUSES = (STATUS_FULL_STOP, STATUS_WRITER_DEAD)
+#: a writer whose heartbeat is older than this is checked for life (one waitpid); dead = detected
+DEAD_AFTER_NS = 500_000_000
 
 _START_TIMEOUT_S = 60.0   # spawn imports numpy + mcap; a loaded 2-core box can take seconds
 _CLOSE_TIMEOUT_S = 60.0
@@ -34,8 +44,8 @@ _CLOSE_TIMEOUT_S = 60.0
 class CycleLogger:
     """Log one run to MCAP: ``/stoftsmc/config`` once per file, ``/stoftsmc/cycle`` per tick, ``/stoftsmc/events``.
 
-    path_or_dir: a ``.mcap`` path (used as given when not rotating, else its stem gets
-        ``-NNNN``), or a directory (files ``{prefix}-{UTC start}-NNNN.mcap``, which sort by time).
+    path_or_dir: a ``.mcap`` path (the first file; later files of a rotated series are its stem
+        plus ``-NNNN``, N >= 2), or a directory (files ``{prefix}-{UTC start}-NNNN.mcap``, which sort by time).
     config: the fully resolved run description (config, versions, URDF path + sha256, seed...),
         JSON-storable (numpy arrays and paths are converted; non-finite floats become strings).
     rotate_mb: start a new file once the current one reaches this many MB (checked per chunk).
@@ -44,6 +54,11 @@ class CycleLogger:
     drop_when_full: True (real time): a full ring drops the record, counts it and the writer logs a
         ``log_gap`` event. False (offline sims running faster than real time): commit() waits for room.
     flush_s: chunk closing period in s; a SIGKILLed writer loses at most about this much.
+    level: ``full`` (every field on ``/stoftsmc/cycle`` each tick) or ``compact`` (``/stoftsmc/block``:
+        the stored fields losslessly, plus full records at ``view_hz`` on ``/stoftsmc/cycle``).
+    max_total_mb, max_age_s: retention after each rotation (see :mod:`.space`).
+    min_free_mb, on_full: free-space reserve and policy (see :meth:`health`).
+    resume: controller state before the first record (see :mod:`.resume`), for copies of a series.
     fsync: also fsync at each chunk (survives power loss, costs disk latency in the writer).
 
     Real-time use: ``start()`` before the loop; per tick write fields of ``record`` (shape (1,),
@@ -54,22 +69,40 @@ class CycleLogger:
     def __init__(self, path_or_dir: str | os.PathLike, config: dict, *, rotate_mb: float | None = None,
                  rotate_s: float | None = None, prefix: str = "run", ring_slots: int = 8192,
                  event_slots: int = 256, drop_when_full: bool = True, flush_s: float = 0.25,
-                 fsync: bool = False, compression: str = "zstd"):
-        for name, val in (("rotate_mb", rotate_mb), ("rotate_s", rotate_s)):
+                 fsync: bool = False, compression: str = "zstd", level: str = "full", view_hz: float = 10.0,
+                 max_total_mb: float | None = None, max_age_s: float | None = None, min_free_mb: float = 0.0,
+                 on_full: str = "stop", resume: dict | None = None):
+        for name, val in (("rotate_mb", rotate_mb), ("rotate_s", rotate_s), ("max_total_mb", max_total_mb),
+                          ("max_age_s", max_age_s)):
             if val is not None and not val > 0:
                 raise InputError(f"{name}: expected a positive number or None, got {val!r}")
-        if ring_slots < 2 or event_slots < 1:
+        if ring_slots < 2:
             raise InputError(f"ring_slots: expected >= 2, got {ring_slots}")
+        if event_slots < 1:
+            raise InputError(f"event_slots: expected >= 1, got {event_slots}")
+        if level not in LEVELS:
+            raise InputError(f"level: expected one of {', '.join(LEVELS)}, got {level!r}")
+        if on_full not in ("stop", "drop"):
+            raise InputError(f"on_full: expected stop or drop, got {on_full!r}")
         codec.json_dumps(config)  # fail here, in the caller, if the config cannot be stored
-        self.record = np.zeros(1, RECORD_DTYPE)
+        self._row = np.zeros(1, RING_DTYPE)
+        #: the cycle fields the tick fills (RECORD_DTYPE names, inside the ring row)
+        self.record = self._row.view(RECORD_VIEW_DTYPE)
         self.record["d_true"] = np.nan  # absent unless a simulator fills it
-        self._rec_bytes = memoryview(self.record.view(np.uint8))
+        #: controller state after the tick (see :func:`.resume.fill_state`): lets replay start at any file
+        self.ctrl_state = self._row["ctrl_state"][0]
+        self.ctrl_steps = self._row["ctrl_steps"]  # (1,) int64: the controller's step count after the tick
+        self._rec_bytes = memoryview(self._row.view(np.uint8))
         self._config = config
         self._opts = dict(rotate_mb=rotate_mb, rotate_s=rotate_s, flush_s=flush_s, fsync=fsync,
-                          compression=compression)
+                          compression=compression, level=level, view_hz=float(view_hz), max_total_mb=max_total_mb,
+                          max_age_s=max_age_s, min_free_mb=float(min_free_mb), on_full=on_full,
+                          resume=resume)
+        self._min_free_mb = float(min_free_mb)
+        self._dead: str | None = None
         self._slots, self._ev_slots = ring_slots, event_slots
         self._drop = drop_when_full
-        self._namer = self._namer_for(os.fspath(path_or_dir), prefix, rotate_mb is not None or rotate_s is not None)
+        self._namer = self._namer_for(os.fspath(path_or_dir), prefix)
         self._proc = None
         self._shm = None
         self._prod: ring.Producer | None = None
@@ -77,12 +110,13 @@ class CycleLogger:
         self.committed = 0
 
     @staticmethod
-    def _namer_for(path: str, prefix: str, rotating: bool) -> FileNamer:
+    def _namer_for(path: str, prefix: str) -> FileNamer:
         if path.endswith(".mcap"):
             directory = os.path.dirname(path) or "."
-            return FileNamer(directory, os.path.basename(path)[:-5], None if rotating else path)
+            stem = os.path.basename(path)[:-5]
+            return FileNamer(directory, stem, path, prefix=stem)
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-        return FileNamer(path, f"{prefix}-{stamp}")
+        return FileNamer(path, f"{prefix}-{stamp}", prefix=prefix)
 
     # --- lifecycle (not real-time) -------------------------------------------------------------
     def start(self) -> "CycleLogger":
@@ -92,6 +126,7 @@ class CycleLogger:
         d = self._namer.directory
         if not os.path.isdir(d):
             raise InputError(f"{d}: log directory does not exist")
+        check_start(d, self._min_free_mb)
         self._shm = shared_memory.SharedMemory(create=True, size=ring.block_size(self._slots, self._ev_slots))
         self._shm.buf[:ring.HEADER_SIZE] = bytes(ring.HEADER_SIZE)
         self._prod = ring.Producer(self._shm.buf, self._slots, self._ev_slots)
@@ -99,6 +134,7 @@ class CycleLogger:
         msg = {"schema_version": SCHEMA_VERSION, "run_id": secrets.token_hex(8), "log_time_origin_ns": origin,
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "config": self._config}
         params = WriterParams(self._shm.name, self._slots, self._ev_slots, self._namer, msg, origin, **self._opts)
+        self._params = params
         blob = pickle.dumps(params)
         # A new session: a Ctrl-C at the terminal reaches the daemon, which then closes the log in order.
         self._proc = subprocess.Popen([sys.executable, "-m", "stoftsmc_daemon.log.writer_main"],
@@ -130,6 +166,32 @@ class CycleLogger:
         """True while the writer process runs (not real-time: a system call). A dead writer means commits
         fill the ring and then drop; the supervisor should check this at its own rate."""
         return self._proc is not None and self._proc.poll() is None
+
+    def health(self, now_ns: int) -> int:
+        """[RT, two shared-memory loads; one waitpid only when the heartbeat is stale] The writer's state.
+
+        Returns :data:`~.ring.STATUS_OK`, ``STATUS_FULL_STOP`` (the log folder reached ``min_free_mb`` and
+        ``on_full=stop``: the caller should start its controlled stop), ``STATUS_FULL_DROP`` (``on_full=drop``:
+        logging has stopped, control may go on) or ``STATUS_WRITER_DEAD`` (the writer process has exited:
+        detected within DEAD_AFTER_NS plus one call; the caller should start its controlled stop; records
+        committed from now on are kept in the ring and :meth:`close` writes them to a last file).
+        ``now_ns``: CLOCK_MONOTONIC, e.g. ``time.monotonic_ns()``.
+        """
+        prod = self._prod
+        if prod is None:
+            return STATUS_OK
+        if now_ns - prod.writer_beat_ns() > DEAD_AFTER_NS and self._dead is None and self._proc.poll() is not None:
+            self._dead = f"log writer exited (exit code {self._proc.returncode})"
+        return STATUS_WRITER_DEAD if self._dead is not None else prod.writer_status()
+
+    def health_reason(self, status: int) -> str:
+        """[non-RT] One line for a :meth:`health` result."""
+        return {STATUS_OK: "log writer running",
+                STATUS_FULL_STOP: f"log folder {self._namer.directory} reached log.min_free_mb "
+                                  f"({self._min_free_mb:g} MB): controlled stop (log.on_full=stop)",
+                STATUS_FULL_DROP: f"log folder {self._namer.directory} reached log.min_free_mb "
+                                  f"({self._min_free_mb:g} MB): logging stopped, control goes on (log.on_full=drop)",
+                STATUS_WRITER_DEAD: f"{self._dead}: controlled stop"}.get(status, f"log status {status}")
 
     @property
     def dropped(self) -> int:
@@ -213,11 +275,15 @@ class CycleLogger:
             self._proc.kill()
             self._proc.wait()
         files = value if kind == "done" else self._namer.existing()
-        self._release()
-        self._files = list(files)
+        salvaged = None
         if kind != "done":
-            last = self._files[-1] if self._files else "the log"
-            raise RuntimeFault(f"{value}; {last} is truncated: run `stoftsmc log-recover {last} OUT`")
+            salvaged = salvage(self._shm.buf, self._prod, self._params, files, value)
+        self._release()
+        self._files = list(files) + ([salvaged] if salvaged else [])
+        if kind != "done":
+            last = files[-1] if files else "the log"
+            also = f"; {salvaged} holds the ticks still in the ring and the event" if salvaged else ""
+            raise RuntimeFault(f"{value}; {last} is truncated: run `stoftsmc log-recover {last} OUT`{also}")
         return self._files
 
     def _abort(self) -> None:

@@ -12,7 +12,6 @@ SIGTERM starts a short grace period for the parent to close, then finishes.
 
 from __future__ import annotations
 
-import glob
 import json
 import os
 import pickle
@@ -21,105 +20,15 @@ import signal
 import struct
 import sys
 import time
-from dataclasses import dataclass
 from multiprocessing import resource_tracker, shared_memory
 
 from . import codec
-from .mcapfile import LogFile
-from .ring import Consumer
+from .files import FileNamer, FileSet, WriterParams  # noqa: F401 - FileNamer, WriterParams: the logger's API
+from .ring import STATUS_FULL_DROP, STATUS_FULL_STOP, Consumer
+from .space import free_bytes
 
 POLL_S = 0.002  # ring poll period: bounds latency from commit to encode, costs ~nothing when idle
 SIGTERM_GRACE_S = 5.0
-
-
-@dataclass
-class WriterParams:
-    """Everything the writer process needs (picklable)."""
-
-    shm_name: str
-    slots: int
-    ev_slots: int
-    paths: "FileNamer"
-    config_msg: dict
-    log_time_origin_ns: int
-    rotate_mb: float | None
-    rotate_s: float | None
-    flush_s: float
-    fsync: bool
-    compression: str
-
-
-@dataclass
-class FileNamer:
-    """File names of one run: ``fixed`` (the caller's exact path, no rotation) or ``directory/base-NNNN.mcap``.
-
-    ``base`` is ``prefix-YYYYmmddTHHMMSSZ`` (UTC start) or the stem of a caller's path, so names sort in order.
-    """
-
-    directory: str
-    base: str
-    fixed: str | None = None
-
-    def name(self, index: int) -> str:
-        if self.fixed is not None:
-            return self.fixed
-        return os.path.join(self.directory, f"{self.base}-{index:04d}.mcap")
-
-    def existing(self) -> list[str]:
-        """The run's files present on disk, in order (used when the writer died before reporting them)."""
-        if self.fixed is not None:
-            return [self.fixed] if os.path.exists(self.fixed) else []
-        return sorted(glob.glob(os.path.join(glob.escape(self.directory), glob.escape(self.base) + "-[0-9][0-9][0-9][0-9].mcap")))
-
-
-class _Files:
-    """The current file plus the rotation rule; a new file repeats the config and links to the previous one."""
-
-    def __init__(self, p: WriterParams):
-        self.p = p
-        self.written: list[str] = []
-        self.index = 0
-        self.prev_last_tick: int | None = None
-        self.cur: LogFile | None = None
-        self.open_next()
-
-    def open_next(self) -> None:
-        if self.cur is not None:
-            self.prev_last_tick = self.cur.last_tick if self.cur.last_tick is not None else self.prev_last_tick
-            self.cur.close()
-        self.index += 1
-        msg = dict(self.p.config_msg, file_index=self.index, prev_last_tick=self.prev_last_tick)
-        path = self.p.paths.name(self.index)
-        self.cur = LogFile(path, msg, log_time_origin_ns=self.p.log_time_origin_ns, compression=self.p.compression)
-        self.written.append(path)
-
-    def add_cycles(self, rows, now_ns: int) -> None:
-        """Write rows, rotating before the first row that crosses ``rotate_s`` (controller time)."""
-        p = self.p
-        while len(rows):
-            cur = self.cur
-            if p.rotate_s is not None:
-                start_t = cur.first_t if cur.first_t is not None else float(rows["t"][0])
-                past = rows["t"] >= start_t + p.rotate_s  # t increases, so the first True is the cut
-                cut = int(past.argmax()) if past.any() else len(rows)
-                if cut == 0 and cur.cycles:
-                    self.open_next()
-                    continue
-            else:
-                cut = len(rows)
-            cur.add_cycles(rows[:cut], now_ns)
-            rows = rows[cut:]
-            if len(rows):
-                self.open_next()
-
-    def after_flush(self) -> None:
-        """Size rotation is checked only at chunk boundaries, so files hold whole chunks."""
-        if self.p.rotate_mb is not None and self.cur.size >= self.p.rotate_mb * 1e6 and self.cur.cycles:
-            self.open_next()
-
-    def close(self) -> list[str]:
-        self.cur.close()
-        return self.written
 
 
 def _gap_event(lost: int, from_tick: int, to_tick: int, t: float) -> dict:
@@ -128,7 +37,7 @@ def _gap_event(lost: int, from_tick: int, to_tick: int, t: float) -> dict:
             "data": {"lost": lost, "from_tick": from_tick, "to_tick": to_tick}}
 
 
-def _drain(cons: Consumer, files: _Files, last_t: list) -> bool:
+def _drain(cons: Consumer, files: FileSet, last_t: list) -> bool:
     """Move everything published in the ring to the file. True if anything was written."""
     now = time.time_ns()
     wrote = False
@@ -147,6 +56,7 @@ def _drain(cons: Consumer, files: _Files, last_t: list) -> bool:
             start = i
         files.add_cycles(slots["rec"][start:], now)
         last_t[0] = float(slots["rec"]["t"][-1])
+        last_t[1] = int(slots["rec"]["tick"][-1])
         wrote = True
     return wrote
 
@@ -170,45 +80,94 @@ def _say(kind: str, value) -> None:
         pass  # the parent is gone; the file is finished regardless
 
 
+def _full_event(p: WriterParams, tick: int, t: float, why: str) -> dict:
+    then = "controlled stop requested" if p.on_full == "stop" else "control goes on, logging stops here"
+    return {"tick": tick, "t": t, "level": "error", "kind": "log_full",
+            "reason": f"log folder {p.paths.directory}: {why}; log.on_full={p.on_full}: {then}",
+            "data": {"on_full": p.on_full, "min_free_mb": p.min_free_mb}}
+
+
+def _discard(cons: Consumer) -> None:
+    cons.take_events()
+    cons.take_cycles()
+
+
 def run(params: WriterParams, control) -> None:
-    """Write until ``control`` (the parent's pipe, a binary file) gives "close" or end of file."""
+    """Write until ``control`` (the parent's pipe, a binary file) gives "close" or end of file.
+
+    Out of space (``min_free_mb`` would be crossed by the next chunk): with ``on_full=stop`` the
+    writer sets STATUS_FULL_STOP for the tick to see and goes on writing (the stop is short and the
+    ``min_free_mb`` reserve is what it uses) until the next chunk could fail, then closes the file;
+    with ``drop`` it writes a ``log_full`` event, closes the file at once and sets STATUS_FULL_DROP.
+    Either way every tick taken before the file closed is in it, and the file is complete.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     term_at: list[float] = []
     signal.signal(signal.SIGTERM, lambda *_: term_at.append(time.monotonic()))
     try:
         shm = _attach(params.shm_name)
         cons = Consumer(shm.buf, params.slots, params.ev_slots)
-        files = _Files(params)
+        files = FileSet(params)
     except OSError as exc:
         _say("error", f"{exc.filename or params.paths.name(1)}: cannot create log file: {exc.strerror}")
         return
     _say("ready", files.written[0])
     fd = control.fileno()
-    last_t = [float("nan")]
+    last_t = [float("nan"), -1]
     last_flush = time.monotonic()
     dirty = False
     closing = False
+    written: list[str] | None = None  # set once the files are closed early (out of space)
     while not closing:
+        cons.beat(time.monotonic_ns())
         # the poll timeout is the ring's polling period; the pipe wakes us at once for close/EOF
         if select.select([fd], [], [], POLL_S)[0]:
             os.read(fd, 64)  # b"close\n", or b"" when the parent died: finish either way
             closing = True
         if term_at and time.monotonic() - term_at[0] > SIGTERM_GRACE_S:
             closing = True
-        dirty |= _drain(cons, files, last_t)
-        now = time.monotonic()
-        if dirty and now - last_flush >= params.flush_s:
-            files.cur.flush(params.fsync)
-            files.after_flush()
-            last_flush, dirty = now, False
-    _drain(cons, files, last_t)
-    lost, a, b = cons.pending_lost()
-    if lost:
-        files.cur.add_event(_gap_event(lost, a, b, last_t[0]), time.time_ns())
-    written = files.close()
+        if written is not None:
+            _discard(cons)
+            continue
+        try:
+            dirty |= _drain(cons, files, last_t)
+            now = time.monotonic()
+            if dirty and now - last_flush >= params.flush_s:
+                if not files.has_room():
+                    written = _out_of_space(params, cons, files, last_t)
+                    if written is not None:
+                        continue
+                files.flush()
+                last_flush, dirty = now, False
+        except OSError:  # ENOSPC despite the check (another process filled the disk): the file
+            # ends at its last whole chunk (log-recover completes it); control is told as for a full disk
+            cons.set_status(STATUS_FULL_STOP if params.on_full == "stop" else STATUS_FULL_DROP)
+            written = files.written
+    if written is None:
+        _drain(cons, files, last_t)
+        lost, a, b = cons.pending_lost()
+        if lost:
+            files.cur.add_event(_gap_event(lost, a, b, last_t[0]), time.time_ns())
+        written = files.close()
     cons.release()
     shm.close()
     _say("done", written)
+
+
+def _out_of_space(p: WriterParams, cons: Consumer, files: FileSet, last_t: list) -> list[str] | None:
+    """Apply ``on_full``; the list of files when they are now closed, else None (go on writing)."""
+    if p.on_full == "stop" and cons.status() != STATUS_FULL_STOP:  # first time: ask for the stop, keep writing
+        files.cur.add_event(_full_event(p, last_t[1], last_t[0], f"less than {p.min_free_mb:g} MB would stay free"),
+                            time.time_ns())
+        cons.set_status(STATUS_FULL_STOP)
+        return None
+    if p.on_full == "stop" and free_bytes(p.paths.directory) > 2 * files.chunk_est:
+        return None  # the reserve still holds the next chunk with room to spare
+    if p.on_full == "drop":
+        files.cur.add_event(_full_event(p, last_t[1], last_t[0], f"less than {p.min_free_mb:g} MB would stay free"),
+                            time.time_ns())
+        cons.set_status(STATUS_FULL_DROP)
+    return files.close()
 
 
 def main() -> None:
