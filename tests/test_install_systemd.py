@@ -121,7 +121,11 @@ def test_missing_and_bad_config_are_one_line_errors(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("h: -1\n")
     assert main(["install-systemd", "--prefix", str(tmp_path), "--config", str(bad)]) == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    # every error of the file at once, one line each, naming the file and the key
+    assert lines[0] == f"stoftsmc install-systemd: {bad}: h: expected > 0, got -1.0"
+    assert all(line.startswith(f"stoftsmc install-systemd: {bad}: ") for line in lines)
+    assert any(line.endswith("cases: required key is missing") for line in lines)
 
 
 def test_systemd_analyze_verify_is_clean(tmp_path):

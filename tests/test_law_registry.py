@@ -54,7 +54,7 @@ def test_a_registered_law_is_simulated_logged_and_replayed_bit_exact(toy, tmp_pa
     assert "Case I, toy-p, gains tuned" in out
     assert main(["replay", str(log), "--check"]) == 0
     out = capsys.readouterr().out
-    assert "replay --check: 200 ticks re-run, tau_cmd, tau, z2, z3 identical bit for bit" in out
+    assert "replay --check: 200 ticks re-run, tau identical bit for bit" in out   # compact log: tau every tick
     assert "toy-p" not in law_names("paper", "baseline")   # compare runs only those groups
 
 

@@ -1,4 +1,5 @@
-"""Layering, from the source: every import of every module (ast, function-level imports too).
+"""Layering, from the source: every import of every module (ast, function-level imports too;
+imports under ``if TYPE_CHECKING:`` are for annotations only and never run, so they do not count).
 
 Rules:
 * no import cycle among the project's modules;
@@ -62,12 +63,23 @@ def _resolve(module: str, node: ast.ImportFrom | ast.Import) -> list[str]:
     return out
 
 
+def _type_checking_only(tree: ast.AST) -> set[int]:
+    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks."""
+    out: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            out.update(id(n) for stmt in node.body for n in ast.walk(stmt))
+    return out
+
+
 def _graph() -> dict[str, set[str]]:
     g: dict[str, set[str]] = {}
     for name, path in MODULES.items():
         deps = set()
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            if isinstance(node, (ast.Import, ast.ImportFrom)):
+        tree = ast.parse(path.read_text(), str(path))
+        skip = _type_checking_only(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in skip:
                 deps.update(_resolve(name, node))
         deps.discard(name)
         g[name] = deps

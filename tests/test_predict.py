@@ -74,13 +74,13 @@ class CompensatedSto:
         self.head, self.k = 0, 0
 
     def step(self, q, v_meas, q_ref, v_ref, a_ref):
-        c, b, g, m, d, h = self.ctrl, self.ctrl.buf, self.ctrl.g, self.model, self.d, self.h
+        c, b, g, m, d, h = self.ctrl, self.ctrl.buf, self.ctrl.law.g, self.model, self.d, self.h
         K.measure_velocity(b, q, v_meas, h, self.k, c._source)
         for j in range(d):   # accelerations of the torques in flight, oldest (acting now) first
             self.acc[j] = m.aba(q, b[K.X2], self.fifo[(self.head + j) % d])
         P.predict_ahead(b, q, self.acc, h, self.q_hat)
         P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
-        K.sliding_mode_acceleration(b, g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, c.alpha, c.relaxation,
+        K.sliding_mode_acceleration(b, g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, c.law.alpha, c.relaxation,
                                     self.terminal, K.EST_STO, self.k > 0)
         self.saturated = K.torque_from_acceleration(b, m.mass_matrix(self.q_hat), m.nle(self.q_hat, b[K.V]))
         self.head = P.delay_line(self.fifo, self.head, b[K.TAU], self.acting)

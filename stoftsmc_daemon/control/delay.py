@@ -147,14 +147,14 @@ def verdict(radius: float) -> str:
 
 def joint_laws(gains, law: str, h: float, relaxation: float, inertia: np.ndarray) -> list[JointLaw]:
     """Per-joint :class:`JointLaw` of ``law`` from a :class:`~stoftsmc_daemon.config.GainSet`."""
-    n = len(gains.ftsmc_C1)
+    n = len(gains.ftsmc.C1)
     out = []
     for i in range(n):
-        c1 = gains.lsmc_C1[i] if law.startswith("sto-lsmc") else gains.ftsmc_C1[i]
+        c1 = gains.lsmc.C1[i] if law.startswith("sto-lsmc") else gains.ftsmc.C1[i]
         if law == "pd-gravity":
-            kp, kd = gains.pd_Kp[i], gains.pd_Kd[i]
+            kp, kd = gains.pd.Kp[i], gains.pd.Kd[i]
         elif law == "computed-torque":
-            kp, kd = gains.ctc_Kp[i], gains.ctc_Kd[i]
+            kp, kd = gains.ctc.Kp[i], gains.ctc.Kd[i]
         else:
             kp = kd = 0.0
         out.append(JointLaw(h=h, c1=float(c1), lam=float(relaxation), L3=float(gains.sto.L3[i]),
