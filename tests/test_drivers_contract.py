@@ -106,11 +106,15 @@ def test_silent_drive_mid_run_shows_as_missing(rig_factory, far):
     assert all(js == [] for k, js in missing if k < 30)
 
 
-def test_silent_drive_makes_enable_name_it(rig_factory, far):
+def test_silent_drive_makes_enable_fail_naming_a_drive_without_feedback(rig_factory, far):
     rig = rig_factory(*far.silence(_cfg(far), 5, 0))
     rig.master.configure()
-    with pytest.raises(DriveError, match=r"^enable: joint 5 .*no feedback"):
+    # enable() names the first drive short of feedback in its last round; on a slow host (the QEMU
+    # guest) that can be a live drive whose answer was late, so the silent one is checked apart
+    with pytest.raises(DriveError, match=r"^enable: joint \d \(.*\): no feedback"):
         rig.master.enable(timeout=1.0 * rig.transport.slow)
+    fb = rig.tick()
+    assert np.flatnonzero(fb.missing).tolist() == [5]
 
 
 def test_far_side_crash_mid_run_shows_as_missing(rig_factory, far):

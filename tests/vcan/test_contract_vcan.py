@@ -16,7 +16,7 @@ from tests.test_drivers_contract import (  # noqa: F401 - collected here with th
     test_drive_fault_mid_run_is_an_event_in_its_tick_and_a_fault_flag,
     test_far_side_crash_mid_run_shows_as_missing,
     test_master_silence_faults_every_drive,
-    test_silent_drive_makes_enable_name_it,
+    test_silent_drive_makes_enable_fail_naming_a_drive_without_feedback,
     test_silent_drive_mid_run_shows_as_missing,
 )
 from tests.test_drivers_support import Transport
