@@ -1,0 +1,160 @@
+"""Who is on a ``localcan`` channel: 64 node slots named in the kernel, a shared membership word.
+
+A node owns slot ``s`` of channel ``ch`` by binding the abstract Unix datagram address
+``\\0stoftsmc-localcan.<uid>.<ch>.<s>``. The kernel makes the claim atomic and frees the name
+when the process exits, however it exits. A 24-byte file (``/dev/shm`` or the temp folder)
+holds a seqlock generation and a 64-bit slot bitmap, so a sender learns of a joiner or a
+leaver by reading one word of shared memory, without a system call. A bit left by a crashed
+node is cleared by the first sender whose datagram that slot refuses, or taken over by the
+next node that binds the free name. No process relays frames: nothing's death stops the bus.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import mmap
+import os
+import re
+import socket
+import struct
+import tempfile
+
+SLOTS = 64
+_CHANNEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,31}\Z")
+_FILE = struct.Struct("<8sQQ")          # magic, generation (odd while written), slot bitmap
+_MAGIC = b"LCANREG1"
+_GEN = struct.Struct("<Q")
+
+
+def check_channel(channel) -> str:
+    """The channel name, or ValueError saying what a name must look like."""
+    if not isinstance(channel, str) or not _CHANNEL.match(channel):
+        raise ValueError(f"localcan channel {channel!r}: expected 1-32 letters, digits, '_', '.' or '-' "
+                         "starting with a letter or digit (e.g. can0)")
+    return channel
+
+
+def _folder() -> str:
+    return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else tempfile.gettempdir()
+
+
+def registry_path(channel: str) -> str:
+    return os.path.join(_folder(), f"stoftsmc-localcan.{os.getuid()}.{channel}")
+
+
+def address(channel: str, slot: int) -> bytes:
+    return f"\0stoftsmc-localcan.{os.getuid()}.{channel}.{slot}".encode()
+
+
+def live_channels() -> list[str]:
+    """Channels of this user whose registry lists at least one slot (for can.detect_available_configs)."""
+    prefix = f"stoftsmc-localcan.{os.getuid()}."
+    out = []
+    try:
+        names = os.listdir(_folder())
+    except OSError:
+        return out
+    for name in sorted(names):
+        if name.startswith(prefix):
+            try:
+                with open(os.path.join(_folder(), name), "rb") as f:
+                    magic, _, bits = _FILE.unpack(f.read(_FILE.size))
+            except (OSError, struct.error):
+                continue
+            if magic == _MAGIC and bits:
+                out.append(name[len(prefix):])
+    return out
+
+
+class Registry:
+    """One node's view of a channel's slot table; ``join`` binds ``sock`` to a free slot."""
+
+    def __init__(self, channel: str):
+        self.channel = check_channel(channel)
+        self.path = registry_path(channel)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+        try:
+            st = os.fstat(fd)
+            if st.st_uid != os.getuid():
+                raise PermissionError(f"localcan channel {channel!r}: {self.path} belongs to uid {st.st_uid}")
+            with _Lock(fd):
+                if st.st_size < _FILE.size:
+                    os.ftruncate(fd, _FILE.size)
+                    os.pwrite(fd, _FILE.pack(_MAGIC, 0, 0), 0)
+            self._mm = mmap.mmap(fd, _FILE.size)
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd = fd
+        if self._mm[:8] != _MAGIC:
+            self.close()
+            raise ValueError(f"localcan channel {channel!r}: {self.path} is not a localcan registry")
+        self.addresses = tuple(address(channel, s) for s in range(SLOTS))
+
+    def generation(self) -> int:
+        return _GEN.unpack_from(self._mm, 8)[0]
+
+    def members(self) -> tuple[int, int]:
+        """(generation, bitmap), read consistently (seqlock: retry while a writer is at work)."""
+        mm = self._mm
+        while True:
+            _, g1, bits = _FILE.unpack_from(mm, 0)
+            if g1 & 1 == 0 and _GEN.unpack_from(mm, 8)[0] == g1:
+                return g1, bits
+
+    def join(self, sock: socket.socket) -> int:
+        """Bind ``sock`` to the lowest free slot and list it; CanInitialization-style OSError when full."""
+        for slot in range(SLOTS):
+            try:
+                sock.bind(self.addresses[slot])
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    continue
+                raise
+            self._update(lambda bits: bits | (1 << slot))
+            return slot
+        raise OSError(errno.EUSERS, f"localcan channel {self.channel!r}: all {SLOTS} node slots are in use")
+
+    def leave(self, slot: int) -> None:
+        self._update(lambda bits: bits & ~(1 << slot))
+
+    def reap(self, slot: int) -> None:
+        """Clear ``slot`` if its name is still unbound (its node died); a node that took it since keeps it."""
+        with _Lock(self._fd):
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+            try:
+                probe.connect(self.addresses[slot])
+                return
+            except OSError:
+                pass
+            finally:
+                probe.close()
+            self._write(lambda bits: bits & ~(1 << slot))
+
+    def _update(self, change) -> None:
+        with _Lock(self._fd):
+            self._write(change)
+
+    def _write(self, change) -> None:
+        _, gen, bits = _FILE.unpack_from(self._mm, 0)
+        _GEN.pack_into(self._mm, 8, gen + 1)             # odd: readers retry
+        _GEN.pack_into(self._mm, 16, change(bits) & (2**SLOTS - 1))
+        _GEN.pack_into(self._mm, 8, gen + 2)
+
+    def close(self) -> None:
+        try:
+            self._mm.close()
+        finally:
+            os.close(self._fd)
+
+
+class _Lock:
+    def __init__(self, fd: int):
+        self.fd = fd
+
+    def __enter__(self):
+        fcntl.flock(self.fd, fcntl.LOCK_EX)
+
+    def __exit__(self, *exc):
+        fcntl.flock(self.fd, fcntl.LOCK_UN)
