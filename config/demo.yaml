@@ -1,6 +1,6 @@
 # stoftsmc demo configuration: the UR5 of config/ur5.yaml behind six simulated CiA 402
-# drives on the built-in bus (python-can udp_multicast on loopback: no CAN hardware or
-# kernel module needed). `stoftsmc demo` runs exactly this; by hand, in two shells:
+# drives on the built-in bus (`localcan`, a python-can interface of this package: Unix
+# datagram sockets between the processes, no CAN hardware, kernel module or root needed). `stoftsmc demo` runs exactly this; by hand, in two shells:
 #     stoftsmc simdrive --config config/demo.yaml
 #     stoftsmc run --config config/demo.yaml --duration 10
 # Units are SI throughout: rad, rad/s, N·m, A, s.
@@ -10,9 +10,10 @@
 
 base: ur5.yaml
 
-# 5 ms, not 1 ms: on this kind of host one loopback-multicast frame costs 15-75 µs, so the
-# lockstep exchange with the simulated drive (SYNC, 6 setpoints out, 6 feedback frames back)
-# takes 1.2 ms median and 3.4 ms p99 (measured with `stoftsmc demo`): 1 kHz overruns and faults.
+# 5 ms, not 1 ms: over python-can udp_multicast one frame costs 15-75 µs, so the lockstep
+# exchange with the simulated drive (SYNC, 6 setpoints out, 6 feedback frames back) took
+# 1.2 ms median and 3.4 ms p99 (measured with `stoftsmc demo`). localcan is several times
+# faster (bench/exchange_bench.py, bench/loop_bench.py).
 h: 0.005          # s, control period
 
 controller:
@@ -34,13 +35,16 @@ bus:
   # (DESIGN.md §5). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,
   # statusword TPDO2 on change) three drives per bus are 12 % nominal / 15 % worst case at
   # h = 5 ms, and 62 % / 75 % at 1 kHz (just above load_warn: `check-config` warns there).
-  # The built-in bus does not model bandwidth. udp_multicast channels are multicast
-  # groups on loopback; for SocketCAN set interface: socketcan and channel: can0 / can1
-  # (or vcan0 / vcan1), see systemd/stoftsmc-can.service.
-  interface: udp_multicast
+  # The built-in bus does not model bandwidth. localcan channels are names (letters, digits,
+  # '_', '.', '-'); every process that opens the same name is on that bus. Watch one with
+  # `python -m can.logger -i localcan -c can0` or `python -m can.viewer -i localcan -c can0`.
+  # interface: udp_multicast takes multicast groups as channels (e.g. 239.74.163.2); for
+  # SocketCAN set interface: socketcan and channel: can0 / can1 (or vcan0 / vcan1), see
+  # systemd/stoftsmc-can.service.
+  interface: localcan
   channels:
-    can0: {channel: 239.74.163.2, bitrate: 1000000}
-    can1: {channel: 239.74.163.3, bitrate: 1000000}
+    can0: {channel: can0, bitrate: 1000000}
+    can1: {channel: can1, bitrate: 1000000}
   heartbeat_producer_ms: 100   # drives' heartbeat and the master's own, ms
   heartbeat_consumer_ms: 300   # drives fault (0x6007 = 1) when the master is silent this long, ms
   sdo_timeout: 0.5             # s per SDO request during configure

@@ -27,7 +27,7 @@ import numpy as np
 from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import DriveError
 
-from .buses import close_buses, fileno_or_none, open_buses
+from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .busload import FrameSpec
 from .emcy import Emcy
 from .units import JointScaling
@@ -156,6 +156,13 @@ class DriveMasterBase(ABC):
             bus.send(msg)
         except (can.CanError, OSError) as exc:
             raise DriveError(f"bus {bus.channel_info}: send of 0x{msg.arbitration_id:03X} failed: {exc}") from exc
+
+    def _send_many(self, bus: can.BusABC, msgs: list[can.Message]) -> None:
+        """Like ``_send`` for several frames in order (one batch where the bus offers it)."""
+        try:
+            send_frames(bus, msgs)
+        except (can.CanError, OSError) as exc:
+            raise DriveError(f"bus {bus.channel_info}: send of {len(msgs)} frames failed: {exc}") from exc
 
     # ------------------------------------------------------------------ protocol hooks
     @classmethod

@@ -18,12 +18,13 @@ def open_buses(bus: BusConfig) -> dict[str, can.BusABC]:
     """``{channel name: bus}``; a failure closes what was opened and raises DriveError naming the channel.
 
     udp_multicast buses receive their own frames (multicast loopback); callers
-    drop the identifiers they send themselves.
+    drop the identifiers they send themselves. ``localcan`` (the built-in bus, module
+    localcan.py) checks its channel name when opened.
     """
     out: dict[str, can.BusABC] = {}
     try:
         for ch in bus.channels:
-            kwargs = {"fd": ch.fd} if bus.interface in ("udp_multicast", "socketcan") else {}
+            kwargs = {"fd": ch.fd} if bus.interface in ("udp_multicast", "socketcan", "localcan") else {}
             try:
                 b = can.Bus(interface=bus.interface, channel=ch.channel, **kwargs)
             except (OSError, can.CanError, ValueError) as exc:
@@ -38,6 +39,16 @@ def open_buses(bus: BusConfig) -> dict[str, can.BusABC]:
         close_buses(out)
         raise
     return out
+
+
+def send_frames(b: can.BusABC, msgs: list[can.Message]) -> None:
+    """Send ``msgs`` in order; one datagram (one receiver wake-up) where the bus offers ``send_batch``."""
+    batch = getattr(b, "send_batch", None)
+    if batch is not None:
+        batch(msgs)
+    else:
+        for m in msgs:
+            b.send(m)
 
 
 def close_buses(buses: dict[str, can.BusABC]) -> None:

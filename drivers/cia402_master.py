@@ -84,6 +84,7 @@ class Cia402Master(DriveMasterBase):
         self._hb_period_ns = bus_cfg.heartbeat_producer_ms * 1_000_000
         self._hb_next_ns = 0
         self._drive_bus: list[can.BusABC] = []
+        self._rpdo_groups: list[tuple[can.BusABC, list[can.Message]]] = []
         self._tables: dict[can.BusABC, dict[int, tuple[int, int]]] = {}
         self._done = self._pdo_done
         self._sdo_inbox: list[bytes | None] = [None] * n
@@ -131,6 +132,9 @@ class Cia402Master(DriveMasterBase):
                 c.HEARTBEAT_BASE + n: (_HEARTBEAT, j), c.SDO_TX_BASE + n: (_SDO, j),
                 c.RPDO1_BASE + n: (_OWN, j), c.SDO_RX_BASE + n: (_OWN, j),
             })
+        # Per bus, its drives' RPDO1s: sent as one batch where the bus can (one wake-up of the drives).
+        self._rpdo_groups = [(b, [m for m, db in zip(self._rpdo, self._drive_bus) if db is b])
+                             for b in self._bus_list]
 
     def _goodbye(self) -> None:
         # Reset communication: drives drop back to their default (no heartbeat consumer), so a
@@ -282,10 +286,12 @@ class Cia402Master(DriveMasterBase):
         return cur
 
     def _send_rpdos(self, permille) -> None:
-        pack, send, buses, cw = c.RPDO1.pack_into, self._send, self._drive_bus, self._cw
+        pack, cw = c.RPDO1.pack_into, self._cw
         for j, msg in enumerate(self._rpdo):
             pack(msg.data, 0, cw[j], int(permille[j]))
-            send(buses[j], msg)
+        send = self._send_many
+        for b, msgs in self._rpdo_groups:
+            send(b, msgs)
 
     def zero_and_quick_stop(self) -> None:
         """[RT-safe] RPDOs with zero torque and controlword Quick Stop, then a SYNC so they act now.

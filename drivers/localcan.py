@@ -19,6 +19,7 @@ bandwidth (check-config's bus-load model does that).
 
 from __future__ import annotations
 
+import os
 import select
 import socket
 import struct
@@ -30,13 +31,15 @@ from can import BusState, CanProtocol
 
 from .localcan_registry import SLOTS, Registry, check_channel, live_channels
 
-_HEAD = struct.Struct("<BB")     # wire version, sender slot
+_HEAD = struct.Struct("<BBxxII")  # wire version, sender slot, sender's random id, datagram number
 _FRAME = struct.Struct("<IBBB")  # arbitration id, flags, dlc, data length; then the data bytes
 _VERSION = 1
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = 1, 2, 4, 8, 16, 32
 _MAX_BATCH = 64                  # frames per datagram: 64 * 71 bytes stays far below a page pair
 _RECV_SIZE = 8192
 _PEEK_NOW = socket.MSG_PEEK | socket.MSG_DONTWAIT
+# SocketCAN's report of a controller whose receive queue overflowed (linux/can/error.h).
+_CAN_ERR_CRTL, _CAN_ERR_CRTL_RX_OVERFLOW = 0x004, 0x01
 
 
 def _encode(msg: can.Message) -> bytes:
@@ -68,12 +71,15 @@ class LocalCanBus(can.BusABC):
         self._echo = bool(receive_own_messages)
         self._fd = bool(fd)
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
-        self._head = _HEAD.pack(_VERSION, self._slot)
+        self._nonce = int.from_bytes(os.urandom(4), "little")
+        self._seq = 0
+        self._last = [(-1, 0)] * SLOTS   # per sender slot: (its id, last datagram number) seen
         self._gen = -1
         self._targets: tuple[tuple[int, bytes], ...] = ()
         self._pending: deque[can.Message] = deque()
         self._closed = False
         self.tx_dropped = 0      # datagrams a full receiver queue refused (lost for that receiver only)
+        self.rx_lost = 0         # datagrams this node missed (its queue was full), each reported by an error frame
         self.rx_invalid = 0      # datagrams that were not localcan frames
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
@@ -81,7 +87,7 @@ class LocalCanBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Put one frame on the bus. Never blocks (``timeout`` is accepted for the API and unused)."""
         self._check_fd(msg)
-        self._send_datagram(self._head + _encode(msg))
+        self._send_datagram(_encode(msg))
 
     def send_batch(self, msgs) -> None:
         """Several frames in this order, one datagram per 64: each receiver wakes once, reads them one by one."""
@@ -89,15 +95,17 @@ class LocalCanBus(can.BusABC):
             part = msgs[i:i + _MAX_BATCH]
             for m in part:
                 self._check_fd(m)
-            self._send_datagram(self._head + b"".join([_encode(m) for m in part]))
+            self._send_datagram(b"".join([_encode(m) for m in part]))
 
     def _check_fd(self, msg: can.Message) -> None:
         if msg.is_fd and not self._fd:
             raise can.CanOperationError(f"{self.channel_info}: opened with fd=False, cannot send a CAN FD frame")
 
-    def _send_datagram(self, data: bytes) -> None:
+    def _send_datagram(self, frames: bytes) -> None:
         if self._closed:
             raise can.CanOperationError(f"{self.channel_info}: bus is shut down")
+        self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
+        data = _HEAD.pack(_VERSION, self._slot, self._nonce, seq) + frames
         if self._registry.generation() != self._gen:
             self._refresh()
         sendto = self._sock.sendto
@@ -155,8 +163,16 @@ class LocalCanBus(can.BusABC):
         if len(data) < _HEAD.size or data[0] != _VERSION:
             self.rx_invalid += 1
             return False
-        own = data[1] == self._slot
+        _, slot, nonce, seq = _HEAD.unpack_from(data)
+        own = slot == self._slot
         out, off, end, size, ch = self._pending, _HEAD.size, len(data), _FRAME.size, self.channel
+        last_nonce, last_seq = self._last[slot % SLOTS]
+        self._last[slot % SLOTS] = (nonce, seq)
+        if last_nonce == nonce and seq != (last_seq + 1) & 0xFFFFFFFF:
+            self.rx_lost += (seq - last_seq - 1) & 0xFFFFFFFF
+            out.append(can.Message(timestamp=t, arbitration_id=_CAN_ERR_CRTL, is_extended_id=False,
+                                   is_error_frame=True, dlc=8, data=bytes((0, _CAN_ERR_CRTL_RX_OVERFLOW, 0, 0, 0, 0, 0, 0)),
+                                   channel=ch))
         while off + size <= end:
             cob, flags, dlc, n = _FRAME.unpack_from(data, off)
             off += size

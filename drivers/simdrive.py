@@ -47,7 +47,7 @@ from stoftsmc_daemon.config import CASES, Config, load_config
 from stoftsmc_daemon.errors import ConfigError, InputError
 
 from . import cia402 as c
-from .buses import close_buses, fileno_or_none, open_buses
+from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .simnode import SimNode
 
 DEFAULT_EMCY = 0x2310      # continuous over-current
@@ -123,12 +123,13 @@ class SimDrive:
         close_buses(self.buses)
 
     def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
-        bus = self.buses[ch]
-        for cob, data in frames:
-            try:
-                bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
-            except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
-                self.log(f"simdrive: send 0x{cob:03X} on {ch} failed: {exc}")
+        if not frames:
+            return
+        msgs = [can.Message(arbitration_id=cob, data=data, is_extended_id=False) for cob, data in frames]
+        try:
+            send_frames(self.buses[ch], msgs)          # one batch (one wake-up of the master) where offered
+        except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
+            self.log(f"simdrive: send of {', '.join(f'0x{m.arbitration_id:03X}' for m in msgs)} on {ch} failed: {exc}")
 
     # ------------------------------------------------------------------ main loop
     def run(self, stop: threading.Event | None = None, duration: float | None = None,

@@ -432,7 +432,7 @@ def _case(sec: _Section, name: str) -> CaseConfig:
 def _bus(sec: _Section) -> BusConfig:
     import ipaddress
 
-    interface = sec.choice("interface", ("udp_multicast", "socketcan", "virtual"), "udp_multicast")
+    interface = sec.choice("interface", ("localcan", "udp_multicast", "socketcan", "virtual"), "localcan")
     chans = sec.section("channels")
     channels = []
     for cname in list(chans.data):
