@@ -1,14 +1,16 @@
 """``localcan``: a CAN bus between processes of one host, as a python-can interface.
 
 No kernel CAN, no root, no broker. Each node (one ``can.Bus``) owns a slot of its channel
-(see :mod:`localcan_registry`) and one Unix datagram socket; sending a frame is one
-non-blocking ``sendto`` per other node, so every node and every sniffer sees every frame, in
-each sender's order. A receiver whose queue is full (the kernel holds 11 datagrams per socket)
-loses that datagram, as a CAN controller with a full receive FIFO loses frames; the sender never
-waits and counts it in ``tx_dropped``. A crashed node's name vanishes with the process; the
-next send to it reaps its slot. ``send_batch`` puts several frames in one datagram (one
-wake-up of each receiver); receivers still get them one ``recv`` at a time, and the socket
-stays readable until the last of them is returned, so ``fileno()`` works with select.
+(see :mod:`localcan_registry`) and listens there on a Unix ``SOCK_SEQPACKET`` socket; it
+connects once to every other node, so sending a frame is one non-blocking ``send`` per other
+node: every node and every sniffer sees every frame, in each sender's order. A connection
+holds about the sender's socket buffer (hundreds of frames); a receiver that falls that far
+behind loses frames, as a CAN controller with a full receive FIFO does, and is told by a
+SocketCAN RX-overflow error frame; the sender never waits (``send``'s timeout is unused) and
+counts the loss in ``tx_dropped``. A node that exits or crashes closes its connections; the
+next send to it reaps its slot. ``send_batch`` puts several frames in one packet (one
+wake-up of each receiver); receivers still get them one ``recv`` at a time, and ``fileno()``
+(an epoll descriptor) stays readable until the last of them is returned.
 
     can.Bus(interface="localcan", channel="can0", receive_own_messages=False)
     python -m can.logger -i localcan -c can0
@@ -31,13 +33,15 @@ from can import BusState, CanProtocol
 
 from .localcan_registry import SLOTS, Registry, check_channel, live_channels
 
-_HEAD = struct.Struct("<BBxxII")  # wire version, sender slot, sender's random id, datagram number
-_FRAME = struct.Struct("<IBBB")  # arbitration id, flags, dlc, data length; then the data bytes
+_HEAD = struct.Struct("<BBxxII")  # wire version, sender slot, sender's random id, packet number
+_FRAME = struct.Struct("<IBBB")   # arbitration id, flags, dlc, data length; then the data bytes
 _VERSION = 1
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = 1, 2, 4, 8, 16, 32
-_MAX_BATCH = 64                  # frames per datagram: 64 * 71 bytes stays far below a page pair
-_RECV_SIZE = 8192
+_MAX_BATCH = 64
+_RECV_SIZE = 8192                 # > 64 frames of 71 bytes
 _PEEK_NOW = socket.MSG_PEEK | socket.MSG_DONTWAIT
+_SEND = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
+_GONE = (BrokenPipeError, ConnectionResetError, ConnectionRefusedError, FileNotFoundError)
 # SocketCAN's report of a controller whose receive queue overflowed (linux/can/error.h).
 _CAN_ERR_CRTL, _CAN_ERR_CRTL_RX_OVERFLOW = 0x004, 0x01
 
@@ -59,13 +63,17 @@ class LocalCanBus(can.BusABC):
             self._registry = Registry(check_channel(channel))
         except (OSError, ValueError) as exc:
             raise can.CanInitializationError(str(exc)) from exc
-        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
+        self._epoll = select.epoll()
         try:
-            self._slot = self._registry.join(self._sock)
+            self._listener.setblocking(False)
+            self._slot = self._registry.join(self._listener, backlog=SLOTS)
         except OSError as exc:
-            self._sock.close()
+            self._listener.close()
+            self._epoll.close()
             self._registry.close()
             raise can.CanInitializationError(str(exc)) from exc
+        self._epoll.register(self._listener.fileno(), select.EPOLLIN)
         self.channel = channel
         self.channel_info = f"localcan channel {channel} (slot {self._slot})"
         self._echo = bool(receive_own_messages)
@@ -73,106 +81,161 @@ class LocalCanBus(can.BusABC):
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         self._nonce = int.from_bytes(os.urandom(4), "little")
         self._seq = 0
-        self._last = [(-1, 0)] * SLOTS   # per sender slot: (its id, last datagram number) seen
         self._gen = -1
-        self._targets: tuple[tuple[int, bytes], ...] = ()
+        self._out: dict[int, socket.socket] = {}          # slot -> our connection to that node
+        self._targets: tuple[tuple[int, socket.socket], ...] = ()
+        self._in: dict[int, socket.socket] = {}           # fd -> connection accepted from a node
+        self._ready: list[socket.socket] = []             # accepted connections epoll said are readable
         self._pending: deque[can.Message] = deque()
+        self._pending_sock: socket.socket | None = None   # holds the packet the pending frames came in
+        self._last = [(-1, 0)] * SLOTS                     # per sender slot: (its id, last packet number)
         self._closed = False
-        self.tx_dropped = 0      # datagrams a full receiver queue refused (lost for that receiver only)
-        self.rx_lost = 0         # datagrams this node missed (its queue was full), each reported by an error frame
-        self.rx_invalid = 0      # datagrams that were not localcan frames
+        self.tx_dropped = 0      # packets a full connection refused (lost for that receiver only)
+        self.rx_lost = 0         # packets this node missed, each gap reported by an error frame
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
     # ------------------------------------------------------------------ send
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Put one frame on the bus. Never blocks (``timeout`` is accepted for the API and unused)."""
         self._check_fd(msg)
-        self._send_datagram(_encode(msg))
+        self._send_packet(_encode(msg))
 
     def send_batch(self, msgs) -> None:
-        """Several frames in this order, one datagram per 64: each receiver wakes once, reads them one by one."""
+        """Several frames in this order, one packet per 64: each receiver wakes once, reads them one by one."""
         for i in range(0, len(msgs), _MAX_BATCH):
             part = msgs[i:i + _MAX_BATCH]
             for m in part:
                 self._check_fd(m)
-            self._send_datagram(b"".join([_encode(m) for m in part]))
+            self._send_packet(b"".join([_encode(m) for m in part]))
 
     def _check_fd(self, msg: can.Message) -> None:
         if msg.is_fd and not self._fd:
             raise can.CanOperationError(f"{self.channel_info}: opened with fd=False, cannot send a CAN FD frame")
 
-    def _send_datagram(self, frames: bytes) -> None:
+    def _send_packet(self, frames: bytes) -> None:
         if self._closed:
             raise can.CanOperationError(f"{self.channel_info}: bus is shut down")
-        self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
-        data = _HEAD.pack(_VERSION, self._slot, self._nonce, seq) + frames
         if self._registry.generation() != self._gen:
             self._refresh()
-        sendto = self._sock.sendto
-        for slot, addr in self._targets:
+        self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
+        data = _HEAD.pack(_VERSION, self._slot, self._nonce, seq) + frames
+        for slot, conn in self._targets:
             try:
-                sendto(data, socket.MSG_DONTWAIT, addr)
-            except BlockingIOError:                 # that receiver's queue is full: it loses this one
+                conn.send(data, _SEND)
+            except BlockingIOError:                 # that receiver is far behind: it loses this one
                 self.tx_dropped += 1
-            except (ConnectionRefusedError, FileNotFoundError):   # that node is gone
-                self._registry.reap(slot)
-                self._gen = -1
+            except _GONE:                           # that node is gone
+                self._drop(slot)
             except OSError as exc:
                 raise can.CanOperationError(f"{self.channel_info}: send failed: {exc}") from exc
 
     def _refresh(self) -> None:
+        """[on a membership change] Connect to nodes that joined, forget those that left."""
         gen, bits = self._registry.members()
-        addrs = self._registry.addresses
-        self._targets = tuple((s, addrs[s]) for s in range(SLOTS)
-                              if bits >> s & 1 and (s != self._slot or self._echo))
         self._gen = gen
+        want = {s for s in range(SLOTS) if bits >> s & 1 and (s != self._slot or self._echo)}
+        for s in set(self._out) - want:
+            self._out.pop(s).close()
+        for s in want - set(self._out):
+            conn = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
+            conn.setblocking(False)
+            try:
+                conn.connect(self._registry.addresses[s])
+            except BlockingIOError:                 # its backlog is full: try again at the next send
+                conn.close()
+                self._gen = -1
+                continue
+            except OSError:                          # it died without leaving
+                conn.close()
+                self._registry.reap(s)
+                self._gen = -1
+                continue
+            self._out[s] = conn
+        self._targets = tuple(sorted(self._out.items()))
+
+    def _drop(self, slot: int) -> None:
+        self._out.pop(slot).close()
+        self._targets = tuple(sorted(self._out.items()))
+        self._registry.reap(slot)
+        self._gen = -1                              # reconnect if a new node took the slot
 
     # ------------------------------------------------------------------ receive
     def _recv_internal(self, timeout: float | None):
         if self._pending:
             return self._pop(), False
-        sock = self._sock
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
-            try:
-                data = sock.recv(_RECV_SIZE, _PEEK_NOW)
-            except BlockingIOError:
-                wait = None if deadline is None else deadline - time.monotonic()
-                if wait is not None and wait <= 0:
-                    return None, False
+            while self._ready:
+                conn = self._ready[-1]
                 try:
-                    ready, _, _ = select.select((sock,), (), (), wait)
-                except (OSError, ValueError) as exc:
-                    raise self._recv_error(exc) from exc
-                if not ready:
-                    return None, False
-                continue
+                    data = conn.recv(_RECV_SIZE, _PEEK_NOW)
+                except BlockingIOError:
+                    self._ready.pop()
+                    continue
+                except OSError:
+                    data = b""
+                if not data:                        # that node left or died
+                    self._ready.pop()
+                    self._forget(conn)
+                    continue
+                if self._parse(data, time.monotonic()):
+                    self._pending_sock = conn
+                    return self._pop(), False
+                conn.recv(1, socket.MSG_DONTWAIT)  # not a localcan packet: discard
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                events = self._epoll.poll(-1 if wait is None else wait)
             except OSError as exc:
-                raise self._recv_error(exc) from exc
-            if self._parse(data, time.monotonic()):
-                return self._pop(), False
-            sock.recv(1, socket.MSG_DONTWAIT)          # not ours: discard
+                raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}") from exc
+            lfd, joined = self._listener.fileno(), False
+            for fd, _ in events:
+                if fd == lfd:
+                    joined = self._accept()
+                elif fd in self._in:
+                    self._ready.append(self._in[fd])
+            if joined:                              # a new connection may hold frames already
+                continue
+            if not self._ready and wait is not None and deadline - time.monotonic() <= 0:
+                return None, False
+
+    def _accept(self) -> bool:
+        joined = False
+        while True:
+            try:
+                conn, _ = self._listener.accept()
+            except OSError:
+                return joined
+            joined = True
+            conn.setblocking(False)
+            self._in[conn.fileno()] = conn
+            self._epoll.register(conn.fileno(), select.EPOLLIN)
+
+    def _forget(self, conn: socket.socket) -> None:
+        fd = conn.fileno()
+        if self._in.pop(fd, None) is not None:
+            self._epoll.unregister(fd)
+        conn.close()
 
     def _pop(self) -> can.Message:
         msg = self._pending.popleft()
         if not self._pending:
-            self._sock.recv(1, socket.MSG_DONTWAIT)    # last frame of its datagram: now take it off
+            self._pending_sock.recv(1, socket.MSG_DONTWAIT)   # last frame of its packet: take it off
+            self._pending_sock = None
         return msg
 
     def _parse(self, data: bytes, t: float) -> bool:
         if len(data) < _HEAD.size or data[0] != _VERSION:
-            self.rx_invalid += 1
             return False
         _, slot, nonce, seq = _HEAD.unpack_from(data)
-        own = slot == self._slot
         out, off, end, size, ch = self._pending, _HEAD.size, len(data), _FRAME.size, self.channel
         last_nonce, last_seq = self._last[slot % SLOTS]
         self._last[slot % SLOTS] = (nonce, seq)
         if last_nonce == nonce and seq != (last_seq + 1) & 0xFFFFFFFF:
             self.rx_lost += (seq - last_seq - 1) & 0xFFFFFFFF
             out.append(can.Message(timestamp=t, arbitration_id=_CAN_ERR_CRTL, is_extended_id=False,
-                                   is_error_frame=True, dlc=8, data=bytes((0, _CAN_ERR_CRTL_RX_OVERFLOW, 0, 0, 0, 0, 0, 0)),
-                                   channel=ch))
+                                   is_error_frame=True, dlc=8, channel=ch,
+                                   data=bytes((0, _CAN_ERR_CRTL_RX_OVERFLOW, 0, 0, 0, 0, 0, 0))))
+        rx = slot != self._slot
         while off + size <= end:
             cob, flags, dlc, n = _FRAME.unpack_from(data, off)
             off += size
@@ -181,18 +244,14 @@ class LocalCanBus(can.BusABC):
                 is_remote_frame=bool(flags & _RTR), is_error_frame=bool(flags & _ERR),
                 is_fd=bool(flags & _FD), bitrate_switch=bool(flags & _BRS),
                 error_state_indicator=bool(flags & _ESI), dlc=dlc, data=data[off:off + n],
-                channel=ch, is_rx=not own))
+                channel=ch, is_rx=rx))
             off += n
-        if not out:
-            self.rx_invalid += 1
         return bool(out)
-
-    def _recv_error(self, exc: Exception) -> can.CanOperationError:
-        return can.CanOperationError(f"{self.channel_info}: receive failed: {exc}")
 
     # ------------------------------------------------------------------ python-can API
     def fileno(self) -> int:
-        return self._sock.fileno()
+        """An epoll descriptor: readable while a frame, a packet or a joining node waits."""
+        return self._epoll.fileno()
 
     @property
     def state(self) -> BusState:
@@ -208,7 +267,9 @@ class LocalCanBus(can.BusABC):
             try:
                 self._registry.leave(self._slot)
             finally:
-                self._sock.close()
+                for conn in [*self._out.values(), *self._in.values(), self._listener]:
+                    conn.close()
+                self._epoll.close()
                 self._registry.close()
         super().shutdown()
 

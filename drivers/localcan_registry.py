@@ -1,11 +1,11 @@
 """Who is on a ``localcan`` channel: 64 node slots named in the kernel, a shared membership word.
 
-A node owns slot ``s`` of channel ``ch`` by binding the abstract Unix datagram address
+A node owns slot ``s`` of channel ``ch`` by binding its listening Unix socket to the abstract address
 ``\\0stoftsmc-localcan.<uid>.<ch>.<s>``. The kernel makes the claim atomic and frees the name
 when the process exits, however it exits. A 24-byte file (``/dev/shm`` or the temp folder)
 holds a seqlock generation and a 64-bit slot bitmap, so a sender learns of a joiner or a
 leaver by reading one word of shared memory, without a system call. A bit left by a crashed
-node is cleared by the first sender whose datagram that slot refuses, or taken over by the
+node is cleared by the first sender whose connection to it breaks, or taken over by the
 next node that binds the free name. No process relays frames: nothing's death stops the bus.
 """
 
@@ -47,6 +47,21 @@ def address(channel: str, slot: int) -> bytes:
     return f"\0stoftsmc-localcan.{os.getuid()}.{channel}.{slot}".encode()
 
 
+def alive(addr: bytes) -> bool:
+    """Whether a node listens at ``addr`` (a connection it will see open and close at once)."""
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    probe.setblocking(False)
+    try:
+        probe.connect(addr)
+        return True
+    except BlockingIOError:              # its backlog is full: alive, just not accepting yet
+        return True
+    except OSError:
+        return False
+    finally:
+        probe.close()
+
+
 def live_channels() -> list[str]:
     """Channels of this user whose registry lists at least one slot (for can.detect_available_configs)."""
     prefix = f"stoftsmc-localcan.{os.getuid()}."
@@ -62,35 +77,60 @@ def live_channels() -> list[str]:
                     magic, _, bits = _FILE.unpack(f.read(_FILE.size))
             except (OSError, struct.error):
                 continue
-            if magic == _MAGIC and bits:
-                out.append(name[len(prefix):])
+            ch = name[len(prefix):]
+            if magic == _MAGIC and any(bits >> s & 1 and alive(address(ch, s)) for s in range(SLOTS)):
+                out.append(ch)
     return out
 
 
 class Registry:
-    """One node's view of a channel's slot table; ``join`` binds ``sock`` to a free slot."""
+    """One node's view of a channel's slot table; ``join`` binds a listening socket to a free slot.
+
+    The last node to leave removes the file (under its lock); a node that opened it just
+    before notices the removal once it holds the lock (no links left) and opens it afresh.
+    """
 
     def __init__(self, channel: str):
         self.channel = check_channel(channel)
         self.path = registry_path(channel)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
-        try:
-            st = os.fstat(fd)
-            if st.st_uid != os.getuid():
-                raise PermissionError(f"localcan channel {channel!r}: {self.path} belongs to uid {st.st_uid}")
-            with _Lock(fd):
+        self.addresses = tuple(address(channel, s) for s in range(SLOTS))
+        self._fd, self._mm = self._open()
+
+    def _open(self) -> tuple[int, mmap.mmap]:
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+                st = os.fstat(fd)
+                if st.st_nlink == 0:                    # removed by a last leaver meanwhile
+                    os.close(fd)
+                    continue
+                if st.st_uid != os.getuid():
+                    raise PermissionError(f"localcan channel {self.channel!r}: {self.path} belongs to uid {st.st_uid}")
                 if st.st_size < _FILE.size:
                     os.ftruncate(fd, _FILE.size)
                     os.pwrite(fd, _FILE.pack(_MAGIC, 0, 0), 0)
-            self._mm = mmap.mmap(fd, _FILE.size)
-        except BaseException:
-            os.close(fd)
-            raise
-        self._fd = fd
-        if self._mm[:8] != _MAGIC:
+                mm = mmap.mmap(fd, _FILE.size)
+                if mm[:8] != _MAGIC:
+                    mm.close()
+                    raise ValueError(f"localcan channel {self.channel!r}: {self.path} is not a localcan registry")
+                fcntl.flock(fd, fcntl.LOCK_UN)
+                return fd, mm
+            except BaseException:
+                os.close(fd)
+                raise
+
+    def _lock(self) -> None:
+        """Hold the file's lock, on the file that is current (reopened if a last leaver removed ours)."""
+        while True:
+            fcntl.flock(self._fd, fcntl.LOCK_EX)
+            if os.fstat(self._fd).st_nlink:
+                return
             self.close()
-            raise ValueError(f"localcan channel {channel!r}: {self.path} is not a localcan registry")
-        self.addresses = tuple(address(channel, s) for s in range(SLOTS))
+            self._fd, self._mm = self._open()
+
+    def _unlock(self) -> None:
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def generation(self) -> int:
         return _GEN.unpack_from(self._mm, 8)[0]
@@ -103,8 +143,8 @@ class Registry:
             if g1 & 1 == 0 and _GEN.unpack_from(mm, 8)[0] == g1:
                 return g1, bits
 
-    def join(self, sock: socket.socket) -> int:
-        """Bind ``sock`` to the lowest free slot and list it; CanInitialization-style OSError when full."""
+    def join(self, sock: socket.socket, backlog: int) -> int:
+        """Bind the listening ``sock`` to the lowest free slot, listen, list it; OSError when all are taken."""
         for slot in range(SLOTS):
             try:
                 sock.bind(self.addresses[slot])
@@ -112,49 +152,44 @@ class Registry:
                 if exc.errno == errno.EADDRINUSE:
                     continue
                 raise
-            self._update(lambda bits: bits | (1 << slot))
+            sock.listen(backlog)
+            self._lock()
+            try:
+                self._write(lambda bits: bits | (1 << slot))
+            finally:
+                self._unlock()
             return slot
         raise OSError(errno.EUSERS, f"localcan channel {self.channel!r}: all {SLOTS} node slots are in use")
 
     def leave(self, slot: int) -> None:
-        self._update(lambda bits: bits & ~(1 << slot))
+        """Unlist ``slot``; the last live node removes the file (slots of crashed nodes do not count)."""
+        self._lock()
+        try:
+            bits = self._write(lambda bits: bits & ~(1 << slot))
+            if not any(bits >> s & 1 and alive(self.addresses[s]) for s in range(SLOTS)):
+                os.unlink(self.path)
+        finally:
+            self._unlock()
 
     def reap(self, slot: int) -> None:
-        """Clear ``slot`` if its name is still unbound (its node died); a node that took it since keeps it."""
-        with _Lock(self._fd):
-            probe = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-            try:
-                probe.connect(self.addresses[slot])
-                return
-            except OSError:
-                pass
-            finally:
-                probe.close()
-            self._write(lambda bits: bits & ~(1 << slot))
+        """Clear ``slot`` if nothing listens at its name (its node died); a node that took it since keeps it."""
+        self._lock()
+        try:
+            if not alive(self.addresses[slot]):
+                self._write(lambda bits: bits & ~(1 << slot))
+        finally:
+            self._unlock()
 
-    def _update(self, change) -> None:
-        with _Lock(self._fd):
-            self._write(change)
-
-    def _write(self, change) -> None:
+    def _write(self, change) -> int:
         _, gen, bits = _FILE.unpack_from(self._mm, 0)
+        bits = change(bits) & (2**SLOTS - 1)
         _GEN.pack_into(self._mm, 8, gen + 1)             # odd: readers retry
-        _GEN.pack_into(self._mm, 16, change(bits) & (2**SLOTS - 1))
+        _GEN.pack_into(self._mm, 16, bits)
         _GEN.pack_into(self._mm, 8, gen + 2)
+        return bits
 
     def close(self) -> None:
         try:
             self._mm.close()
         finally:
             os.close(self._fd)
-
-
-class _Lock:
-    def __init__(self, fd: int):
-        self.fd = fd
-
-    def __enter__(self):
-        fcntl.flock(self.fd, fcntl.LOCK_EX)
-
-    def __exit__(self, *exc):
-        fcntl.flock(self.fd, fcntl.LOCK_UN)

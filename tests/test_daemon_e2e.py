@@ -1,7 +1,7 @@
 """End to end: ``stoftsmc simdrive`` and ``stoftsmc run`` as two processes on the host's built-in bus.
 
-Bus: python-can udp_multicast on loopback, two channels of three drives (demo.yaml's
-layout), on multicast groups unique to this test process. Tick: ``E2E_H`` (default
+Bus: ``localcan`` (the built-in bus), two channels of three drives (demo.yaml's layout), on
+channel names unique to this test process. Tick: ``E2E_H`` (default
 10 ms, env ``STOFTSMC_E2E_H``), not 1 ms: the simulated drive answers each SYNC in
 lockstep, and on this shared 2-core machine the SYNC -> 12 TPDOs round trip over
 loopback multicast alone measured 3-4 ms median under the usual load (see
@@ -43,7 +43,7 @@ _groups = itertools.count(60 + os.getpid() % 120)
 
 # ---------------------------------------------------------------------- helpers (also used by tests/vcan)
 
-def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "udp_multicast",
+def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localcan",
                   channels: tuple[str, str] | None = None, name: str = "e2e.yaml", **overrides) -> Path:
     """demo.yaml at tick ``h`` on fresh channels; ``overrides`` are dotted keys, e.g. {"safety.overrun_ticks": 5}."""
     d = load_config_data(REPO / "config" / "demo.yaml")
@@ -65,7 +65,8 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "udp_mul
             g[law]["C1"] = [min(float(x), 0.5 / h) for x in c1]
     if channels is None:
         k = next(_groups)
-        channels = (f"239.75.{k}.2", f"239.75.{k}.3")
+        channels = ((f"239.75.{k}.2", f"239.75.{k}.3") if interface == "udp_multicast"
+                    else (f"e2e{os.getpid()}-{k}-0", f"e2e{os.getpid()}-{k}-1"))
     d["bus"]["interface"] = interface
     d["bus"]["channels"]["can0"]["channel"] = channels[0]
     d["bus"]["channels"]["can1"]["channel"] = channels[1]
@@ -222,7 +223,7 @@ def test_demo_config_is_ur5_plus_a_bus():
         assert demo[key] == ur5[key]
     for name, gains in demo["gains"].items():
         assert gains == ur5["gains"][name], f"config/demo.yaml gains.{name}: out of sync with config/ur5.yaml"
-    assert demo["bus"]["interface"] == "udp_multicast" and len(demo["bus"]["drives"]) == 6
+    assert demo["bus"]["interface"] == "localcan" and len(demo["bus"]["drives"]) == 6
     load_config(REPO / "config" / "demo.yaml")  # and it validates
 
 
@@ -380,7 +381,8 @@ def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
     timeout_ms = cfg["bus"]["heartbeat_consumer_ms"]
     sim = Sim(config)
     notify = Notify()
-    sniffers = [can.Bus(interface="udp_multicast", channel=ch["channel"]) for ch in cfg["bus"]["channels"].values()]
+    sniffers = [can.Bus(interface=cfg["bus"]["interface"], channel=ch["channel"])
+                for ch in cfg["bus"]["channels"].values()]
     try:
         proc = start_daemon(config, tmp_path / "logs", notify=notify)
         assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"

@@ -1,7 +1,7 @@
-"""Master against the simulated drives, one suite over two buses (python-can back2back_test habit).
+"""Master against the simulated drives, one suite over three buses (python-can back2back_test habit).
 
-``virtual``: simdrive in a thread of this process. ``udp_multicast``: ``stoftsmc
-simdrive`` as its own process. The vcan variant lives in tests/vcan/test_drive_vcan.py.
+``virtual``: simdrive in a thread of this process. ``localcan`` (the built-in bus) and
+``udp_multicast``: ``stoftsmc simdrive`` as its own process. The vcan variant lives in tests/vcan/test_drive_vcan.py.
 Deadlines are generous: the checks are protocol and behaviour, not 1 ms timing.
 """
 
@@ -16,7 +16,7 @@ from stoftsmc_drivers import cia402 as c
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_daemon.errors import DriveError
 
-from tests.test_drivers_support import ProcessSim, ThreadSim, injections, make_config, unique_groups, write_config
+from tests.test_drivers_support import ProcessSim, ThreadSim, injections, make_config, unique_channels, write_config
 
 DEADLINE_S = 0.5
 
@@ -24,7 +24,7 @@ DEADLINE_S = 0.5
 class Rig:
     def __init__(self, bus: str, tmp_path, *options: str, **bus_kw):
         self.bus = bus
-        groups = ("v0-" + tmp_path.name, "v1-" + tmp_path.name) if bus == "virtual" else unique_groups()
+        groups = ("v0-" + tmp_path.name, "v1-" + tmp_path.name) if bus == "virtual" else unique_channels(bus)
         bus_kw.setdefault("heartbeat_consumer_ms", 3000)   # shared, noisy host: no spurious heartbeat loss
         self.cfg = make_config(bus, groups, **bus_kw)
         if bus == "virtual":
@@ -65,7 +65,7 @@ class Rig:
         return self.sim.stop()
 
 
-@pytest.fixture(params=["virtual", "udp_multicast"])
+@pytest.fixture(params=["virtual", "localcan", "udp_multicast"])
 def bus(request):
     return request.param
 

@@ -39,6 +39,14 @@ def unique_groups() -> tuple[str, str]:
     return f"239.74.{k}.2", f"239.74.{k}.3"
 
 
+def unique_channels(interface: str = "localcan") -> tuple[str, str]:
+    """Two channels of ``interface`` no other test (of this or another process) uses."""
+    if interface == "udp_multicast":
+        return unique_groups()
+    k = next(_groups)
+    return f"drv{os.getpid()}-{k}-0", f"drv{os.getpid()}-{k}-1"
+
+
 def config_dict(interface: str, channels: tuple[str, str], **bus) -> dict:
     d = copy.deepcopy(_BASE)
     d["bus"] = {"interface": interface,

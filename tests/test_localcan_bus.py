@@ -21,7 +21,7 @@ import can
 import pytest
 
 from stoftsmc_drivers.localcan import LocalCanBus
-from stoftsmc_drivers.localcan_registry import Registry
+from stoftsmc_drivers.localcan_registry import Registry, registry_path
 
 REPO = Path(__file__).resolve().parent.parent
 _names = itertools.count()
@@ -66,6 +66,9 @@ def _frames(bus, n: int) -> list[can.Message]:
 
 
 def _members(channel: str) -> int:
+    """The channel's slot bitmap; 0 when no registry file exists (the last node removed it)."""
+    if not os.path.exists(registry_path(channel)):
+        return 0
     r = Registry(channel)
     try:
         return r.members()[1]
@@ -136,11 +139,12 @@ def test_own_echo_only_when_asked(channel, buses):
     quiet, echo = buses(channel), buses(channel, receive_own_messages=True)
     quiet.send(can.Message(arbitration_id=0x101, is_extended_id=False))
     echo.send(can.Message(arbitration_id=0x102, is_extended_id=False))
-    # Had quiet heard its own 0x101, it would be queued ahead of echo's 0x102.
     first = quiet.recv(WAIT_S)
     assert first is not None and first.arbitration_id == 0x102 and first.is_rx
+    # An own echo would have been queued in the kernel during quiet.send, so recv(0) would find it.
+    assert quiet.recv(0.0) is None
     got = _frames(echo, 2)
-    assert [(m.arbitration_id, m.is_rx) for m in got] == [(0x101, True), (0x102, False)]
+    assert sorted((m.arbitration_id, m.is_rx) for m in got) == [(0x101, True), (0x102, False)]
 
 
 def test_batch_keeps_the_socket_readable_until_its_last_frame(channel, buses):
@@ -190,19 +194,20 @@ def test_sigkilled_node_blocks_nobody_and_its_slot_is_reclaimed(channel, buses):
 def test_node_that_stops_reading_loses_frames_and_is_told(channel, buses):
     """A full receive queue costs that node frames (reported as a SocketCAN RX overflow), nobody else."""
     sender, reader, stalled = buses(channel), buses(channel), buses(channel)
-    n = 40
-    for k in range(n):
-        sender.send(can.Message(arbitration_id=0x300, data=bytes((k,)), is_extended_id=False))
-        assert reader.recv(WAIT_S).data[0] == k
-    assert sender.tx_dropped > 0
+    n = 0
+    while sender.tx_dropped < 5 and n < 200_000:   # until the stalled node's queue has been full a while
+        sender.send(can.Message(arbitration_id=0x300, data=n.to_bytes(4, "little"), is_extended_id=False))
+        assert int.from_bytes(reader.recv(WAIT_S).data, "little") == n
+        n += 1
+    assert sender.tx_dropped == 5 and reader.rx_lost == 0
     kept = []
     while (m := stalled.recv(0.0)) is not None:
-        kept.append(m.data[0])
+        kept.append(int.from_bytes(m.data, "little"))
     assert kept == list(range(len(kept))) and len(kept) + sender.tx_dropped == n
-    sender.send(can.Message(arbitration_id=0x300, data=bytes((n,)), is_extended_id=False))
+    sender.send(can.Message(arbitration_id=0x300, data=n.to_bytes(4, "little"), is_extended_id=False))
     err, nxt = _frames(stalled, 2)
     assert err.is_error_frame and err.arbitration_id == 0x004 and err.data[1] == 0x01
-    assert nxt.data[0] == n and stalled.rx_lost == sender.tx_dropped
+    assert int.from_bytes(nxt.data, "little") == n and stalled.rx_lost == 5
 
 
 @pytest.mark.parametrize("bad", ["", "a/b", "with space", ".hidden", "x" * 33, 7])
