@@ -1,15 +1,18 @@
-"""Loop timing at 1 kHz on this host over the built-in bus, beside cyclictest in the same run.
+"""Loop timing at 1 kHz on this host, localcan and udp_multicast in one run, each beside cyclictest.
 
-Runs ``stoftsmc simdrive`` + ``stoftsmc run`` (demo.yaml at h = 1 ms on private
-multicast groups, Case II: hold then payload, so the arm stays put whatever the
-timing does; law PD + gravity and fault thresholds relaxed so the run lasts) for ``--seconds`` s and,
-at the same time, ``cyclictest`` at the same interval and priority (SCHED_FIFO 50,
-mlockall). Prints wake-up lateness (median / p99 / p99.9 / max), compute time
-(wake-up to setpoints sent), feedback-to-setpoint latency, overruns and missed
-ticks, cyclictest's latency at the same percentiles, and the ratio ours / cyclictest.
+For each bus (``--buses``, default ``localcan,udp_multicast``) runs ``stoftsmc simdrive`` +
+``stoftsmc run`` (demo.yaml at h = 1 ms on private channels, Case II: hold then payload, so
+the arm stays put whatever the timing does; law PD + gravity and fault thresholds relaxed so
+the run lasts) for ``--seconds`` s and, at the same time, ``cyclictest`` at the same interval
+and priority (SCHED_FIFO 50, mlockall). Per bus it prints median / p99 / p99.9 / max of
+- the exchange: wake-up to this tick's feedback received (SYNC out, 6 TPDOs back),
+  i.e. ``compute_ns - latency_ns`` of the log,
+- the daemon's own work: feedback received to setpoints sent (``latency_ns``),
+- wake-up lateness (``wake_late_ns``) and cyclictest's at the same percentiles,
+and the ticks on time: ticks of the run executed with fresh feedback and no overrun.
 Asserts nothing.
 
-    python bench/loop_bench.py [--seconds 60]
+    python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast]
 
 Needs ``cyclictest`` (Debian ``rt-tests``: ``apt-get install -y --no-install-recommends rt-tests``).
 """
@@ -34,12 +37,14 @@ REPO = Path(__file__).resolve().parent.parent
 PCTS = (50, 99, 99.9, 100)
 
 
-def _config(tmp: Path) -> Path:
+def _config(tmp: Path, interface: str) -> Path:
     d = load_config_data(REPO / "config" / "demo.yaml")
     d["h"] = 0.001  # the benchmark is the 1 kHz loop, whatever rate the demo runs at
     k = 100 + os.getpid() % 100
-    d["bus"]["channels"]["can0"]["channel"] = f"239.76.{k}.2"
-    d["bus"]["channels"]["can1"]["channel"] = f"239.76.{k}.3"
+    channels = {"udp_multicast": (f"239.76.{k}.2", f"239.76.{k}.3"),
+                "localcan": (f"bench{os.getpid()}-0", f"bench{os.getpid()}-1")}[interface]
+    d["bus"]["interface"] = interface
+    d["bus"]["channels"]["can0"]["channel"], d["bus"]["channels"]["can1"]["channel"] = channels
     # A benchmark measures timing; it must not end at the first late feedback.
     d["safety"]["feedback_missing_ticks"] = 1_000_000
     d["safety"]["overrun_ticks"] = 1_000_000
@@ -47,7 +52,7 @@ def _config(tmp: Path) -> Path:
     # unstable within ~0.1 s when the host makes every feedback stale, and the bench would end at the
     # overspeed fault. PD + g costs ~10 us less per tick than STO-FTSMC (bench/control_tick.py).
     d["controller"]["law"] = "pd-gravity"
-    out = tmp / "bench.yaml"
+    out = tmp / f"bench-{interface}.yaml"
     out.write_text(yaml.safe_dump(d))
     return out
 
@@ -93,58 +98,57 @@ def _row(name: str, x_us) -> str:
     return f"| {name} | " + " | ".join(f"{v:.0f}" for v in p) + " |"
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=60.0, help="length of the run (default 60)")
-    args = ap.parse_args()
+def _run(interface: str, seconds: float, tmp: Path) -> int:
     from stoftsmc_daemon.log import read_log
+    from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK
 
-    tmp = Path(tempfile.mkdtemp(prefix="loop-bench-"))
-    config = _config(tmp)
+    config = _config(tmp, interface)
     sim = subprocess.Popen(_cli("simdrive", "--config", config, "--case", "II", "--once"), cwd=REPO,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ct = None
+    ct, ct_cmd = None, ""
     try:
         line = sim.stdout.readline()
         if not line.startswith("simdrive: ready"):
-            print(f"simdrive did not start: {line!r} {sim.stderr.read()}", file=sys.stderr)
+            print(f"{interface}: simdrive did not start: {line!r} {sim.stderr.read()}", file=sys.stderr)
             return 1
-        daemon = subprocess.Popen(_cli("run", "--config", config, "--case", "II", "--duration", args.seconds,
-                                       "--log-dir", tmp / "logs"), cwd=REPO, stdout=subprocess.PIPE,
+        daemon = subprocess.Popen(_cli("run", "--config", config, "--case", "II", "--duration", seconds,
+                                       "--log-dir", tmp / f"logs-{interface}"), cwd=REPO, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True)
         time.sleep(3.0)  # cyclictest during the loop, not during the daemon's start-up
-        ct, ct_cmd = _cyclictest(args.seconds - 4.0, 1000)
+        ct, ct_cmd = _cyclictest(seconds - 4.0, 1000)
         out, err = daemon.communicate()
         ct_out = ""
-        if ct is not None and not isinstance(ct, str):
+        if ct is not None:
             ct_out, _ = ct.communicate()
     finally:
         for p in (sim, ct):
-            if p is not None and not isinstance(p, str) and p.poll() is None:
+            if p is not None and p.poll() is None:
                 p.terminate()
                 p.wait(10)
     files = [ln[5:].strip() for ln in out.splitlines() if ln.startswith("log: ")]
     if not files:
-        print(f"daemon produced no log:\n{out}\n{err}", file=sys.stderr)
+        print(f"{interface}: daemon produced no log:\n{out}\n{err}", file=sys.stderr)
         return 1
     c = read_log(files).cycles
     stop = [ln for ln in out.splitlines() if ln.startswith(("state:", "ticks:"))]
     late, comp, lat = c["wake_late_ns"] / 1e3, c["compute_ns"] / 1e3, c["latency_ns"] / 1e3
-    stale = int(((c["flags"] >> 9) & 1).sum())
-    print(f"loop_bench: {args.seconds:g} s at h = 1 ms over udp_multicast (simdrive in lockstep), "
-          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    span = int(c["tick"][-1] - c["tick"][0]) + 1
+    on_time = int(((c["flags"] & (FLAG_OVERRUN | FLAG_STALE_FEEDBACK)) == 0).sum())
+    print(f"### {interface}: {seconds:g} s at h = 1 ms (simdrive in lockstep), {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.2f}")
     print("\n".join(stop))
-    print(f"records {len(c['tick'])}, ticks skipped {int((np.diff(c['tick']) - 1).sum())}, "
-          f"ticks with stale feedback {stale}")
+    print(f"ticks on time {on_time} of {span} ({100.0 * on_time / span:.2f} %); records {len(c['tick'])}, "
+          f"ticks skipped {span - len(c['tick'])}, with stale feedback "
+          f"{int(((c['flags'] & FLAG_STALE_FEEDBACK) != 0).sum())}, overrun {int(((c['flags'] & FLAG_OVERRUN) != 0).sum())}")
     print()
     print("| us | median | p99 | p99.9 | max |")
     print("|---|---:|---:|---:|---:|")
+    print(_row("exchange (wake-up to feedback received)", comp - lat))
+    print(_row("daemon's own work (feedback to setpoints sent, latency_ns)", lat))
     print(_row("daemon wake-up lateness", late))
-    print(_row("daemon compute (wake-up to setpoints sent)", comp))
-    print(_row("daemon feedback-to-setpoint", lat))
     res = _hist_percentiles(ct_out) if ct_out else None
     if res is None:
-        print(f"| cyclictest | n/a ({ct_cmd if isinstance(ct_cmd, str) else 'no output'}) | | | |")
+        print(f"| cyclictest | n/a ({ct_cmd or 'no output'}) | | | |")
     else:
         pct, overflow = res
         print("| cyclictest wake-up latency | " + " | ".join(f"{v:.0f}" for v in pct) + " |")
@@ -152,8 +156,21 @@ def main() -> int:
         print("| ratio daemon / cyclictest | " + " | ".join(
             f"{o / max(v, 1.0):.2f}" for o, v in zip(ours, pct)) + " |")
         print(f"\ncyclictest: {ct_cmd} ({overflow} samples over 20 ms)")
-    print(f"log: {files[0]}")
+    print(f"log: {files[0]}\n")
     return 0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="length of each bus's run (default 60)")
+    ap.add_argument("--buses", default="localcan,udp_multicast",
+                    help="comma-separated interfaces, run one after the other (default localcan,udp_multicast)")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="loop-bench-"))
+    rc = 0
+    for interface in args.buses.split(","):
+        rc |= _run(interface.strip(), args.seconds, tmp)
+    return rc
 
 
 if __name__ == "__main__":
