@@ -166,16 +166,16 @@ class LocalCanBus(can.BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             while self._ready:
-                conn = self._ready[-1]
+                # One packet per connection per epoll round: the next round lists it again if it
+                # holds more, which is cheaper than a recv that fails (raises) on an empty one.
+                conn = self._ready.pop()
                 try:
                     data = conn.recv(_RECV_SIZE, _PEEK_NOW)
                 except BlockingIOError:
-                    self._ready.pop()
                     continue
                 except OSError:
                     data = b""
                 if not data:                        # that node left or died
-                    self._ready.pop()
                     self._forget(conn)
                     continue
                 if self._parse(data, time.monotonic()):
