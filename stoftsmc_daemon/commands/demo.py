@@ -5,9 +5,9 @@ Exactly what two shells would do by hand::
     stoftsmc simdrive --config config/demo.yaml
     stoftsmc run --config config/demo.yaml --duration 10
 
-The bus is python-can ``udp_multicast`` on loopback (no CAN hardware, no kernel
-module); a config whose bus says ``socketcan`` (e.g. vcan0/vcan1) runs the same
-way on SocketCAN. The simulated drive runs in its own session so a Ctrl-C at the
+The bus is ``localcan``, this package's python-can interface between processes
+(no CAN hardware, no kernel module); a config whose bus says ``socketcan`` (e.g.
+vcan0/vcan1) or ``udp_multicast`` runs the same way on that bus. The simulated drive runs in its own session so a Ctrl-C at the
 terminal reaches only the daemon, which stops in order; the demo then ends the
 simulated drive. No process is left behind, whatever happens.
 """
