@@ -62,6 +62,39 @@ def alive(addr: bytes) -> bool:
         probe.close()
 
 
+def listening(channel: str) -> set[int] | None:
+    """Slots of ``channel`` with a listening socket, from /proc/net/unix (None if unreadable).
+
+    Unlike :func:`alive` this opens no connection, so the live nodes see nothing.
+    """
+    prefix = f"@stoftsmc-localcan.{os.getuid()}.{channel}."
+    try:
+        with open("/proc/net/unix") as f:
+            lines = f.read().splitlines()[1:]
+    except OSError:
+        return None
+    out = set()
+    for line in lines:
+        parts = line.split()
+        # Flags 00010000 (__SO_ACCEPTCON) marks a listening socket.
+        if len(parts) >= 8 and parts[7].startswith(prefix) and parts[3] == "00010000":
+            tail = parts[7][len(prefix):]
+            if tail.isdigit():
+                out.add(int(tail))
+    return out
+
+
+def _live(channel: str, bits: int) -> bool:
+    """Whether any slot set in ``bits`` has a live node."""
+    slots = [s for s in range(SLOTS) if bits >> s & 1]
+    if not slots:
+        return False
+    up = listening(channel)
+    if up is None:
+        return any(alive(address(channel, s)) for s in slots)
+    return bool(up.intersection(slots))
+
+
 def live_channels() -> list[str]:
     """Channels of this user whose registry lists at least one slot (for can.detect_available_configs)."""
     prefix = f"stoftsmc-localcan.{os.getuid()}."
@@ -78,7 +111,7 @@ def live_channels() -> list[str]:
             except (OSError, struct.error):
                 continue
             ch = name[len(prefix):]
-            if magic == _MAGIC and any(bits >> s & 1 and alive(address(ch, s)) for s in range(SLOTS)):
+            if magic == _MAGIC and _live(ch, bits):
                 out.append(ch)
     return out
 
@@ -166,7 +199,7 @@ class Registry:
         self._lock()
         try:
             bits = self._write(lambda bits: bits & ~(1 << slot))
-            if not any(bits >> s & 1 and alive(self.addresses[s]) for s in range(SLOTS)):
+            if not _live(self.channel, bits):
                 os.unlink(self.path)
         finally:
             self._unlock()
