@@ -62,26 +62,68 @@ def alive(addr: bytes) -> bool:
         probe.close()
 
 
-def listening(channel: str) -> set[int] | None:
-    """Slots of ``channel`` with a listening socket, from /proc/net/unix (None if unreadable).
+def listening_all() -> dict[str, set[int]] | None:
+    """{channel: slots with a listening socket} of this user, from /proc/net/unix (None if unreadable).
 
     Unlike :func:`alive` this opens no connection, so the live nodes see nothing.
     """
-    prefix = f"@stoftsmc-localcan.{os.getuid()}.{channel}."
+    prefix = f"@stoftsmc-localcan.{os.getuid()}."
     try:
         with open("/proc/net/unix") as f:
             lines = f.read().splitlines()[1:]
     except OSError:
         return None
-    out = set()
+    out: dict[str, set[int]] = {}
     for line in lines:
         parts = line.split()
         # Flags 00010000 (__SO_ACCEPTCON) marks a listening socket.
         if len(parts) >= 8 and parts[7].startswith(prefix) and parts[3] == "00010000":
-            tail = parts[7][len(prefix):]
-            if tail.isdigit():
-                out.add(int(tail))
+            ch, _, slot = parts[7][len(prefix):].rpartition(".")
+            if slot.isdigit():
+                out.setdefault(ch, set()).add(int(slot))
     return out
+
+
+def listening(channel: str) -> set[int] | None:
+    """Slots of ``channel`` with a listening socket (see :func:`listening_all`)."""
+    up = listening_all()
+    return None if up is None else up.get(channel, set())
+
+
+def sweep(keep: str) -> None:
+    """Remove this user's registry files of channels (other than ``keep``) with no live node.
+
+    The last node of a channel removes its file when it shuts down; this catches the files of
+    channels whose last node was killed. Under each file's lock, so a node joining it meanwhile
+    reopens a fresh one (see Registry._lock).
+    """
+    up = listening_all()
+    if up is None:
+        return
+    prefix = f"stoftsmc-localcan.{os.getuid()}."
+    folder = _folder()
+    try:
+        names = [n for n in os.listdir(folder) if n.startswith(prefix) and n[len(prefix):] != keep]
+    except OSError:
+        return
+    for name in names:
+        ch = name[len(prefix):]
+        if up.get(ch):
+            continue
+        path = os.path.join(folder, name)
+        try:
+            fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            again = listening(ch)
+            if os.fstat(fd).st_nlink and again is not None and not again:
+                os.unlink(path)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
 
 
 def _live(channel: str, bits: int) -> bool:
@@ -191,6 +233,7 @@ class Registry:
                 self._write(lambda bits: bits | (1 << slot))
             finally:
                 self._unlock()
+            sweep(keep=self.channel)
             return slot
         raise OSError(errno.EUSERS, f"localcan channel {self.channel!r}: all {SLOTS} node slots are in use")
 

@@ -251,3 +251,17 @@ def test_can_logger_sees_frames(channel, buses):
         reader.join(5)
     text = "".join(lines)
     assert "ID:      5a1" in text and "de ad" in text and "ID:      5a2" in text and "be ef" in text, text
+
+
+def test_registry_file_goes_with_the_last_node(channel, buses):
+    """A clean shutdown of the last node removes the file; a killed last node's file goes at the next join."""
+    a = buses(channel)
+    assert os.path.exists(registry_path(channel))
+    a.shutdown()
+    assert not os.path.exists(registry_path(channel))
+    victim, _ = _node(channel, 0x181, 0)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait(WAIT_S)
+    assert os.path.exists(registry_path(channel))
+    buses(channel + "-other")
+    assert not os.path.exists(registry_path(channel))
