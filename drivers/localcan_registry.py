@@ -195,10 +195,13 @@ class Registry:
                 os.close(fd)
                 raise
 
-    def _lock(self) -> None:
-        """Hold the file's lock, on the file that is current (reopened if a last leaver removed ours)."""
+    def _lock(self, wait: bool = True) -> None:
+        """Hold the file's lock, on the file that is current (reopened if a last leaver removed ours).
+
+        ``wait=False`` raises BlockingIOError instead of waiting for another holder.
+        """
         while True:
-            fcntl.flock(self._fd, fcntl.LOCK_EX)
+            fcntl.flock(self._fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
             if os.fstat(self._fd).st_nlink:
                 return
             self.close()
@@ -248,8 +251,15 @@ class Registry:
             self._unlock()
 
     def reap(self, slot: int) -> None:
-        """Clear ``slot`` if nothing listens at its name (its node died); a node that took it since keeps it."""
-        self._lock()
+        """Clear ``slot`` if nothing listens at its name (its node died); a node that took it since keeps it.
+
+        Called from send: never waits for the lock (a holder stopped mid-join must not stall a
+        sender); when it is taken the slot stays listed and a later send reaps it.
+        """
+        try:
+            self._lock(wait=False)
+        except BlockingIOError:
+            return
         try:
             if not alive(self.addresses[slot]):
                 self._write(lambda bits: bits & ~(1 << slot))
