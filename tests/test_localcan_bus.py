@@ -265,3 +265,34 @@ def test_registry_file_goes_with_the_last_node(channel, buses):
     assert os.path.exists(registry_path(channel))
     buses(channel + "-other")
     assert not os.path.exists(registry_path(channel))
+
+
+def test_sender_does_not_wait_for_a_held_registry_lock(channel, buses):
+    """A process stopped while holding the registry lock (mid-join) must not stall a sender's reaping."""
+    import fcntl
+
+    sender, receiver = buses(channel), buses(channel)
+    victim, slot = _node(channel, 0x181, 0)
+    sender.send(can.Message(arbitration_id=0x1, is_extended_id=False))   # connects to the victim
+    assert receiver.recv(WAIT_S).arbitration_id == 0x1
+    victim.send_signal(signal.SIGKILL)
+    victim.wait(WAIT_S)
+    fd = os.open(registry_path(channel), os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)                 # the stopped holder
+        sender.send(can.Message(arbitration_id=0x2, is_extended_id=False))
+        assert receiver.recv(WAIT_S).arbitration_id == 0x2
+        assert _members_unlocked(channel) >> slot & 1  # not reaped: the lock was taken
+    finally:
+        os.close(fd)
+    sender.send(can.Message(arbitration_id=0x3, is_extended_id=False))
+    assert receiver.recv(WAIT_S).arbitration_id == 0x3
+    assert not _members(channel) >> slot & 1           # reaped once the lock was free
+
+
+def _members_unlocked(channel: str) -> int:
+    """The slot bitmap read straight from the file (no lock taken)."""
+    import struct
+
+    with open(registry_path(channel), "rb") as f:
+        return struct.unpack("<8sQQ", f.read(24))[2]
