@@ -73,7 +73,7 @@ def _six_drives(v: Any) -> Any:
 class BusConfig(Section):
     """Protocol-neutral keys; :func:`bus_model` adds ``protocol`` and one section per protocol."""
 
-    interface: Choice("udp_multicast", "socketcan", "virtual") = "udp_multicast"   # python-can interface
+    interface: Choice("localcan", "udp_multicast", "socketcan", "virtual") = "localcan"   # python-can interface
     channel_map: dict[str, ChannelConfig] = Field(alias="channels")
     load_warn: Number(0, 1, lo_open=True) = 0.7
     drives: Annotated[tuple[DriveConfig, ...], BeforeValidator(_six_drives)]

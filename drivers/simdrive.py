@@ -45,7 +45,7 @@ from stoftsmc_daemon.config import Config
 from stoftsmc_daemon.errors import ConfigError
 
 from . import cia402 as c
-from .buses import close_buses, fileno_or_none, open_buses
+from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .simnode import SimNode
 
 DEFAULT_EMCY = 0x2310      # continuous over-current (--inject-emcy without a code)
@@ -105,12 +105,14 @@ class SimDrive:
         close_buses(self.buses)
 
     def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
-        bus = self.buses[ch]
-        for cob, data in frames:
-            try:
-                bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
-            except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
-                log.warning("simdrive: send 0x%03X on %s failed: %s", cob, ch, exc)
+        if not frames:
+            return
+        msgs = [can.Message(arbitration_id=cob, data=data, is_extended_id=False) for cob, data in frames]
+        try:
+            send_frames(self.buses[ch], msgs)          # one batch (one wake-up of the master) where offered
+        except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
+            log.warning("simdrive: send of %s on %s failed: %s",
+                        ", ".join(f"0x{m.arbitration_id:03X}" for m in msgs), ch, exc)
 
     # ------------------------------------------------------------------ main loop
     def run(self, stop: threading.Event | None = None, duration: float | None = None,

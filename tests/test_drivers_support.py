@@ -47,6 +47,14 @@ def unique_groups() -> tuple[str, str]:
     return f"239.74.{os.getpid() % 256}.{k}", f"239.74.{os.getpid() % 256}.{k + 1}"
 
 
+def unique_channels(interface: str = "localcan") -> tuple[str, str]:
+    """Two channels of ``interface`` no other test (of this or another process) uses."""
+    if interface == "udp_multicast":
+        return unique_groups()
+    k = next(_groups)
+    return f"drv{os.getpid()}-{k}-0", f"drv{os.getpid()}-{k}-1"
+
+
 def config_dict(interface: str, channels: tuple[str, str], **bus) -> dict:
     d = copy.deepcopy(_BASE)
     d["bus"] = {"interface": interface,
@@ -144,6 +152,7 @@ class Transport:
 # One line per transport. The vcan (socketcan) entry is made in tests/vcan, from its fixture.
 TRANSPORTS = (
     Transport("virtual", lambda tag: (f"v0-{tag}", f"v1-{tag}"), in_process=True),
+    Transport("localcan", lambda tag: unique_channels("localcan")),
     Transport("udp_multicast", lambda tag: unique_groups()),
 )
 
