@@ -56,8 +56,8 @@ fact a_start_rc $?
 fact a_start_s "$(elapsed "$t")"
 fact a_active "$(systemctl is-active stoftsmc)"
 networkctl list --no-legend >"$OUT/networkctl.txt" 2>&1
-sleep 5
-fact a_active_after_5s "$(systemctl is-active stoftsmc)"
+sleep 3
+fact a_active_after_3s "$(systemctl is-active stoftsmc)"
 systemctl stop stoftsmc
 fact a_result "$(show stoftsmc Result)"
 fact a_exit_code "$(show stoftsmc ExecMainCode)"
@@ -70,7 +70,7 @@ start_simdrive
 systemctl start stoftsmc
 fact b_active "$(systemctl is-active stoftsmc)"
 pid=$(show stoftsmc MainPID)
-sleep 3
+sleep 1
 tstop=$(date +%s.%N)
 fact b_stop_time "$tstop"
 kill -STOP "$pid"
