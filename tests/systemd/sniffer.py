@@ -9,7 +9,9 @@ import time
 
 import can
 
-with can.Bus(interface="socketcan", channel="") as bus, open(sys.argv[1], "a", buffering=1) as out:
+# Filtered in the kernel (ids 0x080-0x0FF only): the guest's CPU stays with the daemon and simdrive.
+with can.Bus(interface="socketcan", channel="", can_filters=[{"can_id": 0x080, "can_mask": 0x780}]) as bus, \
+         open(sys.argv[1], "a", buffering=1) as out:
     out.write(f"{time.time():.3f} - 0 sniffer-ready\n")
     while True:
         msg = bus.recv(1.0)

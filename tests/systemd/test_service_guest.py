@@ -27,13 +27,14 @@ REPO = Path(__file__).resolve().parents[2]
 RUNNER = REPO / "scripts" / "systemd-guest" / "run.sh"
 ROOT = Path(os.environ.get("STOFTSMC_SYSTEMD_ROOT", REPO / ".cache" / "systemd-root"))
 HEARTBEAT_EMCY = 0x8130
-# h = 50 ms as tests/vcan: the simulated arm has no brakes, and the first tick after enable acts with
-# zero torque, so at h = 100 ms the shoulder falls to 3.4 rad/s in that one tick (over the 3.15 rad/s
-# limit; seen in this guest). Measured under load (another TCG guest on the same 2 cores): wake-up to
+# h = 80 ms: the simulated arm has no brakes, and the first tick after enable acts with zero torque,
+# so at h = 100 ms the shoulder fell to 3.4 rad/s in that one tick (over the 3.15 rad/s limit; seen
+# in this guest); at 50 ms the loaded guest's compute (44-64 ms median) overran, skipped ticks and
+# the hold diverged within 30 ticks (seen twice). Measured under load (another TCG guest on the same 2 cores): wake-up to
 # setpoints sent 94 ms median, so ticks overrun and are skipped (the lockstep plant waits for SYNC),
 # and the master's heartbeat once paused > 300 ms between enable and the first tick. Hence fault
 # thresholds a slow guest does not trip; none of the assertions depends on them.
-GUEST_H = 0.05
+GUEST_H = 0.08
 GUEST_CONFIG = {
     "controller.relaxation": 0.5,             # λ = 0.5 as tests/vcan: late feedback, |z| = 0.71
     "cases.I.reference": {"kind": "hold"},    # what the shipped unit does: no reference named
