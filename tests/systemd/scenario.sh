@@ -55,7 +55,9 @@ systemctl start stoftsmc
 fact a_start_rc $?
 fact a_start_s "$(elapsed "$t")"
 fact a_active "$(systemctl is-active stoftsmc)"
-networkctl list --no-legend >"$OUT/networkctl.txt" 2>&1
+for l in vcan0 vcan1; do   # networkd's own state files (networkctl needs D-Bus, absent here)
+    echo "$l $(grep -h '^ADMIN_STATE=' "/run/systemd/netif/links/$(cat /sys/class/net/$l/ifindex)")"
+done >"$OUT/networkd-links.txt" 2>&1
 sleep 3
 fact a_active_after_3s "$(systemctl is-active stoftsmc)"
 systemctl stop stoftsmc

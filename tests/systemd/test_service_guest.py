@@ -97,8 +97,8 @@ def test_install_and_links(guest):
     assert facts["verify_rc"] == "0", (out / "verify.txt").read_text()
     assert (out / "verify.txt").read_text().strip() == ""
     assert facts["links"] == "2"     # systemd-networkd created vcan0 and vcan1 from the .netdev files
-    links = {line.split()[1]: line.split()[3:] for line in (out / "networkctl.txt").read_text().splitlines()}
-    assert links["vcan0"][-1] == links["vcan1"][-1] == "configured", links
+    links = (out / "networkd-links.txt").read_text().splitlines()
+    assert links == ["vcan0 ADMIN_STATE=configured", "vcan1 ADMIN_STATE=configured"]
 
 
 def test_ready_then_controlled_stop_exit_0(guest):
@@ -106,7 +106,8 @@ def test_ready_then_controlled_stop_exit_0(guest):
     assert facts["a_start_rc"] == "0"
     assert facts["a_active"] == "active"           # READY=1 reached (Type=notify)
     assert facts["a_active_after_3s"] == "active"
-    assert (facts["a_result"], facts["a_exit_code"], facts["a_exit_status"]) == ("success", "1", "0")
+    # ExecMainCode reads 0 once the unit is inactive again (seen on systemd 252); the status stays.
+    assert (facts["a_result"], facts["a_exit_status"]) == ("success", "0")
     journal = (out / "journal-a.txt").read_text()
     assert "state: STOPPED" in journal, journal[-2000:]
 
