@@ -36,7 +36,11 @@ HEARTBEAT_EMCY = 0x8130
 # thresholds a slow guest does not trip; none of the assertions depends on them.
 GUEST_H = 0.08
 GUEST_CONFIG = {
-    "controller.relaxation": 0.5,             # λ = 0.5 as tests/vcan: late feedback, |z| = 0.71
+    # This test is about the service's life cycle, not tracking: a hold by PD + gravity with soft
+    # gains (natural frequency ~3 rad/s per joint, about 0.25 rad per 80 ms tick) stays stable when
+    # the slow guest's feedback arrives ticks late, where the equivalent-control laws diverged here.
+    "controller.law": "pd-gravity",
+    "gains.tuned-5ms.pd": {"Kp": [30.0, 40.0, 10.0, 0.5, 0.5, 0.1], "Kd": [10.0, 12.0, 3.0, 0.1, 0.1, 0.02]},
     "cases.I.reference": {"kind": "hold"},    # what the shipped unit does: no reference named
     "safety.overrun_ticks": 100000,
     "safety.feedback_missing_ticks": 30,
