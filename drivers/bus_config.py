@@ -33,7 +33,7 @@ class ChannelConfig(Section):
         return self._name
 
     @model_validator(mode="after")
-    def _fd_rates(self) -> "ChannelConfig":
+    def _fd_rates(self) -> ChannelConfig:
         if self.fd and self.data_bitrate < self.bitrate:
             raise fail("a CAN FD channel needs data_bitrate >= bitrate", key="data_bitrate")
         return self
@@ -58,7 +58,7 @@ class DriveConfig(Section):
         return self._joint
 
     @model_validator(mode="after")
-    def _direction_sign(self) -> "DriveConfig":
+    def _direction_sign(self) -> DriveConfig:
         if self.direction == 0:
             raise fail("expected 1 or -1, got 0", key="direction")
         return self
@@ -93,7 +93,7 @@ class BusConfig(Section):
         return getattr(self, self.protocol, None) or options_schema(self.protocol)()
 
     @model_validator(mode="after")
-    def _cross_checks(self) -> "BusConfig":
+    def _cross_checks(self) -> BusConfig:
         for name, ch in self.channel_map.items():
             ch._name = name
         for i, d in enumerate(self.drives):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import socket
 
 import can
@@ -53,10 +54,9 @@ def send_frames(b: can.BusABC, msgs: list[can.Message]) -> None:
 
 def close_buses(buses: dict[str, can.BusABC]) -> None:
     for b in buses.values():
-        try:
+        # Shutting down: nothing useful is left to do with a failure.
+        with contextlib.suppress(Exception):
             b.shutdown()
-        except Exception:  # noqa: BLE001 - shutting down; nothing useful left to do with it
-            pass
     buses.clear()
 
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 from stoftsmc_daemon.config import BusConfig, ChannelConfig, Config
 from stoftsmc_daemon.errors import ConfigError
 
-from .framespec import FrameSpec  # noqa: F401 - the model's unit, re-exported
+from .framespec import FrameSpec  # the model's unit, re-exported
 
 CAN_HEADER_SFF_BITS = 19
 CAN_HEADER_EFF_BITS = 39

@@ -48,7 +48,7 @@ class DriveEvent:
     to keep one past its tick. ``str()`` builds the text (protocol wording) only when asked.
     """
 
-    __slots__ = ("joint", "kind", "code", "info", "_describe")
+    __slots__ = ("_describe", "code", "info", "joint", "kind")
 
     def __init__(self, describe: Callable[[DriveEvent], str]):
         self.joint = -1

@@ -233,7 +233,7 @@ class Registry:
             sock.listen(backlog)
             self._lock()
             try:
-                self._write(lambda bits: bits | (1 << slot))
+                self._write(lambda bits: bits | (1 << slot))  # noqa: B023 - called within this iteration
             finally:
                 self._unlock()
             sweep(keep=self.channel)

@@ -16,7 +16,7 @@ from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import ConfigError
 
 from .base import DriveEvent, DriveMasterBase, EventKind, Feedback  # noqa: F401 - re-exported for the daemon
-from .protocols import PROTOCOLS  # noqa: F401 - the table, re-exported
+from .protocols import PROTOCOLS  # the table, re-exported
 
 
 def protocol_class(bus_cfg: BusConfig) -> type[DriveMasterBase]:
@@ -26,6 +26,6 @@ def protocol_class(bus_cfg: BusConfig) -> type[DriveMasterBase]:
     return getattr(importlib.import_module(module), name)
 
 
-def DriveMaster(bus_cfg: BusConfig, h: float) -> DriveMasterBase:  # noqa: N802 - reads as a class at call sites
+def DriveMaster(bus_cfg: BusConfig, h: float) -> DriveMasterBase:  # named like a class: reads as one at call sites
     """The drive master for ``bus_cfg.protocol`` (CiA 402 by default), not yet open."""
     return protocol_class(bus_cfg)(bus_cfg, h)

@@ -17,5 +17,7 @@ class Protocol(NamedTuple):
 
 
 PROTOCOLS: dict[str, Protocol] = {
-    "cia402": Protocol("stoftsmc_drivers.cia402_master", "Cia402Master", "stoftsmc_drivers.cia402_config:Cia402Options"),
+    "cia402": Protocol(
+        "stoftsmc_drivers.cia402_master", "Cia402Master", "stoftsmc_drivers.cia402_config:Cia402Options"
+    ),
 }

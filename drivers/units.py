@@ -41,7 +41,7 @@ class JointScaling:
     current_limit: float        # A
 
     @classmethod
-    def from_drive(cls, d: DriveConfig) -> "JointScaling":
+    def from_drive(cls, d: DriveConfig) -> JointScaling:
         return cls(d.direction, d.offset_counts, 2.0 * math.pi / d.counts_per_rev,
                    d.gear_ratio * d.efficiency, d.torque_constant, d.rated_torque, d.current_limit)
 

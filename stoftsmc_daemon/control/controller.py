@@ -76,7 +76,7 @@ class Controller:
         self.k = 0
 
     @classmethod
-    def from_config(cls, cfg: Any, model: Any, law: str | None = None, gains: str | None = None) -> "Controller":
+    def from_config(cls, cfg: Any, model: Any, law: str | None = None, gains: str | None = None) -> Controller:
         """From a loaded :class:`stoftsmc_daemon.config.Config` (not imported: the core does not
         depend on the loader); ``law``/``gains`` override the config's."""
         limit = cfg.robot.torque_limit if cfg.robot.torque_limit is not None else model.effort_limit

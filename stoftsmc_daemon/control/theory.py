@@ -334,12 +334,12 @@ def _search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: floa
     P_full = _blkdiag([info["P"][2 * blocks_index[i]:2 * blocks_index[i] + 2,
                                  2 * blocks_index[i]:2 * blocks_index[i] + 2]
                        for i in range(len(blocks))])
-    I = np.eye(P_full.shape[0])
+    eye = np.eye(P_full.shape[0])
     A_full = _blkdiag(list(blocks))
-    max_eig = ineq14_max_eig(A_full, P_full, info["lam1"] * I, info["lam2"] * I,
-                             info["q"] * I, info["rho"])
-    betas = theorem1_betas(P_full, info["lam1"] * I, info["lam2"] * I, info["lam3"] * I,
-                           info["q"] * I, L1max, L2max, h, d1, n)
+    max_eig = ineq14_max_eig(A_full, P_full, info["lam1"] * eye, info["lam2"] * eye,
+                             info["q"] * eye, info["rho"])
+    betas = theorem1_betas(P_full, info["lam1"] * eye, info["lam2"] * eye, info["lam3"] * eye,
+                           info["q"] * eye, L1max, L2max, h, d1, n)
     res.rho, res.P = info["rho"], P_full
     res.lam1, res.lam2, res.lam3, res.q = info["lam1"], info["lam2"], info["lam3"], info["q"]
     res.betas, res.max_eig = betas, max_eig

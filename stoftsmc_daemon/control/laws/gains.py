@@ -53,7 +53,7 @@ class GainSet:
         self.sections = {k: v for k, v in sections.items() if v is not None}
 
     @classmethod
-    def from_model(cls, name: str, model: Section) -> "GainSet":
+    def from_model(cls, name: str, model: Section) -> GainSet:
         return cls(name, {k: getattr(model, k) for k in type(model).model_fields})
 
     def __getattr__(self, key: str) -> Any:
@@ -68,7 +68,7 @@ class GainSet:
     def missing_for(self, law: type[Law]) -> list[str]:
         return [k for k in law.Gains.model_fields if k not in self.sections]
 
-    def replace(self, name: str | None = None, **sections: Section) -> "GainSet":
+    def replace(self, name: str | None = None, **sections: Section) -> GainSet:
         return GainSet(name or self.name, {**self.sections, **sections})
 
     def values(self) -> dict[str, dict]:
@@ -90,7 +90,7 @@ class ControllerConfig(Section):
     relaxation: Number(0, 1, hi_open=True) = 0.0         # λ in s(k+1) = λ s(k); 0 = eq. 22
 
     @model_validator(mode="after")
-    def _observer_needs_sto(self) -> "ControllerConfig":
+    def _observer_needs_sto(self) -> ControllerConfig:
         if self.velocity_source == "observer" and not LAWS[self.law].has_observer:
             raise fail(f"'observer' needs an STO law ({', '.join(observer_laws())}), not {self.law}",
                        key="velocity_source")
