@@ -15,19 +15,33 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 from numba import config as _numba_config
-from numba import njit
+
+if TYPE_CHECKING:
+    _F = TypeVar("_F", bound=Callable[..., Any])
+
+    # numba's own njit is untyped: mypy would see every kernel as Any. Typed, it keeps the
+    # kernel's own signature (the compiled dispatcher is called the same way).
+    def njit(*, cache: bool = ...) -> Callable[[_F], _F]: ...
+else:
+    from numba import njit
+
+Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
 
 # numba caches next to this file; where that is read-only (an install under /usr, a service user,
 # a read-only root in a test guest) and no NUMBA_CACHE_DIR is set, cache under the temp folder
 # instead of failing at import ("no locator available").
 _here = os.path.dirname(os.path.abspath(__file__))
-if not _numba_config.CACHE_DIR and not os.access(os.path.join(_here, "__pycache__")
-                                                 if os.path.isdir(os.path.join(_here, "__pycache__")) else _here,
-                                                 os.W_OK):
-    _numba_config.CACHE_DIR = os.path.join(tempfile.gettempdir(), f"stoftsmc-numba-cache-{os.getuid()}")
+_cache_here = os.path.join(_here, "__pycache__") if os.path.isdir(os.path.join(_here, "__pycache__")) else _here
+# numba sets CACHE_DIR from the environment at import, out of mypy's sight.
+if not _numba_config.CACHE_DIR and not os.access(_cache_here, os.W_OK):  # type: ignore[attr-defined]
+    _numba_config.CACHE_DIR = os.path.join(  # type: ignore[attr-defined]
+        tempfile.gettempdir(), f"stoftsmc-numba-cache-{os.getuid()}")
 
 # rows of the state buffer
 V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, LIMIT = range(17)
@@ -44,10 +58,13 @@ EST_NONE, EST_STO, EST_DEM = 0, 1, 2
 @njit(cache=True)
 def sig(x: float, a: float) -> float:
     """``|x|^a · sign(x)`` with ``sign(0) = 0`` (Notations)."""
+    # float ** float is Any to mypy (it may be complex); both bases here are positive.
     if x > 0.0:
-        return x**a
+        y: float = x**a
+        return y
     if x < 0.0:
-        return -((-x) ** a)
+        y = -((-x) ** a)
+        return y
     return 0.0
 
 
@@ -61,7 +78,7 @@ def sign(x: float) -> float:
 
 
 @njit(cache=True)
-def tracking_errors(b, i, q, q_ref, v_ref):
+def tracking_errors(b: Buf, i: int, q: Buf, q_ref: Buf, v_ref: Buf) -> tuple[float, float]:
     """Joint i's ``e1 = x_r − q``, ``e2 = ẋ_r − v`` (eq. 6), stored in the buffer and returned."""
     e1 = q_ref[i] - q[i]
     e2 = v_ref[i] - b[V, i]
@@ -71,7 +88,7 @@ def tracking_errors(b, i, q, q_ref, v_ref):
 
 
 @njit(cache=True)
-def measure_velocity(b, q, v_meas, h, k, source):
+def measure_velocity(b: Buf, q: Buf, v_meas: Buf, h: float, k: int, source: int) -> None:
     """Fill ``X2`` (the observer's measured x2) and ``V`` (the law's velocity); save ``Z2`` pre-update."""
     n = q.shape[0]
     for i in range(n):
@@ -88,7 +105,8 @@ def measure_velocity(b, q, v_meas, h, k, source):
 
 
 @njit(cache=True)
-def sliding_mode_acceleration(b, g, q, q_ref, v_ref, a_ref, h, alpha, lam, terminal, estimator, have_prev):
+def sliding_mode_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, a_ref: Buf, h: float, alpha: float,
+                              lam: float, terminal: bool, estimator: int, have_prev: bool) -> None:
     """Errors (eq. 6), surface s (eq. 21, or 33 if not ``terminal``) and the commanded
     acceleration ``u`` of eq. 24 (or 34) from ``s(k+1) = λ s(k)``::
 
@@ -114,7 +132,7 @@ def sliding_mode_acceleration(b, g, q, q_ref, v_ref, a_ref, h, alpha, lam, termi
 
 
 @njit(cache=True)
-def computed_torque_acceleration(b, g, q, q_ref, v_ref, a_ref):
+def computed_torque_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, a_ref: Buf) -> None:
     """``u = ẍr + Kd e2 + Kp e1`` (computed torque; Kp 1/s², Kd 1/s)."""
     for i in range(q.shape[0]):
         e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
@@ -122,7 +140,7 @@ def computed_torque_acceleration(b, g, q, q_ref, v_ref, a_ref):
 
 
 @njit(cache=True)
-def torque_from_acceleration(b, M, nle):
+def torque_from_acceleration(b: Buf, M: Buf, nle: Buf) -> int:
     """``τ_cmd = M u + nle`` (eq. 24: M·(−f) = nle, eq. 4), then saturate; returns saturation bits."""
     n = M.shape[0]
     for i in range(n):
@@ -134,7 +152,7 @@ def torque_from_acceleration(b, M, nle):
 
 
 @njit(cache=True)
-def pd_gravity_torque(b, g, q, q_ref, v_ref, grav):
+def pd_gravity_torque(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, grav: Buf) -> int:
     """``τ_cmd = Kp e1 + Kd e2 + g(q)`` (PD + gravity; Kp N·m/rad, Kd N·m·s/rad), then saturate."""
     for i in range(q.shape[0]):
         e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
@@ -143,7 +161,7 @@ def pd_gravity_torque(b, g, q, q_ref, v_ref, grav):
 
 
 @njit(cache=True)
-def saturate(b):
+def saturate(b: Buf) -> int:
     """``τ = clip(τ_cmd, −limit, limit)``; bit i of the result set where joint i was clipped.
 
     NaN passes through unclipped, so the caller's finiteness check still sees it.
@@ -162,7 +180,7 @@ def saturate(b):
 
 
 @njit(cache=True)
-def sto_update(b, g, drift, h):
+def sto_update(b: Buf, g: Buf, drift: Buf, h: float) -> None:
     """Super-twisting observer, eq. 12, with ``x̃2 = x2 − z2`` and ``drift = f + M⁻¹τ``::
 
         z2(k+1) = z2 + h (drift + z3) + h L1 sig^½(x̃2) + L3 x̃2
@@ -177,7 +195,7 @@ def sto_update(b, g, drift, h):
 
 
 @njit(cache=True)
-def dem_store(b, a_ref, drift):
+def dem_store(b: Buf, a_ref: Buf, drift: Buf) -> None:
     """Keep tick k's ``e2``, ``ẍr`` and ``f + M⁻¹τ`` for the DEM estimate of tick k+1 (eq. 32)."""
     for i in range(b.shape[1]):
         b[E2PREV, i] = b[E2, i]
@@ -210,14 +228,15 @@ P_VISCOUS, P_COULOMB, P_TAU_EXT = range(3)
 
 
 @njit(cache=True)
-def net_torque(tau, v, p, inv_vs, out):
+def net_torque(tau: Buf, v: Buf, p: Buf, inv_vs: float, out: Buf) -> None:
     """``τ + τ_ext − (b v + Fc tanh(v / v_s))``: applied torque minus smooth friction (N·m)."""
     for i in range(tau.shape[0]):
         out[i] = tau[i] + p[P_TAU_EXT, i] - (p[P_VISCOUS, i] * v[i] + p[P_COULOMB, i] * math.tanh(v[i] * inv_vs))
 
 
 @njit(cache=True)
-def integrate_then_net_torque(q, v, a, dt, semi_implicit, tau, p, inv_vs, out):
+def integrate_then_net_torque(q: Buf, v: Buf, a: Buf, dt: float, semi_implicit: bool, tau: Buf, p: Buf,
+                              inv_vs: float, out: Buf) -> None:
     """One substep of ``dt`` with acceleration ``a``, then the next substep's net torque.
 
     ``semi_implicit``: ``v ← v + dt a`` then ``q ← q + dt v`` (new velocity);
@@ -235,7 +254,8 @@ def integrate_then_net_torque(q, v, a, dt, semi_implicit, tau, p, inv_vs, out):
 
 
 @njit(cache=True)
-def encoder(q, v, resolution, position_noise, velocity_noise, noise, qm, vm):
+def encoder(q: Buf, v: Buf, resolution: float, position_noise: float, velocity_noise: float, noise: Buf,
+            qm: Buf, vm: Buf) -> None:
     """Measured position (whole counts of ``resolution`` rad, plus noise) and drive velocity."""
     for i in range(q.shape[0]):
         x = q[i]

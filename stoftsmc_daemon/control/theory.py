@@ -35,11 +35,17 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import solve_discrete_lyapunov
 from scipy.optimize import minimize
+
+if TYPE_CHECKING:
+    from .laws.gains import GainSet
 
 # Default d1* (bound on ‖ḋ‖ of Assumption 1) for check-config, rad/s³. The paper gives no
 # value; 100 rad/s³ is a payload-step-free, moderate-speed UR5 guess. Only β = h·d1* uses it.
@@ -93,11 +99,12 @@ def rho_upper(radius: float) -> float:
 def ineq14_lhs(A: np.ndarray, P: np.ndarray, Lam1: np.ndarray, Lam2: np.ndarray,
                Q: np.ndarray, rho: float) -> np.ndarray:
     """Left side of (14): ``Aᵀ(P + P(Λ1 + Λ2)P)A − (1 − ρ)P + Q`` (must be ``≤ 0``)."""
-    M = A.T @ (P + P @ (Lam1 + Lam2) @ P) @ A - (1.0 - rho) * P + Q
+    M: NDArray[np.float64] = A.T @ (P + P @ (Lam1 + Lam2) @ P) @ A - (1.0 - rho) * P + Q
     return 0.5 * (M + M.T)  # symmetrise away round-off before taking eigenvalues
 
 
-def ineq14_max_eig(A, P, Lam1, Lam2, Q, rho) -> float:
+def ineq14_max_eig(A: np.ndarray, P: np.ndarray, Lam1: np.ndarray, Lam2: np.ndarray,
+                   Q: np.ndarray, rho: float) -> float:
     """Largest eigenvalue of the left side of (14); (14) holds iff this is ``<= 0``."""
     return float(np.max(np.linalg.eigvalsh(ineq14_lhs(A, P, Lam1, Lam2, Q, rho))))
 
@@ -111,7 +118,7 @@ def lyapunov_P(A: np.ndarray, rho: float, Qp: np.ndarray) -> np.ndarray:
     hence ``a = Asᵀ``.
     """
     As = A / math.sqrt(1.0 - rho)
-    P = solve_discrete_lyapunov(As.T, Qp / (1.0 - rho))
+    P: NDArray[np.float64] = solve_discrete_lyapunov(As.T, Qp / (1.0 - rho))
     return 0.5 * (P + P.T)
 
 
@@ -165,7 +172,7 @@ class Theorem1Result:
     lam3: float | None = None
     q: float | None = None
     max_eig: float | None = None     # of (14)'s left side, verified ≤ 0 when found
-    betas: dict = field(default_factory=dict)
+    betas: dict[str, float] = field(default_factory=dict)
     eta1: float | None = None
     note: str = ""
 
@@ -176,7 +183,7 @@ class Theorem1Result:
         return float(ev[0]), float(ev[-1])
 
 
-def _blkdiag(mats) -> np.ndarray:
+def _blkdiag(mats: Sequence[np.ndarray]) -> np.ndarray:
     m = len(mats)
     out = np.zeros((2 * m, 2 * m))
     for i, M in enumerate(mats):
@@ -200,7 +207,9 @@ def _sym2_eig(a: float, b: float, c: float) -> tuple[float, float]:
     return m - r, m + r
 
 
-def _evaluate(theta, blocks, L1max, L2max, h, d1, n, rho_max, want_matrices=False):
+def _evaluate(theta: np.ndarray | Sequence[float], blocks: Sequence[np.ndarray], L1max: float, L2max: float,
+              h: float, d1: float, n: int, rho_max: float,
+              want_matrices: bool = False) -> tuple[float, dict[str, Any] | None] | None:
     """η1 for one point of the search box; ``None`` if the point is infeasible.
 
     ``theta = (ρ logit, log w, t logit, s logit, log μ)``:
@@ -266,7 +275,7 @@ def _evaluate(theta, blocks, L1max, L2max, h, d1, n, rho_max, want_matrices=Fals
 
 # search_theorem1 is pure and costs ~1 s; memoised on its inputs so repeated reports of the
 # same gains (several gain sets sharing observer gains, test suites) do not redo it.
-_SEARCH_CACHE: dict = {}
+_SEARCH_CACHE: dict[tuple[Any, ...], Theorem1Result] = {}
 
 
 def search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: float, d1: float,
@@ -300,7 +309,7 @@ def _search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: floa
     L2max = float(np.max(L2))
     # identical joints give identical blocks: search over the distinct ones only
     uniq: list[np.ndarray] = []
-    blocks_index = []
+    blocks_index: list[int] = []
     for A in blocks:
         for j, U in enumerate(uniq):
             if np.array_equal(A, U):
@@ -310,7 +319,7 @@ def _search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: floa
             blocks_index.append(len(uniq))
             uniq.append(A)
 
-    def cost(theta):
+    def cost(theta: np.ndarray) -> float:
         try:
             out = _evaluate(theta, uniq, L1max, L2max, h, d1, n, rmax)
         except (np.linalg.LinAlgError, ValueError, OverflowError, ZeroDivisionError):
@@ -328,7 +337,9 @@ def _search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: floa
     if best is None or best.fun >= 1e300:
         res.note = "no feasible point in the search box"
         return res
-    _, info = _evaluate(best.x, uniq, L1max, L2max, h, d1, n, rmax, want_matrices=True)
+    evaluated = _evaluate(best.x, uniq, L1max, L2max, h, d1, n, rmax, want_matrices=True)
+    assert evaluated is not None and evaluated[1] is not None  # best.fun < 1e300: a feasible point
+    info = evaluated[1]
     # Verify on the full block-diagonal matrices, independently of the search's 2×2
     # shortcuts: (14)'s largest eigenvalue directly, and η1 from the general β formulas.
     P_full = _blkdiag([info["P"][2 * blocks_index[i]:2 * blocks_index[i] + 2,
@@ -358,48 +369,51 @@ def phi(alpha: float) -> float:
     """Φ(α) of Lemma 1, eq. 10: ``1 + α^{α/(1−α)} − α^{1/(1−α)}`` (Φ(2/3) = 1 + 4/9 − 8/27)."""
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"Lemma 1 needs 0 < alpha < 1, got {alpha!r}")
-    return 1.0 + alpha ** (alpha / (1.0 - alpha)) - alpha ** (1.0 / (1.0 - alpha))
+    return float(1.0 + alpha ** (alpha / (1.0 - alpha)) - alpha ** (1.0 / (1.0 - alpha)))
 
 
-def lemma1_bound(iota1, iota2, nu, alpha: float):
+def lemma1_bound(iota1: ArrayLike, iota2: ArrayLike, nu: float | np.ndarray, alpha: float) -> np.ndarray:
     """Ultimate bound of ``ξ⁺ = ξ − ι1 sig^α ξ − ι2 ξ + χ``, ``|χ| ≤ ν`` (Lemma 1, eq. 9).
 
     ``Φ(α)·max{(ν/ι1)^{1/α}, (ι1/(1 − ι2))^{1/(1−α)}}``; needs ι1 > 0, 0 < ι2 < 1.
     Works elementwise on arrays.
     """
-    iota1 = np.asarray(iota1, dtype=np.float64)
-    iota2 = np.asarray(iota2, dtype=np.float64)
-    return phi(alpha) * np.maximum((nu / iota1) ** (1.0 / alpha),
-                                   (iota1 / (1.0 - iota2)) ** (1.0 / (1.0 - alpha)))
+    i1 = np.asarray(iota1, dtype=np.float64)
+    i2 = np.asarray(iota2, dtype=np.float64)
+    out: np.ndarray = phi(alpha) * np.maximum((nu / i1) ** (1.0 / alpha),
+                                              (i1 / (1.0 - i2)) ** (1.0 / (1.0 - alpha)))
+    return out
 
 
-def lemma2_bound(iota, nu):
+def lemma2_bound(iota: ArrayLike, nu: float | np.ndarray) -> np.ndarray:
     """Ultimate bound ``ν/|ι|`` of ``ξ⁺ = ξ − ιξ + χ``, ``|ι| < 1``, ``|χ| < ν`` (Lemma 2)."""
-    return nu / np.abs(np.asarray(iota, dtype=np.float64))
+    out: np.ndarray = nu / np.abs(np.asarray(iota, dtype=np.float64))
+    return out
 
 
-def ftsmc_bound(h: float, eta1, c1, c2, alpha: float):
+def ftsmc_bound(h: float, eta1: ArrayLike, c1: ArrayLike, c2: ArrayLike, alpha: float) -> np.ndarray:
     """FTSMC ultimate position-error bound ρ1 per joint, eq. 29 (rad).
 
     eq. 27 is Lemma 1's system with ``ι1 = h c2i``, ``ι2 = h c1i``, ``χ = h s(k)`` and
     ``|s| ≤ h η1`` (eq. 26), so ``ν = h² η1``:
     ``ρ1 = Φ(α) max{(h η1/c2i)^{1/α}, (h c2i/(1 − h c1i))^{1/(1−α)}}``.
     """
-    c1 = np.asarray(c1, dtype=np.float64)
-    c2 = np.asarray(c2, dtype=np.float64)
-    return lemma1_bound(h * c2, h * c1, h * h * np.asarray(eta1, dtype=np.float64), alpha)
+    c1a = np.asarray(c1, dtype=np.float64)
+    c2a = np.asarray(c2, dtype=np.float64)
+    return lemma1_bound(h * c2a, h * c1a, h * h * np.asarray(eta1, dtype=np.float64), alpha)
 
 
-def ftsmc_bound_terms(h: float, eta1, c1, c2, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+def ftsmc_bound_terms(h: float, eta1: ArrayLike, c1: ArrayLike, c2: ArrayLike,
+                      alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """The two terms inside eq. 29's max (without Φ): disturbance term and surface term."""
-    c1 = np.asarray(c1, dtype=np.float64)
-    c2 = np.asarray(c2, dtype=np.float64)
-    t1 = (h * np.asarray(eta1, dtype=np.float64) / c2) ** (1.0 / alpha)
-    t2 = (h * c2 / (1.0 - h * c1)) ** (1.0 / (1.0 - alpha))
+    c1a = np.asarray(c1, dtype=np.float64)
+    c2a = np.asarray(c2, dtype=np.float64)
+    t1 = (h * np.asarray(eta1, dtype=np.float64) / c2a) ** (1.0 / alpha)
+    t2 = (h * c2a / (1.0 - h * c1a)) ** (1.0 / (1.0 - alpha))
     return t1, t2
 
 
-def lsmc_bound(h: float, eta1, c1):
+def lsmc_bound(h: float, eta1: ArrayLike, c1: ArrayLike) -> np.ndarray:
     """LSMC ultimate position-error bound per joint, eq. 35: ``h η1 / c1i`` (rad).
 
     Lemma 2 with ``ι = h c1i`` and ``ν = h·(h η1)``.
@@ -410,7 +424,7 @@ def lsmc_bound(h: float, eta1, c1):
 # --------------------------------------------------------------------------- one gain set
 
 
-def _result_dict(r: Theorem1Result) -> dict:
+def _result_dict(r: Theorem1Result) -> dict[str, Any]:
     rng = r.P_eig_range()
     return {
         "n": r.n, "found": r.found, "rho": r.rho, "rho_max": r.rho_max,
@@ -421,7 +435,8 @@ def _result_dict(r: Theorem1Result) -> dict:
     }
 
 
-def analyze_gain_set(gs, h: float, d1: float = DEFAULT_D1, joint_range=None) -> dict:
+def analyze_gain_set(gs: GainSet, h: float, d1: float = DEFAULT_D1,
+                     joint_range: ArrayLike | None = None) -> dict[str, Any]:
     """All theory results for one :class:`~stoftsmc_daemon.config.GainSet`, JSON-ready.
 
     ``joint_range`` (rad, per joint) marks a position bound as vacuous when it is not
@@ -434,7 +449,7 @@ def analyze_gain_set(gs, h: float, d1: float = DEFAULT_D1, joint_range=None) -> 
     n = len(c1f)
     blocks = observer_error_blocks(L3, L4, h)
 
-    out: dict = {"name": gs.name, "h": h, "d1": d1, "beta": h * d1}
+    out: dict[str, Any] = {"name": gs.name, "h": h, "d1": d1, "beta": h * d1}
     # 1. conditions below eq. 21 / 33 and α (eq. 30)
     out["hC1_ftsmc"] = (h * c1f).tolist()
     out["hC1_lsmc"] = (h * c1l).tolist()
@@ -454,7 +469,7 @@ def analyze_gain_set(gs, h: float, d1: float = DEFAULT_D1, joint_range=None) -> 
     }
 
     # 3./4. Theorem 1 per joint (n = 1), cached on identical gains
-    cache: dict = {}
+    cache: dict[tuple[float, float, float, float], Theorem1Result] = {}
     per_joint = []
     for i in range(n):
         key = (L1[i], L2[i], L3[i], L4[i])
@@ -472,7 +487,7 @@ def analyze_gain_set(gs, h: float, d1: float = DEFAULT_D1, joint_range=None) -> 
     out["eta1_paper"] = lit.eta1
     out["s_bound_joint"] = (h * eta_j).tolist()  # eq. 26
 
-    def bounds(eta):
+    def bounds(eta: ArrayLike | None) -> dict[str, Any] | None:
         if eta is None or not np.all(np.isfinite(eta)) or not (0 < alpha < 1):
             return None
         t1, t2 = ftsmc_bound_terms(h, eta, c1f, c2f, alpha)
