@@ -72,7 +72,7 @@ class Controller:
             tau=b[K.TAU],          # N·m, applied after saturation
             saturated=0,           # bit i set: joint i was clipped this tick
         )
-        self._tau = b[K.TAU]
+        self._tau: np.ndarray = b[K.TAU]   # (a row of an ndarray is Any to mypy)
         self.k = 0
 
     @classmethod
@@ -86,12 +86,14 @@ class Controller:
     @property
     def z2(self) -> np.ndarray:
         """Observer state ``z2`` (rad/s) now, i.e. for the next tick."""
-        return self.buf[K.ZS2]
+        z2: np.ndarray = self.buf[K.ZS2]
+        return z2
 
     @property
     def z3(self) -> np.ndarray:
         """Observer state ``z3`` (rad/s²) now."""
-        return self.buf[K.ZS3]
+        z3: np.ndarray = self.buf[K.ZS3]
+        return z3
 
     def reset(self, q0: np.ndarray, z2: np.ndarray | None = None, z3: np.ndarray | None = None) -> None:
         """Start at measured pose ``q0`` (rad) with observer state ``(z2, z3)`` (zero by default)."""

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from ...schema import Section, Vector
 from .. import kernels as K
 from .base import Law
@@ -21,11 +25,11 @@ class ComputedTorque(Law):
     group = "baseline"
     Gains = Gains
 
-    def set_gains(self, gains):
+    def set_gains(self, gains: Any) -> None:
         self.g[K.KP] = gains.ctc.Kp
         self.g[K.KD] = gains.ctc.Kd
 
-    def step(self, q, q_ref, v_ref, a_ref, k):
+    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m = self.buf, self.model
         K.computed_torque_acceleration(b, self.g, q, q_ref, v_ref, a_ref)
         return K.torque_from_acceleration(b, m.mass_matrix(q), m.nle(q, self._v))

@@ -3,6 +3,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from ...schema import Section
 from .. import kernels as K
 from .sliding import SlidingModeLaw, fill_surface
@@ -19,9 +23,9 @@ class DemFtsmc(SlidingModeLaw):
     Gains = Gains
     estimator = K.EST_DEM
 
-    def set_gains(self, gains):
+    def set_gains(self, gains: Any) -> None:
         fill_surface(self.g, gains.ftsmc.C1, gains.ftsmc.C2, self.h)
         self.alpha = gains.ftsmc.alpha
 
-    def update_estimate(self, drift, a_ref):
+    def update_estimate(self, drift: np.ndarray, a_ref: np.ndarray) -> None:
         K.dem_store(self.buf, a_ref, drift)

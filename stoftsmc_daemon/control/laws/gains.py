@@ -32,7 +32,7 @@ def gain_keys() -> dict[str, Any]:
     return out
 
 
-_models: dict[tuple, type[Section]] = {}
+_models: dict[tuple[tuple[str, int], ...], type[Section]] = {}
 
 
 def gain_set_model() -> type[Section]:
@@ -71,7 +71,7 @@ class GainSet:
     def replace(self, name: str | None = None, **sections: Section) -> GainSet:
         return GainSet(name or self.name, {**self.sections, **sections})
 
-    def values(self) -> dict[str, dict]:
+    def values(self) -> dict[str, dict[str, Any]]:
         """Plain JSON values per key (for the run-config message)."""
         return {k: v.model_dump(mode="json") for k, v in self.sections.items()}
 

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from ...schema import Section, Vector
 from .. import kernels as K
 from .base import Law
@@ -21,9 +25,9 @@ class PdGravity(Law):
     group = "baseline"
     Gains = Gains
 
-    def set_gains(self, gains):
+    def set_gains(self, gains: Any) -> None:
         self.g[K.KP] = gains.pd.Kp
         self.g[K.KD] = gains.pd.Kd
 
-    def step(self, q, q_ref, v_ref, a_ref, k):
+    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         return K.pd_gravity_torque(self.buf, self.g, q, q_ref, v_ref, self.model.gravity(q))

@@ -62,7 +62,7 @@ class SlidingModeLaw(Law):
     estimator: ClassVar[int] = K.EST_STO   # which z3 the acceleration subtracts
     alpha: float = 0.5
 
-    def step(self, q, q_ref, v_ref, a_ref, k):
+    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m = self.buf, self.model
         K.sliding_mode_acceleration(b, self.g, q, q_ref, v_ref, a_ref, self.h, self.alpha, self.relaxation,
                                     self.terminal, self.estimator, k > 0)

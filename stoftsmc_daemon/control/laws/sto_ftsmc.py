@@ -3,6 +3,8 @@ sliding surface (eq. 21) with the discrete reaching law s(k+1) = λ s(k) (eq. 22
 
 from __future__ import annotations
 
+from typing import Any
+
 from pydantic import field_validator
 
 from ...schema import Number, Section, Vector
@@ -30,7 +32,7 @@ class StoFtsmc(SlidingModeLaw):
     Gains = Gains
     has_observer = True
 
-    def set_gains(self, gains):
+    def set_gains(self, gains: Any) -> None:
         fill_surface(self.g, gains.ftsmc.C1, gains.ftsmc.C2, self.h)
         fill_observer(self.g, gains.sto, self.h)
         self.alpha = gains.ftsmc.alpha

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from pydantic import field_validator
 
 from ...schema import Section, Vector
@@ -28,6 +30,6 @@ class StoLsmc(SlidingModeLaw):
     has_observer = True
     terminal = False
 
-    def set_gains(self, gains):
+    def set_gains(self, gains: Any) -> None:
         fill_surface(self.g, gains.lsmc.C1, 0.0, self.h)
         fill_observer(self.g, gains.sto, self.h)
