@@ -17,7 +17,7 @@ from pydantic import BeforeValidator, Field, PrivateAttr, create_model, model_va
 
 from stoftsmc_daemon.schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, fail
 
-from .protocols import PROTOCOLS
+from .protocols import PROTOCOLS, Protocol
 
 
 class ChannelConfig(Section):
@@ -131,11 +131,12 @@ class BusConfig(Section):
 
 
 def options_schema(protocol: str) -> type[Section]:
-    module, cls = PROTOCOLS[protocol].options.split(":")
-    return getattr(importlib.import_module(module), cls)
+    module, name = PROTOCOLS[protocol].options.split(":")
+    schema: type[Section] = getattr(importlib.import_module(module), name)
+    return schema
 
 
-_models: dict[tuple, type[BusConfig]] = {}
+_models: dict[tuple[tuple[str, Protocol], ...], type[BusConfig]] = {}
 
 
 def bus_model() -> type[BusConfig]:
@@ -143,6 +144,6 @@ def bus_model() -> type[BusConfig]:
     key = tuple(PROTOCOLS.items())
     if key not in _models:
         fields: dict[str, Any] = {name: (options_schema(name) | None, None) for name in PROTOCOLS}
-        fields["protocol"] = (Literal[tuple(PROTOCOLS)], "cia402")  # type: ignore[valid-type]
+        fields["protocol"] = (Literal[tuple(PROTOCOLS)], "cia402")
         _models[key] = create_model("BusConfig", __base__=BusConfig, **fields)
     return _models[key]

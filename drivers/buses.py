@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import socket
+from typing import Any
 
 import can
 
-from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import DriveError
+
+from .bus_config import BusConfig
 
 # Linux: without IP_MULTICAST_ALL = 0 a socket bound to INADDR_ANY:port receives every
 # group *any* socket on the host joined on that port, so can0 would hear can1.
@@ -25,7 +27,8 @@ def open_buses(bus: BusConfig) -> dict[str, can.BusABC]:
     out: dict[str, can.BusABC] = {}
     try:
         for ch in bus.channels:
-            kwargs = {"fd": ch.fd} if bus.interface in ("udp_multicast", "socketcan", "localcan") else {}
+            fd_aware = bus.interface in ("udp_multicast", "socketcan", "localcan")
+            kwargs: dict[str, Any] = {"fd": ch.fd} if fd_aware else {}
             try:
                 b = can.Bus(interface=bus.interface, channel=ch.channel, **kwargs)
             except (OSError, can.CanError, ValueError) as exc:

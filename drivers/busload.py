@@ -27,9 +27,12 @@ tick in which every one of them is sent too (all drives change state at once).
 
 from __future__ import annotations
 
-from stoftsmc_daemon.config import BusConfig, ChannelConfig, Config
+from typing import Any
+
+from stoftsmc_daemon.config import Config
 from stoftsmc_daemon.errors import ConfigError
 
+from .bus_config import BusConfig, ChannelConfig
 from .framespec import FrameSpec  # the model's unit, re-exported
 
 CAN_HEADER_SFF_BITS = 19
@@ -69,14 +72,16 @@ def frame_time(spec: FrameSpec, ch: ChannelConfig, *, stuffing: bool = False) ->
     """Seconds the frame occupies the channel; CAN FD data phase at ``data_bitrate``."""
     total = frame_bits(spec.dlc, extended=spec.extended, fd=spec.fd, stuffing=stuffing)
     if not (spec.fd and ch.fd and ch.data_bitrate > ch.bitrate):
-        return total / ch.bitrate
+        t: float = total / ch.bitrate
+        return t
     crc = CANFD_CRC17_FIELD_BITS if spec.dlc <= 16 else CANFD_CRC21_FIELD_BITS
     header = CANFD_HEADER_EFF_BITS if spec.extended else CANFD_HEADER_SFF_BITS
-    fast = _FD_FAST_HEADER_BITS + 8 * spec.dlc + crc - 1
+    fast: float = _FD_FAST_HEADER_BITS + 8 * spec.dlc + crc - 1
     if stuffing:  # dynamic stuff bits fall in proportion over the stuffable part
         stuffable = header + 8 * spec.dlc
         fast += (bitstuffing_len(stuffable) - stuffable) * (_FD_FAST_HEADER_BITS + 8 * spec.dlc) / stuffable
-    return (total - fast) / ch.bitrate + fast / ch.data_bitrate
+    t = (total - fast) / ch.bitrate + fast / ch.data_bitrate
+    return t
 
 
 def _tick_frames(bus: BusConfig, channel: str) -> list[FrameSpec]:
@@ -91,7 +96,7 @@ def _event_frames(bus: BusConfig, channel: str) -> list[tuple[FrameSpec, str]]:
     return protocol_class(bus).event_frames(bus, channel)
 
 
-def bus_budget(cfg: Config) -> dict:
+def bus_budget(cfg: Config) -> dict[str, Any]:
     """Per-channel frames, bits and load of one control tick (h = ``cfg.h``).
 
     Returns ``{"h": h, "channels": {name: {"bitrate", "frames_per_tick": [{"id", "dlc",
@@ -103,7 +108,7 @@ def bus_budget(cfg: Config) -> dict:
     change) are excluded from them, and ``load_worst_with_events`` is the worst
     case of a tick that also carries every one of them. ``note`` says so in words.
     """
-    out: dict = {"h": cfg.h, "channels": {}}
+    out: dict[str, Any] = {"h": cfg.h, "channels": {}}
     if cfg.bus is None:
         return out
     notes = []
@@ -130,7 +135,7 @@ def bus_budget(cfg: Config) -> dict:
     return out
 
 
-def _event_text(events: list[tuple[FrameSpec, str]], ch: dict) -> str:
+def _event_text(events: list[tuple[FrameSpec, str]], ch: dict[str, Any]) -> str:
     whys = sorted({why for _, why in events})
     return (f"{len(events)} ({', '.join(whys)}), a tick with all of them "
             f"{ch['load_worst_with_events']:.0%} worst case")
@@ -145,6 +150,7 @@ def check_bus_budget(cfg: Config) -> list[str]:
     budget = bus_budget(cfg)
     warnings = []
     for name, ch in budget["channels"].items():
+        assert cfg.bus is not None  # the channels are its channels
         what = (f"{len(ch['frames_per_tick'])} frames, {ch['bits_per_tick_worst']} bits per "
                 f"{cfg.h * 1e3:g} ms tick at {ch['bitrate'] / 1e6:g} Mbit/s")
         if ch["load_worst"] > 1.0:

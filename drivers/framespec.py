@@ -17,5 +17,5 @@ class FrameSpec(NamedTuple):
     extended: bool = False
     fd: bool = False
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, int | bool]:
         return {"id": self.id, "dlc": self.dlc, "extended": self.extended}

@@ -27,6 +27,7 @@ import socket
 import struct
 import time
 from collections import deque
+from collections.abc import Sequence
 
 import can
 from can import BusState, CanProtocol
@@ -57,8 +58,8 @@ def _encode(msg: can.Message) -> bytes:
 class LocalCanBus(can.BusABC):
     """One node on a localcan channel. ``fd=False`` refuses to send CAN FD frames (a classic controller)."""
 
-    def __init__(self, channel: str = "can0", can_filters=None, receive_own_messages: bool = False,
-                 fd: bool = True, **kwargs) -> None:
+    def __init__(self, channel: str = "can0", can_filters: can.typechecking.CanFilters | None = None,
+                 receive_own_messages: bool = False, fd: bool = True, **kwargs: object) -> None:
         try:
             self._registry = Registry(check_channel(channel))
         except (OSError, ValueError) as exc:
@@ -100,7 +101,7 @@ class LocalCanBus(can.BusABC):
         self._check_fd(msg)
         self._send_packet(_encode(msg))
 
-    def send_batch(self, msgs) -> None:
+    def send_batch(self, msgs: Sequence[can.Message]) -> None:
         """Several frames in this order, one packet per 64: each receiver wakes once, reads them one by one."""
         for i in range(0, len(msgs), _MAX_BATCH):
             part = msgs[i:i + _MAX_BATCH]
@@ -160,7 +161,7 @@ class LocalCanBus(can.BusABC):
         self._gen = -1                              # reconnect if a new node took the slot
 
     # ------------------------------------------------------------------ receive
-    def _recv_internal(self, timeout: float | None):
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._pending:
             return self._pop(), False
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -195,7 +196,7 @@ class LocalCanBus(can.BusABC):
                     self._ready.append(self._in[fd])
             if joined:                              # a new connection may hold frames already
                 continue
-            if not self._ready and wait is not None and deadline - time.monotonic() <= 0:
+            if not self._ready and deadline is not None and deadline - time.monotonic() <= 0:
                 return None, False
 
     def _accept(self) -> bool:
@@ -219,6 +220,7 @@ class LocalCanBus(can.BusABC):
     def _pop(self) -> can.Message:
         msg = self._pending.popleft()
         if not self._pending:
+            assert self._pending_sock is not None   # set with the frames it holds
             self._pending_sock.recv(1, socket.MSG_DONTWAIT)   # last frame of its packet: take it off
             self._pending_sock = None
         return msg
@@ -274,5 +276,5 @@ class LocalCanBus(can.BusABC):
         super().shutdown()
 
     @staticmethod
-    def _detect_available_configs():
+    def _detect_available_configs() -> Sequence[can.typechecking.AutoDetectedConfig]:
         return [{"interface": "localcan", "channel": ch} for ch in live_channels()]

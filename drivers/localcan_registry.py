@@ -19,6 +19,7 @@ import re
 import socket
 import struct
 import tempfile
+from collections.abc import Callable
 
 SLOTS = 64
 _CHANNEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,31}\Z")
@@ -27,7 +28,7 @@ _MAGIC = b"LCANREG1"
 _GEN = struct.Struct("<Q")
 
 
-def check_channel(channel) -> str:
+def check_channel(channel: object) -> str:
     """The channel name, or ValueError saying what a name must look like."""
     if not isinstance(channel, str) or not _CHANNEL.match(channel):
         raise ValueError(f"localcan channel {channel!r}: expected 1-32 letters, digits, '_', '.' or '-' "
@@ -140,7 +141,7 @@ def _live(channel: str, bits: int) -> bool:
 def live_channels() -> list[str]:
     """Channels of this user whose registry lists at least one slot (for can.detect_available_configs)."""
     prefix = f"stoftsmc-localcan.{os.getuid()}."
-    out = []
+    out: list[str] = []
     try:
         names = os.listdir(_folder())
     except OSError:
@@ -211,7 +212,8 @@ class Registry:
         fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def generation(self) -> int:
-        return _GEN.unpack_from(self._mm, 8)[0]
+        gen: int = _GEN.unpack_from(self._mm, 8)[0]
+        return gen
 
     def members(self) -> tuple[int, int]:
         """(generation, bitmap), read consistently (seqlock: retry while a writer is at work)."""
@@ -266,7 +268,9 @@ class Registry:
         finally:
             self._unlock()
 
-    def _write(self, change) -> int:
+    def _write(self, change: Callable[[int], int]) -> int:
+        gen: int
+        bits: int
         _, gen, bits = _FILE.unpack_from(self._mm, 0)
         bits = change(bits) & (2**SLOTS - 1)
         _GEN.pack_into(self._mm, 8, gen + 1)             # odd: readers retry

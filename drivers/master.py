@@ -12,18 +12,23 @@ from __future__ import annotations
 
 import importlib
 
-from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import ConfigError
 
-from .base import DriveEvent, DriveMasterBase, EventKind, Feedback  # noqa: F401 - re-exported for the daemon
-from .protocols import PROTOCOLS  # the table, re-exported
+from .base import DriveMasterBase
+from .bus_config import BusConfig
+from .feedback import DriveEvent, EventKind, Feedback
+from .protocols import PROTOCOLS
+
+# The contract's types and the table, re-exported for the daemon.
+__all__ = ["PROTOCOLS", "DriveEvent", "DriveMaster", "DriveMasterBase", "EventKind", "Feedback", "protocol_class"]
 
 
 def protocol_class(bus_cfg: BusConfig) -> type[DriveMasterBase]:
     if bus_cfg.protocol not in PROTOCOLS:
         raise ConfigError(f"bus.protocol: expected one of {', '.join(PROTOCOLS)}, got {bus_cfg.protocol!r}")
     module, name = PROTOCOLS[bus_cfg.protocol][:2]
-    return getattr(importlib.import_module(module), name)
+    cls: type[DriveMasterBase] = getattr(importlib.import_module(module), name)
+    return cls
 
 
 def DriveMaster(bus_cfg: BusConfig, h: float) -> DriveMasterBase:  # named like a class: reads as one at call sites
