@@ -17,7 +17,7 @@ from pydantic import BeforeValidator, Field, PrivateAttr, create_model, model_va
 
 from stoftsmc_daemon.schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, fail
 
-from .protocols import PROTOCOLS
+from .protocols import PROTOCOLS, Protocol
 
 
 class ChannelConfig(Section):
@@ -33,7 +33,7 @@ class ChannelConfig(Section):
         return self._name
 
     @model_validator(mode="after")
-    def _fd_rates(self) -> "ChannelConfig":
+    def _fd_rates(self) -> ChannelConfig:
         if self.fd and self.data_bitrate < self.bitrate:
             raise fail("a CAN FD channel needs data_bitrate >= bitrate", key="data_bitrate")
         return self
@@ -58,7 +58,7 @@ class DriveConfig(Section):
         return self._joint
 
     @model_validator(mode="after")
-    def _direction_sign(self) -> "DriveConfig":
+    def _direction_sign(self) -> DriveConfig:
         if self.direction == 0:
             raise fail("expected 1 or -1, got 0", key="direction")
         return self
@@ -93,7 +93,7 @@ class BusConfig(Section):
         return getattr(self, self.protocol, None) or options_schema(self.protocol)()
 
     @model_validator(mode="after")
-    def _cross_checks(self) -> "BusConfig":
+    def _cross_checks(self) -> BusConfig:
         for name, ch in self.channel_map.items():
             ch._name = name
         for i, d in enumerate(self.drives):
@@ -131,11 +131,12 @@ class BusConfig(Section):
 
 
 def options_schema(protocol: str) -> type[Section]:
-    module, cls = PROTOCOLS[protocol].options.split(":")
-    return getattr(importlib.import_module(module), cls)
+    module, name = PROTOCOLS[protocol].options.split(":")
+    schema: type[Section] = getattr(importlib.import_module(module), name)
+    return schema
 
 
-_models: dict[tuple, type[BusConfig]] = {}
+_models: dict[tuple[tuple[str, Protocol], ...], type[BusConfig]] = {}
 
 
 def bus_model() -> type[BusConfig]:
@@ -143,6 +144,6 @@ def bus_model() -> type[BusConfig]:
     key = tuple(PROTOCOLS.items())
     if key not in _models:
         fields: dict[str, Any] = {name: (options_schema(name) | None, None) for name in PROTOCOLS}
-        fields["protocol"] = (Literal[tuple(PROTOCOLS)], "cia402")  # type: ignore[valid-type]
+        fields["protocol"] = (Literal[tuple(PROTOCOLS)], "cia402")
         _models[key] = create_model("BusConfig", __base__=BusConfig, **fields)
     return _models[key]

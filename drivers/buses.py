@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import socket
+from typing import Any
 
 import can
 
-from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import DriveError
+
+from .bus_config import BusConfig
 
 # Linux: without IP_MULTICAST_ALL = 0 a socket bound to INADDR_ANY:port receives every
 # group *any* socket on the host joined on that port, so can0 would hear can1.
@@ -24,7 +27,8 @@ def open_buses(bus: BusConfig) -> dict[str, can.BusABC]:
     out: dict[str, can.BusABC] = {}
     try:
         for ch in bus.channels:
-            kwargs = {"fd": ch.fd} if bus.interface in ("udp_multicast", "socketcan", "localcan") else {}
+            fd_aware = bus.interface in ("udp_multicast", "socketcan", "localcan")
+            kwargs: dict[str, Any] = {"fd": ch.fd} if fd_aware else {}
             try:
                 b = can.Bus(interface=bus.interface, channel=ch.channel, **kwargs)
             except (OSError, can.CanError, ValueError) as exc:
@@ -53,10 +57,9 @@ def send_frames(b: can.BusABC, msgs: list[can.Message]) -> None:
 
 def close_buses(buses: dict[str, can.BusABC]) -> None:
     for b in buses.values():
-        try:
+        # Shutting down: nothing useful is left to do with a failure.
+        with contextlib.suppress(Exception):
             b.shutdown()
-        except Exception:  # noqa: BLE001 - shutting down; nothing useful left to do with it
-            pass
     buses.clear()
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from stoftsmc_daemon.config import DriveConfig
+from .bus_config import DriveConfig
 
 INT16_MIN, INT16_MAX = -32768, 32767
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
@@ -41,7 +41,7 @@ class JointScaling:
     current_limit: float        # A
 
     @classmethod
-    def from_drive(cls, d: DriveConfig) -> "JointScaling":
+    def from_drive(cls, d: DriveConfig) -> JointScaling:
         return cls(d.direction, d.offset_counts, 2.0 * math.pi / d.counts_per_rev,
                    d.gear_ratio * d.efficiency, d.torque_constant, d.rated_torque, d.current_limit)
 
