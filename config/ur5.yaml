@@ -10,7 +10,7 @@ h: 0.001          # s, control period (the paper's sampling period)
 seed: 1           # seeds the plant's measurement noise; same seed -> identical runs
 
 robot:
-  urdf: ur5                 # "ur5" = example-robot-data's UR5, or a path to any URDF
+  urdf: ur5                 # "ur5" = the UR5 shipped in the package (no meshes), or a path to any URDF
   torque_limit: null        # N·m; null = the URDF effort limits (150,150,150,28,28,28)
   velocity_limit: null      # rad/s; null = the URDF velocity limits
   soft_lower: null          # rad; null = the URDF position limits

@@ -21,29 +21,38 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigError
+from .extras import MissingExtra
 
+#: ``urdf: ur5``: the UR5 shipped inside the package (kinematics and inertias, no meshes; see robots/README.md)
+UR5_PACKAGED = Path(__file__).resolve().parent / "robots" / "ur5.urdf"
 UR5_URDF = "robots/ur_description/urdf/ur5_robot.urdf"
 
 
 @lru_cache(maxsize=None)
 def example_robot_data_urdf(relative: str = UR5_URDF) -> Path:
-    """Locate a URDF shipped by the installed ``example-robot-data`` distribution."""
+    """Locate a URDF shipped by the installed ``example-robot-data`` distribution (the ``[meshes]`` extra)."""
     from importlib.metadata import PackageNotFoundError, distribution
 
     try:
         files = distribution("example-robot-data").files or []
     except PackageNotFoundError:
-        raise ConfigError("robot.urdf: 'ur5' needs the example-robot-data package (pip install example-robot-data)") from None
+        raise MissingExtra(f"the UR5 meshes ({relative}) need example-robot-data, which is not installed: "
+                           "pip install 'stoftsmc[meshes]'") from None
     for f in files:
         if str(f).endswith(relative):
             return Path(str(f.locate())).resolve()
     raise ConfigError(f"robot.urdf: example-robot-data is installed but has no {relative}")
 
 
+def mesh_urdf() -> Path:
+    """The UR5 URDF with its meshes, for a 3D view; the model itself never needs it."""
+    return example_robot_data_urdf()
+
+
 def resolve_urdf(name: str) -> Path:
-    """``"ur5"`` → the example-robot-data UR5; anything else is a URDF file path."""
+    """``"ur5"`` → the packaged UR5 (:data:`UR5_PACKAGED`); anything else is a URDF file path."""
     if name == "ur5":
-        return example_robot_data_urdf()
+        return UR5_PACKAGED
     path = Path(name).expanduser()
     if not path.is_file():
         raise ConfigError(f"robot.urdf: no such URDF file {name!r}")

@@ -17,8 +17,9 @@ from .errors import InputError
 
 
 def _pyplot():
-    import matplotlib
+    from .extras import need
 
+    matplotlib = need("matplotlib", "figures")
     matplotlib.use("Agg")  # files only; no display on a controller PC or in CI
     import matplotlib.pyplot as plt
 

@@ -27,6 +27,7 @@ import numpy as np
 from ..config import Config, load_config
 from ..control import theory
 from ..errors import ConfigError, InputError
+from ..extras import MissingExtra
 
 _DESCRIPTION = """\
 Validate a stoftsmc YAML config (exit 2 with a one-line message naming the key on
@@ -323,11 +324,14 @@ def run(args: argparse.Namespace) -> int:
     print(file=out)
     jr, jr_src = _joint_range(cfg)
     results = {}
-    for name in names:
-        res = theory.analyze_gain_set(cfg.gains(name), cfg.h, args.d1, joint_range=jr)
-        res["joint_range_source"] = jr_src
-        results[name] = res
-        _print_gain_set(res, out)
+    try:
+        for name in names:
+            res = theory.analyze_gain_set(cfg.gains(name), cfg.h, args.d1, joint_range=jr)
+            res["joint_range_source"] = jr_src
+            results[name] = res
+            _print_gain_set(res, out)
+    except MissingExtra as exc:   # a controller PC without [theory]: the other checks still run
+        print(f"gain theory: skipped: {exc}", file=out)
 
     delays = _delay_section(cfg, out)
 

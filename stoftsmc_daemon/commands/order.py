@@ -151,8 +151,9 @@ def run(args) -> int:
 
 
 def write_plot(path: str, results: dict) -> None:
-    import matplotlib
+    from ..extras import need
 
+    matplotlib = need("matplotlib", "--plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -97,9 +97,13 @@ def check(log, meta: dict) -> int:
     controller state at each file start: all three are compared.
     """
     from ..log.derive import rerun
+    from ..log.runconfig import version_differences
 
     c = log.cycles
     ctrl = _controller(meta)
+    if differ := version_differences(meta.get("versions")):
+        # a warning, not a failure: the comparison below decides; a difference explains a mismatch
+        print(f"replay --check: warning: logged with other versions: {'; '.join(differ)}", file=sys.stderr)
     # A fault tick's record holds the zero actually commanded, not the law's output: stop there.
     # Stale feedback and overruns change nothing for the law (it ran on the logged inputs);
     # stop-ramp ticks log the law's tau_cmd and a scaled tau, so tau is not compared there.

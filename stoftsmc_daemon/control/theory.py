@@ -38,8 +38,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
-from scipy.optimize import minimize
+
+from ..extras import need
+
+
+def _scipy(sub: str):
+    """scipy is the ``[theory]`` extra: imported when a theory check runs, not with this module."""
+    return need(f"scipy.{sub}", "the gain theory (check-config, tune_gains)")
+
 
 # Default d1* (bound on ‖ḋ‖ of Assumption 1) for check-config, rad/s³. The paper gives no
 # value; 100 rad/s³ is a payload-step-free, moderate-speed UR5 guess. Only β = h·d1* uses it.
@@ -111,7 +117,7 @@ def lyapunov_P(A: np.ndarray, rho: float, Qp: np.ndarray) -> np.ndarray:
     hence ``a = Asᵀ``.
     """
     As = A / math.sqrt(1.0 - rho)
-    P = solve_discrete_lyapunov(As.T, Qp / (1.0 - rho))
+    P = _scipy("linalg").solve_discrete_lyapunov(As.T, Qp / (1.0 - rho))
     return 0.5 * (P + P.T)
 
 
@@ -321,7 +327,7 @@ def _search_theorem1(blocks: np.ndarray, L1: np.ndarray, L2: np.ndarray, h: floa
     # starts: ρ at 12 / 50 / 88 % of its range; w and μ span the x̃2 / x̃3 unit mismatch
     for x0 in ([-2.0, -8.0, 0.0, 0.0, -6.0], [0.0, -4.0, 0.0, 0.0, -3.0],
                [2.0, 0.0, 0.0, 0.0, 0.0], [-2.0, -10.0, 2.0, 2.0, -8.0]):
-        opt = minimize(cost, np.array(x0), method="Nelder-Mead",
+        opt = _scipy("optimize").minimize(cost, np.array(x0), method="Nelder-Mead",
                        options={"maxiter": 1200, "xatol": 1e-5, "fatol": 1e-10})
         if best is None or opt.fun < best.fun:
             best = opt

@@ -5,9 +5,38 @@ The daemon and the offline simulator both write it, so their logs replay the sam
 
 from __future__ import annotations
 
+import platform
+from functools import lru_cache
+
 from .. import __version__
 from ..config import Config
 from ..model import file_sha256, resolve_urdf
+
+
+#: Distributions whose code decides the logged numbers (numba and its llvmlite compile the kernels,
+#: pinocchio the dynamics) or how they are read and configured; ``replay --check`` compares bit for bit.
+VERSIONED = ("numpy", "numba", "llvmlite", "pin", "python-can", "mcap", "pydantic")
+
+
+@lru_cache(maxsize=1)
+def package_versions() -> dict[str, str | None]:
+    """The running Python's and :data:`VERSIONED`'s exact versions (None: not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for dist in VERSIONED:
+        try:
+            out[dist] = version(dist)
+        except PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def version_differences(logged: dict | None) -> list[str]:
+    """``"numba 0.60.0 (logged) != 0.61.2 (here)"`` for each entry of ``logged`` that differs from the running one."""
+    here = package_versions()
+    return [f"{name} {was} (logged) != {here.get(name)} (here)"
+            for name, was in (logged or {}).items() if here.get(name, was) != was]
 
 
 def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed: int,
@@ -20,6 +49,7 @@ def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed
     g = cfg.gains(gains)
     return {
         "software_version": __version__,
+        "versions": dict(package_versions()),
         "source": source,
         "config_file": cfg.source,
         "config": cfg.raw,
