@@ -5,7 +5,9 @@ frames to send as ``(cob_id, bytes)``. :mod:`stoftsmc_drivers.simdrive` owns the
 the clock and the plant. What a real drive would refuse is refused the way a
 drive does (SDO abort, EMCY, silently ignored) and counted in ``rejected``.
 
-Modelled: expedited SDO only (anything else: abort 0x05040001); synchronous
+The object dictionary comes from ``drivers/eds/stoftsmc-simdrive.eds`` and the SDO server is
+canopen's (expedited and segmented transfers; :mod:`stoftsmc_drivers.od`), so the master's SDO
+client and this server share no code of this project. Modelled: synchronous
 PDOs (transmission type 0-240, applied/sent on every SYNC); event-driven TPDOs
 (types 254/255): sent when the packed value of their mapped objects changes
 (the statusword is recomputed from the 402 state whenever asked, so a fault
@@ -22,13 +24,14 @@ from __future__ import annotations
 
 import struct
 from collections import Counter
-from dataclasses import dataclass
 
 from stoftsmc_daemon.config import DriveConfig
 
 from . import cia402 as c
-from . import emcy, sdo
+from . import emcy
+from . import od as eds
 from .cia402 import NmtCommand, NmtState, State
+from .od import Obj
 from .units import JointScaling
 
 EMCY_HEARTBEAT = 0x8130
@@ -38,53 +41,18 @@ ERR_REG_GENERIC, ERR_REG_CURRENT, ERR_REG_COMM = 0x01, 0x02, 0x10
 _TRANSMISSION_TYPES = tuple(range(241)) + (c.TRANSMISSION_EVENT_VENDOR, c.TRANSMISSION_EVENT_PROFILE)
 
 
-@dataclass
-class Obj:
-    fmt: str                 # struct code
-    value: int
-    writable: bool = True
-    mappable: bool = False
-    lo: int | None = None
-    hi: int | None = None
-    allowed: tuple[int, ...] | None = None
+# What the EDS format cannot state: the modes this drive has, the transmission types it supports.
+_ALLOWED = {(c.OD_MODES_OF_OPERATION, 0): (0, c.MODE_CST),
+            **{(comm + k, 2): _TRANSMISSION_TYPES for comm in (c.OD_RPDO_COMM, c.OD_TPDO_COMM) for k in range(4)}}
+
+
+def _eds(node: int):
+    return eds.import_eds(str(eds.resolve_eds(eds.SIMDRIVE_EDS)), node)
 
 
 def _default_od(node: int, d: DriveConfig) -> dict[tuple[int, int], Obj]:
-    od: dict[tuple[int, int], Obj] = {
-        (c.OD_DEVICE_TYPE, 0): Obj("I", 0x0002_0000 | c.PROFILE_402, writable=False),
-        (c.OD_ERROR_REGISTER, 0): Obj("B", 0, writable=False),
-        (c.OD_HEARTBEAT_CONSUMER, 0): Obj("B", 1, writable=False),
-        (c.OD_HEARTBEAT_CONSUMER, 1): Obj("I", 0),
-        (c.OD_HEARTBEAT_PRODUCER, 0): Obj("H", 0),
-        (c.OD_ABORT_CONNECTION, 0): Obj("h", 1, lo=0, hi=3),
-        (c.OD_ERROR_CODE, 0): Obj("H", 0, writable=False),
-        (c.OD_CONTROLWORD, 0): Obj("H", 0, mappable=True),
-        (c.OD_STATUSWORD, 0): Obj("H", 0, writable=False, mappable=True),
-        (c.OD_QUICK_STOP_OPTION, 0): Obj("h", 2, lo=0, hi=8),
-        (c.OD_FAULT_REACTION, 0): Obj("h", 2, lo=0, hi=2),
-        (c.OD_MODES_OF_OPERATION, 0): Obj("b", 0, mappable=True, allowed=(0, c.MODE_CST)),
-        (c.OD_MODES_DISPLAY, 0): Obj("b", 0, writable=False, mappable=True),
-        (c.OD_POSITION_ACTUAL, 0): Obj("i", 0, writable=False, mappable=True),
-        (c.OD_VELOCITY_ACTUAL, 0): Obj("i", 0, writable=False, mappable=True),
-        (c.OD_TARGET_TORQUE, 0): Obj("h", 0, mappable=True),
-        (c.OD_MAX_TORQUE, 0): Obj("H", 1000, lo=1),
-        (c.OD_RATED_TORQUE, 0): Obj("I", round(d.rated_torque * 1000), lo=1),
-        (c.OD_TORQUE_ACTUAL, 0): Obj("h", 0, writable=False, mappable=True),
-    }
-    for k, (rx, tx) in enumerate(zip((c.RPDO1_BASE, c.RPDO2_BASE, c.RPDO3_BASE, c.RPDO4_BASE),
-                                     (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE))):
-        for comm, mp, base in ((c.OD_RPDO_COMM + k, c.OD_RPDO_MAP + k, rx), (c.OD_TPDO_COMM + k, c.OD_TPDO_MAP + k, tx)):
-            # Factory default: PDO valid, event-driven (255), status/controlword in PDO 1 only.
-            tx = mp >= c.OD_TPDO_MAP
-            od[(comm, 0)] = Obj("B", 3 if tx else 2, writable=False)
-            od[(comm, 1)] = Obj("I", base + node)
-            od[(comm, 2)] = Obj("B", 255, allowed=_TRANSMISSION_TYPES)
-            if tx:
-                od[(comm, 3)] = Obj("H", 0)          # inhibit time, 100 µs
-            first = c.mapping(c.OD_CONTROLWORD if mp < c.OD_TPDO_MAP else c.OD_STATUSWORD, 0, 16)
-            od[(mp, 0)] = Obj("B", 1 if k == 0 else 0, hi=8)
-            for s in range(1, 9):
-                od[(mp, s)] = Obj("I", first if (k == 0 and s == 1) else 0)
+    od = eds.objects(_eds(node), _ALLOWED)
+    od[(c.OD_RATED_TORQUE, 0)].value = round(d.rated_torque * 1000)     # this drive's motor (config)
     return od
 
 
@@ -98,11 +66,13 @@ class SimNode:
         self.scaling = JointScaling.from_drive(d)
         self.rejected: Counter[str] = Counter()
         self.silent = False            # fault injection: sends nothing at all
+        self._server = eds.OdServer(self.node_id, _eds(self.node_id), lambda: self.od, self._sdo_write)
         self._reset_all()
 
     # ------------------------------------------------------------------ resets
     def _reset_all(self) -> None:
         self.od = _default_od(self.node_id, self.cfg)
+        self._server.reset()
         self._reset_runtime()
 
     def _reset_communication(self) -> None:
@@ -110,6 +80,7 @@ class SimNode:
         for key, obj in fresh.items():
             if 0x1000 <= key[0] <= 0x1FFF:
                 self.od[key] = obj
+        self._server.reset(0x1000, 0x1FFF)
         self._reset_runtime(keep_402=True)
 
     def _reset_runtime(self, keep_402: bool = False) -> None:
@@ -189,42 +160,24 @@ class SimNode:
     def on_sdo(self, data: bytes) -> list[tuple[int, bytes]]:
         if self.nmt == NmtState.STOPPED:
             return []                      # no SDO in Stopped
-        p = sdo.parse(data)
-        if p is None:
+        if len(data) != 8:
             self.rejected["sdo length"] += 1
             return []                      # not even an index to abort on
-        cmd, index, sub, data4 = p
-        code = self._sdo(cmd, index, sub, data4)
-        if isinstance(code, bytes):
-            return self._out(c.SDO_TX_BASE, code)
-        self.rejected[f"sdo abort 0x{code:08X}"] += 1
-        return self._out(c.SDO_TX_BASE, sdo.abort(index, sub, code))
+        out = self._server.request(bytes(data))
+        for _, resp in out:
+            if resp[0] == 0x80:
+                self.rejected[f"sdo abort 0x{int.from_bytes(resp[4:8], 'little'):08X}"] += 1
+        return [] if self.silent else out
 
-    def _sdo(self, cmd: int, index: int, sub: int, data4: bytes) -> bytes | int:
-        ccs = cmd & 0xE0
-        obj = self.od.get((index, sub))
-        if ccs not in (sdo.CCS_DOWNLOAD, sdo.CCS_UPLOAD):
-            return 0x05040001
-        if obj is None:
-            return 0x06090011 if any(k[0] == index for k in self.od) else 0x06020000
-        size = struct.calcsize(obj.fmt)
-        if ccs == sdo.CCS_UPLOAD:
-            return sdo.upload_response(index, sub, struct.pack("<" + obj.fmt, obj.value))
-        payload = sdo.expedited_payload(cmd, data4)
-        if payload is None:
-            return 0x05040001              # segmented or size-less transfer: not supported here
-        if not obj.writable:
-            return 0x06010002
-        if len(payload) != size:
-            return 0x06070010
-        value = struct.unpack("<" + obj.fmt, payload)[0]
+    def _sdo_write(self, index: int, sub: int, obj: Obj, value: int) -> int:
+        """A download canopen's server decoded (object exists, writable, right length): 0 or an abort code."""
         err = self._check_write(index, sub, obj, value)
         if err:
             return err
         obj.value = value
         if 0x1400 <= index <= 0x1BFF:
             self._compile()
-        return sdo.download_response(index, sub)
+        return 0
 
     def _check_write(self, index: int, sub: int, obj: Obj, value: int) -> int:
         if obj.allowed is not None and value not in obj.allowed:

@@ -242,7 +242,8 @@ def test_simnode_sdo_aborts_like_a_drive():
     assert _abort_code(_sdo(n, sdo.download_request(0x1A00, 0, b"\x00"))) == 0x08000022
     assert _sdo(n, sdo.download_request(0x6060, 0, b"\x0a"))[0] == sdo.SCS_DOWNLOAD_OK
     assert _sdo(n, sdo.upload_request(0x6060, 0))[:5] == bytes.fromhex("4f6060000a")
-    assert _abort_code(_sdo(n, bytes.fromhex("2160600000000000"))) == 0x05040001             # segmented
+    assert _abort_code(_sdo(n, bytes.fromhex("e160600000000000"))) == 0x05040001             # no such command
+    # segmented transfers: tests/test_drive_eds.py
 
 
 def test_simnode_rpdo_rules():
