@@ -1,7 +1,8 @@
 """CiA 402 cyclic-synchronous-torque master over raw python-can frames.
 
-Set-up (non-RT) uses expedited SDOs written by this module on the bus it
-already owns, so there is never a notifier thread; the per-tick path is
+Set-up (non-RT) uses canopen's SDO client (expedited and segmented transfers) on the buses
+this master already owns, with threads of its own that end before the first tick
+(:mod:`stoftsmc_drivers.od_client`); the per-tick path is raw frames:
 SYNC out, TPDO1 (position, velocity) in, RPDO1 out, packed with the
 precompiled structs of :mod:`stoftsmc_drivers.cia402`. The statusword comes in TPDO2,
 event-driven (sent by the drive when it changes, and once on NMT start) with
@@ -26,7 +27,6 @@ A tick as the daemon runs it::
 
 from __future__ import annotations
 
-import struct
 import time
 
 import can
@@ -40,7 +40,7 @@ from . import emcy as emcy_mod
 from . import sdo
 from .base import DriveEvent, DriveMasterBase, EventKind, Feedback
 from .framespec import FrameSpec
-from .sdo_setup import setup_writes
+from .sdo_setup import setup_writes, vendor_writes
 
 # Receive-table kinds.
 _OWN, _TPDO1, _TPDO2, _EMCY, _HEARTBEAT, _SDO = range(6)
@@ -325,77 +325,45 @@ class Cia402Master(DriveMasterBase):
         self._send(self._drive_bus[j], can.Message(arbitration_id=c.NMT_ID, data=c.NMT.pack(cmd, d.node_id),
                                                    is_extended_id=False))
 
-    def _sdo_done(self) -> bool:
-        return any(x is not None for x in self._sdo_inbox)
-
-    def _sdo_round(self, requests: dict[int, bytes], what: dict[int, str]) -> dict[int, bytes]:
-        """Send one request per joint at once, return each joint's response (retrying timeouts)."""
-        answers: dict[int, bytes] = {}
-        todo = dict(requests)
-        for _attempt in range(_SDO_ATTEMPTS):
-            for j, req in todo.items():
-                self._sdo_inbox[j] = None
-                self._send(self._drive_bus[j], can.Message(arbitration_id=c.SDO_RX_BASE + self.cfg.drives[j].node_id,
-                                                           data=req, is_extended_id=False))
-            deadline = time.monotonic_ns() + int(self.cfg.sdo_timeout * 1e9)
-            while todo and time.monotonic_ns() < deadline:
-                self._poll(deadline, until_done=True)
-                for j in list(todo):
-                    resp = self._sdo_inbox[j]
-                    if resp is None:
-                        continue
-                    self._sdo_inbox[j] = None
-                    if resp[1:4] != todo[j][1:4]:
-                        continue        # an answer to some earlier request: keep waiting
-                    answers[j] = resp
-                    del todo[j]
-            if not todo:
-                return answers
-        j = next(iter(todo))
-        raise DriveError(f"{self._where[j]}: no SDO response to {what[j]} within "
-                         f"{_SDO_ATTEMPTS} x {self.cfg.sdo_timeout:g} s")
-
     def configure(self) -> None:
-        """[non-RT] NMT pre-operational, check 0x1000, write :func:`setup_writes`, NMT start.
+        """[non-RT] NMT pre-operational, check 0x1000, write :func:`vendor_writes` then
+        :func:`setup_writes` (canopen's SDO client, :mod:`stoftsmc_drivers.od_client`), NMT start.
 
-        All drives are configured concurrently (one outstanding SDO per drive).
-        Raises DriveError naming the joint, node, object and abort code.
+        All drives are configured concurrently (one outstanding SDO per drive). Raises
+        ConfigError for a vendor write the drive's EDS/DCF refuses (before any frame), else
+        DriveError naming the joint, node, object and abort code.
         """
+        from .od_client import SetupSession
+
         self._need_open()
-        self._done = self._sdo_done
+        plans = [vendor_writes(d, self.cfg) + setup_writes(d, self.cfg) for d in self.cfg.drives]
         for j in range(self.n):
             self._sw_seen[j] = False    # re-mapped below; each drive sends TPDO2 on NMT start
-        try:
-            for j in range(self.n):
-                self._nmt(j, c.NmtCommand.PRE_OPERATIONAL)
-            everyone = range(self.n)
-            resp = self._sdo_round({j: sdo.upload_request(c.OD_DEVICE_TYPE, 0) for j in everyone},
-                                   {j: "read of 0x1000 device type" for j in everyone})
-            for j, r in resp.items():
-                cmd, _, _, data4 = sdo.SDO.unpack(r)
-                self._check_abort(j, r, "read of 0x1000 device type")
-                payload = sdo.expedited_payload(cmd, data4) or b""
-                dtype = int.from_bytes(payload.ljust(4, b"\0")[:4], "little")
-                if dtype & 0xFFFF != c.PROFILE_402:
-                    raise DriveError(f"{self._where[j]}: device type 0x{dtype:08X} is not a CiA 402 drive "
-                                     f"(expected profile 0x0192 in 0x1000)")
-            plans = [setup_writes(d, self.cfg) for d in self.cfg.drives]
-            for k in range(max(len(p) for p in plans)):
-                step = {j: p[k] for j, p in enumerate(plans) if k < len(p)}
-                what = {j: f"write {w}" for j, w in step.items()}
-                resp = self._sdo_round({j: sdo.download_request(w.index, w.sub, w.data) for j, w in step.items()},
-                                       what)
-                for j, r in resp.items():
-                    self._check_abort(j, r, what[j])
-            for j in range(self.n):
-                self._nmt(j, c.NmtCommand.START)
-        finally:
-            self._done = self._pdo_done
+        for j in range(self.n):
+            self._nmt(j, c.NmtCommand.PRE_OPERATIONAL)
+        SetupSession(self, self.cfg.sdo_timeout, _SDO_ATTEMPTS).run(lambda j, client: self._set_up(j, client, plans[j]))
+        for j in range(self.n):
+            self._nmt(j, c.NmtCommand.START)
 
-    def _check_abort(self, j: int, resp: bytes, what: str) -> None:
-        if resp[0] == sdo.CS_ABORT:
-            code = struct.unpack_from("<I", resp, 4)[0]
-            raise DriveError(f"{self._where[j]}: {what} refused: {sdo.abort_text(code)}")
+    def _set_up(self, j: int, client, plan) -> None:
+        """One drive's set-up on its own thread: device type, then every write of ``plan`` in order."""
+        from canopen.sdo import SdoAbortedError, SdoCommunicationError
+
+        what = "read of 0x1000 device type"
+        try:
+            raw = client.upload(c.OD_DEVICE_TYPE, 0)
+            dtype = int.from_bytes(raw.ljust(4, b"\0")[:4], "little")
+            if dtype & 0xFFFF != c.PROFILE_402:
+                raise DriveError(f"{self._where[j]}: device type 0x{dtype:08X} is not a CiA 402 drive "
+                                 f"(expected profile 0x0192 in 0x1000)")
+            for w in plan:
+                what = f"write {w}"
+                client.download(w.index, w.sub, w.data)
+        except SdoAbortedError as exc:
+            raise DriveError(f"{self._where[j]}: {what} refused: {sdo.abort_text(exc.code)}") from None
+        except SdoCommunicationError as exc:
+            raise DriveError(f"{self._where[j]}: no SDO response to {what} within "
+                             f"{_SDO_ATTEMPTS} x {self.cfg.sdo_timeout:g} s ({exc})") from None
 
     # ------------------------------------------------------------------ power state machine [non-RT]
     def _drive_states(self, target: c.State, accept: tuple[c.State, ...], timeout: float, verb: str) -> None:

@@ -9,6 +9,9 @@ master sends exactly this list, the simulated drive's object dictionary
 accepts exactly these objects, and the vcan test compares the bus against it.
 Order follows CiA 301 §7.4.8.2 for PDO re-mapping: disable the PDO (COB-ID bit
 31), clear the mapping count, write the entries, set the count, re-enable.
+
+:func:`vendor_writes` is the configured rest (``bus.cia402``: a DCF's values, the ``sdo:``
+lists), typed and checked by the drive's EDS/DCF; the master sends them first.
 """
 
 from __future__ import annotations
@@ -48,6 +51,44 @@ class SdoWrite:
 
     def __str__(self) -> str:
         return f"0x{self.index:04X}:{self.sub:02X} = {self.value:#x} ({self.why})"
+
+
+@dataclass(frozen=True)
+class ObjectWrite:
+    """One configured SDO download, already encoded by the drive's EDS/DCF (any length)."""
+
+    index: int
+    sub: int
+    data: bytes
+    why: str
+
+    def __str__(self) -> str:
+        return f"0x{self.index:04X}:{self.sub:02X} = {self.data.hex(' ')} ({self.why})"
+
+
+def vendor_writes(drive: DriveConfig, bus: BusConfig) -> list[ObjectWrite]:
+    """The DCF values and ``sdo:`` entries of one drive; ConfigError naming the key if the file refuses one."""
+    from stoftsmc_daemon.errors import ConfigError
+
+    from . import od as eds
+
+    opts = bus.options
+    name = opts.drive_eds(drive.joint)
+    key = f"bus.cia402.drives.{drive.joint}.eds" if name != opts.eds else "bus.cia402.eds"
+    try:
+        path = eds.resolve_eds(name)
+        od = eds.import_eds(str(path), drive.node_id)
+    except ValueError as exc:
+        raise ConfigError(f"{key}: {exc}") from None
+    out = []
+    for index, sub, value in eds.dcf_values(od):
+        out.append(ObjectWrite(index, sub, eds.encode(od, index, sub, value), f"{path.name} ParameterValue"))
+    for where, e in opts.drive_sdo(drive.joint):
+        try:
+            out.append(ObjectWrite(e.index, e.sub, eds.encode(od, e.index, e.sub, e.value), where))
+        except ValueError as exc:
+            raise ConfigError(f"{where}: {exc} (joint {drive.joint}, {path.name})") from None
+    return out
 
 
 def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: str,
