@@ -164,7 +164,10 @@ class OdServer:
     def request(self, data: bytes) -> list[tuple[int, bytes]]:
         """One SDO request (8 bytes) -> the response frames ``(cob_id, data)``."""
         sdo = self.node.sdo
-        sdo._index, sdo._subindex = struct.unpack_from("<HB", data, 1)   # an abort names this request
+        if data[0] & 0xE0 not in (0x00, 0x60):      # not a segment: an abort names this request's object
+            sdo._index, sdo._subindex = struct.unpack_from("<HB", data, 1)
+        elif sdo._index is None:
+            sdo._index, sdo._subindex = 0, 0        # a segment before any transfer: abort names no object
         self._out.frames.clear()
         sdo.on_request(sdo.rx_cobid, data, 0.0)
         return list(self._out.frames)

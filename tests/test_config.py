@@ -172,8 +172,9 @@ def test_bus_protocol_section_and_its_errors():
     cases = [
         ({"protocol": "ethercat"}, r"bus\.protocol: expected one of cia402, got 'ethercat'"),
         ({"statusword": "every_sync"}, r"bus\.statusword: unknown key \(allowed here: channels, cia402, drives, "),
-        ({"cia402": {"statusword_inhibit_ms": 0.25, "sdo": 1}},
-         r"bus\.cia402\.sdo: unknown key \(allowed here: statusword, statusword_inhibit_ms\)"),
+        ({"cia402": {"statusword_inhibit_ms": 0.25, "nodes": 1}},
+         r"bus\.cia402\.nodes: unknown key \(allowed here: drives, eds, sdo, statusword, statusword_inhibit_ms\)"),
+        ({"cia402": {"sdo": 1}}, r"bus\.cia402\.sdo: expected a list, got int"),
     ]
     for bus, message in cases:
         with pytest.raises(ConfigError, match=message):
