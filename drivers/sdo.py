@@ -1,9 +1,9 @@
-"""Expedited SDO transfers (CiA 301 §7.2.4.3): the frames, and a small blocking client.
+"""Expedited SDO frames (CiA 301 §7.2.4.3) and the abort-code texts.
 
-Only expedited transfers (≤ 4 bytes) exist here: every object this project
-configures fits, and a synchronous client on the bus we already own needs no
-notifier thread (the ``canopen`` package's client runs one). The simulated
-drive answers anything else with abort 0x05040001.
+The drives' set-up goes through canopen's client (:mod:`stoftsmc_drivers.od_client`) and the
+simulated drive answers with canopen's server (:mod:`stoftsmc_drivers.od`); these helpers build
+and read single expedited frames for the tests that look at the bus, and name abort codes in
+the master's error messages.
 """
 
 from __future__ import annotations
