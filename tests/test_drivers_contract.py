@@ -132,7 +132,9 @@ def test_far_side_crash_mid_run_shows_as_missing(rig_factory, far):
 
 def test_master_silence_faults_every_drive(rig_factory, far, transport):
     """The master 'dies' (no sync, no heartbeat): every drive's heartbeat consumer faults it."""
-    rig = rig_factory(heartbeat_producer_ms=50, heartbeat_consumer_ms=int(400 * transport.slow))
+    # Producer time scaled too: in the slow guest the un-read heartbeats of a 1.5 s·slow silence would
+    # overflow the socket's receive queue (~200 frames) and push out the EMCYs this test looks for.
+    rig = rig_factory(heartbeat_producer_ms=int(50 * transport.slow), heartbeat_consumer_ms=int(400 * transport.slow))
     m = up(rig)
     time.sleep(1.5 * rig.transport.slow)
     seen = []
