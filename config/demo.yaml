@@ -10,27 +10,17 @@
 
 base: ur5.yaml
 
-# 5 ms, not 1 ms: over python-can udp_multicast one frame costs 15-75 µs, so the lockstep
-# exchange with the simulated drive (SYNC, 6 setpoints out, 6 feedback frames back) took
-# 1.2 ms median and 3.4 ms p99 (measured with `stoftsmc demo`). localcan is several times
-# faster (bench/exchange_bench.py, bench/loop_bench.py).
-h: 0.005          # s, control period
-
-controller:                 # law, velocity_source, relaxation: ur5.yaml's
-  gains: tuned-5ms          # `tuned` with the same per-tick gains (see config/ur5.yaml)
-
-gains:                      # only ur5.yaml's sets valid at h = 5 ms (0 < h·C1 < 1) are kept:
-  paper: null               # C1 = 400 and 430: h·C1 > 1 at 5 ms
-  tuned: null               # C1 = 200 and 300: h·C1 >= 1 at 5 ms
-                            # (tuned-5ms comes from ur5.yaml)
+# 1 ms, the paper's sampling period, with ur5.yaml's `tuned` gains: on localcan the lockstep
+# exchange with the simulated drive takes ~0.35 ms median (bench/loop_bench.py).
+h: 0.001          # s, control period
 
 bus:
   # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus
   # (at 1 kHz each drive's frames take ~21 % of the bus). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,
-  # statusword TPDO2 on change) three drives per bus are 12 % nominal / 15 % worst case at
-  # h = 5 ms, and 62 % / 75 % at 1 kHz (just above load_warn: `check-config` warns there).
-  # The built-in bus does not model bandwidth. localcan channels are names (letters, digits,
-  # '_', '.', '-'); every process that opens the same name is on that bus. Watch one with
+  # statusword TPDO2 on change) three drives per bus are 62 % / 75 % at 1 kHz, just above
+  # load_warn (`check-config` warns; config/ur5-socketcan.yaml, the real-bus file, uses three
+  # buses of two drives). The built-in bus does not model bandwidth, so the demo keeps two.
+  # localcan channels are names (letters, digits, '_', '.', '-'); every process that opens the same name is on that bus. Watch one with
   # `python -m can.logger -i localcan -c can0` or `python -m can.viewer -i localcan -c can0`.
   # interface: udp_multicast takes multicast groups as channels (e.g. 239.74.163.2); for
   # SocketCAN set interface: socketcan and channel: can0 / can1 (or vcan0 / vcan1);
@@ -40,6 +30,9 @@ bus:
   cia402:
     statusword: on_change      # 0x6041 in TPDO2 on change (inhibit below) | every_sync (one more frame/drive/tick)
     statusword_inhibit_ms: 1.0 # ms between two statusword TPDO2 of a drive, 0.1 ms steps (0x1801:03)
+    # 0x1007: a SYNC later than h + this is lost (drive-side sync error, fault). 30 ms, not the
+    # default 5: this shared 2-core VM stalls processes for up to ~14 ms; a real PC keeps 5.
+    sync_window_ms: 30
   channels:
     can0: {channel: can0, bitrate: 1000000}
     can1: {channel: can1, bitrate: 1000000}
@@ -55,7 +48,7 @@ bus:
     - {channel: can1, node_id: 3, gear_ratio: 101, torque_constant: 0.05, efficiency: 0.9, rated_torque: 0.1, current_limit: 8.0}
 
 safety:
-  # 10, not the default 3: this shared VM stalls processes for up to ~14 ms (cyclictest max,
-  # bench/loop_bench.py), i.e. 3 ticks at 5 ms; a real controller PC keeps the default.
-  feedback_missing_ticks: 10 # fault after this many consecutive ticks without feedback from a drive
+  # 30, not the default 3: this shared VM stalls processes for up to ~14 ms (cyclictest max,
+  # bench/loop_bench.py), 14 ticks at 1 ms; a real controller PC keeps the default.
+  feedback_missing_ticks: 30 # fault after this many consecutive ticks without feedback from a drive
                              # (overrun_ticks, stop_ramp_s: ur5.yaml's)

@@ -49,8 +49,7 @@ gains:
   tuned-5ms:                # `tuned` at h = 5 ms with the same per-tick gains: h·L1, h·L2, L3, h·L4
     # (the observer's A, eq. 13, and its radius 0.63 unchanged), h·C1, h·C2 (eq. 27's per-tick
     # contraction) and LSMC's h·C1; PD and computed torque are continuous-time gains, unchanged.
-    # config/demo.yaml runs at 5 ms: this host's loopback multicast bus cannot carry a 1 kHz
-    # lockstep exchange with the simulated drive (README "The demo").
+    # For a bus that cannot carry a 1 kHz lockstep exchange (e.g. python-can udp_multicast).
     sto: {L1: 6.0, L2: 88.0, L3: 1.0, L4: 80.0}
     ftsmc: {C1: 40.0, C2: 0.4, alpha: 0.6666666666666666}
     lsmc: {C1: 60.0}

@@ -169,8 +169,8 @@ class DriveMasterBase(ABC):
         """[non-RT] Bring every drive to torque-on; DriveError names the node and state on failure."""
 
     @abstractmethod
-    def sync(self) -> None:
-        """[RT] Start a tick: sample point on every channel."""
+    def sync(self, periods: int = 1) -> None:
+        """[RT] Start a tick: sample point on every channel; ``periods`` since the last one (> 1 after skipped ticks)."""
 
     @abstractmethod
     def collect(self, deadline_ns: int) -> Feedback:

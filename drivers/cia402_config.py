@@ -12,6 +12,9 @@ class Cia402Options(Section):
     # time), not part of the per-tick frames; "every_sync" = TPDO2 every SYNC (one more frame per drive).
     statusword: Choice("on_change", "every_sync") = "on_change"
     statusword_inhibit_ms: Number(0, 6553.5) = 1.0   # ms, 0x1801:03 of the event-driven TPDO2 (0.1 ms units)
+    # ms, 0x1007 synchronous window: a drive takes a SYNC later than h + this after the previous one
+    # as lost (sync error EMCY 0x8100, fault). Below 239 periods of h (the SYNC counter's range).
+    sync_window_ms: Number(0, 4_000_000) = 5.0
 
     @model_validator(mode="after")
     def _inhibit_in_wire_units(self) -> "Cia402Options":

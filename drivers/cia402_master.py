@@ -41,6 +41,7 @@ from . import sdo
 from .base import DriveEvent, DriveMasterBase, EventKind, Feedback
 from .framespec import FrameSpec
 from .sdo_setup import setup_writes
+from .sync_counter import OVERFLOW, advance, sync_writes
 
 # Receive-table kinds.
 _OWN, _TPDO1, _TPDO2, _EMCY, _HEARTBEAT, _SDO = range(6)
@@ -83,7 +84,9 @@ class Cia402Master(DriveMasterBase):
         # Preallocated outgoing frames, mutated in place each tick.
         self._rpdo = [can.Message(arbitration_id=c.RPDO1_BASE + x.node_id, data=bytearray(4),
                                   is_extended_id=False) for x in d]
-        self._sync_msg = can.Message(arbitration_id=c.SYNC_ID, data=b"", is_extended_id=False)
+        # SYNC with the CiA 301 counter (0x1019 = OVERFLOW, written by configure()); mutated in place.
+        self._sync_msg = can.Message(arbitration_id=c.SYNC_ID, data=bytearray(1), is_extended_id=False)
+        self.sync_counter = 0                   # counter of the last SYNC sent (0: none since configure)
         self._hb_msg = can.Message(arbitration_id=c.HEARTBEAT_BASE + bus_cfg.master_node_id,
                                    data=bytes([c.NmtState.OPERATIONAL]), is_extended_id=False)
         self._hb_period_ns = bus_cfg.heartbeat_producer_ms * 1_000_000
@@ -221,9 +224,11 @@ class Cia402Master(DriveMasterBase):
         return self._done()
 
     # ------------------------------------------------------------------ per tick [RT]
-    def sync(self) -> None:
+    def sync(self, periods: int = 1) -> None:
         """[RT] Drain frames left from the last tick (counted late), then SYNC on every channel.
 
+        The SYNC's counter advances by ``periods``: the periods since the last SYNC
+        (more than 1 after ticks skipped by an overrun; see :mod:`.sync_counter`).
         Also sends the master's heartbeat (0x700 + master_node_id) when due:
         call sync() at least every ``heartbeat_consumer_ms`` once configured.
         """
@@ -237,6 +242,8 @@ class Cia402Master(DriveMasterBase):
         self._pending = self._per_tick * self.n
         self._in_tick = True
         now = time.monotonic_ns()
+        self.sync_counter = advance(self.sync_counter, periods, OVERFLOW)
+        self._sync_msg.data[0] = self.sync_counter
         send = self._send
         for b in self._bus_list:
             send(b, self._sync_msg)
@@ -379,7 +386,9 @@ class Cia402Master(DriveMasterBase):
                 if dtype & 0xFFFF != c.PROFILE_402:
                     raise DriveError(f"{self._where[j]}: device type 0x{dtype:08X} is not a CiA 402 drive "
                                      f"(expected profile 0x0192 in 0x1000)")
-            plans = [setup_writes(d, self.cfg) for d in self.cfg.drives]
+            sync = sync_writes(self.h, self.cfg.options.sync_window_ms)
+            plans = [setup_writes(d, self.cfg) + sync for d in self.cfg.drives]
+            self.sync_counter = 0          # the counter restarts at 1 with the first SYNC after set-up
             for k in range(max(len(p) for p in plans)):
                 step = {j: p[k] for j, p in enumerate(plans) if k < len(p)}
                 what = {j: f"write {w}" for j, w in step.items()}

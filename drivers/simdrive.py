@@ -45,8 +45,11 @@ from stoftsmc_daemon.config import Config
 from stoftsmc_daemon.errors import ConfigError
 
 from . import cia402 as c
+from .emcy import encode as emcy_encode
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
-from .simnode import SimNode
+from .simclock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
+from .simnode import ERR_REG_COMM, SimNode
+from .sync_counter import OD_SYNC_OVERFLOW
 
 DEFAULT_EMCY = 0x2310      # continuous over-current (--inject-emcy without a code)
 EXIT_CRASH = 3             # --exit-at: leave without a word, like a crashed drive rack
@@ -81,7 +84,7 @@ class SimDrive:
             self.by_channel[n.cfg.channel][n.node_id] = n
         self.buses: dict[str, can.BusABC] = {}
         self.tick = -1                         # last sampled plant tick
-        self.sync_count = {ch.name: 0 for ch in cfg.bus.channels}
+        self.clock = SyncClock([ch.name for ch in cfg.bus.channels])   # plant tick of each SYNC
         self.braked = True
         self.unknown = 0
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
@@ -163,8 +166,7 @@ class SimDrive:
                     self._handle(name, q.popleft())
             for name, q in queues.items():
                 if q and q[0].arbitration_id == c.SYNC_ID:
-                    q.popleft()
-                    self._on_sync(name)
+                    self._on_sync(name, bytes(q.popleft().data))
 
     def _handle(self, ch: str, msg: can.Message) -> None:
         cob, data = msg.arbitration_id, bytes(msg.data)
@@ -196,15 +198,21 @@ class SimDrive:
         for n in self.by_channel[ch].values():
             if target in (0, n.node_id):
                 self._send(ch, n.on_nmt(cmd, now))
+        if cmd != c.NmtCommand.START:
+            self.clock.restart(ch)          # set-up follows (0x1019 rewritten): the counter restarts
         if cmd == c.NmtCommand.START:
             self._started = True
         elif cmd in (c.NmtCommand.RESET_NODE, c.NmtCommand.RESET_COMMUNICATION) and self._once and self._started:
             self._exit = (0, f"NMT reset after {self.tick + 1} ticks; exiting (--once)")
 
     # ------------------------------------------------------------------ lockstep
-    def _on_sync(self, ch: str) -> None:
-        k = self.sync_count[ch]
-        self.sync_count[ch] = k + 1
+    def _on_sync(self, ch: str, data: bytes) -> None:
+        nodes = self.by_channel[ch]
+        overflow = next(iter(nodes.values())).od[(OD_SYNC_OVERFLOW, 0)].value if nodes else 0
+        k, _gap, ok = self.clock.on_sync(ch, data, overflow)
+        if not ok:
+            for n in nodes.values():
+                self._send(ch, n._out(c.EMCY_BASE, emcy_encode(EMCY_SYNC_LENGTH, ERR_REG_COMM)))
         if k > self.tick:
             self._advance(k)
             if self._exit is not None:
@@ -217,7 +225,12 @@ class SimDrive:
         if inj.exit_at is not None and k >= inj.exit_at:
             self._exit = (EXIT_CRASH, f"exit at tick {k} (--exit-at)")
             return
+        gap = 1 if self.tick < 0 else k - self.tick
+        if gap > 1 and not self.braked:
+            self._hold(gap - 1)
         for n in self.nodes:
+            if gap > 1 and n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap):
+                self._send(n.cfg.channel, n.fault(EMCY_SYNC_LOST, ERR_REG_COMM, b"SYNC"))
             self._send(n.cfg.channel, n.apply_sync(now) + n.pending_emcy_reset())
         for key, code in inj.emcy.get(k, ()):
             n = self.by_channel[key[0]][key[1]]
@@ -255,3 +268,19 @@ class SimDrive:
         for name, frames in self._tpdo_cache.items():
             frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
         self.tick = k
+
+    def _hold(self, periods: int) -> None:
+        """``periods`` periods without a SYNC: every drive holds the torque it applies (``_tau``).
+
+        The timing in one place. The RPDO after SYNC k is latched and applied at
+        SYNC k+1, where the plant is stepped over [k, k+1] with it: in the lockstep
+        that step is the interval *before* the torque was received, so latching
+        adds no delay of its own; the CSx delay (a setpoint received after SYNC k
+        acts from SYNC k+1, seen in the position sampled at SYNC k+2) is the plant's
+        ``actuation_delay_ticks`` (1 in the realistic profile): one tick in total,
+        as in the offline simulator. Holding feeds the plant the torque it was last
+        fed, so with that delay the torque acting before the gap acts through it,
+        and the setpoint latched at the late SYNC acts from that SYNC on.
+        """
+        for _ in range(periods):
+            self.plant.step(self._tau)

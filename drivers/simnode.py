@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from stoftsmc_daemon.config import DriveConfig
 
 from . import cia402 as c
-from . import emcy, sdo
+from . import emcy, sdo, simclock
 from .cia402 import NmtCommand, NmtState, State
 from .units import JointScaling
 
@@ -70,6 +70,7 @@ def _default_od(node: int, d: DriveConfig) -> dict[tuple[int, int], Obj]:
         (c.OD_MAX_TORQUE, 0): Obj("H", 1000, lo=1),
         (c.OD_RATED_TORQUE, 0): Obj("I", round(d.rated_torque * 1000), lo=1),
         (c.OD_TORQUE_ACTUAL, 0): Obj("h", 0, writable=False, mappable=True),
+        **simclock.sync_objects(Obj),          # 0x1006, 0x1007, 0x1019: the SYNC consumer
     }
     for k, (rx, tx) in enumerate(zip((c.RPDO1_BASE, c.RPDO2_BASE, c.RPDO3_BASE, c.RPDO4_BASE),
                                      (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE))):
@@ -227,6 +228,8 @@ class SimNode:
         return sdo.download_response(index, sub)
 
     def _check_write(self, index: int, sub: int, obj: Obj, value: int) -> int:
+        if simclock.check_sync_write(self.od, index):
+            return simclock.check_sync_write(self.od, index)
         if obj.allowed is not None and value not in obj.allowed:
             return 0x06090030
         if obj.lo is not None and value < obj.lo:

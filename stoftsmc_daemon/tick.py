@@ -3,7 +3,7 @@
 :class:`ControlTick` is everything the daemon does between waking up and going back
 to sleep, for tick k::
 
-    master.sync(); fb = master.collect(wake + budget)   # feedback of this tick (or the last values)
+    master.sync(periods); fb = master.collect(wake + budget)   # periods: 1 + ticks skipped before k
     safety.check_input(k, fb, overruns)                  # protocol-neutral fields only
     tau = ctrl.step(q, v, q_ref, v_ref, a_ref)           # RUN: reference at k·h; STOPPING: hold, at rest
     safety.check_output(k, tau); scale = safety.ramp(k)  # controlled stop: tau · scale
@@ -63,6 +63,7 @@ class ControlTick:
         self._zeros = np.zeros(n)
         self.t_out_ns = 0          # when this tick's setpoints were out (for the watchdog)
         self.sync_no = 0           # SYNCs sent so far, after this tick's sync()
+        self._last_k = -1          # tick index of the last run (-1: none yet)
 
     def run(self, k: int, timing) -> State:
         """[RT] Tick ``k``; ``timing`` is the :class:`~.loop.Ticker` (wake_ns, late_ns, last_overrun,
@@ -71,8 +72,11 @@ class ControlTick:
         clock = self.clock
         wake = timing.wake_ns
         fb = master.feedback
+        # periods since the last SYNC: 1 + the ticks an overrun skipped (the SYNC counter says so)
+        periods = 1 if self._last_k < 0 or k <= self._last_k else k - self._last_k
+        self._last_k = k
         try:
-            master.sync()
+            master.sync(periods)
             fb = master.collect(wake + self.budget_ns)
         except DriveError as exc:
             safety.fault(Cause.FEEDBACK_MISSING, f"bus: {exc}", k)

@@ -58,7 +58,7 @@ class FakeMaster:
         self.calls.append("close")
 
     # per tick [RT]
-    def sync(self):
+    def sync(self, periods: int = 1):
         fb = self.feedback
         fb.events.clear()
         fb.tick += 1
