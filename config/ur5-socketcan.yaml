@@ -18,7 +18,8 @@ bus:
   # Three classic 1 Mbit/s buses of two drives each, not two of three. With SYNC + RPDO1 (4 B) +
   # TPDO1 (8 B) per drive, three drives on one bus at 1 kHz are 62 % nominal / 75 % worst-case
   # stuffing, above load_warn (0.7): no margin for the statusword events, heartbeats, EMCYs or
-  # an error frame and its retransmission. Two drives per bus are 42 % / 51 % (check-config).
+  # an error frame and its retransmission. Two drives per bus are 43 % / 52 %, 66 % worst case with
+  # every statusword event in the same tick (check-config).
   # Why not the alternatives:
   # - CAN FD: these drives speak classic CANopen (CiA 301/402); a CANopen FD drive (CiA 1301) uses
   #   other SDO services, and classic frames on an FD-capable link take exactly as long as before.
@@ -30,8 +31,8 @@ bus:
     can0: {channel: can0, bitrate: 1000000}   # shoulder pan, shoulder lift
     can1: {channel: can1, bitrate: 1000000}   # elbow, wrist 1
     can2: {channel: can2, bitrate: 1000000}   # wrist 2, wrist 3
-  heartbeat_producer_ms: 100   # drives' heartbeat and the master's own, ms
-  heartbeat_consumer_ms: 50    # drives fault (0x6007 = 1) when the master is silent this long, ms
+  heartbeat_producer_ms: 20    # drives' heartbeat and the master's own, ms (~0.5 % of a bus)
+  heartbeat_consumer_ms: 60    # drives take torque off (0x6007 = 1) when the master is silent this long, ms
   sdo_timeout: 0.5             # s per SDO request during configure
   drives:                      # joint order; shoulder/elbow: 0.11 N·m/A motors, wrists 0.05 N·m/A
     - {channel: can0, node_id: 1, gear_ratio: 101, torque_constant: 0.11, efficiency: 0.9, rated_torque: 0.5, current_limit: 20.0}

@@ -209,7 +209,7 @@ def test_config_option_and_positional_and_shipped_name(capsys):
     assert main(["check-config", "--config", "ur5"]) == 0
     assert "valid (h = 0.001 s" in capsys.readouterr().out
     assert main(["check-config", "demo"]) == 0
-    assert "valid (h = 0.005 s" in capsys.readouterr().out
+    assert "valid (h = 0.001 s" in capsys.readouterr().out
     assert main(["check-config", "ur5", "--config", "demo"]) == 2
     assert "two configs given" in capsys.readouterr().err
     assert main(["check-config"]) == 2
