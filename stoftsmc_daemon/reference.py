@@ -41,6 +41,7 @@ from typing import Annotated, Literal, Union
 import numpy as np
 from pydantic import BeforeValidator, Discriminator, Tag, ValidationInfo, field_validator, model_validator
 
+from . import reference_kernels as RK
 from .errors import ConfigError
 from .schema import TAG_PREFIX, Choice, NonEmptyStr, Number, Section, Vector, fail
 
@@ -145,42 +146,46 @@ Cases = Annotated[dict[str, CaseConfig], BeforeValidator(_case_names)]
 
 
 class Reference:
-    """A joint-space reference; subclasses implement :meth:`_eval` on a time column."""
+    """A joint-space reference; a subclass supplies :meth:`_row`, one time into three ``(n,)`` rows.
+
+    :meth:`sample` (the daemon, once per tick) and :meth:`table` (offline, a whole
+    run) call the same compiled scalar kernel, so both give the same bits; a
+    sample allocates nothing (the kernels are numba loops over the joints).
+    """
 
     def __init__(self, q0: np.ndarray):
         self.q0 = np.array(q0, dtype=np.float64)
         self.n = len(self.q0)
 
-    def _eval(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``t`` is ``(N, 1)``; return three ``(N, n)`` arrays."""
+    def _row(self, t: float, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
         raise NotImplementedError
 
     def table(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """References at every time in ``times`` (s), each ``(N, n)``."""
-        return self._eval(np.asarray(times, dtype=np.float64).reshape(-1, 1))
+        ts = np.asarray(times, dtype=np.float64).reshape(-1)
+        out = tuple(np.empty((len(ts), self.n)) for _ in range(3))
+        for k, t in enumerate(ts):
+            self._row(float(t), out[0][k], out[1][k], out[2][k])
+        return out
 
     def sample(self, t: float, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
-        """References at ``t`` (s) written into ``q``, ``v``, ``a`` (each ``(n,)``)."""
-        x, xd, xdd = self._eval(np.array([[t]]))
-        q[:], v[:], a[:] = x[0], xd[0], xdd[0]
+        """[RT] References at ``t`` (s) written into ``q``, ``v``, ``a`` (each ``(n,)``)."""
+        self._row(t, q, v, a)
 
 
 class Hold(Reference):
-    def _eval(self, t):
-        z = np.zeros((t.shape[0], self.n))
-        return z + self.q0, z, z.copy()
+    def _row(self, t, q, v, a):
+        RK.hold(self.q0, q, v, a)
 
 
 class Sinusoid(Reference):
     def __init__(self, q0, amplitude, frequency):
         super().__init__(q0)
-        self.A = np.asarray(amplitude, dtype=np.float64)
-        self.w = 2.0 * np.pi * np.asarray(frequency, dtype=np.float64)
+        self.A = np.broadcast_to(np.asarray(amplitude, dtype=np.float64), self.q0.shape).copy()
+        self.w = np.broadcast_to(2.0 * np.pi * np.asarray(frequency, dtype=np.float64), self.q0.shape).copy()
 
-    def _eval(self, t):
-        wt = self.w * t
-        c, s = np.cos(wt), np.sin(wt)
-        return self.q0 + self.A * (1.0 - c), self.A * self.w * s, self.A * self.w**2 * c
+    def _row(self, t, q, v, a):
+        RK.sinusoid(t, self.q0, self.A, self.w, q, v, a)
 
 
 class TimedWaypoints(Reference):
@@ -189,23 +194,12 @@ class TimedWaypoints(Reference):
     def __init__(self, q0, times, points):
         super().__init__(q0)
         self.times = np.concatenate([[0.0], np.asarray(times, dtype=np.float64)])
-        self.points = np.vstack([self.q0, np.asarray(points, dtype=np.float64)])
+        self.points = np.ascontiguousarray(np.vstack([self.q0, np.asarray(points, dtype=np.float64)]))
         if np.any(np.diff(self.times) <= 0):
             raise ConfigError("reference: waypoint times must increase strictly (and start after 0)")
 
-    def _eval(self, t):
-        tt = t[:, 0]
-        i = np.clip(np.searchsorted(self.times, tt, side="right") - 1, 0, len(self.times) - 2)
-        t0, t1 = self.times[i], self.times[i + 1]
-        T = (t1 - t0)[:, None]
-        tau = np.clip((tt - t0)[:, None] / T, 0.0, 1.0)
-        d = self.points[i + 1] - self.points[i]
-        p = tau**3 * (10 - 15 * tau + 6 * tau**2)
-        dp = 30 * tau**2 * (1 - tau) ** 2 / T
-        ddp = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2
-        hold = (tt >= self.times[-1])[:, None]
-        x = np.where(hold, self.points[-1], self.points[i] + d * p)
-        return x, np.where(hold, 0.0, d * dp), np.where(hold, 0.0, d * ddp)
+    def _row(self, t, q, v, a):
+        RK.quintic_waypoints(t, self.times, self.points, q, v, a)
 
 
 class CartesianCircle(Reference):
@@ -244,12 +238,8 @@ class CartesianCircle(Reference):
         self._v = (np.roll(qs, -1, axis=0) - np.roll(qs, 1, axis=0)) / (2 * h)
         self._a = (np.roll(qs, -1, axis=0) - 2 * qs + np.roll(qs, 1, axis=0)) / h**2
 
-    def _eval(self, t):
-        k = np.rint(t[:, 0] / self.h).astype(np.int64)
-        i = k % len(self._q)
-        v = self._v[i]
-        v[k == 0] = 0.0   # the run starts at rest
-        return self._q[i], v, self._a[i]
+    def _row(self, t, q, v, a):
+        RK.periodic_table(t, self.h, self._q, self._v, self._a, q, v, a)
 
 
 def read_waypoint_csv(path: str, n: int) -> tuple[np.ndarray, np.ndarray]:
