@@ -11,6 +11,7 @@ from __future__ import annotations
 import tracemalloc
 from types import SimpleNamespace
 
+import can
 import numpy as np
 import pytest
 
@@ -170,30 +171,116 @@ def test_stop_ramp_scales_the_hold_torque_to_zero_then_stops(model):
     assert np.abs(law[0]).max() > 0.0 and np.all(written[-1] == 0.0)
 
 
-def test_no_allocation_left_over_from_10000_ticks(model):
+class LoopBackBus:
+    """A python-can bus stand-in for the real CiA 402 master: each SYNC queues this bus's TPDO1s.
+
+    The TPDO1 frames are preallocated and repacked in place (``set_q``), so the transport
+    itself allocates nothing; what the master does with them is what is measured.
+    """
+
+    def __init__(self, drives):
+        from stoftsmc_drivers import cia402 as c
+        from stoftsmc_drivers.units import JointScaling
+
+        self._c = c
+        self.drives = [(j, JointScaling.from_drive(d)) for j, d in drives]
+        self.tpdo = [can.Message(arbitration_id=c.TPDO1_BASE + d.node_id, data=bytearray(8), is_extended_id=False)
+                     for _, d in drives]
+        self._queue: list = []
+        self._i = 0
+        self.syncs = 0
+        self.counters = [0] * 300           # the first SYNC counters (preallocated: not the tick's)
+
+    def set_q(self, q) -> None:
+        for (j, s), m in zip(self.drives, self.tpdo):
+            self._c.TPDO1.pack_into(m.data, 0, s.rad_to_counts(float(q[j])), 0)
+
+    def send(self, msg, timeout=None):
+        if msg.arbitration_id == self._c.SYNC_ID:
+            if self.syncs < 300:
+                self.counters[self.syncs] = msg.data[0]
+            self.syncs += 1
+            self._queue, self._i = self.tpdo, 0
+
+    def send_batch(self, msgs):
+        pass
+
+    def recv(self, timeout=None):
+        if self._i < len(self._queue):
+            self._i += 1
+            return self._queue[self._i - 1]
+        return None
+
+    def fileno(self):
+        raise NotImplementedError
+
+    def shutdown(self):
+        pass
+
+
+def _real_master(monkeypatch):
+    import stoftsmc_drivers.base as base
+    from stoftsmc_drivers.cia402_master import Cia402Master
+
+    buses = {ch.name: LoopBackBus([(j, d) for j, d in enumerate(CFG.bus.drives) if d.channel == ch.name])
+             for ch in CFG.bus.channels}
+    monkeypatch.setattr(base, "open_buses", lambda cfg: dict(buses))
+    m = Cia402Master(CFG.bus, H)
+    m.open()
+    m.statusword[:] = 0x0237          # Operation Enabled, as the drives' TPDO2 said at enable()
+    m._cw[:] = [0x0F] * m.n
+    for b in buses.values():
+        b.set_q(Q0)
+    return m, buses
+
+
+@pytest.mark.parametrize("master", ["fake", "cia402"])
+def test_no_allocation_left_over_from_10000_ticks(model, monkeypatch, master):
     """Blocks allocated during 10,000 ticks and still alive after them: a fixed handful, not per tick.
 
-    Transient allocations (freed within the tick) are not counted: Case I's reference sampling
-    (~2 kB of temporaries a tick), pinocchio's returned arrays in the law (~0.8 kB) and numpy
-    scalars in the safety checks (~1 kB) still make them.
+    The real law (STO-FTSMC), the real reference (Case I: the sinusoid kernel), the record
+    fill, and with ``cia402`` the real CiA 402 master's SYNC / decode / encode path on a
+    loop-back transport (the measured position follows the reference, one tick late).
+    Transient allocations freed within the tick are not counted here; what remains of them
+    (pinocchio's returned arrays, python-can's Message per received frame on a real bus,
+    numpy scalars of the safety checks) is bounded by the peak test below.
     """
     rig = Rig(model, keep=False)
     rig.master.keep_writes = False
+    buses = {}
+    if master == "cia402":
+        rig.master, buses = _real_master(monkeypatch)
+        rig.tick.master = rig.master
+
+    def run(k):
+        st = rig.run(k)
+        for b in buses.values():
+            b.set_q(rig.tick.q_ref)
+        return st
+
     for k in range(200):                           # warm-up: first-call caches, numba dispatch
-        rig.run(k)
+        run(k)
     tracemalloc.start(10)
     try:
         before = tracemalloc.take_snapshot()
+        base, _ = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
         for k in range(200, 10_200):
-            assert rig.run(k) == State.RUN
+            assert run(k) == State.RUN
         after = tracemalloc.take_snapshot()
+        _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     grown = [s for s in after.compare_to(before, "traceback") if s.count_diff > 0]
     blocks = sum(s.count_diff for s in grown)
     where = "\n".join(f"{s.count_diff} blocks {s.size_diff} B at {s.traceback.format()[-1].strip()}" for s in grown[:5])
-    print(f"blocks left over after 10,000 ticks: {blocks}\n{where}")
+    print(f"blocks left over after 10,000 ticks: {blocks}; transient peak {peak - base} B\n{where}")
     assert blocks < 20, where
+    # the most any one tick held at once beyond the start (the snapshot above included): a few kB
+    assert peak - base < 64_000
+    if buses:
+        b = next(iter(buses.values()))
+        assert b.syncs == 10_200 and b.counters[:3] == [1, 2, 3] and b.counters[240:242] == [1, 2]
 
 
 # ---------------------------------------------------------------------- the daemon in-process
