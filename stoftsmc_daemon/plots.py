@@ -49,6 +49,7 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"joint {i + 1} (deg)")
     axes[0].legend(fontsize=7)
+    shade_stalls(axes, runs)
     paths.append(_save(plt, fig, out / f"case{case}-tracking-error.png"))
 
     est = {k: r for k, r in runs.items() if getattr(r, "tau_d_hat", None) is not None}
@@ -64,6 +65,7 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
                 ax.plot(r.t, r.tau_d_hat[:, i], lw=0.7, label=name)
             ax.set_ylabel(f"joint {i + 1} (N·m)")
         axes[0].legend(fontsize=7)
+        shade_stalls(axes, runs)
         paths.append(_save(plt, fig, out / f"case{case}-disturbance-estimate.png"))
 
     fig, axes = _grid(plt, n, f"Case {case}: control input τ (applied)")
@@ -73,8 +75,20 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"joint {i + 1} (N·m)")
     axes[0].legend(fontsize=7)
+    shade_stalls(axes, runs)
     paths.append(_save(plt, fig, out / f"case{case}-control-input.png"))
     return paths
+
+
+def shade_stalls(axes, runs: dict) -> None:
+    """Shade each run's ``stalls`` ((t0, t1) s spans: ticks skipped or feedback stale), if it has any."""
+    spans = [sp for r in runs.values() for sp in (getattr(r, "stalls", None) or ())]
+    for ax in axes:
+        for t0, t1 in spans:
+            ax.axvspan(t0, t1, color="tab:red", alpha=0.25, lw=0)
+    if spans:
+        axes[0].plot([], [], color="tab:red", alpha=0.25, lw=6, label="host stall (skipped / stale ticks)")
+        axes[0].legend(fontsize=7)
 
 
 def _save(plt, fig, path: Path) -> Path:

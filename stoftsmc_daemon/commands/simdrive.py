@@ -17,6 +17,7 @@ from stoftsmc_drivers.simdrive import DEFAULT_EMCY, Injections, SimDrive
 
 from ..config import CASES, Config, load_config
 from ..errors import ConfigError, InputError
+from ..loop import setup_realtime
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +56,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="at TICK the drive also sends a wrong-length TPDO1 and a frame with unknown id 0x7F0")
     p.add_argument("--exit-at", type=int, metavar="TICK", help="exit at TICK without a word (exit code 3)")
     p.add_argument("--duration", type=float, metavar="S", help="exit 0 after S seconds of wall clock")
+    p.add_argument("--rt-priority", type=int, default=40, metavar="P",
+                   help="SCHED_FIFO priority, below the daemon's 50; 0 = normal (default %(default)s; "
+                        "refused without CAP_SYS_NICE: a warning, then normal priority)")
     p.add_argument("--once", action="store_true",
                    help="exit 0 when the master sends NMT reset (node or communication) after NMT start")
 
@@ -98,6 +102,10 @@ def run(args: argparse.Namespace) -> int:
     plant = _load_plant(args.plant, cfg, args.case)
     sim = SimDrive(cfg, plant, inj)
     sim.open()
+    # The drives stand for hardware that answers a SYNC within microseconds; at normal priority a
+    # loaded host delays the answer past the daemon's feedback deadline (stale ticks).
+    for w in setup_realtime(args.rt_priority, lock_memory=False):
+        log.warning("simdrive: warning: %s", w)
     try:
         # stdout carries only this line: the demo and the tests wait for it
         print(f"simdrive: ready on {','.join(sim.buses)} ({cfg.bus.interface})", flush=True)
