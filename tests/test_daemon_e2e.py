@@ -1,13 +1,18 @@
 """End to end: ``stoftsmc simdrive`` and ``stoftsmc run`` as two processes on the host's built-in bus.
 
 Bus: ``localcan`` (the built-in bus), two channels of three drives (demo.yaml's layout), on
-channel names unique to this test process. Tick: ``E2E_H`` (default
-10 ms, env ``STOFTSMC_E2E_H``), not 1 ms: the simulated drive answers each SYNC in
-lockstep, and on this shared 2-core machine the SYNC -> 12 TPDOs round trip over
-loopback multicast alone measured 3-4 ms median under the usual load (see
-bench/loop_bench.py for 1 kHz numbers). The gain set is ur5.yaml's ``tuned`` with
-C1 capped at 0.5/h (the paper's condition 0 < h·C1 < 1) and L4 scaled by 1 ms/h (see
-:func:`daemon_config`).
+channel names unique to this test process. Tick: ``E2E_H``, 1 ms (env ``STOFTSMC_E2E_H``;
+the vcan guest tests pass their own, slower tick). Assertions are on behaviour and
+counts (records, flags, states, frames' effects), never on timing: a loaded host may skip
+ticks, and every skip must be explained by an overrun flag. The gain set is ur5.yaml's
+``tuned``; at a tick slower than 1 ms C1 is capped at 0.5/h (the paper's condition
+0 < h·C1 < 1) and L4 scaled by 1 ms/h (see :func:`daemon_config`).
+
+Why these runs once faulted on overspeed under load (at 10 ms): feedback one tick late
+(stale, or skipped ticks) with the paper's λ = 0 puts the e2 loop on the unit circle
+(s(k+1) = s(k) − s(k−1), roots e^{±jπ/3}); shipped λ = 0.9 pulls them to 0.997 at one
+tick late. And the simulated drive stepped its plant one h per SYNC received, so after a
+stall the reference jumped ahead of the arm; it now steps the periods the SYNC counter says.
 
 Each test prints its detection figures; run with ``-s`` to see them.
 """
@@ -32,8 +37,8 @@ from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK
 
 REPO = Path(__file__).resolve().parent.parent
-E2E_H = float(os.environ.get("STOFTSMC_E2E_H", "0.01"))
-TRACKING_BOUND_DEG = 1.0   # max |e1| over Case I, every joint (offline sim at h = 10 ms: 0.12 deg)
+E2E_H = float(os.environ.get("STOFTSMC_E2E_H", "0.001"))
+TRACKING_BOUND_DEG = 1.0   # max |e1| over Case I, every joint (offline sim: 0.018 deg at 1 ms, 0.12 at 10 ms)
 IN_GUEST = os.environ.get("STOFTSMC_VCAN_IN_GUEST") == "1"
 # s, imports (pinocchio, numba caches) + drive set-up: a loaded host, or the QEMU guest (10-20x slower)
 START_TIMEOUT = 900.0 if IN_GUEST else 120.0
@@ -49,12 +54,15 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localca
     d = load_config_data(REPO / "config" / "demo.yaml")
     base_h = d["h"]
     d["h"] = h
-    # 10, not demo.yaml's 3: on a loaded shared host the lockstep simulated drive can miss a few
-    # feedback deadlines in a row; the silence test sets its own value and checks it exactly.
-    d["safety"]["feedback_missing_ticks"] = 10
-    # The rigid, undelayed plant: the tracking bounds here are the daemon pipeline's at 10-50 ms
-    # ticks, where the realistic profile's one-tick drive delay is 10-50 ms of dead time (its
-    # stability is check-config's [6] and tests/test_delay.py's subject, not this file's).
+    # >= 10 ticks and >= 30 ms (demo.yaml's): a loaded shared host can miss a few feedback
+    # deadlines in a row; the silence test sets its own value and checks it exactly.
+    d["safety"]["feedback_missing_ticks"] = max(10, round(0.03 / h))
+    # The drives' SYNC window (0x1007): 20 ticks, at least demo.yaml's, so a stall of the guest's slow
+    # tick is not a drive-side sync error (tests/test_simclock.py checks that one).
+    d["bus"]["cia402"]["sync_window_ms"] = max(float(d["bus"]["cia402"]["sync_window_ms"]), 20 * h * 1000)
+    # The rigid, undelayed plant: the tracking bounds here are the daemon pipeline's. A loaded host's
+    # stale ticks add a tick of delay now and then; on the realistic profile's one-tick drive delay
+    # that makes two, where STO-FTSMC's loop radius is 1.12 (check-config [6], tests/test_delay.py).
     d["plant"]["profile"] = "ideal"
     for gs in list(d["gains"]):
         g = d["gains"][gs]
@@ -209,9 +217,8 @@ def check_records(run) -> dict:
     return {"records": int(run.n), "skipped": int((d - 1).sum()), "overruns": int(((c["flags"] & FLAG_OVERRUN) != 0).sum())}
 
 
-# What a host stall can end in with the lockstep simulated drive (its plant advances one h per SYNC,
-# so ticks the daemon skips after a stall, wall-clock time as on a real arm, make the reference jump
-# ahead of the plant): the arm is driven too fast, or the stall itself lasts past a safety limit.
+# What a host stall can end in (used by the vcan guest, whose stalls last many of its ticks): the arm
+# driven too fast under torque held through the stall, or the stall itself lasting past a safety limit.
 STALL_CAUSES = ("OVERSPEED", "FEEDBACK_MISSING", "OVERRUN")
 
 
@@ -288,8 +295,6 @@ def test_tracking_case_i_one_record_per_tick(tmp_path):
     code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", duration))
     print(out, err)
     counts = check_records(run)
-    if (why := stall_fault(run, code, err)) is not None:
-        pytest.xfail(why)      # the lockstep simulated drive's known limit (STALL_CAUSES), not a daemon bug
     assert code == 0, err
     states = [e["data"]["state"] for e in state_events(run)]
     assert states == ["RUN", "STOPPING", "STOPPED"]
@@ -316,8 +321,6 @@ def test_replay_check_passes_on_the_daemons_log(tmp_path):
     print(res.stdout, res.stderr)
     assert res.returncode == 0, res.stderr
     print(counts)
-    if (why := stall_fault(run, code, err)) is not None:
-        pytest.xfail(why)      # as in test_tracking_case_i_one_record_per_tick
     assert code == 0, err
 
 
