@@ -2,17 +2,17 @@
 
 For each bus (``--buses``, default ``localcan,udp_multicast``) runs ``stoftsmc simdrive`` +
 ``stoftsmc run`` (demo.yaml at h = 1 ms on private channels, Case II: hold then payload, so
-the arm stays put whatever the timing does; law PD + gravity and fault thresholds relaxed so
-the run lasts) for ``--seconds`` s and, at the same time, ``cyclictest`` at the same interval
+the arm stays put whatever the timing does; the configured law, STO-FTSMC, or ``--law``; fault
+thresholds relaxed so the run lasts) for ``--seconds`` s and, at the same time, ``cyclictest`` at the same interval
 and priority (SCHED_FIFO 50, mlockall). Per bus it prints median / p99 / p99.9 / max of
 - the exchange: wake-up to this tick's feedback received (SYNC out, 6 TPDOs back),
   i.e. ``compute_ns - latency_ns`` of the log,
 - the daemon's own work: feedback received to setpoints sent (``latency_ns``),
 - wake-up lateness (``wake_late_ns``) and cyclictest's at the same percentiles,
-and the ticks on time: ticks of the run executed with fresh feedback and no overrun.
-Asserts nothing.
+and the ticks on time (:mod:`stoftsmc_daemon.tick_report`: executed with fresh feedback and
+not after an overrun, over every tick of the span). Asserts nothing.
 
-    python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast]
+    python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast] [--law pd-gravity]
 
 Needs ``cyclictest`` (Debian ``rt-tests``: ``apt-get install -y --no-install-recommends rt-tests``).
 """
@@ -37,7 +37,7 @@ REPO = Path(__file__).resolve().parent.parent
 PCTS = (50, 99, 99.9, 100)
 
 
-def _config(tmp: Path, interface: str) -> Path:
+def _config(tmp: Path, interface: str, law: str | None) -> Path:
     d = load_config_data(REPO / "config" / "demo.yaml")
     d["h"] = 0.001  # the benchmark is the 1 kHz loop, whatever rate the demo runs at
     k = 100 + os.getpid() % 100
@@ -48,10 +48,12 @@ def _config(tmp: Path, interface: str) -> Path:
     # A benchmark measures timing; it must not end at the first late feedback.
     d["safety"]["feedback_missing_ticks"] = 1_000_000
     d["safety"]["overrun_ticks"] = 1_000_000
-    # PD + gravity, not STO-FTSMC: measured here, the equivalent-control law (velocity gain ~1/h) goes
-    # unstable within ~0.1 s when the host makes every feedback stale, and the bench would end at the
-    # overspeed fault. PD + g costs ~10 us less per tick than STO-FTSMC (bench/control_tick.py).
-    d["controller"]["law"] = "pd-gravity"
+    d["bus"]["cia402"]["sync_window_ms"] = 200      # nor at a drive-side SYNC loss (0x1007)
+    # The shipped law by default: its own work is the figure that matters. --law pd-gravity if the
+    # host makes so many ticks stale that STO-FTSMC ends at an overspeed fault (one tick late with the
+    # realistic plant's delay is two, where its loop radius is 1.12: check-config [6]).
+    if law:
+        d["controller"]["law"] = law
     out = tmp / f"bench-{interface}.yaml"
     out.write_text(yaml.safe_dump(d))
     return out
@@ -98,11 +100,11 @@ def _row(name: str, x_us) -> str:
     return f"| {name} | " + " | ".join(f"{v:.0f}" for v in p) + " |"
 
 
-def _run(interface: str, seconds: float, tmp: Path) -> int:
+def _run(interface: str, seconds: float, tmp: Path, law: str | None) -> int:
     from stoftsmc_daemon.log import read_log
-    from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK
+    from stoftsmc_daemon.tick_report import tick_report
 
-    config = _config(tmp, interface)
+    config = _config(tmp, interface, law)
     sim = subprocess.Popen(_cli("simdrive", "--config", config, "--case", "II", "--once"), cwd=REPO,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ct, ct_cmd = None, ""
@@ -132,14 +134,10 @@ def _run(interface: str, seconds: float, tmp: Path) -> int:
     c = read_log(files).cycles
     stop = [ln for ln in out.splitlines() if ln.startswith(("state:", "ticks:"))]
     late, comp, lat = c["wake_late_ns"] / 1e3, c["compute_ns"] / 1e3, c["latency_ns"] / 1e3
-    span = int(c["tick"][-1] - c["tick"][0]) + 1
-    on_time = int(((c["flags"] & (FLAG_OVERRUN | FLAG_STALE_FEEDBACK)) == 0).sum())
-    print(f"### {interface}: {seconds:g} s at h = 1 ms (simdrive in lockstep), {os.cpu_count()} CPUs, "
+    print(f"### {interface}: {seconds:g} s at h = 1 ms (simdrive at SCHED_FIFO 40), {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}")
     print("\n".join(stop))
-    print(f"ticks on time {on_time} of {span} ({100.0 * on_time / span:.2f} %); records {len(c['tick'])}, "
-          f"ticks skipped {span - len(c['tick'])}, with stale feedback "
-          f"{int(((c['flags'] & FLAG_STALE_FEEDBACK) != 0).sum())}, overrun {int(((c['flags'] & FLAG_OVERRUN) != 0).sum())}")
+    print(tick_report(c).line())
     print()
     print("| us | median | p99 | p99.9 | max |")
     print("|---|---:|---:|---:|---:|")
@@ -165,11 +163,12 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="length of each bus's run (default 60)")
     ap.add_argument("--buses", default="localcan,udp_multicast",
                     help="comma-separated interfaces, run one after the other (default localcan,udp_multicast)")
+    ap.add_argument("--law", default=None, help="control law (default: the config's, sto-ftsmc)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="loop-bench-"))
     rc = 0
     for interface in args.buses.split(","):
-        rc |= _run(interface.strip(), args.seconds, tmp)
+        rc |= _run(interface.strip(), args.seconds, tmp, args.law)
     return rc
 
 
