@@ -244,6 +244,16 @@ def stall_fault(run, code: int, err: str) -> str | None:
     return f"host stall: {skipped} ticks skipped after an overrun, then {ev[-1]['data']['cause']}: {lines[-1]}"
 
 
+def drive_tick(run, i: int, event) -> int:
+    """The simulated drive's plant tick (SYNC counter periods, what --inject-*@TICK counts) of record ``i``.
+
+    Before the loop every SYNC is one period (enable and settle rounds); in it loop tick k is k
+    periods after the first loop SYNC. ``event["data"]["sync"]`` is the SYNCs sent by record i,
+    so the first loop SYNC is number sync - i (1-based) and plant tick sync - i - 1.
+    """
+    return int(event["data"]["sync"]) - i - 1 + int(run.cycles["tick"][i])
+
+
 def fault_record(run) -> tuple[int, dict]:
     c = run.cycles
     idx = np.nonzero(c["flags"] & FLAG_FAULT)[0]
@@ -338,12 +348,13 @@ def test_silenced_drive_faults_after_n_ticks_with_zero_current(tmp_path):
     while i - 1 - stale_before >= 0 and flags[i - 1 - stale_before] & FLAG_STALE_FEEDBACK:
         stale_before += 1
     fault = state_events(run)[-1]
-    detect_syncs = fault["data"]["sync"] - 151          # silence starts at SYNC 150 (the 151st)
     print(f"silence: fault at tick {rec['tick']}, {stale_before + 1} stale records before it incl. the fault "
-          f"(limit {n_missing}); fault in the {detect_syncs + 1}th SYNC without feedback from the drive")
+          f"(limit {n_missing})")
     assert fault["data"]["cause"] == "FEEDBACK_MISSING"
-    # SYNC 151 is the first without its feedback; the n-th such SYNC raises the fault.
-    assert detect_syncs == n_missing - 1
+    # One SYNC per executed tick: the n-th record (SYNC) in a row without the drive's feedback is the
+    # fault. (The silence starts at the drive's plant tick 150, which after skipped ticks is an earlier
+    # SYNC than the 151st: the SYNC counter says how many periods passed.)
+    assert stale_before + 1 == n_missing and rec["flags"] & FLAG_STALE_FEEDBACK
 
 
 @pytest.mark.slow
@@ -369,8 +380,8 @@ def test_emcy_faults_in_the_tick_it_arrives(tmp_path):
     assert "EMCY" in last and "0x4310" in last and "node 2 on can0" in last
     i, rec = fault_record(run)
     fault = state_events(run)[-1]
-    delay = fault["data"]["sync"] - 121
-    print(f"EMCY at SYNC 120: fault at daemon tick {rec['tick']}, {delay} SYNCs later ({fault['reason']})")
+    delay = drive_tick(run, i, fault) - 120
+    print(f"EMCY at drive tick 120: fault at daemon tick {rec['tick']}, {delay} ticks later ({fault['reason']})")
     assert fault["data"]["cause"] == "DRIVE_FAULT"
     assert delay == 0, "the EMCY is sent before the TPDOs of the same SYNC: it must be seen in that tick"
 

@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_daemon_e2e import check_records, daemon_config, fault_record, run_pair, stall_fault, state_events
+from tests.test_daemon_e2e import (check_records, daemon_config, drive_tick, fault_record, run_pair, stall_fault,
+                                   state_events)
 
 pytestmark = pytest.mark.vcan
 
@@ -56,5 +57,5 @@ def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
     assert "EMCY" in err.strip().splitlines()[-1]
     i, rec = fault_record(run)
     fault = state_events(run)[-1]
-    print(f"vcan EMCY at SYNC 30: fault at tick {rec['tick']}, {fault['data']['sync'] - 31} SYNCs later")
-    assert fault["data"]["cause"] == "DRIVE_FAULT" and fault["data"]["sync"] == 31
+    print(f"vcan EMCY at drive tick 30: fault at tick {rec['tick']}, {drive_tick(run, i, fault) - 30} ticks later")
+    assert fault["data"]["cause"] == "DRIVE_FAULT" and drive_tick(run, i, fault) == 30
