@@ -131,11 +131,6 @@ class SimDrive:
             now = time.monotonic()
             if (stop is not None and stop.is_set()) or (t_end is not None and now >= t_end):
                 return 0
-            next_event = None
-            for node in self.nodes:
-                self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now) + node.event_frames(now))
-                if node.next_event_s is not None:
-                    next_event = node.next_event_s if next_event is None else min(next_event, node.next_event_s)
             got = False
             for name, b in zip(names, buses):
                 while True:
@@ -145,7 +140,13 @@ class SimDrive:
                     queues[name].append(msg)
                     got = True
             if got:
-                self._process(queues)
+                self._process(queues)      # a SYNC is answered first, the wall-clock duties after it
+            next_event = None
+            for node in self.nodes:
+                self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now) + node.event_frames(now))
+                if node.next_event_s is not None:
+                    next_event = node.next_event_s if next_event is None else min(next_event, node.next_event_s)
+            if got:
                 continue
             wait = 0.01 if t_end is None else max(0.0, min(0.01, t_end - now))
             if next_event is not None:                      # an event held back by its inhibit time
