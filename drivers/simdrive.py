@@ -2,10 +2,14 @@
 
 Runs in its own process (or a thread, for python-can ``virtual``). Each
 :class:`~stoftsmc_drivers.simnode.SimNode` answers NMT and SDO, latches RPDOs and
-sends TPDOs; the plant is stepped by h once per tick in lockstep with the
-master's SYNCs, so a run is deterministic whatever the wall clock does:
+sends TPDOs; the plant is stepped in lockstep with the master's SYNCs, by the
+periods their CiA 301 counter says (:mod:`.simclock`), so a run is deterministic
+whatever the wall clock does:
 
-  at SYNC k of the first channel to reach tick k (k ≥ 1): every drive applies
+  at SYNC k of the first channel to reach tick k (k ≥ 1; k from the counter, m
+  periods after the last SYNC): the drives hold their torque through the m − 1
+  periods without a SYNC (the arm keeps moving under it, :meth:`SimDrive._hold`); a
+  SYNC past a drive's window is its sync error (EMCY 0x8100, fault); every drive applies
   the RPDO it received before this SYNC (controlword -> one 402 transition,
   target torque latched); if all drives are Operation Enabled the plant steps
   h with those joint torques (zero-order hold), otherwise the brakes hold the
@@ -23,7 +27,7 @@ TPDOs and the changes held back by it run on the wall clock (a fault between
 SYNCs, e.g. heartbeat loss, sends its statusword TPDO2 at once).
 
 Not modelled: bus arbitration (beyond the send order above), timing and
-bandwidth; segmented SDO, SYNC counter; quick-stop and fault-reaction ramps (they complete in one
+bandwidth; segmented SDO; quick-stop and fault-reaction ramps (they complete in one
 SYNC, torque off at once); brakes per joint (one brake for the whole arm). Drive-side effects (the CSx
 actuation delay, current loop, drive velocity estimate) are the plant's
 (``plant.profile: realistic``), the same code as the offline simulator's.

@@ -83,9 +83,12 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
 def shade_stalls(axes, runs: dict) -> None:
     """Shade each run's ``stalls`` ((t0, t1) s spans: ticks skipped or feedback stale), if it has any."""
     spans = [sp for r in runs.values() for sp in (getattr(r, "stalls", None) or ())]
+    t_all = [r.t for r in runs.values() if len(r.t)]
+    # a stall of a few ms on a minute's axis is below a pixel: draw each at least 1/400 of the axis wide
+    w_min = (max(t[-1] for t in t_all) - min(t[0] for t in t_all)) / 400.0 if t_all else 0.0
     for ax in axes:
         for t0, t1 in spans:
-            ax.axvspan(t0, t1, color="tab:red", alpha=0.25, lw=0)
+            ax.axvspan(t0, max(t1, t0 + w_min), color="tab:red", alpha=0.3, lw=0)
     if spans:
         axes[0].plot([], [], color="tab:red", alpha=0.25, lw=6, label="host stall (skipped / stale ticks)")
         axes[0].legend(fontsize=7)
