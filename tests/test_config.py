@@ -102,7 +102,8 @@ def test_base_changing_one_nested_key_keeps_the_rest(tmp_path):
 
 
 def test_shipped_configs_by_name():
-    assert load_config("ur5").h == 0.001 and load_config("demo").h == 0.005
+    assert load_config("ur5").h == 0.001 and load_config("ur5").bus is None
+    assert load_config("demo").h == 0.001 and load_config("demo").bus.interface == "localcan"
     with pytest.raises(ConfigError, match=r"ur6: config file not found"):
         load_config("ur6")
 
@@ -173,7 +174,7 @@ def test_bus_protocol_section_and_its_errors():
         ({"protocol": "ethercat"}, r"bus\.protocol: expected one of cia402, got 'ethercat'"),
         ({"statusword": "every_sync"}, r"bus\.statusword: unknown key \(allowed here: channels, cia402, drives, "),
         ({"cia402": {"statusword_inhibit_ms": 0.25, "sdo": 1}},
-         r"bus\.cia402\.sdo: unknown key \(allowed here: statusword, statusword_inhibit_ms\)"),
+         r"bus\.cia402\.sdo: unknown key \(allowed here: statusword, statusword_inhibit_ms, sync_window_ms\)"),
     ]
     for bus, message in cases:
         with pytest.raises(ConfigError, match=message):
