@@ -17,7 +17,7 @@ h: 0.001          # s, control period
 bus:
   # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus
   # (at 1 kHz each drive's frames take ~21 % of the bus). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,
-  # statusword TPDO2 on change) three drives per bus are 62 % / 75 % at 1 kHz, just above
+  # statusword TPDO2 on change) three drives per bus are 62 % / 76 % at 1 kHz, just above
   # load_warn (`check-config` warns; config/ur5-socketcan.yaml, the real-bus file, uses three
   # buses of two drives). The built-in bus does not model bandwidth, so the demo keeps two.
   # localcan channels are names (letters, digits, '_', '.', '-'); every process that opens the same name is on that bus. Watch one with

@@ -15,11 +15,11 @@ bus:
   cia402:
     statusword: on_change      # 0x6041 in TPDO2 only on change: 5 frames a tick per bus, not 7
     statusword_inhibit_ms: 1.0 # ms between two statusword TPDO2 of a drive (0x1801:03)
-  # Three classic 1 Mbit/s buses of two drives each, not two of three. With SYNC + RPDO1 (4 B) +
-  # TPDO1 (8 B) per drive, three drives on one bus at 1 kHz are 62 % nominal / 75 % worst-case
-  # stuffing, above load_warn (0.7): no margin for the statusword events, heartbeats, EMCYs or
-  # an error frame and its retransmission. Two drives per bus are 43 % / 52 %, 66 % worst case with
-  # every statusword event in the same tick (check-config).
+  # Three classic 1 Mbit/s buses of two drives each, not two of three. With SYNC (1 B, the counter)
+  # + RPDO1 (4 B) + TPDO1 (8 B) per drive, three drives on one bus at 1 kHz are 62 % nominal / 76 %
+  # worst-case stuffing, above load_warn (0.7): no margin for the statusword events, heartbeats,
+  # EMCYs or an error frame and its retransmission. Two drives per bus are 43 % / 52 %, 68 % worst
+  # case with every statusword event in the same tick (check-config).
   # Why not the alternatives:
   # - CAN FD: these drives speak classic CANopen (CiA 301/402); a CANopen FD drive (CiA 1301) uses
   #   other SDO services, and classic frames on an FD-capable link take exactly as long as before.

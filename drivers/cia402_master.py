@@ -102,8 +102,8 @@ class Cia402Master(DriveMasterBase):
     # ------------------------------------------------------------------ bus load
     @classmethod
     def tick_frames(cls, bus_cfg: BusConfig, channel: str) -> list[FrameSpec]:
-        """SYNC, then per drive on ``channel``: TPDO1 (8 B), RPDO1 (4 B) [, TPDO2 (2 B) if every_sync]."""
-        out = [FrameSpec(c.SYNC_ID, 0)]
+        """SYNC (1 B: the counter), then per drive on ``channel``: TPDO1 (8 B), RPDO1 (4 B) [, TPDO2 (2 B) if every_sync]."""
+        out = [FrameSpec(c.SYNC_ID, 1)]
         for d in bus_cfg.drives:
             if d.channel == channel:
                 out.append(FrameSpec(c.TPDO1_BASE + d.node_id, c.TPDO1.size))

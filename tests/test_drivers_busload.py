@@ -41,21 +41,21 @@ def test_default_bus_budget_exact_shape_and_figures():
     ch = b["channels"]["can0"]
     # the keys check-config's JSON promises, plus the event-driven frames kept apart
     assert set(ch) == KEYS | {"event_frames", "load_worst_with_events"}
-    assert ch["frames_per_tick"][0] == {"id": 128, "dlc": 0, "extended": False}
+    assert ch["frames_per_tick"][0] == {"id": 128, "dlc": 1, "extended": False}   # SYNC: the counter
     # per tick: SYNC + 3 x (TPDO1 position+velocity 8 B, RPDO1 4 B) = 7 frames
     assert sorted((f["id"], f["dlc"]) for f in ch["frames_per_tick"]) == [
-        (0x080, 0), (0x181, 8), (0x182, 8), (0x183, 8), (0x201, 4), (0x202, 4), (0x203, 4)]
-    # SYNC 47 + 3 x (TPDO1 8 B 111 + RPDO1 4 B 79) = 617; worst 55 + 3 x (135 + 95) = 745
-    assert ch["bits_per_tick"] == 617 and ch["bits_per_tick_worst"] == 745
-    assert ch["load"] == pytest.approx(0.617) and ch["load_worst"] == pytest.approx(0.745)
+        (0x080, 1), (0x181, 8), (0x182, 8), (0x183, 8), (0x201, 4), (0x202, 4), (0x203, 4)]
+    # SYNC 1 B 55 + 3 x (TPDO1 8 B 111 + RPDO1 4 B 79) = 625; worst 65 + 3 x (135 + 95) = 755
+    assert ch["bits_per_tick"] == 625 and ch["bits_per_tick_worst"] == 755
+    assert ch["load"] == pytest.approx(0.625) and ch["load_worst"] == pytest.approx(0.755)
     # statusword TPDO2 (2 B, 63 bits / 75 worst) only on a state change: listed apart, not counted
     assert [(f["id"], f["dlc"]) for f in ch["event_frames"]] == [(0x281, 2), (0x282, 2), (0x283, 2)]
     assert all("statusword on change" in f["trigger"] and "inhibit 1 ms" in f["trigger"] for f in ch["event_frames"])
-    assert ch["load_worst_with_events"] == pytest.approx(0.745 + 3 * 0.075)
+    assert ch["load_worst_with_events"] == pytest.approx(0.755 + 3 * 0.075)
     assert "per-tick frames only" in b["note"] and "event-driven frames excluded" in b["note"]
     warnings = check_bus_budget(cfg)            # feasible, but worst case above the 70 % advice
-    assert len(warnings) == 2 and "can0" in warnings[0] and "75% (nominal 62%)" in warnings[0]
-    assert "3 event-driven statusword frame(s) excluded (all in one tick: 97% worst case)" in warnings[0]
+    assert len(warnings) == 2 and "can0" in warnings[0] and "76% (nominal 62%)" in warnings[0]
+    assert "3 event-driven statusword frame(s) excluded (all in one tick: 98% worst case)" in warnings[0]
 
 
 def test_statusword_every_sync_is_the_old_ten_frame_budget():
@@ -64,12 +64,12 @@ def test_statusword_every_sync_is_the_old_ten_frame_budget():
     ch = b["channels"]["can1"]
     ids = sorted(f["id"] for f in ch["frames_per_tick"])
     assert ids == [0x080, 0x181, 0x182, 0x183, 0x201, 0x202, 0x203, 0x281, 0x282, 0x283]
-    # SYNC 47 + 3 x (TPDO1 8 B 111 + TPDO2 2 B 63 + RPDO1 4 B 79) = 806; worst 55 + 3 x (135 + 75 + 95) = 970
-    assert ch["bits_per_tick"] == 806 and ch["bits_per_tick_worst"] == 970
+    # SYNC 55 + 3 x (TPDO1 8 B 111 + TPDO2 2 B 63 + RPDO1 4 B 79) = 814; worst 65 + 3 x (135 + 75 + 95) = 980
+    assert ch["bits_per_tick"] == 814 and ch["bits_per_tick_worst"] == 980
     assert ch["event_frames"] == [] and ch["load_worst_with_events"] == pytest.approx(ch["load_worst"])
     assert "no event-driven frames" in b["note"]
     warnings = check_bus_budget(cfg)
-    assert len(warnings) == 2 and "97% (nominal 81%)" in warnings[1] and "event-driven" not in warnings[1]
+    assert len(warnings) == 2 and "98% (nominal 81%)" in warnings[1] and "event-driven" not in warnings[1]
 
 
 def test_six_drives_on_one_classic_channel_is_refused_naming_the_channel():
@@ -77,7 +77,7 @@ def test_six_drives_on_one_classic_channel_is_refused_naming_the_channel():
     for i, drive in enumerate(d["bus"]["drives"]):
         drive["channel"], drive["node_id"] = "can0", i + 1
     cfg = parse_config(d)
-    with pytest.raises(ConfigError, match=r"bus\.channels\.can0: worst-case load 144% is 44% over capacity \(13 frames"):
+    with pytest.raises(ConfigError, match=r"bus\.channels\.can0: worst-case load 144% is 45% over capacity \(13 frames"):
         check_bus_budget(cfg)
 
 
@@ -87,8 +87,8 @@ def test_four_drives_fit_but_a_tick_with_every_statusword_event_does_not():
         drive["channel"], drive["node_id"] = ("can0", i + 1) if i < 4 else ("can1", i - 3)
     cfg = parse_config(d)
     ch = bus_budget(cfg)["channels"]["can0"]
-    # 55 + 4 x (135 + 95) = 975 worst per tick; + 4 x 75 for all four statuswords = 1275
-    assert ch["load_worst"] == pytest.approx(0.975) and ch["load_worst_with_events"] == pytest.approx(1.275)
+    # 65 + 4 x (135 + 95) = 985 worst per tick; + 4 x 75 for all four statuswords = 1285
+    assert ch["load_worst"] == pytest.approx(0.985) and ch["load_worst_with_events"] == pytest.approx(1.285)
     warnings = [w for w in check_bus_budget(cfg) if w.startswith("bus.channels.can0")]
     assert len(warnings) == 2
     assert "all 4 drives change state needs 128%" in warnings[1] and "arrive a tick late" in warnings[1]
