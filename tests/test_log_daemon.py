@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_daemon.log import read_log
+from stoftsmc_daemon.log.schema import FLAG_OVERRUN
 
 from .test_daemon_e2e import START_TIMEOUT, Notify, Sim, daemon_config, finish, start_daemon
 
@@ -60,4 +61,8 @@ def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path
     run = read_log(files, allow_truncated=True)
     ticks = run.cycles["tick"]
     assert (np.diff(ticks) > 0).all()
-    assert set(range(stopping["tick"], stopped["tick"] + 1)) <= set(ticks.tolist())  # every stop tick is logged
+    # every stop tick is logged, or was skipped after an overrun (the next record says so)
+    in_stop = (ticks >= stopping["tick"]) & (ticks <= stopped["tick"])
+    assert ticks[in_stop][0] == stopping["tick"] and ticks[in_stop][-1] == stopped["tick"]
+    gaps = np.nonzero(np.diff(ticks[in_stop]) > 1)[0]
+    assert (run.cycles["flags"][in_stop][gaps + 1] & FLAG_OVERRUN != 0).all()

@@ -323,4 +323,6 @@ def test_daemon_fault_ends_with_the_fault_record_and_a_closed_log(tmp_path):
     c = run.cycles
     assert c["flags"][-1] & FLAG_FAULT and np.all(c["current"][-1] == 0.0)
     last = [e for e in run.events if e["kind"] == "state"][-1]
-    assert last["data"]["state"] == "FAULT" and last["data"]["cause"] == "DRIVE_FAULT" and last["tick"] == 10
+    # the 11th loop SYNC: tick 10, or later when a loaded host made the loop skip ticks (flagged)
+    assert last["data"]["state"] == "FAULT" and last["data"]["cause"] == "DRIVE_FAULT"
+    assert run.n == 11 and last["tick"] == c["tick"][-1] >= 10
