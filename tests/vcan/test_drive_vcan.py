@@ -102,7 +102,7 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
             per_tick, cur, ev = [], None, []
             for x in frames:
                 if x.arbitration_id == c.SYNC_ID:
-                    cur = Counter({(0x80, 0): 1})
+                    cur = Counter({(0x80, x.dlc): 1})      # 1 byte: the SYNC counter
                     per_tick.append(cur)
                 elif (x.arbitration_id, x.dlc) in event_ids:
                     ev.append((x.arbitration_id, c.TPDO2.unpack(bytes(x.data))[0]))
