@@ -354,7 +354,7 @@ def test_silenced_drive_faults_after_n_ticks_with_zero_current(tmp_path):
     # One SYNC per executed tick: the n-th record (SYNC) in a row without the drive's feedback is the
     # fault. (The silence starts at the drive's plant tick 150, which after skipped ticks is an earlier
     # SYNC than the 151st: the SYNC counter says how many periods passed.)
-    assert stale_before + 1 == n_missing and rec["flags"] & FLAG_STALE_FEEDBACK
+    assert stale_before + 1 == n_missing and flags[i] & FLAG_STALE_FEEDBACK
 
 
 @pytest.mark.slow
@@ -461,10 +461,13 @@ def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
         faulted: dict[tuple[int, int], float] = {}
         t_end = t_kill + 10.0
         while len(faulted) < 6 and time.monotonic() < t_end:
+            # drain each sniffer, not one frame per bus per pass: at 1 kHz the last ticks before the kill
+            # leave hundreds of frames queued, and reading them one per 50 ms delays the EMCYs by seconds
             for i, b in enumerate(sniffers):
-                msg = b.recv(0.05)
-                if msg is not None and 0x081 <= msg.arbitration_id <= 0x0FF and msg.data[:2] == b"\x30\x81":
-                    faulted.setdefault((i, msg.arbitration_id - 0x80), time.monotonic() - t_kill)
+                while (msg := b.recv(0.0)) is not None:
+                    if 0x081 <= msg.arbitration_id <= 0x0FF and msg.data[:2] == b"\x30\x81":
+                        faulted.setdefault((i, msg.arbitration_id - 0x80), time.monotonic() - t_kill)
+            time.sleep(0.005)
         sim.stop()
     finally:
         for b in sniffers:
