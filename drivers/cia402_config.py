@@ -60,6 +60,9 @@ class Cia402Options(Section):
     drives: dict[int, Cia402Drive] = {}              # per joint (0-5, bus.drives order): eds, sdo
 
     _eds_exists = field_validator("eds")(classmethod(lambda cls, v: _existing_eds(v)))
+    # ms, 0x1007 synchronous window: a drive takes a SYNC later than h + this after the previous one
+    # as lost (sync error EMCY 0x8100, fault). Below 239 periods of h (the SYNC counter's range).
+    sync_window_ms: Number(0, 4_000_000) = 5.0
 
     @model_validator(mode="after")
     def _inhibit_in_wire_units(self) -> "Cia402Options":

@@ -28,7 +28,7 @@ from collections import Counter
 from stoftsmc_daemon.config import DriveConfig
 
 from . import cia402 as c
-from . import emcy
+from . import emcy, simclock
 from . import od as eds
 from .cia402 import NmtCommand, NmtState, State
 from .od import Obj
@@ -42,7 +42,7 @@ _TRANSMISSION_TYPES = tuple(range(241)) + (c.TRANSMISSION_EVENT_VENDOR, c.TRANSM
 
 
 # What the EDS format cannot state: the modes this drive has, the transmission types it supports.
-_ALLOWED = {(c.OD_MODES_OF_OPERATION, 0): (0, c.MODE_CST),
+_ALLOWED = {(c.OD_MODES_OF_OPERATION, 0): (0, c.MODE_CST), **simclock.SYNC_ALLOWED,
             **{(comm + k, 2): _TRANSMISSION_TYPES for comm in (c.OD_RPDO_COMM, c.OD_TPDO_COMM) for k in range(4)}}
 
 
@@ -180,6 +180,8 @@ class SimNode:
         return 0
 
     def _check_write(self, index: int, sub: int, obj: Obj, value: int) -> int:
+        if simclock.check_sync_write(self.od, index):
+            return simclock.check_sync_write(self.od, index)
         if obj.allowed is not None and value not in obj.allowed:
             return 0x06090030
         if obj.lo is not None and value < obj.lo:

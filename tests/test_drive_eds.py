@@ -17,6 +17,7 @@ from stoftsmc_daemon.errors import ConfigError
 from stoftsmc_drivers import cia402 as c
 from stoftsmc_drivers import od as eds
 from stoftsmc_drivers.cia402_master import Cia402Master
+from stoftsmc_drivers.sync_counter import sync_writes
 from stoftsmc_drivers.sdo_setup import setup_writes, vendor_writes
 from stoftsmc_drivers.simnode import SimNode
 
@@ -173,7 +174,7 @@ def test_master_writes_the_vendor_sdos_over_the_bus_and_ends_its_threads(tmp_pat
         assert req[0] == bytes.fromhex("4000100000000000")                     # 0x1000 first
         assert req[1] == bytes.fromhex("2b002100") + (800).to_bytes(2, "little") + b"\0\0"
         assert all(r[0] != 0x80 for r in resp) and len(resp) == len(req)
-        n_setup = len(setup_writes(d, cfg.bus))
+        n_setup = len(setup_writes(d, cfg.bus)) + len(sync_writes(cfg.h, cfg.bus.options.sync_window_ms))
         if d.joint == 3:
             assert req[2][0] == 0x21 and req[2][1:4] == bytes.fromhex("012100")   # segmented initiate, 0x2101
             segs = req[3:3 + -(-len(LABEL) // 7)]
