@@ -18,12 +18,19 @@ robot:
   initial_position: [0.0, -1.2, 1.4, -1.6, -1.57, 0.0]   # rad, where every case starts
 
 controller:
-  law: sto-ftsmc            # sto-ftsmc | sto-lsmc | dem-ftsmc | pd-gravity | computed-torque
+  # auto | sto-ftsmc | sto-lsmc | dem-ftsmc | sto-ftsmc-dc | sto-lsmc-dc | pd-gravity | computed-torque;
+  # auto = sto-ftsmc-dc (delay-compensated, docs/delay-compensation.md) when actuation_delay_ticks >= 1,
+  # else the paper's sto-ftsmc
+  law: auto
   gains: tuned              # a gain set below
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
   # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22). With the drive's 1-tick delay
   # (plant.profile realistic) λ = 0 is unstable with the STO (`check-config` [6]); 0.9 is stable.
   relaxation: 0.9
+  # Ticks from computing a torque to the drive applying it: CiA 402 cyclic synchronous modes apply
+  # the setpoint received after SYNC k at SYNC k+1 -> 1. The compensated laws predict over it.
+  # (plant.actuation_delay_ticks is the simulated arm's; a real arm has no plant section.)
+  actuation_delay_ticks: 1
 
 # A gain set holds one section per key a law reads: sto (STO-FTSMC, STO-LSMC), ftsmc (STO-FTSMC,
 # DEM-FTSMC), lsmc (STO-LSMC), pd (pd-gravity), ctc (computed-torque). A set may omit the keys of

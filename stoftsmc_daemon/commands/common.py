@@ -11,8 +11,9 @@ from ..errors import InputError
 
 
 def compared_laws() -> tuple[str, ...]:
-    """What ``compare`` runs: the paper's controllers, then the conventional baselines (law table order)."""
-    return law_names("paper") + law_names("baseline")
+    """What ``compare`` runs: the paper's controllers, the delay-compensated ones, then the
+    conventional baselines (law table order)."""
+    return law_names("paper") + law_names("compensated") + law_names("baseline")
 
 
 def add_law_choice(parser, flag: str = "--controller") -> None:

@@ -86,7 +86,9 @@ def _controller(meta: dict) -> Controller:
         raise LogFormatError(f"logged law {meta['law']!r} is not in this build's law table "
                              f"(have {', '.join(LAWS)}); cannot re-run")
     cfg = cfg.with_controller(velocity_source=meta.get("velocity_source", cfg.controller.velocity_source),
-                              relaxation=meta.get("relaxation", cfg.controller.relaxation))
+                              relaxation=meta.get("relaxation", cfg.controller.relaxation),
+                              actuation_delay_ticks=meta.get("actuation_delay_ticks",
+                                                             cfg.controller.actuation_delay_ticks))
     return Controller.from_config(cfg, model, law=meta["law"], gains=meta["gains"])
 
 

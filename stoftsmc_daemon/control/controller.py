@@ -9,7 +9,8 @@ pinocchio, which returns fresh arrays for ``M``, ``nle``, ``g`` and ``aba``
 ints of the calls. The arithmetic is in :mod:`.kernels`; the laws are the
 table :data:`.laws.LAWS` (``controller.law``), one module each under
 :mod:`.laws`: ``sto-ftsmc`` (eq. 12 + 21–24), ``sto-lsmc`` (eq. 12 + 33–34),
-``dem-ftsmc`` (eq. 32 + 21–24), ``pd-gravity`` and ``computed-torque`` (the
+``dem-ftsmc`` (eq. 32 + 21–24), ``sto-ftsmc-dc`` and ``sto-lsmc-dc`` (the same on the
+state predicted over the drive's actuation delay, docs/delay-compensation.md), ``pd-gravity`` and ``computed-torque`` (the
 introduction's conventional baselines).
 
 Velocity sources (our option; ``drive`` is the paper's measured x2):
@@ -42,7 +43,7 @@ class Controller:
     """The configured law with its estimator, velocity source and torque limits."""
 
     def __init__(self, model: Any, law: str | type[Law], gains: GainSet, h: float, torque_limit: np.ndarray,
-                 velocity_source: str = "drive", relaxation: float = 0.0):
+                 velocity_source: str = "drive", relaxation: float = 0.0, delay_ticks: int = 0):
         n = model.n
         cls = law_class(law) if isinstance(law, str) else law
         if velocity_source == "observer" and not cls.has_observer:
@@ -54,11 +55,11 @@ class Controller:
         self.model, self.law_name, self.h, self.n = model, cls.name, h, n
         self.velocity_source = velocity_source
         self._source = SOURCES[velocity_source]
-        self.relaxation = relaxation
+        self.relaxation, self.delay_ticks = relaxation, delay_ticks
         self.buf = np.zeros((K.ROWS, n))
         self.buf[K.LIMIT] = torque_limit
         self.limit = self.buf[K.LIMIT]
-        self.law = cls(model, gains, h, self.buf, relaxation)
+        self.law = cls(model, gains, h, self.buf, relaxation, delay_ticks)
         b = self.buf
         # What one tick computed, per joint (n,): views into the buffer, overwritten each tick.
         self.out = SimpleNamespace(
@@ -81,7 +82,8 @@ class Controller:
         depend on the loader); ``law``/``gains`` override the config's."""
         limit = cfg.robot.torque_limit if cfg.robot.torque_limit is not None else model.effort_limit
         return cls(model, law or cfg.controller.law, cfg.gains(gains), cfg.h, limit,
-                   cfg.controller.velocity_source, cfg.controller.relaxation)
+                   cfg.controller.velocity_source, cfg.controller.relaxation,
+                   int(cfg.controller.actuation_delay_ticks))
 
     @property
     def z2(self) -> np.ndarray:

@@ -38,8 +38,11 @@ Laws (``λ`` = ``controller.relaxation``, ``s(k+1) = λ s(k)`` in place of eq. 2
   configured initial position (gravity cancels).
 * computed torque: ``u = Kp e1 + Kd e2`` (ẍr and nle cancel).
 
-The matrices are built column by column from these update rules (the rules are
-linear), so each law is written once, as above. Hand-derived checks: for
+Each law class of the registry carries its loop as :attr:`~.laws.base.Law.linear`
+(a :class:`LinearLoop` below: :class:`SlidingLoop` or :class:`GainLoop`); a law
+without one (``None``) is reported as not analysed. The matrices are built column
+by column from the loop's update rule (the rules are linear), so each law is
+written once, as above. Hand-derived checks: for
 STO-LSMC with d = 0 the eigenvalues are {λ, 1 − h c1} ∪ eig(eq. 13's A); with
 d = 1, λ = 0 and an exact disturbance estimate, ``s(k+1) = s(k) − s(k−1)`` up to
 O(h c1): z² − z + 1 = 0, |z| = 1 (marginal); in general z² − z + (1 − λ) = 0.
@@ -51,8 +54,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-LAWS = ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque")
-COMPENSATED = ("sto-ftsmc-dc", "sto-lsmc-dc")
 DELAYS = (0, 1, 2)
 MARGINAL_TOL = 1e-3   # |z| within this of 1 counts as marginal (the ±noise of round-off and O(h) terms)
 
@@ -72,64 +73,122 @@ class JointLaw:
     gain: float = 1.0        # true / modelled acceleration per unit torque (model inertia / true inertia)
 
 
-def _names(law: str, d: int) -> list[str]:
-    """State vector of ``law``'s loop: errors, estimator states, the inputs in flight."""
-    names = ["e1", "e2"]
-    if law in ("sto-ftsmc", "sto-lsmc", "sto-ftsmc-dc", "sto-lsmc-dc"):
-        names += ["x2t", "x3t"]
-    depth = d + 1 if law == "dem-ftsmc" else d
-    return names + [f"u{j}" for j in range(1, depth + 1)]   # u_j = u(k − j)
+class LinearLoop:
+    """A law's linear closed loop per joint: its state names and one tick (module docstring)."""
+
+    observer = False         # states x̃2, x̃3 of the STO (eq. 13)
+    extra_history = 0        # inputs kept beyond the d in flight (DEM's u(k − 1 − d))
+
+    def states(self, d: int) -> list[str]:
+        names = ["e1", "e2"] + (["x2t", "x3t"] if self.observer else [])
+        return names + [f"u{j}" for j in range(1, d + self.extra_history + 1)]   # u_j = u(k − j)
+
+    def joint(self, gains, i: int, h: float, lam: float, inertia: float) -> JointLaw:
+        """Joint ``i``'s parameters from a gain set (raises ConfigError when a key is missing)."""
+        raise NotImplementedError
+
+    def control(self, p: JointLaw, d: int, x: dict) -> float:
+        """``u(k)`` from the state ``x`` (by name)."""
+        raise NotImplementedError
+
+    def fed(self, u: float, acting: float) -> float:
+        """The acceleration the observer is fed: the commanded ``u(k)`` (the paper's laws)."""
+        return u
+
+    def step(self, p: JointLaw, d: int, x: dict) -> dict:
+        h, u = p.h, self.control(p, d, x)
+        acting = u if d == 0 else x[f"u{d}"]
+        out = {"e1": x["e1"] + h * x["e2"], "e2": x["e2"] - h * p.gain * acting}
+        if self.observer:
+            out["x2t"] = (1.0 - p.L3) * x["x2t"] + h * x["x3t"] + h * (p.gain * acting - self.fed(u, acting))
+            out["x3t"] = x["x3t"] - p.L4 * x["x2t"]
+        depth = d + self.extra_history
+        if depth:
+            out["u1"] = u
+            for j in range(2, depth + 1):
+                out[f"u{j}"] = x[f"u{j - 1}"]
+        return out
 
 
-def _step(law: str, p: JointLaw, d: int, x: dict) -> dict:
-    """One tick of the linear closed loop (see the module docstring); ``x`` by state name."""
-    h, e1, e2 = p.h, x["e1"], x["e2"]
-    hist = lambda j: x[f"u{j}"]  # noqa: E731 - u(k − j)
-    s = e2 + p.c1 * e1
-    if law in ("pd-gravity", "computed-torque"):
-        u = p.kp * e1 + p.kd * e2
-        if law == "pd-gravity":
-            u /= p.inertia
-    else:
-        if law == "dem-ftsmc":
-            x3t = hist(1) - p.gain * hist(1 + d)
-        elif law == "exact-lsmc":      # analysis only: z3 = d exactly (the e2 loop on its own)
+class SlidingLoop(LinearLoop):
+    """Eq. 24 / 34 linearised; ``estimator`` "sto" (eq. 12), "dem" (eq. 32) or "exact" (z3 = d,
+    analysis only); ``compensated``: the law on the errors predicted d ticks ahead, the STO fed
+    the acting torque (docs/delay-compensation.md)."""
+
+    def __init__(self, c1_key: str, estimator: str = "sto", compensated: bool = False):
+        self.c1_key, self.estimator, self.compensated = c1_key, estimator, compensated
+        self.observer = estimator == "sto"
+        self.extra_history = 1 if estimator == "dem" else 0
+
+    def joint(self, gains, i, h, lam, inertia):
+        sto = gains.sto if self.observer else None
+        return JointLaw(h=h, c1=float(getattr(gains, self.c1_key).C1[i]), lam=float(lam),
+                        L3=float(sto.L3[i]) if sto else 0.0, L4=float(sto.L4[i]) if sto else 0.0)
+
+    def control(self, p, d, x):
+        h, e1, e2 = p.h, x["e1"], x["e2"]
+        if self.estimator == "dem":
+            x3t = x["u1"] - p.gain * x[f"u{1 + d}"]
+        elif self.estimator == "exact":
             x3t = 0.0
         else:
             x3t = x["x3t"]
-        p1, p2 = e1, e2
-        if law.endswith("-dc"):
-            # predict e1, e2 at k + d with the model, z3 and the inputs in flight (delay-compensation.md)
+        if self.compensated:
+            # predict e1, e2 at k + d with the model, z3 and the inputs in flight (doc eq. P1)
             for j in range(d):
-                p1, p2 = p1 + h * p2, p2 - h * (hist(d - j) - x3t)
-            s = p2 + p.c1 * p1
-        u = ((1.0 + h * p.c1) * p2 + p.c1 * p1 - p.lam * s) / h - (0.0 - x3t)  # z3 = d − x̃3, d ≡ 0 here
-    acting = u if d == 0 else hist(d)
-    out = {"e1": e1 + h * e2, "e2": e2 - h * p.gain * acting}
-    if "x2t" in x:
-        fed = acting if law.endswith("-dc") else u
-        out["x2t"] = (1.0 - p.L3) * x["x2t"] + h * x["x3t"] + h * (p.gain * acting - fed)
-        out["x3t"] = x["x3t"] - p.L4 * x["x2t"]
-    depth = sum(1 for k in x if k.startswith("u"))
-    if depth:
-        out["u1"] = u
-        for j in range(2, depth + 1):
-            out[f"u{j}"] = hist(j - 1)
-    return out
+                e1, e2 = e1 + h * e2, e2 - h * (x[f"u{d - j}"] - x3t)
+        s = e2 + p.c1 * e1
+        return ((1.0 + h * p.c1) * e2 + p.c1 * e1 - p.lam * s) / h + x3t   # − z3, z3 = d − x̃3, d ≡ 0
+
+    def fed(self, u, acting):
+        return acting if self.compensated else u
 
 
-def closed_loop_matrix(law: str, p: JointLaw, d: int) -> tuple[np.ndarray, list[str]]:
+class GainLoop(LinearLoop):
+    """``u = (Kp e1 + Kd e2) / m``: PD + g (``per_inertia``, m the joint's inertia at q0) or
+    computed torque (m = 1: ẍr and nle cancel)."""
+
+    def __init__(self, key: str, per_inertia: bool):
+        self.key, self.per_inertia = key, per_inertia
+
+    def joint(self, gains, i, h, lam, inertia):
+        g = getattr(gains, self.key)
+        return JointLaw(h=h, lam=float(lam), kp=float(g.Kp[i]), kd=float(g.Kd[i]),
+                        inertia=float(inertia) if self.per_inertia else 1.0)
+
+    def control(self, p, d, x):
+        return (p.kp * x["e1"] + p.kd * x["e2"]) / p.inertia
+
+
+EXACT_LSMC = SlidingLoop("lsmc", estimator="exact")   # analysis only: the e2 loop on its own
+
+
+def loop_of(law) -> LinearLoop | None:
+    """A :class:`LinearLoop`, a law class or a registered law's name → its loop (None: not analysable)."""
+    if isinstance(law, LinearLoop) or law is None:
+        return law
+    if law == "exact-lsmc":
+        return EXACT_LSMC
+    if isinstance(law, str):
+        from .laws import law_class   # the laws import this module
+
+        law = law_class(law)
+    return law.linear
+
+
+def closed_loop_matrix(law, p: JointLaw, d: int) -> tuple[np.ndarray, list[str]]:
     """``A`` of ``x(k+1) = A x(k)`` for one joint and its state names.
 
     The constant disturbance is left out: it is an input, and with it the error
     system is ``A`` plus a constant, which does not change stability.
     """
-    names = _names(law, d)
+    loop = loop_of(law)
+    names = loop.states(d)
     A = np.zeros((len(names), len(names)))
     for j, name in enumerate(names):
         x = {n: 0.0 for n in names}
         x[name] = 1.0
-        nxt = _step(law, p, d, x)
+        nxt = loop.step(p, d, x)
         A[:, j] = [nxt[n] for n in names]
     return A, names
 
@@ -145,32 +204,38 @@ def verdict(radius: float) -> str:
     return "marginal" if radius <= 1.0 + MARGINAL_TOL else "unstable"
 
 
-def joint_laws(gains, law: str, h: float, relaxation: float, inertia: np.ndarray) -> list[JointLaw]:
-    """Per-joint :class:`JointLaw` of ``law`` from a :class:`~stoftsmc_daemon.config.GainSet`."""
-    n = len(gains.ftsmc.C1)
-    out = []
-    for i in range(n):
-        c1 = gains.lsmc.C1[i] if law.startswith("sto-lsmc") else gains.ftsmc.C1[i]
-        if law == "pd-gravity":
-            kp, kd = gains.pd.Kp[i], gains.pd.Kd[i]
-        elif law == "computed-torque":
-            kp, kd = gains.ctc.Kp[i], gains.ctc.Kd[i]
-        else:
-            kp = kd = 0.0
-        out.append(JointLaw(h=h, c1=float(c1), lam=float(relaxation), L3=float(gains.sto.L3[i]),
-                            L4=float(gains.sto.L4[i]), kp=float(kp), kd=float(kd), inertia=float(inertia[i])))
+def joint_laws(gains, law, h: float, relaxation: float, inertia: np.ndarray) -> list[JointLaw]:
+    """Per-joint :class:`JointLaw` of ``law`` from a :class:`~.laws.gains.GainSet`."""
+    loop = loop_of(law)
+    return [loop.joint(gains, i, h, relaxation, inertia[i]) for i in range(len(inertia))]
+
+
+def law_report(gains, law, h: float, relaxation: float, inertia: np.ndarray, delays=DELAYS) -> dict:
+    """``{d: {"radius": [per joint], "max": r, "verdict": ...}}`` of one law."""
+    per = joint_laws(gains, law, h, relaxation, inertia)
+    out = {}
+    for d in delays:
+        radii = [spectral_radius(closed_loop_matrix(law, p, d)[0]) for p in per]
+        out[d] = {"radius": radii, "max": max(radii), "verdict": verdict(max(radii))}
     return out
 
 
-def delay_report(gains, h: float, relaxation: float, inertia: np.ndarray, laws=LAWS,
-                 delays=DELAYS) -> dict:
-    """``{law: {d: {"radius": [per joint], "max": r, "verdict": ...}}}`` for one gain set."""
+def delay_report(gains, h: float, relaxation: float, inertia: np.ndarray, laws=None, delays=DELAYS) -> dict:
+    """``{law: {d: {...}} | None}`` for one gain set over ``laws`` (default: every registered law).
+
+    None: the law has no linear model (:attr:`~.laws.base.Law.linear` is None) or the gain
+    set lacks one of its keys.
+    """
+    from ..errors import ConfigError
+    from .laws import LAWS
+
     out: dict = {}
-    for law in laws:
-        per = joint_laws(gains, law, h, relaxation, inertia)
-        out[law] = {}
-        for d in delays:
-            radii = [spectral_radius(closed_loop_matrix(law, p, d)[0]) for p in per]
-            r = max(radii)
-            out[law][d] = {"radius": radii, "max": r, "verdict": verdict(r)}
+    for name in (LAWS if laws is None else laws):
+        if loop_of(name) is None:
+            out[name] = None
+            continue
+        try:
+            out[name] = law_report(gains, name, h, relaxation, inertia, delays)
+        except ConfigError:
+            out[name] = None
     return out

@@ -32,6 +32,7 @@ def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed
         "integrator": integrator or cfg.plant.integrator,
         "velocity_source": cfg.controller.velocity_source,
         "relaxation": cfg.controller.relaxation,
+        "actuation_delay_ticks": int(cfg.controller.actuation_delay_ticks),
         "urdf_path": str(urdf),
         "urdf_sha256": file_sha256(urdf),
         "plant_errors": {"mass_scale": cfg.plant.mass_scale.tolist(),

@@ -1,7 +1,7 @@
 """The control-law table: every law the product knows, by its config name.
 
 Config validation (``controller.law``, the gain-set keys), the CLI's
-``--controller`` choices, ``compare`` (groups "paper" and "baseline"), the
+``--controller`` choices, ``compare`` (groups "paper", "compensated" and "baseline"), the
 run-config message and ``replay --check`` all read :data:`LAWS`.
 
 Adding a law: write ``laws/<name>.py`` with a :class:`~.base.Law` subclass
@@ -18,9 +18,12 @@ from .computed_torque import ComputedTorque
 from .dem_ftsmc import DemFtsmc
 from .pd_gravity import PdGravity
 from .sto_ftsmc import StoFtsmc
+from .sto_ftsmc_dc import StoFtsmcDc
 from .sto_lsmc import StoLsmc
+from .sto_lsmc_dc import StoLsmcDc
 
-LAWS: dict[str, type[Law]] = {law.name: law for law in (StoFtsmc, StoLsmc, DemFtsmc, PdGravity, ComputedTorque)}
+LAWS: dict[str, type[Law]] = {law.name: law for law in (StoFtsmc, StoLsmc, DemFtsmc, StoFtsmcDc, StoLsmcDc,
+                                                         PdGravity, ComputedTorque)}
 
 
 def register(law: type[Law]) -> type[Law]:

@@ -23,18 +23,25 @@ class Law:
     """One control law bound to a controller's state buffer ``buf`` (``(K.ROWS, n)``)."""
 
     name: ClassVar[str]                  # the config's controller.law
-    #: "paper" (the paper's three controllers) or "baseline" (conventional): ``compare`` runs
-    #: both groups; any other group is selectable but not compared by default.
+    #: "paper" (the paper's three controllers), "compensated" (the delay-compensated STO laws)
+    #: or "baseline" (conventional): ``compare`` runs these groups; any other group is
+    #: selectable but not compared by default.
     group: ClassVar[str] = "other"
     #: The gain-set keys this law reads (``gains.<set>.<key>``), as fields of a Section whose
     #: types are the key's schema. Two laws reading the same key share its schema (and values).
     Gains: ClassVar[type[Section]]
     #: True if the law runs the STO, so ``velocity_source: observer`` can use its z2.
     has_observer: ClassVar[bool] = False
+    #: The law's linear closed loop per joint (:class:`..delay.LinearLoop`), from which
+    #: ``check-config`` computes the spectral radius with 0-2 ticks of actuation delay;
+    #: None: not analysed (reported as such).
+    linear: ClassVar[Any] = None
 
-    def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0):
+    def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
+                 delay_ticks: int = 0):
         self.model, self.h, self.buf, self.n = model, h, buf, buf.shape[1]
         self.relaxation = relaxation
+        self.delay_ticks = delay_ticks   # the drive's actuation delay (controller.actuation_delay_ticks)
         self.g = np.zeros((K.GROWS, self.n))   # this law's rows of the kernels' gain buffer
         # views made once, so the tick builds no new array objects of its own
         self._v, self._x2, self._tau = buf[K.V], buf[K.X2], buf[K.TAU]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ...schema import Section, Vector
 from .. import kernels as K
+from ..delay import GainLoop
 from .base import Law
 
 
@@ -20,6 +21,7 @@ class ComputedTorque(Law):
     name = "computed-torque"
     group = "baseline"
     Gains = Gains
+    linear = GainLoop("ctc", per_inertia=False)
 
     def set_gains(self, gains):
         self.g[K.KP] = gains.ctc.Kp

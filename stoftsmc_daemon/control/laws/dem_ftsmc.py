@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from ...schema import Section
 from .. import kernels as K
+from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, fill_surface
 from .sto_ftsmc import FtsmcGains
 
@@ -17,6 +18,7 @@ class DemFtsmc(SlidingModeLaw):
     name = "dem-ftsmc"
     group = "paper"
     Gains = Gains
+    linear = SlidingLoop("ftsmc", estimator="dem")
     estimator = K.EST_DEM
 
     def set_gains(self, gains):

@@ -76,18 +76,40 @@ class GainSet:
         return {k: v.model_dump(mode="json") for k, v in self.sections.items()}
 
 
+AUTO = "auto"
+
+
+def auto_law(delay_ticks: int) -> str:
+    """``law: auto``: the delay-compensated STO-FTSMC when the drive delays the torque, else the paper's."""
+    return "sto-ftsmc-dc" if delay_ticks >= 1 else "sto-ftsmc"
+
+
 def _known_law(name: str) -> str:
     if name not in LAWS:
-        raise fail(f"expected one of {', '.join(LAWS)}, got {name!r}")
+        raise fail(f"expected {AUTO} or one of {', '.join(LAWS)}, got {name!r}")
     return name
 
 
 class ControllerConfig(Section):
+    # ``auto`` is resolved before validation (below), so every reader sees a law of the table
     law: Annotated[str, AfterValidator(_known_law),
-                   Field(json_schema_extra=lambda s: s.update(enum=list(LAWS)))] = "sto-ftsmc"
+                   Field(json_schema_extra=lambda s: s.update(enum=[AUTO, *LAWS]))] = "sto-ftsmc-dc"
     gains: NonEmptyStr                                   # a gain set under gains:
     velocity_source: Choice(*VELOCITY_SOURCES) = "drive"
     relaxation: Number(0, 1, hi_open=True) = 0.0         # λ in s(k+1) = λ s(k); 0 = eq. 22
+    # Ticks between computing a torque and the drive applying it: CiA 402 cyclic synchronous
+    # modes apply the setpoint received after SYNC k at SYNC k+1, so 1. The delay-compensated
+    # laws predict over it; check-config's delay analysis reads it. The controller's own key
+    # (not plant.actuation_delay_ticks): the daemon on a real arm has no plant section.
+    actuation_delay_ticks: Number(lo=0, hi=10, integer=True) = 1
+
+    @model_validator(mode="before")
+    @classmethod
+    def _resolve_auto(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("law", AUTO) == AUTO:
+            delay = data.get("actuation_delay_ticks", 1)
+            data = {**data, "law": auto_law(delay if isinstance(delay, int) else 1)}
+        return data
 
     @model_validator(mode="after")
     def _observer_needs_sto(self) -> "ControllerConfig":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ...schema import Section, Vector
 from .. import kernels as K
+from ..delay import GainLoop
 from .base import Law
 
 
@@ -20,6 +21,7 @@ class PdGravity(Law):
     name = "pd-gravity"
     group = "baseline"
     Gains = Gains
+    linear = GainLoop("pd", per_inertia=True)
 
     def set_gains(self, gains):
         self.g[K.KP] = gains.pd.Kp

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pydantic import field_validator
 
 from ...schema import Number, Section, Vector
+from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 
 
@@ -28,6 +29,7 @@ class StoFtsmc(SlidingModeLaw):
     name = "sto-ftsmc"
     group = "paper"
     Gains = Gains
+    linear = SlidingLoop("ftsmc")
     has_observer = True
 
     def set_gains(self, gains):

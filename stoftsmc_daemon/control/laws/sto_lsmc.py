@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import field_validator
 
 from ...schema import Section, Vector
+from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 
 
@@ -25,6 +26,7 @@ class StoLsmc(SlidingModeLaw):
     name = "sto-lsmc"
     group = "paper"
     Gains = Gains
+    linear = SlidingLoop("lsmc")
     has_observer = True
     terminal = False
 

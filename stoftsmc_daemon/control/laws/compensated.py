@@ -1,0 +1,69 @@
+"""What the delay-compensated STO laws share (docs/delay-compensation.md, beyond the paper).
+
+With a d-tick actuation delay (``controller.actuation_delay_ticks``: a CiA 402 drive in a
+cyclic synchronous mode applies the setpoint received after SYNC k at SYNC k+1, d = 1) the
+torque computed at tick k acts over [k+d, k+d+1]. Per tick, in order (doc §7):
+
+1. ``acc[j] = f + M⁻¹ τ(k−d+j)`` at the measured state for the d torques in flight (oldest,
+   the one acting now, first);
+2. the state at k+d by eq. 5 with z3 for d (doc eq. P1, :func:`..predict.predict_ahead`) and
+   the reference at k+d (eq. P2);
+3. eq. 24 / 34 on the predicted state, ``s(k+d+1) = λ ŝ(k+d)`` (eq. P3), saturation;
+4. τ(k) enters the pipeline, and the STO (eq. 12) is fed the torque acting over [k, k+1],
+   ``acc[0]`` (eq. P4).
+
+The buffer's ``E1``/``E2`` hold the measured errors ``x_r − q``, ``ẋ_r − x2`` afterwards (what
+logs and metrics report); ``S`` and ``V`` the predicted surface and velocity the law used.
+With d = 0 this is the paper's law with the STO fed the applied torque.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import kernels as K
+from .. import predict as P
+from ..delay import SlidingLoop
+from .sliding import SlidingModeLaw
+
+
+class CompensatedStoLaw(SlidingModeLaw):
+    has_observer = True
+    group = "compensated"
+
+    def __init__(self, model, gains, h, buf, relaxation=0.0, delay_ticks=0):
+        super().__init__(model, gains, h, buf, relaxation, delay_ticks)
+        d, n = delay_ticks, self.n
+        self.fifo = np.zeros((max(d, 1), n))   # torques sent, not yet acting (N·m), oldest at head
+        self.acc = np.zeros((d, n))            # rad/s², f + M⁻¹τ of each torque in flight
+        self.acting = np.zeros(n)              # N·m, the torque acting over [k, k+1]
+        self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.head = 0
+        self._e1, self._e2, self._q0 = buf[K.E1], buf[K.E2], buf[K.QPREV]
+
+    def reset(self):
+        # At start the drives hold the arm with the gravity torque (what the plant's pipeline holds)
+        self.fifo[:] = self.model.gravity(self._q0)
+        self.head = 0
+
+    def step(self, q, q_ref, v_ref, a_ref, k):
+        b, m, d, h = self.buf, self.model, self.delay_ticks, self.h
+        for j in range(d):
+            self.acc[j] = m.aba(q, self._x2, self.fifo[(self.head + j) % d])
+        P.predict_ahead(b, q, self.acc, h, self.q_hat)
+        P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
+        K.sliding_mode_acceleration(b, self.g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, self.alpha,
+                                    self.relaxation, self.terminal, K.EST_STO, k > 0)
+        bits = K.torque_from_acceleration(b, m.mass_matrix(self.q_hat), m.nle(self.q_hat, self._v))
+        np.subtract(q_ref, q, out=self._e1)
+        np.subtract(v_ref, self._x2, out=self._e2)
+        if d:
+            self.head = P.delay_line(self.fifo, self.head, self._tau, self.acting)
+            K.sto_update(b, self.g, self.acc[0], h)
+        else:
+            K.sto_update(b, self.g, m.aba(q, self._x2, self._tau), h)
+        return bits
+
+
+def compensated_loop(c1_key: str) -> SlidingLoop:
+    return SlidingLoop(c1_key, compensated=True)
