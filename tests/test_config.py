@@ -21,7 +21,7 @@ def broken(edit):
 
 def test_shipped_configs_load():
     cfg = load_config(UR5)
-    assert cfg.h == 0.001 and cfg.controller.law == "sto-ftsmc"
+    assert cfg.h == 0.001 and cfg.controller.law == "sto-ftsmc-dc"   # law: auto at actuation delay 1
     paper = cfg.gains("paper")
     assert paper.sto.L1.tolist() == [300.0] * 6 and paper.sto.L2.tolist() == [44000.0] * 6
     assert paper.lsmc.C1.tolist() == [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]
@@ -37,7 +37,7 @@ def test_shipped_configs_load():
     (lambda d: d["gains"]["tuned"]["sto"].update(L1=[1, 2, 3]), r"gains\.tuned\.sto\.L1: expected 6 numbers \(one per joint\), got 3"),
     (lambda d: d["gains"]["tuned"]["sto"].update(L5=1), r"gains\.tuned\.sto\.L5: unknown key"),
     (lambda d: d.update(hh=0.001), r"^hh: unknown key"),
-    (lambda d: d["controller"].update(law="pid"), r"controller\.law: expected one of sto-ftsmc"),
+    (lambda d: d["controller"].update(law="pid"), r"controller\.law: expected auto or one of sto-ftsmc"),
     (lambda d: d["controller"].update(gains="nope"), r"controller\.gains: no gain set named 'nope'"),
     (lambda d: d["controller"].update(relaxation=1.0), r"controller\.relaxation: expected < 1"),
     (lambda d: d["plant"].update(mass_scale="heavy"), r"plant\.mass_scale\[0\]: expected a number, got 'heavy'"),
@@ -151,15 +151,28 @@ def test_json_schema_lists_the_laws_and_refuses_unknown_keys():
     s = json_schema()
     assert s["required"] == ["h", "robot", "controller", "gains", "cases"]
     ctl = s["$defs"]["ControllerConfig"]
-    assert ctl["properties"]["law"]["enum"] == ["sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque"]
+    assert ctl["properties"]["law"]["enum"] == ["auto", "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc",
+                                                "sto-lsmc-dc", "pd-gravity", "computed-torque"]
     assert ctl["additionalProperties"] is False
     assert {"type": "number", "exclusiveMinimum": 0, "maximum": 0.1}.items() <= s["properties"]["h"].items()
+
+
+def test_law_auto_follows_the_controllers_actuation_delay():
+    from stoftsmc_daemon.config import parse_config
+
+    for delay, law in ((0, "sto-ftsmc"), (1, "sto-ftsmc-dc"), (2, "sto-ftsmc-dc")):
+        data = broken(lambda d: d["controller"].update(law="auto", actuation_delay_ticks=delay))
+        assert parse_config(data).controller.law == law, delay
+    data = broken(lambda d: d["controller"].pop("law", None))
+    assert parse_config(data).controller.law == "sto-ftsmc-dc"      # default: auto, delay 1 (CSx)
+    with pytest.raises(ConfigError, match=r"^controller\.actuation_delay_ticks: "):
+        parse_config(broken(lambda d: d["controller"].update(actuation_delay_ticks=-1)))
 
 
 def test_observer_velocity_needs_an_sto_law():
     data = broken(lambda d: d["controller"].update(law="dem-ftsmc", velocity_source="observer"))
     with pytest.raises(ConfigError, match=r"^controller\.velocity_source: 'observer' needs an STO law "
-                                          r"\(sto-ftsmc, sto-lsmc\), not dem-ftsmc$"):
+                                          r"\(sto-ftsmc, sto-lsmc, sto-ftsmc-dc, sto-lsmc-dc\), not dem-ftsmc$"):
         parse_config(data)
 
 

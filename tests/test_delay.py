@@ -77,23 +77,24 @@ def test_shipped_default_law_is_stable_at_the_shipped_delay_and_lambda_zero_is_n
     for path in (UR5, REPO / "config" / "demo.yaml"):
         cfg = load_config(path)
         rep = D.delay_report(cfg.gains(), cfg.h, cfg.controller.relaxation, np.ones(6))
-        assert rep[cfg.controller.law][cfg.plant.delay_ticks]["verdict"] == "stable", path
+        assert rep[cfg.controller.law][cfg.controller.actuation_delay_ticks]["verdict"] == "stable", path
         rep0 = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6))
-        assert rep0[cfg.controller.law][1]["verdict"] == "unstable"
+        assert rep0["sto-ftsmc"][1]["verdict"] == "unstable"
+        assert rep0["sto-ftsmc-dc"][1]["verdict"] == "stable"   # the compensated default at lambda = 0 too
 
 
 def test_check_config_prints_the_delay_table_and_flags_an_unstable_default(tmp_path, capsys):
     assert main(["check-config", str(UR5)]) == 0
     out = capsys.readouterr().out
     assert "[6] actuation delay" in out
-    assert "configured law sto-ftsmc at the plant's delay 1: radius" in out and "stable: ok" in out
+    assert "configured law sto-ftsmc-dc at the controller's delay 1: radius 0.9000, stable: ok" in out
     data = yaml.safe_load(UR5.read_text())
-    data["controller"]["relaxation"] = 0.0
+    data["controller"].update(relaxation=0.0, law="sto-ftsmc")
     bad = tmp_path / "lam0.yaml"
     bad.write_text(yaml.safe_dump(data))
     assert main(["check-config", str(bad)]) == 0     # a report, not a validation error
     out = capsys.readouterr().out
-    assert "configured law sto-ftsmc at the plant's delay 1: radius 1.2350, UNSTABLE" in out
+    assert "configured law sto-ftsmc at the controller's delay 1: radius 1.2350, UNSTABLE" in out
 
 
 def test_unmodelled_inertia_destabilises_the_compensated_loop_at_low_lambda():
@@ -114,3 +115,15 @@ def test_check_config_json_has_the_delay_radii(tmp_path, capsys):
     assert set(row) == {"0", "1", "2"}
     assert row["1"]["verdict"] == "stable" and row["1"]["max"] == pytest.approx(0.997, abs=1e-3)
     assert len(row["1"]["radius"]) == 6 and doc["delay"]["dem-ftsmc"]["1"]["verdict"] == "unstable"
+
+
+def test_the_registered_compensated_laws_carry_the_compensated_loop():
+    # the registry's sto-lsmc-dc and an explicit compensated SlidingLoop give the same matrix
+    p = D.JointLaw(h=H, c1=200.0, lam=0.3, L3=1.0, L4=400.0)
+    A_reg, _ = D.closed_loop_matrix("sto-lsmc-dc", p, 1)
+    A_loop, _ = D.closed_loop_matrix(D.SlidingLoop("lsmc", compensated=True), p, 1)
+    np.testing.assert_array_equal(A_reg, A_loop)
+    cfg = load_config(UR5)
+    rep = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6), laws=("sto-ftsmc", "sto-ftsmc-dc"))
+    assert [round(rep["sto-ftsmc"][d]["max"], 3) for d in D.DELAYS] == [0.8, 1.235, 1.375]
+    assert [round(rep["sto-ftsmc-dc"][d]["max"], 3) for d in D.DELAYS] == [0.8, 0.8, 0.8]

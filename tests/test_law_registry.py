@@ -89,6 +89,18 @@ def test_a_taken_name_cannot_be_registered_twice():
 def test_the_table_drives_cli_choices_and_compare():
     from stoftsmc_daemon.commands.common import compared_laws
 
-    assert compared_laws() == ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque")
-    assert [LAWS[n].group for n in compared_laws()] == ["paper"] * 3 + ["baseline"] * 2
+    assert compared_laws() == ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc", "sto-lsmc-dc",
+                               "pd-gravity", "computed-torque")
+    assert [LAWS[n].group for n in compared_laws()] == ["paper"] * 3 + ["compensated"] * 2 + ["baseline"] * 2
     assert np.all([LAWS[n].has_observer == n.startswith("sto-") for n in LAWS])
+
+
+def test_check_config_reports_a_law_without_a_linear_model_as_not_analysed(toy, tmp_path, capsys):
+    data = dict(BASE)
+    data["gains"] = {"tuned": {**BASE["gains"]["tuned"], "toy": {"Kp": 800.0}}}
+    cfg = tmp_path / "toy.yaml"
+    cfg.write_text(yaml.safe_dump(data))
+    assert main(["check-config", str(cfg)]) == 0
+    out = capsys.readouterr().out
+    assert "toy-p               not analysed (no linear model" in out
+    assert "sto-ftsmc-dc" in out and "sto-lsmc-dc" in out      # the registered laws are all there

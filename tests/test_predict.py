@@ -56,45 +56,13 @@ def test_extrapolate_reference_by_hand():
     assert qo[0] == 1.0 + 1.0 + 0.5 and vo[0] == 2.0 + 2.0   # x + t v + t²/2 a; v + t a
 
 
-class CompensatedSto:
-    """The arithmetic a ``sto-ftsmc-dc`` law module performs per tick (predict.py's docstring)."""
-
-    def __init__(self, cfg, model, d, terminal=True):
-        self.ctrl = Controller.from_config(cfg, model)
-        self.model, self.d, self.h, self.terminal = model, d, cfg.h, terminal
-        n = model.n
-        self.fifo, self.head = np.zeros((d, n)), 0
-        self.acc, self.acting = np.zeros((d, n)), np.zeros(n)
-        self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.k = 0
-
-    def reset(self, q0):
-        self.ctrl.reset(q0)
-        self.fifo[:] = self.model.gravity(q0)     # what the drive holds the arm with at start
-        self.head, self.k = 0, 0
-
-    def step(self, q, v_meas, q_ref, v_ref, a_ref):
-        c, b, g, m, d, h = self.ctrl, self.ctrl.buf, self.ctrl.law.g, self.model, self.d, self.h
-        K.measure_velocity(b, q, v_meas, h, self.k, c._source)
-        for j in range(d):   # accelerations of the torques in flight, oldest (acting now) first
-            self.acc[j] = m.aba(q, b[K.X2], self.fifo[(self.head + j) % d])
-        P.predict_ahead(b, q, self.acc, h, self.q_hat)
-        P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
-        K.sliding_mode_acceleration(b, g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, c.law.alpha, c.relaxation,
-                                    self.terminal, K.EST_STO, self.k > 0)
-        self.saturated = K.torque_from_acceleration(b, m.mass_matrix(self.q_hat), m.nle(self.q_hat, b[K.V]))
-        self.head = P.delay_line(self.fifo, self.head, b[K.TAU], self.acting)
-        K.sto_update(b, g, self.acc[0], h)        # eq. 12 fed the torque acting over [k, k+1]
-        self.k += 1
-        return b[K.TAU]
-
-
-def run_case_i(cfg, law, duration):
+def run_case_i(cfg, ctrl, duration):
+    """Case I closed around the realistic plant; e1 from the measured position."""
     model = RobotModel(cfg.robot.urdf)
     plant = Plant.from_config(cfg, "I")
     q0 = cfg.robot.initial_position
     plant.reset(q0)
-    law.reset(q0)
+    ctrl.reset(q0)
     n_ticks = int(round(duration / cfg.h))
     times = np.arange(n_ticks) * cfg.h
     q_ref, v_ref, a_ref = make_reference(cfg.cases["I"].reference, q0, model=model, h=cfg.h,
@@ -103,27 +71,29 @@ def run_case_i(cfg, law, duration):
     for k in range(n_ticks):
         qm, vm = plant.measure()
         e1[k] = q_ref[k] - qm
-        tau[k] = law.step(qm, vm, q_ref[k], v_ref[k], a_ref[k])
-        sat[k] = law.saturated
+        tau[k] = ctrl.step(qm, vm, q_ref[k], v_ref[k], a_ref[k])
+        assert np.array_equal(ctrl.out.e1, e1[k])      # the law reports the measured error, not the predicted
+        sat[k] = ctrl.out.saturated
         plant.step(tau[k])
     return {k: np.asarray(v) for k, v in tracking_metrics(e1, tau, sat).items()}
 
 
 def test_compensated_ftsmc_tracks_case_i_on_the_realistic_plant_with_one_tick_delay():
     # The shipped config: realistic plant (drive delay 1 tick, current loop, motor inertia unknown to
-    # the law, stiction, filtered drive velocity), lambda 0.9. Measured: MAE <= 0.003 deg, chatter
-    # 12.6 / 15.2 / 7.0 N·m on joints 1-3, no saturation (the issue's target is < 15 N·m).
+    # the law, stiction, filtered drive velocity), law auto -> sto-ftsmc-dc at the controller's delay 1.
     cfg = load_config(UR5)
     assert cfg.plant.profile == "realistic" and cfg.plant.delay_ticks == 1 and cfg.h == H
-    m = run_case_i(cfg, CompensatedSto(cfg, RobotModel(cfg.robot.urdf), d=1), duration=6.0)
+    assert cfg.controller.law == "sto-ftsmc-dc" and cfg.controller.actuation_delay_ticks == 1
+    m = run_case_i(cfg, Controller.from_config(cfg, RobotModel(cfg.robot.urdf)), duration=6.0)
     print(f"MAE deg {np.round(m['mae_deg'], 5)}, chatter {np.round(m['chatter_nm'], 2)}, "
           f"saturated {np.round(m['saturated_fraction'], 4)}")
     assert np.all(m["mae_deg"] < 0.05)
-    assert np.all(m["chatter_nm"][:3] < 16.0)
+    assert np.all(m["chatter_nm"][:3] < 15.0)
     assert np.all(m["saturated_fraction"] < 0.01)
 
 
-def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_inertia():
+@pytest.mark.parametrize("law", ["sto-ftsmc-dc", "sto-lsmc-dc"])
+def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_inertia(law):
     # delay.py: the paper's law at d = 1, lambda = 0 has radius 1.235 (unstable); the compensated
     # one keeps the undelayed poles (0.8). With the motor inertia in the law's model (pinocchio
     # armature) the remaining mismatch is the 20 % link error, and lambda = 0 tracks to ~0.001 deg.
@@ -133,8 +103,23 @@ def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_in
     model = RobotModel(cfg.robot.urdf)
     model.model.armature = np.array(cfg.plant.motor_inertia)
     model.data = model.model.createData()
-    m = run_case_i(cfg, CompensatedSto(cfg, model, d=1), duration=3.0)
+    m = run_case_i(cfg, Controller.from_config(cfg, model, law=law), duration=3.0)
     print(f"MAE deg {np.round(m['mae_deg'], 5)}, chatter {np.round(m['chatter_nm'], 2)}, "
           f"saturated {np.round(m['saturated_fraction'], 4)}")
     assert np.all(m["mae_deg"] < 0.005)
     assert np.all(m["saturated_fraction"] < 0.02)
+
+
+def test_the_paper_law_at_lambda_zero_oscillates_with_the_one_tick_delay_and_the_compensated_one_does_not():
+    # Same plant, gains and model (motor inertia known, so only the delay differs): sto-ftsmc's linear
+    # loop has radius 1.235 at d = 1, lambda = 0, and its torque rings at the limits.
+    cfg = load_config(UR5).with_controller(relaxation=0.0)
+    model = RobotModel(cfg.robot.urdf)
+    model.model.armature = np.array(cfg.plant.motor_inertia)
+    model.data = model.model.createData()
+    paper = run_case_i(cfg, Controller.from_config(cfg, model, law="sto-ftsmc"), duration=1.0)
+    dc = run_case_i(cfg, Controller.from_config(cfg, model, law="sto-ftsmc-dc"), duration=1.0)
+    print(f"paper: MAE {np.round(paper['mae_deg'], 4)} chatter {np.round(paper['chatter_nm'], 1)}; "
+          f"dc: MAE {np.round(dc['mae_deg'], 4)} chatter {np.round(dc['chatter_nm'], 1)}")
+    assert np.max(paper["chatter_nm"][:3]) > 5 * np.max(dc["chatter_nm"][:3])
+    assert np.max(paper["mae_deg"]) > 5 * np.max(dc["mae_deg"])

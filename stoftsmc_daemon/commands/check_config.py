@@ -226,11 +226,12 @@ _FLAG = {"stable": "ok", "marginal": "MARG", "unstable": "UNST"}
 
 
 def _delay_section(cfg: Config, out) -> dict:
-    """Spectral radius of each law's linear closed loop for d = 0, 1, 2 ticks of actuation delay."""
+    """Spectral radius of each registered law's linear closed loop for d = 0, 1, 2 ticks of delay."""
     from ..control import delay
 
     p = lambda s="": print(s, file=out)  # noqa: E731
-    lam, d_cfg, law = cfg.controller.relaxation, cfg.plant.delay_ticks, cfg.controller.law
+    lam, law = cfg.controller.relaxation, cfg.controller.law
+    d_ctl, d_plant = int(cfg.controller.actuation_delay_ticks), cfg.plant.delay_ticks
     try:
         from ..model import RobotModel
 
@@ -241,19 +242,26 @@ def _delay_section(cfg: Config, out) -> dict:
     p(f"== [6] actuation delay: closed-loop spectral radius per law (gains '{cfg.controller.gains}', "
       f"relaxation lambda = {lam:g}) ==")
     p("    linear part per joint (C2 sig^alpha, L1, L2 switching terms left out), nominal model;")
-    p(f"    the plant's delay: {d_cfg} tick(s) (plant.profile {cfg.plant.profile}); < 1 stable, "
-      f"|r - 1| <= {delay.MARGINAL_TOL:g} marginal")
+    p(f"    controller.actuation_delay_ticks {d_ctl}, the simulated plant's delay {d_plant} "
+      f"(plant.profile {cfg.plant.profile}); < 1 stable, |r - 1| <= {delay.MARGINAL_TOL:g} marginal")
+    if d_ctl != d_plant:
+        p(f"    note: the controller assumes {d_ctl} tick(s), the simulated plant has {d_plant}")
     p(f"    {'law':<18}" + "".join(f"{'d = ' + str(d):>12}" for d in delay.DELAYS))
     for name, row in rep.items():
+        if row is None:
+            p(f"    {name:<18}  not analysed (no linear model, or the gain set lacks its keys)")
+            continue
         p(f"    {name:<18}" + "".join(f"{row[d]['max']:>7.4f} {_FLAG[row[d]['verdict']]:<4}" for d in delay.DELAYS))
-    at = rep[law].get(d_cfg)
-    if at is None:
-        p(f"    configured law {law} at delay {d_cfg}: not computed (delays 0-2 only)")
+    at = (rep.get(law) or {}).get(d_ctl)
+    if rep.get(law) is None:
+        p(f"    configured law {law}: not analysed")
+    elif at is None:
+        p(f"    configured law {law} at delay {d_ctl}: not computed (delays 0-2 only)")
     else:
-        p(f"    configured law {law} at the plant's delay {d_cfg}: radius {at['max']:.4f}, "
+        p(f"    configured law {law} at the controller's delay {d_ctl}: radius {at['max']:.4f}, "
           f"{at['verdict'].upper() if at['verdict'] != 'stable' else 'stable: ok'}")
     p()
-    return {law_: {str(d): v for d, v in row.items()} for law_, row in rep.items()}
+    return {law_: ({str(d): v for d, v in row.items()} if row else None) for law_, row in rep.items()}
 
 
 def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
