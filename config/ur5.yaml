@@ -22,7 +22,7 @@ controller:
   # auto = sto-ftsmc-dc (delay-compensated, docs/delay-compensation.md) when actuation_delay_ticks >= 1,
   # else the paper's sto-ftsmc
   law: auto
-  gains: tuned              # a gain set below
+  gains: tuned-dc           # a gain set below
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
   # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22). With the drive's 1-tick delay
   # (plant.profile realistic) λ = 0 is unstable with the STO (`check-config` [6]); 0.9 is stable.
@@ -42,13 +42,23 @@ gains:
     lsmc: {C1: [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
     ctc: {Kp: 400.0, Kd: 40.0}
-  tuned:                    # tuned for the simulated UR5 below by scripts/tune_gains.py (docs/results.md)
+  tuned:                    # tuned for the ideal simulated UR5 by a grid search (the former scripts/tune_gains.py)
     # Fairness as in Table 1: STO gains shared by STO-FTSMC and STO-LSMC; C1, C2, alpha shared by
     # STO-FTSMC and DEM-FTSMC; LSMC's own C1 chosen by the same criterion as FTSMC's (C1, C2):
     # min sum over Cases I-III and joints of (MAE + MAXE), subject to < 1 % saturated ticks and
     # chatter (RMS dtau) <= 10 % of each joint's torque limit; Theorem 1's spectral condition must
     # hold at h = 1 ms and 2 ms (radius of A, eq. 13: 0.63 and 0.89) so `stoftsmc order` can sweep h.
     sto: {L1: 30.0, L2: 440.0, L3: 1.0, L4: 400.0}
+    ftsmc: {C1: 200.0, C2: 2.0, alpha: 0.6666666666666666}
+    lsmc: {C1: 300.0}
+    pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
+    ctc: {Kp: 400.0, Kd: 40.0}
+  tuned-dc:                 # `tuned` with a softer observer for the realistic plant (default)
+    # L3 1.0 -> 0.7, L4 400 -> 200: the STO's linear gains carry the drive velocity's noise into z3
+    # and the torque (Case I chatter on joints 1-3: 12.6/15.2/7.0 -> 6.2/7.5/3.5 N·m with
+    # sto-ftsmc-dc, MAE unchanged at 0.0012-0.0036 deg). Chosen from four hand probes, then checked
+    # over 10 seeds (docs/results.md). Theorem 1's radius of A (eq. 13): 0.71 at 1 ms, 0.84 at 2 ms.
+    sto: {L1: 30.0, L2: 440.0, L3: 0.7, L4: 200.0}
     ftsmc: {C1: 200.0, C2: 2.0, alpha: 0.6666666666666666}
     lsmc: {C1: 300.0}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}

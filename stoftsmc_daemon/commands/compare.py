@@ -1,52 +1,120 @@
-"""``stoftsmc compare``: the paper's three controllers and the two conventional
-baselines on the identical plant, reference and seed (Table 2 and Figures 2–4).
-The list is the law table's groups "paper" and "baseline"."""
+"""``stoftsmc compare``: the paper's three controllers, the two delay-compensated ones and the
+two conventional baselines on the identical plant, reference and seed (Table 2 and Figures
+2–4). The list is the law table's groups "paper", "compensated" and "baseline".
+
+``--seeds N`` runs every law on seeds ``seed .. seed+N−1`` (the plant's measurement noise)
+and prints Table 2 per joint as mean ± 95 % CI with paired comparisons (:mod:`.seedstats`);
+``--case all`` runs Cases I–III.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
+from ..config import CASES
 from ..control.metrics import markdown_table, tracking_metrics
-from ..errors import InputError
+from ..errors import InputError, RuntimeFault
 from ..plots import write_figures
-from .common import add_case, add_config, add_sim_options, compared_laws, read_config, results_json, write_json
+from . import seedstats
+from .common import add_config, add_sim_options, compared_laws, read_config, results_json, write_json
 from .runlog import add_log_option, simulate_logged
 
 
 def add_arguments(parser) -> None:
     add_config(parser)
-    add_case(parser)
+    parser.add_argument("--case", choices=(*CASES, "all"), default="I",
+                        help="paper case: I tracking, II unknown payload, III abrupt external force, "
+                             "all = I-III (default %(default)s)")
     add_sim_options(parser)
+    parser.add_argument("--seeds", type=int, metavar="N", default=None,
+                        help="run seeds seed..seed+N-1 per law and case; report mean ± 95 %% CI and "
+                             "paired comparisons (default: one run at --seed)")
     parser.add_argument("--json", metavar="OUT", help="write the metrics of every controller as JSON")
-    parser.add_argument("--plots", metavar="DIR", help="write PNG figures (tracking error, disturbance estimate, inputs)")
-    add_log_option(parser, "--out", "DIR", "write one MCAP log per controller into DIR")
+    parser.add_argument("--plots", metavar="DIR",
+                        help="write PNG figures (tracking error, disturbance estimate, inputs; first seed)")
+    add_log_option(parser, "--out", "DIR", "write one MCAP log per controller into DIR (single seed only)")
+
+
+def _run(cfg, args, case, law, seed, out=None, want_plots=False):
+    from ..simulate import simulate
+
+    if out is None and (want_plots or args.seeds):
+        return simulate(cfg, case, law=law, gains=args.gains, duration=args.duration, seed=seed,
+                        integrator=args.integrator, with_disturbance=want_plots)
+    args.case, args.seed = case, seed
+    return simulate_logged(cfg, args, law, out)
+
+
+def _nan_metrics(n: int) -> dict:
+    return {k: [float("nan")] * n for k in seedstats.METRICS}
 
 
 def run(args) -> int:
     cfg = read_config(args)
+    if args.seeds is not None and args.seeds < 1:
+        raise InputError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
+    if args.out and args.seeds:
+        raise InputError("--out: one log per controller needs a single seed (drop --seeds)")
     if args.out:
         try:
             Path(args.out).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"--out {args.out}: cannot create folder ({exc.strerror})") from None
-    runs, metrics = {}, {}
-    for law in compared_laws():
-        out = str(Path(args.out) / f"case{args.case}-{law}.mcap") if args.out else None
-        if args.plots and out is None:
-            from ..simulate import simulate
-
-            res = simulate(cfg, args.case, law=law, gains=args.gains, duration=args.duration, seed=args.seed,
-                           integrator=args.integrator, with_disturbance=True)
+    cases = list(CASES) if args.case == "all" else [args.case]
+    seed0 = cfg.seed if args.seed is None else args.seed
+    seeds = list(range(seed0, seed0 + (args.seeds or 1)))
+    doc: dict = {"h": cfg.h, "gains": args.gains or cfg.controller.gains, "seeds": seeds, "cases": {}}
+    for case in cases:
+        runs, samples, failed = {}, {}, []
+        for law in compared_laws():
+            per = {k: [] for k in seedstats.METRICS}
+            for j, seed in enumerate(seeds):
+                out = str(Path(args.out) / f"case{case}-{law}.mcap") if args.out else None
+                try:
+                    res = _run(cfg, args, case, law, seed, out, want_plots=bool(args.plots) and j == 0)
+                    m = tracking_metrics(res.e1, res.tau, res.saturated)
+                except RuntimeFault as exc:   # an unstable law on this plant: reported, not fatal
+                    failed.append(f"{law} seed {seed}: {exc}")
+                    res, m = None, _nan_metrics(6)
+                if j == 0 and res is not None:
+                    runs[law] = res
+                for k in seedstats.METRICS:
+                    per[k].append(m[k])
+            samples[law] = per
+        duration = args.duration or cfg.cases[case].duration
+        print(f"Case {case}, gains {doc['gains']}, {duration:g} s at h = {cfg.h:g} s, plant {cfg.plant.profile} "
+              f"({args.integrator or cfg.plant.integrator}), controller delay {cfg.controller.actuation_delay_ticks}, "
+              f"plant delay {cfg.plant.delay_ticks}, seeds {seeds[0]}..{seeds[-1]}")
+        for f in failed:
+            print(f"  diverged: {f}")
+        if args.seeds:
+            summary = seedstats.summarize(samples)
+            pairs = seedstats.comparisons(samples)
+            print(seedstats.markdown(summary, pairs, case, seeds))
+            doc["cases"][case] = {"duration": duration, "summary": summary, "paired_mae": pairs,
+                                  "samples": samples, "diverged": failed}
         else:
-            res = simulate_logged(cfg, args, law, out)
-        runs[law] = res
-        metrics[law] = tracking_metrics(res.e1, res.tau, res.saturated)
-    duration = len(next(iter(runs.values())).t) * cfg.h
-    print(f"Case {args.case}, gains {args.gains or cfg.controller.gains}, {duration:g} s at h = {cfg.h:g} s, "
-          f"plant {args.integrator or cfg.plant.integrator}, seed {cfg.seed if args.seed is None else args.seed}")
-    print(markdown_table(metrics))
-    write_json(args.json, results_json(args.case, cfg.h, duration, metrics))
-    if args.plots:
-        for path in write_figures(runs, args.plots, args.case):
-            print(f"figure: {path}")
+            metrics = {law: {k: v[0] for k, v in per.items()} for law, per in samples.items()}
+            metrics.update({law: tracking_metrics(r.e1, r.tau, r.saturated) for law, r in runs.items()})
+            print(markdown_table(metrics))
+            doc["cases"][case] = results_json(case, cfg.h, duration, metrics)
+        if args.plots and runs:
+            for path in write_figures(runs, args.plots, case):
+                print(f"figure: {path}")
+    if not args.seeds and len(cases) == 1:
+        doc = doc["cases"][cases[0]]          # the single-run JSON shape of sim and replay
+    write_json(args.json, _finite(doc))
     return 0
+
+
+def _finite(x):
+    """NaN (a diverged run) → null, so the JSON is strict."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    return x
