@@ -23,6 +23,7 @@ from .errors import StoftsmcError
 VERBS: dict[str, tuple[str, str]] = {
     "sim": ("stoftsmc_daemon.commands.sim", "simulate one controller on the offline plant"),
     "compare": ("stoftsmc_daemon.commands.compare", "run the paper's controllers and baselines on one case"),
+    "tune": ("stoftsmc_daemon.commands.tune", "tune one law's gains on Optuna (tracking error vs chatter)"),
     "order": ("stoftsmc_daemon.commands.order", "order-of-accuracy sweep of the ultimate error bound over h"),
     "check-config": ("stoftsmc_daemon.commands.check_config", "validate a config; print gain theory and bus budget"),
     "replay": ("stoftsmc_daemon.commands.replay", "metrics and figures from a log; --check re-runs the controller"),
