@@ -27,11 +27,11 @@ def test_sim_json_shape(tmp_path):
     assert all(len(v) == 6 for v in m.values())
 
 
-def test_compare_runs_all_five_on_one_plant(tmp_path):
+def test_compare_runs_all_seven_on_one_plant(tmp_path):
     out = tmp_path / "c.json"
     assert main(["compare", "--config", str(UR5), "--case", "I", "--duration", "0.2", "--json", str(out)]) == 0
     assert list(json.loads(out.read_text())["controllers"]) == [
-        "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "pd-gravity", "computed-torque"]
+        "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc", "sto-lsmc-dc", "pd-gravity", "computed-torque"]
 
 
 def test_bad_config_is_one_line_and_exit_2(tmp_path):

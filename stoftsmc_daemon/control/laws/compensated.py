@@ -13,7 +13,8 @@ torque computed at tick k acts over [k+d, k+d+1]. Per tick, in order (doc §7):
    ``acc[0]`` (eq. P4).
 
 The buffer's ``E1``/``E2`` hold the measured errors ``x_r − q``, ``ẋ_r − x2`` afterwards (what
-logs and metrics report); ``S`` and ``V`` the predicted surface and velocity the law used.
+logs and metrics report), ``V`` the measured velocity (logged and fed back to the law by replay)
+and ``S`` the predicted surface the law used.
 With d = 0 this is the paper's law with the STO fed the applied torque.
 """
 
@@ -39,22 +40,27 @@ class CompensatedStoLaw(SlidingModeLaw):
         self.acting = np.zeros(n)              # N·m, the torque acting over [k, k+1]
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
         self.head = 0
-        self._e1, self._e2, self._q0 = buf[K.E1], buf[K.E2], buf[K.QPREV]
+        self.v_meas = np.zeros(n)              # the velocity source's value, kept over the prediction
+        self._e1, self._e2 = buf[K.E1], buf[K.E2]
 
     def reset(self):
-        # At start the drives hold the arm with the gravity torque (what the plant's pipeline holds)
-        self.fifo[:] = self.model.gravity(self._q0)
         self.head = 0
 
     def step(self, q, q_ref, v_ref, a_ref, k):
         b, m, d, h = self.buf, self.model, self.delay_ticks, self.h
+        if k == 0:
+            # At start the drives hold the arm with its gravity torque, at the first measured
+            # position (so the daemon, sim and replay, which all see that q, start alike)
+            self.fifo[:] = m.gravity(q)
         for j in range(d):
             self.acc[j] = m.aba(q, self._x2, self.fifo[(self.head + j) % d])
+        np.copyto(self.v_meas, self._v)
         P.predict_ahead(b, q, self.acc, h, self.q_hat)
         P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
         K.sliding_mode_acceleration(b, self.g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, self.alpha,
                                     self.relaxation, self.terminal, K.EST_STO, k > 0)
         bits = K.torque_from_acceleration(b, m.mass_matrix(self.q_hat), m.nle(self.q_hat, self._v))
+        np.copyto(self._v, self.v_meas)
         np.subtract(q_ref, q, out=self._e1)
         np.subtract(v_ref, self._x2, out=self._e2)
         if d:
