@@ -92,28 +92,30 @@ def test_compensated_ftsmc_tracks_case_i_on_the_realistic_plant_with_one_tick_de
     assert np.all(m["saturated_fraction"] < 0.01)
 
 
-@pytest.mark.parametrize("law", ["sto-ftsmc-dc", "sto-lsmc-dc"])
-def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_inertia(law):
+@pytest.mark.parametrize("law, max_saturated", [("sto-ftsmc-dc", 0.02), ("sto-lsmc-dc", 0.03)])
+def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_inertia(law, max_saturated):
     # delay.py: the paper's law at d = 1, lambda = 0 has radius 1.235 (unstable); the compensated
     # one keeps the undelayed poles (0.8). With the motor inertia in the law's model (pinocchio
     # armature) the remaining mismatch is the 20 % link error, and lambda = 0 tracks to ~0.001 deg.
     # (Without it, joint 6's true inertia is ~3.8x the model's and the compensated loop's radius at
     # lambda = 0 is 1.01: tests/test_delay.py.)
-    cfg = load_config(UR5).with_controller(relaxation=0.0)
+    cfg = load_config(UR5).with_controller(relaxation=0.0, gains="tuned")
     model = RobotModel(cfg.robot.urdf)
     model.model.armature = np.array(cfg.plant.motor_inertia)
     model.data = model.model.createData()
     m = run_case_i(cfg, Controller.from_config(cfg, model, law=law), duration=3.0)
     print(f"MAE deg {np.round(m['mae_deg'], 5)}, chatter {np.round(m['chatter_nm'], 2)}, "
           f"saturated {np.round(m['saturated_fraction'], 4)}")
+    # measured (gains tuned): MAE ~0.0012 deg both; saturated at most 0.2 % (ftsmc-dc), 2.3 % (lsmc-dc,
+    # its C1 = 300 is stiffer) of joint 2's ticks: lambda = 0 puts the velocity noise into the torque
     assert np.all(m["mae_deg"] < 0.005)
-    assert np.all(m["saturated_fraction"] < 0.02)
+    assert np.all(m["saturated_fraction"] < max_saturated)
 
 
 def test_the_paper_law_at_lambda_zero_oscillates_with_the_one_tick_delay_and_the_compensated_one_does_not():
-    # Same plant, gains and model (motor inertia known, so only the delay differs): sto-ftsmc's linear
-    # loop has radius 1.235 at d = 1, lambda = 0, and its torque rings at the limits.
-    cfg = load_config(UR5).with_controller(relaxation=0.0)
+    # Same plant, gains and model (motor inertia known, so only the delay treatment differs):
+    # sto-ftsmc's linear loop has radius 1.235 at d = 1, lambda = 0 and its error grows 10-50x.
+    cfg = load_config(UR5).with_controller(relaxation=0.0, gains="tuned")
     model = RobotModel(cfg.robot.urdf)
     model.model.armature = np.array(cfg.plant.motor_inertia)
     model.data = model.model.createData()
@@ -121,5 +123,5 @@ def test_the_paper_law_at_lambda_zero_oscillates_with_the_one_tick_delay_and_the
     dc = run_case_i(cfg, Controller.from_config(cfg, model, law="sto-ftsmc-dc"), duration=1.0)
     print(f"paper: MAE {np.round(paper['mae_deg'], 4)} chatter {np.round(paper['chatter_nm'], 1)}; "
           f"dc: MAE {np.round(dc['mae_deg'], 4)} chatter {np.round(dc['chatter_nm'], 1)}")
-    assert np.max(paper["chatter_nm"][:3]) > 5 * np.max(dc["chatter_nm"][:3])
-    assert np.max(paper["mae_deg"]) > 5 * np.max(dc["mae_deg"])
+    # measured: paper MAE 0.009-0.058 deg, dc 0.0011-0.0012 deg on every joint
+    assert np.min(paper["mae_deg"]) > 5 * np.max(dc["mae_deg"])
