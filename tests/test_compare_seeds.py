@@ -51,3 +51,23 @@ def test_compare_seeds_writes_per_seed_samples_and_paired_rows(tmp_path, capsys)
 def test_compare_seeds_refuses_logs_and_nonpositive_counts(capsys):
     assert main(["compare", "--config", str(UR5), "--seeds", "0"]) == 2
     assert "--seeds: expected a positive number of seeds, got 0" in capsys.readouterr().err
+
+
+def test_figures_with_flags_stop_ramp_and_baselines(tmp_path):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from stoftsmc_daemon.plots import write_figures
+
+    t = np.arange(200) * 1e-3
+    e1 = np.outer(np.sin(t), np.ones(6)) * 1e-4
+    flags = np.zeros(200, dtype=np.int64)
+    flags[150:] = 1 << 11          # stop ramp
+    flags[20] = 1 << 9             # stale feedback
+    run = lambda scale: SimpleNamespace(t=t, e1=e1 * scale, tau=e1 * 1e4, tau_d_hat=e1 * 10,  # noqa: E731
+                                        tau_d_true=e1 * 11, saturated=np.zeros(200, dtype=np.int64), flags=flags)
+    paths = write_figures({"sto-ftsmc": run(1.0), "pd-gravity": run(100.0)}, tmp_path, "I")
+    assert [p.name for p in paths] == ["caseI-tracking-error.png", "caseI-tracking-error-sliding.png",
+                                       "caseI-disturbance-estimate.png", "caseI-control-input.png"]
+    assert all(p.stat().st_size > 0 for p in paths)

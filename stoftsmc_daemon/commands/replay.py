@@ -190,5 +190,5 @@ def _trace(log, meta: dict):
         tau_hat[k] = m @ c["z3"][k]
         if has_truth:
             tau_true[k] = m @ c["d_true"][k]
-    return SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_hat,
+    return SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_hat, flags=c["flags"],
                            tau_d_true=tau_true if has_truth else None)
