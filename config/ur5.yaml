@@ -32,8 +32,8 @@ controller:
   # (plant.actuation_delay_ticks is the simulated arm's; a real arm has no plant section.)
   actuation_delay_ticks: 1
 
-# A gain set holds one section per key a law reads: sto (STO-FTSMC, STO-LSMC), ftsmc (STO-FTSMC,
-# DEM-FTSMC), lsmc (STO-LSMC), pd (pd-gravity), ctc (computed-torque). A set may omit the keys of
+# A gain set holds one section per key a law reads: sto (STO-FTSMC, STO-LSMC and their -dc), ftsmc (STO-FTSMC,
+# STO-FTSMC-DC, DEM-FTSMC), lsmc (STO-LSMC, STO-LSMC-DC), pd (pd-gravity), ctc (computed-torque). A set may omit the keys of
 # laws it is never run with; running a law on a set without its keys is an error naming the key.
 gains:
   paper:                    # Table 1 of the paper, exactly
@@ -55,8 +55,8 @@ gains:
     ctc: {Kp: 400.0, Kd: 40.0}
   tuned-dc:                 # `tuned` with a softer observer for the realistic plant (default)
     # L3 1.0 -> 0.7, L4 400 -> 200: the STO's linear gains carry the drive velocity's noise into z3
-    # and the torque (Case I chatter on joints 1-3: 12.6/15.2/7.0 -> 6.2/7.5/3.5 N·m with
-    # sto-ftsmc-dc, MAE unchanged at 0.0012-0.0036 deg). Chosen from four hand probes, then checked
+    # and the torque (Case I chatter on joints 1-3: 12.6/15.2/7.0 -> 7.0/8.4/3.9 N·m with
+    # sto-ftsmc-dc, MAE 0.0012-0.0031 deg as before). Chosen from four hand probes, then checked
     # over 10 seeds (docs/results.md). Theorem 1's radius of A (eq. 13): 0.71 at 1 ms, 0.84 at 2 ms.
     sto: {L1: 30.0, L2: 440.0, L3: 0.7, L4: 200.0}
     ftsmc: {C1: 200.0, C2: 2.0, alpha: 0.6666666666666666}
