@@ -22,7 +22,6 @@ controller:                 # law, velocity_source, relaxation: ur5.yaml's
 gains:                      # only ur5.yaml's sets valid at h = 5 ms (0 < h·C1 < 1) are kept:
   paper: null               # C1 = 400 and 430: h·C1 > 1 at 5 ms
   tuned: null               # C1 = 200 and 300: h·C1 >= 1 at 5 ms
-  tuned-dc: null            # the same C1 as tuned
                             # (tuned-5ms comes from ur5.yaml)
 
 bus:

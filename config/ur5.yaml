@@ -22,7 +22,7 @@ controller:
   # auto = sto-ftsmc-dc (delay-compensated, docs/delay-compensation.md) when actuation_delay_ticks >= 1,
   # else the paper's sto-ftsmc
   law: auto
-  gains: tuned-dc           # a gain set below
+  gains: tuned              # a gain set below
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
   # λ in s(k+1) = λ·s(k); 0 is the paper's s(k+1) = 0 (eq. 22). With the drive's 1-tick delay
   # (plant.profile realistic) λ = 0 is unstable with the STO (`check-config` [6]); 0.9 is stable.
@@ -42,33 +42,27 @@ gains:
     lsmc: {C1: [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
     ctc: {Kp: 400.0, Kd: 40.0}
-  tuned:                    # tuned for the ideal simulated UR5 by a grid search (the former scripts/tune_gains.py)
+  tuned:                    # for the simulated UR5 (default); its history in docs/results.md
     # Fairness as in Table 1: STO gains shared by STO-FTSMC and STO-LSMC; C1, C2, alpha shared by
     # STO-FTSMC and DEM-FTSMC; LSMC's own C1 chosen by the same criterion as FTSMC's (C1, C2):
     # min sum over Cases I-III and joints of (MAE + MAXE), subject to < 1 % saturated ticks and
     # chatter (RMS dtau) <= 10 % of each joint's torque limit; Theorem 1's spectral condition must
-    # hold at h = 1 ms and 2 ms (radius of A, eq. 13: 0.63 and 0.89) so `stoftsmc order` can sweep h.
-    sto: {L1: 30.0, L2: 440.0, L3: 1.0, L4: 400.0}
-    ftsmc: {C1: 200.0, C2: 2.0, alpha: 0.6666666666666666}
-    lsmc: {C1: 300.0}
-    pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
-    ctc: {Kp: 400.0, Kd: 40.0}
-  tuned-dc:                 # `tuned` with a softer observer for the realistic plant (default)
-    # L3 1.0 -> 0.7, L4 400 -> 200: the STO's linear gains carry the drive velocity's noise into z3
-    # and the torque (Case I chatter on joints 1-3: 12.6/15.2/7.0 -> 7.0/8.4/3.9 N·m with
-    # sto-ftsmc-dc, MAE 0.0012-0.0031 deg as before). Chosen from four hand probes, then checked
-    # over 10 seeds (docs/results.md). Theorem 1's radius of A (eq. 13): 0.71 at 1 ms, 0.84 at 2 ms.
+    # hold at h = 1 ms and 2 ms so `stoftsmc order` can sweep h.
+    # The STO's linear gains were then softened for the realistic plant (L3 1.0 -> 0.7, L4 400 -> 200):
+    # they carry the drive velocity's noise into z3 and the torque (Case I chatter on joints 1-3 with
+    # sto-ftsmc-dc: 12.6/15.2/7.0 -> 7.0/8.4/3.9 N·m, MAE 0.0012-0.0031 deg as before; radius of A,
+    # eq. 13: 0.71 at 1 ms, 0.84 at 2 ms). `stoftsmc tune` writes other sets beside this one.
     sto: {L1: 30.0, L2: 440.0, L3: 0.7, L4: 200.0}
     ftsmc: {C1: 200.0, C2: 2.0, alpha: 0.6666666666666666}
     lsmc: {C1: 300.0}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
     ctc: {Kp: 400.0, Kd: 40.0}
   tuned-5ms:                # `tuned` at h = 5 ms with the same per-tick gains: h·L1, h·L2, L3, h·L4
-    # (the observer's A, eq. 13, and its radius 0.63 unchanged), h·C1, h·C2 (eq. 27's per-tick
+    # (the observer's A, eq. 13, and its radius 0.71 unchanged), h·C1, h·C2 (eq. 27's per-tick
     # contraction) and LSMC's h·C1; PD and computed torque are continuous-time gains, unchanged.
     # config/demo.yaml runs at 5 ms: this host's loopback multicast bus cannot carry a 1 kHz
     # lockstep exchange with the simulated drive (README "The demo").
-    sto: {L1: 6.0, L2: 88.0, L3: 1.0, L4: 80.0}
+    sto: {L1: 6.0, L2: 88.0, L3: 0.7, L4: 40.0}
     ftsmc: {C1: 40.0, C2: 0.4, alpha: 0.6666666666666666}
     lsmc: {C1: 60.0}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}

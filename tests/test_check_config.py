@@ -61,7 +61,7 @@ def test_ur5_exit0_and_json_keys(ur5_run):
     assert doc["h"] == 0.001
     assert doc["channels"] == {}        # ur5.yaml has no bus section
     assert doc["bus"] is None
-    assert list(doc["gains"]) == ["tuned-dc"]  # controller.gains is the default
+    assert list(doc["gains"]) == ["tuned"]  # controller.gains is the default
 
 
 def test_table1_json_theory_values(tmp_path):

@@ -71,3 +71,19 @@ def test_figures_with_flags_stop_ramp_and_baselines(tmp_path):
     assert [p.name for p in paths] == ["caseI-tracking-error.png", "caseI-tracking-error-sliding.png",
                                        "caseI-disturbance-estimate.png", "caseI-control-input.png"]
     assert all(p.stat().st_size > 0 for p in paths)
+
+
+def test_per_law_gains_picks_each_laws_own_set(tmp_path, capsys):
+    import yaml
+
+    data = yaml.safe_load(UR5.read_text())
+    own = dict(data["gains"]["tuned"], sto={"L1": 30.0, "L2": 440.0, "L3": 0.5, "L4": 100.0})
+    data["gains"]["mine-sto-ftsmc"] = own
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump(data))
+    out = tmp_path / "p.json"
+    assert main(["compare", "--config", str(cfg), "--duration", "0.05", "--seeds", "1", "--per-law-gains", "mine-",
+                 "--json", str(out)]) == 0
+    assert "gain sets: sto-ftsmc mine-sto-ftsmc, sto-lsmc tuned" in capsys.readouterr().out
+    per = json.loads(out.read_text())["gains_per_law"]
+    assert per["sto-ftsmc"] == "mine-sto-ftsmc" and per["sto-ftsmc-dc"] == "tuned"

@@ -12,6 +12,7 @@ import yaml
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config
 from stoftsmc_daemon.control import delay as D
+from stoftsmc_daemon.control.laws import LAWS, linear_loops
 
 from .test_check_config import REPO, UR5
 
@@ -41,7 +42,7 @@ def test_sto_lsmc_without_delay_is_lambda_surface_and_eq13_observer():
     # eig = {λ, 1 − h c1} ∪ eig([[1 − L3, h], [−L4, 1]]); L3 = 1, L4 = 400: z² − z + 0.4 = 0,
     # z = 0.5 ± j sqrt(0.15)
     p = D.JointLaw(h=H, c1=200.0, lam=0.3, L3=1.0, L4=400.0)
-    A, _ = D.closed_loop_matrix("sto-lsmc", p, 0)
+    A, _ = D.closed_loop_matrix(LAWS["sto-lsmc"], p, 0)
     want = [0.3, 0.8, 0.5 + 1j * math.sqrt(0.15), 0.5 - 1j * math.sqrt(0.15)]
     np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(want), atol=1e-9)
 
@@ -51,34 +52,34 @@ def test_compensated_law_keeps_the_undelayed_poles_and_adds_zeros(d):
     # Prediction over the pipeline with the STO fed the acting torque: the observer runs on its
     # own (eq. 13) and the predicted surface obeys s(k+d+1) = λ s(k+d) -> same poles as d = 0, plus d zeros.
     p = D.JointLaw(h=H, c1=200.0, lam=0.3, L3=1.0, L4=400.0)
-    ev = np.linalg.eigvals(D.closed_loop_matrix("sto-lsmc-dc", p, d)[0])
+    ev = np.linalg.eigvals(D.closed_loop_matrix(LAWS["sto-lsmc-dc"], p, d)[0])
     nonzero = np.sort_complex(ev[np.abs(ev) > 1e-6])
     want = [0.3, 0.8, 0.5 + 1j * math.sqrt(0.15), 0.5 - 1j * math.sqrt(0.15)]
     np.testing.assert_allclose(nonzero, np.sort_complex(want), atol=1e-6)
     assert np.sum(np.abs(ev) <= 1e-6) == d
     # the uncompensated law with the same gains leaves the unit circle
-    assert D.spectral_radius(D.closed_loop_matrix("sto-lsmc", p, d)[0]) > 1.0
+    assert D.spectral_radius(D.closed_loop_matrix(LAWS["sto-lsmc"], p, d)[0]) > 1.0
 
 
 def test_computed_torque_characteristic_polynomial_by_hand():
     # d = 0: e2' = e2 − h (Kp e1 + Kd e2): z² − (2 − h Kd) z + (1 − h Kd + h² Kp)
     kp, kd = 400.0, 40.0
-    A, _ = D.closed_loop_matrix("computed-torque", D.JointLaw(h=H, kp=kp, kd=kd), 0)
+    A, _ = D.closed_loop_matrix(LAWS["computed-torque"], D.JointLaw(h=H, kp=kp, kd=kd), 0)
     np.testing.assert_allclose(np.poly(A), [1.0, -(2 - H * kd), 1 - H * kd + H * H * kp], atol=1e-12)
 
 
 def test_dem_is_exact_without_delay():
     # d = 0: z3 = d exactly (eq. 32), so the loop is {λ, 1 − h c1} and the stored input's 0
-    A, _ = D.closed_loop_matrix("dem-ftsmc", D.JointLaw(h=H, c1=200.0, lam=0.5), 0)
+    A, _ = D.closed_loop_matrix(LAWS["dem-ftsmc"], D.JointLaw(h=H, c1=200.0, lam=0.5), 0)
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(A).real), [0.0, 0.5, 0.8], atol=1e-12)
 
 
 def test_shipped_default_law_is_stable_at_the_shipped_delay_and_lambda_zero_is_not():
     for path in (UR5, REPO / "config" / "demo.yaml"):
         cfg = load_config(path)
-        rep = D.delay_report(cfg.gains(), cfg.h, cfg.controller.relaxation, np.ones(6))
+        rep = D.delay_report(cfg.gains(), cfg.h, cfg.controller.relaxation, np.ones(6), linear_loops())
         assert rep[cfg.controller.law][cfg.controller.actuation_delay_ticks]["verdict"] == "stable", path
-        rep0 = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6))
+        rep0 = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6), linear_loops())
         assert rep0["sto-ftsmc"][1]["verdict"] == "unstable"
         assert rep0["sto-ftsmc-dc"][1]["verdict"] == "stable"   # the compensated default at lambda = 0 too
 
@@ -94,14 +95,14 @@ def test_check_config_prints_the_delay_table_and_flags_an_unstable_default(tmp_p
     bad.write_text(yaml.safe_dump(data))
     assert main(["check-config", str(bad)]) == 0     # a report, not a validation error
     out = capsys.readouterr().out
-    assert "configured law sto-ftsmc at the controller's delay 1: radius 1.2350, UNSTABLE" in out
+    assert "configured law sto-ftsmc at the controller's delay 1: radius 1.1306, UNSTABLE" in out
 
 
 def test_unmodelled_inertia_destabilises_the_compensated_loop_at_low_lambda():
     # joint 6 of the realistic plant: model 0.017 kg·m², true 1.2·0.017 + 0.045 (motor) -> gain ≈ 0.26
     p = dict(h=H, c1=200.0, L3=1.0, L4=400.0, gain=0.26)
-    assert D.spectral_radius(D.closed_loop_matrix("sto-ftsmc-dc", D.JointLaw(lam=0.5, **p), 1)[0]) > 1.0
-    assert D.spectral_radius(D.closed_loop_matrix("sto-ftsmc-dc", D.JointLaw(lam=0.9, **p), 1)[0]) < 0.99
+    assert D.spectral_radius(D.closed_loop_matrix(LAWS["sto-ftsmc-dc"], D.JointLaw(lam=0.5, **p), 1)[0]) > 1.0
+    assert D.spectral_radius(D.closed_loop_matrix(LAWS["sto-ftsmc-dc"], D.JointLaw(lam=0.9, **p), 1)[0]) < 0.99
 
 
 def test_check_config_json_has_the_delay_radii(tmp_path, capsys):
@@ -113,17 +114,18 @@ def test_check_config_json_has_the_delay_radii(tmp_path, capsys):
     doc = json.loads(out.read_text())
     row = doc["delay"]["sto-ftsmc"]
     assert set(row) == {"0", "1", "2"}
-    assert row["1"]["verdict"] == "stable" and row["1"]["max"] == pytest.approx(0.997, abs=1e-3)
+    assert row["1"]["verdict"] == "stable" and row["1"]["max"] == pytest.approx(0.936, abs=1e-3)
     assert len(row["1"]["radius"]) == 6 and doc["delay"]["dem-ftsmc"]["1"]["verdict"] == "unstable"
 
 
 def test_the_registered_compensated_laws_carry_the_compensated_loop():
     # the registry's sto-lsmc-dc and an explicit compensated SlidingLoop give the same matrix
     p = D.JointLaw(h=H, c1=200.0, lam=0.3, L3=1.0, L4=400.0)
-    A_reg, _ = D.closed_loop_matrix("sto-lsmc-dc", p, 1)
+    A_reg, _ = D.closed_loop_matrix(LAWS["sto-lsmc-dc"], p, 1)
     A_loop, _ = D.closed_loop_matrix(D.SlidingLoop("lsmc", compensated=True), p, 1)
     np.testing.assert_array_equal(A_reg, A_loop)
     cfg = load_config(UR5)
-    rep = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6), laws=("sto-ftsmc", "sto-ftsmc-dc"))
-    assert [round(rep["sto-ftsmc"][d]["max"], 3) for d in D.DELAYS] == [0.8, 1.235, 1.375]
+    rep = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6),
+                         {n: LAWS[n].linear for n in ("sto-ftsmc", "sto-ftsmc-dc")})
+    assert [round(rep["sto-ftsmc"][d]["max"], 3) for d in D.DELAYS] == [0.8, 1.131, 1.312]
     assert [round(rep["sto-ftsmc-dc"][d]["max"], 3) for d in D.DELAYS] == [0.8, 0.8, 0.8]

@@ -152,8 +152,8 @@ def _metrics(cfg, duration=2.0):
 def test_one_tick_delay_with_lambda_zero_oscillates_and_relaxation_fixes_it():
     # check-config [6]: STO-FTSMC at d = 1, lambda 0 has radius 1.235 (the paper's deadbeat
     # surface on a delayed plant: z² − z + 1 without the observer); lambda 0.9: 0.997.
-    bad = _metrics(CFG.with_controller(relaxation=0.0))
-    good = _metrics(CFG.with_controller(relaxation=0.9))
+    bad = _metrics(CFG.with_controller(relaxation=0.0, law="sto-ftsmc"))
+    good = _metrics(CFG.with_controller(relaxation=0.9, law="sto-ftsmc"))
     print("lambda 0:", np.round(bad["chatter_nm"], 1), np.round(bad["saturated_fraction"], 3))
     print("lambda 0.9:", np.round(good["chatter_nm"], 1), np.round(good["mae_deg"], 4))
     assert np.all(bad["chatter_nm"][:3] > 40.0) and np.all(bad["saturated_fraction"][:3] > 0.2)
@@ -161,5 +161,5 @@ def test_one_tick_delay_with_lambda_zero_oscillates_and_relaxation_fixes_it():
     assert np.all(good["mae_deg"] < 0.01)
     # and without the delay the paper's lambda = 0 is fine on the same realistic plant
     pc = CFG.plant.model_copy(update=dict(actuation_delay_ticks=0))
-    none = _metrics(dataclasses.replace(CFG, plant=pc).with_controller(relaxation=0.0))
+    none = _metrics(dataclasses.replace(CFG, plant=pc).with_controller(relaxation=0.0, law="sto-ftsmc"))
     assert np.all(none["saturated_fraction"] < 0.01) and np.all(none["mae_deg"] < 0.01)

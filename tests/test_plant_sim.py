@@ -26,7 +26,7 @@ def reference_config(data: dict, base_dir=None):
 # (config/ur5.yaml ships the realistic profile with lambda = 0.9; tests/test_plant_realistic.py).
 _SHIPPED = load_config(UR5)
 CFG = dataclasses.replace(_SHIPPED, plant=_SHIPPED.plant.model_copy(update=dict(profile="ideal"))).with_controller(
-    relaxation=0.0)
+    relaxation=0.0, law="sto-ftsmc", actuation_delay_ticks=0)
 
 
 def ideal_plant(integrator="continuous", **changes):

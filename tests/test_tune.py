@@ -26,12 +26,16 @@ def test_two_workers_share_one_sqlite_study_and_the_set_is_written(tmp_path, cap
     assert "sto-lsmc-dc: 4 trials" in out and (tmp_path / "out" / "pareto-sto-lsmc-dc.png").stat().st_size > 0
     with sqlite3.connect(db) as con:   # both workers wrote into the one study
         assert con.execute("select count(*) from trials where state = 'COMPLETE'").fetchone()[0] == 4
-    if "nothing written" not in out:
-        text = cfg.read_text()
-        assert "# Units are SI throughout" in text             # comments kept
-        c = load_config(str(cfg))
-        assert "tuned-test" in c.gain_sets and c.gains("tuned-test").lsmc.C1.shape == (6,)
-        assert yaml.safe_load(text)["gains"]["tuned"] == yaml.safe_load(UR5.read_text())["gains"]["tuned"]
+        # trial 0 is the config's own set (feasible), so a set is always written
+        first = con.execute("select param_value from trial_params p join trials t using (trial_id) "
+                            "where t.number = 0 and p.param_name = 'sto.L4'").fetchone()[0]
+    assert first == 200.0                                     # tuned's L4
+    assert "wrote gain set 'tuned-test'" in out
+    text = cfg.read_text()
+    assert "# Units are SI throughout" in text                 # comments kept
+    c = load_config(str(cfg))
+    assert "tuned-test" in c.gain_sets and c.gains("tuned-test").lsmc.C1.shape == (6,)
+    assert yaml.safe_load(text)["gains"]["tuned"] == yaml.safe_load(UR5.read_text())["gains"]["tuned"]
 
 
 def test_tune_rejects_bad_numbers_with_one_line(capsys):

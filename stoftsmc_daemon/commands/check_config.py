@@ -238,7 +238,9 @@ def _delay_section(cfg: Config, out) -> dict:
         inertia = np.diag(RobotModel(cfg.robot.urdf).mass_matrix(np.asarray(cfg.robot.initial_position))).copy()
     except ConfigError:
         inertia = np.ones(len(cfg.robot.initial_position))  # only PD + g's radius uses it
-    rep = delay.delay_report(cfg.gains(), cfg.h, lam, inertia)
+    from ..control.laws import linear_loops
+
+    rep = delay.delay_report(cfg.gains(), cfg.h, lam, inertia, linear_loops())
     p(f"== [6] actuation delay: closed-loop spectral radius per law (gains '{cfg.controller.gains}', "
       f"relaxation lambda = {lam:g}) ==")
     p("    linear part per joint (C2 sig^alpha, L1, L2 switching terms left out), nominal model;")

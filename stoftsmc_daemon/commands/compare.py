@@ -9,6 +9,7 @@ and prints Table 2 per joint as mean ± 95 % CI with paired comparisons (:mod:`.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -31,20 +32,32 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seeds", type=int, metavar="N", default=None,
                         help="run seeds seed..seed+N-1 per law and case; report mean ± 95 %% CI and "
                              "paired comparisons (default: one run at --seed)")
+    parser.add_argument("--per-law-gains", metavar="PREFIX",
+                        help="law L runs gain set PREFIX<L> where the config has it (e.g. tuned- for the sets "
+                             "`stoftsmc tune --law all` writes), else --gains")
     parser.add_argument("--json", metavar="OUT", help="write the metrics of every controller as JSON")
     parser.add_argument("--plots", metavar="DIR",
                         help="write PNG figures (tracking error, disturbance estimate, inputs; first seed)")
     add_log_option(parser, "--out", "DIR", "write one MCAP log per controller into DIR (single seed only)")
 
 
+def gains_of(cfg, args, law) -> str | None:
+    """The gain set ``law`` runs: ``PREFIX<law>`` with --per-law-gains where it exists, else --gains."""
+    prefix = getattr(args, "per_law_gains", None)
+    if prefix and f"{prefix}{law}" in cfg.gain_sets:
+        return f"{prefix}{law}"
+    return args.gains
+
+
 def _run(cfg, args, case, law, seed, out=None, want_plots=False):
     from ..simulate import simulate
 
+    gains = gains_of(cfg, args, law)
     if out is None and (want_plots or args.seeds):
-        return simulate(cfg, case, law=law, gains=args.gains, duration=args.duration, seed=seed,
+        return simulate(cfg, case, law=law, gains=gains, duration=args.duration, seed=seed,
                         integrator=args.integrator, with_disturbance=want_plots)
     args.case, args.seed = case, seed
-    return simulate_logged(cfg, args, law, out)
+    return simulate_logged(cfg, argparse.Namespace(**{**vars(args), "gains": gains}), law, out)
 
 
 def _nan_metrics(n: int) -> dict:
@@ -65,7 +78,10 @@ def run(args) -> int:
     cases = list(CASES) if args.case == "all" else [args.case]
     seed0 = cfg.seed if args.seed is None else args.seed
     seeds = list(range(seed0, seed0 + (args.seeds or 1)))
-    doc: dict = {"h": cfg.h, "gains": args.gains or cfg.controller.gains, "seeds": seeds, "cases": {}}
+    doc: dict = {"h": cfg.h, "gains": args.gains or cfg.controller.gains, "seeds": seeds, "cases": {},
+                 "gains_per_law": {law: gains_of(cfg, args, law) or cfg.controller.gains for law in compared_laws()}}
+    if args.per_law_gains:
+        print("gain sets: " + ", ".join(f"{k} {v}" for k, v in doc["gains_per_law"].items()))
     for case in cases:
         runs, samples, failed = {}, {}, []
         for law in compared_laws():

@@ -107,8 +107,10 @@ class _Objective:
                            for l3, l4 in zip(gs.sto.L3, gs.sto.L4)) - 1.0
         d = int(cfg.controller.actuation_delay_ticks)
         inertia = np.ones(6)
-        loop = delay.loop_of(self.law)
-        radius = (delay.law_report(gs, self.law, cfg.h, cfg.controller.relaxation, inertia, (d,))[d]["max"]
+        from ..control.laws import law_class
+
+        loop = law_class(self.law).linear
+        radius = (delay.law_report(gs, loop, cfg.h, cfg.controller.relaxation, inertia, (d,))[d]["max"]
                   if loop is not None and d <= max(delay.DELAYS) else 0.0)
         stab = radius - (1.0 - delay.MARGINAL_TOL)
         sat, mae, chat = 0.0, [], []
@@ -133,6 +135,22 @@ class _Objective:
         trial.set_user_attr("saturated", sat)
         trial.set_user_attr("delay_radius", radius)
         return float(np.mean(mae)), float(np.mean(chat))
+
+
+def base_params(law, base) -> dict:
+    """The starting set as trial parameters (same names as :func:`_space`; PD/CTC scale 1)."""
+    from ..control.laws import law_class
+
+    out = {}
+    for key in law_class(law).Gains.model_fields:
+        for name, v in getattr(base, key).model_dump().items():
+            if name == "alpha":
+                out[f"{key}.alpha"] = float(v)
+            elif key in ("pd", "ctc"):
+                out[f"{key}.{name}.scale"] = 1.0
+            else:
+                out[f"{key}.{name}"] = float(np.max(v))
+    return out
 
 
 def _constraints(trial):
@@ -180,6 +198,9 @@ def tune_law(args, law, cfg) -> dict:
     sampler = _sampler(args.seed)
     study = optuna.create_study(study_name=name, storage=storage, directions=["minimize", "minimize"],
                                 sampler=sampler, load_if_exists=True)
+    if not study.trials:
+        # the starting set is trial 0, so the front is never worse than what the config has
+        study.enqueue_trial(base_params(law, cfg.gains(args.gains)), skip_if_exists=True)
     t0 = time.monotonic()
     if args.jobs <= 1:
         study.optimize(objective, n_trials=args.trials)

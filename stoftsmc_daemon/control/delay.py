@@ -164,15 +164,15 @@ EXACT_LSMC = SlidingLoop("lsmc", estimator="exact")   # analysis only: the e2 lo
 
 
 def loop_of(law) -> LinearLoop | None:
-    """A :class:`LinearLoop`, a law class or a registered law's name → its loop (None: not analysable)."""
-    if isinstance(law, LinearLoop) or law is None:
+    """A :class:`LinearLoop`, or a law class (its :attr:`linear`), or ``"exact-lsmc"`` → the loop.
+
+    Law names are resolved by the caller through the registry
+    (:func:`stoftsmc_daemon.control.laws.linear_loops`): the laws import this module.
+    """
+    if law is None or isinstance(law, LinearLoop):
         return law
     if law == "exact-lsmc":
         return EXACT_LSMC
-    if isinstance(law, str):
-        from .laws import law_class   # the laws import this module
-
-        law = law_class(law)
     return law.linear
 
 
@@ -220,22 +220,21 @@ def law_report(gains, law, h: float, relaxation: float, inertia: np.ndarray, del
     return out
 
 
-def delay_report(gains, h: float, relaxation: float, inertia: np.ndarray, laws=None, delays=DELAYS) -> dict:
-    """``{law: {d: {...}} | None}`` for one gain set over ``laws`` (default: every registered law).
+def delay_report(gains, h: float, relaxation: float, inertia: np.ndarray, loops: dict, delays=DELAYS) -> dict:
+    """``{law: {d: {...}} | None}`` for one gain set; ``loops`` maps law names to their
+    :class:`LinearLoop` (``laws.linear_loops()``: every registered law).
 
-    None: the law has no linear model (:attr:`~.laws.base.Law.linear` is None) or the gain
-    set lacks one of its keys.
+    None: the law has no linear model (``Law.linear`` is None) or the gain set lacks one of its keys.
     """
     from ..errors import ConfigError
-    from .laws import LAWS
 
     out: dict = {}
-    for name in (LAWS if laws is None else laws):
-        if loop_of(name) is None:
+    for name, loop in loops.items():
+        if loop is None:
             out[name] = None
             continue
         try:
-            out[name] = law_report(gains, name, h, relaxation, inertia, delays)
+            out[name] = law_report(gains, loop, h, relaxation, inertia, delays)
         except ConfigError:
             out[name] = None
     return out

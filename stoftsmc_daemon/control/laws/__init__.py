@@ -50,8 +50,14 @@ def law_names(*groups: str) -> tuple[str, ...]:
     return tuple(n for n, law in LAWS.items() if not groups or law.group in groups)
 
 
+def linear_loops() -> dict:
+    """Every registered law's linear closed loop (``Law.linear``, None if it has none), for
+    :func:`..delay.delay_report`."""
+    return {n: law.linear for n, law in LAWS.items()}
+
+
 def observer_laws() -> tuple[str, ...]:
     return tuple(n for n, law in LAWS.items() if law.has_observer)
 
 
-__all__ = ["LAWS", "Law", "law_class", "law_names", "observer_laws", "register", "unregister"]
+__all__ = ["LAWS", "Law", "law_class", "law_names", "linear_loops", "observer_laws", "register", "unregister"]

@@ -16,16 +16,24 @@ The buffer's ``E1``/``E2`` hold the measured errors ``x_r − q``, ``ẋ_r − x
 logs and metrics report), ``V`` the measured velocity (logged and fed back to the law by replay)
 and ``S`` the predicted surface the law used.
 With d = 0 this is the paper's law with the STO fed the applied torque.
+
+The torques in flight live in the buffer's rows ``E2PREV, ARPREV, DRIFTPREV`` (the DEM's
+persistent rows, unused by these laws), oldest first: they are part of the controller state
+the log carries at each file start, so replay can start a rotated series at any file. Hence
+at most :data:`MAX_DELAY` ticks.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ...errors import ConfigError
 from .. import kernels as K
 from .. import predict as P
 from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw
+
+MAX_DELAY = K.DRIFTPREV - K.E2PREV + 1   # rows of the buffer's persistent state the pipeline uses
 
 
 class CompensatedStoLaw(SlidingModeLaw):
@@ -35,16 +43,14 @@ class CompensatedStoLaw(SlidingModeLaw):
     def __init__(self, model, gains, h, buf, relaxation=0.0, delay_ticks=0):
         super().__init__(model, gains, h, buf, relaxation, delay_ticks)
         d, n = delay_ticks, self.n
-        self.fifo = np.zeros((max(d, 1), n))   # torques sent, not yet acting (N·m), oldest at head
+        if d > MAX_DELAY:
+            raise ConfigError(f"controller.actuation_delay_ticks: {self.name} supports at most {MAX_DELAY} ticks, "
+                              f"got {d}")
+        self.fifo = buf[K.E2PREV:K.E2PREV + d]  # torques sent, not yet acting (N·m), τ(k−d) first
         self.acc = np.zeros((d, n))            # rad/s², f + M⁻¹τ of each torque in flight
-        self.acting = np.zeros(n)              # N·m, the torque acting over [k, k+1]
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.head = 0
         self.v_meas = np.zeros(n)              # the velocity source's value, kept over the prediction
         self._e1, self._e2 = buf[K.E1], buf[K.E2]
-
-    def reset(self):
-        self.head = 0
 
     def step(self, q, q_ref, v_ref, a_ref, k):
         b, m, d, h = self.buf, self.model, self.delay_ticks, self.h
@@ -53,7 +59,7 @@ class CompensatedStoLaw(SlidingModeLaw):
             # position (so the daemon, sim and replay, which all see that q, start alike)
             self.fifo[:] = m.gravity(q)
         for j in range(d):
-            self.acc[j] = m.aba(q, self._x2, self.fifo[(self.head + j) % d])
+            self.acc[j] = m.aba(q, self._x2, self.fifo[j])
         np.copyto(self.v_meas, self._v)
         P.predict_ahead(b, q, self.acc, h, self.q_hat)
         P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
@@ -64,7 +70,8 @@ class CompensatedStoLaw(SlidingModeLaw):
         np.subtract(q_ref, q, out=self._e1)
         np.subtract(v_ref, self._x2, out=self._e2)
         if d:
-            self.head = P.delay_line(self.fifo, self.head, self._tau, self.acting)
+            self.fifo[:-1] = self.fifo[1:]      # shift by one tick (numpy copies overlapping slices safely)
+            self.fifo[-1] = self._tau
             K.sto_update(b, self.g, self.acc[0], h)
         else:
             K.sto_update(b, self.g, m.aba(q, self._x2, self._tau), h)
