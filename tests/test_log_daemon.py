@@ -33,7 +33,7 @@ def _writer_of(pid: int) -> int:
 @pytest.mark.slow
 def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path):
     # holding (Case II) with relaxation 0.5: late feedback on a loaded host must not end the run first
-    config = daemon_config(tmp_path, **{"controller.relaxation": 0.5})
+    config = daemon_config(tmp_path, **{"controller.relaxation": 0.5, "controller.law": "sto-ftsmc"})  # sto-ftsmc-dc at 0.5: joint 6 unstable (unmodelled motor inertia)
     sim = Sim(config, "--case", "II")
     notify = Notify()
     try:

@@ -51,6 +51,7 @@ class CompensatedStoLaw(SlidingModeLaw):
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
         self.v_meas = np.zeros(n)              # the velocity source's value, kept over the prediction
         self._e1, self._e2 = buf[K.E1], buf[K.E2]
+        P.warm_up()   # compile/load the prediction kernels now, not on the real-time loop's first tick
 
     def step(self, q, q_ref, v_ref, a_ref, k):
         b, m, d, h = self.buf, self.model, self.delay_ticks, self.h
