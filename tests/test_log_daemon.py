@@ -33,7 +33,8 @@ def _writer_of(pid: int) -> int:
 @pytest.mark.slow
 def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path):
     # holding (Case II) with relaxation 0.5: late feedback on a loaded host must not end the run first
-    config = daemon_config(tmp_path, **{"controller.relaxation": 0.5, "controller.law": "sto-ftsmc"})  # sto-ftsmc-dc at 0.5: joint 6 unstable (unmodelled motor inertia)
+    # the paper's law: sto-ftsmc-dc at lambda 0.5 is unstable on joint 6 (its motor inertia is not modelled)
+    config = daemon_config(tmp_path, **{"controller.relaxation": 0.5, "controller.law": "sto-ftsmc"})
     sim = Sim(config, "--case", "II")
     notify = Notify()
     try:
