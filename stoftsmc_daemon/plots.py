@@ -112,7 +112,10 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
         truth = next((r for r in est.values() if getattr(r, "tau_d_true", None) is not None), None)
         for i, ax in enumerate(axes):
             for name, r in est.items():
-                ax.plot(r.t, r.tau_d_hat[:, i], lw=0.7, color=color[name], label=name)
+                far = truth is not None and _far_off(r.tau_d_hat[:, i], truth.tau_d_true[:, i])
+                # an estimate far off the truth (DEM with the drive delay) is drawn faint, behind the rest
+                ax.plot(r.t, r.tau_d_hat[:, i], lw=0.5 if far else 0.7, color=color[name], alpha=0.25 if far else 1.0,
+                        zorder=1 if far else 2, label=f"{name} (far off)" if far and i == 0 else name)
             if truth is not None:
                 d = truth.tau_d_true[:, i]
                 ax.plot(truth.t, d, "k--", lw=0.9, label="true (plant)", zorder=10)
@@ -140,6 +143,14 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
     axes[0].legend(fontsize=7, ncol=2)
     paths.append(_save(plt, fig, out / f"case{case}-control-input.png"))
     return paths
+
+
+def _far_off(est, truth) -> bool:
+    """True if the estimate's RMS error is over 3× the truth's own spread (std)."""
+    ok = np.isfinite(est) & np.isfinite(truth)
+    if not ok.any():
+        return False
+    return float(np.sqrt(np.mean((est[ok] - truth[ok]) ** 2))) > 3.0 * max(float(np.std(truth[ok])), 1e-9)
 
 
 def _save(plt, fig, path: Path) -> Path:
