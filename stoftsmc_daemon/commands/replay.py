@@ -86,7 +86,9 @@ def _controller(meta: dict) -> Controller:
         raise LogFormatError(f"logged law {meta['law']!r} is not in this build's law table "
                              f"(have {', '.join(LAWS)}); cannot re-run")
     cfg = cfg.with_controller(velocity_source=meta.get("velocity_source", cfg.controller.velocity_source),
-                              relaxation=meta.get("relaxation", cfg.controller.relaxation))
+                              relaxation=meta.get("relaxation", cfg.controller.relaxation),
+                              actuation_delay_ticks=meta.get("actuation_delay_ticks",
+                                                             cfg.controller.actuation_delay_ticks))
     return Controller.from_config(cfg, model, law=meta["law"], gains=meta["gains"])
 
 
@@ -192,5 +194,5 @@ def _trace(log, meta: dict):
         tau_hat[k] = m @ c["z3"][k]
         if has_truth:
             tau_true[k] = m @ c["d_true"][k]
-    return SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_hat,
+    return SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_hat, flags=c["flags"],
                            tau_d_true=tau_true if has_truth else None)

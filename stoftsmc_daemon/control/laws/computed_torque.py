@@ -8,6 +8,7 @@ import numpy as np
 
 from ...schema import Section, Vector
 from .. import kernels as K
+from ..delay import GainLoop
 from .base import Law
 
 
@@ -24,6 +25,7 @@ class ComputedTorque(Law):
     name = "computed-torque"
     group = "baseline"
     Gains = Gains
+    linear = GainLoop("ctc", per_inertia=False)
 
     def set_gains(self, gains: Any) -> None:
         self.g[K.KP] = gains.ctc.Kp

@@ -9,6 +9,7 @@ import numpy as np
 
 from ...schema import Section
 from .. import kernels as K
+from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, fill_surface
 from .sto_ftsmc import FtsmcGains
 
@@ -21,6 +22,7 @@ class DemFtsmc(SlidingModeLaw):
     name = "dem-ftsmc"
     group = "paper"
     Gains = Gains
+    linear = SlidingLoop("ftsmc", estimator="dem")
     estimator = K.EST_DEM
 
     def set_gains(self, gains: Any) -> None:

@@ -8,6 +8,7 @@ import numpy as np
 
 from ...schema import Section, Vector
 from .. import kernels as K
+from ..delay import GainLoop
 from .base import Law
 
 
@@ -24,6 +25,7 @@ class PdGravity(Law):
     name = "pd-gravity"
     group = "baseline"
     Gains = Gains
+    linear = GainLoop("pd", per_inertia=True)
 
     def set_gains(self, gains: Any) -> None:
         self.g[K.KP] = gains.pd.Kp
