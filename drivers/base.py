@@ -165,8 +165,17 @@ class DriveMasterBase(ABC):
         """[non-RT] Set every drive up (may take seconds). Raises DriveError naming node and object."""
 
     @abstractmethod
-    def enable(self, timeout: float = 2.0) -> None:
-        """[non-RT] Bring every drive to torque-on; DriveError names the node and state on failure."""
+    def enable(self, timeout: float = 2.0, *, reset_faults: bool = False, hold: np.ndarray | None = None) -> None:
+        """[non-RT] Bring every drive to torque-on, applying ``hold`` (N·m, (n,); default zero) from then on.
+
+        Faults latch: a drive in its fault state raises ``FaultLatched`` unless
+        ``reset_faults``. DriveError names the node and state on failure.
+        """
+
+    def engage_brakes(self) -> None:
+        """[RT-safe] Leave torque-on the controlled way from the next write(): each drive closes its
+        holding brake, applies the written torque until the brake holds, then switches torque off."""
+        raise NotImplementedError(f"{type(self).__name__}: no brake control")
 
     @abstractmethod
     def sync(self) -> None:

@@ -17,6 +17,7 @@ from pydantic import BeforeValidator, Field, PrivateAttr, create_model, model_va
 
 from stoftsmc_daemon.schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, fail
 
+from .brake import BrakeConfig
 from .protocols import PROTOCOLS
 
 
@@ -82,6 +83,7 @@ class BusConfig(Section):
     sdo_timeout: Number(0, lo_open=True) = 0.5                    # s, per SDO request during configure()
     protocol: str = "cia402"
     master_node_id: Number(1, 127, integer=True) = 127            # the master's heartbeat node id
+    brake: BrakeConfig = Field(default_factory=BrakeConfig)      # the joints' holding brakes (drivers/brake.py)
 
     @cached_property
     def channels(self) -> tuple[ChannelConfig, ...]:

@@ -33,13 +33,14 @@ import can
 import numpy as np
 
 from stoftsmc_daemon.config import BusConfig
-from stoftsmc_daemon.errors import DriveError
+from stoftsmc_daemon.errors import DriveError, FaultLatched
 
 from . import cia402 as c
 from . import emcy as emcy_mod
 from . import sdo
 from .base import DriveEvent, DriveMasterBase, EventKind, Feedback
 from .framespec import FrameSpec
+from .heartbeat import HeartbeatConsumer
 from .sdo_setup import setup_writes
 
 # Receive-table kinds.
@@ -79,6 +80,7 @@ class Cia402Master(DriveMasterBase):
         self._b = np.zeros(n, dtype=bool)
         self.statusword = np.zeros(n, dtype=np.uint16)    # 0x6041 per drive: the last one received
         self._permille = np.zeros(n, dtype=np.int64)
+        self._hold_permille = np.zeros(n)     # torque sent while enable() steps the drives (‰ of 0x6076)
         self._cw = [int(c.Cw.DISABLE_VOLTAGE)] * n
         # Preallocated outgoing frames, mutated in place each tick.
         self._rpdo = [can.Message(arbitration_id=c.RPDO1_BASE + x.node_id, data=bytearray(4),
@@ -94,6 +96,8 @@ class Cia402Master(DriveMasterBase):
         self._done = self._pdo_done
         self._sdo_inbox: list[bytes | None] = [None] * n
         self._nmt_state = [-1] * n              # last heartbeat state per drive (-1: none yet)
+        # each drive's heartbeat, consumed with the drives' own consumer time (0x1016 semantics)
+        self.heartbeats = HeartbeatConsumer(n, bus_cfg.heartbeat_consumer_ms)
         self._last_emcy = [(-1, 0)] * n         # (code, error register) of each drive's last EMCY
 
     # ------------------------------------------------------------------ bus load
@@ -144,6 +148,7 @@ class Cia402Master(DriveMasterBase):
     def _goodbye(self) -> None:
         # Reset communication: drives drop back to their default (no heartbeat consumer), so a
         # clean exit does not end in a heartbeat-loss fault.
+        self.heartbeats.stop()
         for j, d in enumerate(self.cfg.drives):
             self._nmt(j, c.NmtCommand.RESET_COMMUNICATION)
 
@@ -205,6 +210,7 @@ class Cia402Master(DriveMasterBase):
                 fb.counters.bad_dlc += 1
             else:
                 state = data[0] & 0x7F
+                self.heartbeats.on_heartbeat(j, state, time.monotonic_ns())
                 if state != self._nmt_state[j]:
                     self._nmt_state[j] = state
                     fb.events.add(j, EventKind.HEARTBEAT, state)
@@ -277,6 +283,7 @@ class Cia402Master(DriveMasterBase):
         np.equal(tmp, 0x08, out=fb.fault)
         np.equal(tmp, 0x0F, out=self._b)
         np.logical_or(fb.fault, self._b, out=fb.fault)
+        self.heartbeats.check(time.monotonic_ns(), fb.alive)
         return fb
 
     def write(self, tau: np.ndarray) -> np.ndarray:
@@ -286,16 +293,32 @@ class Cia402Master(DriveMasterBase):
         as 0x6071 ‰ of 0x6076; the returned current is the one that ‰ value means.
         Non-finite torques are sent as zero.
         """
+        cur = self._to_permille(tau, self._tmp)
+        self._send_rpdos(self._tmp)
+        return cur
+
+    def _to_permille(self, tau: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """[RT] N·m -> 0x6071 ‰ into ``out``; returns ``self.current`` (A) that the ‰ value means."""
         cur = self.current
         np.multiply(tau, self._amp_per_nm, out=cur)
         np.nan_to_num(cur, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         np.clip(cur, self._neg_limit, self._limit, out=cur)
-        np.multiply(cur, self._permille_per_amp, out=self._tmp)
-        np.rint(self._tmp, out=self._tmp)
-        np.clip(self._tmp, -32768, 32767, out=self._tmp)
-        np.divide(self._tmp, self._permille_per_amp, out=cur)
-        self._send_rpdos(self._tmp)
+        np.multiply(cur, self._permille_per_amp, out=out)
+        np.rint(out, out=out)
+        np.clip(out, -32768, 32767, out=out)
+        np.divide(out, self._permille_per_amp, out=cur)
         return cur
+
+    def engage_brakes(self) -> None:
+        """[RT-safe] Controlword Disable Operation (0x0007) from the next write() on, every drive.
+
+        CiA 402 drives with automatic brake control answer the way out of Operation
+        Enabled by closing the holding brake (0x60FE:01 bit 0, "set brake"), keeping the
+        commanded torque for the brake's engage time, then switching torque off
+        (Switched On). Keep writing the holding torque until then.
+        """
+        for j in range(self.n):
+            self._cw[j] = c.Cw.SWITCH_ON
 
     def _send_rpdos(self, permille) -> None:
         pack, cw = c.RPDO1.pack_into, self._cw
@@ -389,6 +412,7 @@ class Cia402Master(DriveMasterBase):
                     self._check_abort(j, r, what[j])
             for j in range(self.n):
                 self._nmt(j, c.NmtCommand.START)
+            self.heartbeats.start(time.monotonic_ns())
         finally:
             self._done = self._pdo_done
 
@@ -398,7 +422,8 @@ class Cia402Master(DriveMasterBase):
             raise DriveError(f"{self._where[j]}: {what} refused: {sdo.abort_text(code)}")
 
     # ------------------------------------------------------------------ power state machine [non-RT]
-    def _drive_states(self, target: c.State, accept: tuple[c.State, ...], timeout: float, verb: str) -> None:
+    def _drive_states(self, target: c.State, accept: tuple[c.State, ...], timeout: float, verb: str,
+                      reset_faults: bool = True) -> None:
         fb = self.feedback
         t_end = time.monotonic() + timeout
         poll_ns = int(max(10 * self.h, _CONTROL_POLL_S) * 1e9)
@@ -409,6 +434,13 @@ class Cia402Master(DriveMasterBase):
                       for j in range(self.n)]
             if all(s in accept for s in states):
                 return
+            enabling = target == c.State.OPERATION_ENABLED
+            for j in range(self.n):
+                if enabling and not fb.alive[j]:
+                    raise DriveError(f"{verb}: {self._where[j]}: {self.heartbeats.describe(j)}")
+                if enabling and not reset_faults and states[j] in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
+                    raise FaultLatched(f"{self._describe(j, states[j])}: faults latch, not reset without "
+                                       f"--reset-faults")
             if time.monotonic() > t_end:
                 j = next(j for j, s in enumerate(states) if s not in accept)
                 raise DriveError(f"{verb}: {self._describe(j, states[j])}")
@@ -416,8 +448,9 @@ class Cia402Master(DriveMasterBase):
                 # no statusword yet (state None): the first step (shutdown) changes the state, so the drive sends one
                 if not fb.missing[j]:
                     self._cw[j] = c.next_controlword(s, self._cw[j], target)
-            self._tmp[:] = 0.0
-            self._send_rpdos(self._tmp)
+                    if not reset_faults and s in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
+                        self._cw[j] = c.Cw.DISABLE_VOLTAGE    # no fault-reset edge unless asked
+            self._send_rpdos(self._hold_permille)
 
     def _describe(self, j: int, state: c.State | None) -> str:
         if state is None and self.feedback.missing[j]:
@@ -435,7 +468,9 @@ class Cia402Master(DriveMasterBase):
     def _describe_state(self, j: int) -> str:
         sw = int(self.statusword[j])
         state = c.state_of(sw)
-        return f"{state.name if state is not None else 'undefined state'} (statusword 0x{sw:04X})"
+        out = f"{state.name if state is not None else 'undefined state'} (statusword 0x{sw:04X})"
+        lost = self.heartbeats.describe(j)
+        return f"{out}, {lost}" if lost else out
 
     def _emcy_text(self, j: int, code: int, register: int) -> str:
         return (f"EMCY from {self._where[j]}: 0x{code:04X} {emcy_mod.describe_code(code)}, "
@@ -450,14 +485,27 @@ class Cia402Master(DriveMasterBase):
             return f"heartbeat from {self._where[e.joint]}: {name} (0x{e.code:02X})"
         return self._emcy_text(e.joint, e.code, e.info)
 
-    def enable(self, timeout: float = 2.0) -> None:
-        """[non-RT] Step every drive to Operation Enabled (fault reset if needed) with zero torque.
+    def enable(self, timeout: float = 2.0, *, reset_faults: bool = False, hold: np.ndarray | None = None) -> None:
+        """[non-RT] Step every drive to Operation Enabled, commanding ``hold`` (N·m, (n,); default zero).
 
-        Runs SYNC/RPDO rounds; raises DriveError naming the first drive not
-        there after ``timeout`` s, with its state, statusword and last EMCY.
+        Faults latch: a drive in Fault raises :class:`FaultLatched` (naming it and
+        its last EMCY) unless ``reset_faults``, which sends the fault-reset edge.
+        ``hold`` is the torque the drives apply from the moment they are enabled,
+        before their automatic brake control releases the brake (the pose's
+        gravity torque, so the arm does not drop). Runs SYNC/RPDO rounds; raises
+        DriveError naming the first drive not there after ``timeout`` s, with its
+        state, statusword and last EMCY, or a drive whose heartbeat is lost.
         """
         self._need_open()
-        self._drive_states(c.State.OPERATION_ENABLED, (c.State.OPERATION_ENABLED,), timeout, "enable")
+        if hold is None:
+            self._hold_permille[:] = 0.0
+        else:
+            self._to_permille(np.asarray(hold, dtype=np.float64), self._hold_permille)
+        try:
+            self._drive_states(c.State.OPERATION_ENABLED, (c.State.OPERATION_ENABLED,), timeout, "enable",
+                               reset_faults)
+        finally:
+            self._hold_permille[:] = 0.0
         for j in range(self.n):
             self._cw[j] = c.Cw.ENABLE_OPERATION
 
@@ -468,4 +516,4 @@ class Cia402Master(DriveMasterBase):
             self._cw[j] = c.Cw.DISABLE_VOLTAGE
         self._drive_states(c.State.SWITCH_ON_DISABLED,
                            (c.State.SWITCH_ON_DISABLED, c.State.NOT_READY_TO_SWITCH_ON, c.State.FAULT),
-                           timeout, "disable")
+                           timeout, "disable", reset_faults=False)

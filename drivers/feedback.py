@@ -130,6 +130,13 @@ class Feedback:
     counters: Counters = field(default_factory=Counters)
     tick: int = 0             # number of sync() calls so far
     describe_state: Callable[[int], str] = _no_state
+    # bool, the drive's link is up: its liveness signal (CiA 402: heartbeat, 0x1016 on the master) came
+    # within its timeout and reports it operational; latched False once lost (None: all True, built here)
+    alive: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.alive is None:
+            self.alive = np.ones(len(self.q), dtype=bool)
 
     @classmethod
     def empty(cls, n: int, describe_event: Callable[[DriveEvent], str] = _no_text,

@@ -7,9 +7,10 @@ master's SYNCs, so a run is deterministic whatever the wall clock does:
 
   at SYNC k of the first channel to reach tick k (k ≥ 1): every drive applies
   the RPDO it received before this SYNC (controlword -> one 402 transition,
-  target torque latched); if all drives are Operation Enabled the plant steps
-  h with those joint torques (zero-order hold), otherwise the brakes hold the
-  arm (plant frozen, velocity zeroed). Then every drive samples (position
+  target torque latched; each drive's automatic brake control, drivers/brake.py);
+  unless every brake holds, the plant steps h with the joint torques (zero-order
+  hold; 0 from a drive not Operation Enabled) and each joint whose brake is
+  closed stays where its brake closed, at rest. Then every drive samples (position
   counts from the true q, velocity from ``plant.measure()``) and each
   channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
   COB-ID first: the TPDO1s before the event-driven statusword TPDO2s of a
@@ -24,7 +25,7 @@ SYNCs, e.g. heartbeat loss, sends its statusword TPDO2 at once).
 
 Not modelled: bus arbitration (beyond the send order above), timing and
 bandwidth; segmented SDO, SYNC counter; quick-stop and fault-reaction ramps (they complete in one
-SYNC, torque off at once); brakes per joint (one brake for the whole arm). Drive-side effects (the CSx
+SYNC, torque off at once). Drive-side effects (the CSx
 actuation delay, current loop, drive velocity estimate) are the plant's
 (``plant.profile: realistic``), the same code as the offline simulator's.
 """
@@ -45,6 +46,7 @@ from stoftsmc_daemon.config import Config
 from stoftsmc_daemon.errors import ConfigError
 
 from . import cia402 as c
+from .brake import DriveBrake
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .simnode import SimNode
 
@@ -82,7 +84,12 @@ class SimDrive:
         self.buses: dict[str, can.BusABC] = {}
         self.tick = -1                         # last sampled plant tick
         self.sync_count = {ch.name: 0 for ch in cfg.bus.channels}
-        self.braked = True
+        engage, release = cfg.bus.brake.ticks(cfg.h)
+        for j, n in enumerate(self.nodes):
+            n.brake = DriveBrake(engage[j], release[j])
+        nj = len(self.nodes)
+        self.held = np.ones(nj, dtype=bool)     # joints whose brake holds them (where it closed)
+        self._q_hold, self._qm_hold = np.zeros(nj), np.zeros(nj)
         self.unknown = 0
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
         self._tau = np.zeros(len(self.nodes))
@@ -224,17 +231,16 @@ class SimDrive:
             self._send(key[0], n.fault(code))
         for key in inj.silence.get(k, ()):
             self.by_channel[key[0]][key[1]].silent = True
-        all_enabled = all(n.state == c.State.OPERATION_ENABLED for n in self.nodes)
         plant = self.plant
-        if all_enabled:
-            if k >= 1 and not self.braked:
-                for j, n in enumerate(self.nodes):
-                    self._tau[j] = n.joint_torque()
-                plant.step(self._tau)
-            self.braked = False
-        elif not self.braked:
-            plant.reset(np.array(plant.q, dtype=float))   # brakes engage: the arm stops where it is
-            self.braked = True
+        qm = plant.motor_position if plant.motor_position is not None else plant.q
+        for j, n in enumerate(self.nodes):
+            self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
+            if n.brake.closed and (not self.held[j] or self.tick < 0):
+                self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
+            self.held[j] = n.brake.closed
+        if k >= 1 and not self.held.all():
+            plant.step(self._tau)
+            plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
         _, v_meas = plant.measure()
         q = plant.q
         for name in self._tpdo_cache:
@@ -242,7 +248,7 @@ class SimDrive:
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
             # injections act on the synchronous TPDOs; a statusword event is sent regardless
-            frames = n.tpdo_frames(float(q[j]), 0.0 if self.braked else float(v_meas[j]))
+            frames = n.tpdo_frames(float(q[j]), 0.0 if self.held[j] else float(v_meas[j]))
             key = (n.cfg.channel, n.node_id)
             if key in inj.drop.get(k, ()):
                 frames = []

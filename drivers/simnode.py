@@ -98,6 +98,7 @@ class SimNode:
         self.scaling = JointScaling.from_drive(d)
         self.rejected: Counter[str] = Counter()
         self.silent = False            # fault injection: sends nothing at all
+        self.brake = None              # a DriveBrake (drivers/brake.py): automatic brake control, or none
         self._reset_all()
 
     # ------------------------------------------------------------------ resets
@@ -287,7 +288,10 @@ class SimNode:
                 for key, val in zip(keys, st.unpack(raw)):
                     self.od[key].value = val
         self._rpdo_latch.clear()
+        prev = self.state
         self._step_402(self.od[(c.OD_CONTROLWORD, 0)].value)
+        if self.brake is not None:
+            self.state = self.brake.step(prev, self.state)
         out += self.check_consumer(now_s)
         return out
 

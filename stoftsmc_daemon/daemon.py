@@ -4,18 +4,26 @@ Order of start-up (each step non-RT, before the drives' heartbeat consumer is ar
 unless said otherwise): model, controller, compiled kernels, log writer, real-time
 set-up (SCHED_FIFO, affinity, mlockall; refused steps are warnings), gc freeze,
 buses open, drives configured (this arms their heartbeat-consumer timeout: from now
-on the loop must SYNC at least every ``heartbeat_consumer_ms``), drives enabled, one
-feedback sample for the measured pose, reference built from that pose, loop.
+on the loop must SYNC at least every ``heartbeat_consumer_ms``; and the master's
+consumer of the drives' heartbeats), the pose measured with power off (brakes
+closed), drives enabled commanding that pose's gravity torque (a drive in Fault
+stops the start unless ``reset_faults``), SYNC rounds holding the pose with gravity
+torque for the brakes' release time (the drives open their brakes once torque holds),
+the pose measured again, reference built from it (a case, a trajectory file, or
+hold when none is named), loop. A signal before enable: shut down; after: the
+loop's first tick turns it into a controlled stop.
 
 One tick k (deadline t0 + k·h; see :mod:`.loop` for skipping): wake, turn a signal
 or the end of ``duration`` into a stop request, then :class:`~.tick.ControlTick`
 (sync/collect → safety → law → ramp → write → record; its module lists the record flags).
 
-Fault (any :mod:`.safety` check): zero current and quick stop in the same tick, the
-record carries ``tau = 0`` and FLAG_FAULT, then disable, finish the log, raise
-RuntimeFault (exit 1). Stop request (SIGTERM/SIGINT, or ``duration`` reached): hold
-the reference where it is with zero velocity, ramp the torque to zero over
-``stop_ramp_s``, disable, finish the log, exit 0.
+Fault (any :mod:`.safety` check): zero current and quick stop in the same tick (the
+drives close their brakes), the record carries ``tau = 0`` and FLAG_FAULT, then
+disable, finish the log, raise RuntimeFault (exit 1). Stop request (SIGTERM/SIGINT,
+or ``duration`` reached): hold the reference where it is with zero velocity until
+|e1| is within ``stop_hold_tolerance``, let the drives close their brakes under that
+torque (``bus.brake.engage_s``), ramp the torque to zero over ``stop_ramp_s``,
+disable, finish the log, exit 0.
 """
 
 from __future__ import annotations
@@ -67,13 +75,20 @@ class RunReport:
 class Daemon:
     """One run of the daemon on ``cfg``'s bus. ``master_factory(bus_cfg, h)`` builds the drive master."""
 
-    def __init__(self, cfg: Config, *, case: str = "I", duration: float | None = None,
+    def __init__(self, cfg: Config, *, case: str | None = None, trajectory: str | os.PathLike | None = None,
+                 reset_faults: bool = False, duration: float | None = None,
                  log_dir: str | os.PathLike = "logs", rt_priority: int = 50, cpus: set[int] | None = None,
                  lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None):
         if cfg.bus is None:
             raise InputError(f"{cfg.source}: bus: the daemon needs a bus section (channels and drives)")
-        if case not in cfg.cases:
+        if case is not None and trajectory is not None:
+            raise InputError("--case and --trajectory: name one reference, not both")
+        if case is not None and case not in cfg.cases:
             raise InputError(f"--case {case}: not in the config (have {', '.join(cfg.cases)})")
+        from .trajectory import reference_config
+        # motion only when asked: no case and no trajectory -> hold the measured pose
+        self.ref_cfg = reference_config(cfg, case, trajectory)
+        self.trajectory, self.reset_faults = trajectory, reset_faults
         if duration is not None and not duration > 0:
             raise InputError(f"--duration: expected a positive number of seconds, got {duration!r}")
         self.cfg, self.case, self.duration = cfg, case, duration
@@ -117,7 +132,8 @@ class Daemon:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise InputError(f"--log-dir {self.log_dir}: cannot create ({exc.strerror})") from None
-            meta = run_config_message(cfg, ctrl.law_name, cfg.controller.gains, self.case, cfg.seed, None, "daemon")
+            meta = run_config_message(cfg, ctrl.law_name, cfg.controller.gains, self.case or self._ref_label(),
+                                      cfg.seed, None, "daemon")
             logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
             logger.start()
             rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
@@ -129,16 +145,19 @@ class Daemon:
             master.open()
             master.configure()
             if self._signal is None:
-                master.enable()
+                q_off = self._measured_pose(master, model, SETTLE_ROUNDS)     # power off, brakes closed
             if self._signal is None:
-                q0 = self._measured_pose(master, model)
-                ref = make_reference(cfg.cases[self.case].reference, q0, model=model, h=cfg.h,
-                                     duration=self.duration or cfg.cases[self.case].duration)
+                master.enable(reset_faults=self.reset_faults, hold=model.gravity(q_off))
+                # torque holds the pose while each drive opens its brake (bus.brake.release_s)
+                release = max(cfg.bus.brake.ticks(cfg.h)[1])
+                q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
+                ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
-                logger.event("info", "state", f"RUN: drives enabled, measured pose {_fmt(q0)} rad", tick=0, t=0.0,
+                logger.event("info", "state", f"RUN: drives enabled, brakes open, measured pose {_fmt(q0)} rad, "
+                             f"reference {self._ref_label()}", tick=0, t=0.0,
                              data={"state": "RUN", "sync": master.feedback.tick})
-                notifier.ready(f"tracking case {self.case}")
+                notifier.ready(f"reference {self._ref_label()}")
                 self._loop(master, ctrl, ref, safety, logger, notifier)
             else:
                 safety.request_stop(f"{signal.Signals(self._signal).name} during start-up", 0)
@@ -169,33 +188,52 @@ class Daemon:
             raise RuntimeFault(fault)
         return rep
 
+    def _ref_label(self) -> str:
+        if self.case is not None:
+            return f"case {self.case}"
+        return f"trajectory {self.trajectory}" if self.trajectory is not None else "hold (no case or trajectory named)"
+
     def _safety(self, model) -> Safety:
-        r, s, h = self.cfg.robot, self.cfg.safety, self.cfg.h
+        cfg = self.cfg
+        r, s, h = cfg.robot, cfg.safety, cfg.h
+        # BRAKE phase: the slowest brake's engage time, plus 2 ticks for the statusword
+        brake_ticks = max(cfg.bus.brake.ticks(h)[0]) + 2
         return Safety(r.soft_lower if r.soft_lower is not None else model.lower,
                       r.soft_upper if r.soft_upper is not None else model.upper,
                       r.velocity_limit if r.velocity_limit is not None else model.velocity_limit,
                       missing_ticks=s.feedback_missing_ticks, overrun_ticks=s.overrun_ticks,
-                      ramp_ticks=int(round(s.stop_ramp_s / h)))
+                      ramp_ticks=int(round(s.stop_ramp_s / h)), hold_tolerance=s.stop_hold_tolerance,
+                      hold_max_ticks=int(round(s.stop_hold_max_s / h)), brake_ticks=brake_ticks)
 
-    def _measured_pose(self, master, model) -> np.ndarray:
-        """[non-RT] SYNC/feedback rounds after enable, holding gravity: the pose the reference starts from (rad).
+    def _measured_pose(self, master, model, rounds: int, paced: bool = False) -> np.ndarray:
+        """[non-RT] ``rounds`` SYNC/feedback rounds, each commanding g(q) of the pose just measured (rad).
 
-        ``SETTLE_ROUNDS`` rounds rather than one: the first exchanges after enable pay
-        first-call costs on the far side (a simulated drive's plant); the loop should not.
-        Each round commands the gravity torque g(q) of the pose just measured, so the
-        arm neither sags nor moves while the brakes are off.
+        Before enable the torque is not applied (the brakes hold); after enable it holds
+        the arm while the brakes open (``paced``: one round per h, the brakes' time is
+        wall-clock on a real drive). Several rounds rather than one: the first exchanges
+        pay first-call costs on the far side (a simulated drive's plant); the loop should
+        not. A drive without feedback, lost, faulted or (after enable) not enabled, or a
+        non-finite pose, stops the start with a DriveError naming it.
         """
         fb = master.feedback
         wait_ns = int(max(FIRST_FEEDBACK_S, 10 * self.cfg.h) * 1e9)
-        for _ in range(SETTLE_ROUNDS):
+        for _ in range(rounds):
+            t0 = time.monotonic()
             master.sync()
             master.collect(time.monotonic_ns() + wait_ns)
-            if fb.missing.any():
-                j = int(np.argmax(fb.missing))
-                raise DriveError(f"joint {j + 1}: no feedback after enable, cannot measure the start pose")
+            if self._signal is not None:
+                break       # the loop's first tick stops (brakes still closing: it holds first)
+            for j in range(len(fb.q)):
+                what = ("no feedback" if fb.missing[j] else "lost" if not fb.alive[j] else
+                        "reports a fault" if paced and fb.fault[j] else "left its enabled state" if paced and not fb.enabled[j]
+                        else "")
+                if what:
+                    raise DriveError(f"joint {j + 1} {what} during start-up: {fb.describe_state(j)}")
             if not np.all(np.isfinite(fb.q)):
                 raise DriveError(f"non-finite start pose {_fmt(fb.q)} rad")
             master.write(model.gravity(fb.q))
+            if paced:
+                time.sleep(max(0.0, self.cfg.h - (time.monotonic() - t0)))
         return fb.q.copy()
 
     # ------------------------------------------------------------------ the tick loop [RT]

@@ -38,3 +38,7 @@ class RuntimeFault(StoftsmcError):
 
 class DriveError(RuntimeFault):
     """A drive did not answer, refused a set-up value, or reported a fault (EMCY)."""
+
+
+class FaultLatched(DriveError):
+    """A drive is in its fault state at start-up; faults are cleared only when asked (``--reset-faults``)."""

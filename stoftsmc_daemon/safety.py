@@ -3,24 +3,33 @@
 States and what they mean physically::
 
     RUN       torque live, the law tracks the reference
-    STOPPING  controlled stop (SIGTERM/SIGINT): hold position, current ramps to zero
-              over ``stop_ramp_s``, then STOPPED
+    STOPPING  controlled stop (SIGTERM/SIGINT, duration), three phases:
+              HOLD   the law holds the position where the stop began (zero velocity)
+                     until every |e1| <= ``stop_hold_tolerance`` (or ``stop_hold_max_s``);
+              BRAKE  the drives are told to leave Operation Enabled the controlled way
+                     (:attr:`engage_brakes_now`, one tick): each closes its holding brake
+                     and keeps the law's torque until the brake holds; ``brake_ticks``;
+              RAMP   current ramps to zero over ``stop_ramp_s`` against closed brakes;
+              then STOPPED
     STOPPED   current is zero; the daemon disables the drives and exits 0
-    FAULT     current zeroed in the tick the fault was seen; quick stop, disable, exit 1
+    FAULT     current zeroed in the tick the fault was seen; quick stop (the drives
+              close their brakes), disable, exit 1
 
 Transitions: RUN -> STOPPING -> STOPPED on a stop request; RUN or STOPPING -> FAULT
 on any of (checked in this order, the first one found is the reason):
 
 * a drive sent no feedback for ``feedback_missing_ticks`` consecutive ticks,
+* a drive's link is lost (``fb.alive`` False: CiA 402, heartbeat timeout or not Operational),
 * a drive event of kind FAULT (CiA 402: an EMCY other than "error reset" 0x0000),
-* a drive (that reported this tick) reports a fault state, or is not enabled,
+* a drive (that reported this tick) reports a fault state, or is not enabled (not
+  checked once the BRAKE phase has begun: the drives leave Operation Enabled then),
 * a non-finite number in the feedback (q, v),
 * a joint outside its soft limits, a speed over its limit,
 * ``overrun_ticks`` consecutive overruns,
 * a non-finite torque out of the law (:meth:`check_output`).
 
 It reads only the protocol-neutral :class:`~stoftsmc_drivers.base.Feedback` fields
-(``missing``, ``enabled``, ``fault``, ``events``, ``q``, ``v``); the protocol's own
+(``missing``, ``alive``, ``enabled``, ``fault``, ``events``, ``q``, ``v``); the protocol's own
 words for a state come from ``feedback.describe_state(j)``, asked only on a fault.
 
 FAULT and STOPPED are final. The class does no I/O and reads no clock; the
@@ -46,6 +55,8 @@ class SafetyConfig(Section):
     feedback_missing_ticks: Number(1, integer=True) = 3   # fault after this many ticks without feedback
     overrun_ticks: Number(1, integer=True) = 50           # fault after this many consecutive overruns
     stop_ramp_s: Number(0) = 0.2                          # s, current ramp to zero on a controlled stop
+    stop_hold_tolerance: Number(0, lo_open=True) = 1.0e-4   # rad, |e1| the stop's hold reaches before braking
+    stop_hold_max_s: Number(0) = 1.0                      # s, brake after this long holding even if not reached
 
 
 class State(IntEnum):
@@ -67,6 +78,16 @@ class Cause(IntEnum):
     SOFT_LIMIT = 6
     OVERSPEED = 7
     OVERRUN = 8
+    HEARTBEAT_LOST = 9    # a drive's liveness signal stopped or reports it not operational
+
+
+class Phase(IntEnum):
+    """Phase of a controlled stop (``NONE`` outside STOPPING)."""
+
+    NONE = 0
+    HOLD = 1
+    BRAKE = 2
+    RAMP = 3
 
 
 class Safety:
@@ -76,11 +97,16 @@ class Safety:
     missing_ticks: consecutive ticks without feedback that make a fault.
     overrun_ticks: consecutive overruns that make a fault.
     ramp_ticks: length of the controlled-stop current ramp, ticks (0 = stop at once).
+    hold_tolerance: rad, |e1| of every joint that ends the stop's HOLD phase.
+    hold_max_ticks: ticks, the HOLD phase's longest time. brake_ticks: ticks the BRAKE
+    phase lasts (the brakes' engage time plus the statusword's delay); 0 = no brakes,
+    the stop ramps at once as without them.
     joint_names: for the reason texts (default ``joint 1`` ... ``joint n``).
     """
 
     def __init__(self, lower, upper, vmax, *, missing_ticks: int, overrun_ticks: int, ramp_ticks: int,
-                 joint_names: list[str] | None = None):
+                 joint_names: list[str] | None = None, hold_tolerance: float = 1.0e-4, hold_max_ticks: int = 0,
+                 brake_ticks: int = 0):
         self.lower = np.array(lower, dtype=np.float64)
         self.upper = np.array(upper, dtype=np.float64)
         self.vmax = np.array(vmax, dtype=np.float64)
@@ -92,6 +118,11 @@ class Safety:
         self.missing_ticks = int(missing_ticks)
         self.overrun_ticks = int(overrun_ticks)
         self.ramp_ticks = int(ramp_ticks)
+        self.hold_tolerance, self.hold_max_ticks = float(hold_tolerance), int(hold_max_ticks)
+        self.brake_ticks = int(brake_ticks)
+        self.phase = Phase.NONE
+        self.phase_tick = -1          # tick the current phase began
+        self.engage_brakes_now = False   # this tick begins BRAKE: the loop tells the drives (once)
         self.names = joint_names or [f"joint {i + 1}" for i in range(n)]
         self.state = State.RUN
         self.cause = Cause.NONE
@@ -124,8 +155,9 @@ class Safety:
         if self.state != State.RUN:
             return self.state
         self._ramp_left = self.ramp_ticks
-        if self.ramp_ticks == 0:
+        if self.ramp_ticks == 0 and self.brake_ticks == 0:
             return self._go(State.STOPPED, Cause.STOP_REQUEST, reason, tick)
+        self.phase, self.phase_tick = Phase.HOLD, tick
         return self._go(State.STOPPING, Cause.STOP_REQUEST, reason, tick)
 
     @property
@@ -154,6 +186,10 @@ class Safety:
             j = int(cnt.argmax())
             return self.fault(Cause.FEEDBACK_MISSING,
                               f"no feedback from {self.names[j]} for {int(cnt[j])} consecutive ticks", tick)
+        alive = fb.alive
+        if not alive.all():
+            j = int(alive.argmin())
+            return self.fault(Cause.HEARTBEAT_LOST, f"{self.names[j]} lost: {fb.describe_state(j)}", tick)
         for i in range(len(events)):
             e = events[i]
             if e.is_fault:
@@ -165,7 +201,7 @@ class Safety:
             return self.fault(Cause.DRIVE_FAULT, f"{self.names[j]} reports a fault: {fb.describe_state(j)}", tick)
         np.logical_not(fb.enabled, out=b1)
         np.logical_and(b1, b2, out=b1)
-        if b1.any():
+        if b1.any() and self.phase < Phase.BRAKE:
             j = int(b1.argmax())
             return self.fault(Cause.NOT_ENABLED, f"{self.names[j]} left its enabled state: {fb.describe_state(j)}",
                               tick)
@@ -195,20 +231,41 @@ class Safety:
             return self.fault(Cause.NON_FINITE, f"non-finite torque from the law: tau = {_fmt(tau)} N·m", tick)
         return self.state
 
-    def ramp(self, tick: int) -> float:
-        """[RT] Torque scale for this tick: 1 in RUN, (ramp_ticks - i) / ramp_ticks in STOPPING, else 0.
+    def ramp(self, tick: int, error: float = 0.0) -> float:
+        """[RT] Torque scale for this tick: 1 in RUN, HOLD and BRAKE, (ramp_ticks - i) / ramp_ticks in RAMP, else 0.
 
-        Call once per tick after the checks; the last STOPPING tick returns 0 and moves to STOPPED.
+        ``error``: rad, this tick's largest |e1| over the joints (ends HOLD). Call once
+        per tick after the checks; sets :attr:`engage_brakes_now` on BRAKE's first tick;
+        the last STOPPING tick returns 0 and moves to STOPPED.
         """
         st = self.state
+        self.engage_brakes_now = False
         if st == State.RUN:
             return 1.0
         if st != State.STOPPING:
+            return 0.0
+        ph = self.phase
+        if ph == Phase.HOLD:
+            if error > self.hold_tolerance and tick - self.phase_tick < self.hold_max_ticks:
+                return 1.0
+            if self.brake_ticks:
+                self.phase, self.phase_tick = Phase.BRAKE, tick
+                self.engage_brakes_now = True
+                return 1.0
+            ph = self.phase = Phase.RAMP
+            self.phase_tick = tick
+        if ph == Phase.BRAKE:
+            if tick - self.phase_tick < self.brake_ticks:
+                return 1.0
+            self.phase, self.phase_tick = Phase.RAMP, tick
+        if self.ramp_ticks == 0:
+            self._go(State.STOPPED, Cause.STOP_REQUEST, "controlled stop complete: brakes hold, current zero", tick)
             return 0.0
         self._ramp_left -= 1
         scale = self._ramp_left / self.ramp_ticks
         if self._ramp_left <= 0:
             self._go(State.STOPPED, Cause.STOP_REQUEST, "controlled stop complete: current ramped to zero", tick)
+            self.phase = Phase.NONE
             return 0.0
         return scale
 

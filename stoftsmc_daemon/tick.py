@@ -6,7 +6,7 @@ to sleep, for tick k::
     master.sync(); fb = master.collect(wake + budget)   # feedback of this tick (or the last values)
     safety.check_input(k, fb, overruns)                  # protocol-neutral fields only
     tau = ctrl.step(q, v, q_ref, v_ref, a_ref)           # RUN: reference at k·h; STOPPING: hold, at rest
-    safety.check_output(k, tau); scale = safety.ramp(k)  # controlled stop: tau · scale
+    safety.check_output(k, tau); scale = safety.ramp(k, max|e1|)  # stop: hold, brake, tau · scale
     current = master.write(tau)                          # or zero_and_quick_stop() on a fault
     fill_record(...); commit()                           # one cycle record per executed tick
 
@@ -61,6 +61,7 @@ class ControlTick:
         self.refs = (self.q_ref, self.v_ref, self.a_ref)
         self._tau_out = np.zeros(n)
         self._zeros = np.zeros(n)
+        self._abs = np.zeros(n)
         self.t_out_ns = 0          # when this tick's setpoints were out (for the watchdog)
         self.sync_no = 0           # SYNCs sent so far, after this tick's sync()
 
@@ -92,7 +93,12 @@ class ControlTick:
             stepped = True
             st = safety.check_output(k, tau)
         if st != State.FAULT:
-            scale = safety.ramp(k)
+            # the stop's HOLD phase ends once every joint is within tolerance of where it stopped
+            err = float(np.abs(np.subtract(q_ref, fb.q, out=self._abs), out=self._abs).max()) \
+                if st == State.STOPPING else 0.0
+            scale = safety.ramp(k, err)
+            if safety.engage_brakes_now:
+                master.engage_brakes()   # the drives close their brakes, keep this torque until they hold
             if scale != 1.0:
                 np.multiply(tau, scale, out=self._tau_out)
                 tau = self._tau_out

@@ -45,9 +45,12 @@ class FakeMaster:
     def configure(self):
         self.calls.append("configure")
 
-    def enable(self, timeout: float = 2.0):
+    def enable(self, timeout: float = 2.0, *, reset_faults: bool = False, hold=None):
         self.feedback.enabled[:] = True
         self.calls.append("enable")
+
+    def engage_brakes(self):
+        self.calls.append("engage_brakes")
 
     def disable(self, timeout: float = 2.0):
         self.feedback.enabled[:] = False

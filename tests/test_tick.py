@@ -16,7 +16,7 @@ import pytest
 
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.control.controller import Controller
-from stoftsmc_daemon.daemon import Daemon
+from stoftsmc_daemon.daemon import SETTLE_ROUNDS, Daemon
 from stoftsmc_daemon.errors import RuntimeFault
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP, RECORD_DTYPE
@@ -216,22 +216,26 @@ def test_daemon_runs_the_tick_until_the_duration_then_stops_in_order(tmp_path):
     rep = d.run()
     assert rep.state == "STOPPED" and rep.exit_code == 0
     m = made[0]
-    assert m.calls == ["open", "configure", "enable", "disable", "close"]
+    assert m.calls == ["open", "configure", "enable", "engage_brakes", "disable", "close"]
     run = read_log(rep.files)
     states = [e["data"]["state"] for e in run.events if e["kind"] == "state"]
     assert states == ["RUN", "STOPPING", "STOPPED"]
     c = run.cycles
     assert run.n == rep.ticks and c["tick"][-1] == rep.last_tick and np.all(c["tau"][-1] == 0.0)
-    assert (c["flags"][c["tick"] >= rep.stop_tick] & FLAG_STOP_RAMP != 0).all()
+    # hold, brake (law torque, not flagged), then the ramp's flagged ticks to the end
+    ramp = c["flags"] & FLAG_STOP_RAMP != 0
+    n_ramp = int(round(CFG.safety.stop_ramp_s / CFG.h))
+    assert ramp[-n_ramp:].all() and not ramp[:-n_ramp].any()
 
 
 def test_daemon_fault_ends_with_the_fault_record_and_a_closed_log(tmp_path):
-    # the script counts syncs: 3 settle rounds before the loop, so loop tick k answers sync k + 3
-    d, made = _daemon(tmp_path, {13: [("event", 1, EventKind.FAULT, 0x4310)]}, duration=2.0)
+    # the script counts syncs: settle rounds before enable, and after it for the brakes' release
+    before = 2 * SETTLE_ROUNDS + max(CFG.bus.brake.ticks(CFG.h)[1])   # so loop tick k answers sync k + before
+    d, made = _daemon(tmp_path, {before + 10: [("event", 1, EventKind.FAULT, 0x4310)]}, duration=2.0)
     with pytest.raises(RuntimeFault, match="fake event 0x4310 from joint 1"):
         d.run()
     m = made[0]
-    assert m.quick_stops[0] == 13 and m.calls[-2:] == ["disable", "close"]
+    assert m.quick_stops[0] == before + 10 and m.calls[-2:] == ["disable", "close"]
     run = read_log(d.report.files)
     c = run.cycles
     assert c["flags"][-1] & FLAG_FAULT and np.all(c["current"][-1] == 0.0)

@@ -1,5 +1,9 @@
 """``stoftsmc run``: the daemon. Controls the arm over CAN at 1/h until the duration, a signal or a fault.
 
+Motion only when asked: without ``--case`` or ``--trajectory`` it holds the pose it
+measures at start-up. Faults latch: a drive in Fault at start-up stops the start
+(exit 1, naming the joint and its fault) unless ``--reset-faults`` is given.
+
 Exit 0 after a controlled stop (duration reached, SIGTERM, SIGINT/Ctrl-C): current
 ramped to zero over ``safety.stop_ramp_s``, drives disabled, log complete.
 Exit 1 after a fault, with one line naming the cause (current was zeroed in the
@@ -23,7 +27,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="controlled stop after S seconds (default: run until SIGTERM/SIGINT)")
     p.add_argument("--log-dir", default="logs", metavar="D",
                    help="folder for the MCAP cycle log, created if missing (default %(default)s)")
-    p.add_argument("--case", choices=CASES, default="I", help="reference of this case (default I)")
+    ref = p.add_mutually_exclusive_group()
+    ref.add_argument("--case", choices=CASES, default=None,
+                     help="track the reference of this case of the config (default: hold the measured pose)")
+    ref.add_argument("--trajectory", metavar="FILE", default=None,
+                     help="track the waypoints in FILE: .csv rows t,q1..q6 (s, rad) or .yaml "
+                          "{segment_time: S, waypoints: [[q1..q6], ...]}, quintic rest-to-rest from the measured "
+                          "pose (default: hold the measured pose)")
+    p.add_argument("--reset-faults", action="store_true",
+                   help="clear drive faults at start-up (fault reset); without it a faulted drive stops the start")
     p.add_argument("--rt-priority", type=int, default=50, metavar="P",
                    help="SCHED_FIFO priority, 0 = normal scheduling (default %(default)s)")
     p.add_argument("--cpu", type=int, action="append", metavar="N",
@@ -39,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     if not 0 <= args.rt_priority <= 99:
         raise InputError(f"--rt-priority: expected 0..99, got {args.rt_priority}")
-    d = Daemon(cfg, case=args.case, duration=args.duration, log_dir=args.log_dir, rt_priority=args.rt_priority,
+    d = Daemon(cfg, case=args.case, trajectory=args.trajectory, reset_faults=args.reset_faults,
+               duration=args.duration, log_dir=args.log_dir, rt_priority=args.rt_priority,
                cpus=set(args.cpu) if args.cpu else None, lock_memory=not args.no_mlock,
                collect_fraction=args.feedback_deadline)
     try:

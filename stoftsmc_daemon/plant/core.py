@@ -212,6 +212,23 @@ class Plant:
         self.k += 1
         self.t = self.k * self.h
 
+    def clamp_joints(self, held: np.ndarray, q_hold: np.ndarray, qm_hold: np.ndarray) -> None:
+        """Joints where ``held`` (bool, (n,)) stand still at ``q_hold`` (link) / ``qm_hold`` (motor side), rad.
+
+        A closed holding brake (simulated drive): called after :meth:`step`, it puts the
+        held joints back where their brake closed, at rest. The other joints were
+        integrated with the held ones free for that step (an error of one step's motion).
+        """
+        np.copyto(self.q, q_hold, where=held)
+        np.copyto(self.v, 0.0, where=held)
+        if self.realistic:
+            s = self._s
+            np.copyto(s[PK.S_QM], qm_hold, where=held)
+            np.copyto(s[PK.S_VM], 0.0, where=held)
+            np.copyto(s[PK.S_V_FILT], 0.0, where=held)
+            counts = np.floor(qm_hold * self._r[PK.R_RES_M_INV])    # the encoder stands still too
+            np.copyto(s[PK.S_QM_COUNTS], counts, where=held)
+
     @property
     def motor_position(self) -> np.ndarray | None:
         """Realistic profile: the motor-side angle θm (rad, joint side); None for the rigid arm."""
