@@ -232,7 +232,8 @@ class SimDrive:
         for key in inj.silence.get(k, ()):
             self.by_channel[key[0]][key[1]].silent = True
         plant = self.plant
-        qm = plant.motor_position if plant.motor_position is not None else plant.q
+        qm = getattr(plant, "motor_position", None)
+        qm = plant.q if qm is None else qm
         for j, n in enumerate(self.nodes):
             self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
             if n.brake.closed and (not self.held[j] or self.tick < 0):

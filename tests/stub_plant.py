@@ -50,5 +50,10 @@ class StubPlant:
         self.t += self.h
         self.steps += 1
 
+    def clamp_joints(self, held, q_hold, qm_hold) -> None:
+        """Closed brakes (the simulated drive's): held joints back where they closed, at rest."""
+        self._q = np.where(held, q_hold, self._q)
+        self._v = np.where(held, 0.0, self._v)
+
     def measure(self):
         return self._q.copy(), self._v + self._noise * self._rng.standard_normal(self.n)

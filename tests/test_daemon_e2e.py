@@ -29,7 +29,7 @@ import yaml
 
 from stoftsmc_daemon.config import load_config, load_config_data
 from stoftsmc_daemon.log import read_log
-from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK
+from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 
 REPO = Path(__file__).resolve().parent.parent
 E2E_H = float(os.environ.get("STOFTSMC_E2E_H", "0.01"))
@@ -157,6 +157,8 @@ class Notify:
 
 
 def start_daemon(config: Path, log_dir: Path, *options, notify: Notify | None = None) -> subprocess.Popen:
+    if not {"--case", "--trajectory"} & set(map(str, options)):
+        options = ("--case", "I", *options)     # these tests track Case I unless they name a reference
     env = _env()
     if notify is not None:
         env["NOTIFY_SOCKET"] = "@" + notify.name
@@ -410,13 +412,13 @@ def test_sigterm_ramps_to_zero_and_exits_0(tmp_path):
     assert [e["data"]["state"] for e in ev] == ["RUN", "STOPPING", "STOPPED"]
     assert "SIGTERM" in ev[1]["reason"]
     c = run.cycles
-    ramp = c["tick"] >= ev[1]["tick"]
-    ramp_ticks = ev[2]["tick"] - ev[1]["tick"] + 1
+    ramp = c["flags"] & FLAG_STOP_RAMP != 0     # after the hold and the brakes' engage time
     expect = round(0.2 / E2E_H)
-    print(f"SIGTERM at tick {ev[1]['tick']}: ramp over {ramp_ticks} ticks (stop_ramp_s 0.2 s = {expect} ticks), "
-          f"{int(ramp.sum())} ramp records, last tau {c['tau'][-1]}")
-    assert ramp_ticks == expect
+    print(f"SIGTERM at tick {ev[1]['tick']}: stop over {ev[2]['tick'] - ev[1]['tick'] + 1} ticks, ramp "
+          f"{int(ramp.sum())} ticks (stop_ramp_s 0.2 s = {expect} ticks), last tau {c['tau'][-1]}")
+    assert int(ramp.sum()) == expect and ramp[-expect:].all()
     assert np.all(c["tau"][-1] == 0.0)
+    assert np.ptp(c["q"][ramp], axis=0).max() == 0.0      # the brakes hold: not one count of motion
     # |tau| shrinks over the ramp (the hold law's own torque times a falling scale)
     assert np.abs(c["tau"][ramp][-2]).max() < np.abs(c["tau"][ramp][0]).max() + 1e-9
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_drivers.base import EventKind
+from stoftsmc_daemon.errors import FaultLatched
 
 from stoftsmc_drivers import cia402 as c
 
@@ -64,7 +65,7 @@ def rig_factory(transport, tmp_path):
         r.close()
 
 
-def test_injected_emcy_faults_one_drive_and_enable_resets_it(rig_factory):
+def test_injected_emcy_faults_one_drive_and_only_a_reset_when_asked_clears_it(rig_factory):
     rig = rig_factory("--inject-emcy", "can0:2@20=0x4310")
     m = rig.master
     m.configure()
@@ -78,7 +79,10 @@ def test_injected_emcy_faults_one_drive_and_enable_resets_it(rig_factory):
     assert seen[0][3] == "EMCY from joint 1 (node 2 on can0): 0x4310 excess temperature drive, error register 0x01"
     assert fb.fault.tolist() == [False, True, False, False, False, False]
     assert c.state_of(int(m.statusword[1])) == c.State.FAULT
-    m.enable()                                                   # fault reset edge, then up again
+    with pytest.raises(FaultLatched, match=r"^joint 1 \(node 2 on can0\) stuck in FAULT .*0x4310 .*faults latch"):
+        m.enable()                                               # faults latch: no reset unless asked
+    assert c.state_of(int(m.statusword[1])) == c.State.FAULT
+    m.enable(reset_faults=True)                                  # fault reset edge, then up again
     assert not m.feedback.fault.any() and m.feedback.enabled.all()
 
 
