@@ -56,7 +56,8 @@ class Cia402Master(DriveMasterBase):
         super().__init__(bus_cfg, h)
         n = self.n
         d = bus_cfg.drives
-        self._where = [f"joint {x.joint} (node {x.node_id} on {x.channel})" for x in d]
+        # 1-based, as the safety checks name joints
+        self._where = [f"joint {x.joint + 1} (node {x.node_id} on {x.channel})" for x in d]
         # Vectorised scaling (float64, (n,)).
         s = self.scaling
         self._offset = np.array([x.offset_counts for x in s], dtype=np.int64)
@@ -175,6 +176,7 @@ class Cia402Master(DriveMasterBase):
                 fb.counters.late += 1
             elif self._got1[j]:
                 fb.counters.duplicate += 1
+                fb.duplicate[j] = True
             else:
                 pos, vel = c.TPDO1.unpack(data)
                 self._pos[j] = pos
@@ -240,6 +242,7 @@ class Cia402Master(DriveMasterBase):
         for j in range(self.n):
             self._got1[j] = False
             self._got2[j] = False
+        fb.duplicate[:] = False
         self._pending = self._per_tick * self.n
         self._in_tick = True
         now = time.monotonic_ns()

@@ -133,10 +133,15 @@ class Feedback:
     # bool, the drive's link is up: its liveness signal (CiA 402: heartbeat, 0x1016 on the master) came
     # within its timeout and reports it operational; latched False once lost (None: all True, built here)
     alive: np.ndarray | None = None
+    # bool, the drive's per-tick feedback came twice this tick (two devices answering as one: a
+    # duplicate node id; once is a glitch, counted in counters.duplicate)
+    duplicate: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.alive is None:
             self.alive = np.ones(len(self.q), dtype=bool)
+        if self.duplicate is None:
+            self.duplicate = np.zeros(len(self.q), dtype=bool)
 
     @classmethod
     def empty(cls, n: int, describe_event: Callable[[DriveEvent], str] = _no_text,

@@ -51,6 +51,8 @@ from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .simnode import SimNode
 
 DEFAULT_EMCY = 0x2310      # continuous over-current (--inject-emcy without a code)
+EMCY_SENSOR = 0x7300       # sensor fault: the drive's position is not a number (--plant-nan)
+TWIN_OFFSET_COUNTS = 1000  # a twin's encoder reads this far from the real drive's
 EXIT_CRASH = 3             # --exit-at: leave without a word, like a crashed drive rack
 
 log = logging.getLogger(__name__)
@@ -65,6 +67,9 @@ class Injections:
     drop: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
     duplicate: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
     garbage: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    heartbeat_stop: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    twin: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    plant_nan: int | None = None
     exit_at: int | None = None
 
 
@@ -91,6 +96,8 @@ class SimDrive:
         self.held = np.ones(nj, dtype=bool)     # joints whose brake holds them (where it closed)
         self._q_hold, self._qm_hold = np.zeros(nj), np.zeros(nj)
         self.unknown = 0
+        self._twins: set[tuple[str, int]] = set()
+        self._q_last = np.zeros(nj)             # last finite position, what a drive with a sensor fault keeps
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
         self._tau = np.zeros(len(self.nodes))
         self._started = False
@@ -231,6 +238,9 @@ class SimDrive:
             self._send(key[0], n.fault(code))
         for key in inj.silence.get(k, ()):
             self.by_channel[key[0]][key[1]].silent = True
+        for key in inj.heartbeat_stop.get(k, ()):      # producer time 0x1017 = 0: PDOs go on
+            self.by_channel[key[0]][key[1]].od[(c.OD_HEARTBEAT_PRODUCER, 0)].value = 0
+        self._twins.update(inj.twin.get(k, ()))
         plant = self.plant
         qm = getattr(plant, "motor_position", None)
         qm = plant.q if qm is None else qm
@@ -239,11 +249,21 @@ class SimDrive:
             if n.brake.closed and (not self.held[j] or self.tick < 0):
                 self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
             self.held[j] = n.brake.closed
+        if inj.plant_nan is not None and k == inj.plant_nan:
+            self._tau[:] = np.nan                       # the simulation blows up
         if k >= 1 and not self.held.all():
             plant.step(self._tau)
             plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
         _, v_meas = plant.measure()
         q = plant.q
+        if not np.all(np.isfinite(q)):
+            # a position that is not a number cannot be sent: sensor fault, last finite counts
+            for j, n in enumerate(self.nodes):
+                if not np.isfinite(q[j]) and n.state not in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
+                    self._send(n.cfg.channel, n.fault(EMCY_SENSOR))
+            q = np.where(np.isfinite(q), q, self._q_last)
+            v_meas = np.where(np.isfinite(v_meas), v_meas, 0.0)
+        self._q_last[:] = q
         for name in self._tpdo_cache:
             self._tpdo_cache[name] = []
         now = time.monotonic()
@@ -255,6 +275,10 @@ class SimDrive:
                 frames = []
             if key in inj.duplicate.get(k, ()):
                 frames = frames + frames
+            if key in self._twins and frames:
+                # a second device with this node id answers the SYNC too, its own encoder a bit off
+                pos, vel = c.TPDO1.unpack(frames[0][1])
+                frames = frames + [(frames[0][0], c.TPDO1.pack(pos + TWIN_OFFSET_COUNTS, vel))]
             if key in inj.garbage.get(k, ()):
                 # wrong length TPDO1, an unknown identifier, then the real frames
                 frames = [(c.TPDO1_BASE + n.node_id, b"\x01\x02\x03"), (0x7F0, b"\xde\xad")] + frames

@@ -160,7 +160,9 @@ class Daemon:
                 notifier.ready(f"reference {self._ref_label()}")
                 self._loop(master, ctrl, ref, safety, logger, notifier)
             else:
-                safety.request_stop(f"{signal.Signals(self._signal).name} during start-up", 0)
+                safety.stop_now(f"{signal.Signals(self._signal).name} during start-up, before the drives were "
+                                f"enabled", 0)
+                self._log_transitions(safety, logger, 0, master.feedback.tick)
             if safety.state == State.FAULT:
                 fault = safety.reason
         except DriveError as exc:

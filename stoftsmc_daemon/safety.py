@@ -20,6 +20,8 @@ on any of (checked in this order, the first one found is the reason):
 
 * a drive sent no feedback for ``feedback_missing_ticks`` consecutive ticks,
 * a drive's link is lost (``fb.alive`` False: CiA 402, heartbeat timeout or not Operational),
+* a drive's feedback came twice a tick for ``feedback_missing_ticks`` consecutive ticks
+  (``fb.duplicate``: two devices answer as one joint, e.g. a duplicate node id),
 * a drive event of kind FAULT (CiA 402: an EMCY other than "error reset" 0x0000),
 * a drive (that reported this tick) reports a fault state, or is not enabled (not
   checked once the BRAKE phase has begun: the drives leave Operation Enabled then),
@@ -29,7 +31,7 @@ on any of (checked in this order, the first one found is the reason):
 * a non-finite torque out of the law (:meth:`check_output`).
 
 It reads only the protocol-neutral :class:`~stoftsmc_drivers.base.Feedback` fields
-(``missing``, ``alive``, ``enabled``, ``fault``, ``events``, ``q``, ``v``); the protocol's own
+(``missing``, ``alive``, ``duplicate``, ``enabled``, ``fault``, ``events``, ``q``, ``v``); the protocol's own
 words for a state come from ``feedback.describe_state(j)``, asked only on a fault.
 
 FAULT and STOPPED are final. The class does no I/O and reads no clock; the
@@ -79,6 +81,7 @@ class Cause(IntEnum):
     OVERSPEED = 7
     OVERRUN = 8
     HEARTBEAT_LOST = 9    # a drive's liveness signal stopped or reports it not operational
+    DUPLICATE = 10        # two devices answer as one drive
 
 
 class Phase(IntEnum):
@@ -131,6 +134,7 @@ class Safety:
         self.since_tick = -1        # tick of the last transition
         self.history: list[tuple[int, State, Cause, str]] = []   # every transition, in order
         self.missing_count = np.zeros(n, dtype=np.int64)
+        self.duplicate_count = np.zeros(n, dtype=np.int64)
         self._ramp_left = 0
         self._b1 = np.zeros(n, dtype=bool)
         self._b2 = np.zeros(n, dtype=bool)
@@ -160,6 +164,12 @@ class Safety:
         self.phase, self.phase_tick = Phase.HOLD, tick
         return self._go(State.STOPPING, Cause.STOP_REQUEST, reason, tick)
 
+    def stop_now(self, reason: str, tick: int) -> State:
+        """STOPPED at once, from RUN: a stop before any torque was commanded (a signal during start-up)."""
+        if self.state != State.RUN:
+            return self.state
+        return self._go(State.STOPPED, Cause.STOP_REQUEST, reason, tick)
+
     @property
     def active(self) -> bool:
         """True while torque may be commanded (RUN or STOPPING)."""
@@ -186,6 +196,14 @@ class Safety:
             j = int(cnt.argmax())
             return self.fault(Cause.FEEDBACK_MISSING,
                               f"no feedback from {self.names[j]} for {int(cnt[j])} consecutive ticks", tick)
+        dup = self.duplicate_count
+        np.add(dup, 1, out=dup)
+        np.multiply(dup, fb.duplicate, out=dup)
+        if dup.max() >= self.missing_ticks:
+            j = int(dup.argmax())
+            return self.fault(Cause.DUPLICATE, f"{self.names[j]}: its feedback came twice a tick for {int(dup[j])} "
+                                               f"consecutive ticks: two devices answer as it (duplicate node id?)",
+                              tick)
         alive = fb.alive
         if not alive.all():
             j = int(alive.argmin())

@@ -76,10 +76,10 @@ def test_injected_emcy_faults_one_drive_and_only_a_reset_when_asked_clears_it(ri
         seen += [(e.joint, e.kind, e.code, str(e)) for e in (fb.events[i] for i in range(len(fb.events)))
                  if e.kind != EventKind.HEARTBEAT]
     assert [x[:3] for x in seen] == [(1, EventKind.FAULT, 0x4310)]
-    assert seen[0][3] == "EMCY from joint 1 (node 2 on can0): 0x4310 excess temperature drive, error register 0x01"
+    assert seen[0][3] == "EMCY from joint 2 (node 2 on can0): 0x4310 excess temperature drive, error register 0x01"
     assert fb.fault.tolist() == [False, True, False, False, False, False]
     assert c.state_of(int(m.statusword[1])) == c.State.FAULT
-    with pytest.raises(FaultLatched, match=r"^joint 1 \(node 2 on can0\) stuck in FAULT .*0x4310 .*faults latch"):
+    with pytest.raises(FaultLatched, match=r"^joint 2 \(node 2 on can0\) stuck in FAULT .*0x4310 .*faults latch"):
         m.enable()                                               # faults latch: no reset unless asked
     assert c.state_of(int(m.statusword[1])) == c.State.FAULT
     m.enable(reset_faults=True)                                  # fault reset edge, then up again

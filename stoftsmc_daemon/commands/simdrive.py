@@ -53,6 +53,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drive sends its synchronous TPDOs twice at TICK")
     p.add_argument("--garbage", action="append", default=[], metavar="NODE@TICK",
                    help="at TICK the drive also sends a wrong-length TPDO1 and a frame with unknown id 0x7F0")
+    p.add_argument("--heartbeat-stop", action="append", default=[], metavar="NODE@TICK",
+                   help="drive stops its heartbeat at TICK (0x1017 = 0); its PDOs go on")
+    p.add_argument("--twin", action="append", default=[], metavar="NODE@TICK",
+                   help="from TICK a second device with the same node id answers every SYNC too "
+                        "(its TPDO1 1000 counts off)")
+    p.add_argument("--plant-nan", type=int, metavar="TICK",
+                   help="the plant's torque is NaN at TICK: its state turns non-finite, the drives report "
+                        "a sensor fault (EMCY 0x7300) and keep their last position")
     p.add_argument("--exit-at", type=int, metavar="TICK", help="exit at TICK without a word (exit code 3)")
     p.add_argument("--duration", type=float, metavar="S", help="exit 0 after S seconds of wall clock")
     p.add_argument("--once", action="store_true",
@@ -78,12 +86,13 @@ def _load_plant(spec: str, cfg: Config, case: str):
 
 def injections_from_args(args: argparse.Namespace, cfg: Config) -> Injections:
     """The fault-injection options as an :class:`Injections` (InputError names a bad option)."""
-    inj = Injections(exit_at=args.exit_at)
+    inj = Injections(exit_at=args.exit_at, plant_nan=args.plant_nan)
     for text in args.inject_emcy:
         key, tick, code = parse_node_at(text, "--inject-emcy", cfg, with_code=True)
         inj.emcy.setdefault(tick, []).append((key, code))
     for opt, table in (("--silence", inj.silence), ("--drop", inj.drop), ("--duplicate", inj.duplicate),
-                       ("--garbage", inj.garbage)):
+                       ("--garbage", inj.garbage), ("--heartbeat-stop", inj.heartbeat_stop),
+                       ("--twin", inj.twin)):
         for text in getattr(args, opt[2:].replace("-", "_")):
             key, tick, _ = parse_node_at(text, opt, cfg)
             table.setdefault(tick, []).append(key)

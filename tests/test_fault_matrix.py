@@ -1,0 +1,306 @@
+"""The fault matrix: each fault injected into ``stoftsmc simdrive`` + ``stoftsmc run`` at the production
+tick (h = 1 ms) on the built-in bus, holding the measured pose (no reference named).
+
+For each fault: the current is zero in the record of the tick the fault is seen (or no torque was
+ever commanded), the log is readable and holds every executed tick up to the end (ticks strictly
+increase, a gap only after an overrun), the cause is one line (the last of stderr, the same as the
+log's last state event), and the exit code. Counts, not milliseconds: detection is asserted in
+SYNCs (one per executed tick; a loaded host skips ticks, never SYNCs more than its wall clock), so
+a late 1 ms tick on a 2-core machine does not fail a row. Thresholds are set for that host:
+``feedback_missing_ticks`` 50, overruns never fatal, heartbeats 50 ms produced / 200 ms consumed.
+
+Each test prints its row (``-s``): fault | detected after | current zero after | log complete | exit.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from stoftsmc_daemon.log import read_log
+
+from .test_daemon_e2e import (REPO, START_TIMEOUT, Notify, Sim, _cli, _env, check_records, daemon_config, finish,
+                              log_files, state_events)
+from .test_log_daemon import _writer_of
+from .test_log_space import needs_userns
+
+H = 0.001
+MISSING = 50                 # safety.feedback_missing_ticks here
+PRODUCER_MS, CONSUMER_MS = 50, 200
+AT = 600                     # SYNC of the injections: ~0.5 s into the loop (start-up takes ~70 SYNCs)
+
+
+def _config(tmp_path, **over):
+    # one substep: the simulated drive's plant step must fit well inside 1 ms on a loaded host
+    o = {"safety.feedback_missing_ticks": MISSING, "safety.overrun_ticks": 1_000_000, "plant.substeps": 1,
+         "bus.heartbeat_producer_ms": PRODUCER_MS, "bus.heartbeat_consumer_ms": CONSUMER_MS}
+    o.update(over)
+    return daemon_config(tmp_path, h=H, **o)
+
+
+def _daemon(config, log_dir, *options, notify=None):
+    env = _env()
+    if notify is not None:
+        env["NOTIFY_SOCKET"] = "@" + notify.name
+    return subprocess.Popen(_cli("run", "--config", config, "--log-dir", log_dir, "--feedback-deadline", "0.9",
+                                 *options), cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _row(fault, detected, zero, complete, code):
+    print(f"\nFAULT MATRIX | {fault} | {detected} | {zero} | {complete} | {code}")
+
+
+def _pair(tmp_path, sim_options=(), run_options=("--duration", "3"), **over):
+    config = _config(tmp_path, **over)
+    sim = Sim(config, *sim_options)
+    try:
+        code, out, err = finish(_daemon(config, tmp_path / "logs", *run_options))
+    finally:
+        sim.stop()
+    return code, out, err, read_log(log_files(out))
+
+
+def _fault(run, err, cause):
+    """The fault is the log's last state event, its reason the last stderr line; its record zeroes the current."""
+    check_records(run)
+    ev = state_events(run)[-1]
+    assert ev["data"]["state"] == "FAULT" and ev["data"]["cause"] == cause, ev
+    last = err.strip().splitlines()[-1]
+    assert ev["reason"].split(": ", 1)[1] in last and "Traceback" not in err, err
+    c = run.cycles
+    i = int(np.nonzero(c["tick"] == ev["tick"])[0][0])
+    assert i == run.n - 1 and np.all(c["current"][i] == 0.0) and np.all(c["tau"][i] == 0.0)
+    return ev, last
+
+
+@pytest.mark.parametrize("fault, sim_options, cause, joint, bound", [
+    ("drive silent", ("--silence", f"can1:2@{AT}"), "FEEDBACK_MISSING", "joint 5", (MISSING, MISSING)),
+    ("heartbeat lost", ("--heartbeat-stop", f"can0:2@{AT}"), "HEARTBEAT_LOST", "joint 2", (1, CONSUMER_MS + 1)),
+    ("EMCY", ("--inject-emcy", f"can0:3@{AT}=0x4310"), "DRIVE_FAULT", "joint 3", (1, 2)),
+    ("duplicate node id", ("--twin", f"can1:1@{AT}"), "DUPLICATE", "joint 4", (MISSING, MISSING)),
+    ("NaN from the plant", ("--plant-nan", str(AT)), "DRIVE_FAULT", "0x7300", (1, 2)),
+])
+def test_injected_drive_fault(tmp_path, fault, sim_options, cause, joint, bound):
+    code, out, err, run = _pair(tmp_path, sim_options)
+    assert code == 1, err
+    ev, last = _fault(run, err, cause)
+    assert joint in last
+    detected = ev["data"]["sync"] - AT        # SYNCs from the injection to the fault's tick, inclusive
+    _row(fault, f"{detected} ticks", "0 ticks (fault tick)", f"yes, {run.n} records", code)
+    assert bound[0] <= detected <= bound[1], last
+
+
+def test_heartbeat_lost_during_start_up(tmp_path):
+    # brakes that take 1 s to open: the start-up's holding rounds outlast the consumer time
+    code, out, err = None, "", ""
+    config = _config(tmp_path, **{"bus.brake.release_s": 1.0})
+    sim = Sim(config, "--heartbeat-stop", "can0:1@5")
+    try:
+        code, out, err = finish(_daemon(config, tmp_path / "logs", "--duration", "3"))
+    finally:
+        sim.stop()
+    assert code == 1, err
+    last = err.strip().splitlines()[-1]
+    assert "joint 1" in last and "heartbeat lost" in last, last
+    run = read_log(log_files(out))
+    assert run.n == 0 and [e for e in run.events if e["level"] == "fault"]     # no tick ran, the cause is logged
+    _row("heartbeat lost in start-up", "< consumer time", "never enabled past the hold", "yes, 0 ticks", code)
+
+
+def test_faulted_drive_at_start_needs_reset_faults(tmp_path):
+    code, out, err, run = _pair(tmp_path, ("--inject-emcy", "can0:2@0=0x2310"))
+    assert code == 1
+    last = err.strip().splitlines()[-1]
+    assert "joint 2 (node 2 on can0)" in last and "FAULT" in last and "0x2310" in last and "--reset-faults" in last
+    assert run.n == 0
+    _row("faulted drive at start", "at enable", "never enabled", "yes, 0 ticks", code)
+    code, out, err, run = _pair(tmp_path / "again", ("--inject-emcy", "can0:2@0=0x2310"),
+                                ("--duration", "0.5", "--reset-faults"))
+    assert code == 0, err
+    assert [e["data"]["state"] for e in state_events(run)] == ["RUN", "STOPPING", "STOPPED"]
+
+
+FLOODER = textwrap.dedent('''
+    import os, random, sys, time
+    import can
+    import stoftsmc_drivers.localcan  # noqa: F401 - registers the interface
+    from stoftsmc_drivers.buses import send_frames
+    bus = can.Bus(interface="localcan", channel=sys.argv[1])
+    rng, sent, t0 = random.Random(1), 0, time.monotonic()
+    while time.monotonic() - t0 < float(sys.argv[2]):
+        batch = [can.Message(arbitration_id=rng.randrange(0x800), data=os.urandom(rng.randrange(9)),
+                             is_extended_id=False) for _ in range(100)]
+        try:
+            send_frames(bus, batch)
+            sent += len(batch)
+        except Exception:
+            pass
+        # pace at ~12,000 frames/s
+        lag = sent / 12000.0 - (time.monotonic() - t0)
+        if lag > 0:
+            time.sleep(lag)
+    print(sent, time.monotonic() - t0, flush=True)
+''')
+
+
+def test_garbage_flood_ends_in_a_clean_fault_or_stop(tmp_path):
+    config = _config(tmp_path)
+    cfg = yaml.safe_load(config.read_text())
+    channel = cfg["bus"]["channels"]["can1"]["channel"]
+    (tmp_path / "flood.py").write_text(FLOODER)
+    sim = Sim(config)
+    notify = Notify()
+    try:
+        proc = _daemon(config, tmp_path / "logs", "--duration", "4", notify=notify)
+        assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
+        flood = subprocess.Popen([sys.executable, str(tmp_path / "flood.py"), channel, "3"], cwd=REPO, env=_env(),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        code, out, err = finish(proc)
+        f_out, f_err = flood.communicate(timeout=60)
+    finally:
+        sim.stop()
+    sent, secs = f_out.split()
+    rate = int(sent) / float(secs)
+    run = read_log(log_files(out))
+    check_records(run)
+    ev = state_events(run)[-1]
+    # random identifiers hit EMCY, NMT and PDO identifiers: a fault, or (if none were hit) the stop
+    assert (code, ev["data"]["state"]) in ((1, "FAULT"), (0, "STOPPED")), err
+    if code == 1:
+        _fault(run, err, ev["data"]["cause"])
+    print(f"flood: {sent} random frames in {float(secs):.1f} s = {rate:.0f}/s on {channel}")
+    _row(f"garbage flood ({rate:.0f} frames/s)", f"{ev['data']['cause']} at tick {ev['tick']}",
+         "0 ticks (fault tick)" if code == 1 else "ramp", f"yes, {run.n} records", code)
+    assert int(sent) >= 10_000
+
+
+def test_sigkill_of_the_daemon_stops_the_drives_by_their_heartbeat_consumer(tmp_path):
+    import can
+
+    config = _config(tmp_path)
+    cfg = yaml.safe_load(config.read_text())
+    sim = Sim(config)
+    notify = Notify()
+    sniffers = [can.Bus(interface="localcan", channel=ch["channel"]) for ch in cfg["bus"]["channels"].values()]
+    faulted: dict = {}
+    try:
+        proc = _daemon(config, tmp_path / "logs", notify=notify)
+        assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
+        time.sleep(0.5)
+        for b in sniffers:
+            while b.recv(0.0) is not None:
+                pass
+        proc.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        proc.communicate()
+        while len(faulted) < 6 and time.monotonic() < t_kill + 10.0:
+            for i, b in enumerate(sniffers):
+                msg = b.recv(0.02)
+                if msg is not None and 0x081 <= msg.arbitration_id <= 0x0FF and msg.data[:2] == b"\x30\x81":
+                    faulted.setdefault((i, msg.arbitration_id - 0x80), time.monotonic() - t_kill)
+    finally:
+        for b in sniffers:
+            b.shutdown()
+        sim.stop()
+    assert len(faulted) == 6, faulted          # every drive: EMCY 0x8130 heartbeat loss, torque off
+    run = read_log(sorted(str(p) for p in (tmp_path / "logs").iterdir()), allow_truncated=True)
+    ticks = run.cycles["tick"]
+    assert run.n > 0 and (np.diff(ticks) > 0).all()
+    _row("SIGKILL of the daemon", f"drives: {max(faulted.values()) * 1e3:.0f} ms (consumer {CONSUMER_MS} ms)",
+         "drives' fault reaction", f"readable to tick {int(ticks[-1])}", -9)
+
+
+def test_sigkill_of_the_log_writer_is_a_controlled_stop(tmp_path):
+    config = _config(tmp_path)
+    sim = Sim(config)
+    notify = Notify()
+    try:
+        proc = _daemon(config, tmp_path / "logs", notify=notify)
+        assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
+        time.sleep(0.5)
+        os.kill(_writer_of(proc.pid), signal.SIGKILL)
+        code, out, err = finish(proc)
+    finally:
+        sim.stop()
+    assert code == 1, err
+    last = err.strip().splitlines()[-1]
+    assert "log writer exited (exit code -9)" in last
+    run = read_log(sorted(str(p) for p in (tmp_path / "logs").iterdir()), allow_truncated=True)
+    ev = state_events(run)
+    stopping = next(e for e in ev if e["data"]["state"] == "STOPPING")
+    stopped = next(e for e in ev if e["data"]["state"] == "STOPPED")
+    ticks = run.cycles["tick"]
+    assert set(range(stopping["tick"], stopped["tick"] + 1)) <= set(ticks.tolist())
+    assert np.all(run.cycles["tau"][-1] == 0.0)
+    _row("SIGKILL of the log writer", "next tick's health check", f"{stopped['tick'] - stopping['tick'] + 1} "
+         "ticks (hold, brake, ramp)", "every stop tick", code)
+
+
+def test_log_folder_unwritable_at_start(tmp_path):
+    config = _config(tmp_path)
+    (tmp_path / "file").write_text("not a folder")
+    code, out, err = finish(_daemon(config, tmp_path / "file" / "logs", "--duration", "1"))
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "--log-dir" in lines[0] and "cannot create" in lines[0], err
+    _row("log folder unwritable", "before the bus opens", "never enabled", "no log (no folder)", code)
+
+
+@needs_userns
+def test_disk_filling_mid_run(tmp_path):
+    config = _config(tmp_path, **{"log.level": "full", "log.min_free_mb": 1.0})
+    fs, out_dir = tmp_path / "fs", tmp_path / "out"
+    fs.mkdir()
+    out_dir.mkdir()
+    sim = Sim(config)
+    try:
+        cmd = (f"mount -t tmpfs -o size=3m tmpfs {fs} && "
+               + " ".join(_cli("run", "--config", config, "--log-dir", fs, "--duration", "60"))
+               + f"; rc=$?; cp {fs}/*.mcap {out_dir}/; exit $rc")
+        r = subprocess.run(["unshare", "-rm", "sh", "-c", cmd], capture_output=True, text=True, timeout=300,
+                           cwd=REPO, env=_env())
+    finally:
+        sim.stop()
+    run = read_log(sorted(str(p) for p in out_dir.iterdir()), allow_truncated=True)
+    ev = state_events(run)
+    stopping = next(e for e in ev if e["data"]["state"] == "STOPPING")
+    assert "free" in stopping["reason"] and "log.on_full=stop" in stopping["reason"], stopping
+    assert ev[-1]["data"]["state"] == "STOPPED" and np.all(run.cycles["tau"][-1] == 0.0)
+    check_records(run)
+    last = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else ""
+    _row("disk full mid-run", f"tick {stopping['tick']}", "controlled stop", f"yes, {run.n} records",
+         f"{r.returncode} ({last or 'no message'})")
+    assert r.returncode in (0, 1) and "Traceback" not in r.stderr
+
+
+def test_sigterm_during_start_up(tmp_path):
+    config = _config(tmp_path, **{"bus.brake.release_s": 2.0})
+    sim = Sim(config)
+    try:
+        proc = _daemon(config, tmp_path / "logs")
+        t_end = time.monotonic() + START_TIMEOUT      # the log file appears before the bus is opened
+        while not list((tmp_path / "logs").glob("*.mcap")) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        time.sleep(1.0 + random.random())              # somewhere in start-up (enable, brakes opening)
+        proc.send_signal(signal.SIGTERM)
+        code, out, err = finish(proc)
+    finally:
+        sim.stop()
+    assert code == 0, err
+    run = read_log(log_files(out))
+    check_records(run)
+    ev = state_events(run)
+    assert ev[-1]["data"]["state"] == "STOPPED" and "SIGTERM" in next(
+        e for e in ev if e["data"]["state"] != "RUN")["reason"]
+    assert run.n == 0 or np.all(run.cycles["tau"][-1] == 0.0)
+    _row("SIGTERM during start-up", "next tick", "controlled stop", f"yes, {run.n} records", code)
