@@ -59,6 +59,8 @@ class ControlTick:
         n = ctrl.n
         self.q_ref, self.v_ref, self.a_ref = np.zeros(n), np.zeros(n), np.zeros(n)
         self.refs = (self.q_ref, self.v_ref, self.a_ref)
+        # a stop before the first RUN tick (a signal during start-up) holds the reference's start
+        ref.sample(0.0, self.q_ref, self.v_ref, self.a_ref)
         self._tau_out = np.zeros(n)
         self._zeros = np.zeros(n)
         self._abs = np.zeros(n)
