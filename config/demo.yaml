@@ -2,7 +2,7 @@
 # drives on the built-in bus (`localcan`, a python-can interface of this package: Unix
 # datagram sockets between the processes, no CAN hardware, kernel module or root needed). `stoftsmc demo` runs exactly this; by hand, in two shells:
 #     stoftsmc simdrive --config config/demo.yaml
-#     stoftsmc run --config config/demo.yaml --duration 10
+#     stoftsmc run --config config/demo.yaml --duration 10 --case I   (no --case: it holds the pose)
 # Units are SI throughout: rad, rad/s, N·m, A, s.
 #
 # `base: ur5.yaml` starts from config/ur5.yaml and merges this file on top, key by key

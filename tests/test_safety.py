@@ -162,3 +162,63 @@ def test_bad_arguments():
         Safety(np.zeros(6), np.ones(5), np.ones(6), missing_ticks=1, overrun_ticks=1, ramp_ticks=0)
     with pytest.raises(ValueError):
         machine(missing_ticks=0)
+
+
+# ---------------------------------------------------------------------- stop with brakes, link checks
+
+def test_controlled_stop_holds_until_settled_then_brakes_then_ramps():
+    s, x = machine(ramp_ticks=4, hold_tolerance=1e-4, hold_max_ticks=100, brake_ticks=3), inputs()
+    s.request_stop("SIGTERM", 10)
+    scales, brakes = [], []
+    errors = [1e-3, 5e-4, 2e-4, 5e-5] + [0.0] * 20      # |e1| falls below 1e-4 at the 4th stop tick
+    k = 10
+    while s.state == State.STOPPING:
+        assert check(s, k, x) in (State.STOPPING, State.STOPPED)
+        scales.append(s.ramp(k, errors[k - 10]))
+        brakes.append(s.engage_brakes_now)
+        if s.engage_brakes_now:
+            x.enabled[:] = False     # the drives leave Operation Enabled once their brakes hold: not a fault
+        k += 1
+    # hold 3 ticks (error above tolerance), 3 brake ticks (the first tells the drives) at full torque,
+    # then the ramp 3/4 .. 0
+    assert scales == [1.0] * 3 + [1.0] * 3 + [0.75, 0.5, 0.25, 0.0]
+    assert brakes == [False] * 3 + [True] + [False] * 6
+    assert s.state == State.STOPPED and s.cause == Cause.STOP_REQUEST
+
+
+def test_hold_gives_up_after_hold_max_ticks():
+    s, x = machine(ramp_ticks=1, hold_tolerance=1e-4, hold_max_ticks=5, brake_ticks=1), inputs()
+    s.request_stop("stop", 0)
+    brake_at = [k for k in range(20) if (s.ramp(k, 1.0), s.engage_brakes_now)[1]]
+    assert brake_at == [5]
+
+
+def test_not_enabled_still_faults_while_holding():
+    s, x = machine(hold_tolerance=1e-4, hold_max_ticks=100, brake_ticks=3), inputs()
+    s.request_stop("stop", 0)
+    s.ramp(0, 1.0)
+    x.enabled[4] = False
+    assert check(s, 1, x) == State.FAULT and s.cause == Cause.NOT_ENABLED
+
+
+def test_lost_link_faults_at_once_with_the_protocols_words():
+    s, x = machine(), inputs()
+    x.alive[3] = False
+    assert check(s, 7, x) == State.FAULT and s.cause == Cause.HEARTBEAT_LOST
+    assert s.reason == "joint 4 lost: Quick Stop Active (statusword 0x0217) on drive 3"
+
+
+def test_duplicate_feedback_faults_after_missing_ticks_consecutive_ticks():
+    s, x = machine(missing_ticks=3), inputs()
+    x.duplicate[1] = True
+    assert check(s, 0, x) == State.RUN
+    x.duplicate[1] = False                   # one clean tick: a glitch, the count starts again
+    assert check(s, 1, x) == State.RUN
+    x.duplicate[1] = True
+    assert [check(s, k, x) for k in (2, 3, 4)] == [State.RUN, State.RUN, State.FAULT]
+    assert s.cause == Cause.DUPLICATE and s.reason.startswith("joint 2: its feedback came twice a tick for 3 ")
+
+
+def test_stop_now_before_any_torque():
+    s = machine()
+    assert s.stop_now("SIGTERM during start-up", 0) == State.STOPPED and s.ramp(0) == 0.0
