@@ -218,7 +218,9 @@ class Daemon:
         non-finite pose, stops the start with a DriveError naming it.
         """
         fb = master.feedback
-        wait_ns = int(max(FIRST_FEEDBACK_S, 10 * self.cfg.h) * 1e9)
+        # the master's heartbeat goes out with each SYNC: never wait past a third of the drives' consumer time
+        wait_s = min(max(FIRST_FEEDBACK_S, 10 * self.cfg.h), self.cfg.bus.heartbeat_consumer_ms / 3000.0)
+        wait_ns = int(wait_s * 1e9)
         for _ in range(rounds):
             t0 = time.monotonic()
             master.sync()

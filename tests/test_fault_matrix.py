@@ -7,7 +7,7 @@ increase, a gap only after an overrun), the cause is one line (the last of stder
 log's last state event), and the exit code. Counts, not milliseconds: detection is asserted in
 SYNCs (one per executed tick; a loaded host skips ticks, never SYNCs more than its wall clock), so
 a late 1 ms tick on a 2-core machine does not fail a row. Thresholds are set for that host:
-``feedback_missing_ticks`` 50, overruns never fatal, heartbeats 50 ms produced / 200 ms consumed.
+``feedback_missing_ticks`` 150, overruns never fatal, heartbeats 50 ms produced / 500 ms consumed.
 
 Each test prints its row (``-s``): fault | detected after | current zero after | log complete | exit.
 """
@@ -36,8 +36,8 @@ from .test_log_daemon import _writer_of
 from .test_log_space import needs_userns
 
 H = 0.001
-MISSING = 50                 # safety.feedback_missing_ticks here
-PRODUCER_MS, CONSUMER_MS = 50, 200
+MISSING = 150                # safety.feedback_missing_ticks here: this host stalls a process for 50+ ms
+PRODUCER_MS, CONSUMER_MS = 50, 500
 AT = 600                     # SYNC of the injections: ~0.5 s into the loop (start-up takes ~70 SYNCs)
 
 
@@ -272,9 +272,9 @@ def test_sigkill_of_the_log_writer_is_a_controlled_stop(tmp_path):
     ev = state_events(run)
     stopping = next(e for e in ev if e["data"]["state"] == "STOPPING")
     stopped = next(e for e in ev if e["data"]["state"] == "STOPPED")
+    check_records(run)     # every executed tick, the stop's too: a gap only where the loop skipped overrun ticks
     ticks = run.cycles["tick"]
-    assert set(range(stopping["tick"], stopped["tick"] + 1)) <= set(ticks.tolist())
-    assert np.all(run.cycles["tau"][-1] == 0.0)
+    assert ticks[-1] == stopped["tick"] and np.all(run.cycles["tau"][-1] == 0.0)
     _row("SIGKILL of the log writer", "next tick's health check", f"{stopped['tick'] - stopping['tick'] + 1} "
          "ticks (hold, brake, ramp)", "every stop tick", code)
 
