@@ -20,8 +20,9 @@ on any of (checked in this order, the first one found is the reason):
 
 * a drive sent no feedback for ``feedback_missing_ticks`` consecutive ticks,
 * a drive's link is lost (``fb.alive`` False: CiA 402, heartbeat timeout or not Operational),
-* a drive's feedback came twice a tick for ``feedback_missing_ticks`` consecutive ticks
-  (``fb.duplicate``: two devices answer as one joint, e.g. a duplicate node id),
+* a drive's feedback came twice a tick in ``feedback_missing_ticks`` ticks with no tick of
+  fresh single feedback between them (``fb.duplicate``: two devices answer as one joint, e.g.
+  a duplicate node id; a stale tick neither counts nor resets),
 * a drive event of kind FAULT (CiA 402: an EMCY other than "error reset" 0x0000),
 * a drive (that reported this tick) reports a fault state, or is not enabled (not
   checked once the BRAKE phase has begun: the drives leave Operation Enabled then),
@@ -58,7 +59,7 @@ class SafetyConfig(Section):
     overrun_ticks: Number(1, integer=True) = 50           # fault after this many consecutive overruns
     stop_ramp_s: Number(0) = 0.2                          # s, current ramp to zero on a controlled stop
     stop_hold_tolerance: Number(0, lo_open=True) = 1.0e-4   # rad, |e1| the stop's hold reaches before braking
-    stop_hold_max_s: Number(0) = 1.0                      # s, brake after this long holding even if not reached
+    stop_hold_max_s: Number(0) = 0.5                      # s, brake after this long holding even if not reached
 
 
 class State(IntEnum):
@@ -196,13 +197,15 @@ class Safety:
             j = int(cnt.argmax())
             return self.fault(Cause.FEEDBACK_MISSING,
                               f"no feedback from {self.names[j]} for {int(cnt[j])} consecutive ticks", tick)
+        # duplicate ticks count up; a tick with fresh, single feedback resets; a stale one is no evidence
         dup = self.duplicate_count
-        np.add(dup, 1, out=dup)
-        np.multiply(dup, fb.duplicate, out=dup)
+        np.add(dup, fb.duplicate, out=dup)
+        np.logical_or(fb.duplicate, missing, out=b1)
+        np.multiply(dup, b1, out=dup)
         if dup.max() >= self.missing_ticks:
             j = int(dup.argmax())
-            return self.fault(Cause.DUPLICATE, f"{self.names[j]}: its feedback came twice a tick for {int(dup[j])} "
-                                               f"consecutive ticks: two devices answer as it (duplicate node id?)",
+            return self.fault(Cause.DUPLICATE, f"{self.names[j]}: its feedback came twice a tick in {int(dup[j])} "
+                                               f"ticks in a row: two devices answer as it (duplicate node id?)",
                               tick)
         alive = fb.alive
         if not alive.all():

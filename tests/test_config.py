@@ -171,7 +171,7 @@ def test_bus_protocol_section_and_its_errors():
     assert [c.name for c in cfg.bus.channels] == ["can0", "can1"] and [d.joint for d in cfg.bus.drives] == list(range(6))
     cases = [
         ({"protocol": "ethercat"}, r"bus\.protocol: expected one of cia402, got 'ethercat'"),
-        ({"statusword": "every_sync"}, r"bus\.statusword: unknown key \(allowed here: channels, cia402, drives, "),
+        ({"statusword": "every_sync"}, r"bus\.statusword: unknown key \(allowed here: brake, channels, cia402, drives, "),
         ({"cia402": {"statusword_inhibit_ms": 0.25, "sdo": 1}},
          r"bus\.cia402\.sdo: unknown key \(allowed here: statusword, statusword_inhibit_ms\)"),
     ]

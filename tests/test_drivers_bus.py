@@ -179,3 +179,18 @@ def test_enable_recovers_a_lost_statusword_event(rig_factory):
     m.statusword[2] = 0
     m.enable(timeout=2.0)            # its first step changes the state, so the drive sends a TPDO2
     assert m._sw_seen[2] and all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.statusword)
+
+
+def test_a_twin_node_flags_duplicate_feedback_every_tick(rig_factory):
+    rig = rig_factory("--twin", "can1:1@12")
+    m = rig.master
+    m.configure()
+    m.enable()
+    start = m.feedback.tick
+    dup = []
+    for _ in range(30):
+        fb = rig.tick()
+        dup.append(fb.duplicate.tolist())
+    first = 12 - start        # the exchange whose SYNC is tick 12
+    assert all(d == [False] * 6 for d in dup[:max(first, 0)])
+    assert all(d == [False, False, False, True, False, False] for d in dup[first + 1:])

@@ -215,8 +215,12 @@ def test_duplicate_feedback_faults_after_missing_ticks_consecutive_ticks():
     x.duplicate[1] = False                   # one clean tick: a glitch, the count starts again
     assert check(s, 1, x) == State.RUN
     x.duplicate[1] = True
-    assert [check(s, k, x) for k in (2, 3, 4)] == [State.RUN, State.RUN, State.FAULT]
-    assert s.cause == Cause.DUPLICATE and s.reason.startswith("joint 2: its feedback came twice a tick for 3 ")
+    assert check(s, 2, x) == State.RUN
+    x.duplicate[1], x.missing[1] = False, True     # a stale tick: no evidence either way, the count stays
+    assert check(s, 3, x) == State.RUN
+    x.duplicate[1], x.missing[1] = True, False
+    assert [check(s, k, x) for k in (4, 5)] == [State.RUN, State.FAULT]
+    assert s.cause == Cause.DUPLICATE and s.reason.startswith("joint 2: its feedback came twice a tick in 3 ")
 
 
 def test_stop_now_before_any_torque():
