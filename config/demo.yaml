@@ -44,7 +44,9 @@ bus:
     can0: {channel: can0, bitrate: 1000000}
     can1: {channel: can1, bitrate: 1000000}
   heartbeat_producer_ms: 100   # drives' heartbeat and the master's own, ms
-  heartbeat_consumer_ms: 300   # drives fault (0x6007 = 1) when the master is silent this long, ms
+  heartbeat_consumer_ms: 300   # drives fault (0x6007 = 1) when the master is silent this long, and the
+                               # master faults when a drive's heartbeat is (or it leaves Operational), ms
+  brake: {engage_s: 0.03, release_s: 0.06}   # s, holding brakes (a number or six), run by each drive
   sdo_timeout: 0.5             # s per SDO request during configure
   drives:                      # joint order; shoulder/elbow: 0.11 N·m/A motors, wrists 0.05 N·m/A
     - {channel: can0, node_id: 1, gear_ratio: 101, torque_constant: 0.11, efficiency: 0.9, rated_torque: 0.5, current_limit: 20.0}

@@ -121,7 +121,9 @@ cases:
 safety:
   feedback_missing_ticks: 3  # fault after this many ticks without feedback from a drive
   overrun_ticks: 50          # fault after this many consecutive overruns
-  stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop
+  stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop (after the brakes hold)
+  stop_hold_tolerance: 1.0e-4  # rad, a controlled stop holds until every |e1| is this small, then brakes
+  stop_hold_max_s: 0.5       # s, ... or until this long has passed
 
 log:                         # the cycle log (MCAP); every key optional, these are the defaults
   level: compact             # compact: inputs + state every tick, the rest rebuilt by replay (~250 B/tick,

@@ -29,7 +29,7 @@ import yaml
 
 from stoftsmc_daemon.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
-from stoftsmc_daemon.log.schema import FLAG_OVERRUN
+from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
 
 from .test_daemon_e2e import (REPO, START_TIMEOUT, Notify, Sim, _cli, _env, check_records, daemon_config, finish,
                               log_files, state_events)
@@ -85,6 +85,15 @@ def _no_tick_log(log_dir):
     f = _read_one(str(files[0]), False)           # raises on a truncated or unreadable file
     assert not f.truncated and len(f.rows) == 0
     return f.events
+
+
+def _ramp_holds(run):
+    """Over the stop's ramp ticks the brakes hold: |e1| <= 0.01 deg on every joint, not one count of motion."""
+    c = run.cycles
+    ramp = (c["flags"] & FLAG_STOP_RAMP) != 0
+    assert ramp.sum() == round(0.2 / H) and ramp[-1]
+    assert np.degrees(np.abs(c["e1"][ramp])).max() <= 0.01
+    assert np.ptp(c["q"][ramp], axis=0).max() == 0.0
 
 
 def _fault(run, err, cause):
@@ -284,6 +293,7 @@ def test_sigkill_of_the_log_writer_is_a_controlled_stop(tmp_path):
     assert c["tick"][sel][0] == stopping["tick"] and ((c["flags"][sel][1:][d > 1] & FLAG_OVERRUN) != 0).all()
     ticks = run.cycles["tick"]
     assert ticks[-1] == stopped["tick"] and np.all(run.cycles["tau"][-1] == 0.0)
+    _ramp_holds(run)
     _row("SIGKILL of the log writer", "next tick's health check", f"{stopped['tick'] - stopping['tick'] + 1} "
          "ticks (hold, brake, ramp)", "every stop tick", code)
 
@@ -350,6 +360,7 @@ def test_sigterm_during_start_up(tmp_path):
         assert np.all(run.cycles["tau"][-1] == 0.0)
         # held where it started: the stop holds the reference's start, brakes close, ramp
         assert np.abs(run.cycles["e1"]).max() < np.radians(0.5)
+        _ramp_holds(run)
     assert ev[-1]["data"]["state"] == "STOPPED" and "SIGTERM" in next(
         e for e in ev if e["data"]["state"] != "RUN")["reason"]
     _row("SIGTERM during start-up", "next tick" if n else "before enable", "controlled stop" if n else
