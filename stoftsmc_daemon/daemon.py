@@ -154,7 +154,8 @@ class Daemon:
                 ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
-                logger.event("info", "state", f"RUN: drives enabled, brakes open, measured pose {_fmt(q0)} rad, "
+                brakes = "brakes open" if self._signal is None else "brakes opening (signal)"
+                logger.event("info", "state", f"RUN: drives enabled, {brakes}, measured pose {_fmt(q0)} rad, "
                              f"reference {self._ref_label()}", tick=0, t=0.0,
                              data={"state": "RUN", "sync": master.feedback.tick})
                 notifier.ready(f"reference {self._ref_label()}")
