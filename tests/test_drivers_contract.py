@@ -88,7 +88,7 @@ def test_drive_fault_mid_run_is_an_event_in_its_tick_and_a_fault_flag(rig_factor
         seen += events_of(fb)
         texts += [str(fb.events[i]) for i in range(len(fb.events)) if fb.events[i].kind == EventKind.FAULT]
     assert seen == [(20, 1, EventKind.FAULT, far.fault_code)], "one FAULT event, in the tick the drive sent it"
-    assert f"0x{far.fault_code:04X}" in texts[0] and "joint 1" in texts[0], texts
+    assert f"0x{far.fault_code:04X}" in texts[0] and "joint 2" in texts[0], texts   # joint index 1, named 1-based
     assert fb.fault.tolist() == [False, True, False, False, False, False]
     assert fb.enabled.tolist() == [True, False, True, True, True, True]
 
