@@ -199,8 +199,9 @@ class Daemon:
     def _safety(self, model) -> Safety:
         cfg = self.cfg
         r, s, h = cfg.robot, cfg.safety, cfg.h
-        # BRAKE phase: the slowest brake's engage time, plus 2 ticks for the statusword
-        brake_ticks = max(cfg.bus.brake.ticks(h)[0]) + 2
+        # BRAKE phase: until every drive has left torque-on (its brake holds); at most twice the
+        # slowest brake's engage time plus 10 ticks (a SYNC lost on the way, the statusword's delay)
+        brake_ticks = 2 * max(cfg.bus.brake.ticks(h)[0]) + 10
         return Safety(r.soft_lower if r.soft_lower is not None else model.lower,
                       r.soft_upper if r.soft_upper is not None else model.upper,
                       r.velocity_limit if r.velocity_limit is not None else model.velocity_limit,

@@ -102,9 +102,9 @@ class Safety:
     overrun_ticks: consecutive overruns that make a fault.
     ramp_ticks: length of the controlled-stop current ramp, ticks (0 = stop at once).
     hold_tolerance: rad, |e1| of every joint that ends the stop's HOLD phase.
-    hold_max_ticks: ticks, the HOLD phase's longest time. brake_ticks: ticks the BRAKE
-    phase lasts (the brakes' engage time plus the statusword's delay); 0 = no brakes,
-    the stop ramps at once as without them.
+    hold_max_ticks: ticks, the HOLD phase's longest time. brake_ticks: the BRAKE phase's
+    longest time, ticks (it ends earlier once every drive has left torque-on, i.e. its brake
+    holds); 0 = no brakes, the stop ramps at once as without them.
     joint_names: for the reason texts (default ``joint 1`` ... ``joint n``).
     """
 
@@ -252,10 +252,12 @@ class Safety:
             return self.fault(Cause.NON_FINITE, f"non-finite torque from the law: tau = {_fmt(tau)} N·m", tick)
         return self.state
 
-    def ramp(self, tick: int, error: float = 0.0) -> float:
+    def ramp(self, tick: int, error: float = 0.0, released: bool = False) -> float:
         """[RT] Torque scale for this tick: 1 in RUN, HOLD and BRAKE, (ramp_ticks - i) / ramp_ticks in RAMP, else 0.
 
-        ``error``: rad, this tick's largest |e1| over the joints (ends HOLD). Call once
+        ``error``: rad, this tick's largest |e1| over the joints (ends HOLD). ``released``: no
+        drive reports torque on (each left Operation Enabled, which it does once its brake
+        holds): ends BRAKE, else ``brake_ticks`` does (a drive that does not say). Call once
         per tick after the checks; sets :attr:`engage_brakes_now` on BRAKE's first tick;
         the last STOPPING tick returns 0 and moves to STOPPED.
         """
@@ -276,7 +278,7 @@ class Safety:
             ph = self.phase = Phase.RAMP
             self.phase_tick = tick
         if ph == Phase.BRAKE:
-            if tick - self.phase_tick < self.brake_ticks:
+            if tick - self.phase_tick < self.brake_ticks and not (released and tick > self.phase_tick):
                 return 1.0
             self.phase, self.phase_tick = Phase.RAMP, tick
         if self.ramp_ticks == 0:

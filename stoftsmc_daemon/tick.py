@@ -98,7 +98,7 @@ class ControlTick:
             # the stop's HOLD phase ends once every joint is within tolerance of where it stopped
             err = float(np.abs(np.subtract(q_ref, fb.q, out=self._abs), out=self._abs).max()) \
                 if st == State.STOPPING else 0.0
-            scale = safety.ramp(k, err)
+            scale = safety.ramp(k, err, not fb.enabled.any())
             if safety.engage_brakes_now:
                 master.engage_brakes()   # the drives close their brakes, keep this torque until they hold
             if scale != 1.0:

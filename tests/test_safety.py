@@ -186,6 +186,15 @@ def test_controlled_stop_holds_until_settled_then_brakes_then_ramps():
     assert s.state == State.STOPPED and s.cause == Cause.STOP_REQUEST
 
 
+def test_brake_phase_ends_once_every_drive_left_torque_on():
+    s = machine(ramp_ticks=2, hold_tolerance=1e-4, hold_max_ticks=100, brake_ticks=50)
+    s.request_stop("stop", 0)
+    assert s.ramp(0, 0.0) == 1.0 and s.engage_brakes_now
+    assert s.ramp(1, 0.0, released=False) == 1.0 and s.ramp(2, 0.0, released=False) == 1.0
+    assert s.ramp(3, 0.0, released=True) == 0.5          # brakes hold: the ramp begins
+    assert s.ramp(4, 0.0, released=True) == 0.0 and s.state == State.STOPPED
+
+
 def test_hold_gives_up_after_hold_max_ticks():
     s, x = machine(ramp_ticks=1, hold_tolerance=1e-4, hold_max_ticks=5, brake_ticks=1), inputs()
     s.request_stop("stop", 0)
