@@ -11,9 +11,10 @@ whatever the wall clock does:
   periods without a SYNC (the arm keeps moving under it, :meth:`SimDrive._hold`); a
   SYNC past a drive's window is its sync error (EMCY 0x8100, fault); every drive applies
   the RPDO it received before this SYNC (controlword -> one 402 transition,
-  target torque latched); if all drives are Operation Enabled the plant steps
-  h with those joint torques (zero-order hold), otherwise the brakes hold the
-  arm (plant frozen, velocity zeroed). Then every drive samples (position
+  target torque latched; each drive's automatic brake control, drivers/brake.py);
+  unless every brake holds, the plant steps h with the joint torques (zero-order
+  hold; 0 from a drive not Operation Enabled) and each joint whose brake is
+  closed stays where its brake closed, at rest. Then every drive samples (position
   counts from the true q, velocity from ``plant.measure()``) and each
   channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
   COB-ID first: the TPDO1s before the event-driven statusword TPDO2s of a
@@ -27,8 +28,8 @@ TPDOs and the changes held back by it run on the wall clock (a fault between
 SYNCs, e.g. heartbeat loss, sends its statusword TPDO2 at once).
 
 Not modelled: bus arbitration (beyond the send order above), timing and
-bandwidth; segmented SDO; quick-stop and fault-reaction ramps (they complete in one
-SYNC, torque off at once); brakes per joint (one brake for the whole arm). Drive-side effects (the CSx
+bandwidth; quick-stop and fault-reaction ramps (they complete in one
+SYNC, torque off at once). Drive-side effects (the CSx
 actuation delay, current loop, drive velocity estimate) are the plant's
 (``plant.profile: realistic``), the same code as the offline simulator's.
 """
@@ -49,6 +50,7 @@ from stoftsmc_daemon.config import Config
 from stoftsmc_daemon.errors import ConfigError
 
 from . import cia402 as c
+from .brake import DriveBrake
 from .emcy import encode as emcy_encode
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .simclock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
@@ -56,6 +58,8 @@ from .simnode import ERR_REG_COMM, SimNode
 from .sync_counter import OD_SYNC_OVERFLOW
 
 DEFAULT_EMCY = 0x2310      # continuous over-current (--inject-emcy without a code)
+EMCY_SENSOR = 0x7300       # sensor fault: the drive's position is not a number (--plant-nan)
+TWIN_OFFSET_COUNTS = 1000  # a twin's encoder reads this far from the real drive's
 EXIT_CRASH = 3             # --exit-at: leave without a word, like a crashed drive rack
 
 log = logging.getLogger(__name__)
@@ -70,6 +74,9 @@ class Injections:
     drop: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
     duplicate: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
     garbage: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    heartbeat_stop: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    twin: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    plant_nan: int | None = None
     exit_at: int | None = None
 
 
@@ -89,8 +96,15 @@ class SimDrive:
         self.buses: dict[str, can.BusABC] = {}
         self.tick = -1                         # last sampled plant tick
         self.clock = SyncClock([ch.name for ch in cfg.bus.channels])   # plant tick of each SYNC
-        self.braked = True
+        engage, release = cfg.bus.brake.ticks(cfg.h)
+        for j, n in enumerate(self.nodes):
+            n.brake = DriveBrake(engage[j], release[j])
+        nj = len(self.nodes)
+        self.held = np.ones(nj, dtype=bool)     # joints whose brake holds them (where it closed)
+        self._q_hold, self._qm_hold = np.zeros(nj), np.zeros(nj)
         self.unknown = 0
+        self._twins: set[tuple[str, int]] = set()
+        self._q_last = np.zeros(nj)             # last finite position, what a drive with a sensor fault keeps
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
         self._tau = np.zeros(len(self.nodes))
         self._started = False
@@ -231,7 +245,7 @@ class SimDrive:
             self._exit = (EXIT_CRASH, f"exit at tick {k} (--exit-at)")
             return
         gap = 1 if self.tick < 0 else k - self.tick
-        if gap > 1 and not self.braked:
+        if gap > 1 and not self.held.all():
             self._hold(gap - 1)
         for n in self.nodes:
             if gap > 1 and n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap):
@@ -242,30 +256,47 @@ class SimDrive:
             self._send(key[0], n.fault(code))
         for key in inj.silence.get(k, ()):
             self.by_channel[key[0]][key[1]].silent = True
-        all_enabled = all(n.state == c.State.OPERATION_ENABLED for n in self.nodes)
+        for key in inj.heartbeat_stop.get(k, ()):      # producer time 0x1017 = 0: PDOs go on
+            self.by_channel[key[0]][key[1]].od[(c.OD_HEARTBEAT_PRODUCER, 0)].value = 0
+        self._twins.update(inj.twin.get(k, ()))
         plant = self.plant
-        if all_enabled:
-            if k >= 1 and not self.braked:
-                for j, n in enumerate(self.nodes):
-                    self._tau[j] = n.joint_torque()
-                plant.step(self._tau)
-            self.braked = False
-        elif not self.braked:
-            plant.reset(np.array(plant.q, dtype=float))   # brakes engage: the arm stops where it is
-            self.braked = True
+        qm = getattr(plant, "motor_position", None)
+        qm = plant.q if qm is None else qm
+        for j, n in enumerate(self.nodes):
+            self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
+            if n.brake.closed and (not self.held[j] or self.tick < 0):
+                self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
+            self.held[j] = n.brake.closed
+        if inj.plant_nan is not None and k == inj.plant_nan:
+            self._tau[:] = np.nan                       # the simulation blows up
+        if k >= 1 and not self.held.all():
+            plant.step(self._tau)
+            plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
         _, v_meas = plant.measure()
         q = plant.q
+        if not np.all(np.isfinite(q)):
+            # a position that is not a number cannot be sent: sensor fault, last finite counts
+            for j, n in enumerate(self.nodes):
+                if not np.isfinite(q[j]) and n.state not in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
+                    self._send(n.cfg.channel, n.fault(EMCY_SENSOR))
+            q = np.where(np.isfinite(q), q, self._q_last)
+            v_meas = np.where(np.isfinite(v_meas), v_meas, 0.0)
+        self._q_last[:] = q
         for name in self._tpdo_cache:
             self._tpdo_cache[name] = []
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
             # injections act on the synchronous TPDOs; a statusword event is sent regardless
-            frames = n.tpdo_frames(float(q[j]), 0.0 if self.braked else float(v_meas[j]))
+            frames = n.tpdo_frames(float(q[j]), 0.0 if self.held[j] else float(v_meas[j]))
             key = (n.cfg.channel, n.node_id)
             if key in inj.drop.get(k, ()):
                 frames = []
             if key in inj.duplicate.get(k, ()):
                 frames = frames + frames
+            if key in self._twins and frames:
+                # a second device with this node id answers the SYNC too, its own encoder a bit off
+                pos, vel = c.TPDO1.unpack(frames[0][1])
+                frames = frames + [(frames[0][0], c.TPDO1.pack(pos + TWIN_OFFSET_COUNTS, vel))]
             if key in inj.garbage.get(k, ()):
                 # wrong length TPDO1, an unknown identifier, then the real frames
                 frames = [(c.TPDO1_BASE + n.node_id, b"\x01\x02\x03"), (0x7F0, b"\xde\xad")] + frames
@@ -289,3 +320,4 @@ class SimDrive:
         """
         for _ in range(periods):
             self.plant.step(self._tau)
+            self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)   # closed brakes hold

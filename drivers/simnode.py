@@ -67,6 +67,7 @@ class SimNode:
         self.rejected: Counter[str] = Counter()
         self.silent = False            # fault injection: sends nothing at all
         self._server = eds.OdServer(self.node_id, _eds(self.node_id), lambda: self.od, self._sdo_write)
+        self.brake = None              # a DriveBrake (drivers/brake.py): automatic brake control, or none
         self._reset_all()
 
     # ------------------------------------------------------------------ resets
@@ -242,7 +243,10 @@ class SimNode:
                 for key, val in zip(keys, st.unpack(raw)):
                     self.od[key].value = val
         self._rpdo_latch.clear()
+        prev = self.state
         self._step_402(self.od[(c.OD_CONTROLWORD, 0)].value)
+        if self.brake is not None:
+            self.state = self.brake.step(prev, self.state)
         out += self.check_consumer(now_s)
         return out
 

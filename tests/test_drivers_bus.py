@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_drivers.base import EventKind
+from stoftsmc_daemon.errors import FaultLatched
 
 from stoftsmc_drivers import cia402 as c
 
@@ -64,7 +65,7 @@ def rig_factory(transport, tmp_path):
         r.close()
 
 
-def test_injected_emcy_faults_one_drive_and_enable_resets_it(rig_factory):
+def test_injected_emcy_faults_one_drive_and_only_a_reset_when_asked_clears_it(rig_factory):
     rig = rig_factory("--inject-emcy", "can0:2@20=0x4310")
     m = rig.master
     m.configure()
@@ -75,10 +76,13 @@ def test_injected_emcy_faults_one_drive_and_enable_resets_it(rig_factory):
         seen += [(e.joint, e.kind, e.code, str(e)) for e in (fb.events[i] for i in range(len(fb.events)))
                  if e.kind != EventKind.HEARTBEAT]
     assert [x[:3] for x in seen] == [(1, EventKind.FAULT, 0x4310)]
-    assert seen[0][3] == "EMCY from joint 1 (node 2 on can0): 0x4310 excess temperature drive, error register 0x01"
+    assert seen[0][3] == "EMCY from joint 2 (node 2 on can0): 0x4310 excess temperature drive, error register 0x01"
     assert fb.fault.tolist() == [False, True, False, False, False, False]
     assert c.state_of(int(m.statusword[1])) == c.State.FAULT
-    m.enable()                                                   # fault reset edge, then up again
+    with pytest.raises(FaultLatched, match=r"^joint 2 \(node 2 on can0\) stuck in FAULT .*0x4310 .*faults latch"):
+        m.enable()                                               # faults latch: no reset unless asked
+    assert c.state_of(int(m.statusword[1])) == c.State.FAULT
+    m.enable(reset_faults=True)                                  # fault reset edge, then up again
     assert not m.feedback.fault.any() and m.feedback.enabled.all()
 
 
@@ -175,3 +179,18 @@ def test_enable_recovers_a_lost_statusword_event(rig_factory):
     m.statusword[2] = 0
     m.enable(timeout=2.0)            # its first step changes the state, so the drive sends a TPDO2
     assert m._sw_seen[2] and all(c.state_of(int(s)) == c.State.OPERATION_ENABLED for s in m.statusword)
+
+
+def test_a_twin_node_flags_duplicate_feedback_every_tick(rig_factory):
+    rig = rig_factory("--twin", "can1:1@12")
+    m = rig.master
+    m.configure()
+    m.enable()
+    start = m.feedback.tick
+    dup = []
+    for _ in range(30):
+        fb = rig.tick()
+        dup.append(fb.duplicate.tolist())
+    first = 12 - start        # the exchange whose SYNC is tick 12
+    assert all(d == [False] * 6 for d in dup[:max(first, 0)])
+    assert all(d == [False, False, False, True, False, False] for d in dup[first + 1:])
