@@ -62,6 +62,11 @@ class Rig:
         for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
             self.tick([0] * 6, cw=cw)
         assert all(n.state == c.State.OPERATION_ENABLED for n in self.sim.nodes)
+        for _ in range(200):                  # the drives open their brakes after bus.brake.release_s
+            if not self.sim.held.any():
+                break
+            self.tick([0] * 6)
+        assert not self.sim.held.any()
 
     def feed(self, ch: str, *msgs: can.Message) -> None:
         queues = {name: deque() for name in self.buses}
