@@ -31,7 +31,7 @@ from stoftsmc_daemon.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
 
-from .test_daemon_e2e import (REPO, START_TIMEOUT, Notify, Sim, _cli, _env, check_records, daemon_config, finish,
+from .test_daemon_e2e import (REPO, START_TIMEOUT, Notify, Sim, _cli, _env, check_records, daemon_config, drive_tick, finish,
                               log_files, state_events)
 from .test_log_daemon import _writer_of
 from .test_log_space import needs_userns
@@ -39,7 +39,7 @@ from .test_log_space import needs_userns
 H = 0.001
 MISSING = 150                # safety.feedback_missing_ticks here: this host stalls a process for 50+ ms
 PRODUCER_MS, CONSUMER_MS = 50, 500
-AT = 600                     # SYNC of the injections: ~0.5 s into the loop (start-up takes ~70 SYNCs)
+AT = 600                     # drive tick (SYNC counter periods) of the injections: ~0.5 s into the loop
 
 
 def _config(tmp_path, **over):
@@ -138,9 +138,10 @@ def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
         assert m and int(m.group(1)) >= CONSUMER_MS, last     # printed to the ms: 500.4 ms reads 500
         detected = f"{m.group(1)} ms without a heartbeat (consumer time {CONSUMER_MS} ms)"
     if cause == "DRIVE_FAULT":
-        # an EMCY acts in the tick it is received: the SYNC right after the injection's, unless
-        # the loaded host lost a SYNC on the way (then a later one)
-        assert ev["data"]["sync"] - AT >= 1
+        # an EMCY acts in the tick it is received: the drive sends it answering SYNC AT (its tick,
+        # in SYNC counter periods, what the injection counts), so the fault record is that tick's,
+        # or a later one if the loaded host lost the frame's tick
+        assert drive_tick(run, run.n - 1, ev) >= AT
     _row(fault, detected, "0 ticks (fault tick)", f"yes, {run.n} records", code)
 
 
