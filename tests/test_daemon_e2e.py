@@ -48,6 +48,20 @@ _groups = itertools.count(1)
 
 # ---------------------------------------------------------------------- helpers (also used by tests/vcan)
 
+# The QEMU guests (tests/vcan, tests/systemd) run Python 10-20x slower: ticks of 50-80 ms whose
+# feedback often arrives a tick or more late. Their tests are about the protocol and the service's
+# life cycle, not tracking, so they hold the pose with PD + gravity on soft gains (natural frequency
+# ~3 rad/s per joint, ~0.25 rad per 80 ms tick), stable with feedback ticks late, on an arm the model
+# knows exactly (gravity compensation exact, so the soft gains leave no static error), where the
+# equivalent-control laws' hold diverged into the speed limit there.
+SLOW_GUEST_HOLD = {
+    "controller.law": "pd-gravity",
+    "controller.gains": "guest-hold",
+    "gains.guest-hold": {"pd": {"Kp": [30.0, 40.0, 10.0, 0.5, 0.5, 0.1], "Kd": [10.0, 12.0, 3.0, 0.1, 0.1, 0.02]}},
+    "plant.mass_scale": 1.0,
+    "plant.inertia_scale": 1.0,
+}
+
 def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localcan",
                   channels: tuple[str, str] | None = None, name: str = "e2e.yaml", **overrides) -> Path:
     """demo.yaml at tick ``h`` on fresh channels; ``overrides`` are dotted keys, e.g. {"safety.overrun_ticks": 5}."""

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_daemon_e2e import daemon_config
+from tests.test_daemon_e2e import SLOW_GUEST_HOLD, daemon_config
 
 pytestmark = pytest.mark.systemd
 
@@ -36,19 +36,13 @@ HEARTBEAT_EMCY = 0x8130
 # thresholds a slow guest does not trip; none of the assertions depends on them.
 GUEST_H = 0.08
 GUEST_CONFIG = {
-    # This test is about the service's life cycle, not tracking: a hold by PD + gravity with soft
-    # gains (natural frequency ~3 rad/s per joint, about 0.25 rad per 80 ms tick) stays stable when
-    # the slow guest's feedback arrives ticks late, where the equivalent-control laws diverged here.
-    "controller.law": "pd-gravity",
-    "gains.tuned-5ms.pd": {"Kp": [30.0, 40.0, 10.0, 0.5, 0.5, 0.1], "Kd": [10.0, 12.0, 3.0, 0.1, 0.1, 0.02]},
+    **SLOW_GUEST_HOLD,                        # PD + gravity on soft gains, exact model (tests/test_daemon_e2e.py)
     "cases.I.reference": {"kind": "hold"},    # what the shipped unit does: no reference named
     "safety.overrun_ticks": 100000,
     "safety.feedback_missing_ticks": 30,
     "bus.heartbeat_consumer_ms": 2000,        # drives fault 2 s after the master falls silent
     # Under load the skipped ticks made the hold oscillate into the 3.15 rad/s limit by tick 13 (seen
-    # here); this test is about the service's life cycle, so: no model error, a wide speed limit.
-    "plant.mass_scale": 1.0,
-    "plant.inertia_scale": 1.0,
+    # here, with an equivalent-control law); this test is about the service's life cycle: a wide speed limit.
     "robot.velocity_limit": [20.0] * 6,
 }
 NODES = {(ch, n) for ch in ("vcan0", "vcan1") for n in (1, 2, 3)}

@@ -19,16 +19,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_daemon_e2e import (check_records, daemon_config, drive_tick, fault_record, run_pair, stall_fault,
+from tests.test_daemon_e2e import (SLOW_GUEST_HOLD, check_records, daemon_config, drive_tick, fault_record, run_pair, stall_fault,
                                    state_events)
 
 pytestmark = pytest.mark.vcan
 
 VCAN_H = 0.05
-# The slow guest often delivers feedback a tick late; with s(k+1) = 0 (λ = 0) the e2 loop under a
-# one-tick delay is z² − z + 1 = 0, on the unit circle, and a CI run once ended in an overspeed
-# fault before the injected EMCY. λ = 0.5 (controller.relaxation) gives |z| = sqrt(1 − λ) = 0.71.
-GUEST_LAW = {"controller.relaxation": 0.5}
+# The slow guest often delivers feedback a tick or more late; the equivalent-control laws' hold
+# diverged into the speed limit before the injected EMCY here (λ = 0: z² − z + 1 = 0 on the unit
+# circle; λ = 0.5 still did under load): these protocol tests hold with SLOW_GUEST_HOLD.
+GUEST_LAW = SLOW_GUEST_HOLD
 BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg
 
 
