@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from stoftsmc_daemon.config import load_config_data
+from stoftsmc_daemon.log.writer_main import writer_of
 
 REPO = Path(__file__).resolve().parent.parent
 PCTS = (50, 99, 99.9, 100)
@@ -68,20 +69,6 @@ def _rss_mb(pid: int | None) -> float:
     return float("nan")
 
 
-def _writer_of(pid: int) -> int | None:
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as fh:
-                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
-            with open(f"/proc/{entry}/cmdline", "rb") as fh:
-                cmd = fh.read()
-        except OSError:
-            continue
-        if ppid == pid and b"stoftsmc_daemon.log.writer_main" in cmd:
-            return int(entry)
-    return None
 
 
 def _pcts(x) -> str:
@@ -120,7 +107,7 @@ def main() -> int:
         while b"READY=1" not in notify.recv(4096):
             pass
         t0 = time.monotonic()
-        writer = _writer_of(daemon.pid)
+        writer = writer_of(daemon.pid)
         samples: list[tuple[float, float, float]] = []      # (s since ready, daemon MB, writer MB)
         while daemon.poll() is None:
             samples.append((time.monotonic() - t0, _rss_mb(daemon.pid), _rss_mb(writer)))

@@ -10,25 +10,17 @@ import pytest
 
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN
+from stoftsmc_daemon.log.writer_main import writer_of
 
 from .test_daemon_e2e import START_TIMEOUT, Notify, Sim, daemon_config, finish, start_daemon
 
 
 def _writer_of(pid: int) -> int:
     """The daemon's log writer: its child running ``stoftsmc_daemon.log.writer_main``."""
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as fh:
-                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
-            with open(f"/proc/{entry}/cmdline", "rb") as fh:
-                cmd = fh.read()
-        except OSError:
-            continue
-        if ppid == pid and b"stoftsmc_daemon.log.writer_main" in cmd:
-            return int(entry)
-    raise AssertionError(f"no log writer among the children of {pid}")
+    writer = writer_of(pid)
+    if writer is None:
+        raise AssertionError(f"no log writer among the children of {pid}")
+    return writer
 
 
 @pytest.mark.slow
