@@ -24,8 +24,7 @@ import time
 import numpy as np
 import zstandard
 
-from stoftsmc_daemon.log import CycleLogger, read_log
-from stoftsmc_daemon.log import codec
+from stoftsmc_daemon.log import CycleLogger, codec, read_log
 from stoftsmc_daemon.log.block import decode_block, encode_block
 from stoftsmc_daemon.log.schema import CYCLE_FIELDS, N_JOINTS, RECORD_DTYPE
 

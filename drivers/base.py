@@ -71,12 +71,12 @@ class DriveMasterBase(ABC):
         try:
             if self.buses:
                 self._goodbye()
-        except Exception:  # noqa: BLE001 - close() must always release the buses
+        except Exception:
             pass
         close_buses(self.buses)
         self._bus_list = []
 
-    def __enter__(self) -> "DriveMasterBase":
+    def __enter__(self) -> DriveMasterBase:
         self.open()
         return self
 

@@ -11,7 +11,7 @@ drives are set up (:func:`stoftsmc_drivers.sdo_setup.vendor_writes`), before any
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Union
+from typing import Annotated, Any
 
 from pydantic import BeforeValidator, Field, StrictInt, StrictStr, field_validator, model_validator
 
@@ -31,7 +31,7 @@ class SdoEntry(Section):
 
     index: Number(0x1000, 0xFFFF, integer=True)
     sub: Number(0, 255, integer=True) = Field(0, alias="sub_index")   # ros2_canopen spells it sub_index
-    value: Annotated[Union[StrictInt, float, StrictStr], BeforeValidator(_scalar)]
+    value: Annotated[StrictInt | float | StrictStr, BeforeValidator(_scalar)]
 
 
 def _existing_eds(name: str | None) -> str | None:
@@ -65,7 +65,7 @@ class Cia402Options(Section):
     sync_window_ms: Number(0, 4_000_000) = 5.0
 
     @model_validator(mode="after")
-    def _inhibit_in_wire_units(self) -> "Cia402Options":
+    def _inhibit_in_wire_units(self) -> Cia402Options:
         ms = self.statusword_inhibit_ms
         if abs(ms * 10 - round(ms * 10)) > 1e-9:
             raise fail(f"expected a multiple of 0.1 ms (0x1801:03 counts 100 us), got {ms:g}",

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import logging
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
-from typing import Callable
 
 EDS_DIR = Path(__file__).resolve().parent / "eds"
 SIMDRIVE_EDS = "stoftsmc-simdrive.eds"
@@ -53,7 +53,7 @@ def resolve_eds(name: str) -> Path:
     raise ValueError(f"no EDS/DCF file {name!r} (a path, or one of {', '.join(eds_choices())})")
 
 
-@lru_cache(maxsize=None)
+@cache
 def import_eds(path: str, node_id: int):
     """``canopen.import_od`` of one file for one node (``$NODEID`` resolved); cached, treat as read-only."""
     import canopen

@@ -14,7 +14,7 @@ from __future__ import annotations
 import select
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import can
 
@@ -28,7 +28,7 @@ _DRAIN_WAIT_S = 0.001      # s the receive thread waits for frames between drain
 class _Network:
     """What canopen's ``SdoClient`` calls on its network: ``send_message`` -> the master's bus."""
 
-    def __init__(self, session: "SetupSession", bus: can.BusABC):
+    def __init__(self, session: SetupSession, bus: can.BusABC):
         self.session, self.bus = session, bus
 
     def send_message(self, can_id: int, data, remote: bool = False) -> None:
@@ -76,7 +76,7 @@ class SetupSession:
         def one(j: int) -> None:
             try:
                 work(j, self.clients[j])
-            except BaseException as exc:   # noqa: BLE001 - re-raised below in the caller's thread
+            except BaseException as exc:
                 errors[j] = exc
 
         rx = threading.Thread(target=self._receive, name="sdo-setup-rx", daemon=True)

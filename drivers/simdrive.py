@@ -51,8 +51,8 @@ from stoftsmc_daemon.errors import ConfigError
 
 from . import cia402 as c
 from .brake import DriveBrake
-from .emcy import encode as emcy_encode
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
+from .emcy import encode as emcy_encode
 from .simclock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
 from .simnode import ERR_REG_COMM, SimNode
 from .sync_counter import OD_SYNC_OVERFLOW

@@ -65,7 +65,7 @@ def setup_logging(level: int = logging.INFO) -> None:
 class _Parser(argparse.ArgumentParser):
     """argparse with exit code 2 and one line for usage errors (argparse's default is 2 too)."""
 
-    def error(self, message: str) -> None:  # noqa: D401 - argparse API
+    def error(self, message: str) -> None:
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 

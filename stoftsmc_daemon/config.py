@@ -48,12 +48,12 @@ from .control.laws import LAWS
 from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, gain_set_model  # noqa: F401
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .errors import ConfigError
+from .log.config import LogSection
 from .plant import PlantConfig
 from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
 from .schema import N_JOINTS, Number, Section, error_lines, fail, to_number  # noqa: F401
-from .log.config import LogSection
 
 INTEGRATORS = ("continuous", "discrete")
 
@@ -85,13 +85,13 @@ class Config:
             raise ConfigError(f"gains: no gain set named {name!r} (have {', '.join(self.gain_sets)})")
         return self.gain_sets[name]
 
-    def with_controller(self, **changes: Any) -> "Config":
+    def with_controller(self, **changes: Any) -> Config:
         return dataclasses.replace(self, controller=self.controller.model_copy(update=changes))
 
-    def with_h(self, h: float) -> "Config":
+    def with_h(self, h: float) -> Config:
         return dataclasses.replace(self, h=h)
 
-    def with_gain_set(self, gs: GainSet) -> "Config":
+    def with_gain_set(self, gs: GainSet) -> Config:
         return dataclasses.replace(self, gain_sets={**self.gain_sets, gs.name: gs})
 
 
@@ -159,7 +159,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
             h = to_number(data.get("h"))
             if 0 < h <= 0.1:
                 context["h"] = h   # for the 0 < h*C1 < 1 conditions
-        except Exception:  # noqa: BLE001 - h's own error is reported by the schema
+        except Exception:
             pass
     model = config_model()
     try:

@@ -98,7 +98,7 @@ class Daemon:
             raise InputError(f"--feedback-deadline: expected a fraction of h in (0, 1), got {collect_fraction!r}")
         self.collect_fraction = collect_fraction
         if master_factory is None:
-            from stoftsmc_drivers.master import DriveMaster as master_factory  # noqa: N813
+            from stoftsmc_drivers.master import DriveMaster as master_factory
         self.master_factory = master_factory
         self.report = RunReport()
         self._signal: int | None = None

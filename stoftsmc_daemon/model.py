@@ -14,7 +14,7 @@ term in one call.
 from __future__ import annotations
 
 import hashlib
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,7 @@ UR5_PACKAGED = Path(__file__).resolve().parent / "robots" / "ur5.urdf"
 UR5_URDF = "robots/ur_description/urdf/ur5_robot.urdf"
 
 
-@lru_cache(maxsize=None)
+@cache
 def example_robot_data_urdf(relative: str = UR5_URDF) -> Path:
     """Locate a URDF shipped by the installed ``example-robot-data`` distribution (the ``[meshes]`` extra)."""
     from importlib.metadata import PackageNotFoundError, distribution

@@ -16,7 +16,7 @@ class RobotConfig(Section):
     initial_position: Vector() = [0.0, -1.2, 1.4, -1.6, -1.57, 0.0]   # rad
 
     @model_validator(mode="after")
-    def _soft_limits_ordered(self) -> "RobotConfig":
+    def _soft_limits_ordered(self) -> RobotConfig:
         if self.soft_lower is not None and self.soft_upper is not None:
             for i, (lo, hi) in enumerate(zip(self.soft_lower, self.soft_upper)):
                 if lo >= hi:

@@ -18,8 +18,15 @@ import re
 from typing import Annotated, Any, Literal, get_args, get_origin
 
 import numpy as np
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, PlainSerializer, StringConstraints, ValidationError,
-                      WithJsonSchema)
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    PlainSerializer,
+    StringConstraints,
+    ValidationError,
+    WithJsonSchema,
+)
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 N_JOINTS = 6
@@ -61,7 +68,7 @@ class Problems:
             raise ValidationError.from_exception_data("config", self.items)
 
 
-def Choice(*options: str) -> Any:  # noqa: N802
+def Choice(*options: str) -> Any:
     """One of ``options`` (a YAML string); the message lists them all."""
     return Literal[options]  # type: ignore[valid-type]
 
@@ -95,7 +102,7 @@ def to_number(value: Any, *, integer: bool = False) -> float | int:
     return float(value)
 
 
-def Number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,  # noqa: N802
+def Number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
            hi_open: bool = False, integer: bool = False) -> Any:
     """A float (or int) field type with optional bounds, e.g. ``h: Number(0, 0.1, lo_open=True)``."""
 
@@ -138,7 +145,7 @@ def read_vector(value: Any, *, n: int = N_JOINTS, lo: float | None = None, hi: f
     return out
 
 
-def Vector(lo: float | None = None, hi: float | None = None, *, n: int = N_JOINTS,  # noqa: N802
+def Vector(lo: float | None = None, hi: float | None = None, *, n: int = N_JOINTS,
            lo_open: bool = False, hi_open: bool = False) -> Any:
     """A per-joint (or ``n``-element) vector field type; a scalar is broadcast."""
     item: dict[str, Any] = {"type": "number"}

@@ -30,7 +30,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import DriveError
-
 from .log.record import fill_record
 from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from .safety import Cause, Safety, State

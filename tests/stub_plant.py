@@ -22,7 +22,7 @@ class StubPlant:
         self._noise = velocity_noise
 
     @classmethod
-    def from_config(cls, cfg, case: str = "I") -> "StubPlant":
+    def from_config(cls, cfg, case: str = "I") -> StubPlant:
         return cls(cfg.h, seed=cfg.seed, velocity_noise=cfg.plant.velocity_noise)
 
     @property

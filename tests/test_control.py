@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from stoftsmc_daemon.config import GainSet, StoGains
+from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.control.laws.computed_torque import CtcGains
 from stoftsmc_daemon.control.laws.pd_gravity import PdGains
 from stoftsmc_daemon.control.laws.sto_ftsmc import FtsmcGains
 from stoftsmc_daemon.control.laws.sto_lsmc import LsmcGains
-from stoftsmc_daemon.control import kernels as K
-from stoftsmc_daemon.control.controller import Controller
 
 N = 6
 

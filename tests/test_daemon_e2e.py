@@ -173,7 +173,7 @@ class Notify:
             try:
                 if text in self.sock.recv(4096):
                     return True
-            except socket.timeout:
+            except TimeoutError:
                 return False
         return False
 

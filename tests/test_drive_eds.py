@@ -17,9 +17,9 @@ from stoftsmc_daemon.errors import ConfigError
 from stoftsmc_drivers import cia402 as c
 from stoftsmc_drivers import od as eds
 from stoftsmc_drivers.cia402_master import Cia402Master
-from stoftsmc_drivers.sync_counter import sync_writes
 from stoftsmc_drivers.sdo_setup import setup_writes, vendor_writes
 from stoftsmc_drivers.simnode import SimNode
+from stoftsmc_drivers.sync_counter import sync_writes
 
 from .test_daemon_e2e import Sim, daemon_config
 

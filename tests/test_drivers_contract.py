@@ -17,7 +17,6 @@ import pytest
 
 from stoftsmc_daemon.errors import DriveError
 from stoftsmc_drivers.base import EventKind
-
 from tests.test_drivers_support import FAR_SIDES, TRANSPORTS, Rig
 
 

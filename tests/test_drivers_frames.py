@@ -6,13 +6,12 @@ import math
 
 import pytest
 
+from stoftsmc_daemon.config import DriveConfig
 from stoftsmc_drivers import cia402 as c
 from stoftsmc_drivers import emcy, sdo
 from stoftsmc_drivers.cia402 import Cw, State, next_controlword, state_of
 from stoftsmc_drivers.sdo_setup import setup_writes
 from stoftsmc_drivers.units import JointScaling
-from stoftsmc_daemon.config import DriveConfig
-
 from tests.test_drivers_support import make_config
 
 

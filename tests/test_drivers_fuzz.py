@@ -16,7 +16,6 @@ from stoftsmc_drivers import cia402 as c
 from stoftsmc_drivers import emcy, sdo
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_drivers.simnode import SimNode
-
 from tests.test_drivers_support import make_config
 
 CFG = make_config("virtual", ("fz0", "fz1"))

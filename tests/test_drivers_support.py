@@ -103,7 +103,7 @@ class ThreadSim:
 class ProcessSim:
     """``stoftsmc simdrive`` as its own process with the stand-in plant; waits for its ready line."""
 
-    def __init__(self, config_path: Path, *options: str, timeout: float = 30.0):  # noqa: ARG002 - readline blocks
+    def __init__(self, config_path: Path, *options: str, timeout: float = 30.0):
         env = dict(os.environ, PYTHONPATH=str(REPO))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "stoftsmc_daemon.cli", "simdrive", "--config", str(config_path),

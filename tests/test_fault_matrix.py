@@ -31,8 +31,20 @@ from stoftsmc_daemon.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
 
-from .test_daemon_e2e import (REPO, START_TIMEOUT, Notify, Sim, _cli, _env, check_records, daemon_config, drive_tick, finish,
-                              log_files, state_events)
+from .test_daemon_e2e import (
+    REPO,
+    START_TIMEOUT,
+    Notify,
+    Sim,
+    _cli,
+    _env,
+    check_records,
+    daemon_config,
+    drive_tick,
+    finish,
+    log_files,
+    state_events,
+)
 from .test_log_daemon import _writer_of
 from .test_log_space import needs_userns
 

@@ -3,7 +3,6 @@ cause, reach a last complete file."""
 
 import os
 import signal
-import time
 
 import numpy as np
 import pytest

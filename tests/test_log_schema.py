@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from stoftsmc_daemon.log import CycleLogger, read_log
-from stoftsmc_daemon.log import codec, schema
+from stoftsmc_daemon.log import CycleLogger, codec, read_log, schema
 
 # float64 values that a careless encoding loses: signs of zero, subnormals, extremes, non-finite, NaN payloads
 SPECIAL = np.array([

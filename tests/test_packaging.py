@@ -16,8 +16,7 @@ import pytest
 
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.extras import EXTRAS, MissingExtra, need
-from stoftsmc_daemon.log import read_log
-from stoftsmc_daemon.log import runconfig
+from stoftsmc_daemon.log import read_log, runconfig
 
 from .test_config import UR5
 from .test_daemon_e2e import REPO, START_TIMEOUT, _readline, daemon_config

@@ -12,7 +12,6 @@ from stoftsmc_daemon.daemon import Daemon
 from stoftsmc_daemon.errors import ConfigError, InputError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.trajectory import reference_config
-
 from tests.fake_master import FakeMaster
 
 CFG = load_config(packaged_config("demo.yaml"))

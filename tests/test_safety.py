@@ -5,6 +5,7 @@ The inputs are the drive layer's protocol-neutral :class:`Feedback` (no protocol
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pytest
 

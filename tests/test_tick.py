@@ -26,7 +26,6 @@ from stoftsmc_daemon.reference import make_reference
 from stoftsmc_daemon.safety import Cause, Safety, State
 from stoftsmc_daemon.tick import ControlTick
 from stoftsmc_drivers.base import EventKind
-
 from tests.fake_master import FakeMaster
 
 CFG = load_config(packaged_config("demo.yaml"))

@@ -86,7 +86,7 @@ def _joint_range(cfg: Config) -> tuple[np.ndarray, str]:
                     spans.append(float(lim.get("upper")) - float(lim.get("lower")))
         if len(spans) == len(r.initial_position):
             return np.array(spans), f"URDF limits ({path.name})"
-    except Exception:  # noqa: BLE001 - the range only labels bounds; never fail the check on it
+    except Exception:
         pass
     return np.full(len(r.initial_position), 2.0 * math.pi), "assumed 2*pi (URDF limits not readable)"
 
@@ -274,7 +274,8 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
     if cfg.bus is None:
         p("    no bus section in the config (offline simulation only)")
         return None, [], "no bus"
-    from stoftsmc_drivers.busload import bus_budget, check_bus_budget as check  # noqa: PLC0415
+    from stoftsmc_drivers.busload import bus_budget
+    from stoftsmc_drivers.busload import check_bus_budget as check
 
     try:
         budget = bus_budget(cfg)

@@ -77,7 +77,7 @@ def print_report(rep, law: str, out=None) -> None:
         return
     try:
         summary = summarize_log(rep.files, rep.stop_tick)
-    except Exception as exc:  # noqa: BLE001 - the run is over; a report problem must not hide its outcome
+    except Exception as exc:
         w(f"metrics: unavailable ({exc})")
         return
     if summary is None:

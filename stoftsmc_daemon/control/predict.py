@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from .kernels import V, ZS3
+from .kernels import ZS3, V
 
 
 @njit(cache=True)

@@ -22,7 +22,7 @@ plus its backlog) is lost; ``fsync`` is off by default, so a power cut can lose
 what the OS had not written yet.
 """
 
-__all__ = ["CycleLogger", "LoggedRun", "read_log", "RecoverReport", "recover"]
+__all__ = ["CycleLogger", "LoggedRun", "RecoverReport", "read_log", "recover"]
 _WHERE = {"CycleLogger": "logger", "LoggedRun": "reader", "read_log": "reader", "RecoverReport": "recover",
           "recover": "recover"}
 

@@ -15,7 +15,7 @@ file's last message).
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Literal
 
 from pydantic import Field
 
@@ -32,11 +32,11 @@ class LogSection(Section):
                                "derived fields rebuilt by replay's code (see README 'The log')")
     view_hz: Number(0, 1000) = Field(
         10.0, description="compact only: full records at this rate on /stoftsmc/cycle for Foxglove (0 = none)")
-    rotate_mb: Optional[Number(0, lo_open=True)] = Field(256.0, description="MB, start a new file past this size")
-    rotate_s: Optional[Number(0, lo_open=True)] = Field(3600.0, description="s of controller time per file")
-    max_total_mb: Optional[Number(0, lo_open=True)] = Field(
+    rotate_mb: Number(0, lo_open=True) | None = Field(256.0, description="MB, start a new file past this size")
+    rotate_s: Number(0, lo_open=True) | None = Field(3600.0, description="s of controller time per file")
+    max_total_mb: Number(0, lo_open=True) | None = Field(
         None, description="MB, delete oldest files beyond this total (journald SystemMaxUse=)")
-    max_age_s: Optional[Number(0, lo_open=True)] = Field(
+    max_age_s: Number(0, lo_open=True) | None = Field(
         None, description="s, delete files older than this (journald MaxRetentionSec=)")
     min_free_mb: Number(0) = Field(100.0, description="MB the file system must keep free")
     on_full: Literal["stop", "drop"] = Field(

@@ -26,7 +26,7 @@ class WriterParams:
     shm_name: str
     slots: int
     ev_slots: int
-    paths: "FileNamer"
+    paths: FileNamer
     config_msg: dict
     log_time_origin_ns: int
     rotate_mb: float | None

@@ -25,8 +25,8 @@ import numpy as np
 from ..errors import InputError, RuntimeFault
 from . import codec, ring
 from .ring import STATUS_FULL_DROP, STATUS_FULL_STOP, STATUS_OK
-from .schema import EVENT_LEVELS, RECORD_VIEW_DTYPE, RING_DTYPE, SCHEMA_VERSION
 from .salvage import salvage
+from .schema import EVENT_LEVELS, RECORD_VIEW_DTYPE, RING_DTYPE, SCHEMA_VERSION
 from .space import check_start
 from .writer_proc import FileNamer, WriterParams
 
@@ -119,7 +119,7 @@ class CycleLogger:
         return FileNamer(path, f"{prefix}-{stamp}", prefix=prefix)
 
     # --- lifecycle (not real-time) -------------------------------------------------------------
-    def start(self) -> "CycleLogger":
+    def start(self) -> CycleLogger:
         """Create the ring, spawn the writer, wait until the first file holds the config."""
         if self._proc is not None:
             return self
@@ -147,7 +147,7 @@ class CycleLogger:
             raise (InputError if kind == "error" else RuntimeFault)(value)
         return self
 
-    def __enter__(self) -> "CycleLogger":
+    def __enter__(self) -> CycleLogger:
         return self.start()
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -7,7 +7,6 @@ the data a SIGKILL can lose.
 
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
@@ -16,8 +15,18 @@ from mcap.writer import CompressionType, Writer
 from . import codec
 from .block import encode_block
 from .ros2 import QOS_LATCHED, QOS_VOLATILE, SCHEMAS, joint_state_msg, log_msg, string_msg, urdf_joint_names
-from .schema import (BLOCK_SCHEMA_NAME, CYCLE_SCHEMA_NAME, TOPIC_BLOCK, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS,
-                     TOPIC_JOINTS, TOPIC_ROSOUT, block_ros2msg_definition, ros2msg_definition)
+from .schema import (
+    BLOCK_SCHEMA_NAME,
+    CYCLE_SCHEMA_NAME,
+    TOPIC_BLOCK,
+    TOPIC_CONFIG,
+    TOPIC_CYCLE,
+    TOPIC_EVENTS,
+    TOPIC_JOINTS,
+    TOPIC_ROSOUT,
+    block_ros2msg_definition,
+    ros2msg_definition,
+)
 
 # Chunks are closed by time (flush), not size; the size bound only caps memory if flushes stall.
 _CHUNK_BYTES = 8 * 1024 * 1024

@@ -15,8 +15,18 @@ from . import codec
 from .block import decode_block
 from .ros2 import decode_string_msg
 from .scan import scan_file
-from .schema import (BLOCK_SCHEMA_NAME, CYCLE_SCHEMA_NAME, DERIVED_FIELDS, FIELD_NAMES, RECORD_DTYPE,
-                     SCHEMA_VERSION, TOPIC_BLOCK, TOPIC_CONFIG, TOPIC_CYCLE, TOPIC_EVENTS)
+from .schema import (
+    BLOCK_SCHEMA_NAME,
+    CYCLE_SCHEMA_NAME,
+    DERIVED_FIELDS,
+    FIELD_NAMES,
+    RECORD_DTYPE,
+    SCHEMA_VERSION,
+    TOPIC_BLOCK,
+    TOPIC_CONFIG,
+    TOPIC_CYCLE,
+    TOPIC_EVENTS,
+)
 
 
 @dataclass

@@ -12,7 +12,6 @@ from .. import __version__
 from ..config import Config
 from ..model import file_sha256, resolve_urdf
 
-
 #: Distributions whose code decides the logged numbers (numba and its llvmlite compile the kernels,
 #: pinocchio the dynamics) or how they are read and configured; ``replay --check`` compares bit for bit.
 VERSIONED = ("numpy", "numba", "llvmlite", "pin", "python-can", "mcap", "pydantic")

@@ -61,7 +61,7 @@ class PlantConfig(Section):
     torque_ripple_periods: Number(lo=0) = 0.0                    # ripple periods per joint revolution
 
     @model_validator(mode="after")
-    def _stiction_above_coulomb(self) -> "PlantConfig":
+    def _stiction_above_coulomb(self) -> PlantConfig:
         if self.stiction is not None:
             bad = np.nonzero(self.stiction < self.coulomb)[0]
             if bad.size:

@@ -59,7 +59,7 @@ _NOISE_BLOCK = 4096                     # ticks of noise drawn at once
 class Plant:
     """True arm state ``q`` (rad), ``v`` (rad/s) advanced by :meth:`step`."""
 
-    def __init__(self, model: RobotModel, cfg: "PlantConfig", h: float, case: "CaseConfig | None" = None,
+    def __init__(self, model: RobotModel, cfg: PlantConfig, h: float, case: CaseConfig | None = None,
                  seed: int = 0, integrator: str | None = None):
         n = model.n
         self.model, self.cfg, self.h, self.case = model, cfg, h, case
@@ -97,7 +97,7 @@ class Plant:
         if self.realistic:
             self._init_realistic(cfg)
 
-    def _init_realistic(self, cfg: "PlantConfig") -> None:
+    def _init_realistic(self, cfg: PlantConfig) -> None:
         n, dt = self.n, self.dt
         r = np.zeros((PK.R_ROWS, n))
         r[PK.R_JM_INV] = 1.0 / cfg.motor_inertia
@@ -124,8 +124,8 @@ class Plant:
         self._motor_side = cfg.position_sensor == "motor"
 
     @classmethod
-    def from_config(cls, cfg: "Config", case: str | None = None, integrator: str | None = None,
-                    seed: int | None = None) -> "Plant":
+    def from_config(cls, cfg: Config, case: str | None = None, integrator: str | None = None,
+                    seed: int | None = None) -> Plant:
         model = RobotModel(cfg.robot.urdf, cfg.plant.mass_scale, cfg.plant.inertia_scale)
         case_cfg = cfg.cases[case] if case is not None else None
         return cls(model, cfg.plant, cfg.h, case_cfg, cfg.seed if seed is None else seed, integrator)

@@ -19,8 +19,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_daemon_e2e import (SLOW_GUEST_HOLD, check_records, daemon_config, drive_tick, fault_record, run_pair, stall_fault,
-                                   state_events)
+from tests.test_daemon_e2e import (
+    SLOW_GUEST_HOLD,
+    check_records,
+    daemon_config,
+    drive_tick,
+    fault_record,
+    run_pair,
+    stall_fault,
+    state_events,
+)
 
 pytestmark = pytest.mark.vcan
 

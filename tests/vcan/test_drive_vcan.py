@@ -19,7 +19,6 @@ from stoftsmc_drivers.base import EventKind
 from stoftsmc_drivers.busload import bus_budget
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_drivers.sdo_setup import setup_writes
-
 from tests.test_drivers_support import ProcessSim, make_config, write_config
 
 pytestmark = pytest.mark.vcan
