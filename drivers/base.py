@@ -22,13 +22,14 @@ from __future__ import annotations
 import select
 import time
 from abc import ABC, abstractmethod
+from typing import cast
 
 import can
 import numpy as np
 
-from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import DriveError
 
+from .bus_config import BusConfig
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .feedback import Counters, DriveEvent, DriveEvents, EventKind, Feedback  # noqa: F401 - the contract's types
 from .framespec import FrameSpec
@@ -61,7 +62,7 @@ class DriveMasterBase(ABC):
         self.buses = open_buses(self.cfg)
         self._bus_list = [self.buses[c.name] for c in self.cfg.channels]
         fds = [fileno_or_none(b) for b in self._bus_list]
-        self._fds = None if None in fds else fds
+        self._fds = None if None in fds else cast("list[int]", fds)
 
     def close(self) -> None:
         """[non-RT] Say goodbye on the bus if possible and release every bus. Idempotent, never raises."""
@@ -80,7 +81,7 @@ class DriveMasterBase(ABC):
         self.open()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # ------------------------------------------------------------------ receive loop [RT]

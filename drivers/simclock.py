@@ -25,6 +25,9 @@ master's silence with no SYNC at all (the heartbeat consumer covers that).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import Any
+
 from .sync_counter import OD_COMM_CYCLE_PERIOD, OD_SYNC_OVERFLOW, OD_SYNC_WINDOW, elapsed, window_periods
 
 EMCY_SYNC_LOST = 0x8100            # CiA 301 Table 21: communication - generic
@@ -36,14 +39,14 @@ _SYNC_OVERFLOW_VALUES = (0,) + tuple(range(2, 241))   # CiA 301: 1 and 241-255 r
 SYNC_ALLOWED = {(OD_SYNC_OVERFLOW, 0): _SYNC_OVERFLOW_VALUES}
 
 
-def check_sync_write(od, index: int) -> int:
+def check_sync_write(od: Any, index: int) -> int:
     """SDO abort code for a write CiA 301 forbids (0x1019 while 0x1006 is not 0), else 0."""
     if index == OD_SYNC_OVERFLOW and od[(OD_COMM_CYCLE_PERIOD, 0)].value != 0:
         return 0x08000022          # data cannot be transferred because of the present device state
     return 0
 
 
-def sync_lost(od, gap: int) -> bool:
+def sync_lost(od: Any, gap: int) -> bool:
     """True when a SYNC ``gap`` periods after the previous one is past the drive's window."""
     period_us = od[(OD_COMM_CYCLE_PERIOD, 0)].value
     return period_us > 0 and gap > window_periods(period_us * 1e-6, od[(OD_SYNC_WINDOW, 0)].value)
@@ -52,7 +55,7 @@ def sync_lost(od, gap: int) -> bool:
 class SyncClock:
     """Plant tick of each channel's SYNCs from their counters (see the module docstring)."""
 
-    def __init__(self, channels):
+    def __init__(self, channels: Iterable[str]) -> None:
         self.tick = {ch: -1 for ch in channels}          # plant tick of the channel's last SYNC
         self._counter: dict[str, int | None] = {ch: None for ch in channels}
 

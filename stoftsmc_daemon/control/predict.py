@@ -19,13 +19,11 @@ Same buffer layout as :mod:`.kernels`.
 
 from __future__ import annotations
 
-from numba import njit
-
-from .kernels import ZS3, V
+from .kernels import ZS3, Buf, V, njit
 
 
 @njit(cache=True)
-def delay_line(fifo, head, tau_cmd, out):
+def delay_line(fifo: Buf, head: int, tau_cmd: Buf, out: Buf) -> int:
     """A d-tick pipeline (``fifo`` is ``(d, n)``, oldest at ``head``): ``out = fifo[head]``,
     ``fifo[head] = tau_cmd``; returns the next head. ``out`` is the torque acting now."""
     for i in range(tau_cmd.shape[0]):
@@ -36,7 +34,7 @@ def delay_line(fifo, head, tau_cmd, out):
 
 
 @njit(cache=True)
-def predict_ahead(b, q, acc, h, q_hat):
+def predict_ahead(b: Buf, q: Buf, acc: Buf, h: float, q_hat: Buf) -> None:
     """Doc eq. P1: from ``x1 = q``, ``x2 = b[V]`` (the law's velocity) and ``z3 = b[ZS3]``::
 
         for j in 0 .. d−1:   x1 ← x1 + h x2;   x2 ← x2 + h (acc[j] + z3)
@@ -57,7 +55,7 @@ def predict_ahead(b, q, acc, h, q_hat):
 
 
 @njit(cache=True)
-def extrapolate_reference(q_ref, v_ref, a_ref, t, q_out, v_out):
+def extrapolate_reference(q_ref: Buf, v_ref: Buf, a_ref: Buf, t: float, q_out: Buf, v_out: Buf) -> None:
     """Doc eq. P2: ``x_r(k+d) ≈ x_r + t ẋ_r + t²/2 ẍ_r``, ``ẋ_r(k+d) ≈ ẋ_r + t ẍ_r``, t = d h."""
     for i in range(q_ref.shape[0]):
         q_out[i] = q_ref[i] + t * v_ref[i] + 0.5 * t * t * a_ref[i]

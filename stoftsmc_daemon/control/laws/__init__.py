@@ -12,6 +12,8 @@ Adding a law: write ``laws/<name>.py`` with a :class:`~.base.Law` subclass
 
 from __future__ import annotations
 
+from typing import Any
+
 from ...errors import ConfigError
 from .base import Law
 from .computed_torque import ComputedTorque
@@ -50,7 +52,7 @@ def law_names(*groups: str) -> tuple[str, ...]:
     return tuple(n for n, law in LAWS.items() if not groups or law.group in groups)
 
 
-def linear_loops() -> dict:
+def linear_loops() -> dict[str, Any]:
     """Every registered law's linear closed loop (``Law.linear``, None if it has none), for
     :func:`..delay.delay_report`."""
     return {n: law.linear for n, law in LAWS.items()}

@@ -25,6 +25,8 @@ at most :data:`MAX_DELAY` ticks.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ...errors import ConfigError
@@ -40,7 +42,8 @@ class CompensatedStoLaw(SlidingModeLaw):
     has_observer = True
     group = "compensated"
 
-    def __init__(self, model, gains, h, buf, relaxation=0.0, delay_ticks=0):
+    def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
+                 delay_ticks: int = 0) -> None:
         super().__init__(model, gains, h, buf, relaxation, delay_ticks)
         d, n = delay_ticks, self.n
         if d > MAX_DELAY:
@@ -53,7 +56,7 @@ class CompensatedStoLaw(SlidingModeLaw):
         self._e1, self._e2 = buf[K.E1], buf[K.E2]
         P.warm_up()   # compile/load the prediction kernels now, not on the real-time loop's first tick
 
-    def step(self, q, q_ref, v_ref, a_ref, k):
+    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m, d, h = self.buf, self.model, self.delay_ticks, self.h
         if k == 0:
             # At start the drives hold the arm with its gravity torque, at the first measured

@@ -3,6 +3,8 @@ the STO fed the acting torque (docs/delay-compensation.md eq. P1–P4; beyond th
 
 from __future__ import annotations
 
+from typing import Any
+
 from .compensated import CompensatedStoLaw, compensated_loop
 from .sliding import fill_observer, fill_surface
 from .sto_lsmc import Gains
@@ -14,6 +16,6 @@ class StoLsmcDc(CompensatedStoLaw):
     linear = compensated_loop("lsmc")
     terminal = False
 
-    def set_gains(self, gains):
+    def set_gains(self, gains: Any) -> None:
         fill_surface(self.g, gains.lsmc.C1, 0.0, self.h)
         fill_observer(self.g, gains.sto, self.h)
