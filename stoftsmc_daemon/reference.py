@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Union
 
 import numpy as np
 from pydantic import BeforeValidator, Discriminator, Tag, ValidationInfo, field_validator, model_validator
@@ -101,7 +101,7 @@ def _kind(v) -> str | None:
     return None if k is None else TAG_PREFIX + str(k)
 
 
-ReferenceConfig = Annotated[tuple(Annotated[c, Tag(TAG_PREFIX + k)] for k, c in _KINDS.items()),
+ReferenceConfig = Annotated[Union[tuple(Annotated[c, Tag(TAG_PREFIX + k)] for k, c in _KINDS.items())],
                             Discriminator(_kind)]
 
 
