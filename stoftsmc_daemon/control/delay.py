@@ -50,7 +50,9 @@ O(h c1): z² − z + 1 = 0, |z| = 1 (marginal); in general z² − z + (1 − λ
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -83,11 +85,11 @@ class LinearLoop:
         names = ["e1", "e2"] + (["x2t", "x3t"] if self.observer else [])
         return names + [f"u{j}" for j in range(1, d + self.extra_history + 1)]   # u_j = u(k − j)
 
-    def joint(self, gains, i: int, h: float, lam: float, inertia: float) -> JointLaw:
+    def joint(self, gains: Any, i: int, h: float, lam: float, inertia: float) -> JointLaw:
         """Joint ``i``'s parameters from a gain set (raises ConfigError when a key is missing)."""
         raise NotImplementedError
 
-    def control(self, p: JointLaw, d: int, x: dict) -> float:
+    def control(self, p: JointLaw, d: int, x: dict[str, float]) -> float:
         """``u(k)`` from the state ``x`` (by name)."""
         raise NotImplementedError
 
@@ -95,7 +97,7 @@ class LinearLoop:
         """The acceleration the observer is fed: the commanded ``u(k)`` (the paper's laws)."""
         return u
 
-    def step(self, p: JointLaw, d: int, x: dict) -> dict:
+    def step(self, p: JointLaw, d: int, x: dict[str, float]) -> dict[str, float]:
         h, u = p.h, self.control(p, d, x)
         acting = u if d == 0 else x[f"u{d}"]
         out = {"e1": x["e1"] + h * x["e2"], "e2": x["e2"] - h * p.gain * acting}
@@ -115,17 +117,17 @@ class SlidingLoop(LinearLoop):
     analysis only); ``compensated``: the law on the errors predicted d ticks ahead, the STO fed
     the acting torque (docs/delay-compensation.md)."""
 
-    def __init__(self, c1_key: str, estimator: str = "sto", compensated: bool = False):
+    def __init__(self, c1_key: str, estimator: str = "sto", compensated: bool = False) -> None:
         self.c1_key, self.estimator, self.compensated = c1_key, estimator, compensated
         self.observer = estimator == "sto"
         self.extra_history = 1 if estimator == "dem" else 0
 
-    def joint(self, gains, i, h, lam, inertia):
+    def joint(self, gains: Any, i: int, h: float, lam: float, inertia: float) -> JointLaw:
         sto = gains.sto if self.observer else None
         return JointLaw(h=h, c1=float(getattr(gains, self.c1_key).C1[i]), lam=float(lam),
                         L3=float(sto.L3[i]) if sto else 0.0, L4=float(sto.L4[i]) if sto else 0.0)
 
-    def control(self, p, d, x):
+    def control(self, p: JointLaw, d: int, x: dict[str, float]) -> float:
         h, e1, e2 = p.h, x["e1"], x["e2"]
         if self.estimator == "dem":
             x3t = x["u1"] - p.gain * x[f"u{1 + d}"]
@@ -140,7 +142,7 @@ class SlidingLoop(LinearLoop):
         s = e2 + p.c1 * e1
         return ((1.0 + h * p.c1) * e2 + p.c1 * e1 - p.lam * s) / h + x3t   # − z3, z3 = d − x̃3, d ≡ 0
 
-    def fed(self, u, acting):
+    def fed(self, u: float, acting: float) -> float:
         return acting if self.compensated else u
 
 
@@ -148,22 +150,22 @@ class GainLoop(LinearLoop):
     """``u = (Kp e1 + Kd e2) / m``: PD + g (``per_inertia``, m the joint's inertia at q0) or
     computed torque (m = 1: ẍr and nle cancel)."""
 
-    def __init__(self, key: str, per_inertia: bool):
+    def __init__(self, key: str, per_inertia: bool) -> None:
         self.key, self.per_inertia = key, per_inertia
 
-    def joint(self, gains, i, h, lam, inertia):
+    def joint(self, gains: Any, i: int, h: float, lam: float, inertia: float) -> JointLaw:
         g = getattr(gains, self.key)
         return JointLaw(h=h, lam=float(lam), kp=float(g.Kp[i]), kd=float(g.Kd[i]),
                         inertia=float(inertia) if self.per_inertia else 1.0)
 
-    def control(self, p, d, x):
+    def control(self, p: JointLaw, d: int, x: dict[str, float]) -> float:
         return (p.kp * x["e1"] + p.kd * x["e2"]) / p.inertia
 
 
 EXACT_LSMC = SlidingLoop("lsmc", estimator="exact")   # analysis only: the e2 loop on its own
 
 
-def loop_of(law) -> LinearLoop | None:
+def loop_of(law: Any) -> LinearLoop | None:
     """A :class:`LinearLoop`, or a law class (its :attr:`linear`), or ``"exact-lsmc"`` → the loop.
 
     Law names are resolved by the caller through the registry
@@ -173,16 +175,18 @@ def loop_of(law) -> LinearLoop | None:
         return law
     if law == "exact-lsmc":
         return EXACT_LSMC
-    return law.linear
+    linear: LinearLoop | None = law.linear
+    return linear
 
 
-def closed_loop_matrix(law, p: JointLaw, d: int) -> tuple[np.ndarray, list[str]]:
+def closed_loop_matrix(law: Any, p: JointLaw, d: int) -> tuple[np.ndarray, list[str]]:
     """``A`` of ``x(k+1) = A x(k)`` for one joint and its state names.
 
     The constant disturbance is left out: it is an input, and with it the error
     system is ``A`` plus a constant, which does not change stability.
     """
     loop = loop_of(law)
+    assert loop is not None, law   # callers pass laws with a linear model
     names = loop.states(d)
     A = np.zeros((len(names), len(names)))
     for j, name in enumerate(names):
@@ -204,23 +208,26 @@ def verdict(radius: float) -> str:
     return "marginal" if radius <= 1.0 + MARGINAL_TOL else "unstable"
 
 
-def joint_laws(gains, law, h: float, relaxation: float, inertia: np.ndarray) -> list[JointLaw]:
+def joint_laws(gains: Any, law: Any, h: float, relaxation: float, inertia: np.ndarray) -> list[JointLaw]:
     """Per-joint :class:`JointLaw` of ``law`` from a :class:`~.laws.gains.GainSet`."""
     loop = loop_of(law)
+    assert loop is not None, law   # callers pass laws with a linear model
     return [loop.joint(gains, i, h, relaxation, inertia[i]) for i in range(len(inertia))]
 
 
-def law_report(gains, law, h: float, relaxation: float, inertia: np.ndarray, delays=DELAYS) -> dict:
+def law_report(gains: Any, law: Any, h: float, relaxation: float, inertia: np.ndarray,
+               delays: Iterable[int] = DELAYS) -> dict[int, dict[str, Any]]:
     """``{d: {"radius": [per joint], "max": r, "verdict": ...}}`` of one law."""
     per = joint_laws(gains, law, h, relaxation, inertia)
-    out = {}
+    out: dict[int, dict[str, Any]] = {}
     for d in delays:
         radii = [spectral_radius(closed_loop_matrix(law, p, d)[0]) for p in per]
         out[d] = {"radius": radii, "max": max(radii), "verdict": verdict(max(radii))}
     return out
 
 
-def delay_report(gains, h: float, relaxation: float, inertia: np.ndarray, loops: dict, delays=DELAYS) -> dict:
+def delay_report(gains: Any, h: float, relaxation: float, inertia: np.ndarray, loops: dict[str, LinearLoop | None],
+                 delays: Iterable[int] = DELAYS) -> dict[str, Any]:
     """``{law: {d: {...}} | None}`` for one gain set; ``loops`` maps law names to their
     :class:`LinearLoop` (``laws.linear_loops()``: every registered law).
 
@@ -228,7 +235,7 @@ def delay_report(gains, h: float, relaxation: float, inertia: np.ndarray, loops:
     """
     from ..errors import ConfigError
 
-    out: dict = {}
+    out: dict[str, Any] = {}
     for name, loop in loops.items():
         if loop is None:
             out[name] = None
