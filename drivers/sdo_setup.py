@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-
-from stoftsmc_daemon.config import BusConfig, DriveConfig
+from typing import TYPE_CHECKING, cast
 
 from . import cia402 as c
+from .bus_config import BusConfig, DriveConfig
 from .units import JointScaling
+
+if TYPE_CHECKING:
+    from .cia402_config import Cia402Options
 
 # Reactions when things go wrong, chosen for an arm that hangs under gravity:
 # losing the master (heartbeat consumer 0x1016 timeout) is treated as a fault
@@ -66,13 +69,18 @@ class ObjectWrite:
         return f"0x{self.index:04X}:{self.sub:02X} = {self.data.hex(' ')} ({self.why})"
 
 
+def _options(bus: BusConfig) -> Cia402Options:
+    """``bus.options``: the CiA 402 master's options (``bus.cia402``), typed."""
+    return cast("Cia402Options", bus.options)
+
+
 def vendor_writes(drive: DriveConfig, bus: BusConfig) -> list[ObjectWrite]:
     """The DCF values and ``sdo:`` entries of one drive; ConfigError naming the key if the file refuses one."""
     from stoftsmc_daemon.errors import ConfigError
 
     from . import od as eds
 
-    opts = bus.options
+    opts = _options(bus)
     name = opts.drive_eds(drive.joint)
     key = f"bus.cia402.drives.{drive.joint}.eds" if name != opts.eds else "bus.cia402.eds"
     try:
@@ -110,7 +118,8 @@ def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: st
 
 def statusword_inhibit(bus: BusConfig) -> int:
     """0x1801:03 of the event-driven TPDO2 in units of 100 µs."""
-    return round(bus.options.statusword_inhibit_ms * 10)
+    inhibit_ms: float = _options(bus).statusword_inhibit_ms
+    return round(inhibit_ms * 10)
 
 
 def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
@@ -132,7 +141,7 @@ def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
         w.append(SdoWrite(c.OD_TPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"TPDO{k + 1} off"))
     w += _pdo(c.OD_RPDO_COMM, c.OD_RPDO_MAP, c.RPDO1_BASE + n, c.RPDO1_MAP, "RPDO1")
     w += _pdo(c.OD_TPDO_COMM, c.OD_TPDO_MAP, c.TPDO1_BASE + n, c.TPDO1_MAP, "TPDO1")
-    if bus.options.statusword == "every_sync":
+    if _options(bus).statusword == "every_sync":
         w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2")
     else:
         w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2",
