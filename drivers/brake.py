@@ -42,7 +42,9 @@ class BrakeConfig(Section):
 
     def ticks(self, h: float) -> tuple[list[int], list[int]]:
         """(engage, release) per joint in ticks of ``h`` s, rounded up."""
-        up = lambda t: int(math.ceil(float(t) / h - 1e-9))   # noqa: E731
+        def up(t: float) -> int:
+            return int(math.ceil(float(t) / h - 1e-9))
+
         return [up(t) for t in self.engage_s], [up(t) for t in self.release_s]
 
 

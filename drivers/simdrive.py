@@ -42,6 +42,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import can
 import numpy as np
@@ -83,7 +84,7 @@ class Injections:
 class SimDrive:
     """All configured drives on their channels plus the plant; see the module docstring."""
 
-    def __init__(self, cfg: Config, plant, injections: Injections | None = None):
+    def __init__(self, cfg: Config, plant: Any, injections: Injections | None = None) -> None:
         if cfg.bus is None:
             raise ConfigError("bus: simdrive needs a bus section (channels and drives)")
         self.cfg = cfg
@@ -109,7 +110,7 @@ class SimDrive:
         self._tau = np.zeros(len(self.nodes))
         self._started = False
         self._exit: tuple[int, str] | None = None
-        self._own = {ch.name: set() for ch in cfg.bus.channels}
+        self._own: dict[str, set[int]] = {ch.name: set() for ch in cfg.bus.channels}
         for n in self.nodes:
             for base in (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE, c.EMCY_BASE,
                          c.SDO_TX_BASE, c.HEARTBEAT_BASE):
@@ -117,7 +118,10 @@ class SimDrive:
 
     # ------------------------------------------------------------------ buses
     def open(self, buses: dict[str, can.BusABC] | None = None) -> None:
-        self.buses = buses if buses is not None else open_buses(self.cfg.bus)
+        if buses is None:
+            assert self.cfg.bus is not None                 # __init__ refuses a config without one
+            buses = open_buses(self.cfg.bus)
+        self.buses = buses
         for name, nodes in self.by_channel.items():
             for n in nodes.values():
                 self._send(name, n.bootup())
@@ -144,7 +148,7 @@ class SimDrive:
         names = list(self.buses)
         buses = [self.buses[n] for n in names]
         fds = [fileno_or_none(b) for b in buses]
-        queues = {n: deque() for n in names}
+        queues: dict[str, deque[can.Message]] = {n: deque() for n in names}
         while self._exit is None:
             now = time.monotonic()
             if (stop is not None and stop.is_set()) or (t_end is not None and now >= t_end):
@@ -170,14 +174,14 @@ class SimDrive:
             if next_event is not None:                      # an event held back by its inhibit time
                 wait = max(0.0, min(wait, next_event - now))
             if None not in fds:
-                select.select(fds, (), (), wait)
+                select.select(cast("list[int]", fds), (), (), wait)
             else:
                 time.sleep(min(wait, 100e-6))
         code, reason = self._exit
         log.info("simdrive: %s", reason)
         return code
 
-    def _process(self, queues: dict[str, deque]) -> None:
+    def _process(self, queues: dict[str, deque[can.Message]]) -> None:
         """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
         while any(queues.values()) and self._exit is None:
             for name, q in queues.items():
@@ -264,9 +268,11 @@ class SimDrive:
         qm = plant.q if qm is None else qm
         for j, n in enumerate(self.nodes):
             self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
-            if n.brake.closed and (not self.held[j] or self.tick < 0):
+            brake = n.brake
+            assert brake is not None                    # __init__ gives every node one
+            if brake.closed and (not self.held[j] or self.tick < 0):
                 self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
-            self.held[j] = n.brake.closed
+            self.held[j] = brake.closed
         if inj.plant_nan is not None and k == inj.plant_nan:
             self._tau[:] = np.nan                       # the simulation blows up
         if k >= 1 and not self.held.all():

@@ -24,15 +24,18 @@ from __future__ import annotations
 
 import struct
 from collections import Counter
-
-from stoftsmc_daemon.config import DriveConfig
+from typing import TYPE_CHECKING, Any
 
 from . import cia402 as c
 from . import emcy, simclock
 from . import od as eds
+from .bus_config import DriveConfig
 from .cia402 import NmtCommand, NmtState, State
 from .od import Obj
 from .units import JointScaling
+
+if TYPE_CHECKING:
+    from .brake import DriveBrake
 
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
@@ -46,7 +49,7 @@ _ALLOWED = {(c.OD_MODES_OF_OPERATION, 0): (0, c.MODE_CST), **simclock.SYNC_ALLOW
             **{(comm + k, 2): _TRANSMISSION_TYPES for comm in (c.OD_RPDO_COMM, c.OD_TPDO_COMM) for k in range(4)}}
 
 
-def _eds(node: int):
+def _eds(node: int) -> Any:
     return eds.import_eds(str(eds.resolve_eds(eds.SIMDRIVE_EDS)), node)
 
 
@@ -67,7 +70,7 @@ class SimNode:
         self.rejected: Counter[str] = Counter()
         self.silent = False            # fault injection: sends nothing at all
         self._server = eds.OdServer(self.node_id, _eds(self.node_id), lambda: self.od, self._sdo_write)
-        self.brake = None              # a DriveBrake (drivers/brake.py): automatic brake control, or none
+        self.brake: DriveBrake | None = None   # a DriveBrake (drivers/brake.py): automatic brake control, or none
         self._reset_all()
 
     # ------------------------------------------------------------------ resets
@@ -111,9 +114,9 @@ class SimNode:
     def _compile(self) -> None:
         """Precompile the enabled PDOs: synchronous RPDOs cob_id -> (Struct, [(index, sub)]),
         synchronous TPDOs [(cob_id, Struct, keys)], event-driven TPDOs [(cob_id, Struct, keys, inhibit s)]."""
-        self.rpdos: dict[int, tuple[struct.Struct, list]] = {}
-        self.tpdos: list[tuple[int, struct.Struct, list]] = []
-        self.event_tpdos: list[tuple[int, struct.Struct, list, float]] = []
+        self.rpdos: dict[int, tuple[struct.Struct, list[tuple[int, int]]]] = {}
+        self.tpdos: list[tuple[int, struct.Struct, list[tuple[int, int]]]] = []
+        self.event_tpdos: list[tuple[int, struct.Struct, list[tuple[int, int]], float]] = []
         self._ev_last: dict[int, tuple[bytes | None, float]] = {}   # cob -> (payload sent, when)
         self.next_event_s: float | None = None      # a change held back by the inhibit time is due then
         for k in range(4):
