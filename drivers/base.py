@@ -31,9 +31,12 @@ from stoftsmc_daemon.errors import DriveError
 
 from .bus_config import BusConfig
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
-from .feedback import Counters, DriveEvent, DriveEvents, EventKind, Feedback  # noqa: F401 - the contract's types
+from .feedback import Counters, DriveEvent, DriveEvents, EventKind, Feedback
 from .framespec import FrameSpec
 from .units import JointScaling
+
+# The contract's types are re-exported with the base class.
+__all__ = ["Counters", "DriveEvent", "DriveEvents", "DriveMasterBase", "EventKind", "Feedback"]
 
 
 class DriveMasterBase(ABC):

@@ -28,20 +28,21 @@ A tick as the daemon runs it::
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import can
 import numpy as np
 
-from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import DriveError, FaultLatched
 
 from . import cia402 as c
 from . import emcy as emcy_mod
 from . import sdo
 from .base import DriveEvent, DriveMasterBase, EventKind, Feedback
+from .bus_config import BusConfig
 from .framespec import FrameSpec
 from .heartbeat import HeartbeatConsumer
-from .sdo_setup import setup_writes, vendor_writes
+from .sdo_setup import ObjectWrite, SdoWrite, cia402_options, setup_writes, vendor_writes
 from .sync_counter import OVERFLOW, advance, sync_writes
 
 # Receive-table kinds.
@@ -71,7 +72,7 @@ class Cia402Master(DriveMasterBase):
         self._vel = np.zeros(n, dtype=np.int64)
         self._got1 = [False] * n
         self._got2 = [False] * n
-        self._sw_every_sync = bus_cfg.options.statusword == "every_sync"
+        self._sw_every_sync = cia402_options(bus_cfg).statusword == "every_sync"
         self._per_tick = 2 if self._sw_every_sync else 1     # feedback frames per drive per tick
         self._sw_seen = [False] * n                         # a TPDO2 arrived since configure()
         self._pending = 0
@@ -112,7 +113,7 @@ class Cia402Master(DriveMasterBase):
         for d in bus_cfg.drives:
             if d.channel == channel:
                 out.append(FrameSpec(c.TPDO1_BASE + d.node_id, c.TPDO1.size))
-                if bus_cfg.options.statusword == "every_sync":
+                if cia402_options(bus_cfg).statusword == "every_sync":
                     out.append(FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size))
                 out.append(FrameSpec(c.RPDO1_BASE + d.node_id, c.RPDO1.size))
         return out
@@ -120,9 +121,9 @@ class Cia402Master(DriveMasterBase):
     @classmethod
     def event_frames(cls, bus_cfg: BusConfig, channel: str) -> list[tuple[FrameSpec, str]]:
         """With ``statusword: on_change``: TPDO2 (2 B) per drive, on a statusword change, inhibit time apart."""
-        if bus_cfg.options.statusword == "every_sync":
+        if cia402_options(bus_cfg).statusword == "every_sync":
             return []
-        why = f"statusword on change, inhibit {bus_cfg.options.statusword_inhibit_ms:g} ms"
+        why = f"statusword on change, inhibit {cia402_options(bus_cfg).statusword_inhibit_ms:g} ms"
         return [(FrameSpec(c.TPDO2_BASE + d.node_id, c.TPDO2.size), why)
                 for d in bus_cfg.drives if d.channel == channel]
 
@@ -179,6 +180,7 @@ class Cia402Master(DriveMasterBase):
                 fb.counters.late += 1
             elif self._got1[j]:
                 fb.counters.duplicate += 1
+                assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
                 fb.duplicate[j] = True
             else:
                 pos, vel = c.TPDO1.unpack(data)
@@ -247,6 +249,7 @@ class Cia402Master(DriveMasterBase):
         for j in range(self.n):
             self._got1[j] = False
             self._got2[j] = False
+        assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
         fb.duplicate[:] = False
         self._pending = self._per_tick * self.n
         self._in_tick = True
@@ -293,6 +296,7 @@ class Cia402Master(DriveMasterBase):
         np.equal(tmp, 0x08, out=fb.fault)
         np.equal(tmp, 0x0F, out=self._b)
         np.logical_or(fb.fault, self._b, out=fb.fault)
+        assert fb.alive is not None                   # Feedback.__post_init__ sets it
         self.heartbeats.check(time.monotonic_ns(), fb.alive)
         return fb
 
@@ -330,7 +334,7 @@ class Cia402Master(DriveMasterBase):
         for j in range(self.n):
             self._cw[j] = c.Cw.SWITCH_ON
 
-    def _send_rpdos(self, permille) -> None:
+    def _send_rpdos(self, permille: np.ndarray) -> None:
         pack, cw = c.RPDO1.pack_into, self._cw
         for j, msg in enumerate(self._rpdo):
             pack(msg.data, 0, cw[j], int(permille[j]))
@@ -369,8 +373,9 @@ class Cia402Master(DriveMasterBase):
         from .od_client import SetupSession
 
         self._need_open()
-        sync = sync_writes(self.h, self.cfg.options.sync_window_ms)   # 0x1006/0x1019/0x1007, CiA 301 order
-        plans = [vendor_writes(d, self.cfg) + setup_writes(d, self.cfg) + sync for d in self.cfg.drives]
+        sync = sync_writes(self.h, cia402_options(self.cfg).sync_window_ms)   # 0x1006/0x1019/0x1007, CiA 301 order
+        plans: list[list[SdoWrite | ObjectWrite]] = [[*vendor_writes(d, self.cfg), *setup_writes(d, self.cfg), *sync]
+                                                     for d in self.cfg.drives]
         for j in range(self.n):
             self._sw_seen[j] = False    # re-mapped below; each drive sends TPDO2 on NMT start
         for j in range(self.n):
@@ -381,9 +386,9 @@ class Cia402Master(DriveMasterBase):
             self._nmt(j, c.NmtCommand.START)
         self.heartbeats.start(time.monotonic_ns())   # the master's consumer times each drive from NMT start
 
-    def _set_up(self, j: int, client, plan) -> None:
+    def _set_up(self, j: int, client: Any, plan: list[SdoWrite | ObjectWrite]) -> None:
         """One drive's set-up on its own thread: device type, then every write of ``plan`` in order."""
-        from canopen.sdo import SdoAbortedError, SdoCommunicationError
+        from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
         what = "read of 0x1000 device type"
         try:
@@ -416,6 +421,7 @@ class Cia402Master(DriveMasterBase):
                 return
             enabling = target == c.State.OPERATION_ENABLED
             for j in range(self.n):
+                assert fb.alive is not None                   # Feedback.__post_init__ sets it
                 if enabling and not fb.alive[j]:
                     raise DriveError(f"{verb}: {self._where[j]}: {self.heartbeats.describe(j)}")
                 if enabling and not reset_faults and states[j] in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):

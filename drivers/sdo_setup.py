@@ -69,7 +69,7 @@ class ObjectWrite:
         return f"0x{self.index:04X}:{self.sub:02X} = {self.data.hex(' ')} ({self.why})"
 
 
-def _options(bus: BusConfig) -> Cia402Options:
+def cia402_options(bus: BusConfig) -> Cia402Options:
     """``bus.options``: the CiA 402 master's options (``bus.cia402``), typed."""
     return cast("Cia402Options", bus.options)
 
@@ -80,7 +80,7 @@ def vendor_writes(drive: DriveConfig, bus: BusConfig) -> list[ObjectWrite]:
 
     from . import od as eds
 
-    opts = _options(bus)
+    opts = cia402_options(bus)
     name = opts.drive_eds(drive.joint)
     key = f"bus.cia402.drives.{drive.joint}.eds" if name != opts.eds else "bus.cia402.eds"
     try:
@@ -118,7 +118,7 @@ def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: st
 
 def statusword_inhibit(bus: BusConfig) -> int:
     """0x1801:03 of the event-driven TPDO2 in units of 100 µs."""
-    inhibit_ms: float = _options(bus).statusword_inhibit_ms
+    inhibit_ms: float = cia402_options(bus).statusword_inhibit_ms
     return round(inhibit_ms * 10)
 
 
@@ -141,7 +141,7 @@ def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
         w.append(SdoWrite(c.OD_TPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"TPDO{k + 1} off"))
     w += _pdo(c.OD_RPDO_COMM, c.OD_RPDO_MAP, c.RPDO1_BASE + n, c.RPDO1_MAP, "RPDO1")
     w += _pdo(c.OD_TPDO_COMM, c.OD_TPDO_MAP, c.TPDO1_BASE + n, c.TPDO1_MAP, "TPDO1")
-    if _options(bus).statusword == "every_sync":
+    if cia402_options(bus).statusword == "every_sync":
         w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2")
     else:
         w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2",
