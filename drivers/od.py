@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import logging
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 EDS_DIR = Path(__file__).resolve().parent / "eds"
 SIMDRIVE_EDS = "stoftsmc-simdrive.eds"
@@ -54,7 +55,7 @@ def resolve_eds(name: str) -> Path:
 
 
 @cache
-def import_eds(path: str, node_id: int):
+def import_eds(path: str, node_id: int) -> Any:
     """``canopen.import_od`` of one file for one node (``$NODEID`` resolved); cached, treat as read-only."""
     import canopen
 
@@ -64,7 +65,7 @@ def import_eds(path: str, node_id: int):
         raise ValueError(f"{path}: not a readable EDS/DCF ({type(exc).__name__}: {exc})") from None
 
 
-def variables(od):
+def variables(od: Any) -> Iterator[tuple[tuple[int, int], Any]]:
     """Every (index, sub) -> ODVariable of a dictionary (records and arrays flattened)."""
     from canopen import objectdictionary as cod
 
@@ -77,10 +78,10 @@ def variables(od):
                 yield (index, sub), obj[sub]
 
 
-def objects(od, allowed: dict[tuple[int, int], tuple[int, ...]] | None = None) -> dict[tuple[int, int], Obj]:
+def objects(od: Any, allowed: dict[tuple[int, int], tuple[int, ...]] | None = None) -> dict[tuple[int, int], Obj]:
     """The numeric entries of ``od`` as fresh :class:`Obj`, at their DCF value or EDS default."""
     allowed = allowed or {}
-    out = {}
+    out: dict[tuple[int, int], Obj] = {}
     for key, var in variables(od):
         fmt = _FMT.get(var.data_type)
         if fmt is None:
@@ -91,12 +92,12 @@ def objects(od, allowed: dict[tuple[int, int], tuple[int, ...]] | None = None) -
     return out
 
 
-def dcf_values(od) -> list[tuple[int, int, object]]:
+def dcf_values(od: Any) -> list[tuple[int, int, object]]:
     """``(index, sub, value)`` of every writable entry with a DCF ``ParameterValue`` (an EDS has none)."""
     return [(i, s, var.value) for (i, s), var in variables(od) if var.value is not None and var.writable]
 
 
-def encode(od, index: int, sub: int, value) -> bytes:
+def encode(od: Any, index: int, sub: int, value: object) -> bytes:
     """``value`` as the object's bytes per the dictionary; ValueError naming what is wrong."""
     from canopen import objectdictionary as cod
 
@@ -116,7 +117,8 @@ def encode(od, index: int, sub: int, value) -> bytes:
     elif not isinstance(value, str) and var.data_type in (cod.VISIBLE_STRING, cod.UNICODE_STRING):
         raise ValueError(f"0x{index:04X}:{sub:02X} ({var.name}) expects a string, got {value!r}")
     try:
-        return var.encode_raw(value)
+        raw: bytes = var.encode_raw(value)
+        return raw
     except (struct.error, ValueError, TypeError) as exc:
         raise ValueError(f"0x{index:04X}:{sub:02X} ({var.name}): cannot encode {value!r} ({exc})") from None
 
@@ -124,10 +126,10 @@ def encode(od, index: int, sub: int, value) -> bytes:
 class _Outbox:
     """Stands in for canopen's Network: the server's frames are collected, not sent."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.frames: list[tuple[int, bytes]] = []
 
-    def send_message(self, can_id: int, data, remote: bool = False) -> None:
+    def send_message(self, can_id: int, data: bytes | bytearray, remote: bool = False) -> None:
         self.frames.append((can_id, bytes(data)))
 
 
@@ -139,14 +141,15 @@ class OdServer:
     or a CiA 301 abort code. Strings live in canopen's own store.
     """
 
-    def __init__(self, node_id: int, od, objects_: Callable[[], dict], on_write: Callable[..., int]):
+    def __init__(self, node_id: int, od: Any, objects_: Callable[[], dict[tuple[int, int], Obj]],
+                 on_write: Callable[..., int]) -> None:
         from canopen import LocalNode
-        from canopen.sdo import SdoAbortedError
+        from canopen.sdo.exceptions import SdoAbortedError
 
         self._abort = SdoAbortedError
         self._objects = objects_
         self._on_write = on_write
-        self.node = LocalNode(node_id, od)
+        self.node: Any = LocalNode(node_id, od)
         self._keys = {key for key, _ in variables(od)}    # canopen answers any sub-index of a VAR
         self.node._write_callbacks.clear()      # canopen's own 0x1017 hook would start a heartbeat thread
         self.node.add_read_callback(self._read)
@@ -176,12 +179,12 @@ class OdServer:
         if (index, subindex) not in self._keys:
             raise self._abort(0x06090011)
 
-    def _read(self, index: int, subindex: int, od):
+    def _read(self, index: int, subindex: int, od: Any) -> int | None:
         self._known(index, subindex)
         obj = self._objects().get((index, subindex))
         return None if obj is None else obj.value
 
-    def _write(self, index: int, subindex: int, od, data: bytes) -> None:
+    def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         self._known(index, subindex)
         obj = self._objects().get((index, subindex))
         if obj is None:

@@ -15,6 +15,7 @@ import select
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import can
 
@@ -31,7 +32,7 @@ class _Network:
     def __init__(self, session: SetupSession, bus: can.BusABC):
         self.session, self.bus = session, bus
 
-    def send_message(self, can_id: int, data, remote: bool = False) -> None:
+    def send_message(self, can_id: int, data: bytes | bytearray, remote: bool = False) -> None:
         msg = can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=False)
         with self.session.lock:
             self.session.master._send(self.bus, msg)
@@ -40,15 +41,15 @@ class _Network:
 class SetupSession:
     """Run ``work(j, client)`` for every joint j concurrently; ``client`` is its canopen ``SdoClient``."""
 
-    def __init__(self, master, timeout_s: float, attempts: int):
+    def __init__(self, master: Any, timeout_s: float, attempts: int) -> None:
         from canopen import ObjectDictionary
-        from canopen.sdo import SdoClient
+        from canopen.sdo.client import SdoClient
 
         self.master = master
         self.lock = threading.Lock()
-        self.clients = []
+        self.clients: list[Any] = []
         for j, d in enumerate(master.cfg.drives):
-            cl = SdoClient(c.SDO_RX_BASE + d.node_id, c.SDO_TX_BASE + d.node_id, ObjectDictionary())
+            cl: Any = SdoClient(c.SDO_RX_BASE + d.node_id, c.SDO_TX_BASE + d.node_id, ObjectDictionary())
             cl.network = _Network(self, master._drive_bus[j])
             cl.RESPONSE_TIMEOUT = timeout_s
             cl.MAX_RETRIES = attempts
