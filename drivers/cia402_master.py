@@ -154,7 +154,7 @@ class Cia402Master(DriveMasterBase):
         # Reset communication: drives drop back to their default (no heartbeat consumer), so a
         # clean exit does not end in a heartbeat-loss fault.
         self.heartbeats.stop()
-        for j, d in enumerate(self.cfg.drives):
+        for j, _d in enumerate(self.cfg.drives):
             self._nmt(j, c.NmtCommand.RESET_COMMUNICATION)
 
     def _need_open(self) -> None:

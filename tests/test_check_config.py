@@ -54,7 +54,7 @@ def ur5_run(tmp_path_factory):
 
 
 def test_ur5_exit0_and_json_keys(ur5_run):
-    rc, text, err, doc = ur5_run
+    rc, _text, err, doc = ur5_run
     assert rc == 0, err
     for key in ("h", "channels", "gains", "bus"):
         assert key in doc

@@ -340,7 +340,7 @@ def test_tracking_case_i_one_record_per_tick(tmp_path):
 @pytest.mark.slow
 def test_replay_check_passes_on_the_daemons_log(tmp_path):
     config = daemon_config(tmp_path)
-    code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", 1.0))
+    code, _out, err, run = run_pair(tmp_path, config, run_options=("--duration", 1.0))
     counts = check_records(run)
     # The log must re-run bit for bit whatever ended the run (replay stops at a fault tick).
     res = subprocess.run(_cli("replay", run.files[0], "--check"), cwd=REPO, capture_output=True, text=True)
@@ -354,7 +354,7 @@ def test_replay_check_passes_on_the_daemons_log(tmp_path):
 def test_silenced_drive_faults_after_n_ticks_with_zero_current(tmp_path):
     n_missing = 5
     config = daemon_config(tmp_path, **{"safety.feedback_missing_ticks": n_missing})
-    code, out, err, run = run_pair(tmp_path, config, sim_options=("--silence", "can1:2@150"),
+    code, _out, err, run = run_pair(tmp_path, config, sim_options=("--silence", "can1:2@150"),
                                    run_options=("--duration", 10))
     assert code == 1
     assert "no feedback from joint 5" in err.strip().splitlines()[-1]
@@ -376,10 +376,10 @@ def test_silenced_drive_faults_after_n_ticks_with_zero_current(tmp_path):
 @pytest.mark.slow
 def test_killed_simulated_drive_faults(tmp_path):
     config = daemon_config(tmp_path)
-    code, out, err, run = run_pair(tmp_path, config, sim_options=("--exit-at", "200"), run_options=("--duration", 10))
+    code, _out, err, run = run_pair(tmp_path, config, sim_options=("--exit-at", "200"), run_options=("--duration", 10))
     assert code == 1
     assert "no feedback" in err.strip().splitlines()[-1]
-    i, rec = fault_record(run)
+    _i, rec = fault_record(run)
     fault = state_events(run)[-1]
     print(f"simdrive killed at its tick 200: fault at daemon tick {rec['tick']}, "
           f"{fault['data']['sync'] - 200} SYNCs later")
@@ -389,7 +389,7 @@ def test_killed_simulated_drive_faults(tmp_path):
 @pytest.mark.slow
 def test_emcy_faults_in_the_tick_it_arrives(tmp_path):
     config = daemon_config(tmp_path)
-    code, out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can0:2@120=0x4310"),
+    code, _out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can0:2@120=0x4310"),
                                    run_options=("--duration", 10))
     assert code == 1
     last = err.strip().splitlines()[-1]
@@ -407,7 +407,7 @@ def test_soft_limit_faults(tmp_path):
     # Case I moves joint 1 by up to 2 x 0.5 rad from 0; a soft upper limit of 0.05 rad is left early.
     config = daemon_config(tmp_path, **{"robot.soft_lower": [-0.05, -6.3, -3.2, -6.3, -6.3, -6.3],
                                         "robot.soft_upper": [0.05, 6.3, 3.2, 6.3, 6.3, 6.3]})
-    code, out, err, run = run_pair(tmp_path, config, run_options=("--duration", 10))
+    code, _out, err, run = run_pair(tmp_path, config, run_options=("--duration", 10))
     assert code == 1
     assert "soft limits" in err.strip().splitlines()[-1]
     i, rec = fault_record(run)

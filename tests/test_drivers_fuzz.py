@@ -123,9 +123,9 @@ def test_simnode_pdo_configuration_never_raises(writes, times):
         value &= {"B": 0xFF, "H": 0xFFFF, "I": 0xFFFF_FFFF}[fmt]
         (cob, resp), = n.on_sdo(sdo.download_request(index, sub, struct.pack("<" + fmt, value)))
         assert resp[0] in (sdo.SCS_DOWNLOAD_OK, sdo.CS_ABORT)
-    for cob, stc, keys, inhibit in n.event_tpdos:
+    for _cob, stc, _keys, inhibit in n.event_tpdos:
         assert stc.size <= 8 and inhibit >= 0
-    for cob, stc, keys in n.tpdos:
+    for _cob, stc, _keys in n.tpdos:
         assert stc.size <= 8
     out = n.on_nmt(c.NmtCommand.START, 0.0)
     assert all(len(d) <= 8 for _, d in out)

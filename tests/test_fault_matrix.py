@@ -139,7 +139,7 @@ HB = re.compile(rf"joint 2 lost: .*heartbeat lost: none for (\d+) ms \(consumer 
     ("NaN from the plant", ("--plant-nan", str(AT)), "DRIVE_FAULT", ": 0x7300 "),
 ])
 def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
-    code, out, err, run = _pair(tmp_path, sim_options)
+    code, _out, err, run = _pair(tmp_path, sim_options)
     assert code == 1, err
     ev, last = _fault(run, err, cause)
     if isinstance(says, str):
@@ -163,7 +163,7 @@ def test_heartbeat_lost_during_start_up(tmp_path):
     config = _config(tmp_path, **{"bus.brake": {"release_s": 1.0}})
     sim = Sim(config, "--heartbeat-stop", "can0:1@5")
     try:
-        code, out, err = finish(_daemon(config, tmp_path / "logs", "--duration", "3"))
+        code, _out, err = finish(_daemon(config, tmp_path / "logs", "--duration", "3"))
     finally:
         sim.stop()
     assert code == 1, err
@@ -187,7 +187,7 @@ def test_faulted_drive_at_start_needs_reset_faults(tmp_path):
     assert [e for e in _no_tick_log(tmp_path / "logs") if e["level"] == "fault" and "0x2310" in e["reason"]]
     _row("faulted drive at start", "at enable", "never enabled", "yes, 0 ticks", code)
     (tmp_path / "again").mkdir()
-    code, out, err, run = _pair(tmp_path / "again", ("--inject-emcy", "can0:2@0=0x2310"),
+    code, _out, err, run = _pair(tmp_path / "again", ("--inject-emcy", "can0:2@0=0x2310"),
                                 ("--duration", "0.5", "--reset-faults"))
     assert code == 0, err
     assert [e["data"]["state"] for e in state_events(run)] == ["RUN", "STOPPING", "STOPPED"]
@@ -229,7 +229,7 @@ def test_garbage_flood_ends_in_a_clean_fault_or_stop(tmp_path):
         flood = subprocess.Popen([sys.executable, str(tmp_path / "flood.py"), channel, "3"], cwd=REPO, env=_env(),
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         code, out, err = finish(proc)
-        f_out, f_err = flood.communicate(timeout=60)
+        f_out, _f_err = flood.communicate(timeout=60)
     finally:
         sim.stop()
     sent, secs = f_out.split()
@@ -292,7 +292,7 @@ def test_sigkill_of_the_log_writer_is_a_controlled_stop(tmp_path):
         assert notify.wait_for(b"READY=1", START_TIMEOUT), "no READY=1 from the daemon"
         time.sleep(0.5)
         os.kill(_writer_of(proc.pid), signal.SIGKILL)
-        code, out, err = finish(proc)
+        code, _out, err = finish(proc)
     finally:
         sim.stop()
     assert code == 1, err
@@ -318,7 +318,7 @@ def test_sigkill_of_the_log_writer_is_a_controlled_stop(tmp_path):
 def test_log_folder_unwritable_at_start(tmp_path):
     config = _config(tmp_path)
     (tmp_path / "file").write_text("not a folder")
-    code, out, err = finish(_daemon(config, tmp_path / "file" / "logs", "--duration", "1"))
+    code, _out, err = finish(_daemon(config, tmp_path / "file" / "logs", "--duration", "1"))
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "--log-dir" in lines[0] and "cannot create" in lines[0], err

@@ -45,7 +45,7 @@ def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path
             f"the daemon stopped before the writer was killed: {finish(proc)[2]}"
         os.kill(_writer_of(proc.pid), signal.SIGKILL)
         assert notify.wait_for(b"STOPPING=1", 60)
-        code, out, err = finish(proc)
+        code, _out, err = finish(proc)
     finally:
         sim.stop()
     assert code == 1, err

@@ -78,7 +78,7 @@ def test_mcap_ros2_support_decodes_every_message(sim_log):
         assert reader.get_header().profile == "ros2"
         meta = list(reader.iter_metadata())
         n = 0
-        for _, channel, message, msg in reader.iter_decoded_messages():
+        for _, channel, _message, msg in reader.iter_decoded_messages():
             n += 1
             if channel.topic == "/stoftsmc/block":
                 assert len(msg.data) == N_COLS * (1 + 8 * msg.count) and msg.first_tick >= 0

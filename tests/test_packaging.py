@@ -131,7 +131,7 @@ def test_a_missing_extra_is_one_line_naming_the_extra(monkeypatch, module, extra
 
 def test_figures_without_matplotlib_exit_1_with_the_extra_named(tmp_path):
     p = _blocked(tmp_path, "compare", "--config", UR5, "--case", "I", "--duration", "0.02", "--plots", tmp_path / "f")
-    out, err = p.communicate(timeout=START_TIMEOUT)
+    _out, err = p.communicate(timeout=START_TIMEOUT)
     assert p.returncode == 1 and err.strip().count("\n") == 0, err
     assert "figures needs matplotlib, which is not installed: pip install 'stoftsmc[plots]'" in err
 

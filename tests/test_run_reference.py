@@ -38,7 +38,7 @@ def test_no_reference_named_holds_the_measured_pose(tmp_path):
 
 
 def test_a_named_case_moves(tmp_path):
-    rep, run = _run(tmp_path, case="I")
+    _rep, run = _run(tmp_path, case="I")
     assert np.abs(run.cycles["q_ref"] - Q0).max() > 1e-4        # Case I's sinusoid leaves the start pose
 
 
@@ -48,7 +48,7 @@ def test_trajectory_csv_and_yaml_are_quintics_from_the_measured_pose(tmp_path):
     for name in ("p.csv", "p.yaml"):
         ref_cfg = reference_config(CFG, None, tmp_path / name)
         assert ref_cfg.kind == ("csv" if name.endswith("csv") else "quintic")
-    rep, run = _run(tmp_path / "logs", trajectory=tmp_path / "p.yaml")
+    _rep, run = _run(tmp_path / "logs", trajectory=tmp_path / "p.yaml")
     c = run.cycles
     # quintic rest-to-rest over 1 s from q0: at t = 0.1 s joint 1 is 0.1·(10τ³ − 15τ⁴ + 6τ⁵), τ = 0.1
     i = int(np.nonzero(np.isclose(c["t"], 0.1))[0][0])

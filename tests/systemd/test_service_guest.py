@@ -124,14 +124,14 @@ def test_hung_loop_is_killed_by_watchdog_and_drives_stop_by_heartbeat(guest):
 
 
 def test_fault_exit_1_is_not_restarted(guest):
-    facts, out = guest
+    facts, _out = guest
     assert (facts["c_result"], facts["c_exit_code"], facts["c_exit_status"]) == ("exit-code", "1", "1")
     assert facts["c_state_after_10s"] == "failed"
     assert facts["c_restarts"] == "0" and facts["c_mainpid"] == "0"
 
 
 def test_journal_holds_the_daemon_lines(guest):
-    facts, out = guest
+    _facts, out = guest
     journal = (out / "journal.txt").read_text()
     assert "state: STOPPED" in journal                 # run A's report
     assert "EMCY" in journal and "state: FAULT" in journal, journal[-2000:]   # run C's one-line cause

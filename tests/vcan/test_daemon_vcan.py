@@ -59,7 +59,7 @@ def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
 
 def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
     config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]), **GUEST_LAW)
-    code, out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can1:1@30", "--case", "II"),
+    code, _out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can1:1@30", "--case", "II"),
                                    run_options=("--duration", 1.9, "--case", "II"))
     assert code == 1, err
     assert "EMCY" in err.strip().splitlines()[-1]
