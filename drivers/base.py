@@ -22,17 +22,21 @@ from __future__ import annotations
 import select
 import time
 from abc import ABC, abstractmethod
+from typing import cast
 
 import can
 import numpy as np
 
-from stoftsmc_daemon.config import BusConfig
 from stoftsmc_daemon.errors import DriveError
 
+from .bus_config import BusConfig
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
-from .feedback import Counters, DriveEvent, DriveEvents, EventKind, Feedback  # noqa: F401 - the contract's types
+from .feedback import Counters, DriveEvent, DriveEvents, EventKind, Feedback
 from .framespec import FrameSpec
 from .units import JointScaling
+
+# The contract's types are re-exported with the base class.
+__all__ = ["Counters", "DriveEvent", "DriveEvents", "DriveMasterBase", "EventKind", "Feedback"]
 
 
 class DriveMasterBase(ABC):
@@ -61,7 +65,7 @@ class DriveMasterBase(ABC):
         self.buses = open_buses(self.cfg)
         self._bus_list = [self.buses[c.name] for c in self.cfg.channels]
         fds = [fileno_or_none(b) for b in self._bus_list]
-        self._fds = None if None in fds else fds
+        self._fds = None if None in fds else cast("list[int]", fds)
 
     def close(self) -> None:
         """[non-RT] Say goodbye on the bus if possible and release every bus. Idempotent, never raises."""
@@ -71,16 +75,16 @@ class DriveMasterBase(ABC):
         try:
             if self.buses:
                 self._goodbye()
-        except Exception:  # noqa: BLE001 - close() must always release the buses
+        except Exception:
             pass
         close_buses(self.buses)
         self._bus_list = []
 
-    def __enter__(self) -> "DriveMasterBase":
+    def __enter__(self) -> DriveMasterBase:
         self.open()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # ------------------------------------------------------------------ receive loop [RT]
