@@ -105,8 +105,10 @@ def test_silent_drive_mid_run_shows_as_missing(rig_factory, far):
     assert all(js == [] for k, js in missing if k < 30)
 
 
-def test_silent_drive_makes_enable_fail_naming_a_drive_without_feedback(rig_factory, far):
-    rig = rig_factory(*far.silence(_cfg(far), 5, 0))
+def test_silent_drive_makes_enable_fail_naming_a_drive_without_feedback(rig_factory, far, transport):
+    # The master's heartbeat consumer would name the silent drive too ("heartbeat lost"); its time is
+    # set past enable's timeout, so this test sees the feedback check (in the slow guest too).
+    rig = rig_factory(*far.silence(_cfg(far), 5, 0), heartbeat_consumer_ms=int(3000 * transport.slow))
     rig.master.configure()
     # enable() names the first drive short of feedback in its last round; on a slow host (the QEMU
     # guest) that can be a live drive whose answer was late, so the silent one is checked apart

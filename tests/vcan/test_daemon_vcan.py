@@ -36,7 +36,9 @@ VCAN_H = 0.05
 # The slow guest often delivers feedback a tick or more late; the equivalent-control laws' hold
 # diverged into the speed limit before the injected EMCY here (λ = 0: z² − z + 1 = 0 on the unit
 # circle; λ = 0.5 still did under load): these protocol tests hold with SLOW_GUEST_HOLD.
-GUEST_LAW = SLOW_GUEST_HOLD
+# The drives' heartbeat consumer at 2 s as in tests/systemd: the guest's start-up once paused the
+# master's heartbeat past the 300 ms default (drives faulted with EMCY 0x8130 before the first tick).
+GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 2000}
 BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg
 
 

@@ -18,7 +18,8 @@ from stoftsmc_drivers import sdo
 from stoftsmc_drivers.base import EventKind
 from stoftsmc_drivers.busload import bus_budget
 from stoftsmc_drivers.master import DriveMaster
-from stoftsmc_drivers.sdo_setup import setup_writes
+from stoftsmc_drivers.sdo_setup import setup_writes, vendor_writes
+from stoftsmc_drivers.sync_counter import sync_writes
 from tests.test_drivers_support import ProcessSim, make_config, write_config
 
 pytestmark = pytest.mark.vcan
@@ -45,14 +46,16 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
         time.sleep(0.2)
         for name, b in sniff.items():
             _drain(b, seen[name])
-        # -- set-up as seen on the bus: NMT pre-op, 0x1000 read, exactly setup_writes(), NMT start
+        # -- set-up as seen on the bus: NMT pre-op, 0x1000 read, exactly the vendor, PDO/mode and SYNC
+        #    writes configure() plans, NMT start
         for d in cfg.bus.drives:
             frames = [x for x in seen[d.channel] if x.arbitration_id in (c.NMT_ID, c.SDO_RX_BASE + d.node_id)
                       and (x.arbitration_id != c.NMT_ID or x.data[1] in (0, d.node_id))]
             assert bytes(frames[0].data) == bytes([0x80, d.node_id])
             assert bytes(frames[1].data) == sdo.upload_request(0x1000, 0)
             writes = [sdo.parse(bytes(x.data)) for x in frames[2:-1]]
-            expect = setup_writes(d, cfg.bus)
+            expect = (vendor_writes(d, cfg.bus) + setup_writes(d, cfg.bus)
+                      + sync_writes(cfg.h, cfg.bus.options.sync_window_ms))
             assert [(w[1], w[2]) for w in writes] == [(e.index, e.sub) for e in expect]
             assert [sdo.expedited_payload(w[0], w[3]) for w in writes] == [e.data for e in expect]
             assert bytes(frames[-1].data) == bytes([0x01, d.node_id])
