@@ -10,6 +10,7 @@ import threading
 import time
 
 import can
+import canopen
 import pytest
 
 from stoftsmc_daemon.config import load_config
@@ -23,7 +24,6 @@ from stoftsmc_drivers.sync_counter import sync_writes
 
 from .test_daemon_e2e import Sim, daemon_config
 
-canopen = pytest.importorskip("canopen")
 EDS = eds.EDS_DIR / eds.SIMDRIVE_EDS
 LABEL = "wrist 1, joint 3 (segmented)"
 

@@ -1,5 +1,6 @@
 """ROS-native logs: rosbags (pure Python) and mcap-ros2-support decode every message of a sim log."""
 
+import importlib
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ def test_shipped_msg_files_are_the_field_table():
 
 
 def test_rosbags_decodes_every_message(sim_log):
-    highlevel = pytest.importorskip("rosbags.highlevel")
+    highlevel = importlib.import_module("rosbags.highlevel")
     counts = {}
     with highlevel.AnyReader([sim_log]) as reader:
         conns = {c.topic: c for c in reader.connections}
@@ -53,7 +54,7 @@ def test_rosbags_decodes_every_message(sim_log):
 
 
 def test_events_reach_rosout_as_rcl_interfaces_log(tmp_path):
-    highlevel = pytest.importorskip("rosbags.highlevel")
+    highlevel = importlib.import_module("rosbags.highlevel")
     with CycleLogger(tmp_path / "ev.mcap", {}, drop_when_full=False) as lg:
         for k, level in enumerate(("info", "warning", "fault")):
             lg.record["tick"][0], lg.record["t"][0] = k, k * 1e-3
@@ -69,7 +70,7 @@ def test_events_reach_rosout_as_rcl_interfaces_log(tmp_path):
 
 
 def test_mcap_ros2_support_decodes_every_message(sim_log):
-    decoder = pytest.importorskip("mcap_ros2.decoder")
+    decoder = importlib.import_module("mcap_ros2.decoder")
     from mcap.reader import make_reader
 
     run = read_log(sim_log)

@@ -1,5 +1,6 @@
 """Schema table, bitwise round trip of every cycle field through a real file, JSON NaN policy, third-party decode."""
 
+import importlib
 import json
 import re
 
@@ -118,7 +119,7 @@ def test_third_party_reader_sees_schema_and_decodes_without_project_code(tmp_pat
 
 
 def test_mcap_ros2_decoder_if_installed(tmp_path):
-    decoder = pytest.importorskip("mcap_ros2.decoder")
+    decoder = importlib.import_module("mcap_ros2.decoder")
     with CycleLogger(tmp_path / "r2.mcap", {}, drop_when_full=False) as lg:
         lg.record["tick"][0], lg.record["q"][0] = 7, np.arange(6.0)
         lg.commit()

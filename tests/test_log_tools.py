@@ -6,6 +6,7 @@ default, with the Foxglove view on every tick) gives the file every test here re
 
 from __future__ import annotations
 
+import importlib
 import json
 import re
 import xml.etree.ElementTree as ET
@@ -37,7 +38,7 @@ def daemon_log(tmp_path_factory):
 
 
 def test_rosbags_decodes_every_message_of_a_daemon_log(daemon_log):
-    highlevel = pytest.importorskip("rosbags.highlevel")
+    highlevel = importlib.import_module("rosbags.highlevel")
     path, run = daemon_log
     counts: dict[str, int] = {}
     rosout, ticks = [], []
@@ -61,7 +62,7 @@ def test_rosbags_decodes_every_message_of_a_daemon_log(daemon_log):
 
 
 def test_mcap_ros2_support_decodes_every_message_of_a_daemon_log(daemon_log):
-    decoder = pytest.importorskip("mcap_ros2.decoder")
+    decoder = importlib.import_module("mcap_ros2.decoder")
     from mcap.reader import make_reader
 
     path, run = daemon_log

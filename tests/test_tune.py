@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import sqlite3
 
-import pytest
 import yaml
 
 from stoftsmc_daemon.cli import main
@@ -12,7 +12,7 @@ from stoftsmc_daemon.config import load_config
 
 from .test_check_config import UR5
 
-optuna = pytest.importorskip("optuna", reason="optuna is the [tune] extra")
+optuna = importlib.import_module("optuna")   # the [tune] extra; [test] installs it
 
 
 def test_two_workers_share_one_sqlite_study_and_the_set_is_written(tmp_path, capsys):
