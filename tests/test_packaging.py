@@ -160,7 +160,8 @@ def test_mesh_urdf_without_example_robot_data_names_the_extra(monkeypatch):
 
 
 def test_packaged_ur5_is_the_meshed_model_bit_for_bit():
-    import pinocchio as pin   # a runtime dependency
+    import pinocchio as pin  # a runtime dependency
+
     from stoftsmc_daemon.model import UR5_PACKAGED, RobotModel, mesh_urdf, resolve_urdf
 
     assert resolve_urdf("ur5") == UR5_PACKAGED and "<mesh" not in UR5_PACKAGED.read_text()
