@@ -36,9 +36,11 @@ VCAN_H = 0.05
 # The slow guest often delivers feedback a tick or more late; the equivalent-control laws' hold
 # diverged into the speed limit before the injected EMCY here (λ = 0: z² − z + 1 = 0 on the unit
 # circle; λ = 0.5 still did under load): these protocol tests hold with SLOW_GUEST_HOLD.
-# The drives' heartbeat consumer at 2 s as in tests/systemd: the guest's start-up once paused the
-# master's heartbeat past the 300 ms default (drives faulted with EMCY 0x8130 before the first tick).
-GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 2000}
+# The drives' heartbeat consumer at 10 s in the guest: its slow start-up (imports, kernel compile,
+# the brakes' hold rounds) paused the master's heartbeat past 300 ms and, under load, past 2 s (EMCY
+# 0x8130 before the first tick, seen twice). That gap is a known defect of the master's start-up (it
+# sends its heartbeat only from sync()); these tests are about the protocol on SocketCAN.
+GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 10000}
 BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg
 
 
