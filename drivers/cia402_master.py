@@ -47,7 +47,7 @@ from .sync_counter import OVERFLOW, advance, sync_writes
 
 # Receive-table kinds.
 _OWN, _TPDO1, _TPDO2, _EMCY, _HEARTBEAT, _SDO = range(6)
-_SDO_ATTEMPTS = 3          # a drive still booting may miss the first request (VCAN-VM.md)
+_SDO_ATTEMPTS = 3          # a drive still booting (or a slow QEMU guest) may miss the first request
 _CONTROL_POLL_S = 0.05     # s, upper bound of one enable()/disable() round
 
 

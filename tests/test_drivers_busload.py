@@ -11,7 +11,7 @@ from tests.test_drivers_support import config_dict, make_config
 
 
 @pytest.mark.parametrize("dlc,ext,fd,plain,stuffed", [
-    (8, False, False, 111, 135),      # length.h / DESIGN.md §5: classic 8-byte standard frame
+    (8, False, False, 111, 135),      # Linux include/linux/can/length.h: classic 8-byte standard frame
     (0, False, False, 47, 55),        # SYNC
     (8, True, False, 131, 160),       # CAN_FRAME_LEN_MAX is (131 bits -> 17 bytes)
     (64, True, True, 41 + 512 + 33 + 12, None),

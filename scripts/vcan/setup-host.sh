@@ -4,7 +4,7 @@
 # Where the running kernel has the vcan module, only kmod + iproute2 are
 # needed (the test session creates vcan0/vcan1 itself).  Otherwise this
 # installs QEMU + busybox and caches a Debian generic kernel with a trimmed
-# module tree for scripts/vcan/run-in-guest.sh (recipe: VCAN-VM.md).
+# module tree for scripts/vcan/run-in-guest.sh (a Debian kernel booted with virtme-ng under QEMU TCG).
 # Nothing is installed into /boot.  Idempotent: a second run is a fast no-op.
 #
 # Usage: bash scripts/vcan/setup-host.sh [--guest]
