@@ -100,21 +100,26 @@ def _row(name: str, x_us) -> str:
     return f"| {name} | " + " | ".join(f"{v:.0f}" for v in p) + " |"
 
 
-def _run(interface: str, seconds: float, tmp: Path, law: str | None) -> int:
+def _run(interface: str, seconds: float, tmp: Path, law: str | None, pin: bool) -> int:
     from stoftsmc_daemon.log import read_log
     from stoftsmc_daemon.tick_report import tick_report
 
     config = _config(tmp, interface, law)
+    # --pin: the daemon alone on the last CPU, the simulated drives on the others (isolcpus on a real PC)
+    last = max(os.sched_getaffinity(0))
+    others = set(os.sched_getaffinity(0)) - {last}
     sim = subprocess.Popen(_cli("simdrive", "--config", config, "--case", "II", "--once"), cwd=REPO,
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=(lambda: os.sched_setaffinity(0, others)) if pin and others else None)
     ct, ct_cmd = None, ""
     try:
         line = sim.stdout.readline()
         if not line.startswith("simdrive: ready"):
             print(f"{interface}: simdrive did not start: {line!r} {sim.stderr.read()}", file=sys.stderr)
             return 1
+        cpu = ("--cpu", last) if pin and others else ()
         daemon = subprocess.Popen(_cli("run", "--config", config, "--case", "II", "--duration", seconds,
-                                       "--log-dir", tmp / f"logs-{interface}"), cwd=REPO, stdout=subprocess.PIPE,
+                                       "--log-dir", tmp / f"logs-{interface}", *cpu), cwd=REPO, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True)
         time.sleep(3.0)  # cyclictest during the loop, not during the daemon's start-up
         ct, ct_cmd = _cyclictest(seconds - 4.0, 1000)
@@ -164,11 +169,13 @@ def main() -> int:
     ap.add_argument("--buses", default="localcan,udp_multicast",
                     help="comma-separated interfaces, run one after the other (default localcan,udp_multicast)")
     ap.add_argument("--law", default=None, help="control law (default: the config's, sto-ftsmc)")
+    ap.add_argument("--pin", action="store_true",
+                    help="daemon on the last CPU (run --cpu), simdrive on the others; its log writer is not pinned")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="loop-bench-"))
     rc = 0
     for interface in args.buses.split(","):
-        rc |= _run(interface.strip(), args.seconds, tmp, args.law)
+        rc |= _run(interface.strip(), args.seconds, tmp, args.law, args.pin)
     return rc
 
 

@@ -37,6 +37,7 @@ from stoftsmc_daemon.errors import DriveError, FaultLatched
 
 from . import cia402 as c
 from . import emcy as emcy_mod
+from . import kernels as K
 from . import sdo
 from .base import DriveEvent, DriveMasterBase, EventKind, Feedback
 from .bus_config import BusConfig
@@ -60,7 +61,7 @@ class Cia402Master(DriveMasterBase):
         d = bus_cfg.drives
         # 1-based, as the safety checks name joints
         self._where = [f"joint {x.joint + 1} (node {x.node_id} on {x.channel})" for x in d]
-        # Vectorised scaling (float64, (n,)).
+        # Scaling per drive (float64, (n,)), for the compiled conversions of :mod:`.kernels`.
         s = self.scaling
         self._offset = np.array([x.offset_counts for x in s], dtype=np.int64)
         self._k_pos = np.array([x.direction * x.rad_per_count for x in s])
@@ -78,11 +79,7 @@ class Cia402Master(DriveMasterBase):
         self._pending = 0
         self._in_tick = False
         self._tmp = np.zeros(n)
-        self._neg_limit = -self._limit
-        self._sw_tmp = np.zeros(n, dtype=np.uint16)
-        self._b = np.zeros(n, dtype=bool)
         self.statusword = np.zeros(n, dtype=np.uint16)    # 0x6041 per drive: the last one received
-        self._permille = np.zeros(n, dtype=np.int64)
         self._hold_permille = np.zeros(n)     # torque sent while enable() steps the drives (‰ of 0x6076)
         self._cw = [int(c.Cw.DISABLE_VOLTAGE)] * n
         # Preallocated outgoing frames, mutated in place each tick.
@@ -284,18 +281,7 @@ class Cia402Master(DriveMasterBase):
         else:
             for j in range(self.n):
                 fb.missing[j] = not got1[j]
-        np.subtract(self._pos, self._offset, out=self._tmp, casting="unsafe")
-        np.multiply(self._tmp, self._k_pos, out=fb.q)
-        np.multiply(self._vel, self._k_pos, out=fb.v)
-        sw, tmp = self.statusword, self._sw_tmp
-        # Operation Enabled (Table 30): xxxx xxxx x01x 0111.
-        np.bitwise_and(sw, 0x6F, out=tmp)
-        np.equal(tmp, 0x27, out=fb.enabled)
-        # Fault (x0xx 1000) or Fault Reaction Active (x0xx 1111).
-        np.bitwise_and(sw, 0x4F, out=tmp)
-        np.equal(tmp, 0x08, out=fb.fault)
-        np.equal(tmp, 0x0F, out=self._b)
-        np.logical_or(fb.fault, self._b, out=fb.fault)
+        K.decode(self._pos, self._vel, self._offset, self._k_pos, self.statusword, fb.q, fb.v, fb.enabled, fb.fault)
         assert fb.alive is not None                   # Feedback.__post_init__ sets it
         self.heartbeats.check(time.monotonic_ns(), fb.alive)
         return fb
@@ -313,15 +299,8 @@ class Cia402Master(DriveMasterBase):
 
     def _to_permille(self, tau: np.ndarray, out: np.ndarray) -> np.ndarray:
         """[RT] N·m -> 0x6071 ‰ into ``out``; returns ``self.current`` (A) that the ‰ value means."""
-        cur = self.current
-        np.multiply(tau, self._amp_per_nm, out=cur)
-        np.nan_to_num(cur, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        np.clip(cur, self._neg_limit, self._limit, out=cur)
-        np.multiply(cur, self._permille_per_amp, out=out)
-        np.rint(out, out=out)
-        np.clip(out, -32768, 32767, out=out)
-        np.divide(out, self._permille_per_amp, out=cur)
-        return cur
+        K.torque_to_permille(tau, self._amp_per_nm, self._limit, self._permille_per_amp, out, self.current)
+        return self.current
 
     def engage_brakes(self) -> None:
         """[RT-safe] Controlword Disable Operation (0x0007) from the next write() on, every drive.

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels as K
 from .cia402 import NmtState
 
 
@@ -34,8 +35,6 @@ class HeartbeatConsumer:
         self.armed = np.zeros(n, dtype=bool)             # it has reported Operational since start
         self.ok = np.ones(n, dtype=bool)                 # latched: False once lost
         self.lost_age_ns = np.zeros(n, dtype=np.int64)   # age of its last heartbeat when lost (0: bad state)
-        self._age = np.zeros(n, dtype=np.int64)
-        self._b = np.zeros(n, dtype=bool)
 
     def start(self, now_ns: int) -> None:
         """Start watching every drive from ``now_ns`` (after NMT start)."""
@@ -62,20 +61,8 @@ class HeartbeatConsumer:
         if not self.watching:
             alive[:] = self.ok
             return
-        age, b = self._age, self._b
-        np.subtract(now_ns, self.last_ns, out=age)
-        np.less_equal(age, self.timeout_ns, out=alive)
-        # armed and reporting something other than Operational: lost too
-        np.not_equal(self.state, int(NmtState.OPERATIONAL), out=b)
-        np.logical_and(b, self.armed, out=b)
-        np.logical_not(b, out=b)
-        np.logical_and(alive, b, out=alive)
-        np.logical_and(alive, self.ok, out=alive)
-        if not alive.all():
-            for j in range(self.n):
-                if self.ok[j] and not alive[j]:
-                    self.ok[j] = False
-                    self.lost_age_ns[j] = age[j] if age[j] > self.timeout_ns else 0
+        K.heartbeat_check(now_ns, self.last_ns, self.state, self.armed, self.ok, self.lost_age_ns, self.timeout_ns,
+                          int(NmtState.OPERATIONAL), alive)
 
     def describe(self, j: int) -> str:
         """[non-RT] Why drive ``j`` is lost, in CANopen words ("" while alive)."""

@@ -1,6 +1,6 @@
 """Scalar kernels of the references: one time in, one ``(n,)`` row each of x_r, ẋ_r, ẍ_r out.
 
-Compiled with numba (``cache=True``) as loops over the joints, so the daemon's
+Compiled with numba (:mod:`.jit`) as loops over the joints, so the daemon's
 per-tick :meth:`~.reference.Reference.sample` builds no arrays; the offline
 table calls the same kernels row by row, hence the same bits.
 """
@@ -10,9 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from .control import kernels as _K  # noqa: F401 - sets numba's cache folder where the package is read-only
+from .jit import njit
 
 
 @njit(cache=True)

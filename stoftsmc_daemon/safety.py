@@ -19,10 +19,10 @@ Transitions: RUN -> STOPPING -> STOPPED on a stop request; RUN or STOPPING -> FA
 on any of (checked in this order, the first one found is the reason):
 
 * a drive sent no feedback for ``feedback_missing_ticks`` consecutive ticks,
-* a drive's link is lost (``fb.alive`` False: CiA 402, heartbeat timeout or not Operational),
 * a drive's feedback came twice a tick in ``feedback_missing_ticks`` ticks with no tick of
   fresh single feedback between them (``fb.duplicate``: two devices answer as one joint, e.g.
   a duplicate node id; a stale tick neither counts nor resets),
+* a drive's link is lost (``fb.alive`` False: CiA 402, heartbeat timeout or not Operational),
 * a drive event of kind FAULT (CiA 402: an EMCY other than "error reset" 0x0000),
 * a drive (that reported this tick) reports a fault state, or is not enabled (not
   checked once the BRAKE phase has begun: the drives leave Operation Enabled then),
@@ -38,17 +38,17 @@ words for a state come from ``feedback.describe_state(j)``, asked only on a faul
 FAULT and STOPPED are final. The class does no I/O and reads no clock; the
 loop calls :meth:`check_input` after collecting feedback (it clears
 :attr:`changed`), :meth:`check_output` before writing and :meth:`ramp` for the
-torque scale, and logs one event per new entry of :attr:`history`. Per-tick calls allocate nothing on the normal path;
-the reason text is built only on a transition.
+torque scale, and logs one event per new entry of :attr:`history`. Per-tick calls allocate nothing on the normal path
+(the feedback checks are one compiled call, :mod:`.safety_kernels`); the reason text is built only on a transition.
 """
 
 from __future__ import annotations
 
-import math
 from enum import IntEnum
 
 import numpy as np
 
+from . import safety_kernels as SK
 from .schema import Number, Section
 
 
@@ -137,9 +137,6 @@ class Safety:
         self.missing_count = np.zeros(n, dtype=np.int64)
         self.duplicate_count = np.zeros(n, dtype=np.int64)
         self._ramp_left = 0
-        self._b1 = np.zeros(n, dtype=bool)
-        self._b2 = np.zeros(n, dtype=bool)
-        self._f = np.zeros(n)
 
     # ------------------------------------------------------------------ transitions
     def _go(self, state: State, cause: Cause, reason: str, tick: int) -> State:
@@ -188,67 +185,52 @@ class Safety:
         self.changed = False
         if not self.active:
             return self.state
-        cnt, b1, b2 = self.missing_count, self._b1, self._b2
-        # count = (count + 1) if missing else 0, in place
         q, v, missing, events = fb.q, fb.v, fb.missing, fb.events
-        np.add(cnt, 1, out=cnt)
-        np.multiply(cnt, missing, out=cnt)
-        if cnt.max() >= self.missing_ticks:
-            j = int(cnt.argmax())
-            return self.fault(Cause.FEEDBACK_MISSING,
-                              f"no feedback from {self.names[j]} for {int(cnt[j])} consecutive ticks", tick)
-        # duplicate ticks count up; a tick with fresh, single feedback resets; a stale one is no evidence
-        dup = self.duplicate_count
-        np.add(dup, fb.duplicate, out=dup)
-        np.logical_or(fb.duplicate, missing, out=b1)
-        np.multiply(dup, b1, out=dup)
-        if dup.max() >= self.missing_ticks:
-            j = int(dup.argmax())
-            return self.fault(Cause.DUPLICATE, f"{self.names[j]}: its feedback came twice a tick in {int(dup[j])} "
-                                               f"ticks in a row: two devices answer as it (duplicate node id?)",
-                              tick)
-        alive = fb.alive
-        if not alive.all():
-            j = int(alive.argmin())
-            return self.fault(Cause.HEARTBEAT_LOST, f"{self.names[j]} lost: {fb.describe_state(j)}", tick)
+        r = SK.check_feedback(q, v, missing, fb.duplicate, fb.alive, fb.fault, fb.enabled, self.lower, self.upper,
+                              self.vmax, self.missing_count, self.duplicate_count, self.missing_ticks,
+                              self.phase < Phase.BRAKE)
+        code, j = r >> 8, r & 0xFF
+        if code and code < SK.BEFORE_EVENTS:
+            return self._input_fault(code, j, fb, tick)
         for i in range(len(events)):
             e = events[i]
             if e.is_fault:
                 return self.fault(Cause.DRIVE_FAULT, str(e), tick)
-        np.logical_not(missing, out=b2)
-        np.logical_and(fb.fault, b2, out=b1)
-        if b1.any():
-            j = int(b1.argmax())
-            return self.fault(Cause.DRIVE_FAULT, f"{self.names[j]} reports a fault: {fb.describe_state(j)}", tick)
-        np.logical_not(fb.enabled, out=b1)
-        np.logical_and(b1, b2, out=b1)
-        if b1.any() and self.phase < Phase.BRAKE:
-            j = int(b1.argmax())
-            return self.fault(Cause.NOT_ENABLED, f"{self.names[j]} left its enabled state: {fb.describe_state(j)}",
-                              tick)
-        if not math.isfinite(q.sum() + v.sum()):
-            return self.fault(Cause.NON_FINITE, f"non-finite feedback: q = {_fmt(q)} rad, v = {_fmt(v)} rad/s", tick)
-        np.less(q, self.lower, out=b1)
-        np.greater(q, self.upper, out=b2)
-        np.logical_or(b1, b2, out=b1)
-        if b1.any():
-            j = int(b1.argmax())
-            return self.fault(Cause.SOFT_LIMIT, f"{self.names[j]} at {float(q[j]):.4f} rad outside its soft limits "
-                                                f"[{self.lower[j]:.4f}, {self.upper[j]:.4f}] rad", tick)
-        np.abs(v, out=self._f)
-        np.greater(self._f, self.vmax, out=b1)
-        if b1.any():
-            j = int(b1.argmax())
-            return self.fault(Cause.OVERSPEED, f"{self.names[j]} at {float(v[j]):.4f} rad/s over its speed limit "
-                                               f"{self.vmax[j]:.4f} rad/s", tick)
+        if code:
+            return self._input_fault(code, j, fb, tick)
         if consecutive_overruns >= self.overrun_ticks:
             return self.fault(Cause.OVERRUN, f"{consecutive_overruns} consecutive overruns "
                                              f"(limit safety.overrun_ticks = {self.overrun_ticks})", tick)
         return self.state
 
+    def _input_fault(self, code: int, j: int, fb, tick: int) -> State:
+        """[on a fault] The transition for :func:`.safety_kernels.check_feedback`'s ``code`` at joint ``j``."""
+        name = self.names[j]
+        if code == SK.MISSING:
+            return self.fault(Cause.FEEDBACK_MISSING,
+                              f"no feedback from {name} for {int(self.missing_count[j])} consecutive ticks", tick)
+        if code == SK.DUPLICATE:
+            return self.fault(Cause.DUPLICATE, f"{name}: its feedback came twice a tick in "
+                                               f"{int(self.duplicate_count[j])} ticks in a row: two devices answer "
+                                               f"as it (duplicate node id?)", tick)
+        if code == SK.NOT_ALIVE:
+            return self.fault(Cause.HEARTBEAT_LOST, f"{name} lost: {fb.describe_state(j)}", tick)
+        if code == SK.FAULT_STATE:
+            return self.fault(Cause.DRIVE_FAULT, f"{name} reports a fault: {fb.describe_state(j)}", tick)
+        if code == SK.NOT_ENABLED:
+            return self.fault(Cause.NOT_ENABLED, f"{name} left its enabled state: {fb.describe_state(j)}", tick)
+        q, v = fb.q, fb.v
+        if code == SK.NON_FINITE:
+            return self.fault(Cause.NON_FINITE, f"non-finite feedback: q = {_fmt(q)} rad, v = {_fmt(v)} rad/s", tick)
+        if code == SK.SOFT_LIMIT:
+            return self.fault(Cause.SOFT_LIMIT, f"{name} at {float(q[j]):.4f} rad outside its soft limits "
+                                                f"[{self.lower[j]:.4f}, {self.upper[j]:.4f}] rad", tick)
+        return self.fault(Cause.OVERSPEED, f"{name} at {float(v[j]):.4f} rad/s over its speed limit "
+                                           f"{self.vmax[j]:.4f} rad/s", tick)
+
     def check_output(self, tick: int, tau) -> State:
         """Check the law's torque (N·m, (n,)) before it is written; non-finite -> FAULT."""
-        if self.active and not math.isfinite(tau.sum()):
+        if self.active and not SK.finite(tau):
             return self.fault(Cause.NON_FINITE, f"non-finite torque from the law: tau = {_fmt(tau)} N·m", tick)
         return self.state
 

@@ -2,9 +2,8 @@
 
 Six joints make numpy's per-call overhead (≈0.4 µs per ufunc) dominate the
 tick, so each equation is written once as a per-joint loop and compiled
-(``cache=True``: compiled once per machine, then loaded). The loops read like
-the paper's diagonal-gain equations. Set ``NUMBA_DISABLE_JIT=1`` to run the
-very same code as plain Python.
+(:mod:`stoftsmc_daemon.jit`: ``cache=True``, compiled once per machine). The loops
+read like the paper's diagonal-gain equations.
 
 State is one ``(ROWS, n)`` float64 buffer per controller (rows below) and the
 gains one ``(GROWS, n)`` buffer, so each call passes few arguments.
@@ -13,35 +12,13 @@ gains one ``(GROWS, n)`` buffer, so each call passes few arguments.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
-from numba import config as _numba_config
 
-if TYPE_CHECKING:
-    _F = TypeVar("_F", bound=Callable[..., Any])
-
-    # numba's own njit is untyped: mypy would see every kernel as Any. Typed, it keeps the
-    # kernel's own signature (the compiled dispatcher is called the same way).
-    def njit(*, cache: bool = ...) -> Callable[[_F], _F]: ...
-else:
-    from numba import njit
+from ..jit import njit
 
 Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
-
-# numba caches next to this file; where that is read-only (an install under /usr, a service user,
-# a read-only root in a test guest) and no NUMBA_CACHE_DIR is set, cache under the temp folder
-# instead of failing at import ("no locator available").
-_here = os.path.dirname(os.path.abspath(__file__))
-_cache_here = os.path.join(_here, "__pycache__") if os.path.isdir(os.path.join(_here, "__pycache__")) else _here
-# numba sets CACHE_DIR from the environment at import, out of mypy's sight.
-if not _numba_config.CACHE_DIR and not os.access(_cache_here, os.W_OK):  # type: ignore[attr-defined]
-    _numba_config.CACHE_DIR = os.path.join(  # type: ignore[attr-defined]
-        tempfile.gettempdir(), f"stoftsmc-numba-cache-{os.getuid()}")
 
 # rows of the state buffer
 V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, LIMIT = range(17)

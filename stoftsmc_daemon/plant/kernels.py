@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from ..control.predict import delay_line  # noqa: F401 - the one pipeline, shared with the laws
+from ..jit import njit
 
 # rows of the realistic plant's state buffer
 S_QM, S_VM, S_TAU_M, S_QM_COUNTS, S_V_FILT, S_TAU_S = range(6)
