@@ -176,6 +176,11 @@ class DriveMasterBase(ABC):
         ``reset_faults``. DriveError names the node and state on failure.
         """
 
+    def set_cyclic(self, on: bool) -> None:
+        """[non-RT] The cyclic loop starts (``on``) or ended: periodic duties the protocol has outside
+        sync() (CiA 301: the master's heartbeat) run on a thread of their own only outside the loop,
+        so the real-time loop shares the interpreter with no other thread. Default: nothing to do."""
+
     def engage_brakes(self) -> None:
         """[RT-safe] Leave torque-on the controlled way from the next write(): each drive closes its
         holding brake, applies the written torque until the brake holds, then switches torque off."""

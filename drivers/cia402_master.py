@@ -27,6 +27,8 @@ A tick as the daemon runs it::
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
 from typing import Any
 
@@ -45,6 +47,8 @@ from .framespec import FrameSpec
 from .heartbeat import HeartbeatConsumer
 from .sdo_setup import ObjectWrite, SdoWrite, cia402_options, setup_writes, vendor_writes
 from .sync_counter import OVERFLOW, advance, sync_writes
+
+log = logging.getLogger(__name__)
 
 # Receive-table kinds.
 _OWN, _TPDO1, _TPDO2, _EMCY, _HEARTBEAT, _SDO = range(6)
@@ -92,6 +96,10 @@ class Cia402Master(DriveMasterBase):
                                    data=bytes([c.NmtState.OPERATIONAL]), is_extended_id=False)
         self._hb_period_ns = bus_cfg.heartbeat_producer_ms * 1_000_000
         self._hb_next_ns = 0
+        self._hb_lock = threading.Lock()
+        self._hb_idle = threading.Event()       # set: outside the cyclic loop, the thread heartbeats
+        self._hb_quit = threading.Event()
+        self._hb_thread: threading.Thread | None = None
         self._drive_bus: list[can.BusABC] = []
         self._rpdo_groups: list[tuple[can.BusABC, list[can.Message]]] = []
         self._tables: dict[can.BusABC, dict[int, tuple[int, int]]] = {}
@@ -146,6 +154,49 @@ class Cia402Master(DriveMasterBase):
         # Per bus, its drives' RPDO1s: sent as one batch where the bus can (one wake-up of the drives).
         self._rpdo_groups = [(b, [m for m, db in zip(self._rpdo, self._drive_bus) if db is b])
                              for b in self._bus_list]
+        # The master's heartbeat from now on: start-up (SDO set-up, enable, brake release) can pause
+        # between SYNCs for longer than the drives' consumer time.
+        self._hb_quit.clear()
+        self._hb_idle.set()
+        self._hb_thread = threading.Thread(target=self._heartbeat_thread, name="stoftsmc-heartbeat", daemon=True)
+        self._hb_thread.start()
+
+    def close(self) -> None:
+        """[non-RT] Stop the heartbeat thread, then as :meth:`DriveMasterBase.close`."""
+        self._hb_quit.set()
+        self._hb_idle.set()
+        if self._hb_thread is not None:
+            self._hb_thread.join(timeout=1.0)
+            self._hb_thread = None
+        super().close()
+
+    def set_cyclic(self, on: bool) -> None:
+        """[non-RT] In the cyclic loop sync() produces the heartbeat; outside it, the heartbeat thread."""
+        if on:
+            self._hb_idle.clear()
+        else:
+            self._hb_idle.set()
+
+    def _heartbeat_thread(self) -> None:
+        while True:
+            self._hb_idle.wait()                # blocked for the whole cyclic loop
+            if self._hb_quit.is_set():
+                return
+            try:
+                self._heartbeat_if_due(time.monotonic_ns())
+            except DriveError as exc:           # the bus went away; close() follows
+                log.debug("heartbeat thread: %s", exc)
+                return
+            self._hb_quit.wait(max(0.0, (self._hb_next_ns - time.monotonic_ns()) * 1e-9))
+
+    def _heartbeat_if_due(self, now: int) -> None:
+        """[RT-safe] The master's heartbeat (0x700 + master_node_id) on every channel, once per producer time."""
+        with self._hb_lock:
+            if now < self._hb_next_ns:
+                return
+            self._hb_next_ns = max(self._hb_next_ns + self._hb_period_ns, now)
+        for b in self._bus_list:
+            self._send(b, self._hb_msg)
 
     def _goodbye(self) -> None:
         # Reset communication: drives drop back to their default (no heartbeat consumer), so a
@@ -236,8 +287,8 @@ class Cia402Master(DriveMasterBase):
 
         The SYNC's counter advances by ``periods``: the periods since the last SYNC
         (more than 1 after ticks skipped by an overrun; see :mod:`.sync_counter`).
-        Also sends the master's heartbeat (0x700 + master_node_id) when due:
-        call sync() at least every ``heartbeat_consumer_ms`` once configured.
+        Also sends the master's heartbeat (0x700 + master_node_id) when due; outside the
+        cyclic loop (:meth:`set_cyclic`) a thread sends it too, so start-up pauses are covered.
         """
         fb = self.feedback
         fb.events.clear()            # before draining: events that came between ticks belong to this one
@@ -257,9 +308,7 @@ class Cia402Master(DriveMasterBase):
         for b in self._bus_list:
             send(b, self._sync_msg)
         if now >= self._hb_next_ns:
-            for b in self._bus_list:
-                send(b, self._hb_msg)
-            self._hb_next_ns = max(self._hb_next_ns + self._hb_period_ns, now)
+            self._heartbeat_if_due(now)
         fb.tick += 1
 
     def collect(self, deadline_ns: int) -> Feedback:
@@ -364,6 +413,11 @@ class Cia402Master(DriveMasterBase):
         for j in range(self.n):
             self._nmt(j, c.NmtCommand.START)
         self.heartbeats.start(time.monotonic_ns())   # the master's consumer times each drive from NMT start
+        # A drive's consumer watches from the first heartbeat it receives: send one now, not up to a
+        # producer time later (a start-up that then stops would never be noticed by the drives).
+        with self._hb_lock:
+            self._hb_next_ns = 0
+        self._heartbeat_if_due(time.monotonic_ns())
 
     def _set_up(self, j: int, client: Any, plan: list[SdoWrite | ObjectWrite]) -> None:
         """One drive's set-up on its own thread: device type, then every write of ``plan`` in order."""

@@ -67,3 +67,13 @@ def heartbeat_check(now_ns: int, last_ns: I64, state: I64, armed: B, ok: B, lost
         if ok[j] and not a:
             ok[j] = False
             lost_age_ns[j] = age if age > timeout_ns else 0
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) the kernels before a real-time loop starts (and before the
+    drives' heartbeat consumers run: a first compile takes seconds)."""
+    z, i, u = np.zeros(6), np.zeros(6, dtype=np.int64), np.zeros(6, dtype=np.uint16)
+    b = np.zeros(6, dtype=bool)
+    decode(i, i, i, z, u, z, z.copy(), b, b.copy())
+    torque_to_permille(z, z + 1.0, z + 1.0, z + 1.0, z.copy(), z.copy())
+    heartbeat_check(0, i, i.copy(), b.copy(), ~b, i.copy(), 1, 5, b.copy())

@@ -25,6 +25,7 @@ import os
 import select
 import socket
 import struct
+import threading
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -82,6 +83,7 @@ class LocalCanBus(can.BusABC):
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         self._nonce = int.from_bytes(os.urandom(4), "little")
         self._seq = 0
+        self._tx_lock = threading.Lock()   # send() from several threads (a heartbeat thread, SDO clients)
         self._gen = -1
         self._out: dict[int, socket.socket] = {}          # slot -> our connection to that node
         self._targets: tuple[tuple[int, socket.socket], ...] = ()
@@ -116,19 +118,20 @@ class LocalCanBus(can.BusABC):
     def _send_packet(self, frames: bytes) -> None:
         if self._closed:
             raise can.CanOperationError(f"{self.channel_info}: bus is shut down")
-        if self._registry.generation() != self._gen:
-            self._refresh()
-        self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
-        data = _HEAD.pack(_VERSION, self._slot, self._nonce, seq) + frames
-        for slot, conn in self._targets:
-            try:
-                conn.send(data, _SEND)
-            except BlockingIOError:                 # that receiver is far behind: it loses this one
-                self.tx_dropped += 1
-            except _GONE:                           # that node is gone
-                self._drop(slot)
-            except OSError as exc:
-                raise can.CanOperationError(f"{self.channel_info}: send failed: {exc}") from exc
+        with self._tx_lock:          # packet numbers in send order, one membership refresh at a time
+            if self._registry.generation() != self._gen:
+                self._refresh()
+            self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
+            data = _HEAD.pack(_VERSION, self._slot, self._nonce, seq) + frames
+            for slot, conn in self._targets:
+                try:
+                    conn.send(data, _SEND)
+                except BlockingIOError:                 # that receiver is far behind: it loses this one
+                    self.tx_dropped += 1
+                except _GONE:                           # that node is gone
+                    self._drop(slot)
+                except OSError as exc:
+                    raise can.CanOperationError(f"{self.channel_info}: send failed: {exc}") from exc
 
     def _refresh(self) -> None:
         """[on a membership change] Connect to nodes that joined, forget those that left."""

@@ -7,18 +7,22 @@ periods their CiA 301 counter says (:mod:`.simclock`), so a run is deterministic
 whatever the wall clock does:
 
   at SYNC k of the first channel to reach tick k (k ≥ 1; k from the counter, m
-  periods after the last SYNC): the drives hold their torque through the m − 1
-  periods without a SYNC (the arm keeps moving under it, :meth:`SimDrive._hold`); a
-  SYNC past a drive's window is its sync error (EMCY 0x8100, fault); every drive applies
-  the RPDO it received before this SYNC (controlword -> one 402 transition,
-  target torque latched; each drive's automatic brake control, drivers/brake.py);
-  unless every brake holds, the plant steps h with the joint torques (zero-order
-  hold; 0 from a drive not Operation Enabled) and each joint whose brake is
-  closed stays where its brake closed, at rest. Then every drive samples (position
-  counts from the true q, velocity from ``plant.measure()``) and each
-  channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
+  periods after the last SYNC): the arm moves over the m periods since the last
+  SYNC, the drives holding their torque through the m − 1 without one (the arm keeps
+  moving under it, :meth:`SimDrive._hold`), each joint whose brake was closed over a
+  period staying where its brake closed, at rest; nothing moves while every brake
+  holds. A SYNC past a drive's window is its sync error (EMCY 0x8100, fault); every
+  drive applies the RPDO it received before this SYNC (controlword -> one 402
+  transition, target torque latched as the plant's setpoint, zero-order hold, 0 from
+  a drive not Operation Enabled; each drive's automatic brake control,
+  drivers/brake.py; a brake closing now holds its joint here). Then every drive
+  samples (position counts from the true q, velocity from ``plant.measure()``) and
+  each channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
   COB-ID first: the TPDO1s before the event-driven statusword TPDO2s of a
-  state change). SYNC 0 only samples.
+  state change). SYNC 0 only samples. With an actuation delay (a CSx drive's, the
+  plant's ``delay`` ≥ 1) a period's motion does not depend on the setpoint latched at
+  its end, so the first period is run as soon as every channel's SYNC is answered
+  (:meth:`SimDrive._run_ahead`) and the next SYNC is answered without waiting for the plant.
 
 Frames are handled in arrival order per channel; before a SYNC is handled,
 everything already queued on the other channels is handled first (so an RPDO
@@ -108,6 +112,8 @@ class SimDrive:
         self._q_last = np.zeros(nj)             # last finite position, what a drive with a sensor fault keeps
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
         self._tau = np.zeros(len(self.nodes))
+        self._ahead = False                     # the plant has moved over the period after self.tick
+        self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._started = False
         self._exit: tuple[int, str] | None = None
         self._own: dict[str, set[int]] = {ch.name: set() for ch in cfg.bus.channels}
@@ -190,6 +196,7 @@ class SimDrive:
             for name, q in queues.items():
                 if q and q[0].arbitration_id == c.SYNC_ID:
                     self._on_sync(name, bytes(q.popleft().data))
+        self._run_ahead()
 
     def _handle(self, ch: str, msg: can.Message) -> None:
         cob, data = msg.arbitration_id, bytes(msg.data)
@@ -249,8 +256,21 @@ class SimDrive:
             self._exit = (EXIT_CRASH, f"exit at tick {k} (--exit-at)")
             return
         gap = 1 if self.tick < 0 else k - self.tick
-        if gap > 1 and not self.held.all():
-            self._hold(gap - 1)
+        plant = self.plant
+        # The periods since the last SYNC, under the brakes as that SYNC left them; the drives held
+        # their torque through those without a SYNC. The first one may have run already (_run_ahead).
+        moving = self.tick >= 0 and not self.held.all()
+        last_done = False
+        if moving:
+            holds = gap - 1
+            if self._ahead:
+                if gap == 1:
+                    last_done = True
+                else:
+                    plant.latch(self._tau)
+                    holds -= 1
+            self._hold(holds)
+        self._ahead = False
         for n in self.nodes:
             if gap > 1 and n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap):
                 self._send(n.cfg.channel, n.fault(EMCY_SYNC_LOST, ERR_REG_COMM, b"SYNC"))
@@ -263,21 +283,25 @@ class SimDrive:
         for key in inj.heartbeat_stop.get(k, ()):      # producer time 0x1017 = 0: PDOs go on
             self.by_channel[key[0]][key[1]].od[(c.OD_HEARTBEAT_PRODUCER, 0)].value = 0
         self._twins.update(inj.twin.get(k, ()))
-        plant = self.plant
+        for j, n in enumerate(self.nodes):
+            self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
+        if inj.plant_nan is not None and k == inj.plant_nan:
+            self._tau[:] = np.nan                       # the simulation blows up
+        if moving:                                      # the last period; this SYNC's setpoint latched
+            if last_done:
+                plant.latch(self._tau)
+            else:
+                plant.step(self._tau)
+                plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
         qm = getattr(plant, "motor_position", None)
         qm = plant.q if qm is None else qm
         for j, n in enumerate(self.nodes):
-            self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
             brake = n.brake
             assert brake is not None                    # __init__ gives every node one
             if brake.closed and (not self.held[j] or self.tick < 0):
                 self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
             self.held[j] = brake.closed
-        if inj.plant_nan is not None and k == inj.plant_nan:
-            self._tau[:] = np.nan                       # the simulation blows up
-        if k >= 1 and not self.held.all():
-            plant.step(self._tau)
-            plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+        plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
         _, v_meas = plant.measure()
         q = plant.q
         if not np.all(np.isfinite(q)):
@@ -327,3 +351,20 @@ class SimDrive:
         for _ in range(periods):
             self.plant.step(self._tau)
             self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)   # closed brakes hold
+
+    def _run_ahead(self) -> None:
+        """Once every channel's SYNC of this tick is answered: move the arm over the next period now.
+
+        With an actuation delay (the plant's ``delay`` ≥ 1 ticks, a CSx drive's) that period's
+        motion is the torque already latched, not the setpoint still to come
+        (``plant.advance()``; the setpoint is latched at the next SYNC), so the next SYNC is
+        answered without stepping the plant first: the same bits, a shorter exchange. The
+        brakes are as this SYNC left them; a plant without ``delay`` (d = 0) steps at the SYNC.
+        """
+        if (self._ahead or self.tick < 0 or self._exit is not None or self.held.all()
+                or getattr(self.plant, "delay", 0) < 1
+                or any(self.clock.tick[ch] < self.tick for ch in self._synced_channels)):
+            return
+        self.plant.advance()
+        self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+        self._ahead = True

@@ -112,11 +112,14 @@ class Daemon:
     # ------------------------------------------------------------------ the run
     def run(self) -> RunReport:
         """Run until the duration, a signal or a fault. Raises RuntimeFault after a fault (log closed)."""
+        from stoftsmc_drivers.kernels import warm_up as warm_up_drives
+
         from .control import kernels
         from .control.controller import Controller
         from .log import CycleLogger
         from .model import RobotModel
         from .reference import make_reference
+        from .safety_kernels import warm_up as warm_up_checks
 
         cfg, rep = self.cfg, self.report
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
@@ -127,6 +130,8 @@ class Daemon:
             model = RobotModel(cfg.robot.urdf)
             ctrl = Controller.from_config(cfg, model)
             kernels.warm_up()
+            warm_up_checks()
+            warm_up_drives()
             self.safety = safety = self._safety(model)
             try:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -159,7 +164,11 @@ class Daemon:
                              f"reference {self._ref_label()}", tick=0, t=0.0,
                              data={"state": "RUN", "sync": master.feedback.tick})
                 notifier.ready(f"reference {self._ref_label()}")
-                self._loop(master, ctrl, ref, safety, logger, notifier)
+                master.set_cyclic(True)       # from here sync() heartbeats: no other thread in the loop
+                try:
+                    self._loop(master, ctrl, ref, safety, logger, notifier)
+                finally:
+                    master.set_cyclic(False)
             else:
                 safety.stop_now(f"{signal.Signals(self._signal).name} during start-up, before the drives were "
                                 f"enabled", 0)

@@ -76,7 +76,17 @@ def check_feedback(q, v, missing, duplicate, alive, fault, enabled, lower, upper
 @njit(cache=True)
 def finite(x):
     """True when every element of ``x`` is finite."""
-    for i in range(x.shape[0]):
+    for i in range(x.shape[0]):  # noqa: SIM110 - numba compiles the loop, not a generator
         if not math.isfinite(x[i]):
             return False
     return True
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) the kernels before a real-time loop starts."""
+    import numpy as np
+
+    z, b = np.zeros(6), np.zeros(6, dtype=bool)
+    c = np.zeros(6, dtype=np.int64)
+    check_feedback(z, z, b, b, ~b, b, ~b, z - 1.0, z + 1.0, z + 1.0, c, c.copy(), 3, True)
+    finite(z)

@@ -52,6 +52,9 @@ class FakeMaster:
     def engage_brakes(self):
         self.calls.append("engage_brakes")
 
+    def set_cyclic(self, on: bool):
+        self.calls.append(f"cyclic {on}")
+
     def disable(self, timeout: float = 2.0):
         self.feedback.enabled[:] = False
         self.calls.append("disable")

@@ -51,9 +51,11 @@ def events_of(fb) -> list[tuple[int, int, int, int]]:
             if ev[i].kind != EventKind.HEARTBEAT]
 
 
-def up(rig):
+def up(rig, cyclic: bool = True):
+    """Set up and enable; then, as the daemon does, the cyclic loop: only sync() heartbeats."""
     rig.master.configure()
     rig.master.enable(timeout=2.0 * rig.transport.slow)
+    rig.master.set_cyclic(cyclic)
     return rig.master
 
 
@@ -145,6 +147,20 @@ def test_master_silence_faults_every_drive(rig_factory, far, transport):
     assert fb.fault.all() and not fb.enabled.any()
     assert sorted((j, kind, code) for _, j, kind, code in seen) == [(j, EventKind.FAULT, far.master_lost_code)
                                                                    for j in range(6)]
+
+
+def test_a_start_up_pause_longer_than_the_consumer_time_does_not_fault(rig_factory, far, transport):
+    """Outside the cyclic loop the master heartbeats on its own: a pause between SYNCs in start-up
+    (a first compile, a slow SDO set-up) is not a lost master."""
+    rig = rig_factory(heartbeat_producer_ms=int(50 * transport.slow), heartbeat_consumer_ms=int(400 * transport.slow))
+    m = up(rig, cyclic=False)
+    time.sleep(1.5 * rig.transport.slow)
+    seen = []
+    for _ in range(3):
+        fb = rig.tick()
+        seen += events_of(fb)
+    assert fb.enabled.all() and not fb.fault.any()
+    assert [e for e in seen if e[2] == EventKind.FAULT] == []
 
 
 # ---------------------------------------------------------------------- helpers

@@ -72,6 +72,21 @@ def test_actuation_delay_shifts_the_torque_by_whole_ticks(profile):
         assert np.array_equal(late.tau_acting, hold if k < 2 else taus[k - 2])
 
 
+def test_advance_then_latch_is_step_so_a_drive_can_move_the_arm_before_the_setpoint_comes():
+    # d = 1: the tick's motion is the previous setpoint's; latching after advancing gives the same bits
+    a, b = plant(profile="realistic", actuation_delay_ticks=1), plant(profile="realistic", actuation_delay_ticks=1)
+    a.reset(Q0)
+    b.reset(Q0)
+    hold = a.model.gravity(a.q).copy()
+    rng = np.random.default_rng(4)
+    for _ in range(15):
+        tau = hold + rng.normal(0, 5, 6)
+        a.step(tau)
+        b.advance()
+        b.latch(tau)
+        assert np.array_equal(a.q, b.q) and np.array_equal(a.v, b.v) and np.array_equal(a.tau_acting, b.tau_acting)
+
+
 def test_current_loop_is_a_first_order_lag_of_its_bandwidth():
     # exact step per substep: after one tick the loop has covered 1 − exp(−2π f h) of a step
     p = plant(profile="realistic", actuation_delay_ticks=0, current_bandwidth_hz=200.0)

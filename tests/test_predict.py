@@ -20,16 +20,6 @@ from .test_check_config import UR5
 H = 1e-3
 
 
-def test_delay_line_returns_each_input_d_ticks_later():
-    fifo = np.array([[10.0, 20.0], [11.0, 21.0]])   # d = 2, already in flight: 10/20 then 11/21
-    out, head = np.zeros(2), 0
-    seen = []
-    for k in range(4):
-        head = P.delay_line(fifo, head, np.array([float(k), -float(k)]), out)
-        seen.append(out.tolist())
-    assert seen == [[10.0, 20.0], [11.0, 21.0], [0.0, -0.0], [1.0, -1.0]]
-
-
 def test_predict_ahead_one_and_two_ticks_by_hand():
     b = np.zeros((K.ROWS, 2))
     q = np.array([1.0, -2.0])

@@ -302,7 +302,7 @@ def test_daemon_runs_the_tick_until_the_duration_then_stops_in_order(tmp_path):
     rep = d.run()
     assert rep.state == "STOPPED" and rep.exit_code == 0
     m = made[0]
-    assert m.calls == ["open", "configure", "enable", "engage_brakes", "disable", "close"]
+    assert m.calls == ["open", "configure", "enable", "cyclic True", "engage_brakes", "cyclic False", "disable", "close"]
     run = read_log(rep.files)
     states = [e["data"]["state"] for e in run.events if e["kind"] == "state"]
     assert states == ["RUN", "STOPPING", "STOPPED"]

@@ -4,8 +4,8 @@ Derivation: docs/delay-compensation.md. With a d-tick actuation pipeline the tor
 computed at tick k acts over [k+d, k+d+1]; the torques τ(k−d) … τ(k−1) are in
 flight. A delay-compensated law (``sto-ftsmc-dc``, ``sto-lsmc-dc``) per tick:
 
-1. :func:`delay_line` — the torque acting now, τ(k−d), out of the pipeline (it is
-   what the STO of eq. 12 must be fed: ``drift = f + M⁻¹ τ(k−d)``);
+1. the torque acting now, τ(k−d), is the oldest of the pipeline (it is what the STO
+   of eq. 12 must be fed: ``drift = f + M⁻¹ τ(k−d)``);
 2. accelerations ``acc[j] = f + M⁻¹ τ(k−d+j)``, j = 0..d−1, of the torques in flight
    (one ``aba`` each at the tick's measured state; ``acc[0]`` is the STO's drift);
 3. :func:`predict_ahead` — eq. 5 run d ticks ahead with ``z3`` for d (doc eq. P1);
@@ -21,17 +21,6 @@ from __future__ import annotations
 
 from ..jit import njit
 from .kernels import ZS3, Buf, V
-
-
-@njit(cache=True)
-def delay_line(fifo: Buf, head: int, tau_cmd: Buf, out: Buf) -> int:
-    """A d-tick pipeline (``fifo`` is ``(d, n)``, oldest at ``head``): ``out = fifo[head]``,
-    ``fifo[head] = tau_cmd``; returns the next head. ``out`` is the torque acting now."""
-    for i in range(tau_cmd.shape[0]):
-        out[i] = fifo[head, i]
-        fifo[head, i] = tau_cmd[i]
-    head += 1
-    return 0 if head == fifo.shape[0] else head
 
 
 @njit(cache=True)
@@ -71,7 +60,5 @@ def warm_up() -> None:
 
     n = 6
     b, z = np.zeros((ROWS, n)), np.zeros(n)
-    fifo = np.zeros((1, n))
-    delay_line(fifo, 0, z, z.copy())
     predict_ahead(b, z, np.zeros((1, n)), 1e-3, z.copy())
     extrapolate_reference(z, z, z, 1e-3, z.copy(), z.copy())

@@ -186,12 +186,30 @@ class Plant:
     # ----------------------------------------------------------------- dynamics
 
     def step(self, tau: np.ndarray) -> None:
-        """Advance one tick h; ``tau`` (N·m) is this tick's setpoint, acting after the delay (ZOH)."""
+        """Advance one tick h; ``tau`` (N·m) is this tick's setpoint, acting after the delay (ZOH).
+
+        With a delay of d ≥ 1 ticks this is :meth:`advance` then :meth:`latch` ``(tau)``: the
+        tick's motion does not depend on its own setpoint, so a simulated drive can compute
+        it before that setpoint arrives.
+        """
         if self.delay:
-            self._head = PK.delay_line(self._fifo, self._head, tau, self.tau_acting)
-            tau = self.tau_acting
+            self.advance()
+            self.latch(tau)
         else:
             self.tau_acting[:] = tau
+            self._integrate(tau)
+
+    def advance(self) -> None:
+        """[delay ≥ 1] Advance one tick h under the setpoint latched d ticks ago; :meth:`latch` follows."""
+        np.copyto(self.tau_acting, self._fifo[self._head])
+        self._integrate(self.tau_acting)
+
+    def latch(self, tau: np.ndarray) -> None:
+        """[delay ≥ 1] ``tau`` (N·m) is the setpoint of the tick :meth:`advance` just ran; it acts d ticks on."""
+        self._fifo[self._head] = tau
+        self._head = (self._head + 1) % self.delay
+
+    def _integrate(self, tau: np.ndarray) -> None:
         q, v, dt = self.q, self.v, self.dt
         # Loads change slowly against 1 ms (the arm moves < 5 mrad per tick): held per tick.
         self.external_torque(q, self.t, self.tau_ext)

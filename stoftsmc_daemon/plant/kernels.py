@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 
-from ..control.predict import delay_line  # noqa: F401 - the one pipeline, shared with the laws
 from ..jit import njit
 
 # rows of the realistic plant's state buffer
