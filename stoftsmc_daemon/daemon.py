@@ -42,7 +42,7 @@ from .errors import DriveError, InputError, RuntimeFault
 from .log.logger import STOP_STATUSES
 from .log.resume import StateCopier
 from .log.runconfig import run_config_message
-from .loop import Ticker, freeze_gc, setup_realtime, thaw_gc
+from .loop import Ticker, freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
 from .safety import Safety, State
 from .sdnotify import Notifier
 from .tick import ControlTick
@@ -78,7 +78,8 @@ class Daemon:
     def __init__(self, cfg: Config, *, case: str | None = None, trajectory: str | os.PathLike | None = None,
                  reset_faults: bool = False, duration: float | None = None,
                  log_dir: str | os.PathLike = "logs", rt_priority: int = 50, cpus: set[int] | None = None,
-                 lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None):
+                 lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None,
+                 cpu_latency_us: int | None = 0):
         if cfg.bus is None:
             raise InputError(f"{cfg.source}: bus: the daemon needs a bus section (channels and drives)")
         if case is not None and trajectory is not None:
@@ -94,6 +95,7 @@ class Daemon:
         self.cfg, self.case, self.duration = cfg, case, duration
         self.log_dir = Path(log_dir)
         self.rt_priority, self.cpus, self.lock_memory = rt_priority, cpus, lock_memory
+        self.cpu_latency_us = cpu_latency_us     # PM QoS while running (None: leave idle states alone)
         if not 0.0 < collect_fraction < 1.0:
             raise InputError(f"--feedback-deadline: expected a fraction of h in (0, 1), got {collect_fraction!r}")
         self.collect_fraction = collect_fraction
@@ -123,7 +125,7 @@ class Daemon:
 
         cfg, rep = self.cfg, self.report
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-        logger = master = None
+        logger = master = pm_qos = None
         notifier = Notifier()
         fault: str | None = None
         try:
@@ -142,6 +144,10 @@ class Daemon:
             logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
             logger.start()
             rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
+            if self.cpu_latency_us is not None:
+                pm_qos, w = hold_cpu_latency(self.cpu_latency_us)
+                if w:
+                    rep.warnings.append(w)
             for w in rep.warnings:
                 log.warning("stoftsmc run: warning: %s", w)
                 logger.event("warning", "realtime", w, tick=0, t=0.0)
@@ -182,6 +188,8 @@ class Daemon:
         finally:
             notifier.stopping()
             self._shut_down(master, fault is not None)
+            if pm_qos is not None:
+                os.close(pm_qos)          # the request ends with the run
             thaw_gc()
             for s, h in old.items():
                 signal.signal(s, h)

@@ -18,12 +18,14 @@ import ctypes
 import errno
 import gc
 import os
+import struct
 import time
 
 CLOCK_MONOTONIC = 1      # <linux/time.h>
 TIMER_ABSTIME = 1        # <time.h>
 MCL_CURRENT, MCL_FUTURE = 1, 2   # <sys/mman.h>
 RT_PRIORITY = 50         # ros2_control's default SCHED_FIFO priority
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"   # the kernel's PM QoS interface for CPU wake-up latency
 
 
 class _Timespec(ctypes.Structure):
@@ -139,6 +141,26 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
             warnings.append(f"mlockall refused ({os.strerror(e)}); page faults may stall ticks "
                             "(raise LimitMEMLOCK / ulimit -l)")
     return warnings
+
+
+def hold_cpu_latency(us: int, path: str = CPU_DMA_LATENCY) -> tuple[int | None, str | None]:
+    """[non-RT] PM QoS: keep every CPU's idle-state exit latency at most ``us`` µs while the returned fd is open.
+
+    An idle CPU in a deep state (C-states; in a VM, a halted vCPU) takes tens of µs to ms to
+    wake for the loop, the drives' answer or a frame; the request keeps idle CPUs in shallow
+    states (``us`` = 0: polling). Cyclictest makes the same request by default. Never raises:
+    returns (None, warning) when refused (the file is root's; the systemd unit runs as root).
+    """
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return None, f"PM QoS request {path} = {us} us refused ({exc.strerror}); idle CPUs may wake slowly"
+    try:
+        os.write(fd, struct.pack("i", int(us)))      # a native int32: the latency in µs
+    except OSError as exc:
+        os.close(fd)
+        return None, f"PM QoS request {path} = {us} us refused ({exc.strerror}); idle CPUs may wake slowly"
+    return fd, None
 
 
 def freeze_gc() -> None:

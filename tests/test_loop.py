@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 import time
 
 import pytest
@@ -130,3 +131,20 @@ def test_sdnotify_absent_is_noop():
     assert not n.enabled and not n.ready() and n.watchdog_ns == 0
     n.watchdog(0)
     assert Notifier({"NOTIFY_SOCKET": "@x", "WATCHDOG_USEC": "1000", "WATCHDOG_PID": "1"}).watchdog_ns == 0
+
+
+def test_cpu_latency_request_writes_an_int32_and_holds_the_file_open(tmp_path):
+    path = tmp_path / "cpu_dma_latency"
+    path.write_bytes(b"")
+    fd, warning = loop.hold_cpu_latency(0, str(path))
+    try:
+        assert warning is None and fd is not None
+        assert path.read_bytes() == struct.pack("i", 0)       # what the kernel's PM QoS file reads
+    finally:
+        os.close(fd)
+
+
+def test_cpu_latency_request_refused_is_a_warning_not_an_error(tmp_path):
+    fd, warning = loop.hold_cpu_latency(0, str(tmp_path / "missing"))
+    assert fd is None
+    assert warning.startswith(f"PM QoS request {tmp_path / 'missing'} = 0 us refused (No such file or directory)")

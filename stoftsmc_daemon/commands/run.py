@@ -43,6 +43,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--feedback-deadline", type=float, default=0.6, metavar="F",
                    help="wait for feedback until F*h after wake-up, then use the last values (default %(default)s)")
     p.add_argument("--no-mlock", action="store_true", help="do not mlockall() (page faults may stall ticks)")
+    p.add_argument("--cpu-latency-us", type=int, default=0, metavar="US",
+                   help="while running, ask the kernel (PM QoS, /dev/cpu_dma_latency) to keep idle CPUs able to "
+                        "wake within US µs: 0 keeps them out of deep idle states, as cyclictest does; "
+                        "-1 = no request (default %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     d = Daemon(cfg, case=args.case, trajectory=args.trajectory, reset_faults=args.reset_faults,
                duration=args.duration, log_dir=args.log_dir, rt_priority=args.rt_priority,
                cpus=set(args.cpu) if args.cpu else None, lock_memory=not args.no_mlock,
-               collect_fraction=args.feedback_deadline)
+               collect_fraction=args.feedback_deadline,
+               cpu_latency_us=None if args.cpu_latency_us < 0 else args.cpu_latency_us)
     try:
         rep = d.run()
     except RuntimeFault:

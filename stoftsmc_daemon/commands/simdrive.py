@@ -7,6 +7,7 @@ The verb: options, fault-injection parsing and the process around
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import re
@@ -115,6 +116,10 @@ def run(args: argparse.Namespace) -> int:
     # loaded host delays the answer past the daemon's feedback deadline (stale ticks).
     for w in setup_realtime(args.rt_priority, lock_memory=False):
         log.warning("simdrive: warning: %s", w)
+    # Its start-up objects (pinocchio, numba, the config) to the permanent generation: the
+    # collector, left on for what each SYNC allocates, then never walks them (a full pass: ms).
+    gc.collect()
+    gc.freeze()
     try:
         # stdout carries only this line: the demo and the tests wait for it
         print(f"simdrive: ready on {','.join(sim.buses)} ({cfg.bus.interface})", flush=True)
