@@ -156,7 +156,8 @@ def test_master_writes_the_vendor_sdos_over_the_bus_and_ends_its_threads(tmp_pat
     try:
         m.open()
         m.configure()
-        assert {t.name for t in threading.enumerate()} == threads_before     # set-up threads ended
+        # canopen's set-up threads ended; the master's own heartbeat thread runs until close()
+        assert {t.name for t in threading.enumerate()} == threads_before | {"stoftsmc-heartbeat"}
         seen = {name: [] for name in sniff}
         for name, b in sniff.items():          # heartbeats never stop: read what is queued, 0.3 s at most
             t_end = time.monotonic() + 0.3
@@ -168,6 +169,7 @@ def test_master_writes_the_vendor_sdos_over_the_bus_and_ends_its_threads(tmp_pat
         sim.stop()
         for b in sniff.values():
             b.shutdown()
+    assert {t.name for t in threading.enumerate()} == threads_before
     for d in cfg.bus.drives:
         req = [bytes(x.data) for x in seen[d.channel] if x.arbitration_id == 0x600 + d.node_id]
         resp = [bytes(x.data) for x in seen[d.channel] if x.arbitration_id == 0x580 + d.node_id]

@@ -36,10 +36,10 @@ VCAN_H = 0.05
 # The slow guest often delivers feedback a tick or more late; the equivalent-control laws' hold
 # diverged into the speed limit before the injected EMCY here (λ = 0: z² − z + 1 = 0 on the unit
 # circle; λ = 0.5 still did under load): these protocol tests hold with SLOW_GUEST_HOLD.
-# The drives' heartbeat consumer at 10 s in the guest: its slow start-up (imports, kernel compile,
-# the brakes' hold rounds) paused the master's heartbeat past 300 ms and, under load, past 2 s (EMCY
-# 0x8130 before the first tick, seen twice). That gap is a known defect of the master's start-up (it
-# sends its heartbeat only from sync()); these tests are about the protocol on SocketCAN.
+# The drives' heartbeat consumer at 10 s in the guest: before the master heartbeat from its own
+# thread outside the cyclic loop, the guest's slow start-up paused it past 2 s (EMCY 0x8130 before
+# the first tick); in the loop only sync() heartbeats, and the guest's stalls of a 50 ms tick under
+# load are long. These tests are about the protocol on SocketCAN, not the consumer time.
 GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 10000}
 BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg
 
