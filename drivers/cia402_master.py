@@ -135,6 +135,9 @@ class Cia402Master(DriveMasterBase):
     # ------------------------------------------------------------------ life cycle
     def open(self) -> None:
         """[non-RT] Open the buses and build the receive tables (identifier -> what and which joint)."""
+        # Compile (or load) the per-tick kernels before any timing starts: a first compile takes
+        # seconds (tens in a slow guest), holding the interpreter while heartbeats go unanswered.
+        K.warm_up()
         super().open()
         self._tables = {b: {} for b in self._bus_list}
         for b in self._bus_list:

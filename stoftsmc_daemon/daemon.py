@@ -114,8 +114,6 @@ class Daemon:
     # ------------------------------------------------------------------ the run
     def run(self) -> RunReport:
         """Run until the duration, a signal or a fault. Raises RuntimeFault after a fault (log closed)."""
-        from stoftsmc_drivers.kernels import warm_up as warm_up_drives
-
         from .control import kernels
         from .control.controller import Controller
         from .log import CycleLogger
@@ -133,7 +131,6 @@ class Daemon:
             ctrl = Controller.from_config(cfg, model)
             kernels.warm_up()
             warm_up_checks()
-            warm_up_drives()
             self.safety = safety = self._safety(model)
             try:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
