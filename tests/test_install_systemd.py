@@ -104,6 +104,14 @@ def test_home_paths_are_bound_read_only():
     assert _keys(plain, "ProtectHome") == ["yes"] and _keys(plain, "ExecStartPre") == []
 
 
+def test_temporary_folder_paths_are_bound_read_only():
+    # PrivateTmp=yes gives the unit its own /tmp: a venv in a clone under /tmp is bound back in
+    text = inst.unit_text(inst.template_text(), "/tmp/ci/.venv/bin/stoftsmc", ["can0"], networkd=False,
+                          home_paths=[], tmp_paths=["/tmp/ci"])
+    assert _keys(text, "ProtectHome") == ["yes"] and _keys(text, "PrivateTmp") == ["yes"]
+    assert _keys(text, "BindReadOnlyPaths") == ["/tmp/ci"]
+
+
 def test_dry_run_writes_nothing(tmp_path, capsys):
     cfg = _config(tmp_path, can0={"channel": "can0"}, can1={"channel": "can1"})
     prefix = tmp_path / "root"

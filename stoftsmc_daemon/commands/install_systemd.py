@@ -6,7 +6,8 @@ Written under ``--prefix P`` (default ``/``):
   ``ExecStart`` = this interpreter's ``stoftsmc`` entry point, a ``BindsTo=``/``After=`` device
   dependency and a ``systemd-networkd-wait-online -i LINK:carrier`` for every SocketCAN link in
   ``bus.channels``, and ``ProtectHome=tmpfs`` + ``BindReadOnlyPaths=`` when the interpreter or the
-  package lives under /home, /root or /run/user (``ProtectHome=yes`` would hide it from the service);
+  package lives under /home, /root or /run/user (``ProtectHome=yes`` would hide it from the service),
+  ``BindReadOnlyPaths=`` when it lives under /tmp or /var/tmp (``PrivateTmp=yes`` would);
 - ``P/etc/stoftsmc/config.yaml``: the config (copied; a config with ``base:`` is written resolved);
 - ``P/etc/systemd/network/50-stoftsmc-LINK.network`` per link: bitrate, restart-ms and CAN FD
   data bitrate in networkd's ``[CAN]`` section; ``.link`` for the transmit queue length;
@@ -36,6 +37,7 @@ WAIT_ONLINE = "/lib/systemd/systemd-networkd-wait-online"
 TX_QUEUE_LEN = 128
 RESTART_MS = 100          # bus-off recovery: the controller rejoins the bus after 100 ms
 HOME_DIRS = ("/home", "/root", "/run/user")   # what ProtectHome= hides
+TMP_DIRS = ("/tmp", "/var/tmp")               # what PrivateTmp= replaces with the unit's own
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -65,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     if not (installed.exists() and os.path.samefile(source, installed)):
         files[installed] = config_text(source)
     files[prefix / "etc/systemd/system" / UNIT] = unit_text(
-        template_text(), exec_start(), links, networkd=not args.no_networkd, home_paths=home_paths())
+        template_text(), exec_start(), links, networkd=not args.no_networkd, home_paths=home_paths(),
+        tmp_paths=home_paths(TMP_DIRS))
     if not args.no_networkd:
         for ch in cfg.bus.channels if links else ():
             for suffix, text in network_files(ch, source).items():
@@ -102,8 +105,9 @@ def exec_start() -> str:
     return f"{sys.executable} -m stoftsmc_daemon.cli"
 
 
-def home_paths() -> list[str]:
-    """Folders under a home directory the service must read: the venv, the interpreter, the sources."""
+def home_paths(dirs: tuple[str, ...] = HOME_DIRS) -> list[str]:
+    """Folders under ``dirs`` (default: the home directories) the service must read: the venv, the
+    interpreter, the sources."""
     import stoftsmc_daemon
     import stoftsmc_drivers
 
@@ -111,7 +115,7 @@ def home_paths() -> list[str]:
                   Path(stoftsmc_daemon.__file__).resolve().parents[1],
                   Path(stoftsmc_drivers.__file__).resolve().parents[1]}
     inside = sorted(str(p) for p in candidates
-                    if any(str(p) == h or str(p).startswith(h + "/") for h in HOME_DIRS))
+                    if any(str(p) == h or str(p).startswith(h + "/") for h in dirs))
     # Keep the outermost: a bind of /root/x already holds /root/x/y.
     return [p for p in inside if not any(p != q and p.startswith(q + "/") for q in inside)]
 
@@ -122,7 +126,8 @@ def _replace_block(text: str, name: str, lines: list[str]) -> str:
     return text[:i + len(start)] + "".join(line + "\n" for line in lines) + text[j:]
 
 
-def unit_text(template: str, exe: str, links: list[str], *, networkd: bool, home_paths: list[str]) -> str:
+def unit_text(template: str, exe: str, links: list[str], *, networkd: bool, home_paths: list[str],
+              tmp_paths: list[str] | None = None) -> str:
     """The unit for these links and this interpreter (template lines between the markers replaced)."""
     devices = " ".join(f"sys-subsystem-net-devices-{link}.device" for link in links)
     unit_lines = []
@@ -139,6 +144,10 @@ def unit_text(template: str, exe: str, links: list[str], *, networkd: bool, home
     if home_paths:
         home = ["# The interpreter or the package lives in a home folder: hide the rest of it.",
                 "ProtectHome=tmpfs", "BindReadOnlyPaths=" + " ".join(home_paths)]
+    if tmp_paths:
+        # systemd mounts the unit's own /tmp first, then binds these paths into it
+        home += ["# The interpreter or the package lives under a temporary folder, which PrivateTmp= replaces.",
+                 "BindReadOnlyPaths=" + " ".join(tmp_paths)]
     text = _replace_block(template, "links", unit_lines)
     text = _replace_block(text, "wait", wait_lines)
     text = _replace_block(text, "home", home)
