@@ -46,6 +46,7 @@ def _config(tmp: Path) -> Path:
     d["safety"]["feedback_missing_ticks"] = 1_000_000
     d["safety"]["overrun_ticks"] = 1_000_000
     d["bus"]["heartbeat_consumer_ms"] = 2000        # a long host stall is a figure here, not the end
+    d["bus"]["cia402"]["sync_window_ms"] = 200      # nor a drive-side SYNC loss (0x1007), as in loop_bench
     d["controller"]["law"] = "pd-gravity"
     out = tmp / "soak.yaml"
     out.write_text(yaml.safe_dump(d))
@@ -86,6 +87,7 @@ def main() -> int:
     ap.add_argument("--label", default="", help='printed with the figures (e.g. "under load")')
     args = ap.parse_args()
 
+    from stoftsmc_daemon.errors import LogFormatError
     from stoftsmc_daemon.log import read_log
     from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK
 
@@ -126,7 +128,11 @@ def main() -> int:
         n_win = int(np.ceil(args.seconds / args.window))
         for w in range(n_win):
             lo, hi = w * args.window, min((w + 1) * args.window, args.seconds)
-            run = read_log(files, t_range=(lo, hi - 1e-9), allow_truncated=True)
+            try:
+                run = read_log(files, t_range=(lo, hi - 1e-9), allow_truncated=True)
+            except LogFormatError as exc:       # a run that ended early: no ticks from here on
+                print(f"| {lo / 60:.0f}-{hi / 60:.0f} | {exc} |")
+                break
             c = run.cycles
             sel = (c["t"] >= lo) & (c["t"] < hi)
             ticks, flags = c["tick"][sel], c["flags"][sel]
