@@ -12,7 +12,7 @@ and priority (SCHED_FIFO 50, mlockall). Per bus it prints median / p99 / p99.9 /
 and the ticks on time (:mod:`stoftsmc_daemon.tick_report`: executed with fresh feedback and
 not after an overrun, over every tick of the span). Asserts nothing.
 
-    python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast] [--law pd-gravity]
+    python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast] [--law pd-gravity] [--pin]
 
 Needs ``cyclictest`` (Debian ``rt-tests``: ``apt-get install -y --no-install-recommends rt-tests``).
 """
