@@ -447,6 +447,7 @@ def test_sigterm_ramps_to_zero_and_exits_0(tmp_path):
     assert int(ramp.sum()) == expect and ramp[-expect:].all()
     assert np.all(c["tau"][-1] == 0.0)
     assert np.ptp(c["q"][ramp], axis=0).max() == 0.0      # the brakes hold: not one count of motion
+    assert np.degrees(np.abs(c["e1"][ramp])).max() <= 0.01  # where the hold left it (issue bound: 0.01 deg)
     # |tau| shrinks over the ramp (the hold law's own torque times a falling scale)
     assert np.abs(c["tau"][ramp][-2]).max() < np.abs(c["tau"][ramp][0]).max() + 1e-9
 
