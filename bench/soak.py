@@ -46,7 +46,7 @@ def _config(tmp: Path) -> Path:
     d["safety"]["feedback_missing_ticks"] = 1_000_000
     d["safety"]["overrun_ticks"] = 1_000_000
     d["bus"]["heartbeat_consumer_ms"] = 2000        # a long host stall is a figure here, not the end
-    d["bus"]["cia402"]["sync_window_ms"] = 200      # nor a drive-side SYNC loss (0x1007), as in loop_bench
+    d["bus"]["cia402"]["sync_window_ms"] = 2000     # nor a drive-side SYNC loss (0x1007): this VM stalled 200 ms
     d["controller"]["law"] = "pd-gravity"
     out = tmp / "soak.yaml"
     out.write_text(yaml.safe_dump(d))
@@ -125,16 +125,18 @@ def main() -> int:
         print("| window (min) | daemon RSS MB | writer RSS MB | ticks | on time | skipped | "
               "latency p50/p99/p99.9/max us | wake-up late p50/p99/p99.9/max us | dropped |")
         print("|---|---:|---:|---:|---:|---:|---|---|---:|")
+        try:
+            c = read_log(files, allow_truncated=True).cycles     # once: each read decodes every file
+        except LogFormatError as exc:
+            print(f"no log to read: {exc}", file=sys.stderr)
+            return 1
         n_win = int(np.ceil(args.seconds / args.window))
         for w in range(n_win):
             lo, hi = w * args.window, min((w + 1) * args.window, args.seconds)
-            try:
-                run = read_log(files, t_range=(lo, hi - 1e-9), allow_truncated=True)
-            except LogFormatError as exc:       # a run that ended early: no ticks from here on
-                print(f"| {lo / 60:.0f}-{hi / 60:.0f} | {exc} |")
-                break
-            c = run.cycles
             sel = (c["t"] >= lo) & (c["t"] < hi)
+            if not sel.any():                   # a run that ended early: no ticks from here on
+                print(f"| {lo / 60:.0f}-{hi / 60:.0f} | no ticks (the run ended at t = {float(c['t'][-1]):.1f} s) |")
+                break
             ticks, flags = c["tick"][sel], c["flags"][sel]
             skipped = int((np.diff(ticks) - 1)[(flags[1:] & FLAG_OVERRUN) != 0].sum()) if len(ticks) > 1 else 0
             gaps = int((np.diff(ticks) - 1)[(flags[1:] & FLAG_OVERRUN) == 0].sum()) if len(ticks) > 1 else 0
