@@ -46,7 +46,9 @@ def _config(tmp: Path) -> Path:
     d["safety"]["feedback_missing_ticks"] = 1_000_000
     d["safety"]["overrun_ticks"] = 1_000_000
     d["bus"]["heartbeat_consumer_ms"] = 2000        # a long host stall is a figure here, not the end
-    d["bus"]["cia402"]["sync_window_ms"] = 2000     # nor a drive-side SYNC loss (0x1007): this VM stalled 200 ms
+    # nor a drive-side SYNC loss (0x1007): this VM stalled 203 ms once; 238 periods is the most the
+    # SYNC counter (0x1019 = 240) can tell apart
+    d["bus"]["cia402"]["sync_window_ms"] = 230
     d["controller"]["law"] = "pd-gravity"
     out = tmp / "soak.yaml"
     out.write_text(yaml.safe_dump(d))
