@@ -133,17 +133,24 @@ def test_far_side_crash_mid_run_shows_as_missing(rig_factory, far):
     assert code == far.crash_code
 
 
-def test_master_silence_faults_every_drive(rig_factory, far, transport):
-    """The master 'dies' (no sync, no heartbeat): every drive's heartbeat consumer faults it."""
+def _silence(rig_factory, transport, cyclic: bool):
+    """Enable, stop sending anything for 1.5 s (longer than the drives' consumer time), then 3 ticks:
+    (the last feedback, the events of those ticks)."""
     # Producer time scaled too: in the slow guest the un-read heartbeats of a 1.5 s·slow silence would
-    # overflow the socket's receive queue (~200 frames) and push out the EMCYs this test looks for.
+    # overflow the socket's receive queue (~200 frames) and push out the EMCYs looked for.
     rig = rig_factory(heartbeat_producer_ms=int(50 * transport.slow), heartbeat_consumer_ms=int(400 * transport.slow))
-    m = up(rig)
+    up(rig, cyclic=cyclic)
     time.sleep(1.5 * rig.transport.slow)
     seen = []
     for _ in range(3):
         fb = rig.tick()
         seen += events_of(fb)
+    return fb, seen
+
+
+def test_master_silence_faults_every_drive(rig_factory, far, transport):
+    """The master 'dies' in the cyclic loop (no sync, no heartbeat): every drive's heartbeat consumer faults it."""
+    fb, seen = _silence(rig_factory, transport, cyclic=True)
     assert fb.fault.all() and not fb.enabled.any()
     assert sorted((j, kind, code) for _, j, kind, code in seen) == [(j, EventKind.FAULT, far.master_lost_code)
                                                                    for j in range(6)]
@@ -152,13 +159,7 @@ def test_master_silence_faults_every_drive(rig_factory, far, transport):
 def test_a_start_up_pause_longer_than_the_consumer_time_does_not_fault(rig_factory, far, transport):
     """Outside the cyclic loop the master heartbeats on its own: a pause between SYNCs in start-up
     (a first compile, a slow SDO set-up) is not a lost master."""
-    rig = rig_factory(heartbeat_producer_ms=int(50 * transport.slow), heartbeat_consumer_ms=int(400 * transport.slow))
-    m = up(rig, cyclic=False)
-    time.sleep(1.5 * rig.transport.slow)
-    seen = []
-    for _ in range(3):
-        fb = rig.tick()
-        seen += events_of(fb)
+    fb, seen = _silence(rig_factory, transport, cyclic=False)
     assert fb.enabled.all() and not fb.fault.any()
     assert [e for e in seen if e[2] == EventKind.FAULT] == []
 
