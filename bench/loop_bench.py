@@ -71,32 +71,34 @@ def _cyclictest(seconds: float, interval_us: int):
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), " ".join(cmd)
 
 
-def _ticks_lost(text: str, late_us: float = 600.0, period_us: float = 1000.0) -> float | None:
+def _ticks_lost(counts: dict[int, int], late_us: float = 600.0, period_us: float = 1000.0) -> float | None:
     """The share of ticks cyclictest's own stalls would cost a 1 kHz loop: every wake-up later than
-    ``late_us`` costs ceil(latency / period) ticks (the feedback budget is gone; longer ones skip ticks)."""
-    lost = total = 0
-    for line in text.splitlines():
-        parts = line.split()
-        if len(parts) >= 2 and parts[0].isdigit():
-            us, n = int(parts[0]), int(parts[1])
-            total += n
-            if us > late_us:
-                lost += n * -(-us // int(period_us))
+    ``late_us`` costs ceil(latency / period) ticks (the feedback budget is gone; longer ones skip ticks).
+    ``counts``: cyclictest's histogram, µs -> samples."""
+    total = sum(counts.values())
+    lost = sum(n * -(-us // int(period_us)) for us, n in counts.items() if us > late_us)
     return lost / total if total else None
 
 
-def _hist_percentiles(text: str) -> tuple[np.ndarray, int] | None:
-    """cyclictest -h output: lines 'US COUNT'; returns (percentiles in us, overflows)."""
+def _histogram(text: str) -> dict[int, int]:
+    """cyclictest -h output: lines 'US COUNT' -> {us: count}."""
     counts = {}
-    overflow = 0
     for line in text.splitlines():
-        if line.startswith("# Histogram Overflows"):
-            overflow = int(line.split(":")[1].split()[0])
         if line.startswith("#") or not line.strip():
             continue
         parts = line.split()
         if len(parts) >= 2 and parts[0].isdigit():
             counts[int(parts[0])] = int(parts[1])
+    return counts
+
+
+def _hist_percentiles(text: str) -> tuple[np.ndarray, int] | None:
+    """cyclictest -h output: lines 'US COUNT'; returns (percentiles in us, overflows)."""
+    counts = _histogram(text)
+    overflow = 0
+    for line in text.splitlines():
+        if line.startswith("# Histogram Overflows"):
+            overflow = int(line.split(":")[1].split()[0])
     if not counts:
         return None
     us = np.array(sorted(counts))
@@ -173,7 +175,7 @@ def _run(interface: str, seconds: float, tmp: Path, law: str | None, pin: bool) 
         print("| ratio daemon / cyclictest | " + " | ".join(
             f"{o / max(v, 1.0):.2f}" for o, v in zip(ours, pct)) + " |")
         print(f"\ncyclictest: {ct_cmd} ({overflow} samples over 20 ms)")
-        lost = _ticks_lost(ct_out)
+        lost = _ticks_lost(_histogram(ct_out))
         if lost is not None:
             print(f"cyclictest's own wake-ups later than 0.6 ms would cost {lost * 100:.2f} % of 1 ms ticks "
                   "(one thread, one CPU: the host's floor for one real-time process)")
