@@ -205,7 +205,13 @@ def tune_law(args, law, cfg) -> dict:
     if args.jobs <= 1:
         study.optimize(objective, n_trials=args.trials)
     else:
-        share = [args.trials // args.jobs + (1 if i < args.trials % args.jobs else 0) for i in range(args.jobs)]
+        n = args.trials
+        if any(t.state == optuna.trial.TrialState.WAITING for t in study.trials):
+            # The enqueued starting set runs here: two workers popping it from the shared storage at
+            # once both ran it (one constraint set twice, one trial short of --trials).
+            study.optimize(objective, n_trials=1)
+            n -= 1
+        share = [n // args.jobs + (1 if i < n % args.jobs else 0) for i in range(args.jobs)]
         ctx = multiprocessing.get_context("spawn")
         procs = [ctx.Process(target=_worker, args=(storage, name, objective, n, args.seed + 1 + i))
                  for i, n in enumerate(share) if n]
