@@ -23,6 +23,8 @@ whatever the wall clock does:
   plant's ``delay`` ≥ 1) a period's motion does not depend on the setpoint latched at
   its end, so the first period is run as soon as every channel's SYNC is answered
   (:meth:`SimDrive._run_ahead`) and the next SYNC is answered without waiting for the plant.
+  Several SYNCs found queued at once (this process was held off the CPU): the arm moves
+  through each, only the newest is answered (:meth:`SimDrive._on_sync`).
 
 Frames are handled in arrival order per channel; before a SYNC is handled,
 everything already queued on the other channels is handled first (so an RPDO
@@ -111,6 +113,8 @@ class SimDrive:
         self._twins: set[tuple[str, int]] = set()
         self._q_last = np.zeros(nj)             # last finite position, what a drive with a sensor fault keeps
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
+        self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
+        self.superseded = 0                     # SYNC answers not sent: a newer SYNC was already queued
         self._tau = np.zeros(len(self.nodes))
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
@@ -195,7 +199,8 @@ class SimDrive:
                     self._handle(name, q.popleft())
             for name, q in queues.items():
                 if q and q[0].arbitration_id == c.SYNC_ID:
-                    self._on_sync(name, bytes(q.popleft().data))
+                    data = bytes(q.popleft().data)
+                    self._on_sync(name, data, newer_queued=any(m.arbitration_id == c.SYNC_ID for m in q))
         self._run_ahead()
 
     def _handle(self, ch: str, msg: can.Message) -> None:
@@ -236,7 +241,16 @@ class SimDrive:
             self._exit = (0, f"NMT reset after {self.tick + 1} ticks; exiting (--once)")
 
     # ------------------------------------------------------------------ lockstep
-    def _on_sync(self, ch: str, data: bytes) -> None:
+    def _on_sync(self, ch: str, data: bytes, newer_queued: bool = False) -> None:
+        """Step the arm to this SYNC's tick and answer it; only its events when a newer SYNC is queued.
+
+        A real drive answers every SYNC within microseconds. This process can be held off the
+        CPU by the host for milliseconds and then finds several SYNCs queued: it moves the arm
+        through each (the setpoints latched in order) but answers only the newest. The older
+        answers would reach the master in a later cycle, where it cannot tell them from the
+        answer to its current SYNC (a TPDO carries no SYNC counter), and it would control on a
+        position several periods old. Event-driven frames (a statusword change) still go out.
+        """
         nodes = self.by_channel[ch]
         overflow = next(iter(nodes.values())).od[(OD_SYNC_OVERFLOW, 0)].value if nodes else 0
         k, _gap, ok = self.clock.on_sync(ch, data, overflow)
@@ -247,7 +261,11 @@ class SimDrive:
             self._advance(k)
             if self._exit is not None:
                 return
-        self._send(ch, self._tpdo_cache[ch])
+        if newer_queued and len(self._tpdo_cache[ch]) > len(self._event_cache[ch]):
+            self.superseded += 1
+            self._send(ch, self._event_cache[ch])
+        else:
+            self._send(ch, self._tpdo_cache[ch])
 
     def _advance(self, k: int) -> None:
         now = time.monotonic()
@@ -314,6 +332,7 @@ class SimDrive:
         self._q_last[:] = q
         for name in self._tpdo_cache:
             self._tpdo_cache[name] = []
+            self._event_cache[name] = []
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
             # injections act on the synchronous TPDOs; a statusword event is sent regardless
@@ -330,9 +349,12 @@ class SimDrive:
             if key in inj.garbage.get(k, ()):
                 # wrong length TPDO1, an unknown identifier, then the real frames
                 frames = [(c.TPDO1_BASE + n.node_id, b"\x01\x02\x03"), (0x7F0, b"\xde\xad")] + frames
-            self._tpdo_cache[n.cfg.channel] += frames + n.event_frames(now)
+            events = n.event_frames(now)
+            self._tpdo_cache[n.cfg.channel] += frames + events
+            self._event_cache[n.cfg.channel] += events
         for name, frames in self._tpdo_cache.items():
             frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
+            self._event_cache[name].sort(key=lambda f: f[0])
         self.tick = k
 
     def _hold(self, periods: int) -> None:

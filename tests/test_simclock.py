@@ -85,6 +85,26 @@ class Rig:
         return {(ch, cob): data for ch, b in self.buses.items() for cob, data in b.sent
                 if c.TPDO1_BASE < cob <= c.TPDO1_BASE + 127}
 
+    def burst(self, setpoints) -> dict[tuple[str, int], list[bytes]]:
+        """One tick per entry of ``setpoints`` (RPDO1s then SYNC), all queued before the drives run."""
+        for b in self.buses.values():
+            b.sent.clear()
+        queues = {name: deque() for name in self.buses}
+        for permille in setpoints:
+            for j, d in enumerate(CFG.bus.drives):
+                queues[d.channel].append(_msg(c.RPDO1_BASE + d.node_id,
+                                              c.RPDO1.pack(int(c.Cw.ENABLE_OPERATION), permille[j])))
+            self.counter = advance(self.counter, 1)
+            for ch in self.buses:
+                queues[ch].append(_msg(c.SYNC_ID, bytes([self.counter])))
+        self.sim._process(queues)
+        out: dict[tuple[str, int], list[bytes]] = {}
+        for ch, b in self.buses.items():
+            for cob, data in b.sent:
+                if c.TPDO1_BASE < cob <= c.TPDO1_BASE + 127:
+                    out.setdefault((ch, cob), []).append(data)
+        return out
+
     def emcys(self) -> list[int]:
         return [int.from_bytes(data[:2], "little") for b in self.buses.values() for cob, data in b.sent
                 if c.EMCY_BASE < cob <= c.EMCY_BASE + 127]
@@ -170,3 +190,19 @@ def test_a_sync_missing_past_the_window_is_a_sync_error_emcy_and_a_fault():
     r.tick([0] * 6, periods=7)
     assert r.emcys().count(EMCY_SYNC_LOST) == 6
     assert all(n.state in (c.State.FAULT_REACTION_ACTIVE, c.State.FAULT) for n in r.sim.nodes)
+
+
+def test_syncs_found_queued_together_move_the_arm_through_each_and_only_the_newest_is_answered():
+    """After a host stall: the master must not get answers to SYNCs it has already given up on."""
+    stalled, steady = Rig(), Rig()
+    for r in (stalled, steady):
+        for _ in range(5):
+            r.tick([300] * 6)
+    setpoints = [[300 + 50 * i] * 6 for i in range(4)]
+    for sp in setpoints[:-1]:
+        steady.tick(sp)
+    last = steady.tick(setpoints[-1])
+    got = stalled.burst(setpoints)
+    assert all(len(answers) == 1 for answers in got.values()) and len(got) == 6   # one TPDO1 per drive
+    assert {key: answers[0] for key, answers in got.items()} == last            # the newest SYNC's, bit for bit
+    assert stalled.plant.k == steady.plant.k and stalled.sim.superseded == 3 * 2  # 3 older SYNCs, 2 channels

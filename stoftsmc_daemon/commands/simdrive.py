@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         code = sim.run(duration=args.duration, once=args.once)
     finally:
         rejected = sum((sum(n.rejected.values()) for n in sim.nodes), 0)
-        log.info("simdrive: %d ticks, %d frames rejected by drives, %d unknown frames", sim.tick + 1, rejected,
-                 sim.unknown)
+        log.info("simdrive: %d ticks, %d frames rejected by drives, %d unknown frames, %d SYNCs answered only "
+                 "by a newer one (found queued behind it)", sim.tick + 1, rejected, sim.unknown, sim.superseded)
         sim.close()
     return code
