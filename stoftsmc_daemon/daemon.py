@@ -116,6 +116,7 @@ class Daemon:
         """Run until the duration, a signal or a fault. Raises RuntimeFault after a fault (log closed)."""
         from .control import kernels
         from .control.controller import Controller
+        from .dead_reckoning import warm_up as warm_up_dead_reckoning
         from .log import CycleLogger
         from .model import RobotModel
         from .reference import make_reference
@@ -131,6 +132,7 @@ class Daemon:
             ctrl = Controller.from_config(cfg, model)
             kernels.warm_up()
             warm_up_checks()
+            warm_up_dead_reckoning()
             self.safety = safety = self._safety(model)
             try:
                 self.log_dir.mkdir(parents=True, exist_ok=True)

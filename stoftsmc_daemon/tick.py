@@ -10,8 +10,9 @@ to sleep, for tick k::
     current = master.write(tau)                          # or zero_and_quick_stop() on a fault
     fill_record(...); commit()                           # one cycle record per executed tick
 
-Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (its
-last values were used); FLAG_OVERRUN on the first record after an overrun, i.e. right after
+Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (the
+law ran on its last complete sample moved on at that sample's velocity, :mod:`.dead_reckoning`,
+and that is the ``q`` recorded); FLAG_OVERRUN on the first record after an overrun, i.e. right after
 the skipped ticks; FLAG_STOP_RAMP on controlled-stop ramp ticks (tau = scaled law torque);
 FLAG_FAULT on the fault tick's record, whose tau and current are zero: the fault zeroes the
 current in the same tick it is seen.
@@ -29,6 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .dead_reckoning import dead_reckon
 from .errors import DriveError
 from .log.record import fill_record
 from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
@@ -63,6 +65,9 @@ class ControlTick:
         self._tau_out = np.zeros(n)
         self._zeros = np.zeros(n)
         self._abs = np.zeros(n)
+        self._q = np.zeros(n)                        # the positions the law runs on (dead reckoning)
+        self._q_fresh, self._v_fresh = np.zeros(n), np.zeros(n)
+        self._k_fresh = np.full(n, -1, dtype=np.int64)
         self.t_out_ns = 0          # when this tick's setpoints were out (for the watchdog)
         self.sync_no = 0           # SYNCs sent so far, after this tick's sync()
         self._last_k = -1          # tick index of the last run (-1: none yet)
@@ -85,6 +90,8 @@ class ControlTick:
         t_fb = clock()
         self.sync_no = fb.tick
         st = safety.check_input(k, fb, timing.consecutive_overruns)
+        q = self._q
+        dead_reckon(k, self.h, fb.q, fb.v, fb.missing, self._q_fresh, self._v_fresh, self._k_fresh, q)
         q_ref, v_ref, a_ref = self.refs
         stepped = overridden = False
         tau = current = self._zeros
@@ -94,12 +101,12 @@ class ControlTick:
             else:
                 v_ref[:] = 0.0   # STOPPING: hold the last reference position, at rest
                 a_ref[:] = 0.0
-            tau = ctrl.step(fb.q, fb.v, q_ref, v_ref, a_ref)
+            tau = ctrl.step(q, fb.v, q_ref, v_ref, a_ref)
             stepped = True
             st = safety.check_output(k, tau)
         if st != State.FAULT:
             # the stop's HOLD phase ends once every joint is within tolerance of where it stopped
-            err = float(np.abs(np.subtract(q_ref, fb.q, out=self._abs), out=self._abs).max()) \
+            err = float(np.abs(np.subtract(q_ref, q, out=self._abs), out=self._abs).max()) \
                 if st == State.STOPPING else 0.0
             scale = safety.ramp(k, err, not fb.enabled.any())
             if safety.engage_brakes_now:
@@ -121,7 +128,7 @@ class ControlTick:
             current = tau = self._zeros
             overridden = True
         t_out = clock()
-        fill_record(rec, k, self.h, fb.q, self.refs, ctrl.out, current=current,
+        fill_record(rec, k, self.h, q, self.refs, ctrl.out, current=current,
                     flags_extra=(FLAG_STALE_FEEDBACK if fb.missing.any() else 0)
                     | (FLAG_OVERRUN if timing.last_overrun else 0))
         if overridden:
@@ -131,7 +138,7 @@ class ControlTick:
         if st == State.FAULT:
             rec["flags"] = int(rec["flags"][0]) | FLAG_FAULT
             if not stepped:             # the law did not run: fresh e1, no law output
-                rec["e1"] = q_ref - fb.q
+                rec["e1"] = q_ref - q
                 rec["tau_cmd"] = 0.0
         rec["wake_late_ns"] = timing.late_ns
         rec["compute_ns"] = t_out - wake

@@ -9,6 +9,7 @@ actions run in that tick's ``collect()``:
 ``("event", joint, kind, code)``  a drive event (kind: :class:`EventKind`)
 ``("disable", joint)``            the drive reports it is no longer enabled
 ``("q", joint, value)``           the joint's position from now on (rad)
+``("v", joint, value)``           the joint's reported velocity from now on (rad/s; the position stays)
 ``("raise", text)``               collect() raises DriveError(text)
 
 Per-tick methods allocate nothing of their own on a tick without actions (tests/test_tick.py).
@@ -29,6 +30,7 @@ class FakeMaster:
         self.feedback = Feedback.empty(n, describe_event=lambda e: f"fake event 0x{e.code:04X} from joint {e.joint}",
                                        describe_state=lambda j: f"fake drive {j} state")
         self.q = np.zeros(n) if q0 is None else np.array(q0, dtype=float)
+        self.v = np.zeros(n)
         self.current = np.zeros(n)
         self.script = script or {}
         self.buses = {}
@@ -82,10 +84,12 @@ class FakeMaster:
                 fb.enabled[action[1]] = False
             elif what == "q":
                 self.q[action[1]] = action[2]
+            elif what == "v":
+                self.v[action[1]] = action[2]
             elif what == "raise":
                 raise DriveError(action[1])
         np.copyto(fb.q, self.q)
-        fb.v[:] = 0.0
+        np.copyto(fb.v, self.v)
         return fb
 
     def write(self, tau: np.ndarray) -> np.ndarray:

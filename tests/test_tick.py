@@ -127,6 +127,24 @@ def test_missing_feedback_flags_stale_then_faults_after_n_ticks(model):
     assert rig.safety.cause == Cause.FEEDBACK_MISSING and "joint 4" in rig.safety.reason
 
 
+def test_a_stale_joint_is_dead_reckoned_from_its_last_sample_and_that_is_what_the_law_and_log_see(model):
+    # joint 3 reports 0.5 rad/s at Q0[3]; its feedback misses ticks 4 and 7 (5 and 6 skipped by an overrun)
+    script = {0: [("v", 3, 0.5)], 4: [("missing", 3)], 5: [("missing", 3)], 6: [("q", 3, Q0[3] + 0.004)]}
+    rig = Rig(model, script, missing_ticks=3)
+    for k in (0, 1, 2, 3, 4, 7, 8):
+        assert rig.run(k) == State.RUN
+    log = rig.log
+    q3 = log["q"][:, 3]
+    assert log["tick"].tolist() == [0, 1, 2, 3, 4, 7, 8]
+    assert q3[4] == pytest.approx(Q0[3] + 0.5 * 1 * H)         # one period on from tick 3's sample
+    assert q3[5] == pytest.approx(Q0[3] + 0.5 * 4 * H)         # tick 7: four periods on (skipped ones count)
+    assert q3[6] == Q0[3] + 0.004                               # fresh again: the measurement itself
+    assert np.array_equal(log["q"][:, :3], np.tile(Q0[:3], (7, 1)))   # the joints with feedback: as measured
+    stale = (log["flags"] & FLAG_STALE_FEEDBACK) != 0
+    assert stale.tolist() == [False] * 4 + [True, True, False]
+    assert np.allclose(log["e1"][5], log["q_ref"][5] - log["q"][5])  # the law ran on the estimate
+
+
 def test_collect_error_is_a_feedback_fault_with_zero_current(model):
     rig = Rig(model, {3: [("raise", "bus can0: recv failed")]})
     assert rig.until_final()[-1] == 3

@@ -1,7 +1,7 @@
 # stoftsmc cycle record, schema_version 1; SI units
 int64 tick  # [1] tick index k since start (t = k*h); may jump when the loop skips overrun ticks
 float64 t  # [s] controller time k*h
-float64[6] q  # [rad] measured joint position
+float64[6] q  # [rad] measured joint position (stale tick: dead-reckoned, what the law ran on)
 float64[6] v  # [rad/s] joint velocity the law used
 float64[6] q_ref  # [rad] reference position
 float64[6] v_ref  # [rad/s] reference velocity

@@ -1,0 +1,40 @@
+"""The joint positions the law sees on a tick whose feedback did not come: dead reckoning.
+
+A drive whose TPDO missed the deadline has still moved. Holding its last position shows the
+law an error that grows by v·h every stale tick (the reference moves on, the position does
+not); the law pushes against that error, the real arm follows the push, and when feedback
+returns the arm is ahead of the reference. The last complete sample moved on at its own
+velocity, q + v·age·h, is off only by ½·a·(age·h)². The record flags the tick stale
+(FLAG_STALE_FEEDBACK); its ``q`` is this estimate, i.e. what the law ran on (replay re-runs it).
+"""
+
+from __future__ import annotations
+
+from .jit import njit
+
+
+@njit(cache=True)
+def dead_reckon(k, h, q, v, missing, q_fresh, v_fresh, k_fresh, out):
+    """[RT] ``out[j]`` = q[j] where fresh, else the last fresh sample moved on to tick ``k``.
+
+    q_fresh, v_fresh, k_fresh (tick index, -1 = none yet) hold each joint's last complete
+    sample and are updated here. A joint without any fresh sample yet keeps ``q[j]``.
+    """
+    for j in range(q.shape[0]):
+        if not missing[j]:
+            q_fresh[j] = q[j]
+            v_fresh[j] = v[j]
+            k_fresh[j] = k
+            out[j] = q[j]
+        elif k_fresh[j] >= 0:
+            out[j] = q_fresh[j] + v_fresh[j] * ((k - k_fresh[j]) * h)
+        else:
+            out[j] = q[j]
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) the kernel before a real-time loop starts."""
+    import numpy as np
+
+    z, b, kk = np.zeros(6), np.zeros(6, dtype=bool), np.full(6, -1, dtype=np.int64)
+    dead_reckon(0, 1e-3, z, z, b, z.copy(), z.copy(), kk, z.copy())
