@@ -56,7 +56,7 @@ def main() -> None:
     cfg = load_config(args.config)
     q, v, qr, vr, ar = states(cfg, args.ticks)
     n = args.ticks
-    model = RobotModel(cfg.robot.urdf)
+    model = RobotModel.of_robot(cfg.robot)
     m, d = model.model, model.data
     tau = np.ones(6)
     gc.collect()

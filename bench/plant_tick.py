@@ -52,7 +52,7 @@ def main() -> None:
         um = per_tick(lambda k: plant.measure(), args.ticks)
         print(f"plant {profile:<9} step {us:6.1f} us  measure {um:5.1f} us  (delay {pc.delay_ticks}, "
               f"{plant.substeps} substeps)")
-    model = RobotModel(cfg.robot.urdf)
+    model = RobotModel.of_robot(cfg.robot)
     ctrl = Controller.from_config(cfg, model)
     ctrl.reset(q0)
     z = np.zeros(6)

@@ -9,6 +9,13 @@
 
 base: ur5.yaml
 
+robot:
+  # The drives' reflected rotor inertia in the law's M(q): at the wrists 0.045 kg·m² of rotor on
+  # 0.017 kg·m² of link at the start pose, a true inertia 3.6x the URDF's. Without it the STO must absorb the
+  # missing inertia·acceleration as disturbance and joint 6 has no margin for one more tick of
+  # delay (offline Case I, 6 s, delay 2 ticks: J6 MAXE 0.73 deg without, 0.011 deg with).
+  armature: [0.6, 0.6, 0.6, 0.045, 0.045, 0.045]   # kg·m²; the plant's motor_inertia (catalogue values)
+
 bus:
   interface: socketcan
   protocol: cia402

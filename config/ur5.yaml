@@ -16,6 +16,10 @@ robot:
   soft_lower: null          # rad; null = the URDF position limits
   soft_upper: null
   initial_position: [0.0, -1.2, 1.4, -1.6, -1.57, 0.0]   # rad, where every case starts
+  # kg·m² per joint, joint side: the drives' rotor + gear inertia × ratio², added to the diagonal
+  # of the law's M(q). null here: the paper comparison (docs/results.md) gives the law the URDF's
+  # links alone; demo.yaml and ur5-socketcan.yaml set the drives' catalogue values.
+  armature: null
 
 controller:
   # auto | sto-ftsmc | sto-lsmc | dem-ftsmc | sto-ftsmc-dc | sto-lsmc-dc | pd-gravity | computed-torque;
@@ -94,7 +98,7 @@ plant:                      # the simulated "true" arm; the controller never see
   # Motor-side inertia reflected through the gear (kg·m², x ratio²): wave generator + rotor of a
   # harmonic drive of ratio 101, ~0.55e-4 kg·m² for the 150 N·m joints (gear size 25 class) and
   # ~0.045e-4 for the 28 N·m wrists (size 14 class), from catalogue moments of inertia. Unknown to
-  # the controller (its model is the URDF).
+  # the controller here (robot.armature null: its model is the URDF); demo.yaml gives it to the law.
   motor_inertia: [0.6, 0.6, 0.6, 0.045, 0.045, 0.045]
   # Two-mass joints (spring + damper between motor and link). Off by default: with it on, the
   # high-frequency inertia the law drives is the motor's alone (above the joint resonance), so an

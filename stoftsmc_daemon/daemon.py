@@ -128,7 +128,7 @@ class Daemon:
         notifier = Notifier()
         fault: str | None = None
         try:
-            model = RobotModel(cfg.robot.urdf)
+            model = RobotModel.of_robot(cfg.robot)
             ctrl = Controller.from_config(cfg, model)
             kernels.warm_up()
             warm_up_checks()

@@ -68,10 +68,16 @@ class RobotModel:
 
     Shapes: ``q``, ``v``, ``tau`` are ``(n,)`` float64 (rad, rad/s, N·m);
     mass matrices are ``(n, n)``. Methods return pinocchio's own buffers or
-    fresh arrays as noted; callers copy what they keep.
+    fresh arrays as noted; callers copy what they keep. ``armature`` (kg·m², (n,)):
+    the drives' reflected rotor inertia, on M's diagonal.
     """
 
-    def __init__(self, urdf: str | Path, mass_scale=None, inertia_scale=None):
+    @classmethod
+    def of_robot(cls, robot, urdf: str | Path | None = None) -> RobotModel:
+        """The controller's model of a config's ``robot`` section: its URDF (or ``urdf``) and armature."""
+        return cls(robot.urdf if urdf is None else urdf, armature=robot.armature)
+
+    def __init__(self, urdf: str | Path, mass_scale=None, inertia_scale=None, armature=None):
         path = resolve_urdf(str(urdf))
         try:
             model = pin.buildModelFromUrdf(str(path))
@@ -83,6 +89,13 @@ class RobotModel:
         self.n = model.nv
         if mass_scale is not None or inertia_scale is not None:
             _scale_inertias(model, mass_scale, inertia_scale)
+        if armature is not None:
+            # the drives' reflected rotor inertia: crba, aba and computeMinverse add it to M's diagonal
+            a = np.asarray(armature, dtype=np.float64)
+            if a.shape != (model.nv,):
+                raise ConfigError(f"robot.armature: expected {model.nv} values (one per joint of {path.name}), "
+                                  f"got {a.size}")
+            model.armature = a.copy()
         self.model = model
         self.data = model.createData()
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]

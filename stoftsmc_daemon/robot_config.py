@@ -14,6 +14,9 @@ class RobotConfig(Section):
     soft_lower: Vector() | None = None                      # rad; None = URDF position limits
     soft_upper: Vector() | None = None
     initial_position: Vector() = [0.0, -1.2, 1.4, -1.6, -1.57, 0.0]   # rad
+    # kg·m², joint side: each drive's rotor + gear inertia × ratio², added to the diagonal of the
+    # controller's M(q) (pinocchio's armature); None = the URDF's links alone
+    armature: Vector(0) | None = None
 
     @model_validator(mode="after")
     def _soft_limits_ordered(self) -> RobotConfig:

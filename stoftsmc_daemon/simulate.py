@@ -61,7 +61,7 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
     duration = case_cfg.duration if duration is None else duration
     h = cfg.h
     n_ticks = int(round(duration / h))
-    model = RobotModel(cfg.robot.urdf)
+    model = RobotModel.of_robot(cfg.robot)
     ctrl = Controller.from_config(cfg, model, law=law, gains=gains)
     plant = Plant.from_config(cfg, case, integrator=integrator, seed=seed)
     q0 = cfg.robot.initial_position

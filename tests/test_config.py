@@ -120,7 +120,7 @@ def test_every_error_of_a_file_is_reported_once_per_line():
     lines = str(err.value).splitlines()
     assert sorted(lines) == sorted([
         "h: required key is missing",
-        "robot.colour: unknown key (allowed here: initial_position, soft_lower, soft_upper, torque_limit, "
+        "robot.colour: unknown key (allowed here: armature, initial_position, soft_lower, soft_upper, torque_limit, "
         "urdf, velocity_limit)",
         "gains.tuned.ftsmc.alpha: expected < 1, got 1.5",
         "plant.substeps: expected an integer, got 2.5",

@@ -283,13 +283,20 @@ def fault_record(run) -> tuple[int, dict]:
 # ---------------------------------------------------------------------- tests
 
 def test_demo_config_is_ur5_plus_a_bus():
-    """demo.yaml takes robot, plant and cases from ur5.yaml (`base`); its gain sets are ur5.yaml's."""
+    """demo.yaml takes robot, plant and cases from ur5.yaml (`base`); its gain sets are ur5.yaml's.
+
+    One difference: the law's model has the drives' rotor inertia (robot.armature), the values
+    the simulated plant has (plant.motor_inertia), as a deployment enters its drives' catalogue values.
+    """
     ur5 = load_config_data(REPO / "config" / "ur5.yaml")
     raw = yaml.safe_load((REPO / "config" / "demo.yaml").read_text())
     demo = load_config_data(REPO / "config" / "demo.yaml")
-    assert raw["base"] == "ur5.yaml" and not {"robot", "plant", "cases"} & set(raw)
-    for key in ("robot", "plant", "cases", "seed"):
+    assert raw["base"] == "ur5.yaml" and not {"plant", "cases"} & set(raw) and set(raw["robot"]) == {"armature"}
+    assert ur5["robot"]["armature"] is None and demo["robot"]["armature"] == ur5["plant"]["motor_inertia"]
+    for key in ("plant", "cases", "seed"):
         assert demo[key] == ur5[key]
+    assert {k: v for k, v in demo["robot"].items() if k != "armature"} == \
+        {k: v for k, v in ur5["robot"].items() if k != "armature"}
     for name, gains in demo["gains"].items():
         assert gains == ur5["gains"][name], f"config/demo.yaml gains.{name}: out of sync with config/ur5.yaml"
     assert demo["bus"]["interface"] == "localcan" and len(demo["bus"]["drives"]) == 6

@@ -193,3 +193,23 @@ def test_csv_waypoints_reference_and_its_errors(tmp_path):
     path.write_text("1.0,0,0,0,0,0,0\n0.5,0,0,0,0,0,0\n")
     with pytest.raises(ConfigError, match="must increase strictly"):
         make_reference(reference_config({"kind": "csv", "path": str(path)}), q0)
+
+
+def test_armature_adds_the_drives_rotor_inertia_to_the_diagonal_of_m_and_to_the_dynamics():
+    q = np.array(CFG.robot.initial_position)
+    a = np.array([0.6, 0.6, 0.6, 0.045, 0.045, 0.045])
+    bare, armed = RobotModel("ur5"), RobotModel("ur5", armature=a)
+    m0 = bare.mass_matrix(q).copy()
+    np.testing.assert_allclose(armed.mass_matrix(q), m0 + np.diag(a), atol=1e-12)
+    tau, v = np.array([5.0, -3.0, 2.0, 1.0, -0.5, 0.2]), np.zeros(6)
+    np.testing.assert_allclose(armed.aba(q, v, tau), np.linalg.solve(m0 + np.diag(a), tau - bare.nle(q, v)),
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(armed.minverse(q), np.linalg.inv(m0 + np.diag(a)), rtol=1e-9, atol=1e-12)
+
+
+def test_armature_of_the_wrong_length_names_the_field_and_the_joint_count():
+    from stoftsmc_daemon.errors import ConfigError
+
+    want = r"^robot\.armature: expected 6 values \(one per joint of ur5\.urdf\), got 3$"
+    with pytest.raises(ConfigError, match=want):
+        RobotModel("ur5", armature=[0.1, 0.1, 0.1])

@@ -3,6 +3,8 @@ compensated STO-FTSMC closed around the realistic plant with its one-tick drive 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -90,9 +92,7 @@ def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_in
     # (Without it, joint 6's true inertia is ~3.8x the model's and the compensated loop's radius at
     # lambda = 0 is 1.01: tests/test_delay.py.)
     cfg = load_config(UR5).with_controller(relaxation=0.0, gains="tuned")
-    model = RobotModel(cfg.robot.urdf)
-    model.model.armature = np.array(cfg.plant.motor_inertia)
-    model.data = model.model.createData()
+    model = RobotModel(cfg.robot.urdf, armature=cfg.plant.motor_inertia)
     m = run_case_i(cfg, Controller.from_config(cfg, model, law=law), duration=3.0)
     print(f"MAE deg {np.round(m['mae_deg'], 5)}, chatter {np.round(m['chatter_nm'], 2)}, "
           f"saturated {np.round(m['saturated_fraction'], 4)}")
@@ -103,13 +103,30 @@ def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_in
     assert np.all(m["saturated_fraction"] < max_saturated)
 
 
+def test_the_drives_armature_in_the_laws_model_gives_joint_6_a_margin_for_one_more_tick_of_delay():
+    # The drives apply a setpoint two SYNCs late while the law compensates one. Joint 6's true
+    # inertia is ~3.6x the URDF's at q0; the STO must estimate the missing inertia x acceleration
+    # and, a tick later than designed, the wrist oscillates. robot.armature removes that mismatch.
+    base = load_config(UR5)
+    late = dataclasses.replace(base, plant=base.plant.model_copy(update=dict(actuation_delay_ticks=2)))
+    assert late.plant.delay_ticks == 2 and late.controller.actuation_delay_ticks == 1
+    armed = dataclasses.replace(late, robot=late.robot.model_copy(update=dict(armature=late.plant.motor_inertia)))
+    maxe = {}
+    for name, cfg in (("urdf", late), ("armature", armed)):
+        m = run_case_i(cfg, Controller.from_config(cfg, RobotModel.of_robot(cfg.robot)), duration=6.0)
+        maxe[name] = m["maxe_deg"]
+    print({k: np.round(v, 4) for k, v in maxe.items()})
+    # measured: J6 MAXE 0.73 deg with the URDF alone (the oscillation grows: 0.09 deg after 3 s), 0.011 deg
+    # with the armature
+    assert maxe["urdf"][5] > 0.2
+    assert np.all(maxe["armature"] < 0.03)
+
+
 def test_the_paper_law_at_lambda_zero_oscillates_with_the_one_tick_delay_and_the_compensated_one_does_not():
     # Same plant, gains and model (motor inertia known, so only the delay treatment differs):
     # sto-ftsmc's linear loop has radius 1.235 at d = 1, lambda = 0 and its error grows 10-50x.
     cfg = load_config(UR5).with_controller(relaxation=0.0, gains="tuned")
-    model = RobotModel(cfg.robot.urdf)
-    model.model.armature = np.array(cfg.plant.motor_inertia)
-    model.data = model.model.createData()
+    model = RobotModel(cfg.robot.urdf, armature=cfg.plant.motor_inertia)
     paper = run_case_i(cfg, Controller.from_config(cfg, model, law="sto-ftsmc"), duration=1.0)
     dc = run_case_i(cfg, Controller.from_config(cfg, model, law="sto-ftsmc-dc"), duration=1.0)
     print(f"paper: MAE {np.round(paper['mae_deg'], 4)} chatter {np.round(paper['chatter_nm'], 1)}; "

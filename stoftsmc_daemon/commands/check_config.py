@@ -236,7 +236,7 @@ def _delay_section(cfg: Config, out) -> dict:
     try:
         from ..model import RobotModel
 
-        inertia = np.diag(RobotModel(cfg.robot.urdf).mass_matrix(np.asarray(cfg.robot.initial_position))).copy()
+        inertia = np.diag(RobotModel.of_robot(cfg.robot).mass_matrix(np.asarray(cfg.robot.initial_position))).copy()
     except ConfigError:
         inertia = np.ones(len(cfg.robot.initial_position))  # only PD + g's radius uses it
     from ..control.laws import linear_loops

@@ -132,7 +132,8 @@ def _figures(files: list[str], out_dir: Path, case: str, h: float) -> list[Path]
     c = run.cycles
     print(tick_report(c).line(), flush=True)
     law = run.config.get("law", "controller")
-    model = RobotModel(run.config.get("config", {}).get("robot", {}).get("urdf", "ur5"))
+    robot = run.config.get("config", {}).get("robot", {})
+    model = RobotModel(robot.get("urdf", "ur5"), armature=robot.get("armature"))     # the law's own M(q)
     # Disturbance estimate in torque units: M(q)·z3 (z3 estimates d of eq. 3 in rad/s²).
     tau_d_hat = np.array([model.mass_matrix(q) @ z for q, z in zip(c["q"], c["z3"])]) if run.n else None
     runs = {law: SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_d_hat, stalls=stall_spans(c, h))}

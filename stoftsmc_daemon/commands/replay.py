@@ -75,7 +75,7 @@ def _logged_model(meta: dict):
         cfg = parse_config(meta["config"], "/stoftsmc/config")
     except ConfigError as exc:
         raise LogFormatError(f"logged config does not load: {exc}") from None
-    return cfg, RobotModel(meta.get("urdf_path") or cfg.robot.urdf)
+    return cfg, RobotModel.of_robot(cfg.robot, meta.get("urdf_path") or cfg.robot.urdf)
 
 
 def _controller(meta: dict) -> Controller:
