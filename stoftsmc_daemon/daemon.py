@@ -268,7 +268,7 @@ class Daemon:
         log_health = logger.health   # disk full / writer dead: see stoftsmc_daemon.log
         tick = ControlTick(master, ctrl, ref, safety, logger.record, logger.commit, h=h,
                            budget_ns=int(self.collect_fraction * period_ns),
-                           copy_state=StateCopier(logger, ctrl))
+                           copy_state=StateCopier(logger, ctrl), extrapolate_s=cfg.safety.extrapolate_stale_s)
         logged = len(safety.history)
         tk = Ticker(period_ns)
         self.ticker = tk

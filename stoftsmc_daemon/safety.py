@@ -60,6 +60,9 @@ class SafetyConfig(Section):
     stop_ramp_s: Number(0) = 0.2                          # s, current ramp to zero on a controlled stop
     stop_hold_tolerance: Number(0, lo_open=True) = 1.0e-4   # rad, |e1| the stop's hold reaches before braking
     stop_hold_max_s: Number(0) = 0.5                      # s, brake after this long holding even if not reached
+    # s: on a stale tick the law sees a joint's last sample moved on at its velocity for at most
+    # this long, then held there (0: the last sample itself); see dead_reckoning.py
+    extrapolate_stale_s: Number(0) = 0.01
 
 
 class State(IntEnum):

@@ -11,11 +11,11 @@ to sleep, for tick k::
     fill_record(...); commit()                           # one cycle record per executed tick
 
 Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (the
-law ran on its last complete sample moved on at that sample's velocity, :mod:`.dead_reckoning`,
-and that is the ``q`` recorded); FLAG_OVERRUN on the first record after an overrun, i.e. right after
-the skipped ticks; FLAG_STOP_RAMP on controlled-stop ramp ticks (tau = scaled law torque);
-FLAG_FAULT on the fault tick's record, whose tau and current are zero: the fault zeroes the
-current in the same tick it is seen.
+law ran on its last complete sample moved on at that sample's velocity for at most
+``extrapolate_s``, :mod:`.dead_reckoning`, and that is the ``q`` recorded); FLAG_OVERRUN on
+the first record after an overrun, i.e. right after the skipped ticks; FLAG_STOP_RAMP on
+controlled-stop ramp ticks (tau = scaled law torque); FLAG_FAULT on the fault tick's record,
+whose tau and current are zero: the fault zeroes the current in the same tick it is seen.
 
 The tick owns no clock of its own beyond ``clock`` (``time.monotonic_ns``) for the
 feedback and output time stamps, and no signals, start-up or shut-down (:mod:`.daemon`).
@@ -49,14 +49,16 @@ class ControlTick:
     record: the logger's preallocated record (shape (1,)); commit: hands it to the log.
     h: s, tick period; budget_ns: feedback deadline after wake-up. copy_state: called after
     the record is filled, before commit (the compact log's controller-state copy), or None.
+    extrapolate_s: s, how far a stale joint's last sample is moved on at its velocity at most.
     """
 
     def __init__(self, master: DriveMasterBase, ctrl, ref, safety: Safety, record, commit, *, h: float,
-                 budget_ns: int, clock=time.monotonic_ns, copy_state=None):
+                 budget_ns: int, clock=time.monotonic_ns, copy_state=None, extrapolate_s: float = 0.01):
         self.master, self.ctrl, self.ref, self.safety = master, ctrl, ref, safety
         self.rec, self.commit = record, commit
         self.h, self.budget_ns, self.clock = h, int(budget_ns), clock
         self.copy_state = copy_state
+        self.extrapolate_s = float(extrapolate_s)   # s, dead reckoning's horizon (safety.extrapolate_stale_s)
         n = ctrl.n
         self.q_ref, self.v_ref, self.a_ref = np.zeros(n), np.zeros(n), np.zeros(n)
         self.refs = (self.q_ref, self.v_ref, self.a_ref)
@@ -91,7 +93,8 @@ class ControlTick:
         self.sync_no = fb.tick
         st = safety.check_input(k, fb, timing.consecutive_overruns)
         q = self._q
-        dead_reckon(k, self.h, fb.q, fb.v, fb.missing, self._q_fresh, self._v_fresh, self._k_fresh, q)
+        dead_reckon(k, self.h, self.extrapolate_s, fb.q, fb.v, fb.missing,
+                    self._q_fresh, self._v_fresh, self._k_fresh, q)
         q_ref, v_ref, a_ref = self.refs
         stepped = overridden = False
         tau = current = self._zeros

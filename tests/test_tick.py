@@ -145,6 +145,17 @@ def test_a_stale_joint_is_dead_reckoned_from_its_last_sample_and_that_is_what_th
     assert np.allclose(log["e1"][5], log["q_ref"][5] - log["q"][5])  # the law ran on the estimate
 
 
+def test_dead_reckoning_moves_a_stale_joint_for_at_most_extrapolate_s_then_holds(model):
+    script = {0: [("v", 3, 0.5)], **{k: [("missing", 3)] for k in range(4, 9)}}
+    rig = Rig(model, script, missing_ticks=10)
+    rig.tick.extrapolate_s = 2 * H
+    for k in range(9):
+        assert rig.run(k) == State.RUN
+    q3 = rig.log["q"][:, 3]
+    # ticks 4..8 stale: 1, 2 periods on, then held at 2 periods (the horizon), not 3, 4, 5
+    np.testing.assert_allclose(q3[4:], Q0[3] + 0.5 * H * np.array([1, 2, 2, 2, 2]), rtol=0, atol=1e-15)
+
+
 def test_collect_error_is_a_feedback_fault_with_zero_current(model):
     rig = Rig(model, {3: [("raise", "bus can0: recv failed")]})
     assert rig.until_final()[-1] == 3
