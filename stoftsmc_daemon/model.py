@@ -89,21 +89,26 @@ class RobotModel:
         self.n = model.nv
         if mass_scale is not None or inertia_scale is not None:
             _scale_inertias(model, mass_scale, inertia_scale)
-        if armature is not None:
-            # the drives' reflected rotor inertia: crba, aba and computeMinverse add it to M's diagonal
-            a = np.asarray(armature, dtype=np.float64)
-            if a.shape != (model.nv,):
-                raise ConfigError(f"robot.armature: expected {model.nv} values (one per joint of {path.name}), "
-                                  f"got {a.size}")
-            model.armature = a.copy()
         self.model = model
         self.data = model.createData()
+        if armature is not None:
+            self.set_armature(armature)
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
         self.effort_limit = np.array(model.effortLimit, dtype=np.float64)
         self.velocity_limit = np.array(model.velocityLimit, dtype=np.float64)
         self.lower = np.array(model.lowerPositionLimit, dtype=np.float64)
         self.upper = np.array(model.upperPositionLimit, dtype=np.float64)
         self.tool_frame = model.nframes - 1  # last frame of the chain: the tool / end-effector
+
+    def set_armature(self, armature, field: str = "robot.armature") -> None:
+        """[non-RT] The drives' reflected rotor inertia (kg·m², (n,)) on M's diagonal: crba, aba and
+        computeMinverse add it. ``field`` names the config key in the error for a wrong length."""
+        a = np.asarray(armature, dtype=np.float64)
+        if a.shape != (self.n,):
+            raise ConfigError(f"{field}: expected {self.n} values (one per joint of {self.urdf_path.name}), "
+                              f"got {a.size}")
+        self.model.armature = a.copy()
+        self.data = self.model.createData()
 
     # The three calls of the control tick. pinocchio writes into self.data and
     # returns a view of (or a fresh array over) it.

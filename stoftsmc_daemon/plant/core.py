@@ -119,8 +119,7 @@ class Plant:
         self._tick = PK.flexible_tick if cfg.elastic_joints else PK.rigid_tick
         if not cfg.elastic_joints:
             # rigid joints: the motor side moves with the link, its inertia adds to M's diagonal
-            self.model.model.armature = np.asarray(cfg.motor_inertia, dtype=np.float64).copy()
-            self.model.data = self.model.model.createData()
+            self.model.set_armature(cfg.motor_inertia, field="plant.motor_inertia")
         self._motor_side = cfg.position_sensor == "motor"
 
     @classmethod
