@@ -124,16 +124,15 @@ def _figures(files: list[str], out_dir: Path, case: str, h: float) -> list[Path]
     """The paper's figure set from the daemon's log (tracking error, disturbance estimate, torque),
     host stalls shaded; first the run's tick timing (:mod:`..tick_report`)."""
     from ..log import read_log
-    from ..model import RobotModel
     from ..plots import write_figures
     from ..tick_report import stall_spans, tick_report
+    from .replay import logged_model
 
     run = read_log(files)
     c = run.cycles
     print(tick_report(c).line(), flush=True)
     law = run.config.get("law", "controller")
-    robot = run.config.get("config", {}).get("robot", {})
-    model = RobotModel(robot.get("urdf", "ur5"), armature=robot.get("armature"))     # the law's own M(q)
+    _, model = logged_model(run.config)       # the law's own M(q): the logged URDF and armature
     # Disturbance estimate in torque units: M(q)·z3 (z3 estimates d of eq. 3 in rad/s²).
     tau_d_hat = np.array([model.mass_matrix(q) @ z for q, z in zip(c["q"], c["z3"])]) if run.n else None
     runs = {law: SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_d_hat, stalls=stall_spans(c, h))}

@@ -69,7 +69,7 @@ def run(args) -> int:
     return 0
 
 
-def _logged_model(meta: dict):
+def logged_model(meta: dict):
     """The logged config and the robot model it names (the logged URDF path first)."""
     try:
         cfg = parse_config(meta["config"], "/stoftsmc/config")
@@ -79,7 +79,7 @@ def _logged_model(meta: dict):
 
 
 def _controller(meta: dict) -> Controller:
-    cfg, model = _logged_model(meta)
+    cfg, model = logged_model(meta)
     if meta.get("urdf_sha256") and file_sha256(model.urdf_path) != meta["urdf_sha256"]:
         raise LogFormatError(f"{model.urdf_path}: URDF differs from the logged one (sha256 mismatch); cannot re-run")
     if meta["law"] not in LAWS:
@@ -184,7 +184,7 @@ class _Progress:
 def _trace(log, meta: dict):
     """The per-tick arrays the figures want, from a log (τ̂_d = M(q) z3, τ_d = M(q) d_true)."""
     c = log.cycles
-    _, model = _logged_model(meta)
+    _, model = logged_model(meta)
     n = len(c["tick"])
     tau_hat = np.empty_like(c["z3"])
     tau_true = np.full_like(c["z3"], np.nan)
