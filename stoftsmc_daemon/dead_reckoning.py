@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from .jit import njit
 
+EXTRAPOLATE_S = 0.01   # s, the default horizon (safety.extrapolate_stale_s)
+
 
 @njit(cache=True)
 def dead_reckon(k, h, max_age_s, q, v, missing, q_fresh, v_fresh, k_fresh, out):
@@ -44,4 +46,4 @@ def warm_up() -> None:
     import numpy as np
 
     z, b, kk = np.zeros(6), np.zeros(6, dtype=bool), np.full(6, -1, dtype=np.int64)
-    dead_reckon(0, 1e-3, 0.01, z, z, b, z.copy(), z.copy(), kk, z.copy())
+    dead_reckon(0, 1e-3, EXTRAPOLATE_S, z, z, b, z.copy(), z.copy(), kk, z.copy())

@@ -49,6 +49,7 @@ from enum import IntEnum
 import numpy as np
 
 from . import safety_kernels as SK
+from .dead_reckoning import EXTRAPOLATE_S
 from .schema import Number, Section
 
 
@@ -62,7 +63,7 @@ class SafetyConfig(Section):
     stop_hold_max_s: Number(0) = 0.5                      # s, brake after this long holding even if not reached
     # s: on a stale tick the law sees a joint's last sample moved on at its velocity for at most
     # this long, then held there (0: the last sample itself); see dead_reckoning.py
-    extrapolate_stale_s: Number(0) = 0.01
+    extrapolate_stale_s: Number(0) = EXTRAPOLATE_S
 
 
 class State(IntEnum):

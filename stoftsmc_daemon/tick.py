@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .dead_reckoning import dead_reckon
+from .dead_reckoning import EXTRAPOLATE_S, dead_reckon
 from .errors import DriveError
 from .log.record import fill_record
 from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
@@ -53,7 +53,7 @@ class ControlTick:
     """
 
     def __init__(self, master: DriveMasterBase, ctrl, ref, safety: Safety, record, commit, *, h: float,
-                 budget_ns: int, clock=time.monotonic_ns, copy_state=None, extrapolate_s: float = 0.01):
+                 budget_ns: int, clock=time.monotonic_ns, copy_state=None, extrapolate_s: float = EXTRAPOLATE_S):
         self.master, self.ctrl, self.ref, self.safety = master, ctrl, ref, safety
         self.rec, self.commit = record, commit
         self.h, self.budget_ns, self.clock = h, int(budget_ns), clock
