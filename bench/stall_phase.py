@@ -62,15 +62,12 @@ def main() -> None:
     a = ap.parse_args()
     if a.log:
         from stoftsmc_daemon.log import read_log
-        from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK
+        from stoftsmc_daemon.tick_report import not_on_time, tick_report
 
         c = read_log(a.log).cycles
-        tick, flags = c["tick"], c["flags"]
-        ran = np.zeros(int(tick[-1]) + 1, dtype=bool)
-        ran[tick] = True
-        bad = np.concatenate([np.flatnonzero(~ran), tick[(flags & (FLAG_STALE_FEEDBACK | FLAG_OVERRUN)) != 0]])
-        start, share = _band(bad.astype(np.int64), a.period_ms, a.band_ms)
-        print(f"{len(bad)} ticks stale, skipped or after an overrun of {len(ran)}; "
+        bad = not_on_time(c)
+        start, share = _band(bad, a.period_ms, a.band_ms)
+        print(f"{len(bad)} ticks stale, skipped or after an overrun of {tick_report(c).span}; "
               f"{share:.0%} of them in ticks {start}..{(start + a.band_ms - 1) % a.period_ms} modulo {a.period_ms}")
         return
     cpus = sorted(os.sched_getaffinity(0))

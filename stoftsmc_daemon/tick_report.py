@@ -50,8 +50,19 @@ def tick_report(cycles) -> TickReport:
     over = (flags & FLAG_OVERRUN) != 0
     stale = (flags & FLAG_STALE_FEEDBACK) != 0
     return TickReport(span=span, records=len(tick), skipped=span - len(tick), stale=int(stale.sum()),
-                      overrun=int(over.sum()), on_time=int((~(over | stale)).sum()),
+                      overrun=int(over.sum()), on_time=span - len(not_on_time(cycles)),
                       unexplained_gaps=int((gap & ~over[1:]).sum()))
+
+
+def not_on_time(cycles) -> np.ndarray:
+    """Tick indices (sorted) of the span that were not on time: skipped, or recorded stale or after an overrun."""
+    tick, flags = np.asarray(cycles["tick"], dtype=np.int64), np.asarray(cycles["flags"])
+    if len(tick) == 0:
+        return tick
+    ran = np.zeros(int(tick[-1] - tick[0]) + 1, dtype=bool)
+    ran[tick - tick[0]] = True
+    flagged = tick[(flags & (FLAG_STALE_FEEDBACK | FLAG_OVERRUN)) != 0]
+    return np.sort(np.concatenate([np.flatnonzero(~ran) + tick[0], flagged]))
 
 
 def stall_spans(cycles, h: float) -> list[tuple[float, float]]:
