@@ -242,8 +242,9 @@ def stall_fault(run, code: int, err: str) -> str | None:
     """Why the run is the simulated drive's known host-stall limit, or None if it is not exactly that.
 
     That is: exit 1, the fault's cause one of STALL_CAUSES, the fault's reason as the last stderr
-    line, and ticks skipped after an overrun-flagged record before the fault tick. Anything else
-    (another cause, no skip before the fault) is a real failure.
+    line, and ticks skipped after an overrun-flagged record at most ``safety.feedback_missing_ticks``
+    ticks before the fault tick (the longest a stall's aftermath lasts before safety acts on it).
+    Anything else (another cause, no skip before the fault, a skip long before it) is a real failure.
     """
     ev = state_events(run)
     if code != 1 or not ev or ev[-1]["data"]["state"] != "FAULT" or ev[-1]["data"]["cause"] not in STALL_CAUSES:
@@ -255,6 +256,9 @@ def stall_fault(run, code: int, err: str) -> str | None:
     before = c["tick"] <= ev[-1]["tick"]
     gaps = np.nonzero(np.diff(c["tick"][before]) > 1)[0]
     if not len(gaps) or not (c["flags"][gaps + 1] & FLAG_OVERRUN).all():
+        return None
+    after_stall = int(c["tick"][before][gaps[-1] + 1])       # the first tick run after the last skip
+    if ev[-1]["tick"] - after_stall > run.config["config"]["safety"]["feedback_missing_ticks"]:
         return None
     skipped = int((np.diff(c["tick"][before]) - 1).sum())
     return f"host stall: {skipped} ticks skipped after an overrun, then {ev[-1]['data']['cause']}: {lines[-1]}"
@@ -310,7 +314,8 @@ def test_stall_fault_names_only_a_stall_cause_after_skipped_ticks():
         ev = [{"kind": "state", "tick": 0, "reason": "RUN: drives enabled", "data": {"state": "RUN"}},
               {"kind": "state", "tick": ticks[-1], "reason": "FAULT: joint 1 at 4 rad/s over its speed limit",
                "data": {"state": "FAULT", "cause": cause}}]
-        return SimpleNamespace(cycles={"tick": np.array(ticks), "flags": np.array(flags)}, events=ev)
+        return SimpleNamespace(cycles={"tick": np.array(ticks), "flags": np.array(flags)}, events=ev,
+                               config={"config": {"safety": {"feedback_missing_ticks": 3}}})
 
     err = "stoftsmc run: joint 1 at 4 rad/s over its speed limit\n"
     stalled = run([0, 1, 2, 5, 6], [0, 0, 0, FLAG_OVERRUN, FLAG_FAULT], "OVERSPEED")
@@ -319,6 +324,10 @@ def test_stall_fault_names_only_a_stall_cause_after_skipped_ticks():
     assert stall_fault(stalled, 1, "stoftsmc run: something else\n") is None      # another reason printed
     assert stall_fault(run([0, 1, 2, 5, 6], [0, 0, 0, FLAG_OVERRUN, FLAG_FAULT], "DRIVE_FAULT"), 1, err) is None
     assert stall_fault(run([0, 1, 2, 3, 4], [0, 0, 0, 0, FLAG_FAULT], "OVERSPEED"), 1, err) is None  # no skip
+    # the last skip 3 ticks before the fault (feedback_missing_ticks 3) still counts; 4 ticks before, not
+    near = run([0, 1, 4, 5, 6, 7], [0, 0, FLAG_OVERRUN, 0, 0, FLAG_FAULT], "OVERSPEED")
+    far = run([0, 1, 4, 5, 6, 7, 8], [0, 0, FLAG_OVERRUN, 0, 0, 0, FLAG_FAULT], "OVERSPEED")
+    assert stall_fault(near, 1, err) is not None and stall_fault(far, 1, err) is None
 
 
 @pytest.mark.slow
