@@ -80,8 +80,7 @@ def frame_time(spec: FrameSpec, ch: ChannelConfig, *, stuffing: bool = False) ->
     if stuffing:  # dynamic stuff bits fall in proportion over the stuffable part
         stuffable = header + 8 * spec.dlc
         fast += (bitstuffing_len(stuffable) - stuffable) * (_FD_FAST_HEADER_BITS + 8 * spec.dlc) / stuffable
-    t = (total - fast) / ch.bitrate + fast / ch.data_bitrate
-    return t
+    return float((total - fast) / ch.bitrate + fast / ch.data_bitrate)
 
 
 def _tick_frames(bus: BusConfig, channel: str) -> list[FrameSpec]:

@@ -276,7 +276,7 @@ class Registry:
         _GEN.pack_into(self._mm, 8, gen + 1)             # odd: readers retry
         _GEN.pack_into(self._mm, 16, bits)
         _GEN.pack_into(self._mm, 8, gen + 2)
-        return bits
+        return int(bits)
 
     def close(self) -> None:
         try:

@@ -37,11 +37,9 @@ def sig(x: float, a: float) -> float:
     """``|x|^a · sign(x)`` with ``sign(0) = 0`` (Notations)."""
     # float ** float is Any to mypy (it may be complex); both bases here are positive.
     if x > 0.0:
-        y: float = x**a
-        return y
+        return float(x**a)
     if x < 0.0:
-        y = -((-x) ** a)
-        return y
+        return -float((-x) ** a)
     return 0.0
 
 
