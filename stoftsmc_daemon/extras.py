@@ -1,7 +1,7 @@
 """Optional dependencies: which extra of the package brings which import, and the one-line error.
 
 The daemon (``stoftsmc run``) imports none of these. Figures need ``[plots]``
-(matplotlib), the gain theory of ``check-config`` and ``scripts/tune_gains.py``
+(matplotlib), the gain theory of ``check-config`` and ``tune``
 ``[theory]`` (scipy), the UR5's meshes for a 3D view ``[meshes]``
 (example-robot-data); ``[all]`` is the three.
 """

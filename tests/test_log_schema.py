@@ -127,3 +127,18 @@ def test_mcap_ros2_decoder_if_installed(tmp_path):
         reader = make_reader(fh, decoder_factories=[decoder.DecoderFactory()])
         (_, _, _, msg), = reader.iter_decoded_messages(topics=["/stoftsmc/cycle"])
     assert msg.tick == 7 and list(msg.q) == list(range(6))
+
+
+def test_the_msg_files_and_the_docs_field_table_are_generated_from_the_schema(tmp_path, monkeypatch, capsys):
+    from stoftsmc_daemon.log import schema_files
+    assert schema_files.main(["--check"]) == 0
+    # A hand edit of the docs' table is drift: --check names the file and exits 1; a rewrite mends it.
+    doc = tmp_path / "log-format.md"
+    doc.write_text(schema_files.DOC.read_text().replace("| `tick` | int64 |", "| `tick` | int32 |"))
+    monkeypatch.setattr(schema_files, "DOC", doc)
+    monkeypatch.setattr(schema_files, "ROOT", tmp_path)
+    monkeypatch.setattr(schema_files, "generated", lambda: {doc: schema_files._with_table(doc.read_text())})
+    assert schema_files.main(["--check"]) == 1
+    assert "log-format.md: differs from log/schema.py" in capsys.readouterr().err
+    assert schema_files.main([]) == 0 and schema_files.main(["--check"]) == 0
+    assert "| `tick` | int64 |" in doc.read_text()

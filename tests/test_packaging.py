@@ -140,7 +140,7 @@ def test_check_config_without_scipy_skips_only_the_theory(tmp_path):
     p = _blocked(tmp_path, "check-config", UR5)
     out, err = p.communicate(timeout=START_TIMEOUT)
     assert p.returncode == 0, err
-    assert "gain theory: skipped: the gain theory (check-config, tune_gains) needs scipy" in out
+    assert "gain theory: skipped: the gain theory (check-config, tune) needs scipy" in out
     assert "pip install 'stoftsmc[theory]'" in out and "valid" in out
 
 

@@ -47,7 +47,7 @@ from ..extras import need
 
 def _scipy(sub: str) -> Any:
     """scipy is the ``[theory]`` extra: imported when a theory check runs, not with this module."""
-    return need(f"scipy.{sub}", "the gain theory (check-config, tune_gains)")
+    return need(f"scipy.{sub}", "the gain theory (check-config, tune)")
 
 
 if TYPE_CHECKING:

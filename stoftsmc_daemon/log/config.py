@@ -29,7 +29,7 @@ class LogSection(Section):
 
     level: Literal["full", "compact"] = Field(
         "compact", description="full: every field every tick; compact: measured inputs and state, "
-                               "derived fields rebuilt by replay's code (see README 'The log')")
+                               "derived fields rebuilt by replay's code (see docs/log-format.md)")
     view_hz: Number(0, 1000) = Field(
         10.0, description="compact only: full records at this rate on /stoftsmc/cycle for Foxglove (0 = none)")
     rotate_mb: Number(0, lo_open=True) | None = Field(256.0, description="MB, start a new file past this size")

@@ -3,7 +3,7 @@
 Everything else derives from :data:`CYCLE_FIELDS`: the numpy record dtype the
 1 kHz loop fills (:data:`RECORD_DTYPE`), the ``ros2msg`` definition embedded in
 every file (:func:`ros2msg_definition`), the JSON schema describing a decoded
-cycle (:func:`cycle_json_schema`) and the README table (:func:`markdown_table`).
+cycle (:func:`cycle_json_schema`) and the docs field table (:func:`markdown_table`, written by :mod:`.schema_files`).
 
 Encoding (measured with ``bench/log_bench.py``, 2-core shared machine, medians):
 CDR 724 B/tick raw, ~667 B/tick after zstd, encode ~1-2 us/tick, decode ~1-3 us/tick;
@@ -171,7 +171,7 @@ def block_ros2msg_definition() -> str:
 
 
 def markdown_table() -> str:
-    """The README table of ``/stoftsmc/cycle`` fields."""
+    """The docs table of ``/stoftsmc/cycle`` fields (docs/log-format.md)."""
     rows = ["| field | type | unit | description |", "| --- | --- | --- | --- |"]
     rows += [f"| `{f.name}` | {_ROS[f.kind]} | {f.unit} | {f.description} |" for f in CYCLE_FIELDS]
     return "\n".join(rows) + "\n"
