@@ -300,7 +300,8 @@ def test_sigkill_of_the_log_writer_is_a_controlled_stop(tmp_path):
     assert "log writer exited (exit code -9)" in last
     run = read_log(sorted(str(p) for p in (tmp_path / "logs").iterdir()), allow_truncated=True)
     ev = state_events(run)
-    stopping = next(e for e in ev if e["data"]["state"] == "STOPPING")
+    stopping = next((e for e in ev if e["data"]["state"] == "STOPPING"), None)
+    assert stopping is not None, (r.returncode, r.stderr[-2000:], [e["reason"] for e in ev])
     stopped = next(e for e in ev if e["data"]["state"] == "STOPPED")
     # from the stop on, every executed tick (a gap only where the loop skipped overrun ticks); before
     # it, the ticks the ring could not hold while the writer was dead are a log_gap event
@@ -342,7 +343,8 @@ def test_disk_filling_mid_run(tmp_path):
         sim.stop()
     run = read_log(sorted(str(p) for p in out_dir.iterdir()), allow_truncated=True)
     ev = state_events(run)
-    stopping = next(e for e in ev if e["data"]["state"] == "STOPPING")
+    stopping = next((e for e in ev if e["data"]["state"] == "STOPPING"), None)
+    assert stopping is not None, (r.returncode, r.stderr[-2000:], [e["reason"] for e in ev])
     assert "free" in stopping["reason"] and "log.on_full=stop" in stopping["reason"], stopping
     assert ev[-1]["data"]["state"] == "STOPPED" and np.all(run.cycles["tau"][-1] == 0.0)
     check_records(run)
