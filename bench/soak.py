@@ -89,7 +89,7 @@ def main() -> int:
     ap.add_argument("--label", default="", help='printed with the figures (e.g. "under load")')
     args = ap.parse_args()
 
-    from stoftsmc_daemon.errors import LogFormatError
+    from stoftsmc_base.errors import LogFormatError
     from stoftsmc_daemon.log import read_log
     from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK
 

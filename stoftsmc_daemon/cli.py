@@ -15,8 +15,9 @@ import importlib
 import logging
 import sys
 
+from stoftsmc_base.errors import StoftsmcError
+
 from . import __version__
-from .errors import StoftsmcError
 
 # verb -> (module, one-line help). Modules are imported only when their verb runs,
 # so `stoftsmc --help` stays fast and a missing optional piece breaks one verb only.

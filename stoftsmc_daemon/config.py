@@ -17,7 +17,7 @@ sit next to the code owning them, and formats errors:
 
 Every problem of a file is reported at once, one line per problem starting with
 its key path (``gains.tuned.ftsmc.C1[2]: expected ...``); the
-:class:`~stoftsmc_daemon.errors.ConfigError` message is those lines joined by
+:class:`~stoftsmc_base.errors.ConfigError` message is those lines joined by
 newlines. Unknown keys are errors: a typo must not silently fall back to a
 default on a machine that moves a real arm. Checks that compare two sections
 (a gain set named by ``controller.gains``) run once every section is valid.
@@ -42,18 +42,18 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ValidationError, create_model, model_validator
 
+from stoftsmc_base.config_schema import N_JOINTS, Number, Section, error_lines, fail, to_number  # noqa: F401
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_drivers.bus_config import BusConfig, ChannelConfig, DriveConfig, bus_model  # noqa: F401 - re-exported
 
 from .control.laws import LAWS
 from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, gain_set_model  # noqa: F401
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
-from .errors import ConfigError
 from .log.config import LogSection
 from .plant import PlantConfig
 from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
-from .schema import N_JOINTS, Number, Section, error_lines, fail, to_number  # noqa: F401
 
 INTEGRATORS = ("continuous", "discrete")
 

@@ -37,8 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from stoftsmc_base.errors import DriveError, InputError, RuntimeFault
+
 from .config import Config
-from .errors import DriveError, InputError, RuntimeFault
 from .log.logger import STOP_STATUSES
 from .log.resume import StateCopier
 from .log.runconfig import run_config_message

@@ -16,7 +16,7 @@ the tick stale (FLAG_STALE_FEEDBACK); its ``q`` is this estimate, i.e. what the 
 
 from __future__ import annotations
 
-from .jit import njit
+from stoftsmc_base.jit import njit
 
 EXTRAPOLATE_S = 0.01   # s, the default horizon (safety.extrapolate_stale_s)
 

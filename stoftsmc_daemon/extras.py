@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from .errors import StoftsmcError
+from stoftsmc_base.errors import StoftsmcError
 
 #: top-level module -> (distribution, extra)
 EXTRAS = {

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import ConfigError
+from stoftsmc_base.errors import ConfigError
+
 from .extras import MissingExtra
 
 #: ``urdf: ur5``: the UR5 shipped inside the package (kinematics and inertias, no meshes; see robots/README.md)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from stoftsmc_base.errors import InputError
 
 _NO_ESTIMATOR = ("pd-gravity", "computed-torque")
 _STOP_RAMP = 1 << 11       # log.schema.FLAG_STOP_RAMP (not imported: the log package is optional here)

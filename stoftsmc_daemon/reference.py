@@ -41,9 +41,10 @@ from typing import Annotated, Literal, Union
 import numpy as np
 from pydantic import BeforeValidator, Discriminator, Tag, ValidationInfo, field_validator, model_validator
 
+from stoftsmc_base.config_schema import TAG_PREFIX, Choice, NonEmptyStr, Number, Section, Vector, fail
+from stoftsmc_base.errors import ConfigError
+
 from . import reference_kernels as RK
-from .errors import ConfigError
-from .schema import TAG_PREFIX, Choice, NonEmptyStr, Number, Section, Vector, fail
 
 CASES = ("I", "II", "III")
 

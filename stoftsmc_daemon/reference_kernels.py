@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .jit import njit
+from stoftsmc_base.jit import njit
 
 
 @njit(cache=True)

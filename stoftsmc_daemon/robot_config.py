@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import model_validator
 
-from .schema import NonEmptyStr, Section, Vector, fail
+from stoftsmc_base.config_schema import NonEmptyStr, Section, Vector, fail
 
 
 class RobotConfig(Section):

@@ -48,9 +48,10 @@ from enum import IntEnum
 
 import numpy as np
 
+from stoftsmc_base.config_schema import Number, Section
+
 from . import safety_kernels as SK
 from .dead_reckoning import EXTRAPOLATE_S
-from .schema import Number, Section
 
 
 class SafetyConfig(Section):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from .jit import njit
+from stoftsmc_base.jit import njit
 
 OK, MISSING, DUPLICATE, NOT_ALIVE, FAULT_STATE, NOT_ENABLED, NON_FINITE, SOFT_LIMIT, OVERSPEED = range(9)
 # codes below this are checked before the drive events, the others after

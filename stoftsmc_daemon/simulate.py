@@ -19,9 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from stoftsmc_base.errors import RuntimeFault
+
 from .config import Config
 from .control.controller import Controller
-from .errors import RuntimeFault
 from .model import RobotModel
 from .plant import Plant
 from .reference import make_reference

@@ -30,8 +30,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from stoftsmc_base.errors import DriveError
+
 from .dead_reckoning import EXTRAPOLATE_S, dead_reckon
-from .errors import DriveError
 from .log.record import fill_record
 from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from .safety import Cause, Safety, State

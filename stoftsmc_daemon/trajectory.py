@@ -20,9 +20,10 @@ from pathlib import Path
 import yaml
 from pydantic import ValidationError
 
-from .errors import ConfigError, InputError
+from stoftsmc_base.config_schema import N_JOINTS, error_lines
+from stoftsmc_base.errors import ConfigError, InputError
+
 from .reference import CsvRef, HoldRef, QuinticRef, read_waypoint_csv
-from .schema import N_JOINTS, error_lines
 
 
 def reference_config(cfg, case: str | None, trajectory: str | os.PathLike | None):

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stoftsmc_daemon.errors import DriveError
+from stoftsmc_base.errors import DriveError
 from stoftsmc_drivers.base import Feedback
 
 

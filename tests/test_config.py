@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import load_config, parse_config
-from stoftsmc_daemon.errors import ConfigError
 
 UR5 = Path(__file__).resolve().parents[1] / "config" / "ur5.yaml"
 BASE = yaml.safe_load(UR5.read_text())

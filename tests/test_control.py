@@ -181,7 +181,7 @@ def test_observer_velocity_source_uses_z2_and_is_refused_without_an_sto():
     z2 = c.z2.copy()
     step(c, q=0.001)
     assert np.array_equal(c.out.v, z2)
-    from stoftsmc_daemon.errors import ConfigError
+    from stoftsmc_base.errors import ConfigError
 
     with pytest.raises(ConfigError, match="velocity_source"):
         controller("dem-ftsmc", source="observer")

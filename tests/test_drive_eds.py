@@ -13,14 +13,14 @@ import can
 import canopen
 import pytest
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import load_config
-from stoftsmc_daemon.errors import ConfigError
-from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers import od as eds
-from stoftsmc_drivers.cia402_master import Cia402Master
-from stoftsmc_drivers.sdo_setup import setup_writes, vendor_writes
-from stoftsmc_drivers.simnode import SimNode
-from stoftsmc_drivers.sync_counter import sync_writes
+from stoftsmc_drivers.cia402 import eds
+from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.cia402.drive_master import Cia402Master
+from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
+from stoftsmc_drivers.cia402.sync_counter import sync_writes
+from stoftsmc_drivers.sim.node import SimNode
 
 from .test_daemon_e2e import Sim, daemon_config
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stoftsmc_drivers import kernels as K
+from stoftsmc_drivers.cia402 import rt_kernels as K
 
 
 def test_torque_to_permille_rounds_clamps_and_zeroes_non_finite():

@@ -14,9 +14,9 @@ import time
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.errors import FaultLatched
-from stoftsmc_drivers import cia402 as c
+from stoftsmc_base.errors import FaultLatched
 from stoftsmc_drivers.base import EventKind
+from stoftsmc_drivers.cia402 import frames as c
 from tests.test_drivers_support import FAR_SIDES, TRANSPORTS, Rig
 
 CIA402 = next(f for f in FAR_SIDES if f.protocol == "cia402")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import parse_config
-from stoftsmc_daemon.errors import ConfigError
 from stoftsmc_drivers.busload import bus_budget, check_bus_budget, frame_bits
 from tests.test_drivers_support import config_dict, make_config
 

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.errors import DriveError
+from stoftsmc_base.errors import DriveError
 from stoftsmc_drivers.base import EventKind
 from tests.test_drivers_support import FAR_SIDES, TRANSPORTS, Rig
 

@@ -7,10 +7,10 @@ import math
 import pytest
 
 from stoftsmc_daemon.config import DriveConfig
-from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers import emcy, sdo
-from stoftsmc_drivers.cia402 import Cw, State, next_controlword, state_of
-from stoftsmc_drivers.sdo_setup import setup_writes
+from stoftsmc_drivers.cia402 import emcy, sdo
+from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.cia402.frames import Cw, State, next_controlword, state_of
+from stoftsmc_drivers.cia402.sdo_setup import setup_writes
 from stoftsmc_drivers.units import JointScaling
 from tests.test_drivers_support import make_config
 
@@ -167,7 +167,7 @@ def test_setup_writes_statusword_every_sync_and_inhibit_option():
 
 
 def test_statusword_config_values_are_checked():
-    from stoftsmc_daemon.errors import ConfigError
+    from stoftsmc_base.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"bus\.cia402\.statusword: expected one of on_change, every_sync"):
         make_config("virtual", ("a", "b"), cia402={"statusword": "sometimes"})

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers import emcy, sdo
+from stoftsmc_drivers.cia402 import emcy, sdo
+from stoftsmc_drivers.cia402 import frames as c
 from stoftsmc_drivers.master import DriveMaster
-from stoftsmc_drivers.simnode import SimNode
+from stoftsmc_drivers.sim.node import SimNode
 from tests.test_drivers_support import make_config
 
 CFG = make_config("virtual", ("fz0", "fz1"))
@@ -146,7 +146,7 @@ def test_pure_decoders_never_raise(data, sw):
 
 def _configured(cfg=CFG, joint: int = 0) -> SimNode:
     """A simulated drive after exactly the master's set-up SDOs (all must be accepted), in Operational."""
-    from stoftsmc_drivers.sdo_setup import setup_writes
+    from stoftsmc_drivers.cia402.sdo_setup import setup_writes
 
     n = SimNode(cfg.bus.drives[joint])
     for w in setup_writes(cfg.bus.drives[joint], cfg.bus):

@@ -77,7 +77,7 @@ class ThreadSim:
     """SimDrive with the stand-in plant in a thread (python-can ``virtual`` needs one process)."""
 
     def __init__(self, cfg: Config, injections=None):
-        from stoftsmc_drivers.simdrive import SimDrive
+        from stoftsmc_drivers.sim.drive import SimDrive
         from tests.stub_plant import StubPlant
 
         self.plant = StubPlant.from_config(cfg)

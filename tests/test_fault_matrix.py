@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import yaml
 
-from stoftsmc_daemon.errors import LogFormatError
+from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
 
@@ -196,7 +196,7 @@ def test_faulted_drive_at_start_needs_reset_faults(tmp_path):
 FLOODER = textwrap.dedent('''
     import os, random, sys, time
     import can
-    import stoftsmc_drivers.localcan  # noqa: F401 - registers the interface
+    import stoftsmc_drivers.localcan.bus  # noqa: F401 - registers the interface
     from stoftsmc_drivers.buses import send_frames
     bus = can.Bus(interface="localcan", channel=sys.argv[1])
     rng, sent, t0 = random.Random(1), 0, time.monotonic()

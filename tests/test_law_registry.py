@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import yaml
 
+from stoftsmc_base.config_schema import Section, Vector
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.control import kernels as K
 from stoftsmc_daemon.control.laws import LAWS, Law, law_names, register, unregister
-from stoftsmc_daemon.schema import Section, Vector
 
 from .test_config import BASE
 
@@ -59,8 +59,8 @@ def test_a_registered_law_is_simulated_logged_and_replayed_bit_exact(toy, tmp_pa
 
 
 def test_the_config_validates_a_registered_laws_gains(toy):
+    from stoftsmc_base.errors import ConfigError
     from stoftsmc_daemon.config import parse_config
-    from stoftsmc_daemon.errors import ConfigError
 
     data = {**BASE, "controller": {**BASE["controller"], "law": "toy-p"}}
     with pytest.raises(ConfigError, match=r"^gains\.tuned\.toy: required key is missing \(controller\.law toy-p"):
@@ -71,8 +71,8 @@ def test_the_config_validates_a_registered_laws_gains(toy):
 
 
 def test_without_the_registration_the_law_and_its_key_are_unknown():
+    from stoftsmc_base.errors import ConfigError
     from stoftsmc_daemon.config import parse_config
-    from stoftsmc_daemon.errors import ConfigError
 
     assert "toy-p" not in LAWS
     data = {**BASE, "gains": {"tuned": {**BASE["gains"]["tuned"], "toy": {"Kp": 1.0}}}}

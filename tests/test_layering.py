@@ -7,7 +7,9 @@ Rules:
   (``stoftsmc_daemon.config``), nor the log (``stoftsmc_daemon.log``), nor the drive layer
   (``stoftsmc_drivers``);
 * the core (daemon, tick, safety, loop, log) does not import the CLI layer
-  (``stoftsmc_daemon.commands``, ``stoftsmc_daemon.cli``).
+  (``stoftsmc_daemon.commands``, ``stoftsmc_daemon.cli``);
+* the drive layer (``stoftsmc_drivers``) imports nothing of ``stoftsmc_daemon``, and the shared base
+  (``stoftsmc_base``) imports neither of them.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-PACKAGES = {"stoftsmc_daemon": REPO / "stoftsmc_daemon", "stoftsmc_drivers": REPO / "drivers"}
+PACKAGES = {name: REPO / name for name in ("stoftsmc_base", "stoftsmc_daemon", "stoftsmc_drivers")}
 
 
 def _modules() -> dict[str, Path]:
@@ -129,9 +131,9 @@ def _violations(sources: str, forbidden: tuple[str, ...]) -> list[str]:
 
 def test_the_graph_sees_known_imports():
     """The parser itself: relative, absolute and function-level imports are all edges."""
-    assert "stoftsmc_drivers.base" in GRAPH["stoftsmc_drivers.cia402_master"]           # from .base import
-    assert "stoftsmc_drivers.cia402" in GRAPH["stoftsmc_drivers.cia402_master"]         # from . import cia402
-    assert "stoftsmc_daemon.errors" in GRAPH["stoftsmc_drivers.base"]                   # absolute
+    assert "stoftsmc_drivers.base" in GRAPH["stoftsmc_drivers.cia402.drive_master"]     # from ..base import
+    assert "stoftsmc_drivers.cia402.frames" in GRAPH["stoftsmc_drivers.cia402.drive_master"]  # from . import frames
+    assert "stoftsmc_base.errors" in GRAPH["stoftsmc_drivers.base"]                     # absolute
     assert "stoftsmc_drivers.master" in GRAPH["stoftsmc_drivers.busload"]               # inside a function
     assert "stoftsmc_daemon.tick" in GRAPH["stoftsmc_daemon.daemon"]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
@@ -143,6 +145,16 @@ def test_no_import_cycle():
 
 def test_control_core_imports_no_config_loader_log_or_drives():
     bad = _violations("stoftsmc_daemon.control", ("stoftsmc_daemon.config", "stoftsmc_daemon.log", "stoftsmc_drivers"))
+    assert bad == [], "\n".join(bad)
+
+
+def test_drive_layer_imports_only_the_shared_base():
+    bad = _violations("stoftsmc_drivers", ("stoftsmc_daemon",))
+    assert bad == [], "\n".join(bad)
+
+
+def test_shared_base_imports_neither_daemon_nor_drives():
+    bad = _violations("stoftsmc_base", ("stoftsmc_daemon", "stoftsmc_drivers"))
     assert bad == [], "\n".join(bad)
 
 

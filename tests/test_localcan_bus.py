@@ -20,8 +20,8 @@ from pathlib import Path
 import can
 import pytest
 
-from stoftsmc_drivers.localcan import LocalCanBus
-from stoftsmc_drivers.localcan_registry import Registry, registry_path
+from stoftsmc_drivers.localcan.bus import LocalCanBus
+from stoftsmc_drivers.localcan.registry import Registry, registry_path
 
 REPO = Path(__file__).resolve().parent.parent
 _names = itertools.count()
@@ -78,7 +78,7 @@ def _members(channel: str) -> int:
 
 def test_entry_point_registers_the_interface(channel, buses):
     eps = {e.name: e.value for e in importlib.metadata.entry_points(group="can.interface")}
-    assert eps["localcan"] == "stoftsmc_drivers.localcan:LocalCanBus"
+    assert eps["localcan"] == "stoftsmc_drivers.localcan.bus:LocalCanBus"
     b = buses(channel)
     assert isinstance(b, LocalCanBus) and b.state == can.BusState.ACTIVE
     assert {"interface": "localcan", "channel": channel} in can.detect_available_configs("localcan")
@@ -217,7 +217,7 @@ def test_bad_channel_names_are_refused(bad):
 
 
 def test_daemon_open_names_the_channel(tmp_path):
-    from stoftsmc_daemon.errors import DriveError
+    from stoftsmc_base.errors import DriveError
     from stoftsmc_drivers.buses import open_buses
     from tests.test_drivers_support import make_config
 

@@ -2,9 +2,9 @@
 
 import pytest
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config
-from stoftsmc_daemon.errors import ConfigError
 from stoftsmc_daemon.log.config import LogSection
 
 from .test_config import UR5

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.errors import LogFormatError, RuntimeFault
+from stoftsmc_base.errors import LogFormatError, RuntimeFault
 from stoftsmc_daemon.log import CycleLogger, read_log
 
 H = 1e-3  # s, 1 kHz

@@ -5,7 +5,7 @@ import json
 import pytest
 from mcap.writer import Writer
 
-from stoftsmc_daemon.errors import LogFormatError
+from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.log import CycleLogger, read_log
 
 

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.errors import LogFormatError
+from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.log import CycleLogger, read_log
 
 H = 1e-3

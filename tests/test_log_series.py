@@ -5,8 +5,8 @@ import os
 import numpy as np
 import pytest
 
+from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.cli import main
-from stoftsmc_daemon.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.space import prune
 

@@ -10,7 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.errors import InputError
+from stoftsmc_base.errors import InputError
 from stoftsmc_daemon.log import CycleLogger, read_log
 
 # Runs inside a private mount namespace on a 2 MB tmpfs (unshare -rm: no root needed).

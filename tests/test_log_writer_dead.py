@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.errors import RuntimeFault
+from stoftsmc_base.errors import RuntimeFault
 from stoftsmc_daemon.log import CycleLogger, read_log
 from stoftsmc_daemon.log.logger import DEAD_AFTER_NS, STATUS_WRITER_DEAD, STOP_STATUSES
 from stoftsmc_daemon.log.ring import STATUS_OK

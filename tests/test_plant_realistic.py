@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import load_config, parse_config
 from stoftsmc_daemon.control.metrics import tracking_metrics
-from stoftsmc_daemon.errors import ConfigError
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant, PlantConfig
 from stoftsmc_daemon.simulate import simulate

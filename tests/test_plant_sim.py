@@ -177,7 +177,7 @@ def test_any_urdf_path_works(tmp_path):
 
 
 def test_csv_waypoints_reference_and_its_errors(tmp_path):
-    from stoftsmc_daemon.errors import ConfigError
+    from stoftsmc_base.errors import ConfigError
     from stoftsmc_daemon.reference import make_reference
 
     q0 = np.zeros(6)
@@ -208,7 +208,7 @@ def test_armature_adds_the_drives_rotor_inertia_to_the_diagonal_of_m_and_to_the_
 
 
 def test_armature_of_the_wrong_length_names_the_field_and_the_joint_count():
-    from stoftsmc_daemon.errors import ConfigError
+    from stoftsmc_base.errors import ConfigError
 
     want = r"^robot\.armature: expected 6 values \(one per joint of ur5\.urdf\), got 3$"
     with pytest.raises(ConfigError, match=want):

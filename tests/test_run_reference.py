@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from stoftsmc_base.errors import ConfigError, InputError
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.daemon import Daemon
-from stoftsmc_daemon.errors import ConfigError, InputError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.trajectory import reference_config
 from tests.fake_master import FakeMaster

@@ -15,13 +15,13 @@ import pytest
 
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers import sdo
-from stoftsmc_drivers.sdo_setup import setup_writes
-from stoftsmc_drivers.simclock import EMCY_SYNC_LOST, SyncClock
-from stoftsmc_drivers.simdrive import SimDrive
-from stoftsmc_drivers.simnode import SimNode
-from stoftsmc_drivers.sync_counter import OD_SYNC_OVERFLOW, OVERFLOW, advance, sync_writes
+from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.cia402 import sdo
+from stoftsmc_drivers.cia402.sdo_setup import setup_writes
+from stoftsmc_drivers.cia402.sync_counter import OD_SYNC_OVERFLOW, OVERFLOW, advance, sync_writes
+from stoftsmc_drivers.sim.clock import EMCY_SYNC_LOST, SyncClock
+from stoftsmc_drivers.sim.drive import SimDrive
+from stoftsmc_drivers.sim.node import SimNode
 
 CFG = load_config(packaged_config("demo.yaml"))
 H = 0.001

@@ -15,10 +15,10 @@ import can
 import numpy as np
 import pytest
 
+from stoftsmc_base.errors import RuntimeFault
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.daemon import SETTLE_ROUNDS, Daemon
-from stoftsmc_daemon.errors import RuntimeFault
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP, RECORD_DTYPE
 from stoftsmc_daemon.model import RobotModel
@@ -207,7 +207,7 @@ class LoopBackBus:
     """
 
     def __init__(self, drives):
-        from stoftsmc_drivers import cia402 as c
+        from stoftsmc_drivers.cia402 import frames as c
         from stoftsmc_drivers.units import JointScaling
 
         self._c = c
@@ -248,7 +248,7 @@ class LoopBackBus:
 
 def _real_master(monkeypatch):
     import stoftsmc_drivers.base as base
-    from stoftsmc_drivers.cia402_master import Cia402Master
+    from stoftsmc_drivers.cia402.drive_master import Cia402Master
 
     buses = {ch.name: LoopBackBus([(j, d) for j, d in enumerate(CFG.bus.drives) if d.channel == ch.name])
              for ch in CFG.bus.channels}

@@ -2,7 +2,7 @@
 and the bus budget. ``--schema`` prints the config's JSON Schema instead (for editors).
 
 Validation is :func:`~stoftsmc_daemon.config.load_config` (every problem is a
-one-line :class:`~stoftsmc_daemon.errors.ConfigError`, exit 2) plus the CAN bus
+one-line :class:`~stoftsmc_base.errors.ConfigError`, exit 2) plus the CAN bus
 budget (worst-case load over 100 % is a ConfigError too). The theory sections are
 *reports*: a failed condition is printed as FAIL but the exit code stays 0, because
 the paper's sufficient conditions are conservative and a config can be usable
@@ -24,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from stoftsmc_base.errors import ConfigError, InputError
+
 from ..config import Config, load_config
 from ..control import theory
-from ..errors import ConfigError, InputError
 from ..extras import MissingExtra
 
 _DESCRIPTION = """\

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from stoftsmc_base.errors import InputError
+
 from ..config import CASES, Config, load_config
 from ..control.laws import LAWS, law_names
-from ..errors import InputError
 
 
 def compared_laws() -> tuple[str, ...]:

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from stoftsmc_base.errors import InputError, RuntimeFault
+
 from ..config import CASES
 from ..control.metrics import markdown_table, tracking_metrics
-from ..errors import InputError, RuntimeFault
 from ..plots import write_figures
 from . import seedstats
 from .common import add_config, add_sim_options, compared_laws, read_config, results_json, write_json

@@ -25,8 +25,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from stoftsmc_base.errors import DriveError, RuntimeFault
+
 from ..config import load_config, packaged_config
-from ..errors import DriveError, RuntimeFault
 
 READY_TIMEOUT_S = 60.0       # simdrive imports pinocchio and numba: seconds on a loaded 2-core box
 STOP_GRACE_S = 10.0

@@ -26,8 +26,9 @@ from pathlib import Path
 
 import yaml
 
+from stoftsmc_base.errors import InputError
+
 from ..config import load_config, load_config_data
-from ..errors import InputError
 
 UNIT = "stoftsmc.service"
 CONFIG_DEST = "/etc/stoftsmc/config.yaml"

@@ -19,7 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import InputError
+    from stoftsmc_base.errors import InputError
+
     from ..log import CycleLogger, read_log
     from ..log.derive import complete
     from .replay import _controller

@@ -18,7 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import InputError
+    from stoftsmc_base.errors import InputError
+
     from ..log.reader import expand_paths
     from ..log.recover import recover  # imported here so `stoftsmc --help` does not load mcap
 

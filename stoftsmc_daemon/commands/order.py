@@ -35,7 +35,8 @@ import math
 
 import numpy as np
 
-from ..errors import InputError
+from stoftsmc_base.errors import InputError
+
 from .common import add_config, read_config, write_json
 
 LAWS = ("sto-ftsmc", "sto-lsmc")

@@ -17,11 +17,12 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from stoftsmc_base.errors import ConfigError, LogFormatError
+
 from ..config import parse_config
 from ..control.controller import Controller
 from ..control.laws import LAWS
 from ..control.metrics import markdown_table, tracking_metrics
-from ..errors import ConfigError, LogFormatError
 from ..log.schema import FLAG_FAULT, FLAG_STOP_RAMP, SATURATION_MASK
 from ..model import RobotModel, file_sha256
 from .common import results_json, write_json

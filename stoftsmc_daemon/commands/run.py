@@ -17,8 +17,9 @@ import sys
 
 import numpy as np
 
+from stoftsmc_base.errors import InputError, RuntimeFault
+
 from ..config import CASES, load_config
-from ..errors import InputError, RuntimeFault
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

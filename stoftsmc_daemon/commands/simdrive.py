@@ -1,7 +1,7 @@
 """``stoftsmc simdrive``: act as every configured CiA 402 drive, with the simulated arm behind them.
 
 The verb: options, fault-injection parsing and the process around
-:class:`~stoftsmc_drivers.simdrive.SimDrive` (the drives and the lockstep plant live there).
+:class:`~stoftsmc_drivers.sim.drive.SimDrive` (the drives and the lockstep plant live there).
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import re
 
 import numpy as np
 
-from stoftsmc_drivers.simdrive import DEFAULT_EMCY, Injections, SimDrive
+from stoftsmc_base.errors import ConfigError, InputError
+from stoftsmc_drivers.sim.drive import DEFAULT_EMCY, Injections, SimDrive
 
 from ..config import CASES, Config, load_config
-from ..errors import ConfigError, InputError
 from ..loop import setup_realtime
 
 log = logging.getLogger(__name__)

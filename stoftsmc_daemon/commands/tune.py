@@ -26,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from stoftsmc_base.errors import InputError
+
 from ..config import CASES, load_config
-from ..errors import InputError
 
 OPTUNA_MISSING = "tune: needs optuna (pip install 'stoftsmc[tune]')"
 
@@ -90,9 +91,10 @@ class _Objective:
         self.cfg = None
 
     def __call__(self, trial):
+        from stoftsmc_base.errors import RuntimeFault
+
         from ..control import delay, theory
         from ..control.metrics import tracking_metrics
-        from ..errors import RuntimeFault
         from ..simulate import simulate
 
         if self.cfg is None:

@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from stoftsmc_base.errors import ConfigError
+
 from . import kernels as K
 from .laws import Law, law_class, observer_laws
 from .laws.gains import GainSet

@@ -233,7 +233,7 @@ def delay_report(gains: Any, h: float, relaxation: float, inertia: np.ndarray, l
 
     None: the law has no linear model (``Law.linear`` is None) or the gain set lacks one of its keys.
     """
-    from ..errors import ConfigError
+    from stoftsmc_base.errors import ConfigError
 
     out: dict[str, Any] = {}
     for name, loop in loops.items():

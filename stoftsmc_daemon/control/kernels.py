@@ -2,7 +2,7 @@
 
 Six joints make numpy's per-call overhead (≈0.4 µs per ufunc) dominate the
 tick, so each equation is written once as a per-joint loop and compiled
-(:mod:`stoftsmc_daemon.jit`: ``cache=True``, compiled once per machine). The loops
+(:mod:`stoftsmc_base.jit`: ``cache=True``, compiled once per machine). The loops
 read like the paper's diagonal-gain equations.
 
 State is one ``(ROWS, n)`` float64 buffer per controller (rows below) and the
@@ -16,7 +16,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from ..jit import njit
+from stoftsmc_base.jit import njit
 
 Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
 

@@ -19,7 +19,8 @@ Same buffer layout as :mod:`.kernels`.
 
 from __future__ import annotations
 
-from ..jit import njit
+from stoftsmc_base.jit import njit
+
 from .kernels import ZS3, Buf, V
 
 

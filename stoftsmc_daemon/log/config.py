@@ -19,7 +19,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from ..schema import Number, Section
+from stoftsmc_base.config_schema import Number, Section
 
 LEVELS = ("full", "compact")
 
@@ -55,8 +55,8 @@ def parse_log_section(data, path: str = "log") -> LogSection:
     """Validate ``data`` (the YAML mapping, or None) -> :class:`LogSection`; errors as one ConfigError line each."""
     from pydantic import ValidationError
 
-    from ..errors import ConfigError
-    from ..schema import error_lines
+    from stoftsmc_base.config_schema import error_lines
+    from stoftsmc_base.errors import ConfigError
 
     try:
         return LogSection.model_validate({} if data is None else data)

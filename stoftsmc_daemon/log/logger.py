@@ -22,7 +22,8 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-from ..errors import InputError, RuntimeFault
+from stoftsmc_base.errors import InputError, RuntimeFault
+
 from . import codec, ring
 from .ring import STATUS_FULL_DROP, STATUS_FULL_STOP, STATUS_OK
 from .salvage import salvage

@@ -1,6 +1,6 @@
 """read_log: one file or a rotated series back into numpy arrays, for replay and metrics.
 
-Errors are :class:`~stoftsmc_daemon.errors.LogFormatError` with one line naming the file.
+Errors are :class:`~stoftsmc_base.errors.LogFormatError` with one line naming the file.
 """
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import LogFormatError
+from stoftsmc_base.errors import LogFormatError
+
 from . import codec
 from .block import decode_block
 from .ros2 import decode_string_msg

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 from mcap.writer import CompressionType, Writer
 
-from ..errors import LogFormatError
+from stoftsmc_base.errors import LogFormatError
+
 from .scan import scan_file
 
 

@@ -134,7 +134,7 @@ def scan(data: bytes) -> Scan:
 
 def scan_file(path: str) -> Scan:
     """Read and scan one file; every failure is one :class:`LogFormatError` line naming it."""
-    from ..errors import LogFormatError
+    from stoftsmc_base.errors import LogFormatError
 
     try:
         with open(path, "rb") as fh:

@@ -11,7 +11,7 @@ import glob
 import os
 import time
 
-from ..errors import InputError
+from stoftsmc_base.errors import InputError
 
 
 def free_bytes(directory: str) -> int:

@@ -21,7 +21,7 @@ from typing import Literal
 import numpy as np
 from pydantic import model_validator
 
-from ..schema import Number, Section, Vector
+from stoftsmc_base.config_schema import Number, Section, Vector
 
 PROFILES = ("realistic", "ideal")
 # the CSx delay of a CiA 402 drive: a setpoint received after SYNC k acts from SYNC k+1

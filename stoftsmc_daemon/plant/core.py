@@ -43,8 +43,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from stoftsmc_base.errors import ConfigError
+
 from ..control import kernels as K
-from ..errors import ConfigError
 from ..model import RobotModel
 from . import kernels as PK
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from ..jit import njit
+from stoftsmc_base.jit import njit
 
 # rows of the realistic plant's state buffer
 S_QM, S_VM, S_TAU_M, S_QM_COUNTS, S_V_FILT, S_TAU_S = range(6)

@@ -13,13 +13,13 @@ import can
 import numpy as np
 import pytest
 
-from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers import sdo
 from stoftsmc_drivers.base import EventKind
 from stoftsmc_drivers.busload import bus_budget
+from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.cia402 import sdo
+from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
+from stoftsmc_drivers.cia402.sync_counter import sync_writes
 from stoftsmc_drivers.master import DriveMaster
-from stoftsmc_drivers.sdo_setup import setup_writes, vendor_writes
-from stoftsmc_drivers.sync_counter import sync_writes
 from tests.test_drivers_support import ProcessSim, make_config, write_config
 
 pytestmark = pytest.mark.vcan

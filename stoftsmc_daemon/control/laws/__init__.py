@@ -14,7 +14,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from ...errors import ConfigError
+from stoftsmc_base.errors import ConfigError
+
 from .base import Law
 from .computed_torque import ComputedTorque
 from .dem_ftsmc import DemFtsmc

@@ -15,7 +15,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ...schema import Section
+from stoftsmc_base.config_schema import Section
+
 from .. import kernels as K
 
 

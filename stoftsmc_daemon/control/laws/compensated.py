@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from ...errors import ConfigError
+from stoftsmc_base.errors import ConfigError
+
 from .. import kernels as K
 from .. import predict as P
 from ..delay import SlidingLoop

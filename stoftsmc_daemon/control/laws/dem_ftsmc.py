@@ -7,7 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from ...schema import Section
+from stoftsmc_base.config_schema import Section
+
 from .. import kernels as K
 from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, fill_surface

@@ -14,8 +14,9 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, Field, create_model, model_validator
 
-from ...errors import ConfigError
-from ...schema import Choice, NonEmptyStr, Number, Section, fail
+from stoftsmc_base.config_schema import Choice, NonEmptyStr, Number, Section, fail
+from stoftsmc_base.errors import ConfigError
+
 from . import LAWS, Law, observer_laws
 
 VELOCITY_SOURCES = ("drive", "difference", "observer")

@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from ...schema import Section, Vector
+from stoftsmc_base.config_schema import Section, Vector
+
 from .. import kernels as K
 from ..delay import GainLoop
 from .base import Law

@@ -13,7 +13,8 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import ValidationInfo
 
-from ...schema import Section, Vector, fail
+from stoftsmc_base.config_schema import Section, Vector, fail
+
 from .. import kernels as K
 from .base import Law
 

@@ -7,7 +7,8 @@ from typing import Any
 
 from pydantic import field_validator
 
-from ...schema import Number, Section, Vector
+from stoftsmc_base.config_schema import Number, Section, Vector
+
 from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 

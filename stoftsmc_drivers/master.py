@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib
 
-from stoftsmc_daemon.errors import ConfigError
+from stoftsmc_base.errors import ConfigError
 
 from .base import DriveMasterBase
 from .bus_config import BusConfig

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import can
 from can import BusState, CanProtocol
 
-from .localcan_registry import SLOTS, Registry, check_channel, live_channels
+from .registry import SLOTS, Registry, check_channel, live_channels
 
 _HEAD = struct.Struct("<BBxxII")  # wire version, sender slot, sender's random id, packet number
 _FRAME = struct.Struct("<IBBB")   # arbitration id, flags, dlc, data length; then the data bytes

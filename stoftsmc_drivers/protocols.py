@@ -18,6 +18,6 @@ class Protocol(NamedTuple):
 
 PROTOCOLS: dict[str, Protocol] = {
     "cia402": Protocol(
-        "stoftsmc_drivers.cia402_master", "Cia402Master", "stoftsmc_drivers.cia402_config:Cia402Options"
+        "stoftsmc_drivers.cia402.drive_master", "Cia402Master", "stoftsmc_drivers.cia402.options:Cia402Options"
     ),
 }

@@ -22,7 +22,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-EDS_DIR = Path(__file__).resolve().parent / "eds"
+EDS_DIR = Path(__file__).resolve().parents[1] / "eds"
 SIMDRIVE_EDS = "stoftsmc-simdrive.eds"
 
 # CiA 301 data types with a fixed width -> struct code

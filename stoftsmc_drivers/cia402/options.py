@@ -4,9 +4,9 @@ The drive set-up follows ros2_canopen's ``bus.yml``: every drive has an EDS or D
 all drives, overridden per joint under ``drives:``) and a list of SDO writes ``sdo: [{index, sub,
 value}]`` for vendor objects, typed by that file (a string goes as a segmented transfer). A DCF's
 ``ParameterValue`` entries are written too. Order on the bus: the DCF values, the common ``sdo:``,
-the joint's own ``sdo:``, then the project's set-up (:mod:`stoftsmc_drivers.sdo_setup`).
+the joint's own ``sdo:``, then the project's set-up (:mod:`stoftsmc_drivers.cia402.sdo_setup`).
 Whether an object exists, is writable and takes the value is checked against the file when the
-drives are set up (:func:`stoftsmc_drivers.sdo_setup.vendor_writes`), before any write.
+drives are set up (:func:`stoftsmc_drivers.cia402.sdo_setup.vendor_writes`), before any write.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from typing import Annotated, Any
 
 from pydantic import BeforeValidator, Field, StrictInt, StrictStr, field_validator, model_validator
 
-from stoftsmc_daemon.schema import N_JOINTS, Choice, NonEmptyStr, Number, Section, fail
+from stoftsmc_base.config_schema import N_JOINTS, Choice, NonEmptyStr, Number, Section, fail
 
-from .od import SIMDRIVE_EDS, resolve_eds
+from .eds import SIMDRIVE_EDS, resolve_eds
 
 
 def _scalar(v: Any) -> Any:

@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import math
 
-from stoftsmc_daemon.schema import Section, Vector
+from stoftsmc_base.config_schema import Section, Vector
 
-from .cia402 import State
+from .cia402.frames import State
 
 # Controlled ways out of Operation Enabled (the drive waits for the brake before torque off).
 _CONTROLLED_EXITS = (State.SWITCHED_ON, State.READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED)

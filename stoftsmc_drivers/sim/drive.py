@@ -1,7 +1,7 @@
 """Every configured CiA 402 drive, with the simulated arm behind them.
 
 Runs in its own process (or a thread, for python-can ``virtual``). Each
-:class:`~stoftsmc_drivers.simnode.SimNode` answers NMT and SDO, latches RPDOs and
+:class:`~stoftsmc_drivers.sim.node.SimNode` answers NMT and SDO, latches RPDOs and
 sends TPDOs; the plant is stepped in lockstep with the master's SYNCs, by the
 periods their CiA 301 counter says (:mod:`.simclock`), so a run is deterministic
 whatever the wall clock does:
@@ -53,16 +53,16 @@ from typing import Any, cast
 import can
 import numpy as np
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import Config
-from stoftsmc_daemon.errors import ConfigError
 
-from . import cia402 as c
-from .brake import DriveBrake
-from .buses import close_buses, fileno_or_none, open_buses, send_frames
-from .emcy import encode as emcy_encode
-from .simclock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
-from .simnode import ERR_REG_COMM, SimNode
-from .sync_counter import OD_SYNC_OVERFLOW
+from ..brake import DriveBrake
+from ..buses import close_buses, fileno_or_none, open_buses, send_frames
+from ..cia402 import frames as c
+from ..cia402.emcy import encode as emcy_encode
+from ..cia402.sync_counter import OD_SYNC_OVERFLOW
+from .clock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
+from .node import ERR_REG_COMM, SimNode
 
 DEFAULT_EMCY = 0x2310      # continuous over-current (--inject-emcy without a code)
 EMCY_SENSOR = 0x7300       # sensor fault: the drive's position is not a number (--plant-nan)

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels as K
-from .cia402 import NmtState
+from . import rt_kernels as K
+from .frames import NmtState
 
 
 class HeartbeatConsumer:

@@ -1,12 +1,12 @@
 """One simulated CiA 402 drive: object dictionary, SDO server, NMT, PDO mapping, power state machine.
 
 Pure logic, no bus: every handler takes a frame's payload and returns the
-frames to send as ``(cob_id, bytes)``. :mod:`stoftsmc_drivers.simdrive` owns the buses,
+frames to send as ``(cob_id, bytes)``. :mod:`stoftsmc_drivers.sim.drive` owns the buses,
 the clock and the plant. What a real drive would refuse is refused the way a
 drive does (SDO abort, EMCY, silently ignored) and counted in ``rejected``.
 
 The object dictionary comes from ``drivers/eds/stoftsmc-simdrive.eds`` and the SDO server is
-canopen's (expedited and segmented transfers; :mod:`stoftsmc_drivers.od`), so the master's SDO
+canopen's (expedited and segmented transfers; :mod:`stoftsmc_drivers.cia402.eds`), so the master's SDO
 client and this server share no code of this project. Modelled: synchronous
 PDOs (transmission type 0-240, applied/sent on every SYNC); event-driven TPDOs
 (types 254/255): sent when the packed value of their mapped objects changes
@@ -26,16 +26,16 @@ import struct
 from collections import Counter
 from typing import TYPE_CHECKING, Any
 
-from . import cia402 as c
-from . import emcy, simclock
-from . import od as eds
-from .bus_config import DriveConfig
-from .cia402 import NmtCommand, NmtState, State
-from .od import Obj
-from .units import JointScaling
+from ..bus_config import DriveConfig
+from ..cia402 import eds, emcy
+from ..cia402 import frames as c
+from ..cia402.eds import Obj
+from ..cia402.frames import NmtCommand, NmtState, State
+from ..units import JointScaling
+from . import clock as simclock
 
 if TYPE_CHECKING:
-    from .brake import DriveBrake
+    from ..brake import DriveBrake
 
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210

@@ -28,7 +28,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-from .sync_counter import OD_COMM_CYCLE_PERIOD, OD_SYNC_OVERFLOW, OD_SYNC_WINDOW, elapsed, window_periods
+from ..cia402.sync_counter import OD_COMM_CYCLE_PERIOD, OD_SYNC_OVERFLOW, OD_SYNC_WINDOW, elapsed, window_periods
 
 EMCY_SYNC_LOST = 0x8100            # CiA 301 Table 21: communication - generic
 EMCY_SYNC_LENGTH = 0x8240          # CiA 301 Table 21: unexpected SYNC data length

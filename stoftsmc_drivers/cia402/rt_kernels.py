@@ -13,7 +13,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from stoftsmc_daemon.jit import njit
+from stoftsmc_base.jit import njit
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]

@@ -19,9 +19,9 @@ from typing import Any
 
 import can
 
-from stoftsmc_daemon.errors import DriveError, StoftsmcError
+from stoftsmc_base.errors import DriveError, StoftsmcError
 
-from . import cia402 as c
+from . import frames as c
 
 _DRAIN_WAIT_S = 0.001      # s the receive thread waits for frames between drains (lock released)
 

@@ -2,9 +2,9 @@
 
 Set-up (non-RT) uses canopen's SDO client (expedited and segmented transfers) on the buses
 this master already owns, with threads of its own that end before the first tick
-(:mod:`stoftsmc_drivers.od_client`); the per-tick path is raw frames:
+(:mod:`stoftsmc_drivers.cia402.od_client`); the per-tick path is raw frames:
 SYNC out, TPDO1 (position, velocity) in, RPDO1 out, packed with the
-precompiled structs of :mod:`stoftsmc_drivers.cia402`. The statusword comes in TPDO2,
+precompiled structs of :mod:`stoftsmc_drivers.cia402.frames`. The statusword comes in TPDO2,
 event-driven (sent by the drive when it changes, and once on NMT start) with
 ``bus.cia402.statusword: on_change`` (default), or every SYNC with ``every_sync``.
 See :mod:`stoftsmc_drivers.base` for the life cycle.
@@ -35,15 +35,15 @@ from typing import Any
 import can
 import numpy as np
 
-from stoftsmc_daemon.errors import DriveError, FaultLatched
+from stoftsmc_base.errors import DriveError, FaultLatched
 
-from . import cia402 as c
+from ..base import DriveEvent, DriveMasterBase, EventKind, Feedback
+from ..bus_config import BusConfig
+from ..framespec import FrameSpec
 from . import emcy as emcy_mod
-from . import kernels as K
+from . import frames as c
+from . import rt_kernels as K
 from . import sdo
-from .base import DriveEvent, DriveMasterBase, EventKind, Feedback
-from .bus_config import BusConfig
-from .framespec import FrameSpec
 from .heartbeat import HeartbeatConsumer
 from .sdo_setup import ObjectWrite, SdoWrite, cia402_options, setup_writes, vendor_writes
 from .sync_counter import OVERFLOW, advance, sync_writes
@@ -395,7 +395,7 @@ class Cia402Master(DriveMasterBase):
 
     def configure(self) -> None:
         """[non-RT] NMT pre-operational, check 0x1000, write :func:`vendor_writes` then
-        :func:`setup_writes` (canopen's SDO client, :mod:`stoftsmc_drivers.od_client`), NMT start.
+        :func:`setup_writes` (canopen's SDO client, :mod:`stoftsmc_drivers.cia402.od_client`), NMT start.
 
         All drives are configured concurrently (one outstanding SDO per drive). Raises
         ConfigError for a vendor write the drive's EDS/DCF refuses (before any frame), else

@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field, PrivateAttr, create_model, model_validator
 
-from stoftsmc_daemon.schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, fail
+from stoftsmc_base.config_schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, fail
 
 from .brake import BrakeConfig
 from .protocols import PROTOCOLS, Protocol

@@ -27,7 +27,7 @@ from typing import cast
 import can
 import numpy as np
 
-from stoftsmc_daemon.errors import DriveError
+from stoftsmc_base.errors import DriveError
 
 from .bus_config import BusConfig
 from .buses import close_buses, fileno_or_none, open_buses, send_frames

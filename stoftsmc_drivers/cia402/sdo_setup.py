@@ -2,7 +2,7 @@
 
 TPDO1 (position + velocity) every SYNC; TPDO2 (statusword) event-driven with
 an inhibit time (``bus.cia402.statusword: on_change``) or every SYNC (``every_sync``),
-see :mod:`stoftsmc_drivers.cia402`.
+see :mod:`stoftsmc_drivers.cia402.frames`.
 
 :func:`setup_writes` is the single source of truth for configuration: the
 master sends exactly this list, the simulated drive's object dictionary
@@ -20,12 +20,12 @@ import struct
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, cast
 
-from . import cia402 as c
-from .bus_config import BusConfig, DriveConfig
-from .units import JointScaling
+from ..bus_config import BusConfig, DriveConfig
+from ..units import JointScaling
+from . import frames as c
 
 if TYPE_CHECKING:
-    from .cia402_config import Cia402Options
+    from .options import Cia402Options
 
 # Reactions when things go wrong, chosen for an arm that hangs under gravity:
 # losing the master (heartbeat consumer 0x1016 timeout) is treated as a fault
@@ -76,9 +76,9 @@ def cia402_options(bus: BusConfig) -> Cia402Options:
 
 def vendor_writes(drive: DriveConfig, bus: BusConfig) -> list[ObjectWrite]:
     """The DCF values and ``sdo:`` entries of one drive; ConfigError naming the key if the file refuses one."""
-    from stoftsmc_daemon.errors import ConfigError
+    from stoftsmc_base.errors import ConfigError
 
-    from . import od as eds
+    from . import eds
 
     opts = cia402_options(bus)
     name = opts.drive_eds(drive.joint)

@@ -1,7 +1,7 @@
 """Expedited SDO frames (CiA 301 §7.2.4.3) and the abort-code texts.
 
-The drives' set-up goes through canopen's client (:mod:`stoftsmc_drivers.od_client`) and the
-simulated drive answers with canopen's server (:mod:`stoftsmc_drivers.od`); these helpers build
+The drives' set-up goes through canopen's client (:mod:`stoftsmc_drivers.cia402.od_client`) and the
+simulated drive answers with canopen's server (:mod:`stoftsmc_drivers.cia402.eds`); these helpers build
 and read single expedited frames for the tests that look at the bus, and name abort codes in
 the master's error messages.
 """

@@ -8,7 +8,7 @@ register (u8, object 0x1001), five manufacturer-specific bytes.
 
 from __future__ import annotations
 
-from . import cia402
+from . import frames as cia402
 
 # The codes a 402 servo drive typically sends; unknown codes fall back to their class (high byte).
 CODES = {

@@ -29,8 +29,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import Config
-from stoftsmc_daemon.errors import ConfigError
 
 from .bus_config import BusConfig, ChannelConfig
 from .framespec import FrameSpec  # the model's unit, re-exported

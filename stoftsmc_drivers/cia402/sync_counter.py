@@ -21,7 +21,7 @@ measures the same gap with its own clock). A gap is unambiguous only below
 
 from __future__ import annotations
 
-from stoftsmc_daemon.errors import ConfigError
+from stoftsmc_base.errors import ConfigError
 
 from .sdo_setup import SdoWrite
 

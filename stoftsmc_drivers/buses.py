@@ -8,7 +8,7 @@ from typing import Any
 
 import can
 
-from stoftsmc_daemon.errors import DriveError
+from stoftsmc_base.errors import DriveError
 
 from .bus_config import BusConfig
 

@@ -1,0 +1,1 @@
+"""What the daemon and the drive layer share: errors, the numba set-up, the config-schema helpers."""

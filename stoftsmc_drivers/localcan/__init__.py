@@ -1,0 +1,1 @@
+"""The built-in bus between processes of one host (python-can interface ``localcan``)."""
