@@ -30,7 +30,6 @@ from __future__ import annotations
 from typing import Any
 
 from stoftsmc_base.errors import ConfigError
-from stoftsmc_daemon.config import Config
 
 from .bus_config import BusConfig, ChannelConfig
 from .framespec import FrameSpec  # the model's unit, re-exported
@@ -95,8 +94,8 @@ def _event_frames(bus: BusConfig, channel: str) -> list[tuple[FrameSpec, str]]:
     return protocol_class(bus).event_frames(bus, channel)
 
 
-def bus_budget(cfg: Config) -> dict[str, Any]:
-    """Per-channel frames, bits and load of one control tick (h = ``cfg.h``).
+def bus_budget(bus_cfg: BusConfig | None, h: float) -> dict[str, Any]:
+    """Per-channel frames, bits and load of one control tick of ``h`` seconds on ``bus_cfg``'s channels.
 
     Returns ``{"h": h, "channels": {name: {"bitrate", "frames_per_tick": [{"id", "dlc",
     "extended"}, ...], "bits_per_tick", "bits_per_tick_worst", "load", "load_worst",
@@ -107,24 +106,24 @@ def bus_budget(cfg: Config) -> dict[str, Any]:
     change) are excluded from them, and ``load_worst_with_events`` is the worst
     case of a tick that also carries every one of them. ``note`` says so in words.
     """
-    out: dict[str, Any] = {"h": cfg.h, "channels": {}}
-    if cfg.bus is None:
+    out: dict[str, Any] = {"h": h, "channels": {}}
+    if bus_cfg is None:
         return out
     notes = []
-    for ch in cfg.bus.channels:
-        frames = _tick_frames(cfg.bus, ch.name)
-        events = _event_frames(cfg.bus, ch.name)
-        worst = sum(frame_time(f, ch, stuffing=True) for f in frames) / cfg.h
+    for ch in bus_cfg.channels:
+        frames = _tick_frames(bus_cfg, ch.name)
+        events = _event_frames(bus_cfg, ch.name)
+        worst = sum(frame_time(f, ch, stuffing=True) for f in frames) / h
         out["channels"][ch.name] = {
             "bitrate": ch.bitrate,
             "frames_per_tick": [f.as_dict() for f in frames],
             "bits_per_tick": sum(frame_bits(f.dlc, extended=f.extended, fd=f.fd) for f in frames),
             "bits_per_tick_worst": sum(frame_bits(f.dlc, extended=f.extended, fd=f.fd, stuffing=True)
                                        for f in frames),
-            "load": sum(frame_time(f, ch) for f in frames) / cfg.h,
+            "load": sum(frame_time(f, ch) for f in frames) / h,
             "load_worst": worst,
             "event_frames": [dict(f.as_dict(), trigger=why) for f, why in events],
-            "load_worst_with_events": worst + sum(frame_time(f, ch, stuffing=True) for f, _ in events) / cfg.h,
+            "load_worst_with_events": worst + sum(frame_time(f, ch, stuffing=True) for f, _ in events) / h,
         }
         if events:
             notes.append(f"{ch.name}: {_event_text(events, out['channels'][ch.name])}")
@@ -140,30 +139,30 @@ def _event_text(events: list[tuple[FrameSpec, str]], ch: dict[str, Any]) -> str:
             f"{ch['load_worst_with_events']:.0%} worst case")
 
 
-def check_bus_budget(cfg: Config) -> list[str]:
+def check_bus_budget(bus_cfg: BusConfig | None, h: float) -> list[str]:
     """Raise ConfigError if a channel cannot carry one tick in h; return one warning per channel above load_warn.
 
     Both judge the worst case (every frame maximally stuffed): the data decides the
     stuffing, and a bus that only fits on lucky data does not fit.
     """
-    budget = bus_budget(cfg)
+    budget = bus_budget(bus_cfg, h)
     warnings = []
     for name, ch in budget["channels"].items():
-        assert cfg.bus is not None  # the channels are its channels
+        assert bus_cfg is not None  # the channels are its channels
         what = (f"{len(ch['frames_per_tick'])} frames, {ch['bits_per_tick_worst']} bits per "
-                f"{cfg.h * 1e3:g} ms tick at {ch['bitrate'] / 1e6:g} Mbit/s")
+                f"{h * 1e3:g} ms tick at {ch['bitrate'] / 1e6:g} Mbit/s")
         if ch["load_worst"] > 1.0:
             raise ConfigError(f"bus.channels.{name}: worst-case load {ch['load_worst']:.0%} is "
                               f"{ch['load_worst'] - 1.0:.0%} over capacity ({what}); move drives to "
                               f"another channel or raise h")
         events = ch.get("event_frames", [])
-        if ch["load_worst"] > cfg.bus.load_warn:
+        if ch["load_worst"] > bus_cfg.load_warn:
             extra = ""
             if events:
                 extra = (f"; per-tick frames only, {len(events)} event-driven statusword frame(s) excluded "
                          f"(all in one tick: {ch['load_worst_with_events']:.0%} worst case)")
             warnings.append(f"bus.channels.{name}: worst-case load {ch['load_worst']:.0%} "
-                            f"(nominal {ch['load']:.0%}) is above load_warn {cfg.bus.load_warn:.0%} ({what}{extra})")
+                            f"(nominal {ch['load']:.0%}) is above load_warn {bus_cfg.load_warn:.0%} ({what}{extra})")
         if events and ch["load_worst_with_events"] > 1.0:
             # the event frames have the highest COB-IDs: they lose arbitration and slip to the next
             # tick; the per-tick frames are delayed by at most one event frame already on the wire

@@ -196,7 +196,7 @@ def test_a_broken_bus_load_module_fails_the_check(tmp_path, base, monkeypatch):
     # an install defect is not reported as "not available" with exit 0
     from stoftsmc_drivers import busload
 
-    def broken(cfg):
+    def broken(bus_cfg, h):
         raise AttributeError("'BusConfig' object has no attribute 'statusword'")
 
     monkeypatch.setattr(busload, "bus_budget", broken)

@@ -34,7 +34,7 @@ KEYS = {"bitrate", "frames_per_tick", "bits_per_tick", "bits_per_tick_worst", "l
 
 def test_default_bus_budget_exact_shape_and_figures():
     cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"))
-    b = bus_budget(cfg)
+    b = bus_budget(cfg.bus, cfg.h)
     assert b["h"] == 0.001 and set(b["channels"]) == {"can0", "can1"}
     assert set(b) == {"h", "channels", "note"}
     ch = b["channels"]["can0"]
@@ -52,14 +52,14 @@ def test_default_bus_budget_exact_shape_and_figures():
     assert all("statusword on change" in f["trigger"] and "inhibit 1 ms" in f["trigger"] for f in ch["event_frames"])
     assert ch["load_worst_with_events"] == pytest.approx(0.755 + 3 * 0.075)
     assert "per-tick frames only" in b["note"] and "event-driven frames excluded" in b["note"]
-    warnings = check_bus_budget(cfg)            # feasible, but worst case above the 70 % advice
+    warnings = check_bus_budget(cfg.bus, cfg.h)            # feasible, but worst case above the 70 % advice
     assert len(warnings) == 2 and "can0" in warnings[0] and "76% (nominal 62%)" in warnings[0]
     assert "3 event-driven statusword frame(s) excluded (all in one tick: 98% worst case)" in warnings[0]
 
 
 def test_statusword_every_sync_is_the_old_ten_frame_budget():
     cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"), cia402={"statusword": "every_sync"})
-    b = bus_budget(cfg)
+    b = bus_budget(cfg.bus, cfg.h)
     ch = b["channels"]["can1"]
     ids = sorted(f["id"] for f in ch["frames_per_tick"])
     assert ids == [0x080, 0x181, 0x182, 0x183, 0x201, 0x202, 0x203, 0x281, 0x282, 0x283]
@@ -67,7 +67,7 @@ def test_statusword_every_sync_is_the_old_ten_frame_budget():
     assert ch["bits_per_tick"] == 814 and ch["bits_per_tick_worst"] == 980
     assert ch["event_frames"] == [] and ch["load_worst_with_events"] == pytest.approx(ch["load_worst"])
     assert "no event-driven frames" in b["note"]
-    warnings = check_bus_budget(cfg)
+    warnings = check_bus_budget(cfg.bus, cfg.h)
     assert len(warnings) == 2 and "98% (nominal 81%)" in warnings[1] and "event-driven" not in warnings[1]
 
 
@@ -77,7 +77,7 @@ def test_six_drives_on_one_classic_channel_is_refused_naming_the_channel():
         drive["channel"], drive["node_id"] = "can0", i + 1
     cfg = parse_config(d)
     with pytest.raises(ConfigError, match=r"bus\.channels\.can0: worst-case load 144% is 45% over capacity \(13 frames"):
-        check_bus_budget(cfg)
+        check_bus_budget(cfg.bus, cfg.h)
 
 
 def test_four_drives_fit_but_a_tick_with_every_statusword_event_does_not():
@@ -85,10 +85,10 @@ def test_four_drives_fit_but_a_tick_with_every_statusword_event_does_not():
     for i, drive in enumerate(d["bus"]["drives"]):
         drive["channel"], drive["node_id"] = ("can0", i + 1) if i < 4 else ("can1", i - 3)
     cfg = parse_config(d)
-    ch = bus_budget(cfg)["channels"]["can0"]
+    ch = bus_budget(cfg.bus, cfg.h)["channels"]["can0"]
     # 65 + 4 x (135 + 95) = 985 worst per tick; + 4 x 75 for all four statuswords = 1285
     assert ch["load_worst"] == pytest.approx(0.985) and ch["load_worst_with_events"] == pytest.approx(1.285)
-    warnings = [w for w in check_bus_budget(cfg) if w.startswith("bus.channels.can0")]
+    warnings = [w for w in check_bus_budget(cfg.bus, cfg.h) if w.startswith("bus.channels.can0")]
     assert len(warnings) == 2
     assert "all 4 drives change state needs 128%" in warnings[1] and "arrive a tick late" in warnings[1]
 
@@ -98,12 +98,13 @@ def test_lower_rate_fits_without_warning():
     d["h"] = 0.002
     d["gains"]["tuned"]["ftsmc"]["C1"] = 100.0
     cfg = parse_config(d)
-    assert check_bus_budget(cfg) == []
+    assert check_bus_budget(cfg.bus, cfg.h) == []
 
 
 def test_fd_channel_data_phase_is_faster():
     d = config_dict("virtual", ("a", "b"))
     d["bus"]["channels"]["can0"].update(fd=True, data_bitrate=5_000_000)
-    b = bus_budget(parse_config(d))["channels"]
+    cfg = parse_config(d)
+    b = bus_budget(cfg.bus, cfg.h)["channels"]
     # our PDOs stay classic frames, so FD capability alone changes nothing
     assert b["can0"]["load"] == pytest.approx(b["can1"]["load"])

@@ -82,7 +82,7 @@ class ThreadSim:
 
         self.plant = StubPlant.from_config(cfg)
         self.plant.reset(cfg.robot.initial_position)
-        self.sim = SimDrive(cfg, self.plant, injections)
+        self.sim = SimDrive(cfg.bus, cfg.h, self.plant, injections)
         self.sim.open()
         self._stop = threading.Event()
         self.code: int | None = None

@@ -50,7 +50,7 @@ class Rig:
         assert cfg.h == H
         self.plant = Plant.from_config(cfg, "I")
         self.plant.reset(np.array(cfg.robot.initial_position, dtype=float))
-        self.sim = SimDrive(cfg, self.plant)
+        self.sim = SimDrive(cfg.bus, cfg.h, self.plant)
         self.buses = {ch.name: RecBus() for ch in cfg.bus.channels}
         self.sim.open(self.buses)
         self.counter = 0

@@ -279,7 +279,7 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
     from stoftsmc_drivers.busload import check_bus_budget as check
 
     try:
-        budget = bus_budget(cfg)
+        budget = bus_budget(cfg.bus, cfg.h)
     except ConfigError as exc:
         raise ConfigError(f"{cfg.source}: {exc}") from None
     p(f"    h = {budget.get('h', cfg.h) * 1e3:g} ms; load = frame time / h; worst = maximal bit stuffing")
@@ -291,7 +291,7 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
     if budget.get("note"):
         p(f"    note: {budget['note']}")
     try:
-        warnings = list(check(cfg))
+        warnings = list(check(cfg.bus, cfg.h))
     except ConfigError as exc:
         p("    FAIL: over capacity")
         # keep the loader's "<file>: key.path: ..." shape for the one-line CLI message

@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.config}: bus: simdrive needs a bus section")
     inj = injections_from_args(args, cfg)
     plant = _load_plant(args.plant, cfg, args.case)
-    sim = SimDrive(cfg, plant, inj)
+    sim = SimDrive(cfg.bus, cfg.h, plant, inj)
     sim.open()
     # The drives stand for hardware that answers a SYNC within microseconds; at normal priority a
     # loaded host delays the answer past the daemon's feedback deadline (stale ticks).

@@ -54,9 +54,9 @@ import can
 import numpy as np
 
 from stoftsmc_base.errors import ConfigError
-from stoftsmc_daemon.config import Config
 
 from ..brake import DriveBrake
+from ..bus_config import BusConfig
 from ..buses import close_buses, fileno_or_none, open_buses, send_frames
 from ..cia402 import frames as c
 from ..cia402.emcy import encode as emcy_encode
@@ -90,20 +90,20 @@ class Injections:
 class SimDrive:
     """All configured drives on their channels plus the plant; see the module docstring."""
 
-    def __init__(self, cfg: Config, plant: Any, injections: Injections | None = None) -> None:
-        if cfg.bus is None:
+    def __init__(self, bus_cfg: BusConfig | None, h: float, plant: Any, injections: Injections | None = None) -> None:
+        if bus_cfg is None:
             raise ConfigError("bus: simdrive needs a bus section (channels and drives)")
-        self.cfg = cfg
+        self.bus_cfg = bus_cfg
         self.plant = plant
         self.inj = injections or Injections()
-        self.nodes = [SimNode(d) for d in cfg.bus.drives]             # joint order
-        self.by_channel: dict[str, dict[int, SimNode]] = {ch.name: {} for ch in cfg.bus.channels}
+        self.nodes = [SimNode(d) for d in bus_cfg.drives]             # joint order
+        self.by_channel: dict[str, dict[int, SimNode]] = {ch.name: {} for ch in bus_cfg.channels}
         for n in self.nodes:
             self.by_channel[n.cfg.channel][n.node_id] = n
         self.buses: dict[str, can.BusABC] = {}
         self.tick = -1                         # last sampled plant tick
-        self.clock = SyncClock([ch.name for ch in cfg.bus.channels])   # plant tick of each SYNC
-        engage, release = cfg.bus.brake.ticks(cfg.h)
+        self.clock = SyncClock([ch.name for ch in bus_cfg.channels])   # plant tick of each SYNC
+        engage, release = bus_cfg.brake.ticks(h)
         for j, n in enumerate(self.nodes):
             n.brake = DriveBrake(engage[j], release[j])
         nj = len(self.nodes)
@@ -112,15 +112,15 @@ class SimDrive:
         self.unknown = 0
         self._twins: set[tuple[str, int]] = set()
         self._q_last = np.zeros(nj)             # last finite position, what a drive with a sensor fault keeps
-        self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
-        self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in cfg.bus.channels}
+        self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
+        self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self.superseded = 0                     # SYNC answers not sent: a newer SYNC was already queued
         self._tau = np.zeros(len(self.nodes))
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._started = False
         self._exit: tuple[int, str] | None = None
-        self._own: dict[str, set[int]] = {ch.name: set() for ch in cfg.bus.channels}
+        self._own: dict[str, set[int]] = {ch.name: set() for ch in bus_cfg.channels}
         for n in self.nodes:
             for base in (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE, c.EMCY_BASE,
                          c.SDO_TX_BASE, c.HEARTBEAT_BASE):
@@ -129,8 +129,8 @@ class SimDrive:
     # ------------------------------------------------------------------ buses
     def open(self, buses: dict[str, can.BusABC] | None = None) -> None:
         if buses is None:
-            assert self.cfg.bus is not None                 # __init__ refuses a config without one
-            buses = open_buses(self.cfg.bus)
+            assert self.bus_cfg is not None                 # __init__ refuses a config without one
+            buses = open_buses(self.bus_cfg)
         self.buses = buses
         for name, nodes in self.by_channel.items():
             for n in nodes.values():

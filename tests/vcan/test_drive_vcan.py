@@ -96,7 +96,7 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
         # -- bus-load model against the frames counted between SYNCs (heartbeats and EMCY excluded);
         # the event-driven statusword frames are counted apart and must be the model's event frames
         time.sleep(0.2)
-        budget = bus_budget(cfg)["channels"]
+        budget = bus_budget(cfg.bus, cfg.h)["channels"]
         events = {}
         for name, b in sniff.items():
             frames = _drain(b, counted[name])

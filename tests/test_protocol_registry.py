@@ -1,0 +1,85 @@
+"""A drive protocol registered from outside the package (as a plug-in would) is a first-class
+protocol: the config loader accepts ``bus.protocol: toy`` and its ``bus.toy`` section,
+``DriveMaster`` builds its master and the bus-load model counts its frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stoftsmc_base.config_schema import Number, Section
+from stoftsmc_base.errors import ConfigError
+from stoftsmc_daemon.config import parse_config
+from stoftsmc_drivers.base import DriveMasterBase
+from stoftsmc_drivers.bus_config import BusConfig
+from stoftsmc_drivers.busload import bus_budget, frame_bits
+from stoftsmc_drivers.framespec import FrameSpec
+from stoftsmc_drivers.master import DriveMaster
+from stoftsmc_drivers.protocols import PROTOCOLS, register_protocol, unregister_protocol
+from tests.test_drivers_support import config_dict
+
+TOY_ID = 0x7A0
+
+
+class ToyOptions(Section):
+    frames: Number(1, 8, integer=True) = 1     # frames of 4 bytes each drive sends per tick
+
+
+class ToyMaster(DriveMasterBase):
+    """Just enough of a master for the table: the RT methods are never called here."""
+
+    @classmethod
+    def tick_frames(cls, bus_cfg: BusConfig, channel: str) -> list[FrameSpec]:
+        drives = [d for d in bus_cfg.drives if d.channel == channel]
+        return [FrameSpec(TOY_ID + d.node_id, 4) for d in drives for _ in range(bus_cfg.toy.frames)]
+
+    def _on_frame(self, bus, msg): ...
+    def _tick_complete(self): return True
+    def configure(self): ...
+    def enable(self, timeout=2.0, *, reset_faults=False, hold=None): ...
+    def sync(self, periods=1): ...
+    def collect(self, deadline_ns): return self.feedback
+    def write(self, tau): return np.zeros(self.n)
+    def zero_and_quick_stop(self): ...
+    def disable(self, timeout=2.0): ...
+
+
+@pytest.fixture
+def toy():
+    register_protocol("toy", __name__, "ToyMaster", f"{__name__}:ToyOptions")
+    yield
+    unregister_protocol("toy")
+
+
+def _toy_config(**section):
+    d = config_dict("virtual", ("a", "b"), protocol="toy", toy=section)
+    return parse_config(d)
+
+
+def test_a_registered_protocol_is_configured_built_and_counted(toy):
+    cfg = _toy_config(frames=2)
+    assert cfg.bus.protocol == "toy"
+    assert cfg.bus.toy.frames == 2
+    master = DriveMaster(cfg.bus, cfg.h)
+    assert type(master) is ToyMaster and master.n == 6
+    ch = bus_budget(cfg.bus, cfg.h)["channels"]["can0"]
+    n0 = sum(d.channel == "can0" for d in cfg.bus.drives)
+    assert len(ch["frames_per_tick"]) == 2 * n0
+    assert ch["bits_per_tick"] == 2 * n0 * frame_bits(4)
+
+
+def test_the_toy_section_is_validated_by_its_own_schema(toy):
+    with pytest.raises(ConfigError, match=r"bus\.toy\.frames"):
+        _toy_config(frames=9)
+
+
+def test_a_name_already_taken_is_refused():
+    with pytest.raises(ValueError, match="'cia402' is already registered"):
+        register_protocol("cia402", __name__, "ToyMaster", f"{__name__}:ToyOptions")
+    assert PROTOCOLS["cia402"].cls == "Cia402Master"
+
+
+def test_after_unregister_the_name_is_unknown_again(toy):
+    unregister_protocol("toy")
+    with pytest.raises(ConfigError, match=r"bus\.protocol: expected one of"):
+        _toy_config()
