@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import importlib
 import ipaddress
+import math
 from functools import cached_property
 from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field, PrivateAttr, create_model, model_validator
 
-from stoftsmc_base.config_schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, fail
+from stoftsmc_base.config_schema import N_JOINTS, Choice, NonEmptyStr, Number, Problems, Section, Vector, fail
 
-from .brake import BrakeConfig
 from .protocols import PROTOCOLS, Protocol
 
 
@@ -63,6 +63,22 @@ class DriveConfig(Section):
         if self.direction == 0:
             raise fail("expected 1 or -1, got 0", key="direction")
         return self
+
+
+class BrakeConfig(Section):
+    """``bus.brake``: the joints' holding brakes (per joint: a number for all or six numbers)."""
+
+    # s, brake commanded closed -> holding (spring-applied brakes of ~100 W servo motors: 20-40 ms)
+    engage_s: Vector(0) = 0.03
+    # s, brake commanded open -> free (the coil pulls the armature: 40-80 ms)
+    release_s: Vector(0) = 0.06
+
+    def ticks(self, h: float) -> tuple[list[int], list[int]]:
+        """(engage, release) per joint in ticks of ``h`` s, rounded up."""
+        def up(t: float) -> int:
+            return math.ceil(float(t) / h - 1e-9)
+
+        return [up(t) for t in self.engage_s], [up(t) for t in self.release_s]
 
 
 def _six_drives(v: Any) -> Any:

@@ -8,9 +8,10 @@ import pytest
 
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_drivers.brake import BrakeConfig, DriveBrake
+from stoftsmc_drivers.bus_config import BrakeConfig
 from stoftsmc_drivers.cia402.frames import NmtState, State
 from stoftsmc_drivers.cia402.heartbeat import HeartbeatConsumer
+from stoftsmc_drivers.sim.brake import DriveBrake
 
 OE, SO, QS = State.OPERATION_ENABLED, State.SWITCHED_ON, State.QUICK_STOP_ACTIVE
 

@@ -55,12 +55,12 @@ import numpy as np
 
 from stoftsmc_base.errors import ConfigError
 
-from ..brake import DriveBrake
 from ..bus_config import BusConfig
 from ..buses import close_buses, fileno_or_none, open_buses, send_frames
 from ..cia402 import frames as c
 from ..cia402.emcy import encode as emcy_encode
 from ..cia402.sync_counter import OD_SYNC_OVERFLOW
+from .brake import DriveBrake
 from .clock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
 from .node import ERR_REG_COMM, SimNode
 

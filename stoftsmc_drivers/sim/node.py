@@ -35,7 +35,7 @@ from ..units import JointScaling
 from . import clock as simclock
 
 if TYPE_CHECKING:
-    from ..brake import DriveBrake
+    from .brake import DriveBrake
 
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210

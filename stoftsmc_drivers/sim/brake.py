@@ -1,4 +1,4 @@
-"""Holding brakes: the ``bus.brake`` section and a drive's automatic brake control (simulated drive).
+"""Holding brakes: a drive's automatic brake control (simulated drive); its delays are ``bus.brake``.
 
 Each joint has a spring-applied holding brake wired to its drive's brake output
 (CiA 402 0x60FE:01 digital outputs, bit 0 "set brake"). The drive operates it itself
@@ -17,35 +17,16 @@ configured delays:
 
 Times are counted in SYNCs (the simulated drive runs in lockstep with the master):
 ``ceil(t / h)``. The plant side (a closed brake holds its joint where it closed) is
-``Plant.clamp_joints``.
+``Plant.clamp_joints``; the delays in ticks come from
+:meth:`stoftsmc_drivers.bus_config.BrakeConfig.ticks`.
 """
 
 from __future__ import annotations
 
-import math
-
-from stoftsmc_base.config_schema import Section, Vector
-
-from .cia402.frames import State
+from ..cia402.frames import State
 
 # Controlled ways out of Operation Enabled (the drive waits for the brake before torque off).
 _CONTROLLED_EXITS = (State.SWITCHED_ON, State.READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED)
-
-
-class BrakeConfig(Section):
-    """``bus.brake``: the joints' holding brakes (per joint: a number for all or six numbers)."""
-
-    # s, brake commanded closed -> holding (spring-applied brakes of ~100 W servo motors: 20-40 ms)
-    engage_s: Vector(0) = 0.03
-    # s, brake commanded open -> free (the coil pulls the armature: 40-80 ms)
-    release_s: Vector(0) = 0.06
-
-    def ticks(self, h: float) -> tuple[list[int], list[int]]:
-        """(engage, release) per joint in ticks of ``h`` s, rounded up."""
-        def up(t: float) -> int:
-            return int(math.ceil(float(t) / h - 1e-9))
-
-        return [up(t) for t in self.engage_s], [up(t) for t in self.release_s]
 
 
 class DriveBrake:
