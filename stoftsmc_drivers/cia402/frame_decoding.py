@@ -1,0 +1,83 @@
+"""The CiA 402 master's receive path [RT]: one frame -> the per-tick buffers, the statusword,
+drive events (EMCY, heartbeat state) and the SDO inbox, by the receive table built in ``open()``."""
+
+from __future__ import annotations
+
+import time
+
+import can
+
+from ..feedback import EventKind
+from . import emcy as emcy_mod
+from . import frames as c
+from .master_state import Cia402State
+
+# Receive-table kinds.
+RX_OWN, RX_TPDO1, RX_TPDO2, RX_EMCY, RX_HEARTBEAT, RX_SDO = range(6)
+
+
+class FrameDecoding(Cia402State):
+    def _on_frame(self, bus: can.BusABC, msg: can.Message) -> None:
+        fb = self.feedback
+        if msg.is_error_frame:
+            fb.counters.error_frames += 1
+            return
+        entry = None if (msg.is_extended_id or msg.is_remote_frame) else self._tables[bus].get(msg.arbitration_id)
+        if entry is None:
+            fb.counters.unknown_id += 1
+            return
+        kind, j = entry
+        data = msg.data
+        if kind == RX_TPDO1:
+            if len(data) != 8:
+                fb.counters.bad_dlc += 1
+            elif not self._in_tick:
+                fb.counters.late += 1
+            elif self._got1[j]:
+                fb.counters.duplicate += 1
+                assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
+                fb.duplicate[j] = True
+            else:
+                pos, vel = c.TPDO1.unpack(data)
+                self._pos[j] = pos
+                self._vel[j] = vel
+                self._got1[j] = True
+                self._pending -= 1
+        elif kind == RX_TPDO2:
+            if len(data) != 2:
+                fb.counters.bad_dlc += 1
+            elif not self._sw_every_sync:
+                # event-driven: any time, any number per tick; the latest wins
+                self.statusword[j] = c.TPDO2.unpack(data)[0]
+                self._sw_seen[j] = True
+            elif not self._in_tick:
+                fb.counters.late += 1
+            elif self._got2[j]:
+                fb.counters.duplicate += 1
+            else:
+                self.statusword[j] = c.TPDO2.unpack(data)[0]
+                self._sw_seen[j] = True
+                self._got2[j] = True
+                self._pending -= 1
+        elif kind == RX_EMCY:
+            e = emcy_mod.decode(bytes(data))
+            if e is None:
+                fb.counters.bad_dlc += 1
+            else:
+                code, register = e[0], e[1]
+                fb.events.add(j, EventKind.RESET if code == 0 else EventKind.FAULT, code, register)
+                self._last_emcy[j] = (code, register)
+        elif kind == RX_HEARTBEAT:
+            if len(data) != 1:
+                fb.counters.bad_dlc += 1
+            else:
+                state = data[0] & 0x7F
+                self.heartbeats.on_heartbeat(j, state, time.monotonic_ns())
+                if state != self._nmt_state[j]:
+                    self._nmt_state[j] = state
+                    fb.events.add(j, EventKind.HEARTBEAT, state)
+        elif kind == RX_SDO:
+            if len(data) != 8:
+                fb.counters.bad_dlc += 1
+            else:
+                self._sdo_inbox[j] = bytes(data)
