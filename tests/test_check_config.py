@@ -10,20 +10,13 @@ import pytest
 import yaml
 
 from stoftsmc_daemon.cli import main
-
-REPO = Path(__file__).resolve().parents[1]
-UR5 = REPO / "config" / "ur5.yaml"
+from tests.helpers.configs import UR5
 
 
 def _write(tmp_path: Path, data, name="cfg.yaml") -> Path:
     path = tmp_path / name
     path.write_text(yaml.safe_dump(data, sort_keys=False) if not isinstance(data, str) else data)
     return path
-
-
-@pytest.fixture()
-def base():
-    return yaml.safe_load(UR5.read_text())
 
 
 def _bus(channels: dict, drive_channels: list[str], load_warn=0.7) -> dict:

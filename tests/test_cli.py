@@ -7,8 +7,7 @@ import sys
 import pytest
 
 from stoftsmc_daemon.cli import VERBS, main
-
-from .test_config import UR5
+from tests.helpers.configs import UR5
 
 
 def run(*args):

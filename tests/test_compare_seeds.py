@@ -10,8 +10,7 @@ from scipy import stats
 
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.commands import seedstats as S
-
-from .test_check_config import UR5
+from tests.helpers.configs import UR5
 
 
 def test_mean_and_95_ci_by_hand():

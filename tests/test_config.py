@@ -1,16 +1,13 @@
 """Every config error path names its key and what was expected."""
 
 import copy
-from pathlib import Path
 
 import pytest
 import yaml
 
 from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import load_config, parse_config
-
-UR5 = Path(__file__).resolve().parents[1] / "config" / "ur5.yaml"
-BASE = yaml.safe_load(UR5.read_text())
+from tests.helpers.configs import BASE, UR5
 
 
 def broken(edit):
@@ -178,7 +175,7 @@ def test_observer_velocity_needs_an_sto_law():
 
 
 def test_bus_protocol_section_and_its_errors():
-    from tests.test_drivers_support import config_dict
+    from tests.helpers.drive_rig import config_dict
 
     cfg = parse_config(config_dict("virtual", ("a", "b")))
     assert cfg.bus.protocol == "cia402" and cfg.bus.options.statusword == "on_change"

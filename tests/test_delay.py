@@ -13,8 +13,7 @@ from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config
 from stoftsmc_daemon.control import delay as D
 from stoftsmc_daemon.control.laws import LAWS, linear_loops
-
-from .test_check_config import REPO, UR5
+from tests.helpers.configs import REPO, UR5
 
 H = 1e-3
 

@@ -21,8 +21,7 @@ from stoftsmc_drivers.cia402.drive_master import Cia402Master
 from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
 from stoftsmc_drivers.cia402.sync_counter import sync_writes
 from stoftsmc_drivers.sim.node import SimNode
-
-from .test_daemon_e2e import Sim, daemon_config
+from tests.helpers.daemon_run import Sim, daemon_config
 
 EDS = eds.EDS_DIR / eds.SIMDRIVE_EDS
 LABEL = "wrist 1, joint 3 (segmented)"

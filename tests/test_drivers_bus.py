@@ -17,7 +17,7 @@ import pytest
 from stoftsmc_base.errors import FaultLatched
 from stoftsmc_drivers.base import EventKind
 from stoftsmc_drivers.cia402 import frames as c
-from tests.test_drivers_support import FAR_SIDES, TRANSPORTS, Rig
+from tests.helpers.drive_rig import FAR_SIDES, TRANSPORTS, Rig
 
 CIA402 = next(f for f in FAR_SIDES if f.protocol == "cia402")
 DEADLINE_S = Rig.DEADLINE_S

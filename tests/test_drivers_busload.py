@@ -7,7 +7,7 @@ import pytest
 from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import parse_config
 from stoftsmc_drivers.busload import bus_budget, check_bus_budget, frame_bits
-from tests.test_drivers_support import config_dict, make_config
+from tests.helpers.drive_rig import config_dict, make_config
 
 
 @pytest.mark.parametrize("dlc,ext,fd,plain,stuffed", [

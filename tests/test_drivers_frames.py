@@ -12,7 +12,7 @@ from stoftsmc_drivers.cia402 import frames as c
 from stoftsmc_drivers.cia402.frames import Cw, State, next_controlword, state_of
 from stoftsmc_drivers.cia402.sdo_setup import setup_writes
 from stoftsmc_drivers.units import JointScaling
-from tests.test_drivers_support import make_config
+from tests.helpers.drive_rig import make_config
 
 
 def drive(**kw) -> DriveConfig:

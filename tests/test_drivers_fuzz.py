@@ -16,7 +16,7 @@ from stoftsmc_drivers.cia402 import emcy, sdo
 from stoftsmc_drivers.cia402 import frames as c
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_drivers.sim.node import SimNode
-from tests.test_drivers_support import make_config
+from tests.helpers.drive_rig import make_config
 
 CFG = make_config("virtual", ("fz0", "fz1"))
 CFG_EVERY_SYNC = make_config("virtual", ("fz2", "fz3"), cia402={"statusword": "every_sync"})

@@ -30,8 +30,7 @@ import yaml
 from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
-
-from .test_daemon_e2e import (
+from tests.helpers.daemon_run import (
     REPO,
     START_TIMEOUT,
     Notify,
@@ -45,8 +44,8 @@ from .test_daemon_e2e import (
     log_files,
     state_events,
 )
-from .test_log_daemon import _writer_of
-from .test_log_space import needs_userns
+from tests.helpers.daemon_run import writer_of_daemon as _writer_of
+from tests.helpers.userns import needs_userns
 
 H = 0.001
 MISSING = 150                # safety.feedback_missing_ticks here: this host stalls a process for 50+ ms

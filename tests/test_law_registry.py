@@ -10,8 +10,7 @@ from stoftsmc_base.config_schema import Section, Vector
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.control import kernels as K
 from stoftsmc_daemon.control.laws import LAWS, Law, law_names, register, unregister
-
-from .test_config import BASE
+from tests.helpers.configs import BASE
 
 
 class ToyGains(Section):

@@ -219,7 +219,7 @@ def test_bad_channel_names_are_refused(bad):
 def test_daemon_open_names_the_channel(tmp_path):
     from stoftsmc_base.errors import DriveError
     from stoftsmc_drivers.buses import open_buses
-    from tests.test_drivers_support import make_config
+    from tests.helpers.drive_rig import make_config
 
     cfg = make_config("localcan", (f"ok{os.getpid()}", "no/slash"))
     with pytest.raises(DriveError, match=r"bus\.channels\.can1: cannot open localcan channel 'no/slash'"):

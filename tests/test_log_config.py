@@ -6,8 +6,7 @@ from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config
 from stoftsmc_daemon.log.config import LogSection
-
-from .test_config import UR5
+from tests.helpers.configs import UR5
 
 
 def test_defaults_are_compact_with_rotation_and_a_free_space_reserve():

@@ -9,17 +9,8 @@ import pytest
 
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN
-from stoftsmc_daemon.log.writer_main import writer_of
-
-from .test_daemon_e2e import START_TIMEOUT, Notify, Sim, daemon_config, finish, start_daemon
-
-
-def _writer_of(pid: int) -> int:
-    """The daemon's log writer: its child running ``stoftsmc_daemon.log.writer_main``."""
-    writer = writer_of(pid)
-    if writer is None:
-        raise AssertionError(f"no log writer among the children of {pid}")
-    return writer
+from tests.helpers.daemon_run import START_TIMEOUT, Notify, Sim, daemon_config, finish, start_daemon
+from tests.helpers.daemon_run import writer_of_daemon as _writer_of
 
 
 @pytest.mark.slow

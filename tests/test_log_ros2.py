@@ -11,8 +11,7 @@ from stoftsmc_daemon.log import CycleLogger, read_log
 from stoftsmc_daemon.log.block import N_COLS
 from stoftsmc_daemon.log.ros2 import urdf_joint_names
 from stoftsmc_daemon.log.schema import block_ros2msg_definition, ros2msg_definition
-
-from .test_config import UR5
+from tests.helpers.configs import UR5
 
 MSG_DIR = Path(__file__).resolve().parents[1] / "stoftsmc_msgs" / "msg"
 

@@ -9,8 +9,7 @@ from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.space import prune
-
-from .test_config import UR5
+from tests.helpers.configs import UR5
 
 
 @pytest.fixture(scope="module")

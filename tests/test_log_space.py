@@ -2,7 +2,6 @@
 no tick before it is lost and the log stays readable."""
 
 import json
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -12,6 +11,7 @@ import pytest
 
 from stoftsmc_base.errors import InputError
 from stoftsmc_daemon.log import CycleLogger, read_log
+from tests.helpers.userns import needs_userns
 
 # Runs inside a private mount namespace on a 2 MB tmpfs (unshare -rm: no root needed).
 SCRIPT = textwrap.dedent('''
@@ -45,13 +45,6 @@ SCRIPT = textwrap.dedent('''
 ''')
 
 
-def _unshare_works() -> bool:
-    if shutil.which("unshare") is None:
-        return False
-    return subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode == 0
-
-
-needs_userns = pytest.mark.skipif(not _unshare_works(), reason="unprivileged mount namespaces (unshare -rm) unavailable")
 
 
 def _fill(tmp_path, policy):

@@ -17,8 +17,7 @@ import pytest
 
 from stoftsmc_daemon.log.block import N_COLS
 from stoftsmc_daemon.log.ros2 import urdf_joint_names
-
-from .test_daemon_e2e import E2E_H, daemon_config, run_pair
+from tests.helpers.daemon_run import E2E_H, daemon_config, run_pair
 
 REPO = Path(__file__).resolve().parents[1]
 LAYOUTS = REPO / "layouts"

@@ -17,9 +17,8 @@ import pytest
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.extras import EXTRAS, MissingExtra, need
 from stoftsmc_daemon.log import read_log, runconfig
-
-from .test_config import UR5
-from .test_daemon_e2e import REPO, START_TIMEOUT, _readline, daemon_config
+from tests.helpers.configs import UR5
+from tests.helpers.daemon_run import REPO, START_TIMEOUT, _readline, daemon_config
 
 # The installed metadata, i.e. what pip resolved from pyproject.toml (bootstrap re-installs on a change).
 REQUIRES = md.requires("stoftsmc") or []

@@ -16,8 +16,7 @@ from stoftsmc_daemon.control.metrics import tracking_metrics
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant, PlantConfig
 from stoftsmc_daemon.simulate import simulate
-
-from .test_config import UR5
+from tests.helpers.configs import UR5
 
 CFG = load_config(UR5)
 Q0 = CFG.robot.initial_position

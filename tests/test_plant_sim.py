@@ -10,8 +10,7 @@ from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant
 from stoftsmc_daemon.reference import Sinusoid, TimedWaypoints, make_reference
 from stoftsmc_daemon.simulate import simulate
-
-from .test_config import UR5
+from tests.helpers.configs import UR5
 
 
 def reference_config(data: dict, base_dir=None):

@@ -16,8 +16,7 @@ from stoftsmc_daemon.control.metrics import tracking_metrics
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant
 from stoftsmc_daemon.reference import make_reference
-
-from .test_check_config import UR5
+from tests.helpers.configs import UR5
 
 H = 1e-3
 

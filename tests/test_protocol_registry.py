@@ -16,7 +16,7 @@ from stoftsmc_drivers.busload import bus_budget, frame_bits
 from stoftsmc_drivers.framespec import FrameSpec
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_drivers.protocols import PROTOCOLS, register_protocol, unregister_protocol
-from tests.test_drivers_support import config_dict
+from tests.helpers.drive_rig import config_dict
 
 TOY_ID = 0x7A0
 

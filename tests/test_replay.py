@@ -9,8 +9,7 @@ from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.commands.replay import _controller
 from stoftsmc_daemon.log import CycleLogger, read_log
 from stoftsmc_daemon.log.derive import complete
-
-from .test_config import UR5
+from tests.helpers.configs import UR5
 
 
 @pytest.fixture(scope="module")

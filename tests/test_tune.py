@@ -9,8 +9,7 @@ import yaml
 
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config
-
-from .test_check_config import UR5
+from tests.helpers.configs import UR5
 
 optuna = importlib.import_module("optuna")   # the [tune] extra; [test] installs it
 

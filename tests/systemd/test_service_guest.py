@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_daemon_e2e import SLOW_GUEST_HOLD, daemon_config
+from tests.helpers.daemon_run import SLOW_GUEST_HOLD, daemon_config
 
 pytestmark = pytest.mark.systemd
 

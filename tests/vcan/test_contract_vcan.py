@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.test_drivers_contract import (  # noqa: F401 - collected here with this module's transport
+from tests.helpers.contract_suite import (  # noqa: F401 - collected here with this module's transport
     far,
     rig_factory,
     test_configure_enable_exchange_disable,
@@ -19,7 +19,7 @@ from tests.test_drivers_contract import (  # noqa: F401 - collected here with th
     test_silent_drive_makes_enable_fail_naming_a_drive_without_feedback,
     test_silent_drive_mid_run_shows_as_missing,
 )
-from tests.test_drivers_support import Transport
+from tests.helpers.drive_rig import Transport
 
 pytestmark = pytest.mark.vcan
 

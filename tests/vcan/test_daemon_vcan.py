@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_daemon_e2e import (
+from tests.helpers.daemon_run import (
     SLOW_GUEST_HOLD,
     check_records,
     daemon_config,

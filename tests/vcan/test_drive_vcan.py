@@ -20,7 +20,7 @@ from stoftsmc_drivers.cia402 import sdo
 from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
 from stoftsmc_drivers.cia402.sync_counter import sync_writes
 from stoftsmc_drivers.master import DriveMaster
-from tests.test_drivers_support import ProcessSim, make_config, write_config
+from tests.helpers.drive_rig import ProcessSim, make_config, write_config
 
 pytestmark = pytest.mark.vcan
 FAULT_TICK = 40

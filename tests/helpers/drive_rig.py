@@ -23,7 +23,7 @@ import yaml
 
 from stoftsmc_daemon.config import Config, parse_config
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 _BASE = yaml.safe_load((REPO / "config" / "ur5.yaml").read_text())
 _groups = itertools.count(1)
 
