@@ -33,7 +33,7 @@ bus:
   # SocketCAN set interface: socketcan and channel: can0 / can1 (or vcan0 / vcan1);
   # `stoftsmc install-systemd` writes their systemd-networkd files.
   interface: localcan
-  protocol: cia402             # drive protocol (drivers/protocols.py); its settings under `cia402:`
+  protocol: cia402             # drive protocol (stoftsmc_drivers/protocols.py); its settings under `cia402:`
   cia402:
     statusword: on_change      # 0x6041 in TPDO2 on change (inhibit below) | every_sync (one more frame/drive/tick)
     statusword_inhibit_ms: 1.0 # ms between two statusword TPDO2 of a drive, 0.1 ms steps (0x1801:03)

@@ -11,7 +11,7 @@ sit next to the code owning them, and formats errors:
 ``plant``       :mod:`stoftsmc_daemon.plant`
 ``cases``       :mod:`stoftsmc_daemon.reference`
 ``bus``         :mod:`stoftsmc_drivers.bus_config` (``bus.<protocol>``:
-                the protocol's own module, e.g. ``cia402_config``)
+                the protocol's own module, e.g. ``cia402.options``)
 ``safety``      :mod:`stoftsmc_daemon.safety`
 ==============  ===================================================
 

@@ -1,6 +1,6 @@
 """The drive-master contract the daemon programs against, independent of the drive protocol.
 
-A protocol module (``cia402_master.py`` today; ODrive CANSimple, MIT mode or
+A protocol module (``cia402/drive_master.py`` today; ODrive CANSimple, MIT mode or
 RMD-X tomorrow) subclasses :class:`DriveMasterBase` and supplies the protocol
 hooks; this base owns what every protocol shares: the buses, the per-joint
 scaling, the preallocated :class:`Feedback` (protocol-neutral: position,

@@ -99,7 +99,7 @@ class BusConfig(Section):
     sdo_timeout: Number(0, lo_open=True) = 0.5                    # s, per SDO request during configure()
     protocol: str = "cia402"
     master_node_id: Number(1, 127, integer=True) = 127            # the master's heartbeat node id
-    brake: BrakeConfig = Field(default_factory=BrakeConfig)      # the joints' holding brakes (drivers/brake.py)
+    brake: BrakeConfig = Field(default_factory=BrakeConfig)      # the joints' holding brakes (sim/brake.py)
 
     @cached_property
     def channels(self) -> tuple[ChannelConfig, ...]:

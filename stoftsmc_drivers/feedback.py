@@ -2,7 +2,7 @@
 
 Position and velocity, per joint ``missing``/``enabled``/``fault`` flags, and drive
 events (:class:`DriveEvent`: kind, the protocol's own code inside, text built only
-when asked) in preallocated slots. A protocol module (e.g. ``cia402_master.py``)
+when asked) in preallocated slots. A protocol module (e.g. ``cia402/drive_master.py``)
 maps its own state reports and messages into these; the daemon's safety checks read
 nothing else.
 """

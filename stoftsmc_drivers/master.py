@@ -5,7 +5,7 @@ subclass (it maps the protocol's state reports into ``Feedback.enabled``/``fault
 error, warning and heartbeat messages into drive events), one module with its config
 section, and one line in :data:`PROTOCOLS` (kept in :mod:`.protocols`, which imports
 nothing, so the config loader can read it); for the contract suite, a simulated far
-side and one ``FAR_SIDES`` line in tests/test_drivers_support.py.
+side and one ``FAR_SIDES`` line in tests/helpers/drive_rig.py.
 """
 
 from __future__ import annotations

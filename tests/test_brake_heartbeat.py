@@ -1,5 +1,5 @@
-"""The simulated drive's holding brake (drivers/brake.py), the plant holding braked joints, and the
-master's heartbeat consumer (drivers/heartbeat.py): hand-counted SYNCs and timestamps."""
+"""The simulated drive's holding brake (stoftsmc_drivers/sim/brake.py), the plant holding braked joints, and the
+master's heartbeat consumer (stoftsmc_drivers/cia402/heartbeat.py): hand-counted SYNCs and timestamps."""
 
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
 """CiA 402 specifics of the master against the simulated drives, once per transport (back-to-back).
 
-What every protocol must do is in tests/test_drivers_contract.py; here the 402 parts:
+What every protocol must do is in tests/helpers/contract_suite.py; here the 402 parts:
 the statusword's event-driven TPDO2, the quick-stop state sequence, fault reset on
 enable, bad-frame counting. ``virtual``: simdrive in a thread; other transports:
-``stoftsmc simdrive`` as its own process (tests/test_drivers_support.py: TRANSPORTS).
+``stoftsmc simdrive`` as its own process (tests/helpers/drive_rig.py: TRANSPORTS).
 Deadlines are generous: the checks are protocol and behaviour, not 1 ms timing.
 """
 

@@ -1,6 +1,6 @@
 """Object dictionaries from device descriptions (CiA 306 EDS/DCF), read with the ``canopen`` library.
 
-- :func:`resolve_eds`: a config's ``eds:`` value -> a file (a name in ``drivers/eds/`` or a path); no canopen.
+- :func:`resolve_eds`: a config's ``eds:`` value -> a file (a name in ``stoftsmc_drivers/eds/`` or a path); no canopen.
 - :func:`import_eds`: the parsed ``canopen.ObjectDictionary`` (cached per file and node id).
 - :func:`objects`: the simulated drive's runtime store, one :class:`Obj` per numeric entry, fresh
   values from the EDS defaults (its per-tick code reads and writes plain ints).
@@ -47,7 +47,8 @@ def eds_choices() -> list[str]:
 
 
 def resolve_eds(name: str) -> Path:
-    """A file name in ``drivers/eds/`` (e.g. ``stoftsmc-simdrive.eds``) or a path; ValueError if neither exists."""
+    """A file name in ``stoftsmc_drivers/eds/`` (e.g. ``stoftsmc-simdrive.eds``) or a path; ValueError if
+    neither exists."""
     for path in ((EDS_DIR / name) if "/" not in name else None, Path(name).expanduser()):
         if path is not None and path.is_file():
             return path.resolve()

@@ -55,7 +55,7 @@ class Cia402Options(Section):
     # time), not part of the per-tick frames; "every_sync" = TPDO2 every SYNC (one more frame per drive).
     statusword: Choice("on_change", "every_sync") = "on_change"
     statusword_inhibit_ms: Number(0, 6553.5) = 1.0   # ms, 0x1801:03 of the event-driven TPDO2 (0.1 ms units)
-    eds: NonEmptyStr = SIMDRIVE_EDS                  # every drive's EDS/DCF: a path, or a name in drivers/eds/
+    eds: NonEmptyStr = SIMDRIVE_EDS                  # every drive's EDS/DCF: a path, or a name in stoftsmc_drivers/eds/
     sdo: tuple[SdoEntry, ...] = ()                   # vendor SDO writes for every drive
     drives: dict[int, Cia402Drive] = {}              # per joint (0-5, bus.drives order): eds, sdo
 

@@ -7,7 +7,7 @@ counter overflow value) is 2-240: it runs 1, 2, ..., overflow, 1, ... Objects:
 * 0x1007 synchronous window length (u32 µs): how long after a SYNC its
   synchronous PDOs are valid; our drives also take it as the slack a late SYNC
   is given: a SYNC not in by 0x1006 + 0x1007 after the previous one is lost
-  (a drive-side synchronisation error, EMCY, fault: :mod:`.simclock`).
+  (a drive-side synchronisation error, EMCY, fault: :mod:`..sim.clock`).
 * 0x1019 overflow value (u8): CiA 301 lets it change only while 0x1006 is 0,
   hence the write order of :func:`sync_writes`.
 

@@ -1,7 +1,7 @@
 """``localcan``: a CAN bus between processes of one host, as a python-can interface.
 
 No kernel CAN, no root, no broker. Each node (one ``can.Bus``) owns a slot of its channel
-(see :mod:`localcan_registry`) and listens there on a Unix ``SOCK_SEQPACKET`` socket; it
+(see :mod:`.registry`) and listens there on a Unix ``SOCK_SEQPACKET`` socket; it
 connects once to every other node, so sending a frame is one non-blocking ``send`` per other
 node: every node and every sniffer sees every frame, in each sender's order. A connection
 holds about the sender's socket buffer (hundreds of frames); a receiver that falls that far

@@ -70,7 +70,7 @@ def test_configure_enable_exchange_disable(rig_factory, far):
         fb = rig.tick(tau)
         assert not fb.missing.any() and events_of(fb) == []
     assert np.all(np.sign(fb.q - q0) == np.sign(tau))          # the stand-in plant moved with the torque
-    # I = tau / (gear · efficiency · kt), per the drives of tests/test_drivers_support.py
+    # I = tau / (gear · efficiency · kt), per the drives of tests/helpers/drive_rig.py
     assert np.allclose(m.current, [t / (101 * 0.9 * kt) for t, kt in zip(tau, [0.11] * 3 + [0.05] * 3)], rtol=0.03)
     assert fb.counters.total_bad() == 0 and fb.counters.events_lost == 0
     m.disable(timeout=2.0 * rig.transport.slow)

@@ -77,7 +77,7 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localca
     if channels is None:
         k = next(_groups)
         if interface == "udp_multicast":
-            # third octet from the pid, fourth from a counter: see tests/test_drivers_support.unique_groups
+            # third octet from the pid, fourth from a counter: see tests/helpers/drive_rig.unique_groups
             j = 2 * (k % 127 + 1)
             channels = (f"239.75.{os.getpid() % 256}.{j}", f"239.75.{os.getpid() % 256}.{j + 1}")
         else:

@@ -1,6 +1,6 @@
 """Shared helpers for the driver tests: configs on a chosen bus, the far side in a thread or a process.
 
-The back-to-back suites (tests/test_drivers_contract.py, tests/test_drivers_bus.py and
+The back-to-back suites (tests/helpers/contract_suite.py, tests/test_drivers_bus.py and
 their vcan twins) run once per :data:`TRANSPORTS` entry × :data:`FAR_SIDES` entry; adding a
 python-can interface to them is one line in :data:`TRANSPORTS`. Holds no tests itself.
 """

@@ -1,4 +1,4 @@
-"""The drive contract suite (tests/test_drivers_contract.py) on SocketCAN vcan0/vcan1.
+"""The drive contract suite (tests/helpers/contract_suite.py) on SocketCAN vcan0/vcan1.
 
 Same tests, one more transport: ``socketcan`` on the ``vcan_channels`` fixture, the far
 side as its own process, deadlines and timeouts scaled by ``vcan_timeout`` (the QEMU
