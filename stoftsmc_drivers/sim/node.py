@@ -29,10 +29,11 @@ from typing import TYPE_CHECKING, Any
 from ..bus_config import DriveConfig
 from ..cia402 import eds, emcy
 from ..cia402 import frames as c
-from ..cia402.eds import Obj
 from ..cia402.frames import NmtCommand, NmtState, State
 from ..units import JointScaling
 from . import clock as simclock
+from . import od_server
+from .od_server import Obj
 
 if TYPE_CHECKING:
     from .brake import DriveBrake
@@ -54,7 +55,7 @@ def _eds(node: int) -> Any:
 
 
 def _default_od(node: int, d: DriveConfig) -> dict[tuple[int, int], Obj]:
-    od = eds.objects(_eds(node), _ALLOWED)
+    od = od_server.objects(_eds(node), _ALLOWED)
     od[(c.OD_RATED_TORQUE, 0)].value = round(d.rated_torque * 1000)     # this drive's motor (config)
     return od
 
@@ -69,7 +70,7 @@ class SimNode:
         self.scaling = JointScaling.from_drive(d)
         self.rejected: Counter[str] = Counter()
         self.silent = False            # fault injection: sends nothing at all
-        self._server = eds.OdServer(self.node_id, _eds(self.node_id), lambda: self.od, self._sdo_write)
+        self._server = od_server.OdServer(self.node_id, _eds(self.node_id), lambda: self.od, self._sdo_write)
         self.brake: DriveBrake | None = None   # a DriveBrake (drivers/brake.py): automatic brake control, or none
         self._reset_all()
 
