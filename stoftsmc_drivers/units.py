@@ -1,7 +1,7 @@
 """Unit scaling between the joint side (rad, rad/s, N·m) and a drive's own units.
 
 One :class:`JointScaling` per drive, built once from its
-:class:`~stoftsmc_daemon.config.DriveConfig`. Conventions (shared by the master
+:class:`~stoftsmc_drivers.bus_config.DriveConfig`. Conventions (shared by the master
 and the simulated drive, so a round trip is exact up to quantisation):
 
 * Position: ``q = direction · (counts − offset_counts) · 2π / counts_per_rev``.
