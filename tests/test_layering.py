@@ -131,7 +131,7 @@ def _violations(sources: str, forbidden: tuple[str, ...]) -> list[str]:
 
 def test_the_graph_sees_known_imports():
     """The parser itself: relative, absolute and function-level imports are all edges."""
-    assert "stoftsmc_drivers.base" in GRAPH["stoftsmc_drivers.cia402.drive_master"]     # from ..base import
+    assert "stoftsmc_drivers.base" in GRAPH["stoftsmc_drivers.cia402.master_state"]     # from ..base import
     assert "stoftsmc_drivers.cia402.frames" in GRAPH["stoftsmc_drivers.cia402.drive_master"]  # from . import frames
     assert "stoftsmc_base.errors" in GRAPH["stoftsmc_drivers.base"]                     # absolute
     assert "stoftsmc_drivers.master" in GRAPH["stoftsmc_drivers.busload"]               # inside a function
