@@ -1,5 +1,5 @@
-"""The simulated drive's holding brake (drivers/brake.py), the plant holding braked joints, and the
-master's heartbeat consumer (drivers/heartbeat.py): hand-counted SYNCs and timestamps."""
+"""The simulated drive's holding brake (stoftsmc_drivers/sim/brake.py), the plant holding braked joints, and the
+master's heartbeat consumer (stoftsmc_drivers/cia402/heartbeat.py): hand-counted SYNCs and timestamps."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ import pytest
 
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_drivers.brake import BrakeConfig, DriveBrake
-from stoftsmc_drivers.cia402 import NmtState, State
-from stoftsmc_drivers.heartbeat import HeartbeatConsumer
+from stoftsmc_drivers.bus_config import BrakeConfig
+from stoftsmc_drivers.cia402.frames import NmtState, State
+from stoftsmc_drivers.cia402.heartbeat import HeartbeatConsumer
+from stoftsmc_drivers.sim.brake import DriveBrake
 
 OE, SO, QS = State.OPERATION_ENABLED, State.SWITCHED_ON, State.QUICK_STOP_ACTIVE
 

@@ -13,16 +13,15 @@ import can
 import canopen
 import pytest
 
+from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import load_config
-from stoftsmc_daemon.errors import ConfigError
-from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers import od as eds
-from stoftsmc_drivers.cia402_master import Cia402Master
-from stoftsmc_drivers.sdo_setup import setup_writes, vendor_writes
-from stoftsmc_drivers.simnode import SimNode
-from stoftsmc_drivers.sync_counter import sync_writes
-
-from .test_daemon_e2e import Sim, daemon_config
+from stoftsmc_drivers.cia402 import eds
+from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.cia402.drive_master import Cia402Master
+from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
+from stoftsmc_drivers.cia402.sync_counter import sync_writes
+from stoftsmc_drivers.sim.node import SimNode
+from tests.helpers.daemon_run import Sim, daemon_config
 
 EDS = eds.EDS_DIR / eds.SIMDRIVE_EDS
 LABEL = "wrist 1, joint 3 (segmented)"

@@ -1,9 +1,9 @@
 """CiA 402 specifics of the master against the simulated drives, once per transport (back-to-back).
 
-What every protocol must do is in tests/test_drivers_contract.py; here the 402 parts:
+What every protocol must do is in tests/helpers/contract_suite.py; here the 402 parts:
 the statusword's event-driven TPDO2, the quick-stop state sequence, fault reset on
 enable, bad-frame counting. ``virtual``: simdrive in a thread; other transports:
-``stoftsmc simdrive`` as its own process (tests/test_drivers_support.py: TRANSPORTS).
+``stoftsmc simdrive`` as its own process (tests/helpers/drive_rig.py: TRANSPORTS).
 Deadlines are generous: the checks are protocol and behaviour, not 1 ms timing.
 """
 
@@ -14,10 +14,10 @@ import time
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.errors import FaultLatched
-from stoftsmc_drivers import cia402 as c
+from stoftsmc_base.errors import FaultLatched
 from stoftsmc_drivers.base import EventKind
-from tests.test_drivers_support import FAR_SIDES, TRANSPORTS, Rig
+from stoftsmc_drivers.cia402 import frames as c
+from tests.helpers.drive_rig import FAR_SIDES, TRANSPORTS, Rig
 
 CIA402 = next(f for f in FAR_SIDES if f.protocol == "cia402")
 DEADLINE_S = Rig.DEADLINE_S

@@ -27,11 +27,10 @@ import numpy as np
 import pytest
 import yaml
 
-from stoftsmc_daemon.errors import LogFormatError
+from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
-
-from .test_daemon_e2e import (
+from tests.helpers.daemon_run import (
     REPO,
     START_TIMEOUT,
     Notify,
@@ -45,8 +44,8 @@ from .test_daemon_e2e import (
     log_files,
     state_events,
 )
-from .test_log_daemon import _writer_of
-from .test_log_space import needs_userns
+from tests.helpers.daemon_run import writer_of_daemon as _writer_of
+from tests.helpers.userns import needs_userns
 
 H = 0.001
 MISSING = 150                # safety.feedback_missing_ticks here: this host stalls a process for 50+ ms
@@ -196,7 +195,7 @@ def test_faulted_drive_at_start_needs_reset_faults(tmp_path):
 FLOODER = textwrap.dedent('''
     import os, random, sys, time
     import can
-    import stoftsmc_drivers.localcan  # noqa: F401 - registers the interface
+    import stoftsmc_drivers.localcan.bus  # noqa: F401 - registers the interface
     from stoftsmc_drivers.buses import send_frames
     bus = can.Bus(interface="localcan", channel=sys.argv[1])
     rng, sent, t0 = random.Random(1), 0, time.monotonic()
@@ -300,8 +299,7 @@ def test_sigkill_of_the_log_writer_is_a_controlled_stop(tmp_path):
     assert "log writer exited (exit code -9)" in last
     run = read_log(sorted(str(p) for p in (tmp_path / "logs").iterdir()), allow_truncated=True)
     ev = state_events(run)
-    stopping = next((e for e in ev if e["data"]["state"] == "STOPPING"), None)
-    assert stopping is not None, (r.returncode, r.stderr[-2000:], [e["reason"] for e in ev])
+    stopping = next(e for e in ev if e["data"]["state"] == "STOPPING")
     stopped = next(e for e in ev if e["data"]["state"] == "STOPPED")
     # from the stop on, every executed tick (a gap only where the loop skipped overrun ticks); before
     # it, the ticks the ring could not hold while the writer was dead are a log_gap event

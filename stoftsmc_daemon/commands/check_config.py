@@ -2,7 +2,7 @@
 and the bus budget. ``--schema`` prints the config's JSON Schema instead (for editors).
 
 Validation is :func:`~stoftsmc_daemon.config.load_config` (every problem is a
-one-line :class:`~stoftsmc_daemon.errors.ConfigError`, exit 2) plus the CAN bus
+one-line :class:`~stoftsmc_base.errors.ConfigError`, exit 2) plus the CAN bus
 budget (worst-case load over 100 % is a ConfigError too). The theory sections are
 *reports*: a failed condition is printed as FAIL but the exit code stays 0, because
 the paper's sufficient conditions are conservative and a config can be usable
@@ -24,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from stoftsmc_base.errors import ConfigError, InputError
+
 from ..config import Config, load_config
 from ..control import theory
-from ..errors import ConfigError, InputError
 from ..extras import MissingExtra
 
 _DESCRIPTION = """\
@@ -278,7 +279,7 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
     from stoftsmc_drivers.busload import check_bus_budget as check
 
     try:
-        budget = bus_budget(cfg)
+        budget = bus_budget(cfg.bus, cfg.h)
     except ConfigError as exc:
         raise ConfigError(f"{cfg.source}: {exc}") from None
     p(f"    h = {budget.get('h', cfg.h) * 1e3:g} ms; load = frame time / h; worst = maximal bit stuffing")
@@ -290,7 +291,7 @@ def _bus_section(cfg: Config, out) -> tuple[dict | None, list[str], str]:
     if budget.get("note"):
         p(f"    note: {budget['note']}")
     try:
-        warnings = list(check(cfg))
+        warnings = list(check(cfg.bus, cfg.h))
     except ConfigError as exc:
         p("    FAIL: over capacity")
         # keep the loader's "<file>: key.path: ..." shape for the one-line CLI message

@@ -13,14 +13,14 @@ import can
 import numpy as np
 import pytest
 
-from stoftsmc_drivers import cia402 as c
-from stoftsmc_drivers import sdo
 from stoftsmc_drivers.base import EventKind
 from stoftsmc_drivers.busload import bus_budget
+from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.cia402 import sdo
+from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
+from stoftsmc_drivers.cia402.sync_counter import sync_writes
 from stoftsmc_drivers.master import DriveMaster
-from stoftsmc_drivers.sdo_setup import setup_writes, vendor_writes
-from stoftsmc_drivers.sync_counter import sync_writes
-from tests.test_drivers_support import ProcessSim, make_config, write_config
+from tests.helpers.drive_rig import ProcessSim, make_config, write_config
 
 pytestmark = pytest.mark.vcan
 FAULT_TICK = 40
@@ -96,7 +96,7 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
         # -- bus-load model against the frames counted between SYNCs (heartbeats and EMCY excluded);
         # the event-driven statusword frames are counted apart and must be the model's event frames
         time.sleep(0.2)
-        budget = bus_budget(cfg)["channels"]
+        budget = bus_budget(cfg.bus, cfg.h)["channels"]
         events = {}
         for name, b in sniff.items():
             frames = _drain(b, counted[name])

@@ -1,0 +1,72 @@
+"""Open one python-can bus per configured channel (non-real-time, at start-up)."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from typing import Any
+
+import can
+
+from stoftsmc_base.errors import DriveError
+
+from .bus_config import BusConfig
+
+# Linux: without IP_MULTICAST_ALL = 0 a socket bound to INADDR_ANY:port receives every
+# group *any* socket on the host joined on that port, so can0 would hear can1.
+_IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)
+
+
+def open_buses(bus: BusConfig) -> dict[str, can.BusABC]:
+    """``{channel name: bus}``; a failure closes what was opened and raises DriveError naming the channel.
+
+    udp_multicast buses receive their own frames (multicast loopback); callers
+    drop the identifiers they send themselves. ``localcan`` (the built-in bus, module
+    localcan.py) checks its channel name when opened.
+    """
+    out: dict[str, can.BusABC] = {}
+    try:
+        for ch in bus.channels:
+            fd_aware = bus.interface in ("udp_multicast", "socketcan", "localcan")
+            kwargs: dict[str, Any] = {"fd": ch.fd} if fd_aware else {}
+            try:
+                b = can.Bus(interface=bus.interface, channel=ch.channel, **kwargs)
+            except (OSError, can.CanError, ValueError) as exc:
+                raise DriveError(f"bus.channels.{ch.name}: cannot open {bus.interface} channel "
+                                 f"{ch.channel!r}: {exc}") from exc
+            out[ch.name] = b
+            if bus.interface == "udp_multicast":
+                sock = getattr(getattr(b, "_multicast", None), "_socket", None)
+                if sock is not None and sock.family == socket.AF_INET:
+                    sock.setsockopt(socket.IPPROTO_IP, _IP_MULTICAST_ALL, 0)
+    except BaseException:
+        close_buses(out)
+        raise
+    return out
+
+
+def send_frames(b: can.BusABC, msgs: list[can.Message]) -> None:
+    """Send ``msgs`` in order; one datagram (one receiver wake-up) where the bus offers ``send_batch``."""
+    batch = getattr(b, "send_batch", None)
+    if batch is not None:
+        batch(msgs)
+    else:
+        for m in msgs:
+            b.send(m)
+
+
+def close_buses(buses: dict[str, can.BusABC]) -> None:
+    for b in buses.values():
+        # Shutting down: nothing useful is left to do with a failure.
+        with contextlib.suppress(Exception):
+            b.shutdown()
+    buses.clear()
+
+
+def fileno_or_none(b: can.BusABC) -> int | None:
+    """The bus's selectable file descriptor, or None (python-can ``virtual`` has none)."""
+    try:
+        fd = b.fileno()
+    except (NotImplementedError, AttributeError, OSError):
+        return None
+    return fd if isinstance(fd, int) and fd >= 0 else None

@@ -1,0 +1,392 @@
+"""Every configured CiA 402 drive, with the simulated arm behind them.
+
+Runs in its own process (or a thread, for python-can ``virtual``). Each
+:class:`~stoftsmc_drivers.sim.node.SimNode` answers NMT and SDO, latches RPDOs and
+sends TPDOs; the plant is stepped in lockstep with the master's SYNCs, by the
+periods their CiA 301 counter says (:mod:`.simclock`), so a run is deterministic
+whatever the wall clock does:
+
+  at SYNC k of the first channel to reach tick k (k ≥ 1; k from the counter, m
+  periods after the last SYNC): the arm moves over the m periods since the last
+  SYNC, the drives holding their torque through the m − 1 without one (the arm keeps
+  moving under it, :meth:`SimDrive._hold`), each joint whose brake was closed over a
+  period staying where its brake closed, at rest; nothing moves while every brake
+  holds. A SYNC past a drive's window is its sync error (EMCY 0x8100, fault); every
+  drive applies the RPDO it received before this SYNC (controlword -> one 402
+  transition, target torque latched as the plant's setpoint, zero-order hold, 0 from
+  a drive not Operation Enabled; each drive's automatic brake control,
+  drivers/brake.py; a brake closing now holds its joint here). Then every drive
+  samples (position counts from the true q, velocity from ``plant.measure()``) and
+  each channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
+  COB-ID first: the TPDO1s before the event-driven statusword TPDO2s of a
+  state change). SYNC 0 only samples. With an actuation delay (a CSx drive's, the
+  plant's ``delay`` ≥ 1) a period's motion does not depend on the setpoint latched at
+  its end, so the first period is run as soon as every channel's SYNC is answered
+  (:meth:`SimDrive._run_ahead`) and the next SYNC is answered without waiting for the plant.
+  Several SYNCs found queued at once (this process was held off the CPU): the arm moves
+  through each, only the newest is answered (:meth:`SimDrive._on_sync`).
+
+Frames are handled in arrival order per channel; before a SYNC is handled,
+everything already queued on the other channels is handled first (so an RPDO
+sent just before the SYNC on another channel is not a tick late). Heartbeat
+production, the heartbeat-consumer check, the inhibit time of event-driven
+TPDOs and the changes held back by it run on the wall clock (a fault between
+SYNCs, e.g. heartbeat loss, sends its statusword TPDO2 at once).
+
+Not modelled: bus arbitration (beyond the send order above), timing and
+bandwidth; quick-stop and fault-reaction ramps (they complete in one
+SYNC, torque off at once). Drive-side effects (the CSx
+actuation delay, current loop, drive velocity estimate) are the plant's
+(``plant.profile: realistic``), the same code as the offline simulator's.
+"""
+
+from __future__ import annotations
+
+import logging
+import select
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+import can
+import numpy as np
+
+from stoftsmc_base.errors import ConfigError
+
+from ..bus_config import BusConfig
+from ..buses import close_buses, fileno_or_none, open_buses, send_frames
+from ..cia402 import frames as c
+from ..cia402.emcy import encode as emcy_encode
+from ..cia402.sync_counter import OD_SYNC_OVERFLOW
+from .brake import DriveBrake
+from .clock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
+from .node import ERR_REG_COMM, SimNode
+
+DEFAULT_EMCY = 0x2310      # continuous over-current (--inject-emcy without a code)
+EMCY_SENSOR = 0x7300       # sensor fault: the drive's position is not a number (--plant-nan)
+TWIN_OFFSET_COUNTS = 1000  # a twin's encoder reads this far from the real drive's
+EXIT_CRASH = 3             # --exit-at: leave without a word, like a crashed drive rack
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Injections:
+    """Fault injection, keyed by plant tick; node keys are (channel name, node id)."""
+
+    emcy: dict[int, list[tuple[tuple[str, int], int]]] = field(default_factory=dict)
+    silence: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    drop: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    duplicate: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    garbage: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    heartbeat_stop: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    twin: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
+    plant_nan: int | None = None
+    exit_at: int | None = None
+
+
+class SimDrive:
+    """All configured drives on their channels plus the plant; see the module docstring."""
+
+    def __init__(self, bus_cfg: BusConfig | None, h: float, plant: Any, injections: Injections | None = None) -> None:
+        if bus_cfg is None:
+            raise ConfigError("bus: simdrive needs a bus section (channels and drives)")
+        self.bus_cfg = bus_cfg
+        self.plant = plant
+        self.inj = injections or Injections()
+        self.nodes = [SimNode(d) for d in bus_cfg.drives]             # joint order
+        self.by_channel: dict[str, dict[int, SimNode]] = {ch.name: {} for ch in bus_cfg.channels}
+        for n in self.nodes:
+            self.by_channel[n.cfg.channel][n.node_id] = n
+        self.buses: dict[str, can.BusABC] = {}
+        self.tick = -1                         # last sampled plant tick
+        self.clock = SyncClock([ch.name for ch in bus_cfg.channels])   # plant tick of each SYNC
+        engage, release = bus_cfg.brake.ticks(h)
+        for j, n in enumerate(self.nodes):
+            n.brake = DriveBrake(engage[j], release[j])
+        nj = len(self.nodes)
+        self.held = np.ones(nj, dtype=bool)     # joints whose brake holds them (where it closed)
+        self._q_hold, self._qm_hold = np.zeros(nj), np.zeros(nj)
+        self.unknown = 0
+        self._twins: set[tuple[str, int]] = set()
+        self._q_last = np.zeros(nj)             # last finite position, what a drive with a sensor fault keeps
+        self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
+        self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
+        self.superseded = 0                     # SYNC answers not sent: a newer SYNC was already queued
+        self._tau = np.zeros(len(self.nodes))
+        self._ahead = False                     # the plant has moved over the period after self.tick
+        self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
+        self._started = False
+        self._exit: tuple[int, str] | None = None
+        self._own: dict[str, set[int]] = {ch.name: set() for ch in bus_cfg.channels}
+        for n in self.nodes:
+            for base in (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE, c.EMCY_BASE,
+                         c.SDO_TX_BASE, c.HEARTBEAT_BASE):
+                self._own[n.cfg.channel].add(base + n.node_id)
+
+    # ------------------------------------------------------------------ buses
+    def open(self, buses: dict[str, can.BusABC] | None = None) -> None:
+        if buses is None:
+            assert self.bus_cfg is not None                 # __init__ refuses a config without one
+            buses = open_buses(self.bus_cfg)
+        self.buses = buses
+        for name, nodes in self.by_channel.items():
+            for n in nodes.values():
+                self._send(name, n.bootup())
+
+    def close(self) -> None:
+        close_buses(self.buses)
+
+    def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
+        if not frames:
+            return
+        msgs = [can.Message(arbitration_id=cob, data=data, is_extended_id=False) for cob, data in frames]
+        try:
+            send_frames(self.buses[ch], msgs)          # one batch (one wake-up of the master) where offered
+        except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
+            log.warning("simdrive: send of %s on %s failed: %s",
+                        ", ".join(f"0x{m.arbitration_id:03X}" for m in msgs), ch, exc)
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, stop: threading.Event | None = None, duration: float | None = None,
+            once: bool = False) -> int:
+        """Serve until ``stop`` is set, ``duration`` s pass, NMT reset (``once``) or --exit-at. Returns an exit code."""
+        self._once = once
+        t_end = None if duration is None else time.monotonic() + duration
+        names = list(self.buses)
+        buses = [self.buses[n] for n in names]
+        fds = [fileno_or_none(b) for b in buses]
+        queues: dict[str, deque[can.Message]] = {n: deque() for n in names}
+        while self._exit is None:
+            now = time.monotonic()
+            if (stop is not None and stop.is_set()) or (t_end is not None and now >= t_end):
+                return 0
+            got = False
+            for name, b in zip(names, buses):
+                while True:
+                    msg = b.recv(0.0)
+                    if msg is None:
+                        break
+                    queues[name].append(msg)
+                    got = True
+            if got:
+                self._process(queues)      # a SYNC is answered first, the wall-clock duties after it
+            next_event = None
+            for node in self.nodes:
+                self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now) + node.event_frames(now))
+                if node.next_event_s is not None:
+                    next_event = node.next_event_s if next_event is None else min(next_event, node.next_event_s)
+            if got:
+                continue
+            wait = 0.01 if t_end is None else max(0.0, min(0.01, t_end - now))
+            if next_event is not None:                      # an event held back by its inhibit time
+                wait = max(0.0, min(wait, next_event - now))
+            if None not in fds:
+                select.select(cast("list[int]", fds), (), (), wait)
+            else:
+                time.sleep(min(wait, 100e-6))
+        code, reason = self._exit
+        log.info("simdrive: %s", reason)
+        return code
+
+    def _process(self, queues: dict[str, deque[can.Message]]) -> None:
+        """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
+        while any(queues.values()) and self._exit is None:
+            for name, q in queues.items():
+                while q and q[0].arbitration_id != c.SYNC_ID:
+                    self._handle(name, q.popleft())
+            for name, q in queues.items():
+                if q and q[0].arbitration_id == c.SYNC_ID:
+                    data = bytes(q.popleft().data)
+                    self._on_sync(name, data, newer_queued=any(m.arbitration_id == c.SYNC_ID for m in q))
+        self._run_ahead()
+
+    def _handle(self, ch: str, msg: can.Message) -> None:
+        cob, data = msg.arbitration_id, bytes(msg.data)
+        nodes = self.by_channel[ch]
+        if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+            self.unknown += 1
+        elif cob in self._own[ch]:
+            pass                                            # our own frame, looped back (udp_multicast)
+        elif cob == c.NMT_ID:
+            self._on_nmt(ch, data)
+        elif c.SDO_RX_BASE < cob <= c.SDO_RX_BASE + 127 and (cob - c.SDO_RX_BASE) in nodes:
+            self._send(ch, nodes[cob - c.SDO_RX_BASE].on_sdo(data))
+        elif c.HEARTBEAT_BASE < cob <= c.HEARTBEAT_BASE + 127:
+            now = time.monotonic()
+            for n in nodes.values():
+                n.on_master_heartbeat(cob - c.HEARTBEAT_BASE, now)
+        elif c.RPDO1_BASE <= cob < c.SDO_TX_BASE and (cob & 0x7F) in nodes:
+            node = next((n for n in nodes.values() if cob in n.rpdos), nodes[cob & 0x7F])
+            self._send(ch, node.on_rpdo(cob, data))
+        else:
+            self.unknown += 1
+
+    def _on_nmt(self, ch: str, data: bytes) -> None:
+        if len(data) != 2:
+            self.unknown += 1
+            return
+        cmd, target = data
+        now = time.monotonic()
+        for n in self.by_channel[ch].values():
+            if target in (0, n.node_id):
+                self._send(ch, n.on_nmt(cmd, now))
+        if cmd != c.NmtCommand.START:
+            self.clock.restart(ch)          # set-up follows (0x1019 rewritten): the counter restarts
+        if cmd == c.NmtCommand.START:
+            self._started = True
+        elif cmd in (c.NmtCommand.RESET_NODE, c.NmtCommand.RESET_COMMUNICATION) and self._once and self._started:
+            self._exit = (0, f"NMT reset after {self.tick + 1} ticks; exiting (--once)")
+
+    # ------------------------------------------------------------------ lockstep
+    def _on_sync(self, ch: str, data: bytes, newer_queued: bool = False) -> None:
+        """Step the arm to this SYNC's tick and answer it; only its events when a newer SYNC is queued.
+
+        A real drive answers every SYNC within microseconds. This process can be held off the
+        CPU by the host for milliseconds and then finds several SYNCs queued: it moves the arm
+        through each (the setpoints latched in order) but answers only the newest. The older
+        answers would reach the master in a later cycle, where it cannot tell them from the
+        answer to its current SYNC (a TPDO carries no SYNC counter), and it would control on a
+        position several periods old. Event-driven frames (a statusword change) still go out.
+        """
+        nodes = self.by_channel[ch]
+        overflow = next(iter(nodes.values())).od[(OD_SYNC_OVERFLOW, 0)].value if nodes else 0
+        k, _gap, ok = self.clock.on_sync(ch, data, overflow)
+        if not ok:
+            for n in nodes.values():
+                self._send(ch, n._out(c.EMCY_BASE, emcy_encode(EMCY_SYNC_LENGTH, ERR_REG_COMM)))
+        if k > self.tick:
+            self._advance(k)
+            if self._exit is not None:
+                return
+        if newer_queued and len(self._tpdo_cache[ch]) > len(self._event_cache[ch]):
+            self.superseded += 1
+            self._send(ch, self._event_cache[ch])
+        else:
+            self._send(ch, self._tpdo_cache[ch])
+
+    def _advance(self, k: int) -> None:
+        now = time.monotonic()
+        inj = self.inj
+        if inj.exit_at is not None and k >= inj.exit_at:
+            self._exit = (EXIT_CRASH, f"exit at tick {k} (--exit-at)")
+            return
+        gap = 1 if self.tick < 0 else k - self.tick
+        plant = self.plant
+        # The periods since the last SYNC, under the brakes as that SYNC left them; the drives held
+        # their torque through those without a SYNC. The first one may have run already (_run_ahead).
+        moving = self.tick >= 0 and not self.held.all()
+        last_done = False
+        if moving:
+            holds = gap - 1
+            if self._ahead:
+                if gap == 1:
+                    last_done = True
+                else:
+                    plant.latch(self._tau)
+                    holds -= 1
+            self._hold(holds)
+        self._ahead = False
+        for n in self.nodes:
+            if gap > 1 and n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap):
+                self._send(n.cfg.channel, n.fault(EMCY_SYNC_LOST, ERR_REG_COMM, b"SYNC"))
+            self._send(n.cfg.channel, n.apply_sync(now) + n.pending_emcy_reset())
+        for key, code in inj.emcy.get(k, ()):
+            n = self.by_channel[key[0]][key[1]]
+            self._send(key[0], n.fault(code))
+        for key in inj.silence.get(k, ()):
+            self.by_channel[key[0]][key[1]].silent = True
+        for key in inj.heartbeat_stop.get(k, ()):      # producer time 0x1017 = 0: PDOs go on
+            self.by_channel[key[0]][key[1]].od[(c.OD_HEARTBEAT_PRODUCER, 0)].value = 0
+        self._twins.update(inj.twin.get(k, ()))
+        for j, n in enumerate(self.nodes):
+            self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
+        if inj.plant_nan is not None and k == inj.plant_nan:
+            self._tau[:] = np.nan                       # the simulation blows up
+        if moving:                                      # the last period; this SYNC's setpoint latched
+            if last_done:
+                plant.latch(self._tau)
+            else:
+                plant.step(self._tau)
+                plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+        qm = getattr(plant, "motor_position", None)
+        qm = plant.q if qm is None else qm
+        for j, n in enumerate(self.nodes):
+            brake = n.brake
+            assert brake is not None                    # __init__ gives every node one
+            if brake.closed and (not self.held[j] or self.tick < 0):
+                self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
+            self.held[j] = brake.closed
+        plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+        _, v_meas = plant.measure()
+        q = plant.q
+        if not np.all(np.isfinite(q)):
+            # a position that is not a number cannot be sent: sensor fault, last finite counts
+            for j, n in enumerate(self.nodes):
+                if not np.isfinite(q[j]) and n.state not in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
+                    self._send(n.cfg.channel, n.fault(EMCY_SENSOR))
+            q = np.where(np.isfinite(q), q, self._q_last)
+            v_meas = np.where(np.isfinite(v_meas), v_meas, 0.0)
+        self._q_last[:] = q
+        for name in self._tpdo_cache:
+            self._tpdo_cache[name] = []
+            self._event_cache[name] = []
+        now = time.monotonic()
+        for j, n in enumerate(self.nodes):
+            # injections act on the synchronous TPDOs; a statusword event is sent regardless
+            frames = n.tpdo_frames(float(q[j]), 0.0 if self.held[j] else float(v_meas[j]))
+            key = (n.cfg.channel, n.node_id)
+            if key in inj.drop.get(k, ()):
+                frames = []
+            if key in inj.duplicate.get(k, ()):
+                frames = frames + frames
+            if key in self._twins and frames:
+                # a second device with this node id answers the SYNC too, its own encoder a bit off
+                pos, vel = c.TPDO1.unpack(frames[0][1])
+                frames = frames + [(frames[0][0], c.TPDO1.pack(pos + TWIN_OFFSET_COUNTS, vel))]
+            if key in inj.garbage.get(k, ()):
+                # wrong length TPDO1, an unknown identifier, then the real frames
+                frames = [(c.TPDO1_BASE + n.node_id, b"\x01\x02\x03"), (0x7F0, b"\xde\xad")] + frames
+            events = n.event_frames(now)
+            self._tpdo_cache[n.cfg.channel] += frames + events
+            self._event_cache[n.cfg.channel] += events
+        for name, frames in self._tpdo_cache.items():
+            frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
+            self._event_cache[name].sort(key=lambda f: f[0])
+        self.tick = k
+
+    def _hold(self, periods: int) -> None:
+        """``periods`` periods without a SYNC: every drive holds the torque it applies (``_tau``).
+
+        The timing in one place. The RPDO after SYNC k is latched and applied at
+        SYNC k+1, where the plant is stepped over [k, k+1] with it: in the lockstep
+        that step is the interval *before* the torque was received, so latching
+        adds no delay of its own; the CSx delay (a setpoint received after SYNC k
+        acts from SYNC k+1, seen in the position sampled at SYNC k+2) is the plant's
+        ``actuation_delay_ticks`` (1 in the realistic profile): one tick in total,
+        as in the offline simulator. Holding feeds the plant the torque it was last
+        fed, so with that delay the torque acting before the gap acts through it,
+        and the setpoint latched at the late SYNC acts from that SYNC on.
+        """
+        for _ in range(periods):
+            self.plant.step(self._tau)
+            self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)   # closed brakes hold
+
+    def _run_ahead(self) -> None:
+        """Once every channel's SYNC of this tick is answered: move the arm over the next period now.
+
+        With an actuation delay (the plant's ``delay`` ≥ 1 ticks, a CSx drive's) that period's
+        motion is the torque already latched, not the setpoint still to come
+        (``plant.advance()``; the setpoint is latched at the next SYNC), so the next SYNC is
+        answered without stepping the plant first: the same bits, a shorter exchange. The
+        brakes are as this SYNC left them; a plant without ``delay`` (d = 0) steps at the SYNC.
+        """
+        if (self._ahead or self.tick < 0 or self._exit is not None or self.held.all()
+                or getattr(self.plant, "delay", 0) < 1
+                or any(self.clock.tick[ch] < self.tick for ch in self._synced_channels)):
+            return
+        self.plant.advance()
+        self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+        self._ahead = True
