@@ -29,7 +29,7 @@ import yaml
 
 from stoftsmc_daemon.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
-from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
+from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 
 from .test_daemon_e2e import (
     REPO,
@@ -47,6 +47,7 @@ from .test_daemon_e2e import (
 )
 from .test_log_daemon import _writer_of
 from .test_log_space import needs_userns
+from .wire.wire_run import assert_zero_torque_on_the_wire, capture_run, first_record_at
 
 H = 0.001
 MISSING = 150                # safety.feedback_missing_ticks here: this host stalls a process for 50+ ms
@@ -86,6 +87,34 @@ def _pair(tmp_path, sim_options=(), run_options=("--duration", "3"), **over):
     finally:
         sim.stop()
     return code, out, err, read_log(log_files(out))
+
+
+def _wired(tmp_path, sim_options=(), run_options=("--duration", "3"), inject: str | None = None, **over):
+    """As :func:`_pair` with both channels recorded: (code, err, WireRun). ``inject``: see tests/wire/inject_run."""
+    config = _config(tmp_path, **over)
+
+    def daemon(config, log_dir, *options):
+        if inject is None:
+            return _daemon(config, log_dir, *options)
+        return subprocess.Popen([sys.executable, "-m", "tests.wire.inject_run", inject, "run", "--config", config,
+                                 "--log-dir", log_dir, "--feedback-deadline", "0.9", *options], cwd=REPO, env=_env(),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    code, _out, err, w = capture_run(tmp_path, config, sim_options, run_options, start_daemon=daemon)
+    assert w.cap.lost == {"can0": 0, "can1": 0}, f"the sniffers lost frames: {w.cap.lost}"
+    return code, err, w
+
+
+def _detected(w, i_f: int, first: int, threshold: int, not_counted: int = 0) -> int:
+    """The fault record ``i_f`` came within the cause's threshold + 2 records of the cause's first record.
+
+    ``not_counted``: records the cause's count skips by definition (a duplicate's count holds on a
+    stale tick, tests/test_safety.py), added to the bound."""
+    took = i_f - first + 1              # records from the first one the cause shows in, inclusive
+    assert threshold <= took <= threshold + 2 + not_counted, \
+        f"fault after {took} records, threshold {threshold} (+ 2 allowed, + {not_counted} not counted)"
+    assert_zero_torque_on_the_wire(w, i_f)
+    return took
 
 
 def _no_tick_log(log_dir):
@@ -139,22 +168,91 @@ HB = re.compile(rf"joint 2 lost: .*heartbeat lost: none for (\d+) ms \(consumer 
     ("NaN from the plant", ("--plant-nan", str(AT)), "DRIVE_FAULT", ": 0x7300 "),
 ])
 def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
-    code, _out, err, run = _pair(tmp_path, sim_options)
+    """Each drive-side fault: zero current logged and zero torque on the bus in the fault tick, within its
+    threshold + 2 records of the first record the cause shows in (records = SYNCs: skipped ticks do not count)."""
+    code, err, w = _wired(tmp_path, sim_options)
+    run = w.run
     assert code == 1, err
     ev, last = _fault(run, err, cause)
+    i_f = run.n - 1
+    first = first_record_at(run, w.sync0, AT)       # the first SYNC the injection answers
     if isinstance(says, str):
         assert says in last, last
-        detected = f"{MISSING} ticks" if str(MISSING) in says else "the tick it arrives"
     else:
         m = says.search(last)
         assert m and int(m.group(1)) >= CONSUMER_MS, last     # printed to the ms: 500.4 ms reads 500
-        detected = f"{m.group(1)} ms without a heartbeat (consumer time {CONSUMER_MS} ms)"
-    if cause == "DRIVE_FAULT":
-        # an EMCY acts in the tick it is received: the drive sends it answering SYNC AT (its tick,
-        # in SYNC counter periods, what the injection counts), so the fault record is that tick's,
-        # or a later one if the loaded host lost the frame's tick
-        assert drive_tick(run, run.n - 1, ev) >= AT
-    _row(fault, detected, "0 ticks (fault tick)", f"yes, {run.n} records", code)
+    if cause == "FEEDBACK_MISSING":
+        took = _detected(w, i_f, first, MISSING)
+    elif cause == "DUPLICATE":
+        stale = int(((run.cycles["flags"][first:i_f] & FLAG_STALE_FEEDBACK) != 0).sum())
+        took = _detected(w, i_f, first, MISSING, not_counted=stale)
+    elif cause == "HEARTBEAT_LOST":
+        # from the record whose SYNC window holds the drive's last heartbeat on the wire: the consumer
+        # time in ticks (wall clock: loop ticks k, skipped ones included), then + 2 records
+        frames, syncs = w.cap.frames["can0"], w.syncs["can0"]
+        fault_sync = syncs[w.sync0 + i_f]
+        last_hb = max(i for i, (cob, _d) in enumerate(frames[:fault_sync]) if cob == 0x702)
+        r_hb = sum(1 for s in syncs if s < last_hb) - w.sync0 - 1
+        k = run.cycles["tick"]
+        expiry = int(np.argmax(k >= k[r_hb] + round(CONSUMER_MS / (H * 1000))))
+        assert i_f <= expiry + 2, f"heartbeat loss seen at record {i_f}, consumer time out at record {expiry}"
+        assert_zero_torque_on_the_wire(w, i_f)
+        took = i_f - r_hb
+    else:
+        # an EMCY acts in the tick it is received: the drive sends it answering SYNC AT (its tick, in
+        # SYNC counter periods, what the injection counts)
+        assert drive_tick(run, i_f, ev) >= AT
+        took = _detected(w, i_f, first, 1)
+    _row(fault, f"{took} records (threshold + 2 allowed)", "0 ticks (fault tick), RPDO1 torque 0 on the wire",
+         f"yes, {run.n} records", code)
+
+
+@pytest.mark.parametrize("fault, inject, cause, threshold, says", [
+    ("overspeed", f"v:1@{AT}=4.0", "OVERSPEED", 1, "joint 2 at 4.0000 rad/s"),   # URDF limit 3.15 rad/s
+    ("NaN position from the drive", f"q:2@{AT}=nan", "NON_FINITE", 1, "non-finite"),
+    ("inf velocity from the drive", f"v:4@{AT}=inf", "NON_FINITE", 1, "non-finite"),
+    ("drive reports Fault", f"sw:0@{AT}=0x0218", "DRIVE_FAULT", 1, "joint 1 reports a fault"),
+    ("leaves Operation Enabled", f"sw:5@{AT}=0x0233", "NOT_ENABLED", 1, "joint 6 left its enabled state"),
+    ("consecutive overruns", f"stall:0@{AT}=2.5", "OVERRUN", 50, "50 consecutive overruns"),
+])
+def test_fault_at_the_masters_input(tmp_path, fault, inject, cause, threshold, says):
+    """Faults the drive layer reports to the tick (its feedback, its statusword, the loop's own time):
+    injected between the real master and the daemon (tests/wire/inject_run.py)."""
+    over = {}
+    if cause == "OVERRUN":
+        over["safety.overrun_ticks"] = threshold
+    code, err, w = _wired(tmp_path, inject=inject, **over)
+    run = w.run
+    assert code == 1, err
+    _ev, last = _fault(run, err, cause)
+    assert says in last, last
+    first = AT
+    if cause == "OVERRUN":
+        # a loaded shared host overruns now and then on its own, and may start the run of overruns
+        # that the stall completes before AT: count from the first of the fault's run of overrun records
+        over_flag = (run.cycles["flags"] & FLAG_OVERRUN) != 0
+        first = run.n - 1
+        while first > 0 and over_flag[first - 1]:
+            first -= 1
+        assert first <= AT + 1, f"the overruns began at record {first}, after the stall at {AT}"
+    took = _detected(w, run.n - 1, first, threshold)
+    _row(fault, f"{took} records (threshold {threshold} + 2 allowed)", "0 ticks (fault tick), RPDO1 torque 0 on "
+         "the wire", f"yes, {run.n} records", code)
+
+
+def test_soft_limit(tmp_path):
+    # Case I moves joint 1 by up to 2 x 0.5 rad from 0; a soft upper limit of 0.05 rad is left early.
+    code, err, w = _wired(tmp_path, run_options=("--case", "I", "--duration", "3"),
+                          **{"robot.soft_lower": [-0.05, -6.3, -3.2, -6.3, -6.3, -6.3],
+                             "robot.soft_upper": [0.05, 6.3, 3.2, 6.3, 6.3, 6.3]})
+    run = w.run
+    assert code == 1, err
+    _ev, last = _fault(run, err, "SOFT_LIMIT")
+    assert "soft limits" in last
+    first_out = int(np.argmax(np.abs(run.cycles["q"][:, 0]) > 0.05))
+    took = _detected(w, run.n - 1, first_out, 1)       # the first record outside is the fault record
+    _row("soft limit", f"{took} record", "0 ticks (fault tick), RPDO1 torque 0 on the wire", f"yes, {run.n} records",
+         code)
 
 
 def test_heartbeat_lost_during_start_up(tmp_path):

@@ -225,21 +225,35 @@ def replay_sdo(frames, node: int) -> tuple[NodeDictionary, list[tuple[Sdo, Sdo |
 
     A download counts only when the server answered it with an initiate-download response for
     the same object. Answers are paired by object, not by position: a listener on the bus may
-    receive two senders' frames in either order (``None``: a request never answered).
+    receive two senders' frames in either order, even an answer before its request
+    (``None``: a request never answered).
     """
-    od, pending, pairs = NodeDictionary(), [], []
+    od, pending, early, pairs = NodeDictionary(), [], [], []
+
+    def pair(q: Sdo, a: Sdo) -> None:
+        pairs.append((q, a))
+        if q.command == a.command == "initiate download" and q.value is not None:
+            od.written[(q.index, q.sub)] = q.value
+
     for cob, data in frames:
         if cob == 0x600 + node:
             q = sdo(cob, data)
-            if q.index is not None:
+            if q.index is None:
+                continue
+            a = next((x for x in early if (x.index, x.sub) == (q.index, q.sub)), None)
+            if a is None:
                 pending.append(q)
+            else:
+                early.remove(a)
+                pair(q, a)
         elif cob == 0x580 + node:
             a = sdo(cob, data)
+            if a.index is None:
+                continue
             q = next((p for p in pending if (p.index, p.sub) == (a.index, a.sub)), None)
             if q is None:
-                continue
-            pending.remove(q)
-            pairs.append((q, a))
-            if q.command == a.command == "initiate download" and q.value is not None:
-                od.written[(q.index, q.sub)] = q.value
+                early.append(a)
+            else:
+                pending.remove(q)
+                pair(q, a)
     return od, pairs + [(q, None) for q in pending]

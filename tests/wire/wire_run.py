@@ -114,3 +114,19 @@ def stale(run) -> np.ndarray:
     from stoftsmc_daemon.log.schema import FLAG_STALE_FEEDBACK
 
     return (run.cycles["flags"] & FLAG_STALE_FEEDBACK) != 0
+
+
+def assert_zero_torque_on_the_wire(w: WireRun, i: int) -> None:
+    """Record ``i``'s tick put exactly one RPDO1 per drive on the bus: torque 0, controlword quick stop."""
+    for d in w.drives:
+        pdo = w.rpdo1(d, i)
+        assert pdo[0x6071] == 0, f"record {i}: RPDO1 to joint {d.joint + 1} carries {pdo[0x6071]} ‰, expected 0"
+        assert pdo[0x6040] == cia.QUICK_STOP and cia.controlword(pdo[0x6040]) == "quick stop", hex(pdo[0x6040])
+
+
+def first_record_at(run, sync0: int, plant_tick: int) -> int:
+    """The first record whose SYNC is the simulated drive's plant tick ``plant_tick`` or later.
+
+    Plant ticks count SYNC-counter periods: sync0 before the loop, then sync0 + k for loop tick k.
+    """
+    return int(np.argmax(sync0 + run.cycles["tick"] >= plant_tick))
