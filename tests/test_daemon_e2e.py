@@ -363,6 +363,22 @@ def test_replay_check_passes_on_the_daemons_log(tmp_path):
     print(res.stdout, res.stderr)
     assert res.returncode == 0, res.stderr
     print(counts)
+    # the daemon's own log with one value of one block changed (one ulp of tau) fails, naming it
+    # (a record before any stop or fault: tau is compared on those)
+    from .tamper import block_value, tamper
+
+    i = min(300, run.n // 2)
+    assert not run.cycles["flags"][i] & (FLAG_STOP_RAMP | FLAG_FAULT)
+    k = int(run.cycles["tick"][i])
+    edit = block_value(k, "tau", 0, lambda v: np.nextafter(v, np.inf))
+    tamper(run.files[0], tmp_path / "tampered.mcap", edit)
+    assert edit.done == [k]
+    res = subprocess.run(_cli("replay", tmp_path / "tampered.mcap", "--check"), cwd=REPO, capture_output=True,
+                         text=True)
+    assert res.returncode == 1, res.stdout
+    assert res.stderr.strip().splitlines()[-1].startswith(f"replay --check: MISMATCH at tick {k} field tau[0]: "
+                                                          f"logged {float(np.nextafter(run.cycles['tau'][i, 0], np.inf))!r}, "
+                                                          f"re-run {float(run.cycles['tau'][i, 0])!r}"), res.stderr
     assert code == 0, err
 
 

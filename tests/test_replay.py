@@ -1,15 +1,16 @@
 """replay: metrics from a log, and --check re-running the controller bit for bit."""
 
 import json
+import re
 
 import numpy as np
 import pytest
+import yaml
 
 from stoftsmc_daemon.cli import main
-from stoftsmc_daemon.commands.replay import _controller
-from stoftsmc_daemon.log import CycleLogger, read_log
-from stoftsmc_daemon.log.derive import complete
+from stoftsmc_daemon.log import read_log
 
+from .tamper import block_value, cycle_value, gain, tamper
 from .test_config import UR5
 
 
@@ -21,20 +22,6 @@ def sim_log(tmp_path_factory):
     assert main(["sim", "--config", str(UR5), "--case", "III", "--duration", "0.6",
                  "--out", str(path), "--json", str(js)]) == 0
     return path, json.loads(js.read_text())
-
-
-def rewrite(src, dst, edit):
-    """Copy a log record by record through the logger, letting ``edit(k, rec)`` change one."""
-    log = read_log([str(src)])
-    complete(log, _controller(log.config))  # a compact log's derived fields, so the copy is a full log
-    with CycleLogger(str(dst), log.config) as logger:
-        rec = logger.record
-        for k in range(log.n):
-            for name in rec.dtype.names:
-                rec[name][0] = log.cycles[name][k]
-            edit(k, rec)
-            logger.commit()
-    return dst
 
 
 def test_replay_metrics_equal_the_simulation(sim_log, tmp_path):
@@ -53,30 +40,82 @@ def test_check_passes_on_an_honest_log(sim_log, capsys):
             in capsys.readouterr().out)
 
 
-def test_check_of_a_full_log(sim_log, tmp_path, capsys):
-    full = rewrite(sim_log[0], tmp_path / "full.mcap", lambda k, rec: None)
-    assert main(["replay", str(full), "--check"]) == 0
+@pytest.fixture(scope="module")
+def full_log(tmp_path_factory):
+    """A full-level log written by ``stoftsmc sim`` itself (no re-run filled any field)."""
+    d = tmp_path_factory.mktemp("replay-full")
+    cfg = yaml.safe_load(UR5.read_text())
+    cfg["log"]["level"] = "full"
+    (d / "full.yaml").write_text(yaml.safe_dump(cfg))
+    path = d / "full.mcap"
+    assert main(["sim", "--config", str(d / "full.yaml"), "--case", "III", "--duration", "0.6",
+                 "--out", str(path)]) == 0
+    assert read_log([str(path)]).level == "full"
+    return path
+
+
+MISMATCH = re.compile(r"MISMATCH at tick (\d+) field (\w+)\[(\d)\]: logged (\S+), re-run (\S+)$")
+
+
+def mismatch(err: str) -> tuple[int, str, int, float, float]:
+    """The one-line verdict's tick, field, joint and both values, as plain numbers."""
+    m = MISMATCH.search(err.strip().splitlines()[-1])
+    assert m, err
+    return int(m[1]), m[2], int(m[3]), float(m[4]), float(m[5])
+
+
+def test_check_of_a_full_log(full_log, capsys):
+    assert main(["replay", str(full_log), "--check"]) == 0
     assert "600 ticks re-run, tau_cmd, tau, z2, z3 identical bit for bit" in capsys.readouterr().out
 
 
-def test_check_fails_naming_the_first_altered_tick_and_field(sim_log, tmp_path, capsys):
-    def edit(k, rec):
-        if k == 321:
-            rec["z3"][0][4] = np.nextafter(rec["z3"][0][4], np.inf)  # one ulp
+def test_check_fails_naming_the_first_altered_tick_and_field(full_log, tmp_path, capsys):
+    before = read_log([str(full_log)]).cycles["z3"][321, 4]
+    edit = cycle_value(321, "z3", 4, lambda v: np.nextafter(v, np.inf))    # one ulp
+    tamper(full_log, tmp_path / "altered.mcap", edit)
+    assert edit.done == [321]
+    assert main(["replay", str(tmp_path / "altered.mcap"), "--check"]) == 1
+    err = capsys.readouterr().err
+    assert "np.float64" not in err and err.count("\n") == 1
+    assert mismatch(err) == (321, "z3", 4, float(np.nextafter(before, np.inf)), float(before))
 
-    altered = rewrite(sim_log[0], tmp_path / "altered.mcap", edit)
-    assert main(["replay", str(altered), "--check"]) == 1
-    assert "MISMATCH at tick 321 field z3[4]" in capsys.readouterr().err
+
+def test_check_fails_when_an_input_was_altered(full_log, tmp_path, capsys):
+    edit = cycle_value(100, "q", 1, lambda v: v + 1e-6)
+    tamper(full_log, tmp_path / "altered-q.mcap", edit)
+    assert main(["replay", str(tmp_path / "altered-q.mcap"), "--check"]) == 1
+    tick, field, _j, _a, _b = mismatch(capsys.readouterr().err)
+    assert (tick, field) == (100, "tau_cmd")
 
 
-def test_check_fails_when_an_input_was_altered(sim_log, tmp_path, capsys):
-    def edit(k, rec):
-        if k == 100:
-            rec["q"][0][1] += 1e-6
+def test_check_fails_on_one_value_changed_in_a_compact_block(sim_log, tmp_path, capsys):
+    log = read_log([str(sim_log[0])])
+    assert log.level == "compact"
+    edit = block_value(250, "tau", 2, lambda v: np.nextafter(v, -np.inf))
+    tamper(sim_log[0], tmp_path / "block.mcap", edit)
+    assert edit.done == [250]
+    assert main(["replay", str(tmp_path / "block.mcap"), "--check"]) == 1
+    tick, field, j, logged, rerun = mismatch(capsys.readouterr().err)
+    assert (tick, field, j) == (250, "tau", 2)
+    assert rerun == float(log.cycles["tau"][250, 2]) and logged == float(np.nextafter(rerun, -np.inf))
 
-    altered = rewrite(sim_log[0], tmp_path / "altered-q.mcap", edit)
-    assert main(["replay", str(altered), "--check"]) == 1
-    assert "MISMATCH at tick 100 field tau_cmd[" in capsys.readouterr().err
+
+def test_check_fails_on_one_gain_changed_by_1e_6(sim_log, tmp_path, capsys):
+    meta = read_log([str(sim_log[0])]).config
+    gains = meta["gains"]
+    assert meta["config"]["gains"][gains]["ftsmc"]["C2"] == 2.0      # ur5.yaml's tuned set
+    tamper(sim_log[0], tmp_path / "gain.mcap", gain(("config", "config", "gains", gains, "ftsmc", "C2"),
+                                                    lambda v: v + 1e-6))
+    assert read_log([str(tmp_path / "gain.mcap")]).config["config"]["gains"][gains]["ftsmc"]["C2"] == 2.000001
+    assert main(["replay", str(tmp_path / "gain.mcap"), "--check"]) == 1
+    tick, field, _j, logged, rerun = mismatch(capsys.readouterr().err)
+    assert field == "tau" and logged != rerun and tick < 600
+
+
+def test_an_untouched_copy_still_checks(sim_log, tmp_path, capsys):
+    # the tamper tool itself changes nothing it is not told to: the failures above are the edits'
+    tamper(sim_log[0], tmp_path / "copy.mcap", lambda topic, data: data)
+    assert main(["replay", str(tmp_path / "copy.mcap"), "--check"]) == 0
 
 
 @pytest.mark.parametrize("content, text", [

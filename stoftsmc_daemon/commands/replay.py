@@ -149,8 +149,9 @@ def check(log, meta: dict) -> int:
     if first is not None:
         k, name, logged = first
         j = int(np.nonzero(got[name][k].view(np.int64) != np.ascontiguousarray(logged).view(np.int64))[0][0])
+        a, b = float(logged[j]), float(got[name][k][j])     # plain floats: repr is the shortest exact text
         print(f"replay --check: MISMATCH at tick {int(c['tick'][k])} field {name}[{j}]: "
-              f"logged {logged[j]!r}, re-run {got[name][k][j]!r}", file=sys.stderr)
+              f"logged {a!r}, re-run {b!r}", file=sys.stderr)
         return 1
     if log.level == "full":
         what = "tau_cmd, tau, z2, z3 identical bit for bit"
