@@ -46,7 +46,7 @@ from .test_daemon_e2e import (
     state_events,
 )
 from .test_log_daemon import _writer_of
-from .test_log_space import needs_userns
+from .test_log_space import needs_tmpfs, run_on_tmpfs
 from .wire.wire_run import assert_zero_torque_on_the_wire, capture_run, first_record_at
 
 H = 0.001
@@ -423,7 +423,7 @@ def test_log_folder_unwritable_at_start(tmp_path):
     _row("log folder unwritable", "before the bus opens", "never enabled", "no log (no folder)", code)
 
 
-@needs_userns
+@needs_tmpfs
 def test_disk_filling_mid_run(tmp_path):
     config = _config(tmp_path, **{"log.level": "full", "log.min_free_mb": 1.0})
     fs, out_dir = tmp_path / "fs", tmp_path / "out"
@@ -431,11 +431,9 @@ def test_disk_filling_mid_run(tmp_path):
     out_dir.mkdir()
     sim = Sim(config)
     try:
-        cmd = (f"mount -t tmpfs -o size=3m tmpfs {fs} && "
-               + " ".join(_cli("run", "--config", config, "--log-dir", fs, "--duration", "60"))
+        cmd = (" ".join(_cli("run", "--config", config, "--log-dir", fs, "--duration", "60"))
                + f"; rc=$?; cp {fs}/*.mcap {out_dir}/; exit $rc")
-        r = subprocess.run(["unshare", "-rm", "sh", "-c", cmd], capture_output=True, text=True, timeout=300,
-                           cwd=REPO, env=_env())
+        r = run_on_tmpfs(fs, "3m", cmd, cwd=REPO, env=_env())
     finally:
         sim.stop()
     run = read_log(sorted(str(p) for p in out_dir.iterdir()), allow_truncated=True)

@@ -2,6 +2,7 @@
 no tick before it is lost and the log stays readable."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -51,7 +52,32 @@ def _unshare_works() -> bool:
     return subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode == 0
 
 
-needs_userns = pytest.mark.skipif(not _unshare_works(), reason="unprivileged mount namespaces (unshare -rm) unavailable")
+def _tmpfs_way() -> str | None:
+    """How this host gives a test a small real file system: "unshare" (a private mount namespace, no root
+    needed), "mount" (root: a real tmpfs mount, e.g. CI where user namespaces are off), or None."""
+    forced = os.environ.get("STOFTSMC_TEST_TMPFS")          # "mount": try the root path where both work
+    if forced == "mount" and os.geteuid() == 0:
+        return "mount"
+    if _unshare_works():
+        return "unshare"
+    return "mount" if os.geteuid() == 0 and shutil.which("mount") else None
+
+
+needs_tmpfs = pytest.mark.skipif(_tmpfs_way() is None, reason="neither unprivileged mount namespaces (unshare -rm) "
+                                 "nor root to mount a tmpfs: no small file system to fill on this host")
+
+
+def run_on_tmpfs(fs, size: str, cmd: str, **kw) -> subprocess.CompletedProcess:
+    """The shell command ``cmd`` with a fresh tmpfs of ``size`` (e.g. "2m") mounted on folder ``fs``."""
+    kw = {"capture_output": True, "text": True, "timeout": 300, **kw}
+    if _tmpfs_way() == "unshare":
+        return subprocess.run(["unshare", "-rm", "sh", "-c", f"mount -t tmpfs -o size={size} tmpfs {fs} && {cmd}"],
+                              **kw)
+    subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(fs)], check=True)
+    try:
+        return subprocess.run(["sh", "-c", cmd], **kw)
+    finally:
+        subprocess.run(["umount", "-l", str(fs)], check=False)
 
 
 def _fill(tmp_path, policy):
@@ -59,13 +85,12 @@ def _fill(tmp_path, policy):
     fs.mkdir()
     out.mkdir()
     (tmp_path / "s.py").write_text(SCRIPT)
-    cmd = (f"mount -t tmpfs -o size=2m tmpfs {fs} && exec {sys.executable} {tmp_path / 's.py'} {fs} {out} {policy}")
-    r = subprocess.run(["unshare", "-rm", "sh", "-c", cmd], capture_output=True, text=True, timeout=300)
+    r = run_on_tmpfs(fs, "2m", f"exec {sys.executable} {tmp_path / 's.py'} {fs} {out} {policy}")
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout), out
 
 
-@needs_userns
+@needs_tmpfs
 @pytest.mark.parametrize("policy, status", [("stop", 1), ("drop", 2)])
 def test_full_disk_applies_the_policy_and_the_log_stays_readable(tmp_path, policy, status):
     res, out = _fill(tmp_path, policy)
@@ -86,3 +111,77 @@ def test_full_disk_applies_the_policy_and_the_log_stays_readable(tmp_path, polic
 def test_start_refused_when_the_folder_lacks_the_minimum(tmp_path):
     with pytest.raises(InputError, match=r"MB free, log.min_free_mb needs 1e\+12 MB"):
         CycleLogger(tmp_path, {}, min_free_mb=1e12).start()
+
+
+# ENOSPC mid-chunk: one chunk of ticks is written, another process then fills the disk to leave the
+# reserve plus 1 MB, and a burst of incompressible ticks makes the next chunk several MB: the free-space
+# check before it passes (its estimate is 4 small chunks) and the chunk's write fails.
+ENOSPC_SCRIPT = textwrap.dedent('''
+    import json, os, shutil, sys, time
+    import numpy as np
+    from stoftsmc_daemon.log import CycleLogger
+    from stoftsmc_daemon.log.ring import STATUS_OK
+    fs, out, policy = sys.argv[1], sys.argv[2], sys.argv[3]
+    rng = np.random.default_rng(1)
+    lg = CycleLogger(fs, {"case": "enospc"}, level="full", min_free_mb=0.1, on_full=policy, flush_s=1.0,
+                     drop_when_full=False)
+    lg.start()
+    rec = lg.record
+    noisy = [n for n in rec.dtype.names if rec.dtype[n].base.kind == "f" and n != "t"]
+    k, seen = 0, None
+
+    def commit():
+        global k
+        rec["tick"][0], rec["t"][0] = k, k * 1e-3
+        for n in noisy:                           # noise in every float field: incompressible
+            rec[n][0] = rng.normal(size=rec[n][0].shape)
+        lg.commit()
+        k += 1
+
+    for _ in range(100):
+        commit()
+    time.sleep(1.6)                               # the first chunk (ticks 0-99) is written
+    st = os.statvfs(fs)
+    with open(os.path.join(fs, "filler"), "wb") as f:
+        f.write(b"x" * int(st.f_bavail * st.f_frsize - 1.1e6))
+    burst = k
+    t_end = time.monotonic() + 20
+    while seen is None and time.monotonic() < t_end:
+        commit()
+        if k % 100 == 0:
+            time.sleep(0.001)
+            st_ = lg.health(time.monotonic_ns())
+            if st_ != STATUS_OK:
+                seen = (k, st_)
+    for _ in range(50):
+        commit()
+    files = lg.close()
+    for f in files:
+        shutil.copy(f, out)
+    print(json.dumps({"seen": seen, "burst": burst, "last_committed": k - 1,
+                      "files": [os.path.basename(f) for f in files]}))
+''')
+
+
+@needs_tmpfs
+@pytest.mark.parametrize("policy, status", [("stop", 1), ("drop", 2)])
+def test_enospc_mid_chunk_ends_in_the_event_a_complete_file_and_the_policy(tmp_path, policy, status):
+    fs, out = tmp_path / "fs", tmp_path / "out"
+    fs.mkdir()
+    out.mkdir()
+    (tmp_path / "e.py").write_text(ENOSPC_SCRIPT)
+    r = run_on_tmpfs(fs, "16m", f"exec {sys.executable} {tmp_path / 'e.py'} {fs} {out} {policy}")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    res = json.loads(r.stdout)
+    assert res["seen"] is not None and res["seen"][1] == status, res       # control told: stop / drop
+    run = read_log(sorted(out.iterdir()))    # complete: read_log refuses a truncated file
+    full = [e for e in run.events if e["kind"] == "log_full"]
+    assert len(full) == 1, run.events
+    why = full[0]["reason"]
+    # the write failed (not the reserve check): the real ENOSPC path
+    assert "a write failed (No space left on device)" in why and f"log.on_full={policy}" in why, why
+    ticks = run.cycles["tick"]
+    # every tick up to the file's last whole chunk, none after: the failed chunk's ticks are lost
+    assert ticks[0] == 0 and (np.diff(ticks) == 1).all()
+    # (every tick before the filler, in the first chunk; the burst's ticks from the failed chunk on are not)
+    assert res["burst"] - 1 <= ticks[-1] < res["seen"][0], (int(ticks[-1]), res)

@@ -185,3 +185,8 @@ class FileSet:
         self._write_block()
         self.cur.close()
         return self.written
+
+    def end_after_write_error(self, event: dict) -> bool:
+        """A write failed (ENOSPC): the open file ends at its last whole chunk with ``event``; no more writing."""
+        self.pending = []
+        return self.cur.end_after_write_error(event, time.time_ns())

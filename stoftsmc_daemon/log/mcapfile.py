@@ -7,14 +7,18 @@ the data a SIGKILL can lose.
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
+from mcap.data_stream import RecordBuilder
+from mcap.records import DataEnd, Footer, Message
 from mcap.writer import CompressionType, Writer
 
 from . import codec
 from .block import encode_block
 from .ros2 import QOS_LATCHED, QOS_VOLATILE, SCHEMAS, joint_state_msg, log_msg, string_msg, urdf_joint_names
+from .scan import MAGIC
 from .schema import (
     BLOCK_SCHEMA_NAME,
     CYCLE_SCHEMA_NAME,
@@ -68,6 +72,7 @@ class LogFile:
         self._w.add_metadata("stoftsmc", {"run_config": text})
         self._w.add_message(self._config, log_time=self._origin, publish_time=self._origin, data=string_msg(text))
         self._w.flush()  # the config is on disk before the first tick
+        self.good_size = self._stream.tell()     # bytes up to the end of the last whole chunk written
 
     def _log_time(self, t: float) -> int:
         """MCAP log_time in ns for controller time ``t`` s; non-finite t keeps the previous time."""
@@ -131,6 +136,35 @@ class LogFile:
         self._w.flush()
         if fsync:
             os.fsync(self._stream.fileno())
+        self.good_size = self._stream.tell()
+
+    def end_after_write_error(self, event: dict, publish_ns: int) -> bool:
+        """[after a failed write, e.g. ENOSPC mid-chunk] Cut the file back to its last whole chunk, then
+        append ``event`` and the footer: a complete file again (no summary: readers scan it).
+
+        Cutting frees the unfinished chunk's bytes, so the few hundred bytes of the tail usually fit;
+        False if even they do not (the file then ends at its last whole chunk: log-recover completes it).
+        """
+        with contextlib.suppress(OSError):
+            self._stream.close()      # its buffer cannot be written; the descriptor is closed all the same
+        b = RecordBuilder()
+        self._ev_seq += 1
+        lt = self._log_time(float(event["t"]))
+        Message(channel_id=self._events, sequence=self._ev_seq, log_time=lt, publish_time=publish_ns,
+                data=string_msg(codec.json_dumps(event).decode())).write(b)
+        DataEnd(data_section_crc=0).write(b)
+        Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
+        tail = b.end() + MAGIC
+        with open(self.path, "r+b") as f:
+            f.truncate(self.good_size)
+            try:
+                f.seek(self.good_size)
+                f.write(tail)
+                f.flush()
+                return True
+            except OSError:
+                f.truncate(self.good_size)
+                return False
 
     @property
     def size(self) -> int:

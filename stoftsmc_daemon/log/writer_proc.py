@@ -139,9 +139,13 @@ def run(params: WriterParams, control) -> None:
                         continue
                 files.flush()
                 last_flush, dirty = now, False
-        except OSError:  # ENOSPC despite the check (another process filled the disk): the file
-            # ends at its last whole chunk (log-recover completes it); control is told as for a full disk
+        except OSError as exc:  # ENOSPC despite the check (another process filled the disk): the file
+            # ends at its last whole chunk, then the log_full event and the footer; control is told as
+            # for a full disk (stop: its stop's ticks are not logged, there is no room left for them)
             cons.set_status(STATUS_FULL_STOP if params.on_full == "stop" else STATUS_FULL_DROP)
+            files.end_after_write_error(_full_event(
+                params, last_t[1], last_t[0], f"a write failed ({exc.strerror or exc}): the file ends at its last "
+                f"whole chunk, the ticks after it are not logged"))
             written = files.written
     if written is None:
         _drain(cons, files, last_t)
