@@ -205,7 +205,22 @@ def run_pair(tmp_path: Path, config: Path, sim_options=(), run_options=()):
         code, out, err = finish(start_daemon(config, tmp_path / "logs", *run_options))
     finally:
         sim.stop()
-    return code, out, err, read_log(log_files(out))
+    return code, out, err, read_run(code, out, err)
+
+
+def read_run(code: int, out: str, err: str):
+    """The run's log. A daemon that never reached RUN (no log path, or no tick logged) fails the test
+    with the daemon's own last line, not a reader's traceback."""
+    from stoftsmc_daemon.errors import LogFormatError
+
+    last = err.strip().splitlines()[-1] if err.strip() else "(nothing on stderr)"
+    files = [line[5:].strip() for line in out.splitlines() if line.startswith("log: ")]
+    if not files:
+        pytest.fail(f"the daemon did not reach RUN (exit {code}): {last}", pytrace=False)
+    try:
+        return read_log(files)
+    except LogFormatError as exc:
+        pytest.fail(f"the daemon did not reach RUN (exit {code}): {last} (log: {exc})", pytrace=False)
 
 
 def log_files(stdout: str) -> list[str]:
@@ -416,6 +431,11 @@ def test_killed_simulated_drive_faults(tmp_path):
     print(f"simdrive killed at its tick 200: fault at daemon tick {rec['tick']}, "
           f"{fault['data']['sync'] - 200} SYNCs later")
     assert fault["data"]["cause"] == "FEEDBACK_MISSING"
+    # within feedback_missing_ticks + 2 records of the first SYNC the dead drive did not answer
+    n_missing = run.config["config"]["safety"]["feedback_missing_ticks"]
+    sync0 = int(state_events(run)[0]["data"]["sync"])
+    first = int(np.argmax(sync0 + run.cycles["tick"] >= 200))
+    assert n_missing <= _i - first + 1 <= n_missing + 2, (first, _i, n_missing)
 
 
 @pytest.mark.slow
@@ -466,7 +486,7 @@ def test_sigterm_ramps_to_zero_and_exits_0(tmp_path):
     finally:
         sim.stop()
     assert code == 0, err
-    run = read_log(log_files(out))
+    run = read_run(code, out, err)
     check_records(run)
     ev = state_events(run)
     assert [e["data"]["state"] for e in ev] == ["RUN", "STOPPING", "STOPPED"]
@@ -525,7 +545,9 @@ def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
     print(f"SIGKILL: heartbeat-loss EMCY 0x8130 from {len(faulted)} drives after "
           f"{sorted(round(v * 1e3) for v in faulted.values())} ms (consumer timeout {timeout_ms} ms)")
     assert len(faulted) == 6
-    assert max(faulted.values()) < timeout_ms / 1000 + 2.0   # + generous slack for a loaded host
+    # not before the consumer time: the master's last heartbeat went out at most one producer time
+    # before the kill (the upper bound is the drives' own clock; 10 s above is a timeout, not a bound)
+    assert min(faulted.values()) >= (timeout_ms - cfg["bus"]["heartbeat_producer_ms"]) / 1000
 
 
 def test_bad_bus_is_one_clear_line(tmp_path):

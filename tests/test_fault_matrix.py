@@ -15,7 +15,6 @@ Each test prints its row (``-s``): fault | detected after | current zero after |
 from __future__ import annotations
 
 import os
-import random
 import re
 import signal
 import subprocess
@@ -27,7 +26,6 @@ import numpy as np
 import pytest
 import yaml
 
-from stoftsmc_daemon.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 
@@ -42,7 +40,7 @@ from .test_daemon_e2e import (
     daemon_config,
     drive_tick,
     finish,
-    log_files,
+    read_run,
     state_events,
 )
 from .test_log_daemon import _writer_of
@@ -86,7 +84,7 @@ def _pair(tmp_path, sim_options=(), run_options=("--duration", "3"), **over):
         code, out, err = finish(_daemon(config, tmp_path / "logs", *run_options))
     finally:
         sim.stop()
-    return code, out, err, read_log(log_files(out))
+    return code, out, err, read_run(code, out, err)
 
 
 def _wired(tmp_path, sim_options=(), run_options=("--duration", "3"), inject: str | None = None, **over):
@@ -332,7 +330,7 @@ def test_garbage_flood_ends_in_a_clean_fault_or_stop(tmp_path):
         sim.stop()
     sent, secs = f_out.split()
     rate = int(sent) / float(secs)
-    run = read_log(log_files(out))
+    run = read_run(code, out, err)
     check_records(run)
     ev = state_events(run)[-1]
     # random identifiers hit EMCY, NMT and PDO identifiers: a fault, or (if none were hit) the stop
@@ -448,33 +446,53 @@ def test_disk_filling_mid_run(tmp_path):
     assert r.returncode in (0, 1) and "Traceback" not in r.stderr
 
 
-def test_sigterm_during_start_up(tmp_path):
+def _sigterm_when(tmp_path, seen):
+    """Start simdrive + daemon, SIGTERM the daemon the moment ``seen(cob_id, data)`` holds for a frame on can0
+    (read live by a node in this process); (code, out, err)."""
+    import can
+
     config = _config(tmp_path, **{"bus.brake": {"release_s": 2.0}})
+    channel = yaml.safe_load(config.read_text())["bus"]["channels"]["can0"]["channel"]
     sim = Sim(config)
+    bus = can.Bus(interface="localcan", channel=channel)
     try:
         proc = _daemon(config, tmp_path / "logs")
-        t_end = time.monotonic() + START_TIMEOUT      # the log file appears before the bus is opened
-        while not list((tmp_path / "logs").glob("*.mcap")) and time.monotonic() < t_end:
-            time.sleep(0.05)
-        time.sleep(1.0 + random.random())              # somewhere in start-up (enable, brakes opening)
-        proc.send_signal(signal.SIGTERM)
+        t_end = time.monotonic() + START_TIMEOUT
+        while time.monotonic() < t_end:
+            msg = bus.recv(0.1)
+            if msg is not None and seen(msg.arbitration_id, bytes(msg.data)):
+                proc.send_signal(signal.SIGTERM)
+                break
+        else:
+            pytest.fail("the daemon's start-up never showed the frame waited for")
         code, out, err = finish(proc)
     finally:
+        bus.shutdown()
         sim.stop()
+    return code, out, err
+
+
+def test_sigterm_during_start_up_before_enable(tmp_path):
+    # at the first NMT "enter pre-operational" (configure starts): the drives are never enabled
+    code, _out, err = _sigterm_when(tmp_path, lambda cob, data: cob == 0x000 and data[:1] == b"\x80")
     assert code == 0, err
-    try:
-        run = read_log(log_files(out))
-    except LogFormatError as exc:                      # before enable: no tick ran
-        assert "no /stoftsmc/cycle messages" in str(exc)
-        ev, n = [e for e in _no_tick_log(tmp_path / "logs") if e["kind"] == "state"], 0
-    else:
-        check_records(run)
-        ev, n = state_events(run), run.n
-        assert np.all(run.cycles["tau"][-1] == 0.0)
-        # held where it started: the stop holds the reference's start, brakes close, ramp
-        assert np.abs(run.cycles["e1"]).max() < np.radians(0.5)
-        _ramp_holds(run)
-    assert ev[-1]["data"]["state"] == "STOPPED" and "SIGTERM" in next(
-        e for e in ev if e["data"]["state"] != "RUN")["reason"]
-    _row("SIGTERM during start-up", "next tick" if n else "before enable", "controlled stop" if n else
-         "never enabled", f"yes, {n} records", code)
+    ev = [e for e in _no_tick_log(tmp_path / "logs") if e["kind"] == "state"]
+    assert [e["data"]["state"] for e in ev] == ["STOPPED"] and "SIGTERM during start-up" in ev[0]["reason"], ev
+    _row("SIGTERM during start-up (configure)", "before enable", "never enabled", "yes, 0 ticks", code)
+
+
+def test_sigterm_during_start_up_while_the_brakes_open(tmp_path):
+    # at the first RPDO1 with controlword "enable operation" (0x000F): enabled, brakes opening (2 s)
+    code, out, err = _sigterm_when(tmp_path, lambda cob, data: 0x201 <= cob <= 0x27F and len(data) == 4
+                                   and int.from_bytes(data[:2], "little") & 0x8F == 0x0F)
+    assert code == 0, err
+    run = read_run(code, out, err)
+    check_records(run)
+    ev = state_events(run)
+    assert [e["data"]["state"] for e in ev] == ["RUN", "STOPPING", "STOPPED"], ev
+    assert "brakes opening (signal)" in ev[0]["reason"] and "SIGTERM" in ev[1]["reason"]
+    assert np.all(run.cycles["tau"][-1] == 0.0)
+    # held where it started: the stop holds the reference's start, brakes close, ramp
+    assert np.abs(run.cycles["e1"]).max() < np.radians(0.5)
+    _ramp_holds(run)
+    _row("SIGTERM during start-up (brakes opening)", "next tick", "controlled stop", f"yes, {run.n} records", code)

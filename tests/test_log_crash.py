@@ -27,7 +27,7 @@ def _wait_gone(pid: int, timeout: float = 20.0) -> None:
     raise AssertionError(f"process {pid} still alive")
 
 
-def test_sigkilled_writer_leaves_ticks_up_to_one_second_before_kill(tmp_path):
+def test_sigkilled_writer_leaves_every_tick_that_was_on_disk(tmp_path):
     path = tmp_path / "killed.mcap"
     lg = CycleLogger(path, {"case": "kill"}, flush_s=0.25).start()
     t0 = time.monotonic()
@@ -40,7 +40,8 @@ def test_sigkilled_writer_leaves_ticks_up_to_one_second_before_kill(tmp_path):
         delay = t0 + k * H - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-    committed_before_kill = k - 1
+    # what is on disk before the kill (whole chunks): a SIGKILL must lose none of it
+    on_disk = int(read_log([path], allow_truncated=True).cycles["tick"][-1])
     os.kill(lg.writer_pid, signal.SIGKILL)
     with pytest.raises(RuntimeFault, match="log-recover"):
         lg.close()
@@ -49,7 +50,7 @@ def test_sigkilled_writer_leaves_ticks_up_to_one_second_before_kill(tmp_path):
     run = read_log([path], allow_truncated=True)
     last = int(run.cycles["tick"][-1])
     assert run.truncated == [str(path)]
-    assert committed_before_kill - last <= 1000, f"lost {committed_before_kill - last} ticks (> 1 s)"
+    assert last >= on_disk, f"the kill lost ticks {last + 1}..{on_disk} that were on disk"
     assert (run.cycles["tick"] == np.arange(last + 1)).all()
 
 

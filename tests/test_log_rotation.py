@@ -38,9 +38,22 @@ def test_time_rotation_series_reads_back_as_one(tmp_path):
 
 
 def test_size_rotation_loses_and_duplicates_nothing(tmp_path):
-    files = _run(str(tmp_path), 4000, rotate_mb=0.02,
-                 flush_s=0.005)
-    assert len(files) >= 3
+    # 8 batches of 500 ticks, each waited on until the writer has written it out (a new file or a
+    # bigger one on disk): size rotation acts per chunk, so the chunks are there to rotate at
+    with CycleLogger(str(tmp_path), {"case": "rot"}, drop_when_full=False, rotate_mb=0.02, flush_s=0.005) as lg:
+        for k in range(4000):
+            lg.record["tick"][0], lg.record["t"][0] = k, k * H
+            lg.record["q"][0] = k
+            lg.commit()
+            if k % 500 == 499:
+                before = {p.name: p.stat().st_size for p in tmp_path.iterdir()}
+                t_end = time.monotonic() + 30
+                while {p.name: p.stat().st_size for p in tmp_path.iterdir()} == before and time.monotonic() < t_end:
+                    time.sleep(0.005)
+    files = lg.close()
+    assert len(files) >= 2     # (here: 5; compressed, a 500-tick chunk of this data is ~6 kB)
+    # a file closes at the first chunk that takes it to rotate_mb: all but the last reach it
+    assert all(os.path.getsize(f) >= 0.02e6 for f in files[:-1])
     run = read_log(files)
     assert (run.cycles["tick"] == np.arange(4000)).all()
 

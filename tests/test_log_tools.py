@@ -29,11 +29,14 @@ ROS_TOPICS = {"/stoftsmc/cycle", "/stoftsmc/block", "/stoftsmc/config", "/stofts
 @pytest.fixture(scope="module")
 def daemon_log(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("daemonlog")
-    config = daemon_config(tmp, **{"log.level": "compact", "log.view_hz": round(1 / E2E_H)})
+    # PD + gravity and the fault matrix's thresholds (tests/test_fault_matrix.py): a loaded shared host
+    # keeps feedback stale; this log is about the format, its run must end as asked (exit 0)
+    config = daemon_config(tmp, **{"log.level": "compact", "log.view_hz": round(1 / E2E_H),
+                                   "controller.law": "pd-gravity", "safety.feedback_missing_ticks": 150,
+                                   "safety.overrun_ticks": 1_000_000})
     code, out, err, run = run_pair(tmp, config, run_options=("--duration", 0.5))
     assert len(run.files) == 1, out
-    # A stall fault of the lockstep simulated drive on a loaded host still leaves a complete log.
-    assert code in (0, 1), err
+    assert code == 0, err
     return Path(run.files[0]), run
 
 

@@ -52,7 +52,10 @@ def test_dead_writer_is_detected_and_the_rest_is_salvaged(tmp_path):
     whole = read_log(files, allow_truncated=True)
     ticks = whole.cycles["tick"]
     assert ticks[0] == 0 and ticks[-1] == 799 and (np.diff(ticks) > 0).all()
-    lost = 800 - len(ticks)
-    assert lost <= 250, f"{lost} ticks lost"  # what the writer had taken but not flushed (~flush_s + a poll)
+    # what the writer had taken but not flushed is lost, as one range: file 1 holds 0..a, the salvage a+1+gap..799
+    first = read_log([files[0]], allow_truncated=True).cycles["tick"]
+    assert (first == np.arange(len(first))).all()
+    assert (tail.cycles["tick"] == np.arange(tail.cycles["tick"][0], 800)).all()
+    assert len(ticks) == len(first) + len(tail.cycles["tick"])
     resume = tail.meta["resume"]  # the state after the last row the dead writer took
     assert resume["after_tick"] == tail.cycles["tick"][0] - 1 and resume["state"][0][0] == resume["after_tick"]

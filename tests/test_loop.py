@@ -23,10 +23,11 @@ def test_deadlines_are_absolute_and_do_not_drift():
         late = tk.wait()
         assert late >= 0                       # never woken before the deadline
         assert tk.deadline_ns == t0 + tk.k * 2 * MS
+        work_end = time.monotonic_ns()
         tk.finish()
-    # 50 ticks of 2 ms end at t0 + 100 ms plus one wake-up latency, not 50 latencies.
+        assert tk.deadline_ns > work_end       # the next deadline is ahead: late ticks skipped, not bursted
+    # every deadline on the t0 + k·period grid: executed and skipped ticks account for all of them
     assert tk.deadline_ns == t0 + (tk.ticks + tk.missed) * 2 * MS
-    assert time.monotonic_ns() - t0 < 100 * MS + 40 * MS
 
 
 def test_overrun_skips_ceil_of_lag_and_never_bursts():
@@ -37,16 +38,20 @@ def test_overrun_skips_ceil_of_lag_and_never_bursts():
     tk.wait()                                   # tick 1
     k_before, over_before, missed_before = tk.k, tk.overruns, tk.missed   # a noisy host may overrun tick 0
     time.sleep(0.0071)                          # 7.1 ms of work in a 2 ms period
+    work_end = time.monotonic_ns()
     skipped = tk.finish()
     # work ended ~5.1 ms after tick 2's deadline (lag ~5.1 ms + wake latency) -> skip >= 3
     assert skipped >= 3
     assert tk.k == k_before + 1 + skipped
     assert tk.overruns == over_before + 1 and tk.missed == missed_before + skipped and tk.consecutive_overruns >= 1
-    assert tk.deadline_ns >= time.monotonic_ns() - 1 * MS   # next deadline is not in the past
+    assert tk.deadline_ns > work_end            # next deadline is not in the past
+    k_next = tk.k
     tk.wait()
-    assert tk.late_ns < 2 * MS                  # next wake is on time: no burst of late ticks
-    tk.finish()
-    assert tk.consecutive_overruns == 0
+    assert tk.k == k_next                       # the next tick run is the first one ahead: no burst of late ticks
+    if tk.finish() == 0:                        # a tick that ended in time resets the count (a loaded host
+        assert tk.consecutive_overruns == 0     # may overrun this one too: then the count goes on)
+    else:
+        assert tk.consecutive_overruns == 2
 
 
 def test_ceil_arithmetic_exact_multiple():
@@ -54,8 +59,9 @@ def test_ceil_arithmetic_exact_multiple():
     tk.start(time.monotonic_ns() - 10 * MS)     # tick 0 was due 10 ms ago
     tk.wait()                                   # returns at once
     assert tk.late_ns >= 10 * MS
+    work_end = time.monotonic_ns()
     skipped = tk.finish()
-    assert tk.deadline_ns > time.monotonic_ns() - MS and skipped >= 9
+    assert tk.deadline_ns > work_end and skipped >= 10     # due 10 ms ago, period 1 ms: 10 deadlines passed
 
 
 def test_wait_survives_signals():

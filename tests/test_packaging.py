@@ -91,7 +91,10 @@ def _requirements_closure(names: set[str]) -> set[str]:
 
 
 def test_the_daemon_runs_without_the_extras_and_imports_only_declared_dependencies(tmp_path):
-    config = daemon_config(tmp_path)
+    # PD + gravity and the fault matrix's thresholds (tests/test_fault_matrix.py): a loaded shared host
+    # keeps feedback stale, which this test (about imports) must not turn into a fault exit
+    config = daemon_config(tmp_path, **{"controller.law": "pd-gravity", "safety.feedback_missing_ticks": 150,
+                                        "safety.overrun_ticks": 1_000_000})
     sim = _blocked(tmp_path, "simdrive", "--config", config)
     try:
         line = _readline(sim.stdout, START_TIMEOUT)
@@ -101,7 +104,7 @@ def test_the_daemon_runs_without_the_extras_and_imports_only_declared_dependenci
     finally:
         sim.send_signal(signal.SIGINT)      # not SIGTERM: that ends it without running atexit
         sim.communicate(timeout=30)
-    assert run.returncode in (0, 1), err          # 1: a stall fault of the lockstep simulated drive
+    assert run.returncode == 0, err
     assert "needs" not in err and "Traceback" not in err
     for verb in ("run", "simdrive"):
         mods = json.loads((tmp_path / f"modules-{verb}.json").read_text())

@@ -12,6 +12,7 @@ import pytest
 from tests.test_drivers_contract import (  # noqa: F401 - collected here with this module's transport
     far,
     rig_factory,
+    test_a_start_up_pause_longer_than_the_consumer_time_does_not_fault,
     test_configure_enable_exchange_disable,
     test_drive_fault_mid_run_is_an_event_in_its_tick_and_a_fault_flag,
     test_far_side_crash_mid_run_shows_as_missing,

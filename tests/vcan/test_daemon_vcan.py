@@ -41,7 +41,7 @@ VCAN_H = 0.05
 # the first tick); in the loop only sync() heartbeats, and the guest's stalls of a 50 ms tick under
 # load are long. These tests are about the protocol on SocketCAN, not the consumer time.
 GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 10000}
-BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg
+BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg measured; the bound is 2.4x it (<= 3x)
 
 
 def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):

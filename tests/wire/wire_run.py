@@ -16,8 +16,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from stoftsmc_daemon.log import read_log
-
 from . import cia_decoder as cia
 from .capture import Capture
 
@@ -96,7 +94,7 @@ class WireRun:
 def capture_run(tmp_path: Path, config: Path, sim_options=(), run_options=(), start_sim=None, start_daemon=None,
                 finish=None):
     """Sniffers on every channel, then simdrive + daemon to completion: (code, out, err, WireRun)."""
-    from tests.test_daemon_e2e import Sim, log_files
+    from tests.test_daemon_e2e import Sim, read_run
     from tests.test_daemon_e2e import finish as _finish
     from tests.test_daemon_e2e import start_daemon as _start
 
@@ -106,8 +104,7 @@ def capture_run(tmp_path: Path, config: Path, sim_options=(), run_options=(), st
             code, out, err = (finish or _finish)((start_daemon or _start)(config, tmp_path / "logs", *run_options))
         finally:
             sim.stop()
-    run = read_log(log_files(out))
-    return code, out, err, WireRun(cap, run, config)
+    return code, out, err, WireRun(cap, read_run(code, out, err), config)
 
 
 def stale(run) -> np.ndarray:
