@@ -15,8 +15,11 @@ wake-up of each receiver); receivers still get them one ``recv`` at a time, and 
     can.Bus(interface="localcan", channel="can0", receive_own_messages=False)
     python -m can.logger -i localcan -c can0
 
-Frame timestamps are ``time.monotonic()`` at receipt. The bus does not model arbitration or
-bandwidth (check-config's bus-load model does that).
+Received frames follow python-can's conventions: ``timestamp`` is absolute (epoch) time at receipt,
+``time.time()``, so ``can.logger`` files carry real dates; ``is_rx`` is False only for a node's own
+echo (``receive_own_messages``); ``channel`` is the channel name; a lost-frames report is a SocketCAN
+error frame. ``send_periodic`` is python-can's threaded cyclic sender over :meth:`send` (thread-safe).
+The bus does not model arbitration or bandwidth (check-config's bus-load model does that).
 """
 
 from __future__ import annotations
@@ -182,7 +185,7 @@ class LocalCanBus(can.BusABC):
                 if not data:                        # that node left or died
                     self._forget(conn)
                     continue
-                if self._parse(data, time.monotonic()):
+                if self._parse(data, time.time()):
                     self._pending_sock = conn
                     return self._pop(), False
                 conn.recv(1, socket.MSG_DONTWAIT)  # not a localcan packet: discard
@@ -238,7 +241,7 @@ class LocalCanBus(can.BusABC):
         if last_nonce == nonce and seq != (last_seq + 1) & 0xFFFFFFFF:
             self.rx_lost += (seq - last_seq - 1) & 0xFFFFFFFF
             out.append(can.Message(timestamp=t, arbitration_id=_CAN_ERR_CRTL, is_extended_id=False,
-                                   is_error_frame=True, dlc=8, channel=ch,
+                                   is_error_frame=True, dlc=8, channel=ch, is_rx=True,
                                    data=bytes((0, _CAN_ERR_CRTL_RX_OVERFLOW, 0, 0, 0, 0, 0, 0))))
         rx = slot != self._slot
         while off + size <= end:

@@ -207,6 +207,7 @@ def test_node_that_stops_reading_loses_frames_and_is_told(channel, buses):
     sender.send(can.Message(arbitration_id=0x300, data=n.to_bytes(4, "little"), is_extended_id=False))
     err, nxt = _frames(stalled, 2)
     assert err.is_error_frame and err.arbitration_id == 0x004 and err.data[1] == 0x01
+    assert err.channel == channel and err.is_rx and abs(err.timestamp - time.time()) < 60   # epoch time
     assert int.from_bytes(nxt.data, "little") == n and stalled.rx_lost == 5
 
 
@@ -296,3 +297,25 @@ def _members_unlocked(channel: str) -> int:
 
     with open(registry_path(channel), "rb") as f:
         return struct.unpack("<8sQQ", f.read(24))[2]
+
+
+def test_python_can_conventions_timestamp_is_rx_channel(channel, buses):
+    """python-can: Message.timestamp is absolute (epoch) time; is_rx False only for the own echo."""
+    a, b = buses(channel, receive_own_messages=True), buses(channel)
+    t0 = time.time()
+    a.send(can.Message(arbitration_id=0x181, data=b"\x01", is_extended_id=False))
+    got, echo = b.recv(WAIT_S), a.recv(WAIT_S)
+    t1 = time.time()
+    assert t0 <= got.timestamp <= t1 and t0 <= echo.timestamp <= t1      # epoch seconds, not monotonic
+    assert got.is_rx and not echo.is_rx and got.channel == echo.channel == channel
+
+
+def test_send_periodic_sends_until_stopped(channel, buses):
+    a, b = buses(channel), buses(channel)
+    task = a.send_periodic(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False), 0.01)
+    got = _frames(b, 5)
+    task.stop()
+    assert [m.arbitration_id for m in got] == [0x080] * 5
+    while b.recv(0.1) is not None:        # what was on its way when stopped
+        pass
+    assert b.recv(0.3) is None            # stopped: nothing more
