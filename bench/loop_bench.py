@@ -10,7 +10,10 @@ and priority (SCHED_FIFO 50, mlockall). Per bus it prints median / p99 / p99.9 /
 - the daemon's own work: feedback received to setpoints sent (``latency_ns``),
 - wake-up lateness (``wake_late_ns``) and cyclictest's at the same percentiles,
 and the ticks on time (:mod:`stoftsmc_daemon.tick_report`: executed with fresh feedback and
-not after an overrun, over every tick of the span). Asserts nothing.
+not after an overrun, over every tick of the span). The headline figure is a ratio: the share
+of ticks the daemon lost against the share a two-thread cyclictest, run at the same time, would
+have lost by its own late wake-ups (each wake-up later than 0.6 ms costs ceil(latency / 1 ms)
+ticks). Asserts nothing.
 
     python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast] [--law pd-gravity] [--pin]
 
@@ -67,7 +70,8 @@ def _cyclictest(seconds: float, interval_us: int):
     exe = shutil.which("cyclictest")
     if exe is None:
         return None, "cyclictest not installed (apt-get install -y --no-install-recommends rt-tests)"
-    cmd = [exe, "-m", "-p", "50", "-t", "1", "-i", str(interval_us), "-D", f"{int(seconds)}s", "-q", "-h", "20000"]
+    # two threads, as the loop has two real-time processes at 1 kHz (the daemon, the simulated drive)
+    cmd = [exe, "-m", "-p", "50", "-t", "2", "-i", str(interval_us), "-D", f"{int(seconds)}s", "-q", "-h", "20000"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), " ".join(cmd)
 
 
@@ -80,15 +84,27 @@ def _ticks_lost(counts: dict[int, int], late_us: float = 600.0, period_us: float
     return lost / total if total else None
 
 
-def _histogram(text: str) -> dict[int, int]:
-    """cyclictest -h output: lines 'US COUNT' -> {us: count}."""
-    counts = {}
+def _histograms(text: str) -> list[dict[int, int]]:
+    """cyclictest -h output: lines 'US COUNT_THREAD0 COUNT_THREAD1 ...' -> one {us: count} per thread."""
+    per: list[dict[int, int]] = []
     for line in text.splitlines():
         if line.startswith("#") or not line.strip():
             continue
         parts = line.split()
         if len(parts) >= 2 and parts[0].isdigit():
-            counts[int(parts[0])] = int(parts[1])
+            while len(per) < len(parts) - 1:
+                per.append({})
+            for t, n in enumerate(parts[1:]):
+                per[t][int(parts[0])] = int(n)
+    return per
+
+
+def _histogram(text: str) -> dict[int, int]:
+    """All threads' samples together: {us: count}."""
+    counts: dict[int, int] = {}
+    for h in _histograms(text):
+        for us, n in h.items():
+            counts[us] = counts.get(us, 0) + n
     return counts
 
 
@@ -105,7 +121,8 @@ def _hist_percentiles(text: str) -> tuple[np.ndarray, int] | None:
     n = np.array([counts[u] for u in us])
     cdf = np.cumsum(n) / n.sum()
     pct = np.array([us[np.searchsorted(cdf, p / 100.0)] if p < 100 else us[n > 0].max() for p in PCTS])
-    mx = [int(line.split(":")[1].split()[0]) for line in text.splitlines() if line.startswith("# Max Latencies")]
+    mx = [max(int(v) for v in line.split(":")[1].split()) for line in text.splitlines()
+          if line.startswith("# Max Latencies")]
     if mx:
         pct[-1] = max(pct[-1], mx[0])
     return pct.astype(float), overflow
@@ -175,10 +192,17 @@ def _run(interface: str, seconds: float, tmp: Path, law: str | None, pin: bool) 
         print("| ratio daemon / cyclictest | " + " | ".join(
             f"{o / max(v, 1.0):.2f}" for o, v in zip(ours, pct)) + " |")
         print(f"\ncyclictest: {ct_cmd} ({overflow} samples over 20 ms)")
-        lost = _ticks_lost(_histogram(ct_out))
-        if lost is not None:
-            print(f"cyclictest's own wake-ups later than 0.6 ms would cost {lost * 100:.2f} % of 1 ms ticks "
-                  "(one thread, one CPU: the host's floor for one real-time process)")
+        per = [x for x in (_ticks_lost(h) for h in _histograms(ct_out)) if x is not None]
+        rep = tick_report(c)
+        ours_lost = 1.0 - rep.on_time / rep.span if rep.span else float("nan")
+        if per:
+            floor = float(np.mean(per))
+            print(f"cyclictest's own wake-ups later than 0.6 ms would cost {floor * 100:.2f} % of 1 ms ticks "
+                  f"(mean of its {len(per)} threads: " + ", ".join(f"{x * 100:.2f} %" for x in per)
+                  + "; the host's floor for a real-time process beside another)")
+            ratio = ours_lost / floor if floor > 0 else float("inf")
+            print(f"ticks lost: daemon {ours_lost * 100:.2f} % of {rep.span} ticks against cyclictest's "
+                  f"{floor * 100:.2f} % in the same run: ratio {ratio:.2f} (goal <= 1.5)")
     print(f"log: {files[0]}\n")
     return 0
 
