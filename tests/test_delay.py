@@ -84,6 +84,47 @@ def test_shipped_default_law_is_stable_at_the_shipped_delay_and_lambda_zero_is_n
         assert rep0["sto-ftsmc-dc"][1]["verdict"] == "stable"   # the compensated default at lambda = 0 too
 
 
+def _sto_law_radius(h, c1, lam, L3, L4, d):
+    """Spectral radius of the paper's STO laws' loop (STO-LSMC; STO-FTSMC's linear part is it with FTSMC's
+    C1) at a d-tick delay: the largest |root| of its characteristic polynomial, the loop written out here
+    from eqs. 7, 12/13 and 33 (not with control/delay.py's builder). v = u + disturbance (it cancels):
+
+        v(k)  = [(1 + h c1 − λ) e2 + (1 − λ) c1 e1] / h + x̃3
+        e1'   = e1 + h e2,        e2' = e2 − h v(k − d)
+        x̃2'  = (1 − L3) x̃2 + h x̃3 + h (v(k − d) − v(k)),        x̃3' = x̃3 − L4 x̃2
+
+    states [e1, e2, v(k−1) .. v(k−d), x̃2, x̃3]."""
+    n = 4 + d
+    i2, i3 = 2 + d, 3 + d
+    v = np.zeros(n)
+    v[0], v[1], v[i3] = (1 - lam) * c1 / h, (1 + h * c1 - lam) / h, 1.0
+    acting = v if d == 0 else np.eye(n)[1 + d]
+    A = np.zeros((n, n))
+    A[0, 0], A[0, 1] = 1.0, h
+    A[1] = np.eye(n)[1] - h * acting
+    if d:
+        A[2] = v
+        for j in range(1, d):
+            A[2 + j, 1 + j] = 1.0
+    A[i2] = (1 - L3) * np.eye(n)[i2] + h * np.eye(n)[i3] + h * (acting - v)
+    A[i3] = np.eye(n)[i3] - L4 * np.eye(n)[i2]
+    return float(np.abs(np.roots(np.poly(A))).max())
+
+
+def _tuned():
+    """ur5.yaml's h, relaxation and tuned STO-FTSMC gains, read from the file."""
+    y = yaml.safe_load(UR5.read_text())
+    g = y["gains"][y["controller"]["gains"]]
+    return dict(h=y["h"], c1=g["ftsmc"]["C1"], L3=g["sto"]["L3"], L4=g["sto"]["L4"]), y["controller"]["relaxation"]
+
+
+def test_the_hand_written_loop_matches_the_lambda_and_c1_poles_without_delay():
+    # d = 0: eig = {λ, 1 − h c1} ∪ eig([[1 − L3, h], [−L4, 1]]) (see above); L3 = 0.7, L4 = 200:
+    # z² − 1.3 z + (0.3 + 0.2) = 0 -> |z|² = 0.5; so the radius is max(λ, 0.8, 0.7071) = 0.8 for λ < 0.8
+    p, _lam = _tuned()
+    assert _sto_law_radius(lam=0.0, d=0, **p) == pytest.approx(0.8, abs=1e-12)
+
+
 def test_check_config_prints_the_delay_table_and_flags_an_unstable_default(tmp_path, capsys):
     assert main(["check-config", str(UR5)]) == 0
     out = capsys.readouterr().out
@@ -95,7 +136,9 @@ def test_check_config_prints_the_delay_table_and_flags_an_unstable_default(tmp_p
     bad.write_text(yaml.safe_dump(data))
     assert main(["check-config", str(bad)]) == 0     # a report, not a validation error
     out = capsys.readouterr().out
-    assert "configured law sto-ftsmc at the controller's delay 1: radius 1.1306, UNSTABLE" in out
+    p, _lam = _tuned()
+    r = _sto_law_radius(lam=0.0, d=1, **p)
+    assert r > 1.0 and f"configured law sto-ftsmc at the controller's delay 1: radius {r:.4f}, UNSTABLE" in out
 
 
 def test_unmodelled_inertia_destabilises_the_compensated_loop_at_low_lambda():
@@ -114,7 +157,9 @@ def test_check_config_json_has_the_delay_radii(tmp_path, capsys):
     doc = json.loads(out.read_text())
     row = doc["delay"]["sto-ftsmc"]
     assert set(row) == {"0", "1", "2"}
-    assert row["1"]["verdict"] == "stable" and row["1"]["max"] == pytest.approx(0.936, abs=1e-3)
+    p, lam = _tuned()
+    assert row["1"]["verdict"] == "stable" and row["1"]["max"] == pytest.approx(_sto_law_radius(lam=lam, d=1, **p),
+                                                                                abs=1e-9)
     assert len(row["1"]["radius"]) == 6 and doc["delay"]["dem-ftsmc"]["1"]["verdict"] == "unstable"
 
 
@@ -127,5 +172,7 @@ def test_the_registered_compensated_laws_carry_the_compensated_loop():
     cfg = load_config(UR5)
     rep = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6),
                          {n: LAWS[n].linear for n in ("sto-ftsmc", "sto-ftsmc-dc")})
-    assert [round(rep["sto-ftsmc"][d]["max"], 3) for d in D.DELAYS] == [0.8, 1.131, 1.312]
+    p, _lam = _tuned()
+    assert [rep["sto-ftsmc"][d]["max"] for d in D.DELAYS] == pytest.approx(
+        [_sto_law_radius(lam=0.0, d=d, **p) for d in D.DELAYS], abs=1e-9)      # 0.8, 1.131, 1.312
     assert [round(rep["sto-ftsmc-dc"][d]["max"], 3) for d in D.DELAYS] == [0.8, 0.8, 0.8]
