@@ -170,6 +170,10 @@ def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
     threshold + 2 records of the first record the cause shows in (records = SYNCs: skipped ticks do not count)."""
     code, err, w = _wired(tmp_path, sim_options)
     run = w.run
+    if code == 0 and not (w.sync0 + run.cycles["tick"] == AT).any():
+        # the simulated drive keys injections by its exact plant tick (drivers/simdrive.py): a SYNC after
+        # skipped ticks advances it by several periods, past AT, and the injection never fires
+        pytest.xfail(f"plant tick {AT} skipped by an overrun: the simulated drive's injection did not fire")
     assert code == 1, err
     ev, last = _fault(run, err, cause)
     i_f = run.n - 1
@@ -443,7 +447,7 @@ def test_disk_filling_mid_run(tmp_path):
     last = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else ""
     _row("disk full mid-run", f"tick {stopping['tick']}", "controlled stop", f"yes, {run.n} records",
          f"{r.returncode} ({last or 'no message'})")
-    assert r.returncode in (0, 1) and "Traceback" not in r.stderr
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr      # the controlled stop exits 0
 
 
 def _sigterm_when(tmp_path, seen):

@@ -53,14 +53,15 @@ def _unshare_works() -> bool:
 
 
 def _tmpfs_way() -> str | None:
-    """How this host gives a test a small real file system: "unshare" (a private mount namespace, no root
-    needed), "mount" (root: a real tmpfs mount, e.g. CI where user namespaces are off), or None."""
-    forced = os.environ.get("STOFTSMC_TEST_TMPFS")          # "mount": try the root path where both work
-    if forced == "mount" and os.geteuid() == 0:
+    """How this host gives a test a small real file system: "mount" (root: a real tmpfs mount, whose
+    processes keep their real-time priority; e.g. CI where user namespaces are off), "unshare" (a
+    private mount namespace, no root needed), or None. ``STOFTSMC_TEST_TMPFS=unshare`` prefers unshare."""
+    root = os.geteuid() == 0 and shutil.which("mount") is not None
+    if root and os.environ.get("STOFTSMC_TEST_TMPFS") != "unshare":
         return "mount"
     if _unshare_works():
         return "unshare"
-    return "mount" if os.geteuid() == 0 and shutil.which("mount") else None
+    return "mount" if root else None
 
 
 needs_tmpfs = pytest.mark.skipif(_tmpfs_way() is None, reason="neither unprivileged mount namespaces (unshare -rm) "

@@ -141,10 +141,10 @@ def test_enable_and_disable_walk_tables_28_and_30(wire):
 
 @pytest.mark.slow
 def test_each_tpdo1_position_is_the_logged_q(wire):
-    """A record with every drive's feedback in (not stale) logs the positions the TPDO1s of its SYNC carried.
-
-    (A loaded host's simulated drive may answer a late SYNC late or not at all: that record is stale.)
-    """
+    """The positions logged in records with every drive's feedback in (not stale) are the drive's TPDO1
+    positions decoded, in the drive's own order (a subsequence of them: a loaded host's simulated drive
+    may answer a late SYNC late or not at all, and a listener reads two senders' frames in either order,
+    so the frames are matched per drive, not by their place between SYNCs)."""
     run = wire.run
     q = run.cycles["q"]
     rows = np.nonzero(~stale(run))[0]
@@ -152,7 +152,10 @@ def test_each_tpdo1_position_is_the_logged_q(wire):
     for d in wire.drives:
         od = wire.od(d)
         cob, _ = od.pdo("TPDO1")
+        pos = [wire.position_rad(d, od.decode_pdo("TPDO1", data)[0x6064])
+               for c, data in wire.cap.frames[d.channel] if c == cob]
+        p = 0
         for i in rows:
-            seen = [wire.position_rad(d, od.decode_pdo("TPDO1", data)[0x6064])
-                    for c, data in wire.tick_frames(d.channel, int(i), before=len(wire.drives)) if c == cob]
-            assert q[i, d.joint] in seen, (int(i), d.joint, q[i, d.joint], seen)
+            while p < len(pos) and pos[p] != q[i, d.joint]:
+                p += 1
+            assert p < len(pos), f"record {i}: joint {d.joint + 1}'s q {q[i, d.joint]!r} rad: no TPDO1 after the last"

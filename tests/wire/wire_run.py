@@ -61,16 +61,14 @@ class WireRun:
     def od(self, d: Drive) -> cia.NodeDictionary:
         return cia.replay_sdo(self.cap.frames[d.channel], d.node)[0]
 
-    def tick_frames(self, ch: str, i: int, before: int = 0) -> list[tuple[int, bytes]]:
-        """The frames between record i's SYNC and the next SYNC on channel ``ch``.
-
-        ``before``: also that many frames before the SYNC. A listener gets each sender's frames in
-        order, but two senders' in either order: a drive's answer may be read just before the SYNC.
-        """
+    def tick_frames(self, ch: str, i: int) -> list[tuple[int, bytes]]:
+        """The frames between record i's SYNC and the next SYNC on channel ``ch``. Only the master's own
+        frames among them are surely that tick's: a listener reads each sender's frames in order, but
+        two senders' in either order."""
         s = self.syncs[ch]
         k = self.sync0 + i
         end = s[k + 1] if k + 1 < len(s) else len(self.cap.frames[ch])
-        return self.cap.frames[ch][max(0, s[k] + 1 - before):end]
+        return self.cap.frames[ch][s[k] + 1:end]
 
     def rpdo1(self, d: Drive, i: int) -> dict[int, int]:
         """Record i's RPDO1 to drive ``d`` decoded under the mapping its SDO set-up wrote ({index: value})."""
