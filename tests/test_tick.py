@@ -8,6 +8,7 @@ whole :class:`Daemon` in-process through its ``master_factory``.
 
 from __future__ import annotations
 
+import math
 import tracemalloc
 from types import SimpleNamespace
 
@@ -115,6 +116,23 @@ def test_drive_leaving_its_enabled_state_faults_in_that_tick(model):
     assert rig.until_final()[-1] == 7
     assert rig.safety.cause == Cause.NOT_ENABLED and rig.safety.reason == "joint 5 left its enabled state: fake drive 4 state"
     assert np.all(rig.log[-1]["current"] == 0.0)
+
+
+@pytest.mark.parametrize("action, cause", [
+    (("v", 1, 4.0), Cause.OVERSPEED),            # UR5 joint 2's URDF limit: 3.15 rad/s
+    (("v", 4, -math.inf), Cause.NON_FINITE),
+    (("q", 2, math.nan), Cause.NON_FINITE),
+])
+def test_overspeed_and_non_finite_feedback_zero_the_current_in_that_tick(model, action, cause):
+    """The master's input (what collect() hands the tick) at tick 6: the fault record is tick 6's, its tau and
+    current are 0, the drives got the zero-and-quick-stop in that tick and no torque was written."""
+    rig = Rig(model, {6: [action]})
+    assert rig.until_final()[-1] == 6
+    assert rig.safety.cause == cause and rig.safety.since_tick == 6
+    assert rig.master.quick_stops == [6] and len(rig.master.written) == 6
+    last = rig.log[-1]
+    assert last["tick"] == 6 and last["flags"] & FLAG_FAULT
+    assert np.all(last["tau"] == 0.0) and np.all(last["current"] == 0.0) and np.all(rig.master.current == 0.0)
 
 
 def test_missing_feedback_flags_stale_then_faults_after_n_ticks(model):
