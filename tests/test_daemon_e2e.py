@@ -422,7 +422,9 @@ def test_silenced_drive_faults_after_n_ticks_with_zero_current(tmp_path):
 
 @pytest.mark.slow
 def test_killed_simulated_drive_faults(tmp_path):
-    config = daemon_config(tmp_path)
+    # PD + gravity: the shipped law ends in an overspeed fault when a loaded host keeps feedback stale
+    # (tests/test_fault_matrix.py); this test is about the dead drive's detection
+    config = daemon_config(tmp_path, **{"controller.law": "pd-gravity"})
     code, _out, err, run = run_pair(tmp_path, config, sim_options=("--exit-at", "200"), run_options=("--duration", 10))
     assert code == 1
     assert "no feedback" in err.strip().splitlines()[-1]
@@ -431,11 +433,17 @@ def test_killed_simulated_drive_faults(tmp_path):
     print(f"simdrive killed at its tick 200: fault at daemon tick {rec['tick']}, "
           f"{fault['data']['sync'] - 200} SYNCs later")
     assert fault["data"]["cause"] == "FEEDBACK_MISSING"
-    # within feedback_missing_ticks + 2 records of the first SYNC the dead drive did not answer
+    # after feedback_missing_ticks records without feedback (the stale run ending in the fault: at least
+    # that many), and within that + 2 records of the first SYNC at the drive's tick 200 (it may die a
+    # SYNC or two before: it answers a SYNC before moving its arm over the next period)
     n_missing = run.config["config"]["safety"]["feedback_missing_ticks"]
+    flags = run.cycles["flags"]
+    s0 = _i
+    while s0 > 0 and flags[s0 - 1] & FLAG_STALE_FEEDBACK:
+        s0 -= 1
     sync0 = int(state_events(run)[0]["data"]["sync"])
     first = int(np.argmax(sync0 + run.cycles["tick"] >= 200))
-    assert n_missing <= _i - first + 1 <= n_missing + 2, (first, _i, n_missing)
+    assert _i - s0 + 1 >= n_missing and _i - first + 1 <= n_missing + 2, (s0, first, _i, n_missing)
 
 
 @pytest.mark.slow
@@ -510,7 +518,7 @@ def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
     fault them (EMCY 0x8130, torque off) within heartbeat_consumer_ms."""
     import can
 
-    config = daemon_config(tmp_path)
+    config = daemon_config(tmp_path, **{"controller.law": "pd-gravity"})     # as above: not an overspeed first
     cfg = yaml.safe_load(config.read_text())
     timeout_ms = cfg["bus"]["heartbeat_consumer_ms"]
     sim = Sim(config)
