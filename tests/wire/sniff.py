@@ -16,8 +16,6 @@ import sys
 
 import can
 
-import stoftsmc_drivers.localcan  # noqa: F401 - registers the interface when not installed
-
 
 def main() -> int:
     channel, out = sys.argv[1], sys.argv[2]
