@@ -29,7 +29,6 @@ import pytest
 import yaml
 
 from stoftsmc_daemon.config import load_config, load_config_data
-from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from tests.helpers.daemon_run import (
     E2E_H,
@@ -44,7 +43,7 @@ from tests.helpers.daemon_run import (
     drive_tick,
     fault_record,
     finish,
-    log_files,
+    read_run,
     run_pair,
     stall_fault,
     start_daemon,
@@ -130,6 +129,23 @@ def test_replay_check_passes_on_the_daemons_log(tmp_path):
     print(res.stdout, res.stderr)
     assert res.returncode == 0, res.stderr
     print(counts)
+    # the daemon's own log with one value of one block changed (one ulp of tau) fails, naming it
+    # (a record before any stop or fault: tau is compared on those)
+    from tests.helpers.tamper import block_value, tamper
+
+    i = min(300, run.n // 2)
+    assert not run.cycles["flags"][i] & (FLAG_STOP_RAMP | FLAG_FAULT)
+    k = int(run.cycles["tick"][i])
+    edit = block_value(k, "tau", 0, lambda v: np.nextafter(v, np.inf))
+    tamper(run.files[0], tmp_path / "tampered.mcap", edit)
+    assert edit.done == [k]
+    res = subprocess.run(_cli("replay", tmp_path / "tampered.mcap", "--check"), cwd=REPO, capture_output=True,
+                         text=True)
+    assert res.returncode == 1, res.stdout
+    tampered = float(np.nextafter(run.cycles["tau"][i, 0], np.inf))
+    assert res.stderr.strip().splitlines()[-1].startswith(f"replay --check: MISMATCH at tick {k} field tau[0]: "
+                                                          f"logged {tampered!r}, "
+                                                          f"re-run {float(run.cycles['tau'][i, 0])!r}"), res.stderr
     assert code == 0, err
 
 
@@ -158,7 +174,9 @@ def test_silenced_drive_faults_after_n_ticks_with_zero_current(tmp_path):
 
 @pytest.mark.slow
 def test_killed_simulated_drive_faults(tmp_path):
-    config = daemon_config(tmp_path)
+    # PD + gravity: the shipped law ends in an overspeed fault when a loaded host keeps feedback stale
+    # (tests/test_fault_matrix.py); this test is about the dead drive's detection
+    config = daemon_config(tmp_path, **{"controller.law": "pd-gravity"})
     code, _out, err, run = run_pair(tmp_path, config, sim_options=("--exit-at", "200"), run_options=("--duration", 10))
     assert code == 1
     assert "no feedback" in err.strip().splitlines()[-1]
@@ -167,6 +185,17 @@ def test_killed_simulated_drive_faults(tmp_path):
     print(f"simdrive killed at its tick 200: fault at daemon tick {rec['tick']}, "
           f"{fault['data']['sync'] - 200} SYNCs later")
     assert fault["data"]["cause"] == "FEEDBACK_MISSING"
+    # after feedback_missing_ticks records without feedback (the stale run ending in the fault: at least
+    # that many), and within that + 2 records of the first SYNC at the drive's tick 200 (it may die a
+    # SYNC or two before: it answers a SYNC before moving its arm over the next period)
+    n_missing = run.config["config"]["safety"]["feedback_missing_ticks"]
+    flags = run.cycles["flags"]
+    s0 = _i
+    while s0 > 0 and flags[s0 - 1] & FLAG_STALE_FEEDBACK:
+        s0 -= 1
+    sync0 = int(state_events(run)[0]["data"]["sync"])
+    first = int(np.argmax(sync0 + run.cycles["tick"] >= 200))
+    assert _i - s0 + 1 >= n_missing and _i - first + 1 <= n_missing + 2, (s0, first, _i, n_missing)
 
 
 @pytest.mark.slow
@@ -217,7 +246,7 @@ def test_sigterm_ramps_to_zero_and_exits_0(tmp_path):
     finally:
         sim.stop()
     assert code == 0, err
-    run = read_log(log_files(out))
+    run = read_run(code, out, err)
     check_records(run)
     ev = state_events(run)
     assert [e["data"]["state"] for e in ev] == ["RUN", "STOPPING", "STOPPED"]
@@ -241,7 +270,7 @@ def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
     fault them (EMCY 0x8130, torque off) within heartbeat_consumer_ms."""
     import can
 
-    config = daemon_config(tmp_path)
+    config = daemon_config(tmp_path, **{"controller.law": "pd-gravity"})     # as above: not an overspeed first
     cfg = yaml.safe_load(config.read_text())
     timeout_ms = cfg["bus"]["heartbeat_consumer_ms"]
     sim = Sim(config)
@@ -276,7 +305,9 @@ def test_sigkill_daemon_drives_stop_on_heartbeat_timeout(tmp_path):
     print(f"SIGKILL: heartbeat-loss EMCY 0x8130 from {len(faulted)} drives after "
           f"{sorted(round(v * 1e3) for v in faulted.values())} ms (consumer timeout {timeout_ms} ms)")
     assert len(faulted) == 6
-    assert max(faulted.values()) < timeout_ms / 1000 + 2.0   # + generous slack for a loaded host
+    # not before the consumer time: the master's last heartbeat went out at most one producer time
+    # before the kill (the upper bound is the drives' own clock; 10 s above is a timeout, not a bound)
+    assert min(faulted.values()) >= (timeout_ms - cfg["bus"]["heartbeat_producer_ms"]) / 1000
 
 
 def test_bad_bus_is_one_clear_line(tmp_path):

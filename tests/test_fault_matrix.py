@@ -15,7 +15,6 @@ Each test prints its row (``-s``): fault | detected after | current zero after |
 from __future__ import annotations
 
 import os
-import random
 import re
 import signal
 import subprocess
@@ -27,9 +26,8 @@ import numpy as np
 import pytest
 import yaml
 
-from stoftsmc_base.errors import LogFormatError
 from stoftsmc_daemon.log import read_log
-from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STOP_RAMP
+from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from tests.helpers.daemon_run import (
     REPO,
     START_TIMEOUT,
@@ -41,11 +39,12 @@ from tests.helpers.daemon_run import (
     daemon_config,
     drive_tick,
     finish,
-    log_files,
+    read_run,
     state_events,
 )
 from tests.helpers.daemon_run import writer_of_daemon as _writer_of
-from tests.helpers.userns import needs_userns
+from tests.helpers.tmpfs import needs_tmpfs, run_on_tmpfs
+from tests.wire.wire_run import assert_zero_torque_on_the_wire, capture_run, first_record_at
 
 H = 0.001
 MISSING = 150                # safety.feedback_missing_ticks here: this host stalls a process for 50+ ms
@@ -84,7 +83,35 @@ def _pair(tmp_path, sim_options=(), run_options=("--duration", "3"), **over):
         code, out, err = finish(_daemon(config, tmp_path / "logs", *run_options))
     finally:
         sim.stop()
-    return code, out, err, read_log(log_files(out))
+    return code, out, err, read_run(code, out, err)
+
+
+def _wired(tmp_path, sim_options=(), run_options=("--duration", "3"), inject: str | None = None, **over):
+    """As :func:`_pair` with both channels recorded: (code, err, WireRun). ``inject``: see tests/wire/inject_run."""
+    config = _config(tmp_path, **over)
+
+    def daemon(config, log_dir, *options):
+        if inject is None:
+            return _daemon(config, log_dir, *options)
+        return subprocess.Popen([sys.executable, "-m", "tests.wire.inject_run", inject, "run", "--config", config,
+                                 "--log-dir", log_dir, "--feedback-deadline", "0.9", *options], cwd=REPO, env=_env(),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    code, _out, err, w = capture_run(tmp_path, config, sim_options, run_options, start_daemon=daemon)
+    assert w.cap.lost == {"can0": 0, "can1": 0}, f"the sniffers lost frames: {w.cap.lost}"
+    return code, err, w
+
+
+def _detected(w, i_f: int, first: int, threshold: int, not_counted: int = 0) -> int:
+    """The fault record ``i_f`` came within the cause's threshold + 2 records of the cause's first record.
+
+    ``not_counted``: records the cause's count skips by definition (a duplicate's count holds on a
+    stale tick, tests/test_safety.py), added to the bound."""
+    took = i_f - first + 1              # records from the first one the cause shows in, inclusive
+    assert threshold <= took <= threshold + 2 + not_counted, \
+        f"fault after {took} records, threshold {threshold} (+ 2 allowed, + {not_counted} not counted)"
+    assert_zero_torque_on_the_wire(w, i_f)
+    return took
 
 
 def _no_tick_log(log_dir):
@@ -138,22 +165,95 @@ HB = re.compile(rf"joint 2 lost: .*heartbeat lost: none for (\d+) ms \(consumer 
     ("NaN from the plant", ("--plant-nan", str(AT)), "DRIVE_FAULT", ": 0x7300 "),
 ])
 def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
-    code, _out, err, run = _pair(tmp_path, sim_options)
+    """Each drive-side fault: zero current logged and zero torque on the bus in the fault tick, within its
+    threshold + 2 records of the first record the cause shows in (records = SYNCs: skipped ticks do not count)."""
+    code, err, w = _wired(tmp_path, sim_options)
+    run = w.run
+    if code == 0 and not (w.sync0 + run.cycles["tick"] == AT).any():
+        # the simulated drive keys injections by its exact plant tick (drivers/simdrive.py): a SYNC after
+        # skipped ticks advances it by several periods, past AT, and the injection never fires
+        pytest.xfail(f"plant tick {AT} skipped by an overrun: the simulated drive's injection did not fire")
     assert code == 1, err
     ev, last = _fault(run, err, cause)
+    i_f = run.n - 1
+    first = first_record_at(run, w.sync0, AT)       # the first SYNC the injection answers
     if isinstance(says, str):
         assert says in last, last
-        detected = f"{MISSING} ticks" if str(MISSING) in says else "the tick it arrives"
     else:
         m = says.search(last)
         assert m and int(m.group(1)) >= CONSUMER_MS, last     # printed to the ms: 500.4 ms reads 500
-        detected = f"{m.group(1)} ms without a heartbeat (consumer time {CONSUMER_MS} ms)"
-    if cause == "DRIVE_FAULT":
-        # an EMCY acts in the tick it is received: the drive sends it answering SYNC AT (its tick,
-        # in SYNC counter periods, what the injection counts), so the fault record is that tick's,
-        # or a later one if the loaded host lost the frame's tick
-        assert drive_tick(run, run.n - 1, ev) >= AT
-    _row(fault, detected, "0 ticks (fault tick)", f"yes, {run.n} records", code)
+    if cause == "FEEDBACK_MISSING":
+        took = _detected(w, i_f, first, MISSING)
+    elif cause == "DUPLICATE":
+        stale = int(((run.cycles["flags"][first:i_f] & FLAG_STALE_FEEDBACK) != 0).sum())
+        took = _detected(w, i_f, first, MISSING, not_counted=stale)
+    elif cause == "HEARTBEAT_LOST":
+        # from the record whose SYNC window holds the drive's last heartbeat on the wire: the consumer
+        # time in ticks (wall clock: loop ticks k, skipped ones included), then + 2 records
+        frames, syncs = w.cap.frames["can0"], w.syncs["can0"]
+        fault_sync = syncs[w.sync0 + i_f]
+        last_hb = max(i for i, (cob, _d) in enumerate(frames[:fault_sync]) if cob == 0x702)
+        r_hb = sum(1 for s in syncs if s < last_hb) - w.sync0 - 1
+        k = run.cycles["tick"]
+        expiry = int(np.argmax(k >= k[r_hb] + round(CONSUMER_MS / (H * 1000))))
+        assert i_f <= expiry + 2, f"heartbeat loss seen at record {i_f}, consumer time out at record {expiry}"
+        assert_zero_torque_on_the_wire(w, i_f)
+        took = i_f - r_hb
+    else:
+        # an EMCY acts in the tick it is received: the drive sends it answering SYNC AT (its tick, in
+        # SYNC counter periods, what the injection counts)
+        assert drive_tick(run, i_f, ev) >= AT
+        took = _detected(w, i_f, first, 1)
+    _row(fault, f"{took} records (threshold + 2 allowed)", "0 ticks (fault tick), RPDO1 torque 0 on the wire",
+         f"yes, {run.n} records", code)
+
+
+@pytest.mark.parametrize("fault, inject, cause, threshold, says", [
+    ("overspeed", f"v:1@{AT}=4.0", "OVERSPEED", 1, "joint 2 at 4.0000 rad/s"),   # URDF limit 3.15 rad/s
+    ("NaN position from the drive", f"q:2@{AT}=nan", "NON_FINITE", 1, "non-finite"),
+    ("inf velocity from the drive", f"v:4@{AT}=inf", "NON_FINITE", 1, "non-finite"),
+    ("drive reports Fault", f"sw:0@{AT}=0x0218", "DRIVE_FAULT", 1, "joint 1 reports a fault"),
+    ("leaves Operation Enabled", f"sw:5@{AT}=0x0233", "NOT_ENABLED", 1, "joint 6 left its enabled state"),
+    ("consecutive overruns", f"stall:0@{AT}=2.5", "OVERRUN", 50, "50 consecutive overruns"),
+])
+def test_fault_at_the_masters_input(tmp_path, fault, inject, cause, threshold, says):
+    """Faults the drive layer reports to the tick (its feedback, its statusword, the loop's own time):
+    injected between the real master and the daemon (tests/wire/inject_run.py)."""
+    over = {}
+    if cause == "OVERRUN":
+        over["safety.overrun_ticks"] = threshold
+    code, err, w = _wired(tmp_path, inject=inject, **over)
+    run = w.run
+    assert code == 1, err
+    _ev, last = _fault(run, err, cause)
+    assert says in last, last
+    first = AT
+    if cause == "OVERRUN":
+        # a loaded shared host overruns now and then on its own, and may start the run of overruns
+        # that the stall completes before AT: count from the first of the fault's run of overrun records
+        over_flag = (run.cycles["flags"] & FLAG_OVERRUN) != 0
+        first = run.n - 1
+        while first > 0 and over_flag[first - 1]:
+            first -= 1
+        assert first <= AT + 1, f"the overruns began at record {first}, after the stall at {AT}"
+    took = _detected(w, run.n - 1, first, threshold)
+    _row(fault, f"{took} records (threshold {threshold} + 2 allowed)", "0 ticks (fault tick), RPDO1 torque 0 on "
+         "the wire", f"yes, {run.n} records", code)
+
+
+def test_soft_limit(tmp_path):
+    # Case I moves joint 1 by up to 2 x 0.5 rad from 0; a soft upper limit of 0.05 rad is left early.
+    code, err, w = _wired(tmp_path, run_options=("--case", "I", "--duration", "3"),
+                          **{"robot.soft_lower": [-0.05, -6.3, -3.2, -6.3, -6.3, -6.3],
+                             "robot.soft_upper": [0.05, 6.3, 3.2, 6.3, 6.3, 6.3]})
+    run = w.run
+    assert code == 1, err
+    _ev, last = _fault(run, err, "SOFT_LIMIT")
+    assert "soft limits" in last
+    first_out = int(np.argmax(np.abs(run.cycles["q"][:, 0]) > 0.05))
+    took = _detected(w, run.n - 1, first_out, 1)       # the first record outside is the fault record
+    _row("soft limit", f"{took} record", "0 ticks (fault tick), RPDO1 torque 0 on the wire", f"yes, {run.n} records",
+         code)
 
 
 def test_heartbeat_lost_during_start_up(tmp_path):
@@ -233,7 +333,7 @@ def test_garbage_flood_ends_in_a_clean_fault_or_stop(tmp_path):
         sim.stop()
     sent, secs = f_out.split()
     rate = int(sent) / float(secs)
-    run = read_log(log_files(out))
+    run = read_run(code, out, err)
     check_records(run)
     ev = state_events(run)[-1]
     # random identifiers hit EMCY, NMT and PDO identifiers: a fault, or (if none were hit) the stop
@@ -324,7 +424,7 @@ def test_log_folder_unwritable_at_start(tmp_path):
     _row("log folder unwritable", "before the bus opens", "never enabled", "no log (no folder)", code)
 
 
-@needs_userns
+@needs_tmpfs
 def test_disk_filling_mid_run(tmp_path):
     config = _config(tmp_path, **{"log.level": "full", "log.min_free_mb": 1.0})
     fs, out_dir = tmp_path / "fs", tmp_path / "out"
@@ -332,11 +432,9 @@ def test_disk_filling_mid_run(tmp_path):
     out_dir.mkdir()
     sim = Sim(config)
     try:
-        cmd = (f"mount -t tmpfs -o size=3m tmpfs {fs} && "
-               + " ".join(_cli("run", "--config", config, "--log-dir", fs, "--duration", "60"))
+        cmd = (" ".join(_cli("run", "--config", config, "--log-dir", fs, "--duration", "60"))
                + f"; rc=$?; cp {fs}/*.mcap {out_dir}/; exit $rc")
-        r = subprocess.run(["unshare", "-rm", "sh", "-c", cmd], capture_output=True, text=True, timeout=300,
-                           cwd=REPO, env=_env())
+        r = run_on_tmpfs(fs, "3m", cmd, cwd=REPO, env=_env())
     finally:
         sim.stop()
     run = read_log(sorted(str(p) for p in out_dir.iterdir()), allow_truncated=True)
@@ -349,36 +447,56 @@ def test_disk_filling_mid_run(tmp_path):
     last = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else ""
     _row("disk full mid-run", f"tick {stopping['tick']}", "controlled stop", f"yes, {run.n} records",
          f"{r.returncode} ({last or 'no message'})")
-    assert r.returncode in (0, 1) and "Traceback" not in r.stderr
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr      # the controlled stop exits 0
 
 
-def test_sigterm_during_start_up(tmp_path):
+def _sigterm_when(tmp_path, seen):
+    """Start simdrive + daemon, SIGTERM the daemon the moment ``seen(cob_id, data)`` holds for a frame on can0
+    (read live by a node in this process); (code, out, err)."""
+    import can
+
     config = _config(tmp_path, **{"bus.brake": {"release_s": 2.0}})
+    channel = yaml.safe_load(config.read_text())["bus"]["channels"]["can0"]["channel"]
     sim = Sim(config)
+    bus = can.Bus(interface="localcan", channel=channel)
     try:
         proc = _daemon(config, tmp_path / "logs")
-        t_end = time.monotonic() + START_TIMEOUT      # the log file appears before the bus is opened
-        while not list((tmp_path / "logs").glob("*.mcap")) and time.monotonic() < t_end:
-            time.sleep(0.05)
-        time.sleep(1.0 + random.random())              # somewhere in start-up (enable, brakes opening)
-        proc.send_signal(signal.SIGTERM)
+        t_end = time.monotonic() + START_TIMEOUT
+        while time.monotonic() < t_end:
+            msg = bus.recv(0.1)
+            if msg is not None and seen(msg.arbitration_id, bytes(msg.data)):
+                proc.send_signal(signal.SIGTERM)
+                break
+        else:
+            pytest.fail("the daemon's start-up never showed the frame waited for")
         code, out, err = finish(proc)
     finally:
+        bus.shutdown()
         sim.stop()
+    return code, out, err
+
+
+def test_sigterm_during_start_up_before_enable(tmp_path):
+    # at the first NMT "enter pre-operational" (configure starts): the drives are never enabled
+    code, _out, err = _sigterm_when(tmp_path, lambda cob, data: cob == 0x000 and data[:1] == b"\x80")
     assert code == 0, err
-    try:
-        run = read_log(log_files(out))
-    except LogFormatError as exc:                      # before enable: no tick ran
-        assert "no /stoftsmc/cycle messages" in str(exc)
-        ev, n = [e for e in _no_tick_log(tmp_path / "logs") if e["kind"] == "state"], 0
-    else:
-        check_records(run)
-        ev, n = state_events(run), run.n
-        assert np.all(run.cycles["tau"][-1] == 0.0)
-        # held where it started: the stop holds the reference's start, brakes close, ramp
-        assert np.abs(run.cycles["e1"]).max() < np.radians(0.5)
-        _ramp_holds(run)
-    assert ev[-1]["data"]["state"] == "STOPPED" and "SIGTERM" in next(
-        e for e in ev if e["data"]["state"] != "RUN")["reason"]
-    _row("SIGTERM during start-up", "next tick" if n else "before enable", "controlled stop" if n else
-         "never enabled", f"yes, {n} records", code)
+    ev = [e for e in _no_tick_log(tmp_path / "logs") if e["kind"] == "state"]
+    assert [e["data"]["state"] for e in ev] == ["STOPPED"] and "SIGTERM during start-up" in ev[0]["reason"], ev
+    _row("SIGTERM during start-up (configure)", "before enable", "never enabled", "yes, 0 ticks", code)
+
+
+def test_sigterm_during_start_up_while_the_brakes_open(tmp_path):
+    # at the first RPDO1 with controlword "enable operation" (0x000F): enabled, brakes opening (2 s)
+    code, out, err = _sigterm_when(tmp_path, lambda cob, data: 0x201 <= cob <= 0x27F and len(data) == 4
+                                   and int.from_bytes(data[:2], "little") & 0x8F == 0x0F)
+    assert code == 0, err
+    run = read_run(code, out, err)
+    check_records(run)
+    ev = state_events(run)
+    assert [e["data"]["state"] for e in ev] == ["RUN", "STOPPING", "STOPPED"], ev
+    assert "brakes opening (signal)" in ev[0]["reason"] and "SIGTERM" in ev[1]["reason"]
+    assert np.all(run.cycles["tau"][-1] == 0.0)
+    # held where it started: the stop holds the reference's start, brakes close, ramp
+    assert np.abs(run.cycles["e1"]).max() < np.radians(0.5)
+    _ramp_holds(run)
+    _row("SIGTERM during start-up (brakes opening)", "next tick", "controlled stop", f"yes, {run.n} records", code)

@@ -190,7 +190,22 @@ def run_pair(tmp_path: Path, config: Path, sim_options=(), run_options=()):
         code, out, err = finish(start_daemon(config, tmp_path / "logs", *run_options))
     finally:
         sim.stop()
-    return code, out, err, read_log(log_files(out))
+    return code, out, err, read_run(code, out, err)
+
+
+def read_run(code: int, out: str, err: str):
+    """The run's log. A daemon that never reached RUN (no log path, or no tick logged) fails the test
+    with the daemon's own last line, not a reader's traceback."""
+    from stoftsmc_base.errors import LogFormatError
+
+    last = err.strip().splitlines()[-1] if err.strip() else "(nothing on stderr)"
+    files = [line[5:].strip() for line in out.splitlines() if line.startswith("log: ")]
+    if not files:
+        pytest.fail(f"the daemon did not reach RUN (exit {code}): {last}", pytrace=False)
+    try:
+        return read_log(files)
+    except LogFormatError as exc:
+        pytest.fail(f"the daemon did not reach RUN (exit {code}): {last} (log: {exc})", pytrace=False)
 
 
 def log_files(stdout: str) -> list[str]:
