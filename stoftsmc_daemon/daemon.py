@@ -9,7 +9,8 @@ consumer of the drives' heartbeats), the pose measured with power off (brakes
 closed), drives enabled commanding that pose's gravity torque (a drive in Fault
 stops the start unless ``reset_faults``), SYNC rounds holding the pose with gravity
 torque for the brakes' release time (the drives open their brakes once torque holds),
-the pose measured again, reference built from it (a case, a trajectory file, or
+the pose measured again (and each round's exchange timed: a p99 above the feedback deadline
+refuses the motion, the arm held while the brakes close, exit 1), reference built from it (a case, a trajectory file, or
 hold when none is named), loop. A signal before enable: shut down; after: the
 loop's first tick turns it into a controlled stop.
 
@@ -161,6 +162,11 @@ class Daemon:
                 # torque holds the pose while each drive opens its brake (bus.brake.release_s)
                 release = max(cfg.bus.brake.ticks(cfg.h)[1])
                 q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
+                refusal = self._exchange_refusal()
+                if refusal is not None:
+                    # hold the pose while the drives close their brakes, then the fault path's zero current
+                    self._brake_holding(master, model, max(cfg.bus.brake.ticks(cfg.h)[0]) + SETTLE_ROUNDS)
+                    raise DriveError(refusal)
                 ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
@@ -239,10 +245,13 @@ class Daemon:
         # the master's heartbeat goes out with each SYNC: never wait past a third of the drives' consumer time
         wait_s = min(max(FIRST_FEEDBACK_S, 10 * self.cfg.h), self.cfg.bus.heartbeat_consumer_ms / 3000.0)
         wait_ns = int(wait_s * 1e9)
-        for _ in range(rounds):
+        self.exchange_ns = exchange = np.zeros(rounds, dtype=np.int64)
+        for r in range(rounds):
             t0 = time.monotonic()
+            t_sync = time.monotonic_ns()
             master.sync()
-            master.collect(time.monotonic_ns() + wait_ns)
+            master.collect(t_sync + wait_ns)
+            exchange[r] = time.monotonic_ns() - t_sync
             if self._signal is not None:
                 break       # the loop's first tick stops (brakes still closing: it holds first)
             for j in range(len(fb.q)):
@@ -257,6 +266,38 @@ class Daemon:
             if paced:
                 time.sleep(max(0.0, self.cfg.h - (time.monotonic() - t0)))
         return fb.q.copy()
+
+    def _exchange_refusal(self) -> str | None:
+        """[non-RT] After the brakes-release rounds: the refusal line if the exchange (SYNC sent to
+        every drive's feedback in) has its p99 above the loop's feedback deadline, else None.
+
+        The first SETTLE_ROUNDS rounds are left out (first-call costs, as in :meth:`_measured_pose`).
+        A loop started on such an exchange would run on stale feedback tick after tick; refusing
+        here costs a start, a mid-motion overspeed fault costs the arm's motion.
+        """
+        x = self.exchange_ns[SETTLE_ROUNDS:] if len(self.exchange_ns) > SETTLE_ROUNDS else self.exchange_ns
+        if self._signal is not None or len(x) == 0:
+            return None
+        deadline_us = self.collect_fraction * self.cfg.h * 1e6
+        med, p99, top = (float(np.percentile(x, p)) / 1000.0 for p in (50, 99, 100))
+        if p99 <= deadline_us:
+            return None
+        return (f"motion not started: the drives' exchange took {med:.0f} / {p99:.0f} / {top:.0f} us "
+                f"(median / p99 / max of {len(x)} brakes-release rounds), p99 above the feedback deadline "
+                f"{deadline_us:.0f} us (--feedback-deadline {self.collect_fraction:g} of h = {self.cfg.h * 1e3:g} ms); "
+                f"arm held and braked")
+
+    def _brake_holding(self, master, model, rounds: int) -> None:
+        """[non-RT] The drives close their brakes (leaving Operation Enabled the controlled way)
+        while ``rounds`` paced rounds keep commanding the pose's gravity torque."""
+        master.engage_brakes()
+        fb = master.feedback
+        for _ in range(rounds):
+            t0 = time.monotonic()
+            master.sync()
+            master.collect(time.monotonic_ns() + int(max(FIRST_FEEDBACK_S, 10 * self.cfg.h) * 1e9))
+            master.write(model.gravity(fb.q))
+            time.sleep(max(0.0, self.cfg.h - (time.monotonic() - t0)))
 
     # ------------------------------------------------------------------ the tick loop [RT]
     def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:

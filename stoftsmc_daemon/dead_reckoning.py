@@ -24,12 +24,15 @@ EXTRAPOLATE_S = 0.01   # s, the default horizon (safety.extrapolate_stale_s)
 @njit(cache=True)
 def dead_reckon(k, h, max_age_s, q, v, missing, q_fresh, v_fresh, k_fresh, out):
     """[RT] ``out[j]`` = q[j] where fresh, else the last fresh sample moved on to tick ``k``,
-    by at most ``max_age_s`` of motion.
+    by at most ``max_age_s`` of motion. Returns the stale joints as bits (bit j: ``missing[j]``).
 
     q_fresh, v_fresh, k_fresh (tick index, -1 = none yet) hold each joint's last complete
     sample and are updated here. A joint without any fresh sample yet keeps ``q[j]``.
     """
+    bits = 0
     for j in range(q.shape[0]):
+        if missing[j]:
+            bits |= 1 << j
         if not missing[j]:
             q_fresh[j] = q[j]
             v_fresh[j] = v[j]
@@ -39,6 +42,7 @@ def dead_reckon(k, h, max_age_s, q, v, missing, q_fresh, v_fresh, k_fresh, out):
             out[j] = q_fresh[j] + v_fresh[j] * min((k - k_fresh[j]) * h, max_age_s)
         else:
             out[j] = q[j]
+    return bits
 
 
 def warm_up() -> None:

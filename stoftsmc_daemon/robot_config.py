@@ -10,6 +10,9 @@ from .schema import NonEmptyStr, Section, Vector, fail
 class RobotConfig(Section):
     urdf: NonEmptyStr = "ur5"                               # "ur5" or a URDF file path
     torque_limit: Vector(0, lo_open=True) | None = None     # N·m; None = URDF effort limits
+    # N·m/s, the most the law's torque may change per second (scaled by the real time since its
+    # last output); None = the bus drives' rated joint torque per ms, none without a bus section
+    torque_rate_limit: Vector(0, lo_open=True) | None = None
     velocity_limit: Vector(0, lo_open=True) | None = None   # rad/s; None = URDF velocity limits
     soft_lower: Vector() | None = None                      # rad; None = URDF position limits
     soft_upper: Vector() | None = None

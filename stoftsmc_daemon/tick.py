@@ -5,7 +5,7 @@ to sleep, for tick k::
 
     master.sync(periods); fb = master.collect(wake + budget)   # periods: 1 + ticks skipped before k
     safety.check_input(k, fb, overruns)                  # protocol-neutral fields only
-    tau = ctrl.step(q, v, q_ref, v_ref, a_ref)           # RUN: reference at k·h; STOPPING: hold, at rest
+    tau = ctrl.step(q, v, q_ref, v_ref, a_ref, periods, stale=fb.missing)   # RUN: reference at k·h; STOPPING: hold
     safety.check_output(k, tau); scale = safety.ramp(k, max|e1|)  # stop: hold, brake, tau · scale
     current = master.write(tau)                          # or zero_and_quick_stop() on a fault
     fill_record(...); commit()                           # one cycle record per executed tick
@@ -16,6 +16,9 @@ law ran on its last complete sample moved on at that sample's velocity for at mo
 the first record after an overrun, i.e. right after the skipped ticks; FLAG_STOP_RAMP on
 controlled-stop ramp ticks (tau = scaled law torque); FLAG_FAULT on the fault tick's record,
 whose tau and current are zero: the fault zeroes the current in the same tick it is seen.
+Bits FLAG_STALE_JOINT_SHIFT + j name the stale joints, so replay re-runs the law with the same
+mask and the periods from the tick indices; the law's saturation (bits 0-5) and rate-limit bits
+(FLAG_RATE_LIMITED_SHIFT + j) come from its output stage.
 
 The tick owns no clock of its own beyond ``clock`` (``time.monotonic_ns``) for the
 feedback and output time stamps, and no signals, start-up or shut-down (:mod:`.daemon`).
@@ -33,7 +36,7 @@ import numpy as np
 from .dead_reckoning import EXTRAPOLATE_S, dead_reckon
 from .errors import DriveError
 from .log.record import fill_record
-from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
+from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STALE_JOINT_SHIFT, FLAG_STOP_RAMP
 from .safety import Cause, Safety, State
 
 if TYPE_CHECKING:
@@ -93,8 +96,8 @@ class ControlTick:
         self.sync_no = fb.tick
         st = safety.check_input(k, fb, timing.consecutive_overruns)
         q = self._q
-        dead_reckon(k, self.h, self.extrapolate_s, fb.q, fb.v, fb.missing,
-                    self._q_fresh, self._v_fresh, self._k_fresh, q)
+        stale = dead_reckon(k, self.h, self.extrapolate_s, fb.q, fb.v, fb.missing,
+                            self._q_fresh, self._v_fresh, self._k_fresh, q)
         q_ref, v_ref, a_ref = self.refs
         stepped = overridden = False
         tau = current = self._zeros
@@ -104,7 +107,8 @@ class ControlTick:
             else:
                 v_ref[:] = 0.0   # STOPPING: hold the last reference position, at rest
                 a_ref[:] = 0.0
-            tau = ctrl.step(q, fb.v, q_ref, v_ref, a_ref)
+            # periods: the law's estimator is carried over the held ones; stale: no correction there
+            tau = ctrl.step(q, fb.v, q_ref, v_ref, a_ref, periods, fb.missing)
             stepped = True
             st = safety.check_output(k, tau)
         if st != State.FAULT:
@@ -132,7 +136,7 @@ class ControlTick:
             overridden = True
         t_out = clock()
         fill_record(rec, k, self.h, q, self.refs, ctrl.out, current=current,
-                    flags_extra=(FLAG_STALE_FEEDBACK if fb.missing.any() else 0)
+                    flags_extra=((FLAG_STALE_FEEDBACK | stale << FLAG_STALE_JOINT_SHIFT) if stale else 0)
                     | (FLAG_OVERRUN if timing.last_overrun else 0))
         if overridden:
             rec["tau"] = tau            # ramped or zeroed: log what was applied

@@ -110,7 +110,22 @@ def summarize_log(files, stop_tick: int | None):
     timing = ("timing (us, median / p99 / max): " + "; ".join(
         f"{name} {_pct(c[key][sel])}" for name, key in
         (("wake-up lateness", "wake_late_ns"), ("compute", "compute_ns"), ("feedback-to-setpoint", "latency_ns"))))
+    timing += "\n" + torque_flags_line(c["flags"][sel])
     return timing, f"Table 2 metrics over {int(sel.sum())} tracking ticks:\n" + markdown_table({law: m})
+
+
+def torque_flags_line(flags) -> str:
+    """Ticks whose torque the output stage cut: saturated (clipped to the torque limit) and rate
+    limited (robot.torque_rate_limit), each with the joints (1-based) it happened on."""
+    from ..log.schema import FLAG_RATE_LIMITED_SHIFT, N_JOINTS, SATURATION_MASK
+
+    flags = np.asarray(flags, dtype=np.int64)
+    parts = []
+    for name, shift in (("saturated", 0), ("rate limited", FLAG_RATE_LIMITED_SHIFT)):
+        bits = (flags >> shift) & SATURATION_MASK
+        joints = [str(j + 1) for j in range(N_JOINTS) if ((bits >> j) & 1).any()]
+        parts.append(f"{name} {int((bits != 0).sum())} ticks" + (f" (joints {', '.join(joints)})" if joints else ""))
+    return "torque: " + ", ".join(parts)
 
 
 def _pct(x) -> str:

@@ -37,13 +37,31 @@ from .laws import Law, law_class, observer_laws
 from .laws.gains import GainSet
 
 SOURCES = {"drive": K.SRC_DRIVE, "difference": K.SRC_DIFFERENCE, "observer": K.SRC_OBSERVER}
+RATE_MASK_LOW = (1 << K.RATE_SHIFT) - 1   # the saturation bits of the output stage's result
+
+
+RATED_TORQUE_RISE_S = 1e-3   # s: the default rate limit moves a drive's rated joint torque in this long
+
+
+def torque_rate_limit(cfg: Any, n: int) -> np.ndarray:
+    """N·m/s per joint: ``robot.torque_rate_limit``; unset, from the drives' ratings in ``bus.drives``:
+    the rated joint torque ``rated_torque · gear_ratio · efficiency`` per :data:`RATED_TORQUE_RISE_S`
+    (demo.yaml: 45.5 N·m per ms at the shoulder and elbow, 9.1 at the wrists); without a bus
+    section (the offline simulator's paper plant, eq. 5, applies any torque at once) none (inf)."""
+    r = cfg.robot.torque_rate_limit
+    if r is not None:
+        return np.broadcast_to(np.asarray(r, dtype=np.float64), (n,)).copy()
+    if cfg.bus is None or len(cfg.bus.drives) != n:
+        return np.full(n, np.inf)
+    return np.array([d.rated_torque * d.gear_ratio * d.efficiency / RATED_TORQUE_RISE_S for d in cfg.bus.drives])
 
 
 class Controller:
     """The configured law with its estimator, velocity source and torque limits."""
 
     def __init__(self, model: Any, law: str | type[Law], gains: GainSet, h: float, torque_limit: np.ndarray,
-                 velocity_source: str = "drive", relaxation: float = 0.0, delay_ticks: int = 0):
+                 velocity_source: str = "drive", relaxation: float = 0.0, delay_ticks: int = 0,
+                 torque_rate_limit: Any = np.inf):
         n = model.n
         cls = law_class(law) if isinstance(law, str) else law
         if velocity_source == "observer" and not cls.has_observer:
@@ -58,7 +76,9 @@ class Controller:
         self.relaxation, self.delay_ticks = relaxation, delay_ticks
         self.buf = np.zeros((K.ROWS, n))
         self.buf[K.LIMIT] = torque_limit
+        self.buf[K.RATE] = torque_rate_limit     # N·m/s; inf: none
         self.limit = self.buf[K.LIMIT]
+        self._fresh = np.zeros(n, dtype=np.bool_)   # the stale mask of a tick whose feedback all came
         self.law = cls(model, gains, h, self.buf, relaxation, delay_ticks)
         b = self.buf
         # What one tick computed, per joint (n,): views into the buffer, overwritten each tick.
@@ -72,6 +92,7 @@ class Controller:
             tau_cmd=b[K.TAU_CMD],  # N·m, law output
             tau=b[K.TAU],          # N·m, applied after saturation
             saturated=0,           # bit i set: joint i was clipped this tick
+            rate_limited=0,        # bit i set: joint i's torque change was cut to its rate limit
         )
         self._tau: np.ndarray = b[K.TAU]   # (a row of an ndarray is Any to mypy)
         self.k = 0
@@ -83,7 +104,7 @@ class Controller:
         limit = cfg.robot.torque_limit if cfg.robot.torque_limit is not None else model.effort_limit
         return cls(model, law or cfg.controller.law, cfg.gains(gains), cfg.h, limit,
                    cfg.controller.velocity_source, cfg.controller.relaxation,
-                   int(cfg.controller.actuation_delay_ticks))
+                   int(cfg.controller.actuation_delay_ticks), torque_rate_limit(cfg, model.n))
 
     @property
     def z2(self) -> np.ndarray:
@@ -99,9 +120,9 @@ class Controller:
 
     def reset(self, q0: np.ndarray, z2: np.ndarray | None = None, z3: np.ndarray | None = None) -> None:
         """Start at measured pose ``q0`` (rad) with observer state ``(z2, z3)`` (zero by default)."""
-        limit = self.buf[K.LIMIT].copy()
+        limits = self.buf[K.LIMIT:K.RATE + 1].copy()
         self.buf[:] = 0.0
-        self.buf[K.LIMIT] = limit
+        self.buf[K.LIMIT:K.RATE + 1] = limits
         self.buf[K.QPREV] = q0
         if z2 is not None:
             self.buf[K.ZS2] = z2
@@ -111,13 +132,29 @@ class Controller:
         self.k = 0
 
     def step(self, q: np.ndarray, v_meas: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray,
-             a_ref: np.ndarray) -> np.ndarray:
+             a_ref: np.ndarray, periods: int = 1, stale: np.ndarray | None = None) -> np.ndarray:
         """One tick k: returns the applied torque ``τ(k)`` (N·m), fills :attr:`out`.
 
         ``q`` rad, ``v_meas`` rad/s (the drive's velocity-actual; ignored by the
         ``difference`` and ``observer`` sources), references in rad, rad/s, rad/s².
+        ``periods``: control periods since the last step (1 + the ticks an overrun skipped; the
+        drives held their torque through them). ``stale`` (n,) bool: joints whose feedback missed
+        this tick (``q``, ``v_meas`` there are dead-reckoned / held, not measured). What each law
+        does with them: its :attr:`~.laws.base.Law.on_gap` and :attr:`~.laws.base.Law.on_stale`.
         """
-        K.measure_velocity(self.buf, q, v_meas, self.h, self.k, self._source)
-        self.out.saturated = self.law.step(q, q_ref, v_ref, a_ref, self.k)
+        b, law = self.buf, self.law
+        if self.k == 0:
+            # the drives hold the arm with its gravity torque at start: the rate limit's first reference
+            b[K.TAUPREV] = self.model.gravity(q)
+        K.measure_velocity(b, q, v_meas, self.h, self.k, self._source, periods,
+                           self._fresh if stale is None else stale)
+        if periods > 1 and self.k > 0:
+            law.coast(q, periods - 1)
+            np.copyto(b[K.Z2], b[K.ZS2])          # the tick's observer state is the propagated one
+            if self._source == K.SRC_OBSERVER:
+                np.copyto(b[K.V], b[K.ZS2])
+        bits = law.step(q, q_ref, v_ref, a_ref, self.k)
+        self.out.saturated = bits & RATE_MASK_LOW
+        self.out.rate_limited = bits >> K.RATE_SHIFT
         self.k += 1
         return self._tau

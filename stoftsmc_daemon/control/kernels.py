@@ -20,9 +20,15 @@ from ..jit import njit
 
 Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
 
-# rows of the state buffer
-V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, LIMIT = range(17)
-ROWS = 17
+# rows of the state buffer; ZS2..TAUPREV persist from tick to tick (the log's resume state)
+(V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, TAUPREV,
+ LIMIT, RATE, STALE, ELAPSED) = range(21)
+ROWS = 21
+# TAUPREV: N·m, the torque last output (after rate limit and clip); at tick 0 the gravity torque the
+#   drives hold the arm with. RATE: N·m/s, the torque-rate limit. STALE: 1.0 where this tick's
+#   feedback of the joint missed its deadline. ELAPSED: s, the time since the last step
+#   (periods · h: 1 + the ticks an overrun skipped).
+RATE_SHIFT = 16   # the output stage's result: bits 0.. saturation, bits RATE_SHIFT.. rate limit
 # rows of the gain buffer
 C1, C2, K_E2, K_E1, C2_H, HL1, HL2, L3, L4, KP, KD = range(11)
 GROWS = 11
@@ -63,16 +69,24 @@ def tracking_errors(b: Buf, i: int, q: Buf, q_ref: Buf, v_ref: Buf) -> tuple[flo
 
 
 @njit(cache=True)
-def measure_velocity(b: Buf, q: Buf, v_meas: Buf, h: float, k: int, source: int) -> None:
-    """Fill ``X2`` (the observer's measured x2) and ``V`` (the law's velocity); save ``Z2`` pre-update."""
+def measure_velocity(b: Buf, q: Buf, v_meas: Buf, h: float, k: int, source: int, periods: int,
+                     stale: npt.NDArray[np.bool_]) -> None:
+    """Fill ``X2`` (the observer's measured x2) and ``V`` (the law's velocity); save ``Z2`` pre-update.
+
+    Also this tick's ``ELAPSED = periods · h`` (s since the last step) and ``STALE`` (1.0 where
+    ``stale``). The difference velocity divides by the elapsed time, not by h.
+    """
     n = q.shape[0]
+    dt = periods * h
     for i in range(n):
+        b[ELAPSED, i] = dt
+        b[STALE, i] = 1.0 if stale[i] else 0.0
         if source == SRC_DRIVE:
             x2 = v_meas[i]
         elif k == 0:
             x2 = 0.0  # no previous position: the arm starts at rest
         else:
-            x2 = (q[i] - b[QPREV, i]) / h
+            x2 = (q[i] - b[QPREV, i]) / dt
         b[X2, i] = x2
         b[QPREV, i] = q[i]
         b[Z2, i] = b[ZS2, i]
@@ -87,13 +101,22 @@ def sliding_mode_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, a_
 
         u = [(1 + h c1) e2 + c1 e1 + c2 sig^α(e1 + h e2) − λ s] / h + ẍr − z3
 
-    With the DEM (eq. 32) ``z3(k) = −(e2(k) − e2(k−1))/h + ẍr(k−1) − (f + M⁻¹τ)(k−1)``.
+    With the DEM (eq. 32) ``z3(k) = −(e2(k) − e2(k−1))/Δt + ẍr(k−1) − (f + M⁻¹τ)(k−1)``, Δt the
+    time since the last step (``ELAPSED``: h on a nominal tick); on a stale joint the last
+    estimate (kept in ``ZS3``) is held: a held velocity is no measured acceleration.
+    The surface and eq. 24 keep h: the new torque acts until the next SYNC, one period on.
     """
     n = q.shape[0]
     for i in range(n):
         e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
         if estimator == EST_DEM:
-            z3 = (b[E2PREV, i] - e2) / h + b[ARPREV, i] - b[DRIFTPREV, i] if have_prev else 0.0
+            if not have_prev:
+                z3 = 0.0
+            elif b[STALE, i] != 0.0:
+                z3 = b[ZS3, i]
+            else:
+                z3 = (b[E2PREV, i] - e2) / b[ELAPSED, i] + b[ARPREV, i] - b[DRIFTPREV, i]
+            b[ZS3, i] = z3
         else:
             z3 = b[ZS3, i]
         b[Z3, i] = z3
@@ -137,13 +160,24 @@ def pd_gravity_torque(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, grav: Buf)
 
 @njit(cache=True)
 def saturate(b: Buf) -> int:
-    """``τ = clip(τ_cmd, −limit, limit)``; bit i of the result set where joint i was clipped.
+    """Every law's output stage: rate limit, then ``τ = clip(τ, −limit, limit)``; ``TAUPREV ← τ``.
 
-    NaN passes through unclipped, so the caller's finiteness check still sees it.
+    Rate limit: ``|τ − τ_prev| ≤ RATE · ELAPSED`` (N·m/s times the real time since the last
+    output, so a tick after skipped ones may move by as much as the held periods allow).
+    Returns bit i where joint i was clipped, bit ``RATE_SHIFT + i`` where it was rate limited.
+    NaN passes through unlimited and unclipped, so the caller's finiteness check still sees it.
     """
     bits = 0
     for i in range(b.shape[1]):
         t, lim = b[TAU_CMD, i], b[LIMIT, i]
+        step = b[RATE, i] * b[ELAPSED, i]
+        prev = b[TAUPREV, i]
+        if t > prev + step:
+            t = prev + step
+            bits |= 1 << (RATE_SHIFT + i)
+        elif t < prev - step:
+            t = prev - step
+            bits |= 1 << (RATE_SHIFT + i)
         if t > lim:
             t = lim
             bits |= 1 << i
@@ -151,6 +185,7 @@ def saturate(b: Buf) -> int:
             t = -lim
             bits |= 1 << i
         b[TAU, i] = t
+        b[TAUPREV, i] = t
     return bits
 
 
@@ -160,9 +195,14 @@ def sto_update(b: Buf, g: Buf, drift: Buf, h: float) -> None:
 
         z2(k+1) = z2 + h (drift + z3) + h L1 sig^½(x̃2) + L3 x̃2
         z3(k+1) = z3 + h L2 sign(x̃2) + L4 x̃2
+
+    On a stale joint (``STALE``) there is no x2(k): its x2 is the last sample held or moved on
+    by dead reckoning, an extrapolation, not a measurement. The correction is skipped
+    (``x̃2 := 0``): eq. 12 becomes the open-loop prediction of eq. 5 with the torque applied
+    and ``d ≈ z3`` (Assumption 1), ``z2 += h (drift + z3)``, ``z3`` held.
     """
     for i in range(b.shape[1]):
-        xt = b[X2, i] - b[ZS2, i]
+        xt = 0.0 if b[STALE, i] != 0.0 else b[X2, i] - b[ZS2, i]
         z3 = b[ZS3, i]
         sig_half = math.sqrt(xt) if xt >= 0.0 else -math.sqrt(-xt)  # sig^½, sqrt is exact and fast
         b[ZS2, i] += h * (drift[i] + z3) + g[HL1, i] * sig_half + g[L3, i] * xt
@@ -170,10 +210,31 @@ def sto_update(b: Buf, g: Buf, drift: Buf, h: float) -> None:
 
 
 @njit(cache=True)
-def dem_store(b: Buf, a_ref: Buf, drift: Buf) -> None:
-    """Keep tick k's ``e2``, ``ẍr`` and ``f + M⁻¹τ`` for the DEM estimate of tick k+1 (eq. 32)."""
+def sto_coast(b: Buf, drift: Buf, h: float, m: int) -> None:
+    """The STO over ``m`` periods without a sample (ticks an overrun skipped; the drives held the
+    torque whose ``drift = f + M⁻¹τ`` is given): ``m`` steps of eq. 12 with ``x̃2 := 0``, i.e.
+    ``z2 += m h (drift + z3)``, ``z3`` held.
+
+    With x̃2 = 0 each step adds the same ``h (drift + z3)`` (z3 does not move and the drift is
+    taken once, at this tick's state: it changes by O(h) per period, Remark 1), so the m
+    sub-steps and the one step over m·h are the same number; the sum is written as a product.
+    """
     for i in range(b.shape[1]):
-        b[E2PREV, i] = b[E2, i]
+        b[ZS2, i] += m * h * (drift[i] + b[ZS3, i])
+
+
+@njit(cache=True)
+def dem_store(b: Buf, a_ref: Buf, drift: Buf) -> None:
+    """Keep tick k's ``e2``, ``ẍr`` and ``f + M⁻¹τ`` for the DEM estimate of tick k+1 (eq. 32).
+
+    A stale joint keeps instead the ``e2`` that eq. 7 predicts from the last one with the held
+    estimate, ``e2 + Δt (ẍr − drift − z3)`` (no extrapolated velocity enters the difference).
+    """
+    for i in range(b.shape[1]):
+        if b[STALE, i] != 0.0:
+            b[E2PREV, i] += b[ELAPSED, i] * (b[ARPREV, i] - b[DRIFTPREV, i] - b[ZS3, i])
+        else:
+            b[E2PREV, i] = b[E2, i]
         b[ARPREV, i] = a_ref[i]
         b[DRIFTPREV, i] = drift[i]
 
@@ -184,12 +245,13 @@ def warm_up() -> None:
     b, g = np.zeros((ROWS, n)), np.ones((GROWS, n))
     z, m = np.zeros(n), np.eye(n)
     b[LIMIT] = 1.0
-    measure_velocity(b, z, z, 1e-3, 1, SRC_DIFFERENCE)
+    measure_velocity(b, z, z, 1e-3, 1, SRC_DIFFERENCE, 1, np.zeros(n, dtype=np.bool_))
     sliding_mode_acceleration(b, g, z, z, z, z, 1e-3, 0.5, 0.0, True, EST_DEM, True)
     computed_torque_acceleration(b, g, z, z, z, z)
     torque_from_acceleration(b, m, z)
     pd_gravity_torque(b, g, z, z, z, z)
     sto_update(b, g, z, 1e-3)
+    sto_coast(b, z, 1e-3, 2)
     dem_store(b, z, z)
 
 

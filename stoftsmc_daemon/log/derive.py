@@ -15,6 +15,7 @@ import numpy as np
 
 from .reader import LoggedRun
 from .resume import restore, state_differs
+from .schema import FLAG_STALE_JOINT_SHIFT
 
 #: what one re-run tick yields, per joint
 OUTPUTS = ("tau_cmd", "tau", "z2", "z3", "s", "e1", "e2")
@@ -44,7 +45,8 @@ def start(run: LoggedRun, ctrl) -> None:
 
 
 def rerun(run: LoggedRun, ctrl, n: int | None = None, progress=None) -> Rerun:
-    """Step ``ctrl`` over the first ``n`` logged ticks (all by default) on the logged q, v and references.
+    """Step ``ctrl`` over the first ``n`` logged ticks (all by default) on the logged q, v and references,
+    with the run's periods (from the tick indices: an overrun's skipped ticks) and stale joints (flags).
 
     At each later file's start the re-run's state is compared with the logged ``resume``; where ticks
     are missing before the file, the re-run restarts from it instead.
@@ -58,15 +60,22 @@ def rerun(run: LoggedRun, ctrl, n: int | None = None, progress=None) -> Rerun:
     out = ctrl.out
     mismatch = None
     ticks = c["tick"]
+    periods = np.ones(n, dtype=np.int64)
+    periods[1:] = np.maximum(np.diff(ticks[:n]), 1)
+    bits = np.asarray(c["flags"][:n], dtype=np.int64) >> FLAG_STALE_JOINT_SHIFT
+    stale = ((bits[:, None] >> np.arange(q.shape[1])) & 1).astype(np.bool_)
     for k in range(n):
         if k in boundaries:
             if ticks[k] != ticks[k - 1] + 1:
                 restore(ctrl, boundaries[k])  # ticks lost before this file (a dead writer's unflushed chunk)
+                after = boundaries[k].get("after_tick")
+                if after is not None:         # the periods since the tick the state is from
+                    periods[k] = max(int(ticks[k]) - int(after), 1)
             elif mismatch is None:
                 why = state_differs(ctrl, boundaries[k])
                 if why:
                     mismatch = (k, why)
-        ctrl.step(q[k], v[k], qr[k], vr[k], ar[k])
+        ctrl.step(q[k], v[k], qr[k], vr[k], ar[k], int(periods[k]), stale[k])
         for name in OUTPUTS:
             got[name][k] = getattr(out, name)
         if progress is not None:

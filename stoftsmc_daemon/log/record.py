@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .schema import FLAG_RATE_LIMITED_SHIFT
+
 
 def fill_record(rec, k: int, h: float, q, refs, out, current=None, d_true=None, flags_extra: int = 0) -> None:
     """Copy one tick into the logger's preallocated record (fields per stoftsmc_daemon.log.schema)."""
@@ -23,5 +25,5 @@ def fill_record(rec, k: int, h: float, q, refs, out, current=None, d_true=None, 
     rec["tau_cmd"] = out.tau_cmd
     rec["tau"] = out.tau
     rec["current"] = np.nan if current is None else current
-    rec["flags"] = out.saturated | flags_extra
+    rec["flags"] = out.saturated | (out.rate_limited << FLAG_RATE_LIMITED_SHIFT) | flags_extra
     rec["d_true"] = np.nan if d_true is None else d_true

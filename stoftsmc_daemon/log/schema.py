@@ -48,6 +48,12 @@ FLAG_FAULT = 1 << 8
 FLAG_STALE_FEEDBACK = 1 << 9
 FLAG_OVERRUN = 1 << 10          # first record after an overrun, i.e. right after the skipped ticks
 FLAG_STOP_RAMP = 1 << 11        # controlled-stop ramp tick: tau is the law's torque scaled down
+# bits 16-21: joint i's feedback was stale this tick (the law ran on its dead-reckoned q; replay
+# re-runs the law with the same mask); bits 24-29: joint i's torque change was cut to its rate limit
+FLAG_STALE_JOINT_SHIFT = 16
+STALE_JOINT_MASK = ((1 << N_JOINTS) - 1) << FLAG_STALE_JOINT_SHIFT
+FLAG_RATE_LIMITED_SHIFT = 24
+RATE_LIMITED_MASK = ((1 << N_JOINTS) - 1) << FLAG_RATE_LIMITED_SHIFT
 
 EVENT_LEVELS = ("debug", "info", "warning", "error", "fault")
 
@@ -77,7 +83,7 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("tau_cmd", "joint", "N*m", "law output before saturation"),
     Field("tau", "joint", "N*m", "torque applied after saturation"),
     Field("current", "joint", "A", "motor current command or measurement"),
-    Field("flags", "int", "bits", "bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10, FLAG_STOP_RAMP=1<<11"),
+    Field("flags", "int", "bits", "bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10, FLAG_STOP_RAMP=1<<11; bit 16+i: joint i stale; bit 24+i: joint i rate limited"),
     Field("d_true", "joint", "rad/s^2", "simulator's true lumped disturbance; NaN on a real arm"),
     Field("wake_late_ns", "int", "ns", "how late the loop woke after its absolute deadline"),
     Field("compute_ns", "int", "ns", "time from wake to command sent"),
@@ -97,9 +103,9 @@ RECORD_DTYPE = np.dtype([(f.name, *_NUMPY[f.kind]) for f in CYCLE_FIELDS])
 DERIVED_FIELDS = ("e1", "e2", "s", "z2", "z3", "tau_cmd")
 COMPACT_FIELDS = tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS)
 
-#: The controller's persistent state after a tick (rows ZS2..DRIFTPREV of its buffer, see
+#: The controller's persistent state after a tick (rows ZS2..TAUPREV of its buffer, see
 #: :mod:`stoftsmc_daemon.control.kernels`) plus its step count: what a replay needs to start at the next tick.
-STATE_ROWS = 6
+STATE_ROWS = 7
 RING_DTYPE = np.dtype(RECORD_DTYPE.descr + [("ctrl_state", "<f8", (STATE_ROWS, N_JOINTS)), ("ctrl_steps", "<i8")])
 #: The record as the tick sees it: the cycle fields at their offsets inside a ring row.
 RECORD_VIEW_DTYPE = np.dtype({"names": list(RECORD_DTYPE.names),

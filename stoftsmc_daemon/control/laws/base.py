@@ -36,6 +36,16 @@ class Law:
     #: ``check-config`` computes the spectral radius with 0-2 ticks of actuation delay;
     #: None: not analysed (reported as such).
     linear: ClassVar[Any] = None
+    #: What the law does when more than one period has elapsed since its last step (an overrun
+    #: skipped ticks; the drives held their torque through them): one sentence, printed by
+    #: ``bench/burst_table.py`` and required of every registered law (tests/test_law_registry.py).
+    #: The mechanics: :class:`~..controller.Controller` sets the buffer's ``ELAPSED`` row
+    #: (periods · h) and calls :meth:`coast` with the held periods before :meth:`step`; the output
+    #: stage (``kernels.saturate``) scales the torque-rate limit by ``ELAPSED``.
+    on_gap: ClassVar[str]
+    #: What the law does on a joint whose feedback missed this tick (``STALE`` row = 1; its q is
+    #: dead-reckoned and its velocity held, :mod:`stoftsmc_daemon.dead_reckoning`): one sentence.
+    on_stale: ClassVar[str]
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
                  delay_ticks: int = 0):
@@ -53,9 +63,17 @@ class Law:
     def reset(self) -> None:
         """Start again; the controller has zeroed the shared buffer already."""
 
-    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
-        """Tick ``k``: fill ``E1``, ``E2``, ``TAU_CMD``, ``TAU`` (and S, Z3) of the buffer; return saturation bits.
+    def coast(self, q: np.ndarray, periods: int) -> None:
+        """Carry the law's estimator over ``periods`` periods without a sample (before :meth:`step`
+        of a tick after skipped ones), with the torque the drives held; ``q`` is this tick's
+        position, ``X2`` its velocity. Nothing by default (a law without an estimator)."""
 
-        ``V`` (the law's velocity) and ``X2`` (the measured x2) are already filled.
+    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
+        """Tick ``k``: fill ``E1``, ``E2``, ``TAU_CMD``, ``TAU`` (and S, Z3) of the buffer; return the
+        output stage's bits (``kernels.saturate``: saturation, rate limit).
+
+        ``V`` (the law's velocity), ``X2`` (the measured x2), ``STALE`` and ``ELAPSED`` are already
+        filled. The torque must go through ``kernels.saturate`` (``torque_from_acceleration`` and
+        ``pd_gravity_torque`` call it): the rate limit, the clip and ``TAUPREV`` are there.
         """
         raise NotImplementedError

@@ -17,10 +17,20 @@ logs and metrics report), ``V`` the measured velocity (logged and fed back to th
 and ``S`` the predicted surface the law used.
 With d = 0 this is the paper's law with the STO fed the applied torque.
 
-The torques in flight live in the buffer's rows ``E2PREV, ARPREV, DRIFTPREV`` (the DEM's
-persistent rows, unused by these laws), oldest first: they are part of the controller state
-the log carries at each file start, so replay can start a rotated series at any file. Hence
-at most :data:`MAX_DELAY` ticks.
+The pipeline lives in the buffer's rows ``E2PREV, ARPREV, DRIFTPREV`` (the DEM's persistent
+rows, unused by these laws), oldest first: the torque that acted over the last step's period
+(what the drives hold through skipped ticks), then the d torques in flight. They are part of
+the controller state the log carries at each file start, so replay can start a rotated series
+at any file. Hence at most :data:`MAX_DELAY` ticks.
+
+Non-nominal ticks (:attr:`on_gap`, :attr:`on_stale`): over m periods an overrun skipped, the
+drives held the torque acting when the gap began (the simulated drive's ``_hold``: with d = 1
+the torque latched at the last SYNC acts through the gap, the one sent after it from the late
+SYNC), so the STO is carried over them with that torque (``pipe[0]``) by eq. 12's sub-steps
+without correction, as for the paper's laws (:class:`.sliding.SlidingModeLaw`); the torques
+in flight stay in flight (exact for d ≤ 1; with d = 2 the held periods would also advance
+the drive's own pipeline, not modelled). A stale joint's STO correction is skipped
+(``kernels.sto_update``) and the prediction starts from its dead-reckoned position.
 """
 
 from __future__ import annotations
@@ -35,12 +45,17 @@ from .. import predict as P
 from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw
 
-MAX_DELAY = K.DRIFTPREV - K.E2PREV + 1   # rows of the buffer's persistent state the pipeline uses
+MAX_DELAY = K.DRIFTPREV - K.E2PREV   # rows of the buffer's persistent state the pipeline uses, less the held one
 
 
 class CompensatedStoLaw(SlidingModeLaw):
     has_observer = True
     group = "compensated"
+    on_gap = ("STO propagated over the held periods with the torque acting when the gap began (eq. 12 "
+              "sub-steps, correction zero), torques in flight kept; eq. P3 for the next period h; rate "
+              "limit over the elapsed time")
+    on_stale = ("STO correction skipped on the stale joint (eq. P4 open loop, z3 held); the prediction "
+                "starts from the dead-reckoned position and held velocity")
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
                  delay_ticks: int = 0) -> None:
@@ -49,7 +64,8 @@ class CompensatedStoLaw(SlidingModeLaw):
         if d > MAX_DELAY:
             raise ConfigError(f"controller.actuation_delay_ticks: {self.name} supports at most {MAX_DELAY} ticks, "
                               f"got {d}")
-        self.fifo = buf[K.E2PREV:K.E2PREV + d]  # torques sent, not yet acting (N·m), τ(k−d) first
+        self.pipe = buf[K.E2PREV:K.E2PREV + d + 1]  # N·m: the torque that acted last, then those in flight
+        self.fifo = self.pipe[1:]               # torques sent, not yet acting (N·m), τ(k−d) first
         self.acc = np.zeros((d, n))            # rad/s², f + M⁻¹τ of each torque in flight
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
         self.v_meas = np.zeros(n)              # the velocity source's value, kept over the prediction
@@ -61,7 +77,7 @@ class CompensatedStoLaw(SlidingModeLaw):
         if k == 0:
             # At start the drives hold the arm with its gravity torque, at the first measured
             # position (so the daemon, sim and replay, which all see that q, start alike)
-            self.fifo[:] = m.gravity(q)
+            self.pipe[:] = m.gravity(q)
         for j in range(d):
             self.acc[j] = m.aba(q, self._x2, self.fifo[j])
         np.copyto(self.v_meas, self._v)
@@ -73,13 +89,17 @@ class CompensatedStoLaw(SlidingModeLaw):
         np.copyto(self._v, self.v_meas)
         np.subtract(q_ref, q, out=self._e1)
         np.subtract(v_ref, self._x2, out=self._e2)
+        self.pipe[:-1] = self.pipe[1:]          # shift by one tick (numpy copies overlapping slices safely)
+        self.pipe[-1] = self._tau               # pipe[0] is now the torque acting over [k, k+1]
         if d:
-            self.fifo[:-1] = self.fifo[1:]      # shift by one tick (numpy copies overlapping slices safely)
-            self.fifo[-1] = self._tau
             K.sto_update(b, self.g, self.acc[0], h)
         else:
             K.sto_update(b, self.g, m.aba(q, self._x2, self._tau), h)
         return bits
+
+    def coast(self, q: np.ndarray, periods: int) -> None:
+        """The STO over the held periods with the torque acting when the gap began (``pipe[0]``)."""
+        K.sto_coast(self.buf, self.model.aba(q, self._x2, self.pipe[0]), self.h, periods)
 
 
 def compensated_loop(c1_key: str) -> SlidingLoop:

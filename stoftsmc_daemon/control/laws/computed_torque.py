@@ -26,6 +26,8 @@ class ComputedTorque(Law):
     group = "baseline"
     Gains = Gains
     linear = GainLoop("ctc", per_inertia=False)
+    on_gap = "memoryless: the same law on this tick's state; rate limit over the elapsed time"
+    on_stale = "memoryless: runs on the dead-reckoned position and held velocity; nothing integrates them"
 
     def set_gains(self, gains: Any) -> None:
         self.g[K.KP] = gains.ctc.Kp

@@ -24,6 +24,13 @@ class DemFtsmc(SlidingModeLaw):
     Gains = Gains
     linear = SlidingLoop("ftsmc", estimator="dem")
     estimator = K.EST_DEM
+    on_gap = ("the DEM difference quotient of eq. 32 divides by the elapsed time, not h; eq. 24 for the "
+              "next period h; rate limit over the elapsed time")
+    on_stale = ("the last DEM estimate is held on the stale joint, and its stored e2 is the one eq. 7 "
+                "predicts with it (no held velocity enters the difference)")
+
+    def coast(self, q: np.ndarray, periods: int) -> None:
+        """Nothing to carry: the difference quotient reads ``ELAPSED``."""
 
     def set_gains(self, gains: Any) -> None:
         fill_surface(self.g, gains.ftsmc.C1, gains.ftsmc.C2, self.h)

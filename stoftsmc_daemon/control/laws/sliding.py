@@ -56,11 +56,30 @@ def fill_observer(g: np.ndarray, sto: StoGains, h: float) -> None:
 
 
 class SlidingModeLaw(Law):
-    """Errors, surface and eq. 24's torque, then the subclass's estimator update."""
+    """Errors, surface and eq. 24's torque, then the subclass's estimator update.
+
+    Non-nominal ticks (the STO laws; the DEM overrides both): see :attr:`on_gap`, :attr:`on_stale`.
+    Why sub-steps of eq. 12 with no correction over the held periods, not eq. 12 once with h
+    replaced by the elapsed time: the correction terms need x2 at each of those instants and
+    there is none; scaling them by the number of periods would multiply the linear injection
+    ``L3 x̃2`` past the range where eq. 13 contracts (L3 < 1 per sample). With x̃2 = 0 the m
+    steps are the exact open-loop prediction of eq. 5 under the held torque with d ≈ z3 held
+    (Assumption 1: d moves by O(h) per period). The surface and eq. 24 keep h: the torque now
+    computed acts until the next SYNC, one period on (a later next tick is that tick's gap).
+    """
 
     terminal: ClassVar[bool] = True        # FTSMC surface (eq. 21); False: LSMC (eq. 33)
     estimator: ClassVar[int] = K.EST_STO   # which z3 the acceleration subtracts
     alpha: float = 0.5
+    on_gap = ("STO propagated over the held periods with the torque last output (eq. 12 sub-steps, "
+              "correction zero: no sample); eq. 24 for the next period h; rate limit over the elapsed time")
+    on_stale = ("STO correction skipped on the stale joint (open-loop eq. 12 with the applied torque, z3 held); "
+                "the law runs on the dead-reckoned position and held velocity")
+
+    def coast(self, q: np.ndarray, periods: int) -> None:
+        """The STO over the held periods: the drives held ``TAUPREV``, the torque last output."""
+        b = self.buf
+        K.sto_coast(b, self.model.aba(q, self._x2, b[K.TAUPREV]), self.h, periods)
 
     def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m = self.buf, self.model
