@@ -11,12 +11,18 @@ actions run in that tick's ``collect()``:
 ``("q", joint, value)``           the joint's position from now on (rad)
 ``("v", joint, value)``           the joint's reported velocity from now on (rad/s; the position stays)
 ``("raise", text)``               collect() raises DriveError(text)
+``("slow", seconds)``             collect() answers that much later (a slow exchange)
+
+:class:`PlantMaster` closes the loop: a simulated arm (``stoftsmc_daemon.plant.Plant``) behind
+the same five methods, with the simulated drive's timing, and the stale ticks a test names.
 
 Per-tick methods allocate nothing of their own on a tick without actions (tests/test_tick.py).
 Not a test module (pytest does not collect it).
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
@@ -88,6 +94,8 @@ class FakeMaster:
                 self.v[action[1]] = action[2]
             elif what == "raise":
                 raise DriveError(action[1])
+            elif what == "slow":
+                time.sleep(action[1])
         np.copyto(fb.q, self.q)
         np.copyto(fb.v, self.v)
         return fb
@@ -102,3 +110,59 @@ class FakeMaster:
         self.current[:] = 0.0
         self.quick_stops.append(self.feedback.tick - 1)
         self.sync()
+
+
+class PlantMaster(FakeMaster):
+    """A FakeMaster whose arm is ``plant`` (reset at ``q0``), timed like the simulated drive.
+
+    At each SYNC (``sync(periods)``): the drives held their setpoint through the ``periods − 1``
+    periods without a SYNC (the arm moves under it), then latch the setpoint written since the
+    last SYNC and the arm moves one more period (drivers/simdrive.py's ``_advance``/``_hold``;
+    the plant's own actuation delay is the CSx one). ``stale``: the loop ticks ``k`` (the
+    ``k`` passed to :meth:`at_tick`) whose feedback misses its deadline on every joint (the
+    master keeps the last values, as the CiA 402 master does).
+    """
+
+    def __init__(self, bus_cfg, h: float, plant, q0, *, stale=(), hold=None):
+        super().__init__(bus_cfg, h, q0=q0)
+        self.plant = plant
+        plant.reset(np.array(q0, dtype=float))
+        n = self.n
+        self.latched = np.zeros(n) if hold is None else np.array(hold, dtype=float)
+        self.pending = self.latched.copy()
+        self.stale = set(stale)
+        self.k = -1
+        self.keep_writes = False
+        self.feedback.enabled[:] = True
+        self.q_true, self.v_true = np.array(plant.q), np.array(plant.v)
+        q, v = plant.measure()
+        np.copyto(self.q, q)
+        np.copyto(self.v, v)
+
+    def at_tick(self, k: int) -> None:
+        self.k = k
+
+    def sync(self, periods: int = 1):
+        super().sync(periods)
+        plant = self.plant
+        for _ in range(periods - 1):
+            plant.step(self.latched)
+        np.copyto(self.latched, self.pending)
+        plant.step(self.latched)
+        self.q_true[:], self.v_true[:] = plant.q, plant.v
+        q, v = plant.measure()
+        np.copyto(self.q, q)
+        np.copyto(self.v, v)
+
+    def collect(self, deadline_ns: int):
+        fb = self.feedback
+        fb.missing[:] = self.k in self.stale
+        if not fb.missing.any():
+            np.copyto(fb.q, self.q)
+            np.copyto(fb.v, self.v)
+        return fb
+
+    def write(self, tau):
+        np.copyto(self.pending, tau)
+        np.copyto(self.current, tau)
+        return self.current

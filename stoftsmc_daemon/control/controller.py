@@ -79,6 +79,7 @@ class Controller:
         self.buf[K.RATE] = torque_rate_limit     # N·m/s; inf: none
         self.limit = self.buf[K.LIMIT]
         self._fresh = np.zeros(n, dtype=np.bool_)   # the stale mask of a tick whose feedback all came
+        self._q_law = np.zeros(n)                   # rad, the positions the law runs on (stale: predicted)
         self.law = cls(model, gains, h, self.buf, relaxation, delay_ticks)
         b = self.buf
         # What one tick computed, per joint (n,): views into the buffer, overwritten each tick.
@@ -146,14 +147,13 @@ class Controller:
         if self.k == 0:
             # the drives hold the arm with its gravity torque at start: the rate limit's first reference
             b[K.TAUPREV] = self.model.gravity(q)
+        q_law, predict = self._q_law, law.has_observer
         K.measure_velocity(b, q, v_meas, self.h, self.k, self._source, periods,
-                           self._fresh if stale is None else stale)
+                           self._fresh if stale is None else stale, predict, q_law)
         if periods > 1 and self.k > 0:
-            law.coast(q, periods - 1)
-            np.copyto(b[K.Z2], b[K.ZS2])          # the tick's observer state is the propagated one
-            if self._source == K.SRC_OBSERVER:
-                np.copyto(b[K.V], b[K.ZS2])
-        bits = law.step(q, q_ref, v_ref, a_ref, self.k)
+            law.coast(q_law, periods - 1)
+            K.after_coast(b, self._source, predict)
+        bits = law.step(q_law, q_ref, v_ref, a_ref, self.k)
         self.out.saturated = bits & RATE_MASK_LOW
         self.out.rate_limited = bits >> K.RATE_SHIFT
         self.k += 1

@@ -70,27 +70,52 @@ def tracking_errors(b: Buf, i: int, q: Buf, q_ref: Buf, v_ref: Buf) -> tuple[flo
 
 @njit(cache=True)
 def measure_velocity(b: Buf, q: Buf, v_meas: Buf, h: float, k: int, source: int, periods: int,
-                     stale: npt.NDArray[np.bool_]) -> None:
-    """Fill ``X2`` (the observer's measured x2) and ``V`` (the law's velocity); save ``Z2`` pre-update.
+                     stale: npt.NDArray[np.bool_], predict: bool, q_law: Buf) -> None:
+    """Fill ``X2`` (the observer's measured x2), ``V`` (the law's velocity) and ``q_law`` (the
+    law's position); save ``Z2`` pre-update; this tick's ``ELAPSED = periods · h`` (s since the
+    last step) and ``STALE`` (1.0 where ``stale``). The difference velocity divides by the
+    elapsed time, not by h.
 
-    Also this tick's ``ELAPSED = periods · h`` (s since the last step) and ``STALE`` (1.0 where
-    ``stale``). The difference velocity divides by the elapsed time, not by h.
+    A stale joint's ``q``/``v_meas`` are the tick's dead reckoning of its last sample, not a
+    measurement. With ``predict`` (a law with the STO) the law runs instead on the observer's
+    open-loop prediction, which has the torque applied since in it: eq. 5's
+    ``x1 = x1(prev) + Δt x2(prev)`` from the law's last position and velocity, and ``x2 = z2``.
     """
     n = q.shape[0]
     dt = periods * h
     for i in range(n):
         b[ELAPSED, i] = dt
-        b[STALE, i] = 1.0 if stale[i] else 0.0
-        if source == SRC_DRIVE:
-            x2 = v_meas[i]
-        elif k == 0:
-            x2 = 0.0  # no previous position: the arm starts at rest
+        st = stale[i]
+        b[STALE, i] = 1.0 if st else 0.0
+        if st and predict and k > 0:
+            q_law[i] = b[QPREV, i] + dt * b[V, i]
+            x2 = b[ZS2, i]
         else:
-            x2 = (q[i] - b[QPREV, i]) / dt
+            q_law[i] = q[i]
+            if source == SRC_DRIVE:
+                x2 = v_meas[i]
+            elif k == 0:
+                x2 = 0.0  # no previous position: the arm starts at rest
+            else:
+                x2 = (q[i] - b[QPREV, i]) / dt
         b[X2, i] = x2
-        b[QPREV, i] = q[i]
+        b[QPREV, i] = q_law[i]
         b[Z2, i] = b[ZS2, i]
         b[V, i] = b[ZS2, i] if source == SRC_OBSERVER else x2
+
+
+@njit(cache=True)
+def after_coast(b: Buf, source: int, predict: bool) -> None:
+    """After the STO was carried over skipped periods: the tick's ``Z2`` is the carried state, and
+    so is the velocity of the observer source and of a stale joint predicted open loop."""
+    for i in range(b.shape[1]):
+        z2 = b[ZS2, i]
+        b[Z2, i] = z2
+        stale = predict and b[STALE, i] != 0.0
+        if stale:
+            b[X2, i] = z2
+        if stale or source == SRC_OBSERVER:
+            b[V, i] = z2
 
 
 @njit(cache=True)
@@ -245,7 +270,8 @@ def warm_up() -> None:
     b, g = np.zeros((ROWS, n)), np.ones((GROWS, n))
     z, m = np.zeros(n), np.eye(n)
     b[LIMIT] = 1.0
-    measure_velocity(b, z, z, 1e-3, 1, SRC_DIFFERENCE, 1, np.zeros(n, dtype=np.bool_))
+    measure_velocity(b, z, z, 1e-3, 1, SRC_DIFFERENCE, 1, np.zeros(n, dtype=np.bool_), True, z.copy())
+    after_coast(b, SRC_DRIVE, True)
     sliding_mode_acceleration(b, g, z, z, z, z, 1e-3, 0.5, 0.0, True, EST_DEM, True)
     computed_torque_acceleration(b, g, z, z, z, z)
     torque_from_acceleration(b, m, z)

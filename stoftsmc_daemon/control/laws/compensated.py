@@ -30,7 +30,8 @@ SYNC), so the STO is carried over them with that torque (``pipe[0]``) by eq. 12'
 without correction, as for the paper's laws (:class:`.sliding.SlidingModeLaw`); the torques
 in flight stay in flight (exact for d ≤ 1; with d = 2 the held periods would also advance
 the drive's own pipeline, not modelled). A stale joint's STO correction is skipped
-(``kernels.sto_update``) and the prediction starts from its dead-reckoned position.
+(``kernels.sto_update``) and eq. P1 starts from the STO's open-loop state there
+(``kernels.measure_velocity``).
 """
 
 from __future__ import annotations
@@ -54,8 +55,8 @@ class CompensatedStoLaw(SlidingModeLaw):
     on_gap = ("STO propagated over the held periods with the torque acting when the gap began (eq. 12 "
               "sub-steps, correction zero), torques in flight kept; eq. P3 for the next period h; rate "
               "limit over the elapsed time")
-    on_stale = ("STO correction skipped on the stale joint (eq. P4 open loop, z3 held); the prediction "
-                "starts from the dead-reckoned position and held velocity")
+    on_stale = ("STO correction skipped on the stale joint (eq. P4 open loop, z3 held); eq. P1 starts from "
+                "that open-loop state: x1 moved on at the last velocity, x2 = z2")
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
                  delay_ticks: int = 0) -> None:

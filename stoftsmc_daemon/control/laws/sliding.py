@@ -74,7 +74,7 @@ class SlidingModeLaw(Law):
     on_gap = ("STO propagated over the held periods with the torque last output (eq. 12 sub-steps, "
               "correction zero: no sample); eq. 24 for the next period h; rate limit over the elapsed time")
     on_stale = ("STO correction skipped on the stale joint (open-loop eq. 12 with the applied torque, z3 held); "
-                "the law runs on the dead-reckoned position and held velocity")
+                "the law runs on that prediction: x1 moved on at the last velocity, x2 = z2 (eq. 5)")
 
     def coast(self, q: np.ndarray, periods: int) -> None:
         """The STO over the held periods: the drives held ``TAUPREV``, the torque last output."""

@@ -1,0 +1,139 @@
+"""Every registered law rides out bursts of stale and skipped ticks (issue: the main job never faults).
+
+In-process, deterministic: ControlTick on the PlantMaster (tests/fake_master.py: demo.yaml's
+simulated arm behind the fake master, the simulated drive's hold-through-a-gap timing), Case I,
+the scenarios of tests/bursts.py. Each law is compared with its own nominal run computed in the
+same test, never with a wall clock. The laws are read from the registry when the tests are
+collected, so a law added to it later is covered without a line here.
+
+The hand-derived unit tests below pin the arithmetic: the STO over skipped periods (eq. 12 with
+no correction, m sub-steps = the closed form), no correction on a stale joint, the DEM's
+difference over the elapsed time, and the output stage's rate limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control.controller import Controller
+from stoftsmc_daemon.control.laws import LAWS
+from stoftsmc_daemon.model import RobotModel
+from tests import bursts as B
+
+H = B.CFG.h
+
+
+@pytest.fixture(scope="module")
+def model():
+    return RobotModel.of_robot(B.CFG.robot)
+
+
+@pytest.mark.parametrize("law", list(LAWS))
+def test_every_law_declares_what_it_does_on_skipped_and_stale_ticks(law):
+    cls = LAWS[law]
+    assert isinstance(getattr(cls, "on_gap", None), str) and cls.on_gap.strip(), law
+    assert isinstance(getattr(cls, "on_stale", None), str) and cls.on_stale.strip(), law
+
+
+@pytest.mark.parametrize("law", list(LAWS))
+def test_every_law_rides_out_stale_and_skipped_bursts(model, law):
+    nominal = B.run(model, law)
+    assert nominal.state == "RUN"
+    assert not nominal.rate[B.BURST_AT:].any(), "the default rate limit binds on the nominal run"
+    bad = []
+    for sc in B.SCENARIOS:
+        f = B.burst_figures(nominal, B.run(model, law, sc), H)
+        if f["state"] != "RUN":
+            bad.append(f"{sc}: ended {f['state']}")
+            continue
+        if (f["extra_sat"] > 0).any():
+            bad.append(f"{sc}: saturated ticks beyond nominal per joint {f['extra_sat'].tolist()}")
+        if (f["worst_after"] > B.BAND).any():
+            bad.append(f"{sc}: |e1| {B.RECOVER} ticks after the burst up to {f['worst_after'].max():.2f}x "
+                       f"the nominal band")
+        if (f["spectrum"] > 2.0).any():
+            bad.append(f"{sc}: torque-change spectrum above {B.F_MIN:g} Hz {f['spectrum'].max():.2f}x nominal")
+    assert not bad, f"{law}:\n" + "\n".join(bad)
+
+
+# ---------------------------------------------------------------------- hand-derived arithmetic
+
+def _buf(n=2):
+    b, g = np.zeros((K.ROWS, n)), np.zeros((K.GROWS, n))
+    b[K.LIMIT], b[K.RATE], b[K.ELAPSED] = 1e9, np.inf, H
+    return b, g
+
+
+def test_sto_over_skipped_periods_is_m_open_loop_steps_of_eq12():
+    b, g = _buf()
+    g[K.HL1], g[K.HL2], g[K.L3], g[K.L4] = 5.0, 7.0, 0.3, 0.2     # must not act: there is no sample
+    b[K.ZS2], b[K.ZS3] = [0.1, -0.2], [1.0, 2.0]
+    b[K.X2] = [9.0, 9.0]
+    drift = np.array([3.0, -1.0])
+    K.sto_coast(b, drift, 1e-3, 4)
+    # z2 + 4 h (drift + z3): 0.1 + 0.004 * 4 = 0.116, -0.2 + 0.004 * 1 = -0.196; z3 held
+    np.testing.assert_allclose(b[K.ZS2], [0.116, -0.196], rtol=0, atol=1e-15)
+    assert b[K.ZS3].tolist() == [1.0, 2.0]
+    # the same as four steps of eq. 12 with the correction off (a stale joint's update)
+    s, _ = _buf()
+    s[K.ZS2], s[K.ZS3], s[K.X2], s[K.STALE] = [0.1, -0.2], [1.0, 2.0], [9.0, 9.0], 1.0
+    for _ in range(4):
+        K.sto_update(s, g, drift, 1e-3)
+    np.testing.assert_allclose(s[K.ZS2], b[K.ZS2], rtol=0, atol=1e-15)
+    assert s[K.ZS3].tolist() == [1.0, 2.0]
+
+
+def test_sto_corrects_on_a_fresh_joint_only():
+    b, g = _buf()
+    g[K.HL1], g[K.HL2], g[K.L3], g[K.L4] = 0.0, 0.5, 0.0, 0.25
+    b[K.X2] = [1.0, 1.0]                       # x̃2 = 1 on both joints
+    b[K.STALE] = [0.0, 1.0]
+    K.sto_update(b, g, np.zeros(2), 1e-3)
+    # joint 0: z3 = 0 + h L2 sign(1) + L4 * 1 = 0.5 + 0.25; joint 1 (stale): nothing
+    assert b[K.ZS3].tolist() == [0.75, 0.0]
+
+
+def test_output_stage_limits_the_rate_over_the_elapsed_time_then_clips():
+    b, _ = _buf(4)
+    b[K.RATE] = 1000.0                         # N·m/s
+    b[K.ELAPSED] = 3e-3                        # 3 periods since the last output: 3 N·m
+    b[K.LIMIT] = [100.0, 100.0, 2.0, 100.0]
+    b[K.TAUPREV] = [0.0, 0.0, 0.0, 5.0]
+    b[K.TAU_CMD] = [10.0, -1.0, 10.0, np.nan]
+    bits = K.saturate(b)
+    assert b[K.TAU, :3].tolist() == [3.0, -1.0, 2.0] and np.isnan(b[K.TAU, 3])
+    assert bits == (1 << K.RATE_SHIFT) | (1 << (K.RATE_SHIFT + 2)) | (1 << 2)
+    assert b[K.TAUPREV, :3].tolist() == [3.0, -1.0, 2.0]
+
+
+def test_controller_carries_the_sto_over_the_skipped_periods_with_the_torque_last_output(model):
+    ctrl = Controller.from_config(B.CFG, model, law="sto-ftsmc")
+    q = np.array(B.CFG.robot.initial_position, dtype=float)
+    v, z = np.full(6, 0.01), np.zeros(6)
+    ctrl.reset(q)
+    ctrl.step(q, v, q, z, z)
+    z2, z3, tau = ctrl.z2.copy(), ctrl.z3.copy(), ctrl.out.tau.copy()
+    ctrl.step(q, v, q, z, z, periods=4)
+    # the tick's observer state: three periods on open loop under tau, before this tick's update
+    expected = z2 + 3 * H * (model.aba(q, v, tau) + z3)
+    np.testing.assert_allclose(ctrl.out.z2, expected, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(ctrl.out.z3, z3)
+
+
+def test_dem_differences_over_the_elapsed_time_and_holds_on_a_stale_joint(model):
+    ctrl = Controller.from_config(B.CFG, model, law="dem-ftsmc")
+    q = np.array(B.CFG.robot.initial_position, dtype=float)
+    z = np.zeros(6)
+    ctrl.reset(q)
+    ctrl.step(q, z, q, z, z)
+    b = ctrl.buf
+    e2prev, arprev, driftprev, z3prev = (b[r].copy() for r in (K.E2PREV, K.ARPREV, K.DRIFTPREV, K.ZS3))
+    v = np.full(6, 0.02)
+    stale = np.array([False] * 5 + [True])
+    ctrl.step(q, v, q, z, z, periods=3, stale=stale)
+    # eq. 32 over 3 h: (e2(k-1) - e2(k)) / 3h + ẍr(k-1) - drift(k-1), e2 = 0 - v
+    expected = (e2prev - (-v)) / (3 * H) + arprev - driftprev
+    np.testing.assert_allclose(ctrl.out.z3[:5], expected[:5], rtol=1e-12)
+    assert ctrl.out.z3[5] == z3prev[5]

@@ -1,0 +1,87 @@
+"""Know before moving: the daemon times the drives' exchange during the brakes-release rounds and
+refuses the motion when its p99 is above the feedback deadline (in-process, FakeMaster).
+
+The slow exchange is scripted (the fake master answers 3 ms late on every release round, five
+times the 0.6 ms deadline of h = 1 ms), so a slower machine only makes it slower: the refusal
+does not depend on this host's speed.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.cli import main
+from stoftsmc_daemon.config import load_config, packaged_config
+from stoftsmc_daemon.daemon import SETTLE_ROUNDS, Daemon
+from stoftsmc_daemon.errors import RuntimeFault
+from tests.fake_master import FakeMaster
+
+CFG = load_config(packaged_config("demo.yaml"))
+Q0 = np.array(CFG.robot.initial_position, dtype=float)
+RELEASE = max(CFG.bus.brake.ticks(CFG.h)[1])
+# sync indices of the paced rounds after enable: SETTLE_ROUNDS before enable, then RELEASE + SETTLE_ROUNDS
+SLOW = {i: [("slow", 0.003)] for i in range(SETTLE_ROUNDS, 2 * SETTLE_ROUNDS + RELEASE)}
+
+
+def _daemon(tmp_path, script):
+    made = []
+
+    def factory(bus_cfg, h):
+        m = FakeMaster(bus_cfg, h, q0=Q0, script=script)
+        made.append(m)
+        return m
+
+    return Daemon(CFG, case="I", duration=0.3, log_dir=tmp_path, rt_priority=0, lock_memory=False,
+                  master_factory=factory), made
+
+
+def test_a_slow_exchange_refuses_the_motion_with_the_figures_and_holds_the_arm_while_it_brakes(tmp_path):
+    d, made = _daemon(tmp_path, SLOW)
+    with pytest.raises(RuntimeFault) as err:
+        d.run()
+    msg = str(err.value)
+    assert "\n" not in msg
+    m = re.fullmatch(r"motion not started: the drives' exchange took (\d+) / (\d+) / (\d+) us \(median / p99 / max "
+                     r"of (\d+) brakes-release rounds\), p99 above the feedback deadline 600 us \(--feedback-deadline "
+                     r"0\.6 of h = 1 ms\); arm held and braked", msg)
+    assert m, msg
+    med, p99, top, rounds = (int(x) for x in m.groups())
+    assert 3000 <= med <= p99 <= top and rounds == RELEASE
+    assert d.report.exit_code == 1 and d.report.state == "FAULT"
+    fm = made[0]
+    # never cyclic (no loop tick), brakes engaged under torque, then zero current, disabled, closed
+    assert fm.calls == ["open", "configure", "enable", "engage_brakes", "disable", "close"]
+    assert len(fm.quick_stops) == 1
+    brake_rounds = max(CFG.bus.brake.ticks(CFG.h)[0]) + SETTLE_ROUNDS
+    held = fm.written[-brake_rounds:]                  # what the drives got while their brakes closed
+    assert all(np.abs(t).max() > 0 for t in held)      # the gravity torque, not zero
+    assert d.report.files and all(Path(f).stat().st_size > 0 for f in d.report.files)   # the log closed
+
+
+def test_the_cli_prints_the_refusal_as_one_line_and_exits_1(tmp_path, monkeypatch, capsys):
+    import stoftsmc_daemon.daemon as daemon_mod
+
+    real = daemon_mod.Daemon
+
+    def slow_daemon(*a, **kw):
+        kw["master_factory"] = lambda bus_cfg, h: FakeMaster(bus_cfg, h, q0=Q0, script=SLOW)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(daemon_mod, "Daemon", slow_daemon)
+    rc = main(["run", "--config", str(packaged_config("demo.yaml")), "--case", "I", "--duration", "0.3",
+               "--log-dir", str(tmp_path), "--rt-priority", "0", "--no-mlock"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert [ln for ln in err if "motion not started" in ln] == [err[-1]]
+    assert err[-1].startswith("stoftsmc run: motion not started: the drives' exchange took ")
+
+
+def test_a_healthy_exchange_starts_the_motion(tmp_path):
+    d, made = _daemon(tmp_path, None)
+    rep = d.run()
+    assert rep.exit_code == 0 and "cyclic True" in made[0].calls
+    assert len(d.exchange_ns) == RELEASE + SETTLE_ROUNDS
