@@ -21,9 +21,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # the tests package (the harness)
 
-from stoftsmc_daemon.control.laws import LAWS  # noqa: E402
-from stoftsmc_daemon.model import RobotModel  # noqa: E402
-from tests import bursts as B  # noqa: E402
+from stoftsmc_daemon.control.laws import LAWS
+from stoftsmc_daemon.model import RobotModel
+from tests import bursts as B
 
 
 def main(argv=None) -> int:

@@ -31,7 +31,7 @@ BURST_AT = 1200          # tick: 1.2 s into Case I
 TICKS = 2000
 RECOVER = 50             # ticks after a burst's end by which the error is back in band
 BAND = 2.0               # × the nominal run's band
-WINDOW = 512             # ticks of torque change whose spectrum is compared (after the burst)
+WINDOW = 512             # ticks of torque change whose spectrum is compared (from RECOVER after the burst)
 F_MIN = 10.0             # Hz: oscillation is what is above this
 RATE_SHIFT = 24          # log.schema.FLAG_RATE_LIMITED_SHIFT (absent before the rate limit)
 
@@ -137,12 +137,14 @@ def burst_figures(nominal: Run, burst: Run, h: float) -> dict:
     ``peak_err`` (rad) and ``band`` = the nominal max |e1| over them; ``worst_after`` = max |e1|
     from ``burst_end + RECOVER`` on, over ``band``; ``extra_sat`` = saturated ticks beyond the
     nominal run's; ``rate`` = rate-limited ticks; ``spectrum`` = peak of Δτ's spectrum above
-    F_MIN over WINDOW ticks from the burst's end, over the nominal's.
+    F_MIN over WINDOW ticks from ``burst_end + RECOVER`` on (after the recovery the error bound
+    allows: what still rings then is an oscillation, a decayed step response is not), over the
+    nominal's over the same ticks.
     """
     b, end = BURST_AT, burst.burst_end
     band = np.abs(nominal.e1[b:]).max(axis=0)
     after = end + RECOVER
-    w = slice(end, end + WINDOW)
+    w = slice(after, after + WINDOW)
     return {
         "state": burst.state,
         "peak_err": np.abs(burst.e1[b:]).max(axis=0),

@@ -21,11 +21,12 @@ from ..jit import njit
 Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
 
 # rows of the state buffer; ZS2..TAUPREV persist from tick to tick (the log's resume state)
-(V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, TAUPREV,
- LIMIT, RATE, STALE, ELAPSED) = range(21)
-ROWS = 21
+(V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, TAUPREV, AGE,
+ LIMIT, RATE, STALE, ELAPSED) = range(22)
+ROWS = 22
 # TAUPREV: N·m, the torque last output (after rate limit and clip); at tick 0 the gravity torque the
-#   drives hold the arm with. RATE: N·m/s, the torque-rate limit. STALE: 1.0 where this tick's
+#   drives hold the arm with. AGE: periods since the STO's last corrected sample (1 nominally).
+#   RATE: N·m/s, the torque-rate limit. STALE: 1.0 where this tick's
 #   feedback of the joint missed its deadline. ELAPSED: s, the time since the last step
 #   (periods · h: 1 + the ticks an overrun skipped).
 RATE_SHIFT = 16   # the output stage's result: bits 0.. saturation, bits RATE_SHIFT.. rate limit
@@ -85,6 +86,7 @@ def measure_velocity(b: Buf, q: Buf, v_meas: Buf, h: float, k: int, source: int,
     dt = periods * h
     for i in range(n):
         b[ELAPSED, i] = dt
+        b[AGE, i] += periods
         st = stale[i]
         b[STALE, i] = 1.0 if st else 0.0
         if st and predict and k > 0:
@@ -127,8 +129,11 @@ def sliding_mode_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, a_
         u = [(1 + h c1) e2 + c1 e1 + c2 sig^α(e1 + h e2) − λ s] / h + ẍr − z3
 
     With the DEM (eq. 32) ``z3(k) = −(e2(k) − e2(k−1))/Δt + ẍr(k−1) − (f + M⁻¹τ)(k−1)``, Δt the
-    time since the last step (``ELAPSED``: h on a nominal tick); on a stale joint the last
-    estimate (kept in ``ZS3``) is held: a held velocity is no measured acceleration.
+    time since the last step (``ELAPSED``: h on a nominal tick). On a stale joint the estimate
+    is dropped (z3 = 0, kept in ``ZS3`` for :func:`dem_store`): a held velocity is no measured
+    acceleration, and the last estimate is one sample's difference quotient, as noisy as the
+    velocity over h; held through a burst it is a random torque held (measured: held, an 8-tick
+    burst kicked the wrist past its speed limit; dropped, the law rode it out).
     The surface and eq. 24 keep h: the new torque acts until the next SYNC, one period on.
     """
     n = q.shape[0]
@@ -138,7 +143,7 @@ def sliding_mode_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, a_
             if not have_prev:
                 z3 = 0.0
             elif b[STALE, i] != 0.0:
-                z3 = b[ZS3, i]
+                z3 = 0.0
             else:
                 z3 = (b[E2PREV, i] - e2) / b[ELAPSED, i] + b[ARPREV, i] - b[DRIFTPREV, i]
             b[ZS3, i] = z3
@@ -225,13 +230,24 @@ def sto_update(b: Buf, g: Buf, drift: Buf, h: float) -> None:
     by dead reckoning, an extrapolation, not a measurement. The correction is skipped
     (``x̃2 := 0``): eq. 12 becomes the open-loop prediction of eq. 5 with the torque applied
     and ``d ≈ z3`` (Assumption 1), ``z2 += h (drift + z3)``, ``z3`` held.
+
+    The first sample after m periods without a correction (stale ticks, skipped ones: ``AGE``)
+    carries the prediction error of all m; the z3 correction takes it as m periods' worth,
+    ``(h L2 sign(x̃2) + L4 x̃2) / m``, the per-period innovation eq. 13's contraction is
+    designed for (taken at once, it overshoots and rings), z2 the whole of it (its velocity
+    is off by x̃2 now). m = 1 on a nominal tick: eq. 12 as written.
     """
     for i in range(b.shape[1]):
-        xt = 0.0 if b[STALE, i] != 0.0 else b[X2, i] - b[ZS2, i]
+        if b[STALE, i] != 0.0:
+            xt, w = 0.0, 0.0
+        else:
+            xt = b[X2, i] - b[ZS2, i]
+            w = 1.0 / b[AGE, i] if b[AGE, i] > 1.0 else 1.0
+            b[AGE, i] = 0.0
         z3 = b[ZS3, i]
         sig_half = math.sqrt(xt) if xt >= 0.0 else -math.sqrt(-xt)  # sig^½, sqrt is exact and fast
         b[ZS2, i] += h * (drift[i] + z3) + g[HL1, i] * sig_half + g[L3, i] * xt
-        b[ZS3, i] = z3 + g[HL2, i] * sign(xt) + g[L4, i] * xt
+        b[ZS3, i] = z3 + w * (g[HL2, i] * sign(xt) + g[L4, i] * xt)
 
 
 @njit(cache=True)

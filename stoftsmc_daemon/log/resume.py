@@ -1,9 +1,10 @@
 """The controller state a log carries so that replay can start at any file of a rotated series.
 
 After each tick the tick copies the controller's persistent rows (``ZS2, ZS3, QPREV,
-E2PREV, ARPREV, DRIFTPREV, TAUPREV`` of :mod:`stoftsmc_daemon.control.kernels`: observer
+E2PREV, ARPREV, DRIFTPREV, TAUPREV, AGE`` of :mod:`stoftsmc_daemon.control.kernels`: observer
 state, previous q for the difference velocity, the DEM's previous tick or the compensated
-laws' pipeline, the torque last output for the rate limit) and its
+laws' pipeline, the torque last output for the rate limit, the periods since the STO's last
+correction) and its
 step count into the ring row; the writer puts the state after a file's last tick
 into the next file's ``/stoftsmc/config`` as ``resume``.
 """
@@ -15,7 +16,7 @@ import numpy as np
 from ..control import kernels as K
 from .schema import STATE_ROWS
 
-STATE = slice(K.ZS2, K.TAUPREV + 1)
+STATE = slice(K.ZS2, K.AGE + 1)
 if STATE.stop - STATE.start != STATE_ROWS:  # pragma: no cover - a kernels layout change must update the log
     raise ImportError("log.schema.STATE_ROWS does not match the controller's persistent rows")
 
@@ -38,7 +39,7 @@ def restore(ctrl, resume: dict) -> None:
     """Put ``ctrl`` into the state a file's ``resume`` names (the state after ``resume['after_tick']``)."""
     ctrl.reset(np.zeros(ctrl.n))
     rows = np.array([[float(x) for x in row] for row in resume["state"]], dtype=np.float64)
-    ctrl.buf[STATE.start:STATE.start + len(rows)] = rows   # a log before TAUPREV carries 6 rows
+    ctrl.buf[STATE.start:STATE.start + len(rows)] = rows   # a log before TAUPREV and AGE carries 6 rows
     ctrl.k = int(resume["steps"])
 
 

@@ -26,8 +26,8 @@ class DemFtsmc(SlidingModeLaw):
     estimator = K.EST_DEM
     on_gap = ("the DEM difference quotient of eq. 32 divides by the elapsed time, not h; eq. 24 for the "
               "next period h; rate limit over the elapsed time")
-    on_stale = ("the last DEM estimate is held on the stale joint, and its stored e2 is the one eq. 7 "
-                "predicts with it (no held velocity enters the difference)")
+    on_stale = ("the DEM estimate is dropped on the stale joint (z3 = 0: one sample's difference quotient is "
+                "too noisy to hold), and its stored e2 is the one eq. 7 predicts (no held velocity enters the difference)")
 
     def coast(self, q: np.ndarray, periods: int) -> None:
         """Nothing to carry: the difference quotient reads ``ELAPSED``."""
