@@ -26,7 +26,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from ..config import load_config, packaged_config
-from ..errors import DriveError, RuntimeFault
+from ..errors import DriveError, LogFormatError, RuntimeFault
 
 READY_TIMEOUT_S = 60.0       # simdrive imports pinocchio and numba: seconds on a loaded 2-core box
 STOP_GRACE_S = 10.0
@@ -113,8 +113,13 @@ def run(args: argparse.Namespace) -> int:
         _stop(daemon, signal.SIGINT)
         _stop(sim)
     if files:
-        for p in _figures(files, out_dir, args.case, cfg.h):
-            print(f"figure: {p}", flush=True)
+        try:
+            for p in _figures(files, out_dir, args.case, cfg.h):
+                print(f"figure: {p}", flush=True)
+        except LogFormatError:
+            if code == 0:
+                raise
+            # the daemon stopped before its first tick (it refused the motion): no figures to draw
     if code != 0:
         raise RuntimeFault(f"the daemon exited with code {code} (its reason is above)")
     return 0
