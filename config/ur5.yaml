@@ -12,6 +12,14 @@ seed: 1           # seeds the plant's measurement noise; same seed -> identical 
 robot:
   urdf: ur5                 # "ur5" = the UR5 shipped in the package (no meshes), or a path to any URDF
   torque_limit: null        # N·m; null = the URDF effort limits (150,150,150,28,28,28)
+  # N·m/s: the most the law's torque may change per second, applied in its output stage every tick
+  # (times the real time since its last output, so a tick after skipped ones may move further) and
+  # flagged per joint in the log (bits 24-29), counted in the run report. null = from the drives'
+  # ratings in bus.drives: the rated joint torque (rated_torque x gear_ratio x efficiency, the
+  # drive's 0x6076 on the joint side) per millisecond, a step a CSx drive's current loop
+  # (>= 1 kHz) follows within the tick; demo.yaml: 45.5 N·m/ms at joints 1-3, 9.1 at the wrists.
+  # Without a bus section (this file's offline simulator, the paper's eq. 5 plant) null = none.
+  torque_rate_limit: null
   velocity_limit: null      # rad/s; null = the URDF velocity limits
   soft_lower: null          # rad; null = the URDF position limits
   soft_upper: null

@@ -11,8 +11,9 @@ to sleep, for tick k::
     fill_record(...); commit()                           # one cycle record per executed tick
 
 Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (the
-law ran on its last complete sample moved on at that sample's velocity for at most
-``extrapolate_s``, :mod:`.dead_reckoning`, and that is the ``q`` recorded); FLAG_OVERRUN on
+law got its last complete sample moved on at that sample's velocity for at most
+``extrapolate_s``, :mod:`.dead_reckoning`; a law with the STO runs on its own open-loop
+prediction instead; the ``q`` recorded is the one the law ran on); FLAG_OVERRUN on
 the first record after an overrun, i.e. right after the skipped ticks; FLAG_STOP_RAMP on
 controlled-stop ramp ticks (tau = scaled law torque); FLAG_FAULT on the fault tick's record,
 whose tau and current are zero: the fault zeroes the current in the same tick it is seen.
@@ -135,7 +136,7 @@ class ControlTick:
             current = tau = self._zeros
             overridden = True
         t_out = clock()
-        fill_record(rec, k, self.h, q, self.refs, ctrl.out, current=current,
+        fill_record(rec, k, self.h, ctrl.q_law if stepped else q, self.refs, ctrl.out, current=current,
                     flags_extra=((FLAG_STALE_FEEDBACK | stale << FLAG_STALE_JOINT_SHIFT) if stale else 0)
                     | (FLAG_OVERRUN if timing.last_overrun else 0))
         if overridden:

@@ -127,10 +127,17 @@ def test_missing_feedback_flags_stale_then_faults_after_n_ticks(model):
     assert rig.safety.cause == Cause.FEEDBACK_MISSING and "joint 4" in rig.safety.reason
 
 
+def _memoryless(rig, model):
+    """The rig's law replaced by PD + gravity: it runs on the tick's dead reckoning as it is."""
+    rig.ctrl = rig.tick.ctrl = Controller.from_config(CFG, model, law="pd-gravity")
+    rig.ctrl.reset(Q0)
+
+
 def test_a_stale_joint_is_dead_reckoned_from_its_last_sample_and_that_is_what_the_law_and_log_see(model):
     # joint 3 reports 0.5 rad/s at Q0[3]; its feedback misses ticks 4 and 7 (5 and 6 skipped by an overrun)
     script = {0: [("v", 3, 0.5)], 4: [("missing", 3)], 5: [("missing", 3)], 6: [("q", 3, Q0[3] + 0.004)]}
     rig = Rig(model, script, missing_ticks=3)
+    _memoryless(rig, model)
     for k in (0, 1, 2, 3, 4, 7, 8):
         assert rig.run(k) == State.RUN
     log = rig.log
@@ -148,12 +155,28 @@ def test_a_stale_joint_is_dead_reckoned_from_its_last_sample_and_that_is_what_th
 def test_dead_reckoning_moves_a_stale_joint_for_at_most_extrapolate_s_then_holds(model):
     script = {0: [("v", 3, 0.5)], **{k: [("missing", 3)] for k in range(4, 9)}}
     rig = Rig(model, script, missing_ticks=10)
+    _memoryless(rig, model)
     rig.tick.extrapolate_s = 2 * H
     for k in range(9):
         assert rig.run(k) == State.RUN
     q3 = rig.log["q"][:, 3]
     # ticks 4..8 stale: 1, 2 periods on, then held at 2 periods (the horizon), not 3, 4, 5
     np.testing.assert_allclose(q3[4:], Q0[3] + 0.5 * H * np.array([1, 2, 2, 2, 2]), rtol=0, atol=1e-15)
+
+
+def test_an_sto_law_runs_a_stale_joint_on_its_open_loop_prediction_and_that_is_what_the_log_sees(model):
+    # the demo's STO law: joint 3's feedback misses ticks 4-6 (6 after an overrun skipped 5)
+    script = {0: [("v", 3, 0.5)], 4: [("missing", 3)], 5: [("missing", 3)]}
+    rig = Rig(model, script, missing_ticks=5)
+    for k in (0, 1, 2, 3, 4, 6):
+        assert rig.run(k) == State.RUN
+    log = rig.log
+    q3, v3 = log["q"][:, 3], log["v"][:, 3]
+    assert q3[3] == Q0[3] and v3[3] == 0.5                      # fresh: as measured
+    # stale: eq. 5 from the law's last position and velocity, x2 = the observer's z2
+    assert q3[4] == Q0[3] + H * 0.5 and v3[4] == log["z2"][4, 3]
+    assert q3[5] == q3[4] + 2 * H * v3[4]                       # tick 6: two periods on (5 skipped)
+    assert np.allclose(log["e1"][4:, 3], log["q_ref"][4:, 3] - q3[4:])   # the law ran on what is logged
 
 
 def test_collect_error_is_a_feedback_fault_with_zero_current(model):

@@ -108,6 +108,11 @@ class Controller:
                    int(cfg.controller.actuation_delay_ticks), torque_rate_limit(cfg, model.n))
 
     @property
+    def q_law(self) -> np.ndarray:
+        """rad: the positions the last step ran on (a stale joint of an STO law: its prediction)."""
+        return self._q_law
+
+    @property
     def z2(self) -> np.ndarray:
         """Observer state ``z2`` (rad/s) now, i.e. for the next tick."""
         z2: np.ndarray = self.buf[K.ZS2]

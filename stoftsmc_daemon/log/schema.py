@@ -70,7 +70,7 @@ class Field(NamedTuple):
 CYCLE_FIELDS: tuple[Field, ...] = (
     Field("tick", "int", "1", "tick index k since start (t = k*h); may jump when the loop skips overrun ticks"),
     Field("t", "float", "s", "controller time k*h"),
-    Field("q", "joint", "rad", "measured joint position (stale tick: dead-reckoned, what the law ran on)"),
+    Field("q", "joint", "rad", "measured joint position (stale joint: what the law ran on, dead-reckoned or the STO's prediction)"),
     Field("v", "joint", "rad/s", "joint velocity the law used"),
     Field("q_ref", "joint", "rad", "reference position"),
     Field("v_ref", "joint", "rad/s", "reference velocity"),

@@ -5,8 +5,10 @@ Config validation (``controller.law``, the gain-set keys), the CLI's
 run-config message and ``replay --check`` all read :data:`LAWS`.
 
 Adding a law: write ``laws/<name>.py`` with a :class:`~.base.Law` subclass
-(``name``, ``group``, ``Gains``, ``set_gains``, ``step``; kernels in
-``..kernels``) and add the class to the tuple below. Code outside the package
+(``name``, ``group``, ``Gains``, ``set_gains``, ``step``; ``on_gap`` and ``on_stale``, what it
+does on ticks after skipped ones and on stale feedback, with ``coast`` if it has an estimator
+to carry; kernels in ``..kernels``) and add the class to the tuple below. tests/test_bursts.py
+runs every law of the table through bursts of stale and skipped ticks. Code outside the package
 (a test, a plug-in) can call :func:`register` instead.
 """
 
