@@ -140,9 +140,7 @@ def sliding_mode_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, a_
     for i in range(n):
         e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
         if estimator == EST_DEM:
-            if not have_prev:
-                z3 = 0.0
-            elif b[STALE, i] != 0.0:
+            if not have_prev or b[STALE, i] != 0.0:
                 z3 = 0.0
             else:
                 z3 = (b[E2PREV, i] - e2) / b[ELAPSED, i] + b[ARPREV, i] - b[DRIFTPREV, i]

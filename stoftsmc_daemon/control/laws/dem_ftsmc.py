@@ -27,7 +27,8 @@ class DemFtsmc(SlidingModeLaw):
     on_gap = ("the DEM difference quotient of eq. 32 divides by the elapsed time, not h; eq. 24 for the "
               "next period h; rate limit over the elapsed time")
     on_stale = ("the DEM estimate is dropped on the stale joint (z3 = 0: one sample's difference quotient is "
-                "too noisy to hold), and its stored e2 is the one eq. 7 predicts (no held velocity enters the difference)")
+                "too noisy to hold), and its stored e2 is the one eq. 7 predicts (no held velocity enters "
+                "the difference)")
 
     def coast(self, q: np.ndarray, periods: int) -> None:
         """Nothing to carry: the difference quotient reads ``ELAPSED``."""
