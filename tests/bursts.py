@@ -80,9 +80,10 @@ class Run:
     sat: np.ndarray       # (TICKS, n) bool, joint clipped to its torque limit
     rate: np.ndarray      # (TICKS, n) bool, joint rate limited
     last: int             # the last tick run
+    records: np.ndarray | None = None   # every cycle record, if asked for (RECORD_DTYPE)
 
 
-def run(model, law: str, scenario: str = "nominal") -> Run:
+def run(model, law: str, scenario: str = "nominal", keep: bool = False) -> Run:
     stale, skipped = _scenario(scenario)
     h = CFG.h
     ctrl = Controller.from_config(CFG, model, law=law, gains=gain_set_for(law))
@@ -93,7 +94,9 @@ def run(model, law: str, scenario: str = "nominal") -> Run:
     safety = Safety(model.lower, model.upper, model.velocity_limit, missing_ticks=s.feedback_missing_ticks,
                     overrun_ticks=s.overrun_ticks, ramp_ticks=0)
     rec = np.zeros(1, RECORD_DTYPE)
-    tick = ControlTick(master, ctrl, ref, safety, rec, lambda: None, h=h, budget_ns=10**9)
+    kept: list[np.ndarray] = []
+    tick = ControlTick(master, ctrl, ref, safety, rec, (lambda: kept.append(rec.copy())) if keep else (lambda: None),
+                       h=h, budget_ns=10**9)
     ctrl.reset(master.q.copy())
     timing = SimpleNamespace(wake_ns=0, late_ns=0, last_overrun=False, consecutive_overruns=0)
     n = ctrl.n
@@ -119,7 +122,7 @@ def run(model, law: str, scenario: str = "nominal") -> Run:
             break
     e1[last + 1:], tau[last + 1:] = np.nan, np.nan
     end = max(stale | skipped, default=BURST_AT - 1) + 1
-    return Run(law, scenario, end, state.name, e1, tau, sat, rate, last)
+    return Run(law, scenario, end, state.name, e1, tau, sat, rate, last, np.concatenate(kept) if keep else None)
 
 
 def peak_above(tau: np.ndarray, h: float, f_min: float = F_MIN) -> np.ndarray:

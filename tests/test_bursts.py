@@ -101,6 +101,24 @@ def test_the_default_rate_limit_does_not_bind_on_the_shipped_laws_nominal_run(mo
     assert not B.run(model, B.CFG.controller.law).rate.any()
 
 
+@pytest.mark.parametrize("law", list(LAWS))
+def test_replay_reruns_a_burst_bit_for_bit_with_its_periods_stale_joints_and_rate_limit(model, law):
+    from types import SimpleNamespace
+
+    from stoftsmc_daemon.log.derive import rerun
+    from stoftsmc_daemon.log.schema import RATE_LIMITED_MASK, STALE_JOINT_MASK
+
+    r = B.run(model, law, "mixed", keep=True)
+    c = {name: r.records[name] for name in r.records.dtype.names}
+    assert (np.diff(c["tick"]) > 1).any() and (c["flags"] & STALE_JOINT_MASK).any()
+    if law == "dem-ftsmc":       # its chattering torque meets the rate limit: the replay must apply it too
+        assert (c["flags"] & RATE_LIMITED_MASK).any()
+    logged = SimpleNamespace(cycles=c, meta={}, config={}, resumes=[])
+    got = rerun(logged, Controller.from_config(B.CFG, model, law=law, gains=B.gain_set_for(law))).out
+    for name in ("tau_cmd", "tau", "z2", "z3"):
+        assert np.array_equal(got[name].view(np.int64), c[name].view(np.int64)), name
+
+
 # ---------------------------------------------------------------------- hand-derived arithmetic
 
 def _buf(n=2):
