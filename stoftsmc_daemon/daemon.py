@@ -276,7 +276,7 @@ class Daemon:
         here costs a start, a mid-motion overspeed fault costs the arm's motion.
         """
         x = self.exchange_ns[SETTLE_ROUNDS:] if len(self.exchange_ns) > SETTLE_ROUNDS else self.exchange_ns
-        if self._signal is not None or len(x) == 0:
+        if self._signal is not None or len(x) == 0 or not self.cfg.safety.start_exchange_check:
             return None
         deadline_us = self.collect_fraction * self.cfg.h * 1e6
         med, p99, top = (float(np.percentile(x, p)) / 1000.0 for p in (50, 99, 100))

@@ -121,7 +121,7 @@ def test_every_error_of_a_file_is_reported_once_per_line():
     assert sorted(lines) == sorted([
         "h: required key is missing",
         "robot.colour: unknown key (allowed here: armature, initial_position, soft_lower, soft_upper, torque_limit, "
-        "urdf, velocity_limit)",
+        "torque_rate_limit, urdf, velocity_limit)",
         "gains.tuned.ftsmc.alpha: expected < 1, got 1.5",
         "plant.substeps: expected an integer, got 2.5",
         "plant.mass_scale[0]: expected a number, got 'heavy'",

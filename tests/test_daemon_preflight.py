@@ -27,7 +27,7 @@ RELEASE = max(CFG.bus.brake.ticks(CFG.h)[1])
 SLOW = {i: [("slow", 0.003)] for i in range(SETTLE_ROUNDS, 2 * SETTLE_ROUNDS + RELEASE)}
 
 
-def _daemon(tmp_path, script):
+def _daemon(tmp_path, script, cfg=CFG):
     made = []
 
     def factory(bus_cfg, h):
@@ -35,7 +35,7 @@ def _daemon(tmp_path, script):
         made.append(m)
         return m
 
-    return Daemon(CFG, case="I", duration=0.3, log_dir=tmp_path, rt_priority=0, lock_memory=False,
+    return Daemon(cfg, case="I", duration=0.3, log_dir=tmp_path, rt_priority=0, lock_memory=False,
                   master_factory=factory), made
 
 
@@ -85,3 +85,12 @@ def test_a_healthy_exchange_starts_the_motion(tmp_path):
     rep = d.run()
     assert rep.exit_code == 0 and "cyclic True" in made[0].calls
     assert len(d.exchange_ns) == RELEASE + SETTLE_ROUNDS
+
+
+def test_with_the_check_off_a_slow_exchange_still_starts(tmp_path):
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, safety=CFG.safety.model_copy(update={"start_exchange_check": False}))
+    d, made = _daemon(tmp_path, SLOW, cfg)
+    assert d.run().exit_code == 0 and "cyclic True" in made[0].calls
+    assert np.percentile(d.exchange_ns[SETTLE_ROUNDS:], 99) > 0.6 * CFG.h * 1e9   # it was slow
