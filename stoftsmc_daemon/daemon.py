@@ -40,6 +40,7 @@ import numpy as np
 
 from .config import Config
 from .errors import DriveError, InputError, RuntimeFault
+from .exchange_check import brake_holding, exchange_refusal
 from .log.logger import STOP_STATUSES
 from .log.resume import StateCopier
 from .log.runconfig import run_config_message
@@ -162,10 +163,12 @@ class Daemon:
                 # torque holds the pose while each drive opens its brake (bus.brake.release_s)
                 release = max(cfg.bus.brake.ticks(cfg.h)[1])
                 q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
-                refusal = self._exchange_refusal()
+                refusal = None if self._signal is not None or not cfg.safety.start_exchange_check else \
+                    exchange_refusal(self.exchange_ns[SETTLE_ROUNDS:], self.collect_fraction, cfg.h)
                 if refusal is not None:
                     # hold the pose while the drives close their brakes, then the fault path's zero current
-                    self._brake_holding(master, model, max(cfg.bus.brake.ticks(cfg.h)[0]) + SETTLE_ROUNDS)
+                    brake_holding(master, model, max(cfg.bus.brake.ticks(cfg.h)[0]) + SETTLE_ROUNDS, cfg.h,
+                                  max(FIRST_FEEDBACK_S, 10 * cfg.h))
                     raise DriveError(refusal)
                 ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
                 _warm(ctrl, ref, q0, cfg.h)
@@ -266,38 +269,6 @@ class Daemon:
             if paced:
                 time.sleep(max(0.0, self.cfg.h - (time.monotonic() - t0)))
         return fb.q.copy()
-
-    def _exchange_refusal(self) -> str | None:
-        """[non-RT] After the brakes-release rounds: the refusal line if the exchange (SYNC sent to
-        every drive's feedback in) has its p99 above the loop's feedback deadline, else None.
-
-        The first SETTLE_ROUNDS rounds are left out (first-call costs, as in :meth:`_measured_pose`).
-        A loop started on such an exchange would run on stale feedback tick after tick; refusing
-        here costs a start, a mid-motion overspeed fault costs the arm's motion.
-        """
-        x = self.exchange_ns[SETTLE_ROUNDS:] if len(self.exchange_ns) > SETTLE_ROUNDS else self.exchange_ns
-        if self._signal is not None or len(x) == 0 or not self.cfg.safety.start_exchange_check:
-            return None
-        deadline_us = self.collect_fraction * self.cfg.h * 1e6
-        med, p99, top = (float(np.percentile(x, p)) / 1000.0 for p in (50, 99, 100))
-        if p99 <= deadline_us:
-            return None
-        return (f"motion not started: the drives' exchange took {med:.0f} / {p99:.0f} / {top:.0f} us "
-                f"(median / p99 / max of {len(x)} brakes-release rounds), p99 above the feedback deadline "
-                f"{deadline_us:.0f} us (--feedback-deadline {self.collect_fraction:g} of h = {self.cfg.h * 1e3:g} ms); "
-                f"arm held and braked")
-
-    def _brake_holding(self, master, model, rounds: int) -> None:
-        """[non-RT] The drives close their brakes (leaving Operation Enabled the controlled way)
-        while ``rounds`` paced rounds keep commanding the pose's gravity torque."""
-        master.engage_brakes()
-        fb = master.feedback
-        for _ in range(rounds):
-            t0 = time.monotonic()
-            master.sync()
-            master.collect(time.monotonic_ns() + int(max(FIRST_FEEDBACK_S, 10 * self.cfg.h) * 1e9))
-            master.write(model.gravity(fb.q))
-            time.sleep(max(0.0, self.cfg.h - (time.monotonic() - t0)))
 
     # ------------------------------------------------------------------ the tick loop [RT]
     def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:
