@@ -78,6 +78,9 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localca
     # stale ticks add a tick of delay now and then; on the realistic profile's one-tick drive delay
     # that makes two, where STO-FTSMC's loop radius is 1.12 (check-config [6], tests/test_delay.py).
     d["plant"]["profile"] = "ideal"
+    # These tests exercise the running loop; the start-up exchange check (tests/test_daemon_preflight.py)
+    # would refuse the motion on a loaded shared host, whose exchange p99 exceeds the 0.6 h deadline.
+    d["safety"]["start_exchange_check"] = False
     for gs in list(d["gains"]):
         g = d["gains"][gs]
         # L4's correction L4·x̃2 (eq. 12) is per tick, not per second: keep h·L4 as at demo.yaml's h,
