@@ -9,7 +9,8 @@ consumer of the drives' heartbeats), the pose measured with power off (brakes
 closed), drives enabled commanding that pose's gravity torque (a drive in Fault
 stops the start unless ``reset_faults``), SYNC rounds holding the pose with gravity
 torque for the brakes' release time (the drives open their brakes once torque holds),
-the pose measured again, reference built from it (a case, a trajectory file, or
+the pose measured again (and each round's exchange timed: a p99 above the feedback deadline
+refuses the motion, the arm held while the brakes close, exit 1), reference built from it (a case, a trajectory file, or
 hold when none is named), loop. A signal before enable: shut down; after: the
 loop's first tick turns it into a controlled stop.
 
@@ -40,6 +41,7 @@ import numpy as np
 from stoftsmc_base.errors import DriveError, InputError, RuntimeFault
 
 from .config import Config
+from .exchange_check import brake_holding, exchange_refusal
 from .log.logger import STOP_STATUSES
 from .log.resume import StateCopier
 from .log.runconfig import run_config_message
@@ -162,6 +164,13 @@ class Daemon:
                 # torque holds the pose while each drive opens its brake (bus.brake.release_s)
                 release = max(cfg.bus.brake.ticks(cfg.h)[1])
                 q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
+                refusal = None if self._signal is not None or not cfg.safety.start_exchange_check else \
+                    exchange_refusal(self.exchange_ns[SETTLE_ROUNDS:], self.collect_fraction, cfg.h)
+                if refusal is not None:
+                    # hold the pose while the drives close their brakes, then the fault path's zero current
+                    brake_holding(master, model, max(cfg.bus.brake.ticks(cfg.h)[0]) + SETTLE_ROUNDS, cfg.h,
+                                  max(FIRST_FEEDBACK_S, 10 * cfg.h))
+                    raise DriveError(refusal)
                 ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
@@ -240,10 +249,13 @@ class Daemon:
         # the master's heartbeat goes out with each SYNC: never wait past a third of the drives' consumer time
         wait_s = min(max(FIRST_FEEDBACK_S, 10 * self.cfg.h), self.cfg.bus.heartbeat_consumer_ms / 3000.0)
         wait_ns = int(wait_s * 1e9)
-        for _ in range(rounds):
+        self.exchange_ns = exchange = np.zeros(rounds, dtype=np.int64)
+        for r in range(rounds):
             t0 = time.monotonic()
+            t_sync = time.monotonic_ns()
             master.sync()
-            master.collect(time.monotonic_ns() + wait_ns)
+            master.collect(t_sync + wait_ns)
+            exchange[r] = time.monotonic_ns() - t_sync
             if self._signal is not None:
                 break       # the loop's first tick stops (brakes still closing: it holds first)
             for j in range(len(fb.q)):

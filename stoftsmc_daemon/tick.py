@@ -5,17 +5,21 @@ to sleep, for tick k::
 
     master.sync(periods); fb = master.collect(wake + budget)   # periods: 1 + ticks skipped before k
     safety.check_input(k, fb, overruns)                  # protocol-neutral fields only
-    tau = ctrl.step(q, v, q_ref, v_ref, a_ref)           # RUN: reference at k·h; STOPPING: hold, at rest
+    tau = ctrl.step(q, v, q_ref, v_ref, a_ref, periods, stale=fb.missing)   # RUN: reference at k·h; STOPPING: hold
     safety.check_output(k, tau); scale = safety.ramp(k, max|e1|)  # stop: hold, brake, tau · scale
     current = master.write(tau)                          # or zero_and_quick_stop() on a fault
     fill_record(...); commit()                           # one cycle record per executed tick
 
 Record flags: FLAG_STALE_FEEDBACK when a drive's feedback missed this tick's deadline (the
-law ran on its last complete sample moved on at that sample's velocity for at most
-``extrapolate_s``, :mod:`.dead_reckoning`, and that is the ``q`` recorded); FLAG_OVERRUN on
+law got its last complete sample moved on at that sample's velocity for at most
+``extrapolate_s``, :mod:`.dead_reckoning`; a law with the STO runs on its own open-loop
+prediction instead; the ``q`` recorded is the one the law ran on); FLAG_OVERRUN on
 the first record after an overrun, i.e. right after the skipped ticks; FLAG_STOP_RAMP on
 controlled-stop ramp ticks (tau = scaled law torque); FLAG_FAULT on the fault tick's record,
 whose tau and current are zero: the fault zeroes the current in the same tick it is seen.
+Bits FLAG_STALE_JOINT_SHIFT + j name the stale joints, so replay re-runs the law with the same
+mask and the periods from the tick indices; the law's saturation (bits 0-5) and rate-limit bits
+(FLAG_RATE_LIMITED_SHIFT + j) come from its output stage.
 
 The tick owns no clock of its own beyond ``clock`` (``time.monotonic_ns``) for the
 feedback and output time stamps, and no signals, start-up or shut-down (:mod:`.daemon`).
@@ -34,7 +38,7 @@ from stoftsmc_base.errors import DriveError
 
 from .dead_reckoning import EXTRAPOLATE_S, dead_reckon
 from .log.record import fill_record
-from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
+from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STALE_JOINT_SHIFT, FLAG_STOP_RAMP
 from .safety import Cause, Safety, State
 
 if TYPE_CHECKING:
@@ -94,8 +98,8 @@ class ControlTick:
         self.sync_no = fb.tick
         st = safety.check_input(k, fb, timing.consecutive_overruns)
         q = self._q
-        dead_reckon(k, self.h, self.extrapolate_s, fb.q, fb.v, fb.missing,
-                    self._q_fresh, self._v_fresh, self._k_fresh, q)
+        stale = dead_reckon(k, self.h, self.extrapolate_s, fb.q, fb.v, fb.missing,
+                            self._q_fresh, self._v_fresh, self._k_fresh, q)
         q_ref, v_ref, a_ref = self.refs
         stepped = overridden = False
         tau = current = self._zeros
@@ -105,7 +109,8 @@ class ControlTick:
             else:
                 v_ref[:] = 0.0   # STOPPING: hold the last reference position, at rest
                 a_ref[:] = 0.0
-            tau = ctrl.step(q, fb.v, q_ref, v_ref, a_ref)
+            # periods: the law's estimator is carried over the held ones; stale: no correction there
+            tau = ctrl.step(q, fb.v, q_ref, v_ref, a_ref, periods, fb.missing)
             stepped = True
             st = safety.check_output(k, tau)
         if st != State.FAULT:
@@ -132,8 +137,8 @@ class ControlTick:
             current = tau = self._zeros
             overridden = True
         t_out = clock()
-        fill_record(rec, k, self.h, q, self.refs, ctrl.out, current=current,
-                    flags_extra=(FLAG_STALE_FEEDBACK if fb.missing.any() else 0)
+        fill_record(rec, k, self.h, ctrl.q_law if stepped else q, self.refs, ctrl.out, current=current,
+                    flags_extra=((FLAG_STALE_FEEDBACK | stale << FLAG_STALE_JOINT_SHIFT) if stale else 0)
                     | (FLAG_OVERRUN if timing.last_overrun else 0))
         if overridden:
             rec["tau"] = tau            # ramped or zeroed: log what was applied

@@ -25,7 +25,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from stoftsmc_base.errors import DriveError, RuntimeFault
+from stoftsmc_base.errors import DriveError, LogFormatError, RuntimeFault
 
 from ..config import load_config, packaged_config
 
@@ -114,8 +114,13 @@ def run(args: argparse.Namespace) -> int:
         _stop(daemon, signal.SIGINT)
         _stop(sim)
     if files:
-        for p in _figures(files, out_dir, args.case, cfg.h):
-            print(f"figure: {p}", flush=True)
+        try:
+            for p in _figures(files, out_dir, args.case, cfg.h):
+                print(f"figure: {p}", flush=True)
+        except LogFormatError:
+            if code == 0:
+                raise
+            # the daemon stopped before its first tick (it refused the motion): no figures to draw
     if code != 0:
         raise RuntimeFault(f"the daemon exited with code {code} (its reason is above)")
     return 0
