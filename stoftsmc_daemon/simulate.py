@@ -35,9 +35,9 @@ class SimResult:
     case: str
     h: float
     t: np.ndarray            # (N,) s
-    q: np.ndarray            # measured position, rad
+    q: np.ndarray            # measured position, rad (what the law ran on)
     q_ref: np.ndarray
-    e1: np.ndarray           # rad, the controller's x_r − q
+    e1: np.ndarray           # rad, the controller's x_r − q (at the encoder)
     tau_cmd: np.ndarray      # N·m
     tau: np.ndarray          # N·m applied
     z3: np.ndarray           # rad/s², disturbance estimate used by the law
@@ -45,7 +45,14 @@ class SimResult:
     d_true: np.ndarray | None = None       # rad/s², true lumped disturbance d of eq. 5
     tau_d_true: np.ndarray | None = None   # N·m, M(q) d: the disturbance as a torque
     tau_d_hat: np.ndarray | None = None    # N·m, M(q) z3: the estimate as a torque (Figure 3)
+    q_true: np.ndarray | None = None       # rad, the plant's true link position at the measurement
     extra: dict = field(default_factory=dict)
+
+    @property
+    def e1_true(self) -> np.ndarray:
+        """rad, ``x_r − q_true``: the arm's own tracking error (the metrics' e1)."""
+        assert self.q_true is not None
+        return self.q_ref - self.q_true
 
 
 def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None = None,
@@ -53,9 +60,10 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
              with_disturbance: bool = False, sink=None) -> SimResult:
     """Run ``law`` (default: the config's) on ``case`` for ``duration`` s (default: the case's).
 
-    ``sink(k, q, refs, controller, d_true)``, if given, is called every tick after
+    ``sink(k, q, refs, controller, d_true, q_true)``, if given, is called every tick after
     the plant step (the logger hooks in here); ``d_true`` is this tick's true
-    disturbance when ``with_disturbance`` is set, else None.
+    disturbance when ``with_disturbance`` is set, else None; ``q_true`` the plant's true
+    link position when ``q`` was measured (always recorded: ``res.q_true``).
     """
     case_cfg = cfg.cases[case]
     duration = case_cfg.duration if duration is None else duration
@@ -74,6 +82,7 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
     res = SimResult(ctrl.law_name, case, h, times, np.zeros((n_ticks, n)), q_ref, np.zeros((n_ticks, n)),
                     np.zeros((n_ticks, n)), np.zeros((n_ticks, n)), np.zeros((n_ticks, n)),
                     np.zeros(n_ticks, dtype=np.int64))
+    res.q_true = np.zeros((n_ticks, n))
     if with_disturbance:
         res.d_true = np.zeros((n_ticks, n))
         res.tau_d_true = np.zeros((n_ticks, n))
@@ -83,6 +92,7 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
     out = ctrl.out
     for k in range(n_ticks):
         qm, vm = plant.measure()
+        res.q_true[k] = plant.q
         tau = ctrl.step(qm, vm, q_ref[k], v_ref[k], a_ref[k])
         if not math.isfinite(tau.sum()):  # NaN survives clipping; inf sums to inf
             raise RuntimeFault(f"tick {k}: non-finite torque {tau.tolist()} from {ctrl.law_name}; simulation stopped")
@@ -103,5 +113,6 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
             res.tau_d_true[k] = m @ res.d_true[k]
             res.tau_d_hat[k] = m @ out.z3
         if sink is not None:
-            sink(k, qm, (q_ref[k], v_ref[k], a_ref[k]), ctrl, res.d_true[k] if with_disturbance else None)
+            sink(k, qm, (q_ref[k], v_ref[k], a_ref[k]), ctrl, res.d_true[k] if with_disturbance else None,
+                 res.q_true[k])
     return res

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import CASES
-from ..control.metrics import markdown_table, tracking_metrics
+from ..control.metrics import markdown_table, run_metrics
 from ..errors import InputError, RuntimeFault
 from ..plots import write_figures
 from . import seedstats
@@ -90,7 +90,7 @@ def run(args) -> int:
                 out = str(Path(args.out) / f"case{case}-{law}.mcap") if args.out else None
                 try:
                     res = _run(cfg, args, case, law, seed, out, want_plots=bool(args.plots) and j == 0)
-                    m = tracking_metrics(res.e1, res.tau, res.saturated)
+                    m = run_metrics(res.q_ref, res.q_true, res.e1, res.tau, res.saturated)
                 except RuntimeFault as exc:   # an unstable law on this plant: reported, not fatal
                     failed.append(f"{law} seed {seed}: {exc}")
                     res, m = None, _nan_metrics(6)
@@ -113,7 +113,7 @@ def run(args) -> int:
                                   "samples": samples, "diverged": failed}
         else:
             metrics = {law: {k: v[0] for k, v in per.items()} for law, per in samples.items()}
-            metrics.update({law: tracking_metrics(r.e1, r.tau, r.saturated) for law, r in runs.items()})
+            metrics.update({law: run_metrics(r.q_ref, r.q_true, r.e1, r.tau, r.saturated) for law, r in runs.items()})
             print(markdown_table(metrics))
             doc["cases"][case] = results_json(case, cfg.h, duration, metrics)
         if args.plots and runs:

@@ -20,7 +20,7 @@ import numpy as np
 from ..config import parse_config
 from ..control.controller import Controller
 from ..control.laws import LAWS
-from ..control.metrics import markdown_table, tracking_metrics
+from ..control.metrics import markdown_table, run_metrics
 from ..errors import ConfigError, LogFormatError
 from ..log.schema import FLAG_FAULT, FLAG_STOP_RAMP, SATURATION_MASK
 from ..model import RobotModel, file_sha256
@@ -54,7 +54,7 @@ def run(args) -> int:
         from ..log.derive import complete
 
         complete(log, _controller(meta))
-    metrics = tracking_metrics(c["e1"], c["tau"], c["flags"] & SATURATION_MASK)
+    metrics = run_metrics(c["q_ref"], c["q_true"], c["e1"], c["tau"], c["flags"] & SATURATION_MASK)
     print(f"{len(log.files)} file(s), {n_ticks} ticks ({n_ticks * h:g} s at h = {h:g} s), {law}, "
           f"gains {meta['gains']}, case {meta.get('case')}, source {meta.get('source', '?')}")
     print(markdown_table({law: metrics}))

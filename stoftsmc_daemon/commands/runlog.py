@@ -35,8 +35,8 @@ def simulate_logged(cfg: Config, args, law: str | None, out_path: str | None):
     from ..log.resume import StateCopier
     copiers = {}  # the controller's state goes with each record (log: replay may start at any file)
 
-    def sink(k, q, refs, ctrl, d_true):
-        fill_record(rec, k, h, q, refs, ctrl.out, d_true=d_true)
+    def sink(k, q, refs, ctrl, d_true, q_true=None):
+        fill_record(rec, k, h, q, refs, ctrl.out, d_true=d_true, q_true=q_true)
         (copiers.get(id(ctrl)) or copiers.setdefault(id(ctrl), StateCopier(logger, ctrl)))()
         logger.commit()
 

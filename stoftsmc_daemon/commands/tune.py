@@ -91,7 +91,7 @@ class _Objective:
 
     def __call__(self, trial):
         from ..control import delay, theory
-        from ..control.metrics import tracking_metrics
+        from ..control.metrics import run_metrics
         from ..errors import RuntimeFault
         from ..simulate import simulate
 
@@ -119,7 +119,7 @@ class _Objective:
             for case in self.cases:
                 try:
                     r = simulate(c, case, law=self.law, gains="trial", duration=self.duration)
-                    m = tracking_metrics(r.e1, r.tau, r.saturated)
+                    m = run_metrics(r.q_ref, r.q_true, r.e1, r.tau, r.saturated)
                 except RuntimeFault:
                     m = {"mae_deg": [1e3] * 6, "chatter_nm": [1e3] * 6, "saturated_fraction": [1.0] * 6}
                 mae.append(np.mean(m["mae_deg"]))

@@ -20,9 +20,14 @@ import struct
 
 import numpy as np
 
-from .schema import CDR_HEADER, COMPACT_FIELDS, RECORD_DTYPE
+from .schema import CDR_HEADER, COMPACT_FIELDS, RECORD_DTYPE, SCHEMA_VERSION, compact_fields
 
-_COLS = [(name, int(np.prod(RECORD_DTYPE.fields[name][0].shape) or 1)) for name in COMPACT_FIELDS]
+
+def _cols(fields: tuple[str, ...]) -> list[tuple[str, int]]:
+    return [(name, int(np.prod(RECORD_DTYPE.fields[name][0].shape) or 1)) for name in fields]
+
+
+_COLS = _cols(COMPACT_FIELDS)
 N_COLS = sum(w for _, w in _COLS)
 _HEAD = struct.Struct("<qII")
 
@@ -64,28 +69,32 @@ def encode_block(rows: np.ndarray) -> bytes:
     return CDR_HEADER + _HEAD.pack(int(rows["tick"][0]), len(rows), len(data)) + data
 
 
-def decode_block(payload: bytes) -> np.ndarray:
-    """Inverse of :func:`encode_block`: shape (count,) RECORD_DTYPE, derived fields NaN. ValueError if foreign."""
+def decode_block(payload: bytes, version: int = SCHEMA_VERSION) -> np.ndarray:
+    """Inverse of :func:`encode_block`: shape (count,) RECORD_DTYPE, derived fields NaN (and the fields a
+    ``version`` 1 block lacks, q_true). ValueError if foreign."""
+    cols = _COLS if version == SCHEMA_VERSION else _cols(compact_fields(version))
+    n_cols = sum(w for _, w in cols)
     if payload[:4] != CDR_HEADER or len(payload) < 4 + _HEAD.size:
         raise ValueError("block payload is not little-endian CDR")
     _, count, n = _HEAD.unpack_from(payload, 4)
     body = memoryview(payload)[4 + _HEAD.size:]
-    if n != len(body) or n != N_COLS + N_COLS * 8 * count:
-        raise ValueError(f"block of {len(body)} bytes does not hold {count} ticks of {N_COLS} columns")
-    order = np.frombuffer(body[:N_COLS], np.uint8)
-    z = np.frombuffer(body[N_COLS:], np.uint8).reshape(N_COLS, 8, count).transpose(0, 2, 1)
-    r = np.ascontiguousarray(z).view(np.uint64).reshape(N_COLS, count)
+    if n != len(body) or n != n_cols + n_cols * 8 * count:
+        raise ValueError(f"block of {len(body)} bytes does not hold {count} ticks of {n_cols} columns")
+    order = np.frombuffer(body[:n_cols], np.uint8)
+    z = np.frombuffer(body[n_cols:], np.uint8).reshape(n_cols, 8, count).transpose(0, 2, 1)
+    r = np.ascontiguousarray(z).view(np.uint64).reshape(n_cols, count)
     x = _unzigzag(r)
     for o in (1, 2):
         sel = order >= o
         if sel.any():
             x[sel] = np.cumsum(x[sel], axis=1, dtype=np.uint64)
     out = np.zeros(count, RECORD_DTYPE)
+    stored = {name for name, _ in cols}
     for name in RECORD_DTYPE.names:
-        if name not in COMPACT_FIELDS:
+        if name not in stored:
             out[name] = np.nan
     col = 0
-    for name, w in _COLS:
+    for name, w in cols:
         out[name] = x[col:col + w].T.copy().view(RECORD_DTYPE.fields[name][0].base).reshape(out[name].shape)
         col += w
     return out

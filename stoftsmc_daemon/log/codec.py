@@ -19,7 +19,7 @@ from pathlib import PurePath
 
 import numpy as np
 
-from .schema import CDR_HEADER, RECORD_DTYPE
+from .schema import CDR_HEADER, RECORD_DTYPE, SCHEMA_VERSION, record_dtype
 
 _CYCLE_SIZE = len(CDR_HEADER) + RECORD_DTYPE.itemsize
 # A view of one payload: 4-byte header then the record, packed.
@@ -42,18 +42,36 @@ def encode_cycles(rows: np.ndarray) -> list[bytes]:
     return [CDR_HEADER + raw[i:i + size] for i in range(0, len(raw), size)]
 
 
-def decode_cycles(payloads: list[bytes]) -> np.ndarray:
-    """Inverse of :func:`encode_cycles`: shape (n,) RECORD_DTYPE. Raises ValueError on a foreign payload."""
+def upgrade(rows: np.ndarray) -> np.ndarray:
+    """Rows of an older record dtype as RECORD_DTYPE, the fields they lack NaN (bit for bit otherwise)."""
+    if rows.dtype == RECORD_DTYPE:
+        return rows
+    out = np.zeros(len(rows), RECORD_DTYPE)
+    for name in RECORD_DTYPE.names:
+        if name in rows.dtype.names:
+            out[name] = rows[name]
+        else:
+            out[name] = np.nan
+    return out
+
+
+def decode_cycles(payloads: list[bytes], version: int = SCHEMA_VERSION) -> np.ndarray:
+    """Inverse of :func:`encode_cycles`: shape (n,) RECORD_DTYPE (a ``version`` 1 log's rows with
+    q_true NaN). Raises ValueError on a foreign payload."""
     if not payloads:
         return np.zeros(0, RECORD_DTYPE)
+    rec = record_dtype(version)
+    size = len(CDR_HEADER) + rec.itemsize
     blob = b"".join(payloads)
-    if len(blob) != _CYCLE_SIZE * len(payloads):
-        bad = next(len(p) for p in payloads if len(p) != _CYCLE_SIZE)
-        raise ValueError(f"cycle payload of {bad} bytes, expected {_CYCLE_SIZE}")
-    arr = np.frombuffer(blob, _PAYLOAD_DTYPE)
+    if len(blob) != size * len(payloads):
+        bad = next(len(p) for p in payloads if len(p) != size)
+        raise ValueError(f"cycle payload of {bad} bytes, expected {size}")
+    view = _PAYLOAD_DTYPE if rec == RECORD_DTYPE else np.dtype(
+        {"names": ["_cdr", "rec"], "formats": ["V4", rec], "offsets": [0, 4], "itemsize": size})
+    arr = np.frombuffer(blob, view)
     if not (arr["_cdr"] == np.void(CDR_HEADER)).all():
         raise ValueError("cycle payload is not little-endian CDR")
-    return arr["rec"].copy()
+    return upgrade(arr["rec"].copy())
 
 
 def _jsonable(obj):

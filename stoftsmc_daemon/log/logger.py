@@ -89,6 +89,7 @@ class CycleLogger:
         #: the cycle fields the tick fills (RECORD_DTYPE names, inside the ring row)
         self.record = self._row.view(RECORD_VIEW_DTYPE)
         self.record["d_true"] = np.nan  # absent unless a simulator fills it
+        self.record["q_true"] = np.nan
         #: controller state after the tick (see :func:`.resume.fill_state`): lets replay start at any file
         self.ctrl_state = self._row["ctrl_state"][0]
         self.ctrl_steps = self._row["ctrl_steps"]  # (1,) int64: the controller's step count after the tick

@@ -20,8 +20,8 @@ from .schema import (
     CYCLE_SCHEMA_NAME,
     DERIVED_FIELDS,
     FIELD_NAMES,
+    READABLE_VERSIONS,
     RECORD_DTYPE,
-    SCHEMA_VERSION,
     TOPIC_BLOCK,
     TOPIC_CONFIG,
     TOPIC_CYCLE,
@@ -96,8 +96,9 @@ def _read_one(path: str, allow_truncated: bool) -> _File:
     cfg_enc = {sc.channels[c][2] for c in cfg_ids}
     meta = _json_payload(cfg, "cdr" in cfg_enc, path)
     version = meta.get("schema_version")
-    if version != SCHEMA_VERSION:
-        raise LogFormatError(f"{path}: log schema version {version}, this stoftsmc reads version {SCHEMA_VERSION}")
+    if version not in READABLE_VERSIONS:
+        raise LogFormatError(f"{path}: log schema version {version}, this stoftsmc reads versions "
+                             f"{', '.join(map(str, READABLE_VERSIONS))}")
     for cid in cyc_ids:
         schema = sc.schemas.get(sc.channels[cid][1], ("?",))[0]
         if schema != CYCLE_SCHEMA_NAME or sc.channels[cid][2] != "cdr":
@@ -108,14 +109,14 @@ def _read_one(path: str, allow_truncated: bool) -> _File:
         if schema != BLOCK_SCHEMA_NAME or sc.channels[cid][2] != "cdr":
             raise LogFormatError(f"{path}: {TOPIC_BLOCK} has schema {schema!r}, expected {BLOCK_SCHEMA_NAME!r} in cdr")
     try:
-        cyc = codec.decode_cycles([m[4] for m in sc.messages if m[0] in cyc_ids])
+        cyc = codec.decode_cycles([m[4] for m in sc.messages if m[0] in cyc_ids], version)
     except ValueError as exc:
         raise LogFormatError(f"{path}: {TOPIC_CYCLE}: {exc}") from None
     views = None
     if compact:
         views = cyc
         try:
-            blocks = [decode_block(m[4]) for m in sc.messages if m[0] in blk_ids]
+            blocks = [decode_block(m[4], version) for m in sc.messages if m[0] in blk_ids]
         except ValueError as exc:
             raise LogFormatError(f"{path}: {TOPIC_BLOCK}: {exc}") from None
         rows = np.concatenate(blocks) if blocks else np.zeros(0, RECORD_DTYPE)

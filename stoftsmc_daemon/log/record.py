@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def fill_record(rec, k: int, h: float, q, refs, out, current=None, d_true=None, flags_extra: int = 0) -> None:
+def fill_record(rec, k: int, h: float, q, refs, out, current=None, d_true=None, flags_extra: int = 0,
+                q_true=None) -> None:
     """Copy one tick into the logger's preallocated record (fields per stoftsmc_daemon.log.schema)."""
     rec["tick"] = k
     rec["t"] = k * h
@@ -25,3 +26,4 @@ def fill_record(rec, k: int, h: float, q, refs, out, current=None, d_true=None, 
     rec["current"] = np.nan if current is None else current
     rec["flags"] = out.saturated | flags_extra
     rec["d_true"] = np.nan if d_true is None else d_true
+    rec["q_true"] = np.nan if q_true is None else q_true

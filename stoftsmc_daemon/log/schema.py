@@ -26,8 +26,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: Bump when a field is added, removed, renamed or changes meaning; the reader refuses other versions.
-SCHEMA_VERSION = 1
+#: Bump when a field is added, removed, renamed or changes meaning; the reader refuses versions it
+#: does not know (:data:`READABLE_VERSIONS`).
+SCHEMA_VERSION = 2
 N_JOINTS = 6
 
 TOPIC_CYCLE = "/stoftsmc/cycle"
@@ -79,12 +80,16 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("current", "joint", "A", "motor current command or measurement"),
     Field("flags", "int", "bits", "bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10, FLAG_STOP_RAMP=1<<11"),
     Field("d_true", "joint", "rad/s^2", "simulator's true lumped disturbance; NaN on a real arm"),
+    Field("q_true", "joint", "rad", "simulator's true link position (what e1 metrics measure); NaN on a real arm"),
     Field("wake_late_ns", "int", "ns", "how late the loop woke after its absolute deadline"),
     Field("compute_ns", "int", "ns", "time from wake to command sent"),
     Field("latency_ns", "int", "ns", "feedback age at use (0 in simulation)"),
 )
 
 FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in CYCLE_FIELDS)
+#: Fields each older schema version lacks (the reader fills them with NaN): version 1 had no q_true.
+ADDED_SINCE: dict[int, tuple[str, ...]] = {1: ("q_true",)}
+READABLE_VERSIONS = (1, SCHEMA_VERSION)
 _NUMPY = {"int": ("<i8", ()), "float": ("<f8", ()), "joint": ("<f8", (N_JOINTS,))}
 _ROS = {"int": "int64", "float": "float64", "joint": f"float64[{N_JOINTS}]"}
 _JSON = {"int": {"type": "integer"}, "float": {"type": "number"},
@@ -92,6 +97,20 @@ _JSON = {"int": {"type": "integer"}, "float": {"type": "number"},
 
 #: Packed little-endian record, one row per tick; every field is 8-byte aligned so it is also the CDR body.
 RECORD_DTYPE = np.dtype([(f.name, *_NUMPY[f.kind]) for f in CYCLE_FIELDS])
+
+
+def record_dtype(version: int = SCHEMA_VERSION) -> np.dtype:
+    """The packed record of schema ``version`` (an older one lacks the fields of :data:`ADDED_SINCE`)."""
+    missing = ADDED_SINCE.get(version, ())
+    return np.dtype([(f.name, *_NUMPY[f.kind]) for f in CYCLE_FIELDS if f.name not in missing])
+
+
+def compact_fields(version: int = SCHEMA_VERSION) -> tuple[str, ...]:
+    """The fields a compact block of schema ``version`` stores, in order."""
+    missing = ADDED_SINCE.get(version, ())
+    return tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS and n not in missing)
+
+
 #: Fields the ``compact`` level does not store: replay's re-run of the law rebuilds them (e1 and e2
 #: are differences of stored fields, s, z2, z3 and tau_cmd come from the controller).
 DERIVED_FIELDS = ("e1", "e2", "s", "z2", "z3", "tau_cmd")

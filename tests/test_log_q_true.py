@@ -1,0 +1,78 @@
+"""q_true in the cycle record: the plant's true link position, what the metrics measure; v1 logs still read."""
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.config import load_config, load_config_data, merge, parse_config
+from stoftsmc_daemon.control.metrics import run_metrics
+from stoftsmc_daemon.log import block, codec, schema
+
+
+def test_run_metrics_measure_the_link_and_report_the_encoder_beside():
+    # hand-built: the encoder reads 0.1 deg behind the reference, the link 0.3 deg on joint 0
+    n = 4
+    q_ref = np.zeros((n, 6))
+    q_meas = np.full((n, 6), -np.radians(0.1))
+    q_true = np.full((n, 6), -np.radians(0.3))
+    m = run_metrics(q_ref, q_true, q_ref - q_meas, np.zeros((n, 6)), np.zeros(n, dtype=np.int64))
+    assert m["e1_of"] == "q_true"
+    assert m["mae_deg"] == pytest.approx([0.3] * 6) and m["encoder"]["mae_deg"] == pytest.approx([0.1] * 6)
+    # a real arm (q_true NaN): the encoder's error is the metric, no second table
+    m = run_metrics(q_ref, np.full((n, 6), np.nan), q_ref - q_meas, np.zeros((n, 6)), np.zeros(n, dtype=np.int64))
+    assert m["e1_of"] == "q" and m["mae_deg"] == pytest.approx([0.1] * 6) and "encoder" not in m
+
+
+def _v1_rows(n):
+    rows = np.zeros(n, schema.record_dtype(1))
+    rng = np.random.default_rng(3)
+    for name in rows.dtype.names:
+        rows[name] = rng.integers(-10**6, 10**6, size=rows[name].shape)
+    rows["tick"] = np.arange(n)
+    return rows
+
+
+def test_a_version_1_full_record_decodes_with_q_true_nan_and_the_rest_bit_for_bit():
+    v1 = _v1_rows(20)
+    assert "q_true" not in v1.dtype.names and schema.record_dtype(1).itemsize == schema.RECORD_DTYPE.itemsize - 48
+    payloads = [schema.CDR_HEADER + r.tobytes() for r in v1]
+    got = codec.decode_cycles(payloads, version=1)
+    assert got.dtype == schema.RECORD_DTYPE and np.isnan(got["q_true"]).all()
+    for name in v1.dtype.names:
+        assert got[name].tobytes() == v1[name].tobytes(), name
+    with pytest.raises(ValueError, match="expected 724"):   # a v2 payload is 48 bytes longer than a v1 one
+        codec.decode_cycles([schema.CDR_HEADER + bytes(schema.RECORD_DTYPE.itemsize)], version=1)
+
+
+def test_a_version_1_compact_block_decodes_with_q_true_nan(monkeypatch):
+    v1 = _v1_rows(30)
+    rows = codec.upgrade(v1)
+    cols = [(c, w) for c, w in block._COLS if c != "q_true"]        # the encoder as version 1 wrote blocks
+    monkeypatch.setattr(block, "_COLS", cols)
+    monkeypatch.setattr(block, "N_COLS", sum(w for _, w in cols))
+    payload = block.encode_block(rows)
+    monkeypatch.undo()
+    got = block.decode_block(payload, version=1)
+    assert np.isnan(got["q_true"]).all()
+    for name in schema.compact_fields(1):
+        assert got[name].tobytes() == rows[name].tobytes(), name
+    with pytest.raises(ValueError, match="does not hold"):
+        block.decode_block(payload)                                  # read as version 2 it does not fit
+
+
+def test_a_simulated_log_carries_the_plants_true_link_position(tmp_path):
+    from types import SimpleNamespace
+
+    from stoftsmc_daemon.commands.runlog import simulate_logged
+    from stoftsmc_daemon.log import read_log
+
+    cfg = load_config("ur5")
+    data = merge(load_config_data(cfg.source), {"plant": {"elastic_joints": True, "position_sensor": "motor"}})
+    cfg = parse_config(data, "elastic")
+    args = SimpleNamespace(gains=None, duration=0.05, seed=None, integrator=None, case="II")
+    res = simulate_logged(cfg, args, "pd-gravity", str(tmp_path / "e.mcap"))
+    run = read_log(str(tmp_path / "e.mcap"))
+    assert run.cycles["q_true"].tobytes() == res.q_true.tobytes()
+    # at rest under gravity the motor-side encoder is ahead of the link by the spring's deflection g/K:
+    # the first tick's true position is the initial pose exactly, the encoder's is not
+    assert np.array_equal(res.q_true[0], cfg.robot.initial_position)
+    assert np.abs(res.q[0] - res.q_true[0])[1] > np.radians(0.05)
