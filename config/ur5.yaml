@@ -104,12 +104,11 @@ plant:                      # the simulated "true" arm; the controller never see
   # high-frequency inertia the law drives is the motor's alone (above the joint resonance), so an
   # equivalent-control law built on the link inertia has a loop gain of ~M/Jm > 2 there and
   # chatters at the limits (measured: STO-FTSMC, lambda 0-0.95, sensor at motor or link).
-  # On, q is the link and the position encoder is at position_sensor.
+  # On, q is the link; what the drives measure of it is bus.cia402.feedback (dual without a bus).
   elastic_joints: false
   joint_stiffness: [2.5e+4, 2.5e+4, 2.5e+4, 5.0e+3, 5.0e+3, 5.0e+3]  # N·m/rad: harmonic-drive
                             # catalogue K1-K2 (low/middle torque) values, size 25 and size 14 class
   joint_damping: [20.0, 20.0, 20.0, 1.5, 1.5, 1.5]  # N·m·s/rad: 5-10 % of critical at q0, assumed
-  position_sensor: motor    # motor | link: where the position encoder is (elastic joints only)
   # The drive's velocity-actual: filtered = the motor encoder differenced every substep and
   # low-passed (as a drive computes it); ideal = the true velocity (plus velocity_noise).
   velocity_estimate: filtered

@@ -55,6 +55,11 @@ class Cia402Options(Section):
     # time), not part of the per-tick frames; "every_sync" = TPDO2 every SYNC (one more frame per drive).
     statusword: Choice("on_change", "every_sync") = "on_change"
     statusword_inhibit_ms: Number(0, 6553.5) = 1.0   # ms, 0x1801:03 of the event-driven TPDO2 (0.1 ms units)
+    # What the drives measure: "dual" = position actual 0x6064 from the output (link) encoder, velocity
+    # actual 0x606C from the motor encoder through the gear, the motor angle as 0x60E4 (additional position
+    # actual value); "link" / "motor" = one encoder, on that side, for both. The simulated drive (and the
+    # offline plant) report exactly this; a law declares the feedback it needs (Law.feedback).
+    feedback: Choice("dual", "link", "motor") = "dual"
     eds: NonEmptyStr = SIMDRIVE_EDS                  # every drive's EDS/DCF: a path, or a name in drivers/eds/
     sdo: tuple[SdoEntry, ...] = ()                   # vendor SDO writes for every drive
     drives: dict[int, Cia402Drive] = {}              # per joint (0-5, bus.drives order): eds, sdo

@@ -16,7 +16,7 @@ whatever the wall clock does:
   transition, target torque latched as the plant's setpoint, zero-order hold, 0 from
   a drive not Operation Enabled; each drive's automatic brake control,
   drivers/brake.py; a brake closing now holds its joint here). Then every drive
-  samples (position counts from the true q, velocity from ``plant.measure()``) and
+  samples (position and velocity from ``plant.measure()``, the offline simulator's measurement) and
   each channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
   COB-ID first: the TPDO1s before the event-driven statusword TPDO2s of a
   state change). SYNC 0 only samples. With an actuation delay (a CSx drive's, the
@@ -320,8 +320,7 @@ class SimDrive:
                 self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
             self.held[j] = brake.closed
         plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
-        _, v_meas = plant.measure()
-        q = plant.q
+        q, v_meas = self._feedback()
         if not np.all(np.isfinite(q)):
             # a position that is not a number cannot be sent: sensor fault, last finite counts
             for j, n in enumerate(self.nodes):
@@ -356,6 +355,13 @@ class SimDrive:
             frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
             self._event_cache[name].sort(key=lambda f: f[0])
         self.tick = k
+
+    def _feedback(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the drives sample at this SYNC: the plant's measurement model (``plant.measure()``, the
+        offline simulator's too: position actual from the encoder ``bus.cia402.feedback`` names,
+        velocity actual); a plant that blew up measures NaN (the sensor fault below)."""
+        q, v = self.plant.measure()
+        return q, v
 
     def _hold(self, periods: int) -> None:
         """``periods`` periods without a SYNC: every drive holds the torque it applies (``_tau``).

@@ -66,13 +66,14 @@ def test_a_simulated_log_carries_the_plants_true_link_position(tmp_path):
     from stoftsmc_daemon.log import read_log
 
     cfg = load_config("ur5")
-    data = merge(load_config_data(cfg.source), {"plant": {"elastic_joints": True, "position_sensor": "motor"}})
+    data = merge(load_config_data(cfg.source), {"plant": {"elastic_joints": True}})
     cfg = parse_config(data, "elastic")
     args = SimpleNamespace(gains=None, duration=0.05, seed=None, integrator=None, case="II")
     res = simulate_logged(cfg, args, "pd-gravity", str(tmp_path / "e.mcap"))
     run = read_log(str(tmp_path / "e.mcap"))
     assert run.cycles["q_true"].tobytes() == res.q_true.tobytes()
-    # at rest under gravity the motor-side encoder is ahead of the link by the spring's deflection g/K:
-    # the first tick's true position is the initial pose exactly, the encoder's is not
+    # the first tick's true position is the initial pose exactly; the dual-encoder drive's position is
+    # the link's in whole counts of 2^19 per turn (floor), so at most one count below it
     assert np.array_equal(res.q_true[0], cfg.robot.initial_position)
-    assert np.abs(res.q[0] - res.q_true[0])[1] > np.radians(0.05)
+    lag = res.q_true - res.q
+    assert (lag >= 0).all() and (lag < 2 * np.pi / 2**19).all()

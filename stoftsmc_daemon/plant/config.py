@@ -53,7 +53,6 @@ class PlantConfig(Section):
     joint_damping: Vector(lo=0) = [20.0, 20.0, 20.0, 1.5, 1.5, 1.5]                 # N·m·s/rad
     stiction: Vector(lo=0) | None = None                         # N·m breakaway; None = coulomb
     stribeck_velocity: Number(lo=0, lo_open=True) = 0.01         # rad/s
-    position_sensor: Literal["motor", "link"] = "motor"
     velocity_estimate: Literal["ideal", "filtered"] = "filtered"
     velocity_filter_hz: Number(lo=0, lo_open=True) = 500.0       # Hz, drive's velocity low-pass
     motor_encoder_counts_per_rev: Number(lo=1, integer=True) = 827392   # per joint turn, via the gear

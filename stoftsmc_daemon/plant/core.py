@@ -53,6 +53,14 @@ if TYPE_CHECKING:
     from .config import PlantConfig
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (pinocchio's default)
+FEEDBACK = ("dual", "link", "motor")     # what the drives measure (bus.cia402.feedback)
+
+
+def feedback_of(cfg: Config) -> str:
+    """The drives' feedback of a config: ``bus.cia402.feedback``, or ``dual`` without a CiA 402 bus."""
+    bus = cfg.bus
+    opts = getattr(bus, "cia402", None) if bus is not None else None
+    return str(getattr(opts, "feedback", "dual"))
 _NOISE_BLOCK = 4096                     # ticks of noise drawn at once
 
 
@@ -60,8 +68,11 @@ class Plant:
     """True arm state ``q`` (rad), ``v`` (rad/s) advanced by :meth:`step`."""
 
     def __init__(self, model: RobotModel, cfg: PlantConfig, h: float, case: CaseConfig | None = None,
-                 seed: int = 0, integrator: str | None = None):
+                 seed: int = 0, integrator: str | None = None, feedback: str = "dual"):
         n = model.n
+        if feedback not in FEEDBACK:
+            raise ConfigError(f"bus.cia402.feedback: expected one of {', '.join(FEEDBACK)}, got {feedback!r}")
+        self.feedback = feedback
         self.model, self.cfg, self.h, self.case = model, cfg, h, case
         self.n = n
         self.integrator = integrator or cfg.integrator
@@ -90,6 +101,9 @@ class Plant:
         self.resolution = 0.0 if cpr == 0 else 2.0 * np.pi / cpr   # rad per count; 0 = ideal
         self._qm = np.zeros(n)
         self._vm = np.zeros(n)
+        #: rad, the motor encoder's angle (joint side, whole counts of motor_encoder_counts_per_rev),
+        #: filled by :meth:`measure` (a dual-encoder drive's 0x60E4); the link's position when rigid
+        self.motor_measured = np.zeros(n)
         self.delay = cfg.delay_ticks
         self._fifo = np.zeros((max(self.delay, 1), n))  # torques sent, not yet acting (N·m)
         self._head = 0
@@ -109,7 +123,11 @@ class Plant:
         r[PK.R_VS_INV] = 1.0 / cfg.stribeck_velocity
         r[PK.R_A_CUR] = 1.0 - math.exp(-2.0 * math.pi * cfg.current_bandwidth_hz * dt)
         r[PK.R_A_VEL] = 1.0 - math.exp(-2.0 * math.pi * cfg.velocity_filter_hz * dt)
-        r[PK.R_RES_M_INV] = cfg.motor_encoder_counts_per_rev / (2.0 * math.pi)
+        link_velocity = self.feedback == "link"    # a drive with the output encoder only differences it
+        r[PK.R_RES_M_INV] = (cfg.encoder_counts_per_rev if link_velocity else cfg.motor_encoder_counts_per_rev) / (
+            2.0 * math.pi)
+        r[PK.R_VEL_LINK] = 1.0 if link_velocity else 0.0
+        self._res_motor = cfg.motor_encoder_counts_per_rev / (2.0 * math.pi)
         r[PK.R_RIPPLE] = cfg.torque_ripple
         r[PK.R_RIPPLE_P] = cfg.torque_ripple_periods
         self._r = r
@@ -120,14 +138,15 @@ class Plant:
         if not cfg.elastic_joints:
             # rigid joints: the motor side moves with the link, its inertia adds to M's diagonal
             self.model.set_armature(cfg.motor_inertia, field="plant.motor_inertia")
-        self._motor_side = cfg.position_sensor == "motor"
+        self._motor_side = self.feedback == "motor"
 
     @classmethod
     def from_config(cls, cfg: Config, case: str | None = None, integrator: str | None = None,
                     seed: int | None = None) -> Plant:
         model = RobotModel(cfg.robot.urdf, cfg.plant.mass_scale, cfg.plant.inertia_scale)
         case_cfg = cfg.cases[case] if case is not None else None
-        return cls(model, cfg.plant, cfg.h, case_cfg, cfg.seed if seed is None else seed, integrator)
+        return cls(model, cfg.plant, cfg.h, case_cfg, cfg.seed if seed is None else seed, integrator,
+                   feedback_of(cfg))
 
     def reset(self, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
         """Start at ``q0`` (rad), velocity ``v0`` (rad/s, default rest), held by its gravity torque.
@@ -154,7 +173,8 @@ class Plant:
             s[PK.S_QM] = self.q + (hold / self._r[PK.R_K] if self.cfg.elastic_joints else 0.0)
             s[PK.S_VM] = self.v
             s[PK.S_TAU_M] = hold
-            s[PK.S_QM_COUNTS] = np.floor(s[PK.S_QM] * self._r[PK.R_RES_M_INV])
+            angle = self.q if self.feedback == "link" else s[PK.S_QM]   # the velocity's encoder
+            s[PK.S_QM_COUNTS] = np.floor(angle * self._r[PK.R_RES_M_INV])
             s[PK.S_V_FILT] = self.v
 
     # ----------------------------------------------------------------- loads
@@ -243,7 +263,8 @@ class Plant:
             np.copyto(s[PK.S_QM], qm_hold, where=held)
             np.copyto(s[PK.S_VM], 0.0, where=held)
             np.copyto(s[PK.S_V_FILT], 0.0, where=held)
-            counts = np.floor(qm_hold * self._r[PK.R_RES_M_INV])    # the encoder stands still too
+            angle = q_hold if self.feedback == "link" else qm_hold
+            counts = np.floor(angle * self._r[PK.R_RES_M_INV])      # the encoder stands still too
             np.copyto(s[PK.S_QM_COUNTS], counts, where=held)
 
     @property
@@ -254,24 +275,44 @@ class Plant:
     # ----------------------------------------------------------------- sensing
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """Encoder position (rad, quantized to whole counts, plus noise) and drive velocity (rad/s).
+        """What the drives report: position actual 0x6064 (rad, whole counts, plus noise) and
+        velocity actual 0x606C (rad/s); the motor encoder's angle (0x60E4) in :attr:`motor_measured`.
 
-        The drive velocity is the true link velocity (ideal estimate) or, with
-        ``velocity_estimate: filtered`` (realistic), the drive's low-passed motor
-        encoder difference; ``velocity_noise`` is added to either.
-        Returns preallocated arrays, overwritten on the next call.
+        The one measurement model of ``sim`` and the simulated drive. ``profile: ideal``: the
+        rigid link, position at ``encoder_counts_per_rev``, the true velocity. ``realistic``, by
+        ``feedback`` (``bus.cia402.feedback``, :func:`feedback_of`):
+
+        ``dual``
+            position from the output (link) encoder at ``encoder_counts_per_rev``; velocity from
+            the motor encoder through the gear; the motor angle at ``motor_encoder_counts_per_rev``.
+        ``link``
+            the output encoder alone: position and velocity (its difference) from the link.
+        ``motor``
+            the motor encoder alone: position at ``motor_encoder_counts_per_rev``, velocity from it.
+
+        The velocity is the drive's low-passed encoder difference (``velocity_estimate:
+        filtered``) or that encoder's true velocity (``ideal``); ``velocity_noise`` is added
+        to either. Returns preallocated arrays, overwritten on the next call.
         """
         if self._noise_i == _NOISE_BLOCK:
             self._rng.standard_normal(out=self._noise)
             self._noise_i = 0
         noise = self._noise[self._noise_i]
         self._noise_i += 1
-        q, v = self.q, self.v
+        q, v, resolution = self.q, self.v, self.resolution
         if self.realistic:
+            s = self._s
+            np.multiply(s[PK.S_QM], self._res_motor, out=self.motor_measured)
+            np.floor(self.motor_measured, out=self.motor_measured)
+            np.divide(self.motor_measured, self._res_motor, out=self.motor_measured)
             if self._motor_side:
-                q, v = self._s[PK.S_QM], self._s[PK.S_VM]
+                q, resolution = s[PK.S_QM], 1.0 / self._res_motor
             if self._filtered:
-                v = self._s[PK.S_V_FILT]
-        K.encoder(q, v, self.resolution, self.cfg.position_noise, self.cfg.velocity_noise,
+                v = s[PK.S_V_FILT]
+            elif self.feedback != "link":
+                v = s[PK.S_VM]              # the motor encoder's own velocity, through the gear
+        else:
+            np.copyto(self.motor_measured, self.q)
+        K.encoder(q, v, resolution, self.cfg.position_noise, self.cfg.velocity_noise,
                   noise, self._qm, self._vm)
         return self._qm, self._vm

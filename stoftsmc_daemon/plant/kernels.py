@@ -19,9 +19,12 @@ from ..jit import njit
 S_QM, S_VM, S_TAU_M, S_QM_COUNTS, S_V_FILT, S_TAU_S = range(6)
 S_ROWS = 6
 # rows of its parameter buffer
+# R_RES_M_INV: counts per rad of the encoder the drive's velocity is differenced from (the motor
+# encoder through the gear; the link encoder for feedback "link"); R_VEL_LINK: 1 where that encoder
+# is on the link side, 0 on the motor side
 (R_JM_INV, R_K, R_C, R_VISC, R_FC, R_FS, R_VS_INV, R_A_CUR, R_A_VEL, R_RES_M_INV, R_RIPPLE,
- R_RIPPLE_P) = range(12)
-R_ROWS = 12
+ R_RIPPLE_P, R_VEL_LINK) = range(13)
+R_ROWS = 13
 
 
 @njit(cache=True)
@@ -73,7 +76,7 @@ def flexible_tick(q, v, s, r, tau_in, tau_ext, minv, nle, dt, substeps, acc):
     drive torque ``τa`` (:func:`_drive_torque`); spring ``τs = k (θm − q) + c (θ̇m − q̇)``;
     motor ``Jm θ̈m = τa − τs − b θ̇m − F(θ̇m)`` with friction :func:`_friction`;
     link ``q̈ = M⁻¹(τs + τext − nle)`` with ``M⁻¹``, ``nle`` of the tick's start;
-    the drive's velocity from the motor angle (:func:`_drive_velocity`).
+    the drive's velocity from the motor angle, or the link's with ``R_VEL_LINK`` (:func:`_drive_velocity`).
     """
     n = q.shape[0]
     for _ in range(substeps):
@@ -92,7 +95,7 @@ def flexible_tick(q, v, s, r, tau_in, tau_ext, minv, nle, dt, substeps, acc):
             s[S_QM, i] += dt * vm
             v[i] += dt * acc[i]
             q[i] += dt * v[i]
-            _drive_velocity(s, r, i, s[S_QM, i], dt)
+            _drive_velocity(s, r, i, q[i] if r[R_VEL_LINK, i] != 0.0 else s[S_QM, i], dt)
 
 
 @njit(cache=True)
