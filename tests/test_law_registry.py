@@ -76,7 +76,7 @@ def test_without_the_registration_the_law_and_its_key_are_unknown():
 
     assert "toy-p" not in LAWS
     data = {**BASE, "gains": {"tuned": {**BASE["gains"]["tuned"], "toy": {"Kp": 1.0}}}}
-    with pytest.raises(ConfigError, match=r"gains\.tuned\.toy: unknown key \(allowed here: ctc, ftsmc, lsmc, pd, sto\)"):
+    with pytest.raises(ConfigError, match=r"gains\.tuned\.toy: unknown key \(allowed here: ctc, elastic, ftsmc, lsmc, pd, sto\)"):
         parse_config(data)
 
 
@@ -90,8 +90,8 @@ def test_the_table_drives_cli_choices_and_compare():
     from stoftsmc_daemon.commands.common import compared_laws
 
     assert compared_laws() == ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc", "sto-lsmc-dc",
-                               "pd-gravity", "computed-torque")
-    assert [LAWS[n].group for n in compared_laws()] == ["paper"] * 3 + ["compensated"] * 2 + ["baseline"] * 2
+                               "sto-ftsmc-ej", "pd-gravity", "computed-torque")
+    assert [LAWS[n].group for n in compared_laws()] == ["paper"] * 3 + ["compensated"] * 3 + ["baseline"] * 2
     assert np.all([LAWS[n].has_observer == n.startswith("sto-") for n in LAWS])
 
 

@@ -36,6 +36,10 @@ class Law:
     #: ``check-config`` computes the spectral radius with 0-2 ticks of actuation delay;
     #: None: not analysed (reported as such).
     linear: ClassVar[Any] = None
+    #: The drive feedback (``bus.cia402.feedback``) the law works with: "dual" = link position
+    #: (0x6064) + motor velocity through the gear (0x606C); "link" / "motor" = one encoder for both.
+    #: A rigid-joint law reads position and velocity as one coordinate and takes any.
+    feedback: ClassVar[tuple[str, ...]] = ("dual", "link", "motor")
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
                  delay_ticks: int = 0):

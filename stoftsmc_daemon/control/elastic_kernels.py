@@ -1,0 +1,56 @@
+"""The arithmetic the elastic-joint law adds to eq. 12/24, compiled with numba (docs/elastic-joints.md).
+
+Same buffer layout as :mod:`.kernels`. The law keeps two persistent rows of the state
+buffer (they travel with the log's controller state, so replay can start at any file):
+``VF`` the low-passed link velocity and ``QL`` the previous link position.
+"""
+
+from __future__ import annotations
+
+from ..jit import njit
+
+# rows of the state buffer's persistent block (kernels.ARPREV, kernels.DRIFTPREV) this law owns
+from .kernels import ARPREV as VF
+from .kernels import DRIFTPREV as QL
+from .kernels import TAU_CMD, X2, Buf, V, saturate
+
+# rows of the law's own gain buffer
+G_A, G_KF = 0, 1
+
+
+@njit(cache=True)
+def link_velocity(b: Buf, g: Buf, q: Buf, h: float, first: bool) -> None:
+    """Doc eq. E1: ``v̂(k) = v̂(k−1) + a ((q(k) − q(k−1))/h − v̂(k−1))``, a = 1 − exp(−2π f h).
+
+    ``q`` is the link position (0x6064 of a dual-encoder drive); at the first tick the arm is at rest.
+    Then ``X2`` and ``V`` (the law's and the observer's x2) are the link's velocity.
+    """
+    for i in range(q.shape[0]):
+        if first:
+            b[VF, i] = 0.0
+        else:
+            b[VF, i] += g[G_A, i] * ((q[i] - b[QL, i]) / h - b[VF, i])
+        b[QL, i] = q[i]
+        b[X2, i] = b[VF, i]
+        b[V, i] = b[VF, i]
+
+
+@njit(cache=True)
+def add_motor_damping(b: Buf, g: Buf, v_motor: Buf) -> int:
+    """Doc eq. E3: ``τ_cmd += −Kf (θ̇m − v̂)``, the fast damping of the joint's spring, then saturate."""
+    for i in range(v_motor.shape[0]):
+        b[TAU_CMD, i] -= g[G_KF, i] * (v_motor[i] - b[VF, i])
+    return saturate(b)
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) the kernels before a real-time loop starts."""
+    import numpy as np
+
+    from .kernels import LIMIT, ROWS
+
+    n = 6
+    b, g, z = np.zeros((ROWS, n)), np.zeros((2, n)), np.zeros(n)
+    b[LIMIT] = 1.0
+    link_velocity(b, g, z, 1e-3, True)
+    add_motor_damping(b, g, z)
