@@ -20,11 +20,19 @@ robot:
   # of the law's M(q). null here: the paper comparison (docs/results.md) gives the law the URDF's
   # links alone; demo.yaml and ur5-socketcan.yaml set the drives' catalogue values.
   armature: null
+  # The controller's model of the joints' gears (two-mass joints), separate from the plant's true values
+  # below: harmonic-drive stiffness (N·m/rad, catalogue K1-K2 values of the size 25 class for joints 1-3,
+  # size 14 for 4-6) and the reflected motor-side inertia (kg·m², wave generator + rotor x ratio 101²).
+  # With them, and a plant whose joints are elastic (or no plant: a real arm), controller.law auto is
+  # sto-ftsmc-ej (docs/elastic-joints.md). null: rigid joints.
+  joint_stiffness: [2.5e+4, 2.5e+4, 2.5e+4, 5.0e+3, 5.0e+3, 5.0e+3]
+  motor_inertia: [0.6, 0.6, 0.6, 0.045, 0.045, 0.045]
 
 controller:
-  # auto | sto-ftsmc | sto-lsmc | dem-ftsmc | sto-ftsmc-dc | sto-lsmc-dc | pd-gravity | computed-torque;
-  # auto = sto-ftsmc-dc (delay-compensated, docs/delay-compensation.md) when actuation_delay_ticks >= 1,
-  # else the paper's sto-ftsmc
+  # auto | sto-ftsmc | sto-lsmc | dem-ftsmc | sto-ftsmc-dc | sto-lsmc-dc | sto-ftsmc-ej | pd-gravity |
+  # computed-torque; auto = sto-ftsmc-ej (elastic joints, docs/elastic-joints.md) when robot.joint_stiffness
+  # is set and the joints are elastic (plant.elastic_joints, or no plant), else sto-ftsmc-dc
+  # (delay-compensated, docs/delay-compensation.md) when actuation_delay_ticks >= 1, else the paper's sto-ftsmc
   law: auto
   gains: tuned              # a gain set below
   velocity_source: drive    # drive (velocity actual) | difference (of positions) | observer (STO z2)
@@ -61,6 +69,11 @@ gains:
     lsmc: {C1: 300.0}
     pd: {Kp: [2000.0, 2000.0, 1500.0, 300.0, 300.0, 100.0], Kd: [150.0, 150.0, 100.0, 10.0, 10.0, 3.0]}
     ctc: {Kp: 400.0, Kd: 40.0}
+    # sto-ftsmc-ej (docs/elastic-joints.md): the observer ~10x below `sto` so its bandwidth sits below the
+    # joints' 30-50 Hz resonance, a softer surface, the fast damping on motor - link velocity (N·m·s/rad),
+    # the link velocity's low-pass, and its own lambda (0.9 diverges with the plant's motor inertia at 2x).
+    elastic: {L1: 3.0, L2: 30.0, L3: 0.05, L4: 2.0, C1: 80.0, C2: 1.0, alpha: 0.6666666666666666,
+              Kf: [150.0, 150.0, 150.0, 15.0, 15.0, 15.0], link_filter_hz: 300.0, relaxation: 0.97}
   tuned-5ms:                # `tuned` at h = 5 ms with the same per-tick gains: h·L1, h·L2, L3, h·L4
     # (the observer's A, eq. 13, and its radius 0.71 unchanged), h·C1, h·C2 (eq. 27's per-tick
     # contraction) and LSMC's h·C1; PD and computed torque are continuous-time gains, unchanged.
@@ -97,15 +110,16 @@ plant:                      # the simulated "true" arm; the controller never see
   current_bandwidth_hz: 1000.0
   # Motor-side inertia reflected through the gear (kg·m², x ratio²): wave generator + rotor of a
   # harmonic drive of ratio 101, ~0.55e-4 kg·m² for the 150 N·m joints (gear size 25 class) and
-  # ~0.045e-4 for the 28 N·m wrists (size 14 class), from catalogue moments of inertia. Unknown to
-  # the controller here (robot.armature null: its model is the URDF); demo.yaml gives it to the law.
+  # ~0.045e-4 for the 28 N·m wrists (size 14 class), from catalogue moments of inertia. The rigid laws'
+  # M(q) has it only with robot.armature (null here: the URDF; demo.yaml sets it); sto-ftsmc-ej's model
+  # has robot.motor_inertia.
   motor_inertia: [0.6, 0.6, 0.6, 0.045, 0.045, 0.045]
-  # Two-mass joints (spring + damper between motor and link). Off by default: with it on, the
-  # high-frequency inertia the law drives is the motor's alone (above the joint resonance), so an
-  # equivalent-control law built on the link inertia has a loop gain of ~M/Jm > 2 there and
-  # chatters at the limits (measured: STO-FTSMC, lambda 0-0.95, sensor at motor or link).
-  # On, q is the link; what the drives measure of it is bus.cia402.feedback (dual without a bus).
-  elastic_joints: false
+  # Two-mass joints (spring + damper between motor and link), as a real arm's harmonic drives are.
+  # null = the profile's: on in realistic, off (rigid) in ideal. Above the joint resonance the torque
+  # moves the motor inertia alone, so the rigid equivalent-control laws (loop gain ~M/Jm > 2 there)
+  # chatter at the limits on it; sto-ftsmc-ej does not (docs/elastic-joints.md). q is the link; what
+  # the drives measure of it is bus.cia402.feedback (dual without a bus section).
+  elastic_joints: null
   joint_stiffness: [2.5e+4, 2.5e+4, 2.5e+4, 5.0e+3, 5.0e+3, 5.0e+3]  # N·m/rad: harmonic-drive
                             # catalogue K1-K2 (low/middle torque) values, size 25 and size 14 class
   joint_damping: [20.0, 20.0, 20.0, 1.5, 1.5, 1.5]  # N·m·s/rad: 5-10 % of critical at q0, assumed

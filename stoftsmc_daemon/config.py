@@ -45,7 +45,7 @@ from pydantic import BaseModel, ValidationError, create_model, model_validator
 from stoftsmc_drivers.bus_config import BusConfig, ChannelConfig, DriveConfig, bus_model  # noqa: F401 - re-exported
 
 from .control.laws import LAWS
-from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, gain_set_model  # noqa: F401
+from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, declares_elastic, gain_set_model  # noqa: F401
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .errors import ConfigError
 from .log.config import LogSection
@@ -106,6 +106,11 @@ class _TopBase(Section):
             if getattr(gs, key) is None:
                 raise fail(f"required key is missing (controller.law {ctl.law} reads it)",
                            key=f"gains.{ctl.gains}.{key}")
+        opts = getattr(self.bus, "cia402", None) if self.bus is not None else None
+        feedback, needs = getattr(opts, "feedback", "dual"), LAWS[ctl.law].feedback
+        if feedback not in needs:
+            raise fail(f"controller.law {ctl.law} needs drive feedback {' or '.join(needs)}, got {feedback!r}",
+                       key="bus.cia402.feedback")
         return self
 
 
@@ -155,6 +160,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
         data = {}
     context: dict[str, Any] = {"base_dir": base_dir}
     if isinstance(data, dict):
+        context["elastic_joints"] = declares_elastic(data)   # for controller.law: auto
         try:
             h = to_number(data.get("h"))
             if 0 < h <= 0.1:

@@ -13,6 +13,7 @@ term in one call.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 from functools import cache
 from pathlib import Path
@@ -75,7 +76,10 @@ class RobotModel:
     @classmethod
     def of_robot(cls, robot, urdf: str | Path | None = None) -> RobotModel:
         """The controller's model of a config's ``robot`` section: its URDF (or ``urdf``) and armature."""
-        return cls(robot.urdf if urdf is None else urdf, armature=robot.armature)
+        m = cls(robot.urdf if urdf is None else urdf, armature=robot.armature)
+        m.joint_stiffness = getattr(robot, "joint_stiffness", None)
+        m.motor_inertia = getattr(robot, "motor_inertia", None)
+        return m
 
     def __init__(self, urdf: str | Path, mass_scale=None, inertia_scale=None, armature=None):
         path = resolve_urdf(str(urdf))
@@ -99,6 +103,9 @@ class RobotModel:
         self.lower = np.array(model.lowerPositionLimit, dtype=np.float64)
         self.upper = np.array(model.upperPositionLimit, dtype=np.float64)
         self.tool_frame = model.nframes - 1  # last frame of the chain: the tool / end-effector
+        # the controller's model of elastic joints (robot.joint_stiffness, robot.motor_inertia); None = rigid
+        self.joint_stiffness: np.ndarray | None = None
+        self.motor_inertia: np.ndarray | None = None
 
     def set_armature(self, armature, field: str = "robot.armature") -> None:
         """[non-RT] The drives' reflected rotor inertia (kg·m², (n,)) on M's diagonal: crba, aba and
@@ -109,6 +116,13 @@ class RobotModel:
                               f"got {a.size}")
         self.model.armature = a.copy()
         self.data = self.model.createData()
+
+    def with_armature(self, armature) -> RobotModel:
+        """[non-RT] A copy of this model (own pinocchio workspace) with ``armature`` on M's diagonal."""
+        other = copy.copy(self)
+        other.model = pin.Model(self.model)
+        other.set_armature(armature)
+        return other
 
     # The three calls of the control tick. pinocchio writes into self.data and
     # returns a view of (or a fresh array over) it.

@@ -17,6 +17,12 @@ class RobotConfig(Section):
     # kg·m², joint side: each drive's rotor + gear inertia × ratio², added to the diagonal of the
     # controller's M(q) (pinocchio's armature); None = the URDF's links alone
     armature: Vector(0) | None = None
+    # The controller's model of elastic (two-mass) joints, separate from the plant's true values: the
+    # spring between motor and link (N·m/rad, joint side) and the motor-side inertia (kg·m², × ratio²).
+    # The elastic-joint law (sto-ftsmc-ej) adds motor_inertia to M(q); check-config analyses the spring.
+    # None = rigid joints (controller.law auto then picks a rigid law).
+    joint_stiffness: Vector(0, lo_open=True) | None = None
+    motor_inertia: Vector(0, lo_open=True) | None = None
 
     @model_validator(mode="after")
     def _soft_limits_ordered(self) -> RobotConfig:

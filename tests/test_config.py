@@ -21,7 +21,8 @@ def broken(edit):
 
 def test_shipped_configs_load():
     cfg = load_config(UR5)
-    assert cfg.h == 0.001 and cfg.controller.law == "sto-ftsmc-dc"   # law: auto at actuation delay 1
+    # law: auto with elastic joints declared (robot.joint_stiffness, the realistic plant's elastic joints)
+    assert cfg.h == 0.001 and cfg.controller.law == "sto-ftsmc-ej" and cfg.plant.elastic
     paper = cfg.gains("paper")
     assert paper.sto.L1.tolist() == [300.0] * 6 and paper.sto.L2.tolist() == [44000.0] * 6
     assert paper.lsmc.C1.tolist() == [430.0, 430.0, 320.0, 220.0, 220.0, 220.0]
@@ -120,8 +121,8 @@ def test_every_error_of_a_file_is_reported_once_per_line():
     lines = str(err.value).splitlines()
     assert sorted(lines) == sorted([
         "h: required key is missing",
-        "robot.colour: unknown key (allowed here: armature, initial_position, soft_lower, soft_upper, torque_limit, "
-        "urdf, velocity_limit)",
+        "robot.colour: unknown key (allowed here: armature, initial_position, joint_stiffness, motor_inertia, "
+        "soft_lower, soft_upper, torque_limit, urdf, velocity_limit)",
         "gains.tuned.ftsmc.alpha: expected < 1, got 1.5",
         "plant.substeps: expected an integer, got 2.5",
         "plant.mass_scale[0]: expected a number, got 'heavy'",
@@ -139,7 +140,7 @@ def test_load_config_prefixes_every_line_with_the_file(tmp_path):
 
 
 def test_gain_set_lacking_the_laws_key_names_it():
-    data = broken(lambda d: d["gains"]["tuned"].pop("ftsmc"))
+    data = broken(lambda d: (d["gains"]["tuned"].pop("ftsmc"), d["controller"].update(law="sto-ftsmc")))
     with pytest.raises(ConfigError, match=r"^gains\.tuned\.ftsmc: required key is missing \(controller\.law sto-ftsmc"):
         parse_config(data)
     cfg = parse_config(broken(lambda d: (d["gains"]["tuned"].pop("ftsmc"), d["controller"].update(law="sto-lsmc"))))
@@ -153,7 +154,7 @@ def test_json_schema_lists_the_laws_and_refuses_unknown_keys():
     assert s["required"] == ["h", "robot", "controller", "gains", "cases"]
     ctl = s["$defs"]["ControllerConfig"]
     assert ctl["properties"]["law"]["enum"] == ["auto", "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc",
-                                                "sto-lsmc-dc", "pd-gravity", "computed-torque"]
+                                                "sto-lsmc-dc", "sto-ftsmc-ej", "pd-gravity", "computed-torque"]
     assert ctl["additionalProperties"] is False
     assert {"type": "number", "exclusiveMinimum": 0, "maximum": 0.1}.items() <= s["properties"]["h"].items()
 
@@ -161,11 +162,21 @@ def test_json_schema_lists_the_laws_and_refuses_unknown_keys():
 def test_law_auto_follows_the_controllers_actuation_delay():
     from stoftsmc_daemon.config import parse_config
 
+    rigid = {"elastic_joints": False}
     for delay, law in ((0, "sto-ftsmc"), (1, "sto-ftsmc-dc"), (2, "sto-ftsmc-dc")):
+        data = broken(lambda d: (d["controller"].update(law="auto", actuation_delay_ticks=delay), d["plant"].update(rigid)))
+        assert parse_config(data).controller.law == law, delay
+    data = broken(lambda d: (d["controller"].pop("law", None), d["plant"].update(rigid)))
+    assert parse_config(data).controller.law == "sto-ftsmc-dc"      # default: auto, delay 1 (CSx)
+    # elastic joints declared (robot.joint_stiffness; a plant whose joints bend, or none: a real arm):
+    # the elastic-joint law, up to the one tick of delay it compensates
+    for delay, law in ((0, "sto-ftsmc-ej"), (1, "sto-ftsmc-ej"), (2, "sto-ftsmc-dc")):
         data = broken(lambda d: d["controller"].update(law="auto", actuation_delay_ticks=delay))
         assert parse_config(data).controller.law == law, delay
-    data = broken(lambda d: d["controller"].pop("law", None))
-    assert parse_config(data).controller.law == "sto-ftsmc-dc"      # default: auto, delay 1 (CSx)
+    data = broken(lambda d: (d.pop("plant"), d["controller"].pop("law", None)))
+    assert parse_config(data).controller.law == "sto-ftsmc-ej"
+    data = broken(lambda d: (d["robot"].pop("joint_stiffness"), d["controller"].pop("law", None)))
+    assert parse_config(data).controller.law == "sto-ftsmc-dc"      # the controller's model has no spring
     with pytest.raises(ConfigError, match=r"^controller\.actuation_delay_ticks: "):
         parse_config(broken(lambda d: d["controller"].update(actuation_delay_ticks=-1)))
 
@@ -173,7 +184,7 @@ def test_law_auto_follows_the_controllers_actuation_delay():
 def test_observer_velocity_needs_an_sto_law():
     data = broken(lambda d: d["controller"].update(law="dem-ftsmc", velocity_source="observer"))
     with pytest.raises(ConfigError, match=r"^controller\.velocity_source: 'observer' needs an STO law "
-                                          r"\(sto-ftsmc, sto-lsmc, sto-ftsmc-dc, sto-lsmc-dc\), not dem-ftsmc$"):
+                                          r"\(sto-ftsmc, sto-lsmc, sto-ftsmc-dc, sto-lsmc-dc, sto-ftsmc-ej\), not dem-ftsmc$"):
         parse_config(data)
 
 

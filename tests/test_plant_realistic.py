@@ -17,9 +17,10 @@ from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant, PlantConfig
 from stoftsmc_daemon.simulate import simulate
 
+from .rigid import rigid_ur5
 from .test_config import UR5
 
-CFG = load_config(UR5)
+CFG = rigid_ur5()    # the effects one by one on rigid joints; the elastic ones are asked for by name
 Q0 = CFG.robot.initial_position
 
 
@@ -30,7 +31,8 @@ def plant(**changes) -> Plant:
 
 def test_shipped_profile_and_its_defaults():
     pc = CFG.plant
-    assert pc.profile == "realistic" and pc.delay_ticks == 1 and not pc.elastic_joints
+    assert pc.profile == "realistic" and pc.delay_ticks == 1 and not pc.elastic
+    assert load_config(UR5).plant.elastic          # the shipped realistic profile bends
     assert PlantConfig().profile == "ideal" and PlantConfig().delay_ticks == 0   # no plant section: today's plant
     assert PlantConfig(actuation_delay_ticks=3).delay_ticks == 3
     assert PlantConfig(profile="realistic", actuation_delay_ticks=0).delay_ticks == 0

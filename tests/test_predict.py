@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.config import load_config
+
 from stoftsmc_daemon.control import kernels as K
 from stoftsmc_daemon.control import predict as P
 from stoftsmc_daemon.control.controller import Controller
@@ -17,7 +17,7 @@ from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant
 from stoftsmc_daemon.reference import make_reference
 
-from .test_check_config import UR5
+from .rigid import rigid_ur5
 
 H = 1e-3
 
@@ -73,7 +73,7 @@ def run_case_i(cfg, ctrl, duration):
 def test_compensated_ftsmc_tracks_case_i_on_the_realistic_plant_with_one_tick_delay():
     # The shipped config: realistic plant (drive delay 1 tick, current loop, motor inertia unknown to
     # the law, stiction, filtered drive velocity), law auto -> sto-ftsmc-dc at the controller's delay 1.
-    cfg = load_config(UR5)
+    cfg = rigid_ur5()
     assert cfg.plant.profile == "realistic" and cfg.plant.delay_ticks == 1 and cfg.h == H
     assert cfg.controller.law == "sto-ftsmc-dc" and cfg.controller.actuation_delay_ticks == 1
     m = run_case_i(cfg, Controller.from_config(cfg, RobotModel(cfg.robot.urdf)), duration=6.0)
@@ -91,7 +91,7 @@ def test_compensation_makes_lambda_zero_usable_when_the_model_knows_the_motor_in
     # armature) the remaining mismatch is the 20 % link error, and lambda = 0 tracks to ~0.001 deg.
     # (Without it, joint 6's true inertia is ~3.8x the model's and the compensated loop's radius at
     # lambda = 0 is 1.01: tests/test_delay.py.)
-    cfg = load_config(UR5).with_controller(relaxation=0.0, gains="tuned")
+    cfg = rigid_ur5().with_controller(relaxation=0.0, gains="tuned")
     model = RobotModel(cfg.robot.urdf, armature=cfg.plant.motor_inertia)
     m = run_case_i(cfg, Controller.from_config(cfg, model, law=law), duration=3.0)
     print(f"MAE deg {np.round(m['mae_deg'], 5)}, chatter {np.round(m['chatter_nm'], 2)}, "
@@ -107,7 +107,7 @@ def test_the_drives_armature_in_the_laws_model_gives_joint_6_a_margin_for_one_mo
     # The drives apply a setpoint two SYNCs late while the law compensates one. Joint 6's true
     # inertia is ~3.6x the URDF's at q0; the STO must estimate the missing inertia x acceleration
     # and, a tick later than designed, the wrist oscillates. robot.armature removes that mismatch.
-    base = load_config(UR5)
+    base = rigid_ur5()
     late = dataclasses.replace(base, plant=base.plant.model_copy(update=dict(actuation_delay_ticks=2)))
     assert late.plant.delay_ticks == 2 and late.controller.actuation_delay_ticks == 1
     armed = dataclasses.replace(late, robot=late.robot.model_copy(update=dict(armature=late.plant.motor_inertia)))
@@ -125,7 +125,7 @@ def test_the_drives_armature_in_the_laws_model_gives_joint_6_a_margin_for_one_mo
 def test_the_paper_law_at_lambda_zero_oscillates_with_the_one_tick_delay_and_the_compensated_one_does_not():
     # Same plant, gains and model (motor inertia known, so only the delay treatment differs):
     # sto-ftsmc's linear loop has radius 1.235 at d = 1, lambda = 0 and its error grows 10-50x.
-    cfg = load_config(UR5).with_controller(relaxation=0.0, gains="tuned")
+    cfg = rigid_ur5().with_controller(relaxation=0.0, gains="tuned")
     model = RobotModel(cfg.robot.urdf, armature=cfg.plant.motor_inertia)
     paper = run_case_i(cfg, Controller.from_config(cfg, model, law="sto-ftsmc"), duration=1.0)
     dc = run_case_i(cfg, Controller.from_config(cfg, model, law="sto-ftsmc-dc"), duration=1.0)

@@ -46,7 +46,8 @@ class PlantConfig(Section):
     actuation_delay_ticks: Number(lo=0, hi=10, integer=True) | None = None
     # --- realistic profile only
     current_bandwidth_hz: Number(lo=0, lo_open=True) = 1000.0     # Hz, first-order torque-loop lag
-    elastic_joints: bool = False          # two-mass joints (else rigid, motor inertia added to M)
+    # two-mass joints (else rigid, motor inertia added to M); None = the profile's: on in realistic
+    elastic_joints: bool | None = None
     # defaults: the UR5 values of config/ur5.yaml, where their sources are given
     motor_inertia: Vector(lo=0, lo_open=True) = [0.6, 0.6, 0.6, 0.045, 0.045, 0.045]  # kg·m², × ratio²
     joint_stiffness: Vector(lo=0, lo_open=True) = [2.5e4, 2.5e4, 2.5e4, 5.0e3, 5.0e3, 5.0e3]  # N·m/rad
@@ -72,6 +73,11 @@ class PlantConfig(Section):
     @property
     def realistic(self) -> bool:
         return self.profile == "realistic"
+
+    @property
+    def elastic(self) -> bool:
+        """Two-mass joints: ``elastic_joints``, by default on in the realistic profile (the ideal arm is rigid)."""
+        return self.realistic if self.elastic_joints is None else bool(self.elastic_joints)
 
     @property
     def delay_ticks(self) -> int:

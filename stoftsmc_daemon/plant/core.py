@@ -134,8 +134,8 @@ class Plant:
         self._s = np.zeros((PK.S_ROWS, n))
         self._acc = np.zeros(n)
         self._filtered = cfg.velocity_estimate == "filtered"
-        self._tick = PK.flexible_tick if cfg.elastic_joints else PK.rigid_tick
-        if not cfg.elastic_joints:
+        self._tick = PK.flexible_tick if cfg.elastic else PK.rigid_tick
+        if not cfg.elastic:
             # rigid joints: the motor side moves with the link, its inertia adds to M's diagonal
             self.model.set_armature(cfg.motor_inertia, field="plant.motor_inertia")
         self._motor_side = self.feedback == "motor"
@@ -170,7 +170,7 @@ class Plant:
         if self.realistic:
             s = self._s
             s[:] = 0.0
-            s[PK.S_QM] = self.q + (hold / self._r[PK.R_K] if self.cfg.elastic_joints else 0.0)
+            s[PK.S_QM] = self.q + (hold / self._r[PK.R_K] if self.cfg.elastic else 0.0)
             s[PK.S_VM] = self.v
             s[PK.S_TAU_M] = hold
             angle = self.q if self.feedback == "link" else s[PK.S_QM]   # the velocity's encoder

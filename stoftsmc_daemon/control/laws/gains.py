@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, Field, create_model, model_validator
+from pydantic import AfterValidator, Field, ValidationInfo, create_model, model_validator
 
 from ...errors import ConfigError
 from ...schema import Choice, NonEmptyStr, Number, Section, fail
@@ -79,9 +79,30 @@ class GainSet:
 AUTO = "auto"
 
 
-def auto_law(delay_ticks: int) -> str:
-    """``law: auto``: the delay-compensated STO-FTSMC when the drive delays the torque, else the paper's."""
+ELASTIC_LAW = "sto-ftsmc-ej"
+
+
+def auto_law(delay_ticks: int, elastic: bool = False) -> str:
+    """``law: auto``: the elastic-joint law when the config declares elastic joints (:func:`declares_elastic`)
+    and the delay is at most its one tick; else the delay-compensated STO-FTSMC when the drive delays
+    the torque, else the paper's."""
+    if elastic and delay_ticks <= 1:
+        return ELASTIC_LAW
     return "sto-ftsmc-dc" if delay_ticks >= 1 else "sto-ftsmc"
+
+
+def declares_elastic(data: dict[str, Any]) -> bool:
+    """A raw config declares elastic joints: the controller's model has ``robot.joint_stiffness`` and
+    the arm is not a simulated rigid one (no ``plant`` section, as on a real arm, or a plant whose
+    joints are elastic: ``plant.elastic_joints``, by default on in ``profile: realistic``)."""
+    robot = data.get("robot")
+    if not isinstance(robot, dict) or robot.get("joint_stiffness") is None:
+        return False
+    plant = data.get("plant")
+    if not isinstance(plant, dict):
+        return True
+    elastic = plant.get("elastic_joints")
+    return plant.get("profile", "ideal") == "realistic" if elastic is None else bool(elastic)
 
 
 def _known_law(name: str) -> str:
@@ -105,10 +126,11 @@ class ControllerConfig(Section):
 
     @model_validator(mode="before")
     @classmethod
-    def _resolve_auto(cls, data: Any) -> Any:
+    def _resolve_auto(cls, data: Any, info: ValidationInfo) -> Any:
         if isinstance(data, dict) and data.get("law", AUTO) == AUTO:
             delay = data.get("actuation_delay_ticks", 1)
-            data = {**data, "law": auto_law(delay if isinstance(delay, int) else 1)}
+            elastic = bool((info.context or {}).get("elastic_joints"))
+            data = {**data, "law": auto_law(delay if isinstance(delay, int) else 1, elastic)}
         return data
 
     @model_validator(mode="after")

@@ -66,6 +66,9 @@ class StoFtsmcEj(SlidingModeLaw):
             raise ConfigError(f"controller.actuation_delay_ticks: {self.name} supports at most {MAX_DELAY} tick, "
                               f"got {delay_ticks}")
         self.eg = np.zeros((2, buf.shape[1]))
+        jm = getattr(model, "motor_inertia", None)
+        if jm is not None:           # robot.motor_inertia: M(q) + diag(Jm), the inertia below the resonance
+            model = model.with_armature(jm)
         super().__init__(model, gains, h, buf, relaxation, delay_ticks)
         d, n = delay_ticks, self.n
         self.fifo = buf[K.E2PREV:K.E2PREV + d]  # torques sent, not yet acting (N·m), τ(k−d) first
