@@ -8,7 +8,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-
 from stoftsmc_daemon.control import kernels as K
 from stoftsmc_daemon.control import predict as P
 from stoftsmc_daemon.control.controller import Controller
