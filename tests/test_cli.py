@@ -23,15 +23,18 @@ def test_sim_json_shape(tmp_path):
     assert set(data) == {"case", "h", "duration", "controllers"}
     assert data["case"] == "II" and data["h"] == 0.001 and data["duration"] == pytest.approx(0.3)
     m = data["controllers"]["sto-lsmc"]
-    assert set(m) == {"maxe_deg", "mae_deg", "stde_deg", "chatter_nm", "saturated_fraction"}
-    assert all(len(v) == 6 for v in m.values())
+    assert set(m) == {"maxe_deg", "mae_deg", "stde_deg", "chatter_nm", "saturated_fraction", "e1_of", "encoder"}
+    # a simulation: e1 of the true link position, the encoder's figures beside
+    assert m["e1_of"] == "q_true" and set(m["encoder"]) == {"maxe_deg", "mae_deg", "stde_deg"}
+    assert all(len(v) == 6 for k, v in m.items() if k not in ("e1_of", "encoder"))
 
 
-def test_compare_runs_all_seven_on_one_plant(tmp_path):
+def test_compare_runs_every_compared_law_on_one_plant(tmp_path):
     out = tmp_path / "c.json"
     assert main(["compare", "--config", str(UR5), "--case", "I", "--duration", "0.2", "--json", str(out)]) == 0
     assert list(json.loads(out.read_text())["controllers"]) == [
-        "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc", "sto-lsmc-dc", "pd-gravity", "computed-torque"]
+        "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc", "sto-lsmc-dc", "sto-ftsmc-ej", "pd-gravity",
+        "computed-torque"]
 
 
 def test_bad_config_is_one_line_and_exit_2(tmp_path):

@@ -75,8 +75,11 @@ def test_dem_is_exact_without_delay():
 
 
 def test_shipped_default_law_is_stable_at_the_shipped_delay_and_lambda_zero_is_not():
+    # the rigid laws' table: on rigid joints (sto-ftsmc-ej, the elastic default, has no linear model here)
     for path in (UR5, REPO / "config" / "demo.yaml"):
         cfg = load_config(path)
+        if cfg.controller.law == "sto-ftsmc-ej":
+            cfg = cfg.with_controller(law="sto-ftsmc-dc")
         rep = D.delay_report(cfg.gains(), cfg.h, cfg.controller.relaxation, np.ones(6), linear_loops())
         assert rep[cfg.controller.law][cfg.controller.actuation_delay_ticks]["verdict"] == "stable", path
         rep0 = D.delay_report(cfg.gains(), cfg.h, 0.0, np.ones(6), linear_loops())
@@ -85,11 +88,14 @@ def test_shipped_default_law_is_stable_at_the_shipped_delay_and_lambda_zero_is_n
 
 
 def test_check_config_prints_the_delay_table_and_flags_an_unstable_default(tmp_path, capsys):
-    assert main(["check-config", str(UR5)]) == 0
+    data = yaml.safe_load(UR5.read_text())
+    data["plant"]["elastic_joints"] = False      # rigid joints: law auto is sto-ftsmc-dc
+    rigid = tmp_path / "rigid.yaml"
+    rigid.write_text(yaml.safe_dump(data))
+    assert main(["check-config", str(rigid)]) == 0
     out = capsys.readouterr().out
     assert "[6] actuation delay" in out
     assert "configured law sto-ftsmc-dc at the controller's delay 1: radius 0.9000, stable: ok" in out
-    data = yaml.safe_load(UR5.read_text())
     data["controller"].update(relaxation=0.0, law="sto-ftsmc")
     bad = tmp_path / "lam0.yaml"
     bad.write_text(yaml.safe_dump(data))
