@@ -73,7 +73,7 @@ gains:
     # joints' 30-50 Hz resonance, a softer surface, the fast damping on motor - link velocity (N·m·s/rad),
     # the link velocity's low-pass, and its own lambda (0.9 diverges with the plant's motor inertia at 2x).
     elastic: {L1: 3.0, L2: 30.0, L3: 0.05, L4: 2.0, C1: 80.0, C2: 1.0, alpha: 0.6666666666666666,
-              Kf: [150.0, 150.0, 150.0, 15.0, 15.0, 15.0], link_filter_hz: 300.0, relaxation: 0.97}
+              Kf: [150.0, 150.0, 150.0, 15.0, 15.0, 10.0], link_filter_hz: 300.0, relaxation: 0.97}
   tuned-5ms:                # `tuned` at h = 5 ms with the same per-tick gains: h·L1, h·L2, L3, h·L4
     # (the observer's A, eq. 13, and its radius 0.71 unchanged), h·C1, h·C2 (eq. 27's per-tick
     # contraction) and LSMC's h·C1; PD and computed torque are continuous-time gains, unchanged.

@@ -28,21 +28,21 @@ def test_the_shipped_config_runs_the_elastic_law_on_the_elastic_plant():
 def test_case_i_tracks_the_link_without_shaking_it():
     m = _arm(simulate(load_config(UR5), "I", duration=1.5))
     print("MAE", np.round(m["mae_deg"], 4), "chatter", np.round(m["chatter_nm"], 2))
-    # measured (1.5 s): MAE 0.0018/0.0025/0.0023/0.0040/0.0018/0.0066 deg, chatter 1.97/2.52/1.73 N·m, no saturation
-    assert np.all(m["mae_deg"] < [0.0054, 0.0075, 0.0069, 0.012, 0.0054, 0.02])
+    # measured (1.5 s): MAE 0.0022/0.0024/0.0024/0.0037/0.0020/0.0056 deg, chatter 2.06/2.37/1.66 N·m, no saturation
+    assert np.all(m["mae_deg"] < [0.0066, 0.0072, 0.0072, 0.011, 0.006, 0.0168])
     assert np.all(m["chatter_nm"][:3] < 5.0) and np.all(m["saturated_fraction"] < 0.01)
 
 
 def test_case_iii_force_on_the_tool():
     m = _arm(simulate(load_config(UR5), "III", duration=3.0))
-    # measured (3 s, the force acts over 2-3 s): MAE 0.0024/0.0040/0.0028/0.0071/0.0029/0.0043 deg, chatter <= 2.5
-    assert np.all(m["mae_deg"] < [0.0072, 0.012, 0.0084, 0.02, 0.0087, 0.013])
+    # measured (3 s, the force acts over 2-3 s): MAE 0.0026/0.0036/0.0029/0.0068/0.0032/0.0038 deg, chatter <= 2.54
+    assert np.all(m["mae_deg"] < [0.0078, 0.0108, 0.0087, 0.0204, 0.0096, 0.0114])
     assert np.all(m["chatter_nm"][:3] < 7.5) and np.all(m["saturated_fraction"] < 0.01)
 
 
 @pytest.mark.parametrize("plant, measured_max", [
-    ({"joint_stiffness": [1.25e4] * 3 + [2.5e3] * 3}, 0.0064),   # the spring half as stiff as the law's model
-    ({"motor_inertia": [1.2] * 3 + [0.09] * 3}, 0.0100),         # the motors twice as heavy
+    ({"joint_stiffness": [1.25e4] * 3 + [2.5e3] * 3}, 0.0062),   # the spring half as stiff as the law's model
+    ({"motor_inertia": [1.2] * 3 + [0.09] * 3}, 0.0080),         # the motors twice as heavy
 ])
 def test_robust_to_the_plants_spring_and_motor_inertia(plant, measured_max):
     m = _arm(simulate(_cfg(plant=plant), "I", duration=1.5))
