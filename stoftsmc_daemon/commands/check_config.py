@@ -345,6 +345,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"gain theory: skipped: {exc}", file=out)
 
     delays = _delay_section(cfg, out)
+    from .check_twomass import two_mass_section
+
+    elastic = two_mass_section(cfg, out)
 
     budget, warnings, status = _bus_section(cfg, out)
 
@@ -359,6 +362,7 @@ def run(args: argparse.Namespace) -> int:
             "bus_status": status,
             "d1": args.d1,
             "delay": delays,
+            "delay_elastic": elastic,
         }
         Path(args.json).write_text(json.dumps(_jsonable(doc), indent=2, allow_nan=False) + "\n")
         print(f"\nwrote {args.json}", file=out)

@@ -14,7 +14,8 @@ and the STO's ``L1``, ``L2`` switching terms left out; reference 0):
 * ``rigid`` (sto-ftsmc-dc, sto-lsmc-dc): the state predicted over the delay with the torques in
   flight and z3 (doc delay-compensation P1), ``u = [(1 + h c1) e2 + c1 e1 − λ s]/h − z3``,
   ``τ = m u`` with m the law's inertia (M, plus ``robot.armature``), the STO (eq. 12, linear part)
-  on x2 = the motor velocity (velocity actual), fed the acting torque;
+  on x2 = the motor velocity (velocity actual), fed the acting torque; sto-ftsmc and sto-lsmc the
+  same without the prediction, the STO fed the commanded torque;
 * ``elastic`` (sto-ftsmc-ej): the same on the link with x2 = v̂, the low-passed link difference
   (doc eq. E1), m = M + Jm, plus ``−Kf (θ̇m − v̂)`` (eq. E3).
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +50,7 @@ class TwoMassJoint:
     kf: float = 0.0          # N·m·s/rad
     filter_a: float = 1.0    # a of eq. E1
     damping: float = 0.0     # N·m·s/rad, the spring's own (0: the worst case)
+    compensated: bool = True  # the -dc prediction and the STO fed the acting torque; False: the paper's laws
 
 
 def plant_step(p: TwoMassJoint) -> tuple[np.ndarray, np.ndarray]:
@@ -65,7 +68,7 @@ def plant_step(p: TwoMassJoint) -> tuple[np.ndarray, np.ndarray]:
 
 def _expm(X: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring with a Taylor series (small, well-scaled X)."""
-    s = max(0, int(math.ceil(math.log2(max(np.abs(X).sum(axis=1).max(), 1e-300)))) + 1)
+    s = max(0, math.ceil(math.log2(max(float(np.abs(X).sum(axis=1).max()), 1e-300))) + 1)
     Y = X / 2.0**s
     out, term = np.eye(len(X)), np.eye(len(X))
     for k in range(1, 20):
@@ -88,7 +91,7 @@ def _step(p: TwoMassJoint, d: int, x: dict[str, float], Ad: np.ndarray, Bd: np.n
     # the torques in flight, oldest first, as accelerations of the law's model
     flight = [x[f"t{j}"] / p.law_inertia for j in range(d, 0, -1)]
     e1, e2 = -q, -x2
-    for a in flight:                                  # doc delay-compensation eq. P1
+    for a in (flight if p.compensated else ()):       # doc delay-compensation eq. P1
         e1, e2 = e1 - h * (-e2), e2 - h * (a + x["z3"])
     s = e2 + p.c1 * e1
     u = ((1.0 + h * p.c1) * e2 + p.c1 * e1 - p.lam * s) / h - x["z3"]
@@ -96,8 +99,9 @@ def _step(p: TwoMassJoint, d: int, x: dict[str, float], Ad: np.ndarray, Bd: np.n
     if p.elastic:
         tau -= p.kf * (vm - x2)                         # eq. E3
     acting = x[f"t{d}"] if d else tau
-    xt = x2 - x["z2"]                                   # STO (eq. 12), linear part, fed the acting torque
-    out["z2"] = x["z2"] + h * (acting / p.law_inertia + x["z3"]) + p.L3 * xt
+    fed = acting if p.compensated else tau             # the paper's laws feed the STO the commanded torque
+    xt = x2 - x["z2"]                                   # STO (eq. 12), linear part
+    out["z2"] = x["z2"] + h * (fed / p.law_inertia + x["z3"]) + p.L3 * xt
     out["z3"] = x["z3"] + p.L4 * xt
     nxt = Ad @ np.array([q, x["v"], x["qm"], vm]) + Bd * acting
     out["q"], out["v"], out["qm"], out["vm"] = (float(v) for v in nxt)
@@ -123,3 +127,48 @@ def closed_loop_matrix(p: TwoMassJoint, d: int) -> np.ndarray:
 def radius(p: TwoMassJoint, d: int) -> float:
     """Spectral radius of the joint's closed loop; the rigid law's link filter states are decoupled (0)."""
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(p, d)))))
+
+
+def joints(law: Any, gains: Any, h: float, relaxation: float, link_inertia: np.ndarray, motor_inertia: np.ndarray,
+           stiffness: np.ndarray, armature: np.ndarray | None) -> list[TwoMassJoint] | None:
+    """Per-joint :class:`TwoMassJoint` of a registered law class, or None when it has no two-mass loop
+    here (only the delay-compensated STO laws and sto-ftsmc-ej have one) or the gain set lacks its keys."""
+    from ..errors import ConfigError
+    from .delay import SlidingLoop
+
+    n = len(link_inertia)
+    arm = np.zeros(n) if armature is None else np.asarray(armature, dtype=float)
+    try:
+        if law.feedback == ("dual",) and "elastic" in law.Gains.model_fields:
+            e = gains.elastic
+            a = 1.0 - math.exp(-2.0 * math.pi * e.link_filter_hz * h)
+            lam = relaxation if e.relaxation is None else e.relaxation
+            return [TwoMassJoint(h, link_inertia[i], motor_inertia[i], stiffness[i], float(e.C1[i]), float(lam),
+                                 float(e.L3[i]), float(e.L4[i]), link_inertia[i] + motor_inertia[i], True,
+                                 float(e.Kf[i]), a) for i in range(n)]
+        loop = law.linear
+        if isinstance(loop, SlidingLoop) and loop.observer:
+            c1, sto = getattr(gains, loop.c1_key).C1, gains.sto
+            return [TwoMassJoint(h, link_inertia[i], motor_inertia[i], stiffness[i], float(c1[i]), float(relaxation),
+                                 float(sto.L3[i]), float(sto.L4[i]), link_inertia[i] + arm[i],
+                                 compensated=loop.compensated) for i in range(n)]
+    except ConfigError:               # a gain set without the law's key: not analysed
+        return None
+    return None
+
+
+def report(laws: dict[str, Any], gains: Any, h: float, relaxation: float, link_inertia: np.ndarray,
+           motor_inertia: np.ndarray, stiffness: np.ndarray, armature: np.ndarray | None,
+           d: int) -> dict[str, dict[str, Any] | None]:
+    """``{law: {"radius": [per joint], "max": r, "verdict": ...} | None}`` at delay ``d`` (check-config [7])."""
+    from .delay import verdict
+
+    out: dict[str, dict[str, Any] | None] = {}
+    for name, law in laws.items():
+        per = joints(law, gains, h, relaxation, link_inertia, motor_inertia, stiffness, armature)
+        if per is None:
+            out[name] = None
+            continue
+        radii = [radius(p, d) for p in per]
+        out[name] = {"radius": radii, "max": max(radii), "verdict": verdict(max(radii))}
+    return out
