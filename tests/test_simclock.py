@@ -151,7 +151,9 @@ def test_torque_after_sync_k_shows_in_the_feedback_of_sync_k_plus_2_only():
     assert fa1 == fb1
     fa2, fb2 = a.tick([100] * 6), b.tick([100] * 6)               # SYNC k+2: the arm has felt it
     key = ("can0", c.TPDO1_BASE + 1)
-    assert fa2[key][:4] != fb2[key][:4] and fa2[key][4:] != fb2[key][4:]   # position and velocity
+    # velocity actual, the motor encoder's: the torque moves the motor first; the link behind the
+    # elastic joint (position actual, the output encoder) follows through the spring, counts later
+    assert fa2[key][4:] != fb2[key][4:]
 
 
 def test_a_counter_jump_steps_the_plant_through_the_gap_holding_the_torque():
