@@ -17,7 +17,10 @@ optuna = importlib.import_module("optuna")   # the [tune] extra; [test] installs
 
 def test_two_workers_share_one_sqlite_study_and_the_set_is_written(tmp_path, capsys):
     cfg = tmp_path / "ur5.yaml"
-    cfg.write_text(UR5.read_text())
+    # rigid joints: a rigid law's study (on the shipped elastic joints it has no feasible trial)
+    text = UR5.read_text()
+    assert "\n  elastic_joints: null" in text
+    cfg.write_text(text.replace("\n  elastic_joints: null", "\n  elastic_joints: false"))
     db = tmp_path / "t.db"
     assert main(["tune", "--config", str(cfg), "--law", "sto-lsmc-dc", "--trials", "4", "--jobs", "2",
                  "--storage", f"sqlite:///{db}", "--cases", "I", "--duration", "0.05", "--name", "tuned-test",

@@ -21,6 +21,7 @@ most ``--max-chatter``, else the lowest chatter) is written as a new gain set in
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 
@@ -55,6 +56,11 @@ def add_arguments(parser) -> None:
 
 # ----------------------------------------------------------------------------- search space
 
+#: sto-ftsmc-ej's scalar keys: (low, high, log) of the search (its relaxation None = controller's, searched)
+SCALARS = {"link_filter_hz": (100.0, 1000.0, True), "relaxation": (0.9, 0.99, False)}
+#: per-joint vectors searched as one scale of the set's values (the fast damping differs by joint size)
+PER_JOINT = ("Kf",)
+
 
 def _space(trial, law, base):
     """A gain set for ``trial``: the law's keys, one scalar per gain (per-joint scales for PD/CTC)."""
@@ -70,8 +76,12 @@ def _space(trial, law, base):
             if name == "alpha":
                 vals[name] = trial.suggest_float(f"{key}.alpha", 0.5, 0.9)
                 continue
+            if name in SCALARS:          # one number, not per joint
+                lo, hi, log = SCALARS[name]
+                vals[name] = trial.suggest_float(f"{key}.{name}", lo, hi, log=log)
+                continue
             ref = float(np.max(v))
-            if key in ("pd", "ctc"):
+            if key in ("pd", "ctc") or name in PER_JOINT:
                 vals[name] = np.asarray(v, dtype=float) * trial.suggest_float(f"{key}.{name}.scale", 0.2, 5.0, log=True)
             elif key == "sto" and name == "L3":
                 vals[name] = trial.suggest_float("sto.L3", 0.05, 1.5)
@@ -79,8 +89,8 @@ def _space(trial, law, base):
                 vals[name] = trial.suggest_float(f"{key}.C1", 10.0, 0.9 / trial.user_attrs_h, log=True)
             else:
                 vals[name] = trial.suggest_float(f"{key}.{name}", ref / 30.0, ref * 10.0, log=True)
-        sections[key] = keys[key](**{k: (np.full(6, x) if np.ndim(x) == 0 and k != "alpha" else x)
-                                     for k, x in vals.items()})
+        sections[key] = keys[key](**{k: (np.full(6, x) if np.ndim(x) == 0 and k != "alpha" and k not in SCALARS
+                                         else x) for k, x in vals.items()})
     return base.replace(name="trial", **sections)
 
 
@@ -133,6 +143,7 @@ class _Objective:
             for key, v in zip(("saturation", "theorem1", "delay"), cons):
                 trial.set_constraint(key, float(v))
         trial.set_user_attr("saturated", sat)
+        trial.set_user_attr("worker_pid", os.getpid())   # which process ran it (several share a study)
         trial.set_user_attr("delay_radius", radius)
         return float(np.mean(mae)), float(np.mean(chat))
 
@@ -146,7 +157,10 @@ def base_params(law, base) -> dict:
         for name, v in getattr(base, key).model_dump().items():
             if name == "alpha":
                 out[f"{key}.alpha"] = float(v)
-            elif key in ("pd", "ctc"):
+            elif name in SCALARS:
+                lo, hi, _ = SCALARS[name]
+                out[f"{key}.{name}"] = float(min(max(v if v is not None else hi, lo), hi))
+            elif key in ("pd", "ctc") or name in PER_JOINT:
                 out[f"{key}.{name}.scale"] = 1.0
             else:
                 out[f"{key}.{name}"] = float(np.max(v))
