@@ -359,8 +359,12 @@ class SimDrive:
     def _feedback(self) -> tuple[np.ndarray, np.ndarray]:
         """What the drives sample at this SYNC: the plant's measurement model (``plant.measure()``, the
         offline simulator's too: position actual from the encoder ``bus.cia402.feedback`` names,
-        velocity actual); a plant that blew up measures NaN (the sensor fault below)."""
+        velocity actual); where the plant blew up the position is NaN (the sensor fault below: an
+        encoder's whole counts of a NaN angle would be a number)."""
         q, v = self.plant.measure()
+        true = self.plant.q
+        if not np.isfinite(true).all():
+            q = np.where(np.isfinite(true), q, np.nan)
         return q, v
 
     def _hold(self, periods: int) -> None:

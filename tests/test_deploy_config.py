@@ -15,8 +15,10 @@ def test_deployment_config_is_1khz_socketcan_with_the_ur5_drives():
     assert cfg.h == 0.001 and cfg.bus.interface == "socketcan"
     assert [ch.channel for ch in cfg.bus.channels] == ["can0", "can1", "can2"]
     per_channel = [sum(d.channel == ch.name for d in cfg.bus.drives) for ch in cfg.bus.channels]
-    # law: auto (ur5.yaml) with the CSx one-tick delay resolves to the delay-compensated STO-FTSMC
-    assert per_channel == [2, 2, 2] and cfg.controller.law == "sto-ftsmc-dc"
+    # law: auto (ur5.yaml): the controller's model has the gears' springs (robot.joint_stiffness), the
+    # drives are dual-encoder (bus.cia402.feedback default): the elastic-joint law
+    assert per_channel == [2, 2, 2] and cfg.controller.law == "sto-ftsmc-ej"
+    assert cfg.bus.cia402 is None or cfg.bus.cia402.feedback == "dual"
 
 
 def test_check_config_passes_without_a_warning(capsys):

@@ -96,9 +96,9 @@ def test_logs_from_before_the_ros2_profile_still_read(tmp_path):
     from mcap.writer import Writer
 
     from stoftsmc_daemon.log import codec
-    from stoftsmc_daemon.log.schema import RECORD_DTYPE
+    from stoftsmc_daemon.log.schema import CDR_HEADER, record_dtype
 
-    rows = np.zeros(3, RECORD_DTYPE)
+    rows = np.zeros(3, record_dtype(1))          # schema version 1: the record before q_true
     rows["tick"], rows["q"] = np.arange(3), 0.25
     path = tmp_path / "old.mcap"
     with open(path, "wb") as fh:
@@ -110,11 +110,12 @@ def test_logs_from_before_the_ros2_profile_still_read(tmp_path):
         ev = w.register_channel("/stoftsmc/events", "json", w.register_schema("stoftsmc.Event", "jsonschema", b"{}"))
         w.add_message(cfg, log_time=0, publish_time=0, data=json.dumps(
             {"schema_version": 1, "run_id": "ab", "file_index": 1, "config": {"law": "pd-gravity"}}).encode())
-        for p in codec.encode_cycles(rows):
-            w.add_message(cyc, log_time=0, publish_time=0, data=p)
+        for r in rows:
+            w.add_message(cyc, log_time=0, publish_time=0, data=CDR_HEADER + r.tobytes())
         w.add_message(ev, log_time=0, publish_time=0, data=codec.json_dumps(
             {"tick": 2, "t": "NaN", "level": "info", "kind": "state", "reason": "old"}))
         w.finish()
     run = read_log(path)
     assert run.level == "full" and run.config == {"law": "pd-gravity"} and list(run.cycles["tick"]) == [0, 1, 2]
     assert run.events[0]["reason"] == "old" and np.isnan(run.events[0]["t"])
+    assert np.all(run.cycles["q"] == 0.25) and np.isnan(run.cycles["q_true"]).all()   # a field it lacks: NaN
