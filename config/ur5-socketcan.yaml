@@ -22,6 +22,9 @@ bus:
   cia402:
     statusword: on_change      # 0x6041 in TPDO2 only on change: 5 frames a tick per bus, not 7
     statusword_inhibit_ms: 1.0 # ms between two statusword TPDO2 of a drive (0x1801:03)
+    # dual: 0x6064 from the output (link) encoder, 0x606C from the motor encoder through the gear
+    # (what sto-ftsmc-ej, the default with ur5.yaml's elastic joints, needs); link | motor: one encoder
+    feedback: dual
   # Three classic 1 Mbit/s buses of two drives each, not two of three. With SYNC (1 B, the counter)
   # + RPDO1 (4 B) + TPDO1 (8 B) per drive, three drives on one bus at 1 kHz are 62 % nominal / 76 %
   # worst-case stuffing, above load_warn (0.7): no margin for the statusword events, heartbeats,
