@@ -37,7 +37,7 @@ def _unstable_at_the_plants_delay(law: str) -> str | None:
     finds its linear loop unstable at the simulated plant's actuation delay (else None)."""
     from stoftsmc_daemon.control import delay
 
-    cls, cfg = LAWS[law], B.CFG
+    cls, cfg = LAWS[law], B.config_for(law)
     if cls.linear is None:
         return None
     d = cfg.plant.delay_ticks
@@ -114,7 +114,7 @@ def test_replay_reruns_a_burst_bit_for_bit_with_its_periods_stale_joints_and_rat
     if law == "dem-ftsmc":       # its chattering torque meets the rate limit: the replay must apply it too
         assert (c["flags"] & RATE_LIMITED_MASK).any()
     logged = SimpleNamespace(cycles=c, meta={}, config={}, resumes=[])
-    got = rerun(logged, Controller.from_config(B.CFG, model, law=law, gains=B.gain_set_for(law))).out
+    got = rerun(logged, Controller.from_config(B.config_for(law), model, law=law, gains=B.gain_set_for(law))).out
     for name in ("tau_cmd", "tau", "z2", "z3"):
         assert np.array_equal(got[name].view(np.int64), c[name].view(np.int64)), name
 

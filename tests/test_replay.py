@@ -102,10 +102,11 @@ def test_check_fails_on_one_value_changed_in_a_compact_block(sim_log, tmp_path, 
 def test_check_fails_on_one_gain_changed_by_1e_6(sim_log, tmp_path, capsys):
     meta = read_log([str(sim_log[0])]).config
     gains = meta["gains"]
-    assert meta["config"]["gains"][gains]["ftsmc"]["C2"] == 2.0      # ur5.yaml's tuned set
-    tamper(sim_log[0], tmp_path / "gain.mcap", gain(("config", "config", "gains", gains, "ftsmc", "C2"),
+    # ur5.yaml's default law on its bending joints, and the surface gain C2 of its tuned set
+    assert meta["law"] == "sto-ftsmc-ej" and meta["config"]["gains"][gains]["elastic"]["C2"] == 1.0
+    tamper(sim_log[0], tmp_path / "gain.mcap", gain(("config", "config", "gains", gains, "elastic", "C2"),
                                                     lambda v: v + 1e-6))
-    assert read_log([str(tmp_path / "gain.mcap")]).config["config"]["gains"][gains]["ftsmc"]["C2"] == 2.000001
+    assert read_log([str(tmp_path / "gain.mcap")]).config["config"]["gains"][gains]["elastic"]["C2"] == 1.000001
     assert main(["replay", str(tmp_path / "gain.mcap"), "--check"]) == 1
     tick, field, _j, logged, rerun = mismatch(capsys.readouterr().err)
     assert field == "tau" and logged != rerun and tick < 600

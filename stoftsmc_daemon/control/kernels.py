@@ -166,14 +166,20 @@ def computed_torque_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf,
 
 
 @njit(cache=True)
-def torque_from_acceleration(b: Buf, M: Buf, nle: Buf) -> int:
-    """``τ_cmd = M u + nle`` (eq. 24: M·(−f) = nle, eq. 4), then saturate; returns saturation bits."""
+def torque_command(b: Buf, M: Buf, nle: Buf) -> None:
+    """``τ_cmd = M u + nle`` (eq. 24: M·(−f) = nle, eq. 4), before the output stage."""
     n = M.shape[0]
     for i in range(n):
         acc = nle[i]
         for j in range(n):
             acc += M[i, j] * b[U, j]
         b[TAU_CMD, i] = acc
+
+
+@njit(cache=True)
+def torque_from_acceleration(b: Buf, M: Buf, nle: Buf) -> int:
+    """:func:`torque_command`, then the output stage once (:func:`saturate`); returns its bits."""
+    torque_command(b, M, nle)
     return saturate(b)
 
 
@@ -287,6 +293,7 @@ def warm_up() -> None:
     measure_velocity(b, z, z, 1e-3, 1, SRC_DIFFERENCE, 1, np.zeros(n, dtype=np.bool_), True, z.copy())
     after_coast(b, SRC_DRIVE, True)
     sliding_mode_acceleration(b, g, z, z, z, z, 1e-3, 0.5, 0.0, True, EST_DEM, True)
+    torque_command(b, m, z)
     computed_torque_acceleration(b, g, z, z, z, z)
     torque_from_acceleration(b, m, z)
     pd_gravity_torque(b, g, z, z, z, z)

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from stoftsmc_daemon.config import load_config, packaged_config
+from stoftsmc_daemon.config import load_config, load_config_data, merge, packaged_config, parse_config
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.log.schema import RECORD_DTYPE, SATURATION_MASK
 from stoftsmc_daemon.plant import Plant
@@ -26,7 +26,19 @@ from stoftsmc_daemon.safety import Safety, State
 from stoftsmc_daemon.tick import ControlTick
 from tests.fake_master import PlantMaster
 
-CFG = load_config(packaged_config("demo.yaml"))
+CFG = load_config(packaged_config("demo.yaml"))      # the realistic profile: the joints bend
+# The rigid laws are for rigid joints: on the gears' springs they chatter at the torque limits even
+# without a burst (docs/elastic-joints.md), so they are measured on demo.yaml with the springs off.
+RIGID_CFG = parse_config(merge(load_config_data(packaged_config("demo.yaml")), {"plant": {"elastic_joints": False}}),
+                         str(packaged_config("demo.yaml")))
+
+
+def config_for(law: str):
+    """demo.yaml as the law is meant for: bending joints for a law that needs the dual-encoder feedback
+    (link position and motor velocity, ``Law.feedback``), rigid joints for the others."""
+    from stoftsmc_daemon.control.laws import law_class
+
+    return CFG if tuple(law_class(law).feedback) == ("dual",) else RIGID_CFG
 BURST_AT = 1200          # tick: 1.2 s into Case I
 TICKS = 2000
 RECOVER = 50             # ticks after a burst's end by which the error is back in band
@@ -62,9 +74,10 @@ def gain_set_for(law: str) -> str:
     from stoftsmc_daemon.control.laws import law_class
 
     cls = law_class(law)
-    names = [CFG.controller.gains, *CFG.gain_sets]
+    cfg = config_for(law)
+    names = [cfg.controller.gains, *cfg.gain_sets]
     for name in names:
-        if not CFG.gain_sets[name].missing_for(cls):
+        if not cfg.gain_sets[name].missing_for(cls):
             return name
     raise LookupError(f"no gain set in demo.yaml has the keys of law {law}")
 
@@ -85,12 +98,13 @@ class Run:
 
 def run(model, law: str, scenario: str = "nominal", keep: bool = False) -> Run:
     stale, skipped = _scenario(scenario)
-    h = CFG.h
-    ctrl = Controller.from_config(CFG, model, law=law, gains=gain_set_for(law))
-    q0 = np.array(CFG.robot.initial_position, dtype=float)
-    master = PlantMaster(CFG.bus, h, Plant.from_config(CFG, "I"), q0, stale=stale, hold=model.gravity(q0))
-    ref = make_reference(CFG.cases["I"].reference, q0, model=model, h=h, duration=TICKS * h)
-    s = CFG.safety
+    cfg = config_for(law)
+    h = cfg.h
+    ctrl = Controller.from_config(cfg, model, law=law, gains=gain_set_for(law))
+    q0 = np.array(cfg.robot.initial_position, dtype=float)
+    master = PlantMaster(cfg.bus, h, Plant.from_config(cfg, "I"), q0, stale=stale, hold=model.gravity(q0))
+    ref = make_reference(cfg.cases["I"].reference, q0, model=model, h=h, duration=TICKS * h)
+    s = cfg.safety
     safety = Safety(model.lower, model.upper, model.velocity_limit, missing_ticks=s.feedback_missing_ticks,
                     overrun_ticks=s.overrun_ticks, ramp_ticks=0)
     rec = np.zeros(1, RECORD_DTYPE)

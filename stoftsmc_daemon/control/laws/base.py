@@ -47,6 +47,10 @@ class Law:
     #: What the law does on a joint whose feedback missed this tick (``STALE`` row = 1; its q is
     #: dead-reckoned and its velocity held, :mod:`stoftsmc_daemon.dead_reckoning`): one sentence.
     on_stale: ClassVar[str]
+    #: The drive feedback (``bus.cia402.feedback``) the law works with: "dual" = link position
+    #: (0x6064) + motor velocity through the gear (0x606C); "link" / "motor" = one encoder for both.
+    #: A rigid-joint law reads position and velocity as one coordinate and takes any.
+    feedback: ClassVar[tuple[str, ...]] = ("dual", "link", "motor")
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
                  delay_ticks: int = 0):
