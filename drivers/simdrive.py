@@ -60,6 +60,10 @@ from . import cia402 as c
 from .brake import DriveBrake
 from .buses import close_buses, fileno_or_none, open_buses, send_frames
 from .emcy import encode as emcy_encode
+from .lossy import ERROR_FRAME_DATA, ERROR_FRAME_ID, LossyBus
+from .sim_cyclic import CyclicPath
+from .sim_kernels import all_finite
+from .sim_kernels import warm_up as warm_up_kernels
 from .simclock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
 from .simnode import ERR_REG_COMM, SimNode
 from .sync_counter import OD_SYNC_OVERFLOW
@@ -108,6 +112,7 @@ class SimDrive:
             n.brake = DriveBrake(engage[j], release[j])
         nj = len(self.nodes)
         self.held = np.ones(nj, dtype=bool)     # joints whose brake holds them (where it closed)
+        self._none_held = False                 # not held.any(), kept with it
         self._q_hold, self._qm_hold = np.zeros(nj), np.zeros(nj)
         self.unknown = 0
         self._twins: set[tuple[str, int]] = set()
@@ -118,8 +123,16 @@ class SimDrive:
         self._tau = np.zeros(len(self.nodes))
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
+        self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
+        self._owners_of = -1                                  # ... as of SimNode.generation
+        self._cyclic = CyclicPath(self.nodes, [ch.name for ch in cfg.bus.channels])
+        warm_up_kernels()
         self._started = False
         self._exit: tuple[int, str] | None = None
+        self.lossy = LossyBus(cfg.sim.lossy, nj, len(cfg.bus.channels), cfg.seed) if cfg.sim.lossy.active else None
+        self._channel_index = {ch.name: i for i, ch in enumerate(cfg.bus.channels)}
+        # (due, channel, frames) of sim.lossy.delay, oldest first
+        self.late: deque[tuple[float, str, list[tuple[int, bytes]]]] = deque()
         self._own: dict[str, set[int]] = {ch.name: set() for ch in cfg.bus.channels}
         for n in self.nodes:
             for base in (c.TPDO1_BASE, c.TPDO2_BASE, c.TPDO3_BASE, c.TPDO4_BASE, c.EMCY_BASE,
@@ -142,7 +155,8 @@ class SimDrive:
     def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
         if not frames:
             return
-        msgs = [can.Message(arbitration_id=cob, data=data, is_extended_id=False) for cob, data in frames]
+        msgs = [can.Message(arbitration_id=cob, data=data, is_extended_id=False) if cob != ERROR_FRAME_ID else
+                can.Message(arbitration_id=cob, data=data, is_error_frame=True) for cob, data in frames]
         try:
             send_frames(self.buses[ch], msgs)          # one batch (one wake-up of the master) where offered
         except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
@@ -173,7 +187,7 @@ class SimDrive:
                     got = True
             if got:
                 self._process(queues)      # a SYNC is answered first, the wall-clock duties after it
-            next_event = None
+            next_event = self.send_late(time.monotonic())
             for node in self.nodes:
                 self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now) + node.event_frames(now))
                 if node.next_event_s is not None:
@@ -190,6 +204,14 @@ class SimDrive:
         code, reason = self._exit
         log.info("simdrive: %s", reason)
         return code
+
+    def send_late(self, now: float) -> float | None:
+        """Send the delayed TPDOs (``sim.lossy.delay``) due by ``now``; -> when the next is due, or None."""
+        late = self.late
+        while late and late[0][0] <= now:
+            _, ch, frames = late.popleft()
+            self._send(ch, frames)
+        return late[0][0] if late else None
 
     def _process(self, queues: dict[str, deque[can.Message]]) -> None:
         """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
@@ -210,6 +232,16 @@ class SimDrive:
             self.unknown += 1
         elif cob in self._own[ch]:
             pass                                            # our own frame, looped back (udp_multicast)
+        elif c.RPDO1_BASE <= cob < c.SDO_TX_BASE and (cob & 0x7F) in nodes:     # the cyclic frame first
+            if self._owners_of != SimNode.generation:
+                self._owners_of = SimNode.generation
+                self._owners = {name: {} for name in self.by_channel}
+                for name, ns in self.by_channel.items():
+                    for n in ns.values():
+                        for rcob in n.rpdos:
+                            self._owners[name].setdefault(rcob, n)      # the first drive mapping it
+            node = self._owners[ch].get(cob) or nodes[cob & 0x7F]
+            self._send(ch, node.on_rpdo(cob, data))
         elif cob == c.NMT_ID:
             self._on_nmt(ch, data)
         elif c.SDO_RX_BASE < cob <= c.SDO_RX_BASE + 127 and (cob - c.SDO_RX_BASE) in nodes:
@@ -218,9 +250,6 @@ class SimDrive:
             now = time.monotonic()
             for n in nodes.values():
                 n.on_master_heartbeat(cob - c.HEARTBEAT_BASE, now)
-        elif c.RPDO1_BASE <= cob < c.SDO_TX_BASE and (cob & 0x7F) in nodes:
-            node = next((n for n in nodes.values() if cob in n.rpdos), nodes[cob & 0x7F])
-            self._send(ch, node.on_rpdo(cob, data))
         else:
             self.unknown += 1
 
@@ -277,7 +306,7 @@ class SimDrive:
         plant = self.plant
         # The periods since the last SYNC, under the brakes as that SYNC left them; the drives held
         # their torque through those without a SYNC. The first one may have run already (_run_ahead).
-        moving = self.tick >= 0 and not self.held.all()
+        moving = self.tick >= 0 and (self._none_held or not self.held.all())
         last_done = False
         if moving:
             holds = gap - 1
@@ -289,6 +318,54 @@ class SimDrive:
                     holds -= 1
             self._hold(holds)
         self._ahead = False
+        # every drive in its steady cyclic state: the SYNC in compiled kernels (.sim_cyclic), same bits
+        cyc = self._cyclic
+        fast = (gap == 1 and not self._twins and not self._injected(k) and cyc.steady(now) and cyc.apply())
+        if fast:
+            np.copyto(self._tau, cyc.tau)
+        else:
+            self._apply_sync(k, gap, now)
+        if moving:                                      # the last period; this SYNC's setpoint latched
+            if last_done:
+                plant.latch(self._tau)
+            else:
+                plant.step(self._tau)
+                if not self._none_held:
+                    plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+        if not fast:
+            self._brakes()
+        q, v_meas = self._sample()
+        for name in self._tpdo_cache:
+            self._tpdo_cache[name] = []
+            self._event_cache[name] = []
+        lossy = self.lossy
+        if lossy is not None:
+            lossy.draw(k)
+        if fast and cyc.sample(q, v_meas, self.held):
+            skip = None if lossy is None else lossy.drop | lossy.delay
+            now = time.monotonic()
+            for name in self._tpdo_cache:
+                self._tpdo_cache[name] = cyc.frames(name, skip)
+            if lossy is not None:
+                for j in np.flatnonzero(lossy.delay):
+                    self.late.append((now + lossy.delay_s, self.nodes[j].cfg.channel, cyc.drive_frames(int(j))))
+        else:
+            self._tpdo_frames(k, q, v_meas)
+        if lossy is not None:
+            for name, frames in self._tpdo_cache.items():
+                if lossy.error[self._channel_index[name]]:
+                    frames.insert(0, (ERROR_FRAME_ID, ERROR_FRAME_DATA))   # a frame destroyed, then sent again
+        self.tick = k
+
+    def _injected(self, k: int) -> bool:
+        """Some fault injection acts at tick ``k``."""
+        inj = self.inj
+        return (k in inj.emcy or k in inj.silence or k in inj.heartbeat_stop or k in inj.twin or k in inj.drop
+                or k in inj.duplicate or k in inj.garbage or k == inj.plant_nan)
+
+    def _apply_sync(self, k: int, gap: int, now: float) -> None:
+        """The per-drive path: each drive applies its RPDOs and steps its 402 machine; injections; ``_tau``."""
+        inj = self.inj
         for n in self.nodes:
             if gap > 1 and n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap):
                 self._send(n.cfg.channel, n.fault(EMCY_SYNC_LOST, ERR_REG_COMM, b"SYNC"))
@@ -305,12 +382,10 @@ class SimDrive:
             self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
         if inj.plant_nan is not None and k == inj.plant_nan:
             self._tau[:] = np.nan                       # the simulation blows up
-        if moving:                                      # the last period; this SYNC's setpoint latched
-            if last_done:
-                plant.latch(self._tau)
-            else:
-                plant.step(self._tau)
-                plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+
+    def _brakes(self) -> None:
+        """Each joint whose brake closed now is held where it is; closed brakes hold their joints."""
+        plant = self.plant
         qm = getattr(plant, "motor_position", None)
         qm = plant.q if qm is None else qm
         for j, n in enumerate(self.nodes):
@@ -319,20 +394,29 @@ class SimDrive:
             if brake.closed and (not self.held[j] or self.tick < 0):
                 self._q_hold[j], self._qm_hold[j] = plant.q[j], qm[j]   # the brake holds it here
             self.held[j] = brake.closed
+        self._none_held = not self.held.any()
         plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
-        _, v_meas = plant.measure()
-        q = plant.q
-        if not np.all(np.isfinite(q)):
-            # a position that is not a number cannot be sent: sensor fault, last finite counts
+
+    def _sample(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every joint's feedback at this SYNC, the one place it is computed: (position rad, velocity rad/s).
+
+        A position that is not a number cannot be sent: the drive reports a sensor fault and keeps
+        its last finite position (its velocity 0).
+        """
+        _, v_meas = self.plant.measure()
+        q = self.plant.q
+        if not all_finite(q):
             for j, n in enumerate(self.nodes):
                 if not np.isfinite(q[j]) and n.state not in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
                     self._send(n.cfg.channel, n.fault(EMCY_SENSOR))
             q = np.where(np.isfinite(q), q, self._q_last)
             v_meas = np.where(np.isfinite(v_meas), v_meas, 0.0)
         self._q_last[:] = q
-        for name in self._tpdo_cache:
-            self._tpdo_cache[name] = []
-            self._event_cache[name] = []
+        return q, v_meas
+
+    def _tpdo_frames(self, k: int, q: np.ndarray, v_meas: np.ndarray) -> None:
+        """The per-drive path: each drive samples and packs its TPDOs, with the injections and losses of tick ``k``."""
+        inj, lossy = self.inj, self.lossy
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
             # injections act on the synchronous TPDOs; a statusword event is sent regardless
@@ -340,6 +424,11 @@ class SimDrive:
             key = (n.cfg.channel, n.node_id)
             if key in inj.drop.get(k, ()):
                 frames = []
+            if lossy is not None and frames:
+                if lossy.delay[j]:
+                    self.late.append((now + lossy.delay_s, n.cfg.channel, frames))
+                if lossy.drop[j] or lossy.delay[j]:
+                    frames = []
             if key in inj.duplicate.get(k, ()):
                 frames = frames + frames
             if key in self._twins and frames:
@@ -355,7 +444,6 @@ class SimDrive:
         for name, frames in self._tpdo_cache.items():
             frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
             self._event_cache[name].sort(key=lambda f: f[0])
-        self.tick = k
 
     def _hold(self, periods: int) -> None:
         """``periods`` periods without a SYNC: every drive holds the torque it applies (``_tau``).
@@ -372,7 +460,8 @@ class SimDrive:
         """
         for _ in range(periods):
             self.plant.step(self._tau)
-            self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)   # closed brakes hold
+            if not self._none_held:
+                self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)   # closed brakes hold
 
     def _run_ahead(self) -> None:
         """Once every channel's SYNC of this tick is answered: move the arm over the next period now.
@@ -383,10 +472,11 @@ class SimDrive:
         answered without stepping the plant first: the same bits, a shorter exchange. The
         brakes are as this SYNC left them; a plant without ``delay`` (d = 0) steps at the SYNC.
         """
-        if (self._ahead or self.tick < 0 or self._exit is not None or self.held.all()
+        if (self._ahead or self.tick < 0 or self._exit is not None or (not self._none_held and self.held.all())
                 or getattr(self.plant, "delay", 0) < 1
                 or any(self.clock.tick[ch] < self.tick for ch in self._synced_channels)):
             return
         self.plant.advance()
-        self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
+        if not self._none_held:
+            self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
         self._ahead = True

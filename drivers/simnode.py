@@ -62,6 +62,10 @@ def _default_od(node: int, d: DriveConfig) -> dict[tuple[int, int], Obj]:
 class SimNode:
     """One drive; ``joint`` is its index in the config, ``scaling`` its units."""
 
+    # bumped when any drive's PDO tables are compiled (a reset compiles too) or an SDO writes
+    # its dictionary: what .sim_cyclic and .simdrive keep of the drives is then re-read
+    generation = 0
+
     def __init__(self, d: DriveConfig):
         self.cfg = d
         self.node_id = d.node_id
@@ -114,6 +118,7 @@ class SimNode:
     def _compile(self) -> None:
         """Precompile the enabled PDOs: synchronous RPDOs cob_id -> (Struct, [(index, sub)]),
         synchronous TPDOs [(cob_id, Struct, keys)], event-driven TPDOs [(cob_id, Struct, keys, inhibit s)]."""
+        SimNode.generation += 1
         self.rpdos: dict[int, tuple[struct.Struct, list[tuple[int, int]]]] = {}
         self.tpdos: list[tuple[int, struct.Struct, list[tuple[int, int]]]] = []
         self.event_tpdos: list[tuple[int, struct.Struct, list[tuple[int, int]], float]] = []
@@ -179,6 +184,7 @@ class SimNode:
         if err:
             return err
         obj.value = value
+        SimNode.generation += 1
         if 0x1400 <= index <= 0x1BFF:
             self._compile()
         return 0

@@ -13,6 +13,7 @@ sit next to the code owning them, and formats errors:
 ``bus``         :mod:`stoftsmc_drivers.bus_config` (``bus.<protocol>``:
                 the protocol's own module, e.g. ``cia402_config``)
 ``safety``      :mod:`stoftsmc_daemon.safety`
+``sim``         :mod:`stoftsmc_drivers.lossy` (the simulated drive's bus)
 ==============  ===================================================
 
 Every problem of a file is reported at once, one line per problem starting with
@@ -43,6 +44,7 @@ import yaml
 from pydantic import BaseModel, ValidationError, create_model, model_validator
 
 from stoftsmc_drivers.bus_config import BusConfig, ChannelConfig, DriveConfig, bus_model  # noqa: F401 - re-exported
+from stoftsmc_drivers.lossy import SimConfig
 
 from .control.laws import LAWS
 from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, gain_set_model  # noqa: F401
@@ -78,6 +80,7 @@ class Config:
     safety: SafetyConfig
     raw: dict
     log: LogSection = dataclasses.field(default_factory=LogSection)   # the ``log:`` section
+    sim: SimConfig = dataclasses.field(default_factory=SimConfig)     # the ``sim:`` section (simulated drive)
 
     def gains(self, name: str | None = None) -> GainSet:
         name = name or self.controller.gains
@@ -133,6 +136,7 @@ def _build_model() -> type[BaseModel]:
         bus=(bus_model() | None, None),
         safety=(SafetyConfig, SafetyConfig()),
         log=(LogSection, LogSection()),
+        sim=(SimConfig, SimConfig()),
     )
 
 
@@ -168,7 +172,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
         raise ConfigError("\n".join(error_lines(exc, model))) from None
     gain_sets = {name: GainSet.from_model(name, m) for name, m in top.gains.items()}
     return Config(source, top.h, top.seed, top.robot, top.controller, gain_sets, top.plant, dict(top.cases),
-                  top.bus, top.safety, data, top.log)
+                  top.bus, top.safety, data, top.log, top.sim)
 
 
 def _read_yaml(path: Path) -> Any:

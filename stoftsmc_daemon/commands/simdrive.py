@@ -7,6 +7,7 @@ The verb: options, fault-injection parsing and the process around
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import importlib
 import logging
@@ -14,6 +15,7 @@ import re
 
 import numpy as np
 
+from stoftsmc_drivers.lossy import LossyConfig, SimConfig
 from stoftsmc_drivers.simdrive import DEFAULT_EMCY, Injections, SimDrive
 
 from ..config import CASES, Config, load_config
@@ -63,6 +65,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant-nan", type=int, metavar="TICK",
                    help="the plant's torque is NaN at TICK: its state turns non-finite, the drives report "
                         "a sensor fault (EMCY 0x7300) and keep their last position")
+    lossy = p.add_argument_group("lossy bus", "what a bad bus does to the drives' synchronous TPDOs; each option "
+                                 "overrides its key of the config's sim.lossy section (seeded: reproducible)")
+    lossy.add_argument("--drop-probability", type=float, metavar="P",
+                       help="each drive's TPDOs of a SYNC are lost with probability P (sim.lossy.drop_probability)")
+    lossy.add_argument("--drop-burst", metavar="N/M",
+                       help="every drive's TPDOs are lost for N consecutive SYNCs out of every M, e.g. 4/250 "
+                            "(sim.lossy.burst)")
+    lossy.add_argument("--delay-probability", type=float, metavar="P",
+                       help="a drive's TPDOs of a SYNC go out late with probability P (sim.lossy.delay.probability)")
+    lossy.add_argument("--delay-ms", type=float, metavar="MS",
+                       help="how late, ms: past the master's feedback deadline (sim.lossy.delay.ms, default 1)")
+    lossy.add_argument("--error-frame-probability", type=float, metavar="P",
+                       help="an error frame before a channel's TPDOs with probability P per SYNC "
+                            "(sim.lossy.error_frames.probability)")
+    lossy.add_argument("--error-frame-every", type=int, metavar="N",
+                       help="an error frame on every channel every N SYNCs (sim.lossy.error_frames.every)")
+    lossy.add_argument("--lossy-seed", type=int, metavar="S", help="seed of the losses (sim.lossy.seed; default the config's seed)")
     p.add_argument("--exit-at", type=int, metavar="TICK", help="exit at TICK without a word (exit code 3)")
     p.add_argument("--duration", type=float, metavar="S", help="exit 0 after S seconds of wall clock")
     p.add_argument("--rt-priority", type=int, default=40, metavar="P",
@@ -89,6 +108,41 @@ def _load_plant(spec: str, cfg: Config, case: str):
     return plant
 
 
+def _probability(value: float | None, option: str) -> float | None:
+    if value is not None and not 0.0 <= value <= 1.0:
+        raise InputError(f"{option}: expected a probability in [0, 1], got {value:g}")
+    return value
+
+
+def lossy_from_args(args: argparse.Namespace, cfg: Config) -> Config:
+    """``cfg`` with the lossy-bus options over its ``sim.lossy`` section (InputError names a bad option)."""
+    lossy = cfg.sim.lossy.model_dump()
+    if (p := _probability(args.drop_probability, "--drop-probability")) is not None:
+        lossy["drop_probability"] = p
+    if args.drop_burst is not None:
+        m = re.fullmatch(r"(\d+)/(\d+)", args.drop_burst.strip())
+        if not m or not 1 <= int(m.group(1)) < int(m.group(2)):
+            raise InputError(f"--drop-burst: expected N/M with 1 <= N < M (e.g. 4/250), got {args.drop_burst!r}")
+        lossy["burst"] = {"length": int(m.group(1)), "every": int(m.group(2))}
+    if (p := _probability(args.delay_probability, "--delay-probability")) is not None:
+        lossy["delay"]["probability"] = p
+    if args.delay_ms is not None:
+        if not 0.0 < args.delay_ms <= 100.0:
+            raise InputError(f"--delay-ms: expected a delay in (0, 100] ms, got {args.delay_ms:g}")
+        lossy["delay"]["ms"] = args.delay_ms
+    if (p := _probability(args.error_frame_probability, "--error-frame-probability")) is not None:
+        lossy["error_frames"]["probability"] = p
+    if args.error_frame_every is not None:
+        if args.error_frame_every < 1:
+            raise InputError(f"--error-frame-every: expected a number of SYNCs >= 1, got {args.error_frame_every}")
+        lossy["error_frames"]["every"] = args.error_frame_every
+    if args.lossy_seed is not None:
+        if args.lossy_seed < 0:
+            raise InputError(f"--lossy-seed: expected a seed >= 0, got {args.lossy_seed}")
+        lossy["seed"] = args.lossy_seed
+    return dataclasses.replace(cfg, sim=SimConfig(lossy=LossyConfig.model_validate(lossy)))
+
+
 def injections_from_args(args: argparse.Namespace, cfg: Config) -> Injections:
     """The fault-injection options as an :class:`Injections` (InputError names a bad option)."""
     inj = Injections(exit_at=args.exit_at, plant_nan=args.plant_nan)
@@ -109,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
     if cfg.bus is None:
         raise ConfigError(f"{args.config}: bus: simdrive needs a bus section")
     inj = injections_from_args(args, cfg)
+    cfg = lossy_from_args(args, cfg)
     plant = _load_plant(args.plant, cfg, args.case)
     sim = SimDrive(cfg, plant, inj)
     sim.open()
@@ -128,5 +183,8 @@ def run(args: argparse.Namespace) -> int:
         rejected = sum((sum(n.rejected.values()) for n in sim.nodes), 0)
         log.info("simdrive: %d ticks, %d frames rejected by drives, %d unknown frames, %d SYNCs answered only "
                  "by a newer one (found queued behind it)", sim.tick + 1, rejected, sim.unknown, sim.superseded)
+        if sim.lossy is not None:
+            log.info("simdrive: lossy bus: %d drive answers dropped, %d sent late, %d error frames",
+                     sim.lossy.dropped, sim.lossy.delayed, sim.lossy.error_frames)
         sim.close()
     return code

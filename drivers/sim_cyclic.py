@@ -1,0 +1,205 @@
+"""The simulated drives' steady cyclic SYNC in compiled kernels: the same bits as the per-drive path.
+
+A SYNC while every drive is in its steady cyclic state changes nothing in any drive
+but its setpoint and its sampled feedback; :class:`CyclicPath` does that SYNC for all
+drives at once (:mod:`.sim_kernels`) instead of one drive's Python methods at a time
+(``SimNode.apply_sync``, ``joint_torque``, ``tpdo_frames``, ``event_frames``). Steady
+means, for every drive: NMT Operational, not silenced, Operation Enabled with its
+brake open and settled, no EMCY reset pending, no statusword change held back by
+its inhibit time and none to send, the heartbeat consumer not timing out now, the
+drive-layer PDO layout (RPDO1 controlword + target torque, TPDO1 position + velocity,
+the statusword in TPDO2, every SYNC or on change), and a latched controlword that
+keeps it enabled. Anything else (start-up, a fault, an injection, a remapped PDO, a
+SYNC gap) takes the per-drive path in :mod:`.simdrive`, which stays the reference:
+``tests/test_sim_cyclic.py`` runs both on the same frames and compares every frame
+and object.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import cia402 as c
+from . import sim_kernels as K
+from .cia402 import NmtState, State
+
+if TYPE_CHECKING:
+    from .od import Obj
+    from .simnode import SimNode
+
+_SW_OE = c.STATUS_BITS[State.OPERATION_ENABLED] | c.SW_REMOTE | c.SW_FOLLOWING
+SW_OE_BYTES = c.TPDO2.pack(_SW_OE)
+_RPDO1_KEYS = [(c.OD_CONTROLWORD, 0), (c.OD_TARGET_TORQUE, 0)]
+_TPDO1_KEYS = [(c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0)]
+_SW_KEYS = [(c.OD_STATUSWORD, 0)]
+# the objects a steady SYNC reads or writes, _objs[j][0..9] in this order; [10] is 0x1016:1
+_HOT = (c.OD_CONTROLWORD, c.OD_TARGET_TORQUE, c.OD_MODES_OF_OPERATION, c.OD_MODES_DISPLAY, c.OD_STATUSWORD,
+        c.OD_POSITION_ACTUAL, c.OD_VELOCITY_ACTUAL, c.OD_TORQUE_ACTUAL, c.OD_MAX_TORQUE, c.OD_RATED_TORQUE)
+
+
+def _layout(n: SimNode) -> tuple[int, list[tuple[int, bool]], int | None] | None:
+    """(RPDO1 COB-ID, [(TPDO COB-ID, is TPDO1)], event statusword COB-ID) when ``n`` has the
+    drive layer's PDO layout, else None."""
+    if len(n.rpdos) != 1:
+        return None
+    (rcob, (rst, rkeys)), = n.rpdos.items()
+    if rkeys != _RPDO1_KEYS or rst.format != c.RPDO1.format:
+        return None
+    tx: list[tuple[int, bool]] = []
+    for cob, st, keys in n.tpdos:
+        if keys == _TPDO1_KEYS and st.format == c.TPDO1.format:
+            tx.append((cob, True))
+        elif keys == _SW_KEYS and st.format == c.TPDO2.format:
+            tx.append((cob, False))
+        else:
+            return None
+    if sum(t for _, t in tx) != 1 or len(n.event_tpdos) > 1:
+        return None
+    ev = None
+    for cob, st, keys, _inhibit in n.event_tpdos:
+        if keys != _SW_KEYS or st.format != c.TPDO2.format:
+            return None
+        ev = cob
+    return rcob, tx, ev
+
+
+class CyclicPath:
+    """Per-drive arrays and object references of the steady cyclic SYNC; see the module docstring."""
+
+    def __init__(self, nodes: list[SimNode], channels: list[str]) -> None:
+        self.nodes = nodes
+        self.channels = channels
+        nj = len(nodes)
+        s = [n.scaling for n in nodes]
+        self.direction = np.array([x.direction for x in s], dtype=np.int64)
+        self.offset = np.array([x.offset_counts for x in s], dtype=np.int64)
+        self.rad_per_count = np.array([x.rad_per_count for x in s])
+        self.torque_constant = np.array([x.torque_constant for x in s])
+        self.current_limit = np.array([x.current_limit for x in s])
+        self.joint_per_motor = np.array([x.joint_per_motor for x in s])
+        self.present = np.zeros(nj, dtype=bool)
+        self.cw = np.zeros(nj, dtype=np.int64)
+        self.target = np.zeros(nj, dtype=np.int64)
+        self.max_torque = np.zeros(nj, dtype=np.int64)
+        self.rated = np.zeros(nj, dtype=np.int64)
+        self.tau = np.zeros(nj)
+        self.torque_actual = np.zeros(nj, dtype=np.int64)
+        self.pos = np.zeros(nj, dtype=np.int64)
+        self.vel = np.zeros(nj, dtype=np.int64)
+        self.payload = np.zeros(8 * nj, dtype=np.uint8)
+        self._generation = -1
+        self._ready = False
+
+    def _bind(self) -> None:
+        """Re-read the layouts and object references (after any drive compiled its PDOs or reset)."""
+        self._objs: list[tuple[Obj, ...]] = []
+        self._rcob: list[int] = []
+        self._tx: list[list[tuple[int, bool]]] = []
+        self._ev: list[int | None] = []
+        self._ready = True
+        for n in self.nodes:
+            lay = _layout(n)
+            if lay is None:
+                self._ready = False
+                return
+            od = n.od
+            self._objs.append((*(od[(i, 0)] for i in _HOT), od[(c.OD_HEARTBEAT_CONSUMER, 1)]))
+            self._rcob.append(lay[0])
+            self._tx.append(lay[1])
+            self._ev.append(lay[2])
+        # per channel, its drives' synchronous TPDOs in arbitration order (lowest COB-ID first)
+        self._order: dict[str, list[tuple[int, int, bool]]] = {ch: [] for ch in self.channels}
+        for j, n in enumerate(self.nodes):
+            for cob, is_tpdo1 in self._tx[j]:
+                self._order[n.cfg.channel].append((cob, j, is_tpdo1))
+        for frames in self._order.values():
+            frames.sort(key=lambda f: f[0])
+        self._checks = []
+        for j, n in enumerate(self.nodes):
+            if n.brake is None:
+                self._ready = False
+                return
+            self._checks.append((n, n.brake, self._ev[j], self._objs[j][10]))
+        for j, o in enumerate(self._objs):                 # written only by SDO (which bumps the generation)
+            self.max_torque[j] = o[8].value
+            self.rated[j] = o[9].value
+
+    def steady(self, now: float) -> bool:
+        """Every drive in its steady cyclic state (see the module docstring) at wall time ``now``."""
+        from .simnode import SimNode
+
+        if self._generation != SimNode.generation:
+            self._generation = SimNode.generation
+            self._bind()
+        if not self._ready:
+            return False
+        oe, op = State.OPERATION_ENABLED, NmtState.OPERATIONAL
+        for n, b, ev, hb in self._checks:
+            if (n.state != oe or n.nmt != op or n.silent or n._pending_emcy_reset or n.next_event_s is not None
+                    or b.closed or b.set_brake or b._left or len(n._rpdo_latch) > 1
+                    or (ev is not None and n._ev_last[ev][0] != SW_OE_BYTES)):
+                return False
+            seen = n._master_seen_s                         # the heartbeat consumer would fire now
+            if seen is not None and now - seen > (hb.value & 0xFFFF) / 1000.0 and hb.value & 0xFFFF:
+                return False
+        return True
+
+    def apply(self) -> bool:
+        """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``).
+
+        False, with nothing changed, when a controlword would make a 402 transition.
+        """
+        raws = []
+        present, objs, rcob = self.present, self._objs, self._rcob
+        for j, n in enumerate(self.nodes):
+            raw = n._rpdo_latch.get(rcob[j])
+            if raw is not None:
+                present[j] = True
+                raws.append(raw)
+            else:
+                present[j] = False
+                cw = objs[j][0].value
+                if cw & K.CW_ENABLE_MASK != K.CW_ENABLE:      # e.g. written by SDO: a transition
+                    return False
+                self.target[j] = objs[j][1].value
+        if raws and not K.decode_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), present, self.cw,
+                                       self.target):
+            return False
+        K.joint_torque(self.target, self.max_torque, self.rated, self.torque_constant, self.current_limit,
+                       self.joint_per_motor, self.direction, self.tau, self.torque_actual)
+        cws, targets, actual = self.cw.tolist(), self.target.tolist(), self.torque_actual.tolist()
+        for j, n in enumerate(self.nodes):
+            o = objs[j]
+            if present[j]:
+                o[0].value = cws[j]
+                o[1].value = targets[j]
+                n._rpdo_latch.clear()
+            n._prev_cw = o[0].value
+            o[3].value = o[2].value                      # modes of operation display
+            o[7].value = actual[j]
+        return True
+
+    def sample(self, q: np.ndarray, v: np.ndarray, held: np.ndarray) -> bool:
+        """[steady] Sample positions and velocities into the objects and TPDO1 payloads; False if not finite."""
+        if not K.encode_tpdo1(q, v, held, self.direction, self.rad_per_count, self.offset, self.pos, self.vel,
+                              self.payload):
+            return False
+        pos, vel = self.pos.tolist(), self.vel.tolist()
+        for j, o in enumerate(self._objs):
+            o[4].value = _SW_OE
+            o[5].value = pos[j]
+            o[6].value = vel[j]
+        return True
+
+    def drive_frames(self, j: int) -> list[tuple[int, bytes]]:
+        """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""
+        return [(cob, bytes(self.payload[8 * j:8 * j + 8]) if tpdo1 else SW_OE_BYTES) for cob, tpdo1 in self._tx[j]]
+
+    def frames(self, channel: str, skip: np.ndarray | None) -> list[tuple[int, bytes]]:
+        """[after sample] ``channel``'s synchronous TPDOs in arbitration order; drives in ``skip`` left out."""
+        data = self.payload.tobytes()
+        return [(cob, data[8 * j:8 * j + 8] if tpdo1 else SW_OE_BYTES) for cob, j, tpdo1 in self._order[channel]
+                if skip is None or not skip[j]]
+

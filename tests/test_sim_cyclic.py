@@ -1,0 +1,155 @@
+"""The simulated drive's cyclic path (compiled kernels) sends the same bits as its per-drive path.
+
+Two SimDrives on recording buses, the demo's config and realistic plant: one as shipped, one
+with the cyclic path switched off (every SYNC through ``SimNode``'s Python methods, the
+reference). The same master frames go to both: set-up, enabling, a varied torque ramp, a
+counter gap, a controlword that leaves Operation Enabled, a re-enable; every frame sent
+and every object of every drive must be equal, and the cyclic path must have run.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import can
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.config import load_config, packaged_config, parse_config
+from stoftsmc_daemon.plant import Plant
+from stoftsmc_drivers import cia402 as c
+from stoftsmc_drivers import sdo
+from stoftsmc_drivers.sdo_setup import setup_writes
+from stoftsmc_drivers.sim_cyclic import CyclicPath
+from stoftsmc_drivers.simdrive import SimDrive
+from stoftsmc_drivers.sync_counter import advance, sync_writes
+
+
+def _config(statusword: str = "on_change"):
+    """demo.yaml with no statusword inhibit time: the event TPDOs then do not depend on the wall clock."""
+    raw = dict(load_config(packaged_config("demo.yaml")).raw)
+    raw["bus"] = {**raw["bus"], "cia402": {**raw["bus"]["cia402"], "statusword": statusword,
+                                            "statusword_inhibit_ms": 0}}
+    return parse_config(raw, "demo.yaml, no inhibit", base_dir=None)
+
+
+CFG = _config()
+
+
+class RecBus:
+    def __init__(self):
+        self.sent: list[tuple[int, bytes, bool]] = []
+
+    def send(self, m):
+        self.sent.append((m.arbitration_id, bytes(m.data), m.is_error_frame))
+
+    def shutdown(self):
+        pass
+
+
+class Off(CyclicPath):
+    """The cyclic path never taken: the reference."""
+
+    def steady(self, now):
+        return False
+
+
+def _msg(cob, data):
+    return can.Message(arbitration_id=cob, data=data, is_extended_id=False)
+
+
+class Pair:
+    def __init__(self, monkeypatch, cfg=CFG):
+        self.sims, self.buses = [], []
+        for cyclic in (True, False):
+            plant = Plant.from_config(cfg, "I")
+            plant.reset(np.array(cfg.robot.initial_position, dtype=float))
+            sim = SimDrive(cfg, plant)
+            if not cyclic:
+                sim._cyclic = Off(sim.nodes, [ch.name for ch in cfg.bus.channels])
+            buses = {ch.name: RecBus() for ch in cfg.bus.channels}
+            sim.open(buses)
+            self.sims.append(sim)
+            self.buses.append(buses)
+        self.cfg = cfg
+        self.counter = 0
+        for d in cfg.bus.drives:
+            for w in setup_writes(d, cfg.bus) + sync_writes(cfg.h, 5.0):
+                self.feed({d.channel: [_msg(c.SDO_RX_BASE + d.node_id, sdo.download_request(w.index, w.sub, w.data))]})
+        for ch in self.buses[0]:
+            self.feed({ch: [_msg(c.NMT_ID, bytes([c.NmtCommand.START, 0]))]})
+
+    def feed(self, frames):
+        for sim, buses in zip(self.sims, self.buses):
+            queues = {name: deque() for name in buses}
+            for ch, ms in frames.items():
+                queues[ch].extend(ms)
+            sim._process(queues)
+
+    def tick(self, permille, cw=c.Cw.ENABLE_OPERATION, periods=1, skip=()):
+        frames = {ch.name: [] for ch in self.cfg.bus.channels}
+        for j, d in enumerate(self.cfg.bus.drives):
+            if j not in skip:                             # the master's RPDO lost: the drive holds its setpoint
+                frames[d.channel].append(_msg(c.RPDO1_BASE + d.node_id, c.RPDO1.pack(int(cw), permille[j])))
+        self.counter = advance(self.counter, periods)
+        for ch in frames:
+            frames[ch].append(_msg(c.SYNC_ID, bytes([self.counter])))
+        self.feed(frames)
+
+    def assert_same(self):
+        a, b = self.buses
+        for ch in a:
+            assert a[ch].sent == b[ch].sent, ch
+        sa, sb = self.sims
+        for na, nb in zip(sa.nodes, sb.nodes):
+            assert na.state == nb.state and na._prev_cw == nb._prev_cw
+            assert {k: o.value for k, o in na.od.items()} == {k: o.value for k, o in nb.od.items()}
+        assert np.array_equal(sa.plant.q, sb.plant.q) and np.array_equal(sa.plant.v, sb.plant.v)
+        assert np.array_equal(sa.held, sb.held)
+
+
+def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch):
+    calls = []
+    real_apply = CyclicPath.apply
+
+    def counting(self):
+        ok = real_apply(self)
+        calls.append(ok)
+        return ok
+
+    monkeypatch.setattr(CyclicPath, "apply", counting)
+    p = Pair(monkeypatch)
+    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
+        p.tick([0] * 6, cw=cw)
+    rng = np.random.default_rng(3)
+    for k in range(300):                                  # brakes open after release_s, then the cyclic path
+        p.tick(rng.integers(-400, 400, 6).tolist(), skip=(2,) if k % 37 == 5 else ())
+    p.tick([30000, -30000, 0, 5000, -5000, 1], periods=3)     # a counter gap; torques at the limits
+    for _ in range(20):
+        p.tick([100] * 6)
+    p.tick([0] * 6, cw=c.Cw.SWITCH_ON)              # leaves Operation Enabled (brakes close first)
+    for _ in range(60):
+        p.tick([0] * 6, cw=c.Cw.SWITCH_ON)
+    for _ in range(100):
+        p.tick([50] * 6)                                   # enabled again
+    p.assert_same()
+    assert sum(calls) > 250                                # the cyclic path did most SYNCs
+    assert False in calls                                  # and handed the disabling controlword back
+
+
+@pytest.mark.parametrize("statusword", ["every_sync", "on_change"])
+def test_tpdo1_once_per_sync_per_drive(monkeypatch, statusword):
+    p = Pair(monkeypatch, _config(statusword))
+    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
+        p.tick([0] * 6, cw=cw)
+    for _ in range(200):
+        p.tick([10] * 6)
+    for b in p.buses[0].values():
+        b.sent.clear()
+    for b in p.buses[1].values():
+        b.sent.clear()
+    for _ in range(10):
+        p.tick([10] * 6)
+    p.assert_same()
+    tpdo1 = [cob for b in p.buses[0].values() for cob, _, _ in b.sent if c.TPDO1_BASE < cob <= c.TPDO1_BASE + 127]
+    assert len(tpdo1) == 60
