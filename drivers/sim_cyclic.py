@@ -68,7 +68,8 @@ def _layout(n: SimNode) -> tuple[int, list[tuple[int, bool]], int | None] | None
 class CyclicPath:
     """Per-drive arrays and object references of the steady cyclic SYNC; see the module docstring."""
 
-    def __init__(self, nodes: list[SimNode], channels: list[str]) -> None:
+    def __init__(self, nodes: list[SimNode], channels: list[str], tau: np.ndarray | None = None) -> None:
+        """``tau``: where :meth:`apply` writes the joint torques (N·m), else an array of its own."""
         self.nodes = nodes
         self.channels = channels
         nj = len(nodes)
@@ -84,11 +85,12 @@ class CyclicPath:
         self.target = np.zeros(nj, dtype=np.int64)
         self.max_torque = np.zeros(nj, dtype=np.int64)
         self.rated = np.zeros(nj, dtype=np.int64)
-        self.tau = np.zeros(nj)
+        self.tau = np.zeros(nj) if tau is None else tau
         self.torque_actual = np.zeros(nj, dtype=np.int64)
         self.pos = np.zeros(nj, dtype=np.int64)
         self.vel = np.zeros(nj, dtype=np.int64)
         self.payload = np.zeros(8 * nj, dtype=np.uint8)
+        self._data = b""                     # payload as bytes, after sample()
         self._generation = -1
         self._ready = False
 
@@ -186,6 +188,7 @@ class CyclicPath:
         if not K.encode_tpdo1(q, v, held, self.direction, self.rad_per_count, self.offset, self.pos, self.vel,
                               self.payload):
             return False
+        self._data = self.payload.tobytes()
         pos, vel = self.pos.tolist(), self.vel.tolist()
         for j, o in enumerate(self._objs):
             o[4].value = _SW_OE
@@ -195,11 +198,11 @@ class CyclicPath:
 
     def drive_frames(self, j: int) -> list[tuple[int, bytes]]:
         """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""
-        return [(cob, bytes(self.payload[8 * j:8 * j + 8]) if tpdo1 else SW_OE_BYTES) for cob, tpdo1 in self._tx[j]]
+        return [(cob, self._data[8 * j:8 * j + 8] if tpdo1 else SW_OE_BYTES) for cob, tpdo1 in self._tx[j]]
 
     def frames(self, channel: str, skip: np.ndarray | None) -> list[tuple[int, bytes]]:
         """[after sample] ``channel``'s synchronous TPDOs in arbitration order; drives in ``skip`` left out."""
-        data = self.payload.tobytes()
+        data = self._data
         return [(cob, data[8 * j:8 * j + 8] if tpdo1 else SW_OE_BYTES) for cob, j, tpdo1 in self._order[channel]
                 if skip is None or not skip[j]]
 

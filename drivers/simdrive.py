@@ -125,7 +125,7 @@ class SimDrive:
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
         self._owners_of = -1                                  # ... as of SimNode.generation
-        self._cyclic = CyclicPath(self.nodes, [ch.name for ch in cfg.bus.channels])
+        self._cyclic = CyclicPath(self.nodes, [ch.name for ch in cfg.bus.channels], self._tau)
         warm_up_kernels()
         self._started = False
         self._exit: tuple[int, str] | None = None
@@ -241,7 +241,9 @@ class SimDrive:
                         for rcob in n.rpdos:
                             self._owners[name].setdefault(rcob, n)      # the first drive mapping it
             node = self._owners[ch].get(cob) or nodes[cob & 0x7F]
-            self._send(ch, node.on_rpdo(cob, data))
+            out = node.on_rpdo(cob, data)
+            if out:
+                self._send(ch, out)
         elif cob == c.NMT_ID:
             self._on_nmt(ch, data)
         elif c.SDO_RX_BASE < cob <= c.SDO_RX_BASE + 127 and (cob - c.SDO_RX_BASE) in nodes:
@@ -321,9 +323,7 @@ class SimDrive:
         # every drive in its steady cyclic state: the SYNC in compiled kernels (.sim_cyclic), same bits
         cyc = self._cyclic
         fast = (gap == 1 and not self._twins and not self._injected(k) and cyc.steady(now) and cyc.apply())
-        if fast:
-            np.copyto(self._tau, cyc.tau)
-        else:
+        if not fast:                                    # (the cyclic path wrote _tau)
             self._apply_sync(k, gap, now)
         if moving:                                      # the last period; this SYNC's setpoint latched
             if last_done:
@@ -337,7 +337,7 @@ class SimDrive:
         q, v_meas = self._sample()
         for name in self._tpdo_cache:
             self._tpdo_cache[name] = []
-            self._event_cache[name] = []
+            self._event_cache[name] = []                # (the cyclic path sends no event)
         lossy = self.lossy
         if lossy is not None:
             lossy.draw(k)
