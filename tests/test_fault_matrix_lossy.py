@@ -18,10 +18,12 @@ import numpy as np
 import pytest
 
 from stoftsmc_daemon.config import load_config
+from stoftsmc_daemon.errors import LogFormatError
+from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 
-from .test_daemon_e2e import REPO, check_records, state_events
-from .test_fault_matrix import _pair, _row
+from .test_daemon_e2e import REPO, Sim, check_records, finish, log_files, state_events
+from .test_fault_matrix import _config, _daemon, _row
 
 SHIPPED_LAW = load_config(REPO / "config" / "demo.yaml").controller.law
 MAE_DEG, MAXE_DEG = 0.05, 0.5
@@ -36,8 +38,18 @@ MAE_DEG, MAXE_DEG = 0.05, 0.5
     ("error frames: every 100 SYNCs on every channel", ("--error-frame-every", "100"), 0),
 ])
 def test_lossy_feedback_ends_in_tracking(tmp_path, fault, sim_options, min_stale):
-    code, _out, err, run = _pair(tmp_path, sim_options, ("--duration", "3", "--case", "I"),
-                                 **{"controller.law": SHIPPED_LAW})
+    config = _config(tmp_path, **{"controller.law": SHIPPED_LAW})
+    sim = Sim(config, *sim_options)
+    try:
+        code, out, err = finish(_daemon(config, tmp_path / "logs", "--duration", "3", "--case", "I"))
+    finally:
+        sim.stop()
+    last = err.strip().splitlines()[-1:]
+    try:
+        run = read_log(log_files(out))
+    except LogFormatError:                              # not one tick: the start-up gave up
+        _row(fault, "no tick", "-", "no cycle records", code)
+        raise AssertionError(f"exit {code} before the first tick: {last}") from None
     check_records(run)
     states = [e["data"]["state"] for e in state_events(run)]
     c = run.cycles
@@ -49,7 +61,7 @@ def test_lossy_feedback_ends_in_tracking(tmp_path, fault, sim_options, min_stale
     _row(fault, f"{stale} stale ticks", f"MAE {mae.max():.4f} deg, MAXE {maxe[j]:.4f} deg (joint {j + 1})",
          f"yes, {run.n} records", code)
     print(f"MAE per joint (deg): {np.array2string(mae, precision=4)}; MAXE: {np.array2string(maxe, precision=4)}")
-    assert code == 0 and "FAULT" not in states, err.strip().splitlines()[-1:]
+    assert code == 0 and "FAULT" not in states, last
     assert states[-1] == "STOPPED", states
     assert stale >= min_stale                            # the losses reached the daemon
     assert np.all(mae < MAE_DEG), mae
