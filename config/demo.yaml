@@ -56,6 +56,17 @@ bus:
     - {channel: can1, node_id: 2, gear_ratio: 101, torque_constant: 0.05, efficiency: 0.9, rated_torque: 0.1, current_limit: 8.0}
     - {channel: can1, node_id: 3, gear_ratio: 101, torque_constant: 0.05, efficiency: 0.9, rated_torque: 0.1, current_limit: 8.0}
 
+# The simulated drive's bus (`stoftsmc simdrive` only; the daemon ignores it). Off unless set;
+# the simdrive options --drop-probability, --drop-burst N/M, --delay-probability, --delay-ms,
+# --error-frame-probability, --error-frame-every and --lossy-seed override these keys.
+# sim:
+#   lossy:
+#     drop_probability: 0.0        # each drive's TPDOs of a SYNC lost with this probability
+#     burst: {length: 4, every: 250}   # every drive's TPDOs lost 4 SYNCs out of every 250
+#     delay: {probability: 0.0, ms: 1.0}   # a drive's TPDOs sent this late (past the feedback deadline)
+#     error_frames: {probability: 0.0, every: null}   # error frames on each channel, per SYNC or every N
+#     seed: null                   # of the losses; null = the config's seed
+
 safety:
   # 30, not the default 3: this shared VM stalls processes for up to ~14 ms (cyclictest max,
   # bench/loop_bench.py), 14 ticks at 1 ms; a real controller PC keeps the default.

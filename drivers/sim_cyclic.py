@@ -24,10 +24,10 @@ import numpy as np
 from . import cia402 as c
 from . import sim_kernels as K
 from .cia402 import NmtState, State
+from .simnode import SimNode
 
 if TYPE_CHECKING:
     from .od import Obj
-    from .simnode import SimNode
 
 _SW_OE = c.STATUS_BITS[State.OPERATION_ENABLED] | c.SW_REMOTE | c.SW_FOLLOWING
 SW_OE_BYTES = c.TPDO2.pack(_SW_OE)
@@ -130,8 +130,6 @@ class CyclicPath:
 
     def steady(self, now: float) -> bool:
         """Every drive in its steady cyclic state (see the module docstring) at wall time ``now``."""
-        from .simnode import SimNode
-
         if self._generation != SimNode.generation:
             self._generation = SimNode.generation
             self._bind()

@@ -26,6 +26,14 @@ whatever the wall clock does:
   Several SYNCs found queued at once (this process was held off the CPU): the arm moves
   through each, only the newest is answered (:meth:`SimDrive._on_sync`).
 
+A SYNC while every drive is in its steady cyclic state (Operation Enabled, brakes open, the
+drive layer's PDO layout, nothing pending) runs in compiled kernels (:mod:`.sim_cyclic`):
+the same bits as the per-drive Python path, which handles everything else and stays the
+reference (``tests/test_sim_cyclic.py``). Each joint's feedback is computed in one place
+(:meth:`SimDrive._sample`). The config's ``sim.lossy`` section (or the ``stoftsmc simdrive``
+options) makes the bus lossy (:mod:`.lossy`): synchronous TPDOs dropped, in bursts, sent late,
+error frames.
+
 Frames are handled in arrival order per channel; before a SYNC is handled,
 everything already queued on the other channels is handled first (so an RPDO
 sent just before the SYNC on another channel is not a tick late). Heartbeat
