@@ -1,6 +1,8 @@
 """Benchmark: N consecutive ``stoftsmc demo --duration S`` runs; ticks on time, faults, start-up refusals.
 
-Each run is the shipped demo (h = 1 ms, built-in bus, simulated drive) in its own log folder;
+Each run is the shipped demo (h = 1 ms, built-in bus, simulated drive; demo.yaml, only its two
+localcan channels renamed to this script's own, so that another demo on the host does not share
+the drives) in its own log folder;
 its report is parsed: the daemon's final state (``state: ...``), the tick line (``ticks on time
 X of Y (P %)``, bench figures from the log), and the exit. A run is
 
@@ -23,6 +25,7 @@ fault count. Asserts nothing; on a shared machine say so when quoting it.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -39,9 +42,15 @@ _ON_TIME = re.compile(r"ticks on time (\d+) of (\d+) \(([\d.]+) %\)")
 _STATE = re.compile(r"^state: (\w+)(?: \((.*)\))?$", re.M)
 
 
-def _lossy_config(folder: Path) -> Path:
-    path = folder / "demo-lossy.yaml"
-    path.write_text(yaml.safe_dump({"base": "demo.yaml", "sim": {"lossy": LOSSY}}))
+def _config(folder: Path, lossy: bool) -> Path:
+    """demo.yaml on channels of this script's own (the built-in bus is one per host: another demo
+    on can0/can1 at the same time would share the drives), plus the lossy bus if asked."""
+    own = {name: {"channel": f"demo-repeat-{os.getpid()}-{name}"} for name in ("can0", "can1")}
+    over: dict = {"base": "demo.yaml", "bus": {"channels": own}}
+    if lossy:
+        over["sim"] = {"lossy": LOSSY}
+    path = folder / ("demo-lossy.yaml" if lossy else "demo.yaml")
+    path.write_text(yaml.safe_dump(over))
     return path
 
 
@@ -61,12 +70,10 @@ def _errors(log_lines: list[str]) -> tuple[np.ndarray, np.ndarray] | None:
     return e.mean(axis=0), e.max(axis=0)
 
 
-def one_run(i: int, args: argparse.Namespace, folder: Path, config: Path | None) -> dict:
+def one_run(i: int, args: argparse.Namespace, folder: Path, config: Path) -> dict:
     log_dir = folder / f"run{i:02d}"
     cmd = [sys.executable, "-m", "stoftsmc_daemon.cli", "demo", "--duration", f"{args.duration:g}",
-           "--log-dir", str(log_dir), "--case", "I"]
-    if config is not None:
-        cmd += ["--config", str(config)]
+           "--log-dir", str(log_dir), "--case", "I", "--config", str(config)]
     t0 = time.monotonic()
     p = subprocess.run(cmd, capture_output=True, text=True)
     out, err = p.stdout, p.stderr
@@ -115,7 +122,7 @@ def main() -> int:
                                   stderr=subprocess.DEVNULL)
     folder = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="demo-repeat-"))
     folder.mkdir(parents=True, exist_ok=True)
-    config = _lossy_config(folder) if args.lossy else None
+    config = _config(folder, args.lossy)
     print(f"demo_repeat: {args.runs} x stoftsmc demo --duration {args.duration:g} --case I"
           + (" (lossy bus: bursts of 4 every 250 SYNCs, every drive)" if args.lossy else "")
           + (", one core kept busy (stress-ng --cpu 1)" if stress else ""), flush=True)
