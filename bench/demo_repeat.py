@@ -8,7 +8,7 @@ X of Y (P %)``, bench figures from the log), and the exit. A run is
 
 - ``ok``: exit 0, state STOPPED;
 - ``FAULT``: the daemon's state FAULT (mid-motion or not), its reason printed;
-- ``refused``: exit non-zero before any tick was logged (a clean refusal at start-up, e.g. the
+- ``refused``: exit 1 before any tick was logged, no FAULT (a clean refusal at start-up, e.g. the
   exchange measured during the brakes-release rounds above the feedback deadline), its line printed;
 - ``error``: anything else (the demo did not start, ...), its last line printed.
 
@@ -49,7 +49,7 @@ def _config(folder: Path, lossy: bool) -> Path:
     over: dict = {"base": "demo.yaml", "bus": {"channels": own}}
     if lossy:
         over["sim"] = {"lossy": LOSSY}
-    path = folder / ("demo-lossy.yaml" if lossy else "demo.yaml")
+    path = folder / ("demo-repeat-lossy.yaml" if lossy else "demo-repeat.yaml")
     path.write_text(yaml.safe_dump(over))
     return path
 
@@ -88,7 +88,7 @@ def one_run(i: int, args: argparse.Namespace, folder: Path, config: Path) -> dic
         row["kind"], row["why"] = "FAULT", states[-1][1] or last
     elif p.returncode == 0 and row["state"] == "STOPPED":
         row["kind"] = "ok"
-    elif p.returncode != 0 and row["ticks"] == 0:
+    elif p.returncode == 1 and row["ticks"] == 0:
         row["kind"], row["why"] = "refused", last
     else:
         row["kind"], row["why"] = "error", last
