@@ -117,7 +117,7 @@ class PlantMaster(FakeMaster):
 
     At each SYNC (``sync(periods)``): the drives held their setpoint through the ``periods − 1``
     periods without a SYNC (the arm moves under it), then latch the setpoint written since the
-    last SYNC and the arm moves one more period (drivers/simdrive.py's ``_advance``/``_hold``;
+    last SYNC and the arm moves one more period (stoftsmc_drivers/sim/drive.py's ``_advance``/``_hold``;
     the plant's own actuation delay is the CSx one). ``stale``: the loop ticks ``k`` (the
     ``k`` passed to :meth:`at_tick`) whose feedback misses its deadline on every joint (the
     master keeps the last values, as the CiA 402 master does).

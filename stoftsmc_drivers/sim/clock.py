@@ -35,7 +35,7 @@ EMCY_SYNC_LENGTH = 0x8240          # CiA 301 Table 21: unexpected SYNC data leng
 _SYNC_OVERFLOW_VALUES = (0,) + tuple(range(2, 241))   # CiA 301: 1 and 241-255 reserved
 
 
-# Value restrictions the EDS cannot express, for the dictionary built from it (drivers/simnode.py).
+# Value restrictions the EDS cannot express, for the dictionary built from it (stoftsmc_drivers/sim/node.py).
 SYNC_ALLOWED = {(OD_SYNC_OVERFLOW, 0): _SYNC_OVERFLOW_VALUES}
 
 
