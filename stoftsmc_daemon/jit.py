@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
     # numba's own njit is untyped: mypy would see every kernel as Any. Typed, it keeps the
     # kernel's own signature (the compiled dispatcher is called the same way).
-    def njit(*, cache: bool = ...) -> Callable[[_F], _F]: ...
+    def njit(*, cache: bool = ..., nogil: bool = ...) -> Callable[[_F], _F]: ...
 else:
     from numba import njit
 
