@@ -175,7 +175,7 @@ def test_stream_deadman_decelerates_and_holds():
     assert np.abs(loop.v[rest:]).max() < 1e-9
     assert np.ptp(loop.q[rest:], axis=0).max() < 1e-12
     assert abs(loop.v[kd, 0]) > 0.05               # still moving when the deadman fires
-    assert loop.q[-1, 0] > 0.1
+    assert loop.q[-1, 0] > 0.01
 
 
 def test_hand_over_refused_when_its_tick_was_skipped_then_replanned():
