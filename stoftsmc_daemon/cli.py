@@ -31,6 +31,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "log-export": ("stoftsmc_daemon.commands.log_export", "rebuild full records from a compact log (--full OUT)"),
     "simdrive": ("stoftsmc_daemon.commands.simdrive", "act as the configured CiA 402 drives with the simulated arm behind them"),
     "run": ("stoftsmc_daemon.commands.run", "the daemon: control the arm over CAN at 1/h"),
+    "ctl": ("stoftsmc_daemon.commands.ctl", "talk to a running daemon's command port (state, watch, move, ...)"),
     "install-systemd": ("stoftsmc_daemon.commands.install_systemd", "install the systemd unit, config and CAN links' networkd files"),
     "demo": ("stoftsmc_daemon.commands.demo", "simulated drives + daemon on the built-in bus, then metrics"),
 }

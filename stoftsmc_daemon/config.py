@@ -13,6 +13,7 @@ sit next to the code owning them, and formats errors:
 ``bus``         :mod:`stoftsmc_drivers.bus_config` (``bus.<protocol>``:
                 the protocol's own module, e.g. ``cia402_config``)
 ``safety``      :mod:`stoftsmc_daemon.safety`
+``control``     :mod:`stoftsmc_daemon.port.config` (the command port)
 ==============  ===================================================
 
 Every problem of a file is reported at once, one line per problem starting with
@@ -50,6 +51,7 @@ from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .errors import ConfigError
 from .log.config import LogSection
 from .plant import PlantConfig
+from .port.config import ControlSection
 from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
@@ -78,6 +80,7 @@ class Config:
     safety: SafetyConfig
     raw: dict
     log: LogSection = dataclasses.field(default_factory=LogSection)   # the ``log:`` section
+    control: ControlSection = dataclasses.field(default_factory=ControlSection)   # the command port
 
     def gains(self, name: str | None = None) -> GainSet:
         name = name or self.controller.gains
@@ -133,6 +136,7 @@ def _build_model() -> type[BaseModel]:
         bus=(bus_model() | None, None),
         safety=(SafetyConfig, SafetyConfig()),
         log=(LogSection, LogSection()),
+        control=(ControlSection, ControlSection()),
     )
 
 
@@ -168,7 +172,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
         raise ConfigError("\n".join(error_lines(exc, model))) from None
     gain_sets = {name: GainSet.from_model(name, m) for name, m in top.gains.items()}
     return Config(source, top.h, top.seed, top.robot, top.controller, gain_sets, top.plant, dict(top.cases),
-                  top.bus, top.safety, data, top.log)
+                  top.bus, top.safety, data, top.log, control=top.control)
 
 
 def _read_yaml(path: Path) -> Any:

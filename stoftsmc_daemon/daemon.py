@@ -79,7 +79,7 @@ class Daemon:
                  reset_faults: bool = False, duration: float | None = None,
                  log_dir: str | os.PathLike = "logs", rt_priority: int = 50, cpus: set[int] | None = None,
                  lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None,
-                 cpu_latency_us: int | None = 0):
+                 cpu_latency_us: int | None = 0, control: str | None = None):
         if cfg.bus is None:
             raise InputError(f"{cfg.source}: bus: the daemon needs a bus section (channels and drives)")
         if case is not None and trajectory is not None:
@@ -104,6 +104,10 @@ class Daemon:
         self.master_factory = master_factory
         self.report = RunReport()
         self._signal: int | None = None
+        # the command port (stoftsmc_daemon.port): --control PATH, control.socket, or systemd's fd
+        self.control = control or cfg.control.socket or (
+            "(systemd)" if os.environ.get("LISTEN_PID") == str(os.getpid()) else None)
+        self.port = None
 
     # ------------------------------------------------------------------ signals
     def _on_signal(self, signum, _frame) -> None:
@@ -162,6 +166,13 @@ class Daemon:
                 release = max(cfg.bus.brake.ticks(cfg.h)[1])
                 q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
                 ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
+                if self.control is not None:
+                    from .port.attach import Port
+                    self.port = Port(cfg, model, ref, logger, safety, ctrl.law_name,
+                                     None if self.control == "(systemd)" else self.control)
+                    ref = self.port.ref
+                    for w in self.port.warnings:
+                        logger.event("warning", "control", w, tick=0, t=0.0)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
                 brakes = "brakes open" if self._signal is None else "brakes opening (signal)"
@@ -170,6 +181,8 @@ class Daemon:
                              data={"state": "RUN", "sync": master.feedback.tick})
                 notifier.ready(f"reference {self._ref_label()}")
                 master.set_cyclic(True)       # from here sync() heartbeats: no other thread in the loop
+                if self.port is not None:
+                    self.port.start()
                 try:
                     self._loop(master, ctrl, ref, safety, logger, notifier)
                 finally:
@@ -186,6 +199,8 @@ class Daemon:
                 logger.event("fault", "drive", fault)
         finally:
             notifier.stopping()
+            if self.port is not None:
+                self.port.close()
             self._shut_down(master, fault is not None)
             if pm_qos is not None:
                 os.close(pm_qos)          # the request ends with the run
@@ -272,6 +287,9 @@ class Daemon:
         logged = len(safety.history)
         tk = Ticker(period_ns)
         self.ticker = tk
+        view = self.port.view if self.port is not None else None
+        if view is not None:
+            view.ticker = tk
         tk.start()
         while True:
             tk.wait()
@@ -284,7 +302,13 @@ class Daemon:
                 status = log_health(tk.wake_ns)
                 if status in STOP_STATUSES:
                     safety.request_stop(logger.health_reason(status), k)
+                elif view is not None and view.stop_request is not None:
+                    safety.request_stop(view.stop_request, k)
+            if view is not None:
+                view.begin = k          # the port's snapshot is a copy taken while begin == end
             st = tick.run(k, tk)
+            if view is not None:
+                view.end = k
             if len(safety.history) != logged:
                 logged = self._log_transitions(safety, logger, logged, tick.sync_no)
             notifier.watchdog(tick.t_out_ns)

@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="track the waypoints in FILE: .csv rows t,q1..q6 (s, rad) or .yaml "
                           "{segment_time: S, waypoints: [[q1..q6], ...]}, quintic rest-to-rest from the measured "
                           "pose (default: hold the measured pose)")
+    p.add_argument("--control", metavar="PATH", default=None,
+                   help="serve the command port (JSON-RPC 2.0, docs/command-port.md) on a Unix socket at PATH "
+                        "(default: control.socket of the config, or the socket systemd passes; none: no port)")
     p.add_argument("--reset-faults", action="store_true",
                    help="clear drive faults at start-up (fault reset); without it a faulted drive stops the start")
     p.add_argument("--rt-priority", type=int, default=50, metavar="P",
@@ -59,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
                duration=args.duration, log_dir=args.log_dir, rt_priority=args.rt_priority,
                cpus=set(args.cpu) if args.cpu else None, lock_memory=not args.no_mlock,
                collect_fraction=args.feedback_deadline,
-               cpu_latency_us=None if args.cpu_latency_us < 0 else args.cpu_latency_us)
+               cpu_latency_us=None if args.cpu_latency_us < 0 else args.cpu_latency_us, control=args.control)
     try:
         rep = d.run()
     except RuntimeFault:

@@ -16,6 +16,7 @@ import select
 import struct
 import subprocess
 import sys
+import threading
 import time
 from datetime import datetime, timezone
 from multiprocessing import shared_memory
@@ -108,6 +109,7 @@ class CycleLogger:
         self._prod: ring.Producer | None = None
         self._files: list[str] | None = None
         self.committed = 0
+        self._ev_lock = threading.Lock()   # events come from the loop's thread and the command port's
 
     @staticmethod
     def _namer_for(path: str, prefix: str) -> FileNamer:
@@ -235,7 +237,9 @@ class CycleLogger:
         ev = {"tick": int(tick), "t": float(t), "level": level, "kind": str(kind), "reason": str(reason)}
         if data:
             ev["data"] = data
-        return self._prod.put_event(codec.json_dumps(ev))
+        payload = codec.json_dumps(ev)
+        with self._ev_lock:
+            return self._prod.put_event(payload)
 
     def _h_estimate(self) -> float:
         """Tick period in s from the record (t = tick * h); NaN when tick is 0."""

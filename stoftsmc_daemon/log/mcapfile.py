@@ -19,6 +19,7 @@ from .schema import (
     BLOCK_SCHEMA_NAME,
     CYCLE_SCHEMA_NAME,
     TOPIC_BLOCK,
+    TOPIC_COMMANDS,
     TOPIC_CONFIG,
     TOPIC_CYCLE,
     TOPIC_EVENTS,
@@ -52,6 +53,8 @@ class LogFile:
         self._events = self._w.register_channel(TOPIC_EVENTS, "cdr", sid["std_msgs/msg/String"], vol)
         self._rosout = self._w.register_channel(TOPIC_ROSOUT, "cdr", sid["rcl_interfaces/msg/Log"], vol)
         self._joints = self._w.register_channel(TOPIC_JOINTS, "cdr", sid["sensor_msgs/msg/JointState"], vol)
+        self._commands = self._w.register_channel(TOPIC_COMMANDS, "cdr", sid["std_msgs/msg/String"], vol)
+        self._cmd_seq = 0
         self._joint_names = urdf_joint_names((config_msg.get("config") or {}).get("urdf_path"))
         self._block = None
         if compact:
@@ -125,6 +128,10 @@ class LogFile:
                             data=string_msg(codec.json_dumps(event).decode()), sequence=self._ev_seq)
         self._w.add_message(self._rosout, log_time=lt, publish_time=publish_ns, data=log_msg(event, lt),
                             sequence=self._ev_seq)
+        if event.get("kind") == "command":   # the command port's requests, also on their own topic
+            self._cmd_seq += 1
+            self._w.add_message(self._commands, log_time=lt, publish_time=publish_ns,
+                                data=string_msg(codec.json_dumps(event).decode()), sequence=self._cmd_seq)
 
     def flush(self, fsync: bool = False) -> None:
         """Close the open chunk and write it out (to the OS; to the disk too if ``fsync``)."""

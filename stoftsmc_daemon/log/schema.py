@@ -35,6 +35,7 @@ TOPIC_CONFIG = "/stoftsmc/config"
 TOPIC_EVENTS = "/stoftsmc/events"
 TOPIC_BLOCK = "/stoftsmc/block"
 TOPIC_ROSOUT = "/rosout"
+TOPIC_COMMANDS = "/stoftsmc/commands"   # command-port requests (events of kind "command"), JSON text
 TOPIC_JOINTS = "/joint_states"
 BLOCK_SCHEMA_NAME = "stoftsmc_msgs/msg/CycleBlock"
 CYCLE_SCHEMA_NAME = "stoftsmc_msgs/msg/Cycle"

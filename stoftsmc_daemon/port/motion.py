@@ -116,7 +116,8 @@ def from_ruckig(traj, kind: str) -> Motion:
             if prof.t[i] > 0.0:
                 plist.append((t, _cubic(prof.p[i], prof.v[i], prof.a[i], prof.j[i])))
                 t += prof.t[i]
-        plist.append((t, [prof.p[7], prof.v[7]]))   # the end: at rest, or on at the final velocity
+        v_end = prof.v[7] if abs(prof.v[7]) > 1e-12 else 0.0    # ruckig's rest is within rounding of 0
+        plist.append((t, [prof.p[7], v_end]))       # the end: at rest, or on at the final velocity
         pieces.append(plist)
     brk, coef = _pack(pieces)
     return Motion(brk, coef, float(traj.duration), kind)

@@ -1,0 +1,89 @@
+"""[non-RT] The daemon's side of the port: build it around the run's reference, log its commands, close it.
+
+Every command (every method but ``state``) goes into the log as an event of kind ``command``
+(the writer puts it on ``/stoftsmc/commands`` as well as ``/stoftsmc/events`` and ``/rosout``)
+with the caller's uid and pid, the method, its parameters (large ones summarised so the event
+fits its ring slot) and the result or error. A motion's event is stamped with the tick it took
+effect (``k_start``); replay reads the references from the cycle records, so ``replay --check``
+re-runs those ticks bit for bit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+
+import numpy as np
+
+from .config import resolve_operators
+from .handover import LiveReference
+from .lease import Lease
+from .methods import Methods
+from .planner import Planner
+from .server import Server, listen_socket
+from .view import LoopView
+
+PARAMS_BYTES = 600            # logged params beyond this are summarised (the event slot holds 1020 bytes)
+SWITCH_INTERVAL_S = 1e-4      # a port thread running Python gives the GIL back to the loop within this
+
+
+def _summary(params: dict) -> dict:
+    text = json.dumps(params, separators=(",", ":"), default=str)
+    if len(text) <= PARAMS_BYTES:
+        return params
+    out: dict = {"sha256": hashlib.sha256(text.encode()).hexdigest(), "bytes": len(text)}
+    pts = params.get("points")
+    if isinstance(pts, list):
+        out["points"] = len(pts)
+        out["last"] = pts[-1] if len(json.dumps(pts[-1], default=str)) < 300 else "..."
+    return out
+
+
+class Port:
+    """The running port: ``ref`` is what the loop samples; ``view`` what the loop updates."""
+
+    def __init__(self, cfg, model, ref0, logger, safety, law: str, path: str | None):
+        c = cfg.control
+        r = cfg.robot
+        lower = r.soft_lower if r.soft_lower is not None else model.lower
+        upper = r.soft_upper if r.soft_upper is not None else model.upper
+        self.ref = LiveReference(ref0, cfg.h)
+        self.view = LoopView(logger.record, safety, law, cfg.controller.gains, logger.event)
+        self.planner = Planner(lower, upper, c.max_velocity, c.max_acceleration, c.max_jerk, model.joint_names, cfg.h)
+        uids, gids, self.warnings = resolve_operators(list(c.operators))
+        self.lease = Lease(uids, gids)
+        self.methods = Methods(self.view, self.ref, self.planner, self.lease,
+                               stream_timeout_s=c.stream_timeout_ms / 1000.0, on_disconnect=c.on_disconnect,
+                               gain_sets=list(cfg.gain_sets))
+        listener, unlink = listen_socket(path)
+        self.server = Server(listener, self.methods, self._log_command, unlink=unlink)
+        self._old_switch = sys.getswitchinterval()
+
+    def start(self) -> Port:
+        self._warm()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self.server.start()
+        return self
+
+    def _warm(self) -> None:
+        """Compile and call every kernel the port uses once, before the loop (numba, ruckig)."""
+        q0 = self.ref.q0
+        z = np.zeros_like(q0)
+        self.planner.move_to((q0, z, z), q0)
+        self.planner.stream((q0, z, z), q0, z, 0.1)
+        self.planner.follow((q0, z, z), [{"t": 1.0, "q": q0}])
+
+    def _log_command(self, peer, method, params, result, error) -> None:
+        tick = result.get("k_start", self.ref.k) if isinstance(result, dict) else self.ref.k
+        outcome = ({"error": {"code": error.code, "message": error.message[:300]}} if error is not None
+                   else {"result": result if len(json.dumps(result, default=str)) <= 300 else "..."})
+        data = {"uid": peer.uid, "pid": peer.pid, "conn": peer.conn_id, "method": method,
+                "params": _summary(params), **outcome}
+        text = (f"{method} from uid {peer.uid} pid {peer.pid}: "
+                + (f"error {error.code} {error.message[:200]}" if error is not None else "ok"))
+        self.view.event("warning" if error is not None else "info", "command", text, max(0, int(tick)), data)
+
+    def close(self) -> None:
+        self.server.close()
+        sys.setswitchinterval(self._old_switch)

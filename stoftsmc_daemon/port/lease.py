@@ -1,0 +1,64 @@
+"""Who may move the arm: operators by SO_PEERCRED, and the one motion lease.
+
+A client takes the lease with its first motion command and keeps it until ``release`` or
+until it disconnects; another operator's motion command gets "busy" meanwhile.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+from dataclasses import dataclass, field
+
+from .protocol import BUSY, NOT_PERMITTED, PortError
+
+
+@dataclass
+class Peer:
+    conn_id: int
+    pid: int
+    uid: int
+    gid: int
+    groups: frozenset[int] = field(default_factory=frozenset)
+
+
+def peer_of(sock: socket.socket, conn_id: int) -> Peer:
+    """SO_PEERCRED's pid, uid, gid, plus the supplementary groups /proc lists for that pid."""
+    pid, uid, gid = struct.unpack("3i", sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i")))
+    groups: frozenset[int] = frozenset()
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("Groups:"):
+                    groups = frozenset(int(g) for g in line.split()[1:])
+                    break
+    except (OSError, ValueError):
+        pass
+    return Peer(conn_id, pid, uid, gid, groups)
+
+
+class Lease:
+    def __init__(self, uids: frozenset[int], gids: frozenset[int]):
+        self.uids, self.gids = uids, gids
+        self.holder: int | None = None      # conn_id
+
+    def is_operator(self, p: Peer) -> bool:
+        return p.uid in self.uids or p.gid in self.gids or bool(p.groups & self.gids)
+
+    def require_operator(self, p: Peer, method: str) -> None:
+        if not self.is_operator(p):
+            raise PortError(NOT_PERMITTED, f"{method}: uid {p.uid} (gid {p.gid}) is not an operator "
+                            "(control.operators)")
+
+    def take(self, p: Peer, method: str) -> None:
+        """The lease for a motion command (taken if free)."""
+        self.require_operator(p, method)
+        if self.holder is not None and self.holder != p.conn_id:
+            raise PortError(BUSY, f"{method}: another client (connection {self.holder}) holds the motion lease")
+        self.holder = p.conn_id
+
+    def release(self, p: Peer) -> bool:
+        if self.holder == p.conn_id:
+            self.holder = None
+            return True
+        return False

@@ -1,0 +1,55 @@
+"""[non-RT] What the port sees of the loop: a consistent copy of the last tick's record, the state, counters.
+
+The loop writes two ints around each tick (:attr:`LoopView.begin` before, :attr:`end`
+after: a sequence lock) and nothing else for the port; :meth:`snapshot` copies the
+logger's record and keeps the copy only if no tick began meanwhile.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..safety import State
+
+
+class LoopView:
+    def __init__(self, record, safety, law: str, gains: str, event):
+        self.record, self.safety, self.law, self.gains = record, safety, law, gains
+        self._event = event        # CycleLogger.event: takes its own lock (the loop's thread logs too)
+        self.begin = -1            # tick being run (the loop's store before tick.run)
+        self.end = -1              # last tick finished (its store after)
+        self.ticker = None         # the loop's Ticker, once it started
+        self.stop_request: str | None = None   # shutdown: the loop turns it into a controlled stop
+
+    def running(self) -> bool:
+        return self.safety.state == State.RUN and self.stop_request is None
+
+    def event(self, level: str, kind: str, reason: str, tick: int, data: dict) -> None:
+        self._event(level, kind, reason, tick, data=data)
+
+    def snapshot(self) -> dict | None:
+        """The last finished tick's record as plain numbers, or None before the first."""
+        for _ in range(20):
+            e = self.end
+            if e < 0:
+                return None
+            rec = self.record.copy()
+            if self.begin == e:
+                break
+            time.sleep(0.0002)        # a tick is being written: let it finish
+        else:
+            return None
+        r = rec[0]
+        tk = self.ticker
+        sf = self.safety
+        fault = None if sf.state != State.FAULT else {"cause": sf.cause.name, "reason": sf.reason}
+        return {"tick": int(r["tick"]), "t": float(r["t"]), "q": r["q"].tolist(), "v": r["v"].tolist(),
+                "q_ref": r["q_ref"].tolist(), "v_ref": r["v_ref"].tolist(), "e1": r["e1"].tolist(),
+                "tau": r["tau"].tolist(), "law": self.law, "gains": self.gains, "fault": fault,
+                "state": sf.state.name, "stop_reason": sf.reason if sf.state != State.RUN else None,
+                "timing": None if tk is None else {"ticks": tk.ticks, "overruns": tk.overruns, "missed": tk.missed,
+                                                   "wake_late_ns": int(r["wake_late_ns"]),
+                                                   "compute_ns": int(r["compute_ns"])},
+                "flags": int(r["flags"]), "max_abs_e1": float(np.abs(r["e1"]).max())}

@@ -1,0 +1,249 @@
+"""End to end: ``stoftsmc run --control SOCK`` (holding, no case) against ``stoftsmc simdrive`` on the built-in bus.
+
+One daemon serves the whole module (start-up costs tens of seconds on a loaded host); the
+tests run in file order against it and the last one shuts it down through the port, then
+checks the log: every q_ref step within one tick of the jerk limit, ``/stoftsmc/commands``
+present, ``replay --check`` bit exact. Timing is never asserted; states, counts and bounds are.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.log import read_log
+from stoftsmc_daemon.port.client import Client, RemoteError
+from stoftsmc_daemon.port.protocol import INVALID_PARAMS, INVALID_REQUEST, METHOD_NOT_FOUND, OUTSIDE_LIMITS, PARSE_ERROR
+
+from .test_daemon_e2e import REPO, START_TIMEOUT, Sim, _cli, _env, daemon_config
+
+pytestmark = pytest.mark.slow
+DEG = math.pi / 180.0
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("port")
+    cfg = daemon_config(tmp)
+    sock = str(tmp / "arm.sock")
+    sim = Sim(cfg)
+    proc = subprocess.Popen(_cli("run", "--config", cfg, "--log-dir", tmp / "logs", "--control", sock),
+                            cwd=REPO, env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t_end = time.monotonic() + START_TIMEOUT
+    state = None
+    while time.monotonic() < t_end and proc.poll() is None:
+        try:
+            with Client(sock, timeout=5) as c:
+                state = c.call("state")
+                if state.get("tick", -1) > 500:     # past the start-up transient
+                    break
+        except (OSError, RemoteError):
+            pass
+        time.sleep(0.2)
+    if state is None or proc.poll() is not None:
+        proc.kill()
+        out, err = proc.communicate()
+        sim.stop()
+        pytest.fail(f"daemon with --control did not come up: {out}\n{err}")
+    info = {"sock": sock, "proc": proc, "tmp": tmp, "sim": sim, "h": 0.001}
+    yield info
+    if proc.poll() is None:
+        proc.kill()
+    if proc.stdout is not None and not proc.stdout.closed:
+        out, err = proc.communicate()
+        print("daemon:", "\n".join(x for x in out.splitlines() if not x.startswith("|")), err[-3000:])
+    sim.stop()
+
+
+def _settle(c: Client, mid: int, timeout: float = 30.0) -> dict:
+    r = c.call("wait", motion_id=mid, timeout_s=timeout)
+    assert r["status"] == "done", (r, c.call("state"))
+    return c.call("state")
+
+
+def test_hello_and_state(daemon):
+    with Client(daemon["sock"]) as c:
+        h = c.call("hello")
+        assert h["protocol"] == 1 and len(h["joints"]) == 6 and h["operator"] is True
+        assert len(h["limits"]["lower"]) == 6 and h["limits"]["velocity"] == [1.0] * 6
+        s = c.call("state")
+        assert s["state"] == "RUN" and s["mode"] == "HOLDING" and s["fault"] is None and len(s["q"]) == 6
+
+
+def test_move_to_reaches_its_target_and_holds(daemon):
+    with Client(daemon["sock"]) as c:
+        q0 = np.array(c.call("state")["q_ref"])
+        target = q0 + np.array([0.2, -0.15, 0.1, 0.2, -0.2, 0.3])
+        m = c.call("move_to", q=target.tolist())
+        assert m["ticks_to_start"] <= 64
+        _settle(c, m["motion_id"])
+        time.sleep(0.5)
+        s = c.call("state")
+        assert s["mode"] == "HOLDING"
+        np.testing.assert_allclose(s["q_ref"], target, rtol=0, atol=1e-12)
+        err = np.abs(np.array(s["q"]) - target).max()
+        print(f"move_to: |q - target| max {err / DEG:.5f} deg after 0.5 s holding")
+        assert err < 0.01 * DEG
+
+
+def test_move_to_mid_follow_replaces_it(daemon):
+    with Client(daemon["sock"]) as c:
+        q0 = np.array(c.call("state")["q_ref"])
+        pts = [{"t": 1.5, "q": (q0 + 0.3).tolist()}, {"t": 3.0, "q": q0.tolist()}]
+        f = c.call("follow", points=pts)
+        time.sleep(0.8)
+        target = q0 - 0.1
+        m = c.call("move_to", q=target.tolist())
+        assert m["k_start"] > f["k_start"]
+        w = c.call("wait", motion_id=f["motion_id"], timeout_s=5)
+        assert w["status"] == "replaced"
+        s = _settle(c, m["motion_id"])
+        np.testing.assert_allclose(s["q_ref"], target, rtol=0, atol=1e-12)
+        daemon["replaced_at"] = m["k_start"]
+
+
+def test_stream_stopped_decelerates_and_holds(daemon):
+    with Client(daemon["sock"]) as c:
+        q = np.array(c.call("state")["q_ref"])
+        v = np.array([0.3, 0, 0, 0, 0, -0.3])
+        last = None
+        for _ in range(40):                        # 100 Hz for 0.4 s, then the client goes silent
+            q = q + v * 0.01
+            last = c.call("stream", q=q.tolist(), v=v.tolist())
+            time.sleep(0.01)
+        assert last is not None
+        # timeout 0.1 s plus the stop from at most 1 rad/s at 4 rad/s² with 40 rad/s³ jerk phases
+        bound = 0.1 + 1.0 / 4.0 + 2 * 4.0 / 40.0
+        time.sleep(bound + 0.2)
+        s1 = c.call("state")
+        time.sleep(0.2)
+        s2 = c.call("state")
+        assert s2["mode"] == "HOLDING", s2["motion"]
+        assert np.abs(s1["v_ref"]).max() == 0.0 and s1["q_ref"] == s2["q_ref"]
+        daemon["stream_last"] = last["k_start"]
+
+
+def test_lease_holder_disconnect_holds(daemon):
+    a = Client(daemon["sock"])
+    q0 = np.array(a.call("state")["q_ref"])
+    a.call("move_to", q=(q0 + 0.5).tolist(), limits={"velocity": 0.2})
+    with Client(daemon["sock"]) as b:
+        with pytest.raises(RemoteError) as busy:
+            b.call("move_to", q=q0.tolist())
+        assert busy.value.code == -32003
+        time.sleep(0.3)
+        a.close()                                   # the holder leaves mid-motion
+        time.sleep(1.5)
+        s = b.call("state")
+        assert s["motion"]["kind"] == "hold" and s["mode"] == "HOLDING" and s["lease"] is None
+        assert 0.01 < s["q_ref"][0] - q0[0] < 0.2   # stopped on the way, well short of +0.5
+        assert np.abs(s["v_ref"]).max() == 0.0
+
+
+def _raw(sock: str, line: bytes) -> dict:
+    with Client(sock) as c:
+        c.send_line(line)
+        return c.read_message()
+
+
+@pytest.mark.parametrize("line, code", [
+    (b"{not json\n", PARSE_ERROR),
+    (b'{"jsonrpc":"2.0","id":1,"method":"move_to","params":{"q":[NaN,0,0,0,0,0]}}\n', PARSE_ERROR),
+    (b'{"jsonrpc":"2.0","id":1,"method":"move_to","params":{"q":[Infinity,0,0,0,0,0]}}\n', PARSE_ERROR),
+    (b'[1,2]\n', INVALID_REQUEST),
+    (b'{"jsonrpc":"1.0","id":1,"method":"state"}\n', INVALID_REQUEST),
+    (b'{"jsonrpc":"2.0","id":1,"method":"fly"}\n', METHOD_NOT_FOUND),
+    (b'{"jsonrpc":"2.0","id":1,"method":"move_to","params":{"q":"home"}}\n', INVALID_PARAMS),
+    (b'{"jsonrpc":"2.0","id":1,"method":"move_to","params":{"q":[0,0,0]}}\n', INVALID_PARAMS),
+    (b'{"jsonrpc":"2.0","id":1,"method":"move_to","params":{"q":[0,0,0,0,0,true]}}\n', INVALID_PARAMS),
+    (b'{"jsonrpc":"2.0","id":1,"method":"move_to","params":{"q":[9,0,0,0,0,0]}}\n', OUTSIDE_LIMITS),
+    (b'{"jsonrpc":"2.0","id":1,"method":"follow","params":{"points":[{"t":1,"q":[0,0,0,0,0,0]},'
+     b'{"t":0.5,"q":[0,0,0,0,0,0]}]}}\n', OUTSIDE_LIMITS),
+    (b'{"jsonrpc":"2.0","id":1,"method":"follow","params":{"points":[{"t":-1,"q":[0,0,0,0,0,0]}]}}\n', OUTSIDE_LIMITS),
+    (b'{"jsonrpc":"2.0","id":1,"method":"subscribe","params":{"rate_hz":1e9}}\n', INVALID_PARAMS),
+])
+def test_bad_input_gets_an_error(daemon, line, code):
+    r = _raw(daemon["sock"], line)
+    assert r["error"]["code"] == code, r
+    assert "Traceback" not in r["error"]["message"]
+
+
+def test_hostile_clients_leave_the_loop_running(daemon):
+    sock = daemon["sock"]
+    # a 10 MB line: an error and the connection closed
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(sock)
+    s.settimeout(10)
+    sent = 0
+    try:
+        while sent < 10_000_000:
+            sent += s.send(b"x" * 65536)
+    except OSError:
+        pass
+    got = b""
+    try:
+        while True:
+            d = s.recv(65536)
+            if not d:
+                break
+            got += d
+    except OSError:
+        pass
+    s.close()
+    assert b"longer than 65536 bytes" in got
+    # a subscriber that never reads, and 1000 connection attempts
+    lazy = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    lazy.connect(sock)
+    lazy.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    lazy.sendall(b'{"jsonrpc":"2.0","id":1,"method":"subscribe","params":{"rate_hz":1000}}\n')
+    refused = 0
+    for _ in range(1000):
+        c = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            c.connect(sock)
+        except OSError:
+            refused += 1
+        c.close()
+    time.sleep(3.0)
+    with Client(sock) as c:
+        st = c.call("state")
+    lazy.close()
+    assert st["state"] == "RUN" and st["fault"] is None
+    print(f"hostile: 10 MB line closed, {refused} of 1000 connects refused by the backlog, state {st['state']}, "
+          f"timing {st['timing']}")
+
+
+def test_shutdown_then_the_log(daemon):
+    with Client(daemon["sock"]) as c:
+        assert c.call("shutdown") == {"stopping": True}
+    out, err = daemon["proc"].communicate(timeout=120)
+    assert daemon["proc"].returncode == 0, err
+    assert "Traceback" not in err
+    files = [line.split("log: ", 1)[1] for line in out.splitlines() if line.startswith("log: ")]
+    run = read_log(files)
+    c, h = run.cycles, daemon["h"]
+    jmax, amax = 40.0, 4.0
+    da = np.abs(np.diff(c["a_ref"], axis=0)).max(axis=1)
+    dv = np.abs(np.diff(c["v_ref"], axis=0)).max()
+    print(f"log: {len(c['tick'])} ticks, max |Δa_ref| {da.max():.4g} rad/s² per tick (jerk limit x h = {jmax * h})")
+    assert da.max() <= jmax * h * (1 + 1e-6)
+    assert dv <= amax * h * (1 + 1e-6)
+    cmds = [e for e in run.events if e["kind"] == "command"]
+    methods = {e["data"]["method"] for e in cmds}
+    assert {"move_to", "follow", "stream", "shutdown", "disconnect"} <= methods, methods
+    assert all("uid" in e["data"] and "pid" in e["data"] for e in cmds)
+    from mcap.reader import make_reader
+
+    with open(files[0], "rb") as fh:
+        topics = {ch.topic for ch in make_reader(fh).get_summary().channels.values()}
+    assert "/stoftsmc/commands" in topics
+    chk = subprocess.run([sys.executable, "-m", "stoftsmc_daemon.cli", "replay", "--check", *files],
+                         capture_output=True, text=True, cwd=REPO, env=_env())
+    assert chk.returncode == 0, chk.stdout + chk.stderr

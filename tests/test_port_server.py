@@ -1,0 +1,185 @@
+"""The command port's server in process: a real Unix socket, the methods, a thread playing the loop.
+
+No drives: the loop is a thread sampling the LiveReference every ms and filling a record, as
+the daemon does. Covers who may move (operators by SO_PEERCRED), the lease, bounds (connections,
+line length, a subscriber that never reads) and the error replies.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from stoftsmc_daemon.log.schema import RECORD_VIEW_DTYPE
+from stoftsmc_daemon.port.client import Client, RemoteError
+from stoftsmc_daemon.port.handover import LiveReference
+from stoftsmc_daemon.port.lease import Lease
+from stoftsmc_daemon.port.methods import Methods
+from stoftsmc_daemon.port.planner import Planner
+from stoftsmc_daemon.port.protocol import BUSY, MAX_LINE, NOT_PERMITTED, REFUSED_IN_STATE
+from stoftsmc_daemon.port.server import MAX_CONNECTIONS, Server, listen_socket
+from stoftsmc_daemon.port.view import LoopView
+from stoftsmc_daemon.reference import Hold
+from stoftsmc_daemon.safety import Cause, State
+
+N, H = 6, 0.001
+
+
+class _Safety:
+    state, cause, reason = State.RUN, Cause.NONE, ""
+
+
+class Loop:
+    def __init__(self, ref, view, record):
+        self.ref, self.view, self.rec = ref, view, record
+        self.stop = False
+        self.q, self.v, self.a = np.zeros(N), np.zeros(N), np.zeros(N)
+        self.max_da = 0.0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        t0, k, a_prev = time.monotonic(), 0, np.zeros(N)
+        while not self.stop:
+            self.view.begin = k
+            self.ref.sample(k * H, self.q, self.v, self.a)
+            self.max_da = max(self.max_da, float(np.abs(self.a - a_prev).max()))
+            a_prev[:] = self.a
+            r = self.rec
+            r["tick"], r["t"], r["q"], r["q_ref"], r["v_ref"], r["a_ref"] = k, k * H, self.q, self.q, self.v, self.a
+            self.view.end = k
+            k += 1
+            time.sleep(max(0.0, t0 + k * H - time.monotonic()))
+
+
+@pytest.fixture
+def port(tmp_path):
+    def make(uids=None, on_disconnect="hold"):
+        uids = {os.geteuid()} if uids is None else uids
+        rec = np.zeros(1, RECORD_VIEW_DTYPE)
+        events = []
+        view = LoopView(rec, _Safety(), "sto-ftsmc", "tuned", lambda *a, **k: events.append((a, k)))
+        ref = LiveReference(Hold(np.zeros(N)), H)
+        pl = Planner(-np.pi * np.ones(N), np.pi * np.ones(N), np.ones(N), 4 * np.ones(N), 40 * np.ones(N),
+                     [f"j{i + 1}" for i in range(N)], H)
+        lease = Lease(frozenset(uids), frozenset())
+        methods = Methods(view, ref, pl, lease, stream_timeout_s=0.1, on_disconnect=on_disconnect,
+                          gain_sets=["tuned"])
+        path = str(tmp_path / "p.sock")
+        listener, unlink = listen_socket(path)
+        logged = []
+        srv = Server(listener, methods, lambda *a: logged.append(a), unlink=unlink).start()
+        loop = Loop(ref, view, rec)
+        made.append((srv, loop))
+        while ref.k < 5:
+            time.sleep(0.001)
+        return path, srv, loop, logged, view
+    made: list = []
+    yield make
+    for srv, loop in made:
+        loop.stop = True
+        loop.thread.join()
+        srv.close()
+
+
+def test_a_non_operator_reads_but_may_not_move(port):
+    path, _srv, loop, logged, _ = port(uids={os.geteuid() + 12345})
+    with Client(path) as c:
+        assert c.call("hello")["operator"] is False
+        assert c.call("state")["mode"] == "HOLDING"
+        for method, params in (("move_to", {"q": [0.1] * N}), ("hold", {}), ("shutdown", {}),
+                               ("stream", {"q": [0.0] * N}), ("reset_faults", {})):
+            with pytest.raises(RemoteError) as err:
+                c.call(method, **params)
+            assert err.value.code == NOT_PERMITTED
+            assert f"uid {os.geteuid()}" in err.value.message and "not an operator" in err.value.message
+    assert loop.ref.active is None          # nothing moved
+    assert {a[1] for a in logged} >= {"move_to", "hold", "shutdown"}
+    assert all(a[4] is not None for a in logged if a[1] == "move_to")
+
+
+def test_lease_busy_release_and_disconnect_holds(port):
+    path, _srv, loop, logged, _ = port()
+    a, b = Client(path), Client(path)
+    m = a.call("move_to", q=[0.5] * N, limits={"velocity": 0.2})
+    with pytest.raises(RemoteError) as err:
+        b.call("move_to", q=[0.0] * N)
+    assert err.value.code == BUSY
+    time.sleep(0.3)
+    a.close()
+    t_end = time.monotonic() + 5
+    while (loop.ref.active is None or loop.ref.active.kind != "hold") and time.monotonic() < t_end:
+        time.sleep(0.01)
+    assert loop.ref.active.kind == "hold" and loop.ref.active.motion_id > m["motion_id"]
+    assert any(x[1] == "disconnect" for x in logged)
+    h = b.call("hold")                      # the lease is free again
+    w = b.call("wait", motion_id=h["motion_id"], timeout_s=5)
+    assert w["status"] == "done" and abs(loop.q[0]) < 0.2 and np.abs(loop.v).max() == 0.0
+    assert b.call("release") == {"released": True}
+    b.close()
+    assert loop.max_da <= 40 * H * (1 + 1e-6)
+
+
+def test_motion_refused_when_not_running(port):
+    path, _srv, _loop, _logged, view = port()
+    view.stop_request = "test"
+    with Client(path) as c, pytest.raises(RemoteError) as err:
+        c.call("move_to", q=[0.1] * N)
+    assert err.value.code == REFUSED_IN_STATE
+
+
+def test_bounds_connections_long_lines_and_a_subscriber_that_never_reads(port):
+    path, srv, _loop, _logged, _ = port()
+    held = [Client(path) for _ in range(MAX_CONNECTIONS)]
+    extra = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    extra.connect(path)
+    extra.settimeout(5)
+    assert b"too many connections" in extra.recv(4096)
+    extra.close()
+    for c in held:
+        c.close()
+    time.sleep(0.2)
+    # a line over the bound: one error, then the connection is closed
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(path)
+    s.settimeout(5)
+    with contextlib.suppress(OSError):
+        s.sendall(b"x" * (MAX_LINE + 10))
+    got = b""
+    while True:
+        try:
+            d = s.recv(4096)
+        except OSError:
+            break
+        if not d:
+            break
+        got += d
+    assert b"longer than 65536 bytes" in got
+    s.close()
+    # a subscriber that never reads is dropped once its backlog is full
+    lazy = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    lazy.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    lazy.connect(path)
+    lazy.sendall(b'{"jsonrpc":"2.0","id":1,"method":"subscribe","params":{"rate_hz":1000}}\n')
+    t_end = time.monotonic() + 30
+    while srv.counts["dropped_slow"] == 0 and time.monotonic() < t_end:
+        time.sleep(0.05)
+    assert srv.counts["dropped_slow"] == 1
+    lazy.close()
+    with Client(path) as c:                  # the port still serves
+        assert c.call("state")["tick"] > 0
+
+
+def test_subscribe_pushes_state_notifications(port):
+    path, *_ = port()
+    with Client(path) as c:
+        assert c.call("subscribe", rate_hz=50) == {"rate_hz": 50.0}
+        ticks = [c.next_notification()["params"]["tick"] for _ in range(5)]
+        assert ticks == sorted(ticks) and ticks[-1] > ticks[0]
+        c.call("unsubscribe")
