@@ -144,3 +144,48 @@ def test_systemd_analyze_verify_is_clean(tmp_path):
     unit = _install(tmp_path, cfg) / "etc/systemd/system/stoftsmc.service"
     res = subprocess.run([tool, "verify", str(unit)], capture_output=True, text=True)
     assert (res.returncode, res.stdout + res.stderr) == (0, "")
+
+
+def test_socket_unit_is_installed_beside_the_service(tmp_path):
+    cfg = _config(tmp_path, can0={"channel": "can0"}, can1={"channel": "can1"})
+    sock = (_install(tmp_path, cfg) / "etc/systemd/system/stoftsmc.socket").read_text()
+    assert _keys(sock, "ListenStream") == ["/run/stoftsmc/stoftsmc.sock"]
+    assert _keys(sock, "SocketMode") == ["0660"] and _keys(sock, "SocketGroup") == ["stoftsmc"]
+
+
+def test_instance_writes_template_units_config_and_a_links_drop_in(tmp_path, capsys):
+    cfg = _config(tmp_path, can0={"channel": "can4"}, can1={"channel": "can5"})
+    prefix = _install(tmp_path, cfg, "--instance", "left")
+    system = prefix / "etc/systemd/system"
+    unit = (system / "stoftsmc@.service").read_text()
+    exe = str(Path(sys.executable).parent / "stoftsmc")
+    assert _keys(unit, "ExecStart") == [f"{exe} run --config /etc/stoftsmc/%i.yaml --log-dir /var/log/stoftsmc/%i"]
+    assert _keys(unit, "LogsDirectory") == ["stoftsmc/%i"]
+    assert _keys(unit, "BindsTo") == [] and _keys(unit, "ExecStartPre") == []   # links are per arm
+    sock = (system / "stoftsmc@.socket").read_text()
+    assert _keys(sock, "ListenStream") == ["/run/stoftsmc/%i.sock"]
+    drop = (system / "stoftsmc@left.service.d/50-links.conf").read_text()
+    assert _keys(drop, "BindsTo") == ["sys-subsystem-net-devices-can4.device sys-subsystem-net-devices-can5.device"]
+    assert _keys(drop, "ExecStartPre") == [
+        "/lib/systemd/systemd-networkd-wait-online --timeout=60 -i can4:carrier -i can5:carrier"]
+    assert (prefix / "etc/stoftsmc/left.yaml").is_file() and not (prefix / "etc/stoftsmc/config.yaml").exists()
+    assert not (system / "stoftsmc.service").exists()
+    assert main(["install-systemd", "--prefix", str(prefix), "--config", str(cfg), "--instance", "a/b"]) == 2
+    assert "--instance 'a/b': expected 1-64 letters" in capsys.readouterr().err
+
+
+def test_systemd_analyze_verify_socket_and_template_units(tmp_path):
+    tool = shutil.which("systemd-analyze")
+    if tool is None:
+        pytest.fail("systemd-analyze not found: install Debian's `systemd` package (.ci/run does)", pytrace=False)
+    cfg = _config(tmp_path, can0={"channel": "can0"}, can1={"channel": "can1"})
+    single = _install(tmp_path, cfg) / "etc/systemd/system"
+    res = subprocess.run([tool, "verify", str(single / "stoftsmc.socket"), str(single / "stoftsmc.service")],
+                         capture_output=True, text=True)
+    assert (res.returncode, res.stdout + res.stderr) == (0, "")
+    prefix = tmp_path / "multi"
+    assert main(["install-systemd", "--prefix", str(prefix), "--config", str(cfg), "--instance", "left"]) == 0
+    system = prefix / "etc/systemd/system"
+    res = subprocess.run([tool, "verify", str(system / "stoftsmc@.socket"), str(system / "stoftsmc@.service")],
+                         capture_output=True, text=True)
+    assert (res.returncode, res.stdout + res.stderr) == (0, "")

@@ -13,6 +13,14 @@ Written under ``--prefix P`` (default ``/``):
   data bitrate in networkd's ``[CAN]`` section; ``.link`` for the transmit queue length;
   ``.netdev`` creating the link for ``vcan*`` names (virtual CAN, testing without hardware).
 
+- ``P/etc/systemd/system/stoftsmc.socket``: the command port by socket activation
+  (``/run/stoftsmc/stoftsmc.sock``, mode 0660, group ``stoftsmc``; docs/command-port.md).
+
+``--instance NAME`` (several arms on one PC) writes instead the template units
+``stoftsmc@.service`` (config ``/etc/stoftsmc/%i.yaml``, logs ``/var/log/stoftsmc/%i``) and
+``stoftsmc@.socket`` (``/run/stoftsmc/%i.sock``), the config as ``/etc/stoftsmc/NAME.yaml`` and this
+arm's CAN links as a drop-in ``stoftsmc@NAME.service.d/50-links.conf``.
+
 Nothing is enabled or started: the command prints the ``systemctl`` lines to do that.
 """
 
@@ -20,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from importlib import resources
 from pathlib import Path
@@ -30,6 +39,8 @@ from ..config import load_config, load_config_data
 from ..errors import InputError
 
 UNIT = "stoftsmc.service"
+SOCKET = "stoftsmc.socket"
+TEMPLATE_UNIT, TEMPLATE_SOCKET = "stoftsmc@.service", "stoftsmc@.socket"
 CONFIG_DEST = "/etc/stoftsmc/config.yaml"
 WAIT_ONLINE = "/lib/systemd/systemd-networkd-wait-online"
 # One tick's frames per link (SYNC + 2 per drive + event frames) with room to spare: a long queue
@@ -53,11 +64,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-networkd", action="store_true",
                    help="write no networkd files and do not wait for systemd-networkd (links set up another way)")
     p.add_argument("--dry-run", action="store_true", help="print the files instead of writing them")
+    p.add_argument("--instance", metavar="NAME", default=None,
+                   help="one arm of several: install the template units stoftsmc@.service and stoftsmc@.socket, "
+                        "the config as /etc/stoftsmc/NAME.yaml (socket /run/stoftsmc/NAME.sock) and this arm's "
+                        "links as a drop-in of stoftsmc@NAME.service")
 
 
 def run(args: argparse.Namespace) -> int:
     prefix = Path(args.prefix)
-    installed = prefix / CONFIG_DEST.lstrip("/")
+    inst = args.instance
+    if inst is not None and not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", inst):
+        raise InputError(f"--instance {inst!r}: expected 1-64 letters, digits, '_', '.' or '-' (a systemd instance)")
+    dest = CONFIG_DEST if inst is None else f"/etc/stoftsmc/{inst}.yaml"
+    installed = prefix / dest.lstrip("/")
     source = Path(args.config) if args.config else installed
     if not source.is_file():
         raise InputError(f"--config: no config file {source} (name one with --config F)")
@@ -66,9 +85,20 @@ def run(args: argparse.Namespace) -> int:
     files: dict[Path, str] = {}
     if not (installed.exists() and os.path.samefile(source, installed)):
         files[installed] = config_text(source)
-    files[prefix / "etc/systemd/system" / UNIT] = unit_text(
-        template_text(), exec_start(), links, networkd=not args.no_networkd, home_paths=home_paths(),
-        tmp_paths=home_paths(TMP_DIRS))
+    system = prefix / "etc/systemd/system"
+    if inst is None:
+        files[system / UNIT] = unit_text(
+            template_text(), exec_start(), links, networkd=not args.no_networkd, home_paths=home_paths(),
+            tmp_paths=home_paths(TMP_DIRS))
+        files[system / SOCKET] = template_text(SOCKET)
+    else:
+        files[system / TEMPLATE_UNIT] = instance_unit_text(unit_text(
+            template_text(), exec_start(), [], networkd=False, home_paths=home_paths(),
+            tmp_paths=home_paths(TMP_DIRS)))
+        files[system / TEMPLATE_SOCKET] = template_text(TEMPLATE_SOCKET)
+        drop_in = links_drop_in(links, not args.no_networkd, inst)
+        if drop_in:
+            files[system / f"stoftsmc@{inst}.service.d" / "50-links.conf"] = drop_in
     if not args.no_networkd:
         for ch in cfg.bus.channels if links else ():
             for suffix, text in network_files(ch, source).items():
@@ -83,18 +113,66 @@ def run(args: argparse.Namespace) -> int:
     if not links:
         print(f"note: bus.interface is {cfg.bus.interface}, not socketcan: no CAN links to set up or wait for")
     if not args.dry_run and prefix.resolve() == Path("/"):
-        services = ("systemd-networkd.service " if links and not args.no_networkd else "") + UNIT
-        print("next: udevadm control --reload; systemctl daemon-reload; "
-              f"systemctl enable --now {services}")
+        units = f"{SOCKET} {UNIT}" if inst is None else f"stoftsmc@{inst}.socket stoftsmc@{inst}.service"
+        services = ("systemd-networkd.service " if links and not args.no_networkd else "") + units
+        print("next: groupadd --system stoftsmc (the command socket's group, once); udevadm control --reload; "
+              f"systemctl daemon-reload; systemctl enable --now {services}")
     return 0
 
 
-def template_text() -> str:
-    """The shipped unit: the checkout's systemd/ folder, else the installed package data."""
-    beside = Path(__file__).resolve().parents[2] / "systemd" / UNIT
+def template_text(name: str = UNIT) -> str:
+    """A shipped unit: the checkout's systemd/ folder, else the installed package data."""
+    beside = Path(__file__).resolve().parents[2] / "systemd" / name
     if beside.is_file():
         return beside.read_text(encoding="utf-8")
-    return resources.files("stoftsmc_systemd").joinpath(UNIT).read_text(encoding="utf-8")
+    return resources.files("stoftsmc_systemd").joinpath(name).read_text(encoding="utf-8")
+
+
+def instance_unit_text(unit: str) -> str:
+    """``stoftsmc@.service`` from the finished single-arm unit: config, logs and name per instance (%i).
+
+    The unit's link blocks are empty here: each arm's links go into its own drop-in.
+    """
+    out = unit
+    for old, new in (("--config /etc/stoftsmc/config.yaml", "--config /etc/stoftsmc/%i.yaml"),
+                     ("--log-dir /var/log/stoftsmc", "--log-dir /var/log/stoftsmc/%i"),
+                     ("LogsDirectory=stoftsmc\n", "LogsDirectory=stoftsmc/%i\n"),
+                     ("Description=stoftsmc STO-FTSMC drive controller (CiA 402 over CAN)",
+                      "Description=stoftsmc STO-FTSMC drive controller (CiA 402 over CAN), arm %i")):
+        if old not in out:
+            raise RuntimeError(f"systemd/{UNIT}: no {old.strip()!r} to make the template unit from")
+        out = out.replace(old, new)
+    head = ("# stoftsmc@NAME: one arm of several on this PC, config /etc/stoftsmc/NAME.yaml, command socket\n"
+            "# /run/stoftsmc/NAME.sock (stoftsmc@.socket), CAN links in stoftsmc@NAME.service.d/50-links.conf.\n"
+            "# Written by `stoftsmc install-systemd --instance NAME` from stoftsmc.service:\n")
+    return head + out
+
+
+def links_drop_in(links: list[str], networkd: bool, inst: str) -> str:
+    """One arm's device dependencies and networkd wait, as a drop-in of ``stoftsmc@NAME.service``."""
+    if not links:
+        return ""
+    unit, wait = _link_lines(links, networkd)
+    text = (f"# stoftsmc@{inst}: the CAN links of /etc/stoftsmc/{inst}.yaml, written by stoftsmc install-systemd\n"
+            "[Unit]\n" + "".join(x + "\n" for x in unit))
+    if wait:
+        text += "\n[Service]\n" + "".join(x + "\n" for x in wait)
+    return text
+
+
+def _link_lines(links: list[str], networkd: bool) -> tuple[list[str], list[str]]:
+    devices = " ".join(f"sys-subsystem-net-devices-{link}.device" for link in links)
+    unit_lines = []
+    if links:
+        unit_lines = ["# The daemon stops (controlled) if a CAN adapter disappears, and starts only once each link exists.",
+                      f"BindsTo={devices}", f"After={devices}"]
+    if links and networkd:
+        unit_lines.append("After=systemd-networkd.service")
+    wait_lines = []
+    if links and networkd:
+        wait_lines = ["# systemd-networkd has set the bitrate and brought every link up (carrier) before the daemon opens it.",
+                      f"ExecStartPre={WAIT_ONLINE} --timeout=60 " + " ".join(f"-i {link}:carrier" for link in links)]
+    return unit_lines, wait_lines
 
 
 def exec_start() -> str:
@@ -129,17 +207,7 @@ def _replace_block(text: str, name: str, lines: list[str]) -> str:
 def unit_text(template: str, exe: str, links: list[str], *, networkd: bool, home_paths: list[str],
               tmp_paths: list[str] | None = None) -> str:
     """The unit for these links and this interpreter (template lines between the markers replaced)."""
-    devices = " ".join(f"sys-subsystem-net-devices-{link}.device" for link in links)
-    unit_lines = []
-    if links:
-        unit_lines = ["# The daemon stops (controlled) if a CAN adapter disappears, and starts only once each link exists.",
-                      f"BindsTo={devices}", f"After={devices}"]
-    if links and networkd:
-        unit_lines.append("After=systemd-networkd.service")
-    wait_lines = []
-    if links and networkd:
-        wait_lines = ["# systemd-networkd has set the bitrate and brought every link up (carrier) before the daemon opens it.",
-                      f"ExecStartPre={WAIT_ONLINE} --timeout=60 " + " ".join(f"-i {link}:carrier" for link in links)]
+    unit_lines, wait_lines = _link_lines(links, networkd)
     home = ["ProtectHome=yes"]
     if home_paths:
         home = ["# The interpreter or the package lives in a home folder: hide the rest of it.",
