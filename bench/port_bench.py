@@ -1,0 +1,200 @@
+"""Benchmark: the command port beside a 1 kHz loop, side by side in one run (prints figures, asserts nothing).
+
+In this process: a loop thread at h (absolute-deadline Ticker, as the daemon) that samples the
+port's LiveReference and steps the configured law (the tick's own work, measured per tick), and
+the port's server thread on a Unix socket. Phases of ``--seconds`` each:
+
+1. ``quiet``: no client;
+2. ``clients``: in other processes, a 50 Hz ``subscribe`` client, a 100 Hz ``stream`` client
+   (operator, small setpoints around the pose) and a ``state`` poller timing its round trips.
+
+Printed: the state round trip (median / p99), the ticks from a ``move_to`` request to its first
+tick, and per phase the tick's own work (median / p99) and the ticks on time (work ended before
+the next deadline). The machine may be shared: compare the phases of one run, not runs.
+
+    python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CLIENT = r"""
+import sys, time, json
+import numpy as np
+from stoftsmc_daemon.port.client import Client
+role, path, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+c = Client(path)
+end = time.monotonic() + seconds
+if role == "subscribe":
+    c.call("subscribe", rate_hz=50)
+    n = 0
+    while time.monotonic() < end:
+        c.next_notification(); n += 1
+    print(json.dumps({"notifications": n}))
+elif role == "stream":
+    from stoftsmc_daemon.port.client import RemoteError
+    q0 = np.array(c.call("state")["q_ref"]); n = 0; i = 0; refused = 0
+    while time.monotonic() < end:
+        i += 1
+        try:
+            c.call("stream", q=(q0 + 0.01 * np.sin(0.05 * i)).tolist()); n += 1
+        except RemoteError:
+            refused += 1
+        time.sleep(0.01)
+    c.call("release")
+    print(json.dumps({"setpoints": n, "refused": refused}))
+else:
+    rt = []
+    while time.monotonic() < end:
+        t0 = time.perf_counter_ns(); c.call("state"); rt.append(time.perf_counter_ns() - t0)
+        time.sleep(0.002)
+    rt = np.array(rt) / 1000.0
+    time.sleep(1.0)                      # the streamer has released the lease
+    q = np.array(c.call("state")["q_ref"])
+    ticks = []
+    for k in range(1, 21):
+        try:
+            ticks.append(c.call("move_to", q=(q + 0.001 * k).tolist())["ticks_to_start"])
+        except Exception as exc:
+            ticks.append(str(exc)[:40])
+    print(json.dumps({"n": len(rt), "median_us": float(np.median(rt)), "p99_us": float(np.percentile(rt, 99)),
+                      "move_to_ticks": ticks}))
+"""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=str(ROOT / "config/ur5.yaml"))
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--switch-interval", type=float, default=None, metavar="S",
+                    help="sys.setswitchinterval while the port runs (default: the daemon's, port.attach)")
+    args = ap.parse_args()
+
+    from stoftsmc_daemon.config import load_config
+    from stoftsmc_daemon.control.controller import Controller
+    from stoftsmc_daemon.log.schema import RECORD_VIEW_DTYPE
+    from stoftsmc_daemon.loop import Ticker, setup_realtime
+    from stoftsmc_daemon.model import RobotModel
+    from stoftsmc_daemon.port.attach import SWITCH_INTERVAL_S
+    from stoftsmc_daemon.port.handover import LiveReference
+    from stoftsmc_daemon.port.lease import Lease
+    from stoftsmc_daemon.port.methods import Methods
+    from stoftsmc_daemon.port.planner import Planner
+    from stoftsmc_daemon.port.server import Server, listen_socket
+    from stoftsmc_daemon.port.view import LoopView
+    from stoftsmc_daemon.reference import Hold
+    from stoftsmc_daemon.safety import Cause, State
+
+    cfg = load_config(args.config)
+    h = cfg.h
+    model = RobotModel.of_robot(cfg.robot)
+    ctrl = Controller.from_config(cfg, model)
+    q0 = np.array([0.0, -1.2, 1.4, -1.6, -1.57, 0.0])
+    ctrl.reset(q0)
+    rec = np.zeros(1, RECORD_VIEW_DTYPE)
+
+    class _Safety:
+        state, cause, reason = State.RUN, Cause.NONE, ""
+
+    view = LoopView(rec, _Safety(), ctrl.law_name, cfg.controller.gains, lambda *a, **k: None)
+    ref = LiveReference(Hold(q0), h)
+    c = cfg.control
+    pl = Planner(model.lower, model.upper, c.max_velocity, c.max_acceleration, c.max_jerk, model.joint_names, h)
+    methods = Methods(view, ref, pl, Lease(frozenset({os.geteuid()}), frozenset()),
+                      stream_timeout_s=c.stream_timeout_ms / 1000, on_disconnect="hold", gain_sets=list(cfg.gain_sets))
+    z = np.zeros(6)
+    pl.move_to((q0, z, z), q0)
+    pl.stream((q0, z, z), q0, z, 0.1)
+    path = os.path.join(tempfile.mkdtemp(), "bench.sock")
+    listener, unlink = listen_socket(path)
+    srv = Server(listener, methods, lambda *a: None, unlink=unlink)
+    switch = SWITCH_INTERVAL_S if args.switch_interval is None else args.switch_interval
+    sys.setswitchinterval(switch)
+    srv.start()
+
+    n_max = int(3 * args.seconds / h) + 1000
+    work = np.zeros(n_max, dtype=np.int64)
+    on_time = np.zeros(n_max, dtype=bool)
+    marks: dict[str, int] = {}
+    stop = threading.Event()
+    qr, vr, ar = np.zeros(6), np.zeros(6), np.zeros(6)
+    v0 = np.zeros(6)
+
+    def loop():
+        # this thread only, as the daemon's loop: SCHED_FIFO 50 where allowed (a warning otherwise)
+        for w in setup_realtime(50, None, False):
+            print(f"warning: {w}", file=sys.stderr)
+        tk = Ticker(round(h * 1e9))
+        tk.start()
+        i = 0
+        clock = time.monotonic_ns
+        while not stop.is_set() and i < n_max:
+            tk.wait()
+            k = tk.k
+            view.begin = k
+            t0 = clock()
+            ref.sample(k * h, qr, vr, ar)
+            ctrl.step(qr, v0, qr, vr, ar)
+            r = rec[0]
+            r["tick"], r["t"], r["q"], r["q_ref"], r["v_ref"], r["a_ref"] = k, k * h, qr, qr, vr, ar
+            t1 = clock()
+            view.end = k
+            work[i] = t1 - t0
+            on_time[i] = t1 < tk.deadline_ns + tk.period_ns
+            i += 1
+            tk.finish()
+        marks["end"] = i
+
+    th = threading.Thread(target=loop, daemon=True)
+    import gc
+    gc.collect()
+    gc.freeze()
+    th.start()
+    time.sleep(0.5)
+    marks["quiet0"] = int(np.count_nonzero(work))
+    time.sleep(args.seconds)
+    marks["quiet1"] = int(np.count_nonzero(work))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, path, str(args.seconds)], env=env,
+                                    stdout=subprocess.PIPE, text=True) for role in ("subscribe", "stream", "state")}
+    time.sleep(1.0)                      # the clients' imports
+    marks["busy0"] = int(np.count_nonzero(work))
+    outs = {role: p.communicate()[0] for role, p in procs.items()}
+    marks["busy1"] = int(np.count_nonzero(work))
+    stop.set()
+    th.join()
+    srv.close()
+
+    import json
+    st = json.loads(outs["state"].strip().splitlines()[-1])
+    print(f"command port bench: h = {h * 1e3:g} ms, law {ctrl.law_name}, {args.seconds:g} s per phase, "
+          f"switch interval {switch * 1e6:g} us "
+          f"(python {sys.version.split()[0]}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f})")
+    print(f"state round trip: median {st['median_us']:.0f} us, p99 {st['p99_us']:.0f} us over {st['n']} calls "
+          "(goal: 200 / 1000)")
+    print(f"move_to request to its first tick: {st['move_to_ticks']} ticks (goal <= 2 after the tick read)")
+    print(f"clients: {outs['subscribe'].strip()} {outs['stream'].strip()}")
+    print("| phase | ticks | tick's own work median us | p99 us | ticks on time % |")
+    print("|---|---:|---:|---:|---:|")
+    for name, a, b in (("quiet", "quiet0", "quiet1"), ("50 Hz subscriber + 100 Hz stream + state poller",
+                                                        "busy0", "busy1")):
+        w = work[marks[a]:marks[b]] / 1000.0
+        ok = on_time[marks[a]:marks[b]]
+        print(f"| {name} | {len(w)} | {np.median(w):.1f} | {np.percentile(w, 99):.1f} | {100 * ok.mean():.2f} |")
+
+
+if __name__ == "__main__":
+    main()
