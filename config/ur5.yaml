@@ -159,3 +159,13 @@ log:                         # the cycle log (MCAP); every key optional, these a
   #   max_total_mb: 20000      # 20 GB: about 22 h of compact 1 kHz logs
   #   max_age_s: 2592000       # 30 days
   #   min_free_mb: 2000        # keep 2 GB for the rest of the system
+
+control:                     # the command port (docs/command-port.md); every key optional, these are the defaults
+  socket: null               # Unix socket path (null: no port unless `run --control PATH` or systemd passes one)
+  operators: []              # who may move, reset, change gains, shut down: uid:N, gid:N, user:NAME, group:NAME
+                             #   (SO_PEERCRED of the client); empty: the daemon's own uid. Anyone may read state.
+  on_disconnect: hold        # the motion lease holder left: hold (stop within the limits) or finish its motion
+  stream_timeout_ms: 100     # ms, stream's deadman: no new setpoint this long -> decelerate and hold
+  max_velocity: 1.0          # rad/s, the most a motion may use (per joint, or one for all)
+  max_acceleration: 4.0      # rad/s²
+  max_jerk: 40.0             # rad/s³

@@ -35,7 +35,7 @@ def test_rosbags_decodes_every_message(sim_log):
     with highlevel.AnyReader([sim_log]) as reader:
         conns = {c.topic: c for c in reader.connections}
         assert set(conns) == {"/stoftsmc/cycle", "/stoftsmc/block", "/stoftsmc/config", "/stoftsmc/events",
-                              "/rosout", "/joint_states"}
+                              "/rosout", "/joint_states", "/stoftsmc/commands"}
         assert conns["/stoftsmc/config"].ext.offered_qos_profiles[0].durability.name == "TRANSIENT_LOCAL"
         for conn, _, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)

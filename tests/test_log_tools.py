@@ -23,7 +23,7 @@ from .test_daemon_e2e import E2E_H, daemon_config, run_pair
 REPO = Path(__file__).resolve().parents[1]
 LAYOUTS = REPO / "layouts"
 ROS_TOPICS = {"/stoftsmc/cycle", "/stoftsmc/block", "/stoftsmc/config", "/stoftsmc/events", "/rosout",
-              "/joint_states"}
+              "/joint_states", "/stoftsmc/commands"}
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,8 @@ def test_mcap_ros2_support_decodes_every_message_of_a_daemon_log(daemon_log):
             elif channel.topic == "/stoftsmc/cycle":
                 at = int(np.searchsorted(run.views["tick"], msg.tick))
                 assert list(msg.tau) == list(run.views["tau"][at])
-    assert seen == ROS_TOPICS and blocks == len(run.cycles["tick"])
+    # a run without a command port logs no command: that channel is registered but empty
+    assert seen == ROS_TOPICS - {"/stoftsmc/commands"} and blocks == len(run.cycles["tick"])
 
 
 # ---------------------------------------------------------------------- layouts

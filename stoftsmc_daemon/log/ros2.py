@@ -9,6 +9,8 @@ rosbag2 tools, ``rosbags`` and ``mcap-ros2-support`` decode every message:
   offered ``transient_local`` (latched); the same JSON is the file's MCAP Metadata ``stoftsmc``;
 - ``/stoftsmc/events`` ``std_msgs/msg/String``: each event as JSON text (the reader's source);
 - ``/rosout`` ``rcl_interfaces/msg/Log``: the same events for ROS tools (name ``stoftsmc.<kind>``);
+- ``/stoftsmc/commands`` ``std_msgs/msg/String``: the command port's requests (the events of kind
+  ``command``, docs/command-port.md) as JSON text;
 - ``/joint_states`` ``sensor_msgs/msg/JointState`` with the URDF's joint names (Foxglove's 3D panel),
   on the ticks written to ``/stoftsmc/cycle``.
 """
