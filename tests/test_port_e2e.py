@@ -21,7 +21,7 @@ from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.port.client import Client, RemoteError
 from stoftsmc_daemon.port.protocol import INVALID_PARAMS, INVALID_REQUEST, METHOD_NOT_FOUND, OUTSIDE_LIMITS, PARSE_ERROR
 
-from .test_daemon_e2e import REPO, START_TIMEOUT, Sim, _cli, _env, daemon_config
+from .test_daemon_e2e import REPO, SLOW_GUEST_HOLD, START_TIMEOUT, Sim, _cli, _env, daemon_config
 
 pytestmark = pytest.mark.slow
 DEG = math.pi / 180.0
@@ -30,7 +30,9 @@ DEG = math.pi / 180.0
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("port")
-    cfg = daemon_config(tmp)
+    # PD + exact gravity: these tests are about the port; the sliding-mode laws' tracking under a
+    # loaded host's overruns is test_daemon_e2e's subject (they faulted on joint 6 overspeed here)
+    cfg = daemon_config(tmp, **SLOW_GUEST_HOLD)
     sock = str(tmp / "arm.sock")
     sim = Sim(cfg)
     proc = subprocess.Popen(_cli("run", "--config", cfg, "--log-dir", tmp / "logs", "--control", sock),
@@ -84,13 +86,20 @@ def test_move_to_reaches_its_target_and_holds(daemon):
         m = c.call("move_to", q=target.tolist())
         assert m["ticks_to_start"] <= 64
         _settle(c, m["motion_id"])
-        time.sleep(0.5)
-        s = c.call("state")
+        t0 = time.monotonic()
+        while True:                      # the arm settles on the held target
+            s = c.call("state")
+            err = np.abs(np.array(s["q"]) - target).max()
+            if err < 0.01 * DEG or time.monotonic() - t0 > 10.0:
+                break
+            time.sleep(0.05)
+        print(f"move_to: |q - target| max {err / DEG:.5f} deg {time.monotonic() - t0:.2f} s after the motion's end")
         assert s["mode"] == "HOLDING"
         np.testing.assert_allclose(s["q_ref"], target, rtol=0, atol=1e-12)
-        err = np.abs(np.array(s["q"]) - target).max()
-        print(f"move_to: |q - target| max {err / DEG:.5f} deg after 0.5 s holding")
         assert err < 0.01 * DEG
+        time.sleep(0.5)
+        s = c.call("state")
+        assert np.abs(np.array(s["q"]) - target).max() < 0.01 * DEG     # and holds it
 
 
 def test_move_to_mid_follow_replaces_it(daemon):
