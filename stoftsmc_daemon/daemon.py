@@ -154,6 +154,12 @@ class Daemon:
             for w in rep.warnings:
                 log.warning("stoftsmc run: warning: %s", w)
                 logger.event("warning", "realtime", w, tick=0, t=0.0)
+            if self.control is not None:      # socket bound and planner warm before the drives' timers run
+                from .port.attach import Port
+                self.port = Port(cfg, model, logger, safety, ctrl.law_name,
+                                 None if self.control == "(systemd)" else self.control)
+                for w in self.port.warnings:
+                    logger.event("warning", "control", w, tick=0, t=0.0)
             freeze_gc()
             master = self.master_factory(cfg.bus, cfg.h)
             master.open()
@@ -166,13 +172,8 @@ class Daemon:
                 release = max(cfg.bus.brake.ticks(cfg.h)[1])
                 q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
                 ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
-                if self.control is not None:
-                    from .port.attach import Port
-                    self.port = Port(cfg, model, ref, logger, safety, ctrl.law_name,
-                                     None if self.control == "(systemd)" else self.control)
-                    ref = self.port.ref
-                    for w in self.port.warnings:
-                        logger.event("warning", "control", w, tick=0, t=0.0)
+                if self.port is not None:
+                    ref = self.port.attach(ref)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
                 brakes = "brakes open" if self._signal is None else "brakes opening (signal)"

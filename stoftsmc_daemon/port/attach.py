@@ -10,17 +10,21 @@ re-runs those ticks bit for bit.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import os
 import sys
 
 import numpy as np
 
+from ..errors import InputError
 from .config import resolve_operators
 from .handover import LiveReference
 from .lease import Lease
 from .methods import Methods
 from .planner import Planner
+from .protocol import PortError
 from .server import Server, listen_socket
 from .view import LoopView
 
@@ -43,39 +47,59 @@ def _summary(params: dict) -> dict:
 class Port:
     """The running port: ``ref`` is what the loop samples; ``view`` what the loop updates."""
 
-    def __init__(self, cfg, model, ref0, logger, safety, law: str, path: str | None):
+    def __init__(self, cfg, model, logger, safety, law: str, path: str | None):
+        """[start-up, before the drives are configured] Bind the socket, build the planner, warm its kernels."""
         c = cfg.control
         r = cfg.robot
         lower = r.soft_lower if r.soft_lower is not None else model.lower
         upper = r.soft_upper if r.soft_upper is not None else model.upper
-        self.ref = LiveReference(ref0, cfg.h)
+        self.cfg = cfg
         self.view = LoopView(logger.record, safety, law, cfg.controller.gains, logger.event)
         self.planner = Planner(lower, upper, c.max_velocity, c.max_acceleration, c.max_jerk, model.joint_names, cfg.h)
         uids, gids, self.warnings = resolve_operators(list(c.operators))
         self.lease = Lease(uids, gids)
-        self.methods = Methods(self.view, self.ref, self.planner, self.lease,
-                               stream_timeout_s=c.stream_timeout_ms / 1000.0, on_disconnect=c.on_disconnect,
-                               gain_sets=list(cfg.gain_sets))
-        listener, unlink = listen_socket(path)
-        self.server = Server(listener, self.methods, self._log_command, unlink=unlink)
+        self._warm(0.5 * (self.planner.lower + self.planner.upper))
+        try:
+            self.listener, self.unlink = listen_socket(path)
+        except (OSError, PortError) as exc:
+            raise InputError(f"--control / control.socket {path}: cannot serve the command port "
+                             f"({getattr(exc, 'strerror', None) or exc})") from None
+        self.ref: LiveReference | None = None
+        self.server: Server | None = None
         self._old_switch = sys.getswitchinterval()
 
+    def attach(self, ref0) -> LiveReference:
+        """[start-up, once the pose is measured] The reference the loop samples: ``ref0``, then the port's motions."""
+        c = self.cfg.control
+        self.ref = LiveReference(ref0, self.cfg.h)
+        self.methods = Methods(self.view, self.ref, self.planner, self.lease,
+                               stream_timeout_s=c.stream_timeout_ms / 1000.0, on_disconnect=c.on_disconnect,
+                               gain_sets=list(self.cfg.gain_sets))
+        self.server = Server(self.listener, self.methods, self._log_command, unlink=self.unlink)
+        return self.ref
+
     def start(self) -> Port:
-        self._warm()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self.server.start()
+        if self.server is not None:
+            self.server.start()
         return self
 
-    def _warm(self) -> None:
-        """Compile and call every kernel the port uses once, before the loop (numba, ruckig)."""
-        q0 = self.ref.q0
+    def _warm(self, q0: np.ndarray) -> None:
+        """Load every kernel the port uses (numba, ruckig) now, not between the drives' enable and the loop."""
         z = np.zeros_like(q0)
         self.planner.move_to((q0, z, z), q0)
         self.planner.stream((q0, z, z), q0, z, 0.1)
         self.planner.follow((q0, z, z), [{"t": 1.0, "q": q0}])
+        ref = LiveReference(_Rest(q0), self.cfg.h)
+        m = self.planner.stop((q0, z, z)).started(1, 0, self.cfg.h)
+        ref.slot.post(m)
+        qr, vr, ar = z.copy(), z.copy(), z.copy()
+        for k in range(3):
+            ref.sample(k * self.cfg.h, qr, vr, ar)
 
     def _log_command(self, peer, method, params, result, error) -> None:
-        tick = result.get("k_start", self.ref.k) if isinstance(result, dict) else self.ref.k
+        k = self.ref.k if self.ref is not None else 0
+        tick = result.get("k_start", k) if isinstance(result, dict) else k
         outcome = ({"error": {"code": error.code, "message": error.message[:300]}} if error is not None
                    else {"result": result if len(json.dumps(result, default=str)) <= 300 else "..."})
         data = {"uid": peer.uid, "pid": peer.pid, "conn": peer.conn_id, "method": method,
@@ -85,5 +109,23 @@ class Port:
         self.view.event("warning" if error is not None else "info", "command", text, max(0, int(tick)), data)
 
     def close(self) -> None:
-        self.server.close()
+        if self.server is not None:
+            self.server.close()
+        else:
+            self.listener.close()
+            if self.unlink:
+                with contextlib.suppress(OSError):
+                    os.unlink(self.unlink)
         sys.setswitchinterval(self._old_switch)
+
+
+class _Rest:
+    """A stand-in initial reference for the warm-up: at rest at q0."""
+
+    def __init__(self, q0):
+        self.q0 = q0
+
+    def sample(self, t, q, v, a):
+        q[:] = self.q0
+        v[:] = 0.0
+        a[:] = 0.0
