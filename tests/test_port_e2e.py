@@ -21,18 +21,22 @@ from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.port.client import Client, RemoteError
 from stoftsmc_daemon.port.protocol import INVALID_PARAMS, INVALID_REQUEST, METHOD_NOT_FOUND, OUTSIDE_LIMITS, PARSE_ERROR
 
-from .test_daemon_e2e import REPO, SLOW_GUEST_HOLD, START_TIMEOUT, Sim, _cli, _env, daemon_config
+from .test_daemon_e2e import E2E_H, REPO, START_TIMEOUT, Sim, _cli, _env, daemon_config
 
 pytestmark = pytest.mark.slow
 DEG = math.pi / 180.0
+VMAX, AMAX, JMAX = 0.5, 1.0, 10.0          # control.max_* of these runs
 
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("port")
-    # PD + exact gravity: these tests are about the port; the sliding-mode laws' tracking under a
-    # loaded host's overruns is test_daemon_e2e's subject (they faulted on joint 6 overspeed here)
-    cfg = daemon_config(tmp, **SLOW_GUEST_HOLD)
+    # The rigid undelayed plant of daemon_config with the undelayed law (the delay-compensated one
+    # diverged on joint 6 holding at 4 ms here), and gentle motion limits: a loaded host's skipped
+    # ticks under a 4 rad/s² motion sent the wrist's law into overspeed at 1 ms.
+    cfg = daemon_config(tmp, **{"controller.law": "sto-ftsmc", "controller.actuation_delay_ticks": 0,
+                                "control.max_velocity": VMAX, "control.max_acceleration": AMAX,
+                                "control.max_jerk": JMAX})
     sock = str(tmp / "arm.sock")
     sim = Sim(cfg)
     proc = subprocess.Popen(_cli("run", "--config", cfg, "--log-dir", tmp / "logs", "--control", sock),
@@ -44,7 +48,7 @@ def daemon(tmp_path_factory):
         try:
             with Client(sock, timeout=5) as c:
                 state = c.call("state")
-                if state.get("tick", -1) > 500:     # past the start-up transient
+                if state.get("tick", -1) > 0.5 / E2E_H:     # past the start-up transient
                     break
         except (OSError, RemoteError):
             pass
@@ -54,7 +58,7 @@ def daemon(tmp_path_factory):
         out, err = proc.communicate()
         sim.stop()
         pytest.fail(f"daemon with --control did not come up: {out}\n{err}")
-    info = {"sock": sock, "proc": proc, "tmp": tmp, "sim": sim, "h": 0.001}
+    info = {"sock": sock, "proc": proc, "tmp": tmp, "sim": sim, "h": E2E_H}
     yield info
     if proc.poll() is None:
         proc.kill()
@@ -74,7 +78,7 @@ def test_hello_and_state(daemon):
     with Client(daemon["sock"]) as c:
         h = c.call("hello")
         assert h["protocol"] == 1 and len(h["joints"]) == 6 and h["operator"] is True
-        assert len(h["limits"]["lower"]) == 6 and h["limits"]["velocity"] == [1.0] * 6
+        assert len(h["limits"]["lower"]) == 6 and h["limits"]["velocity"] == [VMAX] * 6
         s = c.call("state")
         assert s["state"] == "RUN" and s["mode"] == "HOLDING" and s["fault"] is None and len(s["q"]) == 6
 
@@ -82,7 +86,7 @@ def test_hello_and_state(daemon):
 def test_move_to_reaches_its_target_and_holds(daemon):
     with Client(daemon["sock"]) as c:
         q0 = np.array(c.call("state")["q_ref"])
-        target = q0 + np.array([0.2, -0.15, 0.1, 0.2, -0.2, 0.3])
+        target = q0 + np.array([0.2, -0.15, 0.1, 0.2, -0.2, 0.2])
         m = c.call("move_to", q=target.tolist())
         assert m["ticks_to_start"] <= 64
         _settle(c, m["motion_id"])
@@ -105,9 +109,9 @@ def test_move_to_reaches_its_target_and_holds(daemon):
 def test_move_to_mid_follow_replaces_it(daemon):
     with Client(daemon["sock"]) as c:
         q0 = np.array(c.call("state")["q_ref"])
-        pts = [{"t": 1.5, "q": (q0 + 0.3).tolist()}, {"t": 3.0, "q": q0.tolist()}]
+        pts = [{"t": 2.5, "q": (q0 + 0.2).tolist()}, {"t": 5.0, "q": q0.tolist()}]
         f = c.call("follow", points=pts)
-        time.sleep(0.8)
+        time.sleep(1.2)
         target = q0 - 0.1
         m = c.call("move_to", q=target.tolist())
         assert m["k_start"] > f["k_start"]
@@ -121,15 +125,20 @@ def test_move_to_mid_follow_replaces_it(daemon):
 def test_stream_stopped_decelerates_and_holds(daemon):
     with Client(daemon["sock"]) as c:
         q = np.array(c.call("state")["q_ref"])
-        v = np.array([0.3, 0, 0, 0, 0, -0.3])
-        last = None
+        v = np.array([0.2, 0, 0, 0, 0, -0.2])
+        last, refused = None, 0
         for _ in range(40):                        # 100 Hz for 0.4 s, then the client goes silent
             q = q + v * 0.01
-            last = c.call("stream", q=q.tolist(), v=v.tolist())
+            try:
+                last = c.call("stream", q=q.tolist(), v=v.tolist())
+            except RemoteError as exc:             # ruckig found no profile for that one: the last one stands
+                assert exc.code == OUTSIDE_LIMITS and "no jerk-limited motion" in exc.message
+                refused += 1
             time.sleep(0.01)
-        assert last is not None
-        # timeout 0.1 s plus the stop from at most 1 rad/s at 4 rad/s² with 40 rad/s³ jerk phases
-        bound = 0.1 + 1.0 / 4.0 + 2 * 4.0 / 40.0
+        print(f"stream: {40 - refused} setpoints taken, {refused} refused")
+        assert last is not None and refused <= 4
+        # timeout 0.1 s plus the stop from at most VMAX at AMAX with its jerk phases
+        bound = 0.1 + VMAX / AMAX + 2 * AMAX / JMAX
         time.sleep(bound + 0.2)
         s1 = c.call("state")
         time.sleep(0.2)
@@ -238,7 +247,7 @@ def test_shutdown_then_the_log(daemon):
     files = [line.split("log: ", 1)[1] for line in out.splitlines() if line.startswith("log: ")]
     run = read_log(files)
     c, h = run.cycles, daemon["h"]
-    jmax, amax = 40.0, 4.0
+    jmax, amax = JMAX, AMAX
     da = np.abs(np.diff(c["a_ref"], axis=0)).max(axis=1)
     dv = np.abs(np.diff(c["v_ref"], axis=0)).max()
     print(f"log: {len(c['tick'])} ticks, max |Δa_ref| {da.max():.4g} rad/s² per tick (jerk limit x h = {jmax * h})")

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from . import motion as M
 from .protocol import OUTSIDE_LIMITS, PortError
@@ -89,7 +89,11 @@ class Planner:
             inp.target_velocity = target_v.tolist()
         inp.target_acceleration = [0.0] * self.n
         traj = Trajectory(self.n)
-        res = self._otg.calculate(inp, traj)
+        try:
+            res = self._otg.calculate(inp, traj)
+        except RuckigError as exc:       # ruckig's own numerical failures (rare, near-degenerate inputs)
+            line = next((x for x in str(exc).splitlines() if x.strip()), "ruckig error")
+            raise PlanError(f"no jerk-limited motion found to the target ({line.strip()[:120]})") from None
         if res not in (Result.Working, Result.Finished):
             raise PlanError(f"no motion within the limits reaches the target (ruckig: {res.name})")
         return M.from_ruckig(traj, "move_to")
