@@ -14,6 +14,7 @@ sit next to the code owning them, and formats errors:
                 the protocol's own module, e.g. ``cia402_config``)
 ``safety``      :mod:`stoftsmc_daemon.safety`
 ``control``     :mod:`stoftsmc_daemon.port.config` (the command port)
+``telemetry``   :mod:`stoftsmc_daemon.telemetry` (live Foxglove view)
 ==============  ===================================================
 
 Every problem of a file is reported at once, one line per problem starting with
@@ -56,6 +57,7 @@ from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfi
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
 from .schema import N_JOINTS, Number, Section, error_lines, fail, to_number  # noqa: F401
+from .telemetry import TelemetrySection
 
 INTEGRATORS = ("continuous", "discrete")
 
@@ -81,6 +83,7 @@ class Config:
     raw: dict
     log: LogSection = dataclasses.field(default_factory=LogSection)   # the ``log:`` section
     control: ControlSection = dataclasses.field(default_factory=ControlSection)   # the command port
+    telemetry: TelemetrySection = dataclasses.field(default_factory=TelemetrySection)   # live view
 
     def gains(self, name: str | None = None) -> GainSet:
         name = name or self.controller.gains
@@ -137,6 +140,7 @@ def _build_model() -> type[BaseModel]:
         safety=(SafetyConfig, SafetyConfig()),
         log=(LogSection, LogSection()),
         control=(ControlSection, ControlSection()),
+        telemetry=(TelemetrySection, TelemetrySection()),
     )
 
 
@@ -172,7 +176,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
         raise ConfigError("\n".join(error_lines(exc, model))) from None
     gain_sets = {name: GainSet.from_model(name, m) for name, m in top.gains.items()}
     return Config(source, top.h, top.seed, top.robot, top.controller, gain_sets, top.plant, dict(top.cases),
-                  top.bus, top.safety, data, top.log, control=top.control)
+                  top.bus, top.safety, data, top.log, control=top.control, telemetry=top.telemetry)
 
 
 def _read_yaml(path: Path) -> Any:

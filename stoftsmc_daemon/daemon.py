@@ -108,6 +108,8 @@ class Daemon:
         self.control = control or cfg.control.socket or (
             "(systemd)" if os.environ.get("LISTEN_PID") == str(os.getpid()) else None)
         self.port = None
+        self.view = None            # the port's and the live view's copy of each tick (port/view.py)
+        self.foxglove = None
 
     # ------------------------------------------------------------------ signals
     def _on_signal(self, signum, _frame) -> None:
@@ -154,10 +156,16 @@ class Daemon:
             for w in rep.warnings:
                 log.warning("stoftsmc run: warning: %s", w)
                 logger.event("warning", "realtime", w, tick=0, t=0.0)
+            if self.control is not None or cfg.telemetry.foxglove is not None:
+                from .port.view import LoopView
+                self.view = LoopView(logger.record, safety, ctrl.law_name, cfg.controller.gains, logger.event)
+            if cfg.telemetry.foxglove is not None:     # the live view: its own thread, fed by the view
+                from .telemetry import Foxglove, tee_events
+                self.foxglove = Foxglove(cfg.telemetry.foxglove, self.view, model.joint_names)
+                tee_events(logger, self.foxglove)
             if self.control is not None:      # socket bound and planner warm before the drives' timers run
                 from .port.attach import Port
-                self.port = Port(cfg, model, logger, safety, ctrl.law_name,
-                                 None if self.control == "(systemd)" else self.control)
+                self.port = Port(cfg, model, self.view, None if self.control == "(systemd)" else self.control)
                 for w in self.port.warnings:
                     logger.event("warning", "control", w, tick=0, t=0.0)
             freeze_gc()
@@ -184,6 +192,8 @@ class Daemon:
                 master.set_cyclic(True)       # from here sync() heartbeats: no other thread in the loop
                 if self.port is not None:
                     self.port.start()
+                if self.foxglove is not None:
+                    self.foxglove.start()
                 try:
                     self._loop(master, ctrl, ref, safety, logger, notifier)
                 finally:
@@ -202,6 +212,8 @@ class Daemon:
             notifier.stopping()
             if self.port is not None:
                 self.port.close()
+            if self.foxglove is not None:
+                self.foxglove.close()
             self._shut_down(master, fault is not None)
             if pm_qos is not None:
                 os.close(pm_qos)          # the request ends with the run
@@ -288,7 +300,7 @@ class Daemon:
         logged = len(safety.history)
         tk = Ticker(period_ns)
         self.ticker = tk
-        view = self.port.view if self.port is not None else None
+        view = self.view
         if view is not None:
             view.ticker = tk
         tk.start()
@@ -303,7 +315,7 @@ class Daemon:
                 status = log_health(tk.wake_ns)
                 if status in STOP_STATUSES:
                     safety.request_stop(logger.health_reason(status), k)
-                elif view is not None and view.stop_request is not None:
+                elif view is not None and view.stop_request is not None:   # the port's shutdown
                     safety.request_stop(view.stop_request, k)
             if view is not None:
                 view.begin = k          # the port's snapshot is a copy taken while begin == end

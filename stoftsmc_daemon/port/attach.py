@@ -47,14 +47,14 @@ def _summary(params: dict) -> dict:
 class Port:
     """The running port: ``ref`` is what the loop samples; ``view`` what the loop updates."""
 
-    def __init__(self, cfg, model, logger, safety, law: str, path: str | None):
+    def __init__(self, cfg, model, view: LoopView, path: str | None):
         """[start-up, before the drives are configured] Bind the socket, build the planner, warm its kernels."""
         c = cfg.control
         r = cfg.robot
         lower = r.soft_lower if r.soft_lower is not None else model.lower
         upper = r.soft_upper if r.soft_upper is not None else model.upper
         self.cfg = cfg
-        self.view = LoopView(logger.record, safety, law, cfg.controller.gains, logger.event)
+        self.view = view
         self.planner = Planner(lower, upper, c.max_velocity, c.max_acceleration, c.max_jerk, model.joint_names, cfg.h)
         uids, gids, self.warnings = resolve_operators(list(c.operators))
         self.lease = Lease(uids, gids)

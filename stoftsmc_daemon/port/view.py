@@ -29,17 +29,22 @@ class LoopView:
     def event(self, level: str, kind: str, reason: str, tick: int, data: dict) -> None:
         self._event(level, kind, reason, tick, data=data)
 
-    def snapshot(self) -> dict | None:
-        """The last finished tick's record as plain numbers, or None before the first."""
+    def record_copy(self):
+        """A copy of the last finished tick's record (shape (1,)), or None before the first."""
         for _ in range(20):
             e = self.end
             if e < 0:
                 return None
             rec = self.record.copy()
             if self.begin == e:
-                break
+                return rec
             time.sleep(0.0002)        # a tick is being written: let it finish
-        else:
+        return None
+
+    def snapshot(self) -> dict | None:
+        """The last finished tick's record as plain numbers, or None before the first."""
+        rec = self.record_copy()
+        if rec is None:
             return None
         r = rec[0]
         tk = self.ticker
