@@ -169,3 +169,7 @@ control:                     # the command port (docs/command-port.md); every ke
   max_velocity: 1.0          # rad/s, the most a motion may use (per joint, or one for all)
   max_acceleration: 4.0      # rad/s²
   max_jerk: 40.0             # rad/s³
+
+telemetry:                   # live view (extra telemetry: foxglove-sdk); off unless foxglove is set
+  foxglove: null             # e.g. {host: 127.0.0.1, port: 8765, rate_hz: 50}: a Foxglove WebSocket server with
+                             #   /joint_states, /stoftsmc/cycle (at rate_hz), /stoftsmc/events, /rosout

@@ -36,7 +36,9 @@ def daemon(tmp_path_factory):
     # ticks under a 4 rad/s² motion sent the wrist's law into overspeed at 1 ms.
     cfg = daemon_config(tmp, **{"controller.law": "sto-ftsmc", "controller.actuation_delay_ticks": 0,
                                 "control.max_velocity": VMAX, "control.max_acceleration": AMAX,
-                                "control.max_jerk": JMAX})
+                                "control.max_jerk": JMAX,
+                                # the live Foxglove view on too (any free port): the port's runs with it
+                                "telemetry.foxglove": {"host": "127.0.0.1", "port": 0, "rate_hz": 50}})
     sock = str(tmp / "arm.sock")
     sim = Sim(cfg)
     proc = subprocess.Popen(_cli("run", "--config", cfg, "--log-dir", tmp / "logs", "--control", sock),
