@@ -288,7 +288,8 @@ class Daemon:
 
     # ------------------------------------------------------------------ the tick loop [RT]
     def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:
-        """[RT] Wake at each deadline, turn signals and the duration into stop requests, run the tick."""
+        """[RT] Wake at each deadline, turn the request sources (signal, duration, log health, the command
+        port's shutdown) into a stop request, run the tick."""
         cfg, rep = self.cfg, self.report
         h = cfg.h
         period_ns = int(round(h * 1e9))
@@ -303,20 +304,32 @@ class Daemon:
         view = self.view
         if view is not None:
             view.ticker = tk
+        # Request sources, polled in this order at the start of each RUN tick; each returns None
+        # (allocating nothing) or the reason for a controlled stop.
+        def signalled(k: int, now: int) -> str | None:
+            sig = self._signal
+            return None if sig is None else f"{signal.Signals(sig).name} received: controlled stop"
+
+        def duration_reached(k: int, now: int) -> str | None:
+            return None if end_tick is None or k < end_tick else f"duration {self.duration:g} s reached: controlled stop"
+
+        def log_trouble(k: int, now: int) -> str | None:
+            status = log_health(now)
+            return logger.health_reason(status) if status in STOP_STATUSES else None
+
+        sources = [signalled, duration_reached, log_trouble]
+        if view is not None:
+            sources.append(lambda k, now: view.stop_request)      # the command port's shutdown
         tk.start()
         while True:
             tk.wait()
             k = tk.k
-            if self._signal is not None and safety.state == State.RUN:
-                safety.request_stop(f"{signal.Signals(self._signal).name} received: controlled stop", k)
-            elif end_tick is not None and k >= end_tick and safety.state == State.RUN:
-                safety.request_stop(f"duration {self.duration:g} s reached: controlled stop", k)
-            elif safety.state == State.RUN:
-                status = log_health(tk.wake_ns)
-                if status in STOP_STATUSES:
-                    safety.request_stop(logger.health_reason(status), k)
-                elif view is not None and view.stop_request is not None:   # the port's shutdown
-                    safety.request_stop(view.stop_request, k)
+            if safety.state == State.RUN:
+                for source in sources:
+                    why = source(k, tk.wake_ns)
+                    if why is not None:
+                        safety.request_stop(why, k)
+                        break
             if view is not None:
                 view.begin = k          # the port's snapshot is a copy taken while begin == end
             st = tick.run(k, tk)
