@@ -6,7 +6,8 @@ the port's server thread on a Unix socket. Phases of ``--seconds`` each:
 
 1. ``quiet``: no client;
 2. ``clients``: in other processes, a 50 Hz ``subscribe`` client, a 100 Hz ``stream`` client
-   (operator, small setpoints around the pose) and a ``state`` poller timing its round trips.
+   (operator, small setpoints around the pose), a ``state`` poller timing its round trips, and a
+   Foxglove WebSocket client on the live view (50 Hz, when the extra ``telemetry`` is installed).
 
 Printed: the state round trip (median / p99), the ticks from a ``move_to`` request to its first
 tick, and per phase the tick's own work (median / p99) and the ticks on time (work ended before
@@ -36,7 +37,7 @@ import sys, time, json
 import numpy as np
 from stoftsmc_daemon.port.client import Client
 role, path, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
-c = Client(path)
+c = None if role == "foxglove" else Client(path)
 end = time.monotonic() + seconds
 if role == "subscribe":
     c.call("subscribe", rate_hz=50)
@@ -56,6 +57,26 @@ elif role == "stream":
         time.sleep(0.01)
     c.call("release")
     print(json.dumps({"setpoints": n, "refused": refused}))
+elif role == "foxglove":
+    import asyncio, websockets
+    async def main():
+        async with websockets.connect(path, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
+            chans = {}
+            while "/joint_states" not in chans:
+                m = json.loads(await ws.recv())
+                if m.get("op") == "advertise":
+                    chans.update({c["topic"]: c["id"] for c in m["channels"]})
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": chans[t]}
+                          for i, t in enumerate(("/joint_states", "/stoftsmc/cycle"))]}))
+            n = 0
+            while time.monotonic() < end:
+                try:
+                    msg = await asyncio.wait_for(ws.recv(), 1.0)
+                except asyncio.TimeoutError:
+                    continue
+                n += isinstance(msg, bytes)
+            return n
+    print(json.dumps({"foxglove_messages": asyncio.run(main())}))
 else:
     rt = []
     while time.monotonic() < end:
@@ -121,6 +142,12 @@ def main() -> None:
     path = os.path.join(tempfile.mkdtemp(), "bench.sock")
     listener, unlink = listen_socket(path)
     srv = Server(listener, methods, lambda *a: None, unlink=unlink)
+    fox = None
+    try:
+        from stoftsmc_daemon.telemetry import Foxglove, FoxgloveSection
+        fox = Foxglove(FoxgloveSection(port=0, rate_hz=50), view, model.joint_names).start()
+    except Exception as exc:             # the extra is missing: bench without it
+        print(f"note: no Foxglove server ({exc})", file=sys.stderr)
     switch = SWITCH_INTERVAL_S if args.switch_interval is None else args.switch_interval
     sys.setswitchinterval(switch)
     srv.start()
@@ -168,8 +195,11 @@ def main() -> None:
     time.sleep(args.seconds)
     marks["quiet1"] = int(np.count_nonzero(work))
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, path, str(args.seconds)], env=env,
-                                    stdout=subprocess.PIPE, text=True) for role in ("subscribe", "stream", "state")}
+    roles = {"subscribe": path, "stream": path, "state": path}
+    if fox is not None:
+        roles["foxglove"] = f"ws://127.0.0.1:{fox.port}"
+    procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, where, str(args.seconds)], env=env,
+                                    stdout=subprocess.PIPE, text=True) for role, where in roles.items()}
     time.sleep(1.0)                      # the clients' imports
     marks["busy0"] = int(np.count_nonzero(work))
     outs = {role: p.communicate()[0] for role, p in procs.items()}
@@ -177,6 +207,8 @@ def main() -> None:
     stop.set()
     th.join()
     srv.close()
+    if fox is not None:
+        fox.close()
 
     import json
     st = json.loads(outs["state"].strip().splitlines()[-1])
@@ -186,11 +218,32 @@ def main() -> None:
     print(f"state round trip: median {st['median_us']:.0f} us, p99 {st['p99_us']:.0f} us over {st['n']} calls "
           "(goal: 200 / 1000)")
     print(f"move_to request to its first tick: {st['move_to_ticks']} ticks (goal <= 2 after the tick read)")
-    print(f"clients: {outs['subscribe'].strip()} {outs['stream'].strip()}")
+    print(f"clients: {' '.join(o.strip() for r, o in outs.items() if r != 'state')}")
+    print("\nper-tick reference sample, this process, 20000 calls each (us, median / p99):")
+    from stoftsmc_daemon.reference import TimedWaypoints
+    qa, va, aa = np.zeros(6), np.zeros(6), np.zeros(6)
+    live_idle = LiveReference(Hold(q0), h)
+    live_move = LiveReference(Hold(q0), h)
+    live_move.active = pl.move_to((q0, z, z), q0 + 0.5).started(1, 0, h)
+    live_follow = LiveReference(Hold(q0), h)
+    pts = [{"t": 2.0 * (i + 1), "q": q0 + 0.05 * ((-1) ** i)} for i in range(50)] + [{"t": 102.0, "q": q0}]
+    live_follow.active = pl.follow((q0, z, z), pts).started(2, 0, h)
+    for name, r in (("Hold (no port)", Hold(q0)),
+                    ("TimedWaypoints, 51 points (no port)", TimedWaypoints(q0, [p["t"] for p in pts],
+                                                                           [p["q"] for p in pts])),
+                    ("LiveReference, initial hold", live_idle), ("LiveReference, move_to in force", live_move),
+                    ("LiveReference, follow of 51 points", live_follow)):
+        tt = np.empty(20000)
+        for i in range(20000):
+            t0 = time.perf_counter_ns()
+            r.sample(i * h, qa, va, aa)
+            tt[i] = time.perf_counter_ns() - t0
+        print(f"  {name:40s} {np.median(tt) / 1000:6.2f} / {np.percentile(tt, 99) / 1000:6.2f}")
+    print()
     print("| phase | ticks | tick's own work median us | p99 us | ticks on time % |")
     print("|---|---:|---:|---:|---:|")
-    for name, a, b in (("quiet", "quiet0", "quiet1"), ("50 Hz subscriber + 100 Hz stream + state poller",
-                                                        "busy0", "busy1")):
+    busy = "50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
+    for name, a, b in (("quiet", "quiet0", "quiet1"), (busy, "busy0", "busy1")):
         w = work[marks[a]:marks[b]] / 1000.0
         ok = on_time[marks[a]:marks[b]]
         print(f"| {name} | {len(w)} | {np.median(w):.1f} | {np.percentile(w, 99):.1f} | {100 * ok.mean():.2f} |")
