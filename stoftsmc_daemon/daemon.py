@@ -19,7 +19,11 @@ or the end of ``duration`` into a stop request, then :class:`~.tick.ControlTick`
 
 Fault (any :mod:`.safety` check): zero current and quick stop in the same tick (the
 drives close their brakes), the record carries ``tau = 0`` and FLAG_FAULT, then
-disable, finish the log, raise RuntimeFault (exit 1). Stop request (SIGTERM/SIGINT,
+disable, finish the log, raise RuntimeFault (exit 1). With a command port
+(:mod:`.port`) the daemon stays up in FAULT instead: every tick SYNCs, commands zero
+current with quick stop and is logged, until an operator's ``reset_faults`` (fault
+reset, enable under gravity torque, the brakes open, hold the measured pose; tick
+numbers go on), ``shutdown`` or a signal (then exit 1 as above). Stop request (SIGTERM/SIGINT,
 or ``duration`` reached): hold the reference where it is with zero velocity until
 |e1| is within ``stop_hold_tolerance``, let the drives close their brakes under that
 torque (``bus.brake.engage_s``), ramp the torque to zero over ``stop_ramp_s``,
@@ -194,10 +198,18 @@ class Daemon:
                     self.port.start()
                 if self.foxglove is not None:
                     self.foxglove.start()
-                try:
-                    self._loop(master, ctrl, ref, safety, logger, notifier)
-                finally:
-                    master.set_cyclic(False)
+                k0 = 0
+                while True:
+                    try:
+                        again = self._loop(master, ctrl, ref, safety, logger, notifier, k0)
+                    finally:
+                        master.set_cyclic(False)
+                    if not again:
+                        break
+                    # a command port's reset_faults from FAULT: the enable sequence again, then hold
+                    k0 = self.report.last_tick + 1
+                    safety = self._recover(master, model, ctrl, logger, k0)
+                    master.set_cyclic(True)
             else:
                 safety.stop_now(f"{signal.Signals(self._signal).name} during start-up, before the drives were "
                                 f"enabled", 0)
@@ -287,9 +299,14 @@ class Daemon:
         return fb.q.copy()
 
     # ------------------------------------------------------------------ the tick loop [RT]
-    def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:
+    def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier, k0: int = 0) -> bool:
         """[RT] Wake at each deadline, turn the request sources (signal, duration, log health, the command
-        port's shutdown) into a stop request, run the tick."""
+        port's shutdown) into a stop request, run the tick. The first tick is ``k0``.
+
+        Returns True when a command port asked for ``reset_faults`` in FAULT (the caller re-enables
+        and calls again). With a port a fault does not end the loop: the ticks go on in FAULT
+        (zero current, quick stop, every tick logged) until ``reset_faults``, a signal or ``shutdown``.
+        """
         cfg, rep = self.cfg, self.report
         h = cfg.h
         period_ns = int(round(h * 1e9))
@@ -321,6 +338,8 @@ class Daemon:
         if view is not None:
             sources.append(lambda k, now: view.stop_request)      # the command port's shutdown
         tk.start()
+        tk.k = k0                  # tick numbers go on across a reset_faults (one log, one time base)
+        again = False
         while True:
             tk.wait()
             k = tk.k
@@ -338,11 +357,35 @@ class Daemon:
             if len(safety.history) != logged:
                 logged = self._log_transitions(safety, logger, logged, tick.sync_no)
             notifier.watchdog(tick.t_out_ns)
-            if st == State.FAULT or st == State.STOPPED:
+            if st == State.STOPPED or (st == State.FAULT and self.port is None):
                 break
+            if st == State.FAULT:           # with a port: stay up in FAULT until told
+                if view.reset_request is not None:
+                    again = True
+                    break
+                if self._signal is not None or view.stop_request is not None:
+                    break
             tk.finish()
-        rep.ticks, rep.last_tick = tk.ticks + 1, tk.k
-        rep.overruns, rep.missed = tk.overruns, tk.missed
+        rep.ticks += tk.ticks + 1
+        rep.last_tick = tk.k
+        rep.overruns += tk.overruns
+        rep.missed += tk.missed
+        return again
+
+    def _recover(self, master, model, ctrl, logger, k0: int) -> Safety:
+        """[non-RT] reset_faults from FAULT: fault reset and enable commanding gravity torque, the brakes
+        open under it, the pose measured, a new safety machine, the law reset, hold the pose from tick k0."""
+        view = self.view
+        who, view.reset_request = view.reset_request, None
+        master.enable(reset_faults=True, hold=model.gravity(master.feedback.q))
+        release = max(self.cfg.bus.brake.ticks(self.cfg.h)[1])
+        q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
+        safety = self.safety = view.safety = self._safety(model)
+        ctrl.reset(q0)
+        self.port.hold_at(q0, k0)
+        logger.event("info", "state", f"RUN: {who}: drives enabled, brakes open, measured pose {_fmt(q0)} rad, "
+                     "holding", tick=k0, data={"state": "RUN", "sync": master.feedback.tick})
+        return safety
 
     def _log_transitions(self, safety: Safety, logger, logged: int, sync: int) -> int:
         """[non-RT, once per transition] One event per new state-machine transition.

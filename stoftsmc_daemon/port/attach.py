@@ -78,6 +78,13 @@ class Port:
         self.server = Server(self.listener, self.methods, self._log_command, unlink=self.unlink)
         return self.ref
 
+    def hold_at(self, q0: np.ndarray, k0: int) -> None:
+        """[non-RT, the loop stopped] After reset_faults: hold ``q0`` from tick ``k0`` on."""
+        from .motion import constant
+
+        assert self.ref is not None
+        self.ref.active = constant(q0).started(self.methods.cmd.next_id(), k0, self.cfg.h)
+
     def start(self) -> Port:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         if self.server is not None:

@@ -25,6 +25,10 @@ class Commander:
         self._next_id = 1
         self.last_round_trip_ticks = 0    # ticks from the request's read tick to the motion's first tick
 
+    def next_id(self) -> int:
+        self._next_id += 1
+        return self._next_id - 1
+
     def start(self, build: Callable[[tuple], Motion]) -> Motion:
         """Plan with ``build(start_state)`` and hand over; the adopted motion (ids and k_start set)."""
         ref, h = self.ref, self.ref.h

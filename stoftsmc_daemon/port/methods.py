@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ..safety import State
 from .commander import Commander
 from .handover import LiveReference
 from .lease import Lease, Peer
@@ -182,10 +183,25 @@ class Methods:
         return "hold"
 
     # ------------------------------------------------------------------ operator
-    def reset_faults(self, p: Peer, params: dict) -> dict:
-        only(params, (), "reset_faults")
+    def reset_faults(self, p: Peer, params: dict) -> Deferred:
+        """From FAULT only: the loop re-runs the enable sequence (gravity hold, then the brakes release)
+        and holds the measured pose; answered once the daemon is back in RUN."""
+        only(params, ("timeout_s",), "reset_faults")
         self.lease.require_operator(p, "reset_faults")
-        raise PortError(REFUSED_IN_STATE, f"reset_faults: only from FAULT (state {self.view.safety.state.name})")
+        view = self.view
+        if view.safety.state != State.FAULT:
+            raise PortError(REFUSED_IN_STATE, f"reset_faults: only from FAULT (state {view.safety.state.name})")
+        timeout = number(params, "timeout_s", lo=0.0, hi=600.0, default=30.0)
+        end = time.monotonic() + timeout
+        view.reset_request = f"reset_faults by uid {p.uid} pid {p.pid}"
+
+        def poll():
+            if view.reset_request is None and view.safety.state == State.RUN and view.end >= self.ref.k >= 0:
+                return {"state": "RUN", "tick": self.ref.k}
+            if time.monotonic() >= end:
+                raise PortError(TIMEOUT, f"reset_faults: not back in RUN within {timeout:g} s")
+            return None
+        return Deferred(poll)
 
     def set_gains(self, p: Peer, params: dict) -> dict:
         only(params, ("name",), "set_gains")

@@ -22,6 +22,7 @@ class LoopView:
         self.end = -1              # last tick finished (its store after)
         self.ticker = None         # the loop's Ticker, once it started
         self.stop_request: str | None = None   # shutdown: the loop turns it into a controlled stop
+        self.reset_request: str | None = None  # reset_faults in FAULT: the loop re-enables the drives
 
     def running(self) -> bool:
         return self.safety.state == State.RUN and self.stop_request is None
