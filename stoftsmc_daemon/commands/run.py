@@ -7,7 +7,8 @@ measures at start-up. Faults latch: a drive in Fault at start-up stops the start
 Exit 0 after a controlled stop (duration reached, SIGTERM, SIGINT/Ctrl-C): current
 ramped to zero over ``safety.stop_ramp_s``, drives disabled, log complete.
 Exit 1 after a fault, with one line naming the cause (current was zeroed in the
-tick the fault was seen). Exit 2 for bad input (config, options).
+tick the fault was seen); with a command port (``--control``) the daemon stays up in
+FAULT until ``reset_faults`` (docs/command-port.md). Exit 2 for bad input (config, options).
 """
 
 from __future__ import annotations
