@@ -50,11 +50,14 @@ class Lease:
             raise PortError(NOT_PERMITTED, f"{method}: uid {p.uid} (gid {p.gid}) is not an operator "
                             "(control.operators)")
 
-    def take(self, p: Peer, method: str) -> None:
-        """The lease for a motion command (taken if free)."""
+    def check(self, p: Peer, method: str) -> None:
+        """May ``p`` send a motion command now (an operator, the lease free or its own)?"""
         self.require_operator(p, method)
         if self.holder is not None and self.holder != p.conn_id:
             raise PortError(BUSY, f"{method}: another client (connection {self.holder}) holds the motion lease")
+
+    def take(self, p: Peer) -> None:
+        """After ``check``, once the motion started: the lease is ``p``'s until release or it leaves."""
         self.holder = p.conn_id
 
     def release(self, p: Peer) -> bool:

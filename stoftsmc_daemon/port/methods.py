@@ -114,8 +114,9 @@ class Methods:
 
     # ------------------------------------------------------------------ motion
     def _start(self, p: Peer, method: str, build) -> dict:
-        self.lease.take(p, method)
+        self.lease.check(p, method)
         m = self.cmd.start(build)
+        self.lease.take(p)             # only a motion that started takes the lease
         self.motions[m.motion_id] = m
         if len(self.motions) > 1000:
             for k in sorted(self.motions)[:-500]:
