@@ -61,3 +61,10 @@ safety:
   # bench/loop_bench.py), 14 ticks at 1 ms; a real controller PC keeps the default.
   feedback_missing_ticks: 30 # fault after this many consecutive ticks without feedback from a drive
                              # (overrun_ticks, stop_ramp_s: ur5.yaml's)
+
+# `stoftsmc demo --via-port` sends Case I as follow waypoints: its wrist reaches 1.01 rad/s, so the
+# motion maxima here are the arm's (the demo's own move_to asks for gentler limits)
+control:
+  max_velocity: 3.0
+  max_acceleration: 20.0
+  max_jerk: 500.0

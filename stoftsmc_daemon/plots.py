@@ -150,7 +150,15 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
 
 
 def shade_stalls(axes, runs: dict) -> None:
-    """Shade each run's ``stalls`` ((t0, t1) s spans: ticks skipped or feedback stale), if it has any."""
+    """Shade each run's ``stalls`` ((t0, t1) s spans: ticks skipped or feedback stale), if it has any;
+    draw its ``marks`` ((t s, label): e.g. the command port's motions taking effect) as vertical lines."""
+    marks = [m for r in runs.values() for m in (getattr(r, "marks", None) or ())]
+    for ax in axes:
+        for t, _label in marks:
+            ax.axvline(t, color="tab:green", lw=0.8, ls="--")
+    for t, label in marks:
+        axes[0].annotate(label, (t, 1.0), xycoords=("data", "axes fraction"), fontsize=6, rotation=90,
+                         va="top", ha="right", color="tab:green")
     spans = [sp for r in runs.values() for sp in (getattr(r, "stalls", None) or ())]
     t_all = [r.t for r in runs.values() if len(r.t)]
     # a stall of a few ms on a minute's axis is below a pixel: draw each at least 1/400 of the axis wide

@@ -38,6 +38,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="folder for the log and the figures, created if missing (default %(default)s)")
     p.add_argument("--config", default=None, help="config with a bus section (default: the packaged demo.yaml)")
     p.add_argument("--case", default="I", choices=("I", "II", "III"), help="case to track (default I)")
+    p.add_argument("--via-port", action="store_true",
+                   help="drive the daemon through its command port: start holding, send the case as follow "
+                        "waypoints, replace it mid-motion with move_to back to the start pose, hold, shut down; "
+                        "prints each command's round trip, the figures mark when each motion took effect")
 
 
 def _cli(*args: str) -> list[str]:
@@ -96,11 +100,21 @@ def run(args: argparse.Namespace) -> int:
         sim = subprocess.Popen(_cli("simdrive", "--config", str(config), "--case", args.case, "--once"),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         _wait_ready(sim)
-        daemon = subprocess.Popen(_cli("run", "--config", str(config), "--duration", f"{args.duration:g}",
-                                       "--log-dir", str(out_dir), "--case", args.case),
+        sock = str(out_dir.resolve() / "demo.sock")
+        how = (["--control", sock] if args.via_port else
+               ["--duration", f"{args.duration:g}", "--case", args.case])
+        daemon = subprocess.Popen(_cli("run", "--config", str(config), "--log-dir", str(out_dir), *how),
                                   stdout=subprocess.PIPE, text=True)
         for s in (signal.SIGINT, signal.SIGTERM):
             forward[s] = signal.signal(s, relay)
+        commands: list[dict] = []
+        if args.via_port:
+            from .demo_port import drive
+            try:
+                commands = drive(sock, cfg, args.case, args.duration)
+            except (RuntimeError, OSError) as exc:
+                print(f"demo: the command session failed: {exc}", flush=True)
+                _stop(daemon)
         files = []
         for line in daemon.stdout:
             print(line.rstrip(), flush=True)
@@ -113,14 +127,15 @@ def run(args: argparse.Namespace) -> int:
         _stop(daemon, signal.SIGINT)
         _stop(sim)
     if files:
-        for p in _figures(files, out_dir, args.case, cfg.h):
+        from .demo_port import marks
+        for p in _figures(files, out_dir, args.case, cfg.h, marks(commands, cfg.h)):
             print(f"figure: {p}", flush=True)
     if code != 0:
         raise RuntimeFault(f"the daemon exited with code {code} (its reason is above)")
     return 0
 
 
-def _figures(files: list[str], out_dir: Path, case: str, h: float) -> list[Path]:
+def _figures(files: list[str], out_dir: Path, case: str, h: float, command_marks=()) -> list[Path]:
     """The paper's figure set from the daemon's log (tracking error, disturbance estimate, torque),
     host stalls shaded; first the run's tick timing (:mod:`..tick_report`)."""
     from ..log import read_log
@@ -135,5 +150,6 @@ def _figures(files: list[str], out_dir: Path, case: str, h: float) -> list[Path]
     _, model = logged_model(run.config)       # the law's own M(q): the logged URDF and armature
     # Disturbance estimate in torque units: M(q)·z3 (z3 estimates d of eq. 3 in rad/s²).
     tau_d_hat = np.array([model.mass_matrix(q) @ z for q, z in zip(c["q"], c["z3"])]) if run.n else None
-    runs = {law: SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_d_hat, stalls=stall_spans(c, h))}
+    runs = {law: SimpleNamespace(t=c["t"], e1=c["e1"], tau=c["tau"], tau_d_hat=tau_d_hat, stalls=stall_spans(c, h),
+                                 marks=list(command_marks))}
     return write_figures(runs, out_dir, case)
