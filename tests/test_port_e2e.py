@@ -331,3 +331,16 @@ def test_reset_faults_after_an_injected_drive_fault_holds_again(tmp_path):
             proc.kill()
             proc.communicate()
         sim.stop()
+
+
+def test_demo_via_port(tmp_path):
+    cfg = daemon_config(tmp_path, **{"controller.law": "sto-ftsmc", "controller.actuation_delay_ticks": 0})
+    res = subprocess.run(_cli("demo", "--config", cfg, "--via-port", "--duration", 3, "--log-dir", tmp_path / "out"),
+                         cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    lines = res.stdout.splitlines()
+    for method in ("follow", "move_to"):
+        assert any(x.startswith(f"demo: {method}: ") and "takes effect at tick" in x for x in lines), res.stdout
+    assert any(x.startswith("demo: shutdown: ") for x in lines)
+    assert "state: STOPPED" in res.stdout and "Traceback" not in res.stderr
+    assert (tmp_path / "out" / "caseI-tracking-error.png").is_file()
