@@ -184,23 +184,17 @@ class Server:
         c.rbuf += data
         while not c.closed:
             i = c.rbuf.find(b"\n")
-            if i < 0:
-                if len(c.rbuf) > P.MAX_LINE:
-                    self.counts["closed_long_line"] += 1
-                    self._send(c, P.error(None, P.INVALID_REQUEST, f"line longer than {P.MAX_LINE} bytes: "
-                                                                   "connection closed"))
-                    self._flush(c)
-                    self._close(c)
-                return
-            line = bytes(c.rbuf[:i])
-            del c.rbuf[:i + 1]
-            if i + 1 > P.MAX_LINE:
+            if (i < 0 and len(c.rbuf) > P.MAX_LINE) or i + 1 > P.MAX_LINE:
                 self.counts["closed_long_line"] += 1
                 self._send(c, P.error(None, P.INVALID_REQUEST, f"line longer than {P.MAX_LINE} bytes: "
                                                                "connection closed"))
                 self._flush(c)
                 self._close(c)
                 return
+            if i < 0:
+                return
+            line = bytes(c.rbuf[:i])
+            del c.rbuf[:i + 1]
             if line.strip():
                 self._handle(c, line)
 
