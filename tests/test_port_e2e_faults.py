@@ -22,7 +22,6 @@ from .test_port_e2e import DEG
 pytestmark = pytest.mark.slow
 
 
-
 def test_reset_faults_after_an_injected_drive_fault_holds_again(tmp_path):
     """With a port a drive fault leaves the daemon up in FAULT (log going on); reset_faults re-enables it."""
     cfg = daemon_config(tmp_path, **{"controller.law": "sto-ftsmc", "controller.actuation_delay_ticks": 0})
