@@ -14,6 +14,8 @@ sit next to the code owning them, and formats errors:
                 the protocol's own module, e.g. ``cia402.options``)
 ``safety``      :mod:`stoftsmc_daemon.safety`
 ``sim``         :mod:`stoftsmc_drivers.sim.lossy` (the simulated drive's bus)
+``control``     :mod:`stoftsmc_daemon.port.config` (the command port)
+``telemetry``   :mod:`stoftsmc_daemon.telemetry` (live Foxglove view)
 ==============  ===================================================
 
 Every problem of a file is reported at once, one line per problem starting with
@@ -53,9 +55,11 @@ from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, dec
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .log.config import LogSection
 from .plant import PlantConfig
+from .port.config import ControlSection
 from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
+from .telemetry import TelemetrySection
 
 INTEGRATORS = ("continuous", "discrete")
 
@@ -81,6 +85,8 @@ class Config:
     raw: dict
     log: LogSection = dataclasses.field(default_factory=LogSection)   # the ``log:`` section
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)     # the ``sim:`` section (simulated drive)
+    control: ControlSection = dataclasses.field(default_factory=ControlSection)   # the command port
+    telemetry: TelemetrySection = dataclasses.field(default_factory=TelemetrySection)   # live view
 
     def gains(self, name: str | None = None) -> GainSet:
         name = name or self.controller.gains
@@ -142,6 +148,8 @@ def _build_model() -> type[BaseModel]:
         safety=(SafetyConfig, SafetyConfig()),
         log=(LogSection, LogSection()),
         sim=(SimConfig, SimConfig()),
+        control=(ControlSection, ControlSection()),
+        telemetry=(TelemetrySection, TelemetrySection()),
     )
 
 
@@ -178,7 +186,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
         raise ConfigError("\n".join(error_lines(exc, model))) from None
     gain_sets = {name: GainSet.from_model(name, m) for name, m in top.gains.items()}
     return Config(source, top.h, top.seed, top.robot, top.controller, gain_sets, top.plant, dict(top.cases),
-                  top.bus, top.safety, data, top.log, top.sim)
+                  top.bus, top.safety, data, top.log, top.sim, control=top.control, telemetry=top.telemetry)
 
 
 def _read_yaml(path: Path) -> Any:

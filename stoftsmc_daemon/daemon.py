@@ -20,7 +20,11 @@ or the end of ``duration`` into a stop request, then :class:`~.tick.ControlTick`
 
 Fault (any :mod:`.safety` check): zero current and quick stop in the same tick (the
 drives close their brakes), the record carries ``tau = 0`` and FLAG_FAULT, then
-disable, finish the log, raise RuntimeFault (exit 1). Stop request (SIGTERM/SIGINT,
+disable, finish the log, raise RuntimeFault (exit 1). With a command port
+(:mod:`.port`) the daemon stays up in FAULT instead: every tick SYNCs, commands zero
+current with quick stop and is logged, until an operator's ``reset_faults`` (fault
+reset, enable under gravity torque, the brakes open, hold the measured pose; tick
+numbers go on), ``shutdown`` or a signal (then exit 1 as above). Stop request (SIGTERM/SIGINT,
 or ``duration`` reached): hold the reference where it is with zero velocity until
 |e1| is within ``stop_hold_tolerance``, let the drives close their brakes under that
 torque (``bus.brake.engage_s``), ramp the torque to zero over ``stop_ramp_s``,
@@ -82,7 +86,7 @@ class Daemon:
                  reset_faults: bool = False, duration: float | None = None,
                  log_dir: str | os.PathLike = "logs", rt_priority: int = 50, cpus: set[int] | None = None,
                  lock_memory: bool = True, collect_fraction: float = COLLECT_FRACTION, master_factory=None,
-                 cpu_latency_us: int | None = 0):
+                 cpu_latency_us: int | None = 0, control: str | None = None):
         if cfg.bus is None:
             raise InputError(f"{cfg.source}: bus: the daemon needs a bus section (channels and drives)")
         if case is not None and trajectory is not None:
@@ -107,6 +111,12 @@ class Daemon:
         self.master_factory = master_factory
         self.report = RunReport()
         self._signal: int | None = None
+        # the command port (stoftsmc_daemon.port): --control PATH, control.socket, or systemd's fd
+        self.control = control or cfg.control.socket or (
+            "(systemd)" if os.environ.get("LISTEN_PID") == str(os.getpid()) else None)
+        self.port = None
+        self.view = None            # the port's and the live view's copy of each tick (port/view.py)
+        self.foxglove = None
 
     # ------------------------------------------------------------------ signals
     def _on_signal(self, signum, _frame) -> None:
@@ -153,6 +163,18 @@ class Daemon:
             for w in rep.warnings:
                 log.warning("stoftsmc run: warning: %s", w)
                 logger.event("warning", "realtime", w, tick=0, t=0.0)
+            if self.control is not None or cfg.telemetry.foxglove is not None:
+                from .port.view import LoopView
+                self.view = LoopView(logger.record, safety, ctrl.law_name, cfg.controller.gains, logger.event)
+            if cfg.telemetry.foxglove is not None:     # the live view: its own thread, fed by the view
+                from .telemetry import Foxglove, tee_events
+                self.foxglove = Foxglove(cfg.telemetry.foxglove, self.view, model.joint_names)
+                tee_events(logger, self.foxglove)
+            if self.control is not None:      # socket bound and planner warm before the drives' timers run
+                from .port.attach import Port
+                self.port = Port(cfg, model, self.view, None if self.control == "(systemd)" else self.control)
+                for w in self.port.warnings:
+                    logger.event("warning", "control", w, tick=0, t=0.0)
             freeze_gc()
             master = self.master_factory(cfg.bus, cfg.h)
             master.open()
@@ -172,6 +194,8 @@ class Daemon:
                                   max(FIRST_FEEDBACK_S, 10 * cfg.h))
                     raise DriveError(refusal)
                 ref = make_reference(self.ref_cfg, q0, model=model, h=cfg.h, duration=self.duration)
+                if self.port is not None:
+                    ref = self.port.attach(ref)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
                 brakes = "brakes open" if self._signal is None else "brakes opening (signal)"
@@ -180,10 +204,22 @@ class Daemon:
                              data={"state": "RUN", "sync": master.feedback.tick})
                 notifier.ready(f"reference {self._ref_label()}")
                 master.set_cyclic(True)       # from here sync() heartbeats: no other thread in the loop
-                try:
-                    self._loop(master, ctrl, ref, safety, logger, notifier)
-                finally:
-                    master.set_cyclic(False)
+                if self.port is not None:
+                    self.port.start()
+                if self.foxglove is not None:
+                    self.foxglove.start()
+                k0 = 0
+                while True:
+                    try:
+                        again = self._loop(master, ctrl, ref, safety, logger, notifier, k0)
+                    finally:
+                        master.set_cyclic(False)
+                    if not again:
+                        break
+                    # a command port's reset_faults from FAULT: the enable sequence again, then hold
+                    k0 = self.report.last_tick + 1
+                    safety = self._recover(master, model, ctrl, logger, k0)
+                    master.set_cyclic(True)
             else:
                 safety.stop_now(f"{signal.Signals(self._signal).name} during start-up, before the drives were "
                                 f"enabled", 0)
@@ -196,6 +232,10 @@ class Daemon:
                 logger.event("fault", "drive", fault)
         finally:
             notifier.stopping()
+            if self.port is not None:
+                self.port.close()
+            if self.foxglove is not None:
+                self.foxglove.close()
             self._shut_down(master, fault is not None)
             if pm_qos is not None:
                 os.close(pm_qos)          # the request ends with the run
@@ -272,8 +312,14 @@ class Daemon:
         return fb.q.copy()
 
     # ------------------------------------------------------------------ the tick loop [RT]
-    def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier) -> None:
-        """[RT] Wake at each deadline, turn signals and the duration into stop requests, run the tick."""
+    def _loop(self, master, ctrl, ref, safety: Safety, logger, notifier: Notifier, k0: int = 0) -> bool:
+        """[RT] Wake at each deadline, turn the request sources (signal, duration, log health, the command
+        port's shutdown) into a stop request, run the tick. The first tick is ``k0``.
+
+        Returns True when a command port asked for ``reset_faults`` in FAULT (the caller re-enables
+        and calls again). With a port a fault does not end the loop: the ticks go on in FAULT
+        (zero current, quick stop, every tick logged) until ``reset_faults``, a signal or ``shutdown``.
+        """
         cfg, rep = self.cfg, self.report
         h = cfg.h
         period_ns = int(round(h * 1e9))
@@ -285,27 +331,74 @@ class Daemon:
         logged = len(safety.history)
         tk = Ticker(period_ns)
         self.ticker = tk
+        view = self.view
+        if view is not None:
+            view.ticker = tk
+        # Request sources, polled in this order at the start of each RUN tick; each returns None
+        # (allocating nothing) or the reason for a controlled stop.
+        def signalled(k: int, now: int) -> str | None:
+            sig = self._signal
+            return None if sig is None else f"{signal.Signals(sig).name} received: controlled stop"
+
+        def duration_reached(k: int, now: int) -> str | None:
+            return None if end_tick is None or k < end_tick else f"duration {self.duration:g} s reached: controlled stop"
+
+        def log_trouble(k: int, now: int) -> str | None:
+            status = log_health(now)
+            return logger.health_reason(status) if status in STOP_STATUSES else None
+
+        sources = [signalled, duration_reached, log_trouble]
+        if view is not None:
+            sources.append(lambda k, now: view.stop_request)      # the command port's shutdown
         tk.start()
+        tk.k = k0                  # tick numbers go on across a reset_faults (one log, one time base)
+        again = False
         while True:
             tk.wait()
             k = tk.k
-            if self._signal is not None and safety.state == State.RUN:
-                safety.request_stop(f"{signal.Signals(self._signal).name} received: controlled stop", k)
-            elif end_tick is not None and k >= end_tick and safety.state == State.RUN:
-                safety.request_stop(f"duration {self.duration:g} s reached: controlled stop", k)
-            elif safety.state == State.RUN:
-                status = log_health(tk.wake_ns)
-                if status in STOP_STATUSES:
-                    safety.request_stop(logger.health_reason(status), k)
+            if safety.state == State.RUN:
+                for source in sources:
+                    why = source(k, tk.wake_ns)
+                    if why is not None:
+                        safety.request_stop(why, k)
+                        break
+            if view is not None:
+                view.begin = k          # the port's snapshot is a copy taken while begin == end
             st = tick.run(k, tk)
+            if view is not None:
+                view.end = k
             if len(safety.history) != logged:
                 logged = self._log_transitions(safety, logger, logged, tick.sync_no)
             notifier.watchdog(tick.t_out_ns)
-            if st == State.FAULT or st == State.STOPPED:
+            if st == State.STOPPED or (st == State.FAULT and self.port is None):
                 break
+            if st == State.FAULT:           # with a port: stay up in FAULT until told
+                if view.reset_request is not None:
+                    again = True
+                    break
+                if self._signal is not None or view.stop_request is not None:
+                    break
             tk.finish()
-        rep.ticks, rep.last_tick = tk.ticks + 1, tk.k
-        rep.overruns, rep.missed = tk.overruns, tk.missed
+        rep.ticks += tk.ticks + 1
+        rep.last_tick = tk.k
+        rep.overruns += tk.overruns
+        rep.missed += tk.missed
+        return again
+
+    def _recover(self, master, model, ctrl, logger, k0: int) -> Safety:
+        """[non-RT] reset_faults from FAULT: fault reset and enable commanding gravity torque, the brakes
+        open under it, the pose measured, a new safety machine, the law reset, hold the pose from tick k0."""
+        view = self.view
+        who, view.reset_request = view.reset_request, None
+        master.enable(reset_faults=True, hold=model.gravity(master.feedback.q))
+        release = max(self.cfg.bus.brake.ticks(self.cfg.h)[1])
+        q0 = self._measured_pose(master, model, release + SETTLE_ROUNDS, paced=True)
+        safety = self.safety = view.safety = self._safety(model)
+        ctrl.reset(q0)
+        self.port.hold_at(q0, k0)
+        logger.event("info", "state", f"RUN: {who}: drives enabled, brakes open, measured pose {_fmt(q0)} rad, "
+                     "holding", tick=k0, data={"state": "RUN", "sync": master.feedback.tick})
+        return safety
 
     def _log_transitions(self, safety: Safety, logger, logged: int, sync: int) -> int:
         """[non-RT, once per transition] One event per new state-machine transition.

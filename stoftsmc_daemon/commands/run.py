@@ -7,7 +7,8 @@ measures at start-up. Faults latch: a drive in Fault at start-up stops the start
 Exit 0 after a controlled stop (duration reached, SIGTERM, SIGINT/Ctrl-C): current
 ramped to zero over ``safety.stop_ramp_s``, drives disabled, log complete.
 Exit 1 after a fault, with one line naming the cause (current was zeroed in the
-tick the fault was seen). Exit 2 for bad input (config, options).
+tick the fault was seen); with a command port (``--control``) the daemon stays up in
+FAULT until ``reset_faults`` (docs/command-port.md). Exit 2 for bad input (config, options).
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="track the waypoints in FILE: .csv rows t,q1..q6 (s, rad) or .yaml "
                           "{segment_time: S, waypoints: [[q1..q6], ...]}, quintic rest-to-rest from the measured "
                           "pose (default: hold the measured pose)")
+    p.add_argument("--control", metavar="PATH", default=None,
+                   help="serve the command port (JSON-RPC 2.0, docs/command-port.md) on a Unix socket at PATH "
+                        "(default: control.socket of the config, or the socket systemd passes; none: no port)")
     p.add_argument("--reset-faults", action="store_true",
                    help="clear drive faults at start-up (fault reset); without it a faulted drive stops the start")
     p.add_argument("--rt-priority", type=int, default=50, metavar="P",
@@ -60,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
                duration=args.duration, log_dir=args.log_dir, rt_priority=args.rt_priority,
                cpus=set(args.cpu) if args.cpu else None, lock_memory=not args.no_mlock,
                collect_fraction=args.feedback_deadline,
-               cpu_latency_us=None if args.cpu_latency_us < 0 else args.cpu_latency_us)
+               cpu_latency_us=None if args.cpu_latency_us < 0 else args.cpu_latency_us, control=args.control)
     try:
         rep = d.run()
     except RuntimeFault:
