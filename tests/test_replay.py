@@ -9,7 +9,7 @@ import yaml
 
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.log import read_log
-from tests.helpers.configs import UR5
+from tests.helpers.configs import REPO, UR5
 from tests.helpers.tamper import block_value, cycle_value, gain, tamper
 
 
@@ -136,3 +136,12 @@ def test_truncated_log_exit_2(sim_log, tmp_path, capsys):
     cut.write_bytes(data[: len(data) // 2])
     assert main(["replay", str(cut)]) == 2
     assert "log-recover" in capsys.readouterr().err
+
+
+def test_check_passes_on_a_log_written_before_the_layout_and_law_changes(capsys):
+    """tests/data/pre-layout-sim.mcap: `stoftsmc sim --config ur5 --case III --duration 0.3 --out F` at
+    b283ad1 (schema 1, no q_true, the retired plant.position_sensor key, no per-joint stale bits)."""
+    old = REPO / "tests" / "data" / "pre-layout-sim.mcap"
+    assert read_log([str(old)]).config["config"]["plant"]["position_sensor"] == "motor"
+    assert main(["replay", str(old), "--check"]) == 0
+    assert "300 ticks re-run, tau identical bit for bit" in capsys.readouterr().out

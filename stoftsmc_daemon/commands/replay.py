@@ -70,10 +70,25 @@ def run(args) -> int:
     return 0
 
 
+# Keys older logs carry that this build's schema no longer has, with what replaced them. Each
+# describes only the simulated plant (what it measured, not what the law computed), so the re-run
+# of the logged records does not depend on it; it is dropped before the config is parsed.
+RETIRED_KEYS = {("plant", "position_sensor"): "bus.cia402.feedback"}
+
+
+def _current_keys(config: dict) -> dict:
+    """``config`` without :data:`RETIRED_KEYS` (a copy where one was present)."""
+    out = config
+    for (section, key) in RETIRED_KEYS:
+        if isinstance(out.get(section), dict) and key in out[section]:
+            out = {**out, section: {k: v for k, v in out[section].items() if k != key}}
+    return out
+
+
 def logged_model(meta: dict):
     """The logged config and the robot model it names (the logged URDF path first)."""
     try:
-        cfg = parse_config(meta["config"], "/stoftsmc/config")
+        cfg = parse_config(_current_keys(meta["config"]), "/stoftsmc/config")
     except ConfigError as exc:
         raise LogFormatError(f"logged config does not load: {exc}") from None
     return cfg, RobotModel.of_robot(cfg.robot, meta.get("urdf_path") or cfg.robot.urdf)

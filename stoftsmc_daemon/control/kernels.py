@@ -251,7 +251,8 @@ def sto_update(b: Buf, g: Buf, drift: Buf, h: float) -> None:
         z3 = b[ZS3, i]
         sig_half = math.sqrt(xt) if xt >= 0.0 else -math.sqrt(-xt)  # sig^½, sqrt is exact and fast
         b[ZS2, i] += h * (drift[i] + z3) + g[HL1, i] * sig_half + g[L3, i] * xt
-        b[ZS3, i] = z3 + w * (g[HL2, i] * sign(xt) + g[L4, i] * xt)
+        # summed term by term as eq. 12 is written (w = 1: the same bits as without the weight)
+        b[ZS3, i] = z3 + w * g[HL2, i] * sign(xt) + w * g[L4, i] * xt
 
 
 @njit(cache=True)
