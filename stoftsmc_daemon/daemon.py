@@ -240,14 +240,15 @@ class Daemon:
             if pm_qos is not None:
                 os.close(pm_qos)          # the request ends with the run
             thaw_gc()
-            for s, h in old.items():
-                signal.signal(s, h)
             if logger is not None:
                 rep.dropped_records = logger.dropped
                 try:
                     rep.files = logger.close()
                 except RuntimeFault as exc:
                     fault = fault or str(exc)
+            # only now: a SIGTERM while the log closes must not end the process with the file half-written
+            for s, h in old.items():
+                signal.signal(s, h)
             notifier.close()
         st = self.safety.state if hasattr(self, "safety") else State.FAULT
         rep.state = "FAULT" if fault else st.name
@@ -290,6 +291,10 @@ class Daemon:
         wait_s = min(max(FIRST_FEEDBACK_S, 10 * self.cfg.h), self.cfg.bus.heartbeat_consumer_ms / 3000.0)
         wait_ns = int(wait_s * 1e9)
         self.exchange_ns = exchange = np.zeros(rounds, dtype=np.int64)
+        # A lost answer is what a real bus does now and then: as in the loop, a drive stops the
+        # start only after safety.feedback_missing_ticks rounds in a row without feedback.
+        missing_limit = self.cfg.safety.feedback_missing_ticks
+        misses = np.zeros(len(fb.q), dtype=np.int64)
         for r in range(rounds):
             t0 = time.monotonic()
             t_sync = time.monotonic_ns()
@@ -298,15 +303,16 @@ class Daemon:
             exchange[r] = time.monotonic_ns() - t_sync
             if self._signal is not None:
                 break       # the loop's first tick stops (brakes still closing: it holds first)
+            misses = np.where(fb.missing, misses + 1, 0)
             for j in range(len(fb.q)):
-                what = ("no feedback" if fb.missing[j] else "lost" if not fb.alive[j] else
+                what = ("no feedback" if misses[j] >= missing_limit else "lost" if not fb.alive[j] else
                         "reports a fault" if paced and fb.fault[j] else "left its enabled state" if paced and not fb.enabled[j]
                         else "")
                 if what:
                     raise DriveError(f"joint {j + 1} {what} during start-up: {fb.describe_state(j)}")
             if not np.all(np.isfinite(fb.q)):
                 raise DriveError(f"non-finite start pose {_fmt(fb.q)} rad")
-            master.write(model.gravity(fb.q))
+            master.write(model.gravity(fb.q))       # a joint missing this round: its last sample
             if paced:
                 time.sleep(max(0.0, self.cfg.h - (time.monotonic() - t0)))
         return fb.q.copy()
