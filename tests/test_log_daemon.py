@@ -17,7 +17,7 @@ from tests.helpers.daemon_run import writer_of_daemon as _writer_of
 def test_killed_writer_gives_a_controlled_stop_and_a_salvaged_last_file(tmp_path):
     # holding (Case II) with relaxation 0.5: late feedback on a loaded host must not end the run first
     # the paper's law: sto-ftsmc-dc at lambda 0.5 is unstable on joint 6 (its motor inertia is not modelled)
-    config = daemon_config(tmp_path, **{"controller.relaxation": 0.5, "controller.law": "sto-ftsmc"})
+    config = daemon_config(tmp_path)      # PD + gravity: the daemon must still be running when its writer dies
     sim = Sim(config, "--case", "II")
     notify = Notify()
     try:

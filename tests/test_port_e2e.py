@@ -33,7 +33,7 @@ def daemon(tmp_path_factory):
     # The rigid undelayed plant of daemon_config with the undelayed law (the delay-compensated one
     # diverged on joint 6 holding at 4 ms here), and gentle motion limits: a loaded host's skipped
     # ticks under a 4 rad/s² motion sent the wrist's law into overspeed at 1 ms.
-    cfg = daemon_config(tmp, **{"controller.law": "sto-ftsmc", "controller.actuation_delay_ticks": 0,
+    cfg = daemon_config(tmp, **{"controller.law": "pd-gravity",
                                 "control.max_velocity": VMAX, "control.max_acceleration": AMAX,
                                 "control.max_jerk": JMAX,
                                 # the live Foxglove view on too (any free port): the port's runs with it

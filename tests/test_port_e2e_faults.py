@@ -24,7 +24,7 @@ pytestmark = pytest.mark.slow
 
 def test_reset_faults_after_an_injected_drive_fault_holds_again(tmp_path):
     """With a port a drive fault leaves the daemon up in FAULT (log going on); reset_faults re-enables it."""
-    cfg = daemon_config(tmp_path, **{"controller.law": "sto-ftsmc", "controller.actuation_delay_ticks": 0})
+    cfg = daemon_config(tmp_path, **{"controller.law": "pd-gravity"})
     sock = str(tmp_path / "arm.sock")
     at = round(3.0 / E2E_H)                        # SYNC count: a few seconds into the loop
     sim = Sim(cfg, "--inject-emcy", f"can0:3@{at}=0x4310")
@@ -81,7 +81,7 @@ def test_reset_faults_after_an_injected_drive_fault_holds_again(tmp_path):
 
 
 def test_demo_via_port(tmp_path):
-    cfg = daemon_config(tmp_path, **{"controller.law": "sto-ftsmc", "controller.actuation_delay_ticks": 0})
+    cfg = daemon_config(tmp_path, **{"controller.law": "pd-gravity"})
     res = subprocess.run(_cli("demo", "--config", cfg, "--via-port", "--duration", 3, "--log-dir", tmp_path / "out"),
                          cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
