@@ -82,15 +82,19 @@ def test_the_cli_prints_the_refusal_as_one_line_and_exits_1(tmp_path, monkeypatc
 
 def test_a_healthy_exchange_starts_the_motion(tmp_path):
     d, made = _daemon(tmp_path, None)
-    rep = d.run()
+    try:
+        refused = None
+        d.run()
+    except RuntimeFault as exc:
+        refused = str(exc)
     assert len(d.exchange_ns) == RELEASE + SETTLE_ROUNDS
     # The fake exchange costs microseconds; only the host's preemption can push its p99 past the
     # 600 us deadline. The decision must follow the measurement either way.
     slow_host = np.percentile(d.exchange_ns[SETTLE_ROUNDS:], 99) > 0.6 * CFG.h * 1e9
     if slow_host:
-        assert rep.exit_code == 1 and "cyclic True" not in made[0].calls
+        assert refused is not None and refused.startswith("motion not started") and "cyclic True" not in made[0].calls
     else:
-        assert rep.exit_code == 0 and "cyclic True" in made[0].calls
+        assert refused is None and d.report.exit_code == 0 and "cyclic True" in made[0].calls
 
 
 def test_with_the_check_off_a_slow_exchange_still_starts(tmp_path):
