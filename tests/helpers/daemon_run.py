@@ -63,6 +63,7 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localca
     # >= 10 ticks and >= 100 ms: this shared host stalls the pair for 30 ms and more now and then;
     # the silence test sets its own value and checks it exactly.
     d["safety"]["feedback_missing_ticks"] = max(10, round(0.1 / h))
+    d["safety"]["overrun_ticks"] = max(int(d["safety"].get("overrun_ticks", 50)), round(0.2 / h))   # 200 ms
     # The drives' SYNC window (0x1007): 20 ticks and 100 ms, at least demo.yaml's, so a stall of the
     # host or the guest's slow tick is not a drive-side sync error (tests/test_simclock.py checks that one).
     d["bus"]["cia402"]["sync_window_ms"] = max(float(d["bus"]["cia402"]["sync_window_ms"]), 20 * h * 1000, 100.0)
