@@ -22,17 +22,25 @@ EXTRAPOLATE_S = 0.01   # s, the default horizon (safety.extrapolate_stale_s)
 
 
 @njit(cache=True)
-def dead_reckon(k, h, max_age_s, q, v, missing, q_fresh, v_fresh, k_fresh, out):
+def dead_reckon(k, h, max_age_s, q, v, missing, late, k_late, q_fresh, v_fresh, k_fresh, out):
     """[RT] ``out[j]`` = q[j] where fresh, else the last fresh sample moved on to tick ``k``,
     by at most ``max_age_s`` of motion. Returns the stale joints as bits (bit j: ``missing[j]``).
 
     q_fresh, v_fresh, k_fresh (tick index, -1 = none yet) hold each joint's last complete
     sample and are updated here. A joint without any fresh sample yet keeps ``q[j]``.
+    ``late[j]``: joint j's q/v are its answer to the previous tick ``k_late``, received after that
+    tick's deadline (Feedback.late): a real sample of tick ``k_late``, the base from then on. On a
+    host whose exchange runs at its deadline most answers come so; without them a run of stale ticks
+    was moved on from a sample ever older, then held (a wrist kicked to its speed limit).
     """
     bits = 0
     for j in range(q.shape[0]):
         if missing[j]:
             bits |= 1 << j
+            if late[j] and k_late > k_fresh[j]:
+                q_fresh[j] = q[j]
+                v_fresh[j] = v[j]
+                k_fresh[j] = k_late
         if not missing[j]:
             q_fresh[j] = q[j]
             v_fresh[j] = v[j]
@@ -50,4 +58,4 @@ def warm_up() -> None:
     import numpy as np
 
     z, b, kk = np.zeros(6), np.zeros(6, dtype=bool), np.full(6, -1, dtype=np.int64)
-    dead_reckon(0, 1e-3, EXTRAPOLATE_S, z, z, b, z.copy(), z.copy(), kk, z.copy())
+    dead_reckon(0, 1e-3, EXTRAPOLATE_S, z, z, b, b, -1, z.copy(), z.copy(), kk, z.copy())

@@ -88,7 +88,7 @@ class ControlTick:
         fb = master.feedback
         # periods since the last SYNC: 1 + the ticks an overrun skipped (the SYNC counter says so)
         periods = 1 if self._last_k < 0 or k <= self._last_k else k - self._last_k
-        self._last_k = k
+        k_prev, self._last_k = self._last_k, k
         try:
             master.sync(periods)
             fb = master.collect(wake + self.budget_ns)
@@ -98,7 +98,7 @@ class ControlTick:
         self.sync_no = fb.tick
         st = safety.check_input(k, fb, timing.consecutive_overruns)
         q = self._q
-        stale = dead_reckon(k, self.h, self.extrapolate_s, fb.q, fb.v, fb.missing,
+        stale = dead_reckon(k, self.h, self.extrapolate_s, fb.q, fb.v, fb.missing, fb.late, k_prev,
                             self._q_fresh, self._v_fresh, self._k_fresh, q)
         q_ref, v_ref, a_ref = self.refs
         stepped = overridden = False

@@ -136,12 +136,18 @@ class Feedback:
     # bool, the drive's per-tick feedback came twice this tick (two devices answering as one: a
     # duplicate node id; once is a glitch, counted in counters.duplicate)
     duplicate: np.ndarray | None = None
+    # bool, the drive's feedback to the previous SYNC came after that tick's collect() ended and before
+    # this tick's SYNC: q/v of a drive ``missing`` now are that sample, one SYNC old, not older (a real
+    # sample of the previous SYNC instant, which dead reckoning moves on from; None: all False, built here)
+    late: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.alive is None:
             self.alive = np.ones(len(self.q), dtype=bool)
         if self.duplicate is None:
             self.duplicate = np.zeros(len(self.q), dtype=bool)
+        if self.late is None:
+            self.late = np.zeros(len(self.q), dtype=bool)
 
     @classmethod
     def empty(cls, n: int, describe_event: Callable[[DriveEvent], str] = _no_text,

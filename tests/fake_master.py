@@ -6,6 +6,7 @@ otherwise; ``script[sync_index]`` (the far side's tick: 0 for the first sync) is
 actions run in that tick's ``collect()``:
 
 ``("missing", joint)``            the joint's feedback misses this tick
+``("late", joint, q, v)``         it misses this tick, and its answer to the previous SYNC came late: q, v
 ``("event", joint, kind, code)``  a drive event (kind: :class:`EventKind`)
 ``("disable", joint)``            the drive reports it is no longer enabled
 ``("q", joint, value)``           the joint's position from now on (rad)
@@ -75,15 +76,20 @@ class FakeMaster:
     def sync(self, periods: int = 1):
         fb = self.feedback
         fb.events.clear()
+        fb.late[:] = False
         fb.tick += 1
 
     def collect(self, deadline_ns: int) -> Feedback:
         fb = self.feedback
         fb.missing[:] = False
+        late = []
         for action in self.script.get(fb.tick - 1, ()):
             what = action[0]
             if what == "missing":
                 fb.missing[action[1]] = True
+            elif what == "late":
+                fb.missing[action[1]] = fb.late[action[1]] = True
+                late.append(action[1:])
             elif what == "event":
                 fb.events.add(action[1], action[2], action[3])
             elif what == "disable":
@@ -98,6 +104,8 @@ class FakeMaster:
                 time.sleep(action[1])
         np.copyto(fb.q, self.q)
         np.copyto(fb.v, self.v)
+        for j, q, v in late:
+            fb.q[j], fb.v[j] = q, v
         return fb
 
     def write(self, tau: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ import pytest
 import yaml
 
 from stoftsmc_daemon.log import read_log
-from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
+from stoftsmc_daemon.log.schema import FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STALE_JOINT_SHIFT, FLAG_STOP_RAMP
 from tests.helpers.daemon_run import (
     REPO,
     START_TIMEOUT,
@@ -183,7 +183,14 @@ def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
         m = says.search(last)
         assert m and int(m.group(1)) >= CONSUMER_MS, last     # printed to the ms: 500.4 ms reads 500
     if cause == "FEEDBACK_MISSING":
-        took = _detected(w, i_f, first, MISSING)
+        # the count is of consecutive records without joint 5's feedback: on a loaded host its answers can
+        # miss their deadline in the records just before the silence, and those count too (seen: 4)
+        stale5 = (run.cycles["flags"] >> (FLAG_STALE_JOINT_SHIFT + 4)) & 1
+        start = first
+        while start > 0 and stale5[start - 1]:
+            start -= 1
+        assert stale5[start:i_f].all(), "joint 5 stale from the silence to the fault"
+        took = _detected(w, i_f, start, MISSING)
     elif cause == "DUPLICATE":
         stale = int(((run.cycles["flags"][first:i_f] & FLAG_STALE_FEEDBACK) != 0).sum())
         took = _detected(w, i_f, first, MISSING, not_counted=stale)

@@ -170,6 +170,22 @@ def test_a_stale_joint_is_dead_reckoned_from_its_last_sample_and_that_is_what_th
     assert np.allclose(log["e1"][5], log["q_ref"][5] - log["q"][5])  # the law ran on the estimate
 
 
+def test_a_late_answer_is_the_sample_of_its_own_tick_and_dead_reckoning_moves_on_from_it(model):
+    # joint 3 at 0.5 rad/s misses tick 4; its answer to tick 4 (q0 + 3 mrad, 0.2 rad/s) comes after tick 4's
+    # deadline, so tick 5 is stale too but starts from that sample; tick 7 (6 skipped) is missing as well
+    q_late = Q0[3] + 0.003
+    script = {0: [("v", 3, 0.5)], 4: [("missing", 3)], 5: [("late", 3, q_late, 0.2)], 6: [("missing", 3)]}
+    rig = Rig(model, script, missing_ticks=10)
+    _memoryless(rig, model)
+    for k in (0, 1, 2, 3, 4, 5, 7):
+        assert rig.run(k) == State.RUN
+    q3 = rig.log["q"][:, 3]
+    assert q3[4] == pytest.approx(Q0[3] + 0.5 * H)             # tick 3's sample, one period on
+    assert q3[5] == pytest.approx(q_late + 0.2 * H)            # tick 4's late sample, one period on
+    assert q3[6] == pytest.approx(q_late + 0.2 * 3 * H)        # tick 7: three periods on from tick 4
+    assert ((rig.log["flags"][4:] & FLAG_STALE_FEEDBACK) != 0).all()   # late is not fresh: still stale
+
+
 def test_dead_reckoning_moves_a_stale_joint_for_at_most_extrapolate_s_then_holds(model):
     script = {0: [("v", 3, 0.5)], **{k: [("missing", 3)] for k in range(4, 9)}}
     rig = Rig(model, script, missing_ticks=10)

@@ -33,7 +33,13 @@ class FrameDecoding(Cia402State):
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
-            elif self._got1[j]:
+                if fb.missing[j]:
+                    # the answer its last tick missed: still the sample of that SYNC's instant, kept as
+                    # the drive's last values and marked late for dead reckoning (Feedback.late)
+                    pos, vel = c.TPDO1.unpack(data)
+                    self._pos[j] = pos
+                    self._vel[j] = vel
+                    fb.late[j] = True
                 fb.counters.duplicate += 1
                 assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
                 fb.duplicate[j] = True

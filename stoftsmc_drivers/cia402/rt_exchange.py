@@ -25,6 +25,8 @@ class RtExchange(HeartbeatProducer):
         fb = self.feedback
         fb.events.clear()            # before draining: events that came between ticks belong to this one
         self._in_tick = False
+        assert fb.late is not None                        # Feedback.__post_init__ sets it
+        fb.late[:] = False           # the late answers to the last SYNC, drained now (frame_decoding)
         self._poll(0, until_done=False)
         for j in range(self.n):
             self._got1[j] = False
