@@ -235,6 +235,13 @@ def test_fault_at_the_masters_input(tmp_path, fault, inject, cause, threshold, s
     _ev, last = _fault(run, err, cause)
     assert says in last, last
     first = AT
+    not_counted = 0
+    if cause in ("DRIVE_FAULT", "NOT_ENABLED"):
+        # a drive's state is judged on ticks with its feedback (tests/test_safety.py): on a loaded host its
+        # answers can miss their deadline right after AT, and those records do not count
+        j = int(inject.split(":")[1].split("@")[0])
+        stale_j = (run.cycles["flags"][AT:run.n - 1] >> (FLAG_STALE_JOINT_SHIFT + j)) & 1
+        not_counted = int(stale_j.sum())
     if cause == "OVERRUN":
         # a loaded shared host overruns now and then on its own, and may start the run of overruns
         # that the stall completes before AT: count from the first of the fault's run of overrun records
@@ -243,7 +250,7 @@ def test_fault_at_the_masters_input(tmp_path, fault, inject, cause, threshold, s
         while first > 0 and over_flag[first - 1]:
             first -= 1
         assert first <= AT + 1, f"the overruns began at record {first}, after the stall at {AT}"
-    took = _detected(w, run.n - 1, first, threshold)
+    took = _detected(w, run.n - 1, first, threshold, not_counted=not_counted)
     _row(fault, f"{took} records (threshold {threshold} + 2 allowed)", "0 ticks (fault tick), RPDO1 torque 0 on "
          "the wire", f"yes, {run.n} records", code)
 
