@@ -9,8 +9,8 @@ collected, so a law added to it later is covered without a line here.
 The hand-derived unit tests below pin the arithmetic: the STO over skipped periods (eq. 12 with
 no correction, m sub-steps = the closed form), no correction on a stale joint, the DEM's
 difference over the elapsed time, and the output stage's rate limit. A law whose linear loop
-check-config already finds unstable at the plant's actuation delay is expected to fail the
-burst test (strict xfail naming its spectral radius): dem-ftsmc on demo.yaml.
+check-config already finds unstable at the plant's actuation delay (dem-ftsmc on demo.yaml) is left
+out of the burst tests, and a test checks that its nominal run is the limit cycle the analysis predicts.
 """
 
 from __future__ import annotations
@@ -52,15 +52,13 @@ def _unstable_at_the_plants_delay(law: str) -> str | None:
 
 # Measured, not fixed here: sto-lsmc's wrist has a lightly damped 80 Hz mode (its nominal run rings
 # at ±1 N·m there; linear radius 0.953 at the 1-tick delay, check-config [6]); an 8-tick burst
-# leaves it 2.1-2.4x the nominal amplitude 50-560 ticks after the burst. Every other criterion holds.
-RINGS = {"sto-lsmc": "sto-lsmc's J6 80 Hz mode decays slower than the comparison window after 8-tick bursts"}
+# leaves it 2.1-2.4x the nominal amplitude 50-560 ticks after the burst. Every other criterion holds,
+# and is asserted: only joint 6's spectrum after the 8-tick bursts may exceed, and it must.
+RINGS = {"sto-lsmc": (5, ("stale 8", "skip 8"),
+                      "sto-lsmc's J6 80 Hz mode decays slower than the comparison window after 8-tick bursts")}
 
-
-def _burst_params(known: dict[str, str] | None = None):
-    for law in LAWS:
-        why = _unstable_at_the_plants_delay(law) or (known or {}).get(law)
-        marks = [pytest.mark.xfail(strict=True, raises=AssertionError, reason=why)] if why else []
-        yield pytest.param(law, marks=marks, id=law)
+UNSTABLE = {law: why for law in LAWS if (why := _unstable_at_the_plants_delay(law))}
+RIDING = [law for law in LAWS if law not in UNSTABLE]
 
 
 _figures: dict[str, dict[str, dict]] = {}
@@ -75,7 +73,7 @@ def _burst_figures(model, law: str) -> dict[str, dict]:
     return _figures[law]
 
 
-@pytest.mark.parametrize("law", list(_burst_params()))
+@pytest.mark.parametrize("law", RIDING)
 def test_every_law_rides_out_stale_and_skipped_bursts_without_saturation_and_back_in_band(model, law):
     bad = []
     for sc, f in _burst_figures(model, law).items():
@@ -90,11 +88,28 @@ def test_every_law_rides_out_stale_and_skipped_bursts_without_saturation_and_bac
     assert not bad, f"{law}:\n" + "\n".join(bad)
 
 
-@pytest.mark.parametrize("law", list(_burst_params(RINGS)))
+@pytest.mark.parametrize("law", RIDING)
 def test_every_law_rides_out_stale_and_skipped_bursts_without_oscillation(model, law):
-    bad = [f"{sc}: torque-change spectrum above {B.F_MIN:g} Hz {f['spectrum'].max():.2f}x nominal"
-           for sc, f in _burst_figures(model, law).items() if f["state"] != "RUN" or (f["spectrum"] > 2.0).any()]
+    joint, scenarios, why = RINGS.get(law, (None, (), ""))
+    bad, known = [], []
+    for sc, f in _burst_figures(model, law).items():
+        assert f["state"] == "RUN", f"{law}, {sc}: ended {f['state']}"
+        for j in np.flatnonzero(f["spectrum"] > 2.0):
+            (known if (j == joint and sc in scenarios) else bad).append(
+                f"{sc}: J{j + 1} torque-change spectrum above {B.F_MIN:g} Hz {f['spectrum'][j]:.2f}x nominal")
     assert not bad, f"{law}:\n" + "\n".join(bad)
+    if joint is not None:
+        assert known, f"{law}: the known ring ({why}) no longer shows: take it out of RINGS"
+        pytest.xfail(f"{why}: " + "; ".join(known))
+
+
+@pytest.mark.parametrize("law", sorted(UNSTABLE))
+def test_a_law_unstable_at_the_plants_delay_is_a_limit_cycle_in_its_nominal_run(model, law):
+    """The laws the burst tests leave out (check-config's delay analysis finds them unstable): their
+    nominal run shows it, the torque meeting the rate limit on most ticks, so there is no band to return to."""
+    nominal = B.run(model, law)
+    share = nominal.rate.any(axis=1).mean()
+    assert share > 0.5, f"{UNSTABLE[law]}; yet its nominal run is rate-limited on only {share:.0%} of ticks"
 
 
 def test_the_default_rate_limit_does_not_bind_on_the_shipped_laws_nominal_run(model):
