@@ -6,15 +6,13 @@ tests/vcan/test_contract_vcan.py.
 
 from __future__ import annotations
 
-from tests.helpers.contract_suite import (  # noqa: F401 - the suite's fixtures and tests, collected here
-    far,
-    rig_factory,
-    test_a_start_up_pause_longer_than_the_consumer_time_does_not_fault,
-    test_configure_enable_exchange_disable,
-    test_drive_fault_mid_run_is_an_event_in_its_tick_and_a_fault_flag,
-    test_far_side_crash_mid_run_shows_as_missing,
-    test_master_silence_faults_every_drive,
-    test_silent_drive_makes_enable_fail_naming_a_drive_without_feedback,
-    test_silent_drive_mid_run_shows_as_missing,
-    transport,
-)
+from tests.helpers.contract_suite import *  # noqa: F403 - the suite's fixtures and tests, collected here
+from tests.helpers.contract_suite import transport  # noqa: F401 - the host's transports
+
+
+def test_the_suite_exports_every_test_it_defines():
+    """A test added to the suite without its ``__all__`` line would run on no transport."""
+    from tests.helpers import contract_suite as suite
+
+    defined = {n for n, f in vars(suite).items() if n.startswith("test_") and callable(f)}
+    assert defined == {n for n in suite.__all__ if n.startswith("test_")}

@@ -20,7 +20,7 @@ import pytest
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.port.client import Client, RemoteError
 from stoftsmc_daemon.port.protocol import INVALID_PARAMS, INVALID_REQUEST, METHOD_NOT_FOUND, OUTSIDE_LIMITS, PARSE_ERROR
-from tests.helpers.daemon_run import E2E_H, REPO, START_TIMEOUT, Sim, _cli, _env, daemon_config
+from tests.helpers.daemon_run import E2E_H, REPO, Sim, _cli, _env, daemon_config, wait_for_state
 
 pytestmark = pytest.mark.slow
 DEG = math.pi / 180.0
@@ -43,17 +43,7 @@ def daemon(tmp_path_factory):
     proc = subprocess.Popen(_cli("run", "--config", cfg, "--log-dir", tmp / "logs", "--control", sock),
                             cwd=REPO, env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t_end = time.monotonic() + START_TIMEOUT
-    state = None
-    while time.monotonic() < t_end and proc.poll() is None:
-        try:
-            with Client(sock, timeout=5) as c:
-                state = c.call("state")
-                if state.get("tick", -1) > 0.5 / E2E_H:     # past the start-up transient
-                    break
-        except (OSError, RemoteError):
-            pass
-        time.sleep(0.2)
+    state = wait_for_state(sock, proc, lambda st: st.get("tick", -1) > 0.5 / E2E_H)   # past the start-up
     if state is None or proc.poll() is not None:
         proc.kill()
         out, err = proc.communicate()

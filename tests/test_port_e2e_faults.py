@@ -15,7 +15,7 @@ import pytest
 
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.port.client import Client, RemoteError
-from tests.helpers.daemon_run import E2E_H, REPO, START_TIMEOUT, Sim, _cli, _env, daemon_config
+from tests.helpers.daemon_run import E2E_H, REPO, Sim, _cli, _env, daemon_config, wait_for_state
 
 DEG = np.pi / 180.0   # rad per degree
 
@@ -31,17 +31,7 @@ def test_reset_faults_after_an_injected_drive_fault_holds_again(tmp_path):
     proc = subprocess.Popen(_cli("run", "--config", cfg, "--log-dir", tmp_path / "logs", "--control", sock),
                             cwd=REPO, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        t_end = time.monotonic() + START_TIMEOUT
-        st = None
-        while time.monotonic() < t_end and proc.poll() is None:
-            try:
-                with Client(sock, timeout=5) as c:
-                    st = c.call("state")
-                    if st["state"] == "FAULT":
-                        break
-            except (OSError, RemoteError):
-                pass
-            time.sleep(0.2)
+        st = wait_for_state(sock, proc, lambda st: st["state"] == "FAULT")
         assert st is not None and st["state"] == "FAULT", (st, proc.poll())
         assert "EMCY from joint 3" in st["fault"]["reason"]
         with Client(sock) as c:

@@ -19,6 +19,19 @@ from stoftsmc_base.errors import DriveError
 from stoftsmc_drivers.base import EventKind
 from tests.helpers.drive_rig import FAR_SIDES, TRANSPORTS, Rig
 
+# What a module collecting the suite imports (``from tests.helpers.contract_suite import *``): the
+# tests and the fixtures they take but ``transport``, which each collecting module gives for its bus.
+__all__ = [
+    "far",
+    "rig_factory",
+    "test_a_start_up_pause_longer_than_the_consumer_time_does_not_fault",
+    "test_configure_enable_exchange_disable",
+    "test_drive_fault_mid_run_is_an_event_in_its_tick_and_a_fault_flag",
+    "test_far_side_crash_mid_run_shows_as_missing",
+    "test_master_silence_faults_every_drive",
+    "test_silent_drive_makes_enable_fail_naming_a_drive_without_feedback",
+    "test_silent_drive_mid_run_shows_as_missing",
+]
 
 @pytest.fixture(params=FAR_SIDES, ids=lambda f: f.protocol)
 def far(request):

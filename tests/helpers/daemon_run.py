@@ -150,6 +150,25 @@ class Sim:
         return self.proc.returncode, out, err
 
 
+def wait_for_state(sock: str, proc: subprocess.Popen, done, timeout: float = START_TIMEOUT) -> dict | None:
+    """Ask the daemon's command port for ``state`` every 0.2 s until ``done(state)``, the daemon exits or
+    ``timeout`` s pass; returns the last state answered (None: no answer yet)."""
+    from stoftsmc_daemon.port.client import Client, RemoteError
+
+    t_end = time.monotonic() + timeout
+    state = None
+    while time.monotonic() < t_end and proc.poll() is None:
+        try:
+            with Client(sock, timeout=5) as c:
+                state = c.call("state")
+                if done(state):
+                    break
+        except (OSError, RemoteError):
+            pass
+        time.sleep(0.2)
+    return state
+
+
 def _readline(pipe, timeout: float) -> str:
     import select
 
