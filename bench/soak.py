@@ -4,10 +4,12 @@ demo.yaml at h = 1 ms on private localcan channels, no reference named (the daem
 measured pose: motion only when asked), law PD + gravity (as bench/loop_bench.py: the
 equivalent-control law goes unstable when a loaded host makes feedback stale for long) and
 fault thresholds relaxed so the run lasts. Every ``--sample`` s it reads the resident set
-(VmRSS) of the daemon and of its log writer; after the run it reads the log window by
+(VmRSS) of the daemon and of its log writer, the daemon's pages locked in memory (smaps_rollup
+``Locked``) and its mappings marked locked (VmLck: with ``MCL_ONFAULT`` a page of those is locked
+only once touched); after the run it reads the log window by
 window (``--window`` s, default 5 min) and prints per window:
 
-- RSS of the daemon and the writer at the window's end (MB),
+- RSS of the daemon and the writer, and the daemon's locked memory, at the window's end (MB),
 - ticks executed, ticks on time (fresh feedback, no overrun), ticks skipped after overruns,
 - feedback-to-setpoint latency and wake-up lateness, p50 / p99 / p99.9 / max (µs),
 - records dropped by the log (ticks missing from the log that the loop did execute).
@@ -50,6 +52,8 @@ def _config(tmp: Path) -> Path:
     # SYNC counter (0x1019 = 240) can tell apart
     d["bus"]["cia402"]["sync_window_ms"] = 230
     d["controller"]["law"] = "pd-gravity"
+    # a soak measures what the host does, also when its exchange is past the deadline at start-up
+    d["safety"]["start_exchange_check"] = False
     out = tmp / "soak.yaml"
     out.write_text(yaml.safe_dump(d))
     return out
@@ -59,19 +63,31 @@ def _cli(*args) -> list[str]:
     return [sys.executable, "-m", "stoftsmc_daemon.cli", *map(str, args)]
 
 
-def _rss_mb(pid: int | None) -> float:
+def _status_mb(pid: int | None, key: str = "VmRSS", file: str = "status") -> float:
+    """A size line of /proc/PID/status (VmRSS: resident; VmLck: mappings marked locked, touched or
+    not) or of smaps_rollup (Locked: pages locked in memory), MB."""
     if pid is None:
         return float("nan")
     try:
-        with open(f"/proc/{pid}/status") as fh:
+        with open(f"/proc/{pid}/{file}") as fh:
             for line in fh:
-                if line.startswith("VmRSS:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) / 1024.0
     except OSError:
         pass
     return float("nan")
 
 
+
+
+def _faults(pid: int) -> tuple[int, int]:
+    """(minor, major) page faults of ``pid`` so far (/proc/PID/stat fields 10 and 12)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            f = fh.read().rsplit(")", 1)[1].split()
+        return int(f[7]), int(f[9])
+    except (OSError, IndexError, ValueError):
+        return -1, -1
 
 
 def _pcts(x) -> str:
@@ -107,14 +123,27 @@ def main() -> int:
         daemon = subprocess.Popen(_cli("run", "--config", config, "--log-dir", tmp / "logs", "--duration",
                                        args.seconds, "--rt-priority", "0"), cwd=REPO, env=env,
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        notify.settimeout(300)
-        while b"READY=1" not in notify.recv(4096):
-            pass
+        notify.settimeout(1.0)
+        t_ready = time.monotonic() + 300
+        while True:
+            try:
+                if b"READY=1" in notify.recv(4096):
+                    break
+            except TimeoutError:
+                pass
+            if daemon.poll() is not None or time.monotonic() > t_ready:
+                daemon.kill()
+                sim.terminate()
+                print(f"soak: the daemon did not get ready: {daemon.communicate()[1].strip()[-500:]}", file=sys.stderr)
+                return 1
         t0 = time.monotonic()
+        faults0 = faults = _faults(daemon.pid)
         writer = writer_of(daemon.pid)
-        samples: list[tuple[float, float, float]] = []      # (s since ready, daemon MB, writer MB)
+        samples: list[tuple[float, ...]] = []   # (s since ready, daemon, writer, locked, VmLck: MB)
         while daemon.poll() is None:
-            samples.append((time.monotonic() - t0, _rss_mb(daemon.pid), _rss_mb(writer)))
+            faults = _faults(daemon.pid) if daemon.poll() is None else faults
+            samples.append((time.monotonic() - t0, _status_mb(daemon.pid), _status_mb(writer),
+                            _status_mb(daemon.pid, "Locked", "smaps_rollup"), _status_mb(daemon.pid, "VmLck")))
             time.sleep(min(args.sample, max(0.1, args.seconds + 5 - (time.monotonic() - t0))))
         out, err = daemon.communicate()
         sim.terminate()
@@ -124,9 +153,11 @@ def main() -> int:
               f"exit {daemon.returncode}; {out.splitlines()[0] if out else ''}")
         if daemon.returncode != 0:
             print(err.strip().splitlines()[-1] if err.strip() else "", file=sys.stderr)
-        print("| window (min) | daemon RSS MB | writer RSS MB | ticks | on time | skipped | "
-              "latency p50/p99/p99.9/max us | wake-up late p50/p99/p99.9/max us | dropped |")
-        print("|---|---:|---:|---:|---:|---:|---|---|---:|")
+        print(f"daemon page faults from READY to the last sample: {faults[0] - faults0[0]} minor, "
+              f"{faults[1] - faults0[1]} major")
+        print("| window (min) | daemon RSS MB | daemon locked MB | daemon VmLck MB | writer RSS MB | ticks | on time | "
+              "skipped | latency p50/p99/p99.9/max us | wake-up late p50/p99/p99.9/max us | dropped |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---|---|---:|")
         try:
             c = read_log(files, allow_truncated=True).cycles     # once: each read decodes every file
         except LogFormatError as exc:
@@ -144,9 +175,10 @@ def main() -> int:
             gaps = int((np.diff(ticks) - 1)[(flags[1:] & FLAG_OVERRUN) == 0].sum()) if len(ticks) > 1 else 0
             on_time = int(((flags & (FLAG_OVERRUN | FLAG_STALE_FEEDBACK)) == 0).sum())
             rss = [s for s in samples if s[0] <= hi]
-            d_mb, w_mb = (rss[-1][1], rss[-1][2]) if rss else (float("nan"), float("nan"))
-            print(f"| {lo / 60:.0f}-{hi / 60:.0f} | {d_mb:.1f} | {w_mb:.1f} | {int(sel.sum())} | {on_time} | "
-                  f"{skipped} | {_pcts(c['latency_ns'][sel])} | {_pcts(c['wake_late_ns'][sel])} | {gaps} |")
+            d_mb, w_mb, l_mb, vl_mb = rss[-1][1:] if rss else (float("nan"),) * 4
+            print(f"| {lo / 60:.0f}-{hi / 60:.0f} | {d_mb:.1f} | {l_mb:.1f} | {vl_mb:.1f} | {w_mb:.1f} | "
+                  f"{int(sel.sum())} | {on_time} | {skipped} | {_pcts(c['latency_ns'][sel])} | "
+                  f"{_pcts(c['wake_late_ns'][sel])} | {gaps} |")
     return 0
 
 

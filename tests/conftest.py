@@ -7,7 +7,10 @@ import copy
 
 import pytest
 
-from tests.helpers.configs import BASE
+# the helpers' asserts show their values on failure, as the test modules' do
+pytest.register_assert_rewrite("tests.helpers", "tests.wire")
+
+from tests.helpers.configs import BASE  # noqa: E402 - after the rewrite hook, so it applies to the helpers
 
 
 @pytest.fixture()

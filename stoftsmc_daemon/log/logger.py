@@ -132,7 +132,9 @@ class CycleLogger:
             raise InputError(f"{d}: log directory does not exist")
         check_start(d, self._min_free_mb)
         self._shm = shared_memory.SharedMemory(create=True, size=ring.block_size(self._slots, self._ev_slots))
-        self._shm.buf[:ring.HEADER_SIZE] = bytes(ring.HEADER_SIZE)
+        # every page written once now, header included: the loop's first pass over the ring then
+        # takes no page faults (the daemon locks pages as they are first touched, MCL_ONFAULT)
+        self._shm.buf[:] = bytes(len(self._shm.buf))
         self._prod = ring.Producer(self._shm.buf, self._slots, self._ev_slots)
         origin = time.time_ns()
         msg = {"schema_version": SCHEMA_VERSION, "run_id": secrets.token_hex(8), "log_time_origin_ns": origin,

@@ -110,8 +110,11 @@ def test_drive_fault_mid_run_is_an_event_in_its_tick_and_a_fault_flag(rig_factor
     assert fb.enabled.tolist() == [True, False, True, True, True, True]
 
 
-def test_silent_drive_mid_run_shows_as_missing(rig_factory, far):
-    rig = rig_factory(*far.silence(_cfg(far), 4, 30))
+def test_silent_drive_mid_run_shows_as_missing(rig_factory, far, transport):
+    # the silent drive's ticks are long (below) and the master's heartbeat goes out with its SYNCs: the
+    # drives' consumer time is scaled like those ticks (in the QEMU guest 4.5 s each), or they would
+    # fault on a silent master (EMCY 0x8130), which is another test
+    rig = rig_factory(*far.silence(_cfg(far), 4, 30), heartbeat_consumer_ms=int(3000 * transport.slow))
     m = up(rig)
     missing = []
     for _ in range(36):
@@ -119,7 +122,7 @@ def test_silent_drive_mid_run_shows_as_missing(rig_factory, far):
         # enough that a loaded host's late answer from the other drives is not missing
         fb = rig.tick(deadline_s=0.3 * rig.transport.slow if m.feedback.tick >= 30 else None)
         missing.append((fb.tick - 1, np.flatnonzero(fb.missing).tolist()))
-        assert events_of(fb) == []
+        assert events_of(fb) == [], [str(fb.events[i]) for i in range(len(fb.events))]
     first = next(k for k, js in missing if js)
     assert first == 30 and all(js == [4] for k, js in missing if k >= 30), missing
     assert all(js == [] for k, js in missing if k < 30)
