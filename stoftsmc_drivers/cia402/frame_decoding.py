@@ -39,6 +39,7 @@ class FrameDecoding(Cia402State):
                     pos, vel = c.TPDO1.unpack(data)
                     self._pos[j] = pos
                     self._vel[j] = vel
+                    assert fb.late is not None                    # Feedback.__post_init__ sets it
                     fb.late[j] = True
                 fb.counters.duplicate += 1
                 assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
