@@ -12,14 +12,15 @@ X of Y (P %)``, bench figures from the log), and the exit. A run is
   exchange measured during the brakes-release rounds above the feedback deadline), its line printed;
 - ``error``: anything else (the demo did not start, ...), its last line printed.
 
-Options: ``--busy`` keeps one core busy beside the runs (``stress-ng --cpu 1``; the script says so
+Options: ``--no-start-check`` turns the start-up exchange check off (the loop on a host the check
+would refuse); ``--busy`` keeps one core busy beside the runs (``stress-ng --cpu 1``; the script says so
 and stops if stress-ng is not installed: ``apt-get install stress-ng``); ``--lossy`` runs the demo
 on a config whose simulated drive loses every drive's TPDOs for 4 consecutive SYNCs of every 250
 (``sim.lossy.burst``, stoftsmc_drivers/sim/lossy.py), Case I, and prints each run's MAE / MAXE per joint (deg,
 over the logged ticks before the stop ramp). Prints a table, the median ticks-on-time and the
 fault count. Asserts nothing; on a shared machine say so when quoting it.
 
-    python bench/demo_repeat.py [-n 30] [--duration 10] [--busy] [--lossy] [--keep DIR]
+    python bench/demo_repeat.py [-n 30] [--duration 10] [--busy] [--lossy] [--no-start-check] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -42,13 +43,15 @@ _ON_TIME = re.compile(r"ticks on time (\d+) of (\d+) \(([\d.]+) %\)")
 _STATE = re.compile(r"^state: (\w+)(?: \((.*)\))?$", re.M)
 
 
-def _config(folder: Path, lossy: bool) -> Path:
+def _config(folder: Path, lossy: bool, start_check: bool = True) -> Path:
     """demo.yaml on channels of this script's own (the built-in bus is one per host: another demo
     on can0/can1 at the same time would share the drives), plus the lossy bus if asked."""
     own = {name: {"channel": f"demo-repeat-{os.getpid()}-{name}"} for name in ("can0", "can1")}
     over: dict = {"base": "demo.yaml", "bus": {"channels": own}}
     if lossy:
         over["sim"] = {"lossy": LOSSY}
+    if not start_check:
+        over["safety"] = {"start_exchange_check": False}
     path = folder / ("demo-repeat-lossy.yaml" if lossy else "demo-repeat.yaml")
     path.write_text(yaml.safe_dump(over))
     return path
@@ -107,6 +110,8 @@ def main() -> int:
     ap.add_argument("--busy", action="store_true", help="keep one core busy beside them (stress-ng --cpu 1)")
     ap.add_argument("--lossy", action="store_true",
                     help="bursts of 4 lost SYNC answers every 250 SYNCs on every drive; print MAE/MAXE per joint")
+    ap.add_argument("--no-start-check", action="store_true",
+                    help="safety.start_exchange_check off: what the loop does on a host the check would refuse")
     ap.add_argument("--keep", metavar="DIR", help="keep the runs' logs in DIR (default: a temporary folder, removed)")
     args = ap.parse_args()
     if args.runs < 1 or args.duration <= 0:
@@ -122,10 +127,11 @@ def main() -> int:
                                   stderr=subprocess.DEVNULL)
     folder = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="demo-repeat-"))
     folder.mkdir(parents=True, exist_ok=True)
-    config = _config(folder, args.lossy)
+    config = _config(folder, args.lossy, start_check=not args.no_start_check)
     print(f"demo_repeat: {args.runs} x stoftsmc demo --duration {args.duration:g} --case I"
           + (" (lossy bus: bursts of 4 every 250 SYNCs, every drive)" if args.lossy else "")
-          + (", one core kept busy (stress-ng --cpu 1)" if stress else ""), flush=True)
+          + (", one core kept busy (stress-ng --cpu 1)" if stress else "")
+          + (", start-up exchange check off" if args.no_start_check else ""), flush=True)
     rows = []
     try:
         for i in range(args.runs):
