@@ -192,3 +192,34 @@ def test_a_twin_node_flags_duplicate_feedback_every_tick(rig_factory):
     first = 12 - start        # the exchange whose SYNC is tick 12
     assert all(d == [False] * 6 for d in dup[:max(first, 0)])
     assert all(d == [False, False, False, True, False, False] for d in dup[first + 1:])
+
+
+def test_a_late_answer_is_kept_as_the_sample_of_its_sync_and_marked_late(tmp_path):
+    """Joint 1 falls silent at SYNC 16; an answer after that tick's deadline (sent here by hand, before the
+    next SYNC) is decoded as its position and velocity, counted late and marked late, not fresh."""
+    import can
+
+    rig = Cia402Rig(TRANSPORTS[0], tmp_path, "--silence", "can0:1@16")
+    m = rig.master
+    m.configure()
+    m.enable()
+    while m.feedback.tick < 16:
+        fb = rig.tick()
+        assert not fb.late.any()
+    fb = rig.tick()                                       # SYNC 16: joint 1 missing
+    assert fb.missing[0]
+    d = m.cfg.drives[0]
+    counts, cps = 123_456, -789                           # position counts, velocity counts/s
+    with can.Bus(interface="virtual", channel=rig.cfg.bus.channels[0].channel) as far:
+        far.send(can.Message(arbitration_id=c.TPDO1_BASE + d.node_id, data=c.TPDO1.pack(counts, cps),
+                             is_extended_id=False))
+    late_before, dup_before = fb.counters.late, fb.counters.duplicate
+    fb = rig.tick(deadline_s=0.2)                          # joint 1 still silent: missing
+    assert fb.late[0] and fb.counters.late >= late_before + 1   # (a loaded host may make others late too)
+    assert fb.counters.duplicate == dup_before             # a late answer is not a second one
+    k_pos = m._k_pos[0]                                   # rad per count: decoded as a fresh answer is
+    assert fb.missing[0] and fb.q[0] == pytest.approx((counts - m._offset[0]) * k_pos)
+    assert fb.v[0] == pytest.approx(cps * k_pos)
+    fb = rig.tick(deadline_s=0.2)
+    assert not fb.late.any() and fb.missing[0]            # marked for the one tick after it came
+    rig.close()

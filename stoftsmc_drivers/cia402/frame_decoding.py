@@ -41,6 +41,7 @@ class FrameDecoding(Cia402State):
                     self._vel[j] = vel
                     assert fb.late is not None                    # Feedback.__post_init__ sets it
                     fb.late[j] = True
+            elif self._got1[j]:
                 fb.counters.duplicate += 1
                 assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
                 fb.duplicate[j] = True
