@@ -114,7 +114,8 @@ class Feedback:
     """One tick of protocol-neutral feedback; allocated once, overwritten in place every tick.
 
     Shapes are (n,) with n = number of joints (6). Values of a drive listed in
-    ``missing`` are those of the last tick it did report. ``enabled`` and ``fault``
+    ``missing`` are the last it sent (an answer after its tick's deadline included, see
+    ``late``). ``enabled`` and ``fault``
     follow the drive's own state report, which a protocol may send only when it
     changes (CiA 402 statusword ``on_change``): up to a tick behind a state change;
     events arrive in the tick they are sent. ``describe_state(j)`` is the protocol's
