@@ -15,6 +15,7 @@ import threading
 import time
 
 from stoftsmc_base.config_schema import NonEmptyStr, Number, Section
+from stoftsmc_base.threads import leave_signals_to_main
 
 from .log import codec
 from .log.ros2 import SCHEMAS, joint_state_msg, log_msg, string_msg
@@ -69,6 +70,7 @@ class Foxglove:
         return self
 
     def _run(self) -> None:
+        leave_signals_to_main()
         last = -1
         nxt = time.monotonic()
         while not self._stop.is_set():

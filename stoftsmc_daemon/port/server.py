@@ -24,6 +24,8 @@ import threading
 import time
 from collections.abc import Callable
 
+from stoftsmc_base.threads import leave_signals_to_main
+
 from . import protocol as P
 from .lease import Peer, peer_of
 from .methods import Deferred, Methods
@@ -116,6 +118,7 @@ class Server:
 
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
+        leave_signals_to_main()
         while not self._stop:
             now = time.monotonic()
             timeout = 0.05

@@ -7,6 +7,7 @@ import logging
 import time
 
 from stoftsmc_base.errors import DriveError
+from stoftsmc_base.threads import leave_signals_to_main
 
 from .master_state import Cia402State
 
@@ -15,6 +16,7 @@ log = logging.getLogger(__name__)
 
 class HeartbeatProducer(Cia402State):
     def _heartbeat_thread(self) -> None:
+        leave_signals_to_main()
         while True:
             self._hb_idle.wait()                # blocked for the whole cyclic loop
             if self._hb_quit.is_set():
