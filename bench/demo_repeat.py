@@ -7,9 +7,10 @@ its report is parsed: the daemon's final state (``state: ...``), the tick line (
 X of Y (P %)``, bench figures from the log), and the exit. A run is
 
 - ``ok``: exit 0, state STOPPED;
-- ``FAULT``: the daemon's state FAULT (mid-motion or not), its reason printed;
-- ``refused``: exit 1 before any tick was logged, no FAULT (a clean refusal at start-up, e.g. the
-  exchange measured during the brakes-release rounds above the feedback deadline), its line printed;
+- ``refused``: exit 1 before any tick was logged, "motion not started" (a clean refusal at start-up,
+  e.g. the exchange measured during the brakes-release rounds above the feedback deadline; the
+  daemon's state then reads FAULT), its line printed;
+- ``FAULT``: any other run ending in the daemon's state FAULT, its reason printed;
 - ``error``: anything else (the demo did not start, ...), its last line printed.
 
 Options: ``--no-start-check`` turns the start-up exchange check off (the loop on a host the check
@@ -87,12 +88,12 @@ def one_run(i: int, args: argparse.Namespace, folder: Path, config: Path) -> dic
     row = {"run": i + 1, "exit": p.returncode, "wall_s": time.monotonic() - t0,
            "on_time_pct": float(m.group(3)) if m else None, "ticks": int(m.group(2)) if m else 0,
            "state": states[-1][0] if states else None, "why": "", "errors": None}
-    if row["state"] == "FAULT":
+    if p.returncode == 1 and row["ticks"] == 0 and "motion not started" in out + err:
+        row["kind"], row["why"] = "refused", last      # the daemon's state says FAULT: no motion, arm braked
+    elif row["state"] == "FAULT":
         row["kind"], row["why"] = "FAULT", states[-1][1] or last
     elif p.returncode == 0 and row["state"] == "STOPPED":
         row["kind"] = "ok"
-    elif p.returncode == 1 and row["ticks"] == 0:
-        row["kind"], row["why"] = "refused", last
     else:
         row["kind"], row["why"] = "error", last
     if args.lossy:
