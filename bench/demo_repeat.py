@@ -89,7 +89,8 @@ def one_run(i: int, args: argparse.Namespace, folder: Path, config: Path) -> dic
            "on_time_pct": float(m.group(3)) if m else None, "ticks": int(m.group(2)) if m else 0,
            "state": states[-1][0] if states else None, "why": "", "errors": None}
     if p.returncode == 1 and row["ticks"] == 0 and "motion not started" in out + err:
-        row["kind"], row["why"] = "refused", last      # the daemon's state says FAULT: no motion, arm braked
+        # the daemon's state says FAULT: no motion, arm braked; the line with the measured figures
+        row["kind"], row["why"] = "refused", next(ln for ln in (out + err).splitlines() if "motion not started" in ln)
     elif row["state"] == "FAULT":
         row["kind"], row["why"] = "FAULT", states[-1][1] or last
     elif p.returncode == 0 and row["state"] == "STOPPED":
