@@ -50,9 +50,14 @@ H = 0.001
 MISSING = 150                # safety.feedback_missing_ticks here: this host stalls a process for 50+ ms
 PRODUCER_MS, CONSUMER_MS = 50, 500
 AT = 600                     # drive tick (SYNC counter periods) of the injections: ~0.5 s into the loop
+# The rows that track Case I (the lossy bus, the soft limit) run at 2 ms, as the e2e suites do
+# (tests/helpers/daemon_run.py): at 1 ms this VM's slow phase put the pair's exchange at its 0.6 ms
+# deadline, and PD faulted on joint 6's speed limit in two lossy rows of one host run and in the soft-limit
+# row of another. Lost, late and error-framed answers are per SYNC: each row still has what it names.
+MOTION_H = 0.002
 
 
-def _config(tmp_path, **over):
+def _config(tmp_path, h=H, **over):
     # one substep: the simulated drive's plant step must fit well inside 1 ms on a loaded host
     # PD + gravity: the equivalent-control law goes unstable when a loaded host keeps feedback stale
     # (bench/loop_bench.py); the matrix is about the faults, not the law
@@ -60,7 +65,7 @@ def _config(tmp_path, **over):
          "controller.law": "pd-gravity",
          "bus.heartbeat_producer_ms": PRODUCER_MS, "bus.heartbeat_consumer_ms": CONSUMER_MS}
     o.update(over)
-    return daemon_config(tmp_path, h=H, **o)
+    return daemon_config(tmp_path, h=h, **o)
 
 
 def _daemon(config, log_dir, *options, notify=None):
@@ -257,7 +262,7 @@ def test_fault_at_the_masters_input(tmp_path, fault, inject, cause, threshold, s
 
 def test_soft_limit(tmp_path):
     # Case I moves joint 1 by up to 2 x 0.5 rad from 0; a soft upper limit of 0.05 rad is left early.
-    code, err, w = _wired(tmp_path, run_options=("--case", "I", "--duration", "3"),
+    code, err, w = _wired(tmp_path, run_options=("--case", "I", "--duration", "3"), h=MOTION_H,
                           **{"robot.soft_lower": [-0.05, -6.3, -3.2, -6.3, -6.3, -6.3],
                              "robot.soft_upper": [0.05, 6.3, 3.2, 6.3, 6.3, 6.3]})
     run = w.run
@@ -519,7 +524,7 @@ def test_sigterm_during_start_up_while_the_brakes_open(tmp_path):
 # ---- lossy-bus rows
 # The fault matrix's lossy-bus rows: lost, late and error-framed feedback must end in tracking, not a fault.
 #
-# The matrix's pair (``stoftsmc simdrive`` + ``stoftsmc run`` at h = 1 ms on the built-in bus, its
+# The matrix's pair (``stoftsmc simdrive`` + ``stoftsmc run`` at h = 2 ms on the built-in bus, its
 # thresholds for a loaded 2-core host, PD + gravity) tracking Case I for 3 s, with the simulated drive's
 # lossy bus (``stoftsmc simdrive --drop-burst`` etc., stoftsmc_drivers/sim/lossy.py). A real CAN bus loses and
 # delays frames; a controller that faults on a few missing samples is not safe on an arm. Each row:
@@ -539,12 +544,13 @@ MAE_DEG, MAXE_DEG = 0.5, 4.0
     ("no losses (reference row)", (), 0),
     ("TPDO bursts: 4 SYNCs of every 250, every drive", ("--drop-burst", "4/250"), 4),
     ("TPDOs dropped, p = 0.02 per drive and SYNC", ("--drop-probability", "0.02", "--lossy-seed", "1"), 10),
-    ("TPDOs 1 ms late, p = 0.02 per drive and SYNC", ("--delay-probability", "0.02", "--delay-ms", "1",
-                                                      "--lossy-seed", "2"), 10),
+    # 1.5 ms: past the 1.2 ms feedback deadline of a 2 ms tick, before the next SYNC
+    ("TPDOs 1.5 ms late, p = 0.02 per drive and SYNC", ("--delay-probability", "0.02", "--delay-ms", "1.5",
+                                                        "--lossy-seed", "2"), 10),
     ("error frames: every 100 SYNCs on every channel", ("--error-frame-every", "100"), 0),
 ])
 def test_lossy_feedback_ends_in_tracking(tmp_path, fault, sim_options, min_stale):
-    config = _config(tmp_path)
+    config = _config(tmp_path, h=MOTION_H)
     sim = Sim(config, *sim_options)
     try:
         code, out, err = finish(_daemon(config, tmp_path / "logs", "--duration", "3", "--case", "I"))
