@@ -107,6 +107,13 @@ def _wired(tmp_path, sim_options=(), run_options=("--duration", "3"), inject: st
     return code, err, w
 
 
+def _run_start(flagged, i: int) -> int:
+    """The first record of the run of flagged records that ends at record ``i`` (``i`` if ``i - 1`` is not flagged)."""
+    while i > 0 and flagged[i - 1]:
+        i -= 1
+    return i
+
+
 def _detected(w, i_f: int, first: int, threshold: int, not_counted: int = 0) -> int:
     """The fault record ``i_f`` came within the cause's threshold + 2 records of the cause's first record.
 
@@ -191,9 +198,7 @@ def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
         # the count is of consecutive records without joint 5's feedback: on a loaded host its answers can
         # miss their deadline in the records just before the silence, and those count too (seen: 4)
         stale5 = (run.cycles["flags"] >> (FLAG_STALE_JOINT_SHIFT + 4)) & 1
-        start = first
-        while start > 0 and stale5[start - 1]:
-            start -= 1
+        start = _run_start(stale5, first)
         assert stale5[start:i_f].all(), "joint 5 stale from the silence to the fault"
         took = _detected(w, i_f, start, MISSING)
     elif cause == "DUPLICATE":
@@ -251,9 +256,7 @@ def test_fault_at_the_masters_input(tmp_path, fault, inject, cause, threshold, s
         # a loaded shared host overruns now and then on its own, and may start the run of overruns
         # that the stall completes before AT: count from the first of the fault's run of overrun records
         over_flag = (run.cycles["flags"] & FLAG_OVERRUN) != 0
-        first = run.n - 1
-        while first > 0 and over_flag[first - 1]:
-            first -= 1
+        first = _run_start(over_flag, run.n - 1)
         assert first <= AT + 1, f"the overruns began at record {first}, after the stall at {AT}"
     took = _detected(w, run.n - 1, first, threshold, not_counted=not_counted)
     _row(fault, f"{took} records (threshold {threshold} + 2 allowed)", "0 ticks (fault tick), RPDO1 torque 0 on "
