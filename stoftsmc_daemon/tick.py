@@ -78,10 +78,26 @@ class ControlTick:
         self.t_out_ns = 0          # when this tick's setpoints were out (for the watchdog)
         self.sync_no = 0           # SYNCs sent so far, after this tick's sync()
         self._last_k = -1          # tick index of the last run (-1: none yet)
+        self._pending = (0, ref)   # set_reference()'s (number, reference), one load for the tick
+        self._taken = 0            # the number of the reference in force
+
+    def set_reference(self, ref) -> None:
+        """Run on ``ref`` (``sample(t, q, v, a)`` at the tick's time k·h) from the next tick on.
+
+        Applied at a tick boundary: a tick already running finishes on the reference it started
+        with. Safe from one other thread: the pair is one attribute store, read once at the tick's
+        start, and never cleared, so a reference set while a tick takes the previous one is not
+        lost. The caller builds ``ref`` and makes it continuous with the motion in force (the port's
+        :class:`~.port.handover.LiveReference` does for ``move_to`` and the others).
+        """
+        self._pending = (self._pending[0] + 1, ref)
 
     def run(self, k: int, timing) -> State:
         """[RT] Tick ``k``; ``timing`` is the :class:`~.loop.Ticker` (wake_ns, late_ns, last_overrun,
         consecutive_overruns). Returns the safety state after the tick."""
+        number, ref = self._pending
+        if number != self._taken:
+            self._taken, self.ref = number, ref
         master, safety, ctrl, rec = self.master, self.safety, self.ctrl, self.rec
         clock = self.clock
         wake = timing.wake_ns

@@ -135,7 +135,7 @@ def test_the_graph_sees_known_imports():
     assert "stoftsmc_drivers.cia402.frames" in GRAPH["stoftsmc_drivers.cia402.drive_master"]  # from . import frames
     assert "stoftsmc_base.errors" in GRAPH["stoftsmc_drivers.base"]                     # absolute
     assert "stoftsmc_drivers.master" in GRAPH["stoftsmc_drivers.busload"]               # inside a function
-    assert "stoftsmc_daemon.tick" in GRAPH["stoftsmc_daemon.daemon"]
+    assert "stoftsmc_daemon.tick" in GRAPH["stoftsmc_daemon.run_loop"]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
@@ -158,8 +158,8 @@ def test_shared_base_imports_neither_daemon_nor_drives():
     assert bad == [], "\n".join(bad)
 
 
-@pytest.mark.parametrize("core", ["stoftsmc_daemon.daemon", "stoftsmc_daemon.tick", "stoftsmc_daemon.safety",
-                                  "stoftsmc_daemon.loop", "stoftsmc_daemon.log"])
+@pytest.mark.parametrize("core", ["stoftsmc_daemon.daemon", "stoftsmc_daemon.run_loop", "stoftsmc_daemon.tick",
+                                  "stoftsmc_daemon.safety", "stoftsmc_daemon.loop", "stoftsmc_daemon.log"])
 def test_core_does_not_import_the_cli(core):
     bad = _violations(core, ("stoftsmc_daemon.commands", "stoftsmc_daemon.cli"))
     assert bad == [], "\n".join(bad)
