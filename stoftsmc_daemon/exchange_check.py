@@ -1,7 +1,7 @@
 """Know before moving: the start-up exchange check (``safety.start_exchange_check``).
 
 During the brakes-release rounds the daemon times each exchange, SYNC sent to every drive's
-feedback in (:meth:`.daemon.Daemon._measured_pose`). A loop started on an exchange whose p99 is
+feedback in (:func:`.startup.measured_pose`). A loop started on an exchange whose p99 is
 above the feedback deadline would run on stale feedback tick after tick and fight it; refusing
 costs a start, a mid-motion overspeed fault costs the motion. Refused: the drives close their
 brakes while the pose's gravity torque holds it (:func:`brake_holding`), then the daemon's
