@@ -36,8 +36,8 @@ def main() -> None:
             t0 = time.perf_counter()
             subprocess.run(cli + ["replay", str(log), "--check"], check=True, stdout=subprocess.DEVNULL)
             whole.append(time.perf_counter() - t0)
-        from stoftsmc_daemon.commands.replay import check
         from stoftsmc_daemon.log import read_log
+        from stoftsmc_daemon.replay_check import check
 
         reads, reruns = [], []
         for _ in range(args.repeat):

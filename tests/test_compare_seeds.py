@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from stoftsmc_daemon.cli import main
-from stoftsmc_daemon.commands import seedstats as S
+from stoftsmc_daemon.control import seed_stats as S
 from tests.helpers.configs import UR5
 
 
@@ -41,7 +41,7 @@ def test_compare_seeds_writes_per_seed_samples_and_paired_rows(tmp_path, capsys)
     assert doc["seeds"] == [1, 2]
     case = doc["cases"]["I"]
     assert len(case["samples"]["sto-ftsmc"]["mae_deg"]) == 2 and len(case["samples"]["sto-ftsmc"]["mae_deg"][0]) == 6
-    assert len(case["paired_mae"]) == 6 * len(S.PAIRS)
+    assert len(case["paired_mae"]) == 6 * 6      # six pairs (the law table's compared_pairs), six joints
     # different seeds, different noise: the two samples differ
     a, b = case["samples"]["sto-ftsmc"]["mae_deg"]
     assert a != b

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from stoftsmc_daemon.cli import install_systemd as inst
 from stoftsmc_daemon.cli import main
-from stoftsmc_daemon.commands import install_systemd as inst
 from stoftsmc_daemon.config import load_config_data
 
 REPO = Path(__file__).resolve().parents[1]

@@ -86,12 +86,20 @@ def test_a_taken_name_cannot_be_registered_twice():
 
 
 def test_the_table_drives_cli_choices_and_compare():
-    from stoftsmc_daemon.commands.common import compared_laws
+    from stoftsmc_daemon.control.laws import compared_laws
 
     assert compared_laws() == ("sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc", "sto-lsmc-dc",
                                "sto-ftsmc-ej", "pd-gravity", "computed-torque")
     assert [LAWS[n].group for n in compared_laws()] == ["paper"] * 3 + ["compensated"] * 3 + ["baseline"] * 2
     assert np.all([LAWS[n].has_observer == n.startswith("sto-") for n in LAWS])
+
+
+def test_the_table_gives_compare_seeds_its_pairs():
+    from stoftsmc_daemon.control.laws import compared_pairs
+
+    assert compared_pairs() == (("sto-ftsmc", "sto-lsmc"), ("sto-ftsmc", "dem-ftsmc"), ("sto-lsmc", "dem-ftsmc"),
+                                ("sto-ftsmc-dc", "sto-ftsmc"), ("sto-lsmc-dc", "sto-lsmc"),
+                                ("sto-ftsmc-dc", "sto-lsmc-dc"))
 
 
 def test_check_config_reports_a_law_without_a_linear_model_as_not_analysed(toy, tmp_path, capsys):

@@ -7,7 +7,7 @@ Rules:
   (``stoftsmc_daemon.config``), nor the log (``stoftsmc_daemon.log``), nor the drive layer
   (``stoftsmc_drivers``);
 * the core (daemon, tick, safety, loop, log) does not import the CLI layer
-  (``stoftsmc_daemon.commands``, ``stoftsmc_daemon.cli``);
+  (``stoftsmc_daemon.cli``, ``stoftsmc_daemon.cli``);
 * the drive layer (``stoftsmc_drivers``) imports nothing of ``stoftsmc_daemon``, and the shared base
   (``stoftsmc_base``) imports neither of them.
 """
@@ -161,5 +161,5 @@ def test_shared_base_imports_neither_daemon_nor_drives():
 @pytest.mark.parametrize("core", ["stoftsmc_daemon.daemon", "stoftsmc_daemon.run_loop", "stoftsmc_daemon.tick",
                                   "stoftsmc_daemon.safety", "stoftsmc_daemon.loop", "stoftsmc_daemon.log"])
 def test_core_does_not_import_the_cli(core):
-    bad = _violations(core, ("stoftsmc_daemon.commands", "stoftsmc_daemon.cli"))
+    bad = _violations(core, ("stoftsmc_daemon.cli",))
     assert bad == [], "\n".join(bad)

@@ -60,16 +60,13 @@ def test_a_version_1_compact_block_decodes_with_q_true_nan(monkeypatch):
 
 
 def test_a_simulated_log_carries_the_plants_true_link_position(tmp_path):
-    from types import SimpleNamespace
-
-    from stoftsmc_daemon.commands.runlog import simulate_logged
     from stoftsmc_daemon.log import read_log
+    from stoftsmc_daemon.logged_sim import simulate_logged
 
     cfg = load_config("ur5")
     data = merge(load_config_data(cfg.source), {"plant": {"elastic_joints": True}})
     cfg = parse_config(data, "elastic")
-    args = SimpleNamespace(gains=None, duration=0.05, seed=None, integrator=None, case="II")
-    res = simulate_logged(cfg, args, "pd-gravity", str(tmp_path / "e.mcap"))
+    res = simulate_logged(cfg, "II", "pd-gravity", str(tmp_path / "e.mcap"), duration=0.05)
     run = read_log(str(tmp_path / "e.mcap"))
     assert run.cycles["q_true"].tobytes() == res.q_true.tobytes()
     # the first tick's true position is the initial pose exactly; the dual-encoder drive's position is

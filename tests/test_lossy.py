@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_base.errors import ConfigError, InputError
-from stoftsmc_daemon.commands.simdrive import add_arguments, lossy_from_args
+from stoftsmc_daemon.cli.simdrive import add_arguments, lossy_from_args
 from stoftsmc_daemon.config import load_config, packaged_config, parse_config
 from stoftsmc_daemon.plant import Plant
 from stoftsmc_drivers.cia402 import frames as c

@@ -1,7 +1,7 @@
 """Re-running the logged controller on the logged inputs: the one loop behind ``replay --check``,
 ``log-export --full`` and the figures of a compact log.
 
-The caller builds the controller from the log's config (``commands.replay`` does,
+The caller builds the controller from the log's config (:mod:`stoftsmc_daemon.replay_check` does,
 so every user re-runs the same law with the same gains). The run starts from the
 first file's ``resume`` state when the series does not start at the run's first
 file (retention deleted the oldest), else from the logged initial observer state.

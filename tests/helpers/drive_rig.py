@@ -127,7 +127,7 @@ def injections(cfg: Config, *options: str):
     """Parse simdrive fault-injection options exactly as the CLI does."""
     import argparse
 
-    from stoftsmc_daemon.commands.simdrive import add_arguments, injections_from_args
+    from stoftsmc_daemon.cli.simdrive import add_arguments, injections_from_args
 
     p = argparse.ArgumentParser()
     add_arguments(p)

@@ -1,8 +1,8 @@
 """The control-law table: every law the product knows, by its config name.
 
 Config validation (``controller.law``, the gain-set keys), the CLI's
-``--controller`` choices, ``compare`` (groups "paper", "compensated" and "baseline"), the
-run-config message and ``replay --check`` all read :data:`LAWS`.
+``--controller`` choices, ``compare`` (groups "paper", "compensated" and "baseline", and the
+pairs of ``--seeds``), the run-config message and ``replay --check`` all read :data:`LAWS`.
 
 Adding a law: write ``laws/<name>.py`` with a :class:`~.base.Law` subclass
 (``name``, ``group``, ``Gains``, ``set_gains``, ``step``; ``on_gap`` and ``on_stale``, what it
@@ -56,6 +56,24 @@ def law_names(*groups: str) -> tuple[str, ...]:
     return tuple(n for n, law in LAWS.items() if not groups or law.group in groups)
 
 
+def compared_laws() -> tuple[str, ...]:
+    """What ``compare`` runs: the paper's controllers, the delay-compensated ones, then the
+    conventional baselines (table order within each group)."""
+    return law_names("paper") + law_names("compensated") + law_names("baseline")
+
+
+def compared_pairs() -> tuple[tuple[str, str], ...]:
+    """What ``compare --seeds`` compares pairwise: the paper's laws with each other (its Table 2
+    order), each compensated law with the paper law it builds on, then those compensated laws
+    with each other."""
+    def pairwise(names: tuple[str, ...] | list[str]) -> list[tuple[str, str]]:
+        return [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+
+    built_on = [n for n in law_names("compensated") if LAWS[n].compensates in LAWS]
+    return tuple(pairwise(law_names("paper")) + [(n, str(LAWS[n].compensates)) for n in built_on]
+                 + pairwise(built_on))
+
+
 def linear_loops() -> dict[str, Any]:
     """Every registered law's linear closed loop (``Law.linear``, None if it has none), for
     :func:`..delay.delay_report`."""
@@ -66,4 +84,5 @@ def observer_laws() -> tuple[str, ...]:
     return tuple(n for n, law in LAWS.items() if law.has_observer)
 
 
-__all__ = ["LAWS", "Law", "law_class", "law_names", "linear_loops", "observer_laws", "register", "unregister"]
+__all__ = ["LAWS", "Law", "compared_laws", "compared_pairs", "law_class", "law_names", "linear_loops", "observer_laws",
+           "register", "unregister"]

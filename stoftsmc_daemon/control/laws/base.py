@@ -28,6 +28,9 @@ class Law:
     #: or "baseline" (conventional): ``compare`` runs these groups; any other group is
     #: selectable but not compared by default.
     group: ClassVar[str] = "other"
+    #: A compensated law: the paper law it builds on, which ``compare --seeds`` pairs it with
+    #: (None: not paired with a paper law).
+    compensates: ClassVar[str | None] = None
     #: The gain-set keys this law reads (``gains.<set>.<key>``), as fields of a Section whose
     #: types are the key's schema. Two laws reading the same key share its schema (and values).
     Gains: ClassVar[type[Section]]

@@ -12,6 +12,7 @@ from .sto_ftsmc import Gains
 
 class StoFtsmcDc(CompensatedStoLaw):
     name = "sto-ftsmc-dc"
+    compensates = "sto-ftsmc"
     Gains = Gains                       # the same keys as STO-FTSMC (sto, ftsmc)
     linear = compensated_loop("ftsmc")
 

@@ -12,6 +12,7 @@ from .sto_lsmc import Gains
 
 class StoLsmcDc(CompensatedStoLaw):
     name = "sto-lsmc-dc"
+    compensates = "sto-lsmc"
     Gains = Gains                       # the same keys as STO-LSMC (sto, lsmc)
     linear = compensated_loop("lsmc")
     terminal = False

@@ -1,4 +1,4 @@
-"""Arguments and output helpers shared by the CLI verbs."""
+"""Arguments and output helpers shared by the CLI verbs (argparse options, the JSON results file)."""
 
 from __future__ import annotations
 
@@ -8,19 +8,17 @@ from pathlib import Path
 from stoftsmc_base.errors import InputError
 
 from ..config import CASES, Config, load_config
-from ..control.laws import LAWS, law_names
-
-
-def compared_laws() -> tuple[str, ...]:
-    """What ``compare`` runs: the paper's controllers, the delay-compensated ones, then the
-    conventional baselines (law table order)."""
-    return law_names("paper") + law_names("compensated") + law_names("baseline")
+from ..control.laws import LAWS
 
 
 def add_law_choice(parser, flag: str = "--controller") -> None:
     """``--controller`` with the law table's names as choices (read when the parser is built)."""
     parser.add_argument(flag, choices=tuple(LAWS), default=None, metavar="LAW",
                         help=f"control law: {', '.join(LAWS)} (default: the config's controller.law)")
+
+
+def add_log_option(parser, flag: str, metavar: str, help_text: str) -> None:
+    parser.add_argument(flag, metavar=metavar, help=help_text)
 
 
 def add_config(parser, required: bool = True) -> None:

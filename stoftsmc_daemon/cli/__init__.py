@@ -1,4 +1,5 @@
-"""The ``stoftsmc`` command line: a table of verbs, each in its own module.
+"""The ``stoftsmc`` command line: a table of verbs, each in its own module of this package (verbs only:
+the library code they share lives in the package above).
 
 Each verb module provides ``add_arguments(parser)`` and ``run(args) -> int``.
 This file only dispatches, sends the project's module loggers (``logging.getLogger(__name__)``
@@ -17,27 +18,29 @@ import sys
 
 from stoftsmc_base.errors import StoftsmcError
 
-from . import __version__
+from .. import __version__
 
 # verb -> (module, one-line help). Modules are imported only when their verb runs,
 # so `stoftsmc --help` stays fast and a missing optional piece breaks one verb only.
 VERBS: dict[str, tuple[str, str]] = {
-    "sim": ("stoftsmc_daemon.commands.sim", "simulate one controller on the offline plant"),
-    "compare": ("stoftsmc_daemon.commands.compare", "run the paper's controllers and baselines on one case"),
-    "tune": ("stoftsmc_daemon.commands.tune", "tune one law's gains on Optuna (tracking error vs chatter)"),
-    "order": ("stoftsmc_daemon.commands.order", "order-of-accuracy sweep of the ultimate error bound over h"),
-    "check-config": ("stoftsmc_daemon.commands.check_config", "validate a config; print gain theory and bus budget"),
-    "replay": ("stoftsmc_daemon.commands.replay", "metrics and figures from a log; --check re-runs the controller"),
-    "log-recover": ("stoftsmc_daemon.commands.log_recover", "rewrite a truncated MCAP log as a complete, indexed file"),
-    "log-export": ("stoftsmc_daemon.commands.log_export", "rebuild full records from a compact log (--full OUT)"),
-    "simdrive": ("stoftsmc_daemon.commands.simdrive", "act as the configured CiA 402 drives with the simulated arm behind them"),
-    "run": ("stoftsmc_daemon.commands.run", "the daemon: control the arm over CAN at 1/h"),
-    "ctl": ("stoftsmc_daemon.commands.ctl", "talk to a running daemon's command port (state, watch, move, ...)"),
-    "install-systemd": ("stoftsmc_daemon.commands.install_systemd", "install the systemd unit, config and CAN links' networkd files"),
-    "demo": ("stoftsmc_daemon.commands.demo", "simulated drives + daemon on the built-in bus, then metrics"),
+    "sim": ("stoftsmc_daemon.cli.sim", "simulate one controller on the offline plant"),
+    "compare": ("stoftsmc_daemon.cli.compare", "run the paper's controllers and baselines on one case"),
+    "tune": ("stoftsmc_daemon.cli.tune", "tune one law's gains on Optuna (tracking error vs chatter)"),
+    "order": ("stoftsmc_daemon.cli.order", "order-of-accuracy sweep of the ultimate error bound over h"),
+    "check-config": ("stoftsmc_daemon.cli.check_config", "validate a config; print gain theory and bus budget"),
+    "replay": ("stoftsmc_daemon.cli.replay", "metrics and figures from a log; --check re-runs the controller"),
+    "log-recover": ("stoftsmc_daemon.cli.log_recover", "rewrite a truncated MCAP log as a complete, indexed file"),
+    "log-export": ("stoftsmc_daemon.cli.log_export", "rebuild full records from a compact log (--full OUT)"),
+    "simdrive": ("stoftsmc_daemon.cli.simdrive", "act as the configured CiA 402 drives with the simulated arm behind them"),
+    "run": ("stoftsmc_daemon.cli.run", "the daemon: control the arm over CAN at 1/h"),
+    "ctl": ("stoftsmc_daemon.cli.ctl", "talk to a running daemon's command port (state, watch, move, ...)"),
+    "install-systemd": ("stoftsmc_daemon.cli.install_systemd", "install the systemd unit, config and CAN links' networkd files"),
+    "demo": ("stoftsmc_daemon.cli.demo", "simulated drives + daemon on the built-in bus, then metrics"),
 }
 
 
+DESCRIPTION = ("stoftsmc: a CAN-bus drive controller for 6-DoF arms (STO-FTSMC), its simulated drives, "
+               "offline simulator and log tools")
 LOGGERS = ("stoftsmc_daemon", "stoftsmc_drivers")
 
 
@@ -72,7 +75,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
-    parser = _Parser(prog="stoftsmc", description=__doc__.splitlines()[0].replace("The ``stoftsmc`` command line", "stoftsmc"))
+    parser = _Parser(prog="stoftsmc", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"stoftsmc {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
     for name, (module, help_text) in VERBS.items():
@@ -102,7 +105,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"stoftsmc {args.verb}: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..log import CycleLogger, read_log
     from ..log.derive import complete
-    from .replay import _controller
+    from ..replay_check import logged_controller
 
     if not args.full.endswith(".mcap"):
         raise InputError(f"--full {args.full}: expected a .mcap file name")
@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--full {args.full}: already exists (use --force to overwrite)")
     log = read_log(args.files)
     level = log.level
-    complete(log, _controller(log.config))
+    complete(log, logged_controller(log.config))
     c = log.cycles
     ev = sorted(log.events, key=lambda e: e["tick"])
     with CycleLogger(args.full, log.config, level="full", drop_when_full=False, resume=log.meta.get("resume")) as out:

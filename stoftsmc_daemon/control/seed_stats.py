@@ -11,18 +11,20 @@ smaller mean. A p-value below 0.05 in both tests is reported as a difference ("s
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
-#: What ``compare --seeds`` compares pairwise: the paper's Table 2 order, then each
-#: compensated law against its paper law.
-PAIRS = (("sto-ftsmc", "sto-lsmc"), ("sto-ftsmc", "dem-ftsmc"), ("sto-lsmc", "dem-ftsmc"),
-         ("sto-ftsmc-dc", "sto-ftsmc"), ("sto-lsmc-dc", "sto-lsmc"), ("sto-ftsmc-dc", "sto-lsmc-dc"))
+from .laws import compared_pairs
+
+Samples = dict[str, dict[str, Any]]   # {law: {metric: per-seed rows of per-joint values}}
+
 METRICS = ("mae_deg", "maxe_deg", "stde_deg", "chatter_nm", "saturated_fraction")
 ALPHA = 0.05
 
 
-def mean_ci(x) -> tuple[float, float]:
+def mean_ci(x: npt.ArrayLike) -> tuple[float, float]:
     """Mean and the half width of its 95 % t interval (0 for one sample; NaN samples propagate)."""
     from scipy import stats
 
@@ -33,7 +35,7 @@ def mean_ci(x) -> tuple[float, float]:
     return m, float(stats.t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / math.sqrt(len(x)))
 
 
-def paired(a, b) -> dict:
+def paired(a: npt.ArrayLike, b: npt.ArrayLike) -> dict[str, Any]:
     """Paired comparison of per-seed samples ``a`` and ``b`` (same seeds, same order)."""
     from scipy import stats
 
@@ -52,9 +54,9 @@ def paired(a, b) -> dict:
             "sure": bool(p_t < ALPHA and p_sign < ALPHA)}
 
 
-def summarize(samples: dict) -> dict:
+def summarize(samples: Samples) -> dict[str, dict[str, Any]]:
     """``samples[law][metric]`` = (seeds, joints) → ``{law: {metric: {"mean": [...], "ci95": [...]}}}``."""
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for law, per in samples.items():
         out[law] = {}
         for key in METRICS:
@@ -64,10 +66,11 @@ def summarize(samples: dict) -> dict:
     return out
 
 
-def comparisons(samples: dict, metric: str = "mae_deg") -> list[dict]:
-    """Paired comparisons of :data:`PAIRS` present in ``samples``, per joint."""
+def comparisons(samples: Samples, metric: str = "mae_deg") -> list[dict[str, Any]]:
+    """Paired comparisons of the law table's :func:`~.laws.compared_pairs` present in ``samples``,
+    per joint."""
     out = []
-    for a, b in PAIRS:
+    for a, b in compared_pairs():
         if a not in samples or b not in samples:
             continue
         xa, xb = np.asarray(samples[a][metric]), np.asarray(samples[b][metric])
@@ -82,7 +85,7 @@ def _pm(m: float, c: float) -> str:
     return f"{m:.3g} ± {c:.2g}"
 
 
-def markdown(summary: dict, pairs: list[dict], case: str, seeds: list[int]) -> str:
+def markdown(summary: dict[str, dict[str, Any]], pairs: list[dict[str, Any]], case: str, seeds: list[int]) -> str:
     """Table 2 per joint as mean ± 95 % CI, chatter and saturation, then the paired comparisons."""
     laws = list(summary)
     n = len(next(iter(summary.values()))["mae_deg"]["mean"])
@@ -106,7 +109,7 @@ def markdown(summary: dict, pairs: list[dict], case: str, seeds: list[int]) -> s
         lines.append("")
         lines.append("| A vs B | " + " | ".join(f"J{i + 1}" for i in range(n)) + " |")
         lines.append("|---|" + "---|" * n)
-        by_pair: dict = {}
+        by_pair: dict[tuple[str, str], list[dict[str, Any]]] = {}
         for r in pairs:
             by_pair.setdefault((r["a"], r["b"]), []).append(r)
         for (a, b), rows in by_pair.items():

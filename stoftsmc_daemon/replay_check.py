@@ -1,5 +1,4 @@
-"""``stoftsmc replay FILE...``: Table 2 metrics and figures from a log; ``--check``
-re-runs the logged controller on the logged inputs and verifies it bit for bit.
+"""Re-run a logged run's controller on its logged inputs and compare bit for bit (``replay --check``).
 
 The re-run builds the controller from the logged ``/stoftsmc/config`` (law, gain
 set, velocity source, relaxation, h, torque limits, initial observer state),
@@ -12,62 +11,33 @@ round-trip float64 exactly.
 
 from __future__ import annotations
 
-import sys
+from dataclasses import dataclass, field
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
 from stoftsmc_base.errors import ConfigError, LogFormatError
 
-from ..config import parse_config
-from ..control.controller import Controller
-from ..control.laws import LAWS
-from ..control.metrics import markdown_table, run_metrics
-from ..log.schema import FLAG_FAULT, FLAG_STOP_RAMP, SATURATION_MASK
-from ..model import RobotModel, file_sha256
-from .common import results_json, write_json
+from .config import parse_config
+from .control.controller import Controller
+from .control.laws import LAWS
+from .log.derive import rerun
+from .log.runconfig import version_differences
+from .log.schema import FLAG_FAULT, FLAG_STOP_RAMP
+from .model import RobotModel, file_sha256
 
 CHECKED = ("tau_cmd", "tau", "z2", "z3")
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("files", nargs="+", metavar="FILE", help="an MCAP log, or every file of a rotated series")
-    parser.add_argument("--check", action="store_true",
-                        help="re-run the logged controller on the logged inputs; exit 1 at the first tick and field that differ")
-    parser.add_argument("--json", metavar="OUT", help="write the metrics as JSON (same shape as compare)")
-    parser.add_argument("--plots", metavar="DIR", help="write the figures of compare --plots for this run")
+@dataclass
+class Verdict:
+    """What :func:`check` found: ``ok`` (every compared tick identical), one line saying what was
+    compared or where the first difference is, and warnings (other versions logged)."""
 
-
-def run(args) -> int:
-    from ..log import read_log
-
-    log = read_log(args.files)
-    meta = log.config
-    for key in ("law", "gains", "h", "config"):
-        if key not in meta:
-            raise LogFormatError(f"{log.files[0]}: /stoftsmc/config has no {key!r}; not a stoftsmc run log")
-    c = log.cycles
-    n_ticks = len(c["tick"])
-    if n_ticks == 0:
-        raise LogFormatError(f"{log.files[0]}: the log holds no /stoftsmc/cycle messages")
-    law, h = meta["law"], meta["h"]
-    if args.plots and not log.derived:  # a compact log: the figures want z3, rebuilt by re-running the law
-        from ..log.derive import complete
-
-        complete(log, _controller(meta))
-    metrics = run_metrics(c["q_ref"], c["q_true"], c["e1"], c["tau"], c["flags"] & SATURATION_MASK)
-    print(f"{len(log.files)} file(s), {n_ticks} ticks ({n_ticks * h:g} s at h = {h:g} s), {law}, "
-          f"gains {meta['gains']}, case {meta.get('case')}, source {meta.get('source', '?')}")
-    print(markdown_table({law: metrics}))
-    write_json(args.json, results_json(meta.get("case"), h, n_ticks * h, {law: metrics}))
-    if args.plots:
-        from ..plots import write_figures
-
-        for path in write_figures({law: _trace(log, meta)}, args.plots, meta.get("case") or "run"):
-            print(f"figure: {path}")
-    if args.check:
-        return check(log, meta)
-    return 0
+    ok: bool
+    line: str
+    warnings: list[str] = field(default_factory=list)
 
 
 # Keys older logs carry that this build's schema no longer has, with what replaced them. Each
@@ -91,10 +61,20 @@ def logged_model(meta: dict):
         cfg = parse_config(_current_keys(meta["config"]), "/stoftsmc/config")
     except ConfigError as exc:
         raise LogFormatError(f"logged config does not load: {exc}") from None
-    return cfg, RobotModel.of_robot(cfg.robot, meta.get("urdf_path") or cfg.robot.urdf)
+    return cfg, RobotModel.of_robot(cfg.robot, _logged_urdf(meta, cfg))
 
 
-def _controller(meta: dict) -> Controller:
+def _logged_urdf(meta: dict, cfg) -> str:
+    """The URDF the run used: its logged absolute path while that file exists there, else the
+    config's ``robot.urdf`` (a shipped robot's name, or a path), as on another machine or after
+    the writer's checkout moved. :func:`logged_controller`'s sha256 check tells whether it is the
+    same file."""
+    logged = meta.get("urdf_path")
+    return logged if logged and Path(logged).is_file() else cfg.robot.urdf
+
+
+def logged_controller(meta: dict) -> Controller:
+    """The logged run's controller, built as the run built it; LogFormatError when this build cannot."""
     cfg, model = logged_model(meta)
     if meta.get("urdf_sha256") and file_sha256(model.urdf_path) != meta["urdf_sha256"]:
         raise LogFormatError(f"{model.urdf_path}: URDF differs from the logged one (sha256 mismatch); cannot re-run")
@@ -108,20 +88,19 @@ def _controller(meta: dict) -> Controller:
     return Controller.from_config(cfg, model, law=meta["law"], gains=meta["gains"])
 
 
-def check(log, meta: dict) -> int:
-    """Re-run and compare; print the verdict; 0 if every checked tick matches bit for bit, else 1.
+def check(log, meta: dict, progress=None) -> Verdict:
+    """Re-run the logged controller on the logged inputs and compare bit for bit.
 
     A compact log holds tau on every tick, the full record on its view ticks and the
-    controller state at each file start: all three are compared.
+    controller state at each file start: all three are compared. ``progress(k)`` is called
+    as the re-run goes (None: silent).
     """
-    from ..log.derive import rerun
-    from ..log.runconfig import version_differences
-
     c = log.cycles
-    ctrl = _controller(meta)
+    ctrl = logged_controller(meta)
+    warnings = []
     if differ := version_differences(meta.get("versions")):
         # a warning, not a failure: the comparison below decides; a difference explains a mismatch
-        print(f"replay --check: warning: logged with other versions: {'; '.join(differ)}", file=sys.stderr)
+        warnings.append(f"logged with other versions: {'; '.join(differ)}")
     # A fault tick's record holds the zero actually commanded, not the law's output: stop there.
     # Stale feedback and overruns change nothing for the law (it ran on the logged inputs);
     # stop-ramp ticks log the law's tau_cmd and a scaled tau, so tau is not compared there.
@@ -131,9 +110,7 @@ def check(log, meta: dict) -> int:
     gaps = np.nonzero(np.diff(c["tick"][:n]) != 1)[0]
     if gaps.size and meta.get("velocity_source") == "difference":
         n = int(gaps[0]) + 1  # a skipped tick changes the difference quotient's time base
-    progress = _Progress(n)
-    r = rerun(log, ctrl, n, progress.update)
-    progress.done()
+    r = rerun(log, ctrl, n, progress or (lambda k: None))
     got = r.out
     rows = np.arange(n)
     compared = [(name, rows, c) for name in CHECKED] if log.level == "full" else [("tau", rows, c)]
@@ -159,46 +136,23 @@ def check(log, meta: dict) -> int:
         tail += f"; tau not compared on {int(ramp.sum())} stop-ramp ticks (scaled by the ramp)"
     if r.state_mismatch is not None and (first is None or r.state_mismatch[0] <= first[0]):
         k, why = r.state_mismatch
-        print(f"replay --check: MISMATCH at the start of tick {int(c['tick'][k])} (file boundary): {why}",
-              file=sys.stderr)
-        return 1
+        return Verdict(False, f"MISMATCH at the start of tick {int(c['tick'][k])} (file boundary): {why}", warnings)
     if first is not None:
         k, name, logged = first
         j = int(np.nonzero(got[name][k].view(np.int64) != np.ascontiguousarray(logged).view(np.int64))[0][0])
         a, b = float(logged[j]), float(got[name][k][j])     # plain floats: repr is the shortest exact text
-        print(f"replay --check: MISMATCH at tick {int(c['tick'][k])} field {name}[{j}]: "
-              f"logged {a!r}, re-run {b!r}", file=sys.stderr)
-        return 1
+        return Verdict(False, f"MISMATCH at tick {int(c['tick'][k])} field {name}[{j}]: "
+                       f"logged {a!r}, re-run {b!r}", warnings)
     if log.level == "full":
         what = "tau_cmd, tau, z2, z3 identical bit for bit"
     else:
         nv = 0 if log.views is None else len(log.views["tick"])
         what = (f"tau identical bit for bit, tau_cmd, z2, z3 too on {nv} full records, controller state on "
                 f"{len(log.resumes)} file boundaries")
-    print(f"replay --check: {n} ticks re-run, {what}{tail}")
-    return 0
+    return Verdict(True, f"{n} ticks re-run, {what}{tail}", warnings)
 
 
-class _Progress:
-    """A one-line progress bar on a terminal for long logs; silent otherwise."""
-
-    def __init__(self, total: int):
-        self.total = total
-        self.on = total > 20000 and sys.stderr.isatty()
-        self.step = max(1, total // 50)
-
-    def update(self, k: int) -> None:
-        if self.on and k % self.step == 0:
-            done = k * 50 // self.total
-            sys.stderr.write(f"\rreplay [{'#' * done}{'.' * (50 - done)}] {k}/{self.total}")
-            sys.stderr.flush()
-
-    def done(self) -> None:
-        if self.on:
-            sys.stderr.write("\r" + " " * 80 + "\r")
-
-
-def _trace(log, meta: dict):
+def logged_trace(log, meta: dict):
     """The per-tick arrays the figures want, from a log (τ̂_d = M(q) z3, τ_d = M(q) d_true)."""
     c = log.cycles
     _, model = logged_model(meta)

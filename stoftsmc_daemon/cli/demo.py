@@ -146,8 +146,8 @@ def _figures(files: list[str], out_dir: Path, case: str, h: float, command_marks
     host stalls shaded; first the run's tick timing (:mod:`..tick_report`)."""
     from ..log import read_log
     from ..plots import write_figures
+    from ..replay_check import logged_model
     from ..tick_report import stall_spans, tick_report
-    from .replay import logged_model
 
     run = read_log(files)
     c = run.cycles

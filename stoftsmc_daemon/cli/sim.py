@@ -5,8 +5,17 @@ from __future__ import annotations
 import sys
 
 from ..control.metrics import markdown_table, run_metrics
-from .common import add_case, add_config, add_law_choice, add_sim_options, read_config, results_json, write_json
-from .runlog import add_log_option, simulate_logged
+from ..logged_sim import simulate_logged
+from .common import (
+    add_case,
+    add_config,
+    add_law_choice,
+    add_log_option,
+    add_sim_options,
+    read_config,
+    results_json,
+    write_json,
+)
 
 
 def add_arguments(parser) -> None:
@@ -20,7 +29,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     cfg = read_config(args)
-    res = simulate_logged(cfg, args, args.controller, args.out)
+    res = simulate_logged(cfg, args.case, args.controller, args.out, gains=args.gains, duration=args.duration,
+                          seed=args.seed, integrator=args.integrator)
     metrics = run_metrics(res.q_ref, res.q_true, res.e1, res.tau, res.saturated)
     print(f"Case {args.case}, {res.law}, gains {args.gains or cfg.controller.gains}, "
           f"{len(res.t) * cfg.h:g} s at h = {cfg.h:g} s")

@@ -3,13 +3,12 @@ two conventional baselines on the identical plant, reference and seed (Table 2 a
 2–4). The list is the law table's groups "paper", "compensated" and "baseline".
 
 ``--seeds N`` runs every law on seeds ``seed .. seed+N−1`` (the plant's measurement noise)
-and prints Table 2 per joint as mean ± 95 % CI with paired comparisons (:mod:`.seedstats`);
+and prints Table 2 per joint as mean ± 95 % CI with paired comparisons (:mod:`..control.seed_stats`);
 ``--case all`` runs Cases I–III.
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +16,12 @@ import numpy as np
 from stoftsmc_base.errors import InputError, RuntimeFault
 
 from ..config import CASES
+from ..control import seed_stats as seedstats
+from ..control.laws import compared_laws
 from ..control.metrics import markdown_table, run_metrics
+from ..logged_sim import simulate_logged
 from ..plots import write_figures
-from . import seedstats
-from .common import add_config, add_sim_options, compared_laws, read_config, results_json, write_json
-from .runlog import add_log_option, simulate_logged
+from .common import add_config, add_log_option, add_sim_options, read_config, results_json, write_json
 
 
 def add_arguments(parser) -> None:
@@ -57,8 +57,8 @@ def _run(cfg, args, case, law, seed, out=None, want_plots=False):
     if out is None and (want_plots or args.seeds):
         return simulate(cfg, case, law=law, gains=gains, duration=args.duration, seed=seed,
                         integrator=args.integrator, with_disturbance=want_plots)
-    args.case, args.seed = case, seed
-    return simulate_logged(cfg, argparse.Namespace(**{**vars(args), "gains": gains}), law, out)
+    return simulate_logged(cfg, case, law, out, gains=gains, duration=args.duration, seed=seed,
+                           integrator=args.integrator)
 
 
 def _nan_metrics(n: int) -> dict:

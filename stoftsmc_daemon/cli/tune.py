@@ -326,7 +326,7 @@ def run(args) -> int:
         raise InputError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
     cfg = load_config(args.config)
     cfg.gains(args.gains)
-    from .common import compared_laws
+    from ..control.laws import compared_laws
 
     laws = compared_laws() if args.law == "all" else (args.law,)
     for law in laws:

@@ -1,1 +1,0 @@
-"""CLI verbs: each module has add_arguments(parser) and run(args) -> int."""
