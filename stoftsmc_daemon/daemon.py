@@ -44,10 +44,10 @@ from .control.controller import Controller
 from .dead_reckoning import warm_up as warm_up_dead_reckoning
 from .exchange_check import brake_holding, exchange_refusal
 from .log import CycleLogger
-from .log.runconfig import run_config_message
 from .loop import freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
 from .model import RobotModel
 from .reference import make_reference
+from .run_description import run_config_message
 from .run_loop import run_loop
 from .safety import Safety, State
 from .safety_kernels import warm_up as warm_up_checks

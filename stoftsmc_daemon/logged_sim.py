@@ -1,7 +1,7 @@
 """A simulated run with a cycle log: :func:`~.simulate.simulate`, each tick's record into an MCAP file.
 
 The record and the run-config message live in :mod:`stoftsmc_daemon.log.record` and
-:mod:`stoftsmc_daemon.log.runconfig` (the daemon writes them too). ``sim --out`` and
+:mod:`stoftsmc_daemon.run_description` (the daemon writes them too). ``sim --out`` and
 ``compare --out`` call this.
 """
 
@@ -11,7 +11,7 @@ from .config import Config
 from .log import CycleLogger
 from .log.record import fill_record
 from .log.resume import StateCopier
-from .log.runconfig import run_config_message
+from .run_description import run_config_message
 from .simulate import simulate
 
 

@@ -23,9 +23,9 @@ from .config import parse_config
 from .control.controller import Controller
 from .control.laws import LAWS
 from .log.derive import rerun
-from .log.runconfig import version_differences
 from .log.schema import FLAG_FAULT, FLAG_STOP_RAMP
 from .model import RobotModel, file_sha256
+from .run_description import version_differences
 
 CHECKED = ("tau_cmd", "tau", "z2", "z3")
 

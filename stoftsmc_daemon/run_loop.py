@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import signal
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
+from .config import Config
 from .log.logger import STOP_STATUSES
 from .log.resume import StateCopier
 from .loop import Ticker
@@ -19,13 +20,26 @@ from .safety import Safety, State
 from .sdnotify import Notifier
 from .tick import ControlTick
 
-if TYPE_CHECKING:
-    from .daemon import Daemon
-
 RequestSource = Callable[[int, int], "str | None"]
 
 
-def request_sources(daemon: Daemon, logger) -> list[RequestSource]:
+class LoopOwner(Protocol):
+    """What the loop reads of the run that owns it (:class:`~.daemon.Daemon`) and sets on it."""
+
+    cfg: Config
+    duration: float | None
+    collect_fraction: float
+    signal_received: int | None      # set by the signal handler
+    view: Any                        # the command port's and live view's LoopView, or None
+    port: Any                        # the command port, or None
+    report: Any                      # the RunReport the loop's counters go into
+    tick: Any
+    ticker: Any
+
+    def log_transitions(self, safety: Safety, logger: Any, logged: int, sync: int) -> int: ...
+
+
+def request_sources(daemon: LoopOwner, logger) -> list[RequestSource]:
     """The daemon's request sources, in polling order."""
     end_tick = None if daemon.duration is None else round(daemon.duration / daemon.cfg.h)
     log_health = logger.health   # disk full / writer dead: see stoftsmc_daemon.log
@@ -48,7 +62,7 @@ def request_sources(daemon: Daemon, logger) -> list[RequestSource]:
     return sources
 
 
-def run_loop(daemon: Daemon, master, ctrl, ref, safety: Safety, logger, notifier: Notifier, k0: int = 0) -> bool:
+def run_loop(daemon: LoopOwner, master, ctrl, ref, safety: Safety, logger, notifier: Notifier, k0: int = 0) -> bool:
     """[RT] Run ticks from ``k0`` until a stop, or a fault without a command port.
 
     Returns True when a command port asked for ``reset_faults`` in FAULT (the caller re-enables

@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stoftsmc_daemon import run_description as runconfig
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.extras import EXTRAS, MissingExtra, need
-from stoftsmc_daemon.log import read_log, runconfig
+from stoftsmc_daemon.log import read_log
 from tests.helpers.configs import UR5
 from tests.helpers.daemon_run import REPO, START_TIMEOUT, _readline, daemon_config
 

@@ -1,5 +1,8 @@
 """What goes in ``/stoftsmc/config``: the fully resolved run description, once per log file.
 
+Built here, by the application, from the config, the law table and the model; the log package
+stores it as an opaque JSON document.
+
 The daemon and the offline simulator both write it, so their logs replay the same way.
 """
 
@@ -8,9 +11,10 @@ from __future__ import annotations
 import platform
 from functools import lru_cache
 
-from .. import __version__
-from ..config import Config
-from ..model import file_sha256, resolve_urdf
+from . import __version__
+from .config import Config
+from .control.laws import law_class
+from .model import file_sha256, resolve_urdf
 
 #: Distributions whose code decides the logged numbers (numba and its llvmlite compile the kernels,
 #: pinocchio the dynamics) or how they are read and configured; ``replay --check`` compares bit for bit.
@@ -41,8 +45,6 @@ def version_differences(logged: dict | None) -> list[str]:
 def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed: int,
                        integrator: str | None, source: str) -> dict:
     """The fully resolved run description stored once per log (and per rotated file)."""
-    from ..control.laws import law_class
-
     law_class(law)  # a law outside the table cannot be replayed: refuse to log it
     urdf = resolve_urdf(cfg.robot.urdf)
     g = cfg.gains(gains)
