@@ -2,7 +2,7 @@
 
 Order of start-up (each step non-RT, before the drives' heartbeat consumer is armed
 unless said otherwise): model, controller, compiled kernels, log writer, real-time
-set-up (SCHED_FIFO, affinity, mlockall; refused steps are warnings), gc freeze,
+set-up (SCHED_FIFO, affinity; refused steps are warnings), gc freeze,
 buses open, drives configured (this arms their heartbeat-consumer timeout: from now
 on the loop must SYNC at least every ``heartbeat_consumer_ms``; and the master's
 consumer of the drives' heartbeats), the pose measured with power off (brakes
@@ -11,7 +11,8 @@ stops the start unless ``reset_faults``), SYNC rounds holding the pose with grav
 torque for the brakes' release time (the drives open their brakes once torque holds),
 the pose measured again (and each round's exchange timed: a p99 above the feedback deadline
 refuses the motion, the arm held while the brakes close, exit 1), reference built from it (a case, a trajectory file, or
-hold when none is named), loop. A signal before enable: shut down; after: the
+hold when none is named) and warmed with the law, memory locked (:mod:`.memlock`: the pages touched by then,
+and new mappings' pages as touched; refused: a warning), loop. A signal before enable: shut down; after: the
 loop's first tick turns it into a controlled stop.
 
 One tick k (deadline t0 + k·h; see :mod:`.loop` for skipping): wake, turn a signal
@@ -50,11 +51,14 @@ from .log.logger import STOP_STATUSES
 from .log.resume import StateCopier
 from .log.runconfig import run_config_message
 from .loop import Ticker, freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
+from .memlock import forget, lock_touched
 from .safety import Safety, State
 from .sdnotify import Notifier
 from .tick import ControlTick
 
 COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h after wake-up
+# numba's LLVM: compiles or loads the kernels at start-up; the loop calls the compiled code, never LLVM
+START_UP_ONLY = ("libllvmlite",)
 FIRST_FEEDBACK_S = 0.5       # s, wait for each start-up feedback sample (measured pose)
 log = logging.getLogger(__name__)
 
@@ -155,7 +159,8 @@ class Daemon:
                                       cfg.seed, None, "daemon")
             logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
             logger.start()
-            rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
+            # memory is locked later, after the warm-ups: the pages present then are the ones the loop runs
+            rep.warnings = setup_realtime(self.rt_priority, self.cpus, lock_memory=False)
             if self.cpu_latency_us is not None:
                 pm_qos, w = hold_cpu_latency(self.cpu_latency_us)
                 if w:
@@ -198,6 +203,12 @@ class Daemon:
                     ref = self.port.attach(ref)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
+                if self.lock_memory:
+                    forget(START_UP_ONLY)
+                for w in lock_touched() if self.lock_memory else ():
+                    rep.warnings.append(w)
+                    log.warning("stoftsmc run: warning: %s", w)
+                    logger.event("warning", "realtime", w, tick=0, t=0.0)
                 brakes = "brakes open" if self._signal is None else "brakes opening (signal)"
                 logger.event("info", "state", f"RUN: drives enabled, {brakes}, measured pose {_fmt(q0)} rad, "
                              f"reference {self._ref_label()}", tick=0, t=0.0,

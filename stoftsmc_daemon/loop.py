@@ -21,9 +21,10 @@ import os
 import struct
 import time
 
+from .memlock import lock_touched
+
 CLOCK_MONOTONIC = 1      # <linux/time.h>
 TIMER_ABSTIME = 1        # <time.h>
-MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4   # <sys/mman.h>; MCL_ONFAULT since Linux 4.4
 RT_PRIORITY = 50         # ros2_control's default SCHED_FIFO priority
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"   # the kernel's PM QoS interface for CPU wake-up latency
 
@@ -118,7 +119,7 @@ class Ticker:
 
 def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
                    lock_memory: bool = True) -> list[str]:
-    """[non-RT] Try SCHED_FIFO ``priority`` (0 = leave the policy alone), CPU affinity, mlockall.
+    """[non-RT] Try SCHED_FIFO ``priority`` (0 = leave the policy alone), CPU affinity, memory locking.
 
     Never raises for lack of permission: returns one warning line per step that
     was refused (the caller logs them), so the daemon still runs on a laptop.
@@ -136,15 +137,9 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
         except (PermissionError, OSError, ValueError) as exc:
             warnings.append(f"CPU affinity {sorted(cpus)} refused ({getattr(exc, 'strerror', None) or exc})")
     if lock_memory:
-        # MCL_ONFAULT: a page is locked when first touched, not every mapped page now. The imports map
-        # far more than the loop runs (numba's LLVM alone is ~156 MB of library, needed only to compile
-        # or load kernels): locking all of it held 1.1 GB. The warm-up before the motion touches what
-        # the loop does, so its pages are resident and locked before the first tick.
-        if _libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0 and \
-                _libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:     # a kernel before 4.4: lock it all
-            e = ctypes.get_errno()
-            warnings.append(f"mlockall refused ({os.strerror(e)}); page faults may stall ticks "
-                            "(raise LimitMEMLOCK / ulimit -l)")
+        # only the pages touched so far (the warm-up ran what the loop runs), and later mappings' pages
+        # as touched: locking every mapping held 1.1 GB of VmLck, numba's 156 MB LLVM library among it
+        warnings.extend(lock_touched())
     return warnings
 
 
