@@ -4,7 +4,7 @@ For each bus (``--buses``, default ``localcan,udp_multicast``) runs ``stoftsmc s
 ``stoftsmc run`` (demo.yaml at h = 1 ms on private channels, Case II: hold then payload, so
 the arm stays put whatever the timing does; the configured law, STO-FTSMC, or ``--law``; fault
 thresholds relaxed so the run lasts) for ``--seconds`` s and, at the same time, ``cyclictest`` at the same interval
-and priority (SCHED_FIFO 50, mlockall). Per bus it prints median / p99 / p99.9 / max of
+and priority (SCHED_FIFO 50, locked memory). Per bus it prints median / p99 / p99.9 / max of
 - the exchange: wake-up to this tick's feedback received (SYNC out, 6 TPDOs back),
   i.e. ``compute_ns - latency_ns`` of the log,
 - the daemon's own work: feedback received to setpoints sent (``latency_ns``),

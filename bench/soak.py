@@ -5,8 +5,9 @@ measured pose: motion only when asked), law PD + gravity (as bench/loop_bench.py
 equivalent-control law goes unstable when a loaded host makes feedback stale for long) and
 fault thresholds relaxed so the run lasts. Every ``--sample`` s it reads the resident set
 (VmRSS) of the daemon and of its log writer, the daemon's pages locked in memory (smaps_rollup
-``Locked``) and its mappings marked locked (VmLck: with ``MCL_ONFAULT`` a page of those is locked
-only once touched); after the run it reads the log window by
+``Locked``: proportional, a page shared with another process counts a share) and its mappings marked
+locked (VmLck: with ``MLOCK_ONFAULT`` a page of those is locked only once touched); after the run it
+reads the log window by
 window (``--window`` s, default 5 min) and prints per window:
 
 - RSS of the daemon and the writer, and the daemon's locked memory, at the window's end (MB),

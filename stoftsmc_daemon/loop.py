@@ -137,8 +137,9 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
         except (PermissionError, OSError, ValueError) as exc:
             warnings.append(f"CPU affinity {sorted(cpus)} refused ({getattr(exc, 'strerror', None) or exc})")
     if lock_memory:
-        # only the pages touched so far (the warm-up ran what the loop runs), and later mappings' pages
-        # as touched: locking every mapping held 1.1 GB of VmLck, numba's 156 MB LLVM library among it
+        # the pages touched so far and later mappings' pages as touched (memlock), so call this after the
+        # warm-up; locking every mapping marked 1.1 GB locked (VmLck) in the daemon. The daemon itself
+        # locks later, after its last warm-up, with memlock directly.
         warnings.extend(lock_touched())
     return warnings
 

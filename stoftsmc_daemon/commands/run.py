@@ -47,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="pin the loop to CPU N (repeatable; default: no pinning)")
     p.add_argument("--feedback-deadline", type=float, default=0.6, metavar="F",
                    help="wait for feedback until F*h after wake-up, then use the last values (default %(default)s)")
-    p.add_argument("--no-mlock", action="store_true", help="do not mlockall() (page faults may stall ticks)")
+    p.add_argument("--no-mlock", action="store_true", help="do not lock memory (page faults may stall ticks)")
     p.add_argument("--cpu-latency-us", type=int, default=0, metavar="US",
                    help="while running, ask the kernel (PM QoS, /dev/cpu_dma_latency) to keep idle CPUs able to "
                         "wake within US µs: 0 keeps them out of deep idle states, as cyclictest does; "

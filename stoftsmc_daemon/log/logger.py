@@ -133,7 +133,7 @@ class CycleLogger:
         check_start(d, self._min_free_mb)
         self._shm = shared_memory.SharedMemory(create=True, size=ring.block_size(self._slots, self._ev_slots))
         # every page written once now, header included: the loop's first pass over the ring then
-        # takes no page faults (the daemon locks pages as they are first touched, MCL_ONFAULT)
+        # takes no page faults, and its pages are present when the daemon locks the pages touched so far
         self._shm.buf[:] = bytes(len(self._shm.buf))
         self._prod = ring.Producer(self._shm.buf, self._slots, self._ev_slots)
         origin = time.time_ns()
