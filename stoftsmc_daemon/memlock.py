@@ -29,6 +29,7 @@ MADV_DONTNEED = 4
 PAGE = os.sysconf("SC_PAGE_SIZE")
 GAP_PAGES = 16            # a hole this small between touched pages is locked with them
 _PRESENT_OR_SWAPPED = np.uint64(3 << 62)
+_PRESENT_FILE = np.uint64(1 << 63 | 1 << 61)   # present, and the file's page (not a private copy)
 # the kernel's own mappings: not lockable (vsyscall lies outside the process's mappings: ENOMEM)
 _SPECIAL = ("[vvar]", "[vvar_vclock]", "[vsyscall]", "[vdso]")
 _CHUNK = 1 << 16          # pagemap entries read at once (512 KB)
@@ -83,26 +84,36 @@ def touched_ranges(gap: int = GAP_PAGES) -> list[tuple[int, int]]:
 
 
 def forget(names: tuple[str, ...]) -> int:
-    """[non-RT] Drop this process's pages of the read-only mappings of files whose path holds one of
-    ``names`` (libraries used only at start-up): neither resident in it nor locked by :func:`lock_touched`.
+    """[non-RT] Drop this process's unmodified pages of the read-only mappings of files whose path holds
+    one of ``names`` (libraries used only at start-up): neither resident in it nor locked by :func:`lock_touched`.
 
-    ``MADV_DONTNEED`` on a read-only file mapping only unmaps the pages (the file still holds them; a
-    later access maps them back with a page fault); writable mappings keep their pages (their changes
-    would be lost). Returns the bytes dropped; an unreadable /proc or a refused madvise drops nothing.
+    Only pages pagemap reports as the file's own (bit 61) go: ``MADV_DONTNEED`` just unmaps those (a
+    later access maps them back from the file with a page fault). A page the process changed is its
+    own copy, which ``MADV_DONTNEED`` would discard: writable mappings are left alone, and so are the
+    copied pages of read-only ones (RELRO: relocated by the dynamic linker, then made read-only).
+    Returns the bytes dropped; an unreadable /proc or a refused madvise drops nothing.
     """
     dropped = 0
     try:
         with open("/proc/self/maps") as fh:
             lines = fh.read().splitlines()
+        fd = os.open("/proc/self/pagemap", os.O_RDONLY)
     except OSError:
         return 0
-    for line in lines:
-        f = line.split(maxsplit=5)
-        if len(f) < 6 or "w" in f[1] or not any(n in f[5] for n in names):
-            continue
-        a, b = (int(x, 16) for x in f[0].split("-"))
-        if _libc.madvise(ctypes.c_void_p(a), ctypes.c_size_t(b - a), MADV_DONTNEED) == 0:
-            dropped += b - a
+    try:
+        for line in lines:
+            f = line.split(maxsplit=5)
+            if len(f) < 6 or "w" in f[1] or not any(n in f[5] for n in names):
+                continue
+            a, b = (int(x, 16) for x in f[0].split("-"))
+            e = np.frombuffer(os.pread(fd, 8 * ((b - a) // PAGE), 8 * (a // PAGE)), dtype=np.uint64)
+            for p, n in runs((e & _PRESENT_FILE) == _PRESENT_FILE, 0):
+                if _libc.madvise(ctypes.c_void_p(a + p * PAGE), ctypes.c_size_t(n * PAGE), MADV_DONTNEED) == 0:
+                    dropped += n * PAGE
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
     return dropped
 
 

@@ -79,6 +79,7 @@ _libc = ctypes.CDLL(None, use_errno=True)
 _libc.mmap.restype = ctypes.c_void_p
 _libc.mmap.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_long)
 _libc.munmap.argtypes = (ctypes.c_void_p, ctypes.c_size_t)
+_libc.mprotect.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
 
 
 def _anon(size: int, prot: int) -> int:
@@ -115,25 +116,28 @@ def test_touched_pages_are_locked_and_untouched_mappings_are_not():
         _libc.munmap(ua, un)
 
 
-def test_forget_drops_read_only_file_pages_and_keeps_written_ones(tmp_path):
+def test_forget_drops_the_files_own_pages_and_keeps_the_changed_ones(tmp_path):
     path = tmp_path / "startup-only.bin"
     data = bytes(range(256)) * (16 * PAGE // 256)
     path.write_bytes(data)
     with open(path, "rb") as fh:
         ro = mmap.mmap(fh.fileno(), len(data), prot=mmap.PROT_READ)
-        rw = mmap.mmap(fh.fileno(), len(data), flags=mmap.MAP_PRIVATE, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+        cp = mmap.mmap(fh.fileno(), len(data), flags=mmap.MAP_PRIVATE, prot=mmap.PROT_READ | mmap.PROT_WRITE)
     try:
         assert ro[:] == data
-        rw[5] = 0xEE                          # a private copy: would be lost if dropped
+        cp[5] = 0xEE                          # a private copy of page 0 ...
+        c = ctypes.c_char.from_buffer(cp)
+        assert _libc.mprotect(ctypes.addressof(c), len(data), mmap.PROT_READ) == 0   # ... made read-only (RELRO)
+        del c
         before = _rss_of(str(path))
-        assert before["r--s"] >= len(data) // 1024 and before["rw-p"] >= PAGE // 1024
-        assert memlock.forget((path.name,)) == len(data)
+        assert before["r--s"] >= len(data) // 1024 and before["r--p"] >= PAGE // 1024
+        assert memlock.forget((path.name,)) >= len(data)
         after = _rss_of(str(path))
-        assert after["r--s"] == 0 and after["rw-p"] == before["rw-p"]
-        assert ro[:] == data and rw[5] == 0xEE    # read again from the file; the copy kept
+        assert after["r--s"] == 0 and after["r--p"] == PAGE // 1024    # only the copy left
+        assert ro[:] == data and cp[5] == 0xEE and cp[6:PAGE] == data[6:PAGE]
     finally:
         ro.close()
-        rw.close()
+        cp.close()
 
 
 def _rss_of(path: str) -> dict[str, int]:
