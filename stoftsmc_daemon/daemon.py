@@ -203,12 +203,12 @@ class Daemon:
                     ref = self.port.attach(ref)
                 _warm(ctrl, ref, q0, cfg.h)
                 ctrl.reset(q0)
-                if self.lock_memory:
+                if self.lock_memory:     # after the last warm-up: the pages present are the ones the loop runs
                     forget(START_UP_ONLY)
-                for w in lock_touched() if self.lock_memory else ():
-                    rep.warnings.append(w)
-                    log.warning("stoftsmc run: warning: %s", w)
-                    logger.event("warning", "realtime", w, tick=0, t=0.0)
+                    for w in lock_touched():
+                        rep.warnings.append(w)
+                        log.warning("stoftsmc run: warning: %s", w)
+                        logger.event("warning", "realtime", w, tick=0, t=0.0)
                 brakes = "brakes open" if self._signal is None else "brakes opening (signal)"
                 logger.event("info", "state", f"RUN: drives enabled, {brakes}, measured pose {_fmt(q0)} rad, "
                              f"reference {self._ref_label()}", tick=0, t=0.0,

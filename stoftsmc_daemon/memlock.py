@@ -10,7 +10,7 @@ present pages into runs (gaps of at most ``gap`` pages are locked with them, so 
 few mappings: ``vm.max_map_count`` is 65530 by default) and locks each run with
 ``mlock2(MLOCK_ONFAULT)``; then ``mlockall(MCL_FUTURE | MCL_ONFAULT)`` locks what later mappings
 touch. Without a readable pagemap it falls back to ``mlockall(MCL_CURRENT | MCL_FUTURE |
-MCL_ONFAULT)``.
+MCL_ONFAULT)``. :func:`forget` first drops the pages of libraries the loop never runs.
 
 Never raises for lack of permission: returns warning lines.
 """
