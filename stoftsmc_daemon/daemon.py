@@ -1,16 +1,17 @@
 """The daemon's life in five phases: start-up, enable, run, stop, shut-down (one method each).
 
 - **Start-up** [non-RT]: model, controller, compiled kernels, log writer, real-time set-up
-  (SCHED_FIFO, affinity, mlockall; refused steps are warnings), command port, gc freeze, buses
+  (SCHED_FIFO, affinity; refused steps are warnings), command port, gc freeze, buses
   open, drives configured (this arms their heartbeat-consumer timeout: from now on SYNCs must
   come at least every ``heartbeat_consumer_ms``), the pose measured with power off (brakes closed).
 - **Enable** [non-RT]: drives enabled commanding that pose's gravity torque (a drive in Fault stops
   the start unless ``reset_faults``), rounds holding it for the brakes' release time, the pose
   measured again and each round's exchange timed: a p99 above the feedback deadline refuses the
   motion (:mod:`.exchange_check`: the arm held while the brakes close, exit 1).
-- **Run** [RT]: the reference from the measured pose (a case, a trajectory file, or hold), then
-  :mod:`.run_loop`: each tick polls the request sources (a signal, the duration, the log's health,
-  the command port) and runs :class:`~.tick.ControlTick`.
+- **Run** [RT]: the reference from the measured pose (a case, a trajectory file, or hold), warmed
+  with the law, memory locked (:mod:`.memlock`: the pages touched by then, and new mappings' pages
+  as touched; refused: a warning), then :mod:`.run_loop`: each tick polls the request sources (a
+  signal, the duration, the log's health, the command port) and runs :class:`~.tick.ControlTick`.
 - **Stop**: a stop request holds the reference with zero velocity until |e1| is within
   ``stop_hold_tolerance``, the drives close their brakes under that torque, the torque ramps to
   zero over ``stop_ramp_s`` (all inside the loop, :mod:`.safety`); a fault zeroes the current
@@ -45,6 +46,7 @@ from .dead_reckoning import warm_up as warm_up_dead_reckoning
 from .exchange_check import brake_holding, exchange_refusal
 from .log import CycleLogger
 from .loop import freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
+from .memlock import forget, lock_touched
 from .model import RobotModel
 from .reference import make_reference
 from .run_description import run_config_message
@@ -58,6 +60,8 @@ from .trajectory import reference_config
 __all__ = ["COLLECT_FRACTION", "SETTLE_ROUNDS", "Daemon", "RunReport"]
 
 COLLECT_FRACTION = 0.6       # feedback deadline inside the tick, fraction of h after wake-up
+# numba's LLVM: compiles or loads the kernels at start-up; the loop calls the compiled code, never LLVM
+START_UP_ONLY = ("libllvmlite",)
 log = logging.getLogger(__name__)
 
 
@@ -191,7 +195,8 @@ class Daemon:
                                   cfg.seed, None, "daemon")
         self.logger = logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
         logger.start()
-        rep.warnings = setup_realtime(self.rt_priority, self.cpus, self.lock_memory)
+        # memory is locked later, after the warm-ups: the pages present then are the ones the loop runs
+        rep.warnings = setup_realtime(self.rt_priority, self.cpus, lock_memory=False)
         if self.cpu_latency_us is not None:
             self._pm_qos, w = hold_cpu_latency(self.cpu_latency_us)
             if w:
@@ -246,6 +251,12 @@ class Daemon:
             ref = self.port.attach(ref)
         warm(ctrl, ref, q0, cfg.h)
         ctrl.reset(q0)
+        if self.lock_memory:     # after the last warm-up: the pages present are the ones the loop runs
+            forget(START_UP_ONLY)
+            for w in lock_touched():
+                self.report.warnings.append(w)
+                log.warning("stoftsmc run: warning: %s", w)
+                logger.event("warning", "realtime", w, tick=0, t=0.0)
         brakes = "brakes open" if self.signal_received is None else "brakes opening (signal)"
         logger.event("info", "state", f"RUN: drives enabled, {brakes}, measured pose {fmt(q0)} rad, "
                      f"reference {self._ref_label()}", tick=0, t=0.0,
