@@ -157,7 +157,8 @@ safety:
   feedback_missing_ticks: 3  # fault after this many ticks without feedback from a drive
   overrun_ticks: 50          # fault after this many consecutive overruns
   extrapolate_stale_s: 0.01  # s, a stale joint's last sample moved on at its velocity at most this long
-                             # (then held; 0 = the last sample itself)
+                             # (then held; 0 = the last sample itself); past it a law without the
+                             # STO holds the joint's torque until a fresh sample
   stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop (after the brakes hold)
   stop_hold_tolerance: 1.0e-4  # rad, a controlled stop holds until every |e1| is this small, then brakes
   stop_hold_max_s: 0.5       # s, ... or until this long has passed

@@ -184,6 +184,43 @@ def test_output_stage_limits_the_rate_over_the_elapsed_time_then_clips():
     assert b[K.TAUPREV, :3].tolist() == [3.0, -1.0, 2.0]
 
 
+def _blind_run(model, law: str) -> tuple[list[np.ndarray], list[int]]:
+    """Ticks 0-5 of ``law`` at rest with a reference stepping 1 mrad a tick; ticks 1-4 stale (the
+    position held, as past dead reckoning's horizon); a 2.5 ms horizon, h = 1 ms: ticks 3 and 4
+    are blind past it. Returns the applied torques and the rate-limit bits."""
+    ctrl = Controller.from_config(B.RIGID_CFG, model, law=law, gains=B.gain_set_for(law))
+    ctrl.buf[K.HOLD_AFTER] = 0.0025
+    ctrl.buf[K.RATE] = np.inf
+    q = np.array(B.CFG.robot.initial_position, dtype=float)
+    z = np.zeros(6)
+    ctrl.reset(q)
+    taus, bits = [], []
+    for k in range(6):
+        stale = np.full(6, 1 <= k <= 4)
+        ctrl.step(q, z, q + 1e-3 * k, z, z, stale=stale)
+        taus.append(ctrl.out.tau.copy())
+        bits.append(ctrl.out.rate_limited)
+    return taus, bits
+
+
+def test_a_law_on_dead_reckoning_holds_its_torque_once_a_joint_is_blind_past_the_horizon(model):
+    taus, bits = _blind_run(model, "pd-gravity")
+    # blind 1 and 2 periods (1, 2 ms <= 2.5 ms): the law's torque, which follows the reference
+    assert not np.array_equal(taus[1], taus[0]) and not np.array_equal(taus[2], taus[1])
+    assert bits[:3] == [0, 0, 0]
+    # blind 3 and 4 periods (3, 4 ms > 2.5 ms): the torque of tick 2 exactly, flagged on every joint
+    assert np.array_equal(taus[3], taus[2]) and np.array_equal(taus[4], taus[2])
+    assert bits[3] == bits[4] == 0b111111
+    # fresh again: the law's torque at once (no rate limit here)
+    assert not np.array_equal(taus[5], taus[2]) and bits[5] == 0
+
+
+def test_a_law_with_the_sto_runs_on_its_prediction_when_blind_and_is_not_held(model):
+    taus, bits = _blind_run(model, "sto-ftsmc")
+    assert not np.array_equal(taus[3], taus[2]) and not np.array_equal(taus[4], taus[3])
+    assert bits == [0] * 6
+
+
 def test_controller_carries_the_sto_over_the_skipped_periods_with_the_torque_last_output(model):
     ctrl = Controller.from_config(B.CFG, model, law="sto-ftsmc")
     q = np.array(B.CFG.robot.initial_position, dtype=float)

@@ -62,7 +62,7 @@ class Controller:
 
     def __init__(self, model: Any, law: str | type[Law], gains: GainSet, h: float, torque_limit: np.ndarray,
                  velocity_source: str = "drive", relaxation: float = 0.0, delay_ticks: int = 0,
-                 torque_rate_limit: Any = np.inf):
+                 torque_rate_limit: Any = np.inf, hold_after_s: float = np.inf):
         n = model.n
         cls = law_class(law) if isinstance(law, str) else law
         if velocity_source == "observer" and not cls.has_observer:
@@ -78,6 +78,7 @@ class Controller:
         self.buf = np.zeros((K.ROWS, n))
         self.buf[K.LIMIT] = torque_limit
         self.buf[K.RATE] = torque_rate_limit     # N·m/s; inf: none
+        self.buf[K.HOLD_AFTER] = hold_after_s    # s without feedback, then the joint's torque is held
         self.limit = self.buf[K.LIMIT]
         self._fresh = np.zeros(n, dtype=np.bool_)   # the stale mask of a tick whose feedback all came
         self._q_law = np.zeros(n)                   # rad, the positions the law runs on (stale: predicted)
@@ -106,7 +107,8 @@ class Controller:
         limit = cfg.robot.torque_limit if cfg.robot.torque_limit is not None else model.effort_limit
         return cls(model, law or cfg.controller.law, cfg.gains(gains), cfg.h, limit,
                    cfg.controller.velocity_source, cfg.controller.relaxation,
-                   int(cfg.controller.actuation_delay_ticks), torque_rate_limit(cfg, model.n))
+                   int(cfg.controller.actuation_delay_ticks), torque_rate_limit(cfg, model.n),
+                   cfg.safety.extrapolate_stale_s)
 
     @property
     def q_law(self) -> np.ndarray:
@@ -127,9 +129,9 @@ class Controller:
 
     def reset(self, q0: np.ndarray, z2: np.ndarray | None = None, z3: np.ndarray | None = None) -> None:
         """Start at measured pose ``q0`` (rad) with observer state ``(z2, z3)`` (zero by default)."""
-        limits = self.buf[K.LIMIT:K.RATE + 1].copy()
+        limits = self.buf[K.LIMIT:K.HOLD_AFTER + 1].copy()
         self.buf[:] = 0.0
-        self.buf[K.LIMIT:K.RATE + 1] = limits
+        self.buf[K.LIMIT:K.HOLD_AFTER + 1] = limits
         self.buf[K.QPREV] = q0
         if z2 is not None:
             self.buf[K.ZS2] = z2

@@ -22,13 +22,17 @@ Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
 
 # rows of the state buffer; ZS2..TAUPREV persist from tick to tick (the log's resume state)
 (V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, TAUPREV, AGE,
- LIMIT, RATE, STALE, ELAPSED) = range(22)
-ROWS = 22
+ LIMIT, RATE, HOLD_AFTER, STALE, ELAPSED, BLIND, HOLD) = range(25)
+ROWS = 25
 # TAUPREV: N·m, the torque last output (after rate limit and clip); at tick 0 the gravity torque the
 #   drives hold the arm with. AGE: periods since the STO's last corrected sample (1 nominally).
 #   RATE: N·m/s, the torque-rate limit. STALE: 1.0 where this tick's
 #   feedback of the joint missed its deadline. ELAPSED: s, the time since the last step
-#   (periods · h: 1 + the ticks an overrun skipped).
+#   (periods · h: 1 + the ticks an overrun skipped). BLIND: periods since the joint's last fresh
+#   sample (0 on a fresh tick). HOLD_AFTER: s; HOLD: 1.0 where BLIND · h > HOLD_AFTER in a law
+#   that runs on dead reckoning (no STO), and the output stage then holds the joint's torque
+#   (safety.extrapolate_stale_s: dead reckoning stops moving the position on there, compared the
+#   same way; inf: never).
 RATE_SHIFT = 16   # the output stage's result: bits 0.. saturation, bits RATE_SHIFT.. rate limit
 # rows of the gain buffer
 C1, C2, K_E2, K_E1, C2_H, HL1, HL2, L3, L4, KP, KD = range(11)
@@ -89,6 +93,10 @@ def measure_velocity(b: Buf, q: Buf, v_meas: Buf, h: float, k: int, source: int,
         b[AGE, i] += periods
         st = stale[i]
         b[STALE, i] = 1.0 if st else 0.0
+        b[BLIND, i] = b[BLIND, i] + periods if st else 0.0
+        # a law that runs on dead reckoning holds its torque past the horizon; one with the STO runs
+        # on its own prediction, which carries the applied torque, and goes on
+        b[HOLD, i] = 1.0 if not predict and b[BLIND, i] * h > b[HOLD_AFTER, i] else 0.0
         if st and predict and k > 0:
             q_law[i] = b[QPREV, i] + dt * b[V, i]
             x2 = b[ZS2, i]
@@ -198,13 +206,19 @@ def saturate(b: Buf) -> int:
 
     Rate limit: ``|τ − τ_prev| ≤ RATE · ELAPSED`` (N·m/s times the real time since the last
     output, so a tick after skipped ones may move by as much as the held periods allow).
+    A joint of a law without the STO, without a fresh sample for longer than ``HOLD_AFTER``
+    (``HOLD``), keeps ``τ_prev``: its position is no longer moved on (dead reckoning's horizon),
+    so what the law computes there answers an error that grows only because the reference moves
+    on while the position is held; answered, the real arm follows the push blind (a PD + gravity
+    e2e run at h = 2 ms whose feedback stopped for 62 ms: joint 6's torque ramped from 0.17 to
+    5.4 N·m, and the wrist was at 7.5 rad/s when feedback came back). Flagged as a rate limit.
     Returns bit i where joint i was clipped, bit ``RATE_SHIFT + i`` where it was rate limited.
     NaN passes through unlimited and unclipped, so the caller's finiteness check still sees it.
     """
     bits = 0
     for i in range(b.shape[1]):
         t, lim = b[TAU_CMD, i], b[LIMIT, i]
-        step = b[RATE, i] * b[ELAPSED, i]
+        step = 0.0 if b[HOLD, i] != 0.0 else b[RATE, i] * b[ELAPSED, i]
         prev = b[TAUPREV, i]
         if t > prev + step:
             t = prev + step

@@ -18,6 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from stoftsmc_daemon.config import load_config, load_config_data, merge, packaged_config, parse_config
+from stoftsmc_daemon.control import kernels as K
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.log.schema import RECORD_DTYPE, SATURATION_MASK
 from stoftsmc_daemon.plant import Plant
@@ -96,11 +97,15 @@ class Run:
     records: np.ndarray | None = None   # every cycle record, if asked for (RECORD_DTYPE)
 
 
-def run(model, law: str, scenario: str = "nominal", keep: bool = False) -> Run:
+def run(model, law: str, scenario: str = "nominal", keep: bool = False, hold: bool = True) -> Run:
+    """``law`` through ``scenario``; ``hold=False`` turns off the output stage's torque hold on
+    joints blind past dead reckoning's horizon (to show what it prevents)."""
     stale, skipped = _scenario(scenario)
     cfg = config_for(law)
     h = cfg.h
     ctrl = Controller.from_config(cfg, model, law=law, gains=gain_set_for(law))
+    if not hold:
+        ctrl.buf[K.HOLD_AFTER] = np.inf
     q0 = np.array(cfg.robot.initial_position, dtype=float)
     master = PlantMaster(cfg.bus, h, Plant.from_config(cfg, "I"), q0, stale=stale, hold=model.gravity(q0))
     ref = make_reference(cfg.cases["I"].reference, q0, model=model, h=h, duration=TICKS * h)

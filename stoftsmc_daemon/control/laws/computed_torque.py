@@ -28,7 +28,8 @@ class ComputedTorque(Law):
     Gains = Gains
     linear = GainLoop("ctc", per_inertia=False)
     on_gap = "memoryless: the same law on this tick's state; rate limit over the elapsed time"
-    on_stale = "memoryless: runs on the dead-reckoned position and held velocity; nothing integrates them"
+    on_stale = ("memoryless: runs on the dead-reckoned position and held velocity; nothing integrates them; "
+                "its torque is held once the joint is blind past dead reckoning's horizon")
 
     def set_gains(self, gains: Any) -> None:
         self.g[K.KP] = gains.ctc.Kp

@@ -29,7 +29,7 @@ class DemFtsmc(SlidingModeLaw):
               "next period h; rate limit over the elapsed time")
     on_stale = ("the DEM estimate is dropped on the stale joint (z3 = 0: one sample's difference quotient is "
                 "too noisy to hold), and its stored e2 is the one eq. 7 predicts (no held velocity enters "
-                "the difference)")
+                "the difference); its torque is held once the joint is blind past dead reckoning's horizon")
 
     def coast(self, q: np.ndarray, periods: int) -> None:
         """Nothing to carry: the difference quotient reads ``ELAPSED``."""
