@@ -127,7 +127,7 @@ class Daemon:
     # ------------------------------------------------------------------ the run
     def run(self) -> RunReport:
         """Run until the duration, a signal or a fault. Raises RuntimeFault after a fault (log closed)."""
-        from .control import kernels
+        from .control import law_kernels
         from .control.controller import Controller
         from .dead_reckoning import warm_up as warm_up_dead_reckoning
         from .log import CycleLogger
@@ -143,7 +143,7 @@ class Daemon:
         try:
             model = RobotModel.of_robot(cfg.robot)
             ctrl = Controller.from_config(cfg, model)
-            kernels.warm_up()
+            law_kernels.warm_up()
             warm_up_checks()
             warm_up_dead_reckoning()
             self.safety = safety = self._safety(model)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control import law_kernels as K
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.control.laws import LAWS
 from stoftsmc_daemon.model import RobotModel

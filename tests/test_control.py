@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_daemon.config import GainSet, StoGains
-from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control import law_kernels as K
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.control.laws.computed_torque import CtcGains
 from stoftsmc_daemon.control.laws.pd_gravity import PdGains

@@ -8,7 +8,7 @@ import yaml
 
 from stoftsmc_base.config_schema import Section, Vector
 from stoftsmc_daemon.cli import main
-from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control import law_kernels as K
 from stoftsmc_daemon.control.laws import LAWS, Law, law_names, register, unregister
 from tests.helpers.configs import BASE
 

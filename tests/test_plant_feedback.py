@@ -8,7 +8,7 @@ import pytest
 from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import load_config, load_config_data, merge, parse_config
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_daemon.plant import kernels as PK
+from stoftsmc_daemon.plant import plant_kernels as PK
 
 LINK_RES = 2 * math.pi / 2**19        # rad per count of the 19-bit output encoder
 MOTOR_RES = 2 * math.pi / 827392      # rad per count of the motor encoder, per joint turn (13 bit x gear 101)

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control import law_kernels as K
 from stoftsmc_daemon.control import predict as P
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.control.metrics import tracking_metrics

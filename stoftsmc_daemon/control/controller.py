@@ -33,7 +33,7 @@ import numpy as np
 
 from stoftsmc_base.errors import ConfigError
 
-from . import kernels as K
+from . import law_kernels as K
 from .laws import Law, law_class, observer_laws
 from .laws.gains import GainSet
 

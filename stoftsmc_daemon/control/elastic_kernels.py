@@ -10,9 +10,9 @@ from __future__ import annotations
 from stoftsmc_base.jit import njit
 
 # rows of the state buffer's persistent block (kernels.ARPREV, kernels.DRIFTPREV) this law owns
-from .kernels import ARPREV as VF
-from .kernels import DRIFTPREV as QL
-from .kernels import ELAPSED, TAU_CMD, X2, Buf, V, saturate
+from .law_kernels import ARPREV as VF
+from .law_kernels import DRIFTPREV as QL
+from .law_kernels import ELAPSED, TAU_CMD, X2, Buf, V, saturate
 
 # rows of the law's own gain buffer
 G_A, G_KF = 0, 1
@@ -49,7 +49,7 @@ def warm_up() -> None:
     """Compile (or load from cache) the kernels before a real-time loop starts."""
     import numpy as np
 
-    from .kernels import LIMIT, ROWS
+    from .law_kernels import LIMIT, ROWS
 
     n = 6
     b, g, z = np.zeros((ROWS, n)), np.zeros((2, n)), np.zeros(n)

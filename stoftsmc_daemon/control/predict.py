@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from stoftsmc_base.jit import njit
 
-from .kernels import ZS3, Buf, V
+from .law_kernels import ZS3, Buf, V
 
 
 @njit(cache=True)
@@ -57,7 +57,7 @@ def warm_up() -> None:
     """Compile (or load from cache) the kernels before a real-time loop starts."""
     import numpy as np
 
-    from .kernels import ROWS
+    from .law_kernels import ROWS
 
     n = 6
     b, z = np.zeros((ROWS, n)), np.zeros(n)

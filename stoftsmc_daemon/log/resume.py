@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control import kernels as K
+from ..control import law_kernels as K
 from .schema import STATE_ROWS
 
 STATE = slice(K.ZS2, K.AGE + 1)

@@ -45,9 +45,9 @@ import pinocchio as pin
 
 from stoftsmc_base.errors import ConfigError
 
-from ..control import kernels as K
+from ..control import law_kernels as K
 from ..model import RobotModel
-from . import kernels as PK
+from . import plant_kernels as PK
 
 if TYPE_CHECKING:
     from ..config import CaseConfig, Config

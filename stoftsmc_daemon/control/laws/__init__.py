@@ -18,7 +18,7 @@ from typing import Any
 
 from stoftsmc_base.errors import ConfigError
 
-from .base import Law
+from .law import Law
 from .computed_torque import ComputedTorque
 from .dem_ftsmc import DemFtsmc
 from .pd_gravity import PdGravity

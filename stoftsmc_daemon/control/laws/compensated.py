@@ -42,7 +42,7 @@ import numpy as np
 
 from stoftsmc_base.errors import ConfigError
 
-from .. import kernels as K
+from .. import law_kernels as K
 from .. import predict as P
 from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw

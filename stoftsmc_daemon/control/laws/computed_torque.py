@@ -8,9 +8,9 @@ import numpy as np
 
 from stoftsmc_base.config_schema import Section, Vector
 
-from .. import kernels as K
+from .. import law_kernels as K
 from ..delay import GainLoop
-from .base import Law
+from .law import Law
 
 
 class CtcGains(Section):

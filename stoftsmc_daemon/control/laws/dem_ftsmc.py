@@ -9,7 +9,7 @@ import numpy as np
 
 from stoftsmc_base.config_schema import Section
 
-from .. import kernels as K
+from .. import law_kernels as K
 from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, fill_surface
 from .sto_ftsmc import FtsmcGains

@@ -15,8 +15,8 @@ from pydantic import ValidationInfo
 
 from stoftsmc_base.config_schema import Section, Vector, fail
 
-from .. import kernels as K
-from .base import Law
+from .. import law_kernels as K
+from .law import Law
 
 
 def check_c1(c1: np.ndarray, info: ValidationInfo) -> np.ndarray:

@@ -25,7 +25,7 @@ from stoftsmc_base.config_schema import Number, Section, Vector
 from stoftsmc_base.errors import ConfigError
 
 from .. import elastic_kernels as EK
-from .. import kernels as K
+from .. import law_kernels as K
 from .. import predict as P
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from stoftsmc_base.config_schema import Section
 
-from .. import kernels as K
+from .. import law_kernels as K
 
 
 class Law:
