@@ -53,9 +53,9 @@ from stoftsmc_drivers.sim.lossy import SimConfig
 from .control.laws import LAWS
 from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, declares_elastic, gain_set_model  # noqa: F401
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
-from .log.config import LogSection
+from .log.log_config import LogSection
 from .plant import PlantConfig
-from .port.config import ControlSection
+from .port.port_config import ControlSection
 from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig

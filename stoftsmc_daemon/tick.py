@@ -42,7 +42,7 @@ from .log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STAL
 from .safety import Cause, Safety, State
 
 if TYPE_CHECKING:
-    from stoftsmc_drivers.base import DriveMasterBase
+    from stoftsmc_drivers.master_base import DriveMasterBase
 
 
 class ControlTick:

@@ -14,7 +14,7 @@ import importlib
 
 from stoftsmc_base.errors import ConfigError
 
-from .base import DriveMasterBase
+from .master_base import DriveMasterBase
 from .bus_config import BusConfig
 from .feedback import DriveEvent, EventKind, Feedback
 from .protocols import PROTOCOLS

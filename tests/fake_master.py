@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from stoftsmc_base.errors import DriveError
-from stoftsmc_drivers.base import Feedback
+from stoftsmc_drivers.master_base import Feedback
 
 
 class FakeMaster:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_base.errors import FaultLatched
-from stoftsmc_drivers.base import EventKind
+from stoftsmc_drivers.master_base import EventKind
 from stoftsmc_drivers.cia402 import frames as c
 from tests.helpers.drive_rig import FAR_SIDES, TRANSPORTS, Rig
 

@@ -5,7 +5,7 @@ import pytest
 from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config
-from stoftsmc_daemon.log.config import LogSection
+from stoftsmc_daemon.log.log_config import LogSection
 from tests.helpers.configs import UR5
 
 

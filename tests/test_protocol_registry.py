@@ -10,7 +10,7 @@ import pytest
 from stoftsmc_base.config_schema import Number, Section
 from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import parse_config
-from stoftsmc_drivers.base import DriveMasterBase
+from stoftsmc_drivers.master_base import DriveMasterBase
 from stoftsmc_drivers.bus_config import BusConfig
 from stoftsmc_drivers.busload import bus_budget, frame_bits
 from stoftsmc_drivers.framespec import FrameSpec

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_daemon.safety import Cause, Safety, State
-from stoftsmc_drivers.base import EventKind, Feedback
+from stoftsmc_drivers.master_base import EventKind, Feedback
 
 N = 6
 

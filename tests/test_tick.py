@@ -26,7 +26,7 @@ from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.reference import make_reference
 from stoftsmc_daemon.safety import Cause, Safety, State
 from stoftsmc_daemon.tick import ControlTick
-from stoftsmc_drivers.base import EventKind
+from stoftsmc_drivers.master_base import EventKind
 from tests.fake_master import FakeMaster
 
 CFG = load_config(packaged_config("demo.yaml"))
@@ -304,7 +304,7 @@ class LoopBackBus:
 
 
 def _real_master(monkeypatch):
-    import stoftsmc_drivers.base as base
+    import stoftsmc_drivers.master_base as base
     from stoftsmc_drivers.cia402.drive_master import Cia402Master
 
     buses = {ch.name: LoopBackBus([(j, d) for j, d in enumerate(CFG.bus.drives) if d.channel == ch.name])

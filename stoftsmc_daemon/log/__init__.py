@@ -28,7 +28,7 @@ _WHERE = {"CycleLogger": "logger", "LoggedRun": "reader", "read_log": "reader", 
 
 
 def __getattr__(name: str):
-    # Lazy: the config loader imports log.config, which must not pull in mcap and the writer.
+    # Lazy: the config loader imports log.log_config, which must not pull in mcap and the writer.
     if name in _WHERE:
         import importlib
 

@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from .config import PROFILES, PlantConfig
+from .plant_config import PROFILES, PlantConfig
 
 __all__ = ["GRAVITY", "PROFILES", "Plant", "PlantConfig"]
 

@@ -51,7 +51,7 @@ from . import plant_kernels as PK
 
 if TYPE_CHECKING:
     from ..config import CaseConfig, Config
-    from .config import PlantConfig
+    from .plant_config import PlantConfig
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (pinocchio's default)
 FEEDBACK = ("dual", "link", "motor")     # what the drives measure (bus.cia402.feedback)

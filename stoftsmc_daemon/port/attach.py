@@ -20,7 +20,7 @@ import numpy as np
 
 from stoftsmc_base.errors import InputError
 
-from .config import resolve_operators
+from .port_config import resolve_operators
 from .handover import LiveReference
 from .lease import Lease
 from .methods import Methods

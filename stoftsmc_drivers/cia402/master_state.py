@@ -13,7 +13,7 @@ import numpy as np
 
 from stoftsmc_base.errors import DriveError
 
-from ..base import DriveMasterBase
+from ..master_base import DriveMasterBase
 from ..bus_config import BusConfig
 from . import frames as c
 from .heartbeat import HeartbeatConsumer

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from stoftsmc_base.errors import DriveError
-from stoftsmc_drivers.base import EventKind
+from stoftsmc_drivers.master_base import EventKind
 from tests.helpers.drive_rig import FAR_SIDES, TRANSPORTS, Rig
 
 # What a module collecting the suite imports (``from tests.helpers.contract_suite import *``): the

@@ -13,7 +13,7 @@ import can
 import numpy as np
 import pytest
 
-from stoftsmc_drivers.base import EventKind
+from stoftsmc_drivers.master_base import EventKind
 from stoftsmc_drivers.busload import bus_budget
 from stoftsmc_drivers.cia402 import frames as c
 from stoftsmc_drivers.cia402 import sdo
