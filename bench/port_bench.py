@@ -116,7 +116,7 @@ def main() -> None:
     from stoftsmc_daemon.port.planner import Planner
     from stoftsmc_daemon.port.server import Server, listen_socket
     from stoftsmc_daemon.port.view import LoopView
-    from stoftsmc_daemon.reference import Hold
+    from stoftsmc_daemon.reference.kinds import Hold
     from stoftsmc_daemon.safety import Cause, State
 
     cfg = load_config(args.config)
@@ -220,7 +220,7 @@ def main() -> None:
     print(f"move_to request to its first tick: {st['move_to_ticks']} ticks (goal <= 2 after the tick read)")
     print(f"clients: {' '.join(o.strip() for r, o in outs.items() if r != 'state')}")
     print("\nper-tick reference sample, this process, 20000 calls each (us, median / p99):")
-    from stoftsmc_daemon.reference import TimedWaypoints
+    from stoftsmc_daemon.reference.kinds import TimedWaypoints
     qa, va, aa = np.zeros(6), np.zeros(6), np.zeros(6)
     live_idle = LiveReference(Hold(q0), h)
     live_move = LiveReference(Hold(q0), h)

@@ -56,7 +56,7 @@ from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .log.log_config import LogSection
 from .plant import PlantConfig
 from .port.port_config import ControlSection
-from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
+from .reference.kinds import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
 from .telemetry import TelemetrySection

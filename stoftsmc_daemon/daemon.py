@@ -93,7 +93,7 @@ class Daemon:
             raise InputError("--case and --trajectory: name one reference, not both")
         if case is not None and case not in cfg.cases:
             raise InputError(f"--case {case}: not in the config (have {', '.join(cfg.cases)})")
-        from .trajectory import reference_config
+        from .reference.choice import reference_config
         # motion only when asked: no case and no trajectory -> hold the measured pose
         self.ref_cfg = reference_config(cfg, case, trajectory)
         self.trajectory, self.reset_faults = trajectory, reset_faults
@@ -132,7 +132,7 @@ class Daemon:
         from .dead_reckoning import warm_up as warm_up_dead_reckoning
         from .log import CycleLogger
         from .model import RobotModel
-        from .reference import make_reference
+        from .reference.kinds import make_reference
         from .safety_kernels import warm_up as warm_up_checks
 
         cfg, rep = self.cfg, self.report

@@ -25,7 +25,7 @@ from .config import Config
 from .control.controller import Controller
 from .model import RobotModel
 from .plant import Plant
-from .reference import make_reference
+from .reference.kinds import make_reference
 
 
 @dataclass

@@ -8,7 +8,7 @@ import pytest
 from stoftsmc_daemon.config import load_config
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_daemon.reference import Sinusoid, TimedWaypoints, make_reference
+from stoftsmc_daemon.reference.kinds import Sinusoid, TimedWaypoints, make_reference
 from stoftsmc_daemon.simulate import simulate
 from tests.helpers.configs import UR5
 
@@ -16,7 +16,7 @@ from tests.helpers.configs import UR5
 def reference_config(data: dict, base_dir=None):
     from pydantic import TypeAdapter
 
-    from stoftsmc_daemon.reference import ReferenceConfig
+    from stoftsmc_daemon.reference.kinds import ReferenceConfig
 
     return TypeAdapter(ReferenceConfig).validate_python(data, context={"base_dir": base_dir})
 
@@ -111,7 +111,7 @@ def test_same_seed_same_bits_other_seed_differs():
 
 
 def test_cartesian_circle_reference_traces_the_tool_circle():
-    from stoftsmc_daemon.reference import make_reference
+    from stoftsmc_daemon.reference.kinds import make_reference
 
     model = RobotModel("ur5")
     q0 = CFG.robot.initial_position
@@ -177,7 +177,7 @@ def test_any_urdf_path_works(tmp_path):
 
 def test_csv_waypoints_reference_and_its_errors(tmp_path):
     from stoftsmc_base.errors import ConfigError
-    from stoftsmc_daemon.reference import make_reference
+    from stoftsmc_daemon.reference.kinds import make_reference
 
     q0 = np.zeros(6)
     path = tmp_path / "wp.csv"

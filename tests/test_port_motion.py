@@ -19,7 +19,7 @@ from stoftsmc_daemon.port.commander import Commander
 from stoftsmc_daemon.port.handover import LiveReference
 from stoftsmc_daemon.port.planner import PlanError, Planner
 from stoftsmc_daemon.port.protocol import OUTSIDE_LIMITS
-from stoftsmc_daemon.reference import Hold, TimedWaypoints
+from stoftsmc_daemon.reference.kinds import Hold, TimedWaypoints
 
 N, H = 6, 0.001
 VMAX, AMAX, JMAX = 1.0, 2.0, 20.0

@@ -25,7 +25,7 @@ from stoftsmc_daemon.port.planner import Planner
 from stoftsmc_daemon.port.protocol import BUSY, MAX_LINE, NOT_PERMITTED, REFUSED_IN_STATE
 from stoftsmc_daemon.port.server import MAX_CONNECTIONS, Server, listen_socket
 from stoftsmc_daemon.port.view import LoopView
-from stoftsmc_daemon.reference import Hold
+from stoftsmc_daemon.reference.kinds import Hold
 from stoftsmc_daemon.safety import Cause, State
 
 N, H = 6, 0.001

@@ -14,7 +14,7 @@ from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.control.metrics import tracking_metrics
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_daemon.reference import make_reference
+from stoftsmc_daemon.reference.kinds import make_reference
 from tests.helpers.rigid import rigid_ur5
 
 H = 1e-3

@@ -11,7 +11,7 @@ from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.daemon import Daemon
 from stoftsmc_daemon.log import read_log
-from stoftsmc_daemon.trajectory import reference_config
+from stoftsmc_daemon.reference.choice import reference_config
 from tests.fake_master import FakeMaster
 
 CFG = load_config(packaged_config("demo.yaml"))

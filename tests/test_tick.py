@@ -23,7 +23,7 @@ from stoftsmc_daemon.daemon import SETTLE_ROUNDS, Daemon
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP, RECORD_DTYPE
 from stoftsmc_daemon.model import RobotModel
-from stoftsmc_daemon.reference import make_reference
+from stoftsmc_daemon.reference.kinds import make_reference
 from stoftsmc_daemon.safety import Cause, Safety, State
 from stoftsmc_daemon.tick import ControlTick
 from stoftsmc_drivers.master_base import EventKind

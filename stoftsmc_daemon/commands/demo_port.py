@@ -24,7 +24,7 @@ def drive(sock: str, cfg, case: str, duration: float) -> list[dict]:
     """Run the scripted session; returns [{method, t_sent (s from the first), rtt_ms, tick, result|error}]."""
     from ..model import RobotModel
     from ..port.client import Client, RemoteError
-    from ..reference import make_reference
+    from ..reference.kinds import make_reference
 
     t_end = time.monotonic() + START_TIMEOUT_S
     c = None

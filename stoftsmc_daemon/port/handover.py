@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from ..reference import Reference
+from ..reference.kinds import Reference
 from .motion import Motion
 
 

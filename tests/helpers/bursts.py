@@ -21,7 +21,7 @@ from stoftsmc_daemon.config import load_config, load_config_data, merge, package
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.log.schema import RECORD_DTYPE, SATURATION_MASK
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_daemon.reference import make_reference
+from stoftsmc_daemon.reference.kinds import make_reference
 from stoftsmc_daemon.safety import Safety, State
 from stoftsmc_daemon.tick import ControlTick
 from tests.fake_master import PlantMaster

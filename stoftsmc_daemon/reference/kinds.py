@@ -44,7 +44,7 @@ from pydantic import BeforeValidator, Discriminator, Tag, ValidationInfo, field_
 from stoftsmc_base.config_schema import TAG_PREFIX, Choice, NonEmptyStr, Number, Section, Vector, fail
 from stoftsmc_base.errors import ConfigError
 
-from . import reference_kernels as RK
+from . import sample_kernels as RK
 
 CASES = ("I", "II", "III")
 

@@ -23,7 +23,7 @@ from pydantic import ValidationError
 from stoftsmc_base.config_schema import N_JOINTS, error_lines
 from stoftsmc_base.errors import ConfigError, InputError
 
-from .reference import CsvRef, HoldRef, QuinticRef, read_waypoint_csv
+from .kinds import CsvRef, HoldRef, QuinticRef, read_waypoint_csv
 
 
 def reference_config(cfg, case: str | None, trajectory: str | os.PathLike | None):
