@@ -212,7 +212,7 @@ def _allowed_keys(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> list[s
     return sorted(f.alias or name for name, f in models[0].model_fields.items())
 
 
-TAG_PREFIX = "kind="   # Tag() names of a kind-discriminated union (see reference.py)
+TAG_PREFIX = "kind="   # Tag() names of a kind-discriminated union (see stoftsmc_daemon/reference/kinds.py)
 
 _TEMPLATES = {
     "missing": "required key is missing",

@@ -9,12 +9,12 @@ sit next to the code owning them, and formats errors:
 ``controller``  :mod:`stoftsmc_daemon.control.laws.gains` (with ``gains``;
                 each law's keys from :data:`~.control.laws.LAWS`)
 ``plant``       :mod:`stoftsmc_daemon.plant`
-``cases``       :mod:`stoftsmc_daemon.reference`
+``cases``       :mod:`stoftsmc_daemon.reference.kinds`
 ``bus``         :mod:`stoftsmc_drivers.bus_config` (``bus.<protocol>``:
                 the protocol's own module, e.g. ``cia402.options``)
 ``safety``      :mod:`stoftsmc_daemon.safety`
 ``sim``         :mod:`stoftsmc_drivers.sim.lossy` (the simulated drive's bus)
-``control``     :mod:`stoftsmc_daemon.port.config` (the command port)
+``control``     :mod:`stoftsmc_daemon.port.port_config` (the command port)
 ``telemetry``   :mod:`stoftsmc_daemon.telemetry` (live Foxglove view)
 ==============  ===================================================
 

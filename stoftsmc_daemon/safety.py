@@ -31,7 +31,7 @@ on any of (checked in this order, the first one found is the reason):
 * ``overrun_ticks`` consecutive overruns,
 * a non-finite torque out of the law (:meth:`check_output`).
 
-It reads only the protocol-neutral :class:`~stoftsmc_drivers.base.Feedback` fields
+It reads only the protocol-neutral :class:`~stoftsmc_drivers.master_base.Feedback` fields
 (``missing``, ``alive``, ``duplicate``, ``enabled``, ``fault``, ``events``, ``q``, ``v``); the protocol's own
 words for a state come from ``feedback.describe_state(j)``, asked only on a fault.
 
@@ -183,7 +183,7 @@ class Safety:
 
     # ------------------------------------------------------------------ per tick [RT]
     def check_input(self, tick: int, fb, consecutive_overruns: int) -> State:
-        """Checks on one tick's feedback ``fb`` (a :class:`~stoftsmc_drivers.base.Feedback`); returns the state.
+        """Checks on one tick's feedback ``fb`` (a :class:`~stoftsmc_drivers.master_base.Feedback`); returns the state.
 
         ``changed`` says whether it moved. Uses fb.q rad, fb.v rad/s, fb.missing,
         fb.enabled, fb.fault (bool), all (n,), and fb.events (``len()``, ``[i]`` with

@@ -1,6 +1,6 @@
 """One frame of a protocol's per-tick exchange, as the bus-load model counts it.
 
-Apart from :mod:`.busload` so that the protocol contract (:mod:`.base`) can name it
+Apart from :mod:`.busload` so that the protocol contract (:mod:`.master_base`) can name it
 without importing the model (which looks protocols up: no import cycle).
 """
 

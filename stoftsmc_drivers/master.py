@@ -1,6 +1,6 @@
 """Entry point for the daemon: ``DriveMaster(bus_cfg, h)`` picks the protocol named in the config.
 
-Adding a protocol = one module with a :class:`~stoftsmc_drivers.base.DriveMasterBase`
+Adding a protocol = one module with a :class:`~stoftsmc_drivers.master_base.DriveMasterBase`
 subclass (it maps the protocol's state reports into ``Feedback.enabled``/``fault`` and its
 error, warning and heartbeat messages into drive events), one module with its config
 section, and one line in :data:`PROTOCOLS` (kept in :mod:`.protocols`, which imports
@@ -14,9 +14,9 @@ import importlib
 
 from stoftsmc_base.errors import ConfigError
 
-from .master_base import DriveMasterBase
 from .bus_config import BusConfig
 from .feedback import DriveEvent, EventKind, Feedback
+from .master_base import DriveMasterBase
 from .protocols import PROTOCOLS
 
 # The contract's types and the table, re-exported for the daemon.

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from stoftsmc_base.errors import FaultLatched
-from stoftsmc_drivers.master_base import EventKind
 from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.master_base import EventKind
 from tests.helpers.drive_rig import FAR_SIDES, TRANSPORTS, Rig
 
 CIA402 = next(f for f in FAR_SIDES if f.protocol == "cia402")

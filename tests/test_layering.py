@@ -131,9 +131,9 @@ def _violations(sources: str, forbidden: tuple[str, ...]) -> list[str]:
 
 def test_the_graph_sees_known_imports():
     """The parser itself: relative, absolute and function-level imports are all edges."""
-    assert "stoftsmc_drivers.master_base" in GRAPH["stoftsmc_drivers.cia402.master_state"]     # from ..master_base import
+    assert "stoftsmc_drivers.master_base" in GRAPH["stoftsmc_drivers.cia402.master_state"]  # from ..master_base import
     assert "stoftsmc_drivers.cia402.frames" in GRAPH["stoftsmc_drivers.cia402.drive_master"]  # from . import frames
-    assert "stoftsmc_base.errors" in GRAPH["stoftsmc_drivers.master_base"]                     # absolute
+    assert "stoftsmc_base.errors" in GRAPH["stoftsmc_drivers.master_base"]                  # absolute
     assert "stoftsmc_drivers.master" in GRAPH["stoftsmc_drivers.busload"]               # inside a function
     assert "stoftsmc_daemon.tick" in GRAPH["stoftsmc_daemon.daemon"]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

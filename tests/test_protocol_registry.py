@@ -10,11 +10,11 @@ import pytest
 from stoftsmc_base.config_schema import Number, Section
 from stoftsmc_base.errors import ConfigError
 from stoftsmc_daemon.config import parse_config
-from stoftsmc_drivers.master_base import DriveMasterBase
 from stoftsmc_drivers.bus_config import BusConfig
 from stoftsmc_drivers.busload import bus_budget, frame_bits
 from stoftsmc_drivers.framespec import FrameSpec
 from stoftsmc_drivers.master import DriveMaster
+from stoftsmc_drivers.master_base import DriveMasterBase
 from stoftsmc_drivers.protocols import PROTOCOLS, register_protocol, unregister_protocol
 from tests.helpers.drive_rig import config_dict
 

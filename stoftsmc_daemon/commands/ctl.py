@@ -32,8 +32,8 @@ def _points(path: str) -> list[dict]:
 
     from stoftsmc_base.config_schema import N_JOINTS
 
-    from ..reference.kinds import read_waypoint_csv
     from ..reference.choice import reference_config
+    from ..reference.kinds import read_waypoint_csv
 
     rc = reference_config(None, None, path)        # no case named: the config is not read
     if rc.kind == "csv":

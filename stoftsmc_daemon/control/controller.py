@@ -5,8 +5,8 @@ daemon and replay all call. It is pure: inputs are arrays, outputs are views
 in :attr:`Controller.out`, state is the buffer the law works in; no I/O, no
 clock. The tick builds no arrays of its own; what still allocates per tick is
 pinocchio, which returns fresh arrays for ``M``, ``nle``, ``g`` and ``aba``
-(the law's :meth:`~.laws.base.Law.step` calls them), and the Python floats and
-ints of the calls. The arithmetic is in :mod:`.kernels`; the laws are the
+(the law's :meth:`~.laws.law.Law.step` calls them), and the Python floats and
+ints of the calls. The arithmetic is in :mod:`.law_kernels`; the laws are the
 table :data:`.laws.LAWS` (``controller.law``), one module each under
 :mod:`.laws`: ``sto-ftsmc`` (eq. 12 + 21–24), ``sto-lsmc`` (eq. 12 + 33–34),
 ``dem-ftsmc`` (eq. 32 + 21–24), ``sto-ftsmc-dc`` and ``sto-lsmc-dc`` (the same on the
@@ -147,7 +147,7 @@ class Controller:
         ``periods``: control periods since the last step (1 + the ticks an overrun skipped; the
         drives held their torque through them). ``stale`` (n,) bool: joints whose feedback missed
         this tick (``q``, ``v_meas`` there are dead-reckoned / held, not measured). What each law
-        does with them: its :attr:`~.laws.base.Law.on_gap` and :attr:`~.laws.base.Law.on_stale`.
+        does with them: its :attr:`~.laws.law.Law.on_gap` and :attr:`~.laws.law.Law.on_stale`.
         """
         b, law = self.buf, self.law
         if self.k == 0:

@@ -38,7 +38,7 @@ Laws (``λ`` = ``controller.relaxation``, ``s(k+1) = λ s(k)`` in place of eq. 2
   configured initial position (gravity cancels).
 * computed torque: ``u = Kp e1 + Kd e2`` (ẍr and nle cancel).
 
-Each law class of the registry carries its loop as :attr:`~.laws.base.Law.linear`
+Each law class of the registry carries its loop as :attr:`~.laws.law.Law.linear`
 (a :class:`LinearLoop` below: :class:`SlidingLoop` or :class:`GainLoop`); a law
 without one (``None``) is reported as not analysed. The matrices are built column
 by column from the loop's update rule (the rules are linear), so each law is

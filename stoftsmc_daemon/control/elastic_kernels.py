@@ -1,6 +1,6 @@
 """The arithmetic the elastic-joint law adds to eq. 12/24, compiled with numba (docs/elastic-joints.md).
 
-Same buffer layout as :mod:`.kernels`. The law keeps two persistent rows of the state
+Same buffer layout as :mod:`.law_kernels`. The law keeps two persistent rows of the state
 buffer (they travel with the log's controller state, so replay can start at any file):
 ``VF`` the low-passed link velocity and ``QL`` the previous link position.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from stoftsmc_base.jit import njit
 
-# rows of the state buffer's persistent block (kernels.ARPREV, kernels.DRIFTPREV) this law owns
+# rows of the state buffer's persistent block (law_kernels.ARPREV, law_kernels.DRIFTPREV) this law owns
 from .law_kernels import ARPREV as VF
 from .law_kernels import DRIFTPREV as QL
 from .law_kernels import ELAPSED, TAU_CMD, X2, Buf, V, saturate

@@ -11,10 +11,10 @@ flight. A delay-compensated law (``sto-ftsmc-dc``, ``sto-lsmc-dc``) per tick:
 3. :func:`predict_ahead` — eq. 5 run d ticks ahead with ``z3`` for d (doc eq. P1);
 4. :func:`extrapolate_reference` — the reference at k+d from its value, rate and
    acceleration at k (doc eq. P2);
-5. the paper's law (``kernels.sliding_mode_acceleration`` + ``torque_from_acceleration``)
+5. the paper's law (``law_kernels.sliding_mode_acceleration`` + ``torque_from_acceleration``)
    on the predicted state: ``s(k+d+1) = λ s(k+d)`` (doc eq. P3).
 
-Same buffer layout as :mod:`.kernels`.
+Same buffer layout as :mod:`.law_kernels`.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Public API::
 Profile ``ros2``, every channel CDR (:mod:`.ros2`): ``/stoftsmc/cycle`` (full records),
 ``/stoftsmc/block`` (compact level), ``/stoftsmc/config``, ``/stoftsmc/events``, ``/rosout``,
 ``/joint_states``. Field table, units and flag bits: :mod:`.schema`; the ``log:`` config
-section: :mod:`.config`.
+section: :mod:`.log_config`.
 
 Limitations: the shared-memory ring relies on x86-64 store ordering (no fences in
 CPython); on aarch64 a reader could in principle see a slot before its bytes.

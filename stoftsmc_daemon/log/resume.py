@@ -1,7 +1,7 @@
 """The controller state a log carries so that replay can start at any file of a rotated series.
 
 After each tick the tick copies the controller's persistent rows (``ZS2, ZS3, QPREV,
-E2PREV, ARPREV, DRIFTPREV, TAUPREV, AGE`` of :mod:`stoftsmc_daemon.control.kernels`: observer
+E2PREV, ARPREV, DRIFTPREV, TAUPREV, AGE`` of :mod:`stoftsmc_daemon.control.law_kernels`: observer
 state, previous q for the difference velocity, the DEM's previous tick or the compensated
 laws' pipeline, the torque last output for the rate limit, the periods since the STO's last
 correction) and its

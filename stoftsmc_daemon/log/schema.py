@@ -124,7 +124,7 @@ DERIVED_FIELDS = ("e1", "e2", "s", "z2", "z3", "tau_cmd")
 COMPACT_FIELDS = tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS)
 
 #: The controller's persistent state after a tick (rows ZS2..AGE of its buffer, see
-#: :mod:`stoftsmc_daemon.control.kernels`) plus its step count: what a replay needs to start at the next tick.
+#: :mod:`stoftsmc_daemon.control.law_kernels`) plus its step count: what a replay needs to start at the next tick.
 STATE_ROWS = 8
 RING_DTYPE = np.dtype(RECORD_DTYPE.descr + [("ctrl_state", "<f8", (STATE_ROWS, N_JOINTS)), ("ctrl_steps", "<i8")])
 #: The record as the tick sees it: the cycle fields at their offsets inside a ring row.

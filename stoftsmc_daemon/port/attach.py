@@ -20,11 +20,11 @@ import numpy as np
 
 from stoftsmc_base.errors import InputError
 
-from .port_config import resolve_operators
 from .handover import LiveReference
 from .lease import Lease
 from .methods import Methods
 from .planner import Planner
+from .port_config import resolve_operators
 from .protocol import PortError
 from .server import Server, listen_socket
 from .view import LoopView

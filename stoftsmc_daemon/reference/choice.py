@@ -2,7 +2,7 @@
 
 Motion only when asked: with neither ``--case`` nor ``--trajectory`` the daemon holds
 the measured pose. A trajectory file is one of the reference kinds of
-:mod:`.reference` (one implementation of each):
+:mod:`.kinds` (one implementation of each):
 
 ``*.csv``
     ``t,q1,…,q6`` rows (s, rad), ``#`` comments, an optional header line: kind ``csv``,

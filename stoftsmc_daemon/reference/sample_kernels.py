@@ -1,7 +1,7 @@
 """Scalar kernels of the references: one time in, one ``(n,)`` row each of x_r, ẋ_r, ẍ_r out.
 
-Compiled with numba (:mod:`.jit`) as loops over the joints, so the daemon's
-per-tick :meth:`~.reference.Reference.sample` builds no arrays; the offline
+Compiled with numba (:mod:`stoftsmc_base.jit`) as loops over the joints, so the daemon's
+per-tick :meth:`~.kinds.Reference.sample` builds no arrays; the offline
 table calls the same kernels row by row, hence the same bits.
 """
 

@@ -7,7 +7,7 @@ SYNC out, TPDO1 (position, velocity) in, RPDO1 out, packed with the
 precompiled structs of :mod:`stoftsmc_drivers.cia402.frames`. The statusword comes in TPDO2,
 event-driven (sent by the drive when it changes, and once on NMT start) with
 ``bus.cia402.statusword: on_change`` (default), or every SYNC with ``every_sync``.
-See :mod:`stoftsmc_drivers.base` for the life cycle.
+See :mod:`stoftsmc_drivers.master_base` for the life cycle.
 
 With ``on_change`` a tick is complete when every drive's TPDO1 is in; TPDO2
 is decoded whenever it arrives (between ticks too: never "late"), and the

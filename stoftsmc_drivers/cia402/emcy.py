@@ -1,6 +1,6 @@
 """EMCY messages (CiA 301 §7.2.7, COB-ID 0x080 + node): decoding and the error-code names we print.
 
-The master turns each into a protocol-neutral drive event (:class:`~stoftsmc_drivers.base.DriveEvent`).
+The master turns each into a protocol-neutral drive event (:class:`~stoftsmc_drivers.master_base.DriveEvent`).
 
 Byte layout: error code (u16, CiA 301 Table 21 / CiA 402 Table 10), error
 register (u8, object 0x1001), five manufacturer-specific bytes.

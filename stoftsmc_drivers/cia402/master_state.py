@@ -13,8 +13,8 @@ import numpy as np
 
 from stoftsmc_base.errors import DriveError
 
-from ..master_base import DriveMasterBase
 from ..bus_config import BusConfig
+from ..master_base import DriveMasterBase
 from . import frames as c
 from .heartbeat import HeartbeatConsumer
 from .sdo_setup import cia402_options
@@ -29,7 +29,7 @@ class Cia402State(DriveMasterBase):
         d = bus_cfg.drives
         # 1-based, as the safety checks name joints
         self._where = [f"joint {x.joint + 1} (node {x.node_id} on {x.channel})" for x in d]
-        # Scaling per drive (float64, (n,)), for the compiled conversions of :mod:`.kernels`.
+        # Scaling per drive (float64, (n,)), for the compiled conversions of :mod:`.rt_kernels`.
         s = self.scaling
         self._offset = np.array([x.offset_counts for x in s], dtype=np.int64)
         self._k_pos = np.array([x.direction * x.rad_per_count for x in s])

@@ -2,7 +2,7 @@
 
 Collected by tests/test_drivers_contract.py once per protocol (``FAR_SIDES``) × transport
 (``TRANSPORTS``), as python-can's back2back tests do, and by tests/vcan/test_contract_vcan.py. Only the
-protocol-neutral :class:`~stoftsmc_drivers.base.Feedback` is read here: ``q``, ``missing``,
+protocol-neutral :class:`~stoftsmc_drivers.master_base.Feedback` is read here: ``q``, ``missing``,
 ``enabled``, ``fault``, ``events`` (kind and the protocol's code), ``counters``. The far
 side's tick k is its count of the master's syncs from 0, so ``fb.tick - 1`` is the tick a
 feedback answers.

@@ -13,13 +13,13 @@ import can
 import numpy as np
 import pytest
 
-from stoftsmc_drivers.master_base import EventKind
 from stoftsmc_drivers.busload import bus_budget
 from stoftsmc_drivers.cia402 import frames as c
 from stoftsmc_drivers.cia402 import sdo
 from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
 from stoftsmc_drivers.cia402.sync_counter import sync_writes
 from stoftsmc_drivers.master import DriveMaster
+from stoftsmc_drivers.master_base import EventKind
 from tests.helpers.drive_rig import ProcessSim, make_config, write_config
 
 pytestmark = pytest.mark.vcan
