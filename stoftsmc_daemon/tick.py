@@ -48,7 +48,7 @@ if TYPE_CHECKING:
 class ControlTick:
     """One tick of ``ctrl`` on ``master`` against ``ref``, judged by ``safety``, logged into ``record``.
 
-    master: a :class:`~stoftsmc_drivers.base.DriveMasterBase` (or the same five RT methods:
+    master: a :class:`~stoftsmc_drivers.master_base.DriveMasterBase` (or the same five RT methods:
     sync, collect, write, zero_and_quick_stop, and ``feedback``). ctrl: a
     :class:`~.control.controller.Controller`. ref: a reference with ``sample(t, q, v, a)``.
     record: the logger's preallocated record (shape (1,)); commit: hands it to the log.

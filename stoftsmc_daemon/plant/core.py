@@ -21,7 +21,7 @@ zero-order-hold torque over a tick of length h:
 ``profile: realistic`` — two-mass joints (motor side ``θm`` with inertia, friction
 with stiction and a Stribeck curve, the drive's current loop and torque ripple;
 a spring and damper to the link ``q``), the drive's velocity estimate; see
-:func:`.kernels.flexible_tick`. ``substeps`` semi-implicit Euler steps per tick
+:func:`.plant_kernels.flexible_tick`. ``substeps`` semi-implicit Euler steps per tick
 (``continuous`` only). The rigid-body terms ``M⁻¹(q)`` and ``nle(q, v)`` are
 evaluated once per tick, at its start, and held over the substeps: the arm moves
 < 5 mrad per 1 ms tick, so they change by O(h) over it, the same order the
@@ -83,7 +83,7 @@ class Plant:
                               "the realistic profile integrates its joints with substeps (continuous)")
         self.substeps = 1 if self.integrator == "discrete" else cfg.substeps
         self.dt = h / self.substeps
-        # viscous, Coulomb and this tick's load torque, rows of kernels.P_*
+        # viscous, Coulomb and this tick's load torque, rows of law_kernels.P_*
         self._params = np.zeros((3, n))
         self._params[K.P_VISCOUS] = cfg.viscous
         self._params[K.P_COULOMB] = cfg.coulomb

@@ -4,7 +4,7 @@ Config validation (``controller.law``, the gain-set keys), the CLI's
 ``--controller`` choices, ``compare`` (groups "paper", "compensated" and "baseline"), the
 run-config message and ``replay --check`` all read :data:`LAWS`.
 
-Adding a law: write ``laws/<name>.py`` with a :class:`~.base.Law` subclass
+Adding a law: write ``laws/<name>.py`` with a :class:`~.law.Law` subclass
 (``name``, ``group``, ``Gains``, ``set_gains``, ``step``; ``on_gap`` and ``on_stale``, what it
 does on ticks after skipped ones and on stale feedback, with ``coast`` if it has an estimator
 to carry; kernels in ``..kernels``) and add the class to the tuple below. tests/test_bursts.py
@@ -18,9 +18,9 @@ from typing import Any
 
 from stoftsmc_base.errors import ConfigError
 
-from .law import Law
 from .computed_torque import ComputedTorque
 from .dem_ftsmc import DemFtsmc
+from .law import Law
 from .pd_gravity import PdGravity
 from .sto_ftsmc import StoFtsmc
 from .sto_ftsmc_dc import StoFtsmcDc

@@ -30,8 +30,8 @@ SYNC), so the STO is carried over them with that torque (``pipe[0]``) by eq. 12'
 without correction, as for the paper's laws (:class:`.sliding.SlidingModeLaw`); the torques
 in flight stay in flight (exact for d ≤ 1; with d = 2 the held periods would also advance
 the drive's own pipeline, not modelled). A stale joint's STO correction is skipped
-(``kernels.sto_update``) and eq. P1 starts from the STO's open-loop state there
-(``kernels.measure_velocity``).
+(``law_kernels.sto_update``) and eq. P1 starts from the STO's open-loop state there
+(``law_kernels.measure_velocity``).
 """
 
 from __future__ import annotations

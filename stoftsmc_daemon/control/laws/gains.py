@@ -2,7 +2,7 @@
 
 A gain set (``gains.<set>``) holds one section per key that some law reads
 (``sto``, ``ftsmc``, ``lsmc``, ``pd``, ``ctc`` for the shipped laws); its schema is
-the union of the laws' :attr:`~.base.Law.Gains`, so laws reading the same key
+the union of the laws' :attr:`~.law.Law.Gains`, so laws reading the same key
 share it (the paper's Table 1: the STO gains for STO-FTSMC and STO-LSMC; C1, C2,
 α for STO-FTSMC and DEM-FTSMC). Every key is optional in a set; a law run with a
 set that lacks one of its keys is an error naming the key.

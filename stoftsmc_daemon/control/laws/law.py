@@ -2,7 +2,7 @@
 
 A law is a :class:`Law` subclass in its own module of this package, listed in
 :data:`stoftsmc_daemon.control.laws.LAWS`. :class:`~..controller.Controller`
-owns the shared state buffer (rows of :mod:`..kernels`), measures the velocity
+owns the shared state buffer (rows of :mod:`..law_kernels`), measures the velocity
 and calls :meth:`Law.step`; the law writes ``TAU_CMD``/``TAU`` (and whatever
 rows it uses) and returns the saturation bits. Config validation, the CLI
 choices, ``compare``, the run-config message and ``replay --check`` all read the
@@ -42,7 +42,7 @@ class Law:
     #: ``bench/burst_table.py`` and required of every registered law (tests/test_law_registry.py).
     #: The mechanics: :class:`~..controller.Controller` sets the buffer's ``ELAPSED`` row
     #: (periods · h) and calls :meth:`coast` with the held periods before :meth:`step`; the output
-    #: stage (``kernels.saturate``) scales the torque-rate limit by ``ELAPSED``.
+    #: stage (``law_kernels.saturate``) scales the torque-rate limit by ``ELAPSED``.
     on_gap: ClassVar[str]
     #: What the law does on a joint whose feedback missed this tick (``STALE`` row = 1; its q is
     #: dead-reckoned and its velocity held, :mod:`stoftsmc_daemon.dead_reckoning`): one sentence.
@@ -75,10 +75,10 @@ class Law:
 
     def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         """Tick ``k``: fill ``E1``, ``E2``, ``TAU_CMD``, ``TAU`` (and S, Z3) of the buffer; return the
-        output stage's bits (``kernels.saturate``: saturation, rate limit).
+        output stage's bits (``law_kernels.saturate``: saturation, rate limit).
 
         ``V`` (the law's velocity), ``X2`` (the measured x2), ``STALE`` and ``ELAPSED`` are already
-        filled. The torque must go through ``kernels.saturate`` (``torque_from_acceleration`` and
+        filled. The torque must go through ``law_kernels.saturate`` (``torque_from_acceleration`` and
         ``pd_gravity_torque`` call it): the rate limit, the clip and ``TAUPREV`` are there.
         """
         raise NotImplementedError

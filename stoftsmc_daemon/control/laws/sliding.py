@@ -3,7 +3,7 @@
 ``u = [(1 + h c1) e2 + c1 e1 + c2 sig^α(e1 + h e2) − λ s] / h + ẍr − z3`` (eq. 24,
 or eq. 34 without the terminal term), then ``τ = M u + nle`` and saturation; the
 estimate ``z3`` comes from the law's estimator (STO eq. 12 or DEM eq. 32), which
-sees the torque actually applied. The arithmetic is in :mod:`..kernels`.
+sees the torque actually applied. The arithmetic is in :mod:`..law_kernels`.
 """
 
 from __future__ import annotations
