@@ -9,12 +9,12 @@ sit next to the code owning them, and formats errors:
 ``controller``  :mod:`stoftsmc_daemon.control.laws.gains` (with ``gains``;
                 each law's keys from :data:`~.control.laws.LAWS`)
 ``plant``       :mod:`stoftsmc_daemon.plant`
-``cases``       :mod:`stoftsmc_daemon.reference`
+``cases``       :mod:`stoftsmc_daemon.reference.kinds`
 ``bus``         :mod:`stoftsmc_drivers.bus_config` (``bus.<protocol>``:
                 the protocol's own module, e.g. ``cia402.options``)
 ``safety``      :mod:`stoftsmc_daemon.safety`
 ``sim``         :mod:`stoftsmc_drivers.sim.lossy` (the simulated drive's bus)
-``control``     :mod:`stoftsmc_daemon.port.config` (the command port)
+``control``     :mod:`stoftsmc_daemon.port.port_config` (the command port)
 ``telemetry``   :mod:`stoftsmc_daemon.telemetry` (live Foxglove view)
 ==============  ===================================================
 
@@ -53,10 +53,10 @@ from stoftsmc_drivers.sim.lossy import SimConfig
 from .control.laws import LAWS
 from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, declares_elastic, gain_set_model  # noqa: F401
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
-from .log.config import LogSection
-from .plant import PlantConfig
-from .port.config import ControlSection
-from .reference import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
+from .log.log_config import LogSection
+from .plant.plant_config import PlantConfig
+from .port.port_config import ControlSection
+from .reference.kinds import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
 from .telemetry import TelemetrySection

@@ -1,5 +1,6 @@
-"""Layering, from the source: every import of every module (ast, function-level imports too;
-imports under ``if TYPE_CHECKING:`` are for annotations only and never run, so they do not count).
+"""Layering, from the source: every import of every module (ast, function-level imports too, and
+imports under ``if TYPE_CHECKING:``: they never run, but a cycle through an annotation is still
+two modules that each need the other to be read).
 
 Rules:
 * no import cycle among the project's modules;
@@ -65,23 +66,13 @@ def _resolve(module: str, node: ast.ImportFrom | ast.Import) -> list[str]:
     return out
 
 
-def _type_checking_only(tree: ast.AST) -> set[int]:
-    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks."""
-    out: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            out.update(id(n) for stmt in node.body for n in ast.walk(stmt))
-    return out
-
-
 def _graph() -> dict[str, set[str]]:
     g: dict[str, set[str]] = {}
     for name, path in MODULES.items():
         deps = set()
         tree = ast.parse(path.read_text(), str(path))
-        skip = _type_checking_only(tree)
         for node in ast.walk(tree):
-            if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in skip:
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
                 deps.update(_resolve(name, node))
         deps.discard(name)
         g[name] = deps
@@ -130,12 +121,13 @@ def _violations(sources: str, forbidden: tuple[str, ...]) -> list[str]:
 
 
 def test_the_graph_sees_known_imports():
-    """The parser itself: relative, absolute and function-level imports are all edges."""
-    assert "stoftsmc_drivers.base" in GRAPH["stoftsmc_drivers.cia402.master_state"]     # from ..base import
+    """The parser itself: relative, absolute, function-level and TYPE_CHECKING imports are all edges."""
+    assert "stoftsmc_drivers.master_base" in GRAPH["stoftsmc_drivers.cia402.master_state"]  # from ..master_base import
     assert "stoftsmc_drivers.cia402.frames" in GRAPH["stoftsmc_drivers.cia402.drive_master"]  # from . import frames
-    assert "stoftsmc_base.errors" in GRAPH["stoftsmc_drivers.base"]                     # absolute
+    assert "stoftsmc_base.errors" in GRAPH["stoftsmc_drivers.master_base"]                  # absolute
     assert "stoftsmc_drivers.master" in GRAPH["stoftsmc_drivers.busload"]               # inside a function
     assert "stoftsmc_daemon.tick" in GRAPH["stoftsmc_daemon.run_loop"]
+    assert "stoftsmc_daemon.config" in GRAPH["stoftsmc_daemon.plant.core"]              # under TYPE_CHECKING
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 

@@ -8,13 +8,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control import law_kernels as K
 from stoftsmc_daemon.control import predict as P
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.control.metrics import tracking_metrics
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_daemon.reference import make_reference
+from stoftsmc_daemon.reference.kinds import make_reference
 from tests.helpers.rigid import rigid_ur5
 
 H = 1e-3

@@ -22,7 +22,7 @@ from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.safety import Cause, State
-from stoftsmc_drivers.base import EventKind
+from stoftsmc_drivers.master_base import EventKind
 from tests.fake_master import FakeMaster
 from tests.helpers.tick_rig import CFG, Q0, H, Rig
 
@@ -259,7 +259,7 @@ class LoopBackBus:
 
 
 def _real_master(monkeypatch):
-    import stoftsmc_drivers.base as base
+    import stoftsmc_drivers.master_base as base
     from stoftsmc_drivers.cia402.drive_master import Cia402Master
 
     buses = {ch.name: LoopBackBus([(j, d) for j, d in enumerate(CFG.bus.drives) if d.channel == ch.name])

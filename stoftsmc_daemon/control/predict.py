@@ -11,17 +11,17 @@ flight. A delay-compensated law (``sto-ftsmc-dc``, ``sto-lsmc-dc``) per tick:
 3. :func:`predict_ahead` — eq. 5 run d ticks ahead with ``z3`` for d (doc eq. P1);
 4. :func:`extrapolate_reference` — the reference at k+d from its value, rate and
    acceleration at k (doc eq. P2);
-5. the paper's law (``kernels.sliding_mode_acceleration`` + ``torque_from_acceleration``)
+5. the paper's law (``law_kernels.sliding_mode_acceleration`` + ``torque_from_acceleration``)
    on the predicted state: ``s(k+d+1) = λ s(k+d)`` (doc eq. P3).
 
-Same buffer layout as :mod:`.kernels`.
+Same buffer layout as :mod:`.law_kernels`.
 """
 
 from __future__ import annotations
 
 from stoftsmc_base.jit import njit
 
-from .kernels import ZS3, Buf, V
+from .law_kernels import ZS3, Buf, V
 
 
 @njit(cache=True)
@@ -57,7 +57,7 @@ def warm_up() -> None:
     """Compile (or load from cache) the kernels before a real-time loop starts."""
     import numpy as np
 
-    from .kernels import ROWS
+    from .law_kernels import ROWS
 
     n = 6
     b, z = np.zeros((ROWS, n)), np.zeros(n)

@@ -18,11 +18,11 @@ from types import SimpleNamespace
 import numpy as np
 
 from stoftsmc_daemon.config import load_config, load_config_data, merge, packaged_config, parse_config
-from stoftsmc_daemon.control import kernels as K
+from stoftsmc_daemon.control import law_kernels as K
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.log.schema import RECORD_DTYPE, SATURATION_MASK
 from stoftsmc_daemon.plant import Plant
-from stoftsmc_daemon.reference import make_reference
+from stoftsmc_daemon.reference.kinds import make_reference
 from stoftsmc_daemon.safety import Safety, State
 from stoftsmc_daemon.tick import ControlTick
 from tests.fake_master import PlantMaster

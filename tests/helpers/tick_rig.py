@@ -9,7 +9,7 @@ import numpy as np
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.log.schema import RECORD_DTYPE
-from stoftsmc_daemon.reference import make_reference
+from stoftsmc_daemon.reference.kinds import make_reference
 from stoftsmc_daemon.safety import Safety, State
 from stoftsmc_daemon.tick import ControlTick
 from tests.fake_master import FakeMaster

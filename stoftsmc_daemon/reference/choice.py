@@ -2,7 +2,7 @@
 
 Motion only when asked: with neither ``--case`` nor ``--trajectory`` the daemon holds
 the measured pose. A trajectory file is one of the reference kinds of
-:mod:`.reference` (one implementation of each):
+:mod:`.kinds` (one implementation of each):
 
 ``*.csv``
     ``t,q1,…,q6`` rows (s, rad), ``#`` comments, an optional header line: kind ``csv``,
@@ -23,7 +23,7 @@ from pydantic import ValidationError
 from stoftsmc_base.config_schema import N_JOINTS, error_lines
 from stoftsmc_base.errors import ConfigError, InputError
 
-from .reference import CsvRef, HoldRef, QuinticRef, read_waypoint_csv
+from .kinds import CsvRef, HoldRef, QuinticRef, read_waypoint_csv
 
 
 def reference_config(cfg, case: str | None, trajectory: str | os.PathLike | None):
