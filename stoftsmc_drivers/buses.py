@@ -45,6 +45,30 @@ def open_buses(bus: BusConfig) -> dict[str, can.BusABC]:
     return out
 
 
+class TxMessage(can.Message):
+    """A standard-identifier data frame built without ``can.Message``'s keyword handling.
+
+    The same slots and values as ``can.Message(arbitration_id=cob, data=data, is_extended_id=False)``
+    in a third of its time: the simulated drive builds six of these per SYNC.
+    """
+
+    __slots__ = ()
+
+    def __init__(self, cob: int, data: bytes) -> None:   # no super().__init__: its keyword handling is the cost
+        self.timestamp = 0.0
+        self.arbitration_id = cob
+        self.is_extended_id = False
+        self.is_remote_frame = False
+        self.is_error_frame = False
+        self.channel = None
+        self.is_fd = False
+        self.is_rx = True
+        self.bitrate_switch = False
+        self.error_state_indicator = False
+        self.data = bytearray(data)
+        self.dlc = len(data)
+
+
 def send_frames(b: can.BusABC, msgs: list[can.Message]) -> None:
     """Send ``msgs`` in order; one datagram (one receiver wake-up) where the bus offers ``send_batch``."""
     batch = getattr(b, "send_batch", None)

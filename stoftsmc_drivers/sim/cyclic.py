@@ -68,27 +68,24 @@ def _layout(n: SimNode) -> tuple[int, list[tuple[int, bool]], int | None] | None
 class CyclicPath:
     """Per-drive arrays and object references of the steady cyclic SYNC; see the module docstring."""
 
-    def __init__(self, nodes: list[SimNode], channels: list[str], tau: np.ndarray | None = None) -> None:
-        """``tau``: where :meth:`apply` writes the joint torques (N·m), else an array of its own."""
+    def __init__(self, nodes: list[SimNode], channels: list[str]) -> None:
         self.nodes = nodes
         self.channels = channels
         nj = len(nodes)
         s = [n.scaling for n in nodes]
-        self.direction = np.array([x.direction for x in s], dtype=np.int64)
-        self.offset = np.array([x.offset_counts for x in s], dtype=np.int64)
-        self.rad_per_count = np.array([x.rad_per_count for x in s])
-        self.torque_constant = np.array([x.torque_constant for x in s])
-        self.current_limit = np.array([x.current_limit for x in s])
-        self.joint_per_motor = np.array([x.joint_per_motor for x in s])
-        self.present = np.zeros(nj, dtype=bool)
-        self.cw = np.zeros(nj, dtype=np.int64)
-        self.target = np.zeros(nj, dtype=np.int64)
-        self.max_torque = np.zeros(nj, dtype=np.int64)
-        self.rated = np.zeros(nj, dtype=np.int64)
-        self.tau = np.zeros(nj) if tau is None else tau
-        self.torque_actual = np.zeros(nj, dtype=np.int64)
-        self.pos = np.zeros(nj, dtype=np.int64)
-        self.vel = np.zeros(nj, dtype=np.int64)
+        # every per-drive quantity a row of one of two matrices (few arguments per kernel call)
+        self.ints = np.zeros((K.I_ROWS, nj), dtype=np.int64)
+        self.flts = np.zeros((K.F_ROWS, nj))
+        self.ints[K.I_DIRECTION] = [x.direction for x in s]
+        self.ints[K.I_OFFSET] = [x.offset_counts for x in s]
+        self.flts[K.F_RAD_PER_COUNT] = [x.rad_per_count for x in s]
+        self.flts[K.F_TORQUE_CONSTANT] = [x.torque_constant for x in s]
+        self.flts[K.F_CURRENT_LIMIT] = [x.current_limit for x in s]
+        self.flts[K.F_JOINT_PER_MOTOR] = [x.joint_per_motor for x in s]
+        self.present = self.ints[K.I_PRESENT]
+        self.target = self.ints[K.I_TARGET]
+        #: joint torques (N·m) written by :meth:`apply`; the simulated drive's setpoint array
+        self.tau = self.flts[K.F_TAU]
         self.payload = np.zeros(8 * nj, dtype=np.uint8)
         self._data = b""                     # payload as bytes, after sample()
         self._generation = -1
@@ -125,8 +122,8 @@ class CyclicPath:
                 return
             self._checks.append((n, n.brake, self._ev[j], self._objs[j][10]))
         for j, o in enumerate(self._objs):                 # written only by SDO (which bumps the generation)
-            self.max_torque[j] = o[8].value
-            self.rated[j] = o[9].value
+            self.ints[K.I_MAX_TORQUE, j] = o[8].value
+            self.ints[K.I_RATED, j] = o[9].value
 
     def steady(self, now: float) -> bool:
         """Every drive in its steady cyclic state (see the module docstring) at wall time ``now``."""
@@ -152,7 +149,7 @@ class CyclicPath:
         False, with nothing changed, when a controlword would make a 402 transition.
         """
         raws = []
-        present, objs, rcob = self.present, self._objs, self._rcob
+        present, objs, rcob, target = self.present, self._objs, self._rcob, self.target
         for j, n in enumerate(self.nodes):
             raw = n._rpdo_latch.get(rcob[j])
             if raw is not None:
@@ -160,19 +157,17 @@ class CyclicPath:
                 raws.append(raw)
             else:
                 present[j] = False
-                cw = objs[j][0].value
-                if cw & K.CW_ENABLE_MASK != K.CW_ENABLE:      # e.g. written by SDO: a transition
+                if objs[j][0].value & K.CW_ENABLE_MASK != K.CW_ENABLE:    # e.g. written by SDO: a transition
                     return False
-                self.target[j] = objs[j][1].value
-        if raws and not K.decode_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), present, self.cw,
-                                       self.target):
+                target[j] = objs[j][1].value
+        if not K.apply_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), self.ints, self.flts):
             return False
-        K.joint_torque(self.target, self.max_torque, self.rated, self.torque_constant, self.current_limit,
-                       self.joint_per_motor, self.direction, self.tau, self.torque_actual)
-        cws, targets, actual = self.cw.tolist(), self.target.tolist(), self.torque_actual.tolist()
+        ints = self.ints
+        pres, cws, targets, actual = (ints[K.I_PRESENT].tolist(), ints[K.I_CW].tolist(), target.tolist(),
+                                      ints[K.I_TORQUE_ACTUAL].tolist())
         for j, n in enumerate(self.nodes):
             o = objs[j]
-            if present[j]:
+            if pres[j]:
                 o[0].value = cws[j]
                 o[1].value = targets[j]
                 n._rpdo_latch.clear()
@@ -183,11 +178,11 @@ class CyclicPath:
 
     def sample(self, q: np.ndarray, v: np.ndarray, held: np.ndarray) -> bool:
         """[steady] Sample positions and velocities into the objects and TPDO1 payloads; False if not finite."""
-        if not K.encode_tpdo1(q, v, held, self.direction, self.rad_per_count, self.offset, self.pos, self.vel,
-                              self.payload):
+        ints = self.ints
+        if not K.encode_tpdo1(q, v, held, ints, self.flts, self.payload):
             return False
         self._data = self.payload.tobytes()
-        pos, vel = self.pos.tolist(), self.vel.tolist()
+        pos, vel = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist()
         for j, o in enumerate(self._objs):
             o[4].value = _SW_OE
             o[5].value = pos[j]

@@ -26,44 +26,53 @@ B = npt.NDArray[np.bool_]
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 CW_ENABLE_MASK, CW_ENABLE = 0x8F, 0x0F     # controlword "enable operation" (bit 7, fault reset, clear)
 
+# Per-drive state in two matrices, one row per quantity, so a kernel call checks few arguments
+# (a compiled call costs about 0.1 us per array argument on top of its own work).
+# int64 rows:
+I_PRESENT, I_CW, I_TARGET, I_MAX_TORQUE, I_RATED, I_DIRECTION, I_TORQUE_ACTUAL, I_OFFSET, I_POS, I_VEL = range(10)
+I_ROWS = 10
+# float64 rows:
+F_TORQUE_CONSTANT, F_CURRENT_LIMIT, F_JOINT_PER_MOTOR, F_RAD_PER_COUNT, F_TAU = range(5)
+F_ROWS = 5
+
 
 @njit(cache=True)
-def decode_rpdo1(raw: U8, present: B, cw: I64, target: I64) -> bool:
-    """``raw``: 4 bytes per drive (those without ``present`` skipped) -> controlword, target ‰.
+def apply_rpdo1(raw: U8, ints: I64, flts: F64) -> bool:
+    """``raw``: 4 bytes per drive (RPDO1: 0x6040 controlword, 0x6071 target ‰; those without
+    ``I_PRESENT`` skipped) -> ``I_CW``, ``I_TARGET``; then every drive's joint torque.
 
-    True when every present controlword keeps an Operation Enabled drive there (enable
-    operation, no fault-reset edge): the SYNC makes no 402 transition.
+    Torque (Operation Enabled): target ‰ (clamped to 0x6072) -> current (clamped) -> joint N·m
+    (``F_TAU``), 0x6077 ‰ (``I_TORQUE_ACTUAL``). False, the torques not computed, when a present
+    controlword does not keep its drive Operation Enabled (enable operation, no fault-reset
+    edge): the SYNC makes a 402 transition.
     """
     ok = True
     i = 0
-    for j in range(present.shape[0]):
-        if not present[j]:
+    n = ints.shape[1]
+    for j in range(n):
+        if not ints[I_PRESENT, j]:
             continue
         w = np.int64(raw[i]) | (np.int64(raw[i + 1]) << 8)
         t = np.int64(raw[i + 2]) | (np.int64(raw[i + 3]) << 8)
         if t >= 32768:
             t -= 65536
-        cw[j] = w
-        target[j] = t
+        ints[I_CW, j] = w
+        ints[I_TARGET, j] = t
         if (w & CW_ENABLE_MASK) != CW_ENABLE:
             ok = False
         i += 4
-    return ok
-
-
-@njit(cache=True)
-def joint_torque(target: I64, max_torque: I64, rated_mnm: I64, torque_constant: F64, current_limit: F64,
-                 joint_per_motor: F64, direction: I64, tau: F64, torque_actual: I64) -> None:
-    """Operation Enabled drives: target ‰ (clamped to 0x6072) -> current (clamped) -> joint N·m; 0x6077 ‰."""
-    for j in range(target.shape[0]):
-        lim = min(max_torque[j], 32767)
-        permille = max(-lim, min(lim, target[j]))
-        rated = rated_mnm[j] / 1000.0
-        kt = torque_constant[j]
+    if not ok:
+        return False
+    for j in range(n):
+        lim = min(ints[I_MAX_TORQUE, j], 32767)
+        permille = max(-lim, min(lim, ints[I_TARGET, j]))
+        rated = ints[I_RATED, j] / 1000.0
+        kt = flts[F_TORQUE_CONSTANT, j]
         current = permille / 1000.0 * rated / kt
-        current = max(-current_limit[j], min(current_limit[j], current))
-        torque_actual[j] = np.int64(np.rint(current * kt / rated * 1000.0))
-        tau[j] = direction[j] * current * kt * joint_per_motor[j]
+        current = max(-flts[F_CURRENT_LIMIT, j], min(flts[F_CURRENT_LIMIT, j], current))
+        ints[I_TORQUE_ACTUAL, j] = np.int64(np.rint(current * kt / rated * 1000.0))
+        flts[F_TAU, j] = ints[I_DIRECTION, j] * current * kt * flts[F_JOINT_PER_MOTOR, j]
+    return True
 
 
 @njit(cache=True)
@@ -73,19 +82,20 @@ def _counts(x: float, direction: int, rad_per_count: float, offset: int) -> int:
 
 
 @njit(cache=True)
-def encode_tpdo1(q: F64, v: F64, held: B, direction: I64, rad_per_count: F64, offset: I64,
-                 pos: I64, vel: I64, out: U8) -> bool:
-    """Positions (rad) and velocities (rad/s; 0 for a held joint) -> counts, and TPDO1 payloads
-    (8 bytes per drive) in ``out``. False (nothing written) when a position or velocity is not finite."""
+def encode_tpdo1(q: F64, v: F64, held: B, ints: I64, flts: F64, out: U8) -> bool:
+    """Positions (rad) and velocities (rad/s; 0 for a held joint) -> counts (``I_POS``, ``I_VEL``),
+    and TPDO1 payloads (8 bytes per drive) in ``out``. False (nothing written) when a position or
+    velocity is not finite."""
     n = q.shape[0]
     for j in range(n):
         if not (math.isfinite(q[j]) and math.isfinite(v[j])):
             return False
     for j in range(n):
-        p = _counts(q[j], direction[j], rad_per_count[j], offset[j])
-        w = 0 if held[j] else _counts(v[j], direction[j], rad_per_count[j], 0)
-        pos[j] = p
-        vel[j] = w
+        d, rpc = ints[I_DIRECTION, j], flts[F_RAD_PER_COUNT, j]
+        p = _counts(q[j], d, rpc, ints[I_OFFSET, j])
+        w = 0 if held[j] else _counts(v[j], d, rpc, 0)
+        ints[I_POS, j] = p
+        ints[I_VEL, j] = w
         for b in range(4):
             out[8 * j + b] = (p >> (8 * b)) & 0xFF
             out[8 * j + 4 + b] = (w >> (8 * b)) & 0xFF
@@ -104,12 +114,12 @@ def warm_up() -> None:
     """Compile (or load from cache) the kernels before the drives answer their first SYNC: a first
     compile takes seconds, past the master's deadline. Positions may come read-only (a plant's view)."""
     n = 6
-    z, i, b = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
+    z, b = np.zeros(n), np.zeros(n, dtype=bool)
+    ints, flts = np.ones((I_ROWS, n), dtype=np.int64), np.ones((F_ROWS, n))
     ro = z.copy()
     ro.flags.writeable = False
-    decode_rpdo1(np.frombuffer(bytes(4 * n), dtype=np.uint8), ~b, i.copy(), i.copy())
-    joint_torque(i, i + 1, i + 1, z + 1.0, z + 1.0, z + 1.0, i + 1, z.copy(), i.copy())
+    apply_rpdo1(np.frombuffer(bytes(4 * n), dtype=np.uint8), ints, flts)
     for x in (z, ro):
         all_finite(x)
         for y in (z, ro):
-            encode_tpdo1(x, y, b, i + 1, z + 1.0, i, i.copy(), i.copy(), np.zeros(8 * n, dtype=np.uint8))
+            encode_tpdo1(x, y, b, ints, flts, np.zeros(8 * n, dtype=np.uint8))

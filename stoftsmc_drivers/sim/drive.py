@@ -64,7 +64,7 @@ import numpy as np
 from stoftsmc_base.errors import ConfigError
 
 from ..bus_config import BusConfig
-from ..buses import close_buses, fileno_or_none, open_buses, send_frames
+from ..buses import TxMessage, close_buses, fileno_or_none, open_buses, send_frames
 from ..cia402 import frames as c
 from ..cia402.emcy import encode as emcy_encode
 from ..cia402.sync_counter import OD_SYNC_OVERFLOW
@@ -129,12 +129,12 @@ class SimDrive:
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self.superseded = 0                     # SYNC answers not sent: a newer SYNC was already queued
-        self._tau = np.zeros(len(self.nodes))
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
         self._owners_of = -1                                  # ... as of SimNode.generation
-        self._cyclic = CyclicPath(self.nodes, [ch.name for ch in bus_cfg.channels], self._tau)
+        self._cyclic = CyclicPath(self.nodes, [ch.name for ch in bus_cfg.channels])
+        self._tau = self._cyclic.tau                   # the setpoints (N·m), written by either path
         warm_up_kernels()
         self._started = False
         self._exit: tuple[int, str] | None = None
@@ -164,7 +164,7 @@ class SimDrive:
     def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
         if not frames:
             return
-        msgs = [can.Message(arbitration_id=cob, data=data, is_extended_id=False) if cob != ERROR_FRAME_ID else
+        msgs = [TxMessage(cob, data) if cob != ERROR_FRAME_ID else
                 can.Message(arbitration_id=cob, data=data, is_error_frame=True) for cob, data in frames]
         try:
             send_frames(self.buses[ch], msgs)          # one batch (one wake-up of the master) where offered
@@ -460,7 +460,7 @@ class SimDrive:
         encoder's whole counts of a NaN angle would be a number)."""
         q, v = self.plant.measure()
         true = self.plant.q
-        if not np.isfinite(true).all():
+        if not all_finite(true):
             q = np.where(np.isfinite(true), q, np.nan)
         return q, v
 
