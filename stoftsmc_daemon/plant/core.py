@@ -303,9 +303,7 @@ class Plant:
         q, v, resolution = self.q, self.v, self.resolution
         if self.realistic:
             s = self._s
-            np.multiply(s[PK.S_QM], self._res_motor, out=self.motor_measured)
-            np.floor(self.motor_measured, out=self.motor_measured)
-            np.divide(self.motor_measured, self._res_motor, out=self.motor_measured)
+            PK.whole_counts(s, self._res_motor, self.motor_measured)
             if self._motor_side:
                 q, resolution = s[PK.S_QM], 1.0 / self._res_motor
             if self._filtered:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from stoftsmc_base.jit import njit
 
 # rows of the realistic plant's state buffer
@@ -120,3 +122,10 @@ def rigid_tick(q, v, s, r, tau_in, tau_ext, minv, nle, dt, substeps, acc):
             s[S_QM, i] = q[i]
             s[S_VM, i] = v[i]
             _drive_velocity(s, r, i, q[i], dt)
+
+
+@njit(cache=True)
+def whole_counts(s, counts_per_rad, out):
+    """The motor encoder's angle ``θm`` in whole counts (rad): ``floor(θm · counts_per_rad) / counts_per_rad``."""
+    for i in range(out.shape[0]):
+        out[i] = np.floor(s[S_QM, i] * counts_per_rad) / counts_per_rad   # a float: NaN stays NaN

@@ -132,6 +132,7 @@ class SimDrive:
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
+        self._rpdo_direct: dict[str, dict[int, SimNode]] = {}  # ... those _process latches directly
         self._owners_of = -1                                  # ... as of SimNode.generation
         self._cyclic = CyclicPath(self.nodes, [ch.name for ch in bus_cfg.channels])
         self._tau = self._cyclic.tau                   # the setpoints (N·m), written by either path
@@ -226,12 +227,21 @@ class SimDrive:
         """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
         while any(queues.values()) and self._exit is None:
             for name, q in queues.items():
+                latch = self._rpdo_owners()[1][name]
                 while q and q[0].arbitration_id != c.SYNC_ID:
-                    self._handle(name, q.popleft())
+                    msg = q.popleft()
+                    node = latch.get(msg.arbitration_id)
+                    if node is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+                        self._handle(name, msg)
+                        latch = self._rpdo_owners()[1][name]    # an SDO may have remapped a PDO
+                    else:                                   # a data frame to an RPDO: what _handle does with it
+                        out = node.on_rpdo(msg.arbitration_id, bytes(msg.data))
+                        if out:
+                            self._send(name, out)
             for name, q in queues.items():
                 if q and q[0].arbitration_id == c.SYNC_ID:
                     data = bytes(q.popleft().data)
-                    self._on_sync(name, data, newer_queued=any(m.arbitration_id == c.SYNC_ID for m in q))
+                    self._on_sync(name, data, newer_queued=bool(q) and any(m.arbitration_id == c.SYNC_ID for m in q))
         self._run_ahead()
 
     def _handle(self, ch: str, msg: can.Message) -> None:
@@ -242,14 +252,7 @@ class SimDrive:
         elif cob in self._own[ch]:
             pass                                            # our own frame, looped back (udp_multicast)
         elif c.RPDO1_BASE <= cob < c.SDO_TX_BASE and (cob & 0x7F) in nodes:     # the cyclic frame first
-            if self._owners_of != SimNode.generation:
-                self._owners_of = SimNode.generation
-                self._owners = {name: {} for name in self.by_channel}
-                for name, ns in self.by_channel.items():
-                    for n in ns.values():
-                        for rcob in n.rpdos:
-                            self._owners[name].setdefault(rcob, n)      # the first drive mapping it
-            node = self._owners[ch].get(cob) or nodes[cob & 0x7F]
+            node = self._rpdo_owners()[0][ch].get(cob) or nodes[cob & 0x7F]
             out = node.on_rpdo(cob, data)
             if out:
                 self._send(ch, out)
@@ -263,6 +266,23 @@ class SimDrive:
                 n.on_master_heartbeat(cob - c.HEARTBEAT_BASE, now)
         else:
             self.unknown += 1
+
+    def _rpdo_owners(self) -> tuple[dict[str, dict[int, SimNode]], dict[str, dict[int, SimNode]]]:
+        """Per channel: RPDO COB-ID -> the first drive mapping it; and of those, the COB-IDs that
+        :meth:`_handle` takes to that drive's ``on_rpdo`` (not our own, in the RPDO range, the low
+        bits a node of the channel). Re-read when a drive's PDO mapping changes."""
+        if self._owners_of != SimNode.generation:
+            self._owners_of = SimNode.generation
+            self._owners = {name: {} for name in self.by_channel}
+            for name, ns in self.by_channel.items():
+                for n in ns.values():
+                    for rcob in n.rpdos:
+                        self._owners[name].setdefault(rcob, n)
+            self._rpdo_direct = {name: {cob: n for cob, n in owners.items() if cob not in self._own[name]
+                                        and c.RPDO1_BASE <= cob < c.SDO_TX_BASE
+                                        and (cob & 0x7F) in self.by_channel[name]}
+                                 for name, owners in self._owners.items()}
+        return self._owners, self._rpdo_direct
 
     def _on_nmt(self, ch: str, data: bytes) -> None:
         if len(data) != 2:
