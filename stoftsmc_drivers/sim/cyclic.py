@@ -12,7 +12,9 @@ the statusword in TPDO2, every SYNC or on change), and a latched controlword tha
 keeps it enabled. Anything else (start-up, a fault, an injection, a remapped PDO, a
 SYNC gap) takes the per-drive path in :mod:`.simdrive`, which stays the reference:
 ``tests/test_sim_cyclic.py`` runs both on the same frames and compares every frame
-and object.
+and object. The objects a steady SYNC changes are written after its TPDOs are handed
+to the bus (:meth:`CyclicPath.settle`, before anything else reads them): the master
+waits for the TPDOs, not for this bookkeeping.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ if TYPE_CHECKING:
 
 _SW_OE = c.STATUS_BITS[State.OPERATION_ENABLED] | c.SW_REMOTE | c.SW_FOLLOWING
 SW_OE_BYTES = c.TPDO2.pack(_SW_OE)
+_APPLIED, _SAMPLED = 1, 2                # what settle() has still to write
 _RPDO1_KEYS = [(c.OD_CONTROLWORD, 0), (c.OD_TARGET_TORQUE, 0)]
 _TPDO1_KEYS = [(c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0)]
 _SW_KEYS = [(c.OD_STATUSWORD, 0)]
@@ -90,6 +93,7 @@ class CyclicPath:
         self._data = b""                     # payload as bytes, after sample()
         self._generation = -1
         self._ready = False
+        self._unsettled = 0                  # _APPLIED | _SAMPLED: objects not yet written (settle())
 
     def _bind(self) -> None:
         """Re-read the layouts and object references (after any drive compiled its PDOs or reset)."""
@@ -144,7 +148,8 @@ class CyclicPath:
         return True
 
     def apply(self) -> bool:
-        """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``).
+        """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``);
+        the objects are written at :meth:`settle`.
 
         False, with nothing changed, when a controlword would make a 402 transition.
         """
@@ -162,32 +167,50 @@ class CyclicPath:
                 target[j] = objs[j][1].value
         if not K.apply_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), self.ints, self.flts):
             return False
-        ints = self.ints
-        pres, cws, targets, actual = (ints[K.I_PRESENT].tolist(), ints[K.I_CW].tolist(), target.tolist(),
-                                      ints[K.I_TORQUE_ACTUAL].tolist())
-        for j, n in enumerate(self.nodes):
-            o = objs[j]
-            if pres[j]:
-                o[0].value = cws[j]
-                o[1].value = targets[j]
-                n._rpdo_latch.clear()
-            n._prev_cw = o[0].value
-            o[3].value = o[2].value                      # modes of operation display
-            o[7].value = actual[j]
+        for j in np.flatnonzero(present).tolist():
+            self.nodes[j]._rpdo_latch.clear()
+        self._unsettled |= _APPLIED
         return True
 
     def sample(self, q: np.ndarray, v: np.ndarray, held: np.ndarray) -> bool:
-        """[steady] Sample positions and velocities into the objects and TPDO1 payloads; False if not finite."""
+        """[steady] Sample positions and velocities into TPDO1 payloads (the objects at :meth:`settle`);
+        False if not finite."""
         ints = self.ints
         if not K.encode_tpdo1(q, v, held, ints, self.flts, self.payload):
             return False
         self._data = self.payload.tobytes()
-        pos, vel = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist()
-        for j, o in enumerate(self._objs):
-            o[4].value = _SW_OE
-            o[5].value = pos[j]
-            o[6].value = vel[j]
+        self._unsettled |= _SAMPLED
         return True
+
+    def settle(self) -> None:
+        """Write what :meth:`apply` and :meth:`sample` computed into the drives' objects.
+
+        Deferred until the SYNC is answered: the simulated drive calls this before it handles
+        any other frame or SYNC and before :meth:`~.drive.SimDrive._process` returns, so
+        whatever reads a drive's dictionary (an SDO upload, the per-drive path, a test) sees
+        it as the per-drive path leaves it.
+        """
+        done, self._unsettled = self._unsettled, 0
+        if not done:
+            return
+        ints, objs = self.ints, self._objs
+        if done & _APPLIED:
+            pres, cws, targets = ints[K.I_PRESENT].tolist(), ints[K.I_CW].tolist(), self.target.tolist()
+            actual = ints[K.I_TORQUE_ACTUAL].tolist()
+            for j, n in enumerate(self.nodes):
+                o = objs[j]
+                if pres[j]:
+                    o[0].value = cws[j]
+                    o[1].value = targets[j]
+                n._prev_cw = o[0].value
+                o[3].value = o[2].value                      # modes of operation display
+                o[7].value = actual[j]
+        if done & _SAMPLED:
+            pos, vel = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist()
+            for j, o in enumerate(objs):
+                o[4].value = _SW_OE
+                o[5].value = pos[j]
+                o[6].value = vel[j]
 
     def drive_frames(self, j: int) -> list[tuple[int, bytes]]:
         """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""

@@ -242,9 +242,11 @@ class SimDrive:
                 if q and q[0].arbitration_id == c.SYNC_ID:
                     data = bytes(q.popleft().data)
                     self._on_sync(name, data, newer_queued=bool(q) and any(m.arbitration_id == c.SYNC_ID for m in q))
+        self._cyclic.settle()                       # the answer is out: the drives' objects written now
         self._run_ahead()
 
     def _handle(self, ch: str, msg: can.Message) -> None:
+        self._cyclic.settle()
         cob, data = msg.arbitration_id, bytes(msg.data)
         nodes = self.by_channel[ch]
         if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
@@ -328,6 +330,7 @@ class SimDrive:
             self._send(ch, self._tpdo_cache[ch])
 
     def _advance(self, k: int) -> None:
+        self._cyclic.settle()
         now = time.monotonic()
         inj = self.inj
         if inj.exit_at is not None and k >= inj.exit_at:
@@ -434,6 +437,7 @@ class SimDrive:
         """
         q, v_meas = self._feedback()
         if not all_finite(q):
+            self._cyclic.settle()
             for j, n in enumerate(self.nodes):
                 if not np.isfinite(q[j]) and n.state not in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
                     self._send(n.cfg.channel, n.fault(EMCY_SENSOR))
@@ -444,6 +448,7 @@ class SimDrive:
 
     def _tpdo_frames(self, k: int, q: np.ndarray, v_meas: np.ndarray) -> None:
         """The per-drive path: each drive samples and packs its TPDOs, with the injections and losses of tick ``k``."""
+        self._cyclic.settle()
         inj, lossy = self.inj, self.lossy
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
