@@ -153,3 +153,34 @@ def test_tpdo1_once_per_sync_per_drive(monkeypatch, statusword):
     p.assert_same()
     tpdo1 = [cob for b in p.buses[0].values() for cob, _, _ in b.sent if c.TPDO1_BASE < cob <= c.TPDO1_BASE + 127]
     assert len(tpdo1) == 60
+
+
+def test_sdo_after_a_steady_sync_reads_what_its_tpdo1_sent(monkeypatch):
+    """The cyclic path writes a SYNC's objects after its TPDOs: an SDO upload queued behind the
+    SYNC must still read the position and velocity that SYNC's TPDO1 carried."""
+    p = Pair(monkeypatch)
+    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
+        p.tick([0] * 6, cw=cw)
+    for _ in range(250):
+        p.tick([200] * 6)
+    for buses in p.buses:
+        for b in buses.values():
+            b.sent.clear()
+    frames = {ch.name: [] for ch in p.cfg.bus.channels}
+    for d in p.cfg.bus.drives:
+        frames[d.channel].append(_msg(c.RPDO1_BASE + d.node_id, c.RPDO1.pack(int(c.Cw.ENABLE_OPERATION), -300)))
+    p.counter = advance(p.counter, 1)
+    for ms in frames.values():
+        ms.append(_msg(c.SYNC_ID, bytes([p.counter])))
+    for d in p.cfg.bus.drives:                            # queued behind the SYNC
+        for index in (c.OD_POSITION_ACTUAL, c.OD_VELOCITY_ACTUAL, c.OD_TARGET_TORQUE):
+            frames[d.channel].append(_msg(c.SDO_RX_BASE + d.node_id, sdo.upload_request(index, 0)))
+    p.feed(frames)
+    p.assert_same()
+    for d in p.cfg.bus.drives:                            # node ids repeat across the two channels
+        sent = p.buses[0][d.channel].sent
+        pos, vel = c.TPDO1.unpack(next(data for cob, data, _ in sent if cob == c.TPDO1_BASE + d.node_id))
+        ups = [data for cob, data, _ in sent if cob == c.SDO_TX_BASE + d.node_id]
+        got = [int.from_bytes(u[4:8], "little", signed=True) for u in ups]
+        assert got[0] == pos and got[1] == vel
+        assert got[2] & 0xFFFF == (-300) & 0xFFFF              # the target torque latched at that SYNC
