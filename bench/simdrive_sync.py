@@ -11,6 +11,9 @@ stepped, positions sampled, TPDOs encoded and sent, the next period run ahead). 
   tick's work, run-ahead included), median / p99 over ``--ticks`` ticks;
 - ``answer``: µs from the first frame handled to the last TPDO handed to the bus
   (what the master waits for);
+- ``release``: the same as ``sync``, over the brakes-release rounds after enabling (the
+  SYNCs until every brake is open, the joints held: what the daemon's start-up check
+  measures the exchange on);
 - ``python``: µs of a fixed plain Python loop (``sum(range(2000))``) timed between ticks,
   so figures from a shared machine can be compared run to run.
 
@@ -116,9 +119,14 @@ def main() -> None:
     for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
         queues, counter = _cycle(sim, counter, int(cw), [0] * 6)
         sim._process(queues)
+    release = []
     for _ in range(300):                          # the brakes open after bus.brake.release_s
         queues, counter = _cycle(sim, counter, int(c.Cw.ENABLE_OPERATION), [0] * 6)
+        held = sim.held.any()
+        t0 = time.perf_counter_ns()
         sim._process(queues)
+        if held:
+            release.append(time.perf_counter_ns() - t0)
     assert all(n.state == c.State.OPERATION_ENABLED for n in sim.nodes) and not sim.held.any()
     n = args.ticks
     sync, answer, base = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -139,7 +147,8 @@ def main() -> None:
     assert all(n.state == c.State.OPERATION_ENABLED for n in sim.nodes), "a drive left Operation Enabled"
     frames = sum(b.frames for b in buses.values())
     print(f"simdrive per SYNC, six drives ({Path(args.config).name}, {n} ticks, {frames} frames sent):")
-    for name, a in (("sync", sync), ("answer", answer), ("python", base)):
+    print(f"  (release: {len(release)} brakes-release rounds)")
+    for name, a in (("sync", sync), ("answer", answer), ("release", np.array(release)), ("python", base)):
         a = a / 1e3
         print(f"  {name:<7} median {np.median(a):7.1f} us  p99 {np.percentile(a, 99):7.1f} us")
 

@@ -50,7 +50,7 @@ class RecBus:
 class Off(CyclicPath):
     """The cyclic path never taken: the reference."""
 
-    def steady(self, now):
+    def steady(self, now, releasing=False):
         return False
 
 
@@ -113,9 +113,14 @@ def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch):
     real_apply = CyclicPath.apply
 
     def counting(self):
+        releasing = any(n.brake.closed for n in self.nodes)
         ok = real_apply(self)
         calls.append(ok)
+        if ok and releasing:
+            during_release.append(1)
         return ok
+
+    during_release = []
 
     monkeypatch.setattr(CyclicPath, "apply", counting)
     p = Pair(monkeypatch)
@@ -135,6 +140,7 @@ def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch):
     p.assert_same()
     assert sum(calls) > 250                                # the cyclic path did most SYNCs
     assert False in calls                                  # and handed the disabling controlword back
+    assert len(during_release) > 40                        # the brakes' release too (58 SYNCs, the joints held)
 
 
 @pytest.mark.parametrize("statusword", ["every_sync", "on_change"])

@@ -5,7 +5,8 @@ but its setpoint and its sampled feedback; :class:`CyclicPath` does that SYNC fo
 drives at once (:mod:`.cyclic_kernels`) instead of one drive's Python methods at a time
 (``SimNode.apply_sync``, ``joint_torque``, ``tpdo_frames``, ``event_frames``). Steady
 means, for every drive: NMT Operational, not silenced, Operation Enabled with its
-brake open and settled, no EMCY reset pending, no statusword change held back by
+brake open and settled (or still opening, its joint held, at a SYNC that does not end its
+release time: the brakes-release rounds), no EMCY reset pending, no statusword change held back by
 its inhibit time and none to send, the heartbeat consumer not timing out now, the
 drive-layer PDO layout (RPDO1 controlword + target torque, TPDO1 position + velocity,
 the statusword in TPDO2, every SYNC or on change), and a latched controlword that
@@ -29,6 +30,7 @@ from . import cyclic_kernels as K
 from .node import SimNode
 
 if TYPE_CHECKING:
+    from .brake import DriveBrake
     from .od_server import Obj
 
 _SW_OE = c.STATUS_BITS[State.OPERATION_ENABLED] | c.SW_REMOTE | c.SW_FOLLOWING
@@ -94,6 +96,7 @@ class CyclicPath:
         self._generation = -1
         self._ready = False
         self._unsettled = 0                  # _APPLIED | _SAMPLED: objects not yet written (settle())
+        self._releasing: list[DriveBrake] = []   # brakes still opening, as of steady()
 
     def _bind(self) -> None:
         """Re-read the layouts and object references (after any drive compiled its PDOs or reset)."""
@@ -129,19 +132,30 @@ class CyclicPath:
             self.ints[K.I_MAX_TORQUE, j] = o[8].value
             self.ints[K.I_RATED, j] = o[9].value
 
-    def steady(self, now: float) -> bool:
-        """Every drive in its steady cyclic state (see the module docstring) at wall time ``now``."""
+    def steady(self, now: float, releasing: bool = False) -> bool:
+        """Every drive in its steady cyclic state (see the module docstring) at wall time ``now``.
+
+        ``releasing``: a drive whose brake is still opening (commanded open, closed for at least
+        this SYNC and the next: its countdown does not end now) counts as steady too; its joint
+        stays held, and :meth:`apply` counts its brake down as ``DriveBrake.step`` would.
+        """
         if self._generation != SimNode.generation:
             self._generation = SimNode.generation
             self._bind()
         if not self._ready:
             return False
         oe, op = State.OPERATION_ENABLED, NmtState.OPERATIONAL
+        rel = self._releasing
+        rel.clear()
         for n, b, ev, hb in self._checks:
             if (n.state != oe or n.nmt != op or n.silent or n._pending_emcy_reset or n.next_event_s is not None
-                    or b.closed or b.set_brake or b._left or len(n._rpdo_latch) > 1
+                    or b.set_brake or len(n._rpdo_latch) > 1
                     or (ev is not None and n._ev_last[ev][0] != SW_OE_BYTES)):
                 return False
+            if b.closed or b._left:
+                if not (releasing and b.closed and b._left >= 2):
+                    return False
+                rel.append(b)
             seen = n._master_seen_s                         # the heartbeat consumer would fire now
             if seen is not None and now - seen > (hb.value & 0xFFFF) / 1000.0 and hb.value & 0xFFFF:
                 return False
@@ -169,6 +183,8 @@ class CyclicPath:
             return False
         for j in np.flatnonzero(present).tolist():
             self.nodes[j]._rpdo_latch.clear()
+        for b in self._releasing:                        # DriveBrake.step, Operation Enabled kept
+            b._left -= 1
         self._unsettled |= _APPLIED
         return True
 

@@ -354,7 +354,8 @@ class SimDrive:
         self._ahead = False
         # every drive in its steady cyclic state: the SYNC in compiled kernels (.cyclic), same bits
         cyc = self._cyclic
-        fast = (gap == 1 and not self._twins and not self._injected(k) and cyc.steady(now) and cyc.apply())
+        fast = (gap == 1 and not self._twins and not self._injected(k) and cyc.steady(now, self.tick >= 0)
+                and cyc.apply())
         if not fast:                                    # (the cyclic path wrote _tau)
             self._apply_sync(k, gap, now)
         if moving:                                      # the last period; this SYNC's setpoint latched
