@@ -5,14 +5,17 @@ but its setpoint and its sampled feedback; :class:`CyclicPath` does that SYNC fo
 drives at once (:mod:`.cyclic_kernels`) instead of one drive's Python methods at a time
 (``SimNode.apply_sync``, ``joint_torque``, ``tpdo_frames``, ``event_frames``). Steady
 means, for every drive: NMT Operational, not silenced, Operation Enabled with its
-brake open and settled, no EMCY reset pending, no statusword change held back by
+brake open and settled (or still opening, its joint held, at a SYNC that does not end its
+release time: the brakes-release rounds), no EMCY reset pending, no statusword change held back by
 its inhibit time and none to send, the heartbeat consumer not timing out now, the
 drive-layer PDO layout (RPDO1 controlword + target torque, TPDO1 position + velocity,
 the statusword in TPDO2, every SYNC or on change), and a latched controlword that
 keeps it enabled. Anything else (start-up, a fault, an injection, a remapped PDO, a
 SYNC gap) takes the per-drive path in :mod:`.simdrive`, which stays the reference:
 ``tests/test_sim_cyclic.py`` runs both on the same frames and compares every frame
-and object.
+and object. The objects a steady SYNC changes are written after its TPDOs are handed
+to the bus (:meth:`CyclicPath.settle`, before anything else reads them): the master
+waits for the TPDOs, not for this bookkeeping.
 """
 
 from __future__ import annotations
@@ -27,10 +30,12 @@ from . import cyclic_kernels as K
 from .node import SimNode
 
 if TYPE_CHECKING:
+    from .brake import DriveBrake
     from .od_server import Obj
 
 _SW_OE = c.STATUS_BITS[State.OPERATION_ENABLED] | c.SW_REMOTE | c.SW_FOLLOWING
 SW_OE_BYTES = c.TPDO2.pack(_SW_OE)
+_APPLIED, _SAMPLED = 1, 2                # what settle() has still to write
 _RPDO1_KEYS = [(c.OD_CONTROLWORD, 0), (c.OD_TARGET_TORQUE, 0)]
 _TPDO1_KEYS = [(c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0)]
 _SW_KEYS = [(c.OD_STATUSWORD, 0)]
@@ -68,31 +73,30 @@ def _layout(n: SimNode) -> tuple[int, list[tuple[int, bool]], int | None] | None
 class CyclicPath:
     """Per-drive arrays and object references of the steady cyclic SYNC; see the module docstring."""
 
-    def __init__(self, nodes: list[SimNode], channels: list[str], tau: np.ndarray | None = None) -> None:
-        """``tau``: where :meth:`apply` writes the joint torques (N·m), else an array of its own."""
+    def __init__(self, nodes: list[SimNode], channels: list[str]) -> None:
         self.nodes = nodes
         self.channels = channels
         nj = len(nodes)
         s = [n.scaling for n in nodes]
-        self.direction = np.array([x.direction for x in s], dtype=np.int64)
-        self.offset = np.array([x.offset_counts for x in s], dtype=np.int64)
-        self.rad_per_count = np.array([x.rad_per_count for x in s])
-        self.torque_constant = np.array([x.torque_constant for x in s])
-        self.current_limit = np.array([x.current_limit for x in s])
-        self.joint_per_motor = np.array([x.joint_per_motor for x in s])
-        self.present = np.zeros(nj, dtype=bool)
-        self.cw = np.zeros(nj, dtype=np.int64)
-        self.target = np.zeros(nj, dtype=np.int64)
-        self.max_torque = np.zeros(nj, dtype=np.int64)
-        self.rated = np.zeros(nj, dtype=np.int64)
-        self.tau = np.zeros(nj) if tau is None else tau
-        self.torque_actual = np.zeros(nj, dtype=np.int64)
-        self.pos = np.zeros(nj, dtype=np.int64)
-        self.vel = np.zeros(nj, dtype=np.int64)
+        # every per-drive quantity a row of one of two matrices (few arguments per kernel call)
+        self.ints = np.zeros((K.I_ROWS, nj), dtype=np.int64)
+        self.flts = np.zeros((K.F_ROWS, nj))
+        self.ints[K.I_DIRECTION] = [x.direction for x in s]
+        self.ints[K.I_OFFSET] = [x.offset_counts for x in s]
+        self.flts[K.F_RAD_PER_COUNT] = [x.rad_per_count for x in s]
+        self.flts[K.F_TORQUE_CONSTANT] = [x.torque_constant for x in s]
+        self.flts[K.F_CURRENT_LIMIT] = [x.current_limit for x in s]
+        self.flts[K.F_JOINT_PER_MOTOR] = [x.joint_per_motor for x in s]
+        self.present = self.ints[K.I_PRESENT]
+        self.target = self.ints[K.I_TARGET]
+        #: joint torques (N·m) written by :meth:`apply`; the simulated drive's setpoint array
+        self.tau = self.flts[K.F_TAU]
         self.payload = np.zeros(8 * nj, dtype=np.uint8)
         self._data = b""                     # payload as bytes, after sample()
         self._generation = -1
         self._ready = False
+        self._unsettled = 0                  # _APPLIED | _SAMPLED: objects not yet written (settle())
+        self._releasing: list[DriveBrake] = []   # brakes still opening, as of steady()
 
     def _bind(self) -> None:
         """Re-read the layouts and object references (after any drive compiled its PDOs or reset)."""
@@ -125,34 +129,46 @@ class CyclicPath:
                 return
             self._checks.append((n, n.brake, self._ev[j], self._objs[j][10]))
         for j, o in enumerate(self._objs):                 # written only by SDO (which bumps the generation)
-            self.max_torque[j] = o[8].value
-            self.rated[j] = o[9].value
+            self.ints[K.I_MAX_TORQUE, j] = o[8].value
+            self.ints[K.I_RATED, j] = o[9].value
 
-    def steady(self, now: float) -> bool:
-        """Every drive in its steady cyclic state (see the module docstring) at wall time ``now``."""
+    def steady(self, now: float, releasing: bool = False) -> bool:
+        """Every drive in its steady cyclic state (see the module docstring) at wall time ``now``.
+
+        ``releasing``: a drive whose brake is still opening (commanded open, closed for at least
+        this SYNC and the next: its countdown does not end now) counts as steady too; its joint
+        stays held, and :meth:`apply` counts its brake down as ``DriveBrake.step`` would.
+        """
         if self._generation != SimNode.generation:
             self._generation = SimNode.generation
             self._bind()
         if not self._ready:
             return False
         oe, op = State.OPERATION_ENABLED, NmtState.OPERATIONAL
+        rel = self._releasing
+        rel.clear()
         for n, b, ev, hb in self._checks:
             if (n.state != oe or n.nmt != op or n.silent or n._pending_emcy_reset or n.next_event_s is not None
-                    or b.closed or b.set_brake or b._left or len(n._rpdo_latch) > 1
+                    or b.set_brake or len(n._rpdo_latch) > 1
                     or (ev is not None and n._ev_last[ev][0] != SW_OE_BYTES)):
                 return False
+            if b.closed or b._left:
+                if not (releasing and b.closed and b._left >= 2):
+                    return False
+                rel.append(b)
             seen = n._master_seen_s                         # the heartbeat consumer would fire now
             if seen is not None and now - seen > (hb.value & 0xFFFF) / 1000.0 and hb.value & 0xFFFF:
                 return False
         return True
 
     def apply(self) -> bool:
-        """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``).
+        """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``);
+        the objects are written at :meth:`settle`.
 
         False, with nothing changed, when a controlword would make a 402 transition.
         """
         raws = []
-        present, objs, rcob = self.present, self._objs, self._rcob
+        present, objs, rcob, target = self.present, self._objs, self._rcob, self.target
         for j, n in enumerate(self.nodes):
             raw = n._rpdo_latch.get(rcob[j])
             if raw is not None:
@@ -160,39 +176,57 @@ class CyclicPath:
                 raws.append(raw)
             else:
                 present[j] = False
-                cw = objs[j][0].value
-                if cw & K.CW_ENABLE_MASK != K.CW_ENABLE:      # e.g. written by SDO: a transition
+                if objs[j][0].value & K.CW_ENABLE_MASK != K.CW_ENABLE:    # e.g. written by SDO: a transition
                     return False
-                self.target[j] = objs[j][1].value
-        if raws and not K.decode_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), present, self.cw,
-                                       self.target):
+                target[j] = objs[j][1].value
+        if not K.apply_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), self.ints, self.flts):
             return False
-        K.joint_torque(self.target, self.max_torque, self.rated, self.torque_constant, self.current_limit,
-                       self.joint_per_motor, self.direction, self.tau, self.torque_actual)
-        cws, targets, actual = self.cw.tolist(), self.target.tolist(), self.torque_actual.tolist()
-        for j, n in enumerate(self.nodes):
-            o = objs[j]
-            if present[j]:
-                o[0].value = cws[j]
-                o[1].value = targets[j]
-                n._rpdo_latch.clear()
-            n._prev_cw = o[0].value
-            o[3].value = o[2].value                      # modes of operation display
-            o[7].value = actual[j]
+        for j in np.flatnonzero(present).tolist():
+            self.nodes[j]._rpdo_latch.clear()
+        for b in self._releasing:                        # DriveBrake.step, Operation Enabled kept
+            b._left -= 1
+        self._unsettled |= _APPLIED
         return True
 
     def sample(self, q: np.ndarray, v: np.ndarray, held: np.ndarray) -> bool:
-        """[steady] Sample positions and velocities into the objects and TPDO1 payloads; False if not finite."""
-        if not K.encode_tpdo1(q, v, held, self.direction, self.rad_per_count, self.offset, self.pos, self.vel,
-                              self.payload):
+        """[steady] Sample positions and velocities into TPDO1 payloads (the objects at :meth:`settle`);
+        False if not finite."""
+        ints = self.ints
+        if not K.encode_tpdo1(q, v, held, ints, self.flts, self.payload):
             return False
         self._data = self.payload.tobytes()
-        pos, vel = self.pos.tolist(), self.vel.tolist()
-        for j, o in enumerate(self._objs):
-            o[4].value = _SW_OE
-            o[5].value = pos[j]
-            o[6].value = vel[j]
+        self._unsettled |= _SAMPLED
         return True
+
+    def settle(self) -> None:
+        """Write what :meth:`apply` and :meth:`sample` computed into the drives' objects.
+
+        Deferred until the SYNC is answered: the simulated drive calls this before it handles
+        any other frame or SYNC and before :meth:`~.drive.SimDrive._process` returns, so
+        whatever reads a drive's dictionary (an SDO upload, the per-drive path, a test) sees
+        it as the per-drive path leaves it.
+        """
+        done, self._unsettled = self._unsettled, 0
+        if not done:
+            return
+        ints, objs = self.ints, self._objs
+        if done & _APPLIED:
+            pres, cws, targets = ints[K.I_PRESENT].tolist(), ints[K.I_CW].tolist(), self.target.tolist()
+            actual = ints[K.I_TORQUE_ACTUAL].tolist()
+            for j, n in enumerate(self.nodes):
+                o = objs[j]
+                if pres[j]:
+                    o[0].value = cws[j]
+                    o[1].value = targets[j]
+                n._prev_cw = o[0].value
+                o[3].value = o[2].value                      # modes of operation display
+                o[7].value = actual[j]
+        if done & _SAMPLED:
+            pos, vel = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist()
+            for j, o in enumerate(objs):
+                o[4].value = _SW_OE
+                o[5].value = pos[j]
+                o[6].value = vel[j]
 
     def drive_frames(self, j: int) -> list[tuple[int, bytes]]:
         """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""

@@ -64,7 +64,7 @@ import numpy as np
 from stoftsmc_base.errors import ConfigError
 
 from ..bus_config import BusConfig
-from ..buses import close_buses, fileno_or_none, open_buses, send_frames
+from ..buses import TxMessage, close_buses, fileno_or_none, open_buses, send_frames
 from ..cia402 import frames as c
 from ..cia402.emcy import encode as emcy_encode
 from ..cia402.sync_counter import OD_SYNC_OVERFLOW
@@ -129,12 +129,13 @@ class SimDrive:
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self.superseded = 0                     # SYNC answers not sent: a newer SYNC was already queued
-        self._tau = np.zeros(len(self.nodes))
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
+        self._rpdo_direct: dict[str, dict[int, SimNode]] = {}  # ... those _process latches directly
         self._owners_of = -1                                  # ... as of SimNode.generation
-        self._cyclic = CyclicPath(self.nodes, [ch.name for ch in bus_cfg.channels], self._tau)
+        self._cyclic = CyclicPath(self.nodes, [ch.name for ch in bus_cfg.channels])
+        self._tau = self._cyclic.tau                   # the setpoints (N·m), written by either path
         warm_up_kernels()
         self._started = False
         self._exit: tuple[int, str] | None = None
@@ -164,7 +165,7 @@ class SimDrive:
     def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
         if not frames:
             return
-        msgs = [can.Message(arbitration_id=cob, data=data, is_extended_id=False) if cob != ERROR_FRAME_ID else
+        msgs = [TxMessage(cob, data) if cob != ERROR_FRAME_ID else
                 can.Message(arbitration_id=cob, data=data, is_error_frame=True) for cob, data in frames]
         try:
             send_frames(self.buses[ch], msgs)          # one batch (one wake-up of the master) where offered
@@ -226,15 +227,26 @@ class SimDrive:
         """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
         while any(queues.values()) and self._exit is None:
             for name, q in queues.items():
+                latch = self._rpdo_owners()[1][name]
                 while q and q[0].arbitration_id != c.SYNC_ID:
-                    self._handle(name, q.popleft())
+                    msg = q.popleft()
+                    node = latch.get(msg.arbitration_id)
+                    if node is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+                        self._handle(name, msg)
+                        latch = self._rpdo_owners()[1][name]    # an SDO may have remapped a PDO
+                    else:                                   # a data frame to an RPDO: what _handle does with it
+                        out = node.on_rpdo(msg.arbitration_id, bytes(msg.data))
+                        if out:
+                            self._send(name, out)
             for name, q in queues.items():
                 if q and q[0].arbitration_id == c.SYNC_ID:
                     data = bytes(q.popleft().data)
-                    self._on_sync(name, data, newer_queued=any(m.arbitration_id == c.SYNC_ID for m in q))
+                    self._on_sync(name, data, newer_queued=bool(q) and any(m.arbitration_id == c.SYNC_ID for m in q))
+        self._cyclic.settle()                       # the answer is out: the drives' objects written now
         self._run_ahead()
 
     def _handle(self, ch: str, msg: can.Message) -> None:
+        self._cyclic.settle()
         cob, data = msg.arbitration_id, bytes(msg.data)
         nodes = self.by_channel[ch]
         if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
@@ -242,14 +254,7 @@ class SimDrive:
         elif cob in self._own[ch]:
             pass                                            # our own frame, looped back (udp_multicast)
         elif c.RPDO1_BASE <= cob < c.SDO_TX_BASE and (cob & 0x7F) in nodes:     # the cyclic frame first
-            if self._owners_of != SimNode.generation:
-                self._owners_of = SimNode.generation
-                self._owners = {name: {} for name in self.by_channel}
-                for name, ns in self.by_channel.items():
-                    for n in ns.values():
-                        for rcob in n.rpdos:
-                            self._owners[name].setdefault(rcob, n)      # the first drive mapping it
-            node = self._owners[ch].get(cob) or nodes[cob & 0x7F]
+            node = self._rpdo_owners()[0][ch].get(cob) or nodes[cob & 0x7F]
             out = node.on_rpdo(cob, data)
             if out:
                 self._send(ch, out)
@@ -263,6 +268,23 @@ class SimDrive:
                 n.on_master_heartbeat(cob - c.HEARTBEAT_BASE, now)
         else:
             self.unknown += 1
+
+    def _rpdo_owners(self) -> tuple[dict[str, dict[int, SimNode]], dict[str, dict[int, SimNode]]]:
+        """Per channel: RPDO COB-ID -> the first drive mapping it; and of those, the COB-IDs that
+        :meth:`_handle` takes to that drive's ``on_rpdo`` (not our own, in the RPDO range, the low
+        bits a node of the channel). Re-read when a drive's PDO mapping changes."""
+        if self._owners_of != SimNode.generation:
+            self._owners_of = SimNode.generation
+            self._owners = {name: {} for name in self.by_channel}
+            for name, ns in self.by_channel.items():
+                for n in ns.values():
+                    for rcob in n.rpdos:
+                        self._owners[name].setdefault(rcob, n)
+            self._rpdo_direct = {name: {cob: n for cob, n in owners.items() if cob not in self._own[name]
+                                        and c.RPDO1_BASE <= cob < c.SDO_TX_BASE
+                                        and (cob & 0x7F) in self.by_channel[name]}
+                                 for name, owners in self._owners.items()}
+        return self._owners, self._rpdo_direct
 
     def _on_nmt(self, ch: str, data: bytes) -> None:
         if len(data) != 2:
@@ -308,6 +330,7 @@ class SimDrive:
             self._send(ch, self._tpdo_cache[ch])
 
     def _advance(self, k: int) -> None:
+        self._cyclic.settle()
         now = time.monotonic()
         inj = self.inj
         if inj.exit_at is not None and k >= inj.exit_at:
@@ -331,7 +354,8 @@ class SimDrive:
         self._ahead = False
         # every drive in its steady cyclic state: the SYNC in compiled kernels (.cyclic), same bits
         cyc = self._cyclic
-        fast = (gap == 1 and not self._twins and not self._injected(k) and cyc.steady(now) and cyc.apply())
+        fast = (gap == 1 and not self._twins and not self._injected(k) and cyc.steady(now, self.tick >= 0)
+                and cyc.apply())
         if not fast:                                    # (the cyclic path wrote _tau)
             self._apply_sync(k, gap, now)
         if moving:                                      # the last period; this SYNC's setpoint latched
@@ -414,6 +438,7 @@ class SimDrive:
         """
         q, v_meas = self._feedback()
         if not all_finite(q):
+            self._cyclic.settle()
             for j, n in enumerate(self.nodes):
                 if not np.isfinite(q[j]) and n.state not in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
                     self._send(n.cfg.channel, n.fault(EMCY_SENSOR))
@@ -424,6 +449,7 @@ class SimDrive:
 
     def _tpdo_frames(self, k: int, q: np.ndarray, v_meas: np.ndarray) -> None:
         """The per-drive path: each drive samples and packs its TPDOs, with the injections and losses of tick ``k``."""
+        self._cyclic.settle()
         inj, lossy = self.inj, self.lossy
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
@@ -460,7 +486,7 @@ class SimDrive:
         encoder's whole counts of a NaN angle would be a number)."""
         q, v = self.plant.measure()
         true = self.plant.q
-        if not np.isfinite(true).all():
+        if not all_finite(true):
             q = np.where(np.isfinite(true), q, np.nan)
         return q, v
 
