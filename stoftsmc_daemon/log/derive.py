@@ -15,10 +15,10 @@ import numpy as np
 
 from .reader import LoggedRun
 from .resume import restore, state_differs
-from .schema import FLAG_STALE_JOINT_SHIFT
+from .schema import DERIVED_FIELDS, FLAG_STALE_JOINT_SHIFT, LAW_FIELDS
 
-#: what one re-run tick yields, per joint
-OUTPUTS = ("tau_cmd", "tau", "z2", "z3", "s", "e1", "e2")
+#: what one re-run tick yields, per joint: the applied torque and every derived field
+OUTPUTS = ("tau", *DERIVED_FIELDS)
 
 
 @dataclass
@@ -84,7 +84,7 @@ def rerun(run: LoggedRun, ctrl, n: int | None = None, progress=None) -> Rerun:
 
 
 def complete(run: LoggedRun, ctrl, progress=None) -> LoggedRun:
-    """Fill a compact log's derived fields (s, z2, z3, tau_cmd) by re-running the law; a full log is returned as is.
+    """Fill a compact log's :data:`~.schema.LAW_FIELDS` by re-running the law; a full log is returned as is.
 
     ``tau`` stays the logged (applied) torque. The re-run stops at the first tick gap when the
     velocity is a difference quotient (a skipped tick changes its time base); later rows keep NaN.
@@ -97,7 +97,7 @@ def complete(run: LoggedRun, ctrl, progress=None) -> LoggedRun:
     if gaps.size and run.config.get("velocity_source") == "difference":
         n = int(gaps[0]) + 1
     r = rerun(run, ctrl, n, progress)
-    for name in ("s", "z2", "z3", "tau_cmd"):
+    for name in LAW_FIELDS:
         c[name][:n] = r.out[name]
     run.derived = True
     return run

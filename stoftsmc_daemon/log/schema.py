@@ -118,9 +118,12 @@ def compact_fields(version: int = SCHEMA_VERSION) -> tuple[str, ...]:
     return tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS and n not in missing)
 
 
-#: Fields the ``compact`` level does not store: replay's re-run of the law rebuilds them (e1 and e2
-#: are differences of stored fields, s, z2, z3 and tau_cmd come from the controller).
-DERIVED_FIELDS = ("e1", "e2", "s", "z2", "z3", "tau_cmd")
+#: Fields the ``compact`` level does not store. The reader rebuilds :data:`DIFFERENCE_FIELDS` from
+#: stored fields (eq. 6: ``q_ref − q``, ``v_ref − v``); a re-run of the law rebuilds
+#: :data:`LAW_FIELDS` (:func:`.derive.complete`).
+DIFFERENCE_FIELDS = ("e1", "e2")
+LAW_FIELDS = ("s", "z2", "z3", "tau_cmd")
+DERIVED_FIELDS = DIFFERENCE_FIELDS + LAW_FIELDS
 COMPACT_FIELDS = tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS)
 
 #: The controller's persistent state after a tick (rows ZS2..AGE of its buffer, see
