@@ -8,9 +8,9 @@ The record and the run-config message live in :mod:`stoftsmc_daemon.log.record` 
 from __future__ import annotations
 
 from .config import Config
+from .controller_state import StateCopier
 from .log import CycleLogger
 from .log.record import fill_record
-from .log.resume import StateCopier
 from .run_description import run_config_message
 from .simulate import simulate
 

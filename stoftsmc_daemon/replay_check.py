@@ -22,8 +22,8 @@ from stoftsmc_base.errors import ConfigError, LogFormatError
 from .config import parse_config
 from .control.controller import Controller
 from .control.laws import LAWS
-from .log.derive import rerun
 from .log.schema import FLAG_FAULT, FLAG_STOP_RAMP
+from .log_rerun import rerun
 from .model import RobotModel, file_sha256
 from .run_description import version_differences
 

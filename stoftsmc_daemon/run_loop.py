@@ -13,8 +13,8 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from .config import Config
+from .controller_state import StateCopier
 from .log.logger import STOP_STATUSES
-from .log.resume import StateCopier
 from .loop import Ticker
 from .safety import Safety, State
 from .sdnotify import Notifier

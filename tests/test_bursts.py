@@ -120,8 +120,8 @@ def test_the_default_rate_limit_does_not_bind_on_the_shipped_laws_nominal_run(mo
 def test_replay_reruns_a_burst_bit_for_bit_with_its_periods_stale_joints_and_rate_limit(model, law):
     from types import SimpleNamespace
 
-    from stoftsmc_daemon.log.derive import rerun
     from stoftsmc_daemon.log.schema import RATE_LIMITED_MASK, STALE_JOINT_MASK
+    from stoftsmc_daemon.log_rerun import rerun
 
     r = B.run(model, law, "mixed", keep=True)
     c = {name: r.records[name] for name in r.records.dtype.names}

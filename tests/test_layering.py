@@ -7,6 +7,7 @@ Rules:
 * ``stoftsmc_daemon.control`` (the pure control core) imports neither the YAML loader
   (``stoftsmc_daemon.config``), nor the log (``stoftsmc_daemon.log``), nor the drive layer
   (``stoftsmc_drivers``);
+* the log package imports nothing of the daemon outside it (it stores an opaque run description);
 * the core (daemon, tick, safety, loop, log) does not import the CLI layer
   (``stoftsmc_daemon.cli``, ``stoftsmc_daemon.cli``);
 * the drive layer (``stoftsmc_drivers``) imports nothing of ``stoftsmc_daemon``, and the shared base
@@ -137,6 +138,17 @@ def test_no_import_cycle():
 
 def test_control_core_imports_no_config_loader_log_or_drives():
     bad = _violations("stoftsmc_daemon.control", ("stoftsmc_daemon.config", "stoftsmc_daemon.log", "stoftsmc_drivers"))
+    assert bad == [], "\n".join(bad)
+
+
+def test_the_log_package_knows_only_logs():
+    """It stores an opaque run description and a controller-state block of a given shape; the
+    application (run_description, controller_state, log_rerun) builds and reads them."""
+    def in_log(name: str) -> bool:
+        return name == "stoftsmc_daemon.log" or name.startswith("stoftsmc_daemon.log.")
+
+    bad = sorted(f"{m} -> {d}" for m, deps in GRAPH.items() if in_log(m)
+                 for d in deps if d.startswith("stoftsmc_daemon") and not in_log(d))
     assert bad == [], "\n".join(bad)
 
 

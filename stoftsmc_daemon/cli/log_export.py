@@ -1,7 +1,7 @@
 """``stoftsmc log-export FILE... --full OUT``: rebuild full records from a compact log (or series, or folder).
 
 The derived fields (s, z2, z3, tau_cmd) come from re-running the logged controller on
-the logged inputs with the code of ``replay --check`` (:mod:`stoftsmc_daemon.log.derive`),
+the logged inputs with the code of ``replay --check`` (:mod:`stoftsmc_daemon.log_rerun`),
 so the export is what the run computed, bit for bit. OUT is one full-level MCAP file
 with the same config and events.
 """
@@ -22,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
     from stoftsmc_base.errors import InputError
 
     from ..log import CycleLogger, read_log
-    from ..log.derive import complete
+    from ..log_rerun import complete
     from ..replay_check import logged_controller
 
     if not args.full.endswith(".mcap"):

@@ -36,7 +36,7 @@ def run(args) -> int:
         raise LogFormatError(f"{log.files[0]}: the log holds no /stoftsmc/cycle messages")
     law, h = meta["law"], meta["h"]
     if args.plots and not log.derived:  # a compact log: the figures want z3, rebuilt by re-running the law
-        from ..log.derive import complete
+        from ..log_rerun import complete
 
         complete(log, logged_controller(meta))
     metrics = run_metrics(c["q_ref"], c["q_true"], c["e1"], c["tau"], c["flags"] & SATURATION_MASK)

@@ -41,7 +41,7 @@ class LoggedRun:
     (``meta['resume']``: the controller state replay starts from, None for a run's first file).
     truncated: files that ended early (only with ``allow_truncated=True``).
     level: ``full`` or ``compact``. In a compact log ``s``, ``z2``, ``z3`` and ``tau_cmd`` are NaN
-    until :func:`~.derive.complete` re-runs the law (``e1``, ``e2`` are rebuilt here: differences
+    until :func:`stoftsmc_daemon.log_rerun.complete` re-runs the law (``e1``, ``e2`` are rebuilt here: differences
     of stored fields); ``views`` then holds the full records logged beside the blocks (or None).
     resumes: (index of the file's first row, its ``resume``) for every file after the first.
     """

@@ -120,7 +120,7 @@ def compact_fields(version: int = SCHEMA_VERSION) -> tuple[str, ...]:
 
 #: Fields the ``compact`` level does not store. The reader rebuilds :data:`DIFFERENCE_FIELDS` from
 #: stored fields (eq. 6: ``q_ref − q``, ``v_ref − v``); a re-run of the law rebuilds
-#: :data:`LAW_FIELDS` (:func:`.derive.complete`).
+#: :data:`LAW_FIELDS` (:func:`stoftsmc_daemon.log_rerun.complete`).
 DIFFERENCE_FIELDS = ("e1", "e2")
 LAW_FIELDS = ("s", "z2", "z3", "tau_cmd")
 DERIVED_FIELDS = DIFFERENCE_FIELDS + LAW_FIELDS

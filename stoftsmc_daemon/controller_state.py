@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control import law_kernels as K
-from .schema import STATE_ROWS
+from .control import law_kernels as K
+from .log.schema import STATE_ROWS
 
 STATE = slice(K.ZS2, K.AGE + 1)
 if STATE.stop - STATE.start != STATE_ROWS:  # pragma: no cover - a kernels layout change must update the log

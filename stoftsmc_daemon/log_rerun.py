@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .reader import LoggedRun
-from .resume import restore, state_differs
-from .schema import DERIVED_FIELDS, FLAG_STALE_JOINT_SHIFT, LAW_FIELDS
+from .controller_state import restore, state_differs
+from .log.reader import LoggedRun
+from .log.schema import DERIVED_FIELDS, FLAG_STALE_JOINT_SHIFT, LAW_FIELDS
 
 #: what one re-run tick yields, per joint: the applied torque and every derived field
 OUTPUTS = ("tau", *DERIVED_FIELDS)
