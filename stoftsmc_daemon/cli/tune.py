@@ -57,41 +57,28 @@ def add_arguments(parser) -> None:
 
 # ----------------------------------------------------------------------------- search space
 
-#: sto-ftsmc-ej's scalar keys: (low, high, log) of the search (its relaxation None = controller's, searched)
-SCALARS = {"link_filter_hz": (100.0, 1000.0, True), "relaxation": (0.9, 0.99, False)}
-#: per-joint vectors searched as one scale of the set's values (the fast damping differs by joint size)
-PER_JOINT = ("Kf",)
-
-
 def _space(trial, law, base):
-    """A gain set for ``trial``: the law's keys, one scalar per gain (per-joint scales for PD/CTC)."""
+    """A gain set for ``trial``: each of the law's gains searched as its gain section declares
+    (:mod:`stoftsmc_daemon.control.laws.search`)."""
     from ..control.laws import law_class
     from ..control.laws.gains import gain_keys
+    from ..control.laws.search import rule
 
     keys = gain_keys()
+    h = trial.user_attrs_h
     sections = {}
     for key in law_class(law).Gains.model_fields:
         cur = getattr(base, key)
         vals = {}
         for name, v in cur.model_dump().items():
-            if name == "alpha":
-                vals[name] = trial.suggest_float(f"{key}.alpha", 0.5, 0.9)
-                continue
-            if name in SCALARS:          # one number, not per joint
-                lo, hi, log = SCALARS[name]
-                vals[name] = trial.suggest_float(f"{key}.{name}", lo, hi, log=log)
-                continue
-            ref = float(np.max(v))
-            if key in ("pd", "ctc") or name in PER_JOINT:
-                vals[name] = np.asarray(v, dtype=float) * trial.suggest_float(f"{key}.{name}.scale", 0.2, 5.0, log=True)
-            elif key == "sto" and name == "L3":
-                vals[name] = trial.suggest_float("sto.L3", 0.05, 1.5)
-            elif name == "C1":
-                vals[name] = trial.suggest_float(f"{key}.C1", 10.0, 0.9 / trial.user_attrs_h, log=True)
+            r = rule(keys[key], name)
+            lo, hi = r.bounds(v, h)
+            if r.kind == "scale":
+                vals[name] = np.asarray(v, dtype=float) * trial.suggest_float(f"{key}.{name}.scale", lo, hi, log=r.log)
             else:
-                vals[name] = trial.suggest_float(f"{key}.{name}", ref / 30.0, ref * 10.0, log=True)
-        sections[key] = keys[key](**{k: (np.full(6, x) if np.ndim(x) == 0 and k != "alpha" and k not in SCALARS
-                                         else x) for k, x in vals.items()})
+                x = trial.suggest_float(f"{key}.{name}", lo, hi, log=r.log)
+                vals[name] = x if v is None or np.ndim(v) == 0 else np.full(np.shape(v), x)   # one number per joint
+        sections[key] = keys[key](**vals)
     return base.replace(name="trial", **sections)
 
 
@@ -150,22 +137,24 @@ class _Objective:
         return float(np.mean(mae)), float(np.mean(chat))
 
 
-def base_params(law, base) -> dict:
-    """The starting set as trial parameters (same names as :func:`_space`; PD/CTC scale 1)."""
+def base_params(law, base, h: float) -> dict:
+    """The starting set as trial parameters (the names of :func:`_space`; a scale 1, a value at the
+    set's largest, kept inside its search's bounds)."""
     from ..control.laws import law_class
+    from ..control.laws.gains import gain_keys
+    from ..control.laws.search import rule
 
+    keys = gain_keys()
     out = {}
     for key in law_class(law).Gains.model_fields:
         for name, v in getattr(base, key).model_dump().items():
-            if name == "alpha":
-                out[f"{key}.alpha"] = float(v)
-            elif name in SCALARS:
-                lo, hi, _ = SCALARS[name]
-                out[f"{key}.{name}"] = float(min(max(v if v is not None else hi, lo), hi))
-            elif key in ("pd", "ctc") or name in PER_JOINT:
+            r = rule(keys[key], name)
+            lo, hi = r.bounds(v, h)
+            if r.kind == "scale":
                 out[f"{key}.{name}.scale"] = 1.0
             else:
-                out[f"{key}.{name}"] = float(np.max(v))
+                start = hi if v is None else float(np.max(v))
+                out[f"{key}.{name}"] = float(min(max(start, lo), hi))
     return out
 
 
@@ -216,7 +205,7 @@ def tune_law(args, law, cfg) -> dict:
                                 sampler=sampler, load_if_exists=True)
     if not study.trials:
         # the starting set is trial 0, so the front is never worse than what the config has
-        study.enqueue_trial(base_params(law, cfg.gains(args.gains)), skip_if_exists=True)
+        study.enqueue_trial(base_params(law, cfg.gains(args.gains), cfg.h), skip_if_exists=True)
     t0 = time.monotonic()
     if args.jobs <= 1:
         study.optimize(objective, n_trials=args.trials)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -11,11 +11,14 @@ from stoftsmc_base.config_schema import Section, Vector
 from .. import law_kernels as K
 from ..delay import GainLoop
 from .law import Law
+from .search import SCALE, Search
 
 
 class PdGains(Section):
     Kp: Vector(0, lo_open=True)   # N·m/rad
     Kd: Vector(0)                 # N·m·s/rad
+
+    search: ClassVar[dict[str, Search]] = {"Kp": SCALE, "Kd": SCALE}   # tune's search
 
 
 class Gains(Section):

@@ -17,6 +17,7 @@ from stoftsmc_base.config_schema import Section, Vector, fail
 
 from .. import law_kernels as K
 from .law import Law
+from .search import Search
 
 
 def check_c1(c1: np.ndarray, info: ValidationInfo) -> np.ndarray:
@@ -37,6 +38,8 @@ class StoGains(Section):
     L2: Vector(0, lo_open=True)
     L3: Vector(0, lo_open=True)
     L4: Vector(0, lo_open=True)
+
+    search: ClassVar[dict[str, Search]] = {"L3": Search(lo=0.05, hi=1.5, log=False)}   # tune's search
 
 
 def fill_surface(g: np.ndarray, c1: np.ndarray, c2: Any, h: float) -> None:

@@ -3,13 +3,14 @@ sliding surface (eq. 21) with the discrete reaching law s(k+1) = λ s(k) (eq. 22
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import field_validator
 
 from stoftsmc_base.config_schema import Number, Section, Vector
 
 from ..delay import SlidingLoop
+from .search import EXPONENT, SURFACE_C1, Search
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 
 
@@ -20,6 +21,7 @@ class FtsmcGains(Section):
     C2: Vector(0, lo_open=True)
     alpha: Number(0, 1, lo_open=True, hi_open=True)
 
+    search: ClassVar[dict[str, Search]] = {"C1": SURFACE_C1, "alpha": EXPONENT}   # tune's search
     c1_below_1_over_h = field_validator("C1")(check_c1)
 
 

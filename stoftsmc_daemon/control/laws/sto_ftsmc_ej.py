@@ -16,7 +16,7 @@ at most one tick of actuation delay), the link velocity filter and the previous 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import field_validator
@@ -27,6 +27,7 @@ from stoftsmc_base.errors import ConfigError
 from .. import elastic_kernels as EK
 from .. import law_kernels as K
 from .. import predict as P
+from .search import EXPONENT, SCALE, SURFACE_C1, Search
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 
 MAX_DELAY = 1   # E2PREV holds the torque in flight; ARPREV, DRIFTPREV are the link filter's
@@ -45,6 +46,11 @@ class ElasticGains(Section):
     Kf: Vector(0)                                        # N·m·s/rad, on θ̇m − v̂ (doc eq. E3)
     link_filter_hz: Number(0, lo_open=True) = 300.0      # Hz, first-order low-pass of the link difference
     relaxation: Number(0, 1, hi_open=True) | None = None  # λ of this law; None: controller.relaxation
+
+    # tune's search (the fast damping differs by joint size: one factor on the set's values)
+    search: ClassVar[dict[str, Search]] = {"C1": SURFACE_C1, "alpha": EXPONENT, "Kf": SCALE,
+                                           "link_filter_hz": Search(lo=100.0, hi=1000.0),
+                                           "relaxation": Search(lo=0.9, hi=0.99, log=False)}
 
     c1_below_1_over_h = field_validator("C1")(check_c1)
 

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import field_validator
 
 from stoftsmc_base.config_schema import Section, Vector
 
 from ..delay import SlidingLoop
+from .search import SURFACE_C1, Search
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 
 
@@ -17,6 +18,7 @@ class LsmcGains(Section):
 
     C1: Vector(0, lo_open=True)
 
+    search: ClassVar[dict[str, Search]] = {"C1": SURFACE_C1}   # tune's search
     c1_below_1_over_h = field_validator("C1")(check_c1)
 
 
