@@ -40,9 +40,7 @@ from stoftsmc_base.errors import DriveError, InputError, RuntimeFault
 from stoftsmc_drivers.master import DriveMaster
 
 from .config import Config
-from .control import law_kernels
 from .control.controller import Controller
-from .dead_reckoning import warm_up as warm_up_dead_reckoning
 from .exchange_check import brake_holding, exchange_refusal
 from .log import CycleLogger
 from .loop import freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
@@ -53,9 +51,9 @@ from .reference.kinds import make_reference
 from .run_description import run_config_message
 from .run_loop import run_loop
 from .safety import Safety, State
-from .safety_kernels import warm_up as warm_up_checks
 from .sdnotify import Notifier
 from .startup import FIRST_FEEDBACK_S, SETTLE_ROUNDS, fmt, measured_pose, safety_for, warm
+from .warm_up import warm_up_all
 
 __all__ = ["COLLECT_FRACTION", "SETTLE_ROUNDS", "Daemon", "RunReport"]
 
@@ -183,9 +181,7 @@ class Daemon:
         cfg, rep = self.cfg, self.report
         self.model = model = RobotModel.of_robot(cfg.robot)
         self.ctrl = ctrl = Controller.from_config(cfg, model)
-        law_kernels.warm_up()
-        warm_up_checks()
-        warm_up_dead_reckoning()
+        warm_up_all()
         self.safety = safety = safety_for(cfg, model)
         try:
             self.log_dir.mkdir(parents=True, exist_ok=True)

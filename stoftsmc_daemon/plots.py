@@ -21,8 +21,15 @@ import numpy as np
 
 from stoftsmc_base.errors import InputError
 
-_NO_ESTIMATOR = ("pd-gravity", "computed-torque")
 _STOP_RAMP = 1 << 11       # log.schema.FLAG_STOP_RAMP (not imported: the log package is optional here)
+
+
+def _sliding_mode(law: str) -> bool:
+    """A sliding-mode law with a disturbance estimate (STO or DEM): every law of the table but the
+    conventional baselines (its ``group``)."""
+    from .control.laws import LAWS
+
+    return law in LAWS and LAWS[law].group != "baseline"
 
 
 def _pyplot():
@@ -96,7 +103,7 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
     shade_stalls(axes, runs)
     paths.append(_save(plt, fig, out / f"case{case}-tracking-error.png"))
 
-    sto = {k: r for k, r in runs.items() if k not in _NO_ESTIMATOR}
+    sto = {k: r for k, r in runs.items() if _sliding_mode(k)}
     if sto and len(sto) < len(runs):
         fig, axes = _grid(plt, n, f"Case {case}: e1 of the sliding-mode laws (linear scale)")
         for name, r in sto.items():
@@ -107,7 +114,7 @@ def write_figures(runs: dict, out_dir: str | Path, case: str) -> list[Path]:
         axes[0].legend(fontsize=7, ncol=2)
         paths.append(_save(plt, fig, out / f"case{case}-tracking-error-sliding.png"))
 
-    est = {k: r for k, r in runs.items() if getattr(r, "tau_d_hat", None) is not None and k not in _NO_ESTIMATOR}
+    est = {k: r for k, r in runs.items() if getattr(r, "tau_d_hat", None) is not None and _sliding_mode(k)}
     if est:
         fig, axes = _grid(plt, n, f"Case {case}: disturbance estimate M(q)·z3 and the true M(q)·d "
                                   "(black, on top; axes scaled to the truth)")

@@ -111,3 +111,13 @@ def test_check_config_reports_a_law_without_a_linear_model_as_not_analysed(toy, 
     out = capsys.readouterr().out
     assert "toy-p               not analysed (no linear model" in out
     assert "sto-ftsmc-dc" in out and "sto-lsmc-dc" in out      # the registered laws are all there
+
+
+def test_warm_up_all_asks_every_registered_law(monkeypatch):
+    from stoftsmc_daemon import warm_up
+
+    asked = []
+    for name, law in LAWS.items():
+        monkeypatch.setattr(law, "warm_up", classmethod(lambda cls, n=name: asked.append(n)))
+    warm_up.warm_up_all()
+    assert asked == list(LAWS)

@@ -72,7 +72,11 @@ class CompensatedStoLaw(SlidingModeLaw):
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
         self.v_meas = np.zeros(n)              # the velocity source's value, kept over the prediction
         self._e1, self._e2 = buf[K.E1], buf[K.E2]
-        P.warm_up()   # compile/load the prediction kernels now, not on the real-time loop's first tick
+        self.warm_up()   # compile/load the prediction kernels now, not on the real-time loop's first tick
+
+    @classmethod
+    def warm_up(cls) -> None:
+        P.warm_up()
 
     def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m, d, h = self.buf, self.model, self.delay_ticks, self.h

@@ -65,6 +65,11 @@ class Law:
         self._v, self._x2, self._tau = buf[K.V], buf[K.X2], buf[K.TAU]
         self.set_gains(gains)
 
+    @classmethod
+    def warm_up(cls) -> None:
+        """Compile (or load) the kernels this law calls beyond :mod:`..law_kernels`, before a
+        real-time loop starts (:func:`stoftsmc_daemon.control.warm_up_all` asks every law)."""
+
     def set_gains(self, gains: Any) -> None:
         """Fill :attr:`g` from a gain set (reads only the keys of :attr:`Gains`)."""
 

@@ -88,6 +88,10 @@ class StoFtsmcEj(SlidingModeLaw):
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
         self.v_motor = np.zeros(n)             # θ̇m, velocity actual, kept over the prediction
         self._e1, self._e2 = buf[K.E1], buf[K.E2]
+        self.warm_up()
+
+    @classmethod
+    def warm_up(cls) -> None:
         P.warm_up()
         EK.warm_up()
 
