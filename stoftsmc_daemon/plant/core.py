@@ -45,7 +45,6 @@ import pinocchio as pin
 
 from stoftsmc_base.errors import ConfigError
 
-from ..control import law_kernels as K
 from ..model import RobotModel
 from . import plant_kernels as PK
 
@@ -85,14 +84,14 @@ class Plant:
         self.dt = h / self.substeps
         # viscous, Coulomb and this tick's load torque, rows of law_kernels.P_*
         self._params = np.zeros((3, n))
-        self._params[K.P_VISCOUS] = cfg.viscous
-        self._params[K.P_COULOMB] = cfg.coulomb
+        self._params[PK.P_VISCOUS] = cfg.viscous
+        self._params[PK.P_COULOMB] = cfg.coulomb
         self.inv_vs = 1.0 / cfg.coulomb_velocity
         self.q = np.zeros(n)
         self.v = np.zeros(n)
         self.t = 0.0
         self.k = 0
-        self.tau_ext = self._params[K.P_TAU_EXT]   # N·m, joint torque of payload and external force this tick
+        self.tau_ext = self._params[PK.P_TAU_EXT]   # N·m, joint torque of payload and external force this tick
         self._tau_net = np.zeros(n)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
@@ -243,9 +242,9 @@ class Plant:
             aba = pin.aba
             tau_net, p, inv_vs = self._tau_net, self._params, self.inv_vs
             semi_implicit = self.integrator != "discrete"
-            K.net_torque(tau, v, p, inv_vs, tau_net)
+            PK.net_torque(tau, v, p, inv_vs, tau_net)
             for _ in range(self.substeps):
-                K.integrate_then_net_torque(q, v, aba(model, data, q, v, tau_net), dt, semi_implicit, tau, p,
+                PK.integrate_then_net_torque(q, v, aba(model, data, q, v, tau_net), dt, semi_implicit, tau, p,
                                             inv_vs, tau_net)
         self.k += 1
         self.t = self.k * self.h
@@ -312,6 +311,6 @@ class Plant:
                 v = s[PK.S_VM]              # the motor encoder's own velocity, through the gear
         else:
             np.copyto(self.motor_measured, self.q)
-        K.encoder(q, v, resolution, self.cfg.position_noise, self.cfg.velocity_noise,
+        PK.encoder(q, v, resolution, self.cfg.position_noise, self.cfg.velocity_noise,
                   noise, self._qm, self._vm)
         return self._qm, self._vm

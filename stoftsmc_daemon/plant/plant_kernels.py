@@ -1,4 +1,4 @@
-"""Per-substep arithmetic of the realistic plant, compiled with numba.
+"""Per-substep arithmetic of the simulated arm, compiled with numba (realistic and rigid plants).
 
 One call advances a whole tick (all substeps), so the Python binding is crossed
 a fixed number of times per tick whatever the substep count: the rigid-body
@@ -14,8 +14,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from stoftsmc_base.jit import njit
+
+Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
 
 # rows of the realistic plant's state buffer
 S_QM, S_VM, S_TAU_M, S_QM_COUNTS, S_V_FILT, S_TAU_S = range(6)
@@ -129,3 +132,49 @@ def whole_counts(s, counts_per_rad, out):
     """The motor encoder's angle ``θm`` in whole counts (rad): ``floor(θm · counts_per_rad) / counts_per_rad``."""
     for i in range(out.shape[0]):
         out[i] = np.floor(s[S_QM, i] * counts_per_rad) / counts_per_rad   # a float: NaN stays NaN
+
+
+# ----------------------------------------------------------------------------- the rigid plant
+# (moved from the control core: the plant owns what it means)
+
+
+# rows of the plant parameter buffer
+P_VISCOUS, P_COULOMB, P_TAU_EXT = range(3)
+
+
+@njit(cache=True)
+def net_torque(tau: Buf, v: Buf, p: Buf, inv_vs: float, out: Buf) -> None:
+    """``τ + τ_ext − (b v + Fc tanh(v / v_s))``: applied torque minus smooth friction (N·m)."""
+    for i in range(tau.shape[0]):
+        out[i] = tau[i] + p[P_TAU_EXT, i] - (p[P_VISCOUS, i] * v[i] + p[P_COULOMB, i] * math.tanh(v[i] * inv_vs))
+
+
+@njit(cache=True)
+def integrate_then_net_torque(q: Buf, v: Buf, a: Buf, dt: float, semi_implicit: bool, tau: Buf, p: Buf,
+                              inv_vs: float, out: Buf) -> None:
+    """One substep of ``dt`` with acceleration ``a``, then the next substep's net torque.
+
+    ``semi_implicit``: ``v ← v + dt a`` then ``q ← q + dt v`` (new velocity);
+    otherwise eq. 5's explicit Euler, ``q ← q + dt v`` with the old velocity.
+    Fused into one call because the call, not the arithmetic, is the cost.
+    """
+    for i in range(q.shape[0]):
+        if semi_implicit:
+            v[i] += dt * a[i]
+            q[i] += dt * v[i]
+        else:
+            q[i] += dt * v[i]
+            v[i] += dt * a[i]
+    net_torque(tau, v, p, inv_vs, out)
+
+
+@njit(cache=True)
+def encoder(q: Buf, v: Buf, resolution: float, position_noise: float, velocity_noise: float, noise: Buf,
+            qm: Buf, vm: Buf) -> None:
+    """Measured position (whole counts of ``resolution`` rad, plus noise) and drive velocity."""
+    for i in range(q.shape[0]):
+        x = q[i]
+        if resolution > 0.0:
+            x = math.floor(x / resolution) * resolution  # an absolute encoder reports whole counts
+        qm[i] = x + position_noise * noise[0, i]
+        vm[i] = v[i] + velocity_noise * noise[1, i]
