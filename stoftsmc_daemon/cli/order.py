@@ -25,7 +25,8 @@ Theorem 2 (eq. 29–31) predicts ``|e1(∞)| = O(h³)`` for the STO-FTSMC with
   i.e. the largest error over the second half of the run, after the start-up
   transient has died out;
 * slope p = least-squares fit of log E against log h (E ≈ c·h^p), reported
-  beside the theory's 3 (FTSMC) and 2 (LSMC).
+  beside the theory's 3 (FTSMC) and 2 (LSMC): the laws of the table that declare
+  ``Law.error_order``.
 """
 
 from __future__ import annotations
@@ -37,11 +38,13 @@ import numpy as np
 
 from stoftsmc_base.errors import InputError
 
+from ..control.laws import LAWS as LAW_TABLE
 from .common import add_config, read_config, write_json
 
-LAWS = ("sto-ftsmc", "sto-lsmc")
+#: the laws whose bound's order the paper proves (Law.error_order), and that order
+THEORY = {name: float(law.error_order) for name, law in LAW_TABLE.items() if law.error_order is not None}
+LAWS = tuple(THEORY)
 INTEGRATORS = ("continuous", "discrete")
-THEORY = {"sto-ftsmc": 3.0, "sto-lsmc": 2.0}
 DEFAULT_STEPS_MS = (0.25, 0.5, 1.0, 2.0)
 
 
@@ -97,14 +100,16 @@ def run(args) -> int:
         raise InputError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
     gs = cfg.gains(args.gains)
     h_max = steps[-1]
-    for name, c1 in (("ftsmc.C1", gs.ftsmc.C1), ("lsmc.C1", gs.lsmc.C1)):
+    keys = dict.fromkeys(key for law in LAWS for key in LAW_TABLE[law].Gains.model_fields)   # in order, once
+    surfaces = [(f"{key}.C1", getattr(gs, key).C1) for key in keys if hasattr(getattr(gs, key), "C1")]
+    for name, c1 in surfaces:
         if np.any(h_max * c1 >= 1.0):
             raise InputError(f"gains.{gs.name}.{name}: needs 0 < h*C1 < 1 at the largest h = {h_max * 1e3:g} ms, "
                              f"i.e. C1 < {1 / h_max:g}; got max C1 = {float(np.max(c1)):g}")
     for h in steps:
         # Theorem 1's spectral condition: L3, L4 are per-tick gains, so A of eq. 13 changes with h
         radius = max(float(max(abs(np.linalg.eigvals(np.array([[1.0 - l3, h], [-l4, 1.0]])))))
-                     for l3, l4 in zip(np.broadcast_to(gs.sto.L3, gs.ftsmc.C1.shape), np.broadcast_to(gs.sto.L4, gs.ftsmc.C1.shape)))
+                     for l3, l4 in zip(*np.broadcast_arrays(np.atleast_1d(gs.sto.L3), np.atleast_1d(gs.sto.L4))))
         if radius >= 1.0:
             raise InputError(f"gains.{gs.name}.sto: the observer error matrix A (eq. 13) has spectral radius "
                              f"{radius:.3f} >= 1 at h = {h * 1e3:g} ms (Theorem 1 needs < 1); "

@@ -31,6 +31,9 @@ class Law:
     #: A compensated law: the paper law it builds on, which ``compare --seeds`` pairs it with
     #: (None: not paired with a paper law).
     compensates: ClassVar[str | None] = None
+    #: The order p in h of the ultimate tracking-error bound ``|e1(∞)| = O(h^p)`` the paper proves
+    #: for this law (``stoftsmc order`` sweeps the laws that declare one); None: none proven.
+    error_order: ClassVar[float | None] = None
     #: The gain-set keys this law reads (``gains.<set>.<key>``), as fields of a Section whose
     #: types are the key's schema. Two laws reading the same key share its schema (and values).
     Gains: ClassVar[type[Section]]

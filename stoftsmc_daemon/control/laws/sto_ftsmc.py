@@ -32,6 +32,7 @@ class Gains(Section):
 
 class StoFtsmc(SlidingModeLaw):
     name = "sto-ftsmc"
+    error_order = 3.0                   # Theorem 2, eq. 31 (α = 2/3)
     group = "paper"
     Gains = Gains
     linear = SlidingLoop("ftsmc")

@@ -29,6 +29,7 @@ class Gains(Section):
 
 class StoLsmc(SlidingModeLaw):
     name = "sto-lsmc"
+    error_order = 2.0                   # eq. 35
     group = "paper"
     Gains = Gains
     linear = SlidingLoop("lsmc")
