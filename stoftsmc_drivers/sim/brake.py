@@ -49,13 +49,14 @@ class DriveBrake:
         if self._left == 0:
             self.closed = self.set_brake
 
-    def step(self, prev: State, new: State) -> State:
-        """This SYNC's 402 transition ``prev -> new``; returns the state the drive is in.
+    def step(self, prev: State, new: State, elapsed: int = 1) -> State:
+        """The 402 transition ``prev -> new`` after ``elapsed`` SYNCs (0: a controlword written by SDO
+        between SYNCs); returns the state the drive is in.
 
         A controlled way out of Operation Enabled is held back (the drive stays
         Operation Enabled, torque on) until the brake holds.
         """
-        if self._left > 0:
+        if self._left > 0 and elapsed:
             self._left -= 1
         if prev == State.OPERATION_ENABLED and new in _CONTROLLED_EXITS:
             self._command(True)

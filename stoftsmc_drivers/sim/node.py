@@ -7,16 +7,20 @@ drive does (SDO abort, EMCY, silently ignored) and counted in ``rejected``.
 
 The object dictionary comes from ``drivers/eds/stoftsmc-simdrive.eds`` and the SDO server is
 canopen's (expedited and segmented transfers; :mod:`stoftsmc_drivers.cia402.eds`), so the master's SDO
-client and this server share no code of this project. Modelled: synchronous
+client and this server share no code of this project. SDO and PDOs address the same
+objects (:mod:`.od_rules` says what a write may be): 0x6041 is right in every NMT
+state, 0x6061 follows an SDO write of 0x6060 at once, 0x6064/0x606C hold the last
+sample (taken at every SYNC, and at power-on). Modelled: synchronous
 PDOs (transmission type 0-240, applied/sent on every SYNC); event-driven TPDOs
 (types 254/255): sent when the packed value of their mapped objects changes
-(the statusword is recomputed from the 402 state whenever asked, so a fault
-between SYNCs is an event too), never twice within the inhibit time
+(0x6041 follows the 402 state at once, so a fault between SYNCs is an event too), never twice within the inhibit time
 (0x1800+k:03, 100 µs units; a change inside it goes out when it expires), and
 once on entering NMT Operational; transmission types 241-253 (reserved, RTR-only)
 are refused (abort 0x06090030), as is an inhibit-time write while the PDO is
-valid; PDO re-mapping only in NMT pre-operational with the PDO disabled; 402
-transitions one per SYNC, quick stop and fault reaction completing in one SYNC;
+valid; PDO re-mapping only in NMT pre-operational with the PDO disabled (an RPDO
+maps writable objects only); the 402 state machine (:mod:`.power`), one transition
+per SYNC and one per SDO write of the controlword, quick stop and fault reaction
+completing in one SYNC;
 heartbeat producer (0x1017) and one consumer (0x1016:1).
 """
 
@@ -24,15 +28,14 @@ from __future__ import annotations
 
 import struct
 from collections import Counter
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from ..bus_config import DriveConfig
-from ..cia402 import eds, emcy
+from ..cia402 import emcy
 from ..cia402 import frames as c
 from ..cia402.frames import NmtCommand, NmtState, State
 from ..units import JointScaling
-from . import clock as simclock
-from . import od_server
+from . import od_rules, od_server, power
 from .od_server import Obj
 
 if TYPE_CHECKING:
@@ -41,23 +44,6 @@ if TYPE_CHECKING:
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
 ERR_REG_GENERIC, ERR_REG_CURRENT, ERR_REG_COMM = 0x01, 0x02, 0x10
-# 0x1400/0x1800 sub2 values this drive supports: synchronous 0-240, event-driven 254/255.
-_TRANSMISSION_TYPES = tuple(range(241)) + (c.TRANSMISSION_EVENT_VENDOR, c.TRANSMISSION_EVENT_PROFILE)
-
-
-# What the EDS format cannot state: the modes this drive has, the transmission types it supports.
-_ALLOWED = {(c.OD_MODES_OF_OPERATION, 0): (0, c.MODE_CST), **simclock.SYNC_ALLOWED,
-            **{(comm + k, 2): _TRANSMISSION_TYPES for comm in (c.OD_RPDO_COMM, c.OD_TPDO_COMM) for k in range(4)}}
-
-
-def _eds(node: int) -> Any:
-    return eds.import_eds(str(eds.resolve_eds(eds.SIMDRIVE_EDS)), node)
-
-
-def _default_od(node: int, d: DriveConfig) -> dict[tuple[int, int], Obj]:
-    od = od_server.objects(_eds(node), _ALLOWED)
-    od[(c.OD_RATED_TORQUE, 0)].value = round(d.rated_torque * 1000)     # this drive's motor (config)
-    return od
 
 
 class SimNode:
@@ -74,18 +60,29 @@ class SimNode:
         self.scaling = JointScaling.from_drive(d)
         self.rejected: Counter[str] = Counter()
         self.silent = False            # fault injection: sends nothing at all
-        self._server = od_server.OdServer(self.node_id, _eds(self.node_id), lambda: self.od, self._sdo_write)
+        self._server = od_server.OdServer(self.node_id, od_rules.eds_of(self.node_id), lambda: self.od,
+                                          self._sdo_write)
         self.brake: DriveBrake | None = None   # a DriveBrake (drivers/brake.py): automatic brake control, or none
         self._reset_all()
 
+    @property
+    def state(self) -> State:
+        """The CiA 402 power state; 0x6041 in the dictionary follows every change at once."""
+        return self._state
+
+    @state.setter
+    def state(self, s: State) -> None:
+        self._state = s
+        self.od[(c.OD_STATUSWORD, 0)].value = power.statusword(s)
+
     # ------------------------------------------------------------------ resets
     def _reset_all(self) -> None:
-        self.od = _default_od(self.node_id, self.cfg)
+        self.od = od_rules.default_od(self.node_id, self.cfg)
         self._server.reset()
         self._reset_runtime()
 
     def _reset_communication(self) -> None:
-        fresh = _default_od(self.node_id, self.cfg)
+        fresh = od_rules.default_od(self.node_id, self.cfg)
         for key, obj in fresh.items():
             if 0x1000 <= key[0] <= 0x1FFF:
                 self.od[key] = obj
@@ -104,18 +101,6 @@ class SimNode:
         self._compile()
 
     # ------------------------------------------------------------------ PDO mapping
-    def _pdo_map(self, map_index: int) -> list[tuple[int, int]] | None:
-        """The mapped (index, sub) list of a PDO, or None when an entry is not mappable."""
-        out = []
-        for s in range(1, self.od[(map_index, 0)].value + 1):
-            e = self.od[(map_index, s)].value
-            key, bits = (e >> 16, (e >> 8) & 0xFF), e & 0xFF
-            obj = self.od.get(key)
-            if obj is None or not obj.mappable or struct.calcsize(obj.fmt) * 8 != bits:
-                return None
-            out.append(key)
-        return out
-
     def _compile(self) -> None:
         """Precompile the enabled PDOs: synchronous RPDOs cob_id -> (Struct, [(index, sub)]),
         synchronous TPDOs [(cob_id, Struct, keys)], event-driven TPDOs [(cob_id, Struct, keys, inhibit s)]."""
@@ -131,7 +116,7 @@ class SimNode:
                 ttype = self.od[(comm, 2)].value
                 if cob & c.COB_ID_INVALID or (ttype > 240 and rx):
                     continue
-                keys = self._pdo_map(mp) or []
+                keys = od_rules.pdo_map(self.od, mp) or []
                 st = struct.Struct("<" + "".join(self.od[x].fmt for x in keys))
                 if rx:
                     self.rpdos[cob & 0x7FF] = (st, keys)
@@ -177,55 +162,28 @@ class SimNode:
         for _, resp in out:
             if resp[0] == 0x80:
                 self.rejected[f"sdo abort 0x{int.from_bytes(resp[4:8], 'little'):08X}"] += 1
-        return [] if self.silent else out
+        return [] if self.silent else out + self.pending_emcy_reset()    # a fault reset by SDO
 
     def _sdo_write(self, index: int, sub: int, obj: Obj, value: int) -> int:
-        """A download canopen's server decoded (object exists, writable, right length): 0 or an abort code."""
-        err = self._check_write(index, sub, obj, value)
+        """A download canopen's server decoded (object exists, writable, right length): 0 or an abort code.
+
+        The same objects the PDOs read and write: a controlword is evaluated at once (one transition,
+        :mod:`.power`), a mode of operation shows in 0x6061 at once.
+        """
+        err = od_rules.check_write(self.od, self.nmt, index, sub, obj, value)
         if err:
             return err
         obj.value = value
         SimNode.generation += 1
         if 0x1400 <= index <= 0x1BFF:
             self._compile()
-        return 0
-
-    def _check_write(self, index: int, sub: int, obj: Obj, value: int) -> int:
-        if simclock.check_sync_write(self.od, index):
-            return simclock.check_sync_write(self.od, index)
-        if obj.allowed is not None and value not in obj.allowed:
-            return 0x06090030
-        if obj.lo is not None and value < obj.lo:
-            return 0x06090032
-        if obj.hi is not None and value > obj.hi:
-            return 0x06090031
-        if 0x1400 <= index <= 0x1BFF:
-            if self.nmt != NmtState.PRE_OPERATIONAL:
-                return 0x08000022          # re-mapping only in pre-operational
-            comm = index if index < 0x1600 or 0x1800 <= index < 0x1A00 else index - 0x200
-            cob_valid = not self.od[(comm, 1)].value & c.COB_ID_INVALID
-            if index in range(0x1600, 0x1800) or index in range(0x1A00, 0x1C00):
-                if cob_valid:
-                    return 0x08000022      # CiA 301: map only while the PDO is disabled
-                if sub == 0:
-                    saved = obj.value
-                    obj.value = value
-                    entries = self._pdo_map(index)
-                    total = sum(struct.calcsize(self.od[k].fmt) for k in entries or [])
-                    obj.value = saved
-                    if entries is None:
-                        return 0x06040041
-                    if total > 8:
-                        return 0x06040042
-                elif value:
-                    key, bits = (value >> 16, (value >> 8) & 0xFF), value & 0xFF
-                    o = self.od.get(key)
-                    if o is None or not o.mappable or struct.calcsize(o.fmt) * 8 != bits:
-                        return 0x06040041
-            elif sub == 1 and cob_valid and not value & c.COB_ID_INVALID and value != self.od[(comm, 1)].value:
-                return 0x06090030          # COB-ID change while valid
-            elif sub == 3 and cob_valid:
-                return 0x06090030          # CiA 301: inhibit time only while the PDO does not exist
+        elif index == c.OD_CONTROLWORD and self.state not in power.TIMED:
+            prev = self.state
+            self._step_402(value)
+            if self.brake is not None:                  # no time passes: the brake's delays run on SYNCs
+                self.state = self.brake.step(prev, self.state, elapsed=0)
+        elif index == c.OD_MODES_OF_OPERATION:
+            self.od[(c.OD_MODES_DISPLAY, 0)].value = value
         return 0
 
     # ------------------------------------------------------------------ PDOs
@@ -261,35 +219,16 @@ class SimNode:
         return out
 
     def _step_402(self, cw: int) -> None:
-        s, S = self.state, State
-        rising_reset = cw & 0x80 and not self._prev_cw & 0x80
+        """One evaluation of controlword ``cw`` (:func:`.power.transition`); a fault reset clears the error."""
+        od = self.od
+        s = power.transition(self.state, cw, self._prev_cw, od[(c.OD_MODES_OF_OPERATION, 0)].value)
         self._prev_cw = cw
-        if s == S.FAULT_REACTION_ACTIVE:
-            self.state = S.FAULT
-        elif s == S.FAULT:
-            if rising_reset:
-                self.state = S.SWITCH_ON_DISABLED
-                self.od[(c.OD_ERROR_REGISTER, 0)].value = 0
-                self.od[(c.OD_ERROR_CODE, 0)].value = 0
-                self._pending_emcy_reset = True
-        elif s == S.QUICK_STOP_ACTIVE:
-            self.state = S.SWITCH_ON_DISABLED          # 0x605A = 2: ramp (one SYNC) then disable
-        elif cw & 0x82 == 0x00:                        # disable voltage
-            self.state = S.SWITCH_ON_DISABLED
-        elif cw & 0x86 == 0x02:                        # quick stop
-            self.state = S.QUICK_STOP_ACTIVE if s == S.OPERATION_ENABLED else S.SWITCH_ON_DISABLED
-        elif cw & 0x87 == 0x06:                        # shutdown
-            self.state = S.READY_TO_SWITCH_ON if s != S.NOT_READY_TO_SWITCH_ON else s
-        elif cw & 0x8F == 0x07:                        # switch on / disable operation
-            if s in (S.READY_TO_SWITCH_ON, S.OPERATION_ENABLED):
-                self.state = S.SWITCHED_ON
-        elif cw & 0x8F == 0x0F:                        # enable operation
-            if s == S.READY_TO_SWITCH_ON:
-                self.state = S.SWITCHED_ON
-            elif s == S.SWITCHED_ON:
-                mode = self.od[(c.OD_MODES_OF_OPERATION, 0)].value
-                self.state = S.OPERATION_ENABLED if mode == c.MODE_CST else s
-        self.od[(c.OD_MODES_DISPLAY, 0)].value = self.od[(c.OD_MODES_OF_OPERATION, 0)].value
+        if self.state == State.FAULT and s != State.FAULT:
+            od[(c.OD_ERROR_REGISTER, 0)].value = 0
+            od[(c.OD_ERROR_CODE, 0)].value = 0
+            self._pending_emcy_reset = True
+        self.state = s
+        od[(c.OD_MODES_DISPLAY, 0)].value = od[(c.OD_MODES_OF_OPERATION, 0)].value
 
     def fault(self, code: int, register: int = ERR_REG_GENERIC, vendor: bytes = b"") -> list[tuple[int, bytes]]:
         """Enter Fault Reaction Active (torque ramps to zero) and send the EMCY."""
@@ -319,20 +258,15 @@ class SimNode:
         self.od[(c.OD_TORQUE_ACTUAL, 0)].value = round(current * s.torque_constant / rated * 1000.0)
         return s.current_to_joint_torque(current)
 
-    def _statusword(self) -> int:
-        """0x6041 as the 402 state says now (also written to the object dictionary)."""
-        sw = c.STATUS_BITS[self.state] | c.SW_REMOTE
-        if self.state == State.OPERATION_ENABLED:
-            sw |= c.SW_FOLLOWING
-        self.od[(c.OD_STATUSWORD, 0)].value = sw
-        return sw
+    def sample(self, q_true: float, v_meas: float) -> None:
+        """The encoder into 0x6064 (counts of the true angle) and the drive's velocity into 0x606C (counts/s)."""
+        self.od[(c.OD_POSITION_ACTUAL, 0)].value = self.scaling.rad_to_counts(q_true)
+        self.od[(c.OD_VELOCITY_ACTUAL, 0)].value = self.scaling.rad_per_s_to_counts_per_s(v_meas)
 
     def tpdo_frames(self, q_true: float, v_meas: float) -> list[tuple[int, bytes]]:
         """SYNC: sample (0x6041, 0x6064 from the true angle, 0x606C from the drive's velocity), pack the synchronous TPDOs."""
         od = self.od
-        self._statusword()
-        od[(c.OD_POSITION_ACTUAL, 0)].value = self.scaling.rad_to_counts(q_true)
-        od[(c.OD_VELOCITY_ACTUAL, 0)].value = self.scaling.rad_per_s_to_counts_per_s(v_meas)
+        self.sample(q_true, v_meas)
         if self.nmt != NmtState.OPERATIONAL or self.silent:
             return []
         return [(cob, st.pack(*[od[k].value for k in keys])) for cob, st, keys in self.tpdos]
@@ -346,7 +280,6 @@ class SimNode:
         self.next_event_s = None
         if not self.event_tpdos or self.nmt != NmtState.OPERATIONAL or self.silent:
             return []
-        self._statusword()
         od, out = self.od, []
         for cob, st, keys, inhibit in self.event_tpdos:
             payload = st.pack(*[od[k].value for k in keys])

@@ -1,0 +1,192 @@
+"""The simulated drive answers a CANopen master that is not ours: one object dictionary, SDO and PDO alike.
+
+The master here is tests/helpers/raw_master.py (python-can frames and CiA 301/402 literals) or
+canopen's own BaseNode402; the statusword is decoded with tests/wire/cia_decoder.py (Table 30),
+never with the project's drivers. The drive runs in a thread (tests/helpers/drive_rig.py) on the
+built-in ``localcan`` bus. Frames on one channel are handled in arrival order, so an SDO sent
+after n SYNCs is answered after those n SYNCs: no wall-clock waits, only bounded ones.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import can
+import pytest
+
+from tests.helpers.drive_rig import REPO, ThreadSim, make_config, unique_channels
+from tests.helpers.raw_master import RawMaster, SdoAbort
+from tests.wire.cia_decoder import statusword
+
+NODE = 1                      # joint 0, on can0
+CST = 10                      # 0x6060: cyclic synchronous torque, the mode the drive has
+SHUTDOWN, SWITCH_ON, ENABLE, DISABLE_VOLTAGE, QUICK_STOP = 0x06, 0x07, 0x0F, 0x00, 0x02
+ENGAGE_SYNCS = 30             # bus.brake.engage_s 0.03 s at h = 1 ms
+RELEASE_SYNCS = 60            # bus.brake.release_s 0.06 s
+# SDO object sizes (bytes) and signedness
+U16, I8, I16, I32 = (2, False), (1, True), (2, True), (4, True)
+
+
+@pytest.fixture
+def rig():
+    chans = unique_channels("localcan")
+    cfg = make_config("localcan", chans)
+    assert cfg.h == 0.001 and list(cfg.bus.brake.engage_s) == [0.03] * 6
+    assert list(cfg.bus.brake.release_s) == [0.06] * 6
+    sim = ThreadSim(cfg)
+    bus = can.Bus(interface="localcan", channel=chans[0])
+    yield RawMaster(bus), chans[0]
+    bus.shutdown()
+    sim.stop()
+
+
+def read(m: RawMaster, index: int, kind=U16, node: int = NODE) -> int:
+    return m.upload(node, index, 0, signed=kind[1])
+
+
+def write(m: RawMaster, index: int, value: int, kind=U16, node: int = NODE) -> None:
+    m.download(node, index, 0, value, kind[0])
+
+
+def state(m: RawMaster, node: int = NODE) -> str | None:
+    return statusword(read(m, 0x6041, node=node))
+
+
+def test_statusword_after_boot_and_in_every_nmt_state(rig):
+    m, _ = rig
+    for node in (1, 2, 3):                                  # pre-operational after boot
+        sw = read(m, 0x6041, node=node)
+        assert sw & 0x004F == 0x0040 and sw & 0x0200, f"node {node}: 0x{sw:04X}"
+        assert statusword(sw) == "Switch on disabled"
+    write(m, 0x6040, SHUTDOWN)
+    assert state(m) == "Ready to switch on"
+    m.nmt(0x02, NODE)                                       # stopped: no SDO at all
+    m.seen.clear()
+    m.send(0x600 + NODE, bytes([0x40, 0x41, 0x60, 0, 0, 0, 0, 0]))
+    m.drain()
+    assert not [f for f in m.seen if f.arbitration_id == 0x580 + NODE]
+    m.nmt(0x80, NODE)                                       # back to pre-operational: the state kept
+    assert state(m) == "Ready to switch on"
+    m.nmt(0x01, NODE)                                       # operational: TPDO1 (0x6041, event) on start
+    tpdo = m.wait_for(0x180 + NODE)
+    assert struct.unpack("<H", tpdo.data)[0] == read(m, 0x6041)
+    assert state(m) == "Ready to switch on"
+    m.nmt(0x81, NODE)                                       # reset node: boot-up, then Switch on disabled
+    assert bytes(m.wait_for(0x700 + NODE).data) == b"\x00"
+    assert state(m) == "Switch on disabled"
+
+
+def test_sdo_controlword_walks_the_power_state_machine_without_sync(rig):
+    m, _ = rig
+    write(m, 0x6040, SHUTDOWN)
+    assert state(m) == "Ready to switch on"
+    write(m, 0x6040, SWITCH_ON)
+    assert state(m) == "Switched on"
+    write(m, 0x6040, ENABLE)
+    assert state(m) == "Switched on"                        # no mode of operation yet: stays
+    write(m, 0x6060, CST, I8)
+    assert read(m, 0x6061, I8) == CST                       # display follows at once, no SYNC
+    write(m, 0x6040, ENABLE)
+    sw = read(m, 0x6041)
+    assert statusword(sw) == "Operation enabled" and sw & 0x006F == 0x0027
+    assert read(m, 0x6040) == ENABLE
+    with pytest.raises(SdoAbort) as e:                      # CSP: a mode this drive does not have
+        write(m, 0x6060, 8, I8)
+    assert e.value.code == 0x06090030
+    assert read(m, 0x6061, I8) == CST
+    write(m, 0x6040, DISABLE_VOLTAGE)                       # the brake never opened (no time passed)
+    assert state(m) == "Switch on disabled"
+    write(m, 0x6060, 0, I8)
+    assert read(m, 0x6061, I8) == 0
+
+
+def test_sdo_disable_waits_for_the_brake_counted_in_syncs(rig):
+    m, _ = rig
+    write(m, 0x6060, CST, I8)
+    for cw in (SHUTDOWN, SWITCH_ON, ENABLE):
+        write(m, 0x6040, cw)
+    for _ in range(RELEASE_SYNCS + 5):                      # the brake opens
+        m.sync()
+    write(m, 0x6040, DISABLE_VOLTAGE)
+    assert state(m) == "Operation enabled"                  # torque on until the brake holds
+    for _ in range(ENGAGE_SYNCS - 1):
+        m.sync()
+    assert state(m) == "Operation enabled"
+    m.sync()
+    assert state(m) == "Switch on disabled"
+
+
+def _map(m: RawMaster, comm: int, mapping: int, cob: int, entries: list[int], ttype: int) -> None:
+    """CiA 301 re-mapping: PDO invalid, count 0, entries, count, transmission type, PDO valid."""
+    m.download(NODE, comm, 1, 0x80000000 | cob, 4)
+    m.download(NODE, mapping, 0, 0, 1)
+    for i, e in enumerate(entries, 1):
+        m.download(NODE, mapping, i, e, 4)
+    m.download(NODE, mapping, 0, len(entries), 1)
+    m.download(NODE, comm, 2, ttype, 1)
+    m.download(NODE, comm, 1, cob, 4)
+
+
+def test_pdo_and_sdo_read_and_write_the_same_objects(rig):
+    m, _ = rig
+    with pytest.raises(SdoAbort) as e:                      # an RPDO may not write the statusword
+        _map(m, 0x1400, 0x1600, 0x200 + NODE, [0x60410010], 1)
+    assert e.value.code == 0x06040041
+    _map(m, 0x1400, 0x1600, 0x200 + NODE, [0x60400010, 0x60710010], 1)      # RPDO1: cw, target torque
+    _map(m, 0x1800, 0x1A00, 0x180 + NODE, [0x60640020, 0x606C0020], 1)      # TPDO1: position, velocity
+    _map(m, 0x1801, 0x1A01, 0x280 + NODE, [0x60410010, 0x60610008], 255)    # TPDO2: sw, mode display
+    write(m, 0x6060, CST, I8)
+    m.nmt(0x01, NODE)
+    sw, mode = struct.unpack("<Hb", m.wait_for(0x280 + NODE).data)
+    assert (sw, mode) == (read(m, 0x6041), read(m, 0x6061, I8)) and statusword(sw) == "Switch on disabled"
+    for cw, name in ((SHUTDOWN, "Ready to switch on"), (SWITCH_ON, "Switched on"), (ENABLE, "Operation enabled")):
+        m.send(0x200 + NODE, struct.pack("<Hh", cw, 0))
+        m.sync()
+        assert statusword(struct.unpack("<Hb", m.wait_for(0x280 + NODE).data)[0]) == name
+        assert read(m, 0x6040) == cw and state(m) == name
+    m.send(0x200 + NODE, struct.pack("<Hh", ENABLE, 100))
+    m.sync()
+    pos, vel = struct.unpack("<ii", m.wait_for(0x180 + NODE).data)
+    assert read(m, 0x6071, I16) == 100
+    # 100 ‰ of 0.5 N·m rated is 0.4545 A at 0.11 N·m/A (under the 20 A limit): 100 ‰ actual
+    assert read(m, 0x6077, I16) == 100
+    assert (read(m, 0x6064, I32), read(m, 0x606C, I32)) == (pos, vel)
+    write(m, 0x6071, -50, I16)                              # a setpoint by SDO: applied at the next SYNC
+    assert read(m, 0x6077, I16) == 100
+    m.sync()
+    pos, vel = struct.unpack("<ii", m.wait_for(0x180 + NODE).data)
+    assert read(m, 0x6077, I16) == -50
+    assert (read(m, 0x6064, I32), read(m, 0x606C, I32)) == (pos, vel)
+    write(m, 0x6040, QUICK_STOP)                            # a controlword by SDO, in operational
+    assert statusword(struct.unpack("<Hb", m.wait_for(0x280 + NODE).data)[0]) == "Quick stop active"
+    assert state(m) == "Quick stop active"
+    write(m, 0x6040, QUICK_STOP)                            # the stop ramp ends at a SYNC, not an SDO
+    assert state(m) == "Quick stop active"
+    m.sync()
+    assert statusword(struct.unpack("<Hb", m.wait_for(0x280 + NODE).data)[0]) == "Switch on disabled"
+    assert read(m, 0x6077, I16) == 0
+
+
+def test_canopen_base_node_402_enables_over_sdo(rig):
+    canopen = pytest.importorskip("canopen")
+    from canopen.profiles.p402 import BaseNode402
+
+    m, channel = rig
+    m.bus.shutdown()                                        # canopen brings its own bus and notifier
+    net = canopen.Network()
+    net.connect(interface="localcan", channel=channel)
+    try:
+        node = BaseNode402(NODE, str(REPO / "stoftsmc_drivers" / "eds" / "stoftsmc-simdrive.eds"))
+        net.add_node(node)
+        node.sdo.RESPONSE_TIMEOUT = 30.0                    # a loaded host
+        node.TIMEOUT_SWITCH_STATE_FINAL = node.TIMEOUT_SWITCH_STATE_SINGLE = 30.0
+        assert node.state == "SWITCH ON DISABLED"
+        node.sdo[0x6060].raw = CST
+        assert node.sdo[0x6061].raw == CST
+        node.state = "OPERATION ENABLED"
+        assert node.state == "OPERATION ENABLED"
+        assert node.sdo[0x6041].raw & 0x006F == 0x0027
+        node.state = "SWITCH ON DISABLED"
+        assert node.sdo[0x6041].raw & 0x004F == 0x0040
+    finally:
+        net.disconnect()
