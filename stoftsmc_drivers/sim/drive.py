@@ -154,6 +154,8 @@ class SimDrive:
             assert self.bus_cfg is not None                 # __init__ refuses a config without one
             buses = open_buses(self.bus_cfg)
         self.buses = buses
+        for j, n in enumerate(self.nodes):      # power-on: 0x6064 reads the arm (at rest, brakes closed)
+            n.sample(float(self.plant.q[j]), 0.0)
         for name, nodes in self.by_channel.items():
             for n in nodes.values():
                 self._send(name, n.bootup())
