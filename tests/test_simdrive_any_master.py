@@ -9,6 +9,7 @@ after n SYNCs is answered after those n SYNCs: no wall-clock waits, only bounded
 
 from __future__ import annotations
 
+import math
 import struct
 
 import can
@@ -190,3 +191,16 @@ def test_canopen_base_node_402_enables_over_sdo(rig):
         assert node.sdo[0x6041].raw & 0x004F == 0x0040
     finally:
         net.disconnect()
+
+
+def test_position_actual_reads_the_arm_before_any_sync_and_through_a_reset(rig):
+    m, _ = rig
+    # node 2 is joint 1, at -1.2 rad (config/ur5.yaml robot.initial_position); 2^19 counts per turn,
+    # direction +1, offset 0: round(-1.2 · 524288 / 2π) = round(-100131.63)
+    expected = round(-1.2 * 524288 / (2 * math.pi))
+    assert expected == -100132
+    assert read(m, 0x6064, I32, node=2) == expected
+    assert read(m, 0x606C, I32, node=2) == 0                # at rest, brakes closed
+    m.nmt(0x81, 2)                                          # reset node: the encoder still reads the arm
+    m.wait_for(0x700 + 2)
+    assert read(m, 0x6064, I32, node=2) == expected

@@ -44,6 +44,7 @@ if TYPE_CHECKING:
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
 ERR_REG_GENERIC, ERR_REG_CURRENT, ERR_REG_COMM = 0x01, 0x02, 0x10
+_SAMPLED = ((c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0))
 
 
 class SimNode:
@@ -77,7 +78,11 @@ class SimNode:
 
     # ------------------------------------------------------------------ resets
     def _reset_all(self) -> None:
+        old = getattr(self, "od", None)
         self.od = od_rules.default_od(self.node_id, self.cfg)
+        if old is not None:                  # the encoder reads the arm through an application reset
+            for key in _SAMPLED:
+                self.od[key].value = old[key].value
         self._server.reset()
         self._reset_runtime()
 
