@@ -204,3 +204,24 @@ def test_position_actual_reads_the_arm_before_any_sync_and_through_a_reset(rig):
     m.nmt(0x81, 2)                                          # reset node: the encoder still reads the arm
     m.wait_for(0x700 + 2)
     assert read(m, 0x6064, I32, node=2) == expected
+
+
+def test_fault_ends_at_a_sync_and_an_sdo_fault_reset_sends_its_emcy_at_once(rig):
+    m, _ = rig
+    m.download(NODE, 0x1016, 1, (0x7F << 16) | 50, 4)      # consume node 0x7F's heartbeat, 50 ms
+    write(m, 0x6060, CST, I8)
+    for cw in (SHUTDOWN, SWITCH_ON, ENABLE):
+        write(m, 0x6040, cw)
+    m.send(0x700 + 0x7F, b"\x05")                           # one heartbeat, then none: lost after 50 ms
+    emcy = bytes(m.wait_for(0x080 + NODE).data)
+    assert int.from_bytes(emcy[0:2], "little") == 0x8130 and emcy[2] & 0x10   # heartbeat, communication
+    assert state(m) == "Fault reaction active"              # 0x6007 = 1: fault; the reaction ends at a SYNC
+    write(m, 0x6040, ENABLE)
+    assert state(m) == "Fault reaction active"
+    m.sync()
+    assert state(m) == "Fault"
+    m.seen.clear()
+    write(m, 0x6040, 0x80)                                  # fault reset (bit 7's edge) by SDO
+    emcy = bytes(m.wait_for(0x080 + NODE).data)
+    assert emcy[0:3] == b"\x00\x00\x00"                     # error cleared, register 0
+    assert state(m) == "Switch on disabled"
