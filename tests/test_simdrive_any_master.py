@@ -225,3 +225,19 @@ def test_fault_ends_at_a_sync_and_an_sdo_fault_reset_sends_its_emcy_at_once(rig)
     emcy = bytes(m.wait_for(0x080 + NODE).data)
     assert emcy[0:3] == b"\x00\x00\x00"                     # error cleared, register 0
     assert state(m) == "Switch on disabled"
+
+
+def test_event_driven_rpdo_of_the_default_mapping_moves_the_state_machine_without_sync(rig):
+    m, _ = rig
+    # the EDS defaults: RPDO1 0x200+n maps 0x6040 (type 255), TPDO1 0x180+n maps 0x6041 (type 255)
+    write(m, 0x6060, CST, I8)
+    m.nmt(0x01, NODE)
+    assert statusword(struct.unpack("<H", m.wait_for(0x180 + NODE).data)[0]) == "Switch on disabled"
+    for cw, name in ((SHUTDOWN, "Ready to switch on"), (SWITCH_ON, "Switched on"), (ENABLE, "Operation enabled")):
+        m.send(0x200 + NODE, struct.pack("<H", cw))
+        assert statusword(struct.unpack("<H", m.wait_for(0x180 + NODE).data)[0]) == name
+        assert read(m, 0x6040) == cw and state(m) == name
+    m.send(0x200 + NODE, b"\x06")                           # one byte short: EMCY 0x8210, nothing applied
+    emcy = bytes(m.wait_for(0x080 + NODE).data)
+    assert int.from_bytes(emcy[0:2], "little") == 0x8210
+    assert state(m) == "Operation enabled"

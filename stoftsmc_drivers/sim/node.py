@@ -1,32 +1,28 @@
-"""One simulated CiA 402 drive: object dictionary, SDO server, NMT, PDO mapping, power state machine.
+"""One simulated CiA 402 drive: object dictionary, SDO server, NMT, PDOs, power state machine, heartbeat.
 
-Pure logic, no bus: every handler takes a frame's payload and returns the
-frames to send as ``(cob_id, bytes)``. :mod:`stoftsmc_drivers.sim.drive` owns the buses,
-the clock and the plant. What a real drive would refuse is refused the way a
-drive does (SDO abort, EMCY, silently ignored) and counted in ``rejected``.
+Pure logic, no bus: every handler takes a frame's payload and returns the frames to send as
+``(cob_id, bytes)``; :mod:`stoftsmc_drivers.sim.drive` owns the buses, the clock and the plant.
+What a real drive would refuse is refused the way a drive does (SDO abort, EMCY, silently
+ignored) and counted in ``rejected``.
 
-The object dictionary comes from ``drivers/eds/stoftsmc-simdrive.eds`` and the SDO server is
-canopen's (expedited and segmented transfers; :mod:`stoftsmc_drivers.cia402.eds`), so the master's SDO
-client and this server share no code of this project. SDO and PDOs address the same
-objects (:mod:`.od_rules` says what a write may be): 0x6041 is right in every NMT
-state, 0x6061 follows an SDO write of 0x6060 at once, 0x6064/0x606C hold the last
-sample (taken at every SYNC, and at power-on). Modelled: synchronous
-PDOs (transmission type 0-240, applied/sent on every SYNC); event-driven TPDOs
-(types 254/255): sent when the packed value of their mapped objects changes
-(0x6041 follows the 402 state at once, so a fault between SYNCs is an event too), never twice within the inhibit time
-(0x1800+k:03, 100 µs units; a change inside it goes out when it expires), and
-once on entering NMT Operational; transmission types 241-253 (reserved, RTR-only)
-are refused (abort 0x06090030), as is an inhibit-time write while the PDO is
-valid; PDO re-mapping only in NMT pre-operational with the PDO disabled (an RPDO
-maps writable objects only); the 402 state machine (:mod:`.power`), one transition
-per SYNC and one per SDO write of the controlword, quick stop and fault reaction
-completing in one SYNC;
+The dictionary comes from ``drivers/eds/stoftsmc-simdrive.eds``, the SDO server is canopen's
+(:mod:`.od_server`), so the master's SDO client and this server share no code of this project;
+what a write may be is :mod:`.od_rules`. SDO and PDOs address the same objects: 0x6041 follows
+the 402 state at once (right in every NMT state), 0x6061 follows a written 0x6060 at once,
+0x6064/0x606C hold the last sample (every SYNC, and power-on). Modelled: synchronous PDOs
+(types 0-240, applied/sent on every SYNC); event-driven RPDOs (254/255, in effect on
+reception; a setpoint still acts from the next SYNC); event-driven TPDOs (254/255) sent when
+the packed value of their mapped objects changes, never twice within the inhibit time
+(0x1800+k:03, 100 µs units; a change inside it goes out when it expires), and once on entering
+NMT Operational; types 241-253 (RTR-only) refused (abort 0x06090030), as is an inhibit-time
+write while the PDO is valid; re-mapping only in NMT pre-operational with the PDO disabled, an
+RPDO mapping writable objects only; the 402 state machine (:mod:`.power`), one transition per
+SYNC and per controlword written between SYNCs, quick stop and fault reaction ending at a SYNC;
 heartbeat producer (0x1017) and one consumer (0x1016:1).
 """
 
 from __future__ import annotations
 
-import struct
 from collections import Counter
 from typing import TYPE_CHECKING
 
@@ -37,17 +33,19 @@ from ..cia402.frames import NmtCommand, NmtState, State
 from ..units import JointScaling
 from . import od_rules, od_server, power
 from .od_server import Obj
+from .services import EMCY_HEARTBEAT, ERR_REG_COMM, ERR_REG_CURRENT, ERR_REG_GENERIC, Services
 
 if TYPE_CHECKING:
     from .brake import DriveBrake
 
-EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
-ERR_REG_GENERIC, ERR_REG_CURRENT, ERR_REG_COMM = 0x01, 0x02, 0x10
 _SAMPLED = ((c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0))
 
 
-class SimNode:
+__all__ = ["EMCY_HEARTBEAT", "ERR_REG_COMM", "ERR_REG_CURRENT", "ERR_REG_GENERIC", "SimNode"]
+
+
+class SimNode(Services):
     """One drive; ``joint`` is its index in the config, ``scaling`` its units."""
 
     # bumped when any drive's PDO tables are compiled (a reset compiles too) or an SDO writes
@@ -107,30 +105,12 @@ class SimNode:
 
     # ------------------------------------------------------------------ PDO mapping
     def _compile(self) -> None:
-        """Precompile the enabled PDOs: synchronous RPDOs cob_id -> (Struct, [(index, sub)]),
-        synchronous TPDOs [(cob_id, Struct, keys)], event-driven TPDOs [(cob_id, Struct, keys, inhibit s)]."""
+        """Precompile the enabled PDOs (:func:`.od_rules.compile_pdos`)."""
         SimNode.generation += 1
-        self.rpdos: dict[int, tuple[struct.Struct, list[tuple[int, int]]]] = {}
-        self.tpdos: list[tuple[int, struct.Struct, list[tuple[int, int]]]] = []
-        self.event_tpdos: list[tuple[int, struct.Struct, list[tuple[int, int]], float]] = []
-        self._ev_last: dict[int, tuple[bytes | None, float]] = {}   # cob -> (payload sent, when)
+        self.rpdos, self.event_rpdos, self.tpdos, self.event_tpdos = od_rules.compile_pdos(self.od)
+        # cob -> (payload sent, when)
+        self._ev_last: dict[int, tuple[bytes | None, float]] = {e[0]: (None, float("-inf")) for e in self.event_tpdos}
         self.next_event_s: float | None = None      # a change held back by the inhibit time is due then
-        for k in range(4):
-            for comm, mp, rx in ((c.OD_RPDO_COMM + k, c.OD_RPDO_MAP + k, True), (c.OD_TPDO_COMM + k, c.OD_TPDO_MAP + k, False)):
-                cob = self.od[(comm, 1)].value
-                ttype = self.od[(comm, 2)].value
-                if cob & c.COB_ID_INVALID or (ttype > 240 and rx):
-                    continue
-                keys = od_rules.pdo_map(self.od, mp) or []
-                st = struct.Struct("<" + "".join(self.od[x].fmt for x in keys))
-                if rx:
-                    self.rpdos[cob & 0x7FF] = (st, keys)
-                elif ttype <= 240:
-                    self.tpdos.append((cob & 0x7FF, st, keys))
-                elif keys:
-                    inhibit = self.od[(comm, 3)].value * c.TPDO_INHIBIT_UNIT_S
-                    self.event_tpdos.append((cob & 0x7FF, st, keys, inhibit))
-                    self._ev_last[cob & 0x7FF] = (None, float("-inf"))
 
     # ------------------------------------------------------------------ NMT (CiA 301 §7.2.8.3.1)
     def on_nmt(self, cmd: int, now_s: float = 0.0) -> list[tuple[int, bytes]]:
@@ -149,12 +129,6 @@ class SimNode:
         else:
             self.rejected["nmt command"] += 1
         return []
-
-    def bootup(self) -> list[tuple[int, bytes]]:
-        return self._out(c.HEARTBEAT_BASE, bytes([NmtState.BOOTUP]))
-
-    def _out(self, base: int, data: bytes) -> list[tuple[int, bytes]]:
-        return [] if self.silent else [(base + self.node_id, data)]
 
     # ------------------------------------------------------------------ SDO server (CiA 301 §7.2.4.3)
     def on_sdo(self, data: bytes) -> list[tuple[int, bytes]]:
@@ -178,33 +152,50 @@ class SimNode:
         err = od_rules.check_write(self.od, self.nmt, index, sub, obj, value)
         if err:
             return err
-        obj.value = value
         SimNode.generation += 1
         if 0x1400 <= index <= 0x1BFF:
+            obj.value = value
             self._compile()
-        elif index == c.OD_CONTROLWORD and self.state not in power.TIMED:
+        else:
+            self._write((index, sub), obj, value)
+        return 0
+
+    def _write(self, key: tuple[int, int], obj: Obj, value: int) -> None:
+        """An object written between SYNCs (SDO, event-driven RPDO): a controlword is evaluated at once,
+        a mode of operation shows in 0x6061 at once."""
+        obj.value = value
+        if key == (c.OD_CONTROLWORD, 0) and self.state not in power.TIMED:
             prev = self.state
             self._step_402(value)
             if self.brake is not None:                  # no time passes: the brake's delays run on SYNCs
                 self.state = self.brake.step(prev, self.state, elapsed=0)
-        elif index == c.OD_MODES_OF_OPERATION:
+        elif key == (c.OD_MODES_OF_OPERATION, 0):
             self.od[(c.OD_MODES_DISPLAY, 0)].value = value
-        return 0
 
     # ------------------------------------------------------------------ PDOs
     def on_rpdo(self, cob_id: int, data: bytes) -> list[tuple[int, bytes]]:
-        """Latch a synchronous RPDO for the next SYNC; wrong length -> EMCY 0x8210 (CiA 301)."""
+        """Latch a synchronous RPDO for the next SYNC, apply an event-driven one (254/255) now; wrong
+        length -> EMCY 0x8210 (CiA 301)."""
         if self.nmt != NmtState.OPERATIONAL:
             self.rejected["rpdo not operational"] += 1
             return []
-        pdo = self.rpdos.get(cob_id)
+        pdo = self.rpdos.get(cob_id) or self.event_rpdos.get(cob_id)
         if pdo is None:
             self.rejected["rpdo disabled"] += 1
             return []
         if len(data) != pdo[0].size:
             self.rejected["rpdo length"] += 1
             return self._out(c.EMCY_BASE, emcy.encode(EMCY_PDO_LENGTH, ERR_REG_COMM))
-        self._rpdo_latch[cob_id] = bytes(data)
+        if cob_id in self.rpdos:
+            self._rpdo_latch[cob_id] = bytes(data)
+            return []
+        for key, val in zip(pdo[1], pdo[0].unpack(data)):      # event-driven: in effect on reception
+            obj = self.od[key]
+            if od_rules.check_write(self.od, self.nmt, key[0], key[1], obj, val):
+                self.rejected["rpdo value"] += 1             # a value an SDO would be refused: ignored
+            else:
+                self._write(key, obj, val)
+        SimNode.generation += 1
         return []
 
     def apply_sync(self, now_s: float) -> list[tuple[int, bytes]]:
@@ -234,20 +225,6 @@ class SimNode:
             self._pending_emcy_reset = True
         self.state = s
         od[(c.OD_MODES_DISPLAY, 0)].value = od[(c.OD_MODES_OF_OPERATION, 0)].value
-
-    def fault(self, code: int, register: int = ERR_REG_GENERIC, vendor: bytes = b"") -> list[tuple[int, bytes]]:
-        """Enter Fault Reaction Active (torque ramps to zero) and send the EMCY."""
-        self.state = State.FAULT_REACTION_ACTIVE
-        self.od[(c.OD_ERROR_REGISTER, 0)].value = register
-        self.od[(c.OD_ERROR_CODE, 0)].value = code
-        return self._out(c.EMCY_BASE, emcy.encode(code, register, vendor))
-
-    def pending_emcy_reset(self) -> list[tuple[int, bytes]]:
-        """CiA 301: an EMCY with code 0x0000 when the error is cleared."""
-        if self._pending_emcy_reset:
-            self._pending_emcy_reset = False
-            return self._out(c.EMCY_BASE, emcy.encode(0x0000, 0))
-        return []
 
     def joint_torque(self) -> float:
         """N·m at the joint this drive applies until the next SYNC (0 unless Operation Enabled)."""
@@ -300,26 +277,3 @@ class SimNode:
             self._ev_last[cob] = (payload, now_s)
             out.append((cob, payload))
         return out
-
-    # ------------------------------------------------------------------ heartbeat (CiA 301 §7.2.8.3.2)
-    def on_master_heartbeat(self, node: int, now_s: float) -> None:
-        if node == (self.od[(c.OD_HEARTBEAT_CONSUMER, 1)].value >> 16) & 0x7F:
-            self._master_seen_s = now_s
-
-    def check_consumer(self, now_s: float) -> list[tuple[int, bytes]]:
-        """Heartbeat loss: monitoring starts at the first heartbeat; on timeout 0x6007 decides."""
-        ms = self.od[(c.OD_HEARTBEAT_CONSUMER, 1)].value & 0xFFFF
-        if not ms or self._master_seen_s is None or now_s - self._master_seen_s <= ms / 1000.0:
-            return []
-        self._master_seen_s = None     # one event per loss
-        if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE) and \
-                self.od[(c.OD_ABORT_CONNECTION, 0)].value != 0:
-            return self.fault(EMCY_HEARTBEAT, ERR_REG_COMM)
-        return self._out(c.EMCY_BASE, emcy.encode(EMCY_HEARTBEAT, ERR_REG_COMM))
-
-    def heartbeat(self, now_s: float) -> list[tuple[int, bytes]]:
-        ms = self.od[(c.OD_HEARTBEAT_PRODUCER, 0)].value
-        if not ms or now_s < self._hb_next_s:
-            return []
-        self._hb_next_s = now_s + ms / 1000.0
-        return self._out(c.HEARTBEAT_BASE, bytes([self.nmt]))

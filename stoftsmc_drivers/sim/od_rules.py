@@ -19,6 +19,8 @@ from . import od_server
 from .od_server import Obj
 
 OD = dict[tuple[int, int], Obj]
+Key = tuple[int, int]
+Pdo = tuple[struct.Struct, list[Key]]
 # 0x1400/0x1800 sub2 values this drive supports: synchronous 0-240, event-driven 254/255.
 _TRANSMISSION_TYPES = (*range(241), c.TRANSMISSION_EVENT_VENDOR, c.TRANSMISSION_EVENT_PROFILE)
 # What the EDS format cannot state: the modes this drive has, the transmission types it supports.
@@ -98,3 +100,30 @@ def check_write(od: OD, nmt: NmtState, index: int, sub: int, obj: Obj, value: in
     elif sub == 3 and cob_valid:
         return ABORT_RANGE             # CiA 301: inhibit time only while the PDO does not exist
     return 0
+
+
+def compile_pdos(od: OD) -> tuple[dict[int, Pdo], dict[int, Pdo], list[tuple[int, struct.Struct, list[Key]]],
+                                  list[tuple[int, struct.Struct, list[Key], float]]]:
+    """The enabled PDOs: synchronous RPDOs and event-driven RPDOs (254/255: applied on reception)
+    ``{cob_id: (Struct, keys)}``, synchronous TPDOs ``[(cob_id, Struct, keys)]``, event-driven TPDOs
+    ``[(cob_id, Struct, keys, inhibit s)]``."""
+    rpdos: dict[int, Pdo] = {}
+    event_rpdos: dict[int, Pdo] = {}
+    tpdos: list[tuple[int, struct.Struct, list[Key]]] = []
+    event_tpdos: list[tuple[int, struct.Struct, list[Key], float]] = []
+    for k in range(4):
+        for comm, mp, rx in ((c.OD_RPDO_COMM + k, c.OD_RPDO_MAP + k, True),
+                             (c.OD_TPDO_COMM + k, c.OD_TPDO_MAP + k, False)):
+            cob = od[(comm, 1)].value
+            ttype = od[(comm, 2)].value
+            if cob & c.COB_ID_INVALID:
+                continue
+            keys = pdo_map(od, mp) or []
+            st = struct.Struct("<" + "".join(od[x].fmt for x in keys))
+            if rx:
+                (rpdos if ttype <= 240 else event_rpdos)[cob & 0x7FF] = (st, keys)
+            elif ttype <= 240:
+                tpdos.append((cob & 0x7FF, st, keys))
+            elif keys:
+                event_tpdos.append((cob & 0x7FF, st, keys, od[(comm, 3)].value * c.TPDO_INHIBIT_UNIT_S))
+    return rpdos, event_rpdos, tpdos, event_tpdos
