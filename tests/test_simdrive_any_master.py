@@ -136,6 +136,7 @@ def test_pdo_and_sdo_read_and_write_the_same_objects(rig):
     _map(m, 0x1400, 0x1600, 0x200 + NODE, [0x60400010, 0x60710010], 1)      # RPDO1: cw, target torque
     _map(m, 0x1800, 0x1A00, 0x180 + NODE, [0x60640020, 0x606C0020], 1)      # TPDO1: position, velocity
     _map(m, 0x1801, 0x1A01, 0x280 + NODE, [0x60410010, 0x60610008], 255)    # TPDO2: sw, mode display
+    _map(m, 0x1802, 0x1A02, 0x380 + NODE, [0x60400010, 0x60710010, 0x60770010], 1)  # TPDO3: cw, target, actual
     write(m, 0x6060, CST, I8)
     m.nmt(0x01, NODE)
     sw, mode = struct.unpack("<Hb", m.wait_for(0x280 + NODE).data)
@@ -148,6 +149,7 @@ def test_pdo_and_sdo_read_and_write_the_same_objects(rig):
     m.send(0x200 + NODE, struct.pack("<Hh", ENABLE, 100))
     m.sync()
     pos, vel = struct.unpack("<ii", m.wait_for(0x180 + NODE).data)
+    assert struct.unpack("<Hhh", m.wait_for(0x380 + NODE).data) == (ENABLE, 100, 100)
     assert read(m, 0x6071, I16) == 100
     # 100 ‰ of 0.5 N·m rated is 0.4545 A at 0.11 N·m/A (under the 20 A limit): 100 ‰ actual
     assert read(m, 0x6077, I16) == 100
@@ -156,6 +158,7 @@ def test_pdo_and_sdo_read_and_write_the_same_objects(rig):
     assert read(m, 0x6077, I16) == 100
     m.sync()
     pos, vel = struct.unpack("<ii", m.wait_for(0x180 + NODE).data)
+    assert struct.unpack("<Hhh", m.wait_for(0x380 + NODE).data) == (ENABLE, -50, -50)
     assert read(m, 0x6077, I16) == -50
     assert (read(m, 0x6064, I32), read(m, 0x606C, I32)) == (pos, vel)
     write(m, 0x6040, QUICK_STOP)                            # a controlword by SDO, in operational
