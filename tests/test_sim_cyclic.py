@@ -129,7 +129,9 @@ def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch):
     rng = np.random.default_rng(3)
     for k in range(300):                                  # brakes open after release_s, then the cyclic path
         p.tick(rng.integers(-400, 400, 6).tolist(), skip=(2,) if k % 37 == 5 else ())
+    before = len(calls)
     p.tick([30000, -30000, 0, 5000, -5000, 1], periods=3)     # a counter gap; torques at the limits
+    assert calls[before:] == [True]                        # inside the SYNC window: the cyclic path too
     for _ in range(20):
         p.tick([100] * 6)
     p.tick([0] * 6, cw=c.Cw.SWITCH_ON)              # leaves Operation Enabled (brakes close first)

@@ -356,8 +356,10 @@ class SimDrive:
         self._ahead = False
         # every drive in its steady cyclic state: the SYNC in compiled kernels (.cyclic), same bits
         cyc = self._cyclic
-        fast = (gap == 1 and not self._twins and not self._injected(k) and cyc.steady(now, self.tick >= 0)
-                and cyc.apply())
+        # A SYNC after a gap (the master skipped ticks) takes it too unless a drive finds its SYNC lost:
+        # on the per-drive path the answer came late, the next tick overran, and the gaps went on.
+        fast = ((gap == 1 or not self._sync_lost(gap)) and not self._twins and not self._injected(k)
+                and cyc.steady(now, self.tick >= 0) and cyc.apply())
         if not fast:                                    # (the cyclic path wrote _tau)
             self._apply_sync(k, gap, now)
         if moving:                                      # the last period; this SYNC's setpoint latched
@@ -391,6 +393,10 @@ class SimDrive:
                 if lossy.error[self._channel_index[name]]:
                     frames.insert(0, (ERROR_FRAME_ID, ERROR_FRAME_DATA))   # a frame destroyed, then sent again
         self.tick = k
+
+    def _sync_lost(self, gap: int) -> bool:
+        """Some enabled drive finds a SYNC ``gap`` periods after the last one past its window."""
+        return any(n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap) for n in self.nodes)
 
     def _injected(self, k: int) -> bool:
         """Some fault injection acts at tick ``k``."""
