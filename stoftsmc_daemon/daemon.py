@@ -178,7 +178,7 @@ class Daemon:
         """[non-RT] Model, controller, compiled kernels, safety machine, log writer, real-time set-up,
         command port and live view, gc frozen, buses open, drives configured, the pose measured with
         power off (brakes closed)."""
-        cfg, rep = self.cfg, self.report
+        cfg = self.cfg
         self.model = model = RobotModel.of_robot(cfg.robot)
         self.ctrl = ctrl = Controller.from_config(cfg, model)
         warm_up_all()
@@ -192,14 +192,12 @@ class Daemon:
         self.logger = logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
         logger.start()
         # memory is locked later, after the warm-ups: the pages present then are the ones the loop runs
-        rep.warnings = setup_realtime(self.rt_priority, self.cpus, lock_memory=False)
+        for w in setup_realtime(self.rt_priority, self.cpus, lock_memory=False):
+            self._warn_realtime(w)
         if self.cpu_latency_us is not None:
             self._pm_qos, w = hold_cpu_latency(self.cpu_latency_us)
             if w:
-                rep.warnings.append(w)
-        for w in rep.warnings:
-            log.warning("stoftsmc run: warning: %s", w)
-            logger.event("warning", "realtime", w, tick=0, t=0.0)
+                self._warn_realtime(w)
         # the port and the live view are imported only when configured: a plain run does not load them
         if self.control is not None or cfg.telemetry.foxglove is not None:
             from .port.view import LoopView
@@ -250,9 +248,7 @@ class Daemon:
         if self.lock_memory:     # after the last warm-up: the pages present are the ones the loop runs
             forget(START_UP_ONLY)
             for w in lock_touched():
-                self.report.warnings.append(w)
-                log.warning("stoftsmc run: warning: %s", w)
-                logger.event("warning", "realtime", w, tick=0, t=0.0)
+                self._warn_realtime(w)
         brakes = "brakes open" if self.signal_received is None else "brakes opening (signal)"
         logger.event("info", "state", f"RUN: drives enabled, {brakes}, measured pose {fmt(q0)} rad, "
                      f"reference {self._ref_label()}", tick=0, t=0.0,
@@ -275,6 +271,12 @@ class Daemon:
             k0 = self.report.last_tick + 1
             self._recover(k0)
             master.set_cyclic(True)
+
+    def _warn_realtime(self, text: str) -> None:
+        """A refused real-time step: into the report, on stderr and in the log (tick 0)."""
+        self.report.warnings.append(text)
+        log.warning("stoftsmc run: warning: %s", text)
+        self.logger.event("warning", "realtime", text, tick=0, t=0.0)
 
     def _ref_label(self) -> str:
         if self.case is not None:
