@@ -172,7 +172,7 @@ def test_pdo_and_sdo_read_and_write_the_same_objects(rig):
 
 
 def test_canopen_base_node_402_enables_over_sdo(rig):
-    canopen = pytest.importorskip("canopen")
+    import canopen  # a core dependency: no skip
     from canopen.profiles.p402 import BaseNode402
 
     m, channel = rig
