@@ -112,7 +112,7 @@ def test_tracking_case_i_one_record_per_tick(tmp_path):
     maxe = np.degrees(np.abs(c["e1"][sel])).max(axis=0)
     print(f"h = {E2E_H * 1e3:g} ms: {counts}; max |e1| per joint (deg) {np.round(maxe, 4)}; "
           f"stale-feedback ticks {int(((c['flags'] & FLAG_STALE_FEEDBACK) != 0).sum())}")
-    assert (maxe < TRACKING_BOUND_DEG).all(), f"tracking error {maxe} deg above {TRACKING_BOUND_DEG} deg"
+    assert (maxe < TRACKING_BOUND_DEG).all(), f"tracking error {maxe} deg above {TRACKING_BOUND_DEG} deg (per joint)"
     assert stop_tick >= round(duration / E2E_H) - 1
     assert "Table 2 metrics" in out and "MAXE" in out
     # the stop ramp ended at zero torque

@@ -244,3 +244,48 @@ def test_event_driven_rpdo_of_the_default_mapping_moves_the_state_machine_withou
     emcy = bytes(m.wait_for(0x080 + NODE).data)
     assert int.from_bytes(emcy[0:2], "little") == 0x8210
     assert state(m) == "Operation enabled"
+
+
+# 0x6007 abort connection option code (CiA 402 §6.5.2): the reaction to NMT Stopped entered or reset
+# communication while Operation Enabled; the state as read back in pre-operational, then after one SYNC
+ABORT_REACTIONS = {
+    0: ("Operation enabled", "Operation enabled"),              # no action
+    1: ("Fault reaction active", "Fault"),                      # fault signal
+    2: ("Operation enabled", "Operation enabled"),              # disable voltage: torque on until the brake holds
+    3: ("Quick stop active", "Switch on disabled"),             # quick stop (0x605A = 2: ramp, then disable)
+}
+
+
+@pytest.mark.parametrize("nmt", [0x02, 0x82], ids=["stop", "reset-communication"])
+@pytest.mark.parametrize("option", sorted(ABORT_REACTIONS))
+def test_losing_the_connection_while_enabled_takes_the_0x6007_reaction(rig, option, nmt):
+    m, _ = rig
+    write(m, 0x6007, option, I16)
+    write(m, 0x6060, CST, I8)
+    for cw in (SHUTDOWN, SWITCH_ON, ENABLE):
+        write(m, 0x6040, cw)
+    for _ in range(RELEASE_SYNCS + 5):                      # the brake opens
+        m.sync()
+    assert state(m) == "Operation enabled"
+    m.drain()
+    m.seen.clear()
+    m.nmt(nmt, NODE)
+    if nmt == 0x82:
+        assert bytes(m.wait_for(0x700 + NODE).data) == b"\x00"   # boot-up
+    m.drain()
+    emcys = [bytes(f.data) for f in m.seen if f.arbitration_id == 0x080 + NODE]
+    if option == 1 and nmt == 0x82:                         # communication generic, register bit 4
+        assert [(int.from_bytes(e[0:2], "little"), e[2]) for e in emcys] == [(0x8100, 0x10)]
+    else:                                                   # no EMCY in Stopped (CiA 301), none without a fault
+        assert emcys == []
+    m.nmt(0x80, NODE)                                       # pre-operational: SDO again
+    now, after_sync = ABORT_REACTIONS[option]
+    assert state(m) == now
+    assert read(m, 0x6007, I16) == option                   # an application object: kept through reset communication
+    m.sync()
+    assert state(m) == after_sync
+    if option == 2:                                         # the disable completes once the brake holds
+        assert read(m, 0x6040) == DISABLE_VOLTAGE
+        for _ in range(ENGAGE_SYNCS):
+            m.sync()
+        assert state(m) == "Switch on disabled"

@@ -33,7 +33,7 @@ from ..cia402.frames import NmtCommand, NmtState, State
 from ..units import JointScaling
 from . import od_rules, od_server, power
 from .od_server import Obj
-from .services import EMCY_HEARTBEAT, ERR_REG_COMM, ERR_REG_CURRENT, ERR_REG_GENERIC, Services
+from .services import EMCY_HEARTBEAT, EMCY_NMT, ERR_REG_COMM, ERR_REG_CURRENT, ERR_REG_GENERIC, Services
 
 if TYPE_CHECKING:
     from .brake import DriveBrake
@@ -121,11 +121,18 @@ class SimNode(Services):
                 return self.event_frames(now_s, force=True)   # the master gets a current statusword
         elif cmd == NmtCommand.STOP:
             self.nmt = NmtState.STOPPED
+            self.abort_connection(EMCY_NMT)      # an EMCY is not sent in Stopped
         elif cmd == NmtCommand.PRE_OPERATIONAL:
             self.nmt = NmtState.PRE_OPERATIONAL
-        elif cmd in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
-            self._reset_all() if cmd == NmtCommand.RESET_NODE else self._reset_communication()
+        elif cmd == NmtCommand.RESET_NODE:
+            self._reset_all()                    # the 402 state restarts in Switch on disabled
             return self._out(c.HEARTBEAT_BASE, bytes([NmtState.BOOTUP]))
+        elif cmd == NmtCommand.RESET_COMMUNICATION:
+            self._reset_communication()          # keeps the 402 state, so 0x6007 decides
+            out = self._out(c.HEARTBEAT_BASE, bytes([NmtState.BOOTUP]))
+            if self.abort_connection(EMCY_NMT):
+                out += self._out(c.EMCY_BASE, emcy.encode(EMCY_NMT, ERR_REG_COMM))
+            return out
         else:
             self.rejected["nmt command"] += 1
         return []

@@ -15,7 +15,10 @@ if TYPE_CHECKING:
     from .od_server import Obj
 
 EMCY_HEARTBEAT = 0x8130
+EMCY_NMT = 0x8100        # communication, generic: the master's NMT ended the connection
 ERR_REG_GENERIC, ERR_REG_CURRENT, ERR_REG_COMM = 0x01, 0x02, 0x10
+# 0x6007 abort connection option codes (CiA 402 §6.5.2)
+ABORT_NO_ACTION, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
 
 
 class Services:
@@ -35,6 +38,8 @@ class Services:
 
         @state.setter
         def state(self, s: State) -> None: ...
+
+        def _write(self, key: tuple[int, int], obj: Obj, value: int) -> None: ...
 
     def bootup(self) -> list[tuple[int, bytes]]:
         return self._out(c.HEARTBEAT_BASE, bytes([NmtState.BOOTUP]))
@@ -67,10 +72,31 @@ class Services:
         if not ms or self._master_seen_s is None or now_s - self._master_seen_s <= ms / 1000.0:
             return []
         self._master_seen_s = None     # one event per loss
-        if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE) and \
-                self.od[(c.OD_ABORT_CONNECTION, 0)].value != 0:
-            return self.fault(EMCY_HEARTBEAT, ERR_REG_COMM)
+        self.abort_connection(EMCY_HEARTBEAT)
+        if self.nmt == NmtState.STOPPED:
+            return []                  # CiA 301: no EMCY in Stopped
         return self._out(c.EMCY_BASE, emcy.encode(EMCY_HEARTBEAT, ERR_REG_COMM))
+
+    def abort_connection(self, code: int) -> bool:
+        """The reaction 0x6007 names to a lost connection (heartbeat loss, NMT Stopped entered, reset
+        communication) while the drive is enabled (CiA 402 §6.5.2): 1 fault (error code ``code``;
+        the caller sends the EMCY), 2 the disable voltage command (torque on until the brake holds),
+        3 the quick stop command; 0 nothing; a negative (manufacturer-specific) code is a fault here.
+        Returns True if the drive faulted."""
+        if self.state not in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
+            return False
+        option = self.od[(c.OD_ABORT_CONNECTION, 0)].value
+        if option in (ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP):
+            # executed as that command in 0x6040 (it reads back so): the brake's hold, the quick
+            # stop's ramp and the master's next controlword then work as for a written command
+            cw = c.Cw.DISABLE_VOLTAGE if option == ABORT_DISABLE_VOLTAGE else c.Cw.QUICK_STOP
+            key = (c.OD_CONTROLWORD, 0)
+            self._write(key, self.od[key], int(cw))
+            return False
+        if option == ABORT_NO_ACTION:
+            return False
+        self.fault(code, ERR_REG_COMM)
+        return True
 
     def heartbeat(self, now_s: float) -> list[tuple[int, bytes]]:
         ms = self.od[(c.OD_HEARTBEAT_PRODUCER, 0)].value

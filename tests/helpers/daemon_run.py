@@ -30,7 +30,10 @@ REPO = Path(__file__).resolve().parents[2]
 # the suite's daemon runs. At 2 ms the same exchange has its deadline's room. The paper's 1 ms is run by
 # `stoftsmc demo` and bench/demo_repeat.py, which print its timing; STOFTSMC_E2E_H=0.001 runs these at 1 ms.
 E2E_H = float(os.environ.get("STOFTSMC_E2E_H", "0.002"))
-TRACKING_BOUND_DEG = 1.0   # max |e1| over Case I, every joint (offline sim: 0.018 deg at 1 ms, 0.12 at 10 ms)
+# deg, max |e1| per joint over Case I (PD + gravity, the e2e law): 3x the largest of five host runs
+# (three at h = 2 ms, two at 1 ms, 1-12 skipped ticks each): 0.148 / 0.171 / 0.167 / 0.350 /
+# 0.160 / 0.335 deg; joint 6's figure moves with the host's stalls (0.219 deg in the calmer runs)
+TRACKING_BOUND_DEG = np.array([0.44, 0.51, 0.50, 1.05, 0.48, 1.0])
 IN_GUEST = os.environ.get("STOFTSMC_VCAN_IN_GUEST") == "1"
 # s, imports (pinocchio, numba caches) + drive set-up: a loaded host, or the QEMU guest (10-20x slower)
 START_TIMEOUT = 900.0 if IN_GUEST else 120.0
