@@ -19,7 +19,9 @@ and stops if stress-ng is not installed: ``apt-get install stress-ng``); ``--los
 on a config whose simulated drive loses every drive's TPDOs for 4 consecutive SYNCs of every 250
 (``sim.lossy.burst``, stoftsmc_drivers/sim/lossy.py), Case I, and prints each run's MAE / MAXE per joint (deg,
 over the logged ticks before the stop ramp). Prints a table, the median ticks-on-time and the
-fault count. Asserts nothing; on a shared machine say so when quoting it.
+fault count. Without ``--keep`` the runs' folders are removed, but for those that faulted or failed:
+their logs and the demo's output (``demo.out``) stay, and the script names the folder. Asserts
+nothing; on a shared machine say so when quoting it.
 
     python bench/demo_repeat.py [-n 30] [--duration 10] [--busy] [--lossy] [--no-start-check] [--keep DIR]
 """
@@ -81,6 +83,8 @@ def one_run(i: int, args: argparse.Namespace, folder: Path, config: Path) -> dic
     t0 = time.monotonic()
     p = subprocess.run(cmd, capture_output=True, text=True)
     out, err = p.stdout, p.stderr
+    log_dir.mkdir(parents=True, exist_ok=True)
+    (log_dir / "demo.out").write_text(f"$ {' '.join(cmd)}\nexit {p.returncode}\n--- stdout\n{out}--- stderr\n{err}")
     last = (err.strip().splitlines() or out.strip().splitlines() or [""])[-1]
     m = _ON_TIME.search(out)
     states = _STATE.findall(out)
@@ -114,7 +118,8 @@ def main() -> int:
                     help="bursts of 4 lost SYNC answers every 250 SYNCs on every drive; print MAE/MAXE per joint")
     ap.add_argument("--no-start-check", action="store_true",
                     help="safety.start_exchange_check off: what the loop does on a host the check would refuse")
-    ap.add_argument("--keep", metavar="DIR", help="keep the runs' logs in DIR (default: a temporary folder, removed)")
+    ap.add_argument("--keep", metavar="DIR", help="keep every run's log and output in DIR (default: a temporary folder, removed "
+                         "but for the runs that faulted or failed)")
     args = ap.parse_args()
     if args.runs < 1 or args.duration <= 0:
         ap.error("--runs must be >= 1 and --duration > 0")
@@ -149,8 +154,15 @@ def main() -> int:
         if stress is not None:
             stress.terminate()
             stress.wait()
-        if not args.keep:
-            shutil.rmtree(folder, ignore_errors=True)
+        if not args.keep:     # a fault's log and output stay, so its mechanism can be read
+            bad = [r["run"] for r in rows if r["kind"] in ("FAULT", "error")]
+            for r in rows:
+                if r["run"] not in bad:
+                    shutil.rmtree(folder / f"run{r['run'] - 1:02d}", ignore_errors=True)
+            if bad:
+                print(f"kept the logs and output of runs {', '.join(map(str, bad))} in {folder}")
+            else:
+                shutil.rmtree(folder, ignore_errors=True)
     on_time = [r["on_time_pct"] for r in rows if r["on_time_pct"] is not None]
     kinds = [r["kind"] for r in rows]
     print(f"median ticks on time: {np.median(on_time):.2f} % over {len(on_time)} runs" if on_time
