@@ -118,7 +118,8 @@ def main() -> int:
                     help="bursts of 4 lost SYNC answers every 250 SYNCs on every drive; print MAE/MAXE per joint")
     ap.add_argument("--no-start-check", action="store_true",
                     help="safety.start_exchange_check off: what the loop does on a host the check would refuse")
-    ap.add_argument("--keep", metavar="DIR", help="keep every run's log and output in DIR (default: a temporary folder, removed "
+    ap.add_argument("--keep", metavar="DIR",
+                    help="keep every run's log and output in DIR (default: a temporary folder, removed "
                          "but for the runs that faulted or failed)")
     args = ap.parse_args()
     if args.runs < 1 or args.duration <= 0:
