@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from stoftsmc_daemon.cli.tune import _space, base_params
 from stoftsmc_daemon.config import load_config, packaged_config
 from stoftsmc_daemon.control.laws import law_class
+from stoftsmc_daemon.tuning import base_params, trial_gain_set
 
 CFG = load_config(packaged_config("demo.yaml"))
 
@@ -38,7 +38,7 @@ def _set_for(law: str):
 def test_sto_ftsmc_searches_the_observer_around_its_values_c1_below_1_over_h_and_alpha_inside_0_1():
     base = _set_for("sto-ftsmc")
     t = Recording(CFG.h)
-    gs = _space(t, "sto-ftsmc", base)
+    gs = trial_gain_set(t, "sto-ftsmc", base)
     l1 = float(np.max(base.sto.L1))
     assert t.asked["sto.L1"] == (l1 / 30.0, l1 * 10.0, True)
     assert t.asked["sto.L3"] == (0.05, 1.5, False)
@@ -51,7 +51,7 @@ def test_sto_ftsmc_searches_the_observer_around_its_values_c1_below_1_over_h_and
 def test_pd_gravity_scales_its_per_joint_gains_and_the_start_is_scale_1():
     base = _set_for("pd-gravity")
     t = Recording(CFG.h)
-    gs = _space(t, "pd-gravity", base)
+    gs = trial_gain_set(t, "pd-gravity", base)
     assert t.asked == {"pd.Kp.scale": (0.2, 5.0, True), "pd.Kd.scale": (0.2, 5.0, True)}
     assert np.allclose(gs.pd.Kp, 0.2 * np.asarray(base.pd.Kp))
     assert base_params("pd-gravity", base, CFG.h) == {"pd.Kp.scale": 1.0, "pd.Kd.scale": 1.0}
