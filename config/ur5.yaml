@@ -162,9 +162,10 @@ safety:
   stop_ramp_s: 0.2           # s, current ramp to zero on a controlled stop (after the brakes hold)
   stop_hold_tolerance: 1.0e-4  # rad, a controlled stop holds until every |e1| is this small, then brakes
   stop_hold_max_s: 0.5       # s, ... or until this long has passed
-  # true: the daemon times the drives' exchange over the brakes-release rounds and, when its p99 is
-  # above the feedback deadline (--feedback-deadline x h), does not start the motion (one line with
-  # the figures, exit 1, the arm held while the brakes close); false: start anyway
+  # true: the daemon times the drives' exchange over 240 paced rounds before enable (power off,
+  # brakes closed; 0.24 s at 1 ms) and the brakes-release rounds and, when its p99 is above the
+  # feedback deadline (--feedback-deadline x h), does not start the motion (one line with the
+  # figures, exit 1, the arm held while the brakes close); false: start anyway
   start_exchange_check: true
 
 log:                         # the cycle log (MCAP); every key optional, these are the defaults

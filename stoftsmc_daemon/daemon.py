@@ -3,11 +3,13 @@
 - **Start-up** [non-RT]: model, controller, compiled kernels, log writer, real-time set-up
   (SCHED_FIFO, affinity; refused steps are warnings), command port, gc freeze, buses
   open, drives configured (this arms their heartbeat-consumer timeout: from now on SYNCs must
-  come at least every ``heartbeat_consumer_ms``), the pose measured with power off (brakes closed).
+  come at least every ``heartbeat_consumer_ms``), the pose measured with power off (brakes closed),
+  with the exchange check on over 240 paced rounds, each timed.
 - **Enable** [non-RT]: drives enabled commanding that pose's gravity torque (a drive in Fault stops
   the start unless ``reset_faults``), rounds holding it for the brakes' release time, the pose
-  measured again and each round's exchange timed: a p99 above the feedback deadline refuses the
-  motion (:mod:`.exchange_check`: the arm held while the brakes close, exit 1).
+  measured again and each round's exchange timed: a p99 of the timed rounds (before enable and
+  while the brakes open) above the feedback deadline refuses the motion (:mod:`.exchange_check`:
+  the arm held while the brakes close, exit 1).
 - **Run** [RT]: the reference from the measured pose (a case, a trajectory file, or hold), warmed
   with the law, memory locked (:mod:`.memlock`: the pages touched by then, and new mappings' pages
   as touched; refused: a warning), then :mod:`.run_loop`: each tick polls the request sources (a
@@ -52,7 +54,7 @@ from .run_description import run_config_message
 from .run_loop import run_loop
 from .safety import Safety, State
 from .sdnotify import Notifier
-from .startup import FIRST_FEEDBACK_S, SETTLE_ROUNDS, fmt, measured_pose, safety_for, warm
+from .startup import CHECK_ROUNDS_BEFORE_ENABLE, FIRST_FEEDBACK_S, SETTLE_ROUNDS, fmt, measured_pose, safety_for, warm
 from .warm_up import warm_up_all
 
 __all__ = ["COLLECT_FRACTION", "SETTLE_ROUNDS", "Daemon", "RunReport"]
@@ -129,6 +131,7 @@ class Daemon:
         self.notifier: Notifier | None = None
         self.tick = self.ticker = None      # the loop's ControlTick and Ticker, once it started
         self.exchange_ns = np.zeros(0, dtype=np.int64)   # the last start-up rounds' exchanges
+        self.exchange_before_ns = self.exchange_ns        # those timed before enable (the exchange check)
         self._pm_qos: int | None = None
 
     # ------------------------------------------------------------------ signals
@@ -215,8 +218,10 @@ class Daemon:
         self.master = master = self.master_factory(cfg.bus, cfg.h)
         master.open()
         master.configure()
-        if self.signal_received is None:
-            self._pose_rounds(SETTLE_ROUNDS)         # power off, brakes closed
+        if self.signal_received is None:         # power off, brakes closed
+            checked = cfg.safety.start_exchange_check
+            self._pose_rounds(SETTLE_ROUNDS + (CHECK_ROUNDS_BEFORE_ENABLE if checked else 0), paced=checked)
+            self.exchange_before_ns = self.exchange_ns[SETTLE_ROUNDS:]
 
     def _enable(self) -> np.ndarray:
         """[non-RT] Enable commanding the measured pose's gravity torque, hold it while the brakes open,
@@ -226,9 +231,9 @@ class Daemon:
         master.enable(reset_faults=self.reset_faults, hold=model.gravity(master.feedback.q))
         # torque holds the pose while each drive opens its brake (bus.brake.release_s)
         release = max(cfg.bus.brake.ticks(cfg.h)[1])
-        q0 = self._pose_rounds(release + SETTLE_ROUNDS, paced=True)
+        q0 = self._pose_rounds(release + SETTLE_ROUNDS, paced=True, enabled=True)
         refusal = None if self.signal_received is not None or not cfg.safety.start_exchange_check else \
-            exchange_refusal(self.exchange_ns[SETTLE_ROUNDS:], self.collect_fraction, cfg.h)
+            exchange_refusal(self.exchange_before_ns, self.exchange_ns[SETTLE_ROUNDS:], self.collect_fraction, cfg.h)
         if refusal is not None:
             # hold the pose while the drives close their brakes, then the fault path's zero current
             brake_holding(master, model, max(cfg.bus.brake.ticks(cfg.h)[0]) + SETTLE_ROUNDS, cfg.h,
@@ -283,9 +288,9 @@ class Daemon:
             return f"case {self.case}"
         return f"trajectory {self.trajectory}" if self.trajectory is not None else "hold (no case or trajectory named)"
 
-    def _pose_rounds(self, rounds: int, paced: bool = False) -> np.ndarray:
+    def _pose_rounds(self, rounds: int, paced: bool = False, enabled: bool = False) -> np.ndarray:
         """:func:`~.startup.measured_pose` on this run's master; keeps the rounds' exchange times."""
-        q, self.exchange_ns = measured_pose(self.master, self.model, self.cfg, rounds, paced,
+        q, self.exchange_ns = measured_pose(self.master, self.model, self.cfg, rounds, paced, enabled,
                                             stopped=lambda: self.signal_received is not None)
         return q
 
@@ -296,7 +301,7 @@ class Daemon:
         who, view.reset_request = view.reset_request, None
         master.enable(reset_faults=True, hold=model.gravity(master.feedback.q))
         release = max(self.cfg.bus.brake.ticks(self.cfg.h)[1])
-        q0 = self._pose_rounds(release + SETTLE_ROUNDS, paced=True)
+        q0 = self._pose_rounds(release + SETTLE_ROUNDS, paced=True, enabled=True)
         self.safety = view.safety = safety_for(self.cfg, model)
         self.ctrl.reset(q0)
         self.port.hold_at(q0, k0)

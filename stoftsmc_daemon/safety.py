@@ -65,8 +65,9 @@ class SafetyConfig(Section):
     # s: on a stale tick the law sees a joint's last sample moved on at its velocity for at most
     # this long, then held there (0: the last sample itself); see dead_reckoning.py
     extrapolate_stale_s: Number(0) = EXTRAPOLATE_S
-    # refuse the motion at start-up when the drives' exchange (timed over the brakes-release rounds)
-    # has its p99 above the feedback deadline: exit 1, arm held and braked (see daemon.py)
+    # refuse the motion at start-up when the drives' exchange (timed over 240 paced rounds before
+    # enable and the brakes-release rounds) has its p99 above the feedback deadline: exit 1, arm held
+    # and braked (see daemon.py)
     start_exchange_check: bool = True
 
 

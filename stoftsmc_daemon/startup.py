@@ -18,6 +18,9 @@ from .safety import Safety
 
 FIRST_FEEDBACK_S = 0.5       # s, wait for each start-up feedback sample (measured pose)
 SETTLE_ROUNDS = 3            # start-up SYNC rounds before the loop (see measured_pose)
+# Paced rounds with power off and the brakes closed, timed for the start-up exchange check beside the
+# brakes-release rounds: ~300 exchanges in all at 1 ms, so their p99 is not merely the largest of 60.
+CHECK_ROUNDS_BEFORE_ENABLE = 240
 
 
 def round_wait_s(cfg: Config) -> float:
@@ -26,17 +29,18 @@ def round_wait_s(cfg: Config) -> float:
     return min(max(FIRST_FEEDBACK_S, 10 * cfg.h), cfg.bus.heartbeat_consumer_ms / 3000.0)
 
 
-def measured_pose(master, model, cfg: Config, rounds: int, paced: bool = False,
+def measured_pose(master, model, cfg: Config, rounds: int, paced: bool = False, enabled: bool = False,
                   stopped: Callable[[], bool] = lambda: False) -> tuple[np.ndarray, np.ndarray]:
     """``rounds`` SYNC/feedback rounds, each commanding g(q) of the pose just measured; returns the pose
     (rad) and each round's exchange, SYNC sent to every drive's feedback in (ns; zeros after a stop).
 
-    Before enable the torque is not applied (the brakes hold); after enable it holds the arm
-    while the brakes open (``paced``: one round per h, the brakes' time is wall-clock on a real
-    drive). Several rounds rather than one: the first exchanges pay first-call costs on the far
-    side (a simulated drive's plant); the loop should not. A drive without feedback, lost,
-    faulted or (after enable) not enabled, or a non-finite pose, stops the start with a
-    DriveError naming it. ``stopped()`` true (a signal) ends the rounds early.
+    Before enable the torque is not applied (the brakes hold); after enable (``enabled``) it holds
+    the arm while the brakes open. ``paced``: one round per h, as the loop's (the brakes' time is
+    wall-clock on a real drive, and the exchange check times rounds at the loop's pace). Several
+    rounds rather than one: the first exchanges pay first-call costs on the far side (a simulated
+    drive's plant); the loop should not. A drive without feedback, lost, faulted or (after enable)
+    not enabled, or a non-finite pose, stops the start with a DriveError naming it. ``stopped()``
+    true (a signal) ends the rounds early.
     """
     fb = master.feedback
     wait_ns = int(round_wait_s(cfg) * 1e9)
@@ -56,8 +60,8 @@ def measured_pose(master, model, cfg: Config, rounds: int, paced: bool = False,
         misses = np.where(fb.missing, misses + 1, 0)
         for j in range(len(fb.q)):
             what = ("no feedback" if misses[j] >= missing_limit else "lost" if not fb.alive[j] else
-                    "reports a fault" if paced and fb.fault[j] else
-                    "left its enabled state" if paced and not fb.enabled[j] else "")
+                    "reports a fault" if enabled and fb.fault[j] else
+                    "left its enabled state" if enabled and not fb.enabled[j] else "")
             if what:
                 raise DriveError(f"joint {j + 1} {what} during start-up: {fb.describe_state(j)}")
         if not np.all(np.isfinite(fb.q)):
