@@ -11,6 +11,8 @@ stepped, positions sampled, TPDOs encoded and sent, the next period run ahead). 
   tick's work, run-ahead included), median / p99 over ``--ticks`` ticks;
 - ``answer``: µs from the first frame handled to the last TPDO handed to the bus
   (what the master waits for);
+- ``before``: the same as ``sync``, over 240 rounds before enable (NMT operational, power off,
+  brakes closed: the start-up check's rounds before enable);
 - ``release``: the same as ``sync``, over the brakes-release rounds after enabling (the
   SYNCs until every brake is open, the joints held: what the daemon's start-up check
   measures the exchange on);
@@ -116,6 +118,12 @@ def main() -> None:
     args = ap.parse_args()
     sim, buses = _rig(args.config)
     counter = 0
+    before = []
+    for _ in range(240):                          # power off, brakes closed: the check's rounds before enable
+        queues, counter = _cycle(sim, counter, int(c.Cw.DISABLE_VOLTAGE), [0] * 6)
+        t0 = time.perf_counter_ns()
+        sim._process(queues)
+        before.append(time.perf_counter_ns() - t0)
     for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
         queues, counter = _cycle(sim, counter, int(cw), [0] * 6)
         sim._process(queues)
@@ -148,7 +156,8 @@ def main() -> None:
     frames = sum(b.frames for b in buses.values())
     print(f"simdrive per SYNC, six drives ({Path(args.config).name}, {n} ticks, {frames} frames sent):")
     print(f"  (release: {len(release)} brakes-release rounds)")
-    for name, a in (("sync", sync), ("answer", answer), ("release", np.array(release)), ("python", base)):
+    for name, a in (("sync", sync), ("answer", answer), ("before", np.array(before)), ("release", np.array(release)),
+                    ("python", base)):
         a = a / 1e3
         print(f"  {name:<7} median {np.median(a):7.1f} us  p99 {np.percentile(a, 99):7.1f} us")
 
