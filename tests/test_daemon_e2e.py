@@ -1,8 +1,8 @@
 """End to end: ``stoftsmc simdrive`` and ``stoftsmc run`` as two processes on the host's built-in bus.
 
 Bus: ``localcan`` (the built-in bus), two channels of three drives (demo.yaml's layout), on
-channel names unique to this test process. Tick: ``E2E_H``, 2 ms (env ``STOFTSMC_E2E_H``: 0.001 runs the paper's 1 ms;
-the vcan guest tests pass their own, slower tick). Assertions are on behaviour and
+channel names unique to this test process. Tick: ``E2E_H``, 2 ms (env ``STOFTSMC_E2E_H``:
+0.001 runs the paper's 1 ms; the vcan guest tests pass their own, slower tick). Assertions are on behaviour and
 counts (records, flags, states, frames' effects), never on timing: a loaded host may skip
 ticks, and every skip must be explained by an overrun flag. The gain set is ur5.yaml's
 ``tuned``; at a tick slower than 1 ms C1 is capped at 0.5/h (the paper's condition
