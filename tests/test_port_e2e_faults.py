@@ -1,7 +1,7 @@
 """End to end, one daemon per test: a drive fault with a command port, and ``stoftsmc demo --via-port``.
 
-Against ``stoftsmc simdrive`` on the built-in bus at ``STOFTSMC_E2E_H`` (2 ms unless set; 1 ms with STOFTSMC_E2E_H=0.001), as
-tests/test_port_e2e.py.
+Against ``stoftsmc simdrive`` on the built-in bus at ``STOFTSMC_E2E_H`` (2 ms unless set; 0.001 runs
+1 ms), as tests/test_port_e2e.py.
 """
 
 from __future__ import annotations
