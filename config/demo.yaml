@@ -37,6 +37,10 @@ bus:
   cia402:
     statusword: on_change      # 0x6041 in TPDO2 on change (inhibit below) | every_sync (one more frame/drive/tick)
     statusword_inhibit_ms: 1.0 # ms between two statusword TPDO2 of a drive, 0.1 ms steps (0x1801:03)
+    # feedback dual (the default): position actual from the link encoder, velocity actual from the motor's.
+    # The motor encoder's position 0x60E4:01 (TPDO3, 4 B per drive per tick) is not mapped: no shipped law
+    # reads it, and with it three drives per channel need 104 % of a 1 Mbit/s bus at 1 kHz, worst case.
+    motor_position_pdo: false
     # 0x1007: a SYNC later than h + this is lost (drive-side sync error, fault). 30 ms, not the
     # default 5: this shared 2-core VM stalls processes for up to ~14 ms; a real PC keeps 5.
     sync_window_ms: 30

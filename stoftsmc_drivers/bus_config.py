@@ -44,6 +44,9 @@ class DriveConfig(Section):
     channel: NonEmptyStr
     node_id: Number(1, 127, integer=True)
     counts_per_rev: Number(1, integer=True) = 2**19
+    # 0x60E4:01 (bus.cia402.feedback dual): the motor encoder's counts per joint turn (its increments
+    # per motor turn times the gear ratio; 8192 x 101 for ur5.yaml's), same direction, zero at the joint's
+    motor_counts_per_rev: Number(1, integer=True) = 827392
     direction: Number(-1, 1, integer=True) = 1                # +1 or -1
     offset_counts: Number(integer=True) = 0
     gear_ratio: Number(0, lo_open=True)

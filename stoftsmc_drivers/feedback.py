@@ -141,6 +141,9 @@ class Feedback:
     # this tick's SYNC: q/v of a drive ``missing`` now are that sample, one SYNC old, not older (a real
     # sample of the previous SYNC instant, which dead reckoning moves on from; None: all False, built here)
     late: np.ndarray | None = None
+    # rad (joint side), the motor-side encoder's position where the drive has a second one (CiA 402
+    # 0x60E4:01 with bus.cia402.feedback dual), else NaN; kept and marked as q is (None: NaN, built here)
+    q_motor: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.alive is None:
@@ -149,6 +152,8 @@ class Feedback:
             self.duplicate = np.zeros(len(self.q), dtype=bool)
         if self.late is None:
             self.late = np.zeros(len(self.q), dtype=bool)
+        if self.q_motor is None:
+            self.q_motor = np.full(len(self.q), np.nan)
 
     @classmethod
     def empty(cls, n: int, describe_event: Callable[[DriveEvent], str] = _no_text,

@@ -9,6 +9,8 @@ and the simulated drive, so a round trip is exact up to quantisation):
   whose encoder sits on the motor is configured with its position factor
   (CiA 402 0x6091/0x608F) so that 0x6064 already counts at the joint.
 * Velocity: 0x606C velocity actual in counts/s, same factor and direction.
+* Motor position (a dual-encoder drive's 0x60E4:01): ``θm = direction · counts · 2π /
+  motor_counts_per_rev``, the motor encoder's own counts per joint turn, zero at the joint's zero.
 * Torque: joint torque = motor torque · gear_ratio · efficiency; motor torque =
   torque_constant · current. The drive's target torque 0x6071 is an int16 in
   per mille of the rated motor torque 0x6076. ``direction`` applies to torque
@@ -35,6 +37,7 @@ class JointScaling:
     direction: int
     offset_counts: int
     rad_per_count: float        # rad per encoder count at the joint
+    rad_per_motor_count: float  # rad at the joint per count of 0x60E4:01, the motor encoder
     joint_per_motor: float      # N·m at the joint per N·m at the motor (gear · efficiency)
     torque_constant: float      # N·m/A at the motor
     rated_torque: float         # N·m at the motor (0x6076), the 1000 ‰ of 0x6071
@@ -43,7 +46,8 @@ class JointScaling:
     @classmethod
     def from_drive(cls, d: DriveConfig) -> JointScaling:
         return cls(d.direction, d.offset_counts, 2.0 * math.pi / d.counts_per_rev,
-                   d.gear_ratio * d.efficiency, d.torque_constant, d.rated_torque, d.current_limit)
+                   2.0 * math.pi / d.motor_counts_per_rev, d.gear_ratio * d.efficiency, d.torque_constant,
+                   d.rated_torque, d.current_limit)
 
     # -- position / velocity (0x6064, 0x606C)
     def counts_to_rad(self, counts: int) -> float:
@@ -52,6 +56,11 @@ class JointScaling:
     def rad_to_counts(self, q: float) -> int:
         """Nearest encoder count for a joint angle, saturated to int32 (0x6064 is INTEGER32)."""
         c = round(self.direction * q / self.rad_per_count) + self.offset_counts
+        return min(max(c, INT32_MIN), INT32_MAX)
+
+    def rad_to_motor_counts(self, q: float) -> int:
+        """0x60E4:01 for a motor angle (rad, joint side): the nearest motor encoder count, saturated to int32."""
+        c = round(self.direction * q / self.rad_per_motor_count)
         return min(max(c, INT32_MIN), INT32_MAX)
 
     def counts_per_s_to_rad_per_s(self, cps: int) -> float:

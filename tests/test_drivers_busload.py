@@ -32,8 +32,27 @@ def test_can_frame_len_max_bytes():
 KEYS = {"bitrate", "frames_per_tick", "bits_per_tick", "bits_per_tick_worst", "load", "load_worst"}
 
 
-def test_default_bus_budget_exact_shape_and_figures():
+def test_dual_encoder_drives_add_tpdo3_and_three_of_them_overload_a_channel():
+    # the default: feedback dual, the motor encoder 0x60E4:01 in TPDO3 (4 B) every SYNC
     cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"))
+    ch = bus_budget(cfg.bus, cfg.h)["channels"]["can0"]
+    assert sorted((f["id"], f["dlc"]) for f in ch["frames_per_tick"]) == [
+        (0x080, 1), (0x181, 8), (0x182, 8), (0x183, 8), (0x201, 4), (0x202, 4), (0x203, 4),
+        (0x381, 4), (0x382, 4), (0x383, 4)]
+    # 625 + 3 x TPDO3 4 B 79 = 862; worst 755 + 3 x 95 = 1040: over one 1 ms tick at 1 Mbit/s
+    assert ch["bits_per_tick"] == 862 and ch["bits_per_tick_worst"] == 1040
+    with pytest.raises(ConfigError, match=r"bus\.channels\.can0: worst-case load 104% is 4% over capacity \(10 frames"):
+        check_bus_budget(cfg.bus, cfg.h)
+    for other in ({"feedback": "link"}, {"feedback": "motor"}, {"motor_position_pdo": False}):
+        d = config_dict("udp_multicast", ("239.74.163.2", "239.74.163.3"), cia402=other)
+        d["controller"]["law"] = "sto-ftsmc-dc"        # the elastic law refuses one-encoder feedback
+        cfg = parse_config(d)
+        assert bus_budget(cfg.bus, cfg.h)["channels"]["can0"]["bits_per_tick"] == 625, other
+
+
+def test_default_bus_budget_exact_shape_and_figures():
+    # one encoder's feedback in TPDO1 (the 0x60E4 TPDO3 of dual-encoder drives unmapped: demo.yaml's choice)
+    cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"), cia402={"motor_position_pdo": False})
     b = bus_budget(cfg.bus, cfg.h)
     assert b["h"] == 0.001 and set(b["channels"]) == {"can0", "can1"}
     assert set(b) == {"h", "channels", "note"}
@@ -58,7 +77,8 @@ def test_default_bus_budget_exact_shape_and_figures():
 
 
 def test_statusword_every_sync_is_the_old_ten_frame_budget():
-    cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"), cia402={"statusword": "every_sync"})
+    cfg = make_config("udp_multicast", ("239.74.163.2", "239.74.163.3"),
+                      cia402={"statusword": "every_sync", "motor_position_pdo": False})
     b = bus_budget(cfg.bus, cfg.h)
     ch = b["channels"]["can1"]
     ids = sorted(f["id"] for f in ch["frames_per_tick"])
@@ -72,7 +92,7 @@ def test_statusword_every_sync_is_the_old_ten_frame_budget():
 
 
 def test_six_drives_on_one_classic_channel_is_refused_naming_the_channel():
-    d = config_dict("virtual", ("a", "b"))
+    d = config_dict("virtual", ("a", "b"), cia402={"motor_position_pdo": False})
     for i, drive in enumerate(d["bus"]["drives"]):
         drive["channel"], drive["node_id"] = "can0", i + 1
     cfg = parse_config(d)
@@ -81,7 +101,7 @@ def test_six_drives_on_one_classic_channel_is_refused_naming_the_channel():
 
 
 def test_four_drives_fit_but_a_tick_with_every_statusword_event_does_not():
-    d = config_dict("virtual", ("a", "b"))
+    d = config_dict("virtual", ("a", "b"), cia402={"motor_position_pdo": False})
     for i, drive in enumerate(d["bus"]["drives"]):
         drive["channel"], drive["node_id"] = ("can0", i + 1) if i < 4 else ("can1", i - 3)
     cfg = parse_config(d)

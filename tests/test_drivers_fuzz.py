@@ -20,11 +20,12 @@ from tests.helpers.drive_rig import make_config
 
 CFG = make_config("virtual", ("fz0", "fz1"))
 CFG_EVERY_SYNC = make_config("virtual", ("fz2", "fz3"), cia402={"statusword": "every_sync"})
+CFG_ONE_TPDO = make_config("virtual", ("fz4", "fz5"), cia402={"motor_position_pdo": False})
 
 frames = st.builds(
     lambda i, d, ext, rtr, err: can.Message(arbitration_id=i, data=d, is_extended_id=ext,
                                             is_remote_frame=rtr and not err, is_error_frame=err),
-    st.one_of(st.integers(0, 0x7FF), st.sampled_from([0x80, 0x181, 0x281, 0x283, 0x81, 0x581, 0x701, 0x77F])),
+    st.one_of(st.integers(0, 0x7FF), st.sampled_from([0x80, 0x181, 0x281, 0x283, 0x381, 0x81, 0x581, 0x701, 0x77F])),
     st.binary(max_size=8), st.booleans(), st.booleans(), st.booleans())
 
 
@@ -52,33 +53,40 @@ def test_master_on_frame_never_raises(master, msgs, in_tick):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.tuples(st.sampled_from([0x181, 0x182, 0x281, 0x282]), st.binary(min_size=0, max_size=8)),
-                max_size=12))
+@given(st.lists(st.tuples(st.sampled_from([0x181, 0x182, 0x281, 0x282, 0x381, 0x382]),
+                          st.binary(min_size=0, max_size=8)), max_size=12))
 def test_master_tick_completeness_follows_the_layout(master, pdos):
-    """on_change: a tick is complete on TPDO1 alone and TPDO2 is never late/duplicate; every_sync: both needed."""
+    """on_change: a tick is complete on TPDO1 and the motor encoder's TPDO3 (feedback dual) and TPDO2 is
+    never late/duplicate; every_sync: TPDO2 needed too."""
     bus = master.buses["can0"]
     every = master.cfg.options.statusword == "every_sync"
     master.sync()
     c0 = dict(vars(master.feedback.counters))
-    good1, good2 = set(), set()
+    good1, good2, good3, motor = set(), set(), set(), {}
     for cob, data in pdos:
         master._on_frame(bus, can.Message(arbitration_id=cob, data=data, is_extended_id=False))
         if cob < 0x280 and len(data) == 8:
             good1.add(cob - 0x180)
-        elif cob > 0x280 and len(data) == 2:
+        elif 0x280 < cob < 0x380 and len(data) == 2:
             good2.add(cob - 0x280)
+        elif cob > 0x380 and len(data) == 4:
+            good3.add(cob - 0x380)
+            motor.setdefault(cob - 0x380, int.from_bytes(data, "little", signed=True))   # the first one counts
     fb = master.collect(0)
     for node in (1, 2):
         j = node - 1
-        assert fb.missing[j] == (node not in good1 or (every and node not in good2))
+        assert fb.missing[j] == (node not in good1 or (every and node not in good2) or node not in good3)
+        if node in motor:      # 0x60E4:01 counts of 827392 per joint turn (drive_rig's default)
+            assert fb.q_motor[j] == motor[node] * (2 * np.pi / 827392)
     assert fb.missing[2:].all()
     if not every:
         assert fb.counters.late == c0["late"]
-        dup1 = sum(1 for cob, d in pdos if cob < 0x280 and len(d) == 8) - len(good1)
-        assert fb.counters.duplicate - c0["duplicate"] == dup1
+        dup = (sum(1 for cob, d in pdos if cob < 0x280 and len(d) == 8) - len(good1)
+               + sum(1 for cob, d in pdos if cob > 0x380 and len(d) == 4) - len(good3))
+        assert fb.counters.duplicate - c0["duplicate"] == dup
     last = {}
     for cob, data in pdos:
-        if cob > 0x280 and len(data) == 2:
+        if 0x280 < cob < 0x380 and len(data) == 2:
             last.setdefault(cob - 0x280, int.from_bytes(data, "little"))
             if not every:
                 last[cob - 0x280] = int.from_bytes(data, "little")   # event-driven: the latest wins
@@ -156,11 +164,19 @@ def _configured(cfg=CFG, joint: int = 0) -> SimNode:
 
 def test_simnode_accepts_the_setup_and_compiles_the_layout():
     n = _configured()
-    assert [(cob, keys) for cob, _, keys in n.tpdos] == [(0x181, [(0x6064, 0), (0x606C, 0)])]
+    # feedback dual: the motor encoder 0x60E4:01 in TPDO3
+    assert [(cob, keys) for cob, _, keys in n.tpdos] == [(0x181, [(0x6064, 0), (0x606C, 0)]), (0x381, [(0x60E4, 1)])]
     assert [(cob, keys, inhibit) for cob, _, keys, inhibit in n.event_tpdos] == [(0x281, [(0x6041, 0)], 0.001)]
     assert list(n.rpdos) == [0x201]
     e = _configured(CFG_EVERY_SYNC)
-    assert [cob for cob, _, _ in e.tpdos] == [0x181, 0x281] and e.event_tpdos == []
+    assert [cob for cob, _, _ in e.tpdos] == [0x181, 0x281, 0x381] and e.event_tpdos == []
+    one = _configured(CFG_ONE_TPDO)
+    assert [cob for cob, _, _ in one.tpdos] == [0x181]
+    # TPDO3 on the wire: the motor angle in whole counts of its own resolution, the link's in 2^19
+    n.on_nmt(c.NmtCommand.START)
+    frames = dict(n.tpdo_frames(0.1, 0.0, 0.1 + 1e-3))
+    assert c.TPDO1.unpack(frames[0x181]) == (round(0.1 / (2 * np.pi / 2**19)), 0)
+    assert frames[0x381] == round((0.1 + 1e-3) / (2 * np.pi / 827392)).to_bytes(4, "little", signed=True)
 
 
 def test_simnode_statusword_event_on_nmt_start_change_and_inhibit():
@@ -170,7 +186,7 @@ def test_simnode_statusword_event_on_nmt_start_change_and_inhibit():
     assert n.on_nmt(c.NmtCommand.START, 10.1) == []                                # already Operational
     # steady state: TPDO1 every SYNC, no TPDO2
     n.apply_sync(10.2)
-    assert [cob for cob, _ in n.tpdo_frames(0.0, 0.0)] == [0x181] and n.event_frames(10.2) == []
+    assert [cob for cob, _ in n.tpdo_frames(0.0, 0.0)] == [0x181, 0x381] and n.event_frames(10.2) == []
     # a change at a SYNC: sent at that SYNC
     n.on_rpdo(0x201, c.RPDO1.pack(c.Cw.SHUTDOWN, 0))
     n.apply_sync(10.3)

@@ -25,11 +25,12 @@ from stoftsmc_drivers.sim.cyclic import CyclicPath
 from stoftsmc_drivers.sim.drive import SimDrive
 
 
-def _config(statusword: str = "on_change"):
-    """demo.yaml with no statusword inhibit time: the event TPDOs then do not depend on the wall clock."""
+def _config(statusword: str = "on_change", motor_position_pdo: bool = False):
+    """demo.yaml with no statusword inhibit time: the event TPDOs then do not depend on the wall clock.
+    ``motor_position_pdo``: the dual-encoder drives' 0x60E4:01 in TPDO3 (demo.yaml leaves it unmapped)."""
     raw = dict(load_config(packaged_config("demo.yaml")).raw)
     raw["bus"] = {**raw["bus"], "cia402": {**raw["bus"]["cia402"], "statusword": statusword,
-                                            "statusword_inhibit_ms": 0}}
+                                            "statusword_inhibit_ms": 0, "motor_position_pdo": motor_position_pdo}}
     return parse_config(raw, "demo.yaml, no inhibit", base_dir=None)
 
 
@@ -108,7 +109,8 @@ class Pair:
         assert np.array_equal(sa.held, sb.held)
 
 
-def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch):
+@pytest.mark.parametrize("motor_position_pdo", [False, True])
+def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch, motor_position_pdo):
     calls = []
     real_apply = CyclicPath.apply
 
@@ -123,7 +125,7 @@ def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch):
     during_release = []
 
     monkeypatch.setattr(CyclicPath, "apply", counting)
-    p = Pair(monkeypatch)
+    p = Pair(monkeypatch, _config(motor_position_pdo=motor_position_pdo))
     for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
         p.tick([0] * 6, cw=cw)
     rng = np.random.default_rng(3)
@@ -161,6 +163,36 @@ def test_tpdo1_once_per_sync_per_drive(monkeypatch, statusword):
     p.assert_same()
     tpdo1 = [cob for b in p.buses[0].values() for cob, _, _ in b.sent if c.TPDO1_BASE < cob <= c.TPDO1_BASE + 127]
     assert len(tpdo1) == 60
+
+
+def test_dual_encoder_tpdo3_carries_the_motor_encoder_at_its_own_resolution(monkeypatch):
+    """feedback dual with 0x60E4:01 mapped: every SYNC each drive's TPDO3 (0x380 + node, 4 B) is the motor
+    encoder's whole counts (827392 per joint turn), TPDO1's position the link encoder's (2^19): on the
+    elastic plant they differ by the spring's deflection."""
+    p = Pair(monkeypatch, _config(motor_position_pdo=True))
+    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
+        p.tick([0] * 6, cw=cw)
+    for _ in range(200):
+        p.tick([60] * 3 + [10] * 3)         # ‰ of rated: a load on every spring
+    for buses in p.buses:
+        for b in buses.values():
+            b.sent.clear()
+    p.tick([60] * 3 + [10] * 3)
+    p.assert_same()
+    plant = p.sims[0].plant
+    dq = []
+    for j, d in enumerate(p.cfg.bus.drives):
+        sent = p.buses[0][d.channel].sent
+        (pos, _vel), = [c.TPDO1.unpack(x) for cob, x, _ in sent if cob == c.TPDO1_BASE + d.node_id]
+        motor, = [x for cob, x, _ in sent if cob == c.TPDO3_BASE + d.node_id]
+        assert len(motor) == 4
+        counts = int.from_bytes(motor, "little", signed=True)
+        assert counts == round(plant.motor_measured[j] / (2 * np.pi / 827392))
+        dq.append(counts * 2 * np.pi / 827392 - pos * 2 * np.pi / 2**19)
+    # the spring's deflection now (the plant has run one period ahead, its deflection moves far slower)
+    deflection = plant.motor_position - plant.q
+    assert np.allclose(dq, deflection, atol=1e-4), (dq, deflection)
+    assert np.abs(deflection).max() > 20 * 2 * np.pi / 827392          # the springs do bend (J2: 45 counts)
 
 
 def test_sdo_after_a_steady_sync_reads_what_its_tpdo1_sent(monkeypatch):

@@ -3,13 +3,14 @@
 Set-up (non-RT) uses canopen's SDO client (expedited and segmented transfers) on the buses
 this master already owns, with threads of its own that end before the first tick
 (:mod:`stoftsmc_drivers.cia402.od_client`); the per-tick path is raw frames:
-SYNC out, TPDO1 (position, velocity) in, RPDO1 out, packed with the
+SYNC out, TPDO1 (position, velocity) [and TPDO3, the motor encoder, with
+``bus.cia402.feedback: dual``] in, RPDO1 out, packed with the
 precompiled structs of :mod:`stoftsmc_drivers.cia402.frames`. The statusword comes in TPDO2,
 event-driven (sent by the drive when it changes, and once on NMT start) with
 ``bus.cia402.statusword: on_change`` (default), or every SYNC with ``every_sync``.
 See :mod:`stoftsmc_drivers.master_base` for the life cycle.
 
-With ``on_change`` a tick is complete when every drive's TPDO1 is in; TPDO2
+With ``on_change`` a tick is complete when every drive's TPDO1 (and TPDO3) is in; TPDO2
 is decoded whenever it arrives (between ticks too: never "late"), and the
 master keeps the last statusword (``master.statusword``), from which
 ``fb.enabled`` and ``fb.fault`` follow. On a real bus TPDO2 (0x280 + n) loses
@@ -20,6 +21,7 @@ A tick as the daemon runs it::
 
     master.sync()                       # drain stale frames, SYNC on every channel
     fb = master.collect(deadline_ns)    # TPDO1s of this SYNC -> fb.q, fb.v, fb.missing; enabled/fault
+                                        # (TPDO3s -> fb.q_motor)
                                         # from the latest statusword; EMCYs -> fb.events
     tau = law(...)
     current = master.write(tau)         # RPDOs; the drives apply them at the next SYNC
@@ -34,7 +36,7 @@ from ..framespec import FrameSpec
 from . import frames as c
 from . import load_frames
 from . import rt_kernels as K
-from .frame_decoding import RX_EMCY, RX_HEARTBEAT, RX_OWN, RX_SDO, RX_TPDO1, RX_TPDO2, FrameDecoding
+from .frame_decoding import RX_EMCY, RX_HEARTBEAT, RX_OWN, RX_SDO, RX_TPDO1, RX_TPDO2, RX_TPDO3, FrameDecoding
 from .power_states import PowerStates
 from .setup_session import SdoSetUp
 
@@ -70,6 +72,7 @@ class Cia402Master(PowerStates, SdoSetUp, FrameDecoding):
             n = d.node_id
             self._tables[b].update({
                 c.TPDO1_BASE + n: (RX_TPDO1, j), c.TPDO2_BASE + n: (RX_TPDO2, j), c.EMCY_BASE + n: (RX_EMCY, j),
+                **({c.TPDO3_BASE + n: (RX_TPDO3, j)} if self._dual else {}),
                 c.HEARTBEAT_BASE + n: (RX_HEARTBEAT, j), c.SDO_TX_BASE + n: (RX_SDO, j),
                 c.RPDO1_BASE + n: (RX_OWN, j), c.SDO_RX_BASE + n: (RX_OWN, j),
             })

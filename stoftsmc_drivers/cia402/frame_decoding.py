@@ -13,7 +13,7 @@ from . import frames as c
 from .master_state import Cia402State
 
 # Receive-table kinds.
-RX_OWN, RX_TPDO1, RX_TPDO2, RX_EMCY, RX_HEARTBEAT, RX_SDO = range(6)
+RX_OWN, RX_TPDO1, RX_TPDO2, RX_EMCY, RX_HEARTBEAT, RX_SDO, RX_TPDO3 = range(7)
 
 
 class FrameDecoding(Cia402State):
@@ -50,6 +50,22 @@ class FrameDecoding(Cia402State):
                 self._pos[j] = pos
                 self._vel[j] = vel
                 self._got1[j] = True
+                self._pending -= 1
+        elif kind == RX_TPDO3:
+            # the motor encoder (0x60E4:01), the same rules as TPDO1 (whose late flag covers both)
+            if len(data) != 4:
+                fb.counters.bad_dlc += 1
+            elif not self._in_tick:
+                fb.counters.late += 1
+                if fb.missing[j]:
+                    self._posm[j] = c.TPDO3.unpack(data)[0]
+            elif self._got3[j]:
+                fb.counters.duplicate += 1
+                assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
+                fb.duplicate[j] = True
+            else:
+                self._posm[j] = c.TPDO3.unpack(data)[0]
+                self._got3[j] = True
                 self._pending -= 1
         elif kind == RX_TPDO2:
             if len(data) != 2:

@@ -11,13 +11,17 @@ RPDO1     0x200 + node  0x6040 controlword (u16), 0x6071 target torque (i16 ‰)
 TPDO1     0x180 + node  0x6064 position actual (i32), 0x606C velocity (i32)     every SYNC
 TPDO2     0x280 + node  0x6041 statusword (u16)                                 on change (0xFF),
                                                                                  inhibit 0x1801:03
+TPDO3     0x380 + node  0x60E4:01 additional position actual (i32, motor        every SYNC, with
+                        encoder counts)                                         ``feedback: dual``
 ========  ============  =====================================================  =================
 
 Position + velocity fill one 8-byte frame, the per-tick feedback; the
 statusword changes only with the drive's state, so it travels event-driven
 (``bus.cia402.statusword: on_change``, the default: SYNC + RPDO1 + TPDO1 per drive,
 7 frames per tick for three drives). ``bus.cia402.statusword: every_sync`` sends
-TPDO2 every SYNC as well (10 frames for three drives). A drive also sends
+TPDO2 every SYNC as well (10 frames for three drives). With ``bus.cia402.feedback: dual`` (the
+default) a dual-encoder drive reports its second encoder, the motor's, in TPDO3 every SYNC: one
+more 4-byte frame per drive (10 frames per tick for three drives on change). A drive also sends
 the event-driven TPDO2 once on entering NMT Operational, so the master has
 a current statusword from the start.
 """
@@ -66,6 +70,7 @@ OD_TARGET_TORQUE = 0x6071           # i16 ‰ of 0x6076
 OD_MAX_TORQUE = 0x6072              # u16 ‰ of 0x6076
 OD_RATED_TORQUE = 0x6076            # u32 mN·m
 OD_TORQUE_ACTUAL = 0x6077           # i16 ‰ of 0x6076
+OD_ADDITIONAL_POSITION = 0x60E4     # i32 array; sub 1: the second (motor) encoder's position, its own counts
 
 PROFILE_402 = 0x0192
 MODE_CST = 10                       # cyclic synchronous torque (CiA 402 0x6060)
@@ -84,10 +89,12 @@ def mapping(index: int, sub: int, bits: int) -> int:
 RPDO1_MAP = (mapping(OD_CONTROLWORD, 0, 16), mapping(OD_TARGET_TORQUE, 0, 16))
 TPDO1_MAP = (mapping(OD_POSITION_ACTUAL, 0, 32), mapping(OD_VELOCITY_ACTUAL, 0, 32))
 TPDO2_MAP = (mapping(OD_STATUSWORD, 0, 16),)
+TPDO3_MAP = (mapping(OD_ADDITIONAL_POSITION, 1, 32),)
 
 RPDO1 = struct.Struct("<Hh")        # controlword, target torque ‰
 TPDO1 = struct.Struct("<ii")        # position actual (counts), velocity actual (counts/s)
 TPDO2 = struct.Struct("<H")         # statusword
+TPDO3 = struct.Struct("<i")         # additional position actual 0x60E4:01 (motor encoder counts)
 EMCY = struct.Struct("<HB5s")       # error code, error register (0x1001), manufacturer-specific
 NMT = struct.Struct("<BB")          # command specifier, node id (0 = all)
 

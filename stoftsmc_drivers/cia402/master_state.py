@@ -17,7 +17,7 @@ from ..bus_config import BusConfig
 from ..master_base import DriveMasterBase
 from . import frames as c
 from .heartbeat import HeartbeatConsumer
-from .sdo_setup import cia402_options
+from .sdo_setup import cia402_options, dual_encoder
 
 
 class Cia402State(DriveMasterBase):
@@ -33,16 +33,21 @@ class Cia402State(DriveMasterBase):
         s = self.scaling
         self._offset = np.array([x.offset_counts for x in s], dtype=np.int64)
         self._k_pos = np.array([x.direction * x.rad_per_count for x in s])
+        self._k_motor = np.array([x.direction * x.rad_per_motor_count for x in s])
         self._amp_per_nm = np.array([x.direction / (x.joint_per_motor * x.torque_constant) for x in s])
         self._limit = np.array([x.current_limit for x in s])
         self._permille_per_amp = np.array([x.torque_constant / x.rated_torque * 1000.0 for x in s])
         # Raw per-tick feedback written by _on_frame.
         self._pos = np.zeros(n, dtype=np.int64)
         self._vel = np.zeros(n, dtype=np.int64)
+        self._posm = np.zeros(n, dtype=np.int64)            # 0x60E4:01, TPDO3 (feedback dual)
         self._got1 = [False] * n
         self._got2 = [False] * n
+        self._got3 = [False] * n
         self._sw_every_sync = cia402_options(bus_cfg).statusword == "every_sync"
-        self._per_tick = 2 if self._sw_every_sync else 1     # feedback frames per drive per tick
+        self._dual = dual_encoder(bus_cfg)
+        # feedback frames per drive per tick: TPDO1 [+ TPDO2 every_sync] [+ TPDO3 dual]
+        self._per_tick = 1 + int(self._sw_every_sync) + int(self._dual)
         self._sw_seen = [False] * n                         # a TPDO2 arrived since configure()
         self._pending = 0
         self._in_tick = False

@@ -60,6 +60,10 @@ class Cia402Options(Section):
     # actual value); "link" / "motor" = one encoder, on that side, for both. The simulated drive (and the
     # offline plant) report exactly this; a law declares the feedback it needs (Law.feedback).
     feedback: Choice("dual", "link", "motor") = "dual"
+    # With feedback dual: 0x60E4:01 in TPDO3 every SYNC (one more 4-byte frame per drive per tick). No
+    # shipped law reads it (sto-ftsmc-ej uses 0x6064 and 0x606C), so a bus short of room can leave it
+    # unmapped: three drives per 1 Mbit/s channel at 1 kHz need 104 % worst case with it, 76 % without.
+    motor_position_pdo: bool = True
     eds: NonEmptyStr = SIMDRIVE_EDS                  # every drive's EDS/DCF: a path, or a name in stoftsmc_drivers/eds/
     sdo: tuple[SdoEntry, ...] = ()                   # vendor SDO writes for every drive
     drives: dict[int, Cia402Drive] = {}              # per joint (0-5, bus.drives order): eds, sdo

@@ -31,6 +31,7 @@ class RtExchange(HeartbeatProducer):
         for j in range(self.n):
             self._got1[j] = False
             self._got2[j] = False
+            self._got3[j] = False
         assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
         fb.duplicate[:] = False
         self._pending = self._per_tick * self.n
@@ -49,22 +50,23 @@ class RtExchange(HeartbeatProducer):
         """[RT] Wait for this tick's TPDOs until ``deadline_ns`` (time.monotonic_ns()), return the Feedback.
 
         ``fb.missing[j]`` is True when TPDO1 of drive j did not arrive (with
-        ``statusword: every_sync``: TPDO1 or TPDO2); its q/v then keep the last
-        values received. ``fb.enabled``/``fb.fault`` follow the last TPDO2 received.
+        ``statusword: every_sync`` or TPDO2, with ``feedback: dual`` or TPDO3); its q/v
+        (and ``fb.q_motor``) then keep the last values received. ``fb.enabled``/``fb.fault``
+        follow the last TPDO2 received.
         """
         self._poll(deadline_ns, until_done=True)
         if not self._sw_every_sync:
             self._poll(0, until_done=False)      # statusword events already queued behind the TPDO1s
         self._in_tick = False
         fb = self.feedback
-        got1, got2 = self._got1, self._got2
-        if self._sw_every_sync:
-            for j in range(self.n):
-                fb.missing[j] = not (got1[j] and got2[j])
-        else:
-            for j in range(self.n):
-                fb.missing[j] = not got1[j]
+        got1, got2, got3 = self._got1, self._got2, self._got3
+        every, dual = self._sw_every_sync, self._dual
+        for j in range(self.n):
+            fb.missing[j] = not (got1[j] and (got2[j] or not every) and (got3[j] or not dual))
         K.decode(self._pos, self._vel, self._offset, self._k_pos, self.statusword, fb.q, fb.v, fb.enabled, fb.fault)
+        if dual:
+            assert fb.q_motor is not None                 # Feedback.__post_init__ sets it
+            K.scale(self._posm, self._k_motor, fb.q_motor)
         assert fb.alive is not None                   # Feedback.__post_init__ sets it
         self.heartbeats.check(time.monotonic_ns(), fb.alive)
         return fb

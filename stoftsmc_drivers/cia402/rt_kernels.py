@@ -35,6 +35,13 @@ def decode(pos: I64, vel: I64, offset: I64, k_pos: F64, statusword: U16, q: F64,
 
 
 @njit(cache=True)
+def scale(counts: I64, k: F64, out: F64) -> None:
+    """Counts -> rad: the motor encoder's 0x60E4:01 (zero at the joint's zero, no offset)."""
+    for j in range(out.shape[0]):
+        out[j] = counts[j] * k[j]
+
+
+@njit(cache=True)
 def torque_to_permille(tau: F64, amp_per_nm: F64, limit: F64, permille_per_amp: F64, permille: F64,
                        current: F64) -> None:
     """N·m -> 0x6071 ‰ (int16, rounded half to even) into ``permille``; ``current`` (A) = what that ‰ means.
@@ -75,5 +82,6 @@ def warm_up() -> None:
     z, i, u = np.zeros(6), np.zeros(6, dtype=np.int64), np.zeros(6, dtype=np.uint16)
     b = np.zeros(6, dtype=bool)
     decode(i, i, i, z, u, z, z.copy(), b, b.copy())
+    scale(i, z, z.copy())
     torque_to_permille(z, z + 1.0, z + 1.0, z + 1.0, z.copy(), z.copy())
     heartbeat_check(0, i, i.copy(), b.copy(), ~b, i.copy(), 1, 5, b.copy())

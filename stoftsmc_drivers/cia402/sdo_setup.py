@@ -1,8 +1,9 @@
 """The SDO writes that put one drive into cyclic synchronous torque with our PDO layout.
 
 TPDO1 (position + velocity) every SYNC; TPDO2 (statusword) event-driven with
-an inhibit time (``bus.cia402.statusword: on_change``) or every SYNC (``every_sync``),
-see :mod:`stoftsmc_drivers.cia402.frames`.
+an inhibit time (``bus.cia402.statusword: on_change``) or every SYNC (``every_sync``);
+TPDO3 (0x60E4:01, the motor encoder) every SYNC with ``bus.cia402.feedback: dual`` (unless
+``motor_position_pdo: false``), off otherwise; see :mod:`stoftsmc_drivers.cia402.frames`.
 
 :func:`setup_writes` is the single source of truth for configuration: the
 master sends exactly this list, the simulated drive's object dictionary
@@ -116,6 +117,13 @@ def _pdo(comm: int, mapidx: int, cob_id: int, entries: tuple[int, ...], name: st
     return out
 
 
+def dual_encoder(bus: BusConfig) -> bool:
+    """The drives report the motor encoder too, 0x60E4:01 in TPDO3: ``bus.cia402.feedback: dual``
+    with ``motor_position_pdo`` (the default)."""
+    opts = cia402_options(bus)
+    return bool(opts.feedback == "dual" and opts.motor_position_pdo)
+
+
 def statusword_inhibit(bus: BusConfig) -> int:
     """0x1801:03 of the event-driven TPDO2 in units of 100 µs."""
     inhibit_ms: float = cia402_options(bus).statusword_inhibit_ms
@@ -137,7 +145,8 @@ def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
     # Drives ship with default PDOs enabled; any left on would add frames the bus budget does not count.
     for k, base in ((1, c.RPDO2_BASE), (2, c.RPDO3_BASE), (3, c.RPDO4_BASE)):
         w.append(SdoWrite(c.OD_RPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"RPDO{k + 1} off"))
-    for k, base in ((2, c.TPDO3_BASE), (3, c.TPDO4_BASE)):
+    dual = dual_encoder(bus)
+    for k, base in ((2, c.TPDO3_BASE), (3, c.TPDO4_BASE))[1 if dual else 0:]:
         w.append(SdoWrite(c.OD_TPDO_COMM + k, 1, "I", c.COB_ID_INVALID | (base + n), f"TPDO{k + 1} off"))
     w += _pdo(c.OD_RPDO_COMM, c.OD_RPDO_MAP, c.RPDO1_BASE + n, c.RPDO1_MAP, "RPDO1")
     w += _pdo(c.OD_TPDO_COMM, c.OD_TPDO_MAP, c.TPDO1_BASE + n, c.TPDO1_MAP, "TPDO1")
@@ -146,6 +155,8 @@ def setup_writes(drive: DriveConfig, bus: BusConfig) -> list[SdoWrite]:
     else:
         w += _pdo(c.OD_TPDO_COMM + 1, c.OD_TPDO_MAP + 1, c.TPDO2_BASE + n, c.TPDO2_MAP, "TPDO2",
                   transmission=c.TRANSMISSION_EVENT_PROFILE, inhibit=statusword_inhibit(bus))
+    if dual:
+        w += _pdo(c.OD_TPDO_COMM + 2, c.OD_TPDO_MAP + 2, c.TPDO3_BASE + n, c.TPDO3_MAP, "TPDO3")
     # Heartbeat last: once the consumer is armed the drive expects the master to keep talking.
     w += [
         SdoWrite(c.OD_HEARTBEAT_PRODUCER, 0, "H", bus.heartbeat_producer_ms, "heartbeat producer, ms"),

@@ -11,7 +11,7 @@ from .master_state import Cia402State
 class StateText(Cia402State):
     def _describe(self, j: int, state: c.State | None) -> str:
         if state is None and self.feedback.missing[j]:
-            what = "TPDO1/TPDO2" if self._sw_every_sync else "TPDO1"
+            what = "/".join(("TPDO1",) + ("TPDO2",) * self._sw_every_sync + ("TPDO3",) * self._dual)
             return f"{self._where[j]}: no feedback ({what}) after SYNC"
         if state is None and not self._sw_seen[j]:
             return (f"{self._where[j]}: no feedback of the statusword (TPDO2, sent on change and on "

@@ -9,7 +9,8 @@ brake open and settled (or still opening, its joint held, at a SYNC that does no
 release time: the brakes-release rounds), no EMCY reset pending, no statusword change held back by
 its inhibit time and none to send, the heartbeat consumer not timing out now, the
 drive-layer PDO layout (RPDO1 controlword + target torque, TPDO1 position + velocity,
-the statusword in TPDO2, every SYNC or on change), and a latched controlword that
+the statusword in TPDO2, every SYNC or on change, the motor encoder 0x60E4:01 in TPDO3 or not
+at all), and a latched controlword that
 keeps it enabled. Anything else (start-up, a fault, an injection, a remapped PDO, a
 SYNC gap) takes the per-drive path in :mod:`.simdrive`, which stays the reference:
 ``tests/test_sim_cyclic.py`` runs both on the same frames and compares every frame
@@ -39,28 +40,33 @@ _APPLIED, _SAMPLED = 1, 2                # what settle() has still to write
 _RPDO1_KEYS = [(c.OD_CONTROLWORD, 0), (c.OD_TARGET_TORQUE, 0)]
 _TPDO1_KEYS = [(c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0)]
 _SW_KEYS = [(c.OD_STATUSWORD, 0)]
-# the objects a steady SYNC reads or writes, _objs[j][0..9] in this order; [10] is 0x1016:1
+_TPDO3_KEYS = [(c.OD_ADDITIONAL_POSITION, 1)]
+TX_TPDO1, TX_SW, TX_TPDO3 = range(3)     # what a synchronous TPDO of the layout carries
+# the objects a steady SYNC reads or writes, _objs[j][0..9] in this order; [10] is 0x1016:1, [11] 0x60E4:1
 _HOT = (c.OD_CONTROLWORD, c.OD_TARGET_TORQUE, c.OD_MODES_OF_OPERATION, c.OD_MODES_DISPLAY, c.OD_STATUSWORD,
         c.OD_POSITION_ACTUAL, c.OD_VELOCITY_ACTUAL, c.OD_TORQUE_ACTUAL, c.OD_MAX_TORQUE, c.OD_RATED_TORQUE)
 
 
-def _layout(n: SimNode) -> tuple[int, list[tuple[int, bool]], int | None] | None:
-    """(RPDO1 COB-ID, [(TPDO COB-ID, is TPDO1)], event statusword COB-ID) when ``n`` has the
+def _layout(n: SimNode) -> tuple[int, list[tuple[int, int]], int | None] | None:
+    """(RPDO1 COB-ID, [(TPDO COB-ID, TX_*)], event statusword COB-ID) when ``n`` has the
     drive layer's PDO layout, else None."""
     if len(n.rpdos) != 1:
         return None
     (rcob, (rst, rkeys)), = n.rpdos.items()
     if rkeys != _RPDO1_KEYS or rst.format != c.RPDO1.format:
         return None
-    tx: list[tuple[int, bool]] = []
+    tx: list[tuple[int, int]] = []
     for cob, st, keys in n.tpdos:
         if keys == _TPDO1_KEYS and st.format == c.TPDO1.format:
-            tx.append((cob, True))
+            tx.append((cob, TX_TPDO1))
         elif keys == _SW_KEYS and st.format == c.TPDO2.format:
-            tx.append((cob, False))
+            tx.append((cob, TX_SW))
+        elif keys == _TPDO3_KEYS and st.format == c.TPDO3.format:
+            tx.append((cob, TX_TPDO3))
         else:
             return None
-    if sum(t for _, t in tx) != 1 or len(n.event_tpdos) > 1:
+    kinds = [t for _, t in tx]
+    if kinds.count(TX_TPDO1) != 1 or kinds.count(TX_TPDO3) > 1 or len(n.event_tpdos) > 1:
         return None
     ev = None
     for cob, st, keys, _inhibit in n.event_tpdos:
@@ -84,6 +90,7 @@ class CyclicPath:
         self.ints[K.I_DIRECTION] = [x.direction for x in s]
         self.ints[K.I_OFFSET] = [x.offset_counts for x in s]
         self.flts[K.F_RAD_PER_COUNT] = [x.rad_per_count for x in s]
+        self.flts[K.F_RAD_PER_MOTOR_COUNT] = [x.rad_per_motor_count for x in s]
         self.flts[K.F_TORQUE_CONSTANT] = [x.torque_constant for x in s]
         self.flts[K.F_CURRENT_LIMIT] = [x.current_limit for x in s]
         self.flts[K.F_JOINT_PER_MOTOR] = [x.joint_per_motor for x in s]
@@ -92,7 +99,9 @@ class CyclicPath:
         #: joint torques (N·m) written by :meth:`apply`; the simulated drive's setpoint array
         self.tau = self.flts[K.F_TAU]
         self.payload = np.zeros(8 * nj, dtype=np.uint8)
+        self.payload_m = np.zeros(4 * nj, dtype=np.uint8)     # TPDO3s
         self._data = b""                     # payload as bytes, after sample()
+        self._data_m = b""
         self._generation = -1
         self._ready = False
         self._unsettled = 0                  # _APPLIED | _SAMPLED: objects not yet written (settle())
@@ -102,7 +111,7 @@ class CyclicPath:
         """Re-read the layouts and object references (after any drive compiled its PDOs or reset)."""
         self._objs: list[tuple[Obj, ...]] = []
         self._rcob: list[int] = []
-        self._tx: list[list[tuple[int, bool]]] = []
+        self._tx: list[list[tuple[int, int]]] = []
         self._ev: list[int | None] = []
         self._ready = True
         for n in self.nodes:
@@ -111,15 +120,16 @@ class CyclicPath:
                 self._ready = False
                 return
             od = n.od
-            self._objs.append((*(od[(i, 0)] for i in _HOT), od[(c.OD_HEARTBEAT_CONSUMER, 1)]))
+            self._objs.append((*(od[(i, 0)] for i in _HOT), od[(c.OD_HEARTBEAT_CONSUMER, 1)],
+                               od[(c.OD_ADDITIONAL_POSITION, 1)]))
             self._rcob.append(lay[0])
             self._tx.append(lay[1])
             self._ev.append(lay[2])
         # per channel, its drives' synchronous TPDOs in arbitration order (lowest COB-ID first)
-        self._order: dict[str, list[tuple[int, int, bool]]] = {ch: [] for ch in self.channels}
+        self._order: dict[str, list[tuple[int, int, int]]] = {ch: [] for ch in self.channels}
         for j, n in enumerate(self.nodes):
-            for cob, is_tpdo1 in self._tx[j]:
-                self._order[n.cfg.channel].append((cob, j, is_tpdo1))
+            for cob, kind in self._tx[j]:
+                self._order[n.cfg.channel].append((cob, j, kind))
         for frames in self._order.values():
             frames.sort(key=lambda f: f[0])
         self._checks = []
@@ -188,13 +198,14 @@ class CyclicPath:
         self._unsettled |= _APPLIED
         return True
 
-    def sample(self, q: np.ndarray, v: np.ndarray, held: np.ndarray) -> bool:
-        """[steady] Sample positions and velocities into TPDO1 payloads (the objects at :meth:`settle`);
-        False if not finite."""
+    def sample(self, q: np.ndarray, v: np.ndarray, qm: np.ndarray, held: np.ndarray) -> bool:
+        """[steady] Sample positions and velocities into TPDO1 payloads, motor angles into TPDO3 payloads
+        (the objects at :meth:`settle`); False if not finite."""
         ints = self.ints
-        if not K.encode_tpdo1(q, v, held, ints, self.flts, self.payload):
+        if not K.encode_tpdo1(q, v, qm, held, ints, self.flts, self.payload, self.payload_m):
             return False
         self._data = self.payload.tobytes()
+        self._data_m = self.payload_m.tobytes()
         self._unsettled |= _SAMPLED
         return True
 
@@ -222,19 +233,24 @@ class CyclicPath:
                 o[3].value = o[2].value                      # modes of operation display
                 o[7].value = actual[j]
         if done & _SAMPLED:
-            pos, vel = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist()
+            pos, vel, posm = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist(), ints[K.I_POS_M].tolist()
             for j, o in enumerate(objs):
                 o[4].value = _SW_OE
                 o[5].value = pos[j]
                 o[6].value = vel[j]
+                o[11].value = posm[j]
+
+    def _payload(self, j: int, kind: int) -> bytes:
+        if kind == TX_TPDO1:
+            return self._data[8 * j:8 * j + 8]
+        return self._data_m[4 * j:4 * j + 4] if kind == TX_TPDO3 else SW_OE_BYTES
 
     def drive_frames(self, j: int) -> list[tuple[int, bytes]]:
         """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""
-        return [(cob, self._data[8 * j:8 * j + 8] if tpdo1 else SW_OE_BYTES) for cob, tpdo1 in self._tx[j]]
+        return [(cob, self._payload(j, kind)) for cob, kind in self._tx[j]]
 
     def frames(self, channel: str, skip: np.ndarray | None) -> list[tuple[int, bytes]]:
         """[after sample] ``channel``'s synchronous TPDOs in arbitration order; drives in ``skip`` left out."""
-        data = self._data
-        return [(cob, data[8 * j:8 * j + 8] if tpdo1 else SW_OE_BYTES) for cob, j, tpdo1 in self._order[channel]
+        return [(cob, self._payload(j, kind)) for cob, j, kind in self._order[channel]
                 if skip is None or not skip[j]]
 

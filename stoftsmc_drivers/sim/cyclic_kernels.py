@@ -4,7 +4,8 @@ What :class:`~stoftsmc_drivers.simnode.SimNode` computes one drive at a time in 
 (``apply_sync``, ``joint_torque``, ``tpdo_frames``), for all drives in one call each, to
 the same bits: RPDO1 payloads (0x6040 controlword u16, 0x6071 target torque i16 ‰)
 into setpoints, setpoints into joint torque, sampled positions and velocities into
-TPDO1 payloads (0x6064 i32 counts, 0x606C i32 counts/s, little-endian). Rounding is
+TPDO1 payloads (0x6064 i32 counts, 0x606C i32 counts/s, little-endian) and TPDO3 payloads
+(0x60E4:01 i32 motor encoder counts). Rounding is
 half to even, as Python's ``round``; the operations are in :mod:`.units`' order, so
 the float results are identical. ``NUMBA_DISABLE_JIT=1`` runs the same code as Python.
 """
@@ -29,11 +30,12 @@ CW_ENABLE_MASK, CW_ENABLE = 0x8F, 0x0F     # controlword "enable operation" (bit
 # Per-drive state in two matrices, one row per quantity, so a kernel call checks few arguments
 # (a compiled call costs about 0.1 us per array argument on top of its own work).
 # int64 rows:
-I_PRESENT, I_CW, I_TARGET, I_MAX_TORQUE, I_RATED, I_DIRECTION, I_TORQUE_ACTUAL, I_OFFSET, I_POS, I_VEL = range(10)
-I_ROWS = 10
+(I_PRESENT, I_CW, I_TARGET, I_MAX_TORQUE, I_RATED, I_DIRECTION, I_TORQUE_ACTUAL, I_OFFSET, I_POS, I_VEL,
+ I_POS_M) = range(11)
+I_ROWS = 11
 # float64 rows:
-F_TORQUE_CONSTANT, F_CURRENT_LIMIT, F_JOINT_PER_MOTOR, F_RAD_PER_COUNT, F_TAU = range(5)
-F_ROWS = 5
+F_TORQUE_CONSTANT, F_CURRENT_LIMIT, F_JOINT_PER_MOTOR, F_RAD_PER_COUNT, F_TAU, F_RAD_PER_MOTOR_COUNT = range(6)
+F_ROWS = 6
 
 
 @njit(cache=True)
@@ -82,23 +84,26 @@ def _counts(x: float, direction: int, rad_per_count: float, offset: int) -> int:
 
 
 @njit(cache=True)
-def encode_tpdo1(q: F64, v: F64, held: B, ints: I64, flts: F64, out: U8) -> bool:
-    """Positions (rad) and velocities (rad/s; 0 for a held joint) -> counts (``I_POS``, ``I_VEL``),
-    and TPDO1 payloads (8 bytes per drive) in ``out``. False (nothing written) when a position or
-    velocity is not finite."""
+def encode_tpdo1(q: F64, v: F64, qm: F64, held: B, ints: I64, flts: F64, out: U8, out_m: U8) -> bool:
+    """Positions (rad), velocities (rad/s; 0 for a held joint) and motor angles (rad) -> counts
+    (``I_POS``, ``I_VEL``, ``I_POS_M``), TPDO1 payloads (8 bytes per drive) in ``out`` and TPDO3
+    payloads (4 bytes per drive) in ``out_m``. False (nothing written) when a value is not finite."""
     n = q.shape[0]
     for j in range(n):
-        if not (math.isfinite(q[j]) and math.isfinite(v[j])):
+        if not (math.isfinite(q[j]) and math.isfinite(v[j]) and math.isfinite(qm[j])):
             return False
     for j in range(n):
         d, rpc = ints[I_DIRECTION, j], flts[F_RAD_PER_COUNT, j]
         p = _counts(q[j], d, rpc, ints[I_OFFSET, j])
         w = 0 if held[j] else _counts(v[j], d, rpc, 0)
+        m = _counts(qm[j], d, flts[F_RAD_PER_MOTOR_COUNT, j], 0)
         ints[I_POS, j] = p
         ints[I_VEL, j] = w
+        ints[I_POS_M, j] = m
         for b in range(4):
             out[8 * j + b] = (p >> (8 * b)) & 0xFF
             out[8 * j + 4 + b] = (w >> (8 * b)) & 0xFF
+            out_m[4 * j + b] = (m >> (8 * b)) & 0xFF
     return True
 
 
@@ -122,4 +127,4 @@ def warm_up() -> None:
     for x in (z, ro):
         all_finite(x)
         for y in (z, ro):
-            encode_tpdo1(x, y, b, ints, flts, np.zeros(8 * n, dtype=np.uint8))
+            encode_tpdo1(x, y, y, b, ints, flts, np.zeros(8 * n, dtype=np.uint8), np.zeros(4 * n, dtype=np.uint8))

@@ -16,7 +16,8 @@ whatever the wall clock does:
   transition, target torque latched as the plant's setpoint, zero-order hold, 0 from
   a drive not Operation Enabled; each drive's automatic brake control,
   drivers/brake.py; a brake closing now holds its joint here). Then every drive
-  samples (position and velocity from ``plant.measure()``, the offline simulator's measurement) and
+  samples (position, velocity and the motor encoder from ``plant.measure()``, the offline simulator's
+  measurement) and
   each channel's TPDOs go out on that channel's SYNC, in arbitration order (lowest
   COB-ID first: the TPDO1s before the event-driven statusword TPDO2s of a
   state change). SYNC 0 only samples. With an actuation delay (a CSx drive's, the
@@ -126,6 +127,7 @@ class SimDrive:
         self.unknown = 0
         self._twins: set[tuple[str, int]] = set()
         self._q_last = np.zeros(nj)             # last finite position, what a drive with a sensor fault keeps
+        self._qm_last = np.zeros(nj)            # ... and of its motor encoder
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self.superseded = 0                     # SYNC answers not sent: a newer SYNC was already queued
@@ -155,8 +157,9 @@ class SimDrive:
             assert self.bus_cfg is not None                 # __init__ refuses a config without one
             buses = open_buses(self.bus_cfg)
         self.buses = buses
-        for j, n in enumerate(self.nodes):      # power-on: 0x6064 reads the arm (at rest, brakes closed)
-            n.sample(float(self.plant.q[j]), 0.0)
+        qm = getattr(self.plant, "motor_position", None)
+        for j, n in enumerate(self.nodes):      # power-on: 0x6064 (0x60E4) reads the arm (at rest, brakes closed)
+            n.sample(float(self.plant.q[j]), 0.0, None if qm is None else float(qm[j]))
         for name, nodes in self.by_channel.items():
             for n in nodes.values():
                 self._send(name, n.bootup())
@@ -371,14 +374,14 @@ class SimDrive:
                     plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
         if not fast:
             self._brakes()
-        q, v_meas = self._sample()
+        q, v_meas, qm = self._sample()
         for name in self._tpdo_cache:
             self._tpdo_cache[name] = []
             self._event_cache[name] = []                # (the cyclic path sends no event)
         lossy = self.lossy
         if lossy is not None:
             lossy.draw(k)
-        if fast and cyc.sample(q, v_meas, self.held):
+        if fast and cyc.sample(q, v_meas, qm, self.held):
             skip = None if lossy is None else lossy.drop | lossy.delay
             now = time.monotonic()
             for name in self._tpdo_cache:
@@ -387,7 +390,7 @@ class SimDrive:
                 for j in np.flatnonzero(lossy.delay):
                     self.late.append((now + lossy.delay_s, self.nodes[j].cfg.channel, cyc.drive_frames(int(j))))
         else:
-            self._tpdo_frames(k, q, v_meas)
+            self._tpdo_frames(k, q, v_meas, qm)
         if lossy is not None:
             for name, frames in self._tpdo_cache.items():
                 if lossy.error[self._channel_index[name]]:
@@ -438,31 +441,34 @@ class SimDrive:
         self._none_held = not self.held.any()
         plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
 
-    def _sample(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every joint's feedback at this SYNC, the one place it is computed: (position rad, velocity rad/s).
+    def _sample(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every joint's feedback at this SYNC, the one place it is computed: (position rad, velocity
+        rad/s, the motor encoder's angle rad: 0x60E4:01).
 
         A position that is not a number cannot be sent: the drive reports a sensor fault and keeps
-        its last finite position (its velocity 0).
+        its last finite positions (its velocity 0).
         """
-        q, v_meas = self._feedback()
-        if not all_finite(q):
+        q, v_meas, qm = self._feedback()
+        if not (all_finite(q) and all_finite(qm)):
             self._cyclic.settle()
             for j, n in enumerate(self.nodes):
                 if not np.isfinite(q[j]) and n.state not in (c.State.FAULT, c.State.FAULT_REACTION_ACTIVE):
                     self._send(n.cfg.channel, n.fault(EMCY_SENSOR))
             q = np.where(np.isfinite(q), q, self._q_last)
+            qm = np.where(np.isfinite(qm), qm, self._qm_last)
             v_meas = np.where(np.isfinite(v_meas), v_meas, 0.0)
         self._q_last[:] = q
-        return q, v_meas
+        self._qm_last[:] = qm
+        return q, v_meas, qm
 
-    def _tpdo_frames(self, k: int, q: np.ndarray, v_meas: np.ndarray) -> None:
+    def _tpdo_frames(self, k: int, q: np.ndarray, v_meas: np.ndarray, qm: np.ndarray) -> None:
         """The per-drive path: each drive samples and packs its TPDOs, with the injections and losses of tick ``k``."""
         self._cyclic.settle()
         inj, lossy = self.inj, self.lossy
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
             # injections act on the synchronous TPDOs; a statusword event is sent regardless
-            frames = n.tpdo_frames(float(q[j]), 0.0 if self.held[j] else float(v_meas[j]))
+            frames = n.tpdo_frames(float(q[j]), 0.0 if self.held[j] else float(v_meas[j]), float(qm[j]))
             key = (n.cfg.channel, n.node_id)
             if key in inj.drop.get(k, ()):
                 frames = []
@@ -487,16 +493,19 @@ class SimDrive:
             frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
             self._event_cache[name].sort(key=lambda f: f[0])
 
-    def _feedback(self) -> tuple[np.ndarray, np.ndarray]:
+    def _feedback(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What the drives sample at this SYNC: the plant's measurement model (``plant.measure()``, the
         offline simulator's too: position actual from the encoder ``bus.cia402.feedback`` names,
-        velocity actual); where the plant blew up the position is NaN (the sensor fault below: an
+        velocity actual, the motor encoder's angle ``plant.motor_measured``, or the position where a
+        plant has none); where the plant blew up the positions are NaN (the sensor fault below: an
         encoder's whole counts of a NaN angle would be a number)."""
         q, v = self.plant.measure()
+        qm = getattr(self.plant, "motor_measured", q)
         true = self.plant.q
         if not all_finite(true):
             q = np.where(np.isfinite(true), q, np.nan)
-        return q, v
+            qm = np.where(np.isfinite(true), qm, np.nan)
+        return q, v, qm
 
     def _hold(self, periods: int) -> None:
         """``periods`` periods without a SYNC: every drive holds the torque it applies (``_tau``).

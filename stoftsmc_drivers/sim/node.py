@@ -9,7 +9,7 @@ The dictionary comes from ``drivers/eds/stoftsmc-simdrive.eds``, the SDO server 
 (:mod:`.od_server`), so the master's SDO client and this server share no code of this project;
 what a write may be is :mod:`.od_rules`. SDO and PDOs address the same objects: 0x6041 follows
 the 402 state at once (right in every NMT state), 0x6061 follows a written 0x6060 at once,
-0x6064/0x606C hold the last sample (every SYNC, and power-on). Modelled: synchronous PDOs
+0x6064/0x606C (and 0x60E4:01, the motor encoder) hold the last sample (every SYNC, and power-on). Modelled: synchronous PDOs
 (types 0-240, applied/sent on every SYNC); event-driven RPDOs (254/255, in effect on
 reception; a setpoint still acts from the next SYNC); event-driven TPDOs (254/255) sent when
 the packed value of their mapped objects changes, never twice within the inhibit time
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from .brake import DriveBrake
 
 EMCY_PDO_LENGTH = 0x8210
-_SAMPLED = ((c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0))
+_SAMPLED = ((c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0), (c.OD_ADDITIONAL_POSITION, 1))
 
 
 __all__ = ["EMCY_HEARTBEAT", "ERR_REG_COMM", "ERR_REG_CURRENT", "ERR_REG_GENERIC", "SimNode"]
@@ -240,15 +240,20 @@ class SimNode(Services):
         self.od[(c.OD_TORQUE_ACTUAL, 0)].value = round(current * s.torque_constant / rated * 1000.0)
         return s.current_to_joint_torque(current)
 
-    def sample(self, q_true: float, v_meas: float) -> None:
-        """The encoder into 0x6064 (counts of the true angle) and the drive's velocity into 0x606C (counts/s)."""
-        self.od[(c.OD_POSITION_ACTUAL, 0)].value = self.scaling.rad_to_counts(q_true)
-        self.od[(c.OD_VELOCITY_ACTUAL, 0)].value = self.scaling.rad_per_s_to_counts_per_s(v_meas)
+    def sample(self, q_true: float, v_meas: float, qm: float | None = None) -> None:
+        """The encoder into 0x6064 (counts of the angle), the drive's velocity into 0x606C (counts/s) and
+        the motor encoder's angle ``qm`` (rad, joint side; None: the same angle as 0x6064's) into
+        0x60E4:01 (counts of ``motor_counts_per_rev``)."""
+        s, od = self.scaling, self.od
+        od[(c.OD_POSITION_ACTUAL, 0)].value = s.rad_to_counts(q_true)
+        od[(c.OD_VELOCITY_ACTUAL, 0)].value = s.rad_per_s_to_counts_per_s(v_meas)
+        od[(c.OD_ADDITIONAL_POSITION, 1)].value = s.rad_to_motor_counts(q_true if qm is None else qm)
 
-    def tpdo_frames(self, q_true: float, v_meas: float) -> list[tuple[int, bytes]]:
-        """SYNC: sample (0x6041, 0x6064 from the true angle, 0x606C from the drive's velocity), pack the synchronous TPDOs."""
+    def tpdo_frames(self, q_true: float, v_meas: float, qm: float | None = None) -> list[tuple[int, bytes]]:
+        """SYNC: sample (0x6041, 0x6064 from the position, 0x606C from the drive's velocity, 0x60E4:01 from the
+        motor angle), pack the synchronous TPDOs."""
         od = self.od
-        self.sample(q_true, v_meas)
+        self.sample(q_true, v_meas, qm)
         if self.nmt != NmtState.OPERATIONAL or self.silent:
             return []
         return [(cob, st.pack(*[od[k].value for k in keys])) for cob, st, keys in self.tpdos]

@@ -178,11 +178,12 @@ def statusword(sw: int) -> str | None:
 # ---------------------------------------------------------------------- PDOs from the SDO set-up
 
 # data type of the CiA 402 objects a CSx drive maps: struct code by index
+# 0x60E4 additional position actual value (CiA 402-2): an array of INTEGER32, one per extra encoder
 OBJECT_TYPES = {0x6040: "H", 0x6041: "H", 0x6060: "b", 0x6061: "b", 0x6064: "i", 0x606C: "i",
-                0x6071: "h", 0x6072: "H", 0x6077: "h", 0x6076: "I"}
+                0x6071: "h", 0x6072: "H", 0x6077: "h", 0x6076: "I", 0x60E4: "i"}
 OBJECT_NAMES = {0x6040: "controlword", 0x6041: "statusword", 0x6060: "modes of operation",
                 0x6061: "modes display", 0x6064: "position actual", 0x606C: "velocity actual",
-                0x6071: "target torque", 0x6077: "torque actual"}
+                0x6071: "target torque", 0x6077: "torque actual", 0x60E4: "additional position actual"}
 
 
 @dataclass
@@ -194,6 +195,13 @@ class NodeDictionary:
     def u(self, index: int, sub: int) -> int | None:
         raw = self.written.get((index, sub))
         return None if raw is None else int.from_bytes(raw, "little")
+
+    def pdo_subs(self, name: str) -> list[tuple[int, int]]:
+        """[(object index, sub-index) per entry] of ``name`` as the set-up left it."""
+        n = int(name[4]) - 1
+        mapping = 0x1600 + n if name.startswith("R") else 0x1A00 + n
+        count = self.u(mapping, 0) or 0
+        return [((e >> 16), (e >> 8) & 0xFF) for e in (self.u(mapping, i + 1) or 0 for i in range(count))]
 
     def pdo(self, name: str) -> tuple[int, list[int]]:
         """(COB-ID, [object index per entry]) of ``name`` ("RPDO1".."TPDO4") as the set-up left it."""

@@ -122,6 +122,27 @@ def test_setup_writes_are_expedited_downloads_of_the_standards_objects():
     assert od.pdo("RPDO1") == (0x200 + d.node_id, [0x6040, 0x6071])
     assert od.pdo("TPDO1") == (0x180 + d.node_id, [0x6064, 0x606C])
     assert od.u(0x6060, 0) == 10 and od.u(0x1017, 0) == cfg.bus.heartbeat_producer_ms
+    # demo.yaml leaves the motor encoder unmapped: TPDO3 disabled (COB-ID bit 31)
+    assert od.u(0x1802, 1) == 0x8000_0000 | (0x380 + d.node_id)
+
+
+def test_dual_encoder_drives_map_0x60e4_sub_1_into_tpdo3_every_sync():
+    from stoftsmc_daemon.config import load_config_data, parse_config
+    from tests.helpers.configs import REPO
+
+    raw = load_config_data(REPO / "config" / "demo.yaml")
+    raw["bus"]["cia402"]["motor_position_pdo"] = True
+    cfg = parse_config(raw)
+    for d in cfg.bus.drives:
+        od = cia.NodeDictionary()
+        for w in setup_writes(d, cfg.bus):
+            s = cia.sdo(0x600 + d.node_id, sdo.download_request(w.index, w.sub, w.data))
+            od.written[(s.index, s.sub)] = s.value
+        assert od.pdo("TPDO3") == (0x380 + d.node_id, [0x60E4]) and od.pdo_subs("TPDO3") == [(0x60E4, 1)]
+        assert od.u(0x1802, 2) == 1                          # transmission type 1: every SYNC
+        assert od.pdo("TPDO1") == (0x180 + d.node_id, [0x6064, 0x606C])
+        assert od.decode_pdo("TPDO3", c.TPDO3.pack(-123456)) == {0x60E4: -123456}
+        assert od.u(0x1803, 1) == 0x8000_0000 | (0x480 + d.node_id)        # TPDO4 still off
 
 
 def test_emcy_and_nmt_frames():

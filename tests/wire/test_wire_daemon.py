@@ -4,8 +4,10 @@
 both channels recorded by listen-only nodes in their own processes. What the wire must show:
 NMT pre-operational then start for each drive and reset communication at the end; every SDO
 request answered, none aborted, the set-up writing CST (0x6060 = 10), 0x6076, heartbeats and the
-PDO mappings; RPDO1 = (0x6040, 0x6071), TPDO1 = (0x6064, 0x606C), TPDO2 = (0x6041) as mapped over
-SDO; the SYNC counter advancing by the periods the log's ticks say; each tick's RPDO1 torque equal
+PDO mappings; RPDO1 = (0x6040, 0x6071), TPDO1 = (0x6064, 0x606C), TPDO2 = (0x6041), TPDO3 =
+(0x60E4:01, the dual-encoder drive's motor encoder) as mapped over SDO, every TPDO3 the same angle
+as its SYNC's TPDO1 at the motor encoder's own resolution (the ideal plant's joints do not bend);
+the SYNC counter advancing by the periods the log's ticks say; each tick's RPDO1 torque equal
 to the logged current, its controlword Table 28's "enable operation" while running; the enable
 and disable paths through Table 28's commands and Table 30's states; each TPDO1's position the
 logged q of the tick that read it; heartbeats "operational" from every node and the master.
@@ -14,6 +16,7 @@ logged q of the tick that read it; heartbeats "operational" from every node and 
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -33,7 +36,9 @@ def wire(tmp_path_factory):
     # PD + gravity and the fault matrix's thresholds: a loaded shared host keeps feedback stale
     # (tests/test_fault_matrix.py); this run is about the frames, so it must not fault
     config = daemon_config(tmp, h=H, **{"controller.law": "pd-gravity", "safety.feedback_missing_ticks": 150,
-                                        "safety.overrun_ticks": 1_000_000})
+                                        "safety.overrun_ticks": 1_000_000,
+                                        # the motor encoder on the wire too (demo.yaml leaves it unmapped)
+                                        "bus.cia402.motor_position_pdo": True})
     code, _out, err, w = capture_run(tmp, config, run_options=("--duration", "0.6"))
     assert code == 0, err
     assert w.cap.lost == {"can0": 0, "can1": 0}, f"the sniffers lost frames: {w.cap.lost}"
@@ -72,6 +77,8 @@ def test_sdo_set_up_is_answered_and_maps_the_pdos(wire):
         assert od.pdo("RPDO1") == (0x200 + d.node, [0x6040, 0x6071])
         assert od.pdo("TPDO1") == (0x180 + d.node, [0x6064, 0x606C])
         assert od.pdo("TPDO2") == (0x280 + d.node, [0x6041])
+        assert od.pdo("TPDO3") == (0x380 + d.node, [0x60E4]) and od.pdo_subs("TPDO3") == [(0x60E4, 1)]
+        assert od.u(0x1802, 2) == 1                                    # every SYNC
         assert od.u(0x1016, 1) >> 16 == MASTER_ID                      # it watches the master's heartbeat
 
 
@@ -159,3 +166,21 @@ def test_each_tpdo1_position_is_the_logged_q(wire):
             while p < len(pos) and pos[p] != q[i, d.joint]:
                 p += 1
             assert p < len(pos), f"record {i}: joint {d.joint + 1}'s q {q[i, d.joint]!r} rad: no TPDO1 after the last"
+
+
+@pytest.mark.slow
+def test_each_tpdo3_is_its_tpdo1s_angle_at_the_motor_encoders_resolution(wire):
+    """The k-th TPDO3 of a drive answers the same SYNC as its k-th TPDO1 (one sender's frames keep their
+    order, both go out together); on the rigid ideal plant the motor angle is the link's, so the two
+    decode to the same angle within half a motor count plus one link count."""
+    for d in wire.drives:
+        od = wire.od(d)
+        frames = wire.cap.frames[d.channel]
+        link = [wire.position_rad(d, od.decode_pdo("TPDO1", x)[0x6064]) for c, x in frames if c == 0x180 + d.node]
+        motor = [wire.motor_position_rad(d, od.decode_pdo("TPDO3", x)[0x60E4])
+                 for c, x in frames if c == 0x380 + d.node]
+        assert len(motor) == len(link) > wire.run.n // 2, (d, len(motor), len(link))
+        tol = math.pi / d.motor_counts_per_rev + 2 * math.pi / d.counts_per_rev + 1e-12
+        worst = max(abs(a - b) for a, b in zip(link, motor))
+        assert worst <= tol, (d, worst, tol)
+        assert len(set(motor)) > 10                                   # the arm moved: not a constant

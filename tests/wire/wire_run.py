@@ -34,12 +34,14 @@ class Drive:
     counts_per_rev: int
     direction: int
     offset: int
+    motor_counts_per_rev: int   # 0x60E4:01's counts per joint turn (the motor encoder)
 
 
 def drives_of(config: Path) -> list[Drive]:
     d = yaml.safe_load(Path(config).read_text())["bus"]
     return [Drive(j, x["channel"], x["node_id"], x["rated_torque"], x["torque_constant"],
-                  x.get("counts_per_rev", 2 ** 19), x.get("direction", 1), x.get("offset_counts", 0))
+                  x.get("counts_per_rev", 2 ** 19), x.get("direction", 1), x.get("offset_counts", 0),
+                  x.get("motor_counts_per_rev", 827392))
             for j, x in enumerate(d["drives"])]
 
 
@@ -87,6 +89,10 @@ class WireRun:
 
     def position_rad(self, d: Drive, counts: int) -> float:
         return d.direction * (counts - d.offset) * (2.0 * math.pi / d.counts_per_rev)
+
+    def motor_position_rad(self, d: Drive, counts: int) -> float:
+        """0x60E4:01: the motor encoder, zero at the joint's zero."""
+        return d.direction * counts * (2.0 * math.pi / d.motor_counts_per_rev)
 
 
 def capture_run(tmp_path: Path, config: Path, sim_options=(), run_options=(), start_sim=None, start_daemon=None,
