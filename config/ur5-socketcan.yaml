@@ -25,6 +25,9 @@ bus:
     # dual: 0x6064 from the output (link) encoder, 0x606C from the motor encoder through the gear
     # (what sto-ftsmc-ej, the default with ur5.yaml's elastic joints, needs); link | motor: one encoder
     feedback: dual
+    # 0x60E4:01 (the motor encoder) in TPDO3: no shipped law reads it, and with it two drives per bus
+    # need 72 % worst case at 1 kHz, above load_warn (52 % without)
+    motor_position_pdo: false
   # Three classic 1 Mbit/s buses of two drives each, not two of three. With SYNC (1 B, the counter)
   # + RPDO1 (4 B) + TPDO1 (8 B) per drive, three drives on one bus at 1 kHz are 62 % nominal / 76 %
   # worst-case stuffing, above load_warn (0.7): no margin for the statusword events, heartbeats,

@@ -161,6 +161,7 @@ def test_missing_file(tmp_path, capsys):
 
 def test_bus_two_channels_fit_with_warning(tmp_path, capsys, base):
     base["bus"] = _bus({"can0": "vcan0", "can1": "vcan1"}, ["can0"] * 3 + ["can1"] * 3, load_warn=0.5)
+    base["bus"]["cia402"] = {"motor_position_pdo": False}    # with the motor encoder's TPDO3: 104 %, refused
     out = tmp_path / "o.json"
     assert main(["check-config", str(_write(tmp_path, base)), "--json", str(out)]) == 0
     doc = json.loads(out.read_text())

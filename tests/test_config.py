@@ -195,7 +195,7 @@ def test_bus_protocol_section_and_its_errors():
         ({"protocol": "ethercat"}, r"bus\.protocol: expected one of cia402, got 'ethercat'"),
         ({"statusword": "every_sync"}, r"bus\.statusword: unknown key \(allowed here: brake, channels, cia402, drives, "),
         ({"cia402": {"statusword_inhibit_ms": 0.25, "nodes": 1}},
-         r"bus\.cia402\.nodes: unknown key \(allowed here: drives, eds, feedback, sdo, statusword, statusword_inhibit_ms, sync_window_ms\)"),
+         r"bus\.cia402\.nodes: unknown key \(allowed here: drives, eds, feedback, motor_position_pdo, sdo, statusword, statusword_inhibit_ms, sync_window_ms\)"),
         ({"cia402": {"sdo": 1}}, r"bus\.cia402\.sdo: expected a list, got int"),
     ]
     for bus, message in cases:
