@@ -82,6 +82,10 @@ gains:
     # the link velocity's low-pass, and its own lambda (0.9 diverges with the plant's motor inertia at 2x).
     elastic: {L1: 3.0, L2: 30.0, L3: 0.05, L4: 2.0, C1: 80.0, C2: 1.0, alpha: 0.6666666666666666,
               Kf: [150.0, 150.0, 150.0, 15.0, 15.0, 10.0], link_filter_hz: 300.0, relaxation: 0.97}
+    # sto-ftsmc-ej-motor (motor encoder only, bus.cia402.feedback motor): elastic's gains, the link filter at
+    # 40 Hz, below the resonance, so that the motor velocity's high-passed part is what the damping sees
+    elastic_motor: {L1: 3.0, L2: 30.0, L3: 0.05, L4: 2.0, C1: 80.0, C2: 1.0, alpha: 0.6666666666666666,
+                    Kf: [150.0, 150.0, 150.0, 15.0, 15.0, 10.0], link_filter_hz: 40.0, relaxation: 0.97}
   tuned-5ms:                # `tuned` at h = 5 ms with the same per-tick gains: h·L1, h·L2, L3, h·L4
     # (the observer's A, eq. 13, and its radius 0.71 unchanged), h·C1, h·C2 (eq. 27's per-tick
     # contraction) and LSMC's h·C1; PD and computed torque are continuous-time gains, unchanged.

@@ -51,7 +51,14 @@ from stoftsmc_drivers.bus_config import BusConfig, ChannelConfig, DriveConfig, b
 from stoftsmc_drivers.sim.lossy import SimConfig
 
 from .control.laws import LAWS
-from .control.laws.gains import VELOCITY_SOURCES, ControllerConfig, GainSet, declares_elastic, gain_set_model  # noqa: F401
+from .control.laws.gains import (  # noqa: F401
+    VELOCITY_SOURCES,
+    ControllerConfig,
+    GainSet,
+    declared_feedback,
+    declares_elastic,
+    gain_set_model,
+)
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .log.log_config import LogSection
 from .plant.plant_config import PlantConfig
@@ -173,6 +180,7 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
     context: dict[str, Any] = {"base_dir": base_dir}
     if isinstance(data, dict):
         context["elastic_joints"] = declares_elastic(data)   # for controller.law: auto
+        context["feedback"] = declared_feedback(data)         # ... its motor-encoder variant
         try:
             h = to_number(data.get("h"))
             if 0 < h <= 0.1:

@@ -151,7 +151,8 @@ def test_json_schema_lists_the_laws_and_refuses_unknown_keys():
     assert s["required"] == ["h", "robot", "controller", "gains", "cases"]
     ctl = s["$defs"]["ControllerConfig"]
     assert ctl["properties"]["law"]["enum"] == ["auto", "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc",
-                                                "sto-lsmc-dc", "sto-ftsmc-ej", "pd-gravity", "computed-torque"]
+                                                "sto-lsmc-dc", "sto-ftsmc-ej", "sto-ftsmc-ej-motor", "pd-gravity",
+                                                "computed-torque"]
     assert ctl["additionalProperties"] is False
     assert {"type": "number", "exclusiveMinimum": 0, "maximum": 0.1}.items() <= s["properties"]["h"].items()
 
@@ -181,7 +182,8 @@ def test_law_auto_follows_the_controllers_actuation_delay():
 def test_observer_velocity_needs_an_sto_law():
     data = broken(lambda d: d["controller"].update(law="dem-ftsmc", velocity_source="observer"))
     with pytest.raises(ConfigError, match=r"^controller\.velocity_source: 'observer' needs an STO law "
-                                          r"\(sto-ftsmc, sto-lsmc, sto-ftsmc-dc, sto-lsmc-dc, sto-ftsmc-ej\), not dem-ftsmc$"):
+                                          r"\(sto-ftsmc, sto-lsmc, sto-ftsmc-dc, sto-lsmc-dc, sto-ftsmc-ej, sto-ftsmc-ej-motor\), "
+                                          r"not dem-ftsmc$"):
         parse_config(data)
 
 

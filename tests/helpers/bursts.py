@@ -32,14 +32,19 @@ CFG = load_config(packaged_config("demo.yaml"))      # the realistic profile: th
 # without a burst (docs/elastic-joints.md), so they are measured on demo.yaml with the springs off.
 RIGID_CFG = parse_config(merge(load_config_data(packaged_config("demo.yaml")), {"plant": {"elastic_joints": False}}),
                          str(packaged_config("demo.yaml")))
+# A law for motor-encoder-only drives (sto-ftsmc-ej-motor): the bending joints seen from the motor side.
+MOTOR_CFG = parse_config(merge(load_config_data(packaged_config("demo.yaml")),
+                               {"bus": {"cia402": {"feedback": "motor"}}}), str(packaged_config("demo.yaml")))
 
 
 def config_for(law: str):
     """demo.yaml as the law is meant for: bending joints for a law that needs the dual-encoder feedback
-    (link position and motor velocity, ``Law.feedback``), rigid joints for the others."""
+    (link position and motor velocity, ``Law.feedback``) or the motor encoder alone, rigid joints for
+    the others."""
     from stoftsmc_daemon.control.laws import law_class
 
-    return CFG if tuple(law_class(law).feedback) == ("dual",) else RIGID_CFG
+    feedback = tuple(law_class(law).feedback)
+    return CFG if feedback == ("dual",) else MOTOR_CFG if feedback == ("motor",) else RIGID_CFG
 BURST_AT = 1200          # tick: 1.2 s into Case I
 TICKS = 2000
 RECOVER = 50             # ticks after a burst's end by which the error is back in band

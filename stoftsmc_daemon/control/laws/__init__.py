@@ -25,11 +25,12 @@ from .pd_gravity import PdGravity
 from .sto_ftsmc import StoFtsmc
 from .sto_ftsmc_dc import StoFtsmcDc
 from .sto_ftsmc_ej import StoFtsmcEj
+from .sto_ftsmc_ej_motor import StoFtsmcEjMotor
 from .sto_lsmc import StoLsmc
 from .sto_lsmc_dc import StoLsmcDc
 
 LAWS: dict[str, type[Law]] = {law.name: law for law in (StoFtsmc, StoLsmc, DemFtsmc, StoFtsmcDc, StoLsmcDc,
-                                                         StoFtsmcEj, PdGravity, ComputedTorque)}
+                                                         StoFtsmcEj, StoFtsmcEjMotor, PdGravity, ComputedTorque)}
 
 
 def register(law: type[Law]) -> type[Law]:

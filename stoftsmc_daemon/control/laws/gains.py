@@ -81,15 +81,24 @@ AUTO = "auto"
 
 
 ELASTIC_LAW = "sto-ftsmc-ej"
+ELASTIC_MOTOR_LAW = "sto-ftsmc-ej-motor"     # elastic joints, the motor encoder only
 
 
-def auto_law(delay_ticks: int, elastic: bool = False) -> str:
+def auto_law(delay_ticks: int, elastic: bool = False, feedback: str = "dual") -> str:
     """``law: auto``: the elastic-joint law when the config declares elastic joints (:func:`declares_elastic`)
-    and the delay is at most its one tick; else the delay-compensated STO-FTSMC when the drive delays
-    the torque, else the paper's."""
+    and the delay is at most its one tick (its motor-encoder variant with ``bus.cia402.feedback: motor``);
+    else the delay-compensated STO-FTSMC when the drive delays the torque, else the paper's."""
     if elastic and delay_ticks <= 1:
-        return ELASTIC_LAW
+        return ELASTIC_MOTOR_LAW if feedback == "motor" else ELASTIC_LAW
     return "sto-ftsmc-dc" if delay_ticks >= 1 else "sto-ftsmc"
+
+
+def declared_feedback(data: dict[str, Any]) -> str:
+    """A raw config's ``bus.cia402.feedback`` (``dual`` where it has none)."""
+    bus = data.get("bus")
+    opts = bus.get("cia402") if isinstance(bus, dict) else None
+    value = opts.get("feedback", "dual") if isinstance(opts, dict) else "dual"
+    return value if isinstance(value, str) else "dual"
 
 
 def declares_elastic(data: dict[str, Any]) -> bool:
@@ -130,8 +139,9 @@ class ControllerConfig(Section):
     def _resolve_auto(cls, data: Any, info: ValidationInfo) -> Any:
         if isinstance(data, dict) and data.get("law", AUTO) == AUTO:
             delay = data.get("actuation_delay_ticks", 1)
-            elastic = bool((info.context or {}).get("elastic_joints"))
-            data = {**data, "law": auto_law(delay if isinstance(delay, int) else 1, elastic)}
+            ctx = info.context or {}
+            elastic, feedback = bool(ctx.get("elastic_joints")), str(ctx.get("feedback", "dual"))
+            data = {**data, "law": auto_law(delay if isinstance(delay, int) else 1, elastic, feedback)}
         return data
 
     @model_validator(mode="after")
