@@ -1,4 +1,4 @@
-"""STO-FTSMC-EJ-M: the elastic-joint law for drives with the motor encoder only (docs/elastic-joints.md §7).
+"""STO-FTSMC-EJ-M: the elastic-joint law for drives with the motor encoder only (docs/elastic-joints.md §6b).
 
 With ``bus.cia402.feedback: motor`` position actual (0x6064) and velocity actual (0x606C) are the
 motor's θm, θ̇m (through the gear); the link is not measured. Its position is the motor's less the
