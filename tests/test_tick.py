@@ -17,7 +17,8 @@ import pytest
 
 from stoftsmc_base.errors import RuntimeFault
 from stoftsmc_daemon.control.controller import Controller
-from stoftsmc_daemon.daemon import SETTLE_ROUNDS, Daemon
+from stoftsmc_daemon.daemon import Daemon
+from stoftsmc_daemon.startup import CHECK_ROUNDS_BEFORE_ENABLE, SETTLE_ROUNDS
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from stoftsmc_daemon.model import RobotModel
@@ -356,8 +357,10 @@ def test_daemon_runs_the_tick_until_the_duration_then_stops_in_order(tmp_path):
 
 
 def test_daemon_fault_ends_with_the_fault_record_and_a_closed_log(tmp_path):
-    # the script counts syncs: settle rounds before enable, and after it for the brakes' release
-    before = 2 * SETTLE_ROUNDS + max(CFG.bus.brake.ticks(CFG.h)[1])   # so loop tick k answers sync k + before
+    # the script counts syncs: settle rounds and the exchange check's before enable, and after it for
+    # the brakes' release, so loop tick k answers sync k + before
+    assert CFG.safety.start_exchange_check
+    before = 2 * SETTLE_ROUNDS + CHECK_ROUNDS_BEFORE_ENABLE + max(CFG.bus.brake.ticks(CFG.h)[1])
     d, made = _daemon(tmp_path, {before + 10: [("event", 1, EventKind.FAULT, 0x4310)]}, duration=2.0)
     with pytest.raises(RuntimeFault, match="fake event 0x4310 from joint 1"):
         d.run()
