@@ -106,7 +106,7 @@ def main() -> None:
 
     from stoftsmc_daemon.config import load_config
     from stoftsmc_daemon.control.controller import Controller
-    from stoftsmc_daemon.log.schema import RECORD_VIEW_DTYPE
+    from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
     from stoftsmc_daemon.loop import Ticker, setup_realtime
     from stoftsmc_daemon.model import RobotModel
     from stoftsmc_daemon.port.attach import SWITCH_INTERVAL_S
@@ -125,7 +125,7 @@ def main() -> None:
     ctrl = Controller.from_config(cfg, model)
     q0 = np.array([0.0, -1.2, 1.4, -1.6, -1.57, 0.0])
     ctrl.reset(q0)
-    rec = np.zeros(1, RECORD_VIEW_DTYPE)
+    rec = np.zeros(1, record_view_dtype(ring_dtype(0)))
 
     class _Safety:
         state, cause, reason = State.RUN, Cause.NONE, ""

@@ -43,6 +43,7 @@ from stoftsmc_drivers.master import DriveMaster
 
 from .config import Config
 from .control.controller import Controller
+from .controller_state import row_names
 from .exchange_check import brake_holding, exchange_refusal
 from .log import CycleLogger
 from .loop import freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
@@ -192,7 +193,8 @@ class Daemon:
             raise InputError(f"--log-dir {self.log_dir}: cannot create ({exc.strerror})") from None
         meta = run_config_message(cfg, ctrl.law_name, cfg.controller.gains, self.case or self._ref_label(),
                                   cfg.seed, None, "daemon")
-        self.logger = logger = CycleLogger(self.log_dir, meta, prefix="run", **cfg.log.logger_options())
+        self.logger = logger = CycleLogger(self.log_dir, meta, prefix="run", state_rows=row_names(meta["state_block"]),
+                                           **cfg.log.logger_options())
         logger.start()
         # memory is locked later, after the warm-ups: the pages present then are the ones the loop runs
         for w in setup_realtime(self.rt_priority, self.cpus, lock_memory=False):

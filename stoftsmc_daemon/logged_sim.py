@@ -8,7 +8,7 @@ The record and the run-config message live in :mod:`stoftsmc_daemon.log.record` 
 from __future__ import annotations
 
 from .config import Config
-from .controller_state import StateCopier
+from .controller_state import StateCopier, row_names
 from .log import CycleLogger
 from .log.record import fill_record
 from .run_description import run_config_message
@@ -25,7 +25,8 @@ def simulate_logged(cfg: Config, case: str, law: str | None, out_path: str | Non
     meta = run_config_message(cfg, law_name, gains or cfg.controller.gains, case,
                               cfg.seed if seed is None else seed, integrator, "sim")
     # Offline nothing is real-time: wait for the writer rather than drop ticks.
-    logger = CycleLogger(out_path, meta, drop_when_full=False, **cfg.log.logger_options())
+    logger = CycleLogger(out_path, meta, drop_when_full=False, state_rows=row_names(meta["state_block"]),
+                         **cfg.log.logger_options())
     logger.start()
     rec = logger.record[0]
     h = cfg.h

@@ -14,6 +14,7 @@ from functools import lru_cache
 from . import __version__
 from .config import Config
 from .control.laws import law_class
+from .controller_state import block_spec
 from .model import file_sha256, resolve_urdf
 
 #: Distributions whose code decides the logged numbers (numba and its llvmlite compile the kernels,
@@ -69,4 +70,6 @@ def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed
         "plant_errors": {"mass_scale": cfg.plant.mass_scale.tolist(),
                          "inertia_scale": cfg.plant.inertia_scale.tolist()},
         "initial_observer": {"z2": [0.0] * 6, "z3": [0.0] * 6},
+        # the rows each file's resume carries by name: the controller's persistent rows, then the law's
+        "state_block": block_spec(law),
     }

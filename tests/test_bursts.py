@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from stoftsmc_daemon.control import dem_kernels as DK
 from stoftsmc_daemon.control import law_kernels as K
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.control.laws import LAWS
@@ -241,8 +242,8 @@ def test_dem_differences_over_the_elapsed_time_and_drops_its_estimate_on_a_stale
     z = np.zeros(6)
     ctrl.reset(q)
     ctrl.step(q, z, q, z, z)
-    b = ctrl.buf
-    e2prev, arprev, driftprev = (b[r].copy() for r in (K.E2PREV, K.ARPREV, K.DRIFTPREV))
+    own = ctrl.own   # the DEM's own state rows (dem_kernels.STATE)
+    e2prev, arprev, driftprev = (own[r].copy() for r in (DK.E2PREV, DK.ARPREV, DK.DRIFTPREV))
     v = np.full(6, 0.02)
     stale = np.array([False] * 5 + [True])
     ctrl.step(q, v, q, z, z, periods=3, stale=stale)
@@ -251,4 +252,4 @@ def test_dem_differences_over_the_elapsed_time_and_drops_its_estimate_on_a_stale
     np.testing.assert_allclose(ctrl.out.z3[:5], expected[:5], rtol=1e-12)
     assert ctrl.out.z3[5] == 0.0
     # and keeps the e2 eq. 7 predicts for the stale joint: e2 + 3h (ẍr − drift − 0)
-    assert b[K.E2PREV, 5] == pytest.approx(e2prev[5] + 3 * H * (arprev[5] - driftprev[5]), rel=1e-12)
+    assert own[DK.E2PREV, 5] == pytest.approx(e2prev[5] + 3 * H * (arprev[5] - driftprev[5]), rel=1e-12)

@@ -25,7 +25,7 @@ def _commit(lg, k):
 
 
 def test_dead_writer_is_detected_and_the_rest_is_salvaged(tmp_path):
-    lg = CycleLogger(tmp_path, {"case": "dead"}, level="compact", flush_s=0.05).start()
+    lg = CycleLogger(tmp_path, {"case": "dead"}, level="compact", flush_s=0.05, state_rows=("a", "b")).start()
     for k in range(600):
         _commit(lg, k)
         if k % 20 == 0:
@@ -58,4 +58,5 @@ def test_dead_writer_is_detected_and_the_rest_is_salvaged(tmp_path):
     assert (tail.cycles["tick"] == np.arange(tail.cycles["tick"][0], 800)).all()
     assert len(ticks) == len(first) + len(tail.cycles["tick"])
     resume = tail.meta["resume"]  # the state after the last row the dead writer took
-    assert resume["after_tick"] == tail.cycles["tick"][0] - 1 and resume["state"][0][0] == resume["after_tick"]
+    assert resume["after_tick"] == tail.cycles["tick"][0] - 1 and resume["state"]["a"][0] == resume["after_tick"]
+    assert list(resume["state"]) == ["a", "b"]  # the rows under the names the logger was given

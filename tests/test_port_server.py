@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from stoftsmc_daemon.log.schema import RECORD_VIEW_DTYPE
+from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
 from stoftsmc_daemon.port.client import Client, RemoteError
 from stoftsmc_daemon.port.handover import LiveReference
 from stoftsmc_daemon.port.lease import Lease
@@ -62,7 +62,7 @@ class Loop:
 def port(tmp_path):
     def make(uids=None, on_disconnect="hold"):
         uids = {os.geteuid()} if uids is None else uids
-        rec = np.zeros(1, RECORD_VIEW_DTYPE)
+        rec = np.zeros(1, record_view_dtype(ring_dtype(0)))
         events = []
         view = LoopView(rec, _Safety(), "sto-ftsmc", "tuned", lambda *a, **k: events.append((a, k)))
         ref = LiveReference(Hold(np.zeros(N)), H)

@@ -21,7 +21,7 @@ websockets = pytest.importorskip("websockets")
 
 from mcap_ros2._dynamic import generate_dynamic  # noqa: E402
 
-from stoftsmc_daemon.log.schema import RECORD_VIEW_DTYPE  # noqa: E402
+from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype  # noqa: E402
 from stoftsmc_daemon.port.view import LoopView  # noqa: E402
 from stoftsmc_daemon.safety import Cause, State  # noqa: E402
 from stoftsmc_daemon.telemetry import Foxglove, FoxgloveSection  # noqa: E402
@@ -68,7 +68,7 @@ async def _client(port: int, n: int) -> list[tuple[str, object, int]]:
 
 
 def test_joint_states_and_cycles_follow_the_arm_live():
-    rec = np.zeros(1, RECORD_VIEW_DTYPE)
+    rec = np.zeros(1, record_view_dtype(ring_dtype(0)))
     view = LoopView(rec, _Safety(), "sto-ftsmc", "tuned", lambda *a, **k: None)
     stop = threading.Event()
 

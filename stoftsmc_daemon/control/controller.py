@@ -2,8 +2,9 @@
 
 :class:`Controller` is the single implementation the offline simulator, the
 daemon and replay all call. It is pure: inputs are arrays, outputs are views
-in :attr:`Controller.out`, state is the buffer the law works in; no I/O, no
-clock. The tick builds no arrays of its own; what still allocates per tick is
+in :attr:`Controller.out`, state is the common buffer (rows :data:`.law_kernels.COMMON`) plus
+the law's own rows (:attr:`.laws.law.Law.state`), both allocated here from those declarations;
+no I/O, no clock. The tick builds no arrays of its own; what still allocates per tick is
 pinocchio, which returns fresh arrays for ``M``, ``nle``, ``g`` and ``aba``
 (the law's :meth:`~.laws.law.Law.step` calls them), and the Python floats and
 ints of the calls. The arithmetic is in :mod:`.law_kernels`; the laws are the
@@ -36,6 +37,7 @@ from stoftsmc_base.errors import ConfigError
 from . import law_kernels as K
 from .laws import Law, law_class, observer_laws
 from .laws.gains import GainSet
+from .state import Row, check_own, persistent_block
 
 SOURCES = {"drive": K.SRC_DRIVE, "difference": K.SRC_DIFFERENCE, "observer": K.SRC_OBSERVER}
 RATE_MASK_LOW = (1 << K.RATE_SHIFT) - 1   # the saturation bits of the output stage's result
@@ -76,13 +78,16 @@ class Controller:
         self._source = SOURCES[velocity_source]
         self.relaxation, self.delay_ticks = relaxation, delay_ticks
         self.buf = np.zeros((K.ROWS, n))
+        #: the law's own rows (its ``state`` declaration); the persistent ones first
+        self.own = np.zeros((len(cls.state), n))
+        self._own_persistent = check_own(cls.name, cls.state, K.COMMON)
         self.buf[K.LIMIT] = torque_limit
         self.buf[K.RATE] = torque_rate_limit     # N·m/s; inf: none
         self.buf[K.HOLD_AFTER] = hold_after_s    # s without feedback, then the joint's torque is held
         self.limit = self.buf[K.LIMIT]
         self._fresh = np.zeros(n, dtype=np.bool_)   # the stale mask of a tick whose feedback all came
         self._q_law = np.zeros(n)                   # rad, the positions the law runs on (stale: predicted)
-        self.law = cls(model, gains, h, self.buf, relaxation, delay_ticks)
+        self.law = cls(model, gains, h, self.buf, relaxation, delay_ticks, own=self.own)
         b = self.buf
         # What one tick computed, per joint (n,): views into the buffer, overwritten each tick.
         self.out = SimpleNamespace(
@@ -110,6 +115,18 @@ class Controller:
                    int(cfg.controller.actuation_delay_ticks), torque_rate_limit(cfg, model.n),
                    cfg.safety.extrapolate_stale_s)
 
+    @staticmethod
+    def state_block(law: str | type[Law]) -> tuple[Row, ...]:
+        """The rows that persist from tick to tick with ``law``: the common ones, then the law's
+        (what a log carries at each file start)."""
+        cls = law_class(law) if isinstance(law, str) else law
+        check_own(cls.name, cls.state, K.COMMON)
+        return persistent_block(K.COMMON, cls.state)
+
+    def persistent(self) -> tuple[np.ndarray, np.ndarray]:
+        """Views of the persistent rows, in :meth:`state_block` order: the common ones, the law's."""
+        return self.buf[K.PERSISTENT], self.own[:self._own_persistent]
+
     @property
     def q_law(self) -> np.ndarray:
         """rad: the positions the last step ran on (a stale joint of an STO law: its prediction)."""
@@ -132,6 +149,7 @@ class Controller:
         limits = self.buf[K.LIMIT:K.HOLD_AFTER + 1].copy()
         self.buf[:] = 0.0
         self.buf[K.LIMIT:K.HOLD_AFTER + 1] = limits
+        self.own[:] = 0.0
         self.buf[K.QPREV] = q0
         if z2 is not None:
             self.buf[K.ZS2] = z2

@@ -5,8 +5,10 @@ tick, so each equation is written once as a per-joint loop and compiled
 (:mod:`stoftsmc_base.jit`: ``cache=True``, compiled once per machine). The loops
 read like the paper's diagonal-gain equations.
 
-State is one ``(ROWS, n)`` float64 buffer per controller (rows below) and the
-gains one ``(GROWS, n)`` buffer, so each call passes few arguments.
+State is one ``(ROWS, n)`` float64 buffer per controller, its rows :data:`COMMON` (the
+controller's own: what every law reads or writes), and the gains one ``(GROWS, n)`` buffer, so
+each call passes few arguments. A law's own state is a separate array with the law's own row
+constants (:mod:`.state`; e.g. :mod:`.dem_kernels`, :mod:`.elastic_kernels`).
 """
 
 from __future__ import annotations
@@ -18,12 +20,40 @@ import numpy.typing as npt
 
 from stoftsmc_base.jit import njit
 
+from .state import Row
+
 Buf = npt.NDArray[np.float64]   # a float64 vector, or a (rows, n) buffer
 
-# rows of the state buffer; ZS2..TAUPREV persist from tick to tick (the log's resume state)
-(V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, E2PREV, ARPREV, DRIFTPREV, TAUPREV, AGE,
- LIMIT, RATE, HOLD_AFTER, STALE, ELAPSED, BLIND, HOLD) = range(25)
-ROWS = 25
+#: The controller's common rows, in buffer order (numba freezes the row constants below at compile
+#: time). The persistent ones, ZS2..AGE, are contiguous: the log's resume state copies them as one slice.
+COMMON: tuple[Row, ...] = (
+    Row("v", "rad/s", False),          # V: the law's velocity
+    Row("e1", "rad", False),           # E1: x_r - q (eq. 6)
+    Row("e2", "rad/s", False),         # E2: xdot_r - v
+    Row("s", "rad/s", False),          # S: the sliding variable (eq. 21 / 33)
+    Row("z2_used", "rad/s", False),    # Z2: the observer's z2 at the start of the tick
+    Row("z3_used", "rad/s^2", False),  # Z3: the disturbance estimate the law used (eq. 24)
+    Row("tau_cmd", "N*m", False),      # TAU_CMD: the law's output before the output stage
+    Row("tau", "N*m", False),          # TAU: applied, after rate limit and clip
+    Row("x2", "rad/s", False),         # X2: the observer's measured x2
+    Row("u", "rad/s^2", False),        # U: the commanded acceleration (eq. 24)
+    Row("z2", "rad/s", True),          # ZS2: the STO's z2 for the next tick (eq. 12)
+    Row("z3", "rad/s^2", True),        # ZS3: the STO's z3 (the DEM's estimate) for the next tick
+    Row("q_prev", "rad", True),        # QPREV: the position the last step ran on
+    Row("tau_prev", "N*m", True),      # TAUPREV: the torque last output
+    Row("age", "periods", True),       # AGE: periods since the STO's last corrected sample
+    Row("limit", "N*m", False),        # LIMIT: the torque clip
+    Row("rate", "N*m/s", False),       # RATE: the torque-rate limit
+    Row("hold_after", "s", False),     # HOLD_AFTER
+    Row("stale", "1", False),          # STALE
+    Row("elapsed", "s", False),        # ELAPSED
+    Row("blind", "periods", False),    # BLIND
+    Row("hold", "1", False),           # HOLD
+)
+(V, E1, E2, S, Z2, Z3, TAU_CMD, TAU, X2, U, ZS2, ZS3, QPREV, TAUPREV, AGE,
+ LIMIT, RATE, HOLD_AFTER, STALE, ELAPSED, BLIND, HOLD) = range(len(COMMON))
+ROWS = len(COMMON)
+PERSISTENT = slice(ZS2, AGE + 1)   # the common rows a log's resume state carries
 # TAUPREV: N·m, the torque last output (after rate limit and clip); at tick 0 the gravity torque the
 #   drives hold the arm with. AGE: periods since the STO's last corrected sample (1 nominally).
 #   RATE: N·m/s, the torque-rate limit. STALE: 1.0 where this tick's
@@ -38,9 +68,8 @@ RATE_SHIFT = 16   # the output stage's result: bits 0.. saturation, bits RATE_SH
 C1, C2, K_E2, K_E1, C2_H, HL1, HL2, L3, L4, KP, KD = range(11)
 GROWS = 11
 
-# velocity sources and estimators
+# velocity sources
 SRC_DRIVE, SRC_DIFFERENCE, SRC_OBSERVER = 0, 1, 2
-EST_NONE, EST_STO, EST_DEM = 0, 1, 2
 
 
 @njit(cache=True)
@@ -130,31 +159,20 @@ def after_coast(b: Buf, source: int, predict: bool) -> None:
 
 @njit(cache=True)
 def sliding_mode_acceleration(b: Buf, g: Buf, q: Buf, q_ref: Buf, v_ref: Buf, a_ref: Buf, h: float, alpha: float,
-                              lam: float, terminal: bool, estimator: int, have_prev: bool) -> None:
+                              lam: float, terminal: bool) -> None:
     """Errors (eq. 6), surface s (eq. 21, or 33 if not ``terminal``) and the commanded
     acceleration ``u`` of eq. 24 (or 34) from ``s(k+1) = λ s(k)``::
 
         u = [(1 + h c1) e2 + c1 e1 + c2 sig^α(e1 + h e2) − λ s] / h + ẍr − z3
 
-    With the DEM (eq. 32) ``z3(k) = −(e2(k) − e2(k−1))/Δt + ẍr(k−1) − (f + M⁻¹τ)(k−1)``, Δt the
-    time since the last step (``ELAPSED``: h on a nominal tick). On a stale joint the estimate
-    is dropped (z3 = 0, kept in ``ZS3`` for :func:`dem_store`): a held velocity is no measured
-    acceleration, and the last estimate is one sample's difference quotient, as noisy as the
-    velocity over h; held through a burst it is a random torque held (measured: held, an 8-tick
-    burst kicked the wrist past its speed limit; dropped, the law rode it out).
+    with ``z3 = ZS3``, the estimator's (the STO's state, eq. 12, or the DEM's estimate of this
+    tick, :func:`.dem_kernels.dem_estimate`), copied to ``Z3``.
     The surface and eq. 24 keep h: the new torque acts until the next SYNC, one period on.
     """
     n = q.shape[0]
     for i in range(n):
         e1, e2 = tracking_errors(b, i, q, q_ref, v_ref)
-        if estimator == EST_DEM:
-            if not have_prev or b[STALE, i] != 0.0:
-                z3 = 0.0
-            else:
-                z3 = (b[E2PREV, i] - e2) / b[ELAPSED, i] + b[ARPREV, i] - b[DRIFTPREV, i]
-            b[ZS3, i] = z3
-        else:
-            z3 = b[ZS3, i]
+        z3 = b[ZS3, i]
         b[Z3, i] = z3
         s = e2 + g[C1, i] * e1
         u = g[K_E2, i] * e2 + g[K_E1, i] * e1
@@ -283,22 +301,6 @@ def sto_coast(b: Buf, drift: Buf, h: float, m: int) -> None:
         b[ZS2, i] += m * h * (drift[i] + b[ZS3, i])
 
 
-@njit(cache=True)
-def dem_store(b: Buf, a_ref: Buf, drift: Buf) -> None:
-    """Keep tick k's ``e2``, ``ẍr`` and ``f + M⁻¹τ`` for the DEM estimate of tick k+1 (eq. 32).
-
-    A stale joint keeps instead the ``e2`` that eq. 7 predicts from the last one with the held
-    estimate, ``e2 + Δt (ẍr − drift − z3)`` (no extrapolated velocity enters the difference).
-    """
-    for i in range(b.shape[1]):
-        if b[STALE, i] != 0.0:
-            b[E2PREV, i] += b[ELAPSED, i] * (b[ARPREV, i] - b[DRIFTPREV, i] - b[ZS3, i])
-        else:
-            b[E2PREV, i] = b[E2, i]
-        b[ARPREV, i] = a_ref[i]
-        b[DRIFTPREV, i] = drift[i]
-
-
 def warm_up() -> None:
     """Compile (or load from cache) every kernel before a real-time loop starts."""
     n = 6
@@ -307,11 +309,10 @@ def warm_up() -> None:
     b[LIMIT] = 1.0
     measure_velocity(b, z, z, 1e-3, 1, SRC_DIFFERENCE, 1, np.zeros(n, dtype=np.bool_), True, z.copy())
     after_coast(b, SRC_DRIVE, True)
-    sliding_mode_acceleration(b, g, z, z, z, z, 1e-3, 0.5, 0.0, True, EST_DEM, True)
+    sliding_mode_acceleration(b, g, z, z, z, z, 1e-3, 0.5, 0.0, True)
     torque_command(b, m, z)
     computed_torque_acceleration(b, g, z, z, z, z)
     torque_from_acceleration(b, m, z)
     pd_gravity_torque(b, g, z, z, z, z)
     sto_update(b, g, z, 1e-3)
     sto_coast(b, z, 1e-3, 2)
-    dem_store(b, z, z)

@@ -28,7 +28,8 @@ _PAYLOAD_DTYPE = np.dtype({"names": ["_cdr", "rec"], "formats": ["V4", RECORD_DT
 
 
 def record_rows(rows: np.ndarray) -> np.ndarray:
-    """``rows`` (RECORD_DTYPE, or RING_DTYPE whose first fields are the record) as packed RECORD_DTYPE rows."""
+    """``rows`` (RECORD_DTYPE, or ring rows, :func:`.schema.ring_dtype`, whose first fields are the
+    record) as packed RECORD_DTYPE rows."""
     if rows.dtype == RECORD_DTYPE:
         return np.ascontiguousarray(rows)
     raw = np.ascontiguousarray(rows).view(np.uint8).reshape(len(rows), -1)[:, :RECORD_DTYPE.itemsize]
@@ -36,7 +37,7 @@ def record_rows(rows: np.ndarray) -> np.ndarray:
 
 
 def encode_cycles(rows: np.ndarray) -> list[bytes]:
-    """CDR payloads for ``rows`` (shape (n,), dtype RECORD_DTYPE or RING_DTYPE), one bytes object per row."""
+    """CDR payloads for ``rows`` (shape (n,), dtype RECORD_DTYPE or schema.ring_dtype), one bytes object per row."""
     raw = record_rows(rows).tobytes()
     size = RECORD_DTYPE.itemsize
     return [CDR_HEADER + raw[i:i + size] for i in range(0, len(raw), size)]

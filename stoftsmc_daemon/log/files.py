@@ -42,6 +42,7 @@ class WriterParams:
     on_full: str = "stop"
     resume: dict | None = None  # the first file's resume state (an export of a series that starts late)
     first_index: int = 1        # file_index of the first file (a salvage file continues a dead writer's series)
+    state_rows: tuple[str, ...] = ()  # the names of the rows of the ring rows' state block, in order
 
 
 @dataclass
@@ -74,9 +75,11 @@ class FileNamer:
         return pats + ([glob.escape(self.fixed)] if self.fixed is not None else [])
 
 
-def resume_of(row) -> dict:
-    """The ``resume`` entry for the file after ``row`` (a RING_DTYPE row): the controller state after it."""
-    return {"after_tick": int(row["tick"]), "steps": int(row["ctrl_steps"]), "state": row["ctrl_state"].tolist()}
+def resume_of(row, names: tuple[str, ...]) -> dict:
+    """The ``resume`` entry for the file after ``row`` (a :func:`.schema.ring_dtype` row): the caller's
+    state block after it, each row under its name."""
+    return {"after_tick": int(row["tick"]), "steps": int(row["ctrl_steps"]),
+            "state": dict(zip(names, row["ctrl_state"].tolist()))}
 
 
 class FileSet:
@@ -102,7 +105,7 @@ class FileSet:
         self.open_next()
 
     def _resume(self) -> dict | None:
-        return self.p.resume if self.last_row is None else resume_of(self.last_row)
+        return self.p.resume if self.last_row is None else resume_of(self.last_row, self.p.state_rows)
 
     def open_next(self) -> None:
         if self.cur is not None:

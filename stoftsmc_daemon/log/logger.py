@@ -28,7 +28,7 @@ from stoftsmc_base.errors import InputError, RuntimeFault
 from . import codec, ring
 from .ring import STATUS_FULL_DROP, STATUS_FULL_STOP, STATUS_OK
 from .salvage import salvage
-from .schema import EVENT_LEVELS, RECORD_VIEW_DTYPE, RING_DTYPE, SCHEMA_VERSION
+from .schema import EVENT_LEVELS, SCHEMA_VERSION, record_view_dtype, ring_dtype
 from .space import check_start
 from .writer_proc import FileNamer, WriterParams
 
@@ -60,7 +60,11 @@ class CycleLogger:
         the stored fields losslessly, plus full records at ``view_hz`` on ``/stoftsmc/cycle``).
     max_total_mb, max_age_s: retention after each rotation (see :mod:`.space`).
     min_free_mb, on_full: free-space reserve and policy (see :meth:`health`).
-    resume: controller state before the first record (see :mod:`.resume`), for copies of a series.
+    state_rows: the names of the caller's state block, one per-joint row each, which the tick fills
+        into :attr:`ctrl_state` (with :attr:`ctrl_steps`) after each tick; each rotated file's
+        ``resume`` carries the block after the previous file's last tick, row by row under these
+        names, so replay can start at any file. The log does not interpret them.
+    resume: the state before the first record (a ``resume`` entry), for copies of a series.
     fsync: also fsync at each chunk (survives power loss, costs disk latency in the writer).
 
     Real-time use: ``start()`` before the loop; per tick write fields of ``record`` (shape (1,),
@@ -73,7 +77,7 @@ class CycleLogger:
                  event_slots: int = 256, drop_when_full: bool = True, flush_s: float = 0.25,
                  fsync: bool = False, compression: str = "zstd", level: str = "full", view_hz: float = 10.0,
                  max_total_mb: float | None = None, max_age_s: float | None = None, min_free_mb: float = 0.0,
-                 on_full: str = "stop", resume: dict | None = None):
+                 on_full: str = "stop", resume: dict | None = None, state_rows: tuple[str, ...] = ()):
         for name, val in (("rotate_mb", rotate_mb), ("rotate_s", rotate_s), ("max_total_mb", max_total_mb),
                           ("max_age_s", max_age_s)):
             if val is not None and not val > 0:
@@ -86,13 +90,18 @@ class CycleLogger:
             raise InputError(f"level: expected one of {', '.join(LEVELS)}, got {level!r}")
         if on_full not in ("stop", "drop"):
             raise InputError(f"on_full: expected stop or drop, got {on_full!r}")
+        state_rows = tuple(state_rows)
+        if not all(isinstance(n, str) and n for n in state_rows) or len(set(state_rows)) != len(state_rows):
+            raise InputError(f"state_rows: expected distinct non-empty names, got {list(state_rows)!r}")
         codec.json_dumps(config)  # fail here, in the caller, if the config cannot be stored
-        self._row = np.zeros(1, RING_DTYPE)
+        self.state_rows = state_rows
+        ring_row = ring_dtype(len(state_rows))
+        self._row = np.zeros(1, ring_row)
         #: the cycle fields the tick fills (RECORD_DTYPE names, inside the ring row)
-        self.record = self._row.view(RECORD_VIEW_DTYPE)
+        self.record = self._row.view(record_view_dtype(ring_row))
         self.record["d_true"] = np.nan  # absent unless a simulator fills it
         self.record["q_true"] = np.nan
-        #: controller state after the tick (see :func:`.resume.fill_state`): lets replay start at any file
+        #: (len(state_rows), 6): the caller's state block after the tick; lets replay start at any file
         self.ctrl_state = self._row["ctrl_state"][0]
         self.ctrl_steps = self._row["ctrl_steps"]  # (1,) int64: the controller's step count after the tick
         self._rec_bytes = memoryview(self._row.view(np.uint8))
@@ -100,7 +109,7 @@ class CycleLogger:
         self._opts = dict(rotate_mb=rotate_mb, rotate_s=rotate_s, flush_s=flush_s, fsync=fsync,
                           compression=compression, level=level, view_hz=float(view_hz), max_total_mb=max_total_mb,
                           max_age_s=max_age_s, min_free_mb=float(min_free_mb), on_full=on_full,
-                          resume=resume)
+                          resume=resume, state_rows=state_rows)
         self._min_free_mb = float(min_free_mb)
         self._dead: str | None = None
         self._slots, self._ev_slots = ring_slots, event_slots
@@ -131,11 +140,12 @@ class CycleLogger:
         if not os.path.isdir(d):
             raise InputError(f"{d}: log directory does not exist")
         check_start(d, self._min_free_mb)
-        self._shm = shared_memory.SharedMemory(create=True, size=ring.block_size(self._slots, self._ev_slots))
+        rows = len(self.state_rows)
+        self._shm = shared_memory.SharedMemory(create=True, size=ring.block_size(self._slots, self._ev_slots, rows))
         # every page written once now, header included: the loop's first pass over the ring then
         # takes no page faults, and its pages are present when the daemon locks the pages touched so far
         self._shm.buf[:] = bytes(len(self._shm.buf))
-        self._prod = ring.Producer(self._shm.buf, self._slots, self._ev_slots)
+        self._prod = ring.Producer(self._shm.buf, self._slots, self._ev_slots, rows)
         origin = time.time_ns()
         msg = {"schema_version": SCHEMA_VERSION, "run_id": secrets.token_hex(8), "log_time_origin_ns": origin,
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "config": self._config}

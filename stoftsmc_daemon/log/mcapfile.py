@@ -114,7 +114,7 @@ class LogFile:
                                 data=joint_state_msg(names, lt, r["q"], r["v"], r["tau"]), sequence=int(r["tick"]) & 0xFFFFFFFF)
 
     def add_cycles(self, rows: np.ndarray, publish_ns: int) -> None:
-        """Append records ``rows`` (shape (n,), RECORD_DTYPE or RING_DTYPE) in order (full level)."""
+        """Append records ``rows`` (shape (n,), RECORD_DTYPE or schema.ring_dtype) in order (full level)."""
         if not len(rows):
             return
         ticks = rows["tick"].tolist()

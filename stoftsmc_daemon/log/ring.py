@@ -9,7 +9,7 @@ Layout (all little-endian, offsets in bytes)::
     256  i64 lost, from_tick, to_tick: drops still pending at close (producer, written last)
     320  u64 writer status: 0 writing, 1 out of space with policy stop, 2 out of space, dropping (consumer)
     384  u64 writer heartbeat: CLOCK_MONOTONIC ns of the writer's last loop pass (consumer)
-    512  cycle slots: slots x (i64 lost, i64 from_tick, i64 to_tick, RING_DTYPE row)
+    512  cycle slots: slots x (i64 lost, i64 from_tick, i64 to_tick, ring row: schema.ring_dtype(state rows))
     ...  event slots: ev_slots x (u32 length, JSON bytes) of EVENT_SLOT bytes
 
 A slot's lost/from/to say how many ticks the producer dropped (ring full) just
@@ -26,30 +26,34 @@ import struct
 
 import numpy as np
 
-from .schema import RING_DTYPE
+from .schema import ring_dtype
 
 HEADER_SIZE = 512
 EVENT_SLOT = 1024
-SLOT_DTYPE = np.dtype([("lost", "<i8"), ("from_tick", "<i8"), ("to_tick", "<i8"), ("rec", RING_DTYPE)])
 _CW, _CR, _EW, _ER, _PENDING, _STATUS, _BEAT = 0, 8, 16, 24, 32, 40, 48  # indices into the u64 view
 STATUS_OK, STATUS_FULL_STOP, STATUS_FULL_DROP = 0, 1, 2
 _META = struct.Struct("<qqq")
 _ZERO_META = bytes(_META.size)
 
 
-def block_size(slots: int, ev_slots: int) -> int:
+def slot_dtype(state_rows: int) -> np.dtype:
+    """One cycle slot of a ring whose rows carry ``state_rows`` rows of caller state."""
+    return np.dtype([("lost", "<i8"), ("from_tick", "<i8"), ("to_tick", "<i8"), ("rec", ring_dtype(state_rows))])
+
+
+def block_size(slots: int, ev_slots: int, state_rows: int = 0) -> int:
     """Bytes of shared memory for a ring of ``slots`` cycle records and ``ev_slots`` events."""
-    return HEADER_SIZE + slots * SLOT_DTYPE.itemsize + ev_slots * EVENT_SLOT
+    return HEADER_SIZE + slots * slot_dtype(state_rows).itemsize + ev_slots * EVENT_SLOT
 
 
 class Producer:
     """The tick side. Real-time: :meth:`put_cycle` does one memcpy and one counter store, never blocks."""
 
-    def __init__(self, buf: memoryview, slots: int, ev_slots: int):
+    def __init__(self, buf: memoryview, slots: int, ev_slots: int, state_rows: int = 0):
         self._buf = buf
         self._hdr = buf[:HEADER_SIZE].cast("Q")
         self._slots, self._ev_slots = slots, ev_slots
-        self._slot_size = SLOT_DTYPE.itemsize
+        self._slot_size = slot_dtype(state_rows).itemsize
         self._ev_base = HEADER_SIZE + slots * self._slot_size
         self._w = 0
         self._r_seen = 0  # last read count seen; re-read from shared memory only when the ring looks full
@@ -126,17 +130,18 @@ class Producer:
 class Consumer:
     """The writer side: copies published slots out, then frees them."""
 
-    def __init__(self, buf: memoryview, slots: int, ev_slots: int):
+    def __init__(self, buf: memoryview, slots: int, ev_slots: int, state_rows: int = 0):
         self._buf = buf
         self._hdr = buf[:HEADER_SIZE].cast("Q")
         self._slots, self._ev_slots = slots, ev_slots
-        self._ring = np.ndarray((slots,), SLOT_DTYPE, buffer=buf, offset=HEADER_SIZE)
-        self._ev_base = HEADER_SIZE + slots * SLOT_DTYPE.itemsize
+        slot = slot_dtype(state_rows)
+        self._ring = np.ndarray((slots,), slot, buffer=buf, offset=HEADER_SIZE)
+        self._ev_base = HEADER_SIZE + slots * slot.itemsize
         self._r = 0
         self._er = 0
 
     def take_cycles(self, limit: int | None = None) -> np.ndarray:
-        """Copy of the published slots not yet taken (shape (n,), SLOT_DTYPE), oldest first."""
+        """Copy of the published slots not yet taken (shape (n,), :func:`slot_dtype`), oldest first."""
         w = self._hdr[_CW]
         n = w - self._r
         if limit is not None:
@@ -155,7 +160,7 @@ class Consumer:
         return self._r
 
     def slot_row(self, count: int):
-        """A copy of the row in slot ``count % slots`` (RING_DTYPE)."""
+        """A copy of the row in slot ``count % slots`` (:func:`.schema.ring_dtype`)."""
         return self._ring[count % self._slots]["rec"].copy()
 
     def status(self) -> int:

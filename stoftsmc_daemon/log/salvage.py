@@ -18,12 +18,12 @@ def salvage(buf, prod: Producer, params: WriterParams, files: list[str], reason:
     is the state after the last row the writer took (still in its slot unless the ring wrapped), so
     replay restarts there. Returns the file written, or None if it could not be written.
     """
-    cons = Consumer(buf, params.slots, params.ev_slots)
+    cons = Consumer(buf, params.slots, params.ev_slots, len(params.state_rows))
     try:
         taken = cons.adopt()  # the dead writer's read count: slot taken - 1 still holds its last row
         prev = cons.slot_row(taken - 1) if taken and prod._w - taken < params.slots else None
         p = replace(params, first_index=len(files) + 1, max_total_mb=None, max_age_s=None,
-                    resume=resume_of(prev) if prev is not None else None)
+                    resume=resume_of(prev, params.state_rows) if prev is not None else None)
         out = FileSet(p)
         last_t = [float("nan"), -1]
         _drain(cons, out, last_t)

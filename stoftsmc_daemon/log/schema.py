@@ -126,15 +126,22 @@ LAW_FIELDS = ("s", "z2", "z3", "tau_cmd")
 DERIVED_FIELDS = DIFFERENCE_FIELDS + LAW_FIELDS
 COMPACT_FIELDS = tuple(n for n in FIELD_NAMES if n not in DERIVED_FIELDS)
 
-#: The controller's persistent state after a tick (rows ZS2..AGE of its buffer, see
-#: :mod:`stoftsmc_daemon.control.law_kernels`) plus its step count: what a replay needs to start at the next tick.
-STATE_ROWS = 8
-RING_DTYPE = np.dtype(RECORD_DTYPE.descr + [("ctrl_state", "<f8", (STATE_ROWS, N_JOINTS)), ("ctrl_steps", "<i8")])
-#: The record as the tick sees it: the cycle fields at their offsets inside a ring row.
-RECORD_VIEW_DTYPE = np.dtype({"names": list(RECORD_DTYPE.names),
-                              "formats": [RECORD_DTYPE.fields[n][0] for n in RECORD_DTYPE.names],
-                              "offsets": [RECORD_DTYPE.fields[n][1] for n in RECORD_DTYPE.names],
-                              "itemsize": RING_DTYPE.itemsize})
+
+
+def ring_dtype(state_rows: int) -> np.dtype:
+    """A ring row: the record, then the caller's state block after the tick (``state_rows`` per-joint
+    rows, named by the caller: :class:`.logger.CycleLogger`'s ``state_rows``) and its step count:
+    what a replay needs to start at the next tick. The log does not interpret the block."""
+    return np.dtype(RECORD_DTYPE.descr + [("ctrl_state", "<f8", (state_rows, N_JOINTS)), ("ctrl_steps", "<i8")])
+
+
+def record_view_dtype(ring: np.dtype) -> np.dtype:
+    """The record as the tick sees it: the cycle fields at their offsets inside a ``ring`` row."""
+    return np.dtype({"names": list(RECORD_DTYPE.names),
+                     "formats": [RECORD_DTYPE.fields[n][0] for n in RECORD_DTYPE.names],
+                     "offsets": [RECORD_DTYPE.fields[n][1] for n in RECORD_DTYPE.names],
+                     "itemsize": ring.itemsize})
+
 
 #: CDR encapsulation header: representation CDR_LE (0x0001), options 0.
 CDR_HEADER = b"\x00\x01\x00\x00"
@@ -168,8 +175,9 @@ CONFIG_JSON_SCHEMA = {
         "file_index": {"type": "integer", "description": "1-based position in a rotated series"},
         "prev_last_tick": {"type": ["integer", "null"], "description": "last tick of the previous file, null in the first"},
         "level": {"enum": ["full", "compact"], "description": "what /stoftsmc/cycle and /stoftsmc/block hold"},
-        "resume": {"type": ["object", "null"], "description": "controller state after prev_last_tick "
-                   "(steps, state rows ZS2..DRIFTPREV), so replay can start at this file; null in the first"},
+        "resume": {"type": ["object", "null"], "description": "the caller's state block after prev_last_tick "
+                   "(after_tick, steps, state: {row name: one value per joint}), so replay can start at this "
+                   "file; null in the first"},
         "log_time_origin_ns": {"type": "integer", "description": "MCAP log_time = origin + round(t*1e9)"},
         "created_utc": {"type": "string"},
         "config": {"type": "object", "description": "the caller's resolved config; non-finite floats as strings"},

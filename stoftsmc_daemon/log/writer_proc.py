@@ -106,7 +106,7 @@ def run(params: WriterParams, control) -> None:
     signal.signal(signal.SIGTERM, lambda *_: term_at.append(time.monotonic()))
     try:
         shm = _attach(params.shm_name)
-        cons = Consumer(shm.buf, params.slots, params.ev_slots)
+        cons = Consumer(shm.buf, params.slots, params.ev_slots, len(params.state_rows))
         files = FileSet(params)
     except OSError as exc:
         _say("error", f"{exc.filename or params.paths.name(1)}: cannot create log file: {exc.strerror}")

@@ -18,6 +18,8 @@ from typing import Any
 
 from stoftsmc_base.errors import ConfigError
 
+from ..law_kernels import COMMON
+from ..state import check_own
 from .computed_torque import ComputedTorque
 from .dem_ftsmc import DemFtsmc
 from .law import Law
@@ -33,9 +35,11 @@ LAWS: dict[str, type[Law]] = {law.name: law for law in (StoFtsmc, StoLsmc, DemFt
 
 
 def register(law: type[Law]) -> type[Law]:
-    """Add ``law`` to the table (usable as a class decorator); a name already taken is an error."""
+    """Add ``law`` to the table (usable as a class decorator); a name already taken, or a state
+    declaration the controller cannot lay out (:func:`..state.check_own`), is an error."""
     if law.name in LAWS and LAWS[law.name] is not law:
         raise ValueError(f"control law {law.name!r} is already registered ({LAWS[law.name].__module__})")
+    check_own(law.name, law.state, COMMON)
     LAWS[law.name] = law
     return law
 

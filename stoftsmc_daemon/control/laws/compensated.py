@@ -17,11 +17,10 @@ logs and metrics report), ``V`` the measured velocity (logged and fed back to th
 and ``S`` the predicted surface the law used.
 With d = 0 this is the paper's law with the STO fed the applied torque.
 
-The pipeline lives in the buffer's rows ``E2PREV, ARPREV, DRIFTPREV`` (the DEM's persistent
-rows, unused by these laws), oldest first: the torque that acted over the last step's period
-(what the drives hold through skipped ticks), then the d torques in flight. They are part of
-the controller state the log carries at each file start, so replay can start a rotated series
-at any file. Hence at most :data:`MAX_DELAY` ticks.
+The pipeline is the law's own state (:data:`PIPELINE`), oldest first: the torque that acted over
+the last step's period (what the drives hold through skipped ticks), then the d torques in
+flight. It persists and goes with the controller state the log carries at each file start, so
+replay can start a rotated series at any file. Hence at most :data:`MAX_DELAY` ticks.
 
 Non-nominal ticks (:attr:`on_gap`, :attr:`on_stale`): over m periods an overrun skipped, the
 drives held the torque acting when the gap began (the simulated drive's ``_hold``: with d = 1
@@ -45,14 +44,18 @@ from stoftsmc_base.errors import ConfigError
 from .. import law_kernels as K
 from .. import predict as P
 from ..delay import SlidingLoop
+from ..state import Row
 from .sliding import SlidingModeLaw
 
-MAX_DELAY = K.DRIFTPREV - K.E2PREV   # rows of the buffer's persistent state the pipeline uses, less the held one
+#: the law's own state: the torque pipeline, the acting torque first (N·m)
+PIPELINE = (Row("tau_acting", "N*m", True), Row("tau_in_flight_1", "N*m", True), Row("tau_in_flight_2", "N*m", True))
+MAX_DELAY = len(PIPELINE) - 1   # the pipeline's rows, less the acting torque
 
 
 class CompensatedStoLaw(SlidingModeLaw):
     has_observer = True
     group = "compensated"
+    state = PIPELINE
     on_gap = ("STO propagated over the held periods with the torque acting when the gap began (eq. 12 "
               "sub-steps, correction zero), torques in flight kept; eq. P3 for the next period h; rate "
               "limit over the elapsed time")
@@ -60,13 +63,13 @@ class CompensatedStoLaw(SlidingModeLaw):
                 "that open-loop state: x1 moved on at the last velocity, x2 = z2")
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
-                 delay_ticks: int = 0) -> None:
-        super().__init__(model, gains, h, buf, relaxation, delay_ticks)
+                 delay_ticks: int = 0, own: np.ndarray | None = None) -> None:
+        super().__init__(model, gains, h, buf, relaxation, delay_ticks, own)
         d, n = delay_ticks, self.n
         if d > MAX_DELAY:
             raise ConfigError(f"controller.actuation_delay_ticks: {self.name} supports at most {MAX_DELAY} ticks, "
                               f"got {d}")
-        self.pipe = buf[K.E2PREV:K.E2PREV + d + 1]  # N·m: the torque that acted last, then those in flight
+        self.pipe = self.own[:d + 1]           # N·m: the torque that acted last, then those in flight
         self.fifo = self.pipe[1:]               # torques sent, not yet acting (N·m), τ(k−d) first
         self.acc = np.zeros((d, n))            # rad/s², f + M⁻¹τ of each torque in flight
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -90,7 +93,7 @@ class CompensatedStoLaw(SlidingModeLaw):
         P.predict_ahead(b, q, self.acc, h, self.q_hat)
         P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
         K.sliding_mode_acceleration(b, self.g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, self.alpha,
-                                    self.relaxation, self.terminal, K.EST_STO, k > 0)
+                                    self.relaxation, self.terminal)
         bits = K.torque_from_acceleration(b, m.mass_matrix(self.q_hat), m.nle(self.q_hat, self._v))
         np.copyto(self._v, self.v_meas)
         np.subtract(q_ref, q, out=self._e1)

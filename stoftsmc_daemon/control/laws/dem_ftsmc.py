@@ -9,7 +9,7 @@ import numpy as np
 
 from stoftsmc_base.config_schema import Section
 
-from .. import law_kernels as K
+from .. import dem_kernels as DK
 from ..delay import SlidingLoop
 from .sliding import SlidingModeLaw, fill_surface
 from .sto_ftsmc import FtsmcGains
@@ -24,7 +24,7 @@ class DemFtsmc(SlidingModeLaw):
     group = "paper"
     Gains = Gains
     linear = SlidingLoop("ftsmc", estimator="dem")
-    estimator = K.EST_DEM
+    state = DK.STATE                  # the previous tick's e2, reference acceleration and f + M⁻¹τ
     on_gap = ("the DEM difference quotient of eq. 32 divides by the elapsed time, not h; eq. 24 for the "
               "next period h; rate limit over the elapsed time")
     on_stale = ("the DEM estimate is dropped on the stale joint (z3 = 0: one sample's difference quotient is "
@@ -38,5 +38,12 @@ class DemFtsmc(SlidingModeLaw):
         fill_surface(self.g, gains.ftsmc.C1, gains.ftsmc.C2, self.h)
         self.alpha = gains.ftsmc.alpha
 
+    @classmethod
+    def warm_up(cls) -> None:
+        DK.warm_up()
+
+    def estimate(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, k: int) -> None:
+        DK.dem_estimate(self.buf, self.own, q, q_ref, v_ref, k > 0)
+
     def update_estimate(self, drift: np.ndarray, a_ref: np.ndarray) -> None:
-        K.dem_store(self.buf, a_ref, drift)
+        DK.dem_store(self.buf, self.own, a_ref, drift)

@@ -2,11 +2,12 @@
 
 A law is a :class:`Law` subclass in its own module of this package, listed in
 :data:`stoftsmc_daemon.control.laws.LAWS`. :class:`~..controller.Controller`
-owns the shared state buffer (rows of :mod:`..law_kernels`), measures the velocity
-and calls :meth:`Law.step`; the law writes ``TAU_CMD``/``TAU`` (and whatever
-rows it uses) and returns the saturation bits. Config validation, the CLI
-choices, ``compare``, the run-config message and ``replay --check`` all read the
-table, so a new law is one new module plus one line there.
+owns the common state buffer (rows :data:`..law_kernels.COMMON`) and allocates the law's own
+state from its :attr:`Law.state` declaration, measures the velocity and calls :meth:`Law.step`;
+the law writes ``TAU_CMD``/``TAU`` (and whatever rows it uses) and returns the saturation bits.
+Config validation, the CLI choices, ``compare``, the run-config message, the log's controller
+state and ``replay --check`` all read the table and the declarations, so a new law, new state
+included, is one new module plus one line there.
 """
 
 from __future__ import annotations
@@ -18,10 +19,12 @@ import numpy as np
 from stoftsmc_base.config_schema import Section
 
 from .. import law_kernels as K
+from ..state import Row, check_own
 
 
 class Law:
-    """One control law bound to a controller's state buffer ``buf`` (``(K.ROWS, n)``)."""
+    """One control law bound to a controller's common state buffer ``buf`` (``(K.ROWS, n)``) and its
+    own state ``own`` (``(len(state), n)``)."""
 
     name: ClassVar[str]                  # the config's controller.law
     #: "paper" (the paper's three controllers), "compensated" (the delay-compensated STO laws)
@@ -57,10 +60,18 @@ class Law:
     #: (0x6064) + motor velocity through the gear (0x606C); "link" / "motor" = one encoder for both.
     #: A rigid-joint law reads position and velocity as one coordinate and takes any.
     feedback: ClassVar[tuple[str, ...]] = ("dual", "link", "motor")
+    #: The law's own per-joint state rows (:class:`..state.Row`: name, unit, persists), in the order
+    #: of its kernels' row constants: the controller allocates them as :attr:`own`. The persistent
+    #: ones come first; they go with the log's controller state at each file start, by name, so
+    #: replay can start a rotated series at any file.
+    state: ClassVar[tuple[Row, ...]] = ()
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
-                 delay_ticks: int = 0):
+                 delay_ticks: int = 0, own: np.ndarray | None = None):
         self.model, self.h, self.buf, self.n = model, h, buf, buf.shape[1]
+        check_own(self.name, self.state, K.COMMON)
+        #: the law's own state, rows :attr:`state` (the controller's array, or one of its own)
+        self.own = np.zeros((len(self.state), self.n)) if own is None else own
         self.relaxation = relaxation
         self.delay_ticks = delay_ticks   # the drive's actuation delay (controller.actuation_delay_ticks)
         self.g = np.zeros((K.GROWS, self.n))   # this law's rows of the kernels' gain buffer
@@ -77,7 +88,7 @@ class Law:
         """Fill :attr:`g` from a gain set (reads only the keys of :attr:`Gains`)."""
 
     def reset(self) -> None:
-        """Start again; the controller has zeroed the shared buffer already."""
+        """Start again; the controller has zeroed the common buffer and :attr:`own` already."""
 
     def coast(self, q: np.ndarray, periods: int) -> None:
         """Carry the law's estimator over ``periods`` periods without a sample (before :meth:`step`

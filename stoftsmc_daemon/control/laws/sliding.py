@@ -73,7 +73,6 @@ class SlidingModeLaw(Law):
     """
 
     terminal: ClassVar[bool] = True        # FTSMC surface (eq. 21); False: LSMC (eq. 33)
-    estimator: ClassVar[int] = K.EST_STO   # which z3 the acceleration subtracts
     alpha: float = 0.5
     on_gap = ("STO propagated over the held periods with the torque last output (eq. 12 sub-steps, "
               "correction zero: no sample); eq. 24 for the next period h; rate limit over the elapsed time")
@@ -87,12 +86,17 @@ class SlidingModeLaw(Law):
 
     def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m = self.buf, self.model
+        self.estimate(q, q_ref, v_ref, k)
         K.sliding_mode_acceleration(b, self.g, q, q_ref, v_ref, a_ref, self.h, self.alpha, self.relaxation,
-                                    self.terminal, self.estimator, k > 0)
+                                    self.terminal)
         bits = K.torque_from_acceleration(b, m.mass_matrix(q), m.nle(q, self._v))
         # The estimator sees the torque actually applied (after saturation).
         self.update_estimate(m.aba(q, self._x2, self._tau), a_ref)
         return bits
+
+    def estimate(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, k: int) -> None:
+        """This tick's ``z3`` into ``ZS3`` before eq. 24 subtracts it; the STO's is already there
+        (its state, eq. 12), so nothing by default."""
 
     def update_estimate(self, drift: np.ndarray, a_ref: np.ndarray) -> None:
         """``drift = f + M⁻¹τ`` at the measured state; the STO update (eq. 12) by default."""

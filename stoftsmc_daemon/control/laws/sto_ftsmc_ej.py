@@ -8,9 +8,9 @@ joint resonance), the STO fed that velocity. Fast part: ``−Kf (θ̇m − v̂)`
 θ̇m the motor encoder's velocity through the gear (0x606C): it damps the spring, which the slow
 part must not see (its observer's bandwidth sits below the resonance: doc §3).
 
-Needs ``bus.cia402.feedback: dual``. Persistent state: the torques in flight (row E2PREV, so
-at most one tick of actuation delay), the link velocity filter and the previous link position
-(rows ARPREV, DRIFTPREV; :mod:`..elastic_kernels`).
+Needs ``bus.cia402.feedback: dual``. Its own persistent state (:data:`..elastic_kernels.STATE`):
+the torque in flight (one row, so at most one tick of actuation delay), the link velocity filter
+and the previous link position.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from .. import predict as P
 from .search import EXPONENT, SCALE, SURFACE_C1, Search
 from .sliding import SlidingModeLaw, StoGains, check_c1, fill_observer, fill_surface
 
-MAX_DELAY = 1   # E2PREV holds the torque in flight; ARPREV, DRIFTPREV are the link filter's
+MAX_DELAY = 1   # the own state's one row of torque in flight (elastic_kernels.FIFO)
 
 
 class ElasticGains(Section):
@@ -66,6 +66,7 @@ class StoFtsmcEj(SlidingModeLaw):
     linear = None     # the rigid joint loop of check-config [6] does not describe it (doc §5)
     has_observer = True
     feedback = ("dual",)
+    state = EK.STATE
     on_gap = ("STO propagated over the held periods with the torque last output (eq. 12 sub-steps, correction "
               "zero); the link-velocity filter differences over the elapsed time; eq. P3 for the next period h; "
               "rate limit over the elapsed time")
@@ -73,7 +74,7 @@ class StoFtsmcEj(SlidingModeLaw):
                 "filter run on the predicted position; the motor damping on the held velocity actual")
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
-                 delay_ticks: int = 0) -> None:
+                 delay_ticks: int = 0, own: np.ndarray | None = None) -> None:
         if delay_ticks > MAX_DELAY:
             raise ConfigError(f"controller.actuation_delay_ticks: {self.name} supports at most {MAX_DELAY} tick, "
                               f"got {delay_ticks}")
@@ -81,9 +82,9 @@ class StoFtsmcEj(SlidingModeLaw):
         jm = getattr(model, "motor_inertia", None)
         if jm is not None:           # robot.motor_inertia: M(q) + diag(Jm), the inertia below the resonance
             model = model.with_armature(jm)
-        super().__init__(model, gains, h, buf, relaxation, delay_ticks)
+        super().__init__(model, gains, h, buf, relaxation, delay_ticks, own)
         d, n = delay_ticks, self.n
-        self.fifo = buf[K.E2PREV:K.E2PREV + d]  # torques sent, not yet acting (N·m), τ(k−d) first
+        self.fifo = self.own[EK.FIFO:EK.FIFO + d]  # torques sent, not yet acting (N·m), τ(k−d) first
         self.acc = np.zeros((d, n))
         self.q_hat, self.qr_hat, self.vr_hat = np.zeros(n), np.zeros(n), np.zeros(n)
         self.v_motor = np.zeros(n)             # θ̇m, velocity actual, kept over the prediction
@@ -108,7 +109,7 @@ class StoFtsmcEj(SlidingModeLaw):
     def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m, d, h = self.buf, self.model, self.delay_ticks, self.h
         np.copyto(self.v_motor, self._v)
-        EK.link_velocity(b, self.eg, q, h, k == 0)       # X2 = V = v̂, the link's velocity
+        EK.link_velocity(b, self.own, self.eg, q, h, k == 0)       # X2 = V = v̂, the link's velocity
         if k == 0:
             self.fifo[:] = m.gravity(q)                  # the drives hold the arm at start (as -dc laws)
         for j in range(d):
@@ -116,11 +117,11 @@ class StoFtsmcEj(SlidingModeLaw):
         P.predict_ahead(b, q, self.acc, h, self.q_hat)
         P.extrapolate_reference(q_ref, v_ref, a_ref, d * h, self.qr_hat, self.vr_hat)
         K.sliding_mode_acceleration(b, self.g, self.q_hat, self.qr_hat, self.vr_hat, a_ref, h, self.alpha,
-                                    self.relaxation, True, K.EST_STO, k > 0)
+                                    self.relaxation, True)
         # The damping joins the command before the output stage, which must run once a tick: its
         # rate limit is relative to the torque last output.
         K.torque_command(b, m.mass_matrix(self.q_hat), m.nle(self.q_hat, self._v))
-        bits = EK.add_motor_damping(b, self.eg, self.v_motor)
+        bits = EK.add_motor_damping(b, self.own, self.eg, self.v_motor)
         np.copyto(self._v, self.v_motor)                 # the logged v is the input, velocity actual
         np.subtract(q_ref, q, out=self._e1)
         np.subtract(v_ref, self._v, out=self._e2)
