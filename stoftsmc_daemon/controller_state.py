@@ -55,15 +55,16 @@ class StateCopier:
         if tuple(logger.state_rows) != names:
             raise ValueError(f"the logger's state rows {list(logger.state_rows)} are not law {ctrl.law_name}'s "
                              f"{list(names)}")
-        common, own = ctrl.persistent()
-        dst, c = logger.ctrl_state, len(common)
-        self._pairs = ((dst[:c], common), (dst[c:], own)) if len(own) else ((dst, common),)
+        self._common, self._own = ctrl.persistent()
+        dst, c = logger.ctrl_state, len(self._common)
+        self._dst_common, self._dst_own = dst[:c], dst[c:]
         self._steps = logger.ctrl_steps
         self._ctrl = ctrl
 
     def __call__(self) -> None:
-        for dst, src in self._pairs:
-            np.copyto(dst, src)
+        np.copyto(self._dst_common, self._common)
+        if len(self._own):   # a law without persistent rows of its own: one copy
+            np.copyto(self._dst_own, self._own)
         self._steps[0] = self._ctrl.k
 
 

@@ -145,3 +145,15 @@ def test_check_passes_on_a_log_written_before_the_layout_and_law_changes(capsys)
     assert read_log([str(old)]).config["config"]["plant"]["position_sensor"] == "motor"
     assert main(["replay", str(old), "--check"]) == 0
     assert "300 ticks re-run, tau identical bit for bit" in capsys.readouterr().out
+
+
+def test_check_passes_from_the_unnamed_resume_state_of_a_log_written_before_laws_owned_their_state(capsys):
+    """tests/data/pre-named-state-dem.mcap: the second file of `stoftsmc sim --config C --case II --duration 0.3
+    --controller dem-ftsmc --out F` at 0a286d5 (C: ur5 with log.rotate_s 0.1). Its resume state is the old
+    8 unnamed rows, the DEM's own three in the middle; the re-run starts from them."""
+    old = REPO / "tests" / "data" / "pre-named-state-dem.mcap"
+    run = read_log([str(old)])
+    assert run.meta["file_index"] == 2 and len(run.meta["resume"]["state"]) == 8 and "state_block" not in run.config
+    assert np.any(np.array(run.meta["resume"]["state"][3:6]) != 0.0)   # e2, a_ref and drift of tick 99
+    assert main(["replay", str(old), "--check"]) == 0
+    assert "100 ticks re-run, tau identical bit for bit" in capsys.readouterr().out
