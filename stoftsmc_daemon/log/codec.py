@@ -1,7 +1,7 @@
 """Message payloads: cycle records <-> CDR bytes, config/events <-> JSON bytes.
 
 Cycle (``cdr``): 4-byte encapsulation header then the packed :data:`~.schema.RECORD_DTYPE`
-row (720 bytes); all fields are 8 bytes wide, so no CDR padding exists and float64
+row (768 bytes); all fields are 8 bytes wide, so no CDR padding exists and float64
 values round-trip bitwise (NaN payloads too).
 
 JSON (``json``): standard JSON, so non-finite floats are written as the strings

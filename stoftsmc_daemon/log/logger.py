@@ -1,6 +1,7 @@
 """CycleLogger: the tick's side of logging. The 1 kHz loop fills ``record`` and calls ``commit()``.
 
-``commit()`` copies the 720-byte record into a shared-memory ring and returns;
+``commit()`` copies the ring row (the 768-byte record and the caller's state block) into a
+shared-memory ring and returns;
 a separate writer process (:mod:`.writer_proc`) encodes, compresses and writes.
 A process rather than a thread because a busy writer thread would hold the GIL
 for up to ``sys.getswitchinterval()`` (5 ms) at a time, i.e. several ticks.
@@ -52,7 +53,8 @@ class CycleLogger:
         JSON-storable (numpy arrays and paths are converted; non-finite floats become strings).
     rotate_mb: start a new file once the current one reaches this many MB (checked per chunk).
     rotate_s: start a new file when controller time ``t`` has advanced this many s in it.
-    ring_slots: records the ring holds (default 8192, ~8 s at 1 kHz, 6 MB).
+    ring_slots: records the ring holds (default 8192, ~8 s at 1 kHz; 8.8 MB with a 5-row state block,
+        10 MB with 8).
     drop_when_full: True (real time): a full ring drops the record, counts it and the writer logs a
         ``log_gap`` event. False (offline sims running faster than real time): commit() waits for room.
     flush_s: chunk closing period in s; a SIGKILLed writer loses at most about this much.
@@ -216,7 +218,8 @@ class CycleLogger:
 
     # --- the tick's path -------------------------------------------------------------------------
     def commit(self) -> bool:
-        """Hand ``record`` to the writer (one 720-byte copy). Real-time: never blocks when dropping.
+        """Hand ``record`` and ``ctrl_state`` to the writer (one copy of the ring row). Real-time: never
+        blocks when dropping.
 
         Returns False if the ring was full and the record was dropped (``drop_when_full``).
         """
