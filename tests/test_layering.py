@@ -167,3 +167,28 @@ def test_shared_base_imports_neither_daemon_nor_drives():
 def test_core_does_not_import_the_cli(core):
     bad = _violations(core, ("stoftsmc_daemon.cli",))
     assert bad == [], "\n".join(bad)
+
+
+def test_the_log_package_names_no_law_and_no_state_row():
+    """The state block's rows and the laws are the application's: no law name anywhere in the log
+    package's source, and no persistent row name as a string or an identifier there (``z2``/``z3``
+    are also cycle fields, which the log does own)."""
+    from stoftsmc_daemon.control.controller import Controller
+    from stoftsmc_daemon.control.laws import LAWS
+    from stoftsmc_daemon.log.schema import FIELD_NAMES
+
+    rows = {r.name for law in LAWS for r in Controller.state_block(law)} - set(FIELD_NAMES)
+    assert {"q_prev", "tau_prev", "e2_prev", "link_velocity", "tau_acting"} <= rows
+    found = []
+    for name, path in MODULES.items():
+        if not name.startswith("stoftsmc_daemon.log"):
+            continue
+        text = path.read_text()
+        found += [f"{name}: law {law}" for law in LAWS if law in text]
+        for node in ast.walk(ast.parse(text)):
+            word = (node.value if isinstance(node, ast.Constant) and isinstance(node.value, str) else
+                    node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute) else
+                    node.arg if isinstance(node, ast.arg) else None)
+            if word in rows:
+                found.append(f"{name}:{node.lineno}: state row {word}")
+    assert found == [], "\n".join(found)
