@@ -18,11 +18,11 @@ import pytest
 from stoftsmc_base.errors import RuntimeFault
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.daemon import Daemon
-from stoftsmc_daemon.startup import CHECK_ROUNDS_BEFORE_ENABLE, SETTLE_ROUNDS
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.log.schema import FLAG_FAULT, FLAG_OVERRUN, FLAG_STALE_FEEDBACK, FLAG_STOP_RAMP
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.safety import Cause, State
+from stoftsmc_daemon.startup import CHECK_ROUNDS_BEFORE_ENABLE, SETTLE_ROUNDS
 from stoftsmc_drivers.master_base import EventKind
 from tests.fake_master import FakeMaster
 from tests.helpers.tick_rig import CFG, Q0, H, Rig

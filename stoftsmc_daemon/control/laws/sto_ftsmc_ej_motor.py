@@ -47,7 +47,7 @@ class StoFtsmcEjMotor(StoFtsmcEj):
     on_stale = StoFtsmcEj.on_stale + "; the deflection on the predicted motor position"
 
     def __init__(self, model: Any, gains: Any, h: float, buf: np.ndarray, relaxation: float = 0.0,
-                 delay_ticks: int = 0) -> None:
+                 delay_ticks: int = 0, own: np.ndarray | None = None) -> None:
         k, jm = getattr(model, "joint_stiffness", None), getattr(model, "motor_inertia", None)
         if k is None or jm is None:
             raise ConfigError(f"robot.joint_stiffness: {self.name} needs robot.joint_stiffness and "
@@ -55,7 +55,7 @@ class StoFtsmcEjMotor(StoFtsmcEj):
                               f"{'none' if k is None else 'no robot.motor_inertia'}")
         self.k_inv = 1.0 / np.asarray(k, dtype=float)
         self.jm = np.asarray(jm, dtype=float)
-        super().__init__(model, gains, h, buf, relaxation, delay_ticks)
+        super().__init__(model, gains, h, buf, relaxation, delay_ticks, own)
         n = self.n
         self.delta, self.q_link, self._jm_a = np.zeros(n), np.zeros(n), np.zeros(n)
 
