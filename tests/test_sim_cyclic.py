@@ -126,6 +126,11 @@ def test_cyclic_path_sends_the_per_drive_paths_bits(monkeypatch, motor_position_
 
     monkeypatch.setattr(CyclicPath, "apply", counting)
     p = Pair(monkeypatch, _config(motor_position_pdo=motor_position_pdo))
+    for _ in range(30):                                   # before enable: power off, brakes closed
+        p.tick([200] * 6, cw=c.Cw.DISABLE_VOLTAGE)
+    assert calls == [True] * 29                           # the start-up check's rounds: the cyclic path (the
+                                                          # first SYNC sets the brakes' hold, per drive)
+    p.assert_same()
     for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
         p.tick([0] * 6, cw=cw)
     rng = np.random.default_rng(3)

@@ -4,15 +4,17 @@ A SYNC while every drive is in its steady cyclic state changes nothing in any dr
 but its setpoint and its sampled feedback; :class:`CyclicPath` does that SYNC for all
 drives at once (:mod:`.cyclic_kernels`) instead of one drive's Python methods at a time
 (``SimNode.apply_sync``, ``joint_torque``, ``tpdo_frames``, ``event_frames``). Steady
-means, for every drive: NMT Operational, not silenced, Operation Enabled with its
-brake open and settled (or still opening, its joint held, at a SYNC that does not end its
-release time: the brakes-release rounds), no EMCY reset pending, no statusword change held back by
-its inhibit time and none to send, the heartbeat consumer not timing out now, the
-drive-layer PDO layout (RPDO1 controlword + target torque, TPDO1 position + velocity,
-the statusword in TPDO2, every SYNC or on change, the motor encoder 0x60E4:01 in TPDO3 or not
-at all), and a latched controlword that
-keeps it enabled. Anything else (start-up, a fault, an injection, a remapped PDO, a
-SYNC gap) takes the per-drive path in :mod:`.simdrive`, which stays the reference:
+means, for every drive: NMT Operational, not silenced; Operation Enabled with its brake
+open and settled (or still opening, its joint held, at a SYNC that does not end its
+release time: the brakes-release rounds), or Switch on disabled with its brake closed
+(power off before enable, torque 0: the start-up exchange check's rounds); no EMCY reset
+pending, no statusword change held back by its inhibit time and none to send, the
+heartbeat consumer not timing out now, the drive-layer PDO layout (RPDO1 controlword +
+target torque, TPDO1 position + velocity, the statusword in TPDO2, every SYNC or on
+change, the motor encoder 0x60E4:01 in TPDO3 or not at all), and a latched controlword
+that keeps it in its state (enable operation; before enable anything but shutdown).
+Anything else (the first SYNC, a fault, an injection, a remapped PDO, a SYNC gap past a
+window) takes the per-drive path in :mod:`.simdrive`, which stays the reference:
 ``tests/test_sim_cyclic.py`` runs both on the same frames and compares every frame
 and object. The objects a steady SYNC changes are written after its TPDOs are handed
 to the bus (:meth:`CyclicPath.settle`, before anything else reads them): the master
@@ -28,14 +30,17 @@ import numpy as np
 from ..cia402 import frames as c
 from ..cia402.frames import NmtState, State
 from . import cyclic_kernels as K
+from . import power
 from .node import SimNode
 
 if TYPE_CHECKING:
     from .brake import DriveBrake
     from .od_server import Obj
 
-_SW_OE = c.STATUS_BITS[State.OPERATION_ENABLED] | c.SW_REMOTE | c.SW_FOLLOWING
+_SW_OE = power.statusword(State.OPERATION_ENABLED)
 SW_OE_BYTES = c.TPDO2.pack(_SW_OE)
+_SW_OFF = power.statusword(State.SWITCH_ON_DISABLED)
+SW_OFF_BYTES = c.TPDO2.pack(_SW_OFF)
 _APPLIED, _SAMPLED = 1, 2                # what settle() has still to write
 _RPDO1_KEYS = [(c.OD_CONTROLWORD, 0), (c.OD_TARGET_TORQUE, 0)]
 _TPDO1_KEYS = [(c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0)]
@@ -154,18 +159,29 @@ class CyclicPath:
             self._bind()
         if not self._ready:
             return False
-        oe, op = State.OPERATION_ENABLED, NmtState.OPERATIONAL
+        oe, off, op = State.OPERATION_ENABLED, State.SWITCH_ON_DISABLED, NmtState.OPERATIONAL
         rel = self._releasing
         rel.clear()
-        for n, b, ev, hb in self._checks:
-            if (n.state != oe or n.nmt != op or n.silent or n._pending_emcy_reset or n.next_event_s is not None
-                    or b.set_brake or len(n._rpdo_latch) > 1
-                    or (ev is not None and n._ev_last[ev][0] != SW_OE_BYTES)):
+        enabled = self.ints[K.I_ENABLED]
+        for j, (n, b, ev, hb) in enumerate(self._checks):
+            if (n.nmt != op or n.silent or n._pending_emcy_reset or n.next_event_s is not None
+                    or len(n._rpdo_latch) > 1):
                 return False
-            if b.closed or b._left:
-                if not (releasing and b.closed and b._left >= 2):
+            if n.state == oe:
+                if b.set_brake or (ev is not None and n._ev_last[ev][0] != SW_OE_BYTES):
                     return False
-                rel.append(b)
+                if b.closed or b._left:
+                    if not (releasing and b.closed and b._left >= 2):
+                        return False
+                    rel.append(b)
+                enabled[j] = 1
+            elif n.state == off:            # power off, the brake holding: before enable
+                if not (b.set_brake and b.closed) or b._left or \
+                        (ev is not None and n._ev_last[ev][0] != SW_OFF_BYTES):
+                    return False
+                enabled[j] = 0
+            else:
+                return False
             seen = n._master_seen_s                         # the heartbeat consumer would fire now
             if seen is not None and now - seen > (hb.value & 0xFFFF) / 1000.0 and hb.value & 0xFFFF:
                 return False
@@ -186,7 +202,7 @@ class CyclicPath:
                 raws.append(raw)
             else:
                 present[j] = False
-                if objs[j][0].value & K.CW_ENABLE_MASK != K.CW_ENABLE:    # e.g. written by SDO: a transition
+                if not K.keeps_state(objs[j][0].value, self.ints[K.I_ENABLED, j]):   # e.g. by SDO: a transition
                     return False
                 target[j] = objs[j][1].value
         if not K.apply_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), self.ints, self.flts):
@@ -234,8 +250,9 @@ class CyclicPath:
                 o[7].value = actual[j]
         if done & _SAMPLED:
             pos, vel, posm = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist(), ints[K.I_POS_M].tolist()
+            on = ints[K.I_ENABLED].tolist()
             for j, o in enumerate(objs):
-                o[4].value = _SW_OE
+                o[4].value = _SW_OE if on[j] else _SW_OFF
                 o[5].value = pos[j]
                 o[6].value = vel[j]
                 o[11].value = posm[j]
@@ -243,7 +260,9 @@ class CyclicPath:
     def _payload(self, j: int, kind: int) -> bytes:
         if kind == TX_TPDO1:
             return self._data[8 * j:8 * j + 8]
-        return self._data_m[4 * j:4 * j + 4] if kind == TX_TPDO3 else SW_OE_BYTES
+        if kind == TX_TPDO3:
+            return self._data_m[4 * j:4 * j + 4]
+        return SW_OE_BYTES if self.ints[K.I_ENABLED, j] else SW_OFF_BYTES
 
     def drive_frames(self, j: int) -> list[tuple[int, bytes]]:
         """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""

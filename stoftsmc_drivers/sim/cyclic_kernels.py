@@ -26,16 +26,27 @@ B = npt.NDArray[np.bool_]
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 CW_ENABLE_MASK, CW_ENABLE = 0x8F, 0x0F     # controlword "enable operation" (bit 7, fault reset, clear)
+# Of the controlwords, only "shutdown" moves a drive out of Switch on disabled (CiA 402 Table 28)
+CW_SHUTDOWN_MASK, CW_SHUTDOWN = 0x87, 0x06
 
 # Per-drive state in two matrices, one row per quantity, so a kernel call checks few arguments
 # (a compiled call costs about 0.1 us per array argument on top of its own work).
 # int64 rows:
 (I_PRESENT, I_CW, I_TARGET, I_MAX_TORQUE, I_RATED, I_DIRECTION, I_TORQUE_ACTUAL, I_OFFSET, I_POS, I_VEL,
- I_POS_M) = range(11)
-I_ROWS = 11
+ I_POS_M, I_ENABLED) = range(12)
+I_ROWS = 12
+# I_ENABLED: 1 Operation Enabled, 0 Switch on disabled (power off, brake closed: torque 0)
 # float64 rows:
 F_TORQUE_CONSTANT, F_CURRENT_LIMIT, F_JOINT_PER_MOTOR, F_RAD_PER_COUNT, F_TAU, F_RAD_PER_MOTOR_COUNT = range(6)
 F_ROWS = 6
+
+
+@njit(cache=True)
+def keeps_state(cw: int | np.int64, enabled: int | np.int64) -> bool:
+    """Controlword ``cw`` leaves a drive in Operation Enabled (``enabled``) or Switch on disabled."""
+    if enabled:
+        return bool((cw & CW_ENABLE_MASK) == CW_ENABLE)
+    return bool((cw & CW_SHUTDOWN_MASK) != CW_SHUTDOWN)
 
 
 @njit(cache=True)
@@ -44,9 +55,10 @@ def apply_rpdo1(raw: U8, ints: I64, flts: F64) -> bool:
     ``I_PRESENT`` skipped) -> ``I_CW``, ``I_TARGET``; then every drive's joint torque.
 
     Torque (Operation Enabled): target ‰ (clamped to 0x6072) -> current (clamped) -> joint N·m
-    (``F_TAU``), 0x6077 ‰ (``I_TORQUE_ACTUAL``). False, the torques not computed, when a present
-    controlword does not keep its drive Operation Enabled (enable operation, no fault-reset
-    edge): the SYNC makes a 402 transition.
+    (``F_TAU``), 0x6077 ‰ (``I_TORQUE_ACTUAL``); a drive in Switch on disabled (``I_ENABLED`` 0)
+    applies none. False, the torques not computed, when a present controlword does not keep its
+    drive in its state (Operation Enabled: enable operation, no fault-reset edge; Switch on
+    disabled: anything but shutdown): the SYNC makes a 402 transition.
     """
     ok = True
     i = 0
@@ -60,12 +72,16 @@ def apply_rpdo1(raw: U8, ints: I64, flts: F64) -> bool:
             t -= 65536
         ints[I_CW, j] = w
         ints[I_TARGET, j] = t
-        if (w & CW_ENABLE_MASK) != CW_ENABLE:
+        if not keeps_state(w, ints[I_ENABLED, j]):
             ok = False
         i += 4
     if not ok:
         return False
     for j in range(n):
+        if not ints[I_ENABLED, j]:
+            ints[I_TORQUE_ACTUAL, j] = 0
+            flts[F_TAU, j] = 0.0
+            continue
         lim = min(ints[I_MAX_TORQUE, j], 32767)
         permille = max(-lim, min(lim, ints[I_TARGET, j]))
         rated = ints[I_RATED, j] / 1000.0
@@ -124,6 +140,7 @@ def warm_up() -> None:
     ro = z.copy()
     ro.flags.writeable = False
     apply_rpdo1(np.frombuffer(bytes(4 * n), dtype=np.uint8), ints, flts)
+    keeps_state(0, 0)
     for x in (z, ro):
         all_finite(x)
         for y in (z, ro):

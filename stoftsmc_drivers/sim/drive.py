@@ -361,8 +361,9 @@ class SimDrive:
         cyc = self._cyclic
         # A SYNC after a gap (the master skipped ticks) takes it too unless a drive finds its SYNC lost:
         # on the per-drive path the answer came late, the next tick overran, and the gaps went on.
-        fast = ((gap == 1 or not self._sync_lost(gap)) and not self._twins and not self._injected(k)
-                and cyc.steady(now, self.tick >= 0) and cyc.apply())
+        # The first SYNC takes the per-drive path: it sets where each closed brake holds its joint.
+        fast = (self.tick >= 0 and (gap == 1 or not self._sync_lost(gap)) and not self._twins
+                and not self._injected(k) and cyc.steady(now, True) and cyc.apply())
         if not fast:                                    # (the cyclic path wrote _tau)
             self._apply_sync(k, gap, now)
         if moving:                                      # the last period; this SYNC's setpoint latched
