@@ -9,7 +9,9 @@ The bus is ``localcan``, this package's python-can interface between processes
 (no CAN hardware, no kernel module); a config whose bus says ``socketcan`` (e.g.
 vcan0/vcan1) or ``udp_multicast`` runs the same way on that bus. The simulated drive runs in its own session so a Ctrl-C at the
 terminal reaches only the daemon, which stops in order; the demo then ends the
-simulated drive. No process is left behind, whatever happens.
+simulated drive. No process is left behind, whatever happens. The simulated drive's own
+lines (its summary at the end: frames rejected, pauses between SYNCs) go to ``simdrive.log``
+in the log folder.
 """
 
 from __future__ import annotations
@@ -63,8 +65,8 @@ def _stop(proc: subprocess.Popen | None, sig=signal.SIGTERM, grace: float = STOP
         pass
 
 
-def _wait_ready(sim: subprocess.Popen) -> None:
-    """Block until simdrive prints its ready line; DriveError with its stderr if it dies first."""
+def _wait_ready(sim: subprocess.Popen, stderr_file: Path) -> None:
+    """Block until simdrive prints its ready line; DriveError with its stderr's last line if it dies first."""
     t_end = time.monotonic() + READY_TIMEOUT_S
     while time.monotonic() < t_end:
         if select.select([sim.stdout], [], [], 0.5)[0]:
@@ -77,7 +79,7 @@ def _wait_ready(sim: subprocess.Popen) -> None:
         elif sim.poll() is not None:
             break
     _stop(sim)
-    err = (sim.stderr.read() or "").strip().splitlines()
+    err = stderr_file.read_text(errors="replace").strip().splitlines()
     why = err[-1] if err else f"no ready line within {READY_TIMEOUT_S:g} s"
     raise DriveError(f"simulated drive did not start: {why}")
 
@@ -88,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.log_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sim = daemon = None
+    sim_log = None
     forward = {}
 
     def relay(signum, _frame):
@@ -98,9 +101,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         print(f"demo: {cfg.bus.interface} bus {', '.join(c.channel for c in cfg.bus.channels)}; "
               f"config {config}", flush=True)
+        # Its stderr goes to a file: a pipe nobody reads fills (64 KiB) and then blocks the drives mid-run.
+        sim_log = open(out_dir / "simdrive.log", "w")      # noqa: SIM115 - open for the process's life
         sim = subprocess.Popen(_cli("simdrive", "--config", str(config), "--case", args.case, "--once"),
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        _wait_ready(sim)
+                               stdout=subprocess.PIPE, stderr=sim_log, text=True, start_new_session=True)
+        _wait_ready(sim, out_dir / "simdrive.log")
         sock = str(out_dir.resolve() / "demo.sock")
         how = (["--control", sock] if args.via_port else
                ["--duration", f"{args.duration:g}", "--case", args.case])
@@ -127,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(s, h)
         _stop(daemon, signal.SIGINT)
         _stop(sim)
+        if sim_log is not None:
+            sim_log.close()
     if files:
         from .demo_port import marks
         try:

@@ -12,11 +12,13 @@ import gc
 import importlib
 import logging
 import re
+import signal
+import threading
 
 import numpy as np
 
 from stoftsmc_base.errors import ConfigError, InputError
-from stoftsmc_drivers.sim.drive import DEFAULT_EMCY, Injections, SimDrive
+from stoftsmc_drivers.sim.drive import DEFAULT_EMCY, PAUSE_S, Injections, SimDrive
 from stoftsmc_drivers.sim.lossy import LossyConfig, SimConfig
 
 from ..config import CASES, Config, load_config
@@ -178,11 +180,17 @@ def run(args: argparse.Namespace) -> int:
     try:
         # stdout carries only this line: the demo and the tests wait for it
         print(f"simdrive: ready on {','.join(sim.buses)} ({cfg.bus.interface})", flush=True)
-        code = sim.run(duration=args.duration, once=args.once)
+        # SIGTERM (the demo's stop, a test's) ends the serving loop, so the summary below is logged
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda _sig, _frame: stop.set())
+        code = sim.run(stop=stop, duration=args.duration, once=args.once)
     finally:
         rejected = sum((sum(n.rejected.values()) for n in sim.nodes), 0)
         log.info("simdrive: %d ticks, %d frames rejected by drives, %d unknown frames, %d SYNCs answered only "
                  "by a newer one (found queued behind it)", sim.tick + 1, rejected, sim.unknown, sim.superseded)
+        if sim.pauses:
+            log.info("simdrive: pauses of over %g ms between two SYNCs with every drive enabled (the last %d): %s",
+                     PAUSE_S * 1e3, len(sim.pauses), ", ".join(f"{s * 1e3:.1f} ms before tick {k}" for k, s in sim.pauses))
         if sim.lossy is not None:
             log.info("simdrive: lossy bus: %d drive answers dropped, %d sent late, %d error frames",
                      sim.lossy.dropped, sim.lossy.delayed, sim.lossy.error_frames)

@@ -187,6 +187,10 @@ class CyclicPath:
                 return False
         return True
 
+    def all_enabled(self) -> bool:
+        """[after steady()] Every drive in Operation Enabled (none before enable)."""
+        return bool(self.ints[K.I_ENABLED].all())
+
     def apply(self) -> bool:
         """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``);
         the objects are written at :meth:`settle`.

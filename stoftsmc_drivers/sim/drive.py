@@ -85,7 +85,11 @@ EXIT_CRASH = 3             # --exit-at: leave without a word, like a crashed dri
 log = logging.getLogger(__name__)
 
 
+PAUSE_S = 0.010   # s between two SYNCs handled in the cyclic state: a pause the summary lists
+
+
 @dataclass
+
 class Injections:
     """Fault injection, keyed by plant tick; node keys are (channel name, node id)."""
 
@@ -131,6 +135,10 @@ class SimDrive:
         self._tpdo_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self._event_cache: dict[str, list[tuple[int, bytes]]] = {ch.name: [] for ch in bus_cfg.channels}
         self.superseded = 0                     # SYNC answers not sent: a newer SYNC was already queued
+        # (tick, s): the last pauses over PAUSE_S between two SYNCs handled while every drive was
+        # enabled on the cyclic path, and the tick that ended each: tells the master's stalls apart
+        self.pauses: deque[tuple[int, float]] = deque(maxlen=8)
+        self._last_sync_wall: float | None = None     # of the last SYNC handled so
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
@@ -337,6 +345,8 @@ class SimDrive:
     def _advance(self, k: int) -> None:
         self._cyclic.settle()
         now = time.monotonic()
+        if self._last_sync_wall is not None and now - self._last_sync_wall > PAUSE_S:
+            self.pauses.append((k, now - self._last_sync_wall))
         inj = self.inj
         if inj.exit_at is not None and k >= inj.exit_at:
             self._exit = (EXIT_CRASH, f"exit at tick {k} (--exit-at)")
@@ -364,6 +374,7 @@ class SimDrive:
         # The first SYNC takes the per-drive path: it sets where each closed brake holds its joint.
         fast = (self.tick >= 0 and (gap == 1 or not self._sync_lost(gap)) and not self._twins
                 and not self._injected(k) and cyc.steady(now, True) and cyc.apply())
+        self._last_sync_wall = now if fast and cyc.all_enabled() else None
         if not fast:                                    # (the cyclic path wrote _tau)
             self._apply_sync(k, gap, now)
         if moving:                                      # the last period; this SYNC's setpoint latched
