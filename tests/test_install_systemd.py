@@ -161,6 +161,8 @@ def test_instance_writes_template_units_config_and_a_links_drop_in(tmp_path, cap
     exe = str(Path(sys.executable).parent / "stoftsmc")
     assert _keys(unit, "ExecStart") == [f"{exe} run --config /etc/stoftsmc/%i.yaml --log-dir /var/log/stoftsmc/%i"]
     assert _keys(unit, "LogsDirectory") == ["stoftsmc/%i"]
+    assert _keys(unit, "CacheDirectory") == ["stoftsmc/%i"]      # each arm's dynamic uid owns its own
+    assert "NUMBA_CACHE_DIR=/var/cache/stoftsmc/%i/numba" in _keys(unit, "Environment")
     assert _keys(unit, "BindsTo") == [] and _keys(unit, "ExecStartPre") == []   # links are per arm
     sock = (system / "stoftsmc@.socket").read_text()
     assert _keys(sock, "ListenStream") == ["/run/stoftsmc/%i.sock"]

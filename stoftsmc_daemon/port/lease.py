@@ -6,6 +6,7 @@ until it disconnects; another operator's motion command gets "busy" meanwhile.
 
 from __future__ import annotations
 
+import errno
 import socket
 import struct
 from dataclasses import dataclass, field
@@ -22,18 +23,27 @@ class Peer:
     groups: frozenset[int] = field(default_factory=frozenset)
 
 
+SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59)   # Linux >= 4.13; Python's socket module lacks the name
+MAX_GROUPS = 65536                                    # NGROUPS_MAX
+
+
 def peer_of(sock: socket.socket, conn_id: int) -> Peer:
-    """SO_PEERCRED's pid, uid, gid, plus the supplementary groups /proc lists for that pid."""
+    """SO_PEERCRED's pid, uid, gid and SO_PEERGROUPS' supplementary groups, all as of the peer's connect.
+
+    The groups come from the socket, not from /proc/PID/status: under the shipped unit's
+    ``ProtectProc=invisible`` the daemon cannot see another user's processes in /proc.
+    """
     pid, uid, gid = struct.unpack("3i", sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i")))
     groups: frozenset[int] = frozenset()
-    try:
-        with open(f"/proc/{pid}/status") as fh:
-            for line in fh:
-                if line.startswith("Groups:"):
-                    groups = frozenset(int(g) for g in line.split()[1:])
-                    break
-    except (OSError, ValueError):
-        pass
+    for size in (64, MAX_GROUPS):
+        try:
+            raw = sock.getsockopt(socket.SOL_SOCKET, SO_PEERGROUPS, 4 * size)
+        except OSError as exc:
+            if exc.errno == errno.ERANGE:       # more than `size` groups: ask again with room for all
+                continue
+            break                               # a kernel without SO_PEERGROUPS: uid and gid only
+        groups = frozenset(struct.unpack(f"{len(raw) // 4}I", raw[:len(raw) // 4 * 4]))
+        break
     return Peer(conn_id, pid, uid, gid, groups)
 
 

@@ -6,6 +6,11 @@
 #   A  start → READY → systemctl stop (controlled stop, exit 0)
 #   B  start → kill -STOP the daemon → watchdog kill; the drives' heartbeat consumers time out
 #   C  simdrive injects an EMCY → fault exit 1 → no restart
+# and then two arms with command ports (install-systemd --instance a and b, OUT/a.yaml on
+# vcan0/vcan1 and OUT/b.yaml on vcan2/vcan3, each with its own simdrive):
+#   D  only the sockets started; clients' connections start both services (socket activation),
+#      state from both at once, a non-operator refused, an operator by group, shutdown of b over
+#      its socket. The replies go verbatim to $OUT/port-*.jsonl.
 # Facts go to $OUT/facts as key=value lines; the host test asserts on them.
 set -u
 fact() { echo "$1=$2" >>"$OUT/facts"; echo "fact $1=$2"; }
@@ -18,14 +23,18 @@ wait_until() {   # wait_until SECONDS CMD...: poll CMD every second
     return 1
 }
 not_active() { [[ $(systemctl is-active stoftsmc) != active && $(systemctl is-active stoftsmc) != activating && $(systemctl is-active stoftsmc) != deactivating ]]; }
-simdrive_ready() { journalctl -q -u simdrive --since "@$1" -o cat | grep -q '^simdrive: ready'; }
-start_simdrive() {   # start_simdrive [simdrive options]
-    systemctl stop simdrive 2>/dev/null; systemctl reset-failed simdrive 2>/dev/null
+simdrive_ready() { journalctl -q -u "${2:-simdrive}" --since "@$1" -o cat | grep -q '^simdrive: ready'; }
+simdrive_unit() {   # simdrive_unit UNIT CONFIG [simdrive options]: the simulated drives of one arm
+    local unit=$1 config=$2; shift 2
+    systemctl stop "$unit" 2>/dev/null; systemctl reset-failed "$unit" 2>/dev/null
     local t0; t0=$(date +%s)
     # Its own numba cache (the checkout is read-only here): the restarts between runs skip the compile.
-    systemd-run -q --unit=simdrive -p Type=exec -E NUMBA_CACHE_DIR=/var/cache/simdrive-numba "$VENV/bin/stoftsmc" simdrive --config /etc/stoftsmc/config.yaml "$@"
-    wait_until 600 simdrive_ready "$t0" || { echo "simdrive not ready"; journalctl -u simdrive -o cat | tail; }
+    systemd-run -q --unit="$unit" -p Type=exec -E NUMBA_CACHE_DIR=/var/cache/simdrive-numba "$VENV/bin/stoftsmc" simdrive --config "$config" "$@"
+    wait_until 600 simdrive_ready "$t0" "$unit" || { echo "$unit not ready"; journalctl -u "$unit" -o cat | tail; }
 }
+start_simdrive() { simdrive_unit simdrive /etc/stoftsmc/config.yaml "$@"; }   # start_simdrive [simdrive options]
+inactive() { [[ $(systemctl is-active "$1") == inactive || $(systemctl is-active "$1") == failed ]]; }
+port() { "$VENV/bin/python" "$REPO/tests/systemd/port_client.py" "$@"; }   # port OUT REQUESTS (JSON)
 : >"$OUT/facts"
 fact boot_s "$(cut -d' ' -f1 /proc/uptime)"
 T0=$(date +%s.%N)
@@ -104,7 +113,73 @@ fact c_mainpid "$(show stoftsmc MainPID)"
 journalctl -u stoftsmc -o cat >"$OUT/journal.txt"
 journalctl -u stoftsmc -o json >"$OUT/journal.json"
 journalctl -u simdrive -o cat >"$OUT/journal-simdrive.txt"
+systemctl stop simdrive
+
+step "D: two arms, command ports by socket activation"
+# The socket's group lets viewer and op connect; control.operators of a.yaml/b.yaml is
+# [uid:0, group:armops]: op is an operator by its supplementary group, viewer is none.
+groupadd --system stoftsmc; groupadd --system armops
+useradd --system --no-create-home -G stoftsmc viewer
+useradd --system --no-create-home -G stoftsmc,armops op
+chmod 755 /root     # the venv's interpreter is shared under /root: let viewer and op run it
+for i in a b; do
+    "$VENV/bin/stoftsmc" install-systemd --instance "$i" --config "$OUT/$i.yaml" >"$OUT/install-$i.txt" 2>&1
+    fact "d_install_${i}_rc" $?
+done
+mkdir -p /etc/systemd/system/stoftsmc@.service.d
+printf '[Service]\nTimeoutStartSec=900s\nWatchdogSec=5s\n' >/etc/systemd/system/stoftsmc@.service.d/50-slow-guest.conf
+# The single-arm unit's /var/{cache,log}/stoftsmc are symlinks into private/ (DynamicUser=); the
+# instances' stoftsmc/%i need them as folders (a PC has one kind of unit or the other, not both).
+rm -f /var/cache/stoftsmc /var/log/stoftsmc
+# Each arm's numba cache starts as the single-arm unit's (compiled in A): minutes of TCG saved.
+for i in a b; do
+    mkdir -p "/var/cache/private/stoftsmc/$i" && cp -a /var/cache/private/stoftsmc/numba "/var/cache/private/stoftsmc/$i/" || true
+done
+systemctl daemon-reload
+systemctl restart systemd-networkd        # creates vcan2/vcan3 from b's .netdev files
+wait_until 120 test -e /sys/class/net/vcan3
+fact d_links "$(ls /sys/class/net | grep -c '^vcan[0-3]$')"
+simdrive_unit simdrive-a /etc/stoftsmc/a.yaml
+simdrive_unit simdrive-b /etc/stoftsmc/b.yaml
+systemctl start stoftsmc@a.socket stoftsmc@b.socket
+fact d_socket_rc $?
+for i in a b; do
+    fact "d_sock_$i" "$(stat -c '%a:%U:%G:%F' "/run/stoftsmc/$i.sock")"
+    fact "d_${i}_before" "$(systemctl is-active "stoftsmc@$i.service")"
+done
+t=$(date +%s.%N)
+# One client, both sockets: its connections start both services, then both answer.
+port "$OUT/port-both.jsonl" '[["/run/stoftsmc/a.sock", "hello"], ["/run/stoftsmc/b.sock", "hello"],
+    ["/run/stoftsmc/a.sock", "state"], ["/run/stoftsmc/b.sock", "state"]]'
+fact d_both_rc $?
+fact d_both_s "$(elapsed "$t")"
+for i in a b; do
+    fact "d_${i}_after" "$(systemctl is-active "stoftsmc@$i.service")"
+    fact "d_${i}_triggered_by" "$(show "stoftsmc@$i.service" TriggeredBy)"
+done
+q='[0.0, -1.2, 1.4, -1.6, -1.57, 0.0]'
+runuser -u viewer -- "$VENV/bin/python" "$REPO/tests/systemd/port_client.py" "$OUT/port-viewer.jsonl" \
+    "[[\"/run/stoftsmc/a.sock\", \"state\"], [\"/run/stoftsmc/a.sock\", \"move_to\", {\"q\": $q}],
+      [\"/run/stoftsmc/a.sock\", \"shutdown\"]]"
+fact d_viewer_rc $?
+runuser -u op -- "$VENV/bin/python" "$REPO/tests/systemd/port_client.py" "$OUT/port-op.jsonl" \
+    '[["/run/stoftsmc/a.sock", "hold"]]'
+fact d_op_rc $?
+port "$OUT/port-root.jsonl" '[["/run/stoftsmc/a.sock", "state"], ["/run/stoftsmc/b.sock", "state"],
+    ["/run/stoftsmc/b.sock", "shutdown"]]'
+fact d_root_rc $?
+wait_until 120 inactive stoftsmc@b.service
+fact d_b_result "$(show stoftsmc@b.service Result)"
+fact d_b_exit_status "$(show stoftsmc@b.service ExecMainStatus)"
+fact d_a_still "$(systemctl is-active stoftsmc@a.service)"
+# The sockets first: a connection after a service's stop would start it again.
+systemctl stop stoftsmc@a.socket stoftsmc@b.socket
+systemctl stop stoftsmc@a.service
+fact d_a_result "$(show stoftsmc@a.service Result)"
+fact d_a_exit_status "$(show stoftsmc@a.service ExecMainStatus)"
+journalctl -u stoftsmc@a -u stoftsmc@b -o cat >"$OUT/journal-port.txt"
+journalctl -u simdrive-a -u simdrive-b -o cat >"$OUT/journal-simdrive-port.txt"
 journalctl -b -o short-monotonic >"$OUT/journal-all.txt"
-systemctl stop sniffer simdrive
+systemctl stop sniffer simdrive-a simdrive-b
 fact total_s "$(cut -d' ' -f1 /proc/uptime)"
 step "done"

@@ -4,7 +4,10 @@ One guest boot per session (``scripts/systemd-guest/run.sh``, root built once by
 ``scripts/systemd-guest/setup.sh``) runs ``tests/systemd/scenario.sh``: ``stoftsmc install-systemd``
 writes the unit and the networkd files (which create vcan0/vcan1), ``simdrive`` runs as a transient
 unit, and stoftsmc.service goes through a controlled stop, a watchdog kill of a SIGSTOPped loop and an
-EMCY fault. The tests below assert on the facts it recorded. Python in the TCG guest is ~10x slower
+EMCY fault; then two arms (``install-systemd --instance a`` and ``b``) with command ports are started by
+socket activation, answer at once, refuse a non-operator and shut down over the socket. The tests
+below assert on the facts it recorded and on the decoded JSON-RPC replies (``port-*.jsonl``, written
+by tests/systemd/port_client.py). Python in the TCG guest is ~10x slower
 than on the host, so the tick is long (GUEST_H); Case I's reference is replaced by a hold, which is
 what the shipped unit does (no reference named); the tick and thresholds are in GUEST_CONFIG. The
 guest's only unit change is a drop-in with TimeoutStartSec=900s and WatchdogSec=5s; every hardening
@@ -13,6 +16,7 @@ setting is as installed.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 from pathlib import Path
@@ -46,6 +50,10 @@ GUEST_CONFIG = {
     "robot.velocity_limit": [20.0] * 6,
 }
 NODES = {(ch, n) for ch in ("vcan0", "vcan1") for n in (1, 2, 3)}
+# Run D: two daemons and two simulated drives share the guest's 2 CPUs; h = 100 ms (the most a
+# config may name) leaves each tick room. Held this way on the host: max |e1| < 0.01 rad.
+PORT_H = 0.1
+NOT_PERMITTED = -32002
 
 
 @pytest.fixture(scope="module")
@@ -58,6 +66,9 @@ def guest(tmp_path_factory):
     cfg = daemon_config(out, h=GUEST_H, interface="socketcan", channels=("vcan0", "vcan1"), name="config.yaml",
                         **GUEST_CONFIG)
     assert cfg == out / "config.yaml"
+    for name, links in (("a.yaml", ("vcan0", "vcan1")), ("b.yaml", ("vcan2", "vcan3"))):   # run D's two arms
+        daemon_config(out, h=PORT_H, interface="socketcan", channels=links, name=name, **GUEST_CONFIG,
+                      **{"control.operators": ["uid:0", "group:armops"]})
     venv = Path(os.environ.get("VIRTUAL_ENV") or REPO / ".venv")
     (out / "guest.sh").write_text(
         f"export VENV={venv} REPO={REPO} OUT=/guest-out PYTHONDONTWRITEBYTECODE=1\n"
@@ -135,3 +146,75 @@ def test_journal_holds_the_daemon_lines(guest):
     journal = (out / "journal.txt").read_text()
     assert "state: STOPPED" in journal                 # run A's report
     assert "EMCY" in journal and "state: FAULT" in journal, journal[-2000:]   # run C's one-line cause
+
+
+def _replies(out: Path, name: str) -> list[dict]:
+    """port_client.py's lines: {socket, method, uid, reply | failed}, one per request in order."""
+    rows = [json.loads(line) for line in (out / f"port-{name}.jsonl").read_text().splitlines()]
+    for r in rows:
+        assert "reply" in r, (r, (out / "journal-port.txt").read_text()[-3000:])
+        assert r["reply"]["jsonrpc"] == "2.0"
+    return rows
+
+
+def _result(row: dict) -> dict:
+    assert "result" in row["reply"], row
+    return row["reply"]["result"]
+
+
+def test_a_connection_starts_each_instance_by_socket_activation(guest):
+    facts, out = guest
+    assert (facts["d_install_a_rc"], facts["d_install_b_rc"], facts["d_socket_rc"]) == ("0", "0", "0")
+    assert facts["d_links"] == "4"        # b's .netdev files made vcan2/vcan3
+    for i in "ab":
+        assert facts[f"d_sock_{i}"] == "660:root:stoftsmc:socket"     # SocketMode=0660, SocketGroup=stoftsmc
+        assert facts[f"d_{i}_before"] == "inactive"                    # only the socket was started
+        assert facts[f"d_{i}_after"] == "active"                       # the client's connection started it
+        assert facts[f"d_{i}_triggered_by"] == f"stoftsmc@{i}.socket"
+    hello_a, hello_b, *_ = _replies(out, "both")
+    for row, sock in ((hello_a, "/run/stoftsmc/a.sock"), (hello_b, "/run/stoftsmc/b.sock")):
+        res = _result(row)
+        assert row["socket"] == sock and row["uid"] == 0
+        assert res["protocol"] == 1 and res["server"] == "stoftsmc" and len(res["joints"]) == 6
+        assert res["h"] == PORT_H and res["operator"] is True and res["uid"] == 0
+
+
+def test_two_instances_answer_state_at_once(guest):
+    facts, out = guest
+    first = {r["socket"]: _result(r) for r in _replies(out, "both")[2:]}
+    later = {r["socket"]: _result(r) for r in _replies(out, "root")[:2]}
+    assert set(first) == set(later) == {"/run/stoftsmc/a.sock", "/run/stoftsmc/b.sock"}
+    for sock, st in later.items():
+        assert first[sock]["state"] == "RUN"
+        assert st["state"] == "RUN" and st["mode"] == "HOLDING" and st["fault"] is None, st
+        assert st["law"] == "pd-gravity" and st["gains"] == "guest-hold"
+        assert len(st["q"]) == len(st["tau"]) == 6 and st["max_abs_e1"] < 0.1
+        # both loops ticked between the two rounds, at the same time (both services active throughout)
+        assert st["tick"] > first[sock]["tick"] and st["timing"]["ticks"] > 0
+    assert facts["d_a_still"] == "active"
+
+
+def test_a_non_operator_reads_state_but_may_not_move_or_shut_down(guest):
+    _facts, out = guest
+    state, move, shutdown = _replies(out, "viewer")
+    assert state["uid"] != 0 and _result(state)["state"] == "RUN"
+    for row, method in ((move, "move_to"), (shutdown, "shutdown")):
+        err = row["reply"]["error"]
+        assert err["code"] == NOT_PERMITTED, row
+        assert err["message"].startswith(f"{method}: uid {state['uid']} ") and "is not an operator" in err["message"]
+    # an operator by its supplementary group (group:armops), known from the socket's SO_PEERGROUPS
+    # (ProtectProc=invisible hides the client's /proc entry from the daemon)
+    (hold,) = _replies(out, "op")
+    assert hold["uid"] not in (0, state["uid"])
+    res = _result(hold)
+    assert res["motion_id"] >= 1 and res["k_start"] > 0
+
+
+def test_shutdown_over_the_socket_stops_the_instance_with_exit_0(guest):
+    facts, out = guest
+    *_, shutdown = _replies(out, "root")
+    assert shutdown["socket"] == "/run/stoftsmc/b.sock" and _result(shutdown) == {"stopping": True}
+    assert (facts["d_b_result"], facts["d_b_exit_status"]) == ("success", "0")
+    assert (facts["d_a_result"], facts["d_a_exit_status"]) == ("success", "0")
+    journal = (out / "journal-port.txt").read_text()
+    assert "shutdown by uid 0" in journal and "state: STOPPED" in journal, journal[-3000:]
