@@ -242,7 +242,7 @@ class Daemon:
         cfg, master, ctrl, logger = self.cfg, self.master, self.ctrl, self.logger
         ref = make_reference(self.ref_cfg, q0, model=self.model, h=cfg.h, duration=self.duration)
         if self.port is not None:
-            ref = self.port.attach(ref)
+            ref = self.port.attach(ref, ctrl)
         warm(ctrl, ref, q0, cfg.h)
         ctrl.reset(q0)
         if self.lock_memory:     # after the last warm-up: the pages present are the ones the loop runs

@@ -16,6 +16,7 @@ import numpy as np
 from .controller_state import restore, state_differs
 from .log.reader import LoggedRun
 from .log.schema import DERIVED_FIELDS, FLAG_STALE_JOINT_SHIFT, LAW_FIELDS
+from .logged_gains import logged_switches
 
 #: what one re-run tick yields, per joint: the applied torque and every derived field
 OUTPUTS = ("tau", *DERIVED_FIELDS)
@@ -49,11 +50,13 @@ def rerun(run: LoggedRun, ctrl, n: int | None = None, progress=None) -> Rerun:
     with the run's periods (from the tick indices: an overrun's skipped ticks) and stale joints (flags).
 
     At each later file's start the re-run's state is compared with the logged ``resume``; where ticks
-    are missing before the file, the re-run restarts from it instead.
+    are missing before the file, the re-run restarts from it instead. A logged gain switch
+    (:mod:`.logged_gains`) is applied before the step of the tick it took effect.
     """
     c = run.cycles
     n = len(c["tick"]) if n is None else n
     start(run, ctrl)
+    switches = logged_switches(run, ctrl, c["tick"][:n])   # set_gains on the command port
     boundaries = {i: r for i, r in run.resumes if i < n}
     q, v, qr, vr, ar = c["q"], c["v"], c["q_ref"], c["v_ref"], c["a_ref"]
     got = {name: np.empty((n, q.shape[1])) for name in OUTPUTS}
@@ -75,6 +78,8 @@ def rerun(run: LoggedRun, ctrl, n: int | None = None, progress=None) -> Rerun:
                 why = state_differs(ctrl, boundaries[k])
                 if why:
                     mismatch = (k, why)
+        if k in switches:
+            switches[k].apply()
         ctrl.step(q[k], v[k], qr[k], vr[k], ar[k], int(periods[k]), stale[k])
         for name in OUTPUTS:
             got[name][k] = getattr(out, name)

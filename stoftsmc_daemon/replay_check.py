@@ -55,12 +55,17 @@ def _current_keys(config: dict) -> dict:
     return out
 
 
-def logged_model(meta: dict):
-    """The logged config and the robot model it names (the logged URDF path first)."""
+def logged_config(meta: dict):
+    """The logged config (``/stoftsmc/config``'s ``config``), parsed; LogFormatError if this build cannot."""
     try:
-        cfg = parse_config(_current_keys(meta["config"]), "/stoftsmc/config")
+        return parse_config(_current_keys(meta["config"]), "/stoftsmc/config")
     except ConfigError as exc:
         raise LogFormatError(f"logged config does not load: {exc}") from None
+
+
+def logged_model(meta: dict):
+    """The logged config and the robot model it names (the logged URDF path first)."""
+    cfg = logged_config(meta)
     return cfg, RobotModel.of_robot(cfg.robot, _logged_urdf(meta, cfg))
 
 

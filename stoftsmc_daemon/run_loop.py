@@ -74,7 +74,8 @@ def run_loop(daemon: LoopOwner, master, ctrl, ref, safety: Safety, logger, notif
     period_ns = round(h * 1e9)
     tick = ControlTick(master, ctrl, ref, safety, logger.record, logger.commit, h=h,
                        budget_ns=int(daemon.collect_fraction * period_ns),
-                       copy_state=StateCopier(logger, ctrl), extrapolate_s=cfg.safety.extrapolate_stale_s)
+                       copy_state=StateCopier(logger, ctrl), extrapolate_s=cfg.safety.extrapolate_stale_s,
+                       gains=None if daemon.port is None else daemon.port.gains)
     daemon.tick = tick
     logged = len(safety.history)
     tk = Ticker(period_ns)

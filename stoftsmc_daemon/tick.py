@@ -55,10 +55,13 @@ class ControlTick:
     h: s, tick period; budget_ns: feedback deadline after wake-up. copy_state: called after
     the record is filled, before commit (the compact log's controller-state copy), or None.
     extrapolate_s: s, how far a stale joint's last sample is moved on at its velocity at most.
+    gains: the command port's :class:`~.port.handover.GainHandOver` (``take(k, running)`` at each
+    tick's start: a ``set_gains`` switch takes effect at a tick boundary), or None.
     """
 
     def __init__(self, master: DriveMasterBase, ctrl, ref, safety: Safety, record, commit, *, h: float,
-                 budget_ns: int, clock=time.monotonic_ns, copy_state=None, extrapolate_s: float = EXTRAPOLATE_S):
+                 budget_ns: int, clock=time.monotonic_ns, copy_state=None, extrapolate_s: float = EXTRAPOLATE_S,
+                 gains=None):
         self.master, self.ctrl, self.ref, self.safety = master, ctrl, ref, safety
         self.rec, self.commit = record, commit
         self.h, self.budget_ns, self.clock = h, int(budget_ns), clock
@@ -80,6 +83,7 @@ class ControlTick:
         self._last_k = -1          # tick index of the last run (-1: none yet)
         self._pending = (0, ref)   # set_reference()'s (number, reference), one load for the tick
         self._taken = 0            # the number of the reference in force
+        self.gains = gains         # the command port's GainHandOver (set_gains), or None
 
     def set_reference(self, ref) -> None:
         """Run on ``ref`` (``sample(t, q, v, a)`` at the tick's time k·h) from the next tick on.
@@ -99,6 +103,8 @@ class ControlTick:
         if number != self._taken:
             self._taken, self.ref = number, ref
         master, safety, ctrl, rec = self.master, self.safety, self.ctrl, self.rec
+        if self.gains is not None:   # a gain switch posted: applied before this tick's law step, in RUN only
+            self.gains.take(k, safety.state == State.RUN)
         clock = self.clock
         wake = timing.wake_ns
         fb = master.feedback

@@ -18,11 +18,11 @@ import pytest
 
 from stoftsmc_daemon.log.schema import RECORD_VIEW_DTYPE
 from stoftsmc_daemon.port.client import Client, RemoteError
-from stoftsmc_daemon.port.handover import LiveReference
+from stoftsmc_daemon.port.handover import GainHandOver, LiveReference
 from stoftsmc_daemon.port.lease import Lease
 from stoftsmc_daemon.port.methods import Methods
 from stoftsmc_daemon.port.planner import Planner
-from stoftsmc_daemon.port.protocol import BUSY, MAX_LINE, NOT_PERMITTED, REFUSED_IN_STATE
+from stoftsmc_daemon.port.protocol import BUSY, INVALID_PARAMS, MAX_LINE, NOT_PERMITTED, REFUSED_IN_STATE
 from stoftsmc_daemon.port.server import MAX_CONNECTIONS, Server, listen_socket
 from stoftsmc_daemon.port.view import LoopView
 from stoftsmc_daemon.reference.kinds import Hold
@@ -36,8 +36,8 @@ class _Safety:
 
 
 class Loop:
-    def __init__(self, ref, view, record):
-        self.ref, self.view, self.rec = ref, view, record
+    def __init__(self, ref, view, record, gains):
+        self.ref, self.view, self.rec, self.gains = ref, view, record, gains
         self.stop = False
         self.q, self.v, self.a = np.zeros(N), np.zeros(N), np.zeros(N)
         self.max_da = 0.0
@@ -48,6 +48,7 @@ class Loop:
         t0, k, a_prev = time.monotonic(), 0, np.zeros(N)
         while not self.stop:
             self.view.begin = k
+            self.gains.take(k, self.view.safety.state == State.RUN)   # as ControlTick does at its start
             self.ref.sample(k * H, self.q, self.v, self.a)
             self.max_da = max(self.max_da, float(np.abs(self.a - a_prev).max()))
             a_prev[:] = self.a
@@ -56,6 +57,16 @@ class Loop:
             self.view.end = k
             k += 1
             time.sleep(max(0.0, t0 + k * H - time.monotonic()))
+
+
+class _Switch:
+    """A prepared gain switch as the fixture's loop sees it: apply() is counted."""
+
+    def __init__(self, old, new):
+        self.previous, self.name, self.changes, self.applied = old, new, ["g"], 0
+
+    def apply(self):
+        self.applied += 1
 
 
 @pytest.fixture
@@ -69,13 +80,19 @@ def port(tmp_path):
         pl = Planner(-np.pi * np.ones(N), np.pi * np.ones(N), np.ones(N), 4 * np.ones(N), 40 * np.ones(N),
                      [f"j{i + 1}" for i in range(N)], H)
         lease = Lease(frozenset(uids), frozenset())
+        gains, switches = GainHandOver(), []
+
+        def switch(old, new):
+            switches.append(_Switch(old, new))
+            return switches[-1]
         methods = Methods(view, ref, pl, lease, stream_timeout_s=0.1, on_disconnect=on_disconnect,
-                          gain_sets=["tuned"])
+                          gain_sets=["tuned", "soft"], gains=gains, switch=switch)
         path = str(tmp_path / "p.sock")
         listener, unlink = listen_socket(path)
         logged = []
         srv = Server(listener, methods, lambda *a: logged.append(a), unlink=unlink).start()
-        loop = Loop(ref, view, rec)
+        loop = Loop(ref, view, rec, gains)
+        loop.switches, loop.events = switches, events
         made.append((srv, loop))
         while ref.k < 5:
             time.sleep(0.001)
@@ -94,7 +111,7 @@ def test_a_non_operator_reads_but_may_not_move(port):
         assert c.call("hello")["operator"] is False
         assert c.call("state")["mode"] == "HOLDING"
         for method, params in (("move_to", {"q": [0.1] * N}), ("hold", {}), ("shutdown", {}),
-                               ("stream", {"q": [0.0] * N}), ("reset_faults", {})):
+                               ("stream", {"q": [0.0] * N}), ("reset_faults", {}), ("set_gains", {"name": "soft"})):
             with pytest.raises(RemoteError) as err:
                 c.call(method, **params)
             assert err.value.code == NOT_PERMITTED
@@ -124,6 +141,39 @@ def test_lease_busy_release_and_disconnect_holds(port):
     assert b.call("release") == {"released": True}
     b.close()
     assert loop.max_da <= 40 * H * (1 + 1e-6)
+
+
+def test_set_gains_only_while_holding_switched_at_a_tick_boundary(port):
+    path, _srv, loop, logged, view = port()
+    with Client(path) as c:
+        with pytest.raises(RemoteError) as err:
+            c.call("set_gains", name="nope")
+        assert (err.value.code, err.value.message) == (INVALID_PARAMS, "name: no gain set 'nope' (have tuned, soft)")
+        k_asked = loop.ref.k
+        r = c.call("set_gains", name="soft")
+        assert r == {"gains": "soft", "previous": "tuned", "k_start": loop.gains.taken_tick, "changed": ["g"]}
+        assert r["k_start"] >= k_asked and [(x.previous, x.name, x.applied) for x in loop.switches] == [
+            ("tuned", "soft", 1)]
+        assert c.call("state")["gains"] == "soft"
+        ev = [a for a, _k in loop.events if a[1] == "gains"]
+        assert ev == [("info", "gains", f"gains soft from tick {r['k_start']} (were tuned)", r["k_start"])]
+        assert loop.events[-1][1]["data"] == {"gains": "soft", "previous": "tuned", "tick": r["k_start"]}
+        m = c.call("move_to", q=[0.2] * N)
+        with pytest.raises(RemoteError) as err:
+            c.call("set_gains", name="tuned")
+        assert err.value.code == REFUSED_IN_STATE
+        assert err.value.message.startswith(f"set_gains: only while holding (mode MOVING: move_to motion "
+                                            f"{m['motion_id']} until tick ")
+        assert c.call("wait", motion_id=m["motion_id"], timeout_s=10)["status"] == "done"
+        assert c.call("set_gains", name="tuned")["previous"] == "soft"      # holding again
+        for stop, state, seen in ((("test stop"), State.RUN, "STOPPING"), (None, State.FAULT, "FAULT")):
+            view.stop_request, view.safety.state = stop, state
+            with pytest.raises(RemoteError) as err:
+                c.call("set_gains", name="soft")
+            assert (err.value.code, err.value.message) == (REFUSED_IN_STATE,
+                                                           f"set_gains: only while holding (state {seen})")
+    assert len(loop.switches) == 2 and view.gains == "tuned"
+    assert [a[1] for a in logged if a[1] == "set_gains"] == ["set_gains"] * 6     # every request logged
 
 
 def test_motion_refused_when_not_running(port):

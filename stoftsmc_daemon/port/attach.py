@@ -20,12 +20,13 @@ import numpy as np
 
 from stoftsmc_base.errors import InputError
 
-from .handover import LiveReference
+from ..control.gain_switch import GainSwitch
+from .handover import GainHandOver, LiveReference
 from .lease import Lease
 from .methods import Methods
 from .planner import Planner
 from .port_config import resolve_operators
-from .protocol import PortError
+from .protocol import INVALID_PARAMS, PortError
 from .server import Server, listen_socket
 from .view import LoopView
 
@@ -66,16 +67,28 @@ class Port:
             raise InputError(f"--control / control.socket {path}: cannot serve the command port "
                              f"({getattr(exc, 'strerror', None) or exc})") from None
         self.ref: LiveReference | None = None
+        self.gains = GainHandOver()        # set_gains: the tick applies a prepared switch at its start
         self.server: Server | None = None
         self._old_switch = sys.getswitchinterval()
 
-    def attach(self, ref0) -> LiveReference:
-        """[start-up, once the pose is measured] The reference the loop samples: ``ref0``, then the port's motions."""
+    def attach(self, ref0, ctrl) -> LiveReference:
+        """[start-up, once the pose is measured] The reference the loop samples: ``ref0``, then the port's
+        motions; ``ctrl``: the loop's controller, whose law ``set_gains`` switches."""
         c = self.cfg.control
-        self.ref = LiveReference(ref0, self.cfg.h)
+        cfg = self.cfg
+        self.ref = LiveReference(ref0, cfg.h)
+
+        def switch(old: str, new: str) -> GainSwitch:
+            """[non-RT] ``ctrl``'s law from gain set ``old`` to ``new``, prepared (applied by the tick)."""
+            missing = cfg.gains(new).missing_for(type(ctrl.law))
+            if missing:
+                raise PortError(INVALID_PARAMS, f"name: gain set {new!r} has no {missing[0]} (law {ctrl.law_name} "
+                                "reads it)")
+            return GainSwitch(ctrl.law, cfg.gains(old), cfg.gains(new))
+
         self.methods = Methods(self.view, self.ref, self.planner, self.lease,
                                stream_timeout_s=c.stream_timeout_ms / 1000.0, on_disconnect=c.on_disconnect,
-                               gain_sets=list(self.cfg.gain_sets))
+                               gain_sets=list(cfg.gain_sets), gains=self.gains, switch=switch)
         self.server = Server(self.listener, self.methods, self._log_command, unlink=self.unlink)
         return self.ref
 

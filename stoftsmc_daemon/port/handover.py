@@ -8,7 +8,8 @@ has come, it adopts the motion at that tick (continuous: the planner started it 
 commanded state at ``k_start``) or, if that tick has passed (an overrun skipped it), refuses
 it; either way it answers with one int store (:attr:`taken` or :attr:`refused`). No lock,
 no allocation, no waiting on the loop's side: the equivalent of ros2_control's
-``RealtimeBuffer`` pointer swap, in Python's atomic reference stores.
+``RealtimeBuffer`` pointer swap, in Python's atomic reference stores. :class:`GainHandOver` is
+the same for ``set_gains``: the tick applies a prepared gain switch at its start.
 """
 
 from __future__ import annotations
@@ -21,31 +22,69 @@ from ..reference.kinds import Reference
 from .motion import Motion
 
 
-class HandOver:
+class _Slot:
+    """The answer half of a slot: the loop stores the number it adopted (``taken``) or refused."""
+
+    def __init__(self) -> None:
+        self.taken = 0
+        self.taken_tick = -1
+        self.refused = 0
+
+    def answer(self, number: int, timeout_s: float, poll_s: float = 0.0002) -> bool | None:
+        """[producer] True if the loop adopted ``number``, False if it refused it, None on timeout."""
+        end = time.monotonic() + timeout_s
+        while True:
+            if self.taken == number:
+                return True
+            if self.refused == number:
+                return False
+            if time.monotonic() > end:
+                return None
+            time.sleep(poll_s)
+
+
+class HandOver(_Slot):
     """item: the last motion published (or None); taken / refused: the last id the loop adopted / refused;
     taken_tick: the tick it adopted ``taken`` at."""
 
     def __init__(self) -> None:
+        super().__init__()
         self.item: Motion | None = None
-        self.taken = 0
-        self.taken_tick = -1
-        self.refused = 0
 
     def post(self, m: Motion) -> None:
         """[producer] Publish a fully built motion (one reference store)."""
         self.item = m
 
-    def answer(self, motion_id: int, timeout_s: float, poll_s: float = 0.0002) -> bool | None:
-        """[producer] True if the loop adopted ``motion_id``, False if it refused it, None on timeout."""
-        end = time.monotonic() + timeout_s
-        while True:
-            if self.taken == motion_id:
-                return True
-            if self.refused == motion_id:
-                return False
-            if time.monotonic() > end:
-                return None
-            time.sleep(poll_s)
+
+class GainHandOver(_Slot):
+    """The gain switch's slot: the port posts a prepared :class:`~..control.gain_switch.GainSwitch`
+    (one store of a ``(number, switch)`` pair); :meth:`take`, called by the tick at its start,
+    applies it there (RUN) or refuses it (any other state), and answers with the number."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.item: tuple | None = None
+        self._seen = 0
+        self._posted = 0
+
+    def post(self, switch) -> int:
+        """[producer] Publish a prepared switch; its number (for :meth:`answer`)."""
+        self._posted += 1
+        self.item = (self._posted, switch)
+        return self._posted
+
+    def take(self, k: int, running: bool) -> None:
+        """[RT] At the start of tick ``k``: a switch not seen yet is applied now if ``running``, else refused."""
+        item = self.item
+        if item is None or item[0] == self._seen:
+            return
+        self._seen = item[0]
+        if running:
+            item[1].apply()
+            self.taken_tick = k
+            self.taken = item[0]
+        else:
+            self.refused = item[0]
 
 
 class LiveReference(Reference):

@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from ..reference.kinds import Hold
 from ..safety import State
 from .commander import Commander
-from .handover import LiveReference
+from .handover import GainHandOver, LiveReference
 from .lease import Lease, Peer
 from .motion import Motion
 from .planner import Planner, finite_vector
@@ -47,11 +48,13 @@ class Deferred:
 
 class Methods:
     def __init__(self, view: LoopView, ref: LiveReference, planner: Planner, lease: Lease, *,
-                 stream_timeout_s: float, on_disconnect: str, gain_sets: list[str]):
+                 stream_timeout_s: float, on_disconnect: str, gain_sets: list[str],
+                 gains: GainHandOver | None = None, switch: Callable[[str, str], Any] | None = None):
         self.view, self.ref, self.planner, self.lease = view, ref, planner, lease
         self.cmd = Commander(ref, view.running)
         self.stream_timeout_s, self.on_disconnect = stream_timeout_s, on_disconnect
         self.gain_sets = gain_sets
+        self.gains, self.switch = gains, switch    # set_gains: the tick's slot, and (old, new) -> prepared switch
         self.motions: dict[int, Motion] = {}
         self._last_stream = 0.0
         self.table: dict[str, Callable[[Peer, dict], Any]] = {
@@ -205,13 +208,45 @@ class Methods:
         return Deferred(poll)
 
     def set_gains(self, p: Peer, params: dict) -> dict:
+        """Only while holding in RUN: the law runs on gain set ``name`` from a tick boundary on, its state
+        carried over (bumpless up to the torque-rate limit); answered with that tick (``k_start``)."""
         only(params, ("name",), "set_gains")
         self.lease.require_operator(p, "set_gains")
         name = string(params, "name")
         if name not in self.gain_sets:
             raise PortError(INVALID_PARAMS, f"name: no gain set {name!r} (have {', '.join(self.gain_sets)})")
-        raise PortError(REFUSED_IN_STATE, "set_gains: switching gain sets at run time is not supported by this "
-                        "build (replay --check re-runs one gain set per log)")
+        if self.gains is None or self.switch is None:
+            raise PortError(REFUSED_IN_STATE, "set_gains: this port has no controller to switch")
+        self._require_holding()
+        old = self.view.gains
+        switch = self.switch(old, name)          # prepared here: the tick only copies
+        number = self.gains.post(switch)
+        h = self.ref.h
+        ok = self.gains.answer(number, timeout_s=100 * h + 0.1)
+        if ok is None:                           # the loop stopped ticking: withdraw it
+            self.gains.item = None
+            ok = self.gains.answer(number, timeout_s=2 * h)
+        if not ok:
+            raise PortError(REFUSED_IN_STATE, f"set_gains: only while holding (state {self.view.safety.state.name})")
+        k = self.gains.taken_tick
+        self.view.gains = name
+        self.view.event("info", "gains", f"gains {name} from tick {k} (were {old})", k,
+                        {"gains": name, "previous": old, "tick": k})
+        return {"gains": name, "previous": old, "k_start": k, "changed": switch.changes}
+
+    def _require_holding(self) -> None:
+        """REFUSED_IN_STATE unless the loop runs (RUN, no stop asked) and no motion is in progress."""
+        st = self.view.safety.state
+        if st != State.RUN or self.view.stop_request is not None:
+            raise PortError(REFUSED_IN_STATE, f"set_gains: only while holding (state "
+                            f"{'STOPPING' if st == State.RUN else st.name})")
+        act, k = self.ref.active, self.ref.k
+        if act is not None and k < act.done_at():
+            raise PortError(REFUSED_IN_STATE, f"set_gains: only while holding (mode MOVING: {act.kind} motion "
+                            f"{act.motion_id} until tick {act.done_at()})")
+        if act is None and not isinstance(self.ref.initial, Hold):
+            raise PortError(REFUSED_IN_STATE, "set_gains: only while holding (mode MOVING: the run's own reference "
+                            "is in force; send hold first)")
 
     def shutdown(self, p: Peer, params: dict) -> dict:
         only(params, (), "shutdown")

@@ -1,4 +1,5 @@
-"""ControlTick on a FakeMaster for in-process tick tests (demo.yaml's arm, the real law, Case I)."""
+"""ControlTick on a FakeMaster for in-process tick tests (demo.yaml's arm, the real law, Case I; ``cfg``
+another config of the same arm and tick)."""
 
 from __future__ import annotations
 
@@ -22,12 +23,12 @@ Q0 = np.array(CFG.robot.initial_position, dtype=float)
 class Rig:
     """ControlTick on a FakeMaster; ``records`` holds a copy of every committed record."""
 
-    def __init__(self, model, script=None, *, missing_ticks=3, ramp_ticks=4, keep=True):
-        self.master = FakeMaster(CFG.bus, H, q0=Q0, script=script)
+    def __init__(self, model, script=None, *, missing_ticks=3, ramp_ticks=4, keep=True, cfg=CFG):
+        self.master = FakeMaster(cfg.bus, H, q0=Q0, script=script)
         self.master.enable()
-        self.ctrl = Controller.from_config(CFG, model)
+        self.ctrl = Controller.from_config(cfg, model)
         self.ctrl.reset(Q0)
-        self.ref = make_reference(CFG.cases["I"].reference, Q0, model=model, h=H, duration=6.0)
+        self.ref = make_reference(cfg.cases["I"].reference, Q0, model=model, h=H, duration=6.0)
         self.safety = Safety(model.lower, model.upper, model.velocity_limit, missing_ticks=missing_ticks,
                              overrun_ticks=5, ramp_ticks=ramp_ticks)
         self.record = np.zeros(1, RECORD_DTYPE)
