@@ -151,6 +151,9 @@ def test_socket_unit_is_installed_beside_the_service(tmp_path):
     sock = (_install(tmp_path, cfg) / "etc/systemd/system/stoftsmc.socket").read_text()
     assert _keys(sock, "ListenStream") == ["/run/stoftsmc/stoftsmc.sock"]
     assert _keys(sock, "SocketMode") == ["0660"] and _keys(sock, "SocketGroup") == ["stoftsmc"]
+    # DynamicUser= fails to start when a static group has the dynamic user's name: here the socket's group
+    unit = (tmp_path / "root/etc/systemd/system/stoftsmc.service").read_text()
+    assert _keys(unit, "DynamicUser") == ["yes"] and _keys(unit, "User") == ["stoftsmc-daemon"]
 
 
 def test_instance_writes_template_units_config_and_a_links_drop_in(tmp_path, capsys):
@@ -161,8 +164,8 @@ def test_instance_writes_template_units_config_and_a_links_drop_in(tmp_path, cap
     exe = str(Path(sys.executable).parent / "stoftsmc")
     assert _keys(unit, "ExecStart") == [f"{exe} run --config /etc/stoftsmc/%i.yaml --log-dir /var/log/stoftsmc/%i"]
     assert _keys(unit, "LogsDirectory") == ["stoftsmc/%i"]
-    assert _keys(unit, "CacheDirectory") == ["stoftsmc/%i"]      # each arm's dynamic uid owns its own
-    assert "NUMBA_CACHE_DIR=/var/cache/stoftsmc/%i/numba" in _keys(unit, "Environment")
+    # the instances' one dynamic user (the same compiled-kernel cache), not named as the socket's group
+    assert _keys(unit, "User") == ["stoftsmc-daemon"] and _keys(unit, "CacheDirectory") == ["stoftsmc"]
     assert _keys(unit, "BindsTo") == [] and _keys(unit, "ExecStartPre") == []   # links are per arm
     sock = (system / "stoftsmc@.socket").read_text()
     assert _keys(sock, "ListenStream") == ["/run/stoftsmc/%i.sock"]

@@ -19,7 +19,14 @@ import pytest
 
 from stoftsmc_daemon.log import read_log
 from stoftsmc_daemon.port.client import Client, RemoteError
-from stoftsmc_daemon.port.protocol import INVALID_PARAMS, INVALID_REQUEST, METHOD_NOT_FOUND, OUTSIDE_LIMITS, PARSE_ERROR
+from stoftsmc_daemon.port.protocol import (
+    INVALID_PARAMS,
+    INVALID_REQUEST,
+    METHOD_NOT_FOUND,
+    OUTSIDE_LIMITS,
+    PARSE_ERROR,
+    REFUSED_IN_STATE,
+)
 from tests.helpers.daemon_run import E2E_H, REPO, Sim, _cli, _env, daemon_config, wait_for_state
 
 pytestmark = pytest.mark.slow
@@ -36,6 +43,9 @@ def daemon(tmp_path_factory):
     cfg = daemon_config(tmp, **{"controller.law": "pd-gravity",
                                 "control.max_velocity": VMAX, "control.max_acceleration": AMAX,
                                 "control.max_jerk": JMAX,
+                                # set_gains: PD at half the stiffness of the config's gain set (tuned)
+                                "gains.soft": {"pd": {"Kp": [1000.0, 1000.0, 750.0, 150.0, 150.0, 50.0],
+                                                      "Kd": [75.0, 75.0, 50.0, 5.0, 5.0, 1.5]}},
                                 # the live Foxglove view on too (any free port): the port's runs with it
                                 "telemetry.foxglove": {"host": "127.0.0.1", "port": 0, "rate_hz": 50}})
     sock = str(tmp / "arm.sock")
@@ -233,6 +243,23 @@ def test_hostile_clients_leave_the_loop_running(daemon):
           f"timing {st['timing']}")
 
 
+def test_set_gains_while_holding_refused_while_moving(daemon):
+    with Client(daemon["sock"]) as c:
+        _settle(c, c.call("hold")["motion_id"])
+        r = c.call("set_gains", name="soft")
+        assert (r["gains"], r["previous"], r["changed"]) == ("soft", "tuned", ["g"])
+        s = c.call("state")
+        assert s["gains"] == "soft" and s["tick"] >= r["k_start"] and s["mode"] == "HOLDING"
+        m = c.call("move_to", q=(np.array(s["q_ref"]) + 0.05).tolist())
+        with pytest.raises(RemoteError) as err:
+            c.call("set_gains", name="tuned")
+        assert err.value.code == REFUSED_IN_STATE and "mode MOVING" in err.value.message
+        _settle(c, m["motion_id"])
+        back = c.call("set_gains", name="tuned")
+        assert back["previous"] == "soft" and back["k_start"] > r["k_start"]
+        daemon["switches"] = [(r["k_start"], "soft"), (back["k_start"], "tuned")]
+
+
 def test_shutdown_then_the_log(daemon):
     with Client(daemon["sock"]) as c:
         assert c.call("shutdown") == {"stopping": True}
@@ -262,4 +289,19 @@ def test_shutdown_then_the_log(daemon):
     chk = subprocess.run([sys.executable, "-m", "stoftsmc_daemon.cli", "replay", "--check", *files],
                          capture_output=True, text=True, cwd=REPO, env=_env())
     assert chk.returncode == 0, chk.stdout + chk.stderr
+    # set_gains: each switch logged with the tick it took effect, re-run there by --check (above);
+    # the first one's tick moved one later, the re-run's torque differs at the logged switch tick
+    switches = [(e["data"]["tick"], e["data"]["gains"]) for e in run.events if e["kind"] == "gains"]
+    assert switches == daemon["switches"]
+    from tests.helpers.tamper import event, tamper
+
+    def later(ev):
+        return {**ev, "tick": ev["tick"] + 1, "data": {**ev["data"], "tick": ev["data"]["tick"] + 1}}
+    edit = event("gains", later)
+    bad = daemon["tmp"] / "switch-moved.mcap"
+    tamper(files[0], bad, edit)
+    assert len(edit.done) == 1 and len(files) == 1
+    chk = subprocess.run([sys.executable, "-m", "stoftsmc_daemon.cli", "replay", "--check", str(bad)],
+                         capture_output=True, text=True, cwd=REPO, env=_env())
+    assert chk.returncode == 1 and f"MISMATCH at tick {switches[0][0]} field " in chk.stderr, chk.stdout + chk.stderr
 

@@ -3,8 +3,10 @@
 Verbs: ``state`` (one JSON object), ``watch`` (state lines at ``--rate`` Hz until Ctrl-C),
 ``move Q1..Q6`` (rad; waits until there), ``follow FILE`` (a trajectory file as ``run
 --trajectory`` reads it: .csv ``t,q1..q6`` or .yaml; waits), ``hold``, ``reset-faults``,
-``gains NAME``, ``shutdown``. Exit 0 on success, 1 when the daemon answers with an error
-(its code and message printed), 2 for bad input or no daemon at the socket.
+``gains NAME`` (switch to gain set NAME of the config: only while holding, from a tick
+boundary on, bumpless within the torque-rate limit), ``shutdown``. Exit 0 on success, 1 when
+the daemon answers with an error (its code and message printed), 2 for bad input or no daemon
+at the socket.
 """
 
 from __future__ import annotations
@@ -24,7 +26,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="watch: state lines per second")
     p.add_argument("--timeout", type=float, default=120.0, metavar="S", help="move/follow: wait at most S s")
     p.add_argument("action", choices=("state", "watch", "move", "follow", "hold", "reset-faults", "gains", "shutdown"))
-    p.add_argument("args", nargs="*", help="move: Q1..Q6 (rad); follow: FILE; gains: NAME")
+    p.description = ("Talk to a running daemon's command port. gains NAME switches the law to gain set NAME of "
+                     "the daemon's config: only while holding (not while a motion runs, stopping or in fault); it "
+                     "takes effect at a tick boundary, the law's state carried over, the torque moving by at most "
+                     "the torque-rate limit; the reply names that tick (k_start).")
+    p.add_argument("args", nargs="*", help="move: Q1..Q6 (rad); follow: FILE; gains: NAME (a gain set of the config)")
 
 
 def _points(path: str) -> list[dict]:

@@ -17,8 +17,7 @@ Written under ``--prefix P`` (default ``/``):
   (``/run/stoftsmc/stoftsmc.sock``, mode 0660, group ``stoftsmc``; docs/command-port.md).
 
 ``--instance NAME`` (several arms on one PC) writes instead the template units
-``stoftsmc@.service`` (config ``/etc/stoftsmc/%i.yaml``, logs ``/var/log/stoftsmc/%i``, compiled
-kernels ``/var/cache/stoftsmc/%i``) and
+``stoftsmc@.service`` (config ``/etc/stoftsmc/%i.yaml``, logs ``/var/log/stoftsmc/%i``) and
 ``stoftsmc@.socket`` (``/run/stoftsmc/%i.sock``), the config as ``/etc/stoftsmc/NAME.yaml`` and this
 arm's CAN links as a drop-in ``stoftsmc@NAME.service.d/50-links.conf``.
 
@@ -139,10 +138,6 @@ def instance_unit_text(unit: str) -> str:
     for old, new in (("--config /etc/stoftsmc/config.yaml", "--config /etc/stoftsmc/%i.yaml"),
                      ("--log-dir /var/log/stoftsmc", "--log-dir /var/log/stoftsmc/%i"),
                      ("LogsDirectory=stoftsmc\n", "LogsDirectory=stoftsmc/%i\n"),
-                     # each arm its own cache: with DynamicUser= every instance has its own uid, and a
-                     # shared CacheDirectory= is chowned to whichever started last
-                     ("CacheDirectory=stoftsmc\n", "CacheDirectory=stoftsmc/%i\n"),
-                     ("NUMBA_CACHE_DIR=/var/cache/stoftsmc/numba\n", "NUMBA_CACHE_DIR=/var/cache/stoftsmc/%i/numba\n"),
                      ("Description=stoftsmc STO-FTSMC drive controller (CiA 402 over CAN)",
                       "Description=stoftsmc STO-FTSMC drive controller (CiA 402 over CAN), arm %i")):
         if old not in out:

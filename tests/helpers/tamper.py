@@ -97,3 +97,23 @@ def cycle_value(tick: int, field: str, index: int | None, change):
 
     edit.done = done
     return edit
+
+
+def event(kind: str, change):
+    """An edit of ``/stoftsmc/events`` (the reader's source of events): ``change(event) -> event`` for the
+    first event of ``kind``; ``edit.done`` lists the events changed."""
+    from stoftsmc_daemon.log.schema import TOPIC_EVENTS
+
+    done: list[dict] = []
+
+    def edit(topic, data):
+        if topic != TOPIC_EVENTS or done:
+            return data
+        ev = json.loads(decode_string_msg(bytes(data)))
+        if ev.get("kind") != kind:
+            return data
+        done.append(ev)
+        return string_msg(json.dumps(change(ev)))
+
+    edit.done = done
+    return edit

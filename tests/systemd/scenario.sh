@@ -128,13 +128,9 @@ for i in a b; do
 done
 mkdir -p /etc/systemd/system/stoftsmc@.service.d
 printf '[Service]\nTimeoutStartSec=900s\nWatchdogSec=5s\n' >/etc/systemd/system/stoftsmc@.service.d/50-slow-guest.conf
-# The single-arm unit's /var/{cache,log}/stoftsmc are symlinks into private/ (DynamicUser=); the
-# instances' stoftsmc/%i need them as folders (a PC has one kind of unit or the other, not both).
-rm -f /var/cache/stoftsmc /var/log/stoftsmc
-# Each arm's numba cache starts as the single-arm unit's (compiled in A): minutes of TCG saved.
-for i in a b; do
-    mkdir -p "/var/cache/private/stoftsmc/$i" && cp -a /var/cache/private/stoftsmc/numba "/var/cache/private/stoftsmc/$i/" || true
-done
+# The single-arm unit's /var/log/stoftsmc is a symlink into private/ (DynamicUser=); the instances'
+# LogsDirectory=stoftsmc/%i needs it as a folder (a PC has one kind of unit or the other, not both).
+rm -f /var/log/stoftsmc
 systemctl daemon-reload
 systemctl restart systemd-networkd        # creates vcan2/vcan3 from b's .netdev files
 wait_until 120 test -e /sys/class/net/vcan3
