@@ -14,6 +14,7 @@ import numpy as np
 from stoftsmc_base.errors import LogFormatError
 
 from .control.gain_switch import GainSwitch
+from .logged_config import logged_config
 
 
 def logged_switches(run, ctrl, ticks: np.ndarray) -> dict[int, GainSwitch]:
@@ -21,8 +22,6 @@ def logged_switches(run, ctrl, ticks: np.ndarray) -> dict[int, GainSwitch]:
     events = [e for e in run.events if e.get("kind") == "gains"]
     if not events:
         return {}
-    from .replay_check import logged_config
-
     cfg = logged_config(run.config)
     switches: list[tuple[int, str]] = []
     for e in events:
