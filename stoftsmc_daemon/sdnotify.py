@@ -2,7 +2,8 @@
 
 ``READY=1`` once the drives are enabled and the loop runs (Type=notify),
 ``WATCHDOG=1`` at least every ``WATCHDOG_USEC / 2`` (WatchdogSec=),
-``STOPPING=1`` when a stop begins. A leading ``@`` in the socket path means
+``STOPPING=1`` when the loop has ended (with ``WATCHDOG_USEC=`` raised for the shut-down).
+A leading ``@`` in the socket path means
 Linux's abstract namespace (a NUL byte). Outside systemd (no ``NOTIFY_SOCKET``)
 every call is a no-op, so the same daemon runs from a shell.
 """
@@ -11,6 +12,8 @@ from __future__ import annotations
 
 import os
 import socket
+
+SHUTDOWN_WATCHDOG_S = 30.0    # the watchdog's timeout from STOPPING=1 on (systemd >= 236 takes WATCHDOG_USEC=)
 
 
 class Notifier:
@@ -58,7 +61,14 @@ class Notifier:
         return self.send("READY=1" + (f"\nSTATUS={status}" if status else ""))
 
     def stopping(self, status: str = "") -> bool:
-        return self.send("STOPPING=1" + (f"\nSTATUS={status}" if status else ""))
+        """The loop has ended: ``STOPPING=1``, and with a watchdog one last pet and its timeout raised to
+        :data:`SHUTDOWN_WATCHDOG_S`. Nothing pets it while the drives are disabled, the log is closed
+        and the interpreter exits: at WatchdogSec=5s a loaded guest's controlled stop, report printed,
+        was killed as a watchdog failure (seen); a hung shut-down is still killed, later."""
+        msg = "STOPPING=1"
+        if self.watchdog_ns:
+            msg += f"\nWATCHDOG=1\nWATCHDOG_USEC={max(self.watchdog_ns // 1000, int(SHUTDOWN_WATCHDOG_S * 1e6))}"
+        return self.send(msg + (f"\nSTATUS={status}" if status else ""))
 
     def status(self, status: str) -> bool:
         return self.send(f"STATUS={status}")

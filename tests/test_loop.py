@@ -126,7 +126,9 @@ def test_sdnotify_datagrams(tmp_path, abstract):
         n.watchdog(now + 100 * MS)
         n.stopping()
         got = [sock.recv(100) for _ in range(3)]
-        assert got == [b"WATCHDOG=1", b"WATCHDOG=1", b"STOPPING=1"]
+        # the shut-down after the loop pets nothing: one last pet and 30 s for it
+        assert got == [b"WATCHDOG=1", b"WATCHDOG=1", b"STOPPING=1\nWATCHDOG=1\nWATCHDOG_USEC=30000000"]
+        assert Notifier({"NOTIFY_SOCKET": env["NOTIFY_SOCKET"]}).stopping() and sock.recv(100) == b"STOPPING=1"
     finally:
         n.close()
         sock.close()

@@ -12,7 +12,8 @@
 # The console (kernel + journal) goes to OUTDIR/console.log.  Exit status: the script's, or
 # 125 if the guest never finished it.
 # Environment: STOFTSMC_SYSTEMD_ROOT (default <repo>/.cache/systemd-root),
-#   STOFTSMC_SYSTEMD_CPUS (2), STOFTSMC_SYSTEMD_MEMORY (2G), STOFTSMC_SYSTEMD_TIMEOUT (s, 1500).
+#   STOFTSMC_SYSTEMD_CPUS (2), STOFTSMC_SYSTEMD_MEMORY (2G), STOFTSMC_SYSTEMD_TIMEOUT (s, 2700:
+#   runs A-C and the two arms took 1000 + 450 s under load).
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 dest=${STOFTSMC_SYSTEMD_ROOT:-$repo/.cache/systemd-root}
@@ -43,6 +44,6 @@ for s in "${shares[@]}"; do
     cmdline+=" stoftsmc.share=$tag:$path${mode:+:$mode}"
 done
 rm -f "$out/guest.rc"
-timeout --foreground "${STOFTSMC_SYSTEMD_TIMEOUT:-1500}" qemu-system-x86_64 "${args[@]}" -append "$cmdline" </dev/null || true
+timeout --foreground "${STOFTSMC_SYSTEMD_TIMEOUT:-2700}" qemu-system-x86_64 "${args[@]}" -append "$cmdline" </dev/null || true
 [[ -s $out/guest.rc ]] || die "the guest did not finish $out/guest.sh (see $out/console.log)"
 exit "$(<"$out/guest.rc")"

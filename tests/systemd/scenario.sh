@@ -8,7 +8,7 @@
 #   C  simdrive injects an EMCY → fault exit 1 → no restart
 # and then two arms with command ports (install-systemd --instance a and b, OUT/a.yaml on
 # vcan0/vcan1 and OUT/b.yaml on vcan2/vcan3, each with its own simdrive):
-#   D  only the sockets started; clients' connections start both services (socket activation),
+#   D  only the sockets started; a client's connection starts each service (socket activation),
 #      state from both at once, a non-operator refused, an operator by group, shutdown of b over
 #      its socket. The replies go verbatim to $OUT/port-*.jsonl.
 # Facts go to $OUT/facts as key=value lines; the host test asserts on them.
@@ -143,16 +143,25 @@ for i in a b; do
     fact "d_sock_$i" "$(stat -c '%a:%U:%G:%F' "/run/stoftsmc/$i.sock")"
     fact "d_${i}_before" "$(systemctl is-active "stoftsmc@$i.service")"
 done
+# A client's connection starts a's service (it answers once the drives are enabled); b stays down
+# until its own socket is used. Started one after the other: two start-ups at once on the guest's
+# two TCG CPUs timed out SDO transfers (seen), which says nothing about socket activation.
 t=$(date +%s.%N)
-# One client, both sockets: its connections start both services, then both answer.
-port "$OUT/port-both.jsonl" '[["/run/stoftsmc/a.sock", "hello"], ["/run/stoftsmc/b.sock", "hello"],
-    ["/run/stoftsmc/a.sock", "state"], ["/run/stoftsmc/b.sock", "state"]]'
-fact d_both_rc $?
-fact d_both_s "$(elapsed "$t")"
+port "$OUT/port-a.jsonl" '[["/run/stoftsmc/a.sock", "hello"]]'
+fact d_a_rc $?
+fact d_a_start_s "$(elapsed "$t")"
+fact d_b_while_a "$(systemctl is-active stoftsmc@b.service)"
+t=$(date +%s.%N)
+port "$OUT/port-b.jsonl" '[["/run/stoftsmc/b.sock", "hello"]]'
+fact d_b_rc $?
+fact d_b_start_s "$(elapsed "$t")"
 for i in a b; do
     fact "d_${i}_after" "$(systemctl is-active "stoftsmc@$i.service")"
     fact "d_${i}_triggered_by" "$(show "stoftsmc@$i.service" TriggeredBy)"
 done
+# One client, both arms at once: every request sent before any reply is read.
+port "$OUT/port-both.jsonl" '[["/run/stoftsmc/a.sock", "state"], ["/run/stoftsmc/b.sock", "state"]]'
+fact d_both_rc $?
 q='[0.0, -1.2, 1.4, -1.6, -1.57, 0.0]'
 runuser -u viewer -- "$VENV/bin/python" "$REPO/tests/systemd/port_client.py" "$OUT/port-viewer.jsonl" \
     "[[\"/run/stoftsmc/a.sock\", \"state\"], [\"/run/stoftsmc/a.sock\", \"move_to\", {\"q\": $q}],

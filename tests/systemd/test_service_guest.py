@@ -68,13 +68,15 @@ def guest(tmp_path_factory):
     assert cfg == out / "config.yaml"
     for name, links in (("a.yaml", ("vcan0", "vcan1")), ("b.yaml", ("vcan2", "vcan3"))):   # run D's two arms
         daemon_config(out, h=PORT_H, interface="socketcan", channels=links, name=name, **GUEST_CONFIG,
-                      **{"control.operators": ["uid:0", "group:armops"]})
+                      **{"control.operators": ["uid:0", "group:armops"],
+                         # SDO answers from a simulated drive beside another arm's pair: 0.5 s timed out (seen)
+                         "bus.sdo_timeout": 2.0})
     venv = Path(os.environ.get("VIRTUAL_ENV") or REPO / ".venv")
     (out / "guest.sh").write_text(
         f"export VENV={venv} REPO={REPO} OUT=/guest-out PYTHONDONTWRITEBYTECODE=1\n"
         f"exec bash {REPO}/tests/systemd/scenario.sh\n")
     proc = subprocess.run(["bash", str(RUNNER), str(out)], stdin=subprocess.DEVNULL, capture_output=True,
-                          text=True, timeout=float(os.environ.get("STOFTSMC_SYSTEMD_TIMEOUT", "1500")) + 60)
+                          text=True, timeout=float(os.environ.get("STOFTSMC_SYSTEMD_TIMEOUT", "2700")) + 60)
     log = (out / "guest.log").read_text(errors="replace") if (out / "guest.log").exists() else ""
     print(log)
     facts = {}
@@ -171,7 +173,8 @@ def test_a_connection_starts_each_instance_by_socket_activation(guest):
         assert facts[f"d_{i}_before"] == "inactive"                    # only the socket was started
         assert facts[f"d_{i}_after"] == "active"                       # the client's connection started it
         assert facts[f"d_{i}_triggered_by"] == f"stoftsmc@{i}.socket"
-    hello_a, hello_b, *_ = _replies(out, "both")
+    assert facts["d_b_while_a"] == "inactive"                           # a's connection started a only
+    (hello_a,), (hello_b,) = _replies(out, "a"), _replies(out, "b")
     for row, sock in ((hello_a, "/run/stoftsmc/a.sock"), (hello_b, "/run/stoftsmc/b.sock")):
         res = _result(row)
         assert row["socket"] == sock and row["uid"] == 0
@@ -181,7 +184,7 @@ def test_a_connection_starts_each_instance_by_socket_activation(guest):
 
 def test_two_instances_answer_state_at_once(guest):
     facts, out = guest
-    first = {r["socket"]: _result(r) for r in _replies(out, "both")[2:]}
+    first = {r["socket"]: _result(r) for r in _replies(out, "both")}
     later = {r["socket"]: _result(r) for r in _replies(out, "root")[:2]}
     assert set(first) == set(later) == {"/run/stoftsmc/a.sock", "/run/stoftsmc/b.sock"}
     for sock, st in later.items():
