@@ -59,7 +59,7 @@ def daemon(tmp_path_factory):
         out, err = proc.communicate()
         sim.stop()
         pytest.fail(f"daemon with --control did not come up: {out}\n{err}")
-    info = {"sock": sock, "proc": proc, "tmp": tmp, "sim": sim, "h": E2E_H}
+    info = {"sock": sock, "proc": proc, "tmp": tmp, "sim": sim, "h": E2E_H, "cfg": cfg}
     yield info
     if proc.poll() is None:
         proc.kill()
@@ -293,6 +293,16 @@ def test_shutdown_then_the_log(daemon):
     # the first one's tick moved one later, the re-run's torque differs at the logged switch tick
     switches = [(e["data"]["tick"], e["data"]["gains"]) for e in run.events if e["kind"] == "gains"]
     assert switches == daemon["switches"]
+    from stoftsmc_daemon.config import load_config
+    from stoftsmc_daemon.control.controller import torque_rate_limit
+
+    step_max = torque_rate_limit(load_config(daemon["cfg"]), 6) * h    # N·m per tick
+    for k, name in switches:
+        i = int(np.searchsorted(c["tick"], k))
+        step = np.abs(c["tau"][i] - c["tau"][i - 1]) / (c["tick"][i] - c["tick"][i - 1])
+        print(f"set_gains {name} at tick {k}: |Δtau| {np.round(step, 5)} N·m (rate limit {np.round(step_max, 3)} "
+              f"per tick); the ticks around: {np.round(np.abs(np.diff(c['tau'][i - 3:i + 3], axis=0)).max(), 5)}")
+        assert np.all(step <= step_max * (1 + 1e-9))
     from tests.helpers.tamper import event, tamper
 
     def later(ev):

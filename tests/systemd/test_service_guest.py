@@ -220,4 +220,6 @@ def test_shutdown_over_the_socket_stops_the_instance_with_exit_0(guest):
     assert (facts["d_b_result"], facts["d_b_exit_status"]) == ("success", "0")
     assert (facts["d_a_result"], facts["d_a_exit_status"]) == ("success", "0")
     journal = (out / "journal-port.txt").read_text()
-    assert "shutdown by uid 0" in journal and "state: STOPPED" in journal, journal[-3000:]
+    # both controlled stops' reports (b's by the port, a's by systemctl stop); the port's shutdown
+    # reason itself goes into the run's log, not its last line
+    assert journal.count("state: STOPPED (controlled stop complete") == 2, journal[-3000:]
