@@ -233,3 +233,16 @@ def test_subscribe_pushes_state_notifications(port):
         ticks = [c.next_notification()["params"]["tick"] for _ in range(5)]
         assert ticks == sorted(ticks) and ticks[-1] > ticks[0]
         c.call("unsubscribe")
+
+
+def test_a_tick_longer_than_the_retries_answers_the_last_consistent_state():
+    """A loop mid-tick for longer than record_copy retries (4 ms) gets the previous tick, not 'no tick yet'."""
+    rec = np.zeros(1, RECORD_VIEW_DTYPE)
+    view = LoopView(rec, _Safety(), "pd-gravity", "tuned", lambda *a, **k: None)
+    assert view.snapshot() is None                 # before the first tick
+    view.begin, rec["tick"], view.end = 7, 7, 7
+    assert view.snapshot()["tick"] == 7
+    view.begin, rec["tick"] = 8, 8                 # tick 8 being written, and it stays so (a slow tick)
+    assert view.snapshot()["tick"] == 7
+    view.end = 8
+    assert view.snapshot()["tick"] == 8

@@ -23,6 +23,7 @@ class LoopView:
         self.ticker = None         # the loop's Ticker, once it started
         self.stop_request: str | None = None   # shutdown: the loop turns it into a controlled stop
         self.reset_request: str | None = None  # reset_faults in FAULT: the loop re-enables the drives
+        self._last = None          # the last consistent record copy (record_copy)
 
     def running(self) -> bool:
         return self.safety.state == State.RUN and self.stop_request is None
@@ -31,16 +32,21 @@ class LoopView:
         self._event(level, kind, reason, tick, data=data)
 
     def record_copy(self):
-        """A copy of the last finished tick's record (shape (1,)), or None before the first."""
+        """A copy of the last finished tick's record (shape (1,)), or None before the first.
+
+        While a tick is being written the copy is retried for a few ms; a tick longer than that
+        (a slow or stalled loop: 40-100 ms in the systemd guest) gets the last consistent copy,
+        a tick or more old, rather than none (the guest's state replies read tick -1 while it ran)."""
         for _ in range(20):
             e = self.end
             if e < 0:
                 return None
             rec = self.record.copy()
             if self.begin == e:
+                self._last = rec          # one reference store: the port's and the live view's threads call this
                 return rec
             time.sleep(0.0002)        # a tick is being written: let it finish
-        return None
+        return self._last
 
     def snapshot(self) -> dict | None:
         """The last finished tick's record as plain numbers, or None before the first."""
