@@ -128,7 +128,7 @@ def test_replay_reruns_a_burst_bit_for_bit_with_its_periods_stale_joints_and_rat
     assert (np.diff(c["tick"]) > 1).any() and (c["flags"] & STALE_JOINT_MASK).any()
     if law == "dem-ftsmc":       # its chattering torque meets the rate limit: the replay must apply it too
         assert (c["flags"] & RATE_LIMITED_MASK).any()
-    logged = SimpleNamespace(cycles=c, meta={}, config={}, resumes=[])
+    logged = SimpleNamespace(cycles=c, meta={}, config={}, resumes=[], events=[])
     got = rerun(logged, Controller.from_config(B.config_for(law), model, law=law, gains=B.gain_set_for(law))).out
     for name in ("tau_cmd", "tau", "z2", "z3"):
         assert np.array_equal(got[name].view(np.int64), c[name].view(np.int64)), name
