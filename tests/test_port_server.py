@@ -237,7 +237,7 @@ def test_subscribe_pushes_state_notifications(port):
 
 def test_a_tick_longer_than_the_retries_answers_the_last_consistent_state():
     """A loop mid-tick for longer than record_copy retries (4 ms) gets the previous tick, not 'no tick yet'."""
-    rec = np.zeros(1, RECORD_VIEW_DTYPE)
+    rec = np.zeros(1, record_view_dtype(ring_dtype(0)))
     view = LoopView(rec, _Safety(), "pd-gravity", "tuned", lambda *a, **k: None)
     assert view.snapshot() is None                 # before the first tick
     view.begin, rec["tick"], view.end = 7, 7, 7
