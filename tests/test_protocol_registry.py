@@ -1,21 +1,29 @@
 """A drive protocol registered from outside the package (as a plug-in would) is a first-class
 protocol: the config loader accepts ``bus.protocol: toy`` and its ``bus.toy`` section,
-``DriveMaster`` builds its master and the bus-load model counts its frames."""
+``DriveMaster`` builds its master, the bus-load model counts its frames, and the daemon runs
+on it end to end."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 from stoftsmc_base.config_schema import Number, Section
 from stoftsmc_base.errors import ConfigError
+from stoftsmc_daemon.cli import main
 from stoftsmc_daemon.config import parse_config
+from stoftsmc_daemon.daemon import Daemon
+from stoftsmc_daemon.log import read_log
+from stoftsmc_daemon.plant import Plant
 from stoftsmc_drivers.bus_config import BusConfig
 from stoftsmc_drivers.busload import bus_budget, frame_bits
 from stoftsmc_drivers.framespec import FrameSpec
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_drivers.master_base import DriveMasterBase
 from stoftsmc_drivers.protocols import PROTOCOLS, register_protocol, unregister_protocol
+from tests.fake_master import PlantMaster
 from tests.helpers.drive_rig import config_dict
 
 TOY_ID = 0x7A0
@@ -83,3 +91,39 @@ def test_after_unregister_the_name_is_unknown_again(toy):
     unregister_protocol("toy")
     with pytest.raises(ConfigError, match=r"bus\.protocol: expected one of"):
         _toy_config()
+
+
+class ToyArmMaster(PlantMaster):
+    """The toy protocol with an arm behind it: ur5.yaml's simulated plant in process (its "bus"),
+    timed like the simulated drive (tests/fake_master.py). Built by ``DriveMaster`` from the table."""
+
+    tick_frames = ToyMaster.tick_frames
+
+    def __init__(self, bus_cfg: BusConfig, h: float):
+        cfg = _toy_config()
+        q0 = np.array(cfg.robot.initial_position, dtype=float)
+        super().__init__(bus_cfg, h, Plant.from_config(cfg, "I"), q0)
+
+
+@pytest.fixture
+def toy_arm():
+    register_protocol("toy", __name__, "ToyArmMaster", f"{__name__}:ToyOptions")
+    yield
+    unregister_protocol("toy")
+
+
+def test_a_registered_protocol_runs_the_daemon_end_to_end(toy_arm, tmp_path):
+    """docs/adding-a-protocol.md's last step: the daemon builds the toy protocol's master from the table
+    (no master_factory), tracks Case I through it, stops in order, and its log replays bit for bit."""
+    cfg = _toy_config()
+    cfg = dataclasses.replace(cfg, controller=cfg.controller.model_copy(update={"law": "pd-gravity"}))
+    d = Daemon(cfg, case="I", duration=0.3, log_dir=tmp_path, rt_priority=0, lock_memory=False)
+    report = d.run()
+    assert type(d.master) is ToyArmMaster
+    assert report.exit_code == 0 and report.state == "STOPPED", report
+    run = read_log(report.files)
+    assert run.n >= 0.3 / cfg.h and np.all(run.cycles["tau"][-1] == 0.0)
+    # the arm followed Case I's start through the toy protocol: PD + gravity on ur5.yaml's plant (20 %
+    # mass error, elastic joints) left at most 1.758 deg here (J2, in process: the same every run)
+    assert np.degrees(np.abs(run.cycles["e1"])).max() < 2.5
+    assert main(["replay", *map(str, report.files), "--check"]) == 0
