@@ -547,8 +547,10 @@ MAE_DEG, MAXE_DEG = 0.5, 4.0
     ("no losses (reference row)", (), 0),
     ("TPDO bursts: 4 SYNCs of every 250, every drive", ("--drop-burst", "4/250"), 4),
     ("TPDOs dropped, p = 0.02 per drive and SYNC", ("--drop-probability", "0.02", "--lossy-seed", "1"), 10),
-    # 1.5 ms: past the 1.2 ms feedback deadline of a 2 ms tick, before the next SYNC
-    ("TPDOs 1.5 ms late, p = 0.02 per drive and SYNC", ("--delay-probability", "0.02", "--delay-ms", "1.5",
+    # 1.9 ms: past the matrix's 1.8 ms feedback deadline (--feedback-deadline 0.9 of a 2 ms tick) however
+    # fast the host (1.5 ms was past it only on a slow one: 214 late, 0 stale on a fast host), about the
+    # next SYNC
+    ("TPDOs 1.9 ms late, p = 0.02 per drive and SYNC", ("--delay-probability", "0.02", "--delay-ms", "1.9",
                                                         "--lossy-seed", "2"), 10),
     ("error frames: every 100 SYNCs on every channel", ("--error-frame-every", "100"), 0),
 ])
