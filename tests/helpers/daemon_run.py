@@ -86,12 +86,12 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localca
         # 1 kHz gains: 1171 deg error).
         l4 = g["sto"]["L4"]
         g["sto"]["L4"] = [float(x) * min(1.0, base_h / h) for x in (l4 if isinstance(l4, list) else [l4] * 6)]
-        for law in ("ftsmc", "lsmc", "elastic"):      # every surface's 0 < h*C1 < 1 (eq. 21, 33)
-            if law not in g:
+        for section in g.values():                    # every surface's 0 < h*C1 < 1 (eq. 21, 33),
+            if not isinstance(section, dict) or "C1" not in section:   # whichever law's section has one
                 continue
-            c1 = g[law]["C1"]
+            c1 = section["C1"]
             c1 = c1 if isinstance(c1, list) else [c1] * 6
-            g[law]["C1"] = [min(float(x), 0.5 / h) for x in c1]
+            section["C1"] = [min(float(x), 0.5 / h) for x in c1]
     if channels is None:
         k = next(_groups)
         if interface == "udp_multicast":

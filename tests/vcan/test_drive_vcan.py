@@ -6,6 +6,7 @@ Lockstep with long deadlines (``vcan_timeout``): in the QEMU guest Python is
 
 from __future__ import annotations
 
+import socket
 import time
 from collections import Counter
 
@@ -16,7 +17,7 @@ import pytest
 from stoftsmc_drivers.busload import bus_budget
 from stoftsmc_drivers.cia402 import frames as c
 from stoftsmc_drivers.cia402 import sdo
-from stoftsmc_drivers.cia402.sdo_setup import setup_writes, vendor_writes
+from stoftsmc_drivers.cia402.sdo_setup import dual_encoder, setup_writes, vendor_writes
 from stoftsmc_drivers.cia402.sync_counter import sync_writes
 from stoftsmc_drivers.master import DriveMaster
 from stoftsmc_drivers.master_base import EventKind
@@ -32,10 +33,23 @@ def _drain(bus: can.BusABC, into: list, quiet: float = 0.2) -> list:
     return into
 
 
+def _sniffer(channel: str) -> can.BusABC:
+    """A socketcan bus that keeps every frame of a set-up: its receive queue is read only after
+    configure() (hundreds of SDO frames and their answers), and the default queue dropped the last
+    ones in the QEMU guest (the NMT start and the statusword after it went missing)."""
+    bus = can.Bus(interface="socketcan", channel=channel)
+    sock = bus.socket                                   # type: ignore[attr-defined]
+    try:                                                # root (the guest): past net.core.rmem_max
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUFFORCE, 8 << 20)
+    except (AttributeError, PermissionError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+    return bus
+
+
 def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
     kw = dict(heartbeat_producer_ms=1000, heartbeat_consumer_ms=60000, sdo_timeout=min(vcan_timeout, 5.0))
     cfg = make_config("socketcan", vcan_channels, **kw)
-    sniff = {name: can.Bus(interface="socketcan", channel=ch) for name, ch in zip(("can0", "can1"), vcan_channels)}
+    sniff = {name: _sniffer(ch) for name, ch in zip(("can0", "can1"), vcan_channels)}
     sim = ProcessSim(write_config(tmp_path / "vcan.yaml", "socketcan", vcan_channels, **kw),
                      "--inject-emcy", f"can1:2@{FAULT_TICK}", timeout=vcan_timeout * 4)
     m = DriveMaster(cfg.bus, cfg.h)
@@ -111,7 +125,8 @@ def test_drive_protocol_on_vcan(vcan_channels, vcan_timeout, tmp_path):
                 elif cur is not None and x.arbitration_id < c.HEARTBEAT_BASE and not 0x81 <= x.arbitration_id <= 0xFF:
                     cur[(x.arbitration_id, x.dlc)] += 1
             model = Counter((f["id"], f["dlc"]) for f in budget[name]["frames_per_tick"])
-            assert sum(model.values()) == 7
+            # SYNC, then per drive (3 a channel) RPDO1, TPDO1 and, with the motor encoder (0x60E4), TPDO3
+            assert sum(model.values()) == 1 + 3 * (3 if dual_encoder(cfg.bus) else 2)
             assert len(per_tick) >= len(ticks) - 1
             assert all(t == model for t in per_tick[:-1]), (name, per_tick[:3], model)
             events[name] = ev
