@@ -111,6 +111,10 @@ class CyclicPath:
         self._ready = False
         self._unsettled = 0                  # _APPLIED | _SAMPLED: objects not yet written (settle())
         self._releasing: list[DriveBrake] = []   # brakes still opening, as of steady()
+        self._all_on = False                 # every drive in Operation Enabled, as of steady()
+        # the latched RPDO1 payloads, packed for apply_rpdo1: one buffer and its array view, reused
+        self._raw = bytearray(4 * nj)
+        self._raw_view = np.frombuffer(self._raw, dtype=np.uint8)
 
     def _bind(self) -> None:
         """Re-read the layouts and object references (after any drive compiled its PDOs or reset)."""
@@ -163,6 +167,7 @@ class CyclicPath:
         rel = self._releasing
         rel.clear()
         enabled = self.ints[K.I_ENABLED]
+        all_on = True
         for j, (n, b, ev, hb) in enumerate(self._checks):
             if (n.nmt != op or n.silent or n._pending_emcy_reset or n.next_event_s is not None
                     or len(n._rpdo_latch) > 1):
@@ -180,16 +185,18 @@ class CyclicPath:
                         (ev is not None and n._ev_last[ev][0] != SW_OFF_BYTES):
                     return False
                 enabled[j] = 0
+                all_on = False
             else:
                 return False
             seen = n._master_seen_s                         # the heartbeat consumer would fire now
             if seen is not None and now - seen > (hb.value & 0xFFFF) / 1000.0 and hb.value & 0xFFFF:
                 return False
+        self._all_on = all_on
         return True
 
     def all_enabled(self) -> bool:
         """[after steady()] Every drive in Operation Enabled (none before enable)."""
-        return bool(self.ints[K.I_ENABLED].all())
+        return self._all_on
 
     def apply(self) -> bool:
         """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``);
@@ -197,22 +204,25 @@ class CyclicPath:
 
         False, with nothing changed, when a controlword would make a 402 transition.
         """
-        raws = []
-        present, objs, rcob, target = self.present, self._objs, self._rcob, self.target
+        present, objs, rcob, target, raw_buf = self.present, self._objs, self._rcob, self.target, self._raw
+        latched = []
+        i = 0
         for j, n in enumerate(self.nodes):
             raw = n._rpdo_latch.get(rcob[j])
             if raw is not None:
                 present[j] = True
-                raws.append(raw)
+                raw_buf[i:i + 4] = raw
+                i += 4
+                latched.append(n)
             else:
                 present[j] = False
                 if not K.keeps_state(objs[j][0].value, self.ints[K.I_ENABLED, j]):   # e.g. by SDO: a transition
                     return False
                 target[j] = objs[j][1].value
-        if not K.apply_rpdo1(np.frombuffer(b"".join(raws), dtype=np.uint8), self.ints, self.flts):
+        if not K.apply_rpdo1(self._raw_view, self.ints, self.flts):
             return False
-        for j in np.flatnonzero(present).tolist():
-            self.nodes[j]._rpdo_latch.clear()
+        for n in latched:
+            n._rpdo_latch.clear()
         for b in self._releasing:                        # DriveBrake.step, Operation Enabled kept
             b._left -= 1
         self._unsettled |= _APPLIED
