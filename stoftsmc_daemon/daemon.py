@@ -5,14 +5,17 @@
   open, drives configured (this arms their heartbeat-consumer timeout: from now on SYNCs must
   come at least every ``heartbeat_consumer_ms``), the pose measured with power off (brakes closed),
   with the exchange check on over 240 paced rounds, each timed.
+- **Lock** [non-RT]: the law and a reference from that pose warmed, then memory locked
+  (:mod:`.memlock`: the pages touched by then, and new mappings' pages as touched; refused: a
+  warning). Done with the brakes closed: the page walk takes tens of ms without a SYNC, which with
+  the brakes open would leave the arm on the drives' last torque (and past a drive's SYNC window).
 - **Enable** [non-RT]: drives enabled commanding that pose's gravity torque (a drive in Fault stops
   the start unless ``reset_faults``), rounds holding it for the brakes' release time, the pose
   measured again and each round's exchange timed: a p99 of the timed rounds (before enable and
   while the brakes open) above the feedback deadline refuses the motion (:mod:`.exchange_check`:
   the arm held while the brakes close, exit 1).
 - **Run** [RT]: the reference from the measured pose (a case, a trajectory file, or hold), warmed
-  with the law, memory locked (:mod:`.memlock`: the pages touched by then, and new mappings' pages
-  as touched; refused: a warning), then :mod:`.run_loop`: each tick polls the request sources (a
+  with the law, then :mod:`.run_loop`: each tick polls the request sources (a
   signal, the duration, the log's health, the command port) and runs :class:`~.tick.ControlTick`.
 - **Stop**: a stop request holds the reference with zero velocity until |e1| is within
   ``stop_hold_tolerance``, the drives close their brakes under that torque, the torque ramps to
@@ -230,6 +233,8 @@ class Daemon:
         measure the pose (rad, returned) and the exchange; refuse the motion if the exchange's p99 is
         above the feedback deadline (the arm held while the brakes close, DriveError)."""
         cfg, master, model = self.cfg, self.master, self.model
+        if self.lock_memory:
+            self._lock_memory(master.feedback.q.copy())
         master.enable(reset_faults=self.reset_faults, hold=model.gravity(master.feedback.q))
         # torque holds the pose while each drive opens its brake (bus.brake.release_s)
         release = max(cfg.bus.brake.ticks(cfg.h)[1])
@@ -243,6 +248,18 @@ class Daemon:
             raise DriveError(refusal)
         return q0
 
+    def _lock_memory(self, q: np.ndarray) -> None:
+        """[non-RT, brakes closed] The law and a reference from the pose ``q`` warmed, then the pages
+        touched locked: the loop's pages are present by then. The run's own reference (from the pose
+        measured once the brakes are open) and its warm-up add a few pages, locked as touched only
+        where a mapping is new (MCL_FUTURE)."""
+        ref = make_reference(self.ref_cfg, q, model=self.model, h=self.cfg.h, duration=self.duration)
+        warm(self.ctrl, ref, q, self.cfg.h)
+        self.ctrl.reset(q)
+        forget(START_UP_ONLY)
+        for w in lock_touched():
+            self._warn_realtime(w)
+
     def _run(self, q0: np.ndarray) -> None:
         """The reference from the measured pose ``q0``, the law reset there, READY, then the tick loop
         until it ends (again after each command port's ``reset_faults`` from FAULT)."""
@@ -250,12 +267,8 @@ class Daemon:
         ref = make_reference(self.ref_cfg, q0, model=self.model, h=cfg.h, duration=self.duration)
         if self.port is not None:
             ref = self.port.attach(ref, ctrl)
-        warm(ctrl, ref, q0, cfg.h)
+        warm(ctrl, ref, q0, cfg.h)       # memory was locked before enable (_lock_memory)
         ctrl.reset(q0)
-        if self.lock_memory:     # after the last warm-up: the pages present are the ones the loop runs
-            forget(START_UP_ONLY)
-            for w in lock_touched():
-                self._warn_realtime(w)
         brakes = "brakes open" if self.signal_received is None else "brakes opening (signal)"
         logger.event("info", "state", f"RUN: drives enabled, {brakes}, measured pose {fmt(q0)} rad, "
                      f"reference {self._ref_label()}", tick=0, t=0.0,

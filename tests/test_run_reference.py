@@ -83,3 +83,28 @@ def test_help_says_it_holds_unless_told(capsys):
         main(["run", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert "default: hold the measured pose" in out and "--reset-faults" in out and "--trajectory FILE" in out
+
+
+def test_memory_is_locked_with_the_brakes_closed_before_enable_after_the_laws_warm_up(tmp_path, monkeypatch):
+    """The page walk of the lock takes tens of ms without a SYNC: with the brakes open the arm would
+    hang on the drives' last torque that long (and past a drive's SYNC window), so it runs before
+    enable, once, after a warm-up has made the loop's pages present."""
+    from stoftsmc_daemon import daemon as D
+
+    made, order = [], []
+
+    def factory(bus_cfg, h):
+        made.append(FakeMaster(bus_cfg, h, q0=Q0))
+        return made[-1]
+
+    real_warm = D.warm
+    monkeypatch.setattr(D, "forget", lambda names: order.append(("forget", tuple(names))))
+    monkeypatch.setattr(D, "lock_touched", lambda: order.append(("lock", len(made[0].calls))) or [])
+    monkeypatch.setattr(D, "warm", lambda *a: order.append(("warm", len(made[0].calls))) or real_warm(*a))
+    d = Daemon(CFG, case="I", duration=0.1, log_dir=tmp_path, rt_priority=0, lock_memory=True, master_factory=factory)
+    assert d.run().exit_code == 0
+    calls = made[0].calls
+    enabled_at = calls.index("enable")
+    assert [o[0] for o in order] == ["warm", "forget", "lock", "warm"]
+    assert order[1] == ("forget", D.START_UP_ONLY)
+    assert order[0][1] == order[2][1] <= enabled_at < order[3][1]     # warm, lock, enable, then the run's warm-up
