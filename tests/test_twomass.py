@@ -61,11 +61,33 @@ def test_the_analysis_predicts_the_closed_loop_at_three_stiffnesses(scale, ej_st
         assert sat["sto-ftsmc-ej"] > 0.2 and mae["sto-ftsmc-ej"] > 0.1
 
 
+@pytest.mark.parametrize("scale, stable", [(0.5, True), (1.0, True), (100.0, False)])
+def test_the_analysis_predicts_the_motor_only_law_at_three_stiffnesses(scale, stable):
+    # sto-ftsmc-ej-motor closes its loop on θm (q̂ = θm linearised); the sims run it on motor-only drives
+    cfg = _cfg(scale)
+    rep = _analysis(cfg)["sto-ftsmc-ej-motor"]
+    # measured radii: 0.9936 (x0.5), 0.9826 (x1), 1.0782 (x100, J1-J3 1.035-1.078)
+    assert (rep["verdict"] == "stable") == stable
+    res = simulate(cfg, "I", law="sto-ftsmc-ej-motor", duration=1.0, feedback="motor")
+    sat = max(np.mean((res.saturated >> i) & 1) for i in range(6))
+    mae = np.degrees(np.abs(res.q_ref - res.q_true).mean(axis=0)).max()
+    print(scale, sat, mae)
+    # measured (1 s): 0 % saturated and 0.0358 / 0.0205 deg at most (J2) at x0.5 / x1; 61.6 % and 0.84 deg at
+    # x100. Stable: the 0.05 deg for a motor-side encoder (under 3x the measured)
+    if stable:
+        assert sat < 0.01 and mae < 0.05
+    else:
+        assert sat > 0.2 and mae > 0.1
+
+
 def test_check_config_prints_the_elastic_table(capsys):
     assert main(["check-config", str(UR5)]) == 0
     out = capsys.readouterr().out
     assert "elastic joints (robot.joint_stiffness, robot.motor_inertia" in out
     assert "configured law sto-ftsmc-ej on elastic joints: radius 0.9754, stable: ok" in out
+    elastic = out[out.index("elastic joints (robot"):]
+    row = next(ln for ln in elastic.splitlines() if ln.strip().startswith("sto-ftsmc-ej-motor"))
+    assert row.split()[-1] == "ok" and float(row.split()[-2]) == pytest.approx(0.9826, abs=1e-4)
     row = next(ln for ln in out.splitlines() if ln.strip().startswith("sto-ftsmc-dc") and "UNST" in ln)
     assert float(row.split()[-2]) == pytest.approx(1.5212, abs=1e-4)
 

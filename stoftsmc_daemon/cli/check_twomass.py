@@ -33,7 +33,7 @@ def two_mass_section(cfg: Config, out: Any) -> dict[str, Any] | None:
     rep = twomass.report(LAWS, cfg.gains(), cfg.h, cfg.controller.relaxation, inertia, r.motor_inertia,
                          r.joint_stiffness, r.armature, d)
     p(f"    elastic joints (robot.joint_stiffness, robot.motor_inertia; two-mass joint at q0, no spring damping,"
-      f" delay {d}, dual-encoder feedback):")
+      f" delay {d}; dual-encoder feedback, the motor-only laws on the motor encoder):")
     p(f"    {'law':<18}" + "".join(f"{'J' + str(i + 1):>8}" for i in range(len(inertia))) + "     max")
     for name, row in rep.items():
         if row is None:

@@ -17,7 +17,12 @@ and the STO's ``L1``, ``L2`` switching terms left out; reference 0):
   on x2 = the motor velocity (velocity actual), fed the acting torque; sto-ftsmc and sto-lsmc the
   same without the prediction, the STO fed the commanded torque;
 * ``elastic`` (sto-ftsmc-ej): the same on the link with x2 = v̂, the low-passed link difference
-  (doc eq. E1), m = M + Jm, plus ``−Kf (θ̇m − v̂)`` (eq. E3).
+  (doc eq. E1), m = M + Jm, plus ``−Kf (θ̇m − v̂)`` (eq. E3);
+* ``elastic`` on the motor side (sto-ftsmc-ej-motor, ``bus.cia402.feedback: motor``): the same law
+  on q̂ = θm − δ̂ (doc eq. E4) with its own gains (``elastic_motor``). Linearised about rest with
+  reference 0, δ̂ = (M a_ref + nle)/K has no part in the state but gravity's gradient over K (cancelled
+  with gravity, as for every law here; under 1 % of θm on ur5.yaml), so q̂ = θm: the law closes its
+  loop on the motor angle, v̂ the low-passed motor difference.
 
 The state is collected by columns from the one-tick update (it is linear), as in :mod:`.delay`.
 """
@@ -51,6 +56,7 @@ class TwoMassJoint:
     filter_a: float = 1.0    # a of eq. E1
     damping: float = 0.0     # N·m·s/rad, the spring's own (0: the worst case)
     compensated: bool = True  # the -dc prediction and the STO fed the acting torque; False: the paper's laws
+    motor_side: bool = False  # the elastic law's position is the motor's θm (motor-only drives), not the link's
 
 
 def plant_step(p: TwoMassJoint) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +87,7 @@ def _expm(X: np.ndarray) -> np.ndarray:
 
 def _step(p: TwoMassJoint, d: int, x: dict[str, float], Ad: np.ndarray, Bd: np.ndarray) -> dict[str, float]:
     h = p.h
-    q, vm = x["q"], x["vm"]
+    q, vm = (x["qm"] if p.motor_side else x["q"]), x["vm"]
     out = dict(x)
     if p.elastic:
         vf = x["vf"] + p.filter_a * ((q - x["qp"]) / h - x["vf"])    # eq. E1
@@ -103,7 +109,7 @@ def _step(p: TwoMassJoint, d: int, x: dict[str, float], Ad: np.ndarray, Bd: np.n
     xt = x2 - x["z2"]                                   # STO (eq. 12), linear part
     out["z2"] = x["z2"] + h * (fed / p.law_inertia + x["z3"]) + p.L3 * xt
     out["z3"] = x["z3"] + p.L4 * xt
-    nxt = Ad @ np.array([q, x["v"], x["qm"], vm]) + Bd * acting
+    nxt = Ad @ np.array([x["q"], x["v"], x["qm"], vm]) + Bd * acting
     out["q"], out["v"], out["qm"], out["vm"] = (float(v) for v in nxt)
     if d:
         for j in range(d, 1, -1):
@@ -132,21 +138,26 @@ def radius(p: TwoMassJoint, d: int) -> float:
 def joints(law: Any, gains: Any, h: float, relaxation: float, link_inertia: np.ndarray, motor_inertia: np.ndarray,
            stiffness: np.ndarray, armature: np.ndarray | None) -> list[TwoMassJoint] | None:
     """Per-joint :class:`TwoMassJoint` of a registered law class, or None when it has no two-mass loop
-    here (only the delay-compensated STO laws and sto-ftsmc-ej have one) or the gain set lacks its keys."""
+    here (only the delay-compensated STO laws, sto-ftsmc-ej and sto-ftsmc-ej-motor have one) or the
+    gain set lacks its keys. The elastic laws are those whose gains have an :class:`ElasticGains`
+    section; a law that works with motor feedback only closes its loop on θm."""
     from stoftsmc_base.errors import ConfigError
 
     from .delay import SlidingLoop
+    from .laws.sto_ftsmc_ej import ElasticGains
 
     n = len(link_inertia)
     arm = np.zeros(n) if armature is None else np.asarray(armature, dtype=float)
+    key = next((k for k, f in law.Gains.model_fields.items() if f.annotation is ElasticGains), None)
     try:
-        if law.feedback == ("dual",) and "elastic" in law.Gains.model_fields:
-            e = gains.elastic
+        if key is not None and tuple(law.feedback) in (("dual",), ("motor",)):
+            e = getattr(gains, key)
             a = 1.0 - math.exp(-2.0 * math.pi * e.link_filter_hz * h)
             lam = relaxation if e.relaxation is None else e.relaxation
+            motor = tuple(law.feedback) == ("motor",)
             return [TwoMassJoint(h, link_inertia[i], motor_inertia[i], stiffness[i], float(e.C1[i]), float(lam),
                                  float(e.L3[i]), float(e.L4[i]), link_inertia[i] + motor_inertia[i], True,
-                                 float(e.Kf[i]), a) for i in range(n)]
+                                 float(e.Kf[i]), a, motor_side=motor) for i in range(n)]
         loop = law.linear
         if isinstance(loop, SlidingLoop) and loop.observer:
             c1, sto = getattr(gains, loop.c1_key).C1, gains.sto
