@@ -16,9 +16,10 @@ from .simulate import simulate
 
 
 def simulate_logged(cfg: Config, case: str, law: str | None, out_path: str | None, *, gains: str | None = None,
-                    duration: float | None = None, seed: int | None = None, integrator: str | None = None):
+                    duration: float | None = None, seed: int | None = None, integrator: str | None = None,
+                    feedback: str | None = None):
     """``simulate`` of ``case``; every tick's record and the controller state into ``out_path`` when set."""
-    kwargs = dict(law=law, gains=gains, duration=duration, seed=seed, integrator=integrator)
+    kwargs = dict(law=law, gains=gains, duration=duration, seed=seed, integrator=integrator, feedback=feedback)
     if not out_path:
         return simulate(cfg, case, **kwargs)
     law_name = law or cfg.controller.law

@@ -58,13 +58,15 @@ class SimResult:
 
 def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None = None,
              duration: float | None = None, seed: int | None = None, integrator: str | None = None,
-             with_disturbance: bool = False, sink=None) -> SimResult:
+             with_disturbance: bool = False, sink=None, feedback: str | None = None) -> SimResult:
     """Run ``law`` (default: the config's) on ``case`` for ``duration`` s (default: the case's).
 
     ``sink(k, q, refs, controller, d_true, q_true)``, if given, is called every tick after
     the plant step (the logger hooks in here); ``d_true`` is this tick's true
     disturbance when ``with_disturbance`` is set, else None; ``q_true`` the plant's true
-    link position when ``q`` was measured (always recorded: ``res.q_true``).
+    link position when ``q`` was measured (always recorded: ``res.q_true``). ``feedback``
+    overrides what the simulated drives measure (``bus.cia402.feedback``; compare runs each law
+    on the feedback it declares).
     """
     case_cfg = cfg.cases[case]
     duration = case_cfg.duration if duration is None else duration
@@ -72,7 +74,7 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
     n_ticks = int(round(duration / h))
     model = RobotModel.of_robot(cfg.robot)
     ctrl = Controller.from_config(cfg, model, law=law, gains=gains)
-    plant = Plant.from_config(cfg, case, integrator=integrator, seed=seed)
+    plant = Plant.from_config(cfg, case, integrator=integrator, seed=seed, feedback=feedback)
     q0 = cfg.robot.initial_position
     plant.reset(q0)
     times = np.arange(n_ticks) * h

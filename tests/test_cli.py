@@ -28,12 +28,25 @@ def test_sim_json_shape(tmp_path):
     assert all(len(v) == 6 for k, v in m.items() if k not in ("e1_of", "encoder"))
 
 
-def test_compare_runs_every_compared_law_on_one_plant(tmp_path):
+def test_compare_runs_every_registered_law_each_on_its_feedback(tmp_path, capsys):
+    import numpy as np
+
+    from stoftsmc_daemon.config import load_config
+    from stoftsmc_daemon.simulate import simulate
+
     out = tmp_path / "c.json"
     assert main(["compare", "--config", str(UR5), "--case", "I", "--duration", "0.2", "--json", str(out)]) == 0
-    assert list(json.loads(out.read_text())["controllers"]) == [
+    assert capsys.readouterr().out.startswith("drive feedback dual; sto-ftsmc-ej-motor on motor\n")
+    laws = json.loads(out.read_text())["controllers"]
+    assert list(laws) == [
         "sto-ftsmc", "sto-lsmc", "dem-ftsmc", "sto-ftsmc-dc", "sto-lsmc-dc", "sto-ftsmc-ej", "pd-gravity",
-        "computed-torque"]
+        "computed-torque", "sto-ftsmc-ej-motor"]
+    # the motor-only law ran on motor-only drives (ur5.yaml's are dual): its figures are that run's
+    cfg = load_config(UR5)
+    on = {fb: simulate(cfg, "I", law="sto-ftsmc-ej-motor", duration=0.2, feedback=fb) for fb in ("motor", "dual")}
+    mae = {fb: np.degrees(np.abs(r.q_ref - r.q_true).mean(axis=0)) for fb, r in on.items()}
+    assert np.allclose(laws["sto-ftsmc-ej-motor"]["mae_deg"], mae["motor"], rtol=1e-12)
+    assert not np.allclose(mae["motor"], mae["dual"], rtol=1e-3)
 
 
 def test_bad_config_is_one_line_and_exit_2(tmp_path):

@@ -1,6 +1,9 @@
 """``stoftsmc compare``: the paper's three controllers, the two delay-compensated ones and the
 two conventional baselines on the identical plant, reference and seed (Table 2 and Figures
-2–4). The list is the law table's groups "paper", "compensated" and "baseline".
+2–4), then every other registered law. The list is the law table's groups "paper", "compensated"
+and "baseline", then the rest (``compared_laws(every=True)``). Each law runs with the drive
+feedback it declares (``Law.feedback``): the config's ``bus.cia402.feedback`` where the law works
+with it, else the law's first (sto-ftsmc-ej-motor on a dual-encoder config: motor only).
 
 ``--seeds N`` runs every law on seeds ``seed .. seed+N−1`` (the plant's measurement noise)
 and prints Table 2 per joint as mean ± 95 % CI with paired comparisons (:mod:`..control.seed_stats`);
@@ -17,9 +20,10 @@ from stoftsmc_base.errors import InputError, RuntimeFault
 
 from ..config import CASES
 from ..control import seed_stats as seedstats
-from ..control.laws import compared_laws
+from ..control.laws import LAWS, compared_laws
 from ..control.metrics import markdown_table, run_metrics
 from ..logged_sim import simulate_logged
+from ..plant.core import feedback_of
 from ..plots import write_figures
 from .common import add_config, add_log_option, add_sim_options, read_config, results_json, write_json
 
@@ -50,15 +54,21 @@ def gains_of(cfg, args, law) -> str | None:
     return args.gains
 
 
+def feedback_for(cfg, law: str) -> str:
+    """The drive feedback ``law`` runs with: the config's where the law works with it, else the law's first."""
+    own, needs = feedback_of(cfg), LAWS[law].feedback
+    return own if own in needs else needs[0]
+
+
 def _run(cfg, args, case, law, seed, out=None, want_plots=False):
     from ..simulate import simulate
 
-    gains = gains_of(cfg, args, law)
+    gains, feedback = gains_of(cfg, args, law), feedback_for(cfg, law)
     if out is None and (want_plots or args.seeds):
         return simulate(cfg, case, law=law, gains=gains, duration=args.duration, seed=seed,
-                        integrator=args.integrator, with_disturbance=want_plots)
+                        integrator=args.integrator, with_disturbance=want_plots, feedback=feedback)
     return simulate_logged(cfg, case, law, out, gains=gains, duration=args.duration, seed=seed,
-                           integrator=args.integrator)
+                           integrator=args.integrator, feedback=feedback)
 
 
 def _nan_metrics(n: int) -> dict:
@@ -79,13 +89,18 @@ def run(args) -> int:
     cases = list(CASES) if args.case == "all" else [args.case]
     seed0 = cfg.seed if args.seed is None else args.seed
     seeds = list(range(seed0, seed0 + (args.seeds or 1)))
+    laws = compared_laws(every=True)
     doc: dict = {"h": cfg.h, "gains": args.gains or cfg.controller.gains, "seeds": seeds, "cases": {},
-                 "gains_per_law": {law: gains_of(cfg, args, law) or cfg.controller.gains for law in compared_laws()}}
+                 "gains_per_law": {law: gains_of(cfg, args, law) or cfg.controller.gains for law in laws},
+                 "feedback_per_law": {law: feedback_for(cfg, law) for law in laws}}
+    other = {law: fb for law, fb in doc["feedback_per_law"].items() if fb != feedback_of(cfg)}
+    if other:
+        print(f"drive feedback {feedback_of(cfg)}; " + ", ".join(f"{k} on {v}" for k, v in other.items()))
     if args.per_law_gains:
         print("gain sets: " + ", ".join(f"{k} {v}" for k, v in doc["gains_per_law"].items()))
     for case in cases:
         runs, samples, failed = {}, {}, []
-        for law in compared_laws():
+        for law in laws:
             per = {k: [] for k in seedstats.METRICS}
             for j, seed in enumerate(seeds):
                 out = str(Path(args.out) / f"case{case}-{law}.mcap") if args.out else None

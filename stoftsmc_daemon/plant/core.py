@@ -142,11 +142,12 @@ class Plant:
 
     @classmethod
     def from_config(cls, cfg: Config, case: str | None = None, integrator: str | None = None,
-                    seed: int | None = None) -> Plant:
+                    seed: int | None = None, feedback: str | None = None) -> Plant:
+        """The config's plant; ``feedback`` overrides what its drives measure (default :func:`feedback_of`)."""
         model = RobotModel(cfg.robot.urdf, cfg.plant.mass_scale, cfg.plant.inertia_scale)
         case_cfg = cfg.cases[case] if case is not None else None
         return cls(model, cfg.plant, cfg.h, case_cfg, cfg.seed if seed is None else seed, integrator,
-                   feedback_of(cfg))
+                   feedback_of(cfg) if feedback is None else feedback)
 
     def reset(self, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
         """Start at ``q0`` (rad), velocity ``v0`` (rad/s, default rest), held by its gravity torque.

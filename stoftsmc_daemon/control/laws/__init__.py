@@ -61,10 +61,12 @@ def law_names(*groups: str) -> tuple[str, ...]:
     return tuple(n for n, law in LAWS.items() if not groups or law.group in groups)
 
 
-def compared_laws() -> tuple[str, ...]:
-    """What ``compare`` runs: the paper's controllers, the delay-compensated ones, then the
-    conventional baselines (table order within each group)."""
-    return law_names("paper") + law_names("compensated") + law_names("baseline")
+def compared_laws(every: bool = False) -> tuple[str, ...]:
+    """The paper's controllers, the delay-compensated ones, then the conventional baselines (table
+    order within each group): what ``tune --law all`` tunes. ``every``: then the rest of the table
+    (group "other", e.g. sto-ftsmc-ej-motor), what ``compare`` runs, each law on the feedback it declares."""
+    named = law_names("paper") + law_names("compensated") + law_names("baseline")
+    return named + tuple(n for n in law_names() if n not in named) if every else named
 
 
 def compared_pairs() -> tuple[tuple[str, str], ...]:

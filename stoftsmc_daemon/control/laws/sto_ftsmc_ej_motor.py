@@ -39,7 +39,7 @@ class _AsElastic:
 
 class StoFtsmcEjMotor(StoFtsmcEj):
     name = "sto-ftsmc-ej-motor"
-    group = "other"     # its feedback is motor only: compare's elastic plant has dual-encoder drives
+    group = "other"     # motor feedback only: not in tune --law all (it tunes on the config's drives); compare runs it
     # its own key (sto-ftsmc-ej's class attribute is inferred as that law's Gains, not Law's ClassVar)
     Gains = MotorGains  # type: ignore[assignment]
     feedback = ("motor",)
