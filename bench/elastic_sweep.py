@@ -1,10 +1,11 @@
 """The elastic-joint figures of docs/elastic-joints.md §5–6: sto-ftsmc-ej on the shipped config with the
-plant's stiffness / motor inertia at 0.5x and 2x the controller's, on rigid joints, and its ablations.
+plant's stiffness / motor inertia at 0.5x and 2x the controller's (each alone and both at once), on rigid
+joints, and its ablations.
 
     python bench/elastic_sweep.py [--jobs 2] [--duration 6] [--only robust|rigid|ablations]
 
-Prints per run: MAE per joint of the true link error (deg), chatter J1-J3 (N·m RMS of Δτ), worst
-saturated fraction. Two worker processes by default (the machine has 2 cores).
+Prints per run: MAE per joint of the true link error (deg), chatter J1-J3 and its max over all joints
+(N·m RMS of Δτ), worst saturated fraction. Two worker processes by default (the machine has 2 cores).
 """
 
 from __future__ import annotations
@@ -20,6 +21,10 @@ PLANTS = [("nominal", {}),
           ("K 2x", {"plant": {"joint_stiffness": [2.0 * k for k in K0]}}),
           ("Jm 0.5x", {"plant": {"motor_inertia": [0.5 * j for j in JM0]}}),
           ("Jm 2x", {"plant": {"motor_inertia": [2.0 * j for j in JM0]}})]
+# both off at once: the four corners
+PLANTS += [(f"K {a:g}x, Jm {b:g}x",
+            {"plant": {"joint_stiffness": [a * k for k in K0], "motor_inertia": [b * j for j in JM0]}})
+           for a in (0.5, 2.0) for b in (0.5, 2.0)]
 
 
 def _g(**kw):
@@ -49,7 +54,8 @@ def run(job):
     mae = "/".join(f"{x:.4f}" for x in m["mae_deg"])
     chat = "/".join(f"{x:.2f}" for x in m["chatter_nm"][:3])
     sat = max(m["saturated_fraction"])
-    return f"{label:28s} {case:3s} MAE {mae} (max {max(m['mae_deg']):.4f}) chatter {chat} sat {sat:.2%}"
+    return (f"{label:28s} {case:3s} MAE {mae} (max {max(m['mae_deg']):.4f}) chatter {chat} "
+            f"(max {max(m['chatter_nm']):.2f}) sat {sat:.2%}")
 
 
 def main() -> None:
