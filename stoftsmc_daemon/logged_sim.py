@@ -33,8 +33,8 @@ def simulate_logged(cfg: Config, case: str, law: str | None, out_path: str | Non
     h = cfg.h
     copiers = {}  # the controller's state goes with each record (log: replay may start at any file)
 
-    def sink(k, q, refs, ctrl, d_true, q_true=None):
-        fill_record(rec, k, h, q, refs, ctrl.out, d_true=d_true, q_true=q_true)
+    def sink(k, q, refs, ctrl, d_true, q_true=None, q_motor=None):
+        fill_record(rec, k, h, q, refs, ctrl.out, d_true=d_true, q_true=q_true, q_motor=q_motor)
         (copiers.get(id(ctrl)) or copiers.setdefault(id(ctrl), StateCopier(logger, ctrl)))()
         logger.commit()
 

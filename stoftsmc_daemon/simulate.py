@@ -61,10 +61,12 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
              with_disturbance: bool = False, sink=None, feedback: str | None = None) -> SimResult:
     """Run ``law`` (default: the config's) on ``case`` for ``duration`` s (default: the case's).
 
-    ``sink(k, q, refs, controller, d_true, q_true)``, if given, is called every tick after
-    the plant step (the logger hooks in here); ``d_true`` is this tick's true
+    ``sink(k, q, refs, controller, d_true, q_true, q_motor)``, if given, is called every tick
+    after the plant step (the logger hooks in here); ``d_true`` is this tick's true
     disturbance when ``with_disturbance`` is set, else None; ``q_true`` the plant's true
-    link position when ``q`` was measured (always recorded: ``res.q_true``). ``feedback``
+    link position when ``q`` was measured (always recorded: ``res.q_true``); ``q_motor`` the
+    motor encoder's angle a dual-encoder drive reports beside ``q`` (0x60E4), None with a
+    single-encoder drive. ``feedback``
     overrides what the simulated drives measure (``bus.cia402.feedback``; compare runs each law
     on the feedback it declares).
     """
@@ -93,6 +95,7 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
         q_true, v_true = np.zeros(n), np.zeros(n)
     ctrl.reset(q0)
     out = ctrl.out
+    q_motor = plant.motor_measured if plant.feedback == "dual" else None   # measure() fills it in place
     for k in range(n_ticks):
         qm, vm = plant.measure()
         res.q_true[k] = plant.q
@@ -117,5 +120,5 @@ def simulate(cfg: Config, case: str, law: str | None = None, gains: str | None =
             res.tau_d_hat[k] = m @ out.z3
         if sink is not None:
             sink(k, qm, (q_ref[k], v_ref[k], a_ref[k]), ctrl, res.d_true[k] if with_disturbance else None,
-                 res.q_true[k])
+                 res.q_true[k], q_motor)
     return res

@@ -161,7 +161,7 @@ class ControlTick:
         t_out = clock()
         fill_record(rec, k, self.h, ctrl.q_law if stepped else q, self.refs, ctrl.out, current=current,
                     flags_extra=((FLAG_STALE_FEEDBACK | stale << FLAG_STALE_JOINT_SHIFT) if stale else 0)
-                    | (FLAG_OVERRUN if timing.last_overrun else 0))
+                    | (FLAG_OVERRUN if timing.last_overrun else 0), q_motor=fb.q_motor)
         if overridden:
             rec["tau"] = tau            # ramped or zeroed: log what was applied
             if st != State.FAULT:

@@ -6,6 +6,7 @@ import pytest
 from stoftsmc_daemon.config import load_config, load_config_data, merge, parse_config
 from stoftsmc_daemon.control.metrics import run_metrics
 from stoftsmc_daemon.log import block, codec, schema
+from tests.helpers.old_logs import old_block, old_rows
 
 
 def test_run_metrics_measure_the_link_and_report_the_encoder_beside():
@@ -22,41 +23,28 @@ def test_run_metrics_measure_the_link_and_report_the_encoder_beside():
     assert m["e1_of"] == "q" and m["mae_deg"] == pytest.approx([0.1] * 6) and "encoder" not in m
 
 
-def _v1_rows(n):
-    rows = np.zeros(n, schema.record_dtype(1))
-    rng = np.random.default_rng(3)
-    for name in rows.dtype.names:
-        rows[name] = rng.integers(-10**6, 10**6, size=rows[name].shape)
-    rows["tick"] = np.arange(n)
-    return rows
-
-
 def test_a_version_1_full_record_decodes_with_q_true_nan_and_the_rest_bit_for_bit():
-    v1 = _v1_rows(20)
-    assert "q_true" not in v1.dtype.names and schema.record_dtype(1).itemsize == schema.RECORD_DTYPE.itemsize - 48
+    v1 = old_rows(1, 20, seed=3)
+    # version 1 lacks q_true and q_motor (version 3): two joint fields, 96 bytes
+    assert "q_true" not in v1.dtype.names and schema.record_dtype(1).itemsize == schema.RECORD_DTYPE.itemsize - 96
     payloads = [schema.CDR_HEADER + r.tobytes() for r in v1]
     got = codec.decode_cycles(payloads, version=1)
     assert got.dtype == schema.RECORD_DTYPE and np.isnan(got["q_true"]).all()
     for name in v1.dtype.names:
         assert got[name].tobytes() == v1[name].tobytes(), name
-    with pytest.raises(ValueError, match="expected 724"):   # a v2 payload is 48 bytes longer than a v1 one
+    with pytest.raises(ValueError, match="expected 724"):   # a v3 payload is 96 bytes longer than a v1 one
         codec.decode_cycles([schema.CDR_HEADER + bytes(schema.RECORD_DTYPE.itemsize)], version=1)
 
 
 def test_a_version_1_compact_block_decodes_with_q_true_nan(monkeypatch):
-    v1 = _v1_rows(30)
-    rows = codec.upgrade(v1)
-    cols = [(c, w) for c, w in block._COLS if c != "q_true"]        # the encoder as version 1 wrote blocks
-    monkeypatch.setattr(block, "_COLS", cols)
-    monkeypatch.setattr(block, "N_COLS", sum(w for _, w in cols))
-    payload = block.encode_block(rows)
-    monkeypatch.undo()
+    v1 = old_rows(1, 30, seed=3)
+    payload = old_block(v1, 1, monkeypatch)
     got = block.decode_block(payload, version=1)
     assert np.isnan(got["q_true"]).all()
     for name in schema.compact_fields(1):
-        assert got[name].tobytes() == rows[name].tobytes(), name
+        assert got[name].tobytes() == v1[name].tobytes(), name
     with pytest.raises(ValueError, match="does not hold"):
-        block.decode_block(payload)                                  # read as version 2 it does not fit
+        block.decode_block(payload)                                  # read as version 3 it does not fit
 
 
 def test_a_simulated_log_carries_the_plants_true_link_position(tmp_path):

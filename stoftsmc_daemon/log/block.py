@@ -70,8 +70,8 @@ def encode_block(rows: np.ndarray) -> bytes:
 
 
 def decode_block(payload: bytes, version: int = SCHEMA_VERSION) -> np.ndarray:
-    """Inverse of :func:`encode_block`: shape (count,) RECORD_DTYPE, derived fields NaN (and the fields a
-    ``version`` 1 block lacks, q_true). ValueError if foreign."""
+    """Inverse of :func:`encode_block`: shape (count,) RECORD_DTYPE, derived fields NaN (and the fields an
+    older ``version``'s block lacks, :data:`.schema.ADDED_SINCE`). ValueError if foreign."""
     cols = _COLS if version == SCHEMA_VERSION else _cols(compact_fields(version))
     n_cols = sum(w for _, w in cols)
     if payload[:4] != CDR_HEADER or len(payload) < 4 + _HEAD.size:

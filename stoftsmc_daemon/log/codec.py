@@ -1,7 +1,7 @@
 """Message payloads: cycle records <-> CDR bytes, config/events <-> JSON bytes.
 
 Cycle (``cdr``): 4-byte encapsulation header then the packed :data:`~.schema.RECORD_DTYPE`
-row (768 bytes); all fields are 8 bytes wide, so no CDR padding exists and float64
+row (816 bytes); all fields are 8 bytes wide, so no CDR padding exists and float64
 values round-trip bitwise (NaN payloads too).
 
 JSON (``json``): standard JSON, so non-finite floats are written as the strings
@@ -57,8 +57,8 @@ def upgrade(rows: np.ndarray) -> np.ndarray:
 
 
 def decode_cycles(payloads: list[bytes], version: int = SCHEMA_VERSION) -> np.ndarray:
-    """Inverse of :func:`encode_cycles`: shape (n,) RECORD_DTYPE (a ``version`` 1 log's rows with
-    q_true NaN). Raises ValueError on a foreign payload."""
+    """Inverse of :func:`encode_cycles`: shape (n,) RECORD_DTYPE (an older ``version``'s rows with the
+    fields it lacks NaN, :data:`.schema.ADDED_SINCE`). Raises ValueError on a foreign payload."""
     if not payloads:
         return np.zeros(0, RECORD_DTYPE)
     rec = record_dtype(version)

@@ -1,6 +1,6 @@
 """CycleLogger: the tick's side of logging. The 1 kHz loop fills ``record`` and calls ``commit()``.
 
-``commit()`` copies the ring row (the 768-byte record and the caller's state block) into a
+``commit()`` copies the ring row (the 816-byte record and the caller's state block) into a
 shared-memory ring and returns;
 a separate writer process (:mod:`.writer_proc`) encodes, compresses and writes.
 A process rather than a thread because a busy writer thread would hold the GIL
@@ -103,6 +103,7 @@ class CycleLogger:
         self.record = self._row.view(record_view_dtype(ring_row))
         self.record["d_true"] = np.nan  # absent unless a simulator fills it
         self.record["q_true"] = np.nan
+        self.record["q_motor"] = np.nan
         #: (len(state_rows), 6): the caller's state block after the tick; lets replay start at any file
         self.ctrl_state = self._row["ctrl_state"][0]
         self.ctrl_steps = self._row["ctrl_steps"]  # (1,) int64: the controller's step count after the tick

@@ -11,7 +11,7 @@ from .schema import FLAG_RATE_LIMITED_SHIFT
 
 
 def fill_record(rec, k: int, h: float, q, refs, out, current=None, d_true=None, flags_extra: int = 0,
-                q_true=None) -> None:
+                q_true=None, q_motor=None) -> None:
     """Copy one tick into the logger's preallocated record (fields per stoftsmc_daemon.log.schema)."""
     rec["tick"] = k
     rec["t"] = k * h
@@ -29,3 +29,4 @@ def fill_record(rec, k: int, h: float, q, refs, out, current=None, d_true=None, 
     rec["flags"] = out.saturated | (out.rate_limited << FLAG_RATE_LIMITED_SHIFT) | flags_extra
     rec["d_true"] = np.nan if d_true is None else d_true
     rec["q_true"] = np.nan if q_true is None else q_true
+    rec["q_motor"] = np.nan if q_motor is None else q_motor

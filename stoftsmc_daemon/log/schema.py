@@ -6,7 +6,7 @@ every file (:func:`ros2msg_definition`), the JSON schema describing a decoded
 cycle (:func:`cycle_json_schema`) and the docs field table (:func:`markdown_table`, written by :mod:`.schema_files`).
 
 Encoding (measured with ``bench/log_bench.py``, 2-core shared machine, medians):
-CDR 724 B/tick raw, ~667 B/tick after zstd, encode ~1-2 us/tick, decode ~1-3 us/tick;
+CDR 724 B/tick raw (schema 1; 816 B since q_true and q_motor), ~667 B/tick after zstd, encode ~1-2 us/tick, decode ~1-3 us/tick;
 the JSON alternative 1805 B/tick raw, ~802 B/tick zstd, encode ~80 us/tick, decode ~45 us/tick
 (a 60 s log would take ~2.7 s to read, against a target well under 1 s), and it needs a
 NaN convention. So ``/stoftsmc/cycle`` is ROS 2 CDR (little endian) with a ``ros2msg`` schema, so
@@ -28,7 +28,7 @@ import numpy as np
 
 #: Bump when a field is added, removed, renamed or changes meaning; the reader refuses versions it
 #: does not know (:data:`READABLE_VERSIONS`).
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 N_JOINTS = 6
 
 TOPIC_CYCLE = "/stoftsmc/cycle"
@@ -88,15 +88,17 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("flags", "int", "bits", "bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10, FLAG_STOP_RAMP=1<<11; bit 16+i: joint i stale; bit 24+i: joint i rate limited"),
     Field("d_true", "joint", "rad/s^2", "simulator's true lumped disturbance; NaN on a real arm"),
     Field("q_true", "joint", "rad", "simulator's true link position (what e1 metrics measure); NaN on a real arm"),
+    Field("q_motor", "joint", "rad", "motor-side encoder position, joint side (a dual-encoder drive's 0x60E4:01); NaN where the drive reports none"),
     Field("wake_late_ns", "int", "ns", "how late the loop woke after its absolute deadline"),
     Field("compute_ns", "int", "ns", "time from wake to command sent"),
     Field("latency_ns", "int", "ns", "feedback age at use (0 in simulation)"),
 )
 
 FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in CYCLE_FIELDS)
-#: Fields each older schema version lacks (the reader fills them with NaN): version 1 had no q_true.
-ADDED_SINCE: dict[int, tuple[str, ...]] = {1: ("q_true",)}
-READABLE_VERSIONS = (1, SCHEMA_VERSION)
+#: Fields each older schema version lacks (the reader fills them with NaN): version 1 had no q_true,
+#: versions 1 and 2 no q_motor.
+ADDED_SINCE: dict[int, tuple[str, ...]] = {1: ("q_true", "q_motor"), 2: ("q_motor",)}
+READABLE_VERSIONS = (1, 2, SCHEMA_VERSION)
 _NUMPY = {"int": ("<i8", ()), "float": ("<f8", ()), "joint": ("<f8", (N_JOINTS,))}
 _ROS = {"int": "int64", "float": "float64", "joint": f"float64[{N_JOINTS}]"}
 _JSON = {"int": {"type": "integer"}, "float": {"type": "number"},

@@ -1,4 +1,4 @@
-# stoftsmc cycle record, schema_version 2; SI units
+# stoftsmc cycle record, schema_version 3; SI units
 int64 tick  # [1] tick index k since start (t = k*h); may jump when the loop skips overrun ticks
 float64 t  # [s] controller time k*h
 float64[6] q  # [rad] measured joint position (stale joint: what the law ran on, dead-reckoned or the STO's prediction)
@@ -17,6 +17,7 @@ float64[6] current  # [A] motor current command or measurement
 int64 flags  # [bits] bit i<6: joint i saturated; FLAG_FAULT=1<<8, FLAG_STALE_FEEDBACK=1<<9, FLAG_OVERRUN=1<<10, FLAG_STOP_RAMP=1<<11; bit 16+i: joint i stale; bit 24+i: joint i rate limited
 float64[6] d_true  # [rad/s^2] simulator's true lumped disturbance; NaN on a real arm
 float64[6] q_true  # [rad] simulator's true link position (what e1 metrics measure); NaN on a real arm
+float64[6] q_motor  # [rad] motor-side encoder position, joint side (a dual-encoder drive's 0x60E4:01); NaN where the drive reports none
 int64 wake_late_ns  # [ns] how late the loop woke after its absolute deadline
 int64 compute_ns  # [ns] time from wake to command sent
 int64 latency_ns  # [ns] feedback age at use (0 in simulation)
