@@ -24,7 +24,7 @@ def simulate_logged(cfg: Config, case: str, law: str | None, out_path: str | Non
         return simulate(cfg, case, **kwargs)
     law_name = law or cfg.controller.law
     meta = run_config_message(cfg, law_name, gains or cfg.controller.gains, case,
-                              cfg.seed if seed is None else seed, integrator, "sim")
+                              cfg.seed if seed is None else seed, integrator, "sim", feedback)
     # Offline nothing is real-time: wait for the writer rather than drop ticks.
     logger = CycleLogger(out_path, meta, drop_when_full=False, state_rows=row_names(meta["state_block"]),
                          **cfg.log.logger_options())

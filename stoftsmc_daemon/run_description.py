@@ -14,6 +14,7 @@ from functools import lru_cache
 from . import __version__
 from .config import Config
 from .control.laws import law_class
+from .control.laws.gains import declared_feedback
 from .controller_state import block_spec
 from .model import file_sha256, resolve_urdf
 
@@ -44,8 +45,9 @@ def version_differences(logged: dict | None) -> list[str]:
 
 
 def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed: int,
-                       integrator: str | None, source: str) -> dict:
-    """The fully resolved run description stored once per log (and per rotated file)."""
+                       integrator: str | None, source: str, feedback: str | None = None) -> dict:
+    """The fully resolved run description stored once per log (and per rotated file). ``feedback``:
+    what the drives measured where the run overrode the config's ``bus.cia402.feedback`` (compare)."""
     law_class(law)  # a law outside the table cannot be replayed: refuse to log it
     urdf = resolve_urdf(cfg.robot.urdf)
     g = cfg.gains(gains)
@@ -62,6 +64,7 @@ def run_config_message(cfg: Config, law: str, gains: str, case: str | None, seed
         "case": case,
         "seed": seed,
         "integrator": integrator or cfg.plant.integrator,
+        "feedback": feedback or declared_feedback(cfg.raw),     # the drives' bus.cia402.feedback
         "velocity_source": cfg.controller.velocity_source,
         "relaxation": cfg.controller.relaxation,
         "actuation_delay_ticks": int(cfg.controller.actuation_delay_ticks),

@@ -47,12 +47,15 @@ def test_a_simulated_dual_encoder_log_carries_the_motor_encoder(tmp_path, level)
     # measured: θm − q = -0.0865 deg); the first tick is the plant's static equilibrium
     assert np.degrees(qm[0, 1] - res.q_true[0, 1]) == pytest.approx(-0.086, abs=0.01)
     assert not np.array_equal(qm, c["q"])
+    assert read_log(path).config["feedback"] == "dual"
 
 
 def test_a_single_encoder_drive_logs_no_motor_encoder(tmp_path):
     path = str(tmp_path / "m.mcap")
     simulate_logged(load_config("ur5"), "I", "sto-ftsmc-ej-motor", path, duration=0.02, feedback="motor")
-    assert np.isnan(read_log(path).cycles["q_motor"]).all()
+    run = read_log(path)
+    assert np.isnan(run.cycles["q_motor"]).all()
+    assert run.config["feedback"] == "motor"        # what the drives measured, though ur5.yaml's are dual
 
 
 def test_the_tick_logs_the_masters_q_motor():
