@@ -24,7 +24,7 @@ from .. import __version__
 # so `stoftsmc --help` stays fast and a missing optional piece breaks one verb only.
 VERBS: dict[str, tuple[str, str]] = {
     "sim": ("stoftsmc_daemon.cli.sim", "simulate one controller on the offline plant"),
-    "compare": ("stoftsmc_daemon.cli.compare", "run the paper's controllers and baselines on one case"),
+    "compare": ("stoftsmc_daemon.cli.compare", "run every registered law (the paper's, baselines, ...) on one case"),
     "tune": ("stoftsmc_daemon.cli.tune", "tune one law's gains on Optuna (tracking error vs chatter)"),
     "order": ("stoftsmc_daemon.cli.order", "order-of-accuracy sweep of the ultimate error bound over h"),
     "check-config": ("stoftsmc_daemon.cli.check_config", "validate a config; print gain theory and bus budget"),
