@@ -16,14 +16,15 @@ from .simulate import simulate
 
 
 def simulate_logged(cfg: Config, case: str, law: str | None, out_path: str | None, *, gains: str | None = None,
-                    duration: float | None = None, seed: int | None = None, integrator: str | None = None):
+                    duration: float | None = None, seed: int | None = None, integrator: str | None = None,
+                    feedback: str | None = None):
     """``simulate`` of ``case``; every tick's record and the controller state into ``out_path`` when set."""
-    kwargs = dict(law=law, gains=gains, duration=duration, seed=seed, integrator=integrator)
+    kwargs = dict(law=law, gains=gains, duration=duration, seed=seed, integrator=integrator, feedback=feedback)
     if not out_path:
         return simulate(cfg, case, **kwargs)
     law_name = law or cfg.controller.law
     meta = run_config_message(cfg, law_name, gains or cfg.controller.gains, case,
-                              cfg.seed if seed is None else seed, integrator, "sim")
+                              cfg.seed if seed is None else seed, integrator, "sim", feedback)
     # Offline nothing is real-time: wait for the writer rather than drop ticks.
     logger = CycleLogger(out_path, meta, drop_when_full=False, state_rows=row_names(meta["state_block"]),
                          **cfg.log.logger_options())
@@ -32,8 +33,8 @@ def simulate_logged(cfg: Config, case: str, law: str | None, out_path: str | Non
     h = cfg.h
     copiers = {}  # the controller's state goes with each record (log: replay may start at any file)
 
-    def sink(k, q, refs, ctrl, d_true, q_true=None):
-        fill_record(rec, k, h, q, refs, ctrl.out, d_true=d_true, q_true=q_true)
+    def sink(k, q, refs, ctrl, d_true, q_true=None, q_motor=None):
+        fill_record(rec, k, h, q, refs, ctrl.out, d_true=d_true, q_true=q_true, q_motor=q_motor)
         (copiers.get(id(ctrl)) or copiers.setdefault(id(ctrl), StateCopier(logger, ctrl)))()
         logger.commit()
 
