@@ -21,6 +21,19 @@ robot:
 # exchange with the simulated drive takes ~0.35 ms median (bench/loop_bench.py).
 h: 0.001          # s, control period
 
+# A law's own set beside ur5.yaml's (`tuned` itself is unchanged, so every other law is too): law L
+# runs `tuned-L` with `--gains tuned-L` (compare: `--per-law-gains tuned-`); tests/helpers/bursts.py
+# and `check-config` [6] take it for L.
+gains:
+  tuned-sto-lsmc:
+    # `tuned` with LSMC's C1 300 -> 100, for the drives' 1-tick actuation delay: the linear loop's
+    # lightly damped pole pair (85 Hz) goes from spectral radius 0.9530 to 0.9126 (check-config [6],
+    # lambda 0.9; d = 2: 1.0948 -> 1.0260). At 0.953 joint 6 rang at 2.1-2.4x its nominal torque-change
+    # spectrum after 8-tick bursts; at 100 the worst is 1.8x (bench/burst_table.py). C1 150 (0.9253)
+    # reached 1.9x, 200 (0.9361) 2.7x on joint 1 after 15 stale ticks.
+    sto: {L1: 30.0, L2: 440.0, L3: 0.7, L4: 200.0}
+    lsmc: {C1: 100.0}
+
 bus:
   # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus
   # (at 1 kHz each drive's frames take ~21 % of the bus). With the drive layer's 7-frame layout (SYNC + per drive RPDO1 and TPDO1,

@@ -101,6 +101,12 @@ class Config:
             raise ConfigError(f"gains: no gain set named {name!r} (have {', '.join(self.gain_sets)})")
         return self.gain_sets[name]
 
+    def own_gain_set(self, law: str) -> str | None:
+        """``<controller.gains>-<law>``, a law's own set beside the controller's (demo.yaml's
+        ``tuned-sto-lsmc``), if the config has one; run with ``--gains`` (compare: ``--per-law-gains``)."""
+        name = f"{self.controller.gains}-{law}"
+        return name if name in self.gain_sets else None
+
     def with_controller(self, **changes: Any) -> Config:
         return dataclasses.replace(self, controller=self.controller.model_copy(update=changes))
 

@@ -51,13 +51,6 @@ def _unstable_at_the_plants_delay(law: str) -> str | None:
             f"{rep['max']:.3f}, check-config [6]): its nominal run is already a limit cycle")
 
 
-# Measured, not fixed here: sto-lsmc's wrist has a lightly damped 80 Hz mode (its nominal run rings
-# at ±1 N·m there; linear radius 0.953 at the 1-tick delay, check-config [6]); an 8-tick burst
-# leaves it 2.1-2.4x the nominal amplitude 50-560 ticks after the burst. Every other criterion holds,
-# and is asserted: only joint 6's spectrum after the 8-tick bursts may exceed, and it must.
-RINGS = {"sto-lsmc": (5, ("stale 8", "skip 8"),
-                      "sto-lsmc's J6 80 Hz mode decays slower than the comparison window after 8-tick bursts")}
-
 UNSTABLE = {law: why for law in LAWS if (why := _unstable_at_the_plants_delay(law))}
 RIDING = [law for law in LAWS if law not in UNSTABLE]
 
@@ -91,17 +84,18 @@ def test_every_law_rides_out_stale_and_skipped_bursts_without_saturation_and_bac
 
 @pytest.mark.parametrize("law", RIDING)
 def test_every_law_rides_out_stale_and_skipped_bursts_without_oscillation(model, law):
-    joint, scenarios, why = RINGS.get(law, (None, (), ""))
-    bad, known = [], []
+    bad = []
     for sc, f in _burst_figures(model, law).items():
         assert f["state"] == "RUN", f"{law}, {sc}: ended {f['state']}"
         for j in np.flatnonzero(f["spectrum"] > 2.0):
-            (known if (j == joint and sc in scenarios) else bad).append(
-                f"{sc}: J{j + 1} torque-change spectrum above {B.F_MIN:g} Hz {f['spectrum'][j]:.2f}x nominal")
+            bad.append(f"{sc}: J{j + 1} torque-change spectrum above {B.F_MIN:g} Hz {f['spectrum'][j]:.2f}x nominal")
     assert not bad, f"{law}:\n" + "\n".join(bad)
-    if joint is not None:
-        assert known, f"{law}: the known ring ({why}) no longer shows: take it out of RINGS"
-        pytest.xfail(f"{why}: " + "; ".join(known))
+
+
+def test_only_dem_ftsmc_is_left_out_of_the_burst_tests():
+    """The one law check-config finds unstable at the plant's delay on its burst gain set; a law that
+    joins it (or sto-lsmc, whose own set demo.yaml's tuned-sto-lsmc is stable) fails here."""
+    assert sorted(UNSTABLE) == ["dem-ftsmc"]
 
 
 @pytest.mark.parametrize("law", sorted(UNSTABLE))

@@ -256,6 +256,13 @@ def _delay_section(cfg: Config, out) -> dict:
             p(f"    {name:<18}  not analysed (no linear model, or the gain set lacks its keys)")
             continue
         p(f"    {name:<18}" + "".join(f"{row[d]['max']:>7.4f} {_FLAG[row[d]['verdict']]:<4}" for d in delay.DELAYS))
+    loops = linear_loops()
+    for name in loops:   # a law's own set beside the controller's (Config.own_gain_set)
+        own = cfg.own_gain_set(name)
+        row = delay.delay_report(cfg.gains(own), cfg.h, lam, inertia, {name: loops[name]})[name] if own else None
+        if row is not None:
+            p(f"    {name:<18}" + "".join(f"{row[d]['max']:>7.4f} {_FLAG[row[d]['verdict']]:<4}" for d in delay.DELAYS)
+              + f"  on its own set '{own}'")
     at = (rep.get(law) or {}).get(d_ctl)
     if rep.get(law) is None:
         p(f"    configured law {law}: not analysed")

@@ -76,12 +76,14 @@ SCENARIOS = ("stale 1", "stale 3", "stale 8", "stale 15", "skip 1", "skip 3", "s
 
 
 def gain_set_for(law: str) -> str:
-    """The config's gain set: the controller's if it has every key the law reads, else the first that has."""
+    """The config's gain set: the law's own (``Config.own_gain_set``: demo.yaml's ``tuned-sto-lsmc``), else
+    the controller's if it has every key the law reads, else the first that has."""
     from stoftsmc_daemon.control.laws import law_class
 
     cls = law_class(law)
     cfg = config_for(law)
-    names = [cfg.controller.gains, *cfg.gain_sets]
+    own = cfg.own_gain_set(law)
+    names = [*([own] if own else []), cfg.controller.gains, *cfg.gain_sets]
     for name in names:
         if not cfg.gain_sets[name].missing_for(cls):
             return name
