@@ -33,6 +33,16 @@ gains:
     # reached 1.9x, 200 (0.9361) 2.7x on joint 1 after 15 stale ticks.
     sto: {L1: 30.0, L2: 440.0, L3: 0.7, L4: 200.0}
     lsmc: {C1: 100.0}
+  tuned-dem-ftsmc:
+    # DEM-FTSMC with eq. 32 on the torque that acted (dem.torque: acting, dem_ftsmc.py): on the commanded
+    # one no C1 or lambda is stable at the 1-tick delay (radius 1.1672 on `tuned`, the paper's eq. 32 on
+    # this drive); on the acting one, with `tuned`'s C2 and alpha and C1 200 -> 150, 0.9114 (d = 0: 0.9,
+    # d = 2: not supported). C1 150, not 200, from the bursts (bench/burst_table.py): at 200 a 15-tick
+    # stale burst saturated the shoulder 4 ticks more than the nominal run; at 150 none, worst |e1| 50
+    # ticks after a burst 1.79x the nominal band (100: 2.2x). The DEM still differences the drive's
+    # velocity: its nominal torque changes 33 N·m RMS per tick on joint 1 and meets the rate limit.
+    ftsmc: {C1: 150.0, C2: 2.0, alpha: 0.6666666666666666}
+    dem: {torque: acting}
 
 bus:
   # Two channels of three drives: six axes at 1 kHz do not fit one classic 1 Mbit/s bus

@@ -58,6 +58,7 @@ from .control.laws.gains import (  # noqa: F401
     declared_feedback,
     declares_elastic,
     gain_set_model,
+    required_keys,
 )
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .log.log_config import LogSection
@@ -124,7 +125,7 @@ class _TopBase(Section):
         if ctl.gains not in sets:
             raise fail(f"no gain set named {ctl.gains!r} (have {', '.join(sets) or 'none'})", key="controller.gains")
         gs = sets[ctl.gains]
-        for key in LAWS[ctl.law].Gains.model_fields:
+        for key in required_keys(LAWS[ctl.law]):
             if getattr(gs, key) is None:
                 raise fail(f"required key is missing (controller.law {ctl.law} reads it)",
                            key=f"gains.{ctl.gains}.{key}")

@@ -34,13 +34,13 @@ def trial_gain_set(trial, law, base):
     """A gain set for ``trial``: each of the law's gains searched as its gain section declares
     (:mod:`stoftsmc_daemon.control.laws.search`)."""
     from .control.laws import law_class
-    from .control.laws.gains import gain_keys
+    from .control.laws.gains import gain_keys, required_keys
     from .control.laws.search import rule
 
     keys = gain_keys()
     h = trial.user_attrs_h
     sections = {}
-    for key in law_class(law).Gains.model_fields:
+    for key in required_keys(law_class(law)):   # an optional key (DEM's dem) is kept as it is
         cur = getattr(base, key)
         vals = {}
         for name, v in cur.model_dump().items():
@@ -117,12 +117,12 @@ def base_params(law, base, h: float) -> dict:
     """The starting set as trial parameters (the names of :func:`trial_gain_set`; a scale 1, a value at the
     set's largest, kept inside its search's bounds)."""
     from .control.laws import law_class
-    from .control.laws.gains import gain_keys
+    from .control.laws.gains import gain_keys, required_keys
     from .control.laws.search import rule
 
     keys = gain_keys()
     out = {}
-    for key in law_class(law).Gains.model_fields:
+    for key in required_keys(law_class(law)):   # an optional key (DEM's dem) is kept as it is
         for name, v in getattr(base, key).model_dump().items():
             r = rule(keys[key], name)
             lo, hi = r.bounds(v, h)

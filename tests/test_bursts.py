@@ -8,9 +8,9 @@ collected, so a law added to it later is covered without a line here.
 
 The hand-derived unit tests below pin the arithmetic: the STO over skipped periods (eq. 12 with
 no correction, m sub-steps = the closed form), no correction on a stale joint, the DEM's
-difference over the elapsed time, and the output stage's rate limit. A law whose linear loop
-check-config already finds unstable at the plant's actuation delay (dem-ftsmc on demo.yaml) is left
-out of the burst tests, and a test checks that its nominal run is the limit cycle the analysis predicts.
+difference over the elapsed time and the blind time, and the output stage's rate limit. Each law
+runs its burst gain set (``bursts.gain_set_for``: its own ``tuned-<law>`` where demo.yaml has one);
+a test asserts check-config's delay analysis finds none of them unstable at the plant's delay.
 """
 
 from __future__ import annotations
@@ -52,7 +52,6 @@ def _unstable_at_the_plants_delay(law: str) -> str | None:
 
 
 UNSTABLE = {law: why for law in LAWS if (why := _unstable_at_the_plants_delay(law))}
-RIDING = [law for law in LAWS if law not in UNSTABLE]
 
 
 _figures: dict[str, dict[str, dict]] = {}
@@ -67,7 +66,7 @@ def _burst_figures(model, law: str) -> dict[str, dict]:
     return _figures[law]
 
 
-@pytest.mark.parametrize("law", RIDING)
+@pytest.mark.parametrize("law", list(LAWS))
 def test_every_law_rides_out_stale_and_skipped_bursts_without_saturation_and_back_in_band(model, law):
     bad = []
     for sc, f in _burst_figures(model, law).items():
@@ -82,7 +81,7 @@ def test_every_law_rides_out_stale_and_skipped_bursts_without_saturation_and_bac
     assert not bad, f"{law}:\n" + "\n".join(bad)
 
 
-@pytest.mark.parametrize("law", RIDING)
+@pytest.mark.parametrize("law", list(LAWS))
 def test_every_law_rides_out_stale_and_skipped_bursts_without_oscillation(model, law):
     bad = []
     for sc, f in _burst_figures(model, law).items():
@@ -92,19 +91,10 @@ def test_every_law_rides_out_stale_and_skipped_bursts_without_oscillation(model,
     assert not bad, f"{law}:\n" + "\n".join(bad)
 
 
-def test_only_dem_ftsmc_is_left_out_of_the_burst_tests():
-    """The one law check-config finds unstable at the plant's delay on its burst gain set; a law that
-    joins it (or sto-lsmc, whose own set demo.yaml's tuned-sto-lsmc is stable) fails here."""
-    assert sorted(UNSTABLE) == ["dem-ftsmc"]
-
-
-@pytest.mark.parametrize("law", sorted(UNSTABLE))
-def test_a_law_unstable_at_the_plants_delay_is_a_limit_cycle_in_its_nominal_run(model, law):
-    """The laws the burst tests leave out (check-config's delay analysis finds them unstable): their
-    nominal run shows it, the torque meeting the rate limit on most ticks, so there is no band to return to."""
-    nominal = B.run(model, law)
-    share = nominal.rate.any(axis=1).mean()
-    assert share > 0.5, f"{UNSTABLE[law]}; yet its nominal run is rate-limited on only {share:.0%} of ticks"
+def test_no_registered_law_is_unstable_at_the_plants_delay_on_its_burst_gain_set():
+    """Every law is in the burst tests above; one whose linear loop check-config finds unstable at the
+    plant's delay (dem-ftsmc on `tuned`, sto-lsmc's joint 6 ringing at 0.953) fails here first."""
+    assert UNSTABLE == {}
 
 
 def test_the_default_rate_limit_does_not_bind_on_the_shipped_laws_nominal_run(model):
@@ -121,7 +111,7 @@ def test_replay_reruns_a_burst_bit_for_bit_with_its_periods_stale_joints_and_rat
     r = B.run(model, law, "mixed", keep=True)
     c = {name: r.records[name] for name in r.records.dtype.names}
     assert (np.diff(c["tick"]) > 1).any() and (c["flags"] & STALE_JOINT_MASK).any()
-    if law == "dem-ftsmc":       # its chattering torque meets the rate limit: the replay must apply it too
+    if law == "dem-ftsmc":       # its difference quotient's torque meets the rate limit: the replay applies it too
         assert (c["flags"] & RATE_LIMITED_MASK).any()
     logged = SimpleNamespace(cycles=c, meta={}, config={}, resumes=[], events=[])
     got = rerun(logged, Controller.from_config(B.config_for(law), model, law=law, gains=B.gain_set_for(law))).out
@@ -247,3 +237,39 @@ def test_dem_differences_over_the_elapsed_time_and_drops_its_estimate_on_a_stale
     assert ctrl.out.z3[5] == 0.0
     # and keeps the e2 eq. 7 predicts for the stale joint: e2 + 3h (ẍr − drift − 0)
     assert own[DK.E2PREV, 5] == pytest.approx(e2prev[5] + 3 * H * (arprev[5] - driftprev[5]), rel=1e-12)
+
+
+def test_dem_after_stale_ticks_takes_eq32_over_the_whole_blind_time(model):
+    ctrl = Controller.from_config(B.CFG, model, law="dem-ftsmc")
+    q = np.array(B.CFG.robot.initial_position, dtype=float)
+    z = np.zeros(6)
+    ctrl.reset(q)
+    ctrl.step(q, z, q, z, z)
+    own, stale = ctrl.own, np.array([False] * 5 + [True])
+    ctrl.step(q, z, q, z, z, stale=stale)
+    ctrl.step(q, z, q, z, z, stale=stale)
+    assert own[DK.BLINDT, 5] == pytest.approx(2 * H, rel=1e-12)
+    e2pred, arprev, driftprev = (own[r, 5].copy() for r in (DK.E2PREV, DK.ARPREV, DK.DRIFTPREV))
+    v = np.full(6, 0.02)
+    ctrl.step(q, v, q, z, z)
+    # 3 h blind: (e2 predicted − e2)/3h + (h/3h)(ẍr − drift)(k−1), e2 = −v; divided by h it was 3x
+    assert ctrl.out.z3[5] == pytest.approx((e2pred - (-v[5])) / (3 * H) + (arprev - driftprev) / 3, rel=1e-12)
+    assert own[DK.BLINDT, 5] == 0.0
+
+
+def test_dem_with_the_acting_torque_keeps_the_drift_of_the_torque_the_drive_applies(model):
+    """dem.torque acting with the 1-tick delay: eq. 32's f + M⁻¹τ is of the previous tick's output."""
+    ctrl = Controller.from_config(B.CFG, model, law="dem-ftsmc", gains="tuned-dem-ftsmc")
+    paper = Controller.from_config(B.CFG, model, law="dem-ftsmc")
+    q = np.array(B.CFG.robot.initial_position, dtype=float)
+    v, z = np.full(6, 0.01), np.zeros(6)
+    for c in (ctrl, paper):
+        c.reset(q)
+        c.step(q, v, q, z, z)
+    # tick 0: the torque acting over [0, 1] is the gravity hold the drives start with
+    np.testing.assert_allclose(ctrl.own[DK.DRIFTPREV], model.aba(q, v, model.gravity(q)), rtol=1e-12, atol=1e-12)
+    tau0 = ctrl.out.tau.copy()
+    ctrl.step(q, v, q + 1e-3, z, z)
+    np.testing.assert_allclose(ctrl.own[DK.DRIFTPREV], model.aba(q, v, tau0), rtol=1e-12, atol=1e-12)
+    # the paper's eq. 32 (no dem key) keeps its own tick's torque
+    np.testing.assert_allclose(paper.own[DK.DRIFTPREV], model.aba(q, v, paper.out.tau), rtol=1e-12, atol=1e-12)

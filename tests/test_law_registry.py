@@ -169,7 +169,7 @@ def test_without_the_registration_the_law_and_its_key_are_unknown():
 
     assert "toy-p" not in LAWS
     data = {**BASE, "gains": {"tuned": {**BASE["gains"]["tuned"], "toy": {"Kp": 1.0}}}}
-    with pytest.raises(ConfigError, match=r"gains\.tuned\.toy: unknown key \(allowed here: ctc, elastic, elastic_motor, ftsmc, lsmc, pd, sto\)"):
+    with pytest.raises(ConfigError, match=r"gains\.tuned\.toy: unknown key \(allowed here: ctc, dem, elastic, elastic_motor, ftsmc, lsmc, pd, sto\)"):
         parse_config(data)
 
 

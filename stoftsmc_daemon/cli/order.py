@@ -101,7 +101,7 @@ def run(args) -> int:
     gs = cfg.gains(args.gains)
     h_max = steps[-1]
     keys = dict.fromkeys(key for law in LAWS for key in LAW_TABLE[law].Gains.model_fields)   # in order, once
-    surfaces = [(f"{key}.C1", getattr(gs, key).C1) for key in keys if hasattr(getattr(gs, key), "C1")]
+    surfaces = [(f"{key}.C1", gs.sections[key].C1) for key in keys if hasattr(gs.sections.get(key), "C1")]
     for name, c1 in surfaces:
         if np.any(h_max * c1 >= 1.0):
             raise InputError(f"gains.{gs.name}.{name}: needs 0 < h*C1 < 1 at the largest h = {h_max * 1e3:g} ms, "

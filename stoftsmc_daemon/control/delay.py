@@ -33,7 +33,8 @@ Laws (``λ`` = ``controller.relaxation``, ``s(k+1) = λ s(k)`` in place of eq. 2
   predicted d ticks ahead, ``ê(j+1) = [ê1 + h ê2, ê2 − h (u(k+j−d) + z3)]``, and the
   STO fed the acting ``u(k − d)``.
 * DEM-FTSMC (eq. 32): ``z3(k) = −(e2(k) − e2(k−1))/h − u(k−1)``, i.e.
-  ``d − z3 = u(k−1) − u(k−1−d)`` (exact for d = 0).
+  ``d − z3 = u(k−1) − u(k−1−d)`` (exact for d = 0); with ``dem.torque: acting`` eq. 32
+  subtracts the acting ``u(k−1−d)`` and ``d − z3 = 0``.
 * PD + g: ``u = (Kp e1 + Kd e2)/m`` with ``m`` the joint's diagonal inertia at the
   configured initial position (gravity cancels).
 * computed torque: ``u = Kp e1 + Kd e2`` (ẍr and nle cancel).
@@ -73,6 +74,7 @@ class JointLaw:
     kd: float = 0.0          # PD: N·m·s/rad; CTC: 1/s
     inertia: float = 1.0     # kg·m², PD + g's m
     gain: float = 1.0        # true / modelled acceleration per unit torque (model inertia / true inertia)
+    acting: bool = False     # DEM: eq. 32 subtracts the torque that acted (gains dem.torque: acting)
 
 
 class LinearLoop:
@@ -124,13 +126,17 @@ class SlidingLoop(LinearLoop):
 
     def joint(self, gains: Any, i: int, h: float, lam: float, inertia: float) -> JointLaw:
         sto = gains.sto if self.observer else None
+        dem = gains.sections.get("dem") if self.estimator == "dem" else None
         return JointLaw(h=h, c1=float(getattr(gains, self.c1_key).C1[i]), lam=float(lam),
-                        L3=float(sto.L3[i]) if sto else 0.0, L4=float(sto.L4[i]) if sto else 0.0)
+                        L3=float(sto.L3[i]) if sto else 0.0, L4=float(sto.L4[i]) if sto else 0.0,
+                        acting=dem is not None and dem.torque == "acting")
 
     def control(self, p: JointLaw, d: int, x: dict[str, float]) -> float:
         h, e1, e2 = p.h, x["e1"], x["e2"]
         if self.estimator == "dem":
-            x3t = x["u1"] - p.gain * x[f"u{1 + d}"]
+            # eq. 32's error: the torque it subtracts (u(k−1), or with dem.torque acting the acting
+            # u(k−1−d)) less the one that acted
+            x3t = (x[f"u{1 + d}"] if p.acting else x["u1"]) - p.gain * x[f"u{1 + d}"]
         elif self.estimator == "exact":
             x3t = 0.0
         else:

@@ -33,6 +33,11 @@ def gain_keys() -> dict[str, Any]:
     return out
 
 
+def required_keys(law: type[Law]) -> list[str]:
+    """The gain-set keys ``law`` cannot run without (its optional ones, e.g. DEM-FTSMC's ``dem``, left out)."""
+    return [k for k, f in law.Gains.model_fields.items() if f.is_required()]
+
+
 _models: dict[tuple[tuple[str, int], ...], type[Section]] = {}
 
 
@@ -67,7 +72,8 @@ class GainSet:
         raise AttributeError(f"gain set has no key {key!r}")
 
     def missing_for(self, law: type[Law]) -> list[str]:
-        return [k for k in law.Gains.model_fields if k not in self.sections]
+        """The keys ``law`` needs that this set lacks (an optional key, e.g. ``dem``, is never missing)."""
+        return [k for k in required_keys(law) if k not in self.sections]
 
     def replace(self, name: str | None = None, **sections: Section) -> GainSet:
         return GainSet(name or self.name, {**self.sections, **sections})
