@@ -67,18 +67,12 @@ class DemFtsmc(SlidingModeLaw):
     def warm_up(cls) -> None:
         DK.warm_up()
 
-    def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
+    def torque_seen(self) -> np.ndarray:
         if not self.acting:
-            return super().step(q, q_ref, v_ref, a_ref, k)
-        b, m = self.buf, self.model
-        # before the output stage overwrites it: the last output, which the drive applies over [k, k+1]
-        np.copyto(self._acting_tau, b[K.TAUPREV])
-        self.estimate(q, q_ref, v_ref, k)
-        K.sliding_mode_acceleration(b, self.g, q, q_ref, v_ref, a_ref, self.h, self.alpha, self.relaxation,
-                                    self.terminal)
-        bits = K.torque_from_acceleration(b, m.mass_matrix(q), m.nle(q, self._v))
-        self.update_estimate(m.aba(q, self._x2, self._acting_tau), a_ref)
-        return bits
+            return super().torque_seen()
+        # the last output, which the drive applies over [k, k+1], before the output stage overwrites it
+        np.copyto(self._acting_tau, self.buf[K.TAUPREV])
+        return self._acting_tau
 
     def estimate(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, k: int) -> None:
         DK.dem_estimate(self.buf, self.own, q, q_ref, v_ref, k > 0)

@@ -86,13 +86,19 @@ class SlidingModeLaw(Law):
 
     def step(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, k: int) -> int:
         b, m = self.buf, self.model
+        seen = self.torque_seen()
         self.estimate(q, q_ref, v_ref, k)
         K.sliding_mode_acceleration(b, self.g, q, q_ref, v_ref, a_ref, self.h, self.alpha, self.relaxation,
                                     self.terminal)
         bits = K.torque_from_acceleration(b, m.mass_matrix(q), m.nle(q, self._v))
-        # The estimator sees the torque actually applied (after saturation).
-        self.update_estimate(m.aba(q, self._x2, self._tau), a_ref)
+        self.update_estimate(m.aba(q, self._x2, seen), a_ref)
         return bits
+
+    def torque_seen(self) -> np.ndarray:
+        """The torque the estimator is fed this tick, taken before the output stage runs: by default
+        the one actually applied (after saturation), ``TAU``, a view read after it."""
+        tau: np.ndarray = self._tau
+        return tau
 
     def estimate(self, q: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, k: int) -> None:
         """This tick's ``z3`` into ``ZS3`` before eq. 24 subtracts it; the STO's is already there
