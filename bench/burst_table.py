@@ -2,10 +2,11 @@
 
 The harness is tests/helpers/bursts.py (ControlTick on the in-process PlantMaster, demo.yaml's
 simulated arm, Case I, burst at 1.2 s); tests/test_bursts.py asserts the same figures. Per
-row, over the joints: the run's end state, the peak |e1| from the burst on (deg) and the
-nominal run's over the same ticks, the worst |e1| from 50 ticks after the burst's end over
-the nominal band (the test's bound: 2), torque-saturated ticks beyond the nominal run's,
-rate-limited ticks, and the peak of Δτ's spectrum above 10 Hz over the nominal's (bound: 2).
+row, over the joints: the gain set (the harness's gain_set_for), the run's end state, the
+peak |e1| from the burst on (deg) and the nominal run's over the same ticks, the worst |e1|
+from 50 ticks after the burst's end over the nominal band (the test's bound: 2),
+torque-saturated ticks beyond the nominal run's, rate-limited ticks, and the peak of Δτ's
+spectrum above 10 Hz over the nominal's (bound: 2).
 Deterministic (no wall clock): the same code gives the same table. Asserts nothing.
 
     python bench/burst_table.py [--law LAW ...] [--scenario "stale 8" ...]
@@ -32,19 +33,19 @@ def main(argv=None) -> int:
     p.add_argument("--scenario", action="append", help=f"one of {', '.join(B.SCENARIOS)} (default: all)")
     args = p.parse_args(argv)
     model = RobotModel.of_robot(B.CFG.robot)
-    print("| law | burst | end | peak err (deg) | nominal (deg) | worst after / band | extra sat ticks "
+    print("| law | gains | burst | end | peak err (deg) | nominal (deg) | worst after / band | extra sat ticks "
           "| rate-limited ticks | spectrum > 10 Hz / nominal |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for law in args.law or list(LAWS):
-        nominal = B.run(model, law)
+        nominal, gains = B.run(model, law), B.gain_set_for(law)
         for sc in args.scenario or B.SCENARIOS:
             r = B.run(model, law, sc)
             if r.state != "RUN":
-                print(f"| {law} | {sc} | {r.state} at tick {r.last} | | | | | | |", flush=True)
+                print(f"| {law} | {gains} | {sc} | {r.state} at tick {r.last} | | | | | | |", flush=True)
                 continue
             f = B.burst_figures(nominal, r, B.CFG.h)
             j = int(np.argmax(f["peak_err"]))
-            print(f"| {law} | {sc} | {f['state']} | {np.degrees(f['peak_err'][j]):.4f} (J{j + 1}) "
+            print(f"| {law} | {gains} | {sc} | {f['state']} | {np.degrees(f['peak_err'][j]):.4f} (J{j + 1}) "
                   f"| {np.degrees(f['band'][j]):.4f} | {np.nanmax(f['worst_after']):.2f} "
                   f"| {int(f['extra_sat'].max())} | {int(f['rate'].sum())} | {np.nanmax(f['spectrum']):.2f} |",
                   flush=True)

@@ -40,7 +40,8 @@ gains:
     # d = 2: not supported). C1 150, not 200, from the bursts (bench/burst_table.py): at 200 a 15-tick
     # stale burst saturated the shoulder 4 ticks more than the nominal run; at 150 none, worst |e1| 50
     # ticks after a burst 1.79x the nominal band (100: 2.2x). The DEM still differences the drive's
-    # velocity: its nominal torque changes 33 N·m RMS per tick on joint 1 and meets the rate limit.
+    # velocity (filtered, 13-bit motor encoder): its nominal torque changes 33 N·m RMS per tick on joint 1
+    # and meets the rate limit on 71 % of ticks; on the true velocity 0.4 N·m and never.
     ftsmc: {C1: 150.0, C2: 2.0, alpha: 0.6666666666666666}
     dem: {torque: acting}
 
