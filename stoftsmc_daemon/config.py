@@ -58,6 +58,7 @@ from .control.laws.gains import (  # noqa: F401
     declared_feedback,
     declares_elastic,
     gain_set_model,
+    required_keys,
 )
 from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .log.log_config import LogSection
@@ -101,6 +102,12 @@ class Config:
             raise ConfigError(f"gains: no gain set named {name!r} (have {', '.join(self.gain_sets)})")
         return self.gain_sets[name]
 
+    def own_gain_set(self, law: str) -> str | None:
+        """``<controller.gains>-<law>``, a law's own set beside the controller's (demo.yaml's
+        ``tuned-sto-lsmc``), if the config has one; run with ``--gains`` (compare: ``--per-law-gains``)."""
+        name = f"{self.controller.gains}-{law}"
+        return name if name in self.gain_sets else None
+
     def with_controller(self, **changes: Any) -> Config:
         return dataclasses.replace(self, controller=self.controller.model_copy(update=changes))
 
@@ -118,7 +125,7 @@ class _TopBase(Section):
         if ctl.gains not in sets:
             raise fail(f"no gain set named {ctl.gains!r} (have {', '.join(sets) or 'none'})", key="controller.gains")
         gs = sets[ctl.gains]
-        for key in LAWS[ctl.law].Gains.model_fields:
+        for key in required_keys(LAWS[ctl.law]):
             if getattr(gs, key) is None:
                 raise fail(f"required key is missing (controller.law {ctl.law} reads it)",
                            key=f"gains.{ctl.gains}.{key}")
