@@ -102,12 +102,15 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--switch-interval", type=float, default=None, metavar="S",
                     help="sys.setswitchinterval while the port runs (default: the daemon's, port.attach)")
+    ap.add_argument("--cpu-latency-us", type=int, default=0, metavar="US",
+                    help="PM QoS request while the bench runs, as `stoftsmc run --cpu-latency-us` "
+                         "(default %(default)s as the daemon's; -1 = none)")
     args = ap.parse_args()
 
     from stoftsmc_daemon.config import load_config
     from stoftsmc_daemon.control.controller import Controller
     from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
-    from stoftsmc_daemon.loop import Ticker, setup_realtime
+    from stoftsmc_daemon.loop import Ticker, freeze_gc, hold_cpu_latency, setup_realtime
     from stoftsmc_daemon.model import RobotModel
     from stoftsmc_daemon.port.attach import SWITCH_INTERVAL_S
     from stoftsmc_daemon.port.handover import LiveReference
@@ -186,9 +189,15 @@ def main() -> None:
         marks["end"] = i
 
     th = threading.Thread(target=loop, daemon=True)
-    import gc
-    gc.collect()
-    gc.freeze()
+    # as the daemon runs: collector frozen and off (a collection triggered by the port's allocations
+    # runs in whichever thread allocates, GIL held), idle CPUs kept out of halt (a halted vCPU takes
+    # tens of us to wake, for the loop and for each request)
+    freeze_gc()
+    pm_fd = None
+    if args.cpu_latency_us >= 0:
+        pm_fd, w = hold_cpu_latency(args.cpu_latency_us)
+        if w:
+            print(f"warning: {w}", file=sys.stderr)
     th.start()
     time.sleep(0.5)
     marks["quiet0"] = int(np.count_nonzero(work))
@@ -209,11 +218,14 @@ def main() -> None:
     srv.close()
     if fox is not None:
         fox.close()
+    if pm_fd is not None:
+        os.close(pm_fd)
 
     import json
     st = json.loads(outs["state"].strip().splitlines()[-1])
     print(f"command port bench: h = {h * 1e3:g} ms, law {ctrl.law_name}, {args.seconds:g} s per phase, "
-          f"switch interval {switch * 1e6:g} us "
+          f"switch interval {switch * 1e6:g} us, PM QoS "
+          f"{'none' if pm_fd is None else f'{args.cpu_latency_us} us'} "
           f"(python {sys.version.split()[0]}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f})")
     print(f"state round trip: median {st['median_us']:.0f} us, p99 {st['p99_us']:.0f} us over {st['n']} calls "
           "(goal: 200 / 1000)")

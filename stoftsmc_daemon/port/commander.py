@@ -2,8 +2,9 @@
 
 The loop samples the reference at tick k; the port's thread reads that k, picks ``k_start =
 k + margin``, plans from ``LiveReference.commanded_at(k_start)`` and publishes. If planning
-took so long that ``k_start`` is (nearly) past, or the loop refused the motion (an overrun
-skipped its tick), it plans again with twice the margin. The loop therefore never adopts a
+took so long that the loop sampled ``k_start`` already, or the loop refused the motion (it
+sampled ``k_start`` between that check and the post, or an overrun skipped that tick), it
+plans again with twice the margin. The loop therefore never adopts a
 motion that does not start from the state it would have commanded at that tick.
 """
 
@@ -42,7 +43,7 @@ class Commander:
                 raise PortError(REFUSED_IN_STATE, "motion refused: the loop has not started its first tick")
             k_start = k_read + margin
             plan = build(ref.commanded_at(k_start))
-            if ref.k >= k_start - 1:          # planning outlasted the margin: plan again further ahead
+            if ref.k >= k_start:              # planning outlasted the margin: plan again further ahead
                 margin *= 2
                 continue
             m = plan.started(self._next_id, k_start, h)

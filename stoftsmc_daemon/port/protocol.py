@@ -90,7 +90,13 @@ def _clean(x):
 
 
 def encode(obj: dict) -> bytes:
-    return json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode() + b"\n"
+    # the walk that nulls NaN/inf costs as much as the encoding (8 of 15 us for a state reply): only
+    # when the plain encoding refuses a non-finite float
+    try:
+        text = json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except ValueError:
+        text = json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False)
+    return text.encode() + b"\n"
 
 
 def reply(rid, result) -> bytes:

@@ -37,7 +37,7 @@ class LoopView:
         While a tick is being written the copy is retried for a few ms; a tick longer than that
         (a slow or stalled loop: 40-100 ms in the systemd guest) gets the last consistent copy,
         a tick or more old, rather than none (the guest's state replies read tick -1 while it ran)."""
-        for _ in range(20):
+        for i in range(24):
             e = self.end
             if e < 0:
                 return None
@@ -45,7 +45,9 @@ class LoopView:
             if self.begin == e:
                 self._last = rec          # one reference store: the port's and the live view's threads call this
                 return rec
-            time.sleep(0.0002)        # a tick is being written: let it finish
+            # a tick is being written: let it finish. First only hand the GIL back (the loop is mid-tick
+            # here when it waits for the GIL, e.g. after a socket call: it goes on at once), then sleep
+            time.sleep(0.0 if i < 4 else 0.0002)
         return self._last
 
     def snapshot(self) -> dict | None:
