@@ -9,11 +9,14 @@ the port's server thread on a Unix socket. Phases of ``--seconds`` each:
    (operator, small setpoints around the pose), a ``state`` poller timing its round trips, and a
    Foxglove WebSocket client on the live view (50 Hz, when the extra ``telemetry`` is installed).
 
-Printed: the state round trip (median / p99), the ticks from a ``move_to`` request to its first
-tick, and per phase the tick's own work (median / p99) and the ticks on time (work ended before
-the next deadline). The machine may be shared: compare the phases of one run, not runs.
+With ``--rounds N`` the two phases alternate N times (quiet, clients, quiet, clients...), so a
+change in the machine's other load during the run falls on both. Printed: the state round trip
+(median / p99), the ticks from a ``move_to`` request to its first tick, and per phase and round
+the tick's own work (median / p99) and the ticks on time (work ended before the next deadline),
+then both phases pooled. The machine may be shared: compare the phases of one run, not runs.
+The bench runs as the daemon does: the collector frozen and off, PM QoS 0 µs.
 
-    python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5]
+    python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1]
 """
 
 from __future__ import annotations
@@ -91,8 +94,7 @@ else:
             ticks.append(c.call("move_to", q=(q + 0.001 * k).tolist())["ticks_to_start"])
         except Exception as exc:
             ticks.append(str(exc)[:40])
-    print(json.dumps({"n": len(rt), "median_us": float(np.median(rt)), "p99_us": float(np.percentile(rt, 99)),
-                      "move_to_ticks": ticks}))
+    print(json.dumps({"rt_us": [round(x, 1) for x in rt.tolist()], "move_to_ticks": ticks}))
 """
 
 
@@ -102,6 +104,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--switch-interval", type=float, default=None, metavar="S",
                     help="sys.setswitchinterval while the port runs (default: the daemon's, port.attach)")
+    ap.add_argument("--rounds", type=int, default=1, help="quiet / clients pairs, alternating (default 1)")
     ap.add_argument("--cpu-latency-us", type=int, default=0, metavar="US",
                     help="PM QoS request while the bench runs, as `stoftsmc run --cpu-latency-us` "
                          "(default %(default)s as the daemon's; -1 = none)")
@@ -155,10 +158,11 @@ def main() -> None:
     sys.setswitchinterval(switch)
     srv.start()
 
-    n_max = int(3 * args.seconds / h) + 1000
+    n_max = int(args.rounds * (2 * args.seconds + 3) / h) + 1000
     work = np.zeros(n_max, dtype=np.int64)
     on_time = np.zeros(n_max, dtype=bool)
     marks: dict[str, int] = {}
+    phases: list[tuple[str, int, int]] = []      # (quiet | clients, first tick index, end index)
     stop = threading.Event()
     qr, vr, ar = np.zeros(6), np.zeros(6), np.zeros(6)
     v0 = np.zeros(6)
@@ -200,19 +204,21 @@ def main() -> None:
             print(f"warning: {w}", file=sys.stderr)
     th.start()
     time.sleep(0.5)
-    marks["quiet0"] = int(np.count_nonzero(work))
-    time.sleep(args.seconds)
-    marks["quiet1"] = int(np.count_nonzero(work))
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     roles = {"subscribe": path, "stream": path, "state": path}
     if fox is not None:
         roles["foxglove"] = f"ws://127.0.0.1:{fox.port}"
-    procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, where, str(args.seconds)], env=env,
-                                    stdout=subprocess.PIPE, text=True) for role, where in roles.items()}
-    time.sleep(1.0)                      # the clients' imports
-    marks["busy0"] = int(np.count_nonzero(work))
-    outs = {role: p.communicate()[0] for role, p in procs.items()}
-    marks["busy1"] = int(np.count_nonzero(work))
+    rounds: list[dict[str, str]] = []
+    for _ in range(args.rounds):
+        a = int(np.count_nonzero(work))
+        time.sleep(args.seconds)
+        phases.append(("quiet", a, int(np.count_nonzero(work))))
+        procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, where, str(args.seconds)], env=env,
+                                        stdout=subprocess.PIPE, text=True) for role, where in roles.items()}
+        time.sleep(1.0)                  # the clients' imports
+        a = int(np.count_nonzero(work))
+        rounds.append({role: p.communicate()[0] for role, p in procs.items()})
+        phases.append(("clients", a, int(np.count_nonzero(work))))
     stop.set()
     th.join()
     srv.close()
@@ -222,15 +228,19 @@ def main() -> None:
         os.close(pm_fd)
 
     import json
-    st = json.loads(outs["state"].strip().splitlines()[-1])
+    sts = [json.loads(o["state"].strip().splitlines()[-1]) for o in rounds]
+    rt = np.concatenate([np.array(x["rt_us"]) for x in sts])
     print(f"command port bench: h = {h * 1e3:g} ms, law {ctrl.law_name}, {args.seconds:g} s per phase, "
           f"switch interval {switch * 1e6:g} us, PM QoS "
           f"{'none' if pm_fd is None else f'{args.cpu_latency_us} us'} "
           f"(python {sys.version.split()[0]}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f})")
-    print(f"state round trip: median {st['median_us']:.0f} us, p99 {st['p99_us']:.0f} us over {st['n']} calls "
-          "(goal: 200 / 1000)")
-    print(f"move_to request to its first tick: {st['move_to_ticks']} ticks (goal <= 2 after the tick read)")
-    print(f"clients: {' '.join(o.strip() for r, o in outs.items() if r != 'state')}")
+    print(f"state round trip: median {np.median(rt):.0f} us, p99 {np.percentile(rt, 99):.0f} us over {len(rt)} "
+          f"calls (goal: 200 / 1000); per round: "
+          + ", ".join(f"{np.median(x['rt_us']):.0f} / {np.percentile(x['rt_us'], 99):.0f}" for x in sts))
+    for x in sts:
+        print(f"move_to request to its first tick: {x['move_to_ticks']} ticks (goal <= 2 after the tick read)")
+    for o in rounds:
+        print(f"clients: {' '.join(v.strip() for r, v in o.items() if r != 'state')}")
     print("\nper-tick reference sample, this process, 20000 calls each (us, median / p99):")
     from stoftsmc_daemon.reference.kinds import TimedWaypoints
     qa, va, aa = np.zeros(6), np.zeros(6), np.zeros(6)
@@ -252,13 +262,18 @@ def main() -> None:
             tt[i] = time.perf_counter_ns() - t0
         print(f"  {name:40s} {np.median(tt) / 1000:6.2f} / {np.percentile(tt, 99) / 1000:6.2f}")
     print()
-    print("| phase | ticks | tick's own work median us | p99 us | ticks on time % |")
-    print("|---|---:|---:|---:|---:|")
+    print("| phase | round | ticks | tick's own work median us | p99 us | ticks on time % |")
+    print("|---|---:|---:|---:|---:|---:|")
     busy = "50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
-    for name, a, b in (("quiet", "quiet0", "quiet1"), (busy, "busy0", "busy1")):
-        w = work[marks[a]:marks[b]] / 1000.0
-        ok = on_time[marks[a]:marks[b]]
-        print(f"| {name} | {len(w)} | {np.median(w):.1f} | {np.percentile(w, 99):.1f} | {100 * ok.mean():.2f} |")
+    for kind in ("quiet", "clients"):
+        sel = [(a, b) for name, a, b in phases if name == kind]
+        rows = [(str(r + 1), slice(a, b)) for r, (a, b) in enumerate(sel)]
+        if len(sel) > 1:
+            rows.append(("all", np.r_[tuple(slice(a, b) for a, b in sel)]))
+        for label, ix in rows:
+            w = work[ix] / 1000.0
+            print(f"| {kind if kind == 'quiet' else busy} | {label} | {len(w)} | {np.median(w):.1f} | "
+                  f"{np.percentile(w, 99):.1f} | {100 * on_time[ix].mean():.2f} |")
 
 
 if __name__ == "__main__":
