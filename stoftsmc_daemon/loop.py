@@ -27,6 +27,7 @@ CLOCK_MONOTONIC = 1      # <linux/time.h>
 TIMER_ABSTIME = 1        # <time.h>
 RT_PRIORITY = 50         # ros2_control's default SCHED_FIFO priority
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"   # the kernel's PM QoS interface for CPU wake-up latency
+_HELPER_CPUS: set[int] | None = None       # the CPUs this process had before setup_realtime pinned the loop
 
 
 class _Timespec(ctypes.Structure):
@@ -124,7 +125,10 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
     Never raises for lack of permission: returns one warning line per step that
     was refused (the caller logs them), so the daemon still runs on a laptop.
     """
+    global _HELPER_CPUS
     warnings = []
+    if _HELPER_CPUS is None:
+        _HELPER_CPUS = os.sched_getaffinity(0)
     if priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -142,6 +146,24 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
         # locks later, after its last warm-up, with memlock directly.
         warnings.extend(lock_touched())
     return warnings
+
+
+def leave_realtime_to_loop() -> None:
+    """[non-RT] Call first in a helper thread: the normal policy and the CPUs the process had before
+    :func:`setup_realtime`.
+
+    A thread inherits its creator's policy, priority and affinity. The daemon's loop is its main
+    thread, so the command port's and the live view's threads, started after :func:`setup_realtime`,
+    ran at the loop's SCHED_FIFO priority (pinned to its CPU with ``--cpu``): at equal FIFO priority
+    the loop waited, on a shared CPU, until a busy port thread blocked (a flooding client delayed ticks).
+    """
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if _HELPER_CPUS and os.sched_getaffinity(0) != _HELPER_CPUS:
+            os.sched_setaffinity(0, _HELPER_CPUS)
+    except OSError:       # lowering one's own policy is always allowed; an affinity refused: stays as is
+        pass
 
 
 def hold_cpu_latency(us: int, path: str = CPU_DMA_LATENCY) -> tuple[int | None, str | None]:

@@ -20,6 +20,7 @@ from stoftsmc_base.threads import leave_signals_to_main
 from .log import codec
 from .log.ros2 import SCHEMAS, joint_state_msg, log_msg, string_msg
 from .log.schema import CYCLE_SCHEMA_NAME, TOPIC_CYCLE, TOPIC_EVENTS, TOPIC_JOINTS, TOPIC_ROSOUT, ros2msg_definition
+from .loop import leave_realtime_to_loop
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +48,8 @@ class Foxglove:
         self.view, self.names, self.period = view, list(names), 1.0 / float(section.rate_hz)
         self.origin = time.time_ns() if origin_ns is None else origin_ns
         self.ctx = foxglove.Context()
-        self.server = foxglove.start_server(host=section.host, port=int(section.port), context=self.ctx,
-                                            name="stoftsmc")
+        self.server = _start_normal(lambda: foxglove.start_server(host=section.host, port=int(section.port),
+                                                                  context=self.ctx, name="stoftsmc"))
 
         def channel(topic: str, schema: str, text: str):
             return foxglove.Channel(topic, schema=foxglove.Schema(name=schema, encoding="ros2msg", data=text.encode()),
@@ -71,6 +72,7 @@ class Foxglove:
 
     def _run(self) -> None:
         leave_signals_to_main()
+        leave_realtime_to_loop()
         last = -1
         nxt = time.monotonic()
         while not self._stop.is_set():
@@ -103,6 +105,25 @@ class Foxglove:
         if self._thread.is_alive():
             self._thread.join(2.0)
         self.server.stop()
+
+
+def _start_normal(start):
+    """``start()`` in a thread of normal policy: the server's own threads (its runtime's) inherit that,
+    not the loop's SCHED_FIFO priority and CPU (the daemon's main thread is the loop)."""
+    out: dict = {}
+
+    def run():
+        leave_realtime_to_loop()
+        try:
+            out["server"] = start()
+        except BaseException as exc:     # raised in the caller's thread below
+            out["error"] = exc
+    t = threading.Thread(target=run, name="stoftsmc-foxglove-start", daemon=True)
+    t.start()
+    t.join()
+    if "error" in out:
+        raise out["error"]
+    return out["server"]
 
 
 def tee_events(logger, fox: Foxglove) -> None:

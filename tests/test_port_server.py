@@ -246,3 +246,59 @@ def test_a_tick_longer_than_the_retries_answers_the_last_consistent_state():
     assert view.snapshot()["tick"] == 7
     view.end = 8
     assert view.snapshot()["tick"] == 8
+
+
+# A process as the daemon: the main thread is the loop (SCHED_FIFO 50, pinned to CPU 0), then helpers start.
+HELPERS_UNDER_A_RT_MAIN = r"""
+import json, os, sys, tempfile, threading, time
+from stoftsmc_daemon.loop import setup_realtime
+before = sorted(os.sched_getaffinity(0))
+refused = setup_realtime(50, {0}, False)
+if refused:
+    print(json.dumps({"refused": refused}))
+    sys.exit(0)
+if sys.argv[1] == "port":
+    from stoftsmc_daemon.port.server import Server, listen_socket
+    listener, _ = listen_socket(os.path.join(tempfile.mkdtemp(), "p.sock"))
+    helper = Server(listener, None, lambda *a: None).start()
+else:
+    import numpy as np
+    from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
+    from stoftsmc_daemon.port.view import LoopView
+    from stoftsmc_daemon.safety import Cause, State
+    from stoftsmc_daemon.telemetry import Foxglove, FoxgloveSection
+    class S:
+        state, cause, reason = State.RUN, Cause.NONE, ""
+    view = LoopView(np.zeros(1, record_view_dtype(ring_dtype(0))), S(), "pd", "g", lambda *a, **k: None)
+    helper = Foxglove(FoxgloveSection(port=0, rate_hz=50), view, [f"j{i}" for i in range(6)]).start()
+time.sleep(0.3)
+main = threading.main_thread().native_id
+threads = {t: (os.sched_getscheduler(t), sorted(os.sched_getaffinity(t)))
+           for t in map(int, os.listdir("/proc/self/task")) if t != main}
+print(json.dumps({"before": before, "main": [os.sched_getscheduler(0), sorted(os.sched_getaffinity(0))],
+                  "threads": list(threads.values()), "other": os.SCHED_OTHER, "fifo": os.SCHED_FIFO}))
+helper.close()
+"""
+
+
+def helper_threads_under_a_realtime_main(which: str) -> dict:
+    """The policy and CPUs of every thread but the main one, in a fresh process whose main thread
+    is the loop; skips only where SCHED_FIFO is refused (it needs CAP_SYS_NICE)."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", HELPERS_UNDER_A_RT_MAIN, which], capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    r = json.loads(out.strip().splitlines()[-1])
+    if "refused" in r:
+        pytest.skip(f"SCHED_FIFO or affinity refused here: {r['refused']}")
+    assert r["main"] == [r["fifo"], [0]]                  # the loop's thread really is real-time and pinned
+    return r
+
+
+def test_the_port_thread_does_not_inherit_the_loops_realtime_policy_or_cpu():
+    """Started after the loop's setup_realtime (as in the daemon), the port's thread runs SCHED_OTHER on
+    the process's CPUs: at the loop's FIFO priority a busy port thread held a shared CPU from the loop."""
+    r = helper_threads_under_a_realtime_main("port")
+    assert r["threads"] and all(t == [r["other"], r["before"]] for t in r["threads"]), r

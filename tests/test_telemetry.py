@@ -112,3 +112,12 @@ def test_joint_states_and_cycles_follow_the_arm_live():
     assert ticks == sorted(ticks) and ticks[-1] - ticks[0] > 100       # it moved on with the arm
     first, last = np.array(joints[0].position), np.array(joints[-1].position)
     assert np.abs(last - first).max() > 1e-3                          # and the joint values with it
+
+
+def test_the_live_views_threads_do_not_inherit_the_loops_realtime_policy_or_cpu():
+    """The Python publisher and the server's own threads (started after the loop's setup_realtime, as
+    in the daemon) run SCHED_OTHER on the process's CPUs, not at the loop's FIFO priority on its CPU."""
+    from tests.test_port_server import helper_threads_under_a_realtime_main
+
+    r = helper_threads_under_a_realtime_main("foxglove")
+    assert len(r["threads"]) >= 2 and all(t == [r["other"], r["before"]] for t in r["threads"]), r

@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 from stoftsmc_base.threads import leave_signals_to_main
 
+from ..loop import leave_realtime_to_loop
 from . import protocol as P
 from .lease import Peer, peer_of
 from .methods import Deferred, Methods
@@ -119,6 +120,7 @@ class Server:
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
         leave_signals_to_main()
+        leave_realtime_to_loop()
         while not self._stop:
             now = time.monotonic()
             timeout = 0.05
