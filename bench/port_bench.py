@@ -1,8 +1,9 @@
 """Benchmark: the command port beside a 1 kHz loop, side by side in one run (prints figures, asserts nothing).
 
-In this process: a loop thread at h (absolute-deadline Ticker, as the daemon) that samples the
-port's LiveReference and steps the configured law (the tick's own work, measured per tick), and
-the port's server thread on a Unix socket. Phases of ``--seconds`` each:
+In this process: the loop in the main thread at h (SCHED_FIFO 50 where allowed, absolute-deadline
+Ticker, as the daemon) that samples the port's LiveReference and steps the configured law (the
+tick's own work, measured per tick), the port's server thread on a Unix socket and the live
+view's. Phases of ``--seconds`` each:
 
 1. ``quiet``: no client;
 2. ``clients``: in other processes, a 50 Hz ``subscribe`` client, a 100 Hz ``stream`` client
@@ -113,7 +114,7 @@ def main() -> None:
     from stoftsmc_daemon.config import load_config
     from stoftsmc_daemon.control.controller import Controller
     from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
-    from stoftsmc_daemon.loop import Ticker, freeze_gc, hold_cpu_latency, setup_realtime
+    from stoftsmc_daemon.loop import Ticker, freeze_gc, hold_cpu_latency, leave_realtime_to_loop, setup_realtime
     from stoftsmc_daemon.model import RobotModel
     from stoftsmc_daemon.port.attach import SWITCH_INTERVAL_S
     from stoftsmc_daemon.port.handover import LiveReference
@@ -148,6 +149,10 @@ def main() -> None:
     path = os.path.join(tempfile.mkdtemp(), "bench.sock")
     listener, unlink = listen_socket(path)
     srv = Server(listener, methods, lambda *a: None, unlink=unlink)
+    # as the daemon: its main thread is the loop, made real-time before the live view and the port
+    # start (their threads must leave that policy: leave_realtime_to_loop)
+    for w in setup_realtime(50, None, False):
+        print(f"warning: {w}", file=sys.stderr)
     fox = None
     try:
         from stoftsmc_daemon.telemetry import Foxglove, FoxgloveSection
@@ -168,9 +173,6 @@ def main() -> None:
     v0 = np.zeros(6)
 
     def loop():
-        # this thread only, as the daemon's loop: SCHED_FIFO 50 where allowed (a warning otherwise)
-        for w in setup_realtime(50, None, False):
-            print(f"warning: {w}", file=sys.stderr)
         tk = Ticker(round(h * 1e9))
         tk.start()
         i = 0
@@ -192,7 +194,6 @@ def main() -> None:
             tk.finish()
         marks["end"] = i
 
-    th = threading.Thread(target=loop, daemon=True)
     # as the daemon runs: collector frozen and off (a collection triggered by the port's allocations
     # runs in whichever thread allocates, GIL held), idle CPUs kept out of halt (a halted vCPU takes
     # tens of us to wake, for the loop and for each request)
@@ -202,25 +203,33 @@ def main() -> None:
         pm_fd, w = hold_cpu_latency(args.cpu_latency_us)
         if w:
             print(f"warning: {w}", file=sys.stderr)
-    th.start()
-    time.sleep(0.5)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     roles = {"subscribe": path, "stream": path, "state": path}
     if fox is not None:
         roles["foxglove"] = f"ws://127.0.0.1:{fox.port}"
     rounds: list[dict[str, str]] = []
-    for _ in range(args.rounds):
-        a = int(np.count_nonzero(work))
-        time.sleep(args.seconds)
-        phases.append(("quiet", a, int(np.count_nonzero(work))))
-        procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, where, str(args.seconds)], env=env,
-                                        stdout=subprocess.PIPE, text=True) for role, where in roles.items()}
-        time.sleep(1.0)                  # the clients' imports
-        a = int(np.count_nonzero(work))
-        rounds.append({role: p.communicate()[0] for role, p in procs.items()})
-        phases.append(("clients", a, int(np.count_nonzero(work))))
-    stop.set()
-    th.join()
+
+    def drive():
+        """The phases, in a thread of normal policy (the clients it starts inherit it)."""
+        leave_realtime_to_loop()
+        try:
+            time.sleep(0.5)
+            for _ in range(args.rounds):
+                a = int(np.count_nonzero(work))
+                time.sleep(args.seconds)
+                phases.append(("quiet", a, int(np.count_nonzero(work))))
+                procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, where, str(args.seconds)],
+                                                env=env, stdout=subprocess.PIPE, text=True)
+                         for role, where in roles.items()}
+                time.sleep(1.0)                  # the clients' imports
+                a = int(np.count_nonzero(work))
+                rounds.append({role: p.communicate()[0] for role, p in procs.items()})
+                phases.append(("clients", a, int(np.count_nonzero(work))))
+        finally:
+            stop.set()
+
+    threading.Thread(target=drive, daemon=True).start()
+    loop()
     srv.close()
     if fox is not None:
         fox.close()
