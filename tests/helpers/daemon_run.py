@@ -84,8 +84,9 @@ def daemon_config(tmp_path: Path, *, h: float = E2E_H, interface: str = "localca
         # L4's correction L4·x̃2 (eq. 12) is per tick, not per second: keep h·L4 as at demo.yaml's h,
         # or the observer's A (eq. 13) leaves the unit circle (measured offline at 10 ms with the
         # 1 kHz gains: 1171 deg error).
-        l4 = g["sto"]["L4"]
-        g["sto"]["L4"] = [float(x) * min(1.0, base_h / h) for x in (l4 if isinstance(l4, list) else [l4] * 6)]
+        if "L4" in g.get("sto", {}):           # a law's own set may leave the observer to `tuned`
+            l4 = g["sto"]["L4"]
+            g["sto"]["L4"] = [float(x) * min(1.0, base_h / h) for x in (l4 if isinstance(l4, list) else [l4] * 6)]
         for section in g.values():                    # every surface's 0 < h*C1 < 1 (eq. 21, 33),
             if not isinstance(section, dict) or "C1" not in section:   # whichever law's section has one
                 continue
