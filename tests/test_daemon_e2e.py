@@ -53,7 +53,8 @@ from tests.helpers.daemon_run import (
 # ---------------------------------------------------------------------- tests
 
 def test_demo_config_is_ur5_plus_a_bus():
-    """demo.yaml takes robot, plant and cases from ur5.yaml (`base`); its gain sets are ur5.yaml's.
+    """demo.yaml takes robot, plant and cases from ur5.yaml (`base`); its gain sets are ur5.yaml's, and
+    the laws' own sets for its drives' delay (`tuned-<law>`).
 
     One difference: the law's model has the drives' rotor inertia (robot.armature), the values
     the simulated plant has (plant.motor_inertia), as a deployment enters its drives' catalogue values.
@@ -67,8 +68,14 @@ def test_demo_config_is_ur5_plus_a_bus():
         assert demo[key] == ur5[key]
     assert {k: v for k, v in demo["robot"].items() if k != "armature"} == \
         {k: v for k, v in ur5["robot"].items() if k != "armature"}
+    from stoftsmc_daemon.control.laws import LAWS
+
     for name, gains in demo["gains"].items():
-        assert gains == ur5["gains"][name], f"config/demo.yaml gains.{name}: out of sync with config/ur5.yaml"
+        if name in ur5["gains"]:
+            assert gains == ur5["gains"][name], f"config/demo.yaml gains.{name}: out of sync with config/ur5.yaml"
+        else:       # a law's own set for the drives' 1-tick delay: <a set of ur5.yaml>-<a registered law>
+            base, _, law = name.partition("-")
+            assert base in ur5["gains"] and law in LAWS, f"config/demo.yaml gains.{name}: not <a ur5.yaml set>-<law>"
     assert demo["bus"]["interface"] == "localcan" and len(demo["bus"]["drives"]) == 6
     load_config(REPO / "config" / "demo.yaml")  # and it validates
 
