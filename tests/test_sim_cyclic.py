@@ -229,3 +229,41 @@ def test_sdo_after_a_steady_sync_reads_what_its_tpdo1_sent(monkeypatch):
         got = [int.from_bytes(u[4:8], "little", signed=True) for u in ups]
         assert got[0] == pos and got[1] == vel
         assert got[2] & 0xFFFF == (-300) & 0xFFFF              # the target torque latched at that SYNC
+
+
+_NO_COMPILE_IN_THE_LOOP = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import simdrive_sync as S
+from stoftsmc_drivers.cia402 import frames as c
+from stoftsmc_drivers.sim import cyclic_kernels as K
+
+sim, _buses = S._rig(sys.argv[2])                   # SimDrive() ran the kernels' warm-up
+kernels = {n: f for n, f in vars(K).items() if hasattr(f, "signatures")}
+before = {n: len(f.signatures) for n, f in kernels.items()}
+counter = 0
+for cw in [c.Cw.DISABLE_VOLTAGE] * 30 + [c.Cw.SHUTDOWN, c.Cw.SWITCH_ON] + [c.Cw.ENABLE_OPERATION] * 400:
+    queues, counter = S._cycle(sim, counter, int(cw), [7] * 6)
+    sim._process(queues)
+print(json.dumps({"before": before, "after": {n: len(f.signatures) for n, f in kernels.items()},
+                  "enabled": all(n.state == c.State.OPERATION_ENABLED for n in sim.nodes)}))
+"""
+
+
+def test_the_warm_up_compiles_every_kernel_signature_the_syncs_use():
+    """A kernel first called with another array type (read-only, another dtype) compiles inside the
+    loop, at the first steady SYNC: seconds in the QEMU guest, where the drives then went silent past
+    the master's heartbeat-consumer time. A fresh process: the warm-up's signatures are all it has."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", _NO_COMPILE_IN_THE_LOOP, str(root / "bench"),
+                          str(root / "config" / "demo.yaml")], capture_output=True, text=True, timeout=300,
+                         check=True, cwd=root)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["enabled"]
+    assert r["after"] == r["before"], "compiled after the warm-up: " + ", ".join(
+        n for n in r["after"] if r["after"][n] != r["before"][n])

@@ -139,7 +139,9 @@ def warm_up() -> None:
     ints, flts = np.ones((I_ROWS, n), dtype=np.int64), np.ones((F_ROWS, n))
     ro = z.copy()
     ro.flags.writeable = False
-    apply_rpdo1(np.frombuffer(bytes(4 * n), dtype=np.uint8), ints, flts)
+    # the payloads as CyclicPath passes them: a writable view of a reused bytearray (a read-only
+    # array is another specialisation, compiled at the first steady SYNC: seconds in a slow guest)
+    apply_rpdo1(np.frombuffer(bytearray(4 * n), dtype=np.uint8), ints, flts)
     keeps_state(0, 0)
     for x in (z, ro):
         all_finite(x)
