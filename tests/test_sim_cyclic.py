@@ -103,8 +103,9 @@ class Pair:
             assert a[ch].sent == b[ch].sent, ch
         sa, sb = self.sims
         for na, nb in zip(sa.nodes, sb.nodes):
-            assert na.state == nb.state and na._prev_cw == nb._prev_cw
+            # the dictionaries first: reading one settles the cyclic path's last SYNC (its _prev_cw too)
             assert {k: o.value for k, o in na.od.items()} == {k: o.value for k, o in nb.od.items()}
+            assert na.state == nb.state and na._prev_cw == nb._prev_cw
         assert np.array_equal(sa.plant.q, sb.plant.q) and np.array_equal(sa.plant.v, sb.plant.v)
         assert np.array_equal(sa.held, sb.held)
 
@@ -229,6 +230,49 @@ def test_sdo_after_a_steady_sync_reads_what_its_tpdo1_sent(monkeypatch):
         got = [int.from_bytes(u[4:8], "little", signed=True) for u in ups]
         assert got[0] == pos and got[1] == vel
         assert got[2] & 0xFFFF == (-300) & 0xFFFF              # the target torque latched at that SYNC
+
+
+def test_an_object_written_between_steady_syncs_is_not_overwritten_by_the_last_one(monkeypatch):
+    """The cyclic path writes a SYNC's objects only when one is first read or written (HotObj):
+    a target torque downloaded by SDO between two steady SYNCs, then a SYNC without that drive's
+    RPDO1, applies the downloaded target on both paths, not the last SYNC's."""
+    p = Pair(monkeypatch)
+    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
+        p.tick([0] * 6, cw=cw)
+    for _ in range(250):
+        p.tick([200] * 6)
+    d = p.cfg.bus.drives[2]
+    p.feed({d.channel: [_msg(c.SDO_RX_BASE + d.node_id,
+                             sdo.download_request(c.OD_TARGET_TORQUE, 0, (-70).to_bytes(2, "little", signed=True)))]})
+    p.tick([200] * 6, skip=(2,))
+    p.assert_same()
+    for sim in p.sims:
+        od = sim.nodes[2].od
+        assert od[(c.OD_TARGET_TORQUE, 0)].value == -70
+        assert od[(c.OD_TORQUE_ACTUAL, 0)].value == -70              # inside 0x6072 and the current limit
+        assert sim.nodes[1].od[(c.OD_TORQUE_ACTUAL, 0)].value == 200  # the others' RPDO1
+
+
+def test_a_controlword_the_drive_writes_itself_between_steady_syncs_is_kept(monkeypatch):
+    """A write that no frame brings (the heartbeat consumer's 0x6007 reaction: the disable voltage
+    command executed in 0x6040, on the wall clock) settles the last steady SYNC before it: the next
+    SYNC, without that drive's RPDO1, evaluates the written controlword on both paths."""
+    p = Pair(monkeypatch)
+    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
+        p.tick([0] * 6, cw=cw)
+    for _ in range(250):
+        p.tick([200] * 6)
+    for sim in p.sims:
+        n = sim.nodes[2]
+        n.od[(c.OD_ABORT_CONNECTION, 0)].value = 2                # disable voltage
+        assert not n.abort_connection(0x8130)
+    for _ in range(100):                                  # the brake closes, then the power goes off
+        p.tick([200] * 6, skip=(2,))
+    p.assert_same()
+    for sim in p.sims:
+        assert sim.nodes[2].od[(c.OD_CONTROLWORD, 0)].value == c.Cw.DISABLE_VOLTAGE
+        assert sim.nodes[2].state == c.State.SWITCH_ON_DISABLED
+        assert sim.nodes[1].state == c.State.OPERATION_ENABLED
 
 
 _NO_COMPILE_IN_THE_LOOP = r"""

@@ -16,14 +16,17 @@ that keeps it in its state (enable operation; before enable anything but shutdow
 Anything else (the first SYNC, a fault, an injection, a remapped PDO, a SYNC gap past a
 window) takes the per-drive path in :mod:`.simdrive`, which stays the reference:
 ``tests/test_sim_cyclic.py`` runs both on the same frames and compares every frame
-and object. The objects a steady SYNC changes are written after its TPDOs are handed
-to the bus (:meth:`CyclicPath.settle`, before anything else reads them): the master
-waits for the TPDOs, not for this bookkeeping.
+and object. The objects a steady SYNC changes (0x6040, 0x6071, 0x6077, 0x6064, 0x606C,
+0x60E4:01) are written when something first reads or writes one of them (:meth:`CyclicPath.settle`
+from :class:`HotObj`): an SDO, the per-drive path, a wall-clock duty. While nothing does, as
+between two steady SYNCs, the drives keep them in the kernels' arrays and the SYNC pays nothing
+for the bookkeeping. Its statusword and 0x6061 need none: only a 402 transition changes them,
+and the state setter and a written 0x6060 keep them.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -32,10 +35,10 @@ from ..cia402.frames import NmtState, State
 from . import cyclic_kernels as K
 from . import power
 from .node import SimNode
+from .od_server import Obj
 
 if TYPE_CHECKING:
     from .brake import DriveBrake
-    from .od_server import Obj
 
 _SW_OE = power.statusword(State.OPERATION_ENABLED)
 SW_OE_BYTES = c.TPDO2.pack(_SW_OE)
@@ -50,6 +53,33 @@ TX_TPDO1, TX_SW, TX_TPDO3 = range(3)     # what a synchronous TPDO of the layout
 # the objects a steady SYNC reads or writes, _objs[j][0..9] in this order; [10] is 0x1016:1, [11] 0x60E4:1
 _HOT = (c.OD_CONTROLWORD, c.OD_TARGET_TORQUE, c.OD_MODES_OF_OPERATION, c.OD_MODES_DISPLAY, c.OD_STATUSWORD,
         c.OD_POSITION_ACTUAL, c.OD_VELOCITY_ACTUAL, c.OD_TORQUE_ACTUAL, c.OD_MAX_TORQUE, c.OD_RATED_TORQUE)
+_SETTLED = (0, 1, 5, 6, 7, 11)           # ... of those, the ones settle() writes: HotObj in the dictionary
+H_CW, H_TARGET, H_POS, H_VEL, H_TORQUE, H_POS_M = range(6)     # their order in _hot[j]
+
+
+class HotObj(Obj):
+    """A dictionary object a steady SYNC writes lazily: any access first settles the path's last SYNC.
+
+    The same fields and value as the :class:`~.od_server.Obj` it replaces; the cyclic path
+    writes ``_v`` directly.
+    """
+
+    def __init__(self, obj: Obj, path: CyclicPath) -> None:
+        self.__dict__.update(vars(obj))
+        self._v: int = int(self.__dict__.pop("value"))
+        self._path = path
+
+    @property
+    def value(self) -> int:
+        if self._path._unsettled:
+            self._path.settle()
+        return self._v
+
+    @value.setter
+    def value(self, v: int) -> None:
+        if self._path._unsettled:          # a write after the SYNC's values, not overwritten by them
+            self._path.settle()
+        self._v = v
 
 
 def _layout(n: SimNode) -> tuple[int, list[tuple[int, int]], int | None] | None:
@@ -112,6 +142,8 @@ class CyclicPath:
         self._unsettled = 0                  # _APPLIED | _SAMPLED: objects not yet written (settle())
         self._releasing: list[DriveBrake] = []   # brakes still opening, as of steady()
         self._all_on = False                 # every drive in Operation Enabled, as of steady()
+        self._all_present = False            # present is all True (every RPDO1 latched at the last apply)
+        self._enabled = [0] * nj             # ints[I_ENABLED] as a list, which steady() reads faster
         # the latched RPDO1 payloads, packed for apply_rpdo1: one buffer and its array view, reused
         self._raw = bytearray(4 * nj)
         self._raw_view = np.frombuffer(self._raw, dtype=np.uint8)
@@ -119,6 +151,8 @@ class CyclicPath:
     def _bind(self) -> None:
         """Re-read the layouts and object references (after any drive compiled its PDOs or reset)."""
         self._objs: list[tuple[Obj, ...]] = []
+        self._hot: list[tuple[HotObj, ...]] = []    # per drive, the objects settle() writes (H_*)
+        self._latches: list[tuple[dict[int, bytes], int]] = []   # per drive, its RPDO latch and RPDO1 COB-ID
         self._rcob: list[int] = []
         self._tx: list[list[tuple[int, int]]] = []
         self._ev: list[int | None] = []
@@ -129,9 +163,17 @@ class CyclicPath:
                 self._ready = False
                 return
             od = n.od
-            self._objs.append((*(od[(i, 0)] for i in _HOT), od[(c.OD_HEARTBEAT_CONSUMER, 1)],
-                               od[(c.OD_ADDITIONAL_POSITION, 1)]))
+            keys = [(i, 0) for i in _HOT] + [(c.OD_HEARTBEAT_CONSUMER, 1), (c.OD_ADDITIONAL_POSITION, 1)]
+            hot = []
+            for i in _SETTLED:
+                obj = od[keys[i]]
+                if not (isinstance(obj, HotObj) and obj._path is self):
+                    obj = od[keys[i]] = HotObj(obj, self)
+                hot.append(obj)
+            self._hot.append(tuple(hot))
+            self._objs.append(tuple(od[k] for k in keys))
             self._rcob.append(lay[0])
+            self._latches.append((n._rpdo_latch, lay[0]))     # replaced only with a new generation
             self._tx.append(lay[1])
             self._ev.append(lay[2])
         # per channel, its drives' synchronous TPDOs in arbitration order (lowest COB-ID first)
@@ -146,7 +188,9 @@ class CyclicPath:
             if n.brake is None:
                 self._ready = False
                 return
-            self._checks.append((n, n.brake, self._ev[j], self._objs[j][10]))
+            ev = self._ev[j]
+            hb = self._objs[j][10].value & 0xFFFF           # 0x1016:1 consumer time (ms), written by SDO only
+            self._checks.append((n, n.brake, None if ev is None else n._ev_last, ev or 0, hb / 1000.0 if hb else None))
         for j, o in enumerate(self._objs):                 # written only by SDO (which bumps the generation)
             self.ints[K.I_MAX_TORQUE, j] = o[8].value
             self.ints[K.I_RATED, j] = o[9].value
@@ -166,30 +210,33 @@ class CyclicPath:
         oe, off, op = State.OPERATION_ENABLED, State.SWITCH_ON_DISABLED, NmtState.OPERATIONAL
         rel = self._releasing
         rel.clear()
-        enabled = self.ints[K.I_ENABLED]
+        enabled, on = self.ints[K.I_ENABLED], self._enabled
         all_on = True
-        for j, (n, b, ev, hb) in enumerate(self._checks):
+        for j, (n, b, ev_last, ev, hb_s) in enumerate(self._checks):
             if (n.nmt != op or n.silent or n._pending_emcy_reset or n.next_event_s is not None
                     or len(n._rpdo_latch) > 1):
                 return False
-            if n.state == oe:
-                if b.set_brake or (ev is not None and n._ev_last[ev][0] != SW_OE_BYTES):
+            state = n._state
+            if state == oe:
+                if b.set_brake or (ev_last is not None and ev_last[ev][0] != SW_OE_BYTES):
                     return False
                 if b.closed or b._left:
                     if not (releasing and b.closed and b._left >= 2):
                         return False
                     rel.append(b)
-                enabled[j] = 1
-            elif n.state == off:            # power off, the brake holding: before enable
+                if not on[j]:
+                    on[j] = enabled[j] = 1
+            elif state == off:              # power off, the brake holding: before enable
                 if not (b.set_brake and b.closed) or b._left or \
-                        (ev is not None and n._ev_last[ev][0] != SW_OFF_BYTES):
+                        (ev_last is not None and ev_last[ev][0] != SW_OFF_BYTES):
                     return False
-                enabled[j] = 0
+                if on[j]:
+                    on[j] = enabled[j] = 0
                 all_on = False
             else:
                 return False
             seen = n._master_seen_s                         # the heartbeat consumer would fire now
-            if seen is not None and now - seen > (hb.value & 0xFFFF) / 1000.0 and hb.value & 0xFFFF:
+            if hb_s is not None and seen is not None and now - seen > hb_s:
                 return False
         self._all_on = all_on
         return True
@@ -202,12 +249,26 @@ class CyclicPath:
         """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``);
         the objects are written at :meth:`settle`.
 
-        False, with nothing changed, when a controlword would make a 402 transition.
+        False, with nothing changed, when a controlword would make a 402 transition: nothing this
+        call writes is read by a later :meth:`settle` of the last SYNC.
         """
-        present, objs, rcob, target, raw_buf = self.present, self._objs, self._rcob, self.target, self._raw
+        present, objs, rcob, raw_buf, nodes = self.present, self._objs, self._rcob, self._raw, self.nodes
+        if self._all_present:                # the usual SYNC: every drive's RPDO1 latched
+            raws = [latch.get(cob) for latch, cob in self._latches]
+            if None not in raws:
+                raw_buf[:] = b"".join(cast("list[bytes]", raws))
+                if not K.apply_rpdo1(self._raw_view, self.ints, self.flts):
+                    return False
+                for latch, _ in self._latches:
+                    latch.clear()
+                return self._applied()
+        # A drive without its RPDO1 (lost, or the SYNC after): it applies the objects as they stand,
+        # so the last SYNC is settled first; present changes, which a later settle() reads.
+        self.settle()
+        target = self.target
         latched = []
         i = 0
-        for j, n in enumerate(self.nodes):
+        for j, n in enumerate(nodes):
             raw = n._rpdo_latch.get(rcob[j])
             if raw is not None:
                 present[j] = True
@@ -219,10 +280,14 @@ class CyclicPath:
                 if not K.keeps_state(objs[j][0].value, self.ints[K.I_ENABLED, j]):   # e.g. by SDO: a transition
                     return False
                 target[j] = objs[j][1].value
+        self._all_present = bool(present.all())
         if not K.apply_rpdo1(self._raw_view, self.ints, self.flts):
             return False
         for n in latched:
             n._rpdo_latch.clear()
+        return self._applied()
+
+    def _applied(self) -> bool:
         for b in self._releasing:                        # DriveBrake.step, Operation Enabled kept
             b._left -= 1
         self._unsettled |= _APPLIED
@@ -242,41 +307,37 @@ class CyclicPath:
     def settle(self) -> None:
         """Write what :meth:`apply` and :meth:`sample` computed into the drives' objects.
 
-        Deferred until the SYNC is answered: the simulated drive calls this before it handles
-        any other frame or SYNC and before :meth:`~.drive.SimDrive._process` returns, so
-        whatever reads a drive's dictionary (an SDO upload, the per-drive path, a test) sees
-        it as the per-drive path leaves it.
+        Called by a :class:`HotObj` when one of them is read or written, and by the simulated
+        drive before the per-drive path, so that whatever reads a drive's dictionary (an SDO
+        upload, the per-drive path, a test) sees it as the per-drive path leaves it.
         """
         done, self._unsettled = self._unsettled, 0
         if not done:
             return
-        ints, objs = self.ints, self._objs
+        ints, hot = self.ints, self._hot
         if done & _APPLIED:
             pres, cws, targets = ints[K.I_PRESENT].tolist(), ints[K.I_CW].tolist(), self.target.tolist()
             actual = ints[K.I_TORQUE_ACTUAL].tolist()
             for j, n in enumerate(self.nodes):
-                o = objs[j]
+                h = hot[j]
                 if pres[j]:
-                    o[0].value = cws[j]
-                    o[1].value = targets[j]
-                n._prev_cw = o[0].value
-                o[3].value = o[2].value                      # modes of operation display
-                o[7].value = actual[j]
+                    h[H_CW]._v = cws[j]
+                    h[H_TARGET]._v = targets[j]
+                n._prev_cw = h[H_CW]._v
+                h[H_TORQUE]._v = actual[j]
         if done & _SAMPLED:
             pos, vel, posm = ints[K.I_POS].tolist(), ints[K.I_VEL].tolist(), ints[K.I_POS_M].tolist()
-            on = ints[K.I_ENABLED].tolist()
-            for j, o in enumerate(objs):
-                o[4].value = _SW_OE if on[j] else _SW_OFF
-                o[5].value = pos[j]
-                o[6].value = vel[j]
-                o[11].value = posm[j]
+            for j, h in enumerate(hot):
+                h[H_POS]._v = pos[j]
+                h[H_VEL]._v = vel[j]
+                h[H_POS_M]._v = posm[j]
 
     def _payload(self, j: int, kind: int) -> bytes:
         if kind == TX_TPDO1:
             return self._data[8 * j:8 * j + 8]
         if kind == TX_TPDO3:
             return self._data_m[4 * j:4 * j + 4]
-        return SW_OE_BYTES if self.ints[K.I_ENABLED, j] else SW_OFF_BYTES
+        return SW_OE_BYTES if self._enabled[j] else SW_OFF_BYTES
 
     def drive_frames(self, j: int) -> list[tuple[int, bytes]]:
         """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""
@@ -284,6 +345,8 @@ class CyclicPath:
 
     def frames(self, channel: str, skip: np.ndarray | None) -> list[tuple[int, bytes]]:
         """[after sample] ``channel``'s synchronous TPDOs in arbitration order; drives in ``skip`` left out."""
-        return [(cob, self._payload(j, kind)) for cob, j, kind in self._order[channel]
-                if skip is None or not skip[j]]
-
+        data = self._data
+        if skip is None:                 # the usual SYNC: TPDO1s only, inline
+            return [(cob, data[8 * j:8 * j + 8]) if kind == TX_TPDO1 else (cob, self._payload(j, kind))
+                    for cob, j, kind in self._order[channel]]
+        return [(cob, self._payload(j, kind)) for cob, j, kind in self._order[channel] if not skip[j]]

@@ -56,13 +56,20 @@ def apply_rpdo1(raw: U8, ints: I64, flts: F64) -> bool:
 
     Torque (Operation Enabled): target ‰ (clamped to 0x6072) -> current (clamped) -> joint N·m
     (``F_TAU``), 0x6077 ‰ (``I_TORQUE_ACTUAL``); a drive in Switch on disabled (``I_ENABLED`` 0)
-    applies none. False, the torques not computed, when a present controlword does not keep its
+    applies none. False, with nothing written, when a present controlword does not keep its
     drive in its state (Operation Enabled: enable operation, no fault-reset edge; Switch on
     disabled: anything but shutdown): the SYNC makes a 402 transition.
     """
-    ok = True
-    i = 0
     n = ints.shape[1]
+    i = 0
+    for j in range(n):                       # every controlword checked before anything is written
+        if not ints[I_PRESENT, j]:
+            continue
+        w = np.int64(raw[i]) | (np.int64(raw[i + 1]) << 8)
+        if not keeps_state(w, ints[I_ENABLED, j]):
+            return False
+        i += 4
+    i = 0
     for j in range(n):
         if not ints[I_PRESENT, j]:
             continue
@@ -72,11 +79,7 @@ def apply_rpdo1(raw: U8, ints: I64, flts: F64) -> bool:
             t -= 65536
         ints[I_CW, j] = w
         ints[I_TARGET, j] = t
-        if not keeps_state(w, ints[I_ENABLED, j]):
-            ok = False
         i += 4
-    if not ok:
-        return False
     for j in range(n):
         if not ints[I_ENABLED, j]:
             ints[I_TORQUE_ACTUAL, j] = 0
@@ -131,6 +134,20 @@ def all_finite(x: F64) -> bool:
     return True
 
 
+@njit(cache=True)
+def keep_if_finite(true: F64, q: F64, qm: F64, q_last: F64, qm_last: F64) -> bool:
+    """Every value of ``true``, ``q`` and ``qm`` a number: ``q``, ``qm`` copied into ``q_last``,
+    ``qm_last``, True. Else False, nothing written."""
+    n = q.shape[0]
+    for j in range(n):
+        if not (math.isfinite(true[j]) and math.isfinite(q[j]) and math.isfinite(qm[j])):
+            return False
+    for j in range(n):
+        q_last[j] = q[j]
+        qm_last[j] = qm[j]
+    return True
+
+
 def warm_up() -> None:
     """Compile (or load from cache) the kernels before the drives answer their first SYNC: a first
     compile takes seconds, past the master's deadline. Positions may come read-only (a plant's view)."""
@@ -147,3 +164,5 @@ def warm_up() -> None:
         all_finite(x)
         for y in (z, ro):
             encode_tpdo1(x, y, y, b, ints, flts, np.zeros(8 * n, dtype=np.uint8), np.zeros(4 * n, dtype=np.uint8))
+            for t in (z, ro):
+                keep_if_finite(t, x, y, np.zeros(n), np.zeros(n))

@@ -72,7 +72,7 @@ from ..cia402.sync_counter import OD_SYNC_OVERFLOW
 from .brake import DriveBrake
 from .clock import EMCY_SYNC_LENGTH, EMCY_SYNC_LOST, SyncClock, sync_lost
 from .cyclic import CyclicPath
-from .cyclic_kernels import all_finite
+from .cyclic_kernels import all_finite, keep_if_finite
 from .cyclic_kernels import warm_up as warm_up_kernels
 from .lossy import ERROR_FRAME_DATA, ERROR_FRAME_ID, LossyBus, LossyConfig
 from .node import ERR_REG_COMM, SimNode
@@ -86,6 +86,7 @@ log = logging.getLogger(__name__)
 
 
 PAUSE_S = 0.010   # s between two SYNCs handled in the cyclic state: a pause the summary lists
+_NO_FRAMES: list[tuple[int, bytes]] = []     # shared, never appended to
 
 
 @dataclass
@@ -141,6 +142,7 @@ class SimDrive:
         self._last_sync_wall: float | None = None     # of the last SYNC handled so
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
+        self._plant_delay = getattr(plant, "delay", 0)    # the plant's actuation delay (ticks), fixed
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
         self._rpdo_direct: dict[str, dict[int, SimNode]] = {}  # ... those _process latches directly
         self._owners_of = -1                                  # ... as of SimNode.generation
@@ -238,24 +240,31 @@ class SimDrive:
 
     def _process(self, queues: dict[str, deque[can.Message]]) -> None:
         """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
+        sync_id = c.SYNC_ID
+        direct = self._rpdo_owners()[1]
         while any(queues.values()) and self._exit is None:
             for name, q in queues.items():
-                latch = self._rpdo_owners()[1][name]
-                while q and q[0].arbitration_id != c.SYNC_ID:
+                latch = direct[name]
+                while q and q[0].arbitration_id != sync_id:
                     msg = q.popleft()
                     node = latch.get(msg.arbitration_id)
                     if node is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
                         self._handle(name, msg)
-                        latch = self._rpdo_owners()[1][name]    # an SDO may have remapped a PDO
+                        direct = self._rpdo_owners()[1]      # an SDO may have remapped a PDO
+                        latch = direct[name]
                     else:                                   # a data frame to an RPDO: what _handle does with it
                         out = node.on_rpdo(msg.arbitration_id, bytes(msg.data))
                         if out:
                             self._send(name, out)
             for name, q in queues.items():
-                if q and q[0].arbitration_id == c.SYNC_ID:
+                if q and q[0].arbitration_id == sync_id:
                     data = bytes(q.popleft().data)
-                    self._on_sync(name, data, newer_queued=bool(q) and any(m.arbitration_id == c.SYNC_ID for m in q))
-        self._cyclic.settle()                       # the answer is out: the drives' objects written now
+                    newer = False
+                    for m in q:
+                        if m.arbitration_id == sync_id:
+                            newer = True
+                            break
+                    self._on_sync(name, data, newer_queued=newer)
         self._run_ahead()
 
     def _handle(self, ch: str, msg: can.Message) -> None:
@@ -343,7 +352,6 @@ class SimDrive:
             self._send(ch, self._tpdo_cache[ch])
 
     def _advance(self, k: int) -> None:
-        self._cyclic.settle()
         now = time.monotonic()
         if self._last_sync_wall is not None and now - self._last_sync_wall > PAUSE_S:
             self.pauses.append((k, now - self._last_sync_wall))
@@ -376,6 +384,7 @@ class SimDrive:
                 and not self._injected(k) and cyc.steady(now, True) and cyc.apply())
         self._last_sync_wall = now if fast and cyc.all_enabled() else None
         if not fast:                                    # (the cyclic path wrote _tau)
+            cyc.settle()                                # the per-drive path reads the objects as it left them
             self._apply_sync(k, gap, now)
         if moving:                                      # the last period; this SYNC's setpoint latched
             if last_done:
@@ -387,21 +396,23 @@ class SimDrive:
         if not fast:
             self._brakes()
         q, v_meas, qm = self._sample()
-        for name in self._tpdo_cache:
-            self._tpdo_cache[name] = []
-            self._event_cache[name] = []                # (the cyclic path sends no event)
         lossy = self.lossy
         if lossy is not None:
             lossy.draw(k)
+        tpdos, events = self._tpdo_cache, self._event_cache
         if fast and cyc.sample(q, v_meas, qm, self.held):
             skip = None if lossy is None else lossy.drop | lossy.delay
-            now = time.monotonic()
-            for name in self._tpdo_cache:
-                self._tpdo_cache[name] = cyc.frames(name, skip)
+            for name in tpdos:
+                tpdos[name] = cyc.frames(name, skip)
+                events[name] = _NO_FRAMES                # the cyclic path sends no event
             if lossy is not None:
+                now = time.monotonic()
                 for j in np.flatnonzero(lossy.delay):
                     self.late.append((now + lossy.delay_s, self.nodes[j].cfg.channel, cyc.drive_frames(int(j))))
         else:
+            for name in tpdos:
+                tpdos[name] = []
+                events[name] = []
             self._tpdo_frames(k, q, v_meas, qm)
         if lossy is not None:
             for name, frames in self._tpdo_cache.items():
@@ -457,10 +468,21 @@ class SimDrive:
         """Every joint's feedback at this SYNC, the one place it is computed: (position rad, velocity
         rad/s, the motor encoder's angle rad: 0x60E4:01).
 
-        A position that is not a number cannot be sent: the drive reports a sensor fault and keeps
-        its last finite positions (its velocity 0).
+        What the drives sample: the plant's measurement model (``plant.measure()``, the offline
+        simulator's too: position actual from the encoder ``bus.cia402.feedback`` names, velocity
+        actual, the motor encoder's angle ``plant.motor_measured``, or the position where a plant
+        has none). Where the plant blew up the positions are NaN (an encoder's whole counts of a
+        NaN angle would be a number). A position that is not a number cannot be sent: the drive
+        reports a sensor fault and keeps its last finite positions (its velocity 0).
         """
-        q, v_meas, qm = self._feedback()
+        plant = self.plant
+        q, v_meas = plant.measure()
+        qm = getattr(plant, "motor_measured", q)
+        if keep_if_finite(plant.q, q, qm, self._q_last, self._qm_last):   # the usual SYNC: all numbers
+            return q, v_meas, qm
+        true = plant.q
+        q = np.where(np.isfinite(true), q, np.nan)
+        qm = np.where(np.isfinite(true), qm, np.nan)
         if not (all_finite(q) and all_finite(qm)):
             self._cyclic.settle()
             for j, n in enumerate(self.nodes):
@@ -505,20 +527,6 @@ class SimDrive:
             frames.sort(key=lambda f: f[0])                   # arbitration: lowest COB-ID first (stable)
             self._event_cache[name].sort(key=lambda f: f[0])
 
-    def _feedback(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """What the drives sample at this SYNC: the plant's measurement model (``plant.measure()``, the
-        offline simulator's too: position actual from the encoder ``bus.cia402.feedback`` names,
-        velocity actual, the motor encoder's angle ``plant.motor_measured``, or the position where a
-        plant has none); where the plant blew up the positions are NaN (the sensor fault below: an
-        encoder's whole counts of a NaN angle would be a number)."""
-        q, v = self.plant.measure()
-        qm = getattr(self.plant, "motor_measured", q)
-        true = self.plant.q
-        if not all_finite(true):
-            q = np.where(np.isfinite(true), q, np.nan)
-            qm = np.where(np.isfinite(true), qm, np.nan)
-        return q, v, qm
-
     def _hold(self, periods: int) -> None:
         """``periods`` periods without a SYNC: every drive holds the torque it applies (``_tau``).
 
@@ -547,9 +555,12 @@ class SimDrive:
         brakes are as this SYNC left them; a plant without ``delay`` (d = 0) steps at the SYNC.
         """
         if (self._ahead or self.tick < 0 or self._exit is not None or (not self._none_held and self.held.all())
-                or getattr(self.plant, "delay", 0) < 1
-                or any(self.clock.tick[ch] < self.tick for ch in self._synced_channels)):
+                or self._plant_delay < 1):
             return
+        ticks, tick = self.clock.tick, self.tick
+        for ch in self._synced_channels:
+            if ticks[ch] < tick:
+                return
         self.plant.advance()
         if not self._none_held:
             self.plant.clamp_joints(self.held, self._q_hold, self._qm_hold)
