@@ -97,6 +97,13 @@ class Pair:
             frames[ch].append(_msg(c.SYNC_ID, bytes([self.counter])))
         self.feed(frames)
 
+    def enable_and_hold(self, ticks):
+        """Enable every drive, then ``ticks`` steady SYNCs at 200 ‰ (the brakes open on the way)."""
+        for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
+            self.tick([0] * 6, cw=cw)
+        for _ in range(ticks):
+            self.tick([200] * 6)
+
     def assert_same(self):
         a, b = self.buses
         for ch in a:
@@ -202,13 +209,10 @@ def test_dual_encoder_tpdo3_carries_the_motor_encoder_at_its_own_resolution(monk
 
 
 def test_sdo_after_a_steady_sync_reads_what_its_tpdo1_sent(monkeypatch):
-    """The cyclic path writes a SYNC's objects after its TPDOs: an SDO upload queued behind the
-    SYNC must still read the position and velocity that SYNC's TPDO1 carried."""
+    """The cyclic path writes a SYNC's objects when one is first read: an SDO upload queued behind
+    the SYNC must still read the position and velocity that SYNC's TPDO1 carried."""
     p = Pair(monkeypatch)
-    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
-        p.tick([0] * 6, cw=cw)
-    for _ in range(250):
-        p.tick([200] * 6)
+    p.enable_and_hold(250)
     for buses in p.buses:
         for b in buses.values():
             b.sent.clear()
@@ -237,10 +241,7 @@ def test_an_object_written_between_steady_syncs_is_not_overwritten_by_the_last_o
     a target torque downloaded by SDO between two steady SYNCs, then a SYNC without that drive's
     RPDO1, applies the downloaded target on both paths, not the last SYNC's."""
     p = Pair(monkeypatch)
-    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
-        p.tick([0] * 6, cw=cw)
-    for _ in range(250):
-        p.tick([200] * 6)
+    p.enable_and_hold(250)
     d = p.cfg.bus.drives[2]
     p.feed({d.channel: [_msg(c.SDO_RX_BASE + d.node_id,
                              sdo.download_request(c.OD_TARGET_TORQUE, 0, (-70).to_bytes(2, "little", signed=True)))]})
@@ -258,10 +259,7 @@ def test_a_controlword_the_drive_writes_itself_between_steady_syncs_is_kept(monk
     command executed in 0x6040, on the wall clock) settles the last steady SYNC before it: the next
     SYNC, without that drive's RPDO1, evaluates the written controlword on both paths."""
     p = Pair(monkeypatch)
-    for cw in (c.Cw.SHUTDOWN, c.Cw.SWITCH_ON, c.Cw.ENABLE_OPERATION, c.Cw.ENABLE_OPERATION):
-        p.tick([0] * 6, cw=cw)
-    for _ in range(250):
-        p.tick([200] * 6)
+    p.enable_and_hold(250)
     for sim in p.sims:
         n = sim.nodes[2]
         n.od[(c.OD_ABORT_CONNECTION, 0)].value = 2                # disable voltage
