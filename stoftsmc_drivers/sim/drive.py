@@ -143,6 +143,8 @@ class SimDrive:
         self._ahead = False                     # the plant has moved over the period after self.tick
         self._synced_channels = [ch for ch, nodes in self.by_channel.items() if nodes]
         self._plant_delay = getattr(plant, "delay", 0)    # the plant's actuation delay (ticks), fixed
+        self._overflows: dict[str, int] = {}
+        self._overflow_of = -1
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
         self._rpdo_direct: dict[str, dict[int, SimNode]] = {}  # ... those _process latches directly
         self._owners_of = -1                                  # ... as of SimNode.generation
@@ -336,7 +338,7 @@ class SimDrive:
         position several periods old. Event-driven frames (a statusword change) still go out.
         """
         nodes = self.by_channel[ch]
-        overflow = next(iter(nodes.values())).od[(OD_SYNC_OVERFLOW, 0)].value if nodes else 0
+        overflow = self._overflow(ch)
         k, _gap, ok = self.clock.on_sync(ch, data, overflow)
         if not ok:
             for n in nodes.values():
@@ -350,6 +352,14 @@ class SimDrive:
             self._send(ch, self._event_cache[ch])
         else:
             self._send(ch, self._tpdo_cache[ch])
+
+    def _overflow(self, ch: str) -> int:
+        """The drives' 0x1019 on ``ch`` (0: no counter), as of SimNode.generation (an SDO writes it)."""
+        if self._overflow_of != SimNode.generation:
+            self._overflow_of = SimNode.generation
+            self._overflows = {name: next(iter(ns.values())).od[(OD_SYNC_OVERFLOW, 0)].value if ns else 0
+                               for name, ns in self.by_channel.items()}
+        return self._overflows[ch]
 
     def _advance(self, k: int) -> None:
         now = time.monotonic()

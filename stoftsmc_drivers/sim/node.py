@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 
 EMCY_PDO_LENGTH = 0x8210
 _SAMPLED = ((c.OD_POSITION_ACTUAL, 0), (c.OD_VELOCITY_ACTUAL, 0), (c.OD_ADDITIONAL_POSITION, 1))
+_NO_FRAMES: list[tuple[int, bytes]] = []     # shared, never appended to
 
 
 __all__ = ["EMCY_HEARTBEAT", "ERR_REG_COMM", "ERR_REG_CURRENT", "ERR_REG_GENERIC", "SimNode"]
@@ -186,7 +187,11 @@ class SimNode(Services):
         if self.nmt != NmtState.OPERATIONAL:
             self.rejected["rpdo not operational"] += 1
             return []
-        pdo = self.rpdos.get(cob_id) or self.event_rpdos.get(cob_id)
+        pdo = self.rpdos.get(cob_id)
+        if pdo is not None and len(data) == pdo[0].size:      # the usual frame: a synchronous RPDO, latched
+            self._rpdo_latch[cob_id] = bytes(data)
+            return _NO_FRAMES
+        pdo = pdo or self.event_rpdos.get(cob_id)
         if pdo is None:
             self.rejected["rpdo disabled"] += 1
             return []
