@@ -16,6 +16,8 @@ stepped, positions sampled, TPDOs encoded and sent, the next period run ahead). 
 - ``release``: the same as ``sync``, over the brakes-release rounds after enabling (the
   SYNCs until every brake is open, the joints held: what the daemon's start-up check
   measures the exchange on);
+- ``duties``: µs of the wall-clock duties ``stoftsmc simdrive`` runs after each batch of frames
+  (heartbeats, the heartbeat-consumer check, event-driven TPDOs: ``SimDrive.duties``), per tick;
 - ``python``: µs of a fixed plain Python loop (``sum(range(2000))``) timed between ticks,
   so figures from a shared machine can be compared run to run.
 
@@ -137,7 +139,7 @@ def main() -> None:
             release.append(time.perf_counter_ns() - t0)
     assert all(n.state == c.State.OPERATION_ENABLED for n in sim.nodes) and not sim.held.any()
     n = args.ticks
-    sync, answer, base = np.zeros(n), np.zeros(n), np.zeros(n)
+    sync, answer, duties, base = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     rng = np.random.default_rng(0)
     setpoints = rng.integers(-50, 50, (n, 6)).tolist()   # ‰, a small dither: the arm stays near its pose
     gc.collect()
@@ -149,6 +151,9 @@ def main() -> None:
         t1 = time.perf_counter_ns()
         sync[k] = t1 - t0
         answer[k] = max(b.last_ns for b in buses.values()) - t0
+        t1 = time.perf_counter_ns()
+        sim.duties(time.monotonic())
+        duties[k] = time.perf_counter_ns() - t1
         t2 = time.perf_counter_ns()
         _baseline()
         base[k] = time.perf_counter_ns() - t2
@@ -157,7 +162,7 @@ def main() -> None:
     print(f"simdrive per SYNC, six drives ({Path(args.config).name}, {n} ticks, {frames} frames sent):")
     print(f"  (release: {len(release)} brakes-release rounds)")
     for name, a in (("sync", sync), ("answer", answer), ("before", np.array(before)), ("release", np.array(release)),
-                    ("python", base)):
+                    ("duties", duties), ("python", base)):
         a = a / 1e3
         print(f"  {name:<7} median {np.median(a):7.1f} us  p99 {np.percentile(a, 99):7.1f} us")
 

@@ -214,11 +214,7 @@ class SimDrive:
                     got = True
             if got:
                 self._process(queues)      # a SYNC is answered first, the wall-clock duties after it
-            next_event = self.send_late(time.monotonic())
-            for node in self.nodes:
-                self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now) + node.event_frames(now))
-                if node.next_event_s is not None:
-                    next_event = node.next_event_s if next_event is None else min(next_event, node.next_event_s)
+            next_event = self.duties(now)
             if got:
                 continue
             wait = 0.01 if t_end is None else max(0.0, min(0.01, t_end - now))
@@ -231,6 +227,17 @@ class SimDrive:
         code, reason = self._exit
         log.info("simdrive: %s", reason)
         return code
+
+    def duties(self, now: float) -> float | None:
+        """The wall-clock duties, after the frames queued at ``now`` are handled: the delayed TPDOs
+        due, each drive's heartbeat, its heartbeat-consumer check and its event-driven TPDOs;
+        -> when the next held-back frame is due, or None."""
+        next_event = self.send_late(time.monotonic())
+        for node in self.nodes:
+            self._send(node.cfg.channel, node.heartbeat(now) + node.check_consumer(now) + node.event_frames(now))
+            if node.next_event_s is not None:
+                next_event = node.next_event_s if next_event is None else min(next_event, node.next_event_s)
+        return next_event
 
     def send_late(self, now: float) -> float | None:
         """Send the delayed TPDOs (``sim.lossy.delay``) due by ``now``; -> when the next is due, or None."""
