@@ -92,6 +92,8 @@ class Plant:
         self.t = 0.0
         self.k = 0
         self.tau_ext = self._params[PK.P_TAU_EXT]   # N·m, joint torque of payload and external force this tick
+        # a case without payload or force leaves tau_ext at 0: not recomputed per tick
+        self._loaded = case is not None and (case.payload is not None or case.external_force is not None)
         self._tau_net = np.zeros(n)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
@@ -232,13 +234,13 @@ class Plant:
     def _integrate(self, tau: np.ndarray) -> None:
         q, v, dt = self.q, self.v, self.dt
         # Loads change slowly against 1 ms (the arm moves < 5 mrad per tick): held per tick.
-        self.external_torque(q, self.t, self.tau_ext)
+        if self._loaded:
+            self.external_torque(q, self.t, self.tau_ext)
         model, data = self.model.model, self.model.data
         if self.realistic:
-            pin.computeMinverse(model, data, q)
+            minv = pin.computeMinverse(model, data, q)      # data.Minv
             nle = pin.nonLinearEffects(model, data, q, v)
-            self._tick(q, v, self._s, self._r, tau, self.tau_ext, data.Minv, nle, dt, self.substeps,
-                             self._acc)
+            self._tick(q, v, self._s, self._r, tau, self.tau_ext, minv, nle, dt, self.substeps, self._acc)
         else:
             aba = pin.aba
             tau_net, p, inv_vs = self._tau_net, self._params, self.inv_vs
