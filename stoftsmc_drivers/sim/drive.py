@@ -390,7 +390,8 @@ class SimDrive:
                 else:
                     plant.latch(self._tau)
                     holds -= 1
-            self._hold(holds)
+            if holds:
+                self._hold(holds)
         self._ahead = False
         # every drive in its steady cyclic state: the SYNC in compiled kernels (.cyclic), same bits
         cyc = self._cyclic
