@@ -141,7 +141,7 @@ class CyclicPath:
         self._ready = False
         self._unsettled = 0                  # _APPLIED | _SAMPLED: objects not yet written (settle())
         self._releasing: list[DriveBrake] = []   # brakes still opening, as of steady()
-        self._all_on = False                 # every drive in Operation Enabled, as of steady()
+        self.all_on = False                  # [after steady()] every drive in Operation Enabled (none before enable)
         self._all_present = False            # present is all True (every RPDO1 latched at the last apply)
         self._enabled = [0] * nj             # ints[I_ENABLED] as a list, which steady() reads faster
         # the latched RPDO1 payloads, packed for apply_rpdo1: one buffer and its array view, reused
@@ -238,12 +238,8 @@ class CyclicPath:
             seen = n._master_seen_s                         # the heartbeat consumer would fire now
             if hb_s is not None and seen is not None and now - seen > hb_s:
                 return False
-        self._all_on = all_on
+        self.all_on = all_on
         return True
-
-    def all_enabled(self) -> bool:
-        """[after steady()] Every drive in Operation Enabled (none before enable)."""
-        return self._all_on
 
     def apply(self) -> bool:
         """[steady] Latch every drive's RPDO1 into its setpoint and compute the joint torques (``tau``);

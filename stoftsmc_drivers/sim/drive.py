@@ -115,6 +115,10 @@ class SimDrive:
         self.bus_cfg = bus_cfg
         self.plant = plant
         self.inj = injections or Injections()
+        inj = self.inj                          # fixed from here: the ticks any injection acts at
+        self._injected_ticks = frozenset([*inj.emcy, *inj.silence, *inj.heartbeat_stop, *inj.twin, *inj.drop,
+                                          *inj.duplicate, *inj.garbage,
+                                          *(() if inj.plant_nan is None else (inj.plant_nan,))])
         self.nodes = [SimNode(d) for d in bus_cfg.drives]             # joint order
         self.by_channel: dict[str, dict[int, SimNode]] = {ch.name: {} for ch in bus_cfg.channels}
         for n in self.nodes:
@@ -400,7 +404,7 @@ class SimDrive:
         # The first SYNC takes the per-drive path: it sets where each closed brake holds its joint.
         fast = (self.tick >= 0 and (gap == 1 or not self._sync_lost(gap)) and not self._twins
                 and not self._injected(k) and cyc.steady(now, True) and cyc.apply())
-        self._last_sync_wall = now if fast and cyc.all_enabled() else None
+        self._last_sync_wall = now if fast and cyc.all_on else None
         if not fast:                                    # (the cyclic path wrote _tau)
             cyc.settle()                                # the per-drive path reads the objects as it left them
             self._apply_sync(k, gap, now)
@@ -444,9 +448,7 @@ class SimDrive:
 
     def _injected(self, k: int) -> bool:
         """Some fault injection acts at tick ``k``."""
-        inj = self.inj
-        return (k in inj.emcy or k in inj.silence or k in inj.heartbeat_stop or k in inj.twin or k in inj.drop
-                or k in inj.duplicate or k in inj.garbage or k == inj.plant_nan)
+        return k in self._injected_ticks
 
     def _apply_sync(self, k: int, gap: int, now: float) -> None:
         """The per-drive path: each drive applies its RPDOs and steps its 402 machine; injections; ``_tau``."""
