@@ -220,12 +220,18 @@ def test_controller_carries_the_sto_over_the_skipped_periods_with_the_torque_las
     assert np.array_equal(ctrl.out.z3, z3)
 
 
-def test_dem_differences_over_the_elapsed_time_and_drops_its_estimate_on_a_stale_joint(model):
+def _dem_after_one_tick_at_rest(model):
+    """dem-ftsmc reset at the initial pose and stepped once there: (controller, pose, zeros)."""
     ctrl = Controller.from_config(B.CFG, model, law="dem-ftsmc")
     q = np.array(B.CFG.robot.initial_position, dtype=float)
     z = np.zeros(6)
     ctrl.reset(q)
     ctrl.step(q, z, q, z, z)
+    return ctrl, q, z
+
+
+def test_dem_differences_over_the_elapsed_time_and_drops_its_estimate_on_a_stale_joint(model):
+    ctrl, q, z = _dem_after_one_tick_at_rest(model)
     own = ctrl.own   # the DEM's own state rows (dem_kernels.STATE)
     e2prev, arprev, driftprev = (own[r].copy() for r in (DK.E2PREV, DK.ARPREV, DK.DRIFTPREV))
     v = np.full(6, 0.02)
@@ -240,11 +246,7 @@ def test_dem_differences_over_the_elapsed_time_and_drops_its_estimate_on_a_stale
 
 
 def test_dem_after_stale_ticks_takes_eq32_over_the_whole_blind_time(model):
-    ctrl = Controller.from_config(B.CFG, model, law="dem-ftsmc")
-    q = np.array(B.CFG.robot.initial_position, dtype=float)
-    z = np.zeros(6)
-    ctrl.reset(q)
-    ctrl.step(q, z, q, z, z)
+    ctrl, q, z = _dem_after_one_tick_at_rest(model)
     own, stale = ctrl.own, np.array([False] * 5 + [True])
     ctrl.step(q, z, q, z, z, stale=stale)
     ctrl.step(q, z, q, z, z, stale=stale)
