@@ -28,6 +28,7 @@ TIMER_ABSTIME = 1        # <time.h>
 RT_PRIORITY = 50         # ros2_control's default SCHED_FIFO priority
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"   # the kernel's PM QoS interface for CPU wake-up latency
 _HELPER_CPUS: set[int] | None = None       # the CPUs this process had before setup_realtime pinned the loop
+_LOOP_CPUS: set[int] = set()               # the CPUs setup_realtime pinned the loop to (none: not pinned)
 
 
 class _Timespec(ctypes.Structure):
@@ -125,7 +126,7 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
     Never raises for lack of permission: returns one warning line per step that
     was refused (the caller logs them), so the daemon still runs on a laptop.
     """
-    global _HELPER_CPUS
+    global _HELPER_CPUS, _LOOP_CPUS
     warnings = []
     if _HELPER_CPUS is None:
         _HELPER_CPUS = os.sched_getaffinity(0)
@@ -138,6 +139,7 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
     if cpus:
         try:
             os.sched_setaffinity(0, cpus)
+            _LOOP_CPUS = set(cpus)
         except (PermissionError, OSError, ValueError) as exc:
             warnings.append(f"CPU affinity {sorted(cpus)} refused ({getattr(exc, 'strerror', None) or exc})")
     if lock_memory:
@@ -150,18 +152,21 @@ def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
 
 def leave_realtime_to_loop() -> None:
     """[non-RT] Call first in a helper thread: the normal policy and the CPUs the process had before
-    :func:`setup_realtime`.
+    :func:`setup_realtime`, less the loop's when it was pinned and others remain.
 
     A thread inherits its creator's policy, priority and affinity. The daemon's loop is its main
     thread, so the command port's and the live view's threads, started after :func:`setup_realtime`,
     ran at the loop's SCHED_FIFO priority (pinned to its CPU with ``--cpu``): at equal FIFO priority
     the loop waited, on a shared CPU, until a busy port thread blocked (a flooding client delayed ticks).
+    Off the loop's pinned CPU even at normal policy: run between ticks, a helper evicts the loop's
+    working set from that CPU's caches (``run --cpu N`` without the unit's ``CPUAffinity=``).
     """
+    cpus = (_HELPER_CPUS - _LOOP_CPUS) or _HELPER_CPUS
     try:
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        if _HELPER_CPUS and os.sched_getaffinity(0) != _HELPER_CPUS:
-            os.sched_setaffinity(0, _HELPER_CPUS)
+        if cpus and os.sched_getaffinity(0) != cpus:
+            os.sched_setaffinity(0, cpus)
     except OSError:       # lowering one's own policy is always allowed; an affinity refused: stays as is
         pass
 

@@ -253,6 +253,7 @@ HELPERS_UNDER_A_RT_MAIN = r"""
 import json, os, sys, tempfile, threading, time
 from stoftsmc_daemon.loop import setup_realtime
 before = sorted(os.sched_getaffinity(0))
+older = set(map(int, os.listdir("/proc/self/task")))   # e.g. the BLAS pool numpy started: not the daemon's helpers
 refused = setup_realtime(50, {0}, False)
 if refused:
     print(json.dumps({"refused": refused}))
@@ -274,7 +275,7 @@ else:
 time.sleep(0.3)
 main = threading.main_thread().native_id
 threads = {t: (os.sched_getscheduler(t), sorted(os.sched_getaffinity(t)))
-           for t in map(int, os.listdir("/proc/self/task")) if t != main}
+           for t in map(int, os.listdir("/proc/self/task")) if t != main and t not in older}
 print(json.dumps({"before": before, "main": [os.sched_getscheduler(0), sorted(os.sched_getaffinity(0))],
                   "threads": list(threads.values()), "other": os.SCHED_OTHER, "fifo": os.SCHED_FIFO}))
 helper.close()
@@ -294,11 +295,13 @@ def helper_threads_under_a_realtime_main(which: str) -> dict:
     if "refused" in r:
         pytest.skip(f"SCHED_FIFO or affinity refused here: {r['refused']}")
     assert r["main"] == [r["fifo"], [0]]                  # the loop's thread really is real-time and pinned
+    r["helpers"] = [c for c in r["before"] if c != 0] or r["before"]    # the loop's CPU 0 left to it
     return r
 
 
 def test_the_port_thread_does_not_inherit_the_loops_realtime_policy_or_cpu():
     """Started after the loop's setup_realtime (as in the daemon), the port's thread runs SCHED_OTHER on
-    the process's CPUs: at the loop's FIFO priority a busy port thread held a shared CPU from the loop."""
+    the process's CPUs but the loop's: at the loop's FIFO priority a busy port thread held a shared CPU
+    from the loop, and on its CPU between ticks it evicts the loop's caches."""
     r = helper_threads_under_a_realtime_main("port")
-    assert r["threads"] and all(t == [r["other"], r["before"]] for t in r["threads"]), r
+    assert r["threads"] and all(t == [r["other"], r["helpers"]] for t in r["threads"]), r

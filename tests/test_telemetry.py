@@ -116,8 +116,8 @@ def test_joint_states_and_cycles_follow_the_arm_live():
 
 def test_the_live_views_threads_do_not_inherit_the_loops_realtime_policy_or_cpu():
     """The Python publisher and the server's own threads (started after the loop's setup_realtime, as
-    in the daemon) run SCHED_OTHER on the process's CPUs, not at the loop's FIFO priority on its CPU."""
+    in the daemon) run SCHED_OTHER on the process's CPUs but the loop's, not at its FIFO priority on its CPU."""
     from tests.test_port_server import helper_threads_under_a_realtime_main
 
     r = helper_threads_under_a_realtime_main("foxglove")
-    assert len(r["threads"]) >= 2 and all(t == [r["other"], r["before"]] for t in r["threads"]), r
+    assert len(r["threads"]) >= 2 and all(t == [r["other"], r["helpers"]] for t in r["threads"]), r

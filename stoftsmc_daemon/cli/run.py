@@ -44,7 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rt-priority", type=int, default=50, metavar="P",
                    help="SCHED_FIFO priority, 0 = normal scheduling (default %(default)s)")
     p.add_argument("--cpu", type=int, action="append", metavar="N",
-                   help="pin the loop to CPU N (repeatable; default: no pinning)")
+                   help="pin the loop to CPU N (repeatable; the command port's and live view's threads then keep "
+                        "off it; default: no pinning)")
     p.add_argument("--feedback-deadline", type=float, default=0.6, metavar="F",
                    help="wait for feedback until F*h after wake-up, then use the last values (default %(default)s)")
     p.add_argument("--no-mlock", action="store_true", help="do not lock memory (page faults may stall ticks)")
