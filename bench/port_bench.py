@@ -17,13 +17,21 @@ the tick's own work (median / p99) and the ticks on time (work ended before the 
 then both phases pooled. The machine may be shared: compare the phases of one run, not runs.
 The bench runs as the daemon does: the collector frozen and off, PM QoS 0 µs.
 
-    python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1]
+Where a slower tick comes from, per phase: the loop thread's CPU time over the same work (equal
+to the work: it ran, slower; less: it was off the CPU) and the share of ticks whose work held a
+context switch of the loop thread (a wait for the GIL is a voluntary one). ``--spin`` adds a
+control phase with no client and one process spinning beside the loop; ``--probe`` times a fixed
+pure-Python probe after each tick's work (work / probe: the tick's cost in units of the CPU's
+speed at that moment); ``--cpu N`` pins the loop to CPU N and everything else off it, as the unit.
+
+    python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1] [--spin] [--probe] [--cpu N]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -98,6 +106,8 @@ else:
     print(json.dumps({"rt_us": [round(x, 1) for x in rt.tolist()], "move_to_ticks": ticks}))
 """
 
+SPIN = "import sys, time\nend = time.monotonic() + float(sys.argv[1])\nwhile time.monotonic() < end:\n    pass\n"
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -109,6 +119,16 @@ def main() -> None:
     ap.add_argument("--cpu-latency-us", type=int, default=0, metavar="US",
                     help="PM QoS request while the bench runs, as `stoftsmc run --cpu-latency-us` "
                          "(default %(default)s as the daemon's; -1 = none)")
+    ap.add_argument("--cpu", type=int, default=None, metavar="N",
+                    help="as the shipped unit (CPUAffinity= the others, run --cpu N): the process, its helper "
+                         "threads and the clients on the other CPUs, the loop alone pinned to CPU N")
+    ap.add_argument("--spin", action="store_true",
+                    help="a third phase per round: no client, one process spinning in Python for the phase "
+                         "(on the other CPUs with --cpu): what any busy neighbour costs the tick, port or not")
+    ap.add_argument("--probe", action="store_true",
+                    help="after each tick's work, time a fixed pure-Python probe (sum(range(300)), caches warm): "
+                         "the CPU's speed at that moment; work / probe cancels what slows every instruction "
+                         "(the host, the other vCPU) and keeps what is the tick's own (cold caches)")
     args = ap.parse_args()
 
     from stoftsmc_daemon.config import load_config
@@ -151,7 +171,14 @@ def main() -> None:
     srv = Server(listener, methods, lambda *a: None, unlink=unlink)
     # as the daemon: its main thread is the loop, made real-time before the live view and the port
     # start (their threads must leave that policy: leave_realtime_to_loop)
-    for w in setup_realtime(50, None, False):
+    loop_cpus = None
+    if args.cpu is not None:
+        others = os.sched_getaffinity(0) - {args.cpu}
+        if not others:
+            sys.exit(f"--cpu {args.cpu}: no other CPU left for the port and the clients")
+        os.sched_setaffinity(0, others)          # the unit's CPUAffinity=: what the helpers go back to
+        loop_cpus = {args.cpu}
+    for w in setup_realtime(50, loop_cpus, False):
         print(f"warning: {w}", file=sys.stderr)
     fox = None
     try:
@@ -163,8 +190,12 @@ def main() -> None:
     sys.setswitchinterval(switch)
     srv.start()
 
-    n_max = int(args.rounds * (2 * args.seconds + 3) / h) + 1000
+    n_max = int(args.rounds * ((3 if args.spin else 2) * args.seconds + 5) / h) + 1000
     work = np.zeros(n_max, dtype=np.int64)
+    oncpu = np.zeros(n_max, dtype=np.int64)      # the loop thread's CPU time over the same work
+    switched = np.zeros(n_max, dtype=np.int8)    # context switches of the loop thread inside the work
+    probe = np.zeros(n_max, dtype=np.int64)
+    probe_range = range(300)
     on_time = np.zeros(n_max, dtype=bool)
     marks: dict[str, int] = {}
     phases: list[tuple[str, int, int]] = []      # (quiet | clients, first tick index, end index)
@@ -177,9 +208,14 @@ def main() -> None:
         tk.start()
         i = 0
         clock = time.monotonic_ns
+        cpu = time.thread_time_ns
+        ru, me = resource.getrusage, resource.RUSAGE_THREAD
         while not stop.is_set() and i < n_max:
             tk.wait()
             k = tk.k
+            u = ru(me)
+            s0 = u.ru_nvcsw + u.ru_nivcsw
+            c0 = cpu()
             view.begin = k
             t0 = clock()
             ref.sample(k * h, qr, vr, ar)
@@ -188,7 +224,15 @@ def main() -> None:
             r["tick"], r["t"], r["q"], r["q_ref"], r["v_ref"], r["a_ref"] = k, k * h, qr, qr, vr, ar
             t1 = clock()
             view.end = k
+            c1 = cpu()
+            u = ru(me)
+            switched[i] = u.ru_nvcsw + u.ru_nivcsw - s0
+            oncpu[i] = c1 - c0
             work[i] = t1 - t0
+            if args.probe:
+                p0 = clock()
+                sum(probe_range)
+                probe[i] = clock() - p0
             on_time[i] = t1 < tk.deadline_ns + tk.period_ns
             i += 1
             tk.finish()
@@ -225,6 +269,12 @@ def main() -> None:
                 a = int(np.count_nonzero(work))
                 rounds.append({role: p.communicate()[0] for role, p in procs.items()})
                 phases.append(("clients", a, int(np.count_nonzero(work))))
+                if args.spin:
+                    p = subprocess.Popen([sys.executable, "-c", SPIN, str(args.seconds + 1.0)])
+                    time.sleep(1.0)
+                    a = int(np.count_nonzero(work))
+                    p.wait()
+                    phases.append(("spin", a, int(np.count_nonzero(work))))
         finally:
             stop.set()
 
@@ -271,18 +321,22 @@ def main() -> None:
             tt[i] = time.perf_counter_ns() - t0
         print(f"  {name:40s} {np.median(tt) / 1000:6.2f} / {np.percentile(tt, 99) / 1000:6.2f}")
     print()
-    print("| phase | round | ticks | tick's own work median us | p99 us | ticks on time % |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| phase | round | ticks | tick's own work median us | p99 us | on CPU median us | p99 us "
+          "| switched out mid-work % | ticks on time % |" + (" probe median us | work / probe |" if args.probe else ""))
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|---:|" if args.probe else ""))
     busy = "50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
-    for kind in ("quiet", "clients"):
+    for kind in ("quiet", "clients", "spin"):
         sel = [(a, b) for name, a, b in phases if name == kind]
         rows = [(str(r + 1), slice(a, b)) for r, (a, b) in enumerate(sel)]
         if len(sel) > 1:
             rows.append(("all", np.r_[tuple(slice(a, b) for a, b in sel)]))
         for label, ix in rows:
-            w = work[ix] / 1000.0
-            print(f"| {kind if kind == 'quiet' else busy} | {label} | {len(w)} | {np.median(w):.1f} | "
-                  f"{np.percentile(w, 99):.1f} | {100 * on_time[ix].mean():.2f} |")
+            w, oc = work[ix] / 1000.0, oncpu[ix] / 1000.0
+            print(f"| {busy if kind == 'clients' else kind} | {label} | {len(w)} | {np.median(w):.1f} | "
+                  f"{np.percentile(w, 99):.1f} | {np.median(oc):.1f} | {np.percentile(oc, 99):.1f} | "
+                  f"{100 * (switched[ix] > 0).mean():.2f} | {100 * on_time[ix].mean():.2f} |"
+                  + (f" {np.median(probe[ix]) / 1000:.2f} | {np.median(work[ix] / probe[ix]):.2f} |" if args.probe
+                     else ""))
 
 
 if __name__ == "__main__":
