@@ -161,7 +161,7 @@ def leave_realtime_to_loop() -> None:
     Off the loop's pinned CPU even at normal policy: run between ticks, a helper evicts the loop's
     working set from that CPU's caches (``run --cpu N`` without the unit's ``CPUAffinity=``).
     """
-    cpus = (_HELPER_CPUS - _LOOP_CPUS) or _HELPER_CPUS
+    cpus = (_HELPER_CPUS - _LOOP_CPUS) or _HELPER_CPUS if _HELPER_CPUS else None   # None: never made real-time
     try:
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
