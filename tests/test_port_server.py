@@ -41,12 +41,17 @@ class Loop:
         self.stop = False
         self.q, self.v, self.a = np.zeros(N), np.zeros(N), np.zeros(N)
         self.max_da = 0.0
+        self.paused = False        # True: no tick sampled (the hand-over stays unanswered), as a late loop
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
     def _run(self):
         t0, k, a_prev = time.monotonic(), 0, np.zeros(N)
         while not self.stop:
+            if self.paused:
+                time.sleep(H)
+                t0, k = time.monotonic() - k * H, k     # on resume, tick k is due at once
+                continue
             self.view.begin = k
             self.gains.take(k, self.view.safety.state == State.RUN)   # as ControlTick does at its start
             self.ref.sample(k * H, self.q, self.v, self.a)
@@ -119,6 +124,44 @@ def test_a_non_operator_reads_but_may_not_move(port):
     assert loop.ref.active is None          # nothing moved
     assert {a[1] for a in logged} >= {"move_to", "hold", "shutdown"}
     assert all(a[4] is not None for a in logged if a[1] == "move_to")
+
+
+def _request(c: Client, rid: int, method: str, **params) -> None:
+    import json
+
+    c.send_line(json.dumps({"jsonrpc": "2.0", "id": rid, "method": method, "params": params}).encode() + b"\n")
+
+
+def _pending(c: Client) -> bool:
+    """Bytes from the server wait unread on ``c`` (select: a socket with a timeout waits in recv)."""
+    import select
+
+    return bool(select.select([c.sock], [], [], 0)[0])
+
+
+def test_a_motion_being_handed_over_does_not_hold_up_the_other_clients(port):
+    """The loop adopts a motion a tick or two after the post; the port serves the others meanwhile (the
+    port's thread waited in the hand-over: a state request queued behind every stream setpoint, 1.7 ms
+    median, 8.9 ms p99 under load, which was the state round trip's p99). Two motions sent back to back
+    are handed over one after the other, the second from the first's commanded state."""
+    path, _srv, loop, _, _ = port()
+    a, b = Client(path), Client(path)
+    loop.paused = True
+    _request(a, 1, "move_to", q=[0.3] * N)
+    _request(a, 2, "stream", q=[0.1] * N)
+    time.sleep(0.02)
+    assert b.call("state")["mode"] == "HOLDING"       # answered while a's motion waits for the loop
+    assert loop.ref.slot.item is not None and loop.ref.active is None
+    assert not _pending(a)                            # and a has no reply yet
+    loop.paused = False
+    first, second = a.read_message(), a.read_message()
+    assert [first["id"], second["id"]] == [1, 2], (first, second)
+    assert second["result"]["k_start"] > first["result"]["k_start"]
+    assert loop.ref.active.motion_id == second["result"]["motion_id"] and loop.ref.active.kind == "stream"
+    time.sleep(0.05)
+    assert loop.max_da <= 40 * H * (1 + 1e-6)           # no step in acceleration beyond one tick of jerk
+    a.close()
+    b.close()
 
 
 def test_lease_busy_release_and_disconnect_holds(port):

@@ -30,17 +30,22 @@ class _Slot:
         self.taken_tick = -1
         self.refused = 0
 
+    def check(self, number: int) -> bool | None:
+        """[producer] True if the loop adopted ``number``, False if it refused it, None: not answered yet."""
+        if self.taken == number:
+            return True
+        if self.refused == number:
+            return False
+        return None
+
     def answer(self, number: int, timeout_s: float, poll_s: float = 0.0002) -> bool | None:
-        """[producer] True if the loop adopted ``number``, False if it refused it, None on timeout."""
+        """[producer] :meth:`check`, waiting up to ``timeout_s``; None on timeout."""
         end = time.monotonic() + timeout_s
-        while True:
-            if self.taken == number:
-                return True
-            if self.refused == number:
-                return False
+        while (ok := self.check(number)) is None:
             if time.monotonic() > end:
                 return None
             time.sleep(poll_s)
+        return ok
 
 
 class HandOver(_Slot):

@@ -3,7 +3,7 @@
 Reads (``hello``, ``state``, ``subscribe``, ``unsubscribe``, ``wait``, ``release``) are open to
 anyone who can open the socket; motion (``move_to``, ``follow``, ``stream``, ``hold``) needs an
 operator and the lease; ``reset_faults``, ``set_gains`` and ``shutdown`` need an operator.
-``wait`` answers later: it returns a :class:`Deferred` the server polls.
+``wait``, ``reset_faults`` and the motions answer later: they return a :class:`Deferred` the server polls.
 """
 
 from __future__ import annotations
@@ -41,9 +41,11 @@ STREAM_MIN_INTERVAL_S = 0.002  # stream setpoints closer than this are refused (
 
 @dataclass
 class Deferred:
-    """A reply computed later: ``poll()`` returns the result, raises PortError, or returns None (not yet)."""
+    """A reply computed later: ``poll()`` returns the result, raises PortError, or returns None (not yet);
+    the server polls it every ``poll_s`` at most."""
 
     poll: Callable[[], Any]
+    poll_s: float = 0.002
 
 
 class Methods:
@@ -116,18 +118,32 @@ class Methods:
         return {"released": self.lease.release(p)}
 
     # ------------------------------------------------------------------ motion
-    def _start(self, p: Peer, method: str, build) -> dict:
+    def _start(self, p: Peer, method: str, build) -> Deferred:
+        """Answered once the loop adopted the motion (a tick or two): the port serves its other clients
+        meanwhile. Planned after the motion in flight, if any, from the state that one commands."""
         self.lease.check(p, method)
-        m = self.cmd.start(build)
-        self.lease.take(p)             # only a motion that started takes the lease
-        self.motions[m.motion_id] = m
-        if len(self.motions) > 1000:
-            for k in sorted(self.motions)[:-500]:
-                del self.motions[k]
-        return {"motion_id": m.motion_id, "k_start": m.k_start, "duration": m.duration,
-                "ticks_to_start": self.cmd.last_round_trip_ticks}
+        pend = None
 
-    def move_to(self, p: Peer, params: dict) -> dict:
+        def poll():
+            nonlocal pend
+            if pend is None:
+                if self.cmd.busy():
+                    return None
+                self.lease.check(p, method)      # again: another client's motion may have taken the lease
+                pend = self.cmd.begin(build)
+            m = pend.poll()
+            if m is None:
+                return None
+            self.lease.take(p)             # only a motion that started takes the lease
+            self.motions[m.motion_id] = m
+            if len(self.motions) > 1000:
+                for k in sorted(self.motions)[:-500]:
+                    del self.motions[k]
+            return {"motion_id": m.motion_id, "k_start": m.k_start, "duration": m.duration,
+                    "ticks_to_start": self.cmd.last_round_trip_ticks}
+        return Deferred(poll, poll_s=0.0002)      # the loop answers within ticks: poll as the wait did
+
+    def move_to(self, p: Peer, params: dict) -> Deferred:
         only(params, ("q", "limits"), "move_to")
         q = finite_vector(params.get("q"), self.planner.n, "q")
         lims = params.get("limits")
@@ -139,7 +155,7 @@ class Methods:
                         else number(lims, k)) for k, v in lims.items() if v is not None}
         return self._start(p, "move_to", lambda s: self.planner.move_to(s, q, lims))
 
-    def follow(self, p: Peer, params: dict) -> dict:
+    def follow(self, p: Peer, params: dict) -> Deferred:
         only(params, ("points",), "follow")
         pts = params.get("points")
         if not isinstance(pts, list) or not pts:
@@ -158,7 +174,7 @@ class Methods:
             clean.append(c)
         return self._start(p, "follow", lambda s: self.planner.follow(s, clean))
 
-    def stream(self, p: Peer, params: dict) -> dict:
+    def stream(self, p: Peer, params: dict) -> Deferred:
         only(params, ("q", "v"), "stream")
         n = self.planner.n
         q = finite_vector(params.get("q"), n, "q")
@@ -170,7 +186,7 @@ class Methods:
         self._last_stream = now
         return self._start(p, "stream", lambda s: self.planner.stream(s, q, v, self.stream_timeout_s))
 
-    def hold(self, p: Peer, params: dict) -> dict:
+    def hold(self, p: Peer, params: dict) -> Deferred:
         only(params, (), "hold")
         return self._start(p, "hold", lambda s: self.planner.stop(s, "hold"))
 

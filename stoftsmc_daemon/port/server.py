@@ -3,8 +3,8 @@
 Bounds: :data:`MAX_CONNECTIONS` connections (more are accepted and closed at once), a line of
 at most :data:`~.protocol.MAX_LINE` bytes (a longer one gets an error and the connection is
 closed), :data:`MAX_BACKLOG` bytes of unsent replies per client (a subscriber that does not
-read is dropped). A request never blocks the thread for longer than its planning plus the
-hand-over (a few ticks); ``wait`` is answered later, polled. The loop never waits on this
+read is dropped). A request never blocks the thread for longer than its planning: the motion's
+hand-over (a tick or two), ``wait`` and ``reset_faults`` are answered later, polled. The loop never waits on this
 thread: it reads the hand-over slot and nothing else.
 
 Socket: the listening fd systemd passes (``LISTEN_PID`` = this process, ``LISTEN_FDS`` ≥ 1,
@@ -127,12 +127,14 @@ class Server:
             for c in self.conns.values():
                 if c.sub_period is not None:
                     timeout = min(timeout, max(0.0, c.sub_next - now))
-                if c.deferred:
-                    timeout = min(timeout, 0.002)
+                for d in c.deferred:
+                    timeout = min(timeout, d[3].poll_s)
             try:
-                events = self.sel.select(timeout)
+                events = self.sel.select(timeout if timeout >= 0.001 else 0)
             except OSError:
                 continue
+            if not events and 0 < timeout < 0.001:
+                time.sleep(timeout)         # epoll's timeout is in whole ms: a hand-over is polled finer
             for key, mask in events:
                 if key.data == "wake":
                     with contextlib.suppress(OSError):
