@@ -17,14 +17,15 @@ the tick's own work (median / p99) and the ticks on time (work ended before the 
 then both phases pooled. The machine may be shared: compare the phases of one run, not runs.
 The bench runs as the daemon does: the collector frozen and off, PM QoS 0 µs.
 
-Where a slower tick comes from, per phase: the loop thread's CPU time over the same work (equal
-to the work: it ran, slower; less: it was off the CPU) and the share of ticks whose work held a
-context switch of the loop thread (a wait for the GIL is a voluntary one). ``--spin`` adds a
+Where a slower tick comes from, per phase, with ``--why``: the loop thread's CPU time over the
+same work (equal to the work: it ran, slower; less: it was off the CPU) and the share of ticks
+whose work held a context switch of the loop thread (a wait for the GIL is a voluntary one). ``--spin`` adds a
 control phase with no client and one process spinning beside the loop; ``--probe`` times a fixed
 pure-Python probe after each tick's work (work / probe: the tick's cost in units of the CPU's
 speed at that moment); ``--cpu N`` pins the loop to CPU N and everything else off it, as the unit.
 
-    python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1] [--spin] [--probe] [--cpu N]
+    python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1]
+                               [--why] [--spin] [--probe] [--cpu N]
 """
 
 from __future__ import annotations
@@ -125,6 +126,9 @@ def main() -> None:
     ap.add_argument("--spin", action="store_true",
                     help="a third phase per round: no client, one process spinning in Python for the phase "
                          "(on the other CPUs with --cpu): what any busy neighbour costs the tick, port or not")
+    ap.add_argument("--why", action="store_true",
+                    help="also the loop thread's CPU time over each tick's work and its context switches there "
+                         "(two syscalls and a getrusage around the work: they slow the work itself, ~+60 %% here)")
     ap.add_argument("--probe", action="store_true",
                     help="after each tick's work, time a fixed pure-Python probe (sum(range(300)), caches warm): "
                          "the CPU's speed at that moment; work / probe cancels what slows every instruction "
@@ -210,12 +214,14 @@ def main() -> None:
         clock = time.monotonic_ns
         cpu = time.thread_time_ns
         ru, me = resource.getrusage, resource.RUSAGE_THREAD
+        why = args.why
         while not stop.is_set() and i < n_max:
             tk.wait()
             k = tk.k
-            u = ru(me)
-            s0 = u.ru_nvcsw + u.ru_nivcsw
-            c0 = cpu()
+            if why:
+                u = ru(me)
+                s0 = u.ru_nvcsw + u.ru_nivcsw
+                c0 = cpu()
             view.begin = k
             t0 = clock()
             ref.sample(k * h, qr, vr, ar)
@@ -224,10 +230,11 @@ def main() -> None:
             r["tick"], r["t"], r["q"], r["q_ref"], r["v_ref"], r["a_ref"] = k, k * h, qr, qr, vr, ar
             t1 = clock()
             view.end = k
-            c1 = cpu()
-            u = ru(me)
-            switched[i] = u.ru_nvcsw + u.ru_nivcsw - s0
-            oncpu[i] = c1 - c0
+            if why:
+                c1 = cpu()
+                u = ru(me)
+                switched[i] = u.ru_nvcsw + u.ru_nivcsw - s0
+                oncpu[i] = c1 - c0
             work[i] = t1 - t0
             if args.probe:
                 p0 = clock()
@@ -321,9 +328,11 @@ def main() -> None:
             tt[i] = time.perf_counter_ns() - t0
         print(f"  {name:40s} {np.median(tt) / 1000:6.2f} / {np.percentile(tt, 99) / 1000:6.2f}")
     print()
-    print("| phase | round | ticks | tick's own work median us | p99 us | on CPU median us | p99 us "
-          "| switched out mid-work % | ticks on time % |" + (" probe median us | work / probe |" if args.probe else ""))
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|---:|" if args.probe else ""))
+    print("| phase | round | ticks | tick's own work median us | p99 us | ticks on time % |"
+          + (" on CPU median us | p99 us | switched out mid-work % |" if args.why else "")
+          + (" probe median us | work / probe |" if args.probe else ""))
+    print("|---|---:|---:|---:|---:|---:|" + ("---:|---:|---:|" if args.why else "")
+          + ("---:|---:|" if args.probe else ""))
     busy = "50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
     for kind in ("quiet", "clients", "spin"):
         sel = [(a, b) for name, a, b in phases if name == kind]
@@ -333,8 +342,9 @@ def main() -> None:
         for label, ix in rows:
             w, oc = work[ix] / 1000.0, oncpu[ix] / 1000.0
             print(f"| {busy if kind == 'clients' else kind} | {label} | {len(w)} | {np.median(w):.1f} | "
-                  f"{np.percentile(w, 99):.1f} | {np.median(oc):.1f} | {np.percentile(oc, 99):.1f} | "
-                  f"{100 * (switched[ix] > 0).mean():.2f} | {100 * on_time[ix].mean():.2f} |"
+                  f"{np.percentile(w, 99):.1f} | {100 * on_time[ix].mean():.2f} |"
+                  + (f" {np.median(oc):.1f} | {np.percentile(oc, 99):.1f} | {100 * (switched[ix] > 0).mean():.2f} |"
+                     if args.why else "")
                   + (f" {np.median(probe[ix]) / 1000:.2f} | {np.median(work[ix] / probe[ix]):.2f} |" if args.probe
                      else ""))
 
