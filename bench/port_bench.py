@@ -19,7 +19,8 @@ The bench runs as the daemon does: the collector frozen and off, PM QoS 0 µs.
 
 Where a slower tick comes from, per phase, with ``--why``: the loop thread's CPU time over the
 same work (equal to the work: it ran, slower; less: it was off the CPU) and the share of ticks
-whose work held a context switch of the loop thread (a wait for the GIL is a voluntary one). ``--spin`` adds a
+whose work held a context switch of the loop thread (a wait for the GIL is a voluntary one), and
+the loop's wake-up after its deadline (the kernel's wake-up and the wait for the GIL after it). ``--spin`` adds a
 control phase with no client and one process spinning beside the loop; ``--probe`` times a fixed
 pure-Python probe after each tick's work (work / probe: the tick's cost in units of the CPU's
 speed at that moment); ``--cpu N`` pins the loop to CPU N and everything else off it, as the unit.
@@ -199,6 +200,7 @@ def main() -> None:
     oncpu = np.zeros(n_max, dtype=np.int64)      # the loop thread's CPU time over the same work
     switched = np.zeros(n_max, dtype=np.int8)    # context switches of the loop thread inside the work
     probe = np.zeros(n_max, dtype=np.int64)
+    late = np.zeros(n_max, dtype=np.int64)       # the loop's wake-up after its deadline, the GIL's wait included
     probe_range = range(300)
     on_time = np.zeros(n_max, dtype=bool)
     marks: dict[str, int] = {}
@@ -236,6 +238,7 @@ def main() -> None:
                 switched[i] = u.ru_nvcsw + u.ru_nivcsw - s0
                 oncpu[i] = c1 - c0
             work[i] = t1 - t0
+            late[i] = tk.late_ns
             if args.probe:
                 p0 = clock()
                 sum(probe_range)
@@ -329,9 +332,10 @@ def main() -> None:
         print(f"  {name:40s} {np.median(tt) / 1000:6.2f} / {np.percentile(tt, 99) / 1000:6.2f}")
     print()
     print("| phase | round | ticks | tick's own work median us | p99 us | ticks on time % |"
-          + (" on CPU median us | p99 us | switched out mid-work % |" if args.why else "")
+          + (" on CPU median us | p99 us | switched out mid-work % | wake late median us | p99 us |"
+             if args.why else "")
           + (" probe median us | work / probe |" if args.probe else ""))
-    print("|---|---:|---:|---:|---:|---:|" + ("---:|---:|---:|" if args.why else "")
+    print("|---|---:|---:|---:|---:|---:|" + ("---:|---:|---:|---:|---:|" if args.why else "")
           + ("---:|---:|" if args.probe else ""))
     busy = "50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
     for kind in ("quiet", "clients", "spin"):
@@ -344,6 +348,7 @@ def main() -> None:
             print(f"| {busy if kind == 'clients' else kind} | {label} | {len(w)} | {np.median(w):.1f} | "
                   f"{np.percentile(w, 99):.1f} | {100 * on_time[ix].mean():.2f} |"
                   + (f" {np.median(oc):.1f} | {np.percentile(oc, 99):.1f} | {100 * (switched[ix] > 0).mean():.2f} |"
+                     f" {np.median(late[ix]) / 1000:.1f} | {np.percentile(late[ix], 99) / 1000:.1f} |"
                      if args.why else "")
                   + (f" {np.median(probe[ix]) / 1000:.2f} | {np.median(work[ix] / probe[ix]):.2f} |" if args.probe
                      else ""))
