@@ -26,7 +26,7 @@ pure-Python probe after each tick's work (work / probe: the tick's cost in units
 speed at that moment); ``--cpu N`` pins the loop to CPU N and everything else off it, as the unit.
 
     python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1]
-                               [--why] [--spin] [--probe] [--cpu N]
+                               [--why] [--spin] [--probe] [--cpu N] [--helpers-fifo P]
 """
 
 from __future__ import annotations
@@ -134,6 +134,10 @@ def main() -> None:
                     help="after each tick's work, time a fixed pure-Python probe (sum(range(300)), caches warm): "
                          "the CPU's speed at that moment; work / probe cancels what slows every instruction "
                          "(the host, the other vCPU) and keeps what is the tick's own (cold caches)")
+    ap.add_argument("--helpers-fifo", type=int, default=0, metavar="P",
+                    help="experiment, not what the daemon does: every thread but the loop (the port's, the live "
+                         "view's and its server's) at SCHED_FIFO P below the loop's 50, so no normal process "
+                         "preempts one while it holds the GIL the loop waits for (default 0: as the daemon)")
     args = ap.parse_args()
 
     from stoftsmc_daemon.config import load_config
@@ -194,6 +198,11 @@ def main() -> None:
     switch = SWITCH_INTERVAL_S if args.switch_interval is None else args.switch_interval
     sys.setswitchinterval(switch)
     srv.start()
+    if args.helpers_fifo > 0:
+        time.sleep(0.1)                  # the server's and the live view's threads have started
+        for t in map(int, os.listdir("/proc/self/task")):
+            if t != threading.main_thread().native_id:
+                os.sched_setscheduler(t, os.SCHED_FIFO, os.sched_param(args.helpers_fifo))
 
     n_max = int(args.rounds * ((3 if args.spin else 2) * args.seconds + 5) / h) + 1000
     work = np.zeros(n_max, dtype=np.int64)
