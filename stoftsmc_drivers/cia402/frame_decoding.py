@@ -33,6 +33,7 @@ class FrameDecoding(Cia402State):
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
+                self._owed1[j] = False
                 if fb.missing[j]:
                     # the answer its last tick missed: still the sample of that SYNC's instant, kept as
                     # the drive's last values and marked late for dead reckoning (Feedback.late)
@@ -41,32 +42,43 @@ class FrameDecoding(Cia402State):
                     self._vel[j] = vel
                     assert fb.late is not None                    # Feedback.__post_init__ sets it
                     fb.late[j] = True
-            elif self._got1[j]:
+            elif self._got1[j] and not self._owed1[j]:
                 fb.counters.duplicate += 1
                 assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
                 fb.duplicate[j] = True
             else:
+                if self._got1[j]:
+                    # a second answer in the tick after a miss: the first was the missed SYNC's (late),
+                    # this one is this SYNC's and replaces it
+                    fb.counters.late += 1
+                    self._owed1[j] = False
                 pos, vel = c.TPDO1.unpack(data)
                 self._pos[j] = pos
                 self._vel[j] = vel
+                if not self._owed1[j]:
+                    self._pending -= 1
                 self._got1[j] = True
-                self._pending -= 1
         elif kind == RX_TPDO3:
             # the motor encoder (0x60E4:01), the same rules as TPDO1 (whose late flag covers both)
             if len(data) != 4:
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
+                self._owed3[j] = False
                 if fb.missing[j]:
                     self._posm[j] = c.TPDO3.unpack(data)[0]
-            elif self._got3[j]:
+            elif self._got3[j] and not self._owed3[j]:
                 fb.counters.duplicate += 1
                 assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
                 fb.duplicate[j] = True
             else:
+                if self._got3[j]:
+                    fb.counters.late += 1
+                    self._owed3[j] = False
                 self._posm[j] = c.TPDO3.unpack(data)[0]
+                if not self._owed3[j]:
+                    self._pending -= 1
                 self._got3[j] = True
-                self._pending -= 1
         elif kind == RX_TPDO2:
             if len(data) != 2:
                 fb.counters.bad_dlc += 1

@@ -27,6 +27,16 @@ class RtExchange(HeartbeatProducer):
         self._in_tick = False
         assert fb.late is not None                        # Feedback.__post_init__ sets it
         fb.late[:] = False           # the late answers to the last SYNC, drained now (frame_decoding)
+        # A drive that missed the last SYNC owes its answer: drained now if it came, else it may come
+        # after this SYNC, first, as this tick's would. Then its first TPDO1 (TPDO3) of this tick is kept
+        # but does not complete the tick; a second one is this SYNC's answer (frame_decoding). A TPDO
+        # carries no SYNC counter, so a single one stays ambiguous and is kept as this tick's (the
+        # missed answer may be lost, and the tick after a lost frame is fresh).
+        missing, first = fb.missing, fb.tick == 0
+        for j in range(self.n):
+            owed = bool(missing[j]) and not first
+            self._owed1[j] = owed and not self._got1[j]
+            self._owed3[j] = owed and self._dual and not self._got3[j]
         self._poll(0, until_done=False)
         for j in range(self.n):
             self._got1[j] = False
