@@ -57,9 +57,14 @@ def test_master_on_frame_never_raises(master, msgs, in_tick):
                           st.binary(min_size=0, max_size=8)), max_size=12))
 def test_master_tick_completeness_follows_the_layout(master, pdos):
     """on_change: a tick is complete on TPDO1 and the motor encoder's TPDO3 (feedback dual) and TPDO2 is
-    never late/duplicate; every_sync: TPDO2 needed too."""
+    never late/duplicate; every_sync: TPDO2 needed too. Each example starts with no answer owed: a
+    drive that missed the last example's SYNC gets its late answer before this SYNC, so here the first
+    answer counts and every further one is a duplicate (answers owed: tests/test_late_answers.py)."""
     bus = master.buses["can0"]
     every = master.cfg.options.statusword == "every_sync"
+    master._in_tick = False                   # after collect(), before the next sync()
+    for cob, size in ((0x181, 8), (0x182, 8), (0x381, 4), (0x382, 4)):
+        master._on_frame(bus, can.Message(arbitration_id=cob, data=bytes(size), is_extended_id=False))
     master.sync()
     c0 = dict(vars(master.feedback.counters))
     good1, good2, good3, motor = set(), set(), set(), {}

@@ -106,6 +106,23 @@ def test_a_late_answer_drained_before_the_sync_leaves_no_answer_owed(rig):
     assert not fb.missing.any() and fb.q[0] == pytest.approx(_q(m, 0, 30))
 
 
+def test_answers_trailing_a_sync_behind_after_a_miss_are_late_when_they_catch_up(rig):
+    """Drive 0 misses, then its answers trail one SYNC behind (one a tick, each taken as the tick's: the
+    master cannot tell), until it catches up with two in one tick: the second is kept, the first is late."""
+    m, far = rig
+    _tick(m, far, {})
+    _tick(m, far, {0: []})
+    late, dup = m.feedback.counters.late, m.feedback.counters.duplicate
+    for counts in (100, 101, 102):                  # answers to the SYNC before each of these ticks
+        fb = _tick(m, far, {0: [counts]})
+        assert not fb.missing.any() and fb.q[0] == pytest.approx(_q(m, 0, counts))
+    fb = _tick(m, far, {0: [103, 900]})             # the last trailing answer, then this SYNC's
+    assert not fb.duplicate.any() and fb.q[0] == pytest.approx(_q(m, 0, 900))
+    assert (fb.counters.late, fb.counters.duplicate) == (late + PER_ANSWER, dup)
+    fb = _tick(m, far, {0: [7, 8]})                 # caught up: two answers now are a duplicate
+    assert fb.duplicate[0] and fb.counters.duplicate == dup + PER_ANSWER
+
+
 def test_one_answer_in_the_tick_after_a_miss_is_that_ticks(rig):
     """One answer after a miss cannot be told from a fresh one (the late one may be lost): kept as fresh,
     as the tick after a lost frame must be; nothing counted."""

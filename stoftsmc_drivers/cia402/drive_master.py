@@ -17,11 +17,12 @@ master keeps the last statusword (``master.statusword``), from which
 arbitration to every TPDO1 (0x180 + n), so a changed statusword may reach the
 feedback one tick after the SYNC that changed it; EMCYs are decoded at once.
 
-A TPDO carries no SYNC counter. A drive that missed a tick owes that SYNC's answer: drained
-before the next SYNC it is counted late (``fb.late``); if it comes after, the drive's first
-TPDO1 of the next tick does not complete that tick, and a second one is the tick's own, the
-first counted late (not a duplicate, and not used as this tick's feedback). A single one stays
-ambiguous and is kept as the tick's (after a lost frame it is).
+A TPDO carries no SYNC counter. A drive that missed a SYNC owes that answer: drained before the
+next SYNC it is counted late (``fb.late``). If it comes after, it comes first: in the tick just
+after the miss the drive's first TPDO1 does not complete the tick, and whenever a drive that owes
+an answer sends two in a tick, the second is the tick's own and the first is counted late (not a
+duplicate, and not used as this tick's feedback). A single one stays ambiguous and is kept as the
+tick's (after a lost frame it is).
 
 A tick as the daemon runs it::
 

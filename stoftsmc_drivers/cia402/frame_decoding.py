@@ -33,7 +33,7 @@ class FrameDecoding(Cia402State):
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
-                self._owed1[j] = False
+                self._owed1[j] = self._hold1[j] = False
                 if fb.missing[j]:
                     # the answer its last tick missed: still the sample of that SYNC's instant, kept as
                     # the drive's last values and marked late for dead reckoning (Feedback.late)
@@ -48,15 +48,18 @@ class FrameDecoding(Cia402State):
                 fb.duplicate[j] = True
             else:
                 if self._got1[j]:
-                    # a second answer in the tick after a miss: the first was the missed SYNC's (late),
-                    # this one is this SYNC's and replaces it
+                    # a second answer from a drive that owes one (RtExchange.sync): the first was a missed
+                    # SYNC's (late), this one is this SYNC's and replaces it
                     fb.counters.late += 1
                     self._owed1[j] = False
+                    if self._hold1[j]:
+                        self._hold1[j] = False
+                        self._pending -= 1
+                elif not self._hold1[j]:
+                    self._pending -= 1
                 pos, vel = c.TPDO1.unpack(data)
                 self._pos[j] = pos
                 self._vel[j] = vel
-                if not self._owed1[j]:
-                    self._pending -= 1
                 self._got1[j] = True
         elif kind == RX_TPDO3:
             # the motor encoder (0x60E4:01), the same rules as TPDO1 (whose late flag covers both)
@@ -64,7 +67,7 @@ class FrameDecoding(Cia402State):
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
-                self._owed3[j] = False
+                self._owed3[j] = self._hold3[j] = False
                 if fb.missing[j]:
                     self._posm[j] = c.TPDO3.unpack(data)[0]
             elif self._got3[j] and not self._owed3[j]:
@@ -75,9 +78,12 @@ class FrameDecoding(Cia402State):
                 if self._got3[j]:
                     fb.counters.late += 1
                     self._owed3[j] = False
-                self._posm[j] = c.TPDO3.unpack(data)[0]
-                if not self._owed3[j]:
+                    if self._hold3[j]:
+                        self._hold3[j] = False
+                        self._pending -= 1
+                elif not self._hold3[j]:
                     self._pending -= 1
+                self._posm[j] = c.TPDO3.unpack(data)[0]
                 self._got3[j] = True
         elif kind == RX_TPDO2:
             if len(data) != 2:

@@ -44,9 +44,11 @@ class Cia402State(DriveMasterBase):
         self._got1 = [False] * n
         self._got2 = [False] * n
         self._got3 = [False] * n
-        # the drive missed the last SYNC and its answer is still to come (RtExchange.sync)
+        # the drive missed a SYNC and that answer has not been seen; held: missed the last one (RtExchange.collect)
         self._owed1 = [False] * n
         self._owed3 = [False] * n
+        self._hold1 = [False] * n
+        self._hold3 = [False] * n
         self._sw_every_sync = cia402_options(bus_cfg).statusword == "every_sync"
         self._dual = dual_encoder(bus_cfg)
         # feedback frames per drive per tick: TPDO1 [+ TPDO2 every_sync] [+ TPDO3 dual]

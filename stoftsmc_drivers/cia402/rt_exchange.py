@@ -27,16 +27,6 @@ class RtExchange(HeartbeatProducer):
         self._in_tick = False
         assert fb.late is not None                        # Feedback.__post_init__ sets it
         fb.late[:] = False           # the late answers to the last SYNC, drained now (frame_decoding)
-        # A drive that missed the last SYNC owes its answer: drained now if it came, else it may come
-        # after this SYNC, first, as this tick's would. Then its first TPDO1 (TPDO3) of this tick is kept
-        # but does not complete the tick; a second one is this SYNC's answer (frame_decoding). A TPDO
-        # carries no SYNC counter, so a single one stays ambiguous and is kept as this tick's (the
-        # missed answer may be lost, and the tick after a lost frame is fresh).
-        missing, first = fb.missing, fb.tick == 0
-        for j in range(self.n):
-            owed = bool(missing[j]) and not first
-            self._owed1[j] = owed and not self._got1[j]
-            self._owed3[j] = owed and self._dual and not self._got3[j]
         self._poll(0, until_done=False)
         for j in range(self.n):
             self._got1[j] = False
@@ -71,8 +61,20 @@ class RtExchange(HeartbeatProducer):
         fb = self.feedback
         got1, got2, got3 = self._got1, self._got2, self._got3
         every, dual = self._sw_every_sync, self._dual
+        # A drive that sent no TPDO1 (TPDO3) to this SYNC owes that answer: drained before the next SYNC
+        # if it comes then; else it may come after it, before that tick's, or trail one SYNC behind from
+        # then on. A second answer in a tick from a drive that owes one is that tick's own and the first
+        # was the late one (frame_decoding); the owed answer is then paid, as by a drained one. In the
+        # next tick the first answer is held: it does not complete the tick, so the second can come. A
+        # TPDO carries no SYNC counter: a single answer stays ambiguous and is kept as the tick's (after
+        # a lost frame it is).
+        hold1, hold3, owed1, owed3 = self._hold1, self._hold3, self._owed1, self._owed3
         for j in range(self.n):
             fb.missing[j] = not (got1[j] and (got2[j] or not every) and (got3[j] or not dual))
+            hold1[j] = not got1[j]
+            hold3[j] = dual and not got3[j]
+            owed1[j] = owed1[j] or hold1[j]
+            owed3[j] = owed3[j] or hold3[j]
         K.decode(self._pos, self._vel, self._offset, self._k_pos, self.statusword, fb.q, fb.v, fb.enabled, fb.fault)
         if dual:
             assert fb.q_motor is not None                 # Feedback.__post_init__ sets it

@@ -40,6 +40,8 @@ class SdoSetUp(HeartbeatProducer):
                                                      for d in self.cfg.drives]
         for j in range(self.n):
             self._sw_seen[j] = False    # re-mapped below; each drive sends TPDO2 on NMT start
+            # no SYNC before set-up is owed after it
+            self._owed1[j] = self._owed3[j] = self._hold1[j] = self._hold3[j] = False
         for j in range(self.n):
             self._nmt(j, c.NmtCommand.PRE_OPERATIONAL)
         SetupSession(self, self.cfg.sdo_timeout, _SDO_ATTEMPTS).run(lambda j, client: self._set_up(j, client, plans[j]))
