@@ -23,7 +23,7 @@ class Counters:
     bad_dlc: int = 0          # known identifier, wrong payload length
     unknown_id: int = 0       # identifier nobody configured (or extended/remote/error frame)
     late: int = 0             # feedback that arrived after its tick's collect() had ended (CiA 402: also
-                              # a missed SYNC's answer that came in the next tick, before that tick's own)
+                              # a missed SYNC's answer that came in a later tick, before that tick's own)
     duplicate: int = 0        # a second copy of a drive's feedback frame within one tick
     error_frames: int = 0     # CAN error frames reported by the interface
     events: int = 0           # drive events received (CiA 402: EMCYs, heartbeat state changes)

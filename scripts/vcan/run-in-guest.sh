@@ -13,6 +13,9 @@
 #
 # Environment:
 #   STOFTSMC_VCAN_CACHE     kernel cache (default <repo>/.cache/vcan-kernel)
+#   STOFTSMC_VCAN_NUMBA     the guest's numba cache, kept between runs (default <repo>/.cache/vcan-numba):
+#                           the guest's CPU is not the host's, so it compiles every kernel itself, and
+#                           in a fresh /tmp that was 325 s of the first test with one host core busy
 #   STOFTSMC_VCAN_CHANNELS  interfaces to create (default "vcan0,vcan1")
 #   STOFTSMC_VCAN_CPUS      guest CPUs (default 2)
 #   STOFTSMC_VCAN_MEMORY    guest memory (default 2G)
@@ -31,7 +34,7 @@ while (( $# )); do
     case $1 in
         --outdir) outdir=${2:?--outdir needs a folder}; shift 2 ;;
         --) shift; break ;;
-        -h|--help) sed -n '2,21s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; exit 0 ;;
+        -h|--help) sed -n '2,24s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; exit 0 ;;
         -*) die "unknown option $1" ;;
         *) break ;;
     esac
@@ -72,6 +75,10 @@ else
 fi
 # The guest mounts an overlay on /tmp, so writes there never reach the host.
 [[ $outdir != /tmp && $outdir != /tmp/* ]] || die "--outdir must not be under /tmp (the guest's /tmp is a private overlay)"
+numba=${STOFTSMC_VCAN_NUMBA:-$repo/.cache/vcan-numba}
+[[ $numba != /tmp && $numba != /tmp/* ]] || numba=/var/tmp/stoftsmc-vcan-numba
+mkdir -p "$numba"
+numba=$(cd "$numba" && pwd)
 log=$outdir/guest.log
 rcfile=$outdir/guest.rc
 rm -f "$rcfile"
@@ -95,13 +102,14 @@ env_exports=$(
     echo "$env_exports"
     # The guest runs its own, native vcan suite; the root fs is read-only.
     echo 'export STOFTSMC_VCAN=native STOFTSMC_VCAN_IN_GUEST=1 PYTHONDONTWRITEBYTECODE=1'
+    echo "export NUMBA_CACHE_DIR=$(printf %q "$numba")"
     echo "export STOFTSMC_VCAN_CHANNELS=$(printf %q "$channels") STOFTSMC_VCAN_GUEST_KERNEL=$(printf %q "$kver")"
     echo "cd $(printf %q "$PWD")"
     printf '%q ' "$@"; echo
 } >"$outdir/guest.sh"
 
 vng_args=(-r "$kernel" --cpus "${STOFTSMC_VCAN_CPUS:-2}" --memory "${STOFTSMC_VCAN_MEMORY:-2G}"
-          --rwdir "$outdir")
+          --rwdir "$outdir" --rwdir "$numba")
 [[ ${STOFTSMC_VCAN_KVM:-0} == 1 ]] || vng_args+=(--disable-kvm)
 [[ ${STOFTSMC_VCAN_VERBOSE:-0} != 1 ]] || vng_args+=(-v)
 
