@@ -63,6 +63,10 @@ class NullBus:
         self.last_ns = time.perf_counter_ns()
         self.frames += len(msgs)
 
+    def send_data_frames(self, frames: list[tuple[int, bytes]]) -> None:   # as the built-in bus offers
+        self.last_ns = time.perf_counter_ns()
+        self.frames += len(frames)
+
     def shutdown(self) -> None:
         pass
 

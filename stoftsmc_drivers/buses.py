@@ -79,6 +79,16 @@ def send_frames(b: can.BusABC, msgs: list[can.Message]) -> None:
             b.send(m)
 
 
+def send_data_frames(b: can.BusABC, frames: list[tuple[int, bytes]]) -> None:
+    """Standard-identifier data frames ``(COB-ID, payload)`` in order: packed straight to the wire where
+    the bus offers ``send_data_frames`` (the built-in bus), else sent as :class:`TxMessage` s."""
+    raw = getattr(b, "send_data_frames", None)
+    if raw is not None:
+        raw(frames)
+    else:
+        send_frames(b, [TxMessage(cob, data) for cob, data in frames])
+
+
 def close_buses(buses: dict[str, can.BusABC]) -> None:
     for b in buses.values():
         # Shutting down: nothing useful is left to do with a failure.

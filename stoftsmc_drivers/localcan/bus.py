@@ -114,6 +114,14 @@ class LocalCanBus(can.BusABC):
                 self._check_fd(m)
             self._send_packet(b"".join([_encode(m) for m in part]))
 
+    def send_data_frames(self, frames: Sequence[tuple[int, bytes]]) -> None:
+        """Standard-identifier classic data frames ``(COB-ID, payload of at most 8 bytes)`` in this order,
+        packed straight to the wire as :meth:`send_batch` packs their messages: no ``can.Message`` is
+        built. Not checked, as ``can.Message(check=False)`` is not: the simulated drive's own frames."""
+        pack = _FRAME.pack
+        for i in range(0, len(frames), _MAX_BATCH):
+            self._send_packet(b"".join([pack(cob, 0, len(d), len(d)) + d for cob, d in frames[i:i + _MAX_BATCH]]))
+
     def _check_fd(self, msg: can.Message) -> None:
         if msg.is_fd and not self._fd:
             raise can.CanOperationError(f"{self.channel_info}: opened with fd=False, cannot send a CAN FD frame")

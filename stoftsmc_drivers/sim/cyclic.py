@@ -250,14 +250,17 @@ class CyclicPath:
         """
         present, objs, rcob, raw_buf, nodes = self.present, self._objs, self._rcob, self._raw, self.nodes
         if self._all_present:                # the usual SYNC: every drive's RPDO1 latched
-            raws = [latch.get(cob) for latch, cob in self._latches]
+            # taken out of the latches (each holds at most its RPDO1 in steady()), put back if refused
+            raws = [latch.pop(cob, None) for latch, cob in self._latches]
             if None not in raws:
                 raw_buf[:] = b"".join(cast("list[bytes]", raws))
-                if not K.apply_rpdo1(self._raw_view, self.ints, self.flts):
-                    return False
-                for latch, _ in self._latches:
-                    latch.clear()
-                return self._applied()
+                if K.apply_rpdo1(self._raw_view, self.ints, self.flts):
+                    return self._applied()
+            for (latch, cob), raw in zip(self._latches, raws):
+                if raw is not None:
+                    latch[cob] = raw
+            if None not in raws:
+                return False
         # A drive without its RPDO1 (lost, or the SYNC after): it applies the objects as they stand,
         # so the last SYNC is settled first; present changes, which a later settle() reads.
         self.settle()
@@ -339,10 +342,14 @@ class CyclicPath:
         """[after sample] Drive ``j``'s synchronous TPDOs, in its PDO order."""
         return [(cob, self._payload(j, kind)) for cob, kind in self._tx[j]]
 
-    def frames(self, channel: str, skip: np.ndarray | None) -> list[tuple[int, bytes]]:
-        """[after sample] ``channel``'s synchronous TPDOs in arbitration order; drives in ``skip`` left out."""
+    def all_frames(self, out: dict[str, list[tuple[int, bytes]]], skip: np.ndarray | None) -> None:
+        """[after sample] Every channel's synchronous TPDOs in arbitration order into ``out[channel]``;
+        drives in ``skip`` left out."""
         data = self._data
-        if skip is None:                 # the usual SYNC: TPDO1s only, inline
-            return [(cob, data[8 * j:8 * j + 8]) if kind == TX_TPDO1 else (cob, self._payload(j, kind))
-                    for cob, j, kind in self._order[channel]]
-        return [(cob, self._payload(j, kind)) for cob, j, kind in self._order[channel] if not skip[j]]
+        if skip is None:                 # the usual SYNC: TPDO1s inline
+            for channel, order in self._order.items():
+                out[channel] = [(cob, data[8 * j:8 * j + 8]) if kind == TX_TPDO1 else (cob, self._payload(j, kind))
+                                for cob, j, kind in order]
+        else:
+            for channel, order in self._order.items():
+                out[channel] = [(cob, self._payload(j, kind)) for cob, j, kind in order if not skip[j]]

@@ -65,7 +65,7 @@ import numpy as np
 from stoftsmc_base.errors import ConfigError
 
 from ..bus_config import BusConfig
-from ..buses import TxMessage, close_buses, fileno_or_none, open_buses, send_frames
+from ..buses import TxMessage, close_buses, fileno_or_none, open_buses, send_data_frames, send_frames
 from ..cia402 import frames as c
 from ..cia402.emcy import encode as emcy_encode
 from ..cia402.sync_counter import OD_SYNC_OVERFLOW
@@ -184,15 +184,20 @@ class SimDrive:
         close_buses(self.buses)
 
     def _send(self, ch: str, frames: list[tuple[int, bytes]]) -> None:
+        """``frames`` in one batch (one wake-up of the master) where the bus offers it. Only the lossy
+        bus's error frame (:data:`.lossy.ERROR_FRAME_ID`) is not a data frame, and it always comes first."""
         if not frames:
             return
-        msgs = [TxMessage(cob, data) if cob != ERROR_FRAME_ID else
-                can.Message(arbitration_id=cob, data=data, is_error_frame=True) for cob, data in frames]
         try:
-            send_frames(self.buses[ch], msgs)          # one batch (one wake-up of the master) where offered
+            if frames[0][0] == ERROR_FRAME_ID:
+                send_frames(self.buses[ch], [can.Message(arbitration_id=ERROR_FRAME_ID, data=frames[0][1],
+                                                         is_error_frame=True)]
+                            + [TxMessage(cob, data) for cob, data in frames[1:]])
+            else:
+                send_data_frames(self.buses[ch], frames)
         except (can.CanError, OSError) as exc:   # a full queue on vcan: a real drive would drop too
             log.warning("simdrive: send of %s on %s failed: %s",
-                        ", ".join(f"0x{m.arbitration_id:03X}" for m in msgs), ch, exc)
+                        ", ".join(f"0x{cob:03X}" for cob, _ in frames), ch, exc)
 
     # ------------------------------------------------------------------ main loop
     def run(self, stop: threading.Event | None = None, duration: float | None = None,
@@ -258,15 +263,15 @@ class SimDrive:
         while any(queues.values()) and self._exit is None:
             for name, q in queues.items():
                 latch = direct[name]
-                while q and q[0].arbitration_id != sync_id:
+                while q and (cob := q[0].arbitration_id) != sync_id:
                     msg = q.popleft()
-                    node = latch.get(msg.arbitration_id)
+                    node = latch.get(cob)
                     if node is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
                         self._handle(name, msg)
                         direct = self._rpdo_owners()[1]      # an SDO may have remapped a PDO
                         latch = direct[name]
                     else:                                   # a data frame to an RPDO: what _handle does with it
-                        out = node.on_rpdo(msg.arbitration_id, bytes(msg.data))
+                        out = node.on_rpdo(cob, bytes(msg.data))
                         if out:
                             self._send(name, out)
             for name, q in queues.items():
@@ -348,11 +353,10 @@ class SimDrive:
         answer to its current SYNC (a TPDO carries no SYNC counter), and it would control on a
         position several periods old. Event-driven frames (a statusword change) still go out.
         """
-        nodes = self.by_channel[ch]
-        overflow = self._overflow(ch)
+        overflow = self._overflows[ch] if self._overflow_of == SimNode.generation else self._overflow(ch)
         k, _gap, ok = self.clock.on_sync(ch, data, overflow)
         if not ok:
-            for n in nodes.values():
+            for n in self.by_channel[ch].values():
                 self._send(ch, n._out(c.EMCY_BASE, emcy_encode(EMCY_SYNC_LENGTH, ERR_REG_COMM)))
         if k > self.tick:
             self._advance(k)
@@ -423,9 +427,8 @@ class SimDrive:
             lossy.draw(k)
         tpdos, events = self._tpdo_cache, self._event_cache
         if fast and cyc.sample(q, v_meas, qm, self.held):
-            skip = None if lossy is None else lossy.drop | lossy.delay
-            for name in tpdos:
-                tpdos[name] = cyc.frames(name, skip)
+            cyc.all_frames(tpdos, None if lossy is None else lossy.drop | lossy.delay)
+            for name in events:
                 events[name] = _NO_FRAMES                # the cyclic path sends no event
             if lossy is not None:
                 now = time.monotonic()
