@@ -150,7 +150,9 @@ class SimDrive:
         self._overflows: dict[str, int] = {}
         self._overflow_of = -1
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
-        self._rpdo_direct: dict[str, dict[int, SimNode]] = {}  # ... those _process latches directly
+        # ... those _process latches directly: (drive, its RPDO latch, the RPDO's length); the latch and
+        # the mapping are replaced only with a new SimNode.generation
+        self._rpdo_direct: dict[str, dict[int, tuple[SimNode, dict[int, bytes], int]]] = {}
         self._owners_of = -1                                  # ... as of SimNode.generation
         self._cyclic = CyclicPath(self.nodes, [ch.name for ch in bus_cfg.channels])
         self._tau = self._cyclic.tau                   # the setpoints (N·m), written by either path
@@ -258,22 +260,25 @@ class SimDrive:
 
     def _process(self, queues: dict[str, deque[can.Message]]) -> None:
         """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
-        sync_id = c.SYNC_ID
-        direct = self._rpdo_owners()[1]
+        sync_id, operational = c.SYNC_ID, c.NmtState.OPERATIONAL
         while any(queues.values()) and self._exit is None:
+            direct = self._rpdo_owners()[1]                 # a SYNC may have reset a drive
             for name, q in queues.items():
                 latch = direct[name]
                 while q and (cob := q[0].arbitration_id) != sync_id:
                     msg = q.popleft()
-                    node = latch.get(cob)
-                    if node is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+                    to = latch.get(cob)
+                    if to is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
                         self._handle(name, msg)
                         direct = self._rpdo_owners()[1]      # an SDO may have remapped a PDO
                         latch = direct[name]
-                    else:                                   # a data frame to an RPDO: what _handle does with it
-                        out = node.on_rpdo(cob, bytes(msg.data))
-                        if out:
-                            self._send(name, out)
+                        continue
+                    node, rx, size = to                     # a data frame to an RPDO: what _handle does with it
+                    raw = msg.data
+                    if len(raw) == size and node.nmt == operational:
+                        rx[cob] = bytes(raw)                # on_rpdo's usual frame, latched without the call
+                    elif out := node.on_rpdo(cob, bytes(raw)):
+                        self._send(name, out)
             for name, q in queues.items():
                 if q and q[0].arbitration_id == sync_id:
                     data = bytes(q.popleft().data)
@@ -309,7 +314,8 @@ class SimDrive:
         else:
             self.unknown += 1
 
-    def _rpdo_owners(self) -> tuple[dict[str, dict[int, SimNode]], dict[str, dict[int, SimNode]]]:
+    def _rpdo_owners(self) -> tuple[dict[str, dict[int, SimNode]],
+                                    dict[str, dict[int, tuple[SimNode, dict[int, bytes], int]]]]:
         """Per channel: RPDO COB-ID -> the first drive mapping it; and of those, the COB-IDs that
         :meth:`_handle` takes to that drive's ``on_rpdo`` (not our own, in the RPDO range, the low
         bits a node of the channel). Re-read when a drive's PDO mapping changes."""
@@ -320,8 +326,8 @@ class SimDrive:
                 for n in ns.values():
                     for rcob in n.rpdos:
                         self._owners[name].setdefault(rcob, n)
-            self._rpdo_direct = {name: {cob: n for cob, n in owners.items() if cob not in self._own[name]
-                                        and c.RPDO1_BASE <= cob < c.SDO_TX_BASE
+            self._rpdo_direct = {name: {cob: (n, n._rpdo_latch, n.rpdos[cob][0].size) for cob, n in owners.items()
+                                        if cob not in self._own[name] and c.RPDO1_BASE <= cob < c.SDO_TX_BASE
                                         and (cob & 0x7F) in self.by_channel[name]}
                                  for name, owners in self._owners.items()}
         return self._owners, self._rpdo_direct
