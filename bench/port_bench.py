@@ -24,9 +24,12 @@ the loop's wake-up after its deadline (the kernel's wake-up and the wait for the
 control phase with no client and one process spinning beside the loop; ``--probe`` times a fixed
 pure-Python probe after each tick's work (work / probe: the tick's cost in units of the CPU's
 speed at that moment); ``--cpu N`` pins the loop to CPU N and everything else off it, as the unit.
+The helper threads run as the daemon's (``realtime.helper_priority`` of the config, SCHED_FIFO below the
+loop; ``--helper-priority 0``: normal policy, as before it); per phase the port thread's CPU share is
+printed, and how often its duty cap made it sleep.
 
     python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1]
-                               [--why] [--spin] [--probe] [--cpu N] [--helpers-fifo P]
+                               [--why] [--spin] [--probe] [--cpu N] [--helper-priority P]
 """
 
 from __future__ import annotations
@@ -134,16 +137,16 @@ def main() -> None:
                     help="after each tick's work, time a fixed pure-Python probe (sum(range(300)), caches warm): "
                          "the CPU's speed at that moment; work / probe cancels what slows every instruction "
                          "(the host, the other vCPU) and keeps what is the tick's own (cold caches)")
-    ap.add_argument("--helpers-fifo", type=int, default=0, metavar="P",
-                    help="experiment, not what the daemon does: every thread but the loop (the port's, the live "
-                         "view's and its server's) at SCHED_FIFO P below the loop's 50, so no normal process "
-                         "preempts one while it holds the GIL the loop waits for (default 0: as the daemon)")
+    ap.add_argument("--helper-priority", type=int, default=None, metavar="P",
+                    help="the port's and the live view's publishing threads at SCHED_FIFO P below the loop's 50, "
+                         "as the daemon's realtime.helper_priority (default: the config's); 0: normal policy")
     args = ap.parse_args()
 
+    from stoftsmc_base.helper_sched import leave_realtime_to_loop
     from stoftsmc_daemon.config import load_config
     from stoftsmc_daemon.control.controller import Controller
     from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
-    from stoftsmc_daemon.loop import Ticker, freeze_gc, hold_cpu_latency, leave_realtime_to_loop, setup_realtime
+    from stoftsmc_daemon.loop import Ticker, freeze_gc, hold_cpu_latency, setup_realtime
     from stoftsmc_daemon.model import RobotModel
     from stoftsmc_daemon.port.attach import SWITCH_INTERVAL_S
     from stoftsmc_daemon.port.handover import LiveReference
@@ -179,7 +182,7 @@ def main() -> None:
     listener, unlink = listen_socket(path)
     srv = Server(listener, methods, lambda *a: None, unlink=unlink)
     # as the daemon: its main thread is the loop, made real-time before the live view and the port
-    # start (their threads must leave that policy: leave_realtime_to_loop)
+    # start (their threads go below it, off its CPU: leave_realtime_to_loop)
     loop_cpus = None
     if args.cpu is not None:
         others = os.sched_getaffinity(0) - {args.cpu}
@@ -187,7 +190,8 @@ def main() -> None:
             sys.exit(f"--cpu {args.cpu}: no other CPU left for the port and the clients")
         os.sched_setaffinity(0, others)          # the unit's CPUAffinity=: what the helpers go back to
         loop_cpus = {args.cpu}
-    for w in setup_realtime(50, loop_cpus, False):
+    helper_priority = cfg.realtime.helper_priority if args.helper_priority is None else args.helper_priority
+    for w in setup_realtime(50, loop_cpus, False, helper_priority=helper_priority):
         print(f"warning: {w}", file=sys.stderr)
     fox = None
     try:
@@ -198,11 +202,14 @@ def main() -> None:
     switch = SWITCH_INTERVAL_S if args.switch_interval is None else args.switch_interval
     sys.setswitchinterval(switch)
     srv.start()
-    if args.helpers_fifo > 0:
-        time.sleep(0.1)                  # the server's and the live view's threads have started
-        for t in map(int, os.listdir("/proc/self/task")):
-            if t != threading.main_thread().native_id:
-                os.sched_setscheduler(t, os.SCHED_FIFO, os.sched_param(args.helpers_fifo))
+    port_clock = time.pthread_getcpuclockid(srv.thread.ident)
+    port_cpu: dict[str, list[float]] = {}        # phase -> the port thread's CPU share in each round
+
+    def port_share(kind: str, c0: int, t0: int) -> None:
+        port_cpu.setdefault(kind, []).append((time.clock_gettime_ns(port_clock) - c0) / (time.monotonic_ns() - t0))
+
+    def marks_now() -> tuple[int, int]:
+        return time.clock_gettime_ns(port_clock), time.monotonic_ns()
 
     n_max = int(args.rounds * ((3 if args.spin else 2) * args.seconds + 5) / h) + 1000
     work = np.zeros(n_max, dtype=np.int64)
@@ -274,31 +281,37 @@ def main() -> None:
 
     def drive():
         """The phases, in a thread of normal policy (the clients it starts inherit it)."""
-        leave_realtime_to_loop()
+        leave_realtime_to_loop(0)
         try:
             time.sleep(0.5)
             for _ in range(args.rounds):
-                a = int(np.count_nonzero(work))
+                a, m = int(np.count_nonzero(work)), marks_now()
                 time.sleep(args.seconds)
                 phases.append(("quiet", a, int(np.count_nonzero(work))))
+                port_share("quiet", *m)
                 procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, where, str(args.seconds)],
                                                 env=env, stdout=subprocess.PIPE, text=True)
                          for role, where in roles.items()}
                 time.sleep(1.0)                  # the clients' imports
-                a = int(np.count_nonzero(work))
+                a, m = int(np.count_nonzero(work)), marks_now()
                 rounds.append({role: p.communicate()[0] for role, p in procs.items()})
                 phases.append(("clients", a, int(np.count_nonzero(work))))
+                port_share("clients", *m)
                 if args.spin:
                     p = subprocess.Popen([sys.executable, "-c", SPIN, str(args.seconds + 1.0)])
                     time.sleep(1.0)
-                    a = int(np.count_nonzero(work))
+                    a, m = int(np.count_nonzero(work)), marks_now()
                     p.wait()
                     phases.append(("spin", a, int(np.count_nonzero(work))))
+                    port_share("spin", *m)
         finally:
             stop.set()
 
     threading.Thread(target=drive, daemon=True).start()
     loop()
+    throttled = srv.duty.throttled
+    tid = srv.thread.native_id
+    policy = os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK, os.sched_getparam(tid).sched_priority
     srv.close()
     if fox is not None:
         fox.close()
@@ -319,6 +332,11 @@ def main() -> None:
         print(f"move_to request to its first tick: {x['move_to_ticks']} ticks (goal <= 2 after the tick read)")
     for o in rounds:
         print(f"clients: {' '.join(v.strip() for r, v in o.items() if r != 'state')}")
+    print(f"the port thread at {f'SCHED_FIFO {policy[1]}' if policy[0] == os.SCHED_FIFO else 'normal policy'} "
+          f"(realtime.helper_priority {helper_priority}); its CPU share per round: "
+          + "; ".join(f"{k} " + " / ".join(f"{100 * x:.2f} %" for x in v) for k, v in port_cpu.items())
+          + f"; its duty cap ({100 * srv.duty.share:g} % of {srv.duty.window_ns / 1e6:g} ms) made it sleep "
+            f"{throttled} times")
     print("\nper-tick reference sample, this process, 20000 calls each (us, median / p99):")
     from stoftsmc_daemon.reference.kinds import TimedWaypoints
     qa, va, aa = np.zeros(6), np.zeros(6), np.zeros(6)

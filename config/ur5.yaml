@@ -204,3 +204,12 @@ control:                     # the command port (docs/command-port.md); every ke
 telemetry:                   # live view (extra telemetry: foxglove-sdk); off unless foxglove is set
   foxglove: null             # e.g. {host: 127.0.0.1, port: 8765, rate_hz: 50}: a Foxglove WebSocket server with
                              #   /joint_states, /stoftsmc/cycle (at rate_hz), /stoftsmc/events, /rosout
+
+realtime:                    # the daemon's helper threads beside the loop (docs/command-port.md)
+  helper_priority: 1         # SCHED_FIFO priority of the command port's, the live view's and the heartbeat's
+                             #   threads, below the loop's (run --rt-priority, 50), off its --cpu. At normal
+                             #   policy a helper preempted by another process while it held the GIL made the
+                             #   loop wake late (p99 2.4 ms with clients; 0.3 ms at 1). The port and the live
+                             #   view cap their own CPU at 25 % of each 100 ms, so a flooding client takes no
+                             #   more from the normal processes. 0: normal policy. Refused (no privilege) or
+                             #   with --rt-priority 0: normal policy.

@@ -16,6 +16,7 @@ sit next to the code owning them, and formats errors:
 ``sim``         :mod:`stoftsmc_drivers.sim.lossy` (the simulated drive's bus)
 ``control``     :mod:`stoftsmc_daemon.port.port_config` (the command port)
 ``telemetry``   :mod:`stoftsmc_daemon.telemetry` (live Foxglove view)
+``realtime``    :mod:`stoftsmc_daemon.realtime_config` (the helper threads' priority)
 ==============  ===================================================
 
 Every problem of a file is reported at once, one line per problem starting with
@@ -64,6 +65,7 @@ from .control.laws.sliding import StoGains  # noqa: F401 - re-exported
 from .log.log_config import LogSection
 from .plant.plant_config import PlantConfig
 from .port.port_config import ControlSection
+from .realtime_config import RealtimeSection
 from .reference.kinds import CASES, REFERENCE_KINDS, CaseConfig, Cases, ReferenceConfig  # noqa: F401
 from .robot_config import RobotConfig
 from .safety import SafetyConfig
@@ -95,6 +97,7 @@ class Config:
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)     # the ``sim:`` section (simulated drive)
     control: ControlSection = dataclasses.field(default_factory=ControlSection)   # the command port
     telemetry: TelemetrySection = dataclasses.field(default_factory=TelemetrySection)   # live view
+    realtime: RealtimeSection = dataclasses.field(default_factory=RealtimeSection)   # helper threads' priority
 
     def gains(self, name: str | None = None) -> GainSet:
         name = name or self.controller.gains
@@ -164,6 +167,7 @@ def _build_model() -> type[BaseModel]:
         sim=(SimConfig, SimConfig()),
         control=(ControlSection, ControlSection()),
         telemetry=(TelemetrySection, TelemetrySection()),
+        realtime=(RealtimeSection, RealtimeSection()),
     )
 
 
@@ -201,7 +205,8 @@ def parse_config(data: Any, source: str = "<memory>", base_dir: str | Path | Non
         raise ConfigError("\n".join(error_lines(exc, model))) from None
     gain_sets = {name: GainSet.from_model(name, m) for name, m in top.gains.items()}
     return Config(source, top.h, top.seed, top.robot, top.controller, gain_sets, top.plant, dict(top.cases),
-                  top.bus, top.safety, data, top.log, top.sim, control=top.control, telemetry=top.telemetry)
+                  top.bus, top.safety, data, top.log, top.sim, control=top.control, telemetry=top.telemetry,
+                  realtime=top.realtime)
 
 
 def _read_yaml(path: Path) -> Any:

@@ -49,7 +49,7 @@ from .control.controller import Controller
 from .controller_state import row_names
 from .exchange_check import brake_holding, exchange_refusal
 from .log import CycleLogger
-from .loop import freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
+from .loop import check_helper_priority, freeze_gc, hold_cpu_latency, setup_realtime, thaw_gc
 from .memlock import forget, lock_touched
 from .model import RobotModel
 from .reference.choice import reference_config
@@ -113,6 +113,7 @@ class Daemon:
         self.cfg, self.case, self.duration = cfg, case, duration
         self.log_dir = Path(log_dir)
         self.rt_priority, self.cpus, self.lock_memory = rt_priority, cpus, lock_memory
+        check_helper_priority(cfg.realtime.helper_priority, rt_priority, cfg.source)    # before anything starts
         self.cpu_latency_us = cpu_latency_us     # PM QoS while running (None: leave idle states alone)
         if not 0.0 < collect_fraction < 1.0:
             raise InputError(f"--feedback-deadline: expected a fraction of h in (0, 1), got {collect_fraction!r}")
@@ -200,7 +201,9 @@ class Daemon:
                                            **cfg.log.logger_options())
         logger.start()
         # memory is locked later, after the warm-ups: the pages present then are the ones the loop runs
-        for w in setup_realtime(self.rt_priority, self.cpus, lock_memory=False):
+        # the helper threads started from here on (port, live view, heartbeat) go below the loop, off its CPU
+        for w in setup_realtime(self.rt_priority, self.cpus, lock_memory=False,
+                                helper_priority=cfg.realtime.helper_priority):
             self._warn_realtime(w)
         if self.cpu_latency_us is not None:
             self._pm_qos, w = hold_cpu_latency(self.cpu_latency_us)

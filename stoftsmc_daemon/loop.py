@@ -21,14 +21,15 @@ import os
 import struct
 import time
 
+from stoftsmc_base.errors import ConfigError
+from stoftsmc_base.helper_sched import place_helpers
+
 from .memlock import lock_touched
 
 CLOCK_MONOTONIC = 1      # <linux/time.h>
 TIMER_ABSTIME = 1        # <time.h>
 RT_PRIORITY = 50         # ros2_control's default SCHED_FIFO priority
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"   # the kernel's PM QoS interface for CPU wake-up latency
-_HELPER_CPUS: set[int] | None = None       # the CPUs this process had before setup_realtime pinned the loop
-_LOOP_CPUS: set[int] = set()               # the CPUs setup_realtime pinned the loop to (none: not pinned)
 
 
 class _Timespec(ctypes.Structure):
@@ -119,56 +120,51 @@ class Ticker:
         return skip
 
 
+def check_helper_priority(helper_priority: int, priority: int, source: str = "") -> None:
+    """``realtime.helper_priority`` below the loop's SCHED_FIFO ``priority`` (0: no real-time loop, any
+    value: the helpers then stay at normal policy too). At the loop's priority or above, a busy helper
+    would keep the loop off a shared CPU. ``source``: the config file, named first in the error."""
+    if priority > 0 and helper_priority >= priority:
+        where = f"{source}: " if source else ""
+        raise ConfigError(f"{where}realtime.helper_priority: expected below the loop's SCHED_FIFO priority "
+                          f"{priority} (--rt-priority), got {helper_priority}")
+
+
 def setup_realtime(priority: int = RT_PRIORITY, cpus: set[int] | None = None,
-                   lock_memory: bool = True) -> list[str]:
+                   lock_memory: bool = True, helper_priority: int = 0) -> list[str]:
     """[non-RT] Try SCHED_FIFO ``priority`` (0 = leave the policy alone), CPU affinity, memory locking.
 
     Never raises for lack of permission: returns one warning line per step that
-    was refused (the caller logs them), so the daemon still runs on a laptop.
+    was refused (the caller logs them), so the daemon still runs on a laptop. A ``helper_priority`` not
+    below ``priority`` raises ConfigError before anything changes.
+    Records where helper threads go (:mod:`stoftsmc_base.helper_sched`): off the loop's pinned CPU,
+    at SCHED_FIFO ``helper_priority`` (below ``priority``: :func:`check_helper_priority`) when the
+    loop's own SCHED_FIFO was granted, else at normal policy, quietly: the loop's warning says it.
     """
-    global _HELPER_CPUS, _LOOP_CPUS
+    check_helper_priority(helper_priority, priority)
     warnings = []
-    if _HELPER_CPUS is None:
-        _HELPER_CPUS = os.sched_getaffinity(0)
+    process_cpus, pinned = os.sched_getaffinity(0), None
+    fifo = False
     if priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            fifo = True
         except (PermissionError, OSError) as exc:
             warnings.append(f"SCHED_FIFO priority {priority} refused ({exc.strerror or exc}); "
                             "running at normal priority: expect ms-level wake-up jitter")
     if cpus:
         try:
             os.sched_setaffinity(0, cpus)
-            _LOOP_CPUS = set(cpus)
+            pinned = set(cpus)
         except (PermissionError, OSError, ValueError) as exc:
             warnings.append(f"CPU affinity {sorted(cpus)} refused ({getattr(exc, 'strerror', None) or exc})")
+    place_helpers(process_cpus, pinned, helper_priority if fifo else 0)
     if lock_memory:
         # the pages touched so far and later mappings' pages as touched (memlock), so call this after the
         # warm-up; locking every mapping marked 1.1 GB locked (VmLck) in the daemon. The daemon itself
         # locks later, after its last warm-up, with memlock directly.
         warnings.extend(lock_touched())
     return warnings
-
-
-def leave_realtime_to_loop() -> None:
-    """[non-RT] Call first in a helper thread: the normal policy and the CPUs the process had before
-    :func:`setup_realtime`, less the loop's when it was pinned and others remain.
-
-    A thread inherits its creator's policy, priority and affinity. The daemon's loop is its main
-    thread, so the command port's and the live view's threads, started after :func:`setup_realtime`,
-    ran at the loop's SCHED_FIFO priority (pinned to its CPU with ``--cpu``): at equal FIFO priority
-    the loop waited, on a shared CPU, until a busy port thread blocked (a flooding client delayed ticks).
-    Off the loop's pinned CPU even at normal policy: run between ticks, a helper evicts the loop's
-    working set from that CPU's caches (``run --cpu N`` without the unit's ``CPUAffinity=``).
-    """
-    cpus = (_HELPER_CPUS - _LOOP_CPUS) or _HELPER_CPUS if _HELPER_CPUS else None   # None: never made real-time
-    try:
-        if os.sched_getscheduler(0) != os.SCHED_OTHER:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        if cpus and os.sched_getaffinity(0) != cpus:
-            os.sched_setaffinity(0, cpus)
-    except OSError:       # lowering one's own policy is always allowed; an affinity refused: stays as is
-        pass
 
 
 def hold_cpu_latency(us: int, path: str = CPU_DMA_LATENCY) -> tuple[int | None, str | None]:

@@ -6,6 +6,10 @@ the loop writes two ints per tick and nothing else for it) at ``rate_hz`` and pu
 ``/joint_states`` and ``/stoftsmc/cycle``; the daemon's events go out on ``/stoftsmc/events``
 and ``/rosout`` as they are logged. Same topics and CDR schemas as the log, so
 ``layouts/foxglove.json`` works live. The tick pays nothing: no call into the server from the loop.
+
+The publishing thread runs at ``realtime.helper_priority`` below the loop (:mod:`stoftsmc_base.helper_sched`)
+and caps its CPU share (:class:`~stoftsmc_base.duty.DutyCap`: what it costs grows with the viewers). The
+server's own threads (its runtime's, no Python in them) stay at normal policy: their work is the clients'.
 """
 
 from __future__ import annotations
@@ -15,12 +19,13 @@ import threading
 import time
 
 from stoftsmc_base.config_schema import NonEmptyStr, Number, Section
+from stoftsmc_base.duty import DutyCap
+from stoftsmc_base.helper_sched import leave_realtime_to_loop
 from stoftsmc_base.threads import leave_signals_to_main
 
 from .log import codec
 from .log.ros2 import SCHEMAS, joint_state_msg, log_msg, string_msg
 from .log.schema import CYCLE_SCHEMA_NAME, TOPIC_CYCLE, TOPIC_EVENTS, TOPIC_JOINTS, TOPIC_ROSOUT, ros2msg_definition
-from .loop import leave_realtime_to_loop
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +66,7 @@ class Foxglove:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="stoftsmc-foxglove", daemon=True)
         self.published = 0
+        self.duty = DutyCap()
 
     @property
     def port(self) -> int:
@@ -90,6 +96,7 @@ class Foxglove:
                 self.published += 1
             except Exception as exc:        # a viewer's trouble must not end the run
                 log.warning("stoftsmc run: warning: foxglove: %s", exc)
+            self.duty.check()
 
     def event(self, ev: dict) -> None:
         """One logged event, as the log writes it (``/stoftsmc/events`` JSON text, ``/rosout``)."""
@@ -108,12 +115,13 @@ class Foxglove:
 
 
 def _start_normal(start):
-    """``start()`` in a thread of normal policy: the server's own threads (its runtime's) inherit that,
-    not the loop's SCHED_FIFO priority and CPU (the daemon's main thread is the loop)."""
+    """``start()`` in a thread of normal policy off the loop's CPU: the server's own threads (its runtime's)
+    inherit that, not the loop's SCHED_FIFO priority and CPU (the daemon's main thread is the loop), nor
+    the helpers' (they run no Python, and nothing caps what the viewers make them do)."""
     out: dict = {}
 
     def run():
-        leave_realtime_to_loop()
+        leave_realtime_to_loop(0)
         try:
             out["server"] = start()
         except BaseException as exc:     # raised in the caller's thread below

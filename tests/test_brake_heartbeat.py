@@ -90,3 +90,14 @@ def test_heartbeat_consumer_state_other_than_operational_once_armed():
     hb.on_heartbeat(0, NmtState.BOOTUP, 4_000_000)                    # it reset
     hb.check(5_000_000, alive)
     assert not alive[0] and hb.describe(0) == "heartbeat reports BOOTUP (0x00), not OPERATIONAL"
+
+
+@pytest.mark.parametrize("helper_priority", [1, 0])
+def test_the_masters_heartbeat_thread_runs_where_the_helpers_do(helper_priority):
+    """Started when the master opens, after the loop's real-time set-up, the heartbeat thread inherited the
+    loop's SCHED_FIFO 50 and its pinned CPU; now it runs at realtime.helper_priority (0: SCHED_OTHER), off
+    the loop's CPU, as the port's and the live view's threads do."""
+    from tests.helpers.realtime_main import helper_threads_under_a_realtime_main
+
+    r = helper_threads_under_a_realtime_main("heartbeat", helper_priority)
+    assert r["own"] == r["want_own"] and r["others"] == [], r

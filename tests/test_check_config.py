@@ -215,7 +215,7 @@ def test_schema_is_json_schema_of_the_sections(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["$schema"].startswith("https://json-schema.org/") and doc["additionalProperties"] is False
     assert set(doc["properties"]) == {"base", "h", "seed", "robot", "controller", "gains", "plant", "cases",
-                                      "bus", "safety", "log", "sim", "control", "telemetry"}
+                                      "bus", "safety", "log", "sim", "control", "telemetry", "realtime"}
     bus = doc["$defs"]["BusConfig"]["properties"]
     assert bus["protocol"].get("enum", [bus["protocol"].get("const")]) == ["cia402"] and "cia402" in bus
 

@@ -62,6 +62,20 @@ def test_bad_config_is_one_line_and_exit_2(tmp_path):
     assert "Traceback" not in p.stderr
 
 
+def test_a_helper_priority_not_below_the_loops_stops_run_before_it_starts(tmp_path, capsys):
+    """Exit 2 and one line naming the field; no log written: nothing started."""
+    from stoftsmc_daemon.config import packaged_config
+
+    cfg = tmp_path / "rt.yaml"
+    cfg.write_text(f"base: {packaged_config('demo.yaml')}\nrealtime: {{helper_priority: 40}}\n")
+    assert main(["run", "--config", str(cfg), "--duration", "0.1", "--log-dir", str(tmp_path / "logs"),
+                 "--rt-priority", "40", "--no-mlock"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"stoftsmc run: {cfg}: realtime.helper_priority: expected below the loop's SCHED_FIFO "
+                   "priority 40 (--rt-priority), got 40")
+    assert not (tmp_path / "logs").exists()
+
+
 @pytest.mark.parametrize("args, text", [
     (["sim", "--config", "missing.yaml"], "config file not found"),
     (["sim", "--config", str(UR5), "--controller", "pid"], "invalid choice"),

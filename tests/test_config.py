@@ -48,10 +48,21 @@ def test_shipped_configs_load():
     (lambda d: d["robot"].update(initial_position=[0, 0]), r"robot\.initial_position: expected 6 numbers"),
     (lambda d: d["robot"].update(soft_lower=1.0, soft_upper=0.5), r"robot\.soft_lower\[0\]: expected below soft_upper\[0\]"),
     (lambda d: d.update(gains=[1, 2]), r"^gains: expected a mapping, got list"),
+    (lambda d: d.update(realtime={"helper_priority": 99}), r"^realtime\.helper_priority: expected <= 98, got 99"),
+    (lambda d: d.update(realtime={"helper_priority": -1}), r"^realtime\.helper_priority: expected >= 0, got -1"),
+    (lambda d: d.update(realtime={"helper_priority": 1.5}), r"^realtime\.helper_priority: expected an integer"),
+    (lambda d: d.update(realtime={"priority": 1}), r"^realtime\.priority: unknown key"),
 ])
 def test_bad_values_name_the_key(edit, message):
     with pytest.raises(ConfigError, match=message):
         parse_config(broken(edit))
+
+
+def test_helper_threads_run_at_sched_fifo_1_unless_configured():
+    """realtime.helper_priority: 1 in the shipped config and where the section is left out; 0 is kept (off)."""
+    assert load_config(UR5).realtime.helper_priority == 1
+    assert parse_config(broken(lambda d: d.pop("realtime", None))).realtime.helper_priority == 1
+    assert parse_config(broken(lambda d: d.update(realtime={"helper_priority": 0}))).realtime.helper_priority == 0
 
 
 def test_yaml_syntax_error_and_missing_file(tmp_path):

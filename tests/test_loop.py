@@ -5,10 +5,14 @@ from __future__ import annotations
 import os
 import socket
 import struct
+import threading
 import time
 
 import pytest
 
+from stoftsmc_base import helper_sched
+from stoftsmc_base.errors import ConfigError
+from stoftsmc_base.helper_sched import leave_realtime_to_loop
 from stoftsmc_daemon import loop
 from stoftsmc_daemon.sdnotify import Notifier
 
@@ -90,6 +94,59 @@ def test_setup_realtime_warns_instead_of_raising(monkeypatch):
     warnings = loop.setup_realtime(priority=50, cpus={0}, lock_memory=False)
     assert len(warnings) == 2
     assert "SCHED_FIFO" in warnings[0] and "affinity" in warnings[1]
+
+
+@pytest.mark.parametrize("helper, loop_priority", [(50, 50), (60, 50), (1, 1)])
+def test_a_helper_priority_not_below_the_loops_is_a_config_error_naming_the_field(monkeypatch, helper,
+                                                                                  loop_priority):
+    calls = []
+    monkeypatch.setattr(os, "sched_setscheduler", lambda *a: calls.append(a))
+    with pytest.raises(ConfigError) as err:
+        loop.setup_realtime(loop_priority, None, False, helper_priority=helper)
+    assert str(err.value) == (f"realtime.helper_priority: expected below the loop's SCHED_FIFO priority "
+                              f"{loop_priority} (--rt-priority), got {helper}")
+    assert calls == []                                  # refused before any policy changed
+
+
+def test_without_a_realtime_loop_any_helper_priority_is_accepted_and_helpers_stay_normal():
+    loop.check_helper_priority(1, 50)
+    loop.check_helper_priority(98, 0)                   # --rt-priority 0: nothing runs real-time
+    assert loop.setup_realtime(0, None, False, helper_priority=5) == []
+    assert _policy_of_a_helper() == os.SCHED_OTHER
+
+
+def _policy_of_a_helper() -> int:
+    """The policy a thread calling leave_realtime_to_loop ends at (the pytest process stays as it was)."""
+    out = []
+
+    def run():
+        leave_realtime_to_loop()
+        out.append(os.sched_getscheduler(0))
+        leave_realtime_to_loop(0)
+    t = threading.Thread(target=run)
+    t.start()
+    t.join()
+    return out[0]
+
+
+def test_where_real_time_is_refused_helpers_stay_at_normal_policy_quietly(monkeypatch):
+    """The loop's SCHED_FIFO refused (no privilege): one warning, the loop's; the helpers run at normal
+    policy, as before the field, and a helper refused its own SCHED_FIFO falls back to normal policy."""
+    real, refused_in = os.sched_setscheduler, {threading.main_thread().ident}    # the loop's thread
+
+    def refuse_fifo(pid, policy, param):
+        if policy & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO and (refused_in is None
+                                                                   or threading.get_ident() in refused_in):
+            raise PermissionError(1, "Operation not permitted")
+        real(pid, policy, param)
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse_fifo)
+    warnings = loop.setup_realtime(50, None, False, helper_priority=1)
+    assert len(warnings) == 1 and warnings[0].startswith("SCHED_FIFO priority 50 refused")
+    assert _policy_of_a_helper() == os.SCHED_OTHER      # not asked for (here it would have been granted)
+    monkeypatch.setattr(helper_sched, "_PRIORITY", 1)   # as if the loop's was granted, the helper's refused
+    refused_in = None
+    assert _policy_of_a_helper() == os.SCHED_OTHER
 
 
 def test_freeze_gc_round_trip():

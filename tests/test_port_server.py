@@ -27,6 +27,7 @@ from stoftsmc_daemon.port.server import MAX_CONNECTIONS, Server, listen_socket
 from stoftsmc_daemon.port.view import LoopView
 from stoftsmc_daemon.reference.kinds import Hold
 from stoftsmc_daemon.safety import Cause, State
+from tests.helpers.realtime_main import helper_threads_under_a_realtime_main
 
 N, H = 6, 0.001
 
@@ -76,7 +77,7 @@ class _Switch:
 
 @pytest.fixture
 def port(tmp_path):
-    def make(uids=None, on_disconnect="hold"):
+    def make(uids=None, on_disconnect="hold", duty=None):
         uids = {os.geteuid()} if uids is None else uids
         rec = np.zeros(1, record_view_dtype(ring_dtype(0)))
         events = []
@@ -95,7 +96,7 @@ def port(tmp_path):
         path = str(tmp_path / "p.sock")
         listener, unlink = listen_socket(path)
         logged = []
-        srv = Server(listener, methods, lambda *a: logged.append(a), unlink=unlink).start()
+        srv = Server(listener, methods, lambda *a: logged.append(a), unlink=unlink, duty=duty).start()
         loop = Loop(ref, view, rec, gains)
         loop.switches, loop.events = switches, events
         made.append((srv, loop))
@@ -269,6 +270,25 @@ def test_bounds_connections_long_lines_and_a_subscriber_that_never_reads(port):
         assert c.call("state")["tick"] > 0
 
 
+def test_a_flood_of_requests_makes_the_port_thread_sleep_past_its_cpu_budget(port):
+    """The duty cap on the port thread's own CPU clock, the wall clock held still (every request falls
+    in one window) and the sleep recorded: 0.1 ms of CPU a window, and 300 requests in one go cost more.
+    Every request is still answered; the thread was made to sleep between them, and in its own thread."""
+    import json
+
+    from stoftsmc_base.duty import DutyCap
+
+    slept = []
+    cap = DutyCap(0.0001, 1_000_000_000, clock=lambda: 0, sleep=lambda s: slept.append(threading.get_ident()))
+    path, srv, *_ = port(duty=cap)
+    with Client(path) as c:
+        c.sock.sendall(b"".join(json.dumps({"jsonrpc": "2.0", "id": i, "method": "state"}).encode() + b"\n"
+                                for i in range(300)))
+        ids = [c.read_message()["id"] for _ in range(300)]
+    assert ids == list(range(300))
+    assert cap.throttled >= 1 and set(slept) == {srv.thread.ident}
+
+
 def test_subscribe_pushes_state_notifications(port):
     path, *_ = port()
     with Client(path) as c:
@@ -291,60 +311,12 @@ def test_a_tick_longer_than_the_retries_answers_the_last_consistent_state():
     assert view.snapshot()["tick"] == 8
 
 
-# A process as the daemon: the main thread is the loop (SCHED_FIFO 50, pinned to CPU 0), then helpers start.
-HELPERS_UNDER_A_RT_MAIN = r"""
-import json, os, sys, tempfile, threading, time
-from stoftsmc_daemon.loop import setup_realtime
-before = sorted(os.sched_getaffinity(0))
-older = set(map(int, os.listdir("/proc/self/task")))   # e.g. the BLAS pool numpy started: not the daemon's helpers
-refused = setup_realtime(50, {0}, False)
-if refused:
-    print(json.dumps({"refused": refused}))
-    sys.exit(0)
-if sys.argv[1] == "port":
-    from stoftsmc_daemon.port.server import Server, listen_socket
-    listener, _ = listen_socket(os.path.join(tempfile.mkdtemp(), "p.sock"))
-    helper = Server(listener, None, lambda *a: None).start()
-else:
-    import numpy as np
-    from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
-    from stoftsmc_daemon.port.view import LoopView
-    from stoftsmc_daemon.safety import Cause, State
-    from stoftsmc_daemon.telemetry import Foxglove, FoxgloveSection
-    class S:
-        state, cause, reason = State.RUN, Cause.NONE, ""
-    view = LoopView(np.zeros(1, record_view_dtype(ring_dtype(0))), S(), "pd", "g", lambda *a, **k: None)
-    helper = Foxglove(FoxgloveSection(port=0, rate_hz=50), view, [f"j{i}" for i in range(6)]).start()
-time.sleep(0.3)
-main = threading.main_thread().native_id
-threads = {t: (os.sched_getscheduler(t), sorted(os.sched_getaffinity(t)))
-           for t in map(int, os.listdir("/proc/self/task")) if t != main and t not in older}
-print(json.dumps({"before": before, "main": [os.sched_getscheduler(0), sorted(os.sched_getaffinity(0))],
-                  "threads": list(threads.values()), "other": os.SCHED_OTHER, "fifo": os.SCHED_FIFO}))
-helper.close()
-"""
-
-
-def helper_threads_under_a_realtime_main(which: str) -> dict:
-    """The policy and CPUs of every thread but the main one, in a fresh process whose main thread
-    is the loop; skips only where SCHED_FIFO is refused (it needs CAP_SYS_NICE)."""
-    import json
-    import subprocess
-    import sys
-
-    out = subprocess.run([sys.executable, "-c", HELPERS_UNDER_A_RT_MAIN, which], capture_output=True, text=True,
-                         timeout=60, check=True).stdout
-    r = json.loads(out.strip().splitlines()[-1])
-    if "refused" in r:
-        pytest.skip(f"SCHED_FIFO or affinity refused here: {r['refused']}")
-    assert r["main"] == [r["fifo"], [0]]                  # the loop's thread really is real-time and pinned
-    r["helpers"] = [c for c in r["before"] if c != 0] or r["before"]    # the loop's CPU 0 left to it
-    return r
-
-
-def test_the_port_thread_does_not_inherit_the_loops_realtime_policy_or_cpu():
-    """Started after the loop's setup_realtime (as in the daemon), the port's thread runs SCHED_OTHER on
-    the process's CPUs but the loop's: at the loop's FIFO priority a busy port thread held a shared CPU
-    from the loop, and on its CPU between ticks it evicts the loop's caches."""
-    r = helper_threads_under_a_realtime_main("port")
-    assert r["threads"] and all(t == [r["other"], r["helpers"]] for t in r["threads"]), r
+@pytest.mark.parametrize("helper_priority", [1, 0])
+def test_the_port_thread_runs_below_the_loops_priority_and_off_its_cpu(helper_priority):
+    """Started after the loop's setup_realtime (as in the daemon), the port's thread runs at
+    realtime.helper_priority (SCHED_FIFO below the loop: no normal process preempts it while it holds the
+    GIL; 0: SCHED_OTHER) on the process's CPUs but the loop's: at the loop's FIFO priority a busy port
+    thread held a shared CPU from the loop, and on its CPU between ticks it evicts the loop's caches.
+    Threads it would start run at normal policy (SCHED_RESET_ON_FORK)."""
+    r = helper_threads_under_a_realtime_main("port", helper_priority)
+    assert r["own"] == r["want_own"] and r["others"] == [], r

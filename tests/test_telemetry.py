@@ -114,10 +114,14 @@ def test_joint_states_and_cycles_follow_the_arm_live():
     assert np.abs(last - first).max() > 1e-3                          # and the joint values with it
 
 
-def test_the_live_views_threads_do_not_inherit_the_loops_realtime_policy_or_cpu():
-    """The Python publisher and the server's own threads (started after the loop's setup_realtime, as
-    in the daemon) run SCHED_OTHER on the process's CPUs but the loop's, not at its FIFO priority on its CPU."""
-    from tests.test_port_server import helper_threads_under_a_realtime_main
+@pytest.mark.parametrize("helper_priority", [1, 0])
+def test_the_live_views_threads_run_below_the_loops_priority_and_off_its_cpu(helper_priority):
+    """Started after the loop's setup_realtime (as in the daemon), the Python publisher runs at
+    realtime.helper_priority (SCHED_FIFO below the loop; 0: SCHED_OTHER) and the server's own threads
+    (its runtime's: no Python, their work the viewers') at SCHED_OTHER, all on the process's CPUs but
+    the loop's, not at its FIFO priority on its CPU."""
+    from tests.helpers.realtime_main import helper_threads_under_a_realtime_main
 
-    r = helper_threads_under_a_realtime_main("foxglove")
-    assert len(r["threads"]) >= 2 and all(t == [r["other"], r["helpers"]] for t in r["threads"]), r
+    r = helper_threads_under_a_realtime_main("foxglove", helper_priority)
+    assert r["own"] == r["want_own"], r
+    assert r["others"] and all(t == r["normal"] for t in r["others"]), r

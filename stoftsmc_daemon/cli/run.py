@@ -42,10 +42,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reset-faults", action="store_true",
                    help="clear drive faults at start-up (fault reset); without it a faulted drive stops the start")
     p.add_argument("--rt-priority", type=int, default=50, metavar="P",
-                   help="SCHED_FIFO priority, 0 = normal scheduling (default %(default)s)")
+                   help="the loop's SCHED_FIFO priority, 0 = normal scheduling (default %(default)s); the helper "
+                        "threads run below it, at realtime.helper_priority of the config")
     p.add_argument("--cpu", type=int, action="append", metavar="N",
-                   help="pin the loop to CPU N (repeatable; the command port's and live view's threads then keep "
-                        "off it; default: no pinning)")
+                   help="pin the loop to CPU N (repeatable; the helper threads (command port, live view, heartbeat) "
+                        "then keep off it; default: no pinning)")
     p.add_argument("--feedback-deadline", type=float, default=0.6, metavar="F",
                    help="wait for feedback until F*h after wake-up, then use the last values (default %(default)s)")
     p.add_argument("--no-mlock", action="store_true", help="do not lock memory (page faults may stall ticks)")

@@ -7,6 +7,12 @@ read is dropped). A request never blocks the thread for longer than its planning
 hand-over (a tick or two), ``wait`` and ``reset_faults`` are answered later, polled. The loop never waits on this
 thread: it reads the hand-over slot and nothing else.
 
+The thread runs at ``realtime.helper_priority`` (SCHED_FIFO below the loop, off its CPU:
+:mod:`stoftsmc_base.helper_sched`), so no normal process preempts it while it holds the GIL the loop
+waits for. Its work is the clients', so it caps its own CPU share (:class:`~stoftsmc_base.duty.DutyCap`,
+checked after each request and each pass of the event loop): a flood takes at most that share of a CPU
+from the normal processes, and is served more slowly.
+
 Socket: the listening fd systemd passes (``LISTEN_PID`` = this process, ``LISTEN_FDS`` ≥ 1,
 fd 3), else a socket bound at the path (mode 0660; a stale socket file left by a dead
 daemon is replaced, a live one is an error).
@@ -24,9 +30,10 @@ import threading
 import time
 from collections.abc import Callable
 
+from stoftsmc_base.duty import DutyCap
+from stoftsmc_base.helper_sched import leave_realtime_to_loop
 from stoftsmc_base.threads import leave_signals_to_main
 
-from ..loop import leave_realtime_to_loop
 from . import protocol as P
 from .lease import Peer, peer_of
 from .methods import Deferred, Methods
@@ -85,8 +92,9 @@ class Server:
     records every command (not ``state``); it runs in this thread."""
 
     def __init__(self, listener: socket.socket, methods: Methods, log_command: Callable[..., None],
-                 unlink: str | None = None):
+                 unlink: str | None = None, duty: DutyCap | None = None):
         self.listener, self.methods, self.log_command, self.unlink = listener, methods, log_command, unlink
+        self.duty = DutyCap() if duty is None else duty    # this thread's CPU share (counters: throttled)
         self.sel = selectors.DefaultSelector()
         self.conns: dict[int, _Conn] = {}
         self._ids = 0
@@ -148,6 +156,7 @@ class Server:
                     if mask & selectors.EVENT_WRITE and not c.closed:
                         self._flush(c)
             self._timers()
+            self.duty.check()
 
     def _accept(self) -> None:
         for _ in range(64):
@@ -207,6 +216,7 @@ class Server:
 
     def _handle(self, c: _Conn, line: bytes) -> None:
         self.counts["requests"] += 1
+        self.duty.check()          # one read may hold many requests: the cap between them
         rid: object = None
         method, params = "?", {}
         try:

@@ -1,5 +1,9 @@
 """The master's own heartbeat (0x700 + master_node_id): sent by ``sync()`` in the cyclic loop and
-by a thread outside it, so start-up pauses longer than the drives' consumer time are covered."""
+by a thread outside it, so start-up pauses longer than the drives' consumer time are covered.
+
+The thread starts after the loop's real-time set-up (the master opens later): it would inherit the
+loop's SCHED_FIFO priority and pinned CPU, so it goes where the helpers go (below the loop, off its CPU:
+:mod:`stoftsmc_base.helper_sched`)."""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ import logging
 import time
 
 from stoftsmc_base.errors import DriveError
+from stoftsmc_base.helper_sched import leave_realtime_to_loop
 from stoftsmc_base.threads import leave_signals_to_main
 
 from .master_state import Cia402State
@@ -17,6 +22,7 @@ log = logging.getLogger(__name__)
 class HeartbeatProducer(Cia402State):
     def _heartbeat_thread(self) -> None:
         leave_signals_to_main()
+        leave_realtime_to_loop()
         while True:
             self._hb_idle.wait()                # blocked for the whole cyclic loop
             if self._hb_quit.is_set():

@@ -1,0 +1,65 @@
+"""A helper thread's own CPU share, capped over a window: what a flood can take at real-time priority.
+
+A helper at SCHED_FIFO (``realtime.helper_priority``) is never preempted by a normal process, and the
+kernel's real-time throttling is often off (``sched_rt_runtime_us`` equal to its period): a client
+that keeps the command port busy (16 connections streaming, a storm of connection attempts) would
+keep the log writer and every other normal process off that CPU. :class:`DutyCap` reads the thread's
+CPU time since its window began; past ``share`` of the window it sleeps until that CPU time is
+``share`` of the wall time passed, then starts a new window. Over any window the thread's duty is at
+most ``share``, plus one step of its work between two checks.
+
+Defaults, 25 % of 100 ms: a flood holds a CPU from the normal processes for at most 25 ms at a time
+(a few normal time slices) and leaves them three quarters of it. The budget is above one request's
+planning with the planner warm (the daemon warms it before the port opens; cold, in the unit tests,
+the first ``move_to`` took 7.7 ms of CPU in the port thread: a 5 ms budget made that thread sleep
+10 ms after it). The port's ordinary load is far below (its thread's CPU share beside the bench's
+clients: ``bench/port_bench.py``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+SHARE = 0.25                 # of the window, the most CPU time the thread may use
+WINDOW_NS = 100_000_000      # 100 ms
+
+
+class DutyCap:
+    """``check()`` between bounded steps of a thread's work, in that thread (its CPU clock is the
+    calling thread's). ``clock``, ``cpu`` and ``sleep`` are injected by tests.
+
+    Counters: ``throttled`` (times the thread was made to sleep), ``slept_ns``.
+    """
+
+    def __init__(self, share: float = SHARE, window_ns: int = WINDOW_NS, *,
+                 clock: Callable[[], int] = time.monotonic_ns, cpu: Callable[[], int] = time.thread_time_ns,
+                 sleep: Callable[[float], None] = time.sleep):
+        if not 0.0 < share <= 1.0:
+            raise ValueError(f"share: expected 0 < share <= 1, got {share!r}")
+        if window_ns <= 0:
+            raise ValueError(f"window_ns: expected > 0, got {window_ns!r}")
+        self.share, self.window_ns = float(share), int(window_ns)
+        self.budget_ns = round(self.share * self.window_ns)
+        self.clock, self.cpu, self.sleep = clock, cpu, sleep
+        self.throttled = 0
+        self.slept_ns = 0
+        self._t0: int | None = None      # the window's start (None: the first check starts one)
+        self._c0 = 0                     # the thread's CPU time then
+
+    def check(self) -> None:
+        """[non-RT] Sleep if the thread used more than its share of the window so far; a new window past it."""
+        now = self.clock()
+        if self._t0 is None:
+            self._t0, self._c0 = now, self.cpu()
+            return
+        used = self.cpu() - self._c0
+        if used > self.budget_ns:
+            wait = round(used / self.share) - (now - self._t0)     # until used is share of the time passed
+            if wait > 0:
+                self.throttled += 1
+                self.slept_ns += wait
+                self.sleep(wait / 1e9)
+            self._t0, self._c0 = self.clock(), self.cpu()
+        elif now - self._t0 >= self.window_ns:
+            self._t0, self._c0 = now, self.cpu()
