@@ -210,6 +210,6 @@ realtime:                    # the daemon's helper threads beside the loop (docs
                              #   threads, below the loop's (run --rt-priority, 50), off its --cpu. At normal
                              #   policy a helper preempted by another process while it held the GIL made the
                              #   loop wake late (p99 2.4 ms with clients; 0.3 ms at 1). The port and the live
-                             #   view cap their own CPU at 25 % of each 100 ms, so a flooding client takes no
+                             #   view cap their own CPU at 25 % of each second, so a flooding client takes no
                              #   more from the normal processes. 0: normal policy. Refused (no privilege) or
                              #   with --rt-priority 0: normal policy.

@@ -8,12 +8,13 @@ CPU time since its window began; past ``share`` of the window it sleeps until th
 ``share`` of the wall time passed, then starts a new window. Over any window the thread's duty is at
 most ``share``, plus one step of its work between two checks.
 
-Defaults, 25 % of 100 ms: a flood holds a CPU from the normal processes for at most 25 ms at a time
-(a few normal time slices) and leaves them three quarters of it. The budget is above one request's
-planning with the planner warm (the daemon warms it before the port opens; cold, in the unit tests,
-the first ``move_to`` took 7.7 ms of CPU in the port thread: a 5 ms budget made that thread sleep
-10 ms after it). The port's ordinary load is far below (its thread's CPU share beside the bench's
-clients: ``bench/port_bench.py``).
+Defaults, 25 % of 1 s: a flood holds a CPU from the normal processes for at most 250 ms at a time and
+leaves them three quarters of each second (the log writer's ring holds ~8 s of records). The budget is
+far above one request's planning with the planner warm (the daemon warms it before the port opens) and
+above the port's ordinary bursts: beside ``bench/port_bench.py``'s clients the thread's CPU share is
+10-17 % on average but over 25 % in some 100 ms windows (a 100 ms window made it sleep 5 and 22 times in
+two bench runs, 0 with 1 s in two more); with 20 ms, the cold first ``move_to`` of the unit tests (7.7 ms of CPU)
+made it sleep 10 ms.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import time
 from collections.abc import Callable
 
 SHARE = 0.25                 # of the window, the most CPU time the thread may use
-WINDOW_NS = 100_000_000      # 100 ms
+WINDOW_NS = 1_000_000_000    # 1 s
 
 
 class DutyCap:

@@ -33,8 +33,8 @@ class Thread:
         return DutyCap(share, window_ns, clock=lambda: self.wall, cpu=lambda: self.cpu, sleep=self.sleep)
 
 
-def test_the_defaults_are_a_quarter_of_100_ms():
-    assert (SHARE, WINDOW_NS, DutyCap().budget_ns) == (0.25, 100 * MS, 25 * MS)
+def test_the_defaults_are_a_quarter_of_1_s():
+    assert (SHARE, WINDOW_NS, DutyCap().budget_ns) == (0.25, 1000 * MS, 250 * MS)
 
 
 def test_under_its_budget_a_thread_never_sleeps():
