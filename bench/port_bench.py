@@ -26,10 +26,10 @@ pure-Python probe after each tick's work (work / probe: the tick's cost in units
 speed at that moment); ``--cpu N`` pins the loop to CPU N and everything else off it, as the unit.
 The helper threads run as the daemon's (``realtime.helper_priority`` of the config, SCHED_FIFO below the
 loop; ``--helper-priority 0``: normal policy, as before it); per phase the port thread's CPU share is
-printed, and how often its duty cap made it sleep.
+printed, and how often its duty cap made it sleep; ``--flood N`` adds N clients that never pause.
 
     python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1]
-                               [--why] [--spin] [--probe] [--cpu N] [--helper-priority P]
+                               [--why] [--spin] [--probe] [--cpu N] [--helper-priority P] [--flood N]
 """
 
 from __future__ import annotations
@@ -94,6 +94,15 @@ elif role == "foxglove":
                 n += isinstance(msg, bytes)
             return n
     print(json.dumps({"foxglove_messages": asyncio.run(main())}))
+elif role.startswith("flood"):       # 64 state requests pipelined at a time, never pausing
+    batch = b"".join(b'{"jsonrpc":"2.0","id":%d,"method":"state"}\n' % i for i in range(64))
+    n = 0
+    while time.monotonic() < end:
+        c.sock.sendall(batch)
+        for _ in range(64):
+            c.read_message()
+        n += 64
+    print(json.dumps({role: n}))
 else:
     rt = []
     while time.monotonic() < end:
@@ -127,6 +136,9 @@ def main() -> None:
     ap.add_argument("--cpu", type=int, default=None, metavar="N",
                     help="as the shipped unit (CPUAffinity= the others, run --cpu N): the process, its helper "
                          "threads and the clients on the other CPUs, the loop alone pinned to CPU N")
+    ap.add_argument("--flood", type=int, default=0, metavar="N",
+                    help="N more clients in the clients phase, each pipelining 64 state requests at a time "
+                         "without a pause (a flood: what the port thread's duty cap bounds)")
     ap.add_argument("--spin", action="store_true",
                     help="a third phase per round: no client, one process spinning in Python for the phase "
                          "(on the other CPUs with --cpu): what any busy neighbour costs the tick, port or not")
@@ -277,6 +289,7 @@ def main() -> None:
     roles = {"subscribe": path, "stream": path, "state": path}
     if fox is not None:
         roles["foxglove"] = f"ws://127.0.0.1:{fox.port}"
+    roles.update({f"flood{i}": path for i in range(args.flood)})
     rounds: list[dict[str, str]] = []
 
     def drive():
@@ -364,7 +377,8 @@ def main() -> None:
           + (" probe median us | work / probe |" if args.probe else ""))
     print("|---|---:|---:|---:|---:|---:|" + ("---:|---:|---:|---:|---:|" if args.why else "")
           + ("---:|---:|" if args.probe else ""))
-    busy = "50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
+    busy = ("50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
+            + (f" + {args.flood} flooding" if args.flood else ""))
     for kind in ("quiet", "clients", "spin"):
         sel = [(a, b) for name, a, b in phases if name == kind]
         rows = [(str(r + 1), slice(a, b)) for r, (a, b) in enumerate(sel)]
