@@ -24,9 +24,12 @@ the loop's wake-up after its deadline (the kernel's wake-up and the wait for the
 control phase with no client and one process spinning beside the loop; ``--probe`` times a fixed
 pure-Python probe after each tick's work (work / probe: the tick's cost in units of the CPU's
 speed at that moment); ``--cpu N`` pins the loop to CPU N and everything else off it, as the unit.
+The helper threads run as the daemon's (``realtime.helper_priority`` of the config, SCHED_FIFO below the
+loop; ``--helper-priority 0``: normal policy, as before it); per phase the port thread's CPU share is
+printed, and how often its duty cap made it sleep; ``--flood N`` adds N clients that never pause.
 
     python bench/port_bench.py [--config config/ur5.yaml] [--seconds 5] [--rounds 1]
-                               [--why] [--spin] [--probe] [--cpu N] [--helpers-fifo P]
+                               [--why] [--spin] [--probe] [--cpu N] [--helper-priority P] [--flood N]
 """
 
 from __future__ import annotations
@@ -91,6 +94,15 @@ elif role == "foxglove":
                 n += isinstance(msg, bytes)
             return n
     print(json.dumps({"foxglove_messages": asyncio.run(main())}))
+elif role.startswith("flood"):       # 64 state requests pipelined at a time, never pausing
+    batch = b"".join(b'{"jsonrpc":"2.0","id":%d,"method":"state"}\n' % i for i in range(64))
+    n = 0
+    while time.monotonic() < end:
+        c.sock.sendall(batch)
+        for _ in range(64):
+            c.read_message()
+        n += 64
+    print(json.dumps({role: n}))
 else:
     rt = []
     while time.monotonic() < end:
@@ -124,6 +136,9 @@ def main() -> None:
     ap.add_argument("--cpu", type=int, default=None, metavar="N",
                     help="as the shipped unit (CPUAffinity= the others, run --cpu N): the process, its helper "
                          "threads and the clients on the other CPUs, the loop alone pinned to CPU N")
+    ap.add_argument("--flood", type=int, default=0, metavar="N",
+                    help="N more clients in the clients phase, each pipelining 64 state requests at a time "
+                         "without a pause (a flood: what the port thread's duty cap bounds)")
     ap.add_argument("--spin", action="store_true",
                     help="a third phase per round: no client, one process spinning in Python for the phase "
                          "(on the other CPUs with --cpu): what any busy neighbour costs the tick, port or not")
@@ -134,16 +149,16 @@ def main() -> None:
                     help="after each tick's work, time a fixed pure-Python probe (sum(range(300)), caches warm): "
                          "the CPU's speed at that moment; work / probe cancels what slows every instruction "
                          "(the host, the other vCPU) and keeps what is the tick's own (cold caches)")
-    ap.add_argument("--helpers-fifo", type=int, default=0, metavar="P",
-                    help="experiment, not what the daemon does: every thread but the loop (the port's, the live "
-                         "view's and its server's) at SCHED_FIFO P below the loop's 50, so no normal process "
-                         "preempts one while it holds the GIL the loop waits for (default 0: as the daemon)")
+    ap.add_argument("--helper-priority", type=int, default=None, metavar="P",
+                    help="the port's and the live view's publishing threads at SCHED_FIFO P below the loop's 50, "
+                         "as the daemon's realtime.helper_priority (default: the config's); 0: normal policy")
     args = ap.parse_args()
 
+    from stoftsmc_base.helper_sched import leave_realtime_to_loop
     from stoftsmc_daemon.config import load_config
     from stoftsmc_daemon.control.controller import Controller
     from stoftsmc_daemon.log.schema import record_view_dtype, ring_dtype
-    from stoftsmc_daemon.loop import Ticker, freeze_gc, hold_cpu_latency, leave_realtime_to_loop, setup_realtime
+    from stoftsmc_daemon.loop import Ticker, freeze_gc, hold_cpu_latency, setup_realtime
     from stoftsmc_daemon.model import RobotModel
     from stoftsmc_daemon.port.attach import SWITCH_INTERVAL_S
     from stoftsmc_daemon.port.handover import LiveReference
@@ -179,7 +194,7 @@ def main() -> None:
     listener, unlink = listen_socket(path)
     srv = Server(listener, methods, lambda *a: None, unlink=unlink)
     # as the daemon: its main thread is the loop, made real-time before the live view and the port
-    # start (their threads must leave that policy: leave_realtime_to_loop)
+    # start (their threads go below it, off its CPU: leave_realtime_to_loop)
     loop_cpus = None
     if args.cpu is not None:
         others = os.sched_getaffinity(0) - {args.cpu}
@@ -187,7 +202,8 @@ def main() -> None:
             sys.exit(f"--cpu {args.cpu}: no other CPU left for the port and the clients")
         os.sched_setaffinity(0, others)          # the unit's CPUAffinity=: what the helpers go back to
         loop_cpus = {args.cpu}
-    for w in setup_realtime(50, loop_cpus, False):
+    helper_priority = cfg.realtime.helper_priority if args.helper_priority is None else args.helper_priority
+    for w in setup_realtime(50, loop_cpus, False, helper_priority=helper_priority):
         print(f"warning: {w}", file=sys.stderr)
     fox = None
     try:
@@ -198,11 +214,14 @@ def main() -> None:
     switch = SWITCH_INTERVAL_S if args.switch_interval is None else args.switch_interval
     sys.setswitchinterval(switch)
     srv.start()
-    if args.helpers_fifo > 0:
-        time.sleep(0.1)                  # the server's and the live view's threads have started
-        for t in map(int, os.listdir("/proc/self/task")):
-            if t != threading.main_thread().native_id:
-                os.sched_setscheduler(t, os.SCHED_FIFO, os.sched_param(args.helpers_fifo))
+    port_clock = time.pthread_getcpuclockid(srv.thread.ident)
+    port_cpu: dict[str, list[float]] = {}        # phase -> the port thread's CPU share in each round
+
+    def port_share(kind: str, c0: int, t0: int) -> None:
+        port_cpu.setdefault(kind, []).append((time.clock_gettime_ns(port_clock) - c0) / (time.monotonic_ns() - t0))
+
+    def marks_now() -> tuple[int, int]:
+        return time.clock_gettime_ns(port_clock), time.monotonic_ns()
 
     n_max = int(args.rounds * ((3 if args.spin else 2) * args.seconds + 5) / h) + 1000
     work = np.zeros(n_max, dtype=np.int64)
@@ -270,35 +289,42 @@ def main() -> None:
     roles = {"subscribe": path, "stream": path, "state": path}
     if fox is not None:
         roles["foxglove"] = f"ws://127.0.0.1:{fox.port}"
+    roles.update({f"flood{i}": path for i in range(args.flood)})
     rounds: list[dict[str, str]] = []
 
     def drive():
         """The phases, in a thread of normal policy (the clients it starts inherit it)."""
-        leave_realtime_to_loop()
+        leave_realtime_to_loop(0)
         try:
             time.sleep(0.5)
             for _ in range(args.rounds):
-                a = int(np.count_nonzero(work))
+                a, m = int(np.count_nonzero(work)), marks_now()
                 time.sleep(args.seconds)
                 phases.append(("quiet", a, int(np.count_nonzero(work))))
+                port_share("quiet", *m)
                 procs = {role: subprocess.Popen([sys.executable, "-c", CLIENT, role, where, str(args.seconds)],
                                                 env=env, stdout=subprocess.PIPE, text=True)
                          for role, where in roles.items()}
                 time.sleep(1.0)                  # the clients' imports
-                a = int(np.count_nonzero(work))
+                a, m = int(np.count_nonzero(work)), marks_now()
                 rounds.append({role: p.communicate()[0] for role, p in procs.items()})
                 phases.append(("clients", a, int(np.count_nonzero(work))))
+                port_share("clients", *m)
                 if args.spin:
                     p = subprocess.Popen([sys.executable, "-c", SPIN, str(args.seconds + 1.0)])
                     time.sleep(1.0)
-                    a = int(np.count_nonzero(work))
+                    a, m = int(np.count_nonzero(work)), marks_now()
                     p.wait()
                     phases.append(("spin", a, int(np.count_nonzero(work))))
+                    port_share("spin", *m)
         finally:
             stop.set()
 
     threading.Thread(target=drive, daemon=True).start()
     loop()
+    throttled = srv.duty.throttled
+    tid = srv.thread.native_id
+    policy = os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK, os.sched_getparam(tid).sched_priority
     srv.close()
     if fox is not None:
         fox.close()
@@ -319,6 +345,11 @@ def main() -> None:
         print(f"move_to request to its first tick: {x['move_to_ticks']} ticks (goal <= 2 after the tick read)")
     for o in rounds:
         print(f"clients: {' '.join(v.strip() for r, v in o.items() if r != 'state')}")
+    print(f"the port thread at {f'SCHED_FIFO {policy[1]}' if policy[0] == os.SCHED_FIFO else 'normal policy'} "
+          f"(realtime.helper_priority {helper_priority}); its CPU share per round: "
+          + "; ".join(f"{k} " + " / ".join(f"{100 * x:.2f} %" for x in v) for k, v in port_cpu.items())
+          + f"; its duty cap ({100 * srv.duty.share:g} % of {srv.duty.window_ns / 1e6:g} ms) made it sleep "
+            f"{throttled} times")
     print("\nper-tick reference sample, this process, 20000 calls each (us, median / p99):")
     from stoftsmc_daemon.reference.kinds import TimedWaypoints
     qa, va, aa = np.zeros(6), np.zeros(6), np.zeros(6)
@@ -346,7 +377,8 @@ def main() -> None:
           + (" probe median us | work / probe |" if args.probe else ""))
     print("|---|---:|---:|---:|---:|---:|" + ("---:|---:|---:|---:|---:|" if args.why else "")
           + ("---:|---:|" if args.probe else ""))
-    busy = "50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
+    busy = ("50 Hz subscriber + 100 Hz stream + state poller" + (" + Foxglove client" if fox is not None else "")
+            + (f" + {args.flood} flooding" if args.flood else ""))
     for kind in ("quiet", "clients", "spin"):
         sel = [(a, b) for name, a, b in phases if name == kind]
         rows = [(str(r + 1), slice(a, b)) for r, (a, b) in enumerate(sel)]
