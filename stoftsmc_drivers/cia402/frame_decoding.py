@@ -42,25 +42,10 @@ class FrameDecoding(Cia402State):
                     self._vel[j] = vel
                     assert fb.late is not None                    # Feedback.__post_init__ sets it
                     fb.late[j] = True
-            elif self._got1[j] and not self._owed1[j]:
-                fb.counters.duplicate += 1
-                assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
-                fb.duplicate[j] = True
-            else:
-                if self._got1[j]:
-                    # a second answer from a drive that owes one (RtExchange.sync): the first was a missed
-                    # SYNC's (late), this one is this SYNC's and replaces it
-                    fb.counters.late += 1
-                    self._owed1[j] = False
-                    if self._hold1[j]:
-                        self._hold1[j] = False
-                        self._pending -= 1
-                elif not self._hold1[j]:
-                    self._pending -= 1
+            elif self._own_answer(j, self._got1, self._owed1, self._hold1):
                 pos, vel = c.TPDO1.unpack(data)
                 self._pos[j] = pos
                 self._vel[j] = vel
-                self._got1[j] = True
         elif kind == RX_TPDO3:
             # the motor encoder (0x60E4:01), the same rules as TPDO1 (whose late flag covers both)
             if len(data) != 4:
@@ -70,21 +55,8 @@ class FrameDecoding(Cia402State):
                 self._owed3[j] = self._hold3[j] = False
                 if fb.missing[j]:
                     self._posm[j] = c.TPDO3.unpack(data)[0]
-            elif self._got3[j] and not self._owed3[j]:
-                fb.counters.duplicate += 1
-                assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
-                fb.duplicate[j] = True
-            else:
-                if self._got3[j]:
-                    fb.counters.late += 1
-                    self._owed3[j] = False
-                    if self._hold3[j]:
-                        self._hold3[j] = False
-                        self._pending -= 1
-                elif not self._hold3[j]:
-                    self._pending -= 1
+            elif self._own_answer(j, self._got3, self._owed3, self._hold3):
                 self._posm[j] = c.TPDO3.unpack(data)[0]
-                self._got3[j] = True
         elif kind == RX_TPDO2:
             if len(data) != 2:
                 fb.counters.bad_dlc += 1
@@ -123,3 +95,26 @@ class FrameDecoding(Cia402State):
                 fb.counters.bad_dlc += 1
             else:
                 self._sdo_inbox[j] = bytes(data)
+
+    def _own_answer(self, j: int, got: list[bool], owed: list[bool], hold: list[bool]) -> bool:
+        """[RT] Drive j's TPDO1 or TPDO3 (``got``/``owed``/``hold`` of that TPDO) in the tick: True when it is
+        the tick's own answer (the caller keeps its values), False for a duplicate (counted)."""
+        if not got[j]:
+            got[j] = True
+            if not hold[j]:               # held: the first answer after a miss may be the late one
+                self._pending -= 1
+            return True
+        fb = self.feedback
+        if not owed[j]:
+            fb.counters.duplicate += 1
+            assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
+            fb.duplicate[j] = True
+            return False
+        # a second answer from a drive that owes one (RtExchange.collect): the first was a missed SYNC's
+        # (late), this one is this SYNC's and replaces it
+        fb.counters.late += 1
+        owed[j] = False
+        if hold[j]:
+            hold[j] = False
+            self._pending -= 1
+        return True
