@@ -3,7 +3,8 @@
 No simulated drive: the CiA 402 master alone on python-can ``virtual`` channels, and a test bus that
 sends each TPDO1 (COB-ID 0x180 + node, CiA 301 Table 71; position 0x6064 and velocity 0x606C as two
 little-endian int32, CiA 402) when the test says, after the master's sync() and before its collect().
-A TPDO carries no SYNC counter: the master can tell a late answer only by its place in the exchange.
+A TPDO carries no SYNC counter: the master can tell a late answer only by its place in the exchange,
+and only for OWED_TICKS ticks after the miss.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import can
 import numpy as np
 import pytest
 
+from stoftsmc_drivers.cia402.rt_exchange import OWED_TICKS
 from stoftsmc_drivers.cia402.sdo_setup import dual_encoder
 from stoftsmc_drivers.master import DriveMaster
 from tests.helpers.drive_rig import make_config
@@ -134,3 +136,52 @@ def test_one_answer_in_the_tick_after_a_miss_is_that_ticks(rig):
     assert not fb.missing.any() and fb.q[0] == pytest.approx(_q(m, 0, 777))
     assert (fb.counters.late, fb.counters.duplicate) == (late, dup)
     assert np.all(fb.q[1:] == [_q(m, j, 1000 + fb.tick) for j in range(1, 6)])
+
+
+def _miss_then_one_answer_a_tick(m, far, ticks: int) -> tuple[int, int]:
+    """Drive 0 misses a SYNC (after one answered), then answers once a tick for ``ticks`` ticks, each kept as
+    the tick's; returns the counters (late, duplicate) as they were after the miss."""
+    _tick(m, far, {})
+    _tick(m, far, {0: []})
+    late, dup = m.feedback.counters.late, m.feedback.counters.duplicate
+    for counts in range(100, 100 + ticks):
+        fb = _tick(m, far, {0: [counts]})
+        assert not fb.missing.any() and fb.q[0] == pytest.approx(_q(m, 0, counts))
+    return late, dup
+
+
+@pytest.mark.parametrize("after", [1, 2, OWED_TICKS])
+def test_a_double_answer_within_the_owed_ticks_after_a_miss_is_the_late_one_then_the_fresh_one(rig, after):
+    """Two answers ``after`` ticks after a miss (one a tick before them): while the missed answer is owed (up
+    to OWED_TICKS) the first is late and the second kept."""
+    m, far = rig
+    late, dup = _miss_then_one_answer_a_tick(m, far, after - 1)
+    fb = _tick(m, far, {0: [50, 60]})
+    assert not fb.missing.any() and not fb.duplicate.any() and fb.q[0] == pytest.approx(_q(m, 0, 60))
+    assert (fb.counters.late, fb.counters.duplicate) == (late + PER_ANSWER, dup)
+
+
+@pytest.mark.parametrize("after", [OWED_TICKS + 1, OWED_TICKS + 3])
+def test_an_answer_never_paid_is_owed_no_longer_than_the_owed_ticks(rig, after):
+    """The missed answer is lost (one answer a tick from then on): ``after`` ticks after the miss, past
+    OWED_TICKS, drive 0 owes nothing and two answers in a tick are a duplicate (a twin node), not the late
+    one and the fresh one."""
+    m, far = rig
+    late, dup = _miss_then_one_answer_a_tick(m, far, after - 1)
+    fb = _tick(m, far, {0: [50, 60]})
+    assert fb.duplicate.tolist() == [True] + [False] * 5 and fb.q[0] == pytest.approx(_q(m, 0, 50))
+    assert (fb.counters.late, fb.counters.duplicate) == (late, dup + PER_ANSWER)
+
+
+def test_a_second_miss_while_owing_owes_its_answer_for_the_owed_ticks_from_then(rig):
+    """The bound runs from the newest miss: drive 0 misses, answers for two ticks, misses again; two answers
+    OWED_TICKS after the second miss are still the late one and the fresh one."""
+    m, far = rig
+    _miss_then_one_answer_a_tick(m, far, 2)
+    _tick(m, far, {0: []})                          # the second miss, 3 ticks after the first
+    late, dup = m.feedback.counters.late, m.feedback.counters.duplicate
+    for counts in range(200, 200 + OWED_TICKS - 1):
+        _tick(m, far, {0: [counts]})
+    fb = _tick(m, far, {0: [50, 60]})               # OWED_TICKS after the second miss
+    assert not fb.duplicate.any() and fb.q[0] == pytest.approx(_q(m, 0, 60))
+    assert (fb.counters.late, fb.counters.duplicate) == (late + PER_ANSWER, dup)

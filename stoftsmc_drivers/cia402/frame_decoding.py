@@ -10,7 +10,7 @@ import can
 from ..feedback import EventKind
 from . import emcy as emcy_mod
 from . import frames as c
-from .master_state import Cia402State
+from .master_state import NOT_OWED, Cia402State
 
 # Receive-table kinds.
 RX_OWN, RX_TPDO1, RX_TPDO2, RX_EMCY, RX_HEARTBEAT, RX_SDO, RX_TPDO3 = range(7)
@@ -33,7 +33,8 @@ class FrameDecoding(Cia402State):
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
-                self._owed1[j] = self._hold1[j] = False
+                self._owed1[j] = NOT_OWED
+                self._hold1[j] = False
                 if fb.missing[j]:
                     # the answer its last tick missed: still the sample of that SYNC's instant, kept as
                     # the drive's last values and marked late for dead reckoning (Feedback.late)
@@ -52,7 +53,8 @@ class FrameDecoding(Cia402State):
                 fb.counters.bad_dlc += 1
             elif not self._in_tick:
                 fb.counters.late += 1
-                self._owed3[j] = self._hold3[j] = False
+                self._owed3[j] = NOT_OWED
+                self._hold3[j] = False
                 if fb.missing[j]:
                     self._posm[j] = c.TPDO3.unpack(data)[0]
             elif self._own_answer(j, self._got3, self._owed3, self._hold3):
@@ -96,7 +98,7 @@ class FrameDecoding(Cia402State):
             else:
                 self._sdo_inbox[j] = bytes(data)
 
-    def _own_answer(self, j: int, got: list[bool], owed: list[bool], hold: list[bool]) -> bool:
+    def _own_answer(self, j: int, got: list[bool], owed: list[int], hold: list[bool]) -> bool:
         """[RT] Drive j's TPDO1 or TPDO3 (``got``/``owed``/``hold`` of that TPDO) in the tick: True when it is
         the tick's own answer (the caller keeps its values), False for a duplicate (counted)."""
         if not got[j]:
@@ -105,7 +107,7 @@ class FrameDecoding(Cia402State):
                 self._pending -= 1
             return True
         fb = self.feedback
-        if not owed[j]:
+        if owed[j] < fb.tick:             # none owed, or owed too long ago (OWED_TICKS)
             fb.counters.duplicate += 1
             assert fb.duplicate is not None                   # Feedback.__post_init__ sets it
             fb.duplicate[j] = True
@@ -113,7 +115,7 @@ class FrameDecoding(Cia402State):
         # a second answer from a drive that owes one (RtExchange.collect): the first was a missed SYNC's
         # (late), this one is this SYNC's and replaces it
         fb.counters.late += 1
-        owed[j] = False
+        owed[j] = NOT_OWED
         if hold[j]:
             hold[j] = False
             self._pending -= 1

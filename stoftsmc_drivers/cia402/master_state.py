@@ -19,6 +19,8 @@ from . import frames as c
 from .heartbeat import HeartbeatConsumer
 from .sdo_setup import cia402_options, dual_encoder
 
+NOT_OWED = -1          # _owed1/_owed3: no answer owed (a tick number below every tick)
+
 
 class Cia402State(DriveMasterBase):
     """Everything the subjects of the CiA 402 master share, set up for ``len(bus_cfg.drives)`` joints."""
@@ -44,9 +46,10 @@ class Cia402State(DriveMasterBase):
         self._got1 = [False] * n
         self._got2 = [False] * n
         self._got3 = [False] * n
-        # the drive missed a SYNC and that answer has not been seen; held: missed the last one (RtExchange.collect)
-        self._owed1 = [False] * n
-        self._owed3 = [False] * n
+        # owed: the last tick in which the answer to a SYNC the drive missed may still come (NOT_OWED: none);
+        # held: it missed the last one (RtExchange.collect)
+        self._owed1 = [NOT_OWED] * n
+        self._owed3 = [NOT_OWED] * n
         self._hold1 = [False] * n
         self._hold3 = [False] * n
         self._sw_every_sync = cia402_options(bus_cfg).statusword == "every_sync"

@@ -12,6 +12,13 @@ from . import rt_kernels as K
 from .heartbeat_producer import HeartbeatProducer
 from .sync_counter import OVERFLOW, advance
 
+# SYNCs after a miss in which its answer is still owed (collect): a drive held off answers only the newest
+# of its queued SYNCs (sim/drive.py's _on_sync; a real drive's TPDO buffer holds one), so a missed answer
+# comes within a few SYNCs or never (a lost frame), and one older than a few periods is of no use to the
+# control. 4 is the fewest that lets a drive trailing a SYNC behind catch up 4 ticks after its miss
+# (tests/test_late_answers.py); past it two answers in a tick are a duplicate (a twin node shows again).
+OWED_TICKS = 4
+
 
 class RtExchange(HeartbeatProducer):
     def sync(self, periods: int = 1) -> None:
@@ -61,20 +68,24 @@ class RtExchange(HeartbeatProducer):
         fb = self.feedback
         got1, got2, got3 = self._got1, self._got2, self._got3
         every, dual = self._sw_every_sync, self._dual
-        # A drive that sent no TPDO1 (TPDO3) to this SYNC owes that answer: drained before the next SYNC
-        # if it comes then; else it may come after it, before that tick's, or trail one SYNC behind from
-        # then on. A second answer in a tick from a drive that owes one is that tick's own and the first
-        # was the late one (frame_decoding); the owed answer is then paid, as by a drained one. In the
-        # next tick the first answer is held: it does not complete the tick, so the second can come. A
-        # TPDO carries no SYNC counter: a single answer stays ambiguous and is kept as the tick's (after
-        # a lost frame it is).
+        # A drive that sent no TPDO1 (TPDO3) to this SYNC owes that answer for OWED_TICKS ticks: drained
+        # before the next SYNC if it comes then; else it may come after it, before that tick's, or trail
+        # one SYNC behind from then on. A second answer in a tick from a drive that owes one is that
+        # tick's own and the first was the late one (frame_decoding); the owed answer is then paid, as by
+        # a drained one. In the next tick the first answer is held: it does not complete the tick, so the
+        # second can come. A TPDO carries no SYNC counter: a single answer stays ambiguous and is kept as
+        # the tick's (after a lost frame it is; the answer lost is owed no longer than OWED_TICKS, so a
+        # twin node's double answers are a duplicate again from then on).
         hold1, hold3, owed1, owed3 = self._hold1, self._hold3, self._owed1, self._owed3
+        until = fb.tick + OWED_TICKS
         for j in range(self.n):
             fb.missing[j] = not (got1[j] and (got2[j] or not every) and (got3[j] or not dual))
             hold1[j] = not got1[j]
             hold3[j] = dual and not got3[j]
-            owed1[j] = owed1[j] or hold1[j]
-            owed3[j] = owed3[j] or hold3[j]
+            if hold1[j]:
+                owed1[j] = until
+            if hold3[j]:
+                owed3[j] = until
         K.decode(self._pos, self._vel, self._offset, self._k_pos, self.statusword, fb.q, fb.v, fb.enabled, fb.fault)
         if dual:
             assert fb.q_motor is not None                 # Feedback.__post_init__ sets it

@@ -12,6 +12,7 @@ from stoftsmc_base.errors import DriveError
 from . import frames as c
 from . import sdo
 from .heartbeat_producer import HeartbeatProducer
+from .master_state import NOT_OWED
 from .sdo_setup import ObjectWrite, SdoWrite, cia402_options, setup_writes, vendor_writes
 from .sync_counter import sync_writes
 
@@ -41,7 +42,8 @@ class SdoSetUp(HeartbeatProducer):
         for j in range(self.n):
             self._sw_seen[j] = False    # re-mapped below; each drive sends TPDO2 on NMT start
             # no SYNC before set-up is owed after it
-            self._owed1[j] = self._owed3[j] = self._hold1[j] = self._hold3[j] = False
+            self._owed1[j] = self._owed3[j] = NOT_OWED
+            self._hold1[j] = self._hold3[j] = False
         for j in range(self.n):
             self._nmt(j, c.NmtCommand.PRE_OPERATIONAL)
         SetupSession(self, self.cfg.sdo_timeout, _SDO_ATTEMPTS).run(lambda j, client: self._set_up(j, client, plans[j]))
