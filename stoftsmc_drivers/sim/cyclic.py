@@ -153,7 +153,6 @@ class CyclicPath:
         self._objs: list[tuple[Obj, ...]] = []
         self._hot: list[tuple[HotObj, ...]] = []    # per drive, the objects settle() writes (H_*)
         self._latches: list[tuple[dict[int, bytes], int]] = []   # per drive, its RPDO latch and RPDO1 COB-ID
-        self._rcob: list[int] = []
         self._tx: list[list[tuple[int, int]]] = []
         self._ev: list[int | None] = []
         self._ready = True
@@ -172,7 +171,6 @@ class CyclicPath:
                 hot.append(obj)
             self._hot.append(tuple(hot))
             self._objs.append(tuple(od[k] for k in keys))
-            self._rcob.append(lay[0])
             self._latches.append((n._rpdo_latch, lay[0]))     # replaced only with a new generation
             self._tx.append(lay[1])
             self._ev.append(lay[2])
@@ -248,15 +246,15 @@ class CyclicPath:
         False, with nothing changed, when a controlword would make a 402 transition: nothing this
         call writes is read by a later :meth:`settle` of the last SYNC.
         """
-        present, objs, rcob, raw_buf, nodes = self.present, self._objs, self._rcob, self._raw, self.nodes
+        present, objs, raw_buf, latches = self.present, self._objs, self._raw, self._latches
         if self._all_present:                # the usual SYNC: every drive's RPDO1 latched
             # taken out of the latches (each holds at most its RPDO1 in steady()), put back if refused
-            raws = [latch.pop(cob, None) for latch, cob in self._latches]
+            raws = [latch.pop(cob, None) for latch, cob in latches]
             if None not in raws:
                 raw_buf[:] = b"".join(cast("list[bytes]", raws))
                 if K.apply_rpdo1(self._raw_view, self.ints, self.flts):
                     return self._applied()
-            for (latch, cob), raw in zip(self._latches, raws):
+            for (latch, cob), raw in zip(latches, raws):
                 if raw is not None:
                     latch[cob] = raw
             if None not in raws:
@@ -267,13 +265,13 @@ class CyclicPath:
         target = self.target
         latched = []
         i = 0
-        for j, n in enumerate(nodes):
-            raw = n._rpdo_latch.get(rcob[j])
+        for j, (latch, cob) in enumerate(latches):
+            raw = latch.get(cob)
             if raw is not None:
                 present[j] = True
                 raw_buf[i:i + 4] = raw
                 i += 4
-                latched.append(n)
+                latched.append(latch)
             else:
                 present[j] = False
                 if not K.keeps_state(objs[j][0].value, self.ints[K.I_ENABLED, j]):   # e.g. by SDO: a transition
@@ -282,8 +280,8 @@ class CyclicPath:
         self._all_present = bool(present.all())
         if not K.apply_rpdo1(self._raw_view, self.ints, self.flts):
             return False
-        for n in latched:
-            n._rpdo_latch.clear()
+        for latch in latched:
+            latch.clear()
         return self._applied()
 
     def _applied(self) -> bool:
