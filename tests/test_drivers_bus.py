@@ -96,9 +96,14 @@ def test_bad_frames_are_counted_not_fatal(rig_factory):
         if fb.missing.any():
             missing_at.append((fb.tick - 1, np.flatnonzero(fb.missing).tolist()))
     cnt = fb.counters
-    # one garbage TPDO1 (3 B) and one unknown id; the duplicated TPDO1 (the statusword is event-driven,
-    # so a drive in steady state sends no TPDO2 to duplicate)
-    assert cnt.bad_dlc >= 1 and cnt.unknown_id >= 1 and cnt.duplicate >= 1 and cnt.late == 0
+    # one garbage TPDO1 (3 B) and one unknown id
+    assert (cnt.bad_dlc, cnt.unknown_id) == (1, 1), cnt
+    # can0:3's TPDO1 and TPDO3 sent twice (the statusword is event-driven, so a drive in steady state sends
+    # no TPDO2 to duplicate), each copy counted once: a duplicate in its tick, or late after it. The TPDO1
+    # copy comes before the channel's TPDO3s, which the tick waits for; the TPDO3 copy is can0's last frame,
+    # and the channels are answered in either order (udp_multicast: one datagram per frame, each channel
+    # its own socket): can1 answered first, the tick can end on the first copy before the second comes.
+    assert (cnt.duplicate, cnt.late) in ((2, 0), (1, 1)), cnt
     assert missing_at == [(16, [0])], (start, missing_at)
 
 
