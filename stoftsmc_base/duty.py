@@ -28,14 +28,15 @@ WINDOW_NS = 1_000_000_000    # 1 s
 
 class DutyCap:
     """``check()`` between bounded steps of a thread's work, in that thread (its CPU clock is the
-    calling thread's). ``clock``, ``cpu`` and ``sleep`` are injected by tests.
+    calling thread's). ``sleep``: the thread's stop event's ``wait``, so that a stop is not held by a
+    throttled thread; ``clock``, ``cpu`` and ``sleep`` are injected by tests.
 
     Counters: ``throttled`` (times the thread was made to sleep), ``slept_ns``.
     """
 
     def __init__(self, share: float = SHARE, window_ns: int = WINDOW_NS, *,
                  clock: Callable[[], int] = time.monotonic_ns, cpu: Callable[[], int] = time.thread_time_ns,
-                 sleep: Callable[[float], None] = time.sleep):
+                 sleep: Callable[[float], object] = time.sleep):
         if not 0.0 < share <= 1.0:
             raise ValueError(f"share: expected 0 < share <= 1, got {share!r}")
         if window_ns <= 0:

@@ -66,7 +66,7 @@ class Foxglove:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="stoftsmc-foxglove", daemon=True)
         self.published = 0
-        self.duty = DutyCap()
+        self.duty = DutyCap(sleep=self._stop.wait)          # close() ends a throttled sleep
 
     @property
     def port(self) -> int:

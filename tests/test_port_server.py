@@ -289,6 +289,23 @@ def test_a_flood_of_requests_makes_the_port_thread_sleep_past_its_cpu_budget(por
     assert cap.throttled >= 1 and set(slept) == {srv.thread.ident}
 
 
+def test_a_throttled_port_thread_does_not_hold_the_stop(port):
+    """The port thread asleep past its CPU budget (its CPU clock made to gain a minute at every reading,
+    so the cap's sleep is minutes long) ends as soon as the daemon closes the port: close() joins it for
+    at most 5 s, and the thread must be gone by then, not left asleep."""
+    import itertools
+
+    _, srv, *_ = port()
+    real, minutes = srv.duty.cpu, itertools.count()
+    srv.duty.cpu = lambda: real() + next(minutes) * 60_000_000_000
+    deadline = time.monotonic() + 30
+    while srv.duty.throttled == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert srv.duty.throttled == 1 and srv.thread.is_alive()
+    srv.close()
+    assert not srv.thread.is_alive()
+
+
 def test_subscribe_pushes_state_notifications(port):
     path, *_ = port()
     with Client(path) as c:

@@ -94,7 +94,8 @@ class Server:
     def __init__(self, listener: socket.socket, methods: Methods, log_command: Callable[..., None],
                  unlink: str | None = None, duty: DutyCap | None = None):
         self.listener, self.methods, self.log_command, self.unlink = listener, methods, log_command, unlink
-        self.duty = DutyCap() if duty is None else duty    # this thread's CPU share (counters: throttled)
+        self._halt = threading.Event()                     # close(): ends a throttled sleep at once
+        self.duty = DutyCap(sleep=self._halt.wait) if duty is None else duty   # this thread's CPU share
         self.sel = selectors.DefaultSelector()
         self.conns: dict[int, _Conn] = {}
         self._ids = 0
@@ -112,6 +113,7 @@ class Server:
 
     def close(self) -> None:
         self._stop = True
+        self._halt.set()
         with contextlib.suppress(OSError):
             self._wake_w.send(b"x")
         self.thread.join(5.0)
