@@ -206,8 +206,9 @@ telemetry:                   # live view (extra telemetry: foxglove-sdk); off un
                              #   /joint_states, /stoftsmc/cycle (at rate_hz), /stoftsmc/events, /rosout
 
 realtime:                    # the daemon's helper threads beside the loop (docs/command-port.md)
-  helper_priority: 1         # SCHED_FIFO priority of the command port's, the live view's and the heartbeat's
-                             #   threads, below the loop's (run --rt-priority, 50), off its --cpu. At normal
+  helper_priority: 1         # SCHED_FIFO priority of the command port's, the live view's, the heartbeat's and
+                             #   the SDO set-up's threads, below the loop's (run --rt-priority, 50; check-config
+                             #   refuses one not below its --rt-priority, as run does), off its --cpu. At normal
                              #   policy a helper preempted by another process while it held the GIL made the
                              #   loop wake late (p99 2.4 ms with clients; 0.3 ms at 1). The port and the live
                              #   view cap their own CPU at 25 % of each second, so a flooding client takes no

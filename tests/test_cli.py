@@ -76,6 +76,24 @@ def test_a_helper_priority_not_below_the_loops_stops_run_before_it_starts(tmp_pa
     assert not (tmp_path / "logs").exists()
 
 
+@pytest.mark.parametrize("rt_args, loop_priority", [([], 50), (["--rt-priority", "60"], 60)])
+def test_check_config_refuses_a_helper_priority_run_would_refuse(tmp_path, capsys, rt_args, loop_priority):
+    """check-config compares realtime.helper_priority with the --rt-priority run will get (run's default 50
+    when not given): the same one line and exit 2 as run, before any report; one below it is valid."""
+    from stoftsmc_daemon.config import packaged_config
+
+    cfg = tmp_path / "rt.yaml"
+    cfg.write_text(f"base: {packaged_config('demo.yaml')}\nrealtime: {{helper_priority: {loop_priority}}}\n")
+    assert main(["check-config", str(cfg), *rt_args]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert err.strip() == (f"stoftsmc check-config: {cfg}: realtime.helper_priority: expected below the loop's "
+                           f"SCHED_FIFO priority {loop_priority} (--rt-priority), got {loop_priority}")
+    cfg.write_text(f"base: {packaged_config('demo.yaml')}\nrealtime: {{helper_priority: {loop_priority - 1}}}\n")
+    assert main(["check-config", str(cfg), *rt_args]) == 0
+    assert f"config {cfg}: valid" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("args, text", [
     (["sim", "--config", "missing.yaml"], "config file not found"),
     (["sim", "--config", str(UR5), "--controller", "pid"], "invalid choice"),

@@ -3,7 +3,8 @@ and the bus budget. ``--schema`` prints the config's JSON Schema instead (for ed
 
 Validation is :func:`~stoftsmc_daemon.config.load_config` (every problem is a
 one-line :class:`~stoftsmc_base.errors.ConfigError`, exit 2) plus the CAN bus
-budget (worst-case load over 100 % is a ConfigError too). The theory sections are
+budget (worst-case load over 100 % is a ConfigError too) and ``realtime.helper_priority``
+below ``--rt-priority`` (as ``run`` checks it). The theory sections are
 *reports*: a failed condition is printed as FAIL but the exit code stays 0, because
 the paper's sufficient conditions are conservative and a config can be usable
 without them (see :mod:`stoftsmc_daemon.control.theory`).
@@ -29,6 +30,7 @@ from stoftsmc_base.errors import ConfigError, InputError
 from ..config import Config, load_config
 from ..control import theory
 from ..extras import MissingExtra
+from ..loop import RT_PRIORITY, check_helper_priority
 
 _DESCRIPTION = """\
 Validate a stoftsmc YAML config (exit 2 with a one-line message naming the key on
@@ -57,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--d1", metavar="D1", type=float, default=theory.DEFAULT_D1,
                         help="d1*, the bound on ||d'|| of Assumption 1, in rad/s^3; Theorem 1 uses "
                              f"beta = h*d1* (default: {theory.DEFAULT_D1:g})")
+    parser.add_argument("--rt-priority", type=int, default=RT_PRIORITY, metavar="P",
+                        help="the loop's SCHED_FIFO priority that run will get (default %(default)s, run's): "
+                             "realtime.helper_priority must be below it")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -326,6 +331,9 @@ def run(args: argparse.Namespace) -> int:
     if not path:
         raise InputError("check-config: expected a config file (check-config F or --config F), or --schema")
     cfg = load_config(path)  # ConfigError propagates: the CLI prints it, exit 2
+    if not 0 <= args.rt_priority <= 99:
+        raise InputError(f"--rt-priority: expected 0..99, got {args.rt_priority}")
+    check_helper_priority(cfg.realtime.helper_priority, args.rt_priority, cfg.source)   # as run refuses it
     if not (args.d1 > 0 and math.isfinite(args.d1)):
         raise ConfigError(f"--d1: expected a positive number of rad/s^3, got {args.d1!r}")
     if args.gains in (None, ""):

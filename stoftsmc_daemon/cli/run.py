@@ -21,6 +21,7 @@ import numpy as np
 from stoftsmc_base.errors import InputError, RuntimeFault
 
 from ..config import CASES, load_config
+from ..loop import RT_PRIORITY
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default: control.socket of the config, or the socket systemd passes; none: no port)")
     p.add_argument("--reset-faults", action="store_true",
                    help="clear drive faults at start-up (fault reset); without it a faulted drive stops the start")
-    p.add_argument("--rt-priority", type=int, default=50, metavar="P",
+    p.add_argument("--rt-priority", type=int, default=RT_PRIORITY, metavar="P",
                    help="the loop's SCHED_FIFO priority, 0 = normal scheduling (default %(default)s); the helper "
                         "threads run below it, at realtime.helper_priority of the config")
     p.add_argument("--cpu", type=int, action="append", metavar="N",
