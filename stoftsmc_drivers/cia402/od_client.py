@@ -6,7 +6,9 @@ and no notifier: one receive thread of ours drains the master's buses (its ``_po
 heartbeats and EMCYs are decoded as in a tick) and hands each drive's SDO responses to that
 drive's client, while one thread per drive runs the drive's writes, so the drives are set up
 concurrently (one outstanding SDO per drive). Bus access is serialised by one lock. Every
-thread has ended when :meth:`SetupSession.run` returns, before the real-time loop starts.
+thread has ended when :meth:`SetupSession.run` returns, before the real-time loop starts. They start
+after the loop's real-time set-up, so each first leaves the loop's priority and CPU to it, as the
+other helpers do (:func:`~stoftsmc_base.helper_sched.leave_realtime_to_loop`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Any
 import can
 
 from stoftsmc_base.errors import DriveError, StoftsmcError
+from stoftsmc_base.helper_sched import leave_realtime_to_loop
 
 from . import frames as c
 
@@ -57,6 +60,7 @@ class SetupSession:
         self._stop = threading.Event()
 
     def _receive(self) -> None:
+        leave_realtime_to_loop()
         m, fds = self.master, self.master._fds
         while not self._stop.is_set():
             with self.lock:
@@ -76,6 +80,7 @@ class SetupSession:
 
         def one(j: int) -> None:
             try:
+                leave_realtime_to_loop()
                 work(j, self.clients[j])
             except BaseException as exc:
                 errors[j] = exc

@@ -1,5 +1,6 @@
 """A process as the daemon: its main thread is the loop (SCHED_FIFO 50, pinned to one CPU), then a helper
-starts (the command port's server, the live view, the drive master's heartbeat thread). What policy,
+starts (the command port's server, the live view, the drive master's heartbeat thread, the drives' SDO
+set-up). What policy,
 priority and CPUs each of its threads ends at, read by the kernel."""
 
 from __future__ import annotations
@@ -23,7 +24,31 @@ except PermissionError:
 os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 older = set(map(int, os.listdir("/proc/self/task")))   # e.g. the BLAS pool numpy started: not the daemon's helpers
 refused = setup_realtime(50, {before[0]}, False, helper_priority=int(sys.argv[2]))
-if sys.argv[1] == "port":
+main = threading.main_thread().native_id
+def where(t):
+    return [os.sched_getscheduler(t), os.sched_getparam(t).sched_priority, sorted(os.sched_getaffinity(t))]
+def helpers_now():
+    return {t: where(t) for t in map(int, os.listdir("/proc/self/task")) if t != main and t not in older}
+snapshot = None
+if sys.argv[1] == "sdo-setup":       # the set-up's threads (one per drive, one receiver) live only inside run()
+    from stoftsmc_drivers.cia402.od_client import SetupSession
+    session = SetupSession.__new__(SetupSession)    # no buses: the receiver polls a master with nothing in
+    session.master = types.SimpleNamespace(_fds=None, _poll=lambda *a, **k: None, _sdo_inbox=[])
+    session.lock, session._stop, session.clients = threading.Lock(), threading.Event(), [None, None]
+    all_started, read, first = threading.Barrier(2), threading.Event(), []
+    def work(j, client):
+        all_started.wait()
+        if j == 0:
+            time.sleep(0.3)
+            first.append(threading.get_native_id())
+            global snapshot
+            snapshot = helpers_now()
+            read.set()
+        read.wait()
+    session.run(work)
+    own = types.SimpleNamespace(native_id=first[0])
+    helper = types.SimpleNamespace(close=lambda: None)
+elif sys.argv[1] == "port":
     from stoftsmc_daemon.port.server import Server, listen_socket
     listener, _ = listen_socket(os.path.join(tempfile.mkdtemp(), "p.sock"))
     helper = Server(listener, None, lambda *a: None).start()
@@ -46,10 +71,7 @@ else:
     helper = Foxglove(FoxgloveSection(port=0, rate_hz=50), view, [f"j{i}" for i in range(6)]).start()
     own = helper._thread
 time.sleep(0.3)
-main = threading.main_thread().native_id
-def where(t):
-    return [os.sched_getscheduler(t), os.sched_getparam(t).sched_priority, sorted(os.sched_getaffinity(t))]
-threads = {t: where(t) for t in map(int, os.listdir("/proc/self/task")) if t != main and t not in older}
+threads = snapshot if snapshot is not None else helpers_now()
 print(json.dumps({"refused": refused, "before": before, "main": where(0), "own": threads.pop(own.native_id),
                   "others": list(threads.values()), "other": os.SCHED_OTHER, "fifo": os.SCHED_FIFO,
                   "reset_on_fork": os.SCHED_RESET_ON_FORK}))
