@@ -135,6 +135,21 @@ def test_frame_fields_survive(channel, buses):
     assert b.recv(0.0) is None
 
 
+def test_a_classic_node_refuses_a_can_fd_frame_and_sends_nothing_of_its_batch(channel, buses):
+    """fd=False is a classic controller: a CAN FD frame is refused with the bus named, by send() and by
+    send_batch(), and a refused batch puts none of its frames on the bus (70 frames: two packets)."""
+    classic, b = buses(channel, fd=False), buses(channel)
+    fd = can.Message(arbitration_id=0x10, is_fd=True, data=bytes(12), is_extended_id=False)
+    with pytest.raises(can.CanOperationError, match=r"opened with fd=False, cannot send a CAN FD frame$"):
+        classic.send(fd)
+    batch = [can.Message(arbitration_id=0x100 + i, is_extended_id=False) for i in range(69)] + [fd]
+    with pytest.raises(can.CanOperationError, match="opened with fd=False"):
+        classic.send_batch(batch)
+    assert b.recv(WAIT_S / 10) is None
+    classic.send_batch(batch[:69])
+    assert [m.arbitration_id for m in _frames(b, 69)] == [0x100 + i for i in range(69)]
+
+
 def test_own_echo_only_when_asked(channel, buses):
     quiet, echo = buses(channel), buses(channel, receive_own_messages=True)
     quiet.send(can.Message(arbitration_id=0x101, is_extended_id=False))

@@ -51,12 +51,16 @@ _GONE = (BrokenPipeError, ConnectionResetError, ConnectionRefusedError, FileNotF
 _CAN_ERR_CRTL, _CAN_ERR_CRTL_RX_OVERFLOW = 0x004, 0x01
 
 
+def _pack(arbitration_id: int, flags: int, dlc: int, data: bytes) -> bytes:
+    """One frame as the wire carries it: its header, then its data bytes."""
+    return _FRAME.pack(arbitration_id, flags, dlc, len(data)) + data
+
+
 def _encode(msg: can.Message) -> bytes:
     flags = ((_EXT if msg.is_extended_id else 0) | (_RTR if msg.is_remote_frame else 0)
              | (_ERR if msg.is_error_frame else 0) | (_FD if msg.is_fd else 0)
              | (_BRS if msg.bitrate_switch else 0) | (_ESI if msg.error_state_indicator else 0))
-    data = b"" if msg.is_remote_frame else bytes(msg.data)
-    return _FRAME.pack(msg.arbitration_id, flags, msg.dlc, len(data)) + data
+    return _pack(msg.arbitration_id, flags, msg.dlc, b"" if msg.is_remote_frame else bytes(msg.data))
 
 
 class LocalCanBus(can.BusABC):
@@ -107,20 +111,22 @@ class LocalCanBus(can.BusABC):
         self._send_packet(_encode(msg))
 
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
-        """Several frames in this order, one packet per 64: each receiver wakes once, reads them one by one."""
-        for i in range(0, len(msgs), _MAX_BATCH):
-            part = msgs[i:i + _MAX_BATCH]
-            for m in part:
-                self._check_fd(m)
-            self._send_packet(b"".join([_encode(m) for m in part]))
+        """Several frames in this order, one packet per 64: each receiver wakes once, reads them one by one.
+        A CAN FD frame on a classic bus refuses the whole batch before any of it is sent."""
+        for m in msgs:
+            self._check_fd(m)
+        self._send_packets([_encode(m) for m in msgs])
 
     def send_data_frames(self, frames: Sequence[tuple[int, bytes]]) -> None:
         """Standard-identifier classic data frames ``(COB-ID, payload of at most 8 bytes)`` in this order,
-        packed straight to the wire as :meth:`send_batch` packs their messages: no ``can.Message`` is
-        built. Not checked, as ``can.Message(check=False)`` is not: the simulated drive's own frames."""
-        pack = _FRAME.pack
-        for i in range(0, len(frames), _MAX_BATCH):
-            self._send_packet(b"".join([pack(cob, 0, len(d), len(d)) + d for cob, d in frames[i:i + _MAX_BATCH]]))
+        packed as :meth:`send_batch` packs their messages, but no ``can.Message`` is built. Not checked, as
+        ``can.Message(check=False)`` is not: the simulated drive's own frames."""
+        self._send_packets([_pack(cob, 0, len(d), d) for cob, d in frames])
+
+    def _send_packets(self, packed: list[bytes]) -> None:
+        """Packed frames in order, one packet per 64."""
+        for i in range(0, len(packed), _MAX_BATCH):
+            self._send_packet(b"".join(packed[i:i + _MAX_BATCH]))
 
     def _check_fd(self, msg: can.Message) -> None:
         if msg.is_fd and not self._fd:
