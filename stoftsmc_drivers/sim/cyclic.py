@@ -250,14 +250,15 @@ class CyclicPath:
         if self._all_present:                # the usual SYNC: every drive's RPDO1 latched
             # taken out of the latches (each holds at most its RPDO1 in steady()), put back if refused
             raws = [latch.pop(cob, None) for latch, cob in latches]
-            if None not in raws:
+            every = None not in raws
+            if every:
                 raw_buf[:] = b"".join(cast("list[bytes]", raws))
                 if K.apply_rpdo1(self._raw_view, self.ints, self.flts):
                     return self._applied()
             for (latch, cob), raw in zip(latches, raws):
                 if raw is not None:
                     latch[cob] = raw
-            if None not in raws:
+            if every:                        # refused: a controlword makes a 402 transition
                 return False
         # A drive without its RPDO1 (lost, or the SYNC after): it applies the objects as they stand,
         # so the last SYNC is settled first; present changes, which a later settle() reads.
