@@ -152,7 +152,7 @@ class SimDrive:
         self._owners: dict[str, dict[int, SimNode]] = {}      # channel -> RPDO COB-ID -> its drive
         # ... those _process latches directly: (drive, its RPDO latch, the RPDO's length); the latch and
         # the mapping are replaced only with a new SimNode.generation
-        self._rpdo_direct: dict[str, dict[int, SimNode]] = {}
+        self._rpdo_direct: dict[str, dict[int, tuple[SimNode, dict[int, bytes], int]]] = {}
         self._owners_of = -1                                  # ... as of SimNode.generation
         self._cyclic = CyclicPath(self.nodes, [ch.name for ch in bus_cfg.channels])
         self._tau = self._cyclic.tau                   # the setpoints (N·m), written by either path
@@ -260,19 +260,24 @@ class SimDrive:
 
     def _process(self, queues: dict[str, deque[can.Message]]) -> None:
         """Per channel in order; a SYNC waits until the other channels' queued frames are handled."""
-        sync_id = c.SYNC_ID
+        sync_id, operational = c.SYNC_ID, c.NmtState.OPERATIONAL
         while any(queues.values()) and self._exit is None:
             direct = self._rpdo_owners()[1]                 # a SYNC may have reset a drive
             for name, q in queues.items():
-                owner = direct[name]
+                latch = direct[name]
                 while q and (cob := q[0].arbitration_id) != sync_id:
                     msg = q.popleft()
-                    node = owner.get(cob)
-                    if node is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+                    to = latch.get(cob)
+                    if to is None or msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
                         self._handle(name, msg)
                         direct = self._rpdo_owners()[1]      # an SDO may have remapped a PDO
-                        owner = direct[name]
-                    elif out := node.on_rpdo(cob, bytes(msg.data)):   # a data frame to an RPDO, as _handle does
+                        latch = direct[name]
+                        continue
+                    node, rx, size = to                     # a data frame to an RPDO: what _handle does with it
+                    raw = msg.data
+                    if len(raw) == size and node.nmt == operational:
+                        rx[cob] = bytes(raw)                # on_rpdo's usual frame, latched without the call
+                    elif out := node.on_rpdo(cob, bytes(raw)):
                         self._send(name, out)
             for name, q in queues.items():
                 if q and q[0].arbitration_id == sync_id:
@@ -310,7 +315,7 @@ class SimDrive:
             self.unknown += 1
 
     def _rpdo_owners(self) -> tuple[dict[str, dict[int, SimNode]],
-                                    dict[str, dict[int, SimNode]]]:
+                                    dict[str, dict[int, tuple[SimNode, dict[int, bytes], int]]]]:
         """Per channel: RPDO COB-ID -> the first drive mapping it; and of those, the COB-IDs that
         :meth:`_handle` takes to that drive's ``on_rpdo`` (not our own, in the RPDO range, the low
         bits a node of the channel). Re-read when a drive's PDO mapping changes."""
@@ -321,7 +326,7 @@ class SimDrive:
                 for n in ns.values():
                     for rcob in n.rpdos:
                         self._owners[name].setdefault(rcob, n)
-            self._rpdo_direct = {name: {cob: n for cob, n in owners.items()
+            self._rpdo_direct = {name: {cob: (n, n._rpdo_latch, n.rpdos[cob][0].size) for cob, n in owners.items()
                                         if cob not in self._own[name] and c.RPDO1_BASE <= cob < c.SDO_TX_BASE
                                         and (cob & 0x7F) in self.by_channel[name]}
                                  for name, owners in self._owners.items()}
