@@ -14,8 +14,11 @@
 # Environment:
 #   STOFTSMC_VCAN_CACHE     kernel cache (default <repo>/.cache/vcan-kernel)
 #   STOFTSMC_VCAN_NUMBA     the guest's numba cache, kept between runs (default <repo>/.cache/vcan-numba):
-#                           the guest's CPU is not the host's, so it compiles every kernel itself, and
-#                           in a fresh /tmp that was 325 s of the first test with one host core busy
+#                           in a fresh /tmp the guest compiled every kernel itself, 325 s of the first
+#                           test with one host core busy. The guest compiles for NUMBA_CPU_NAME=generic
+#                           (its emulated CPU is not the host's), so the host can fill this cache first:
+#   STOFTSMC_VCAN_WARM_UP   a command run on the host before boot (bash -c) with the guest's
+#                           NUMBA_CACHE_DIR and NUMBA_CPU_NAME=generic, e.g. one that compiles the kernels
 #   STOFTSMC_VCAN_CHANNELS  interfaces to create (default "vcan0,vcan1")
 #   STOFTSMC_VCAN_CPUS      guest CPUs (default 2)
 #   STOFTSMC_VCAN_MEMORY    guest memory (default 2G)
@@ -34,7 +37,7 @@ while (( $# )); do
     case $1 in
         --outdir) outdir=${2:?--outdir needs a folder}; shift 2 ;;
         --) shift; break ;;
-        -h|--help) sed -n '2,24s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; exit 0 ;;
+        -h|--help) sed -n '2,26s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; exit 0 ;;
         -*) die "unknown option $1" ;;
         *) break ;;
     esac
@@ -79,6 +82,12 @@ numba=${STOFTSMC_VCAN_NUMBA:-$repo/.cache/vcan-numba}
 [[ $numba != /tmp && $numba != /tmp/* ]] || numba=/var/tmp/stoftsmc-vcan-numba
 mkdir -p "$numba"
 numba=$(cd "$numba" && pwd)
+if [[ -n ${STOFTSMC_VCAN_WARM_UP:-} ]]; then
+    t0=$SECONDS
+    NUMBA_CACHE_DIR=$numba NUMBA_CPU_NAME=generic bash -c "$STOFTSMC_VCAN_WARM_UP" \
+        || die "the warm-up command failed: $STOFTSMC_VCAN_WARM_UP"
+    echo "run-in-guest: warm-up on the host took $((SECONDS - t0)) s"
+fi
 log=$outdir/guest.log
 rcfile=$outdir/guest.rc
 rm -f "$rcfile"
@@ -102,7 +111,7 @@ env_exports=$(
     echo "$env_exports"
     # The guest runs its own, native vcan suite; the root fs is read-only.
     echo 'export STOFTSMC_VCAN=native STOFTSMC_VCAN_IN_GUEST=1 PYTHONDONTWRITEBYTECODE=1'
-    echo "export NUMBA_CACHE_DIR=$(printf %q "$numba")"
+    echo "export NUMBA_CACHE_DIR=$(printf %q "$numba") NUMBA_CPU_NAME=generic"
     echo "export STOFTSMC_VCAN_CHANNELS=$(printf %q "$channels") STOFTSMC_VCAN_GUEST_KERNEL=$(printf %q "$kver")"
     echo "cd $(printf %q "$PWD")"
     printf '%q ' "$@"; echo

@@ -45,13 +45,16 @@ then replayed into the host session, so the host's summary, exit status and
 ``--junitxml`` reflect the guest's results.  If neither way is possible, the
 vcan tests FAIL with the reason.  Prepare a host for the guest once with
 ``bash scripts/vcan/setup-host.sh`` (as root).  The guest run is killed after
-``STOFTSMC_VCAN_GUEST_TIMEOUT`` seconds (default 1800).
+``STOFTSMC_VCAN_GUEST_TIMEOUT`` seconds (default: 600 plus 300 per test, a guard against a hung
+guest: with one host core busy, boot and collection took 250 s and a test up to 534 s, 259 s
+without compiling kernels).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import signal
 import socket
@@ -69,6 +72,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent.parent
 RUNNER = REPO / "scripts" / "vcan" / "run-in-guest.sh"
 IN_GUEST = os.environ.get("STOFTSMC_VCAN_IN_GUEST") == "1"
+GUEST_BASE_S, GUEST_PER_TEST_S = 600.0, 300.0    # the guest run's default time limit (module docstring)
 # First line run-in-guest.sh's guest script prints; marks the end of boot.
 GUEST_READY = "stoftsmc-vcan: guest up:"
 ARPHRD_CAN = 280  # /sys/class/net/*/type of CAN devices (linux/if_arp.h)
@@ -376,12 +380,15 @@ def _run_in_guest(session, items, mode: _Mode) -> None:
     runs.mkdir(parents=True, exist_ok=True)
     outdir = Path(tempfile.mkdtemp(prefix="pytest.", dir=runs))
     report_file = outdir / "reports.jsonl"
-    timeout = float(os.environ.get("STOFTSMC_VCAN_GUEST_TIMEOUT", "1800"))
+    timeout = float(os.environ.get("STOFTSMC_VCAN_GUEST_TIMEOUT", GUEST_BASE_S + GUEST_PER_TEST_S * len(items)))
 
     env = dict(os.environ)
     env["PATH"] = f"{_vng_bin_dir()}{os.pathsep}{env.get('PATH', '')}"
     env["STOFTSMC_VCAN_REPORT"] = str(report_file)
     env.pop("PYTEST_ADDOPTS", None)  # may name host output files
+    # The guest's kernels compiled here first, for the generic CPU the guest compiles for (seconds on
+    # the host, minutes in the guest): tests/vcan/guest_kernels.py.
+    env.setdefault("STOFTSMC_VCAN_WARM_UP", f"{shlex.quote(sys.executable)} -m tests.vcan.guest_kernels")
     # The repo is read-only in the guest; /tmp there is a writable overlay.
     env.setdefault("HYPOTHESIS_STORAGE_DIRECTORY", "/tmp/stoftsmc-vcan-hypothesis")
     tr = config.pluginmanager.get_plugin("terminalreporter")
