@@ -35,6 +35,21 @@ simdrive_unit() {   # simdrive_unit UNIT CONFIG [simdrive options]: the simulate
 start_simdrive() { simdrive_unit simdrive /etc/stoftsmc/config.yaml "$@"; }   # start_simdrive [simdrive options]
 inactive() { [[ $(systemctl is-active "$1") == inactive || $(systemctl is-active "$1") == failed ]]; }
 port() { "$VENV/bin/python" "$REPO/tests/systemd/port_client.py" "$@"; }   # port OUT REQUESTS (JSON)
+watch_stop() {   # watch_stop UNIT: twice a second until UNIT is inactive, its main PID and each process of its cgroup
+    local cg=$(show "$1" ControlGroup) procs=
+    for root in /sys/fs/cgroup /sys/fs/cgroup/unified /sys/fs/cgroup/systemd; do   # v2, hybrid, v1
+        [[ -e $root$cg/cgroup.procs ]] && { procs=$root$cg/cgroup.procs; break; }
+    done
+    echo "cgroup ${procs:-of $cg not found}"
+    while ! inactive "$1"; do
+        local line; line="$(cut -d' ' -f1 /proc/uptime) main=$(show "$1" MainPID) "
+        for pid in $(cat "$procs" 2>/dev/null); do
+            line+="$pid $(tr '\0' ' ' 2>/dev/null <"/proc/$pid/cmdline");"
+        done
+        echo "$line"
+        sleep 0.5
+    done
+}
 : >"$OUT/facts"
 fact boot_s "$(cut -d' ' -f1 /proc/uptime)"
 T0=$(date +%s.%N)
@@ -170,10 +185,15 @@ fact d_viewer_rc $?
 runuser -u op -- "$VENV/bin/python" "$REPO/tests/systemd/port_client.py" "$OUT/port-op.jsonl" \
     '[["/run/stoftsmc/a.sock", "hold"]]'
 fact d_op_rc $?
+watch_stop stoftsmc@b.service >"$OUT/b-stop.txt" 2>&1 &
+watcher=$!
 port "$OUT/port-root.jsonl" '[["/run/stoftsmc/a.sock", "state"], ["/run/stoftsmc/b.sock", "state"],
     ["/run/stoftsmc/b.sock", "shutdown"]]'
 fact d_root_rc $?
 wait_until 120 inactive stoftsmc@b.service
+wait "$watcher"
+# What was left in b's cgroup once its main process had exited (systemd waits for it, up to TimeoutStopSec)
+fact d_b_after_main "$(grep ' main=0 ' "$OUT/b-stop.txt" | cut -d' ' -f3- | tr ';' '\n' | sed 's/^ *//' | grep -v '^$' | sort -u | paste -sd'|')"
 fact d_b_result "$(show stoftsmc@b.service Result)"
 fact d_b_exit_status "$(show stoftsmc@b.service ExecMainStatus)"
 fact d_a_still "$(systemctl is-active stoftsmc@a.service)"

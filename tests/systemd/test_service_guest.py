@@ -217,7 +217,9 @@ def test_shutdown_over_the_socket_stops_the_instance_with_exit_0(guest):
     facts, out = guest
     *_, shutdown = _replies(out, "root")
     assert shutdown["socket"] == "/run/stoftsmc/b.sock" and _result(shutdown) == {"stopping": True}
-    assert (facts["d_b_result"], facts["d_b_exit_status"]) == ("success", "0")
+    # on a failure, what b's cgroup held after its main process exited, and the stop's timeline
+    stop = (out / "b-stop.txt").read_text()[-3000:]
+    assert (facts["d_b_result"], facts["d_b_exit_status"]) == ("success", "0"), (facts["d_b_after_main"], stop)
     assert (facts["d_a_result"], facts["d_a_exit_status"]) == ("success", "0")
     journal = (out / "journal-port.txt").read_text()
     # both controlled stops' reports (b's by the port, a's by systemctl stop); the port's shutdown
