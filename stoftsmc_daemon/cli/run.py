@@ -23,6 +23,8 @@ from stoftsmc_base.errors import InputError, RuntimeFault
 from ..config import CASES, load_config
 from ..loop import RT_PRIORITY
 
+REPORT_S = 60.0    # s of controller time the report's figures cover at most: read in ~1 s here (log.tail)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="YAML config with a bus section")
@@ -102,24 +104,28 @@ def print_report(rep, law: str, out=None) -> None:
     w(table)
 
 
-def summarize_log(files, stop_tick: int | None):
-    """(timing line, Table 2 markdown) over the ticks before ``stop_tick``; None if there are none."""
+def summarize_log(files, stop_tick: int | None, seconds: float = REPORT_S):
+    """(timing line, Table 2 markdown) over the ticks before ``stop_tick`` in the run's last ``seconds``
+    (:func:`~stoftsmc_daemon.log.tail.read_tail`: a long run's log is not read whole at exit); None if
+    there are none."""
     from ..control.metrics import markdown_table, tracking_metrics
-    from ..log import read_log
     from ..log.schema import SATURATION_MASK
+    from ..log.tail import read_tail
 
-    run = read_log(files)
-    c = run.cycles
-    sel = np.ones(run.n, bool) if stop_tick is None else c["tick"] < stop_tick
+    c, config, whole = read_tail(list(files), seconds)
+    sel = np.ones(len(c), bool) if stop_tick is None else c["tick"] < stop_tick
     if not sel.any():
         return None
     m = tracking_metrics(c["e1"][sel], c["tau"][sel], c["flags"][sel] & SATURATION_MASK)
-    law = run.config.get("law", "controller")
+    law = config.get("law", "controller")
     timing = ("timing (us, median / p99 / max): " + "; ".join(
         f"{name} {_pct(c[key][sel])}" for name, key in
         (("wake-up lateness", "wake_late_ns"), ("compute", "compute_ns"), ("feedback-to-setpoint", "latency_ns"))))
     timing += "\n" + torque_flags_line(c["flags"][sel])
-    return timing, f"Table 2 metrics over {int(sel.sum())} tracking ticks:\n" + markdown_table({law: m})
+    span = "" if whole else f" (the run's last {seconds:g} s)"
+    if not whole:
+        timing = f"figures of the run's last {seconds:g} s of log (a longer run is not read whole at exit):\n" + timing
+    return timing, f"Table 2 metrics over {int(sel.sum())} tracking ticks{span}:\n" + markdown_table({law: m})
 
 
 def torque_flags_line(flags) -> str:
