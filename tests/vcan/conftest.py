@@ -45,9 +45,9 @@ then replayed into the host session, so the host's summary, exit status and
 ``--junitxml`` reflect the guest's results.  If neither way is possible, the
 vcan tests FAIL with the reason.  Prepare a host for the guest once with
 ``bash scripts/vcan/setup-host.sh`` (as root).  The guest run is killed after
-``STOFTSMC_VCAN_GUEST_TIMEOUT`` seconds (default: 600 plus 300 per test, a guard against a hung
-guest: with one host core busy, boot and collection took 250 s and a test up to 534 s, 259 s
-without compiling kernels).
+``STOFTSMC_VCAN_GUEST_TIMEOUT`` seconds (default: 600 plus 600 per test, a guard against a hung
+guest: with one host core busy, boot, warm-up and collection took 380 s and the first two tests
+371 s and 290 s with the kernels compiled on the host, 534 s and 259 s without).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent.parent
 RUNNER = REPO / "scripts" / "vcan" / "run-in-guest.sh"
 IN_GUEST = os.environ.get("STOFTSMC_VCAN_IN_GUEST") == "1"
-GUEST_BASE_S, GUEST_PER_TEST_S = 600.0, 300.0    # the guest run's default time limit (module docstring)
+GUEST_BASE_S, GUEST_PER_TEST_S = 600.0, 600.0    # the guest run's default time limit (module docstring)
 # First line run-in-guest.sh's guest script prints; marks the end of boot.
 GUEST_READY = "stoftsmc-vcan: guest up:"
 ARPHRD_CAN = 280  # /sys/class/net/*/type of CAN devices (linux/if_arp.h)
