@@ -58,10 +58,15 @@ step "install-systemd"
 modprobe -a vcan can-raw
 "$VENV/bin/stoftsmc" install-systemd --config "$OUT/config.yaml" >"$OUT/install.txt" 2>&1
 fact install_rc $?
-# The slow guest only (Python ~10x slower under TCG): longer start-up (first start compiles the
-# kernels) and a watchdog the tick loop can keep under the host's stalls. Hardening is untouched.
+# The slow guest only (Python ~10x slower under TCG, more with a host core busy): longer start-up
+# (first start compiles the kernels), a watchdog the tick loop can keep under the host's stalls, and
+# a longer stop. The stop, from a port's shutdown to the process's exit, took 1.1 s on the host (12 s
+# run at 1 kHz: hold, brakes, ramp 0.65 s, report 0.44 s); the guest at a loaded host's speed overran
+# the unit's 10 s (seen: systemd killed it, result 'timeout'). TimeoutAbortSec (a watchdog kill's
+# wait, TimeoutStopSec's unless set) stays the unit's 10 s. Hardening is untouched.
+SLOW_GUEST='[Service]\nTimeoutStartSec=900s\nWatchdogSec=5s\nTimeoutStopSec=60s\nTimeoutAbortSec=10s\n'
 mkdir -p /etc/systemd/system/stoftsmc.service.d
-printf '[Service]\nTimeoutStartSec=900s\nWatchdogSec=5s\n' >/etc/systemd/system/stoftsmc.service.d/50-slow-guest.conf
+printf "$SLOW_GUEST" >/etc/systemd/system/stoftsmc.service.d/50-slow-guest.conf
 systemd-analyze verify /etc/systemd/system/stoftsmc.service >"$OUT/verify.txt" 2>&1
 fact verify_rc $?
 udevadm control --reload
@@ -142,7 +147,7 @@ for i in a b; do
     fact "d_install_${i}_rc" $?
 done
 mkdir -p /etc/systemd/system/stoftsmc@.service.d
-printf '[Service]\nTimeoutStartSec=900s\nWatchdogSec=5s\n' >/etc/systemd/system/stoftsmc@.service.d/50-slow-guest.conf
+printf "$SLOW_GUEST" >/etc/systemd/system/stoftsmc@.service.d/50-slow-guest.conf
 # The single-arm unit's /var/log/stoftsmc is a symlink into private/ (DynamicUser=); the instances'
 # LogsDirectory=stoftsmc/%i needs it as a folder (a PC has one kind of unit or the other, not both).
 rm -f /var/log/stoftsmc
