@@ -23,7 +23,7 @@ from stoftsmc_base.errors import InputError, RuntimeFault
 from ..config import CASES, load_config
 from ..loop import RT_PRIORITY
 
-REPORT_S = 60.0    # s of controller time the report's figures cover at most: read in ~1 s here (log.tail)
+REPORT_S = 60.0    # s of controller time the report's figures cover at most: read in 0.3 s here (log.tail)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,9 +1,10 @@
 """The last seconds of a run's log, read through the files' chunk indexes.
 
 The daemon's report at exit shows figures of the run's end. Read whole, a log costs its length: 60 s
-of compact 1 kHz records (14 MB) took 1.0 s here, so an hour takes a minute and a day of a service's
-logs (about 21 GB) far longer, while systemd gives the whole stop ``TimeoutStopSec=`` (10 s) from
-``STOPPING=1``. Here only the chunks that hold the window are read and decompressed.
+of compact 1 kHz records (14 MB) took 0.21-0.49 s here with ``read_log``, so an hour takes 12-29 s and a
+day of a service's logs (about 21 GB) far longer, while systemd gives the whole stop
+``TimeoutStopSec=`` (10 s) from ``STOPPING=1``. Here only the chunks that hold the window are read and
+decompressed (a 10 s window of that log: 0.02 s).
 """
 
 from __future__ import annotations
