@@ -34,7 +34,8 @@ def read_tail(paths: list[str], seconds: float) -> tuple[np.ndarray, dict, bool]
             reader = make_reader(f)
             summary = reader.get_summary()
             if summary is None or summary.statistics is None:
-                raise LogFormatError(f"{path}: no MCAP summary (an unfinished file: `stoftsmc log-recover` completes it)")
+                raise LogFormatError(f"{path}: no MCAP summary (an unfinished file: "
+                                     "`stoftsmc log-recover` completes it)")
             if start is None:
                 start = summary.statistics.message_end_time - int(seconds * 1e9)
             meta = next((codec.json_loads(decode_string_msg(m.data).encode())     # a just-written log: CDR
