@@ -14,13 +14,15 @@ import argparse
 import gc
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+import yaml
 
-from stoftsmc_daemon.config import LAWS, load_config
+from stoftsmc_daemon.config import LAWS, load_config, load_config_data
 from stoftsmc_daemon.control.controller import Controller
 from stoftsmc_daemon.model import RobotModel
 from stoftsmc_daemon.simulate import simulate
@@ -83,13 +85,19 @@ def main() -> None:
         print(f"| {name:32s} | {np.median(t):6.2f} | {np.percentile(t, 99):6.2f} | {np.median(t) / floor_med:5.2f} |")
 
     print(f"\nwhole `stoftsmc sim` process, Case I, {args.sim_seconds:g} s simulated:")
-    for integ in ("continuous", "discrete"):
+    # eq. 5's discrete integrator is the rigid arm only (plant.profile: ideal); the config's profile otherwise
+    ideal = Path(tempfile.mkdtemp(prefix="control-tick-")) / "ideal.yaml"
+    data = load_config_data(args.config)
+    data.setdefault("plant", {})["profile"] = "ideal"
+    ideal.write_text(yaml.safe_dump(data))
+    for integ, config, label in (("continuous", args.config, "the config's profile"),
+                                 ("discrete", ideal, "profile ideal")):
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "stoftsmc_daemon.cli", "sim", "--config", args.config, "--case", "I",
+        subprocess.run([sys.executable, "-m", "stoftsmc_daemon.cli", "sim", "--config", config, "--case", "I",
                         "--duration", str(args.sim_seconds), "--integrator", integ],
                        check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
-        print(f"  {integ:10s} plant: {wall:6.2f} s wall -> {args.sim_seconds / wall:5.1f}x real time")
+        print(f"  {integ:10s} plant ({label}): {wall:6.2f} s wall -> {args.sim_seconds / wall:5.1f}x real time")
 
 
 if __name__ == "__main__":

@@ -13,9 +13,11 @@ and the ticks on time (:mod:`stoftsmc_daemon.tick_report`: executed with fresh f
 not after an overrun, over every tick of the span). The headline figure is a ratio: the share
 of ticks the daemon lost against the share a two-thread cyclictest, run at the same time, would
 have lost by its own late wake-ups (each wake-up later than 0.6 ms costs ceil(latency / 1 ms)
-ticks). Asserts nothing.
+ticks). Then, unless ``--no-floor``, the same for ``bench/lockstep_floor.py``'s pair: two processes
+with the daemon's tick rules on localcan and no work in them, beside its own cyclictest: what a
+design of two processes in lockstep loses on this host before any law, plant or log runs. Asserts nothing.
 
-    python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast] [--law pd-gravity] [--pin]
+    python bench/loop_bench.py [--seconds 60] [--buses localcan,udp_multicast] [--law pd-gravity] [--pin] [--no-floor]
 
 Needs ``cyclictest`` (Debian ``rt-tests``: ``apt-get install -y --no-install-recommends rt-tests``).
 """
@@ -192,18 +194,56 @@ def _run(interface: str, seconds: float, tmp: Path, law: str | None, pin: bool) 
         print("| ratio daemon / cyclictest | " + " | ".join(
             f"{o / max(v, 1.0):.2f}" for o, v in zip(ours, pct)) + " |")
         print(f"\ncyclictest: {ct_cmd} ({overflow} samples over 20 ms)")
-        per = [x for x in (_ticks_lost(h) for h in _histograms(ct_out)) if x is not None]
         rep = tick_report(c)
         ours_lost = 1.0 - rep.on_time / rep.span if rep.span else float("nan")
-        if per:
-            floor = float(np.mean(per))
-            print(f"cyclictest's own wake-ups later than 0.6 ms would cost {floor * 100:.2f} % of 1 ms ticks "
-                  f"(mean of its {len(per)} threads: " + ", ".join(f"{x * 100:.2f} %" for x in per)
-                  + "; the host's floor for a real-time process beside another)")
-            ratio = ours_lost / floor if floor > 0 else float("inf")
-            print(f"ticks lost: daemon {ours_lost * 100:.2f} % of {rep.span} ticks against cyclictest's "
-                  f"{floor * 100:.2f} % in the same run: ratio {ratio:.2f} (goal <= 1.5)")
+        _print_ratio("daemon", ours_lost, rep.span, ct_out)
     print(f"log: {files[0]}\n")
+    return 0
+
+
+def _print_ratio(who: str, lost: float, span: int, ct_out: str) -> float | None:
+    """Print ``who``'s share of ticks lost against cyclictest's floor in the same window; returns the ratio."""
+    per = [x for x in (_ticks_lost(h) for h in _histograms(ct_out)) if x is not None]
+    if not per:
+        return None
+    floor = float(np.mean(per))
+    print(f"cyclictest's own wake-ups later than 0.6 ms would cost {floor * 100:.2f} % of 1 ms ticks "
+          f"(mean of its {len(per)} threads: " + ", ".join(f"{x * 100:.2f} %" for x in per)
+          + "; the host's floor for a real-time process beside another)")
+    ratio = lost / floor if floor > 0 else float("inf")
+    print(f"ticks lost: {who} {lost * 100:.2f} % of {span} ticks against cyclictest's "
+          f"{floor * 100:.2f} % in the same run: ratio {ratio:.2f} (goal <= 1.5)")
+    return ratio
+
+
+def _run_floor(seconds: float) -> int:
+    """bench/lockstep_floor.py's pair (the daemon's tick rules, no work) beside a cyclictest, as a bus is run."""
+    from lockstep_floor import floor_run
+
+    print(f"### lockstep floor: {seconds:g} s at h = 1 ms, two processes on localcan with no work "
+          f"(bench/lockstep_floor.py), {os.cpu_count()} CPUs")
+    ct, ct_cmd = _cyclictest(seconds - 4.0, 1000)
+    try:
+        time.sleep(0.0 if ct is None else 1.0)
+        run = floor_run(seconds - 2.0)
+        ct_out = ct.communicate()[0] if ct is not None else ""
+    finally:
+        if ct is not None and ct.poll() is None:
+            ct.terminate()
+            ct.wait(10)
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    print(run.line())
+    print()
+    print("| us | median | p99 | p99.9 | max |")
+    print("|---|---:|---:|---:|---:|")
+    print(_row("exchange (wake-up to the sixth answer)", run.exchange_us))
+    print(_row("wake-up lateness", run.late_us))
+    if ct_out:
+        print(f"\ncyclictest: {ct_cmd}")
+        _print_ratio("lockstep floor", run.lost_share, run.span, ct_out)
+    else:
+        print(f"\ncyclictest: n/a ({ct_cmd or 'no output'})")
+    print()
     return 0
 
 
@@ -215,11 +255,15 @@ def main() -> int:
     ap.add_argument("--law", default=None, help="control law (default: the config's, sto-ftsmc)")
     ap.add_argument("--pin", action="store_true",
                     help="daemon on the last CPU (run --cpu), simdrive on the others; its log writer is not pinned")
+    ap.add_argument("--no-floor", action="store_true",
+                    help="skip the lockstep floor run (bench/lockstep_floor.py beside its own cyclictest)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="loop-bench-"))
     rc = 0
     for interface in args.buses.split(","):
         rc |= _run(interface.strip(), args.seconds, tmp, args.law, args.pin)
+    if not args.no_floor:
+        rc |= _run_floor(args.seconds)
     return rc
 
 

@@ -1,17 +1,15 @@
 """The daemon and the simulated drive on a real SocketCAN bus (vcan0/vcan1), as two processes.
 
 Same tests as tests/test_daemon_e2e.py, on ``interface: socketcan`` with the
-``vcan_channels`` fixture. Tick: h = 50 ms (``VCAN_H``). Measured in the QEMU guest
-(TCG, 2 vCPUs) at h = 20 ms: wake-up to setpoints sent 24.5 ms median, of which
-feedback-to-setpoint (law + six RPDO sends) 8.5 ms, so every 20 ms tick overran;
-50 ms holds with margin (feedback deadline 0.6 h = 30 ms). Gains: ur5.yaml's
-``tuned`` with C1 capped at 0.5/h and L4 scaled by 1 ms/h; the offline sim of this
-variant tracks Case I within 4.7 deg with 26 % of ticks saturated, and in the guest Case I
-tripped the 3.15 rad/s speed limit at tick 9; Case II (hold, 3 kg payload at t = 2 s)
-stays within 4.2 deg and 1.8 rad/s offline, but in the guest the payload at t = 2 s
-tripped the speed limit 0.25 s later; so the guest runs Case II's hold phase only (first
-1.5 s, payload not yet picked up). At 50 ms this is a protocol and behaviour test, not
-a performance one.
+``vcan_channels`` fixture. Tick: h = 50 ms (``VCAN_H``). In the QEMU guest (TCG, 2 vCPUs) at
+h = 20 ms every tick overran (wake-up to setpoints sent 24.5 ms median); at 50 ms the quiet guest
+holds with margin (20.3 ms median, 27.5 ms p99; the feedback deadline is 0.6 h = 30 ms). With one
+host core busy the guest ran 2.5x slower (50.4 ms median, 77.9 ms p99): every tick overran, and the
+run ended on FEEDBACK_MISSING, which the hold test takes as the lockstep pair's named stall limit
+(``stall_fault``). The law is PD + gravity (``SLOW_GUEST_HOLD``): the equivalent-control laws'
+hold diverged into the speed limit when feedback came a tick late. The guest runs Case II's hold
+phase only (the first 1.5 s, before the payload at t = 2 s). At 50 ms this is a protocol and
+behaviour test, not a performance one.
 """
 
 from __future__ import annotations
@@ -41,7 +39,9 @@ VCAN_H = 0.05
 # the first tick); in the loop only sync() heartbeats, and the guest's stalls of a 50 ms tick under
 # load are long. These tests are about the protocol on SocketCAN, not the consumer time.
 GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 10000}
-BOUND_DEG = 10.0    # offline sim of the same variant, Case II: 4.2 deg measured; the bound is 2.4x it (<= 3x)
+# deg, max |e1| over the hold, joint 3 the largest: 0.049 in the quiet guest, 0.043 in a guest with one host
+# core busy (17 ticks before it stalled), 0.050 on the host's localcan at this h and law; 3x the largest.
+BOUND_DEG = 0.15
 
 
 def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
