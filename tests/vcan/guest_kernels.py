@@ -45,7 +45,7 @@ def main() -> int:
     rt_kernels.warm_up()
     with tempfile.TemporaryDirectory() as tmp:
         for name, overrides in (("demo", {}), ("guest", SLOW_GUEST_HOLD)):
-            cfg = daemon_config(Path(tmp), h=0.05, name=f"{name}.yaml", **overrides)
+            cfg = daemon_config(Path(tmp), h=0.1, name=f"{name}.yaml", **overrides)
             with contextlib.redirect_stdout(io.StringIO()):
                 code = stoftsmc(["sim", "--config", str(cfg), "--duration", "0.2"])
             if code != 0:

@@ -1,15 +1,15 @@
 """The daemon and the simulated drive on a real SocketCAN bus (vcan0/vcan1), as two processes.
 
 Same tests as tests/test_daemon_e2e.py, on ``interface: socketcan`` with the
-``vcan_channels`` fixture. Tick: h = 50 ms (``VCAN_H``). In the QEMU guest (TCG, 2 vCPUs) at
+``vcan_channels`` fixture. Tick: h = 100 ms (``VCAN_H``). In the QEMU guest (TCG, 2 vCPUs) at
 h = 20 ms every tick overran (wake-up to setpoints sent 24.5 ms median); at 50 ms the quiet guest
-holds with margin (20.3 ms median, 27.5 ms p99; the feedback deadline is 0.6 h = 30 ms). With one
-host core busy the guest ran 2.5x slower (50.4 ms median, 77.9 ms p99): every tick overran, and the
-run ended on FEEDBACK_MISSING, which the hold test takes as the lockstep pair's named stall limit
-(``stall_fault``). The law is PD + gravity (``SLOW_GUEST_HOLD``): the equivalent-control laws'
-hold diverged into the speed limit when feedback came a tick late. The guest runs Case II's hold
-phase only (the first 1.5 s, before the payload at t = 2 s). At 50 ms this is a protocol and
-behaviour test, not a performance one.
+held with margin (20.3 ms median, 27.5 ms p99; the feedback deadline is 0.6 h = 30 ms), but with one
+host core busy the guest ran 2.3-2.5x slower (47.0-50.4 ms median, 77.9-79.1 ms p99): at 50 ms
+nearly every tick overran, and runs ended on FEEDBACK_MISSING (the EMCY test before its EMCY). At
+100 ms the loaded guest's tick fits (deadline 60 ms). The law is PD + gravity (``SLOW_GUEST_HOLD``):
+the equivalent-control laws' hold diverged into the speed limit when feedback came a tick late. The
+guest runs Case II's hold phase only (the first 1.5 s, before the payload at t = 2 s). At 100 ms this
+is a protocol and behaviour test, not a performance one.
 """
 
 from __future__ import annotations
@@ -30,18 +30,18 @@ from tests.helpers.daemon_run import (
 
 pytestmark = pytest.mark.vcan
 
-VCAN_H = 0.05
+VCAN_H = 0.1
 # The slow guest often delivers feedback a tick or more late; the equivalent-control laws' hold
 # diverged into the speed limit before the injected EMCY here (λ = 0: z² − z + 1 = 0 on the unit
 # circle; λ = 0.5 still did under load): these protocol tests hold with SLOW_GUEST_HOLD.
 # The drives' heartbeat consumer at 10 s in the guest: before the master heartbeat from its own
 # thread outside the cyclic loop, the guest's slow start-up paused it past 2 s (EMCY 0x8130 before
-# the first tick); in the loop only sync() heartbeats, and the guest's stalls of a 50 ms tick under
-# load are long. These tests are about the protocol on SocketCAN, not the consumer time.
+# the first tick); in the loop only sync() heartbeats, and the guest's stalls of a tick under load
+# are long. These tests are about the protocol on SocketCAN, not the consumer time.
 GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 10000}
-# deg, max |e1| over the hold, joint 3 the largest: 0.049 in the quiet guest, 0.043 in a guest with one host
-# core busy (17 ticks before it stalled), 0.050 on the host's localcan at this h and law; 3x the largest.
-BOUND_DEG = 0.15
+# deg, max |e1| over the hold, joint 3 the largest: 0.496-0.516 in three runs on the host's localcan at this h
+# and law (0.050 at 50 ms: sampled at 10 Hz the PD holds less stiffly), 0.492 in the quiet guest; 3x the largest.
+BOUND_DEG = 1.55
 
 
 def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
@@ -62,12 +62,14 @@ def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
 
 
 def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
+    # drive tick 25: the start-up's rounds before the loop are 13 SYNCs at 100 ms (on the host), so the
+    # EMCY comes near loop tick 12 (1.2 s), 7 ticks before the run's end
     config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]), **GUEST_LAW)
-    code, _out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can1:1@30", "--case", "II"),
+    code, _out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can1:1@25", "--case", "II"),
                                    run_options=("--duration", 1.9, "--case", "II"))
     assert code == 1, err
     assert "EMCY" in err.strip().splitlines()[-1]
     i, rec = fault_record(run)
     fault = state_events(run)[-1]
-    print(f"vcan EMCY at drive tick 30: fault at tick {rec['tick']}, {drive_tick(run, i, fault) - 30} ticks later")
-    assert fault["data"]["cause"] == "DRIVE_FAULT" and drive_tick(run, i, fault) == 30
+    print(f"vcan EMCY at drive tick 25: fault at tick {rec['tick']}, {drive_tick(run, i, fault) - 25} ticks later")
+    assert fault["data"]["cause"] == "DRIVE_FAULT" and drive_tick(run, i, fault) == 25
