@@ -62,8 +62,8 @@ def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
 
 
 def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
-    # drive tick 25: the start-up's rounds before the loop are 13 SYNCs at 100 ms (on the host), so the
-    # EMCY comes near loop tick 12 (1.2 s), 7 ticks before the run's end
+    # drive tick 25: the start-up's rounds before the loop were 13 SYNCs at 100 ms on the host and 11 in the
+    # loaded guest, so the EMCY comes at loop tick 12-14, 5-7 ticks before the run's end (1.9 s)
     config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]), **GUEST_LAW)
     code, _out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can1:1@25", "--case", "II"),
                                    run_options=("--duration", 1.9, "--case", "II"))
