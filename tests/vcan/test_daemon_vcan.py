@@ -42,6 +42,9 @@ GUEST_LAW = {**SLOW_GUEST_HOLD, "bus.heartbeat_consumer_ms": 10000}
 # deg, max |e1| over the hold, joint 3 the largest: 0.496-0.516 in three runs on the host's localcan at this h
 # and law (0.050 at 50 ms: sampled at 10 Hz the PD holds less stiffly), 0.492 in the quiet guest; 3x the largest.
 BOUND_DEG = 1.55
+# The EMCY test's drive tick: the start-up's rounds before the loop were 13 SYNCs at 100 ms on the host and 11
+# in the loaded guest, so the EMCY comes at loop tick 12-14, 5-7 ticks before the run's end (1.9 s).
+EMCY_AT = 25
 
 
 def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
@@ -62,14 +65,14 @@ def test_daemon_holds_case_ii_on_vcan(tmp_path, vcan_channels):
 
 
 def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
-    # drive tick 25: the start-up's rounds before the loop were 13 SYNCs at 100 ms on the host and 11 in the
-    # loaded guest, so the EMCY comes at loop tick 12-14, 5-7 ticks before the run's end (1.9 s)
     config = daemon_config(tmp_path, h=VCAN_H, interface="socketcan", channels=tuple(vcan_channels[:2]), **GUEST_LAW)
-    code, _out, err, run = run_pair(tmp_path, config, sim_options=("--inject-emcy", "can1:1@25", "--case", "II"),
+    code, _out, err, run = run_pair(tmp_path, config,
+                                   sim_options=("--inject-emcy", f"can1:1@{EMCY_AT}", "--case", "II"),
                                    run_options=("--duration", 1.9, "--case", "II"))
     assert code == 1, err
     assert "EMCY" in err.strip().splitlines()[-1]
     i, rec = fault_record(run)
     fault = state_events(run)[-1]
-    print(f"vcan EMCY at drive tick 25: fault at tick {rec['tick']}, {drive_tick(run, i, fault) - 25} ticks later")
-    assert fault["data"]["cause"] == "DRIVE_FAULT" and drive_tick(run, i, fault) == 25
+    at = drive_tick(run, i, fault)
+    print(f"vcan EMCY at drive tick {EMCY_AT}: fault at tick {rec['tick']}, {at - EMCY_AT} ticks later")
+    assert fault["data"]["cause"] == "DRIVE_FAULT" and at == EMCY_AT
