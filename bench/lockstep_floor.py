@@ -124,16 +124,17 @@ def _master(channels: tuple[str, str], seconds: float, out, spin: bool) -> None:
         os.close(qos_fd)
     span = int(np.flatnonzero(ran)[-1]) + 1
     ran, stale, after = ran[:span], stale[:span], after[:span]
-    run = FloorRun(span=span, skipped=int((~ran).sum()), stale=int(stale.sum()), after_overrun=int(after.sum()),
-                   lost=int((~ran).sum() + (stale | after).sum()),
+    skipped = int((~ran).sum())
+    run = FloorRun(span=span, skipped=skipped, stale=int(stale.sum()), after_overrun=int(after.sum()),
+                   lost=skipped + int((stale | after).sum()),
                    exchange_us=exchange[:span][ran] / 1e3, late_us=late[:span][ran] / 1e3)
     out.send(run)
 
 
-def floor_run(seconds: float, tag: str = "", spin: bool = False) -> FloorRun:
+def floor_run(seconds: float, spin: bool = False) -> FloorRun:
     """Run the pair for ``seconds`` s on fresh localcan channels and return what the master counted."""
     ctx = mp.get_context("fork")
-    channels = (f"floor{os.getpid()}{tag}-a", f"floor{os.getpid()}{tag}-b")
+    channels = (f"floor{os.getpid()}-a", f"floor{os.getpid()}-b")
     ready_r, ready_w = ctx.Pipe(duplex=False)
     out_r, out_w = ctx.Pipe(duplex=False)
     echo = ctx.Process(target=_echo, args=(channels, ready_w), daemon=True)
