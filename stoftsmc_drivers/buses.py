@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import socket
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -87,6 +88,30 @@ def send_data_frames(b: can.BusABC, frames: list[tuple[int, bytes]]) -> None:
         raw(frames)
     else:
         send_frames(b, [TxMessage(cob, data) for cob, data in frames])
+
+
+def frame_drain(b: can.BusABC, on_data: Callable[[int, bytes | bytearray], object],
+                on_other: Callable[[can.Message], object]) -> Callable[[], int]:
+    """A function that hands every frame queued on ``b`` now to ``on_data(cob, payload)`` (a classic or FD data
+    frame with a standard identifier) or ``on_other(msg)`` (error, remote, extended), without waiting, and
+    returns how many. The built-in bus's ``drain`` (no ``can.Message`` per data frame) where it applies, else
+    python-can's ``recv(0)``, which also applies the bus's ``can_filters``."""
+    fast = getattr(b, "drain", None)
+    if fast is not None and getattr(b, "_filters", None) is None:
+        return lambda: fast(on_data, on_other)
+    recv = b.recv
+
+    def drain() -> int:
+        n = 0
+        while (m := recv(0.0)) is not None:
+            n += 1
+            if m.is_error_frame or m.is_extended_id or m.is_remote_frame:
+                on_other(m)
+            else:
+                on_data(m.arbitration_id, m.data)
+        return n
+
+    return drain
 
 
 def close_buses(buses: dict[str, can.BusABC]) -> None:

@@ -7,9 +7,10 @@ scaling, the preallocated :class:`Feedback` (protocol-neutral: position,
 velocity, enabled/fault per joint, drive events with the protocol's code
 inside), the receive loop with its deadline, bad-frame counting and
 idempotent close. Methods are marked **[RT]** (called every tick: they work in
-preallocated buffers and frames, but python-can's ``recv()`` still makes one
-``Message`` per received frame, freed at once) or **[non-RT]** (start-up /
-shut-down, may block for seconds).
+preallocated buffers and frames; the built-in bus hands a data frame over as its
+identifier and payload, where python-can's ``recv()`` makes one ``Message`` per
+received frame, freed at once) or **[non-RT]** (start-up / shut-down, may block
+for seconds).
 
 Physical meaning of the life cycle (as ros2_control's lifecycle states):
 after ``open()`` the master can talk; after ``configure()`` drives are set up
@@ -22,6 +23,7 @@ from __future__ import annotations
 import select
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import cast
 
 import can
@@ -30,7 +32,7 @@ import numpy as np
 from stoftsmc_base.errors import DriveError
 
 from .bus_config import BusConfig
-from .buses import close_buses, fileno_or_none, open_buses, send_frames
+from .buses import close_buses, fileno_or_none, frame_drain, open_buses, send_frames
 from .feedback import Counters, DriveEvent, DriveEvents, EventKind, Feedback
 from .framespec import FrameSpec
 from .units import JointScaling
@@ -53,6 +55,7 @@ class DriveMasterBase(ABC):
         self.current = np.zeros(self.n)           # A, returned by write()
         self.buses: dict[str, can.BusABC] = {}
         self._bus_list: list[can.BusABC] = []
+        self._drains: list[Callable[[], int]] = []     # per bus: hand its queued frames to the hooks
         self._fds: list[int] | None = None
         self._closed = False
 
@@ -64,6 +67,7 @@ class DriveMasterBase(ABC):
         self._closed = False
         self.buses = open_buses(self.cfg)
         self._bus_list = [self.buses[c.name] for c in self.cfg.channels]
+        self._drains = [frame_drain(b, self._data_handler(b), self._frame_handler(b)) for b in self._bus_list]
         fds = [fileno_or_none(b) for b in self._bus_list]
         self._fds = None if None in fds else cast("list[int]", fds)
 
@@ -79,6 +83,7 @@ class DriveMasterBase(ABC):
             pass
         close_buses(self.buses)
         self._bus_list = []
+        self._drains = []
 
     def __enter__(self) -> DriveMasterBase:
         self.open()
@@ -89,22 +94,18 @@ class DriveMasterBase(ABC):
 
     # ------------------------------------------------------------------ receive loop [RT]
     def _poll(self, deadline_ns: int, until_done: bool = True) -> None:
-        """Hand every received frame to ``_on_frame`` until ``_tick_complete()`` or the deadline.
+        """Hand every received frame to ``_on_data`` / ``_on_frame`` until ``_tick_complete()`` or the deadline.
 
         With ``until_done=False`` only drains what is already queued. Uses
         select() over the buses' sockets where they have one, else polls
         (python-can ``virtual``).
         """
-        buses, on_frame = self._bus_list, self._on_frame
+        drains = self._drains
         while True:
             got = False
-            for b in buses:
-                while True:
-                    msg = b.recv(0.0)
-                    if msg is None:
-                        break
+            for drain in drains:
+                if drain():
                     got = True
-                    on_frame(b, msg)
             if until_done and self._tick_complete():
                 return
             remaining = deadline_ns - time.monotonic_ns()
@@ -116,6 +117,13 @@ class DriveMasterBase(ABC):
                 select.select(self._fds, (), (), remaining * 1e-9)
             else:
                 time.sleep(min(remaining * 1e-9, 50e-6))
+
+    def _data_handler(self, bus: can.BusABC) -> Callable[[int, bytes | bytearray], None]:
+        # looked up per frame, not bound once: a test may replace the hook on a running master
+        return lambda cob, data: self._on_data(bus, cob, data)
+
+    def _frame_handler(self, bus: can.BusABC) -> Callable[[can.Message], None]:
+        return lambda msg: self._on_frame(bus, msg)
 
     def _send(self, bus: can.BusABC, msg: can.Message) -> None:
         try:
@@ -147,6 +155,12 @@ class DriveMasterBase(ABC):
     @abstractmethod
     def _on_frame(self, bus: can.BusABC, msg: can.Message) -> None:
         """[RT] Decode one received frame into the feedback / counters; never raises on bad input."""
+
+    def _on_data(self, bus: can.BusABC, cob: int, data: bytes | bytearray) -> None:
+        """[RT] One received data frame with a standard identifier, as the bus hands it over without a
+        ``can.Message`` (the built-in bus). Default: built into one for :meth:`_on_frame`; a protocol
+        overrides this to decode it directly."""
+        self._on_frame(bus, can.Message(arbitration_id=cob, data=data, is_extended_id=False, check=False))
 
     @abstractmethod
     def _tick_complete(self) -> bool:

@@ -32,15 +32,15 @@ class Cia402Rig(Rig):
         m, seen = self.master, []
         joint = {(d.channel, c.TPDO2_BASE + d.node_id): j for j, d in enumerate(m.cfg.drives)}
         names = {id(b): name for name, b in m.buses.items()}
-        inner = m._on_frame
+        inner = m._on_data                 # every data frame comes through here (_on_frame's too)
 
-        def spy(bus, msg):
-            j = joint.get((names[id(bus)], msg.arbitration_id))
-            if j is not None and len(msg.data) == 2 and not (msg.is_error_frame or msg.is_extended_id):
-                seen.append((j, c.TPDO2.unpack(bytes(msg.data))[0]))
-            inner(bus, msg)
+        def spy(bus, cob, data):
+            j = joint.get((names[id(bus)], cob))
+            if j is not None and len(data) == 2:
+                seen.append((j, c.TPDO2.unpack(bytes(data))[0]))
+            inner(bus, cob, data)
 
-        m._on_frame = spy
+        m._on_data = spy
         return seen
 
 

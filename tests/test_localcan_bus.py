@@ -334,3 +334,68 @@ def test_send_periodic_sends_until_stopped(channel, buses):
     while b.recv(0.1) is not None:        # what was on its way when stopped
         pass
     assert b.recv(0.3) is None            # stopped: nothing more
+
+
+def _drain_all(bus, n: int) -> list[tuple]:
+    """``bus.drain`` until ``n`` frames came: ("data", id, payload) or ("msg", the can.Message)."""
+    import select
+
+    got: list[tuple] = []
+    t_end = time.monotonic() + WAIT_S
+    while len(got) < n and time.monotonic() < t_end:
+        select.select([bus.fileno()], [], [], 0.5)
+        bus.drain(lambda cob, data: got.append(("data", cob, data)), lambda m: got.append(("msg", m)))
+    return got
+
+
+def test_drain_hands_data_frames_over_as_id_and_payload_and_the_rest_as_messages(channel, buses):
+    a, b = buses(channel), buses(channel)
+    a.send_batch([can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False),
+                  can.Message(arbitration_id=0x18FF0001, data=b"\x03", is_extended_id=True),
+                  can.Message(arbitration_id=0x701, is_remote_frame=True, dlc=1, is_extended_id=False),
+                  can.Message(arbitration_id=0x281, data=bytes(8), is_extended_id=False)])
+    got = _drain_all(b, 4)
+    assert [g[0] for g in got] == ["data", "msg", "msg", "data"]
+    assert got[0][1:] == (0x181, b"\x01\x02") and got[3][1:] == (0x281, bytes(8))
+    ext, rtr = got[1][1], got[2][1]
+    assert (ext.arbitration_id, ext.is_extended_id, bytes(ext.data)) == (0x18FF0001, True, b"\x03")
+    assert (rtr.arbitration_id, rtr.is_remote_frame, rtr.dlc, rtr.channel) == (0x701, True, 1, channel)
+    assert b.drain(lambda *x: None, lambda m: None) == 0          # nothing left, nothing waited for
+
+
+def test_drain_first_hands_over_the_rest_of_a_packet_recv_began(channel, buses):
+    a, b = buses(channel), buses(channel)
+    a.send_batch([can.Message(arbitration_id=i, data=bytes([i]), is_extended_id=False) for i in (1, 2, 3)])
+    a.send(can.Message(arbitration_id=4, data=b"\x04", is_extended_id=False))
+    assert b.recv(WAIT_S).arbitration_id == 1
+    assert [g[1] for g in _drain_all(b, 3)] == [2, 3, 4]
+
+
+def test_drain_reports_lost_packets_as_an_error_frame_before_the_next(channel, buses):
+    sender, reader, stalled = buses(channel), buses(channel), buses(channel)
+    n = 0
+    while sender.tx_dropped < 3 and n < 200_000:
+        sender.send(can.Message(arbitration_id=0x300, data=n.to_bytes(4, "little"), is_extended_id=False))
+        assert reader.recv(WAIT_S) is not None
+        n += 1
+    kept = len(_drain_all(stalled, n - 3))
+    sender.send(can.Message(arbitration_id=0x300, data=n.to_bytes(4, "little"), is_extended_id=False))
+    err, nxt = _drain_all(stalled, 2)
+    assert kept == n - 3 and err[0] == "msg" and err[1].is_error_frame and err[1].data[1] == 0x01
+    assert nxt[:2] == ("data", 0x300) and int.from_bytes(nxt[2], "little") == n and stalled.rx_lost == 3
+
+
+def test_frame_drain_reads_a_filtered_bus_through_recv(channel, buses):
+    """python-can applies can_filters in recv(); drain() does not, so a filtered bus is read with recv()."""
+    from stoftsmc_drivers.buses import frame_drain
+
+    a = buses(channel)
+    b = buses(channel, can_filters=[{"can_id": 0x180, "can_mask": 0x780, "extended": False}])
+    got: list = []
+    drain = frame_drain(b, lambda cob, data: got.append(cob), got.append)
+    a.send_batch([can.Message(arbitration_id=i, is_extended_id=False) for i in (0x181, 0x201, 0x182)])
+    t_end = time.monotonic() + WAIT_S
+    while len(got) < 2 and time.monotonic() < t_end:
+        drain()
+        time.sleep(0.01)
+    assert got == [0x181, 0x182]

@@ -18,16 +18,20 @@ RX_OWN, RX_TPDO1, RX_TPDO2, RX_EMCY, RX_HEARTBEAT, RX_SDO, RX_TPDO3 = range(7)
 
 class FrameDecoding(Cia402State):
     def _on_frame(self, bus: can.BusABC, msg: can.Message) -> None:
-        fb = self.feedback
         if msg.is_error_frame:
-            fb.counters.error_frames += 1
-            return
-        entry = None if (msg.is_extended_id or msg.is_remote_frame) else self._tables[bus].get(msg.arbitration_id)
+            self.feedback.counters.error_frames += 1
+        elif msg.is_extended_id or msg.is_remote_frame:
+            self.feedback.counters.unknown_id += 1    # CiA 301 uses 11-bit data frames only
+        else:
+            self._on_data(bus, msg.arbitration_id, msg.data)
+
+    def _on_data(self, bus: can.BusABC, cob: int, data: bytes | bytearray) -> None:
+        fb = self.feedback
+        entry = self._tables[bus].get(cob)
         if entry is None:
             fb.counters.unknown_id += 1
             return
         kind, j = entry
-        data = msg.data
         if kind == RX_TPDO1:
             if len(data) != 8:
                 fb.counters.bad_dlc += 1

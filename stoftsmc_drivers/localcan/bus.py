@@ -10,7 +10,9 @@ SocketCAN RX-overflow error frame; the sender never waits (``send``'s timeout is
 counts the loss in ``tx_dropped``. A node that exits or crashes closes its connections; the
 next send to it reaps its slot. ``send_batch`` puts several frames in one packet (one
 wake-up of each receiver); receivers still get them one ``recv`` at a time, and ``fileno()``
-(an epoll descriptor) stays readable until the last of them is returned.
+(an epoll descriptor) stays readable until the last of them is returned. ``drain`` hands every
+queued frame to a callback instead, with no ``can.Message`` for a plain data frame: the drive
+master's per-tick receive.
 
     can.Bus(interface="localcan", channel="can0", receive_own_messages=False)
     python -m can.logger -i localcan -c can0
@@ -31,7 +33,7 @@ import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import can
 from can import BusState, CanProtocol
@@ -49,6 +51,9 @@ _SEND = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
 _GONE = (BrokenPipeError, ConnectionResetError, ConnectionRefusedError, FileNotFoundError)
 # SocketCAN's report of a controller whose receive queue overflowed (linux/can/error.h).
 _CAN_ERR_CRTL, _CAN_ERR_CRTL_RX_OVERFLOW = 0x004, 0x01
+_NOT_DATA = _EXT | _RTR | _ERR
+# A received frame before it becomes a can.Message: (timestamp, id, flags, dlc, data, is_rx).
+_Raw = tuple[float, int, int, int, bytes, bool]
 
 
 def _pack(arbitration_id: int, flags: int, dlc: int, data: bytes) -> bytes:
@@ -96,7 +101,8 @@ class LocalCanBus(can.BusABC):
         self._targets: tuple[tuple[int, socket.socket], ...] = ()
         self._in: dict[int, socket.socket] = {}           # fd -> connection accepted from a node
         self._ready: list[socket.socket] = []             # accepted connections epoll said are readable
-        self._pending: deque[can.Message] = deque()
+        self._pending: deque[_Raw] = deque()               # frames of a packet recv() is returning one by one
+        self._drained: deque[_Raw] = deque()               # drain()'s frames of one packet
         self._pending_sock: socket.socket | None = None   # holds the packet the pending frames came in
         self._last = [(-1, 0)] * SLOTS                     # per sender slot: (its id, last packet number)
         self._closed = False
@@ -190,16 +196,10 @@ class LocalCanBus(can.BusABC):
                 # One packet per connection per epoll round: the next round lists it again if it
                 # holds more, which is cheaper than a recv that fails (raises) on an empty one.
                 conn = self._ready.pop()
-                try:
-                    data = conn.recv(_RECV_SIZE, _PEEK_NOW)
-                except BlockingIOError:
+                data = self._read(conn, _PEEK_NOW)
+                if not data:
                     continue
-                except OSError:
-                    data = b""
-                if not data:                        # that node left or died
-                    self._forget(conn)
-                    continue
-                if self._parse(data, time.time()):
+                if self._parse(data, time.time(), self._pending):
                     self._pending_sock = conn
                     return self._pop(), False
                 conn.recv(1, socket.MSG_DONTWAIT)  # not a localcan packet: discard
@@ -208,16 +208,20 @@ class LocalCanBus(can.BusABC):
                 events = self._epoll.poll(-1 if wait is None else wait)
             except OSError as exc:
                 raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}") from exc
-            lfd, joined = self._listener.fileno(), False
-            for fd, _ in events:
-                if fd == lfd:
-                    joined = self._accept()
-                elif fd in self._in:
-                    self._ready.append(self._in[fd])
-            if joined:                              # a new connection may hold frames already
+            if self._note(events):                  # a new connection may hold frames already
                 continue
             if not self._ready and deadline is not None and deadline - time.monotonic() <= 0:
                 return None, False
+
+    def _note(self, events: list[tuple[int, int]]) -> bool:
+        """epoll's events: readable connections to ``_ready``, joining nodes accepted; -> a node joined."""
+        lfd, joined = self._listener.fileno(), False
+        for fd, _ in events:
+            if fd == lfd:
+                joined = self._accept()
+            elif fd in self._in:
+                self._ready.append(self._in[fd])
+        return joined
 
     def _accept(self) -> bool:
         joined = False
@@ -238,37 +242,95 @@ class LocalCanBus(can.BusABC):
         conn.close()
 
     def _pop(self) -> can.Message:
-        msg = self._pending.popleft()
+        return self._message(self._pop_raw())
+
+    def _pop_raw(self) -> _Raw:
+        raw = self._pending.popleft()
         if not self._pending:
             assert self._pending_sock is not None   # set with the frames it holds
             self._pending_sock.recv(1, socket.MSG_DONTWAIT)   # last frame of its packet: take it off
             self._pending_sock = None
-        return msg
+        return raw
 
-    def _parse(self, data: bytes, t: float) -> bool:
+    def _message(self, raw: _Raw) -> can.Message:
+        t, cob, flags, dlc, data, rx = raw
+        return can.Message(timestamp=t, arbitration_id=cob, is_extended_id=bool(flags & _EXT),
+                           is_remote_frame=bool(flags & _RTR), is_error_frame=bool(flags & _ERR),
+                           is_fd=bool(flags & _FD), bitrate_switch=bool(flags & _BRS),
+                           error_state_indicator=bool(flags & _ESI), dlc=dlc, data=data,
+                           channel=self.channel, is_rx=rx)
+
+    def _parse(self, data: bytes, t: float, out: deque[_Raw]) -> bool:
+        """Append the packet's frames to ``out`` (after an error frame if packets were lost before it)."""
         if len(data) < _HEAD.size or data[0] != _VERSION:
             return False
         _, slot, nonce, seq = _HEAD.unpack_from(data)
-        out, off, end, size, ch = self._pending, _HEAD.size, len(data), _FRAME.size, self.channel
+        off, end, size = _HEAD.size, len(data), _FRAME.size
         last_nonce, last_seq = self._last[slot % SLOTS]
         self._last[slot % SLOTS] = (nonce, seq)
+        n0 = len(out)
         if last_nonce == nonce and seq != (last_seq + 1) & 0xFFFFFFFF:
             self.rx_lost += (seq - last_seq - 1) & 0xFFFFFFFF
-            out.append(can.Message(timestamp=t, arbitration_id=_CAN_ERR_CRTL, is_extended_id=False,
-                                   is_error_frame=True, dlc=8, channel=ch, is_rx=True,
-                                   data=bytes((0, _CAN_ERR_CRTL_RX_OVERFLOW, 0, 0, 0, 0, 0, 0))))
+            out.append((t, _CAN_ERR_CRTL, _ERR, 8, bytes((0, _CAN_ERR_CRTL_RX_OVERFLOW, 0, 0, 0, 0, 0, 0)), True))
         rx = slot != self._slot
         while off + size <= end:
             cob, flags, dlc, n = _FRAME.unpack_from(data, off)
             off += size
-            out.append(can.Message(
-                timestamp=t, arbitration_id=cob, is_extended_id=bool(flags & _EXT),
-                is_remote_frame=bool(flags & _RTR), is_error_frame=bool(flags & _ERR),
-                is_fd=bool(flags & _FD), bitrate_switch=bool(flags & _BRS),
-                error_state_indicator=bool(flags & _ESI), dlc=dlc, data=data[off:off + n],
-                channel=ch, is_rx=rx))
+            out.append((t, cob, flags, dlc, data[off:off + n], rx))
             off += n
-        return bool(out)
+        return len(out) > n0
+
+    def drain(self, on_data: Callable[[int, bytes], object], on_other: Callable[[can.Message], object]) -> int:
+        """[RT] Hand over every frame queued now, in arrival order, without waiting; -> how many.
+
+        A received classic data frame with a standard identifier goes to ``on_data(cob, payload)``
+        with no ``can.Message`` built (python-can's ``recv()`` builds one per frame: most of a
+        frame's receive cost); any other frame (error, remote, extended, own echo) to
+        ``on_other(msg)``, as ``recv()`` returns it. python-can's ``can_filters`` are not applied:
+        a filtered bus is read with ``recv()`` (:func:`stoftsmc_drivers.buses.frame_drain`).
+        """
+        n = 0
+        while self._pending:                    # the rest of a packet that recv() began
+            n += 1
+            self._hand(self._pop_raw(), on_data, on_other)
+        out, ready = self._drained, self._ready
+        while True:
+            if not ready:
+                try:
+                    events = self._epoll.poll(0)
+                except OSError as exc:
+                    raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}") from exc
+                if not events:
+                    return n
+                self._note(events)
+                continue                        # a joining node's connection may already hold frames
+            conn = ready.pop()
+            data = self._read(conn, socket.MSG_DONTWAIT)
+            if not data or not self._parse(data, time.time(), out):
+                continue                        # nothing now, the node left, or not a localcan packet (dropped)
+            while out:
+                n += 1
+                self._hand(out.popleft(), on_data, on_other)
+
+    def _hand(self, raw: _Raw, on_data: Callable[[int, bytes], object],
+              on_other: Callable[[can.Message], object]) -> None:
+        if raw[2] & _NOT_DATA or not raw[5]:
+            on_other(self._message(raw))
+        else:
+            on_data(raw[1], raw[4])
+
+    def _read(self, conn: socket.socket, flags: int) -> bytes | None:
+        """One packet of ``conn`` (``flags``: peek, or take it off); None: none now; b"": that node left
+        or died (its connection is forgotten)."""
+        try:
+            data = conn.recv(_RECV_SIZE, flags)
+        except BlockingIOError:
+            return None
+        except OSError:
+            data = b""
+        if not data:
+            self._forget(conn)
+        return data
 
     # ------------------------------------------------------------------ python-can API
     def fileno(self) -> int:
