@@ -12,6 +12,7 @@ import can
 from stoftsmc_base.errors import DriveError
 
 from .bus_config import BusConfig
+from .socketcan_drain import socketcan_drain
 
 # Linux: without IP_MULTICAST_ALL = 0 a socket bound to INADDR_ANY:port receives every
 # group *any* socket on the host joined on that port, so can0 would hear can1.
@@ -94,11 +95,16 @@ def frame_drain(b: can.BusABC, on_data: Callable[[int, bytes | bytearray], objec
                 on_other: Callable[[can.Message], object]) -> Callable[[], int]:
     """A function that hands every frame queued on ``b`` now to ``on_data(cob, payload)`` (a classic or FD data
     frame with a standard identifier) or ``on_other(msg)`` (error, remote, extended), without waiting, and
-    returns how many. The built-in bus's ``drain`` (no ``can.Message`` per data frame) where it applies, else
-    python-can's ``recv(0)``, which also applies the bus's ``can_filters``."""
-    fast = getattr(b, "drain", None)
-    if fast is not None and getattr(b, "_filters", None) is None:
-        return lambda: fast(on_data, on_other)
+    returns how many. With no ``can_filters`` on the bus: the built-in bus's ``drain``, or a SocketCAN bus's
+    raw socket read directly (:mod:`.socketcan_drain`), neither building a ``can.Message`` per data frame;
+    else python-can's ``recv(0)``, which applies the filters."""
+    if getattr(b, "_filters", None) is None:
+        fast = getattr(b, "drain", None)
+        if fast is not None:
+            return lambda: fast(on_data, on_other)
+        sock = getattr(b, "socket", None)
+        if type(b).__name__ == "SocketcanBus" and isinstance(sock, socket.socket):
+            return socketcan_drain(sock, getattr(b, "channel", None), on_data, on_other)
     recv = b.recv
 
     def drain() -> int:
