@@ -181,10 +181,6 @@ def test_injected_drive_fault(tmp_path, fault, sim_options, cause, says):
     threshold + 2 records of the first record the cause shows in (records = SYNCs: skipped ticks do not count)."""
     code, err, w = _wired(tmp_path, sim_options)
     run = w.run
-    if code == 0 and not (w.sync0 + run.cycles["tick"] == AT).any():
-        # the simulated drive keys injections by its exact plant tick (stoftsmc_drivers/sim/drive.py): a SYNC after
-        # skipped ticks advances it by several periods, past AT, and the injection never fires
-        pytest.xfail(f"plant tick {AT} skipped by an overrun: the simulated drive's injection did not fire")
     assert code == 1, err
     ev, last = _fault(run, err, cause)
     i_f = run.n - 1

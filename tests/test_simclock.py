@@ -20,7 +20,7 @@ from stoftsmc_drivers.cia402 import sdo
 from stoftsmc_drivers.cia402.sdo_setup import setup_writes
 from stoftsmc_drivers.cia402.sync_counter import OD_SYNC_OVERFLOW, OVERFLOW, advance, sync_writes
 from stoftsmc_drivers.sim.clock import EMCY_SYNC_LOST, SyncClock
-from stoftsmc_drivers.sim.drive import SimDrive
+from stoftsmc_drivers.sim.drive import Injections, SimDrive
 from stoftsmc_drivers.sim.node import SimNode
 
 CFG = load_config(packaged_config("demo.yaml"))
@@ -45,12 +45,12 @@ def _msg(cob: int, data: bytes) -> can.Message:
 class Rig:
     """SimDrive behind recording buses, set up and enabled by the frames a master sends."""
 
-    def __init__(self, window_ms: float = 5.0):
+    def __init__(self, window_ms: float = 5.0, injections: Injections | None = None):
         cfg = CFG
         assert cfg.h == H
         self.plant = Plant.from_config(cfg, "I")
         self.plant.reset(np.array(cfg.robot.initial_position, dtype=float))
-        self.sim = SimDrive(cfg.bus, cfg.h, self.plant)
+        self.sim = SimDrive(cfg.bus, cfg.h, self.plant, injections)
         self.buses = {ch.name: RecBus() for ch in cfg.bus.channels}
         self.sim.open(self.buses)
         self.counter = 0
@@ -208,3 +208,22 @@ def test_syncs_found_queued_together_move_the_arm_through_each_and_only_the_newe
     assert all(len(answers) == 1 for answers in got.values()) and len(got) == 6   # one TPDO1 per drive
     assert {key: answers[0] for key, answers in got.items()} == last            # the newest SYNC's, bit for bit
     assert stalled.plant.k == steady.plant.k and stalled.sim.superseded == 3 * 2  # 3 older SYNCs, 2 channels
+
+
+@pytest.mark.parametrize("periods", [1, 3])
+def test_an_injection_acts_at_its_tick_or_at_the_next_sync_after_skipped_ticks(periods):
+    """A fault happens at a moment: a SYNC that comes after the master skipped its tick still finds it."""
+    probe = Rig()
+    at = probe.sim.tick + 4                  # the Rig's set-up leaves the plant tick where it is each time
+    r = Rig(injections=Injections(emcy={at: [(("can0", 2), 0x4310)]}))
+    assert r.sim.tick == probe.sim.tick
+    r.tick([0] * 6)
+    r.tick([0] * 6)                          # at - 2
+    assert not r.emcys()
+    r.tick([0] * 6, periods=periods)         # at - 1 (every SYNC sent), or at + 1 (at - 1 and at skipped)
+    assert r.emcys() == ([] if periods == 1 else [0x4310])
+    if periods == 1:
+        r.tick([0] * 6)                      # at
+        assert r.emcys() == [0x4310]
+    r.tick([0] * 6)
+    assert not r.emcys()                     # once

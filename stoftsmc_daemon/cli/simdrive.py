@@ -45,7 +45,8 @@ def parse_node_at(text: str, option: str, cfg: Config, with_code: bool = False):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.epilog = ("NODE is CHANNEL:NODE_ID as in the config (e.g. can0:2); TICK counts the master's "
-                "SYNCs from 0. Injection options may be repeated.")
+                "SYNC periods from 0 (a SYNC after ticks the master skipped counts them too; an injection "
+                "of a skipped tick acts at the next SYNC). Injection options may be repeated.")
     p.add_argument("--config", required=True, help="YAML config with a bus section")
     p.add_argument("--case", choices=CASES, default="I", help="simulated case behind the drives (default I)")
     p.add_argument("--plant", default="stoftsmc_daemon.plant:Plant", metavar="MODULE:CLASS",

@@ -456,8 +456,20 @@ class SimDrive:
         return any(n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap) for n in self.nodes)
 
     def _injected(self, k: int) -> bool:
-        """Some fault injection acts at tick ``k``."""
-        return k in self._injected_ticks
+        """Some fault injection acts at the SYNC of tick ``k`` (see :meth:`_due`)."""
+        ticks, last = self._injected_ticks, self.tick
+        if k - last == 1 or last < 0:
+            return k in ticks
+        return any(t in ticks for t in range(last + 1, k + 1))
+
+    def _due(self, table: dict[int, Any], k: int) -> list[Any]:
+        """The injections of ``table`` that act at the SYNC of tick ``k``: those of tick ``k`` and of the ticks
+        the master skipped since the last SYNC. A fault happens at a moment, and a drive reports it at the
+        next SYNC it sees: a skipped tick does not make it vanish."""
+        last = self.tick
+        if k - last == 1 or last < 0:
+            return list(table.get(k, ()))
+        return [x for t in range(last + 1, k + 1) for x in table.get(t, ())]
 
     def _apply_sync(self, k: int, gap: int, now: float) -> None:
         """The per-drive path: each drive applies its RPDOs and steps its 402 machine; injections; ``_tau``."""
@@ -466,17 +478,17 @@ class SimDrive:
             if gap > 1 and n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap):
                 self._send(n.cfg.channel, n.fault(EMCY_SYNC_LOST, ERR_REG_COMM, b"SYNC"))
             self._send(n.cfg.channel, n.apply_sync(now) + n.pending_emcy_reset())
-        for key, code in inj.emcy.get(k, ()):
+        for key, code in self._due(inj.emcy, k):
             n = self.by_channel[key[0]][key[1]]
             self._send(key[0], n.fault(code))
-        for key in inj.silence.get(k, ()):
+        for key in self._due(inj.silence, k):
             self.by_channel[key[0]][key[1]].silent = True
-        for key in inj.heartbeat_stop.get(k, ()):      # producer time 0x1017 = 0: PDOs go on
+        for key in self._due(inj.heartbeat_stop, k):      # producer time 0x1017 = 0: PDOs go on
             self.by_channel[key[0]][key[1]].od[(c.OD_HEARTBEAT_PRODUCER, 0)].value = 0
-        self._twins.update(inj.twin.get(k, ()))
+        self._twins.update(self._due(inj.twin, k))
         for j, n in enumerate(self.nodes):
             self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
-        if inj.plant_nan is not None and k == inj.plant_nan:
+        if inj.plant_nan is not None and (k == inj.plant_nan or 0 <= self.tick < inj.plant_nan <= k):   # as _due
             self._tau[:] = np.nan                       # the simulation blows up
 
     def _brakes(self) -> None:
@@ -528,25 +540,26 @@ class SimDrive:
         """The per-drive path: each drive samples and packs its TPDOs, with the injections and losses of tick ``k``."""
         self._cyclic.settle()
         inj, lossy = self.inj, self.lossy
+        drop, duplicate, garbage = self._due(inj.drop, k), self._due(inj.duplicate, k), self._due(inj.garbage, k)
         now = time.monotonic()
         for j, n in enumerate(self.nodes):
             # injections act on the synchronous TPDOs; a statusword event is sent regardless
             frames = n.tpdo_frames(float(q[j]), 0.0 if self.held[j] else float(v_meas[j]), float(qm[j]))
             key = (n.cfg.channel, n.node_id)
-            if key in inj.drop.get(k, ()):
+            if key in drop:
                 frames = []
             if lossy is not None and frames:
                 if lossy.delay[j]:
                     self.late.append((now + lossy.delay_s, n.cfg.channel, frames))
                 if lossy.drop[j] or lossy.delay[j]:
                     frames = []
-            if key in inj.duplicate.get(k, ()):
+            if key in duplicate:
                 frames = frames + frames
             if key in self._twins and frames:
                 # a second device with this node id answers the SYNC too, its own encoder a bit off
                 pos, vel = c.TPDO1.unpack(frames[0][1])
                 frames = frames + [(frames[0][0], c.TPDO1.pack(pos + TWIN_OFFSET_COUNTS, vel))]
-            if key in inj.garbage.get(k, ()):
+            if key in garbage:
                 # wrong length TPDO1, an unknown identifier, then the real frames
                 frames = [(c.TPDO1_BASE + n.node_id, b"\x01\x02\x03"), (0x7F0, b"\xde\xad")] + frames
             events = n.event_frames(now)

@@ -74,5 +74,7 @@ def test_daemon_faults_on_emcy_on_vcan(tmp_path, vcan_channels):
     i, rec = fault_record(run)
     fault = state_events(run)[-1]
     at = drive_tick(run, i, fault)
-    print(f"vcan EMCY at drive tick {EMCY_AT}: fault at tick {rec['tick']}, {at - EMCY_AT} ticks later")
-    assert fault["data"]["cause"] == "DRIVE_FAULT" and at == EMCY_AT
+    plant_ticks = at - int(rec["tick"]) + run.cycles["tick"]          # each record's SYNC, in drive ticks
+    due = int(plant_ticks[plant_ticks >= EMCY_AT][0])   # the drive's first SYNC at or after EMCY_AT
+    print(f"vcan EMCY at drive tick {EMCY_AT}: fault at tick {rec['tick']}, drive tick {at} (due {due})")
+    assert fault["data"]["cause"] == "DRIVE_FAULT" and at == due
