@@ -8,6 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+from can.interfaces.socketcan import SocketcanBus  # Linux only, as the daemon is
 
 from stoftsmc_base.errors import DriveError
 
@@ -102,9 +103,8 @@ def frame_drain(b: can.BusABC, on_data: Callable[[int, bytes | bytearray], objec
         fast = getattr(b, "drain", None)
         if fast is not None:
             return lambda: fast(on_data, on_other)
-        sock = getattr(b, "socket", None)
-        if type(b).__name__ == "SocketcanBus" and isinstance(sock, socket.socket):
-            return socketcan_drain(sock, getattr(b, "channel", None), on_data, on_other)
+        if isinstance(b, SocketcanBus):
+            return socketcan_drain(b.socket, b.channel, on_data, on_other)
     recv = b.recv
 
     def drain() -> int:
