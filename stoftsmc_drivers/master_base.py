@@ -7,10 +7,10 @@ scaling, the preallocated :class:`Feedback` (protocol-neutral: position,
 velocity, enabled/fault per joint, drive events with the protocol's code
 inside), the receive loop with its deadline, bad-frame counting and
 idempotent close. Methods are marked **[RT]** (called every tick: they work in
-preallocated buffers and frames; the built-in bus hands a data frame over as its
-identifier and payload, where python-can's ``recv()`` makes one ``Message`` per
-received frame, freed at once) or **[non-RT]** (start-up / shut-down, may block
-for seconds).
+preallocated buffers and frames; the built-in bus and SocketCAN hand a data frame
+over as its identifier and payload, where python-can's ``recv()`` makes one
+``Message`` per received frame, freed at once, as it still does on the other
+buses) or **[non-RT]** (start-up / shut-down, may block for seconds).
 
 Physical meaning of the life cycle (as ros2_control's lifecycle states):
 after ``open()`` the master can talk; after ``configure()`` drives are set up
@@ -158,8 +158,8 @@ class DriveMasterBase(ABC):
 
     def _on_data(self, bus: can.BusABC, cob: int, data: bytes | bytearray) -> None:
         """[RT] One received data frame with a standard identifier, as the bus hands it over without a
-        ``can.Message`` (the built-in bus). Default: built into one for :meth:`_on_frame`; a protocol
-        overrides this to decode it directly."""
+        ``can.Message`` (:func:`~.buses.frame_drain`). Default: built into one for :meth:`_on_frame`; a
+        protocol overrides this to decode it directly."""
         self._on_frame(bus, can.Message(arbitration_id=cob, data=data, is_extended_id=False, check=False))
 
     @abstractmethod

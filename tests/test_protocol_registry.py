@@ -6,6 +6,8 @@ on it end to end."""
 from __future__ import annotations
 
 import dataclasses
+import os
+import time
 
 import numpy as np
 import pytest
@@ -127,3 +129,41 @@ def test_a_registered_protocol_runs_the_daemon_end_to_end(toy_arm, tmp_path):
     # mass error, elastic joints) left at most 1.758 deg here (J2, in process: the same every run)
     assert np.degrees(np.abs(run.cycles["e1"])).max() < 2.5
     assert main(["replay", *map(str, report.files), "--check"]) == 0
+
+
+class RecordingToyMaster(ToyMaster):
+    """A protocol written against the contract before ``_on_data``: it decodes ``_on_frame`` only."""
+
+    def open(self):
+        super().open()
+        self.seen = []
+
+    def _on_frame(self, bus, msg):
+        self.seen.append((bus.channel, msg.arbitration_id, msg.is_extended_id, bytes(msg.data)))
+
+
+def test_a_protocol_with_only_on_frame_gets_every_frame_the_built_in_bus_hands_over_raw():
+    """The built-in bus gives the master a data frame as (COB-ID, payload); the base hook rebuilds the
+    can.Message for a protocol that does not decode ``_on_data`` itself."""
+    import can
+
+    register_protocol("toyrec", __name__, "RecordingToyMaster", f"{__name__}:ToyOptions")
+    try:
+        tag = f"toyrec{os.getpid()}"
+        cfg = parse_config(config_dict("localcan", (f"{tag}-0", f"{tag}-1"), protocol="toyrec", toyrec={}))
+        master = DriveMaster(cfg.bus, cfg.h)
+        master.open()
+        peer = can.Bus(interface="localcan", channel=f"{tag}-1")
+        try:
+            peer.send_batch([can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False),
+                             can.Message(arbitration_id=0x1ABCDE, data=b"\x03", is_extended_id=True)])
+            t_end = time.monotonic() + 30.0
+            while len(master.seen) < 2 and time.monotonic() < t_end:
+                master._poll(time.monotonic_ns() + 100_000_000, until_done=False)
+                time.sleep(0.01)
+        finally:
+            peer.shutdown()
+            master.close()
+        assert master.seen == [(f"{tag}-1", 0x181, False, b"\x01\x02"), (f"{tag}-1", 0x1ABCDE, True, b"\x03")]
+    finally:
+        unregister_protocol("toyrec")
