@@ -456,20 +456,18 @@ class SimDrive:
         return any(n.state == c.State.OPERATION_ENABLED and sync_lost(n.od, gap) for n in self.nodes)
 
     def _injected(self, k: int) -> bool:
-        """Some fault injection acts at the SYNC of tick ``k`` (see :meth:`_due`)."""
-        ticks, last = self._injected_ticks, self.tick
-        if k - last == 1 or last < 0:
-            return k in ticks
-        return any(t in ticks for t in range(last + 1, k + 1))
+        """Some fault injection acts at the SYNC of tick ``k`` (see :meth:`_due_ticks`)."""
+        return not self._injected_ticks.isdisjoint(self._due_ticks(k))
+
+    def _due_ticks(self, k: int) -> range:
+        """The injection ticks the SYNC of tick ``k`` acts on: ``k`` and the ticks the master skipped since the
+        last SYNC. A fault happens at a moment, and a drive reports it at the next SYNC it sees: a skipped
+        tick does not make it vanish."""
+        return range(self.tick + 1 if self.tick >= 0 else k, k + 1)
 
     def _due(self, table: dict[int, Any], k: int) -> list[Any]:
-        """The injections of ``table`` that act at the SYNC of tick ``k``: those of tick ``k`` and of the ticks
-        the master skipped since the last SYNC. A fault happens at a moment, and a drive reports it at the
-        next SYNC it sees: a skipped tick does not make it vanish."""
-        last = self.tick
-        if k - last == 1 or last < 0:
-            return list(table.get(k, ()))
-        return [x for t in range(last + 1, k + 1) for x in table.get(t, ())]
+        """The injections of ``table`` that act at the SYNC of tick ``k``."""
+        return [x for t in self._due_ticks(k) for x in table.get(t, ())]
 
     def _apply_sync(self, k: int, gap: int, now: float) -> None:
         """The per-drive path: each drive applies its RPDOs and steps its 402 machine; injections; ``_tau``."""
@@ -488,7 +486,7 @@ class SimDrive:
         self._twins.update(self._due(inj.twin, k))
         for j, n in enumerate(self.nodes):
             self._tau[j] = n.joint_torque()             # 0 unless Operation Enabled
-        if inj.plant_nan is not None and (k == inj.plant_nan or 0 <= self.tick < inj.plant_nan <= k):   # as _due
+        if inj.plant_nan in self._due_ticks(k):
             self._tau[:] = np.nan                       # the simulation blows up
 
     def _brakes(self) -> None:
